@@ -1,0 +1,55 @@
+# swam-pipeline. Quick start: `make setup && make pipeline`, then `make test`.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+SWAM := $(VENV)/bin/swam
+
+DATA ?= synthetic
+PRESET ?= tiny
+RUNS ?= runs
+DATA_DIR ?= data/$(DATA)
+SPACING ?=
+RUN_DIR := $(RUNS)/$(DATA)
+
+# Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
+MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
+MCAPCHECK_DIR ?= .cache/mcapcheck
+
+.PHONY: setup pipeline world decode test proto bench mcapcheck clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch is pinned in pyproject.toml (2.13.0, the CPU build on local disk); never unpin it.
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+pipeline: setup
+ifeq ($(DATA),synthetic)
+	$(SWAM) world --preset $(PRESET) --out $(DATA_DIR)
+endif
+	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))
+	@echo "pipeline done: $(RUN_DIR)/ (open the .mcap files in Foxglove)"
+
+test: setup mcapcheck
+	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q
+
+mcapcheck:
+	@if [ -f $(MCAPCHECK_DIR)/node_modules/.package-lock.json ]; then :; \
+	elif command -v npm >/dev/null && [ -f $(MCAPCHECK_SRC)/check.mjs ]; then \
+		rm -rf $(MCAPCHECK_DIR) && mkdir -p $(dir $(MCAPCHECK_DIR)) && cp -r $(MCAPCHECK_SRC) $(MCAPCHECK_DIR) && chmod -R u+w $(MCAPCHECK_DIR) \
+		&& (cd $(MCAPCHECK_DIR) && npm ci --silent --no-audit --no-fund); \
+	else echo "mcapcheck: node/npm or $(MCAPCHECK_SRC) not found; the MCAP cross-check tests will be skipped"; fi
+
+proto: setup
+	$(PY) scripts/gen_proto.py
+
+bench: setup
+	$(PY) bench/bench_render.py
+	$(PY) bench/bench_decode.py
+
+clean:
+	rm -rf $(RUNS) .pytest_cache

@@ -1,0 +1,1 @@
+"""The pipeline's stages: each reads channels, calls the library and writes channels."""

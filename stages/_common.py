@@ -1,0 +1,92 @@
+"""What every stage shares: file names, provenance fingerprints, warnings and the summary line."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+import sys
+from typing import Iterable
+
+from swam_pipeline import __version__
+from swam_pipeline.errors import InputError
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
+
+# The run folder's files, in pipeline order.
+DECODED = "01_decoded.mcap"
+
+STAGE_METADATA = "swam.stage"
+
+
+def _tree_signature(path: pathlib.Path, digest) -> None:
+    """Names, sizes and modification times of every file under `path` (what make would look at)."""
+    if path.is_file():
+        stat = path.stat()
+        digest.update(f"{path.name}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
+        return
+    for root, dirs, files in os.walk(path):
+        dirs.sort()
+        for name in sorted(files):
+            full = pathlib.Path(root, name)
+            stat = full.stat()
+            digest.update(f"{full.relative_to(path)}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
+
+
+def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str:
+    """A digest of the stage, its configuration and its inputs.
+
+    An MCAP input written by a stage contributes its own fingerprint, so an unchanged upstream
+    stage that was re-run without effect does not invalidate what follows.
+    """
+    digest = hashlib.sha256(json.dumps({"stage": stage, "version": __version__, "config": config}, sort_keys=True, default=str).encode())
+    for path in inputs:
+        path = pathlib.Path(path)
+        stored = stored_fingerprint(path) if path.suffix == ".mcap" else None
+        if stored:
+            digest.update(stored.encode())
+        elif path.exists():
+            _tree_signature(path, digest)
+        else:
+            digest.update(f"missing {path}".encode())
+    return digest.hexdigest()
+
+
+def stored_fingerprint(path: pathlib.Path) -> str | None:
+    if not path.is_file():
+        return None
+    try:
+        return (ChannelReader(path).metadata(STAGE_METADATA) or {}).get("fingerprint")
+    except InputError:
+        return None
+
+
+def up_to_date(output: pathlib.Path, digest: str) -> bool:
+    return stored_fingerprint(output) == digest
+
+
+def record_provenance(writer: ChannelWriter, stage: str, config: dict, digest: str) -> None:
+    writer.add_metadata(STAGE_METADATA, {"stage": stage, "fingerprint": digest, "version": __version__, "config": json.dumps(config, sort_keys=True, default=str)})
+
+
+class Warnings:
+    """Counted warnings: the first few are shown as they happen, all are counted in the summary."""
+
+    def __init__(self, stage: str, show: int = 10):
+        self.stage = stage
+        self.show = show
+        self.count = 0
+
+    def warn(self, text: str) -> None:
+        self.count += 1
+        if self.count <= self.show:
+            print(f"swam {self.stage}: warning: {text}", file=sys.stderr)
+        elif self.count == self.show + 1:
+            print(f"swam {self.stage}: warning: further warnings are only counted", file=sys.stderr)
+
+    def summary(self) -> str:
+        return f"{self.count} warning{'s' if self.count != 1 else ''}" if self.count else "no warnings"
+
+
+def report(stage: str, text: str) -> None:
+    print(f"swam {stage}: {text}", file=sys.stderr)

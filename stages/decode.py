@@ -1,0 +1,127 @@
+"""swam decode: a dataset folder in the NWM/GNM layout -> 01_decoded.mcap.
+
+Channels: /episode, /segments, /camera/image (JPEG bytes passed through), /camera/depth (where the
+dataset ships depth), /camera/calibration (where it states intrinsics), /robot/pose, /tf.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+from tqdm import tqdm
+
+from stages._common import DECODED, Warnings, fingerprint, record_provenance, report, up_to_date
+from swam_pipeline import channels
+from swam_pipeline.datasets.actions import HORIZON
+from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, GnmDataset
+from swam_pipeline.datasets.specs import dataset_spec
+from swam_pipeline.decode import Frame, Timeline, read_frames, valid_starts
+from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
+from swam_pipeline.messages import (
+    OPTICAL_ROTATION, camera_calibration, compressed_image, depth_image, frame_transform, pose_in_frame, yaw_quaternion,
+)
+from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
+
+NAME = "decode"
+HELP = "decode a dataset folder (NWM/GNM layout) into 01_decoded.mcap"
+CAMERA_HEIGHT_M = 0.5  # where the camera frame is drawn in the 3D panel; the layout does not record it
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", default="synthetic", help="dataset name (recon, scand, tartan_drive, sacson, go_stanford, synthetic, or your own)")
+    parser.add_argument("--data-dir", type=pathlib.Path, help="dataset folder (default: data/<data>)")
+    parser.add_argument("--splits", type=pathlib.Path, help="folder holding <data>/{train,test}/traj_names.txt (default: <data-dir>/data_splits, then <data-dir>/../data_splits)")
+    parser.add_argument("--spacing", type=float, help="metres per waypoint unit (required for datasets the pipeline does not know)")
+    parser.add_argument("--queries", type=int, default=DEFAULT_QUERY_COUNT, help="evaluation queries to draw when the dataset has no navigation_eval.pkl")
+    parser.add_argument("--run-dir", type=pathlib.Path, default=None, help="output folder (default: runs/<data>)")
+    parser.add_argument("--force", action="store_true", help="re-run even when the output is up to date")
+
+
+def run(args: argparse.Namespace) -> int:
+    spec = dataset_spec(args.data, args.spacing)
+    data_dir = args.data_dir or pathlib.Path("data") / args.data
+    run_dir = args.run_dir or pathlib.Path("runs") / args.data
+    output = run_dir / DECODED
+    dataset = GnmDataset(spec, data_dir, args.splits)
+    config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "data_dir": str(data_dir.resolve())}
+    inputs = [data_dir] + ([dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else [])
+    digest = fingerprint(NAME, config, inputs)
+    if not args.force and up_to_date(output, digest):
+        report(NAME, f"{output} is up to date")
+        return 0
+    if dataset.split_note:
+        report(NAME, dataset.split_note)
+
+    warnings = Warnings(NAME)
+    split_of = dataset.split_of()
+    names = [name for split in ("train", "test") for name in dataset.trajectory_names(split)]
+    trajectories = {name: dataset.load(name) for name in tqdm(names, desc="decode: poses", unit="traj", leave=False)}
+    lengths = {name: t.num_frames for name, t in trajectories.items() if split_of[name] == "test"}
+    queries, query_source = dataset.eval_queries(lengths, args.queries)
+    queries_by_trajectory: dict[str, list] = {}
+    for query in queries:
+        queries_by_trajectory.setdefault(query.trajectory, []).append(query)
+    intrinsics = dataset.camera_intrinsics()
+
+    timeline = Timeline(spec.rate_hz)
+    totals = {"episodes": 0, "frames": 0, "segments": 0, "queries": 0}
+    progress = tqdm(total=sum(t.num_frames for t in trajectories.values()), desc="decode", unit="frame")
+    with ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, config, digest)
+        for name, trajectory in trajectories.items():
+            start_ns, end_ns = timeline.place(trajectory.num_frames)
+            frames: list[Frame] = []
+            for item in read_frames(trajectory, start_ns, timeline):
+                if isinstance(item, Frame):
+                    frames.append(item)
+                else:
+                    warnings.warn(f"skipped frame: {item}")
+                progress.update(1)
+            if not frames:
+                warnings.warn(f"skipped trajectory {trajectory.folder}: no usable frame")
+                continue
+            skipped = sorted(set(range(trajectory.num_frames)) - {f.index for f in frames})
+            episode = Episode(
+                timestamp=to_timestamp(start_ns), dataset=spec.name, name=name, split=split_of[name],
+                num_frames=trajectory.num_frames, rate_hz=spec.rate_hz, metric_waypoint_spacing=spec.metric_waypoint_spacing,
+                start=to_timestamp(start_ns), end=to_timestamp(end_ns), image_width=frames[0].width, image_height=frames[0].height,
+                has_depth=trajectory.depth_paths is not None, skipped_frames=skipped, index=totals["episodes"],
+            )
+            writer.write(channels.EPISODE, episode, start_ns)
+            writer.write(channels.TF, frame_transform(start_ns, channels.BASE_FRAME, channels.CAMERA_FRAME, (0.0, 0.0, CAMERA_HEIGHT_M), OPTICAL_ROTATION), start_ns)
+            if intrinsics is not None:
+                writer.write(channels.CAMERA_CALIBRATION, camera_calibration(start_ns, channels.CAMERA_FRAME, intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy), start_ns)
+            _write_segments(writer, episode, trajectory, skipped, queries_by_trajectory.get(name, []), timeline, start_ns, warnings, totals)
+            for frame in frames:
+                x, y = trajectory.position[frame.index]
+                yaw = float(trajectory.yaw[frame.index])
+                writer.write(channels.CAMERA_IMAGE, compressed_image(frame.time_ns, channels.CAMERA_FRAME, frame.image, frame.format), frame.time_ns)
+                if frame.depth is not None:
+                    writer.write(channels.CAMERA_DEPTH, depth_image(frame.time_ns, channels.CAMERA_FRAME, frame.depth), frame.time_ns)
+                writer.write(channels.ROBOT_POSE, pose_in_frame(frame.time_ns, channels.WORLD_FRAME, x, y, yaw), frame.time_ns)
+                writer.write(channels.TF, frame_transform(frame.time_ns, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw)), frame.time_ns)
+            totals["episodes"] += 1
+            totals["frames"] += len(frames)
+    progress.close()
+    report(NAME, f"wrote {output}: {totals['episodes']} episodes, {totals['frames']} frames, {totals['segments']} training segments, "
+                 f"{totals['queries']} evaluation queries ({query_source}); {warnings.summary()}")
+    return 0
+
+
+def _write_segments(writer, episode, trajectory, skipped, queries, timeline, start_ns, warnings, totals) -> None:
+    skipped_set = set(skipped)
+    if episode.split == "train":
+        for k in valid_starts(trajectory.num_frames, skipped_set, HORIZON):
+            time_ns = timeline.frame_time(start_ns, k)
+            writer.write(channels.SEGMENT, Segment(timestamp=to_timestamp(time_ns), id=f"{episode.name}/{k}", kind=Segment.TRAIN, episode=episode.name,
+                                                   start_index=k, goal_index=k + HORIZON, split="train"), time_ns)
+            totals["segments"] += 1
+    for query in queries:
+        if any(i in skipped_set for i in range(query.start_index, query.goal_index + 1)):
+            warnings.warn(f"dropped evaluation query {query.id}: it spans a skipped frame")
+            continue
+        time_ns = timeline.frame_time(start_ns, query.start_index)
+        writer.write(channels.SEGMENT, Segment(timestamp=to_timestamp(time_ns), id=query.id, kind=Segment.QUERY, episode=episode.name,
+                                               start_index=query.start_index, goal_index=query.goal_index, split="test"), time_ns)
+        totals["queries"] += 1

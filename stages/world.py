@@ -1,0 +1,63 @@
+"""swam world: render the embedded synthetic world into a dataset folder (NWM/GNM layout)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+import re
+
+from tqdm import tqdm
+
+from stages._common import report
+from swam_pipeline.errors import InputError
+from swam_pipeline.world.layout import WORLD_PRESETS, is_current, write_world
+
+NAME = "world"
+HELP = "render the synthetic world (true depth and poses) in the layout of the real datasets"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", choices=sorted(WORLD_PRESETS), default="tiny")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("data/synthetic"), help="dataset folder to write (default: data/synthetic)")
+    parser.add_argument("--seed", type=int, help="world seed (default: the preset's)")
+    parser.add_argument("--train", type=int, help="training trajectories")
+    parser.add_argument("--test", type=int, help="test trajectories")
+    parser.add_argument("--frames", type=int, help="frames per trajectory (4 Hz)")
+    parser.add_argument("--queries", type=int, help="evaluation queries in navigation_eval.pkl")
+    parser.add_argument("--style", choices=["outdoor", "indoor"], help="scene style")
+    parser.add_argument("--size", help="camera image size WxH, e.g. 64x64 or 160x120")
+    parser.add_argument("--workers", type=int, help="rendering processes (default: one per core)")
+    parser.add_argument("--force", action="store_true", help="re-render even when the folder matches the configuration")
+
+
+def config_from_args(args: argparse.Namespace):
+    config = WORLD_PRESETS[args.preset]
+    world, camera = config.world, config.world.camera
+    if args.size:
+        match = re.fullmatch(r"(\d+)x(\d+)", args.size)
+        if not match:
+            raise InputError(f"--size {args.size}", "expected WIDTHxHEIGHT, e.g. 64x64")
+        camera = dataclasses.replace(camera, width=int(match.group(1)), height=int(match.group(2)))
+    world = dataclasses.replace(world, camera=camera, **{k: v for k, v in {"style": args.style, "frames_per_trajectory": args.frames}.items() if v is not None})
+    overrides = {"seed": args.seed, "train_trajectories": args.train, "test_trajectories": args.test, "queries": args.queries}
+    config = dataclasses.replace(config, world=world, **{k: v for k, v in overrides.items() if v is not None})
+    if world.frames_per_trajectory <= 8:
+        raise InputError(f"--frames {world.frames_per_trajectory}", "a trajectory needs more than 8 frames (the planning horizon)")
+    if config.train_trajectories < 1 or config.test_trajectories < 1:
+        raise InputError("--train/--test", "both splits need at least one trajectory")
+    return config
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    if not args.force and is_current(args.out, config):
+        report(NAME, f"{args.out} is up to date")
+        return 0
+    total = config.train_trajectories + config.test_trajectories
+    with tqdm(total=total * config.world.frames_per_trajectory, desc="world", unit="frame") as progress:
+        write_world(args.out, config, workers=args.workers, on_trajectory=progress.update)
+    camera = config.world.camera
+    report(NAME, f"wrote {args.out}: {config.train_trajectories} train + {config.test_trajectories} test trajectories of "
+                 f"{config.world.frames_per_trajectory} frames at {camera.width}x{camera.height}, {config.queries} queries (seed {config.seed})")
+    return 0

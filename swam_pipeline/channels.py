@@ -1,0 +1,64 @@
+"""The one registry of MCAP channels: topic -> message type.
+
+Every stage writes and reads through these definitions, so a topic name or its type is stated
+once. Foxglove's well-known schemas are used wherever Foxglove can show the data; the project's
+own messages (swam.*) carry the rest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.message import Message
+
+from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
+
+# Coordinate frames (x forward, y left, z up for the robot; the camera frame follows the optical
+# convention z forward, x right, y down, which Foxglove's image and 3D panels expect).
+WORLD_FRAME = "world"
+BASE_FRAME = "base_link"
+CAMERA_FRAME = "camera"
+
+
+@dataclass(frozen=True)
+class Channel:
+    topic: str
+    message_type: type[Message]
+    description: str
+
+    @property
+    def schema_name(self) -> str:
+        return self.message_type.DESCRIPTOR.full_name
+
+
+REGISTRY: dict[str, Channel] = {}
+
+
+def register(topic: str, message_type: type[Message], description: str) -> Channel:
+    if topic in REGISTRY:
+        raise ValueError(f"channel {topic} is registered twice")
+    channel = Channel(topic, message_type, description)
+    REGISTRY[topic] = channel
+    return channel
+
+
+def lookup(topic: str) -> Channel:
+    try:
+        return REGISTRY[topic]
+    except KeyError:
+        raise KeyError(f"unknown channel {topic!r}; registered: {', '.join(sorted(REGISTRY))}") from None
+
+
+# Decoded dataset (stage 01).
+EPISODE = register("/episode", Episode, "one per trajectory, at its first frame")
+SEGMENT = register("/segments", Segment, "training segments and evaluation queries, at their start frame")
+CAMERA_IMAGE = register("/camera/image", CompressedImage, "the RGB camera frame, JPEG bytes as recorded")
+CAMERA_DEPTH = register("/camera/depth", RawImage, "metric z-depth shipped with the dataset (32FC1, metres, +inf: no return)")
+CAMERA_CALIBRATION = register("/camera/calibration", CameraCalibration, "pinhole intrinsics, where the dataset states them")
+ROBOT_POSE = register("/robot/pose", PoseInFrame, "the robot's pose in the world frame")
+TF = register("/tf", FrameTransform, "world -> base_link per frame; base_link -> camera once per episode")

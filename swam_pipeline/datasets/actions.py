@@ -1,0 +1,42 @@
+"""The NWM / NoMaD action convention: local frames, waypoint units, normalised deltas."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# NoMaD's action_stats (waypoint units, x forward, y left), used to map deltas to [-1, 1].
+ACTION_MIN = np.array([-2.5, -4.0])
+ACTION_MAX = np.array([5.0, 4.0])
+HORIZON = 8
+
+
+def to_local(points: np.ndarray, origin: np.ndarray, yaw: float) -> np.ndarray:
+    """World-frame points [..., 2] in the frame of a robot at `origin` with heading `yaw` (x forward, y left)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = np.asarray(points, dtype=np.float64) - np.asarray(origin, dtype=np.float64)
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def segment_waypoints(position: np.ndarray, yaw: np.ndarray, start: int, horizon: int, spacing: float) -> np.ndarray:
+    """The `horizon` waypoints after frame `start`, in its local frame, in waypoint units [horizon, 2]."""
+    local = to_local(position[start + 1 : start + 1 + horizon], position[start], float(yaw[start]))
+    return local / spacing
+
+
+def waypoints_to_deltas(waypoints: np.ndarray) -> np.ndarray:
+    """Per-step displacements [..., N, 2] of cumulative waypoints (the origin is the implicit first point)."""
+    padded = np.concatenate([np.zeros_like(waypoints[..., :1, :]), waypoints], axis=-2)
+    return np.diff(padded, axis=-2)
+
+
+def deltas_to_waypoints(deltas: np.ndarray) -> np.ndarray:
+    return np.cumsum(deltas, axis=-2)
+
+
+def normalize_deltas(deltas: np.ndarray) -> np.ndarray:
+    """Waypoint-unit deltas -> [-1, 1] with action_stats (NoMaD's normalize_data)."""
+    return 2.0 * (deltas - ACTION_MIN) / (ACTION_MAX - ACTION_MIN) - 1.0
+
+
+def unnormalize_deltas(normalized: np.ndarray) -> np.ndarray:
+    return (np.asarray(normalized) + 1.0) / 2.0 * (ACTION_MAX - ACTION_MIN) + ACTION_MIN

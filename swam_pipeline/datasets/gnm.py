@@ -1,0 +1,223 @@
+"""Reader of the NWM/GNM on-disk layout shared by RECON, SCAND, TartanDrive, SACSoN, GO Stanford,
+the synthetic world and any robot's logs processed the same way.
+
+    <root>/<trajectory>/0.jpg ... (T-1).jpg, traj_data.pkl {"position": [T,2], "yaw": [T]}
+    <root>/<trajectory>/depth/<i>.png     optional: metric depth, uint16 millimetres, 0 = no return
+    <splits>/<dataset>/{train,test}/traj_names.txt
+    <splits>/<dataset>/test/navigation_eval.pkl   optional: NWM's planning queries,
+                                                   a list of (trajectory, start, min_goal, max_goal)
+    <root>/camera.json                            optional: pinhole intrinsics {width, height, fx, fy, cx, cy}
+
+<splits> is `<root>/data_splits` when present, else `<root>/../data_splits` (NWM's repository layout).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import random
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swam_pipeline.datasets.actions import HORIZON
+from swam_pipeline.datasets.safe_pickle import load_pickle
+from swam_pipeline.datasets.specs import DatasetSpec
+from swam_pipeline.errors import InputError, MissingResourceError
+
+SPLITS = ("train", "test")
+TRAIN_FRACTION = 0.8  # GNM's data_split.py default
+SPLIT_SEED = 0
+DEFAULT_QUERY_COUNT = 100
+
+LAYOUT_HELP = (
+    "expected the NWM/GNM layout: <DATA_DIR>/<trajectory>/{0,1,...}.jpg and traj_data.pkl "
+    "(a dict with 'position' [T,2] in metres and 'yaw' [T] in radians), and optionally "
+    "<DATA_DIR>/data_splits/<name>/{train,test}/traj_names.txt"
+)
+_IMAGE_NAME = re.compile(r"^(\d+)\.(jpg|jpeg|png)$", re.IGNORECASE)
+
+
+@dataclass
+class Trajectory:
+    name: str
+    folder: pathlib.Path
+    position: np.ndarray  # [T, 2] float64, metres, world frame
+    yaw: np.ndarray  # [T] float64, radians
+    image_paths: list[pathlib.Path | None]  # None where the image file is missing
+    depth_paths: list[pathlib.Path | None] | None  # None when the dataset ships no depth
+    bad_poses: list[int] = field(default_factory=list)  # frames whose pose is not finite
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.position)
+
+
+@dataclass(frozen=True)
+class EvalQuery:
+    """A planning query: reach the frame `goal_index` of `trajectory` from frame `start_index`."""
+
+    id: str
+    trajectory: str
+    start_index: int
+    goal_index: int
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+def draw_query_starts(lengths: dict[str, int], count: int, seed: int) -> list[tuple[str, int]]:
+    """`count` (trajectory, start) pairs drawn without replacement from every start with a goal HORIZON frames later."""
+    starts = [(name, k) for name in sorted(lengths) for k in range(lengths[name] - HORIZON)]
+    return sorted(random.Random(seed).sample(starts, min(count, len(starts))))
+
+
+class GnmDataset:
+    def __init__(self, spec: DatasetSpec, root: str | pathlib.Path, splits_root: str | pathlib.Path | None = None):
+        self.spec = spec
+        self.root = pathlib.Path(root)
+        if not self.root.is_dir():
+            raise MissingResourceError(
+                f"dataset '{spec.name}' not found at {self.root}: put it there or point DATA_DIR (--data-dir) at it. "
+                f"{LAYOUT_HELP}. To get it: {spec.source}."
+            )
+        self.splits_dir = self._find_splits(splits_root)
+        self.split_note = ""
+        self._splits = self._read_splits()
+
+    def _find_splits(self, splits_root) -> pathlib.Path | None:
+        candidates = [pathlib.Path(splits_root)] if splits_root else [self.root / "data_splits", self.root.parent / "data_splits"]
+        for candidate in candidates:
+            if (candidate / self.spec.name).is_dir():
+                return candidate / self.spec.name
+        if splits_root:
+            raise MissingResourceError(f"no split folder {pathlib.Path(splits_root) / self.spec.name} ({LAYOUT_HELP})")
+        return None
+
+    def _all_trajectories(self) -> list[str]:
+        return sorted(p.parent.name for p in self.root.glob("*/traj_data.pkl"))
+
+    def _read_splits(self) -> dict[str, list[str]]:
+        if self.splits_dir is not None:
+            splits = {}
+            for split in SPLITS:
+                path = self.splits_dir / split / "traj_names.txt"
+                if not path.is_file():
+                    raise InputError(path, f"missing split file ({LAYOUT_HELP})")
+                splits[split] = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+            return splits
+        names = self._all_trajectories()
+        if not names:
+            raise InputError(self.root, f"no trajectory folders with a traj_data.pkl ({LAYOUT_HELP})")
+        random.Random(SPLIT_SEED).shuffle(names)
+        cut = max(1, int(TRAIN_FRACTION * len(names))) if len(names) > 1 else len(names)
+        self.split_note = (
+            f"no data_splits/{self.spec.name} found: made a deterministic {TRAIN_FRACTION:.0%}/{1 - TRAIN_FRACTION:.0%} "
+            f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED})"
+        )
+        return {"train": sorted(names[:cut]), "test": sorted(names[cut:])}
+
+    def trajectory_names(self, split: str) -> list[str]:
+        return list(self._splits[split])
+
+    def split_of(self) -> dict[str, str]:
+        return {name: split for split in SPLITS for name in self._splits[split]}
+
+    def load(self, name: str) -> Trajectory:
+        folder = self.root / name
+        if not folder.is_dir():
+            raise InputError(folder, "trajectory folder listed in the split file does not exist")
+        pkl = folder / "traj_data.pkl"
+        if not pkl.is_file():
+            raise InputError(pkl, "missing traj_data.pkl")
+        data = load_pickle(pkl)
+        if not isinstance(data, dict) or "position" not in data or "yaw" not in data:
+            keys = sorted(map(str, data)) if isinstance(data, dict) else type(data).__name__
+            raise InputError(pkl, f"expected a dict with 'position' and 'yaw', got {keys}")
+        try:
+            position = np.asarray(data["position"], dtype=np.float64)
+            yaw = np.asarray(data["yaw"], dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise InputError(pkl, f"position/yaw are not numeric arrays ({error})") from None
+        if yaw.ndim == 2 and yaw.shape[1] == 1:  # some RECON files store yaw as [T, 1]
+            yaw = yaw[:, 0]
+        if position.ndim != 2 or position.shape[1] < 2 or yaw.ndim != 1:
+            raise InputError(pkl, f"expected position [T,2] and yaw [T], got {position.shape} and {yaw.shape}")
+        position = position[:, :2]
+        if len(position) != len(yaw):
+            raise InputError(pkl, f"{len(position)} positions but {len(yaw)} yaw values")
+        bad_poses = np.flatnonzero(~(np.isfinite(position).all(axis=1) & np.isfinite(yaw))).tolist()
+
+        images = self._indexed_files(folder)
+        if not images:
+            raise InputError(folder, "no images ({i}.jpg)")
+        last = max(images)
+        if last + 1 != len(position):
+            raise InputError(folder, f"images run to {last}.jpg ({last + 1} frames) but traj_data.pkl has {len(position)} poses")
+        image_paths = [images.get(i) for i in range(len(position))]
+        depth_paths = None
+        if (folder / "depth").is_dir():
+            depths = self._indexed_files(folder / "depth")
+            depth_paths = [depths.get(i) for i in range(len(position))]
+        return Trajectory(name, folder, position, yaw, image_paths, depth_paths, bad_poses)
+
+    @staticmethod
+    def _indexed_files(folder: pathlib.Path) -> dict[int, pathlib.Path]:
+        files = {}
+        for path in folder.iterdir():
+            match = _IMAGE_NAME.match(path.name)
+            if match:
+                files[int(match.group(1))] = path
+        return files
+
+    def camera_intrinsics(self) -> CameraIntrinsics | None:
+        path = self.root / "camera.json"
+        if not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text())
+            return CameraIntrinsics(int(data["width"]), int(data["height"]), float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]))
+        except (ValueError, KeyError, TypeError) as error:
+            raise InputError(path, f"expected JSON with width, height, fx, fy, cx, cy ({error})") from None
+
+    def eval_queries(self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, seed: int = 0) -> tuple[list[EvalQuery], str]:
+        """The test split's planning queries and where they came from.
+
+        NWM's predefined `navigation_eval.pkl` when present; otherwise `count` deterministic
+        queries drawn from every valid start of the test trajectories. `lengths` gives each test
+        trajectory's frame count.
+        """
+        path = self.splits_dir / "test" / "navigation_eval.pkl" if self.splits_dir else None
+        if path is not None and path.is_file():
+            return self._read_nwm_queries(path, lengths), f"predefined {path}"
+        test_lengths = {name: lengths[name] for name in self.trajectory_names("test") if name in lengths}
+        chosen = draw_query_starts(test_lengths, count, seed)
+        return [EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen], f"{len(chosen)} queries drawn with seed {seed}"
+
+    @staticmethod
+    def _read_nwm_queries(path: pathlib.Path, lengths: dict[str, int]) -> list[EvalQuery]:
+        entries = load_pickle(path)
+        if not isinstance(entries, (list, tuple)):
+            raise InputError(path, f"expected a list of (trajectory, start, min_goal, max_goal), got {type(entries).__name__}")
+        queries = []
+        for i, entry in enumerate(entries):
+            if not (isinstance(entry, (list, tuple)) and len(entry) == 4):
+                raise InputError(path, f"entry {i} is not a (trajectory, start, min_goal, max_goal) tuple")
+            name, start, min_goal, max_goal = entry
+            start, min_goal, max_goal = int(start), int(min_goal), int(max_goal)
+            if min_goal != max_goal:
+                raise InputError(path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance")
+            if name not in lengths:
+                raise InputError(path, f"entry {i}: trajectory {name!r} is not in the test split")
+            if start + max_goal >= lengths[name]:
+                raise InputError(path, f"entry {i}: goal frame {start + max_goal} is past the end of {name} ({lengths[name]} frames)")
+            queries.append(EvalQuery(f"{name}/{start}", str(name), start, start + max_goal))
+        return queries

@@ -1,0 +1,90 @@
+"""Building Foxglove well-known messages from arrays, and reading arrays back out of them."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+
+from swam_pipeline.mcap_io import to_timestamp
+
+# base_link (x forward, y left, z up) -> optical frame (z forward, x right, y down).
+OPTICAL_ROTATION = Quaternion(x=-0.5, y=0.5, z=-0.5, w=0.5)
+
+
+def image_format(data: bytes) -> str | None:
+    """"jpeg", "png" or "webp" from the magic bytes, None for anything else."""
+    if data[:3] == b"\xff\xd8\xff":
+        return "jpeg"
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "png"
+    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
+        return "webp"
+    return None
+
+
+def compressed_image(time_ns: int, frame_id: str, data: bytes, fmt: str) -> CompressedImage:
+    return CompressedImage(timestamp=to_timestamp(time_ns), frame_id=frame_id, data=data, format=fmt)
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int = 95) -> bytes:
+    ok, buffer = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buffer.tobytes()
+
+
+def decode_image(data: bytes) -> np.ndarray | None:
+    """RGB uint8 [H, W, 3], or None when the bytes are not a decodable image."""
+    bgr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    return None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def depth_image(time_ns: int, frame_id: str, depth: np.ndarray) -> RawImage:
+    """A float32 metric depth map as RawImage 32FC1 (little-endian, rows packed)."""
+    depth = np.ascontiguousarray(depth, dtype="<f4")
+    height, width = depth.shape
+    return RawImage(timestamp=to_timestamp(time_ns), frame_id=frame_id, width=width, height=height, encoding="32FC1", step=4 * width, data=depth.tobytes())
+
+
+def depth_array(image: RawImage) -> np.ndarray:
+    if image.encoding != "32FC1":
+        raise ValueError(f"expected a 32FC1 depth image, got {image.encoding!r}")
+    rows = np.frombuffer(image.data, dtype="<f4").reshape(image.height, image.step // 4)
+    return rows[:, : image.width]
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def planar_pose(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
+    return Pose(position=Vector3(x=float(x), y=float(y), z=float(z)), orientation=yaw_quaternion(float(yaw)))
+
+
+def pose_in_frame(time_ns: int, frame_id: str, x: float, y: float, yaw: float) -> PoseInFrame:
+    return PoseInFrame(timestamp=to_timestamp(time_ns), frame_id=frame_id, pose=planar_pose(x, y, yaw))
+
+
+def frame_transform(time_ns: int, parent: str, child: str, translation: tuple[float, float, float], rotation: Quaternion) -> FrameTransform:
+    x, y, z = translation
+    return FrameTransform(
+        timestamp=to_timestamp(time_ns), parent_frame_id=parent, child_frame_id=child,
+        translation=Vector3(x=float(x), y=float(y), z=float(z)), rotation=rotation,
+    )
+
+
+def camera_calibration(time_ns: int, frame_id: str, width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> CameraCalibration:
+    return CameraCalibration(
+        timestamp=to_timestamp(time_ns), frame_id=frame_id, width=width, height=height, distortion_model="plumb_bob",
+        D=[0.0] * 5, K=[fx, 0, cx, 0, fy, cy, 0, 0, 1], R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
+    )

@@ -1,0 +1,1 @@
+"""Generated protobuf modules of the project's own schemas (schemas/swam/*.proto)."""

@@ -1,0 +1,78 @@
+import json
+import os
+import pathlib
+import pickle
+import shutil
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def write_jpeg(path: pathlib.Path, rng: np.random.Generator, size=(32, 24)) -> None:
+    width, height = size
+    image = (rng.random((height, width, 3)) * 255).astype(np.uint8)
+    ok, buffer = cv2.imencode(".jpg", image)
+    assert ok
+    path.write_bytes(buffer.tobytes())
+
+
+def make_gnm_dataset(root: pathlib.Path, name: str = "recon", lengths=None, test=("t0",), splits=True, depth=False, eval_queries=None, seed=0):
+    """A small dataset in the NWM/GNM layout: trajectories of the given lengths, JPEGs, traj_data.pkl."""
+    lengths = lengths or {"a0": 14, "a1": 12, "t0": 13}
+    rng = np.random.default_rng(seed)
+    for traj, length in lengths.items():
+        folder = root / traj
+        folder.mkdir(parents=True)
+        for i in range(length):
+            write_jpeg(folder / f"{i}.jpg", rng)
+        t = np.arange(length) * 0.25
+        position = np.stack([0.5 * t, 0.1 * t**2], axis=1)
+        yaw = 0.2 * t
+        with open(folder / "traj_data.pkl", "wb") as f:
+            pickle.dump({"position": position, "yaw": yaw}, f)
+        if depth:
+            (folder / "depth").mkdir()
+            for i in range(length):
+                cv2.imwrite(str(folder / "depth" / f"{i}.png"), np.full((24, 32), 1000 + i, np.uint16))
+    if splits:
+        base = root / "data_splits" / name
+        for split, members in (("train", [n for n in lengths if n not in test]), ("test", list(test))):
+            (base / split).mkdir(parents=True)
+            (base / split / "traj_names.txt").write_text("\n".join(members) + "\n")
+        if eval_queries is not None:
+            with open(base / "test" / "navigation_eval.pkl", "wb") as f:
+                pickle.dump(eval_queries, f)
+    return root
+
+
+@pytest.fixture
+def gnm_dataset(tmp_path):
+    return make_gnm_dataset(tmp_path / "recon")
+
+
+def _checker() -> pathlib.Path | None:
+    path = os.environ.get("MCAPCHECK")
+    if path and pathlib.Path(path).is_file() and shutil.which("node"):
+        return pathlib.Path(path)
+    return None
+
+
+@pytest.fixture
+def mcapcheck():
+    """Checks an MCAP file with Foxglove's own TypeScript readers (../shared/tools/mcapcheck)."""
+    checker = _checker()
+    if checker is None:
+        if os.environ.get("CI"):
+            pytest.fail("mcapcheck is required in CI: `make mcapcheck` installs it (needs node/npm and ../shared/tools/mcapcheck)")
+        pytest.skip("mcapcheck not installed (run `make mcapcheck`; needs node and npm)")
+
+    def check(path: pathlib.Path) -> dict:
+        result = subprocess.run(["node", str(checker), str(path), "--json"], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, f"mcapcheck failed on {path}:\n{result.stdout[-4000:]}\n{result.stderr[-2000:]}"
+        return json.loads(result.stdout)
+
+    return check
