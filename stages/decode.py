@@ -56,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     warnings = Warnings(NAME)
     split_of = dataset.split_of()
     names = [name for split in ("train", "test") for name in dataset.trajectory_names(split)]
-    trajectories = {name: dataset.load(name) for name in tqdm(names, desc="decode: poses", unit="traj", leave=False)}
+    with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:
+        trajectories = {name: dataset.load(name) for name in bar}
     lengths = {name: t.num_frames for name, t in trajectories.items() if split_of[name] == "test"}
     queries, query_source = dataset.eval_queries(lengths, args.queries)
     queries_by_trajectory: dict[str, list] = {}
@@ -66,8 +67,8 @@ def run(args: argparse.Namespace) -> int:
 
     timeline = Timeline(spec.rate_hz)
     totals = {"episodes": 0, "frames": 0, "segments": 0, "queries": 0}
-    progress = tqdm(total=sum(t.num_frames for t in trajectories.values()), desc="decode", unit="frame")
-    with ChannelWriter(output) as writer:
+    total_frames = sum(t.num_frames for t in trajectories.values())
+    with tqdm(total=total_frames, desc="decode", unit="frame") as progress, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for name, trajectory in trajectories.items():
             start_ns, end_ns = timeline.place(trajectory.num_frames)
@@ -103,7 +104,6 @@ def run(args: argparse.Namespace) -> int:
                 writer.write(channels.TF, frame_transform(frame.time_ns, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw)), frame.time_ns)
             totals["episodes"] += 1
             totals["frames"] += len(frames)
-    progress.close()
     report(NAME, f"wrote {output}: {totals['episodes']} episodes, {totals['frames']} frames, {totals['segments']} training segments, "
                  f"{totals['queries']} evaluation queries ({query_source}); {warnings.summary()}")
     return 0

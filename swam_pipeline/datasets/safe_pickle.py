@@ -35,15 +35,21 @@ _ALLOWED = {
     ("numpy.core.multiarray", "scalar"),
     ("numpy._core.multiarray", "_reconstruct"),
     ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.numeric", "_frombuffer"),
     ("_codecs", "encode"),
 }
+
+
+class RefusedPickleError(pickle.UnpicklingError):
+    pass
 
 
 class _RestrictedUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) in _ALLOWED:
             return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"refused to construct {module}.{name}")
+        raise RefusedPickleError(f"refused to construct {module}.{name}")
 
 
 def load_pickle(path: str | os.PathLike) -> Any:
@@ -53,9 +59,9 @@ def load_pickle(path: str | os.PathLike) -> Any:
             return _RestrictedUnpickler(f).load()
     except FileNotFoundError:
         raise InputError(path, "file not found") from None
-    except pickle.UnpicklingError as error:
-        raise InputError(path, f"unsafe or invalid pickle ({error})") from None
-    except (EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, MemoryError) as error:
+    except RefusedPickleError as error:
+        raise InputError(path, f"unsafe pickle ({error})") from None
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, MemoryError) as error:
         raise InputError(path, f"unreadable pickle ({type(error).__name__}: {error})") from None
     except OSError as error:
         raise InputError(path, f"cannot read ({error.strerror or error})") from None

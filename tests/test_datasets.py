@@ -1,0 +1,123 @@
+import pickle
+
+import numpy as np
+import pytest
+
+from conftest import make_gnm_dataset
+from swam_pipeline.datasets import actions
+from swam_pipeline.datasets.gnm import GnmDataset
+from swam_pipeline.datasets.specs import KNOWN_DATASETS, dataset_spec
+from swam_pipeline.errors import InputError, MissingResourceError
+
+SPACINGS = {"recon": 0.25, "scand": 0.38, "tartan_drive": 0.72, "sacson": 0.255, "go_stanford": 0.12, "synthetic": 0.25}
+
+
+@pytest.mark.parametrize("name", sorted(SPACINGS))
+def test_each_known_layout_reads(tmp_path, name):
+    root = make_gnm_dataset(tmp_path / name, name=name)
+    dataset = GnmDataset(dataset_spec(name), root)
+    assert dataset.spec.metric_waypoint_spacing == SPACINGS[name]
+    assert dataset.trajectory_names("train") == ["a0", "a1"]
+    assert dataset.trajectory_names("test") == ["t0"]
+    trajectory = dataset.load("a0")
+    assert trajectory.num_frames == 14 and trajectory.position.shape == (14, 2) and trajectory.yaw.shape == (14,)
+    assert all(p is not None for p in trajectory.image_paths) and trajectory.depth_paths is None
+
+
+def test_splits_beside_the_data_folder_as_in_nwm(tmp_path):
+    root = make_gnm_dataset(tmp_path / "data" / "scand", name="scand")
+    (root / "data_splits").rename(tmp_path / "data" / "data_splits")
+    assert GnmDataset(dataset_spec("scand"), root).trajectory_names("test") == ["t0"]
+
+
+def test_own_robot_needs_its_spacing(tmp_path):
+    root = make_gnm_dataset(tmp_path / "myrobot", name="myrobot")
+    with pytest.raises(InputError, match="unknown dataset; .*SPACING=0.25"):
+        dataset_spec("myrobot")
+    dataset = GnmDataset(dataset_spec("myrobot", 0.3), root)
+    assert dataset.spec.metric_waypoint_spacing == 0.3 and dataset.trajectory_names("train") == ["a0", "a1"]
+
+
+def test_missing_splits_give_a_deterministic_split_and_say_so(tmp_path):
+    lengths = {f"r{i}": 10 for i in range(10)}
+    root = make_gnm_dataset(tmp_path / "recon", lengths=lengths, splits=False)
+    first = GnmDataset(dataset_spec("recon"), root)
+    second = GnmDataset(dataset_spec("recon"), root)
+    assert first.trajectory_names("train") == second.trajectory_names("train")
+    assert len(first.trajectory_names("train")) == 8 and len(first.trajectory_names("test")) == 2
+    assert set(first.trajectory_names("train")).isdisjoint(first.trajectory_names("test"))
+    assert "deterministic 80%/20%" in first.split_note
+
+
+def test_missing_dataset_says_where_and_what_layout(tmp_path):
+    with pytest.raises(MissingResourceError, match=r"dataset 'recon' not found at .*nowhere.*traj_data.pkl.*RECON"):
+        GnmDataset(dataset_spec("recon"), tmp_path / "nowhere")
+
+
+def test_nwm_predefined_queries(tmp_path):
+    root = make_gnm_dataset(tmp_path / "recon", eval_queries=[("t0", 0, 8, 8), ("t0", 4, 8, 8)])
+    dataset = GnmDataset(dataset_spec("recon"), root)
+    queries, source = dataset.eval_queries({"t0": 13})
+    assert [(q.trajectory, q.start_index, q.goal_index) for q in queries] == [("t0", 0, 8), ("t0", 4, 12)]
+    assert "navigation_eval.pkl" in source
+
+
+@pytest.mark.parametrize("entries, fault", [
+    ([("t0", 5, 8, 8)], "past the end"),
+    ([("zz", 0, 8, 8)], "not in the test split"),
+    ([("t0", 0, 4, 8)], "one fixed distance"),
+    ({"t0": 1}, "expected a list"),
+])
+def test_bad_predefined_queries(tmp_path, entries, fault):
+    root = make_gnm_dataset(tmp_path / "recon", eval_queries=entries)
+    with pytest.raises(InputError, match=f"navigation_eval.pkl: .*{fault}"):
+        GnmDataset(dataset_spec("recon"), root).eval_queries({"t0": 13})
+
+
+def test_drawn_queries_are_deterministic_and_valid(gnm_dataset):
+    dataset = GnmDataset(dataset_spec("recon"), gnm_dataset)
+    queries, _ = dataset.eval_queries({"t0": 13}, count=3)
+    assert queries == dataset.eval_queries({"t0": 13}, count=3)[0]
+    assert len(queries) == 3 and all(q.goal_index == q.start_index + 8 <= 12 for q in queries)
+
+
+def _rewrite_pickle(folder, **data):
+    with open(folder / "traj_data.pkl", "wb") as f:
+        pickle.dump(data, f)
+
+
+def test_trajectory_faults_name_the_file(gnm_dataset):
+    dataset = GnmDataset(dataset_spec("recon"), gnm_dataset)
+    (gnm_dataset / "a0" / "traj_data.pkl").unlink()
+    with pytest.raises(InputError, match=r"a0/traj_data.pkl: missing traj_data.pkl"):
+        dataset.load("a0")
+    _rewrite_pickle(gnm_dataset / "a1", position=np.zeros((5, 2)), yaw=np.zeros(5))
+    with pytest.raises(InputError, match=r"a1: images run to 11.jpg \(12 frames\) but traj_data.pkl has 5 poses"):
+        dataset.load("a1")
+    (gnm_dataset / "t0" / "traj_data.pkl").write_bytes(b"garbage")
+    with pytest.raises(InputError, match=r"t0/traj_data.pkl: unreadable pickle"):
+        dataset.load("t0")
+
+
+def test_non_finite_poses_and_yaw_column(gnm_dataset):
+    position = np.zeros((14, 2))
+    position[3, 0] = np.nan
+    yaw = np.zeros((14, 1))
+    yaw[5, 0] = np.inf
+    _rewrite_pickle(gnm_dataset / "a0", position=position, yaw=yaw)
+    trajectory = GnmDataset(dataset_spec("recon"), gnm_dataset).load("a0")
+    assert trajectory.bad_poses == [3, 5] and trajectory.yaw.shape == (14,)
+
+
+def test_actions_follow_the_nwm_convention():
+    # A robot at (1, 1) facing +y: a point 2 m further along +y is 2 m straight ahead.
+    np.testing.assert_allclose(actions.to_local(np.array([[1.0, 3.0]]), np.array([1.0, 1.0]), np.pi / 2), [[2.0, 0.0]], atol=1e-12)
+    position = np.stack([np.arange(10) * 0.5, np.zeros(10)], axis=1)
+    waypoints = actions.segment_waypoints(position, np.zeros(10), 0, 8, 0.25)
+    np.testing.assert_allclose(waypoints[:, 0], np.arange(1, 9) * 2.0)
+    deltas = actions.waypoints_to_deltas(waypoints)
+    np.testing.assert_allclose(actions.deltas_to_waypoints(deltas), waypoints)
+    normalized = actions.normalize_deltas(deltas)
+    np.testing.assert_allclose(normalized[0], [2 * (2.0 + 2.5) / 7.5 - 1, 0.0])
+    np.testing.assert_allclose(actions.unnormalize_deltas(normalized), deltas)
+    assert set(KNOWN_DATASETS) >= set(SPACINGS)
