@@ -1,0 +1,134 @@
+"""Writing the synthetic world to disk in exactly the layout of the real navigation datasets.
+
+    <root>/<trajectory>/{i}.jpg, traj_data.pkl, depth/{i}.png (uint16 mm, 0 = no return)
+    <root>/data_splits/synthetic/{train,test}/traj_names.txt
+    <root>/data_splits/synthetic/test/navigation_eval.pkl   (NWM's query list format)
+    <root>/camera.json, <root>/world.json (the configuration that made it)
+
+The folder is built beside its destination and renamed into place, so an interrupted run never
+leaves a half-written world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import pickle
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from swam_pipeline.datasets.actions import HORIZON
+from swam_pipeline.datasets.gnm import draw_query_starts
+from swam_pipeline.decode import write_depth_png
+from swam_pipeline.messages import encode_jpeg
+from swam_pipeline.world.config import CameraConfig, WorldConfig
+from swam_pipeline.world import focal_px, generate_trajectory
+
+DATASET_NAME = "synthetic"
+MANIFEST = "world.json"
+
+
+@dataclass(frozen=True)
+class WorldDatasetConfig:
+    world: WorldConfig = field(default_factory=WorldConfig)
+    train_trajectories: int = 1000
+    test_trajectories: int = 100
+    queries: int = 100
+    seed: int = 0
+    jpeg_quality: int = 95
+    name: str = DATASET_NAME
+
+
+WORLD_PRESETS: dict[str, WorldDatasetConfig] = {
+    "micro": WorldDatasetConfig(world=WorldConfig(frames_per_trajectory=20), train_trajectories=8, test_trajectories=4, queries=8),
+    "tiny": WorldDatasetConfig(),
+}
+
+
+def trajectory_seed(base_seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([base_seed, index]).generate_state(1)[0])
+
+
+def trajectory_name(config: WorldDatasetConfig, index: int) -> str:
+    return f"{config.world.style}_{index:05d}"
+
+
+def camera_intrinsics(camera: CameraConfig) -> dict:
+    """Pinhole intrinsics matching the renderer: square pixels, principal point at the image centre."""
+    fx = focal_px(camera)
+    return {"width": camera.width, "height": camera.height, "fx": fx, "fy": fx, "cx": (camera.width - 1) / 2.0, "cy": (camera.height - 1) / 2.0}
+
+
+def manifest(config: WorldDatasetConfig) -> dict:
+    return {"format": 1, "config": dataclasses.asdict(config)}
+
+
+def is_current(root: pathlib.Path, config: WorldDatasetConfig) -> bool:
+    path = pathlib.Path(root) / MANIFEST
+    try:
+        return json.loads(path.read_text()) == json.loads(json.dumps(manifest(config)))
+    except (OSError, ValueError):
+        return False
+
+
+def _write_trajectory(job: tuple[pathlib.Path, str, int, WorldConfig, int]) -> int:
+    folder, name, seed, world, quality = job
+    trajectory, rgb, depth = generate_trajectory(seed, world)
+    out = folder / name
+    (out / "depth").mkdir(parents=True)
+    for i in range(len(rgb)):
+        (out / f"{i}.jpg").write_bytes(encode_jpeg(rgb[i], quality))
+        write_depth_png(out / "depth" / f"{i}.png", depth[i])
+    with open(out / "traj_data.pkl", "wb") as f:
+        pickle.dump({"position": trajectory.position.astype(np.float64), "yaw": trajectory.yaw.astype(np.float64)}, f, protocol=4)
+    return len(rgb)
+
+
+def write_world(root: str | os.PathLike, config: WorldDatasetConfig, workers: int | None = None, on_trajectory: Callable[[int], None] | None = None) -> pathlib.Path:
+    """Render and write the world to `root`, replacing what is there. Returns `root`."""
+    root = pathlib.Path(root)
+    staging = root.with_name(f".{root.name}.tmp-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        total = config.train_trajectories + config.test_trajectories
+        names = [trajectory_name(config, i) for i in range(total)]
+        jobs = [(staging, names[i], trajectory_seed(config.seed, i), config.world, config.jpeg_quality) for i in range(total)]
+        workers = workers or min(len(jobs), os.cpu_count() or 1)
+        if workers > 1:
+            with ProcessPoolExecutor(workers) as pool:
+                for frames in pool.map(_write_trajectory, jobs, chunksize=4):
+                    on_trajectory and on_trajectory(frames)
+        else:
+            for job in jobs:
+                frames = _write_trajectory(job)
+                on_trajectory and on_trajectory(frames)
+
+        splits = staging / "data_splits" / config.name
+        train, test = names[: config.train_trajectories], names[config.train_trajectories :]
+        for split, members in (("train", train), ("test", test)):
+            (splits / split).mkdir(parents=True)
+            (splits / split / "traj_names.txt").write_text("".join(f"{n}\n" for n in members))
+        chosen = draw_query_starts({n: config.world.frames_per_trajectory for n in test}, config.queries, config.seed)
+        with open(splits / "test" / "navigation_eval.pkl", "wb") as f:
+            pickle.dump([(n, k, HORIZON, HORIZON) for n, k in chosen], f, protocol=4)
+        (staging / "camera.json").write_text(json.dumps(camera_intrinsics(config.world.camera), indent=2))
+        (staging / MANIFEST).write_text(json.dumps(manifest(config), indent=2))
+
+        if root.exists():
+            retired = root.with_name(f".{root.name}.old-{os.getpid()}")
+            os.replace(root, retired)
+            os.replace(staging, root)
+            shutil.rmtree(retired, ignore_errors=True)
+        else:
+            os.replace(staging, root)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return root
