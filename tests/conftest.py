@@ -71,8 +71,10 @@ def mcapcheck():
         pytest.skip("mcapcheck not installed (run `make mcapcheck`; needs node and npm)")
 
     def check(path: pathlib.Path) -> dict:
-        result = subprocess.run(["node", str(checker), str(path), "--json"], capture_output=True, text=True, timeout=120)
+        result = subprocess.run(["node", str(checker), str(path), "--json", "--strict"], capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, f"mcapcheck failed on {path}:\n{result.stdout[-4000:]}\n{result.stderr[-2000:]}"
-        return json.loads(result.stdout)
+        report = json.loads(result.stdout)
+        assert report["ok"] and report["totals"]["errors"] == 0 and report["totals"]["warnings"] == 0
+        return report
 
     return check
