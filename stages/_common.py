@@ -11,10 +11,11 @@ from typing import Iterable
 
 from swam_pipeline import __version__
 from swam_pipeline.errors import InputError
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files, part_path
 
 # The run folder's files, in pipeline order.
 DECODED = "01_decoded.mcap"
+DEPTH = "02_depth.mcap"
 
 STAGE_METADATA = "swam.stage"
 
@@ -42,7 +43,7 @@ def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str
     digest = hashlib.sha256(json.dumps({"stage": stage, "version": __version__, "config": config}, sort_keys=True, default=str).encode())
     for path in inputs:
         path = pathlib.Path(path)
-        stored = stored_fingerprint(path) if path.suffix == ".mcap" else None
+        stored = _stored_fingerprints(path) if path.suffix == ".mcap" else None
         if stored:
             digest.update(stored.encode())
         elif path.exists():
@@ -59,6 +60,15 @@ def stored_fingerprint(path: pathlib.Path) -> str | None:
         return (ChannelReader(path).metadata(STAGE_METADATA) or {}).get("fingerprint")
     except InputError:
         return None
+
+
+def _stored_fingerprints(path: pathlib.Path) -> str | None:
+    try:
+        parts = part_files(path)
+    except InputError:
+        return None
+    stored = [stored_fingerprint(part) for part in parts]
+    return None if None in stored else "+".join(stored)
 
 
 def up_to_date(output: pathlib.Path, digest: str) -> bool:
@@ -90,3 +100,52 @@ class Warnings:
 
 def report(stage: str, text: str) -> None:
     print(f"swam {stage}: {text}", file=sys.stderr)
+
+
+class Shard:
+    """`--shard K/N`: this worker's share (episodes with index % N == K) of a stage's frames.
+
+    `--shard auto` takes K and N from torchrun's RANK and WORLD_SIZE. Each shard writes
+    `<stem>.part-K-of-N.mcap`; later stages read the complete set of parts as one file.
+    """
+
+    def __init__(self, index: int = 0, count: int = 1):
+        if not (count >= 1 and 0 <= index < count):
+            raise InputError(f"--shard {index}/{count}", "expected K/N with 0 <= K < N")
+        self.index, self.count = index, count
+
+    @classmethod
+    def parse(cls, text: str | None) -> "Shard":
+        if not text:
+            return cls()
+        if text == "auto":
+            return cls(int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)))
+        try:
+            index, count = (int(v) for v in text.split("/"))
+        except ValueError:
+            raise InputError(f"--shard {text}", "expected K/N, e.g. 0/4, or auto (torchrun's RANK/WORLD_SIZE)") from None
+        return cls(index, count)
+
+    def owns(self, episode_index: int) -> bool:
+        return episode_index % self.count == self.index
+
+    def output(self, path: pathlib.Path) -> pathlib.Path:
+        return path if self.count == 1 else part_path(path, self.index, self.count)
+
+    def config(self) -> dict:
+        return {"shard": [self.index, self.count]}
+
+    def remove_superseded(self, path: pathlib.Path) -> None:
+        """Drop outputs of an earlier run with another shard count, which would shadow this one."""
+        if self.count == 1:
+            for stale in path.parent.glob(f"{path.stem}.part-*-of-*{path.suffix}"):
+                stale.unlink(missing_ok=True)
+        else:
+            path.unlink(missing_ok=True)
+            for stale in path.parent.glob(f"{path.stem}.part-*-of-*{path.suffix}"):
+                if not stale.name.endswith(f"-of-{self.count}{path.suffix}"):
+                    stale.unlink(missing_ok=True)
+
+
+def add_shard_argument(parser) -> None:
+    parser.add_argument("--shard", help="K/N: process every N-th episode starting at K and write a part file (or auto, under torchrun)")

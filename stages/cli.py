@@ -6,9 +6,9 @@ import argparse
 import sys
 
 from swam_pipeline.errors import InputError, MissingResourceError
-from stages import decode, world
+from stages import decode, depth, world
 
-STAGES = [world, decode]
+STAGES = [world, decode, depth]
 
 
 def build_parser() -> argparse.ArgumentParser:

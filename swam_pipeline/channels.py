@@ -62,3 +62,7 @@ CAMERA_DEPTH = register("/camera/depth", RawImage, "metric z-depth shipped with 
 CAMERA_CALIBRATION = register("/camera/calibration", CameraCalibration, "pinhole intrinsics, where the dataset states them")
 ROBOT_POSE = register("/robot/pose", PoseInFrame, "the robot's pose in the world frame")
 TF = register("/tf", FrameTransform, "world -> base_link per frame; base_link -> camera once per episode")
+
+# Pseudo-depth (stage 02).
+DEPTH_IMAGE = register("/depth/image", RawImage, "normalised inverse depth the model sees (32FC1, [-1, 1], near = +1), one per camera frame")
+DEPTH_PREVIEW = register("/depth/preview", CompressedImage, "colour-mapped preview of /depth/image (near: bright)")

@@ -12,6 +12,7 @@ import glob
 import heapq
 import os
 import pathlib
+import re
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
@@ -95,15 +96,32 @@ class Record:
     log_time_ns: int
 
 
+def part_path(path: str | os.PathLike, shard: int, num_shards: int) -> pathlib.Path:
+    """Where shard `shard` of `num_shards` writes its part of `path`."""
+    path = pathlib.Path(path)
+    return path.with_name(f"{path.stem}.part-{shard}-of-{num_shards}{path.suffix}")
+
+
+_PART = re.compile(r"\.part-(\d+)-of-(\d+)$")
+
+
 def part_files(path: str | os.PathLike) -> list[pathlib.Path]:
-    """The file itself, or the part files `<stem>.part-K-of-N<suffix>` written in its place by shards."""
+    """The file itself, or the complete set of part files written in its place by shards."""
     path = pathlib.Path(path)
     if path.exists():
         return [path]
-    parts = sorted(path.parent.glob(f"{glob.escape(path.stem)}.part-*-of-*{path.suffix}"))
+    parts: dict[int, set[int]] = {}
+    for candidate in path.parent.glob(f"{glob.escape(path.stem)}.part-*-of-*{path.suffix}"):
+        match = _PART.search(candidate.name[: -len(path.suffix)] if path.suffix else candidate.name)
+        if match:
+            parts.setdefault(int(match.group(2)), set()).add(int(match.group(1)))
     if not parts:
         raise InputError(path, "no such file (nor part files of it)")
-    return parts
+    num_shards = max(parts)
+    missing = sorted(set(range(num_shards)) - parts[num_shards])
+    if len(parts) > 1 or missing:
+        raise InputError(path, f"incomplete part files: shards {missing} of {num_shards} are missing" if missing else f"part files of different shard counts {sorted(parts)}")
+    return [part_path(path, k, num_shards) for k in range(num_shards)]
 
 
 class ChannelReader:
@@ -175,10 +193,10 @@ class ChannelReader:
     def episodes(self) -> list:
         return [record.message for record in self.messages([channels.EPISODE.topic])]
 
-    def iter_episodes(self, topics: Iterable[str]) -> Iterator[tuple[object, dict[str, list[Record]]]]:
-        """(episode, {topic: records}) for every episode, streaming one episode at a time."""
+    def iter_episodes(self, topics: Iterable[str], episodes: Iterable | None = None) -> Iterator[tuple[object, dict[str, list[Record]]]]:
+        """(episode, {topic: records}) for every episode (or those given), streaming one episode at a time."""
         topic_list = list(topics)
-        for episode in self.episodes():
+        for episode in self.episodes() if episodes is None else episodes:
             grouped: dict[str, list[Record]] = {topic: [] for topic in topic_list}
             start, end = from_timestamp(episode.start), from_timestamp(episode.end)
             for record in self.messages(topic_list, start, end):

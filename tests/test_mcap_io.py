@@ -84,13 +84,16 @@ def test_killed_writer_leaves_no_output(tmp_path):
 
 
 def test_part_files_read_as_one(tmp_path):
-    for k, start in ((1, 1000), (2, 5000)):
+    for k, start in ((0, 1000), (1, 5000)):
         with ChannelWriter(tmp_path / f"03_x.part-{k}-of-2.mcap") as writer:
             for i in range(3):
                 writer.write(channels.ROBOT_POSE, pose_in_frame(start + i, "world", start + i, 0, 0), start + i)
     reader = ChannelReader(tmp_path / "03_x.mcap")
     assert len(reader.paths) == 2
     assert [r.log_time_ns for r in reader.messages()] == [1000, 1001, 1002, 5000, 5001, 5002]
+    (tmp_path / "03_x.part-1-of-2.mcap").unlink()
+    with pytest.raises(InputError, match=r"03_x.mcap: incomplete part files: shards \[1\] of 2 are missing"):
+        ChannelReader(tmp_path / "03_x.mcap")
 
 
 def test_reader_names_the_bad_file(tmp_path):

@@ -1,0 +1,91 @@
+"""swam depth: 01_decoded.mcap -> 02_depth.mcap, the depth of every frame from the chosen backend.
+
+Channels: /depth/image (normalised inverse depth, RawImage 32FC1) and /depth/preview (colour-mapped
+JPEG), each stamped like the camera frame it belongs to.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+from tqdm import tqdm
+
+from stages._common import DECODED, DEPTH, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
+from swam_pipeline import channels
+from swam_pipeline.depth import BACKENDS, colorize, load_backend
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
+from swam_pipeline.messages import compressed_image, decode_image, depth_array, depth_image, encode_jpeg
+
+NAME = "depth"
+HELP = "label every frame with (pseudo-)depth: the dataset's own, Depth Anything 3 or Depth Anything V2"
+DEFAULT_WEIGHTS = {"depth-anything-3": "models/depth-anything-3", "depth-anything-v2": "models/depth-anything-v2"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
+    parser.add_argument("--backend", choices=sorted(BACKENDS), help="default: dataset for the synthetic world, depth-anything-3 otherwise")
+    parser.add_argument("--weights", type=pathlib.Path, help="local model folder (default: models/<backend>)")
+    parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--device", default="cpu")
+    add_shard_argument(parser)
+    parser.add_argument("--force", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    source = args.run_dir / DECODED
+    reader = ChannelReader(source)
+    episodes = reader.episodes()
+    backend_name = args.backend or ("dataset" if episodes and episodes[0].dataset == "synthetic" else "depth-anything-3")
+    weights = args.weights or (pathlib.Path(DEFAULT_WEIGHTS[backend_name]) if backend_name in DEFAULT_WEIGHTS else None)
+    shard = Shard.parse(args.shard)
+    output = shard.output(args.run_dir / DEPTH)
+    config = {"backend": backend_name, "weights": str(weights.resolve()) if weights else None, **shard.config()}
+    digest = fingerprint(NAME, config, [source] + ([weights] if weights else []))
+    if not args.force and up_to_date(output, digest):
+        report(NAME, f"{output} is up to date")
+        return 0
+    backend = load_backend(backend_name, weights, args.device)
+
+    topics = [channels.CAMERA_IMAGE.topic] + ([channels.CAMERA_DEPTH.topic] if backend.uses_shipped_depth else [])
+    owned = [e for e in episodes if shard.owns(e.index)]
+    warnings = Warnings(NAME)
+    written = 0
+    with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc=f"depth ({backend_name})", unit="frame") as progress, \
+            ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, config, digest)
+        writer.add_metadata("swam.depth", {"backend": backend_name, "kind": backend.kind, "normalization": "per-frame inverse depth, 2nd-98th percentile -> [-1, 1]"})
+        batch: list[tuple[int, np.ndarray, np.ndarray | None]] = []
+
+        def flush() -> None:
+            nonlocal written
+            if not batch:
+                return
+            rgb = np.stack([b[1] for b in batch])
+            shipped = np.stack([b[2] for b in batch]) if backend.uses_shipped_depth else None
+            for (time_ns, _, _), normalized in zip(batch, backend.estimate(rgb, shipped)):
+                writer.write(channels.DEPTH_IMAGE, depth_image(time_ns, channels.CAMERA_FRAME, normalized), time_ns)
+                writer.write(channels.DEPTH_PREVIEW, compressed_image(time_ns, channels.CAMERA_FRAME, encode_jpeg(colorize(normalized), 90), "jpeg"), time_ns)
+            written += len(batch)
+            progress.update(len(batch))
+            batch.clear()
+
+        for episode, records in reader.iter_episodes(topics, owned):
+            shipped = {r.log_time_ns: depth_array(r.message) for r in records.get(channels.CAMERA_DEPTH.topic, [])}
+            for record in records[channels.CAMERA_IMAGE.topic]:
+                rgb = decode_image(record.message.data)
+                if rgb is None or (backend.uses_shipped_depth and record.log_time_ns not in shipped):
+                    warnings.warn(f"{source} {channels.CAMERA_IMAGE.topic} at {record.log_time_ns} ns ({episode.name}): {'undecodable image' if rgb is None else 'no shipped depth'}; frame skipped")
+                    progress.update(1)
+                    continue
+                if batch and batch[0][1].shape != rgb.shape:
+                    flush()
+                batch.append((record.log_time_ns, rgb, shipped.get(record.log_time_ns)))
+                if len(batch) >= args.batch_size:
+                    flush()
+        flush()
+    shard.remove_superseded(args.run_dir / DEPTH)
+    report(NAME, f"wrote {output}: {written} depth frames from {len(owned)} episodes with {backend_name}; {warnings.summary()}")
+    return 0
+

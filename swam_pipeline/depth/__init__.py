@@ -1,0 +1,25 @@
+"""Pseudo-depth labelling: backends that estimate depth, and the normalisation the model sees."""
+
+from __future__ import annotations
+
+import numpy as np
+import cv2
+
+from swam_pipeline.depth import dataset, depth_anything_3, depth_anything_v2  # noqa: F401  (they register themselves)
+from swam_pipeline.depth.base import BACKENDS, DepthBackend, inverse_depth, normalize_inverse_depth, to_model_depth
+from swam_pipeline.errors import InputError
+
+
+def load_backend(name: str, weights=None, device: str = "cpu") -> DepthBackend:
+    if name not in BACKENDS:
+        raise InputError(f"--backend {name}", f"unknown depth backend; choose one of {', '.join(sorted(BACKENDS))}")
+    return BACKENDS[name](weights, device=device)
+
+
+def colorize(normalized: np.ndarray) -> np.ndarray:
+    """Normalised inverse depth [H, W] in [-1, 1] -> an RGB preview (near: bright)."""
+    grey = np.clip((normalized + 1.0) * 127.5, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2RGB)
+
+
+__all__ = ["BACKENDS", "DepthBackend", "load_backend", "colorize", "inverse_depth", "normalize_inverse_depth", "to_model_depth"]
