@@ -14,7 +14,9 @@ from tqdm import tqdm
 
 from stages._common import DECODED, DEPTH, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
-from swam_pipeline.depth import BACKENDS, colorize, load_backend
+from swam_pipeline.depth import BACKENDS, NORMALIZATION, colorize, load_backend
+from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
+from swam_pipeline.errors import MissingResourceError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
 from swam_pipeline.messages import compressed_image, decode_image, depth_array, depth_image, encode_jpeg
 
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     weights = args.weights or (pathlib.Path(DEFAULT_WEIGHTS[backend_name]) if backend_name in DEFAULT_WEIGHTS else None)
     shard = Shard.parse(args.shard)
     output = shard.output(args.run_dir / DEPTH)
-    config = {"backend": backend_name, "weights": str(weights.resolve()) if weights else None, **shard.config()}
+    config = {"backend": backend_name, "weights": str(weights.resolve()) if weights else None, "normalization": NORMALIZATION, **shard.config()}
     digest = fingerprint(NAME, config, [source] + ([weights] if weights else []))
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -50,12 +52,15 @@ def run(args: argparse.Namespace) -> int:
 
     topics = [channels.CAMERA_IMAGE.topic] + ([channels.CAMERA_DEPTH.topic] if backend.uses_shipped_depth else [])
     owned = [e for e in episodes if shard.owns(e.index)]
+    lacking = [e.name for e in owned if not e.has_depth]
+    if backend.uses_shipped_depth and lacking:
+        raise MissingResourceError(f"{source}: episode {lacking[0]}{f' and {len(lacking) - 1} more' if len(lacking) > 1 else ''}: {NO_SHIPPED_DEPTH}")
     warnings = Warnings(NAME)
     written = 0
     with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc=f"depth ({backend_name})", unit="frame") as progress, \
             ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        writer.add_metadata("swam.depth", {"backend": backend_name, "kind": backend.kind, "normalization": "per-frame inverse depth, 2nd-98th percentile -> [-1, 1]"})
+        writer.add_metadata("swam.depth", {"backend": backend_name, "kind": backend.kind, "normalization": NORMALIZATION})
         batch: list[tuple[int, np.ndarray, np.ndarray | None]] = []
 
         def flush() -> None:

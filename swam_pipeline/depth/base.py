@@ -5,10 +5,14 @@ relative inverse depth (affine-invariant disparity), Depth Anything 3 relative d
 sees one representation whatever the backend: per-frame normalised inverse depth,
 
     inv = 1 / depth   (0 where nothing was hit), or the backend's disparity as it is
-    d = clip(2 * (inv - p2) / (p98 - p2) - 1, -1, 1)      p2, p98: the frame's 2nd / 98th percentiles
+    u = clip((inv - p2) / (p98 - p2), 0, 1)      p2, p98: the frame's 2nd / 98th percentiles
+    d = 2 * sqrt(u) - 1
 
 so near surfaces are +1 and the far field and sky -1, on the same [-1, 1] scale as RGB pixels for
-the VAE. Percentiles rather than min/max keep a few outlier pixels from setting the scale.
+the VAE. Percentiles rather than min/max keep a few outlier pixels from setting the scale. The
+square root matters: with a camera 0.5 m above the ground, the ground at the bottom of the image
+is ~10x nearer than obstacles a few metres ahead, and plain inverse depth squeezes everything
+the planner must see into the bottom tenth of the range.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ METRIC_DEPTH = "metric_depth"
 RELATIVE_DEPTH = "relative_depth"
 RELATIVE_INVERSE_DEPTH = "relative_inverse_depth"
 LOW_PERCENTILE, HIGH_PERCENTILE = 2.0, 98.0
+# Stated in each depth file and its fingerprint, so files made with another normalisation are redone.
+NORMALIZATION = "sqrt of per-frame inverse depth scaled by its 2nd-98th percentiles, to [-1, 1]"
 
 
 def inverse_depth(depth: np.ndarray) -> np.ndarray:
@@ -38,8 +44,8 @@ def normalize_inverse_depth(inverse: np.ndarray) -> np.ndarray:
     frames = inverse.reshape(-1, *inverse.shape[-2:])
     low, high = np.percentile(frames.reshape(len(frames), -1), [LOW_PERCENTILE, HIGH_PERCENTILE], axis=1)
     scale = np.maximum(high - low, 1e-6)[:, None, None]
-    normalized = 2.0 * (frames - low[:, None, None]) / scale - 1.0
-    return np.clip(normalized, -1.0, 1.0).astype(np.float32).reshape(inverse.shape)
+    unit = np.clip((frames - low[:, None, None]) / scale, 0.0, 1.0)
+    return (2.0 * np.sqrt(unit) - 1.0).astype(np.float32).reshape(inverse.shape)
 
 
 def to_model_depth(output: np.ndarray, kind: str) -> np.ndarray:

@@ -8,6 +8,12 @@ from swam_pipeline.depth.base import METRIC_DEPTH, DepthBackend, register_backen
 from swam_pipeline.errors import MissingResourceError
 
 
+NO_SHIPPED_DEPTH = (
+    "the dataset ships no depth (no /camera/depth channel in the decoded file): "
+    "choose a model backend, --backend depth-anything-3 or depth-anything-v2, with --weights DIR"
+)
+
+
 @register_backend
 class DatasetDepth(DepthBackend):
     name = "dataset"
@@ -19,8 +25,5 @@ class DatasetDepth(DepthBackend):
 
     def predict(self, rgb: np.ndarray, shipped: np.ndarray | None = None) -> np.ndarray:
         if shipped is None:
-            raise MissingResourceError(
-                "the dataset ships no depth (no /camera/depth channel in the decoded file): "
-                "choose a model backend, --backend depth-anything-3 or depth-anything-v2, with --weights DIR"
-            )
+            raise MissingResourceError(NO_SHIPPED_DEPTH)
         return np.asarray(shipped, dtype=np.float32)
