@@ -16,6 +16,8 @@ from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files, part
 # The run folder's files, in pipeline order.
 DECODED = "01_decoded.mcap"
 DEPTH = "02_depth.mcap"
+VAE = "vae"
+LATENTS = "03_latents.mcap"
 
 STAGE_METADATA = "swam.stage"
 
@@ -149,3 +151,17 @@ class Shard:
 
 def add_shard_argument(parser) -> None:
     parser.add_argument("--shard", help="K/N: process every N-th episode starting at K and write a part file (or auto, under torchrun)")
+
+
+FOLDER_STAMP = "swam_stage.json"
+
+
+def stamp_folder(folder: pathlib.Path, stage: str, config: dict, digest: str) -> None:
+    (folder / FOLDER_STAMP).write_text(json.dumps({"stage": stage, "fingerprint": digest, "version": __version__, "config": config}, indent=2, default=str))
+
+
+def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
+    try:
+        return json.loads((folder / FOLDER_STAMP).read_text()).get("fingerprint") == digest
+    except (OSError, ValueError):
+        return False

@@ -6,9 +6,9 @@ import argparse
 import sys
 
 from swam_pipeline.errors import InputError, MissingResourceError
-from stages import decode, depth, world
+from stages import decode, depth, fit_vae, latents, world
 
-STAGES = [world, decode, depth]
+STAGES = [world, decode, depth, fit_vae, latents]
 
 
 def build_parser() -> argparse.ArgumentParser:

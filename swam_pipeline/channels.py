@@ -17,6 +17,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message
 
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
+from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
 
 # Coordinate frames (x forward, y left, z up for the robot; the camera frame follows the optical
 # convention z forward, x right, y down, which Foxglove's image and 3D panels expect).
@@ -66,3 +67,7 @@ TF = register("/tf", FrameTransform, "world -> base_link per frame; base_link ->
 # Pseudo-depth (stage 02).
 DEPTH_IMAGE = register("/depth/image", RawImage, "normalised inverse depth the model sees (32FC1, [-1, 1], near = +1), one per camera frame")
 DEPTH_PREVIEW = register("/depth/preview", CompressedImage, "colour-mapped preview of /depth/image (near: bright)")
+
+# Latent cache (stage 03).
+LATENT_FRAME = register("/latents/frame", LatentFrame, "VAE latents of every frame (RGB and depth), each encoded as a one-frame clip")
+LATENT_SEGMENT = register("/latents/segment", LatentSegment, "training segments and queries: normalised actions, goal position, clip latents (4x temporal VAE)")

@@ -37,8 +37,8 @@ class WorldConfig:
     max_yaw_rate: float = 1.2  # rad/s
     robot_radius: float = 0.2
     # Route curvature: an Ornstein-Uhlenbeck process in arc length; its std sets how much
-    # the robot turns (median turn over 8 steps ~0.3 rad, 90th percentile ~0.9 rad).
-    curvature_std: float = 0.22  # 1/m
+    # the robot turns (median turn over 8 steps ~0.29 rad, 90th percentile ~0.9 rad).
+    curvature_std: float = 0.4  # 1/m
     curvature_corr_m: float = 3.0
     lateral_wander_m: float = 0.2  # smooth offset of the driven path from the route
     # Obstacles.  The route's corridor is kept clear except for thin posts beside it.

@@ -16,13 +16,13 @@ import json
 import os
 import pathlib
 import pickle
-import shutil
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
+from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.gnm import draw_query_starts
 from swam_pipeline.decode import write_depth_png
@@ -93,10 +93,7 @@ def _write_trajectory(job: tuple[pathlib.Path, str, int, WorldConfig, int]) -> i
 def write_world(root: str | os.PathLike, config: WorldDatasetConfig, workers: int | None = None, on_trajectory: Callable[[int], None] | None = None) -> pathlib.Path:
     """Render and write the world to `root`, replacing what is there. Returns `root`."""
     root = pathlib.Path(root)
-    staging = root.with_name(f".{root.name}.tmp-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    try:
+    with atomic_folder(root) as staging:
         total = config.train_trajectories + config.test_trajectories
         names = [trajectory_name(config, i) for i in range(total)]
         jobs = [(staging, names[i], trajectory_seed(config.seed, i), config.world, config.jpeg_quality) for i in range(total)]
@@ -120,15 +117,4 @@ def write_world(root: str | os.PathLike, config: WorldDatasetConfig, workers: in
             pickle.dump([(n, k, HORIZON, HORIZON) for n, k in chosen], f, protocol=4)
         (staging / "camera.json").write_text(json.dumps(camera_intrinsics(config.world.camera), indent=2))
         (staging / MANIFEST).write_text(json.dumps(manifest(config), indent=2))
-
-        if root.exists():
-            retired = root.with_name(f".{root.name}.old-{os.getpid()}")
-            os.replace(root, retired)
-            os.replace(staging, root)
-            shutil.rmtree(retired, ignore_errors=True)
-        else:
-            os.replace(staging, root)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return root

@@ -97,13 +97,16 @@ def _ray_hits(scene: Scene, pos, d):
     matters when the box is lower than the camera, whose top face is then visible.
     """
     n, W = d.shape[:2]
+    # float32 halves the memory traffic of these [frames, columns, primitives] arrays and
+    # still resolves depth to ~1e-6 relative.
+    pos, d = pos.astype(np.float32), d.astype(np.float32)
     dx, dy = d[..., 0:1], d[..., 1:2]  # [n, W, 1]
     t_in, t_out, sid, su = [], [], [], []
     if len(scene.circ_r):
-        oc = pos[:, None, :] - scene.circ_c[None]  # [n, Mc, 2]
+        oc = pos[:, None, :] - scene.circ_c[None].astype(np.float32)  # [n, Mc, 2]
         B = dx * oc[:, None, :, 0] + dy * oc[:, None, :, 1]
         A = (d * d).sum(-1)[..., None]
-        C = (oc * oc).sum(-1)[:, None, :] - scene.circ_r ** 2
+        C = (oc * oc).sum(-1)[:, None, :] - (scene.circ_r ** 2).astype(np.float32)
         disc = B * B - A * C
         hit = disc > 0
         root = np.sqrt(np.where(hit, disc, 0.0))
@@ -111,18 +114,18 @@ def _ray_hits(scene: Scene, pos, d):
         hit &= t0 > _EPS
         t_in.append(np.where(hit, t0, np.inf))
         t_out.append(np.where(hit, t1, np.inf))
-        sid.append(np.full(t0.shape, -1))
-        su.append(np.zeros(t0.shape))
+        sid.append(np.full(t0.shape, -1, np.int32))
+        su.append(np.zeros(t0.shape, np.float32))
     if len(scene.seg_h):
-        e = scene.seg_b - scene.seg_a  # [Ms, 2]
-        ao = scene.seg_a[None] - pos[:, None, :]  # [n, Ms, 2]
+        e = (scene.seg_b - scene.seg_a).astype(np.float32)  # [Ms, 2]
+        ao = scene.seg_a[None].astype(np.float32) - pos[:, None, :]  # [n, Ms, 2]
         den = dx * e[:, 1] - dy * e[:, 0]  # [n, W, Ms]; > 0: the ray leaves through a box face
         num_t = (ao[..., 0] * e[:, 1] - ao[..., 1] * e[:, 0])[:, None, :]
         num_u = ao[:, None, :, 0] * dy - ao[:, None, :, 1] * dx
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / den
             t, u = num_t * inv, num_u * inv
-        ok = (np.abs(den) > 1e-12) & (t > _EPS) & (u >= 0) & (u <= 1)
+        ok = (den != 0) & (t > _EPS) & (u >= 0) & (u <= 1)
         nf = int(scene.seg_cull.sum())
         nb = nf // 4
         if nb:
@@ -133,13 +136,13 @@ def _ray_hits(scene: Scene, pos, d):
             tb = np.take_along_axis(front, face[..., None], -1)[..., 0]
             t_in.append(tb)
             t_out.append(np.where(np.isfinite(tb), back.min(-1), np.inf))
-            sid.append(4 * np.arange(nb) + face)
+            sid.append((4 * np.arange(nb) + face).astype(np.int32))
             su.append(np.take_along_axis(u[..., :nf].reshape(shape), face[..., None], -1)[..., 0])
         if nf < len(scene.seg_h):
             tw = np.where(ok[..., nf:], t[..., nf:], np.inf)
             t_in.append(tw)
             t_out.append(tw)
-            sid.append(np.broadcast_to(np.arange(nf, len(scene.seg_h)), tw.shape))
+            sid.append(np.broadcast_to(np.arange(nf, len(scene.seg_h), dtype=np.int32), tw.shape))
             su.append(u[..., nf:])
     if not t_in:
         z = np.full((n, W, 0), np.inf)
@@ -172,12 +175,14 @@ def _render_chunk(scene: Scene, pos, yaw, cam: CameraConfig):
         idx, tk = np.take_along_axis(idx, order, -1), np.take_along_axis(tk, order, -1)  # [n, W, K]
         tk_out = np.take_along_axis(t_out, idx, -1)
         sk, uk = np.take_along_axis(sid, idx, -1), np.take_along_axis(su, idx, -1)
-        hk = prim_h[idx][:, None]
+        hk = prim_h.astype(np.float32)[idx][:, None]
         # The world height seen at row v and depth z is hc - v z / f.
-        vz = v_px[None, :, None, None] / f
-        y_in = hc - vz * tk[:, None]  # [n, H, W, K]
+        vz = (v_px[None, :, None, None] / f).astype(np.float32)
+        with np.errstate(invalid="ignore"):  # horizon row (v = 0) of odd heights times a miss (inf)
+            y_in = np.float32(hc) - vz * tk[:, None]  # [n, H, W, K]
+            y_out = np.float32(hc) - vz * tk_out[:, None]
         side = (y_in >= 0) & (y_in <= hk)
-        top = (y_in > hk) & (hc - vz * tk_out[:, None] <= hk)  # descends through the top face inside
+        top = (y_in > hk) & (y_out <= hk)  # the ray descends through the top face inside the prism
         cover = side | top
         first = np.argmax(cover, -1)
         is_obs = np.take_along_axis(cover, first[..., None], -1)[..., 0]

@@ -75,7 +75,7 @@ def build_scene(circles=(), segments=(), boxes=(), style="outdoor", fog_m=30.0, 
     circles: (x, y, r, h); segments (two-sided walls): (x0, y0, x1, y1, h);
     boxes: (x, y, half_x, half_y, angle, h).
     """
-    b = _Builder(np.random.default_rng(seed))
+    b = _Builder()
     for x, y, r, h in circles:
         b.circle((x, y), r, h, np.array([[0.8, 0.3, 0.2], [0.4, 0.15, 0.1]]), tex(0.5, stripe_v=1.0))
     for x0, y0, x1, y1, h in segments:
@@ -89,9 +89,8 @@ def build_scene(circles=(), segments=(), boxes=(), style="outdoor", fog_m=30.0, 
 class _Builder:
     """Accumulates obstacles, then packs them into a Scene."""
 
-    def __init__(self, rng):
-        self.rng = rng
-        self.c, self.s, self.boxes = [], [], []
+    def __init__(self):
+        self.c, self.s, self.boxes = [], [], []  # box faces are kept apart: they go first
 
     def circle(self, center, r, h, col, tx):
         self.c.append((np.asarray(center, float), r, h, col, tx))
@@ -207,10 +206,10 @@ def make_scene(seed: int, config: WorldConfig = WorldConfig()) -> Scene:
 
 
 def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
-    b = _Builder(rng)
+    b = _Builder()
     lo, hi = route.min(0) - cfg.area_margin_m, route.max(0) + cfg.area_margin_m
     # Trees: tall cylinders with bark (vertical stripes + noise); a few painted ones.
-    r = rng.uniform(0.15, 0.5, cfg.n_trees)
+    r = rng.uniform(0.12, 0.4, cfg.n_trees)
     for p, ri in zip(_place_near(rng, cfg.n_trees, lo, hi, route, cfg.corridor_m + r, 6.0, frac=0.35), r):
         base = _colour(rng, hue=0.08, sat=(0.3, 0.6), val=(0.25, 0.55)) if rng.uniform() < 0.8 else _colour(rng)
         b.circle(p, ri, rng.uniform(2.5, 8.0), _pair(rng, base),
@@ -233,7 +232,7 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
                tex(rng.uniform(0.3, 1.0), checker=rng.uniform(0, 1), stripe_u=rng.uniform(0, 1), noise1=0.3))
     _route_posts(rng, b, route, cfg)
 
-    grass = _colour(rng, hue=rng.choice([0.25, 0.3, 0.12, 0.08]), sat=(0.35, 0.7), val=(0.45, 0.8))
+    grass = _colour(rng, hue=rng.choice([0.25, 0.3, 0.17, 0.1]), sat=(0.35, 0.7), val=(0.45, 0.8))
     ground_col = np.stack([grass, grass * rng.uniform(0.25, 0.5)])
     ground_tex = tex(1.0, cell1=rng.uniform(0.4, 0.9), noise1=1.0, cell2=rng.uniform(0.15, 0.3),
                      noise2=0.7, sharp=5.0)
@@ -251,7 +250,7 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
 
 def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
     """A rotated rectangular hall enclosing the route, with partitions, furniture and pillars."""
-    b = _Builder(rng)
+    b = _Builder()
     ang = rng.uniform(0, np.pi)
     rot = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
     local = route @ rot  # route in hall coordinates

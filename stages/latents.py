@@ -1,0 +1,102 @@
+"""swam latents: 01_decoded.mcap + 02_depth.mcap + the VAE -> 03_latents.mcap.
+
+Channels: /latents/frame (every frame's RGB and depth latents, each frame encoded alone) and
+/latents/segment (every training segment and evaluation query: normalised actions, the goal
+position in the start frame, and with a 4x temporal VAE the clip latents).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+from tqdm import tqdm
+
+from stages._common import DECODED, DEPTH, LATENTS, VAE, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
+from swam_pipeline import channels
+from swam_pipeline.datasets.actions import HORIZON
+from swam_pipeline.frames import read_episode_frames
+from swam_pipeline.latents import encode_frames, fit_to_size, segment_actions
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
+from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
+from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
+from swam_pipeline.tensors import to_tensor
+from swam_pipeline.vae import encode, load_vae, temporal_compression
+
+NAME = "latents"
+HELP = "encode every frame, training segment and evaluation query with the frozen VAE into 03_latents.mcap"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap")
+    parser.add_argument("--vae", type=pathlib.Path, help="VAE folder (diffusers layout; a CogVideoX folder with vae/ works too); default: <run-dir>/vae from fit-vae")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--dtype", choices=["float16", "float32"], default="float16", help="storage type of the latents")
+    parser.add_argument("--device", default="cpu")
+    add_shard_argument(parser)
+    parser.add_argument("--force", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    decoded_path, depth_path = args.run_dir / DECODED, args.run_dir / DEPTH
+    vae_dir = args.vae or args.run_dir / VAE
+    shard = Shard.parse(args.shard)
+    output = shard.output(args.run_dir / LATENTS)
+    config = {"vae": str(vae_dir.resolve()), "dtype": args.dtype, **shard.config()}
+    digest = fingerprint(NAME, config, [decoded_path, depth_path, vae_dir])
+    if not args.force and up_to_date(output, digest):
+        report(NAME, f"{output} is up to date")
+        return 0
+    vae = load_vae(vae_dir).to(args.device)
+    size = (int(vae.config.sample_height), int(vae.config.sample_width))
+    ratio = temporal_compression(vae)
+
+    decoded, depth = ChannelReader(decoded_path), ChannelReader(depth_path)
+    owned = [e for e in decoded.episodes() if shard.owns(e.index)]
+    segments: dict[str, list] = {}
+    for record in decoded.messages([channels.SEGMENT.topic]):
+        segments.setdefault(record.message.episode, []).append(record.message)
+    warnings = Warnings(NAME)
+    counts = {"frames": 0, "segments": 0}
+    latent_shape = None
+    with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc="latents", unit="frame") as bar, ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, config, digest)
+        writer.add_metadata("swam.latents", {"vae": str(vae_dir), "scaling_factor": str(vae.config.scaling_factor), "temporal_compression_ratio": str(ratio),
+                                             "latent_channels": str(vae.config.latent_channels), "sample_size": f"{size[1]}x{size[0]}", "dtype": args.dtype})
+        for frames in read_episode_frames(decoded, depth, owned):
+            episode = frames.episode
+            rgb, depth_maps = fit_to_size(frames.rgb, size), fit_to_size(frames.depth, size)
+            rgb_latents = encode_frames(vae, rgb, args.batch_size)
+            depth_latents = encode_frames(vae, depth_maps, args.batch_size)
+            for row, time_ns in enumerate(frames.times_ns):
+                writer.write(channels.LATENT_FRAME, LatentFrame(
+                    timestamp=to_timestamp(int(time_ns)), episode=episode.name, index=int(frames.indices[row]),
+                    rgb=to_tensor(rgb_latents[row], "rgb", args.dtype), depth=to_tensor(depth_latents[row], "depth", args.dtype),
+                ), int(time_ns))
+            counts["frames"] += len(frames.times_ns)
+            latent_shape = tuple(rgb_latents.shape[1:])
+            for segment in segments.get(episode.name, []):
+                try:
+                    rows = [frames.index_of(segment.start_index + i) for i in range(HORIZON + 1)]
+                except KeyError as missing:
+                    warnings.warn(f"{decoded_path} segment {segment.id}: frame {missing} has no usable image or depth; segment skipped")
+                    continue
+                actions, goal = segment_actions(frames, segment.start_index, episode.metric_waypoint_spacing)
+                time_ns = int(frames.times_ns[rows[0]])
+                message = LatentSegment(
+                    timestamp=to_timestamp(time_ns), segment=segment, goal_position=Vector2(x=float(goal[0]), y=float(goal[1])),
+                    actions=ActionSequence(timestamp=to_timestamp(time_ns), id=segment.id, units=ActionSequence.NORMALIZED,
+                                           deltas=[Vector2(x=float(x), y=float(y)) for x, y in actions], metric_waypoint_spacing=episode.metric_waypoint_spacing),
+                    frame_stamps=[to_timestamp(int(frames.times_ns[r])) for r in rows],
+                )
+                if ratio != 1:
+                    message.rgb_clip.CopyFrom(to_tensor(encode(vae, rgb[rows][None])[0], "rgb_clip", args.dtype))
+                    message.depth_clip.CopyFrom(to_tensor(encode(vae, depth_maps[rows][None])[0], "depth_clip", args.dtype))
+                writer.write(channels.LATENT_SEGMENT, message, time_ns)
+                counts["segments"] += 1
+            bar.update(len(frames.times_ns))
+    shard.remove_superseded(args.run_dir / LATENTS)
+    report(NAME, f"wrote {output}: {counts['frames']} frame latents, {counts['segments']} segments and queries "
+                 f"(latents {'x'.join(map(str, latent_shape or ()))} per frame, {ratio}x temporal VAE); {warnings.summary()}")
+    return 0

@@ -1,0 +1,65 @@
+"""An episode's frames as arrays, gathered from the decoded and depth channels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from swam_pipeline import channels
+from swam_pipeline.errors import InputError
+from swam_pipeline.mcap_io import ChannelReader, from_timestamp
+from swam_pipeline.messages import decode_image, depth_array
+
+
+@dataclass
+class EpisodeFrames:
+    episode: object  # swam.Episode
+    indices: np.ndarray  # [T'] frame index of each usable frame (skipped frames are absent)
+    times_ns: np.ndarray  # [T']
+    rgb: np.ndarray  # [T', H, W, 3] uint8
+    depth: np.ndarray | None  # [T', H, W] float32 normalised inverse depth, when a depth reader is given
+    position: np.ndarray  # [T', 2] metres, world frame
+    yaw: np.ndarray  # [T']
+
+    def index_of(self, frame: int) -> int:
+        found = np.flatnonzero(self.indices == frame)
+        if not len(found):
+            raise KeyError(frame)
+        return int(found[0])
+
+
+def frame_index(episode, time_ns: int) -> int:
+    return int(round((time_ns - from_timestamp(episode.start)) * episode.rate_hz / 1e9))
+
+
+def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, episodes) -> Iterator[EpisodeFrames]:
+    """EpisodeFrames for each of `episodes`, streaming one episode at a time."""
+    topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic]
+    depth_episodes = depth.iter_episodes([channels.DEPTH_IMAGE.topic], episodes) if depth is not None else None
+    for episode, records in decoded.iter_episodes(topics, episodes):
+        images = records[channels.CAMERA_IMAGE.topic]
+        poses = {r.log_time_ns: r.message.pose for r in records[channels.ROBOT_POSE.topic]}
+        depth_by_time = {}
+        if depth_episodes is not None:
+            _, depth_records = next(depth_episodes)
+            depth_by_time = {r.log_time_ns: depth_array(r.message) for r in depth_records[channels.DEPTH_IMAGE.topic]}
+        kept, rgb, depth_maps = [], [], []
+        for record in images:
+            image = decode_image(record.message.data)
+            if image is None or record.log_time_ns not in poses or (depth is not None and record.log_time_ns not in depth_by_time):
+                continue
+            kept.append(record.log_time_ns)
+            rgb.append(image)
+            if depth is not None:
+                depth_maps.append(depth_by_time[record.log_time_ns])
+        if not kept:
+            raise InputError(f"episode {episode.name}", "no frame has an image, a pose and a depth map")
+        pose_list = [poses[t] for t in kept]
+        position = np.array([[p.position.x, p.position.y] for p in pose_list])
+        yaw = np.array([2.0 * np.arctan2(p.orientation.z, p.orientation.w) for p in pose_list])
+        yield EpisodeFrames(
+            episode, np.array([frame_index(episode, t) for t in kept]), np.array(kept), np.stack(rgb),
+            np.stack(depth_maps).astype(np.float32) if depth is not None else None, position, yaw,
+        )
