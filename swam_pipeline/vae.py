@@ -57,7 +57,8 @@ class VAEConfig:
 
 
 VAE_PRESETS: dict[str, VAEConfig] = {
-    "micro": VAEConfig(block_out_channels=(8, 16, 16, 16), latent_channels=4, norm_num_groups=4, steps=30, batch_size=8, held_out_frames=32),
+    # 32x32 frames -> 4 x 8 x 8 latents: seconds per step on 2 cores, for tests and smoke runs.
+    "micro": VAEConfig(block_out_channels=(8, 16, 16), latent_channels=4, norm_num_groups=4, sample_size=(32, 32), steps=30, batch_size=8, held_out_frames=32),
     "tiny": VAEConfig(),
 }
 
@@ -179,9 +180,9 @@ def fit_vae(config: VAEConfig, rgb: list[np.ndarray], depth: list[np.ndarray], h
         torch.nn.utils.clip_grad_norm_(vae.parameters(), 1.0)
         optimizer.step()
         schedule.step()
-        report.losses.append(float(loss))
+        report.losses.append(loss.item())
         if on_step:
-            on_step(step, float(loss))
+            on_step(step, report.losses[-1])
     report.steps, report.seconds = config.steps, time.perf_counter() - start
     vae.eval()
     report.rgb_psnr_db, report.depth_psnr_db, latent_std = evaluate_vae(vae, held_out_rgb, held_out_depth)

@@ -88,6 +88,11 @@ def test_low_box_shows_what_is_behind():
     box_rows = (cam.height_m - v * 1.7 / f >= 0) & (cam.height_m - v * 1.7 / f <= 0.25)
     np.testing.assert_allclose(col[box_rows], 1.7, rtol=1e-4)  # front face at x = 2 - 0.3
     assert np.any(np.isclose(col, 6.0, rtol=1e-4))
+    # The top face (height 0.25, x in [1.7, 2.3]) is visible from above: plane depth (h - 0.25) f / v.
+    z_top = (cam.height_m - 0.25) * f / np.where(v > 0, v, np.nan)
+    on_top = (z_top > 1.7) & (z_top < 2.3)
+    assert on_top.any()
+    np.testing.assert_allclose(col[on_top], z_top[on_top], rtol=1e-4)
 
 
 def test_indoor_has_ceiling_not_sky():
