@@ -10,6 +10,10 @@ PRESET ?= tiny
 RUNS ?= runs
 DATA_DIR ?= data/$(DATA)
 SPACING ?=
+# A pretrained CogVideoX VAE folder (diffusers layout); without one the preset's VAE is fitted.
+VAE ?=
+DEPTH_BACKEND ?=
+DEPTH_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
 
 # Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
@@ -32,6 +36,11 @@ ifeq ($(DATA),synthetic)
 	$(SWAM) world --preset $(PRESET) --out $(DATA_DIR)
 endif
 	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))
+	$(SWAM) depth --run-dir $(RUN_DIR) $(if $(DEPTH_BACKEND),--backend $(DEPTH_BACKEND)) $(if $(DEPTH_WEIGHTS),--weights $(DEPTH_WEIGHTS))
+ifeq ($(VAE),)
+	$(SWAM) fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)
+endif
+	$(SWAM) latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))
 	@echo "pipeline done: $(RUN_DIR)/ (open the .mcap files in Foxglove)"
 
 test: setup mcapcheck
