@@ -37,8 +37,8 @@ MANIFEST = "world.json"
 @dataclass(frozen=True)
 class WorldDatasetConfig:
     world: WorldConfig = field(default_factory=WorldConfig)
-    train_trajectories: int = 1000
-    test_trajectories: int = 100
+    train_trajectories: int = 600
+    test_trajectories: int = 60
     queries: int = 100
     seed: int = 0
     jpeg_quality: int = 95
