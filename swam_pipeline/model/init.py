@@ -1,0 +1,86 @@
+"""Building SWAM from a pretrained CogVideoX transformer, and checking that it starts as that model."""
+
+from __future__ import annotations
+
+import pathlib
+
+import torch
+from diffusers import CogVideoXTransformer3DModel
+
+from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.model.transformer import BACKBONE_KEYS, SWAMTransformer
+
+
+def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransformer3DModel:
+    """A CogVideoXTransformer3DModel from a local diffusers folder (the model folder or its transformer/)."""
+    folder = pathlib.Path(folder)
+    if (folder / "transformer" / "config.json").is_file():
+        folder = folder / "transformer"
+    if not (folder / "config.json").is_file():
+        raise MissingResourceError(
+            f"no CogVideoX transformer at {folder}: expected a diffusers folder with config.json and the weights "
+            "(e.g. the transformer/ folder of THUDM/CogVideoX-2b or CogVideoX-5b)"
+        )
+    try:
+        return CogVideoXTransformer3DModel.from_pretrained(folder)
+    except (OSError, ValueError, RuntimeError) as error:
+        raise InputError(folder, f"not a loadable CogVideoXTransformer3DModel ({error})") from None
+
+
+def swam_from_cogvideox(backbone: CogVideoXTransformer3DModel, use_depth: bool = True, use_vgar: bool = True, horizon: int = 8, **overrides) -> SWAMTransformer:
+    """A SWAM model holding `backbone`'s weights; the input channels CogVideoX lacks start at zero."""
+    config = backbone.config
+    if config.patch_size_t is not None or config.use_learned_positional_embeddings or config.ofs_embed_dim:
+        raise InputError("--init-from", "CogVideoX 1.5 (temporal patches, ofs) and learned positional embeddings are not supported; use CogVideoX-2b or -5b")
+    latent_channels = config.out_channels or config.in_channels
+    if config.in_channels not in (latent_channels, 2 * latent_channels):
+        raise InputError("--init-from", f"in_channels {config.in_channels}: expected {latent_channels} (T2V) or {2 * latent_channels} (I2V)")
+    model = SWAMTransformer(latent_channels=latent_channels, horizon=horizon, use_depth=use_depth, use_vgar=use_vgar,
+                            **{key: config[key] for key in BACKBONE_KEYS}, **overrides)
+    state = backbone.state_dict()
+    target = model.backbone.state_dict()
+    patch = state.pop("patch_embed.proj.weight")
+    expanded = torch.zeros_like(target["patch_embed.proj.weight"])
+    expanded[:, : patch.shape[1]] = patch
+    state["patch_embed.proj.weight"] = expanded
+    missing, unexpected = model.backbone.load_state_dict(state, strict=False)
+    if unexpected or any(not name.endswith("pos_embedding") for name in missing):
+        raise InputError("--init-from", f"weights do not fit: missing {missing}, unexpected {unexpected}")
+    return model
+
+
+@torch.no_grad()
+def init_difference(backbone: CogVideoXTransformer3DModel, model: SWAMTransformer, seed: int = 0, num_frames: int | None = None) -> float:
+    """Largest |RGB output of SWAM - output of CogVideoX| for one random input with SWAM's new inputs at zero.
+
+    The new inputs are the depth streams, the goal slot of the condition and the actions; for an
+    I2V backbone the start latent is its image condition.
+    """
+    config = backbone.config
+    generator = torch.Generator().manual_seed(seed)
+    channels = model.config.latent_channels
+    frames = num_frames or max(2, (config.sample_frames - 1) // config.temporal_compression_ratio + 1)
+    if not config.use_rotary_positional_embeddings:
+        # sincos positions are tied to the sample size and to the text length, which SWAM sets to the horizon.
+        frames = (config.sample_frames - 1) // config.temporal_compression_ratio + 1
+    height, width = config.sample_height, config.sample_width
+    noisy = torch.randn(1, frames, channels, height, width, generator=generator)
+    start = torch.randn(1, channels, height, width, generator=generator) if config.in_channels == 2 * channels else torch.zeros(1, channels, height, width)
+    condition = torch.zeros_like(noisy)
+    condition[:, 0] = start
+    timestep = torch.tensor([int(torch.randint(0, 1000, (1,), generator=generator))])
+    rotary = model.rotary_embedding(frames, height, width)
+
+    reference = backbone
+    if config.max_text_seq_length != model.config.horizon and not config.use_rotary_positional_embeddings:
+        settings = {key: value for key, value in config.items() if not key.startswith("_")}
+        reference = CogVideoXTransformer3DModel.from_config({**settings, "max_text_seq_length": model.config.horizon})
+        reference.load_state_dict(backbone.state_dict(), strict=False)
+    reference_input = noisy if config.in_channels == channels else torch.cat([noisy, condition], dim=2)
+    text = torch.zeros(1, model.config.horizon, config.text_embed_dim)
+    expected = reference.eval()(hidden_states=reference_input, encoder_hidden_states=text, timestep=timestep, image_rotary_emb=rotary).sample
+
+    actions = torch.randn(1, model.config.horizon, model.config.action_dim, generator=generator)
+    depth = torch.zeros_like(noisy) if model.config.use_depth else None
+    output = model.eval()(noisy, condition, actions, timestep, depth, torch.zeros_like(noisy) if depth is not None else None, image_rotary_emb=rotary)
+    return float((output.rgb - expected).abs().max())

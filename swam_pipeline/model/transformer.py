@@ -1,0 +1,218 @@
+"""The SWAM joint world-action transformer, built on diffusers' CogVideoX blocks.
+
+One token sequence holds both modalities (the paper's Sec. 3.2):
+
+- visual tokens: the patch embedding of, channel-concatenated per latent frame,
+  [noisy RGB | RGB condition | noisy depth | depth condition], where a condition tensor holds the
+  start latent in the first frame slot and the goal latent in the last, zeros elsewhere (the
+  CogVideoX-I2V way of conditioning, extended to the goal and to depth). The first 2C channels
+  are exactly CogVideoX-I2V's [noisy | image] layout, so its weights transfer as they are.
+- action tokens: each noisy normalised 2D action (with a sinusoidal code of its step) embedded by
+  an MLP and passed through the patch embedding's text projection, in the second token stream
+  CogVideoX uses for text, so the blocks are used unchanged (each stream keeps its own
+  adaptive-norm "expert" parameters).
+
+Outputs: epsilon for the RGB latents (CogVideoX's own output head), for the depth latents (a new
+head) and for the actions (a new head on the final action tokens), plus the final-layer visual
+tokens X_v and action tokens X_a for VGAR. Every module CogVideoX does not have starts at zero, so
+a model built from pretrained CogVideoX weights first behaves as that generator.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass
+
+import torch
+from diffusers import CogVideoXTransformer3DModel
+from diffusers.configuration_utils import ConfigMixin, register_to_config
+from diffusers.models.embeddings import get_3d_rotary_pos_embed
+from diffusers.models.modeling_utils import ModelMixin
+from diffusers.pipelines.cogvideo.pipeline_cogvideox import get_resize_crop_region_for_grid
+from torch import nn
+
+from swam_pipeline.model.vgar import VGAR
+
+# CogVideoXTransformer3DModel arguments a SWAM config carries over unchanged.
+BACKBONE_KEYS = (
+    "num_attention_heads", "attention_head_dim", "time_embed_dim", "text_embed_dim", "num_layers", "dropout", "attention_bias",
+    "sample_width", "sample_height", "sample_frames", "patch_size", "temporal_compression_ratio", "activation_fn",
+    "timestep_activation_fn", "norm_elementwise_affine", "norm_eps", "spatial_interpolation_scale", "temporal_interpolation_scale",
+    "use_rotary_positional_embeddings", "flip_sin_to_cos", "freq_shift", "patch_bias",
+)
+STEP_CODE_DIM = 16
+
+
+@dataclass
+class SWAMOutput:
+    rgb: torch.Tensor  # epsilon for the RGB latents [B, F, C, h, w]
+    depth: torch.Tensor | None  # epsilon for the depth latents [B, F, C, h, w]
+    actions: torch.Tensor  # epsilon for the normalised actions [B, N, 2]
+    visual_tokens: torch.Tensor  # X_v [B, L, D]
+    action_tokens: torch.Tensor  # X_a [B, N, D]
+
+
+def step_code(num_steps: int, device=None) -> torch.Tensor:
+    """Sinusoidal code [N, STEP_CODE_DIM] of each action's step, so action tokens know their order."""
+    steps = torch.arange(num_steps, device=device, dtype=torch.float32)[:, None]
+    frequencies = torch.exp(-math.log(100.0) * torch.arange(STEP_CODE_DIM // 2, device=device) / (STEP_CODE_DIM // 2))
+    return torch.cat([torch.sin(steps * frequencies), torch.cos(steps * frequencies)], dim=-1)
+
+
+class SWAMTransformer(ModelMixin, ConfigMixin):
+    _supports_gradient_checkpointing = True
+
+    @register_to_config
+    def __init__(
+        self,
+        latent_channels: int = 16,
+        num_attention_heads: int = 4,
+        attention_head_dim: int = 32,
+        time_embed_dim: int = 128,
+        text_embed_dim: int = 128,
+        num_layers: int = 4,
+        dropout: float = 0.0,
+        attention_bias: bool = True,
+        sample_width: int = 8,
+        sample_height: int = 8,
+        sample_frames: int = 8,
+        patch_size: int = 2,
+        temporal_compression_ratio: int = 1,
+        activation_fn: str = "gelu-approximate",
+        timestep_activation_fn: str = "silu",
+        norm_elementwise_affine: bool = True,
+        norm_eps: float = 1e-5,
+        spatial_interpolation_scale: float = 1.875,
+        temporal_interpolation_scale: float = 1.0,
+        use_rotary_positional_embeddings: bool = True,
+        flip_sin_to_cos: bool = True,
+        freq_shift: int = 0,
+        patch_bias: bool = True,
+        horizon: int = 8,
+        action_dim: int = 2,
+        use_depth: bool = True,
+        use_vgar: bool = True,
+        # Temporal positions of a sequence longer than this are interpolated into it (RoPE
+        # position interpolation, the supplement's variable-length training); 0: never.
+        rope_base_frames: int = 0,
+    ):
+        super().__init__()
+        streams = 4 if use_depth else 2
+        self.backbone = CogVideoXTransformer3DModel(
+            in_channels=streams * latent_channels, out_channels=latent_channels, max_text_seq_length=horizon,
+            **{key: value for key, value in self.config.items() if key in BACKBONE_KEYS},
+        )
+        inner = num_attention_heads * attention_head_dim
+        output_dim = patch_size * patch_size * latent_channels
+        self.depth_proj_out = nn.Linear(inner, output_dim) if use_depth else None
+        self.action_embedding = nn.Sequential(nn.Linear(action_dim + STEP_CODE_DIM, inner), nn.SiLU(), nn.Linear(inner, text_embed_dim))
+        self.action_norm = nn.LayerNorm(inner, eps=norm_eps)
+        self.action_proj_out = nn.Linear(inner, action_dim)
+        self.vgar = VGAR(inner, num_attention_heads, action_dim, norm_eps) if use_vgar else None
+        self.gradient_checkpointing = False
+        self.zero_new_outputs()
+
+    @classmethod
+    def load_config_from_preset(cls, preset: str) -> dict:
+        """The full configuration (defaults filled in) of a preset in SWAM_PRESETS."""
+        from swam_pipeline.model.presets import SWAM_PRESETS
+
+        defaults = {name: parameter.default for name, parameter in inspect.signature(cls.__init__).parameters.items() if name != "self"}
+        return {**defaults, **SWAM_PRESETS[preset]}
+
+    def zero_new_outputs(self) -> None:
+        """Zero the layers through which the new inputs and outputs enter, as the paper initialises them."""
+        for layer in (self.depth_proj_out, self.action_embedding[-1], self.action_proj_out):
+            if layer is not None:
+                nn.init.zeros_(layer.weight)
+                nn.init.zeros_(layer.bias)
+
+    @property
+    def inner_dim(self) -> int:
+        return self.config.num_attention_heads * self.config.attention_head_dim
+
+    def rotary_embedding(self, num_frames: int, height: int, width: int, device=None):
+        """CogVideoX's 3D rotary embedding for a latent grid, exactly as its pipeline computes it."""
+        if not self.config.use_rotary_positional_embeddings:
+            return None
+        p = self.config.patch_size
+        grid_h, grid_w = height // p, width // p
+        crops = get_resize_crop_region_for_grid((grid_h, grid_w), self.config.sample_width // p, self.config.sample_height // p)
+        base = self.config.rope_base_frames
+        if base and num_frames > base:
+            cos, sin = get_3d_rotary_pos_embed(self.config.attention_head_dim, crops, (grid_h, grid_w), num_frames, device=device)
+            return self._interpolate_time(cos, sin, num_frames, grid_h * grid_w, base, crops, (grid_h, grid_w), device)
+        return get_3d_rotary_pos_embed(self.config.attention_head_dim, crops, (grid_h, grid_w), num_frames, device=device)
+
+    def _interpolate_time(self, cos, sin, num_frames, tokens_per_frame, base, crops, grid, device):
+        """Replace the temporal part of the rotary code by positions squeezed into [0, base)."""
+        from diffusers.models.embeddings import get_1d_rotary_pos_embed
+
+        dim_t = self.config.attention_head_dim // 4
+        positions = torch.arange(num_frames, device=device, dtype=torch.float32) * (base / num_frames)
+        t_cos, t_sin = get_1d_rotary_pos_embed(dim_t, positions, use_real=True)
+        cos = cos.view(num_frames, tokens_per_frame, -1).clone()
+        sin = sin.view(num_frames, tokens_per_frame, -1).clone()
+        cos[..., : t_cos.shape[-1]] = t_cos[:, None]
+        sin[..., : t_sin.shape[-1]] = t_sin[:, None]
+        return cos.flatten(0, 1), sin.flatten(0, 1)
+
+    @staticmethod
+    def conditions(start: torch.Tensor, goal: torch.Tensor, num_frames: int) -> torch.Tensor:
+        """[B, C, h, w] start and goal latents -> [B, F, C, h, w]: start in slot 0, goal in the last slot."""
+        condition = start.new_zeros(start.shape[0], num_frames, *start.shape[1:])
+        condition[:, 0] = start
+        condition[:, -1] = goal
+        return condition
+
+    def embed_actions(self, noisy_actions: torch.Tensor) -> torch.Tensor:
+        code = step_code(noisy_actions.shape[1], noisy_actions.device).to(noisy_actions.dtype)
+        return self.action_embedding(torch.cat([noisy_actions, code.expand(noisy_actions.shape[0], -1, -1)], dim=-1))
+
+    def forward(
+        self,
+        noisy_rgb: torch.Tensor,
+        rgb_condition: torch.Tensor,
+        noisy_actions: torch.Tensor,
+        timestep: torch.Tensor,
+        noisy_depth: torch.Tensor | None = None,
+        depth_condition: torch.Tensor | None = None,
+        image_rotary_emb=None,
+    ) -> SWAMOutput:
+        backbone = self.backbone
+        batch, frames, _, height, width = noisy_rgb.shape
+        parts = [noisy_rgb, rgb_condition]
+        if self.config.use_depth:
+            if noisy_depth is None or depth_condition is None:
+                raise ValueError("this model was built with depth: pass noisy_depth and depth_condition")
+            parts += [noisy_depth, depth_condition]
+        if image_rotary_emb is None:
+            image_rotary_emb = self.rotary_embedding(frames, height, width, noisy_rgb.device)
+
+        emb = backbone.time_embedding(backbone.time_proj(timestep).to(noisy_rgb.dtype), None)
+        tokens = backbone.embedding_dropout(backbone.patch_embed(self.embed_actions(noisy_actions), torch.cat(parts, dim=2)))
+        horizon = noisy_actions.shape[1]
+        action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
+        for block in backbone.transformer_blocks:
+            if torch.is_grad_enabled() and self.gradient_checkpointing:
+                visual_tokens, action_tokens = self._gradient_checkpointing_func(block, visual_tokens, action_tokens, emb, image_rotary_emb)
+            else:
+                visual_tokens, action_tokens = block(visual_tokens, action_tokens, emb, image_rotary_emb)
+        visual_tokens = backbone.norm_final(visual_tokens)
+        modulated = backbone.norm_out(visual_tokens, temb=emb)
+        rgb = self._unpatchify(backbone.proj_out(modulated), batch, frames, height, width)
+        depth = self._unpatchify(self.depth_proj_out(modulated), batch, frames, height, width) if self.config.use_depth else None
+        actions = self.action_proj_out(self.action_norm(action_tokens))
+        return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens)
+
+    def refine_actions(self, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> torch.Tensor:
+        """VGAR and the action head: clean normalised actions [B, N, 2] from the final-layer tokens."""
+        if self.vgar is None:
+            raise ValueError("this model was built without VGAR (use_vgar=False)")
+        return self.vgar(action_tokens, visual_tokens)
+
+    def _unpatchify(self, patches: torch.Tensor, batch: int, frames: int, height: int, width: int) -> torch.Tensor:
+        p = self.config.patch_size
+        output = patches.reshape(batch, frames, height // p, width // p, -1, p, p)
+        return output.permute(0, 1, 4, 2, 5, 3, 6).flatten(5, 6).flatten(3, 4)

@@ -1,0 +1,103 @@
+import pytest
+import torch
+from diffusers import CogVideoXTransformer3DModel
+
+from stages.cli import main
+from swam_pipeline.model import SWAMTransformer, init_difference, swam_from_cogvideox
+from swam_pipeline.model.vgar import VGAR
+
+
+def _random_cogvideox(rotary: bool, in_channels: int = 4) -> CogVideoXTransformer3DModel:
+    torch.manual_seed(0)
+    model = CogVideoXTransformer3DModel(num_attention_heads=2, attention_head_dim=16, in_channels=in_channels, out_channels=4, time_embed_dim=32,
+                                        text_embed_dim=24, num_layers=2, sample_width=8, sample_height=8, sample_frames=9, temporal_compression_ratio=4,
+                                        use_rotary_positional_embeddings=rotary)
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.normal_(0.0, 0.05)
+    return model
+
+
+@pytest.mark.parametrize("rotary, in_channels", [(True, 4), (False, 4), (True, 8)], ids=["rotary-t2v", "sincos-t2v", "rotary-i2v"])
+def test_swam_starts_as_the_pretrained_cogvideox(rotary, in_channels):
+    backbone = _random_cogvideox(rotary, in_channels)
+    model = swam_from_cogvideox(backbone)
+    assert init_difference(backbone, model) == 0.0
+    # The check can fail: a new module that is not at zero changes the output, and so does any
+    # difference in the shared weights.
+    with torch.no_grad():
+        model.action_embedding[-1].bias.normal_(0.0, 5.0)
+    assert init_difference(backbone, model) > 1e-6
+    with torch.no_grad():
+        model.backbone.proj_out.bias.add_(1e-3)
+    assert init_difference(backbone, model) > 1e-5
+
+
+def test_check_init_command(tmp_path, capsys):
+    backbone = _random_cogvideox(True)
+    backbone.save_pretrained(tmp_path / "CogVideoX-tiny" / "transformer")
+    assert main(["check-init", "--init-from", str(tmp_path / "CogVideoX-tiny")]) == 0
+    assert "largest |SWAM RGB - CogVideoX| = " in capsys.readouterr().err
+    assert main(["check-init", "--preset", "micro"]) == 0
+    assert main(["check-init", "--init-from", str(tmp_path / "none")]) == 2
+    assert "no CogVideoX transformer at" in capsys.readouterr().err
+
+
+def test_outputs_shapes_and_new_heads_start_at_zero():
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    frames, channels = 8, 4
+    noisy = torch.randn(2, frames, channels, 8, 8)
+    condition = model.conditions(torch.randn(2, channels, 8, 8), torch.randn(2, channels, 8, 8), frames)
+    assert torch.equal(condition[:, 1:-1], torch.zeros_like(condition[:, 1:-1]))
+    out = model(noisy, condition, torch.randn(2, 8, 2), torch.tensor([3, 900]), torch.randn_like(noisy), condition)
+    assert out.rgb.shape == out.depth.shape == noisy.shape and out.actions.shape == (2, 8, 2)
+    assert out.visual_tokens.shape == (2, frames * 16, 32) and out.action_tokens.shape == (2, 8, 32)
+    assert torch.count_nonzero(out.depth) == 0 and torch.count_nonzero(out.actions) == 0
+    assert model.refine_actions(out.action_tokens, out.visual_tokens).shape == (2, 8, 2)
+
+
+def test_gradients_reach_every_new_module_after_one_step():
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    noisy = torch.randn(2, 8, 4, 8, 8)
+    condition = model.conditions(torch.randn(2, 4, 8, 8), torch.randn(2, 4, 8, 8), 8)
+    for _ in range(2):
+        out = model(noisy, condition, torch.randn(2, 8, 2), torch.tensor([3, 900]), torch.randn_like(noisy), condition)
+        loss = out.rgb.square().mean() + (out.depth - 1).square().mean() + (out.actions - 1).square().mean() + (model.refine_actions(out.action_tokens, out.visual_tokens) - 1).square().mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    for name in ("depth_proj_out.weight", "action_proj_out.weight", "action_embedding.2.weight", "vgar.projection.weight"):
+        assert torch.count_nonzero(dict(model.named_parameters())[name]) > 0, name
+
+
+def test_save_and_load_round_trip(tmp_path):
+    model = SWAMTransformer(**{**SWAMTransformer.load_config_from_preset("micro"), "use_vgar": False})
+    with torch.no_grad():
+        model.action_proj_out.weight.normal_()
+    model.save_pretrained(tmp_path / "ckpt")
+    loaded = SWAMTransformer.from_pretrained(tmp_path / "ckpt")
+    assert loaded.vgar is None and loaded.config.use_depth
+    torch.testing.assert_close(loaded.action_proj_out.weight, model.action_proj_out.weight)
+
+
+def test_vgar_is_the_papers_gated_residual():
+    vgar = VGAR(dim=16, num_heads=2)
+    actions, visual = torch.randn(3, 8, 16), torch.randn(3, 20, 16)
+    torch.testing.assert_close(vgar.refine(actions, visual), actions)  # W(C) = 0 at the start
+    with torch.no_grad():
+        vgar.projection.weight.normal_()
+    query, context = vgar.norm_actions(actions), vgar.norm_visual(visual)
+    attended, _ = vgar.cross_attention(query, context, context)
+    gate = torch.sigmoid(vgar.gate(torch.cat([query, attended], -1)))
+    torch.testing.assert_close(vgar.refine(actions, visual), actions + gate * vgar.projection(attended))
+
+
+def test_rope_interpolation_keeps_longer_sequences_in_the_trained_range():
+    model = SWAMTransformer(**{**SWAMTransformer.load_config_from_preset("micro"), "rope_base_frames": 8})
+    short_cos, _ = model.rotary_embedding(8, 8, 8)
+    long_cos, _ = model.rotary_embedding(64, 8, 8)
+    assert long_cos.shape[0] == 64 * 16
+    plain = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    torch.testing.assert_close(plain.rotary_embedding(8, 8, 8)[0], short_cos)
+    assert not torch.allclose(plain.rotary_embedding(64, 8, 8)[0], long_cos)
