@@ -18,6 +18,8 @@ DECODED = "01_decoded.mcap"
 DEPTH = "02_depth.mcap"
 VAE = "vae"
 LATENTS = "03_latents.mcap"
+CHECKPOINT = "ckpt"
+TRAINING_LOG = "train_log.mcap"
 
 STAGE_METADATA = "swam.stage"
 

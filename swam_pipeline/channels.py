@@ -18,6 +18,7 @@ from google.protobuf.message import Message
 
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
 from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
+from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 # Coordinate frames (x forward, y left, z up for the robot; the camera frame follows the optical
 # convention z forward, x right, y down, which Foxglove's image and 3D panels expect).
@@ -71,3 +72,7 @@ DEPTH_PREVIEW = register("/depth/preview", CompressedImage, "colour-mapped previ
 # Latent cache (stage 03).
 LATENT_FRAME = register("/latents/frame", LatentFrame, "VAE latents of every frame (RGB and depth), each encoded as a one-frame clip")
 LATENT_SEGMENT = register("/latents/segment", LatentSegment, "training segments and queries: normalised actions, goal position, clip latents (4x temporal VAE)")
+
+# Training log (beside the checkpoint).
+TRAINING_STEP = register("/train/step", TrainingStep, "loss terms, learning rate and throughput of every training step")
+TRAINING_PREVIEW = register("/train/preview", CompressedImage, "decoded RGB predictions (x0 estimates) beside the true frames, now and then")

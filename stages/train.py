@@ -1,0 +1,190 @@
+"""swam train: 03_latents.mcap -> <run>/ckpt/, the SWAM checkpoint planning uses.
+
+The checkpoint folder holds model/ (SWAMTransformer.from_pretrained), scheduler/ (DDPMScheduler),
+the optimizer state and train_log.mcap (/train/step: every step's loss terms, learning rate and
+throughput; /train/preview: decoded predictions beside the true frames). It is rewritten
+atomically every --checkpoint-every steps; a killed run started again continues from it with the
+same data order and random draws. Under torchrun the processes train data-parallel.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import pathlib
+import time
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
+
+from stages._common import CHECKPOINT, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
+from swam_pipeline import channels
+from swam_pipeline.errors import InputError
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, seconds_to_ns, to_timestamp
+from swam_pipeline.messages import compressed_image, encode_jpeg
+from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
+from swam_pipeline.model.data import load_segments
+from swam_pipeline.model.training import TRAIN_PRESETS, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.proto.swam.training_pb2 import TrainingStep
+
+NAME = "train"
+HELP = "train the SWAM joint world-action model on the latent cache"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 03_latents.mcap")
+    parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
+    parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
+    parser.add_argument("--steps", type=int)
+    parser.add_argument("--batch-size", type=int, help="global batch size (split over torchrun's processes)")
+    parser.add_argument("--learning-rate", type=float)
+    parser.add_argument("--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)")
+    parser.add_argument("--no-depth", action="store_true", help="ablation: no depth streams")
+    parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
+    parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
+    parser.add_argument("--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)")
+    parser.add_argument("--gradient-checkpointing", action="store_true")
+    parser.add_argument("--checkpoint-every", type=int)
+    parser.add_argument("--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--fresh", action="store_true", help="start from scratch even when a checkpoint of this configuration exists")
+
+
+def config_from_args(args: argparse.Namespace):
+    config = TRAIN_PRESETS[args.preset]
+    overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every}
+    flags = {"use_depth": not args.no_depth, "use_tsr": not args.no_tsr, "use_vgar": not args.no_vgar, "bf16": args.bf16,
+             "gradient_checkpointing": args.gradient_checkpointing}
+    return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    if distributed and not dist.is_initialized():
+        dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
+    rank = dist.get_rank() if distributed else 0
+    config = config_from_args(args)
+    latents_path = args.run_dir / LATENTS
+    checkpoint = args.ckpt or args.run_dir / CHECKPOINT
+    settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None}
+    digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
+    if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
+        report(NAME, f"{checkpoint} is up to date")
+        return 0
+
+    data = load_segments(ChannelReader(latents_path))
+    initial = swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs()) if args.init_from else None
+    model = build_model(config, data.latent_shape[0], initial).to(args.device)
+    resume = not args.fresh and folder_up_to_date(checkpoint, digest)
+    log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
+    previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
+
+    def write_extras(folder: pathlib.Path, step: int) -> None:
+        log.write(folder / TRAINING_LOG, previews.render(model, step) if previews else [])
+        stamp_folder(folder, NAME, settings, digest)
+
+    remaining = config.steps - log.last_step()
+    with tqdm(total=config.steps, initial=config.steps - remaining, desc="train", unit="step", disable=rank != 0) as bar:
+        def on_step(record: StepRecord) -> None:
+            log.add(record)
+            bar.update(1)
+            bar.set_postfix(loss=f"{record.losses['total']:.4f}", lr=f"{record.learning_rate:.1e}")
+
+        train(model, data, config, checkpoint, resume=resume, on_step=on_step, write_extras=write_extras)
+    if rank == 0:
+        report(NAME, f"wrote {checkpoint}: {config.steps} steps of {config.batch_size} on {len(data)} segments; final loss {log.final_loss():.4f}")
+    if distributed:
+        dist.destroy_process_group()
+    return 0
+
+
+def _finished(checkpoint: pathlib.Path, config) -> bool:
+    from swam_pipeline.model.training import load_training_state
+
+    state = load_training_state(checkpoint, config)
+    return state is not None and state["step"] >= config.steps
+
+
+class _TrainingLog:
+    """Step records kept in memory and written whole into each checkpoint (so a resumed run keeps its history)."""
+
+    def __init__(self, previous: pathlib.Path | None):
+        self.steps: list[tuple[int, TrainingStep]] = []
+        self.previews: list[tuple[int, object]] = []
+        if previous is not None and previous.is_file():
+            reader = ChannelReader(previous)
+            self.steps = [(r.log_time_ns, r.message) for r in reader.messages([channels.TRAINING_STEP.topic])]
+            self.previews = [(r.log_time_ns, r.message) for r in reader.messages([channels.TRAINING_PREVIEW.topic])]
+
+    def last_step(self) -> int:
+        return self.steps[-1][1].step + 1 if self.steps else 0
+
+    def final_loss(self) -> float:
+        return self.steps[-1][1].loss if self.steps else float("nan")
+
+    def add(self, record: StepRecord) -> None:
+        # A resumed run repeats the steps after its checkpoint: keep the newer record.
+        while self.steps and self.steps[-1][1].step >= record.step:
+            self.steps.pop()
+        now = time.time_ns()
+        losses = record.losses
+        self.steps.append((now, TrainingStep(
+            timestamp=to_timestamp(now), step=record.step, loss=losses["total"], loss_rgb=losses["rgb"], loss_depth=losses["depth"],
+            loss_actions=losses["actions"], loss_vgar=losses["vgar"], loss_tsr=losses["tsr"], learning_rate=record.learning_rate,
+            samples_per_second=record.samples_per_second, grad_norm=record.grad_norm,
+        )))
+
+    def write(self, path: pathlib.Path, new_previews: list) -> None:
+        self.previews.extend(new_previews)
+        with ChannelWriter(path) as writer:
+            for time_ns, message in self.steps:
+                writer.write(channels.TRAINING_STEP, message, time_ns)
+            for time_ns, message in self.previews:
+                writer.write(channels.TRAINING_PREVIEW, message, time_ns)
+
+
+class _Previews:
+    """One-step x0 estimates of two fixed training segments at t = T/2, decoded: true frames above, predicted below."""
+
+    def __init__(self, vae_dir: pathlib.Path, data, config):
+        from swam_pipeline.vae import load_vae
+
+        self.vae = load_vae(vae_dir) if (vae_dir / "config.json").is_file() else None
+        self.data, self.config = data, config
+        self.scheduler = make_scheduler(config)
+
+    @torch.no_grad()
+    def render(self, model, step: int) -> list:
+        if self.vae is None or self.data.rgb_clips is not None:
+            return []
+        from swam_pipeline.vae import decode, tensor_to_rgb
+
+        batch = self.data.batch(torch.tensor([0, len(self.data) // 2]))
+        generator = torch.Generator().manual_seed(0)
+        t = torch.full((2,), self.scheduler.config.num_train_timesteps // 2)
+        noise = torch.randn(batch["target_rgb"].shape, generator=generator)
+        frames = batch["target_rgb"].shape[1]
+        depth_args = {}
+        if self.config.use_depth:
+            depth_args = {"noisy_depth": self.scheduler.add_noise(batch["target_depth"], torch.randn(batch["target_depth"].shape, generator=generator), t),
+                          "depth_condition": model.conditions(batch["start_depth"], batch["goal_depth"], frames)}
+        was_training = model.training
+        model.eval()
+        noisy = self.scheduler.add_noise(batch["target_rgb"], noise, t)
+        out = model(noisy, model.conditions(batch["start_rgb"], batch["goal_rgb"], frames), torch.randn(2, 8, 2, generator=generator), t, **depth_args)
+        model.train(was_training)
+        alpha_bar = self.scheduler.alphas_cumprod[t][:, None, None, None, None]
+        estimate = (noisy - (1 - alpha_bar).sqrt() * out.rgb) / alpha_bar.sqrt()
+        shown = []
+        for sample in range(2):
+            true = tensor_to_rgb(decode(self.vae, batch["target_rgb"][sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]
+            predicted = tensor_to_rgb(decode(self.vae, estimate[sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]
+            shown.append(np.concatenate([np.concatenate(list(true), axis=1), np.concatenate(list(predicted), axis=1)], axis=0))
+        now = time.time_ns()
+        return [(now, compressed_image(now, f"preview_step_{step}", encode_jpeg(np.concatenate(shown, axis=0), 90), "jpeg"))]

@@ -1,0 +1,239 @@
+"""Training SWAM: the joint DDPM objective, TSR, checkpoints that resume exactly, data parallelism.
+
+Objective (the paper's Sec. 3.4): epsilon prediction on everything diffused (RGB latents, depth
+latents, actions; each modality's mean squared error, summed, so that 16 action numbers weigh as
+much as thousands of latent numbers), plus lambda_TSR * ||p_hat_N - p_G|| / N, where p_hat_N sums
+the x0 estimates of the actions in waypoint units and p_G is the true goal position. With VGAR,
+its action head regresses the clean actions from the final-layer tokens, and its output is the x0
+estimate TSR sees.
+
+Exact resumption: the batch of step s and every random draw in it come from generators seeded
+by (seed, s), so a run killed after its last checkpoint and restarted repeats the same steps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from diffusers import DDPMScheduler
+
+from swam_pipeline.atomic import atomic_folder
+from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
+from swam_pipeline.errors import InputError
+from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.model.transformer import SWAMTransformer
+
+MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    preset: str = "tiny"
+    steps: int = 3000
+    batch_size: int = 16
+    learning_rate: float = 1e-4
+    adam_eps: float = 1e-15
+    warmup_steps: int = 100  # the paper's 1,000 on its 10x longer runs
+    grad_clip: float = 1.0
+    use_depth: bool = True
+    use_tsr: bool = True
+    use_vgar: bool = True
+    lambda_tsr: float = 0.1
+    num_train_timesteps: int = 1000
+    beta_schedule: str = "squaredcos_cap_v2"
+    bf16: bool = False
+    gradient_checkpointing: bool = False
+    checkpoint_every: int = 500
+    seed: int = 0
+    rope_base_frames: int = 0
+
+    def model_kwargs(self) -> dict:
+        return {"use_depth": self.use_depth, "use_vgar": self.use_vgar, "rope_base_frames": self.rope_base_frames}
+
+
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3),
+    "tiny": TrainConfig(preset="tiny", steps=2400, batch_size=16, warmup_steps=100, checkpoint_every=400, learning_rate=3e-4),
+}
+
+
+def make_scheduler(config: TrainConfig) -> DDPMScheduler:
+    return DDPMScheduler(num_train_timesteps=config.num_train_timesteps, beta_schedule=config.beta_schedule, prediction_type="epsilon", clip_sample=False)
+
+
+def unnormalize(actions: torch.Tensor) -> torch.Tensor:
+    low = torch.as_tensor(ACTION_MIN, dtype=actions.dtype, device=actions.device)
+    high = torch.as_tensor(ACTION_MAX, dtype=actions.dtype, device=actions.device)
+    return (actions + 1.0) / 2.0 * (high - low) + low
+
+
+def trajectory_scale_loss(clean_actions: torch.Tensor, goal_position: torch.Tensor) -> torch.Tensor:
+    """||sum_n a_n - p_G|| / N in waypoint units, averaged over the batch."""
+    endpoint = unnormalize(clean_actions).sum(dim=1)
+    return (endpoint - goal_position).norm(dim=-1).mean() / clean_actions.shape[1]
+
+
+def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, config: TrainConfig, generator: torch.Generator) -> dict[str, torch.Tensor]:
+    target_rgb, actions = batch["target_rgb"], batch["actions"]
+    size = target_rgb.shape[0]
+    timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (size,), generator=generator)
+    noise_rgb = torch.randn(target_rgb.shape, generator=generator)
+    noise_actions = torch.randn(actions.shape, generator=generator)
+    frames = target_rgb.shape[1]
+    rgb_condition = model.conditions(batch["start_rgb"], batch["goal_rgb"], frames)
+    noisy_depth = depth_condition = noise_depth = None
+    if config.use_depth:
+        noise_depth = torch.randn(batch["target_depth"].shape, generator=generator)
+        noisy_depth = scheduler.add_noise(batch["target_depth"], noise_depth, timesteps)
+        depth_condition = model.conditions(batch["start_depth"], batch["goal_depth"], frames)
+    noisy_actions = scheduler.add_noise(actions, noise_actions, timesteps)
+    with torch.autocast(device_type="cuda" if target_rgb.is_cuda else "cpu", dtype=torch.bfloat16, enabled=config.bf16):
+        out = model(scheduler.add_noise(target_rgb, noise_rgb, timesteps), rgb_condition, noisy_actions, timesteps, noisy_depth, depth_condition)
+        refined = model.refine_actions(out.action_tokens, out.visual_tokens) if config.use_vgar else None
+    mse = torch.nn.functional.mse_loss
+    losses = {"rgb": mse(out.rgb.float(), noise_rgb), "actions": mse(out.actions.float(), noise_actions)}
+    losses["depth"] = mse(out.depth.float(), noise_depth) if config.use_depth else torch.zeros(())
+    losses["vgar"] = mse(refined.float(), actions) if refined is not None else torch.zeros(())
+    if config.use_tsr:
+        if refined is not None:
+            clean = refined.float()
+        else:
+            alpha_bar = scheduler.alphas_cumprod.to(actions.device)[timesteps][:, None, None]
+            clean = ((noisy_actions - (1 - alpha_bar).sqrt() * out.actions.float()) / alpha_bar.sqrt()).clamp(-1.0, 1.0)
+        losses["tsr"] = trajectory_scale_loss(clean, batch["goal_position"])
+    else:
+        losses["tsr"] = torch.zeros(())
+    losses["total"] = losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]
+    return losses
+
+
+def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, rank]).generate_state(1)[0]))
+
+
+def batch_rows(num_segments: int, config: TrainConfig, step: int, rank: int = 0, world: int = 1) -> torch.Tensor:
+    """This rank's rows of step `step`: epochs are seeded permutations, the global batch is split by rank."""
+    start = step * config.batch_size
+    rows = []
+    while len(rows) < config.batch_size:
+        epoch, offset = divmod(start + len(rows), num_segments)
+        order = torch.randperm(num_segments, generator=torch.Generator().manual_seed(config.seed * 100_003 + epoch))
+        rows.extend(order[offset : offset + config.batch_size - len(rows)].tolist())
+    return torch.tensor(rows[rank::world])
+
+
+def learning_rate(config: TrainConfig, step: int) -> float:
+    """Linear warm-up, then cosine decay to a tenth."""
+    if step < config.warmup_steps:
+        return config.learning_rate * (step + 1) / config.warmup_steps
+    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
+    return config.learning_rate * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def build_model(config: TrainConfig, latent_channels: int, init_from: SWAMTransformer | None = None) -> SWAMTransformer:
+    if init_from is not None:
+        return init_from
+    shape = SWAMTransformer.load_config_from_preset(config.preset)
+    if shape["latent_channels"] != latent_channels:
+        raise InputError(f"preset {config.preset}", f"expects {shape['latent_channels']}-channel latents but the cache holds {latent_channels}-channel ones (use the matching VAE preset)")
+    torch.manual_seed(config.seed)
+    return SWAMTransformer(**{**shape, **config.model_kwargs()})
+
+
+def save_checkpoint(folder: pathlib.Path, model: SWAMTransformer, scheduler: DDPMScheduler, optimizer, step: int, config: TrainConfig,
+                    write_extras: Callable[[pathlib.Path, int], None] | None = None) -> None:
+    """Write the checkpoint atomically: the folder is replaced only once it is complete."""
+    with atomic_folder(folder) as staging:
+        model.save_pretrained(staging / MODEL_DIR)
+        scheduler.save_pretrained(staging / SCHEDULER_DIR)
+        torch.save({"step": step, "optimizer": optimizer.state_dict()}, staging / STATE_FILE)
+        (staging / CONFIG_FILE).write_text(json.dumps(asdict(config), indent=2))
+        if write_extras:
+            write_extras(staging, step)
+
+
+def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | None:
+    """The saved step and optimizer state when `folder` holds a checkpoint of the same configuration."""
+    try:
+        saved = json.loads((folder / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if saved != json.loads(json.dumps(asdict(config))):
+        return None
+    # weights_only: the state holds tensors and numbers only, and nothing else may be unpickled.
+    return torch.load(folder / STATE_FILE, weights_only=True)
+
+
+@dataclass
+class StepRecord:
+    step: int
+    losses: dict[str, float]
+    learning_rate: float
+    samples_per_second: float
+    grad_norm: float
+
+
+def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, checkpoint: pathlib.Path, resume: bool = True,
+          on_step: Callable[[StepRecord], None] | None = None, write_extras: Callable[[pathlib.Path, int], None] | None = None) -> SWAMTransformer:
+    """Train `model` for config.steps, checkpointing to `checkpoint`; continues a matching checkpoint there."""
+    distributed = dist.is_available() and dist.is_initialized()
+    rank, world = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
+    if config.batch_size % world:
+        raise InputError(f"--batch-size {config.batch_size}", f"must be a multiple of the {world} processes")
+    scheduler = make_scheduler(config)
+    if config.gradient_checkpointing:
+        model.enable_gradient_checkpointing()
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate, eps=config.adam_eps)
+    start = 0
+    state = load_training_state(checkpoint, config) if resume else None
+    if state is not None and state["step"] >= config.steps:
+        model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
+        return model.eval()
+    if state is not None:
+        model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
+        optimizer.load_state_dict(state["optimizer"])
+        start = int(state["step"])
+    wrapped = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
+    model.train()
+    for step in range(start, config.steps):
+        began = time.perf_counter()
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(config, step)
+        batch = data.batch(batch_rows(len(data), config, step, rank, world))
+        forward = _Forward(wrapped, model) if distributed else model
+        losses = compute_losses(forward, scheduler, batch, config, _step_generator(config.seed, step, rank))
+        optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
+        optimizer.step()
+        if on_step and rank == 0:
+            elapsed = time.perf_counter() - began
+            on_step(StepRecord(step, {k: float(v) for k, v in losses.items()}, optimizer.param_groups[0]["lr"], config.batch_size / elapsed, grad_norm))
+        done = step + 1
+        if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
+            save_checkpoint(checkpoint, model, scheduler, optimizer, done, config, write_extras)
+        if distributed:
+            dist.barrier()
+    model.eval()
+    return model
+
+
+class _Forward:
+    """Lets compute_losses call the DDP wrapper for the forward pass while reading the model's helpers."""
+
+    def __init__(self, wrapped, model: SWAMTransformer):
+        self._wrapped, self._model = wrapped, model
+
+    def __call__(self, *args, **kwargs):
+        return self._wrapped(*args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
