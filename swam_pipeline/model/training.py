@@ -216,7 +216,7 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         optimizer.step()
         if on_step and rank == 0:
             elapsed = time.perf_counter() - began
-            on_step(StepRecord(step, {k: float(v) for k, v in losses.items()}, optimizer.param_groups[0]["lr"], config.batch_size / elapsed, grad_norm))
+            on_step(StepRecord(step, {k: v.item() for k, v in losses.items()}, optimizer.param_groups[0]["lr"], config.batch_size / elapsed, grad_norm))
         done = step + 1
         if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
             save_checkpoint(checkpoint, model, scheduler, optimizer, done, config, write_extras)

@@ -1,0 +1,137 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import torch
+
+from conftest import ROOT
+from stages.cli import main
+from swam_pipeline import channels
+from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.model import SWAMTransformer
+from swam_pipeline.model.training import TRAIN_PRESETS, trajectory_scale_loss
+from swam_pipeline.world.config import CameraConfig, WorldConfig
+from swam_pipeline.world.layout import WorldDatasetConfig, write_world
+
+SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=1, queries=2)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("train")
+    root = write_world(tmp / "synthetic", SMALL, workers=1)
+    run = tmp / "run"
+    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run)],
+                 ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2"], ["latents", "--run-dir", str(run)]):
+        assert main(argv) == 0
+    return run
+
+
+def _weights(folder):
+    return SWAMTransformer.from_pretrained(folder / "model").state_dict()
+
+
+def test_micro_training_writes_a_loadable_checkpoint_and_log(run_dir, mcapcheck, capsys):
+    assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--threads", "1"]) == 0
+    checkpoint = run_dir / "ckpt"
+    model = SWAMTransformer.from_pretrained(checkpoint / "model")
+    assert model.config.use_depth and model.vgar is not None
+    # New heads have moved off zero: training really updated them.
+    assert torch.count_nonzero(model.action_proj_out.weight) > 0 and torch.count_nonzero(model.depth_proj_out.weight) > 0
+    log = ChannelReader(checkpoint / "train_log.mcap")
+    steps = [r.message for r in log.messages([channels.TRAINING_STEP.topic])]
+    assert [s.step for s in steps] == list(range(TRAIN_PRESETS["micro"].steps))
+    assert all(s.loss > 0 and s.loss_rgb > 0 and s.loss_depth > 0 and s.loss_actions > 0 and s.loss_vgar > 0 and s.loss_tsr > 0 for s in steps)
+    assert log.topics()["/train/preview"] >= 1
+    mcapcheck(checkpoint / "train_log.mcap")
+    capsys.readouterr()
+    assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--threads", "1"]) == 0
+    assert "up to date" in capsys.readouterr().err
+
+
+def test_ablation_switches(run_dir, tmp_path):
+    assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(tmp_path / "joint"), "--no-depth", "--no-tsr", "--no-vgar", "--threads", "1"]) == 0
+    model = SWAMTransformer.from_pretrained(tmp_path / "joint" / "model")
+    assert not model.config.use_depth and model.vgar is None and model.depth_proj_out is None
+    steps = [r.message for r in ChannelReader(tmp_path / "joint" / "train_log.mcap").messages([channels.TRAINING_STEP.topic])]
+    assert all(s.loss_depth == 0 and s.loss_vgar == 0 and s.loss_tsr == 0 for s in steps)
+    assert json.loads((tmp_path / "joint" / "train_config.json").read_text())["use_tsr"] is False
+
+
+def test_tsr_is_the_endpoint_error_over_n():
+    actions = torch.zeros(1, 8, 2)  # normalised 0 = (1.25, 0) waypoint units per step
+    goal = torch.tensor([[10.0, 3.0]])
+    assert float(trajectory_scale_loss(actions, goal)) == pytest.approx(((10 - 10.0) ** 2 + 3.0**2) ** 0.5 / 8)
+
+
+def _train_command(run_dir, checkpoint, steps):
+    return [sys.executable, "-m", "stages.cli", "train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(checkpoint),
+            "--steps", str(steps), "--checkpoint-every", "10", "--threads", "1"]
+
+
+def test_killed_training_resumes_to_the_same_weights(run_dir, tmp_path):
+    steps = 40
+    subprocess.run(_train_command(run_dir, tmp_path / "straight", steps), check=True, cwd=ROOT, capture_output=True)
+    process = subprocess.Popen(_train_command(run_dir, tmp_path / "killed", steps), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = tmp_path / "killed" / "training_state.pt"
+    deadline = time.time() + 120
+    while not state.exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    saved = torch.load(state, weights_only=True)["step"]
+    assert saved < steps, "the run finished before it could be killed"
+    subprocess.run(_train_command(run_dir, tmp_path / "killed", steps), check=True, cwd=ROOT, capture_output=True)
+    straight, resumed = _weights(tmp_path / "straight"), _weights(tmp_path / "killed")
+    assert straight.keys() == resumed.keys()
+    for name in straight:
+        torch.testing.assert_close(resumed[name], straight[name], rtol=0, atol=0, msg=name)
+    log = [r.message.step for r in ChannelReader(tmp_path / "killed" / "train_log.mcap").messages([channels.TRAINING_STEP.topic])]
+    assert log == list(range(steps))
+
+
+DDP_SCRIPT = textwrap.dedent("""
+    import sys, pathlib, torch, torch.distributed as dist
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import TRAIN_PRESETS, build_model, train
+    import dataclasses
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo")
+    run, out = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+    data = load_segments(ChannelReader(run / "03_latents.mcap"))
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], steps=4, batch_size=4)
+    model = build_model(config, data.latent_shape[0])
+    train(model, data, config, out / "ckpt", resume=False)
+    torch.save(model.state_dict(), out / f"rank{dist.get_rank()}.pt")
+    dist.destroy_process_group()
+""")
+
+
+def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29533", str(script), str(run_dir), str(tmp_path)],
+                            cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    first, second = torch.load(tmp_path / "rank0.pt", weights_only=True), torch.load(tmp_path / "rank1.pt", weights_only=True)
+    initial = build_initial(run_dir)
+    changed = 0
+    for name in first:
+        torch.testing.assert_close(first[name], second[name], rtol=0, atol=0, msg=name)
+        changed += not torch.equal(first[name], initial[name])
+    assert changed > 0
+
+
+def build_initial(run_dir):
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import build_model
+
+    data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
+    return build_model(TRAIN_PRESETS["micro"], data.latent_shape[0]).state_dict()
