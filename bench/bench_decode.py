@@ -8,6 +8,8 @@ checks it decodes, and writes images, depth, poses, transforms and segments with
 
 from __future__ import annotations
 
+import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
+
 import argparse
 import pathlib
 import tempfile

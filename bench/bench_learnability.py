@@ -9,6 +9,8 @@ and compares its ATE on the test segments with the training set's mean path.
 """
 from __future__ import annotations
 
+import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
+
 import argparse
 import math
 import multiprocessing as mp

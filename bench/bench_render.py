@@ -4,6 +4,8 @@
 """
 from __future__ import annotations
 
+import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
+
 import argparse
 import multiprocessing as mp
 import time

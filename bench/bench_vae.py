@@ -10,6 +10,8 @@ Targets (tiny, 64x64, 2 cores): fit in <= 8 minutes, held-out RGB PSNR >= 26 dB.
 
 from __future__ import annotations
 
+import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
+
 import argparse
 import dataclasses
 import time

@@ -1,3 +1,4 @@
+import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
 import json
 import os
 import pathlib

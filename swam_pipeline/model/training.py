@@ -61,7 +61,7 @@ class TrainConfig:
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3),
-    "tiny": TrainConfig(preset="tiny", steps=2400, batch_size=16, warmup_steps=100, checkpoint_every=400, learning_rate=3e-4),
+    "tiny": TrainConfig(preset="tiny", steps=1500, batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4),
 }
 
 
