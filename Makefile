@@ -12,6 +12,8 @@ DATA_DIR ?= data/$(DATA)
 SPACING ?=
 # A pretrained CogVideoX VAE folder (diffusers layout); without one the preset's VAE is fitted.
 VAE ?=
+# A pretrained CogVideoX transformer folder to start training from.
+INIT_FROM ?=
 DEPTH_BACKEND ?=
 DEPTH_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
@@ -41,6 +43,7 @@ ifeq ($(VAE),)
 	$(SWAM) fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)
 endif
 	$(SWAM) latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))
+	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))
 	@echo "pipeline done: $(RUN_DIR)/ (open the .mcap files in Foxglove)"
 
 test: setup mcapcheck
@@ -59,6 +62,8 @@ proto: setup
 bench: setup
 	$(PY) bench/bench_render.py
 	$(PY) bench/bench_decode.py
+	$(PY) bench/bench_vae.py
+	$(PY) bench/bench_train.py
 
 clean:
 	rm -rf $(RUNS) .pytest_cache

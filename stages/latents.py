@@ -20,6 +20,8 @@ from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.latents import encode_frames, fit_to_size, segment_actions
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
+from swam_pipeline.errors import InputError
+from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
 from swam_pipeline.tensors import to_tensor
 from swam_pipeline.vae import encode, load_vae, temporal_compression
@@ -32,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap")
     parser.add_argument("--vae", type=pathlib.Path, help="VAE folder (diffusers layout; a CogVideoX folder with vae/ works too); default: <run-dir>/vae from fit-vae")
     parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--segment-lengths", default="9", help="training segment lengths in frames, e.g. 9,17,33,65 for variable-length training "
+                        "(the decoded 9-frame segments and queries are always kept; longer ones are cut from the training episodes at a stride of half their length)")
     parser.add_argument("--dtype", choices=["float16", "float32"], default="float16", help="storage type of the latents")
     parser.add_argument("--device", default="cpu")
     add_shard_argument(parser)
@@ -43,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     vae_dir = args.vae or args.run_dir / VAE
     shard = Shard.parse(args.shard)
     output = shard.output(args.run_dir / LATENTS)
-    config = {"vae": str(vae_dir.resolve()), "dtype": args.dtype, **shard.config()}
+    lengths = _segment_lengths(args.segment_lengths)
+    config = {"vae": str(vae_dir.resolve()), "dtype": args.dtype, "segment_lengths": lengths, **shard.config()}
     digest = fingerprint(NAME, config, [decoded_path, depth_path, vae_dir])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -76,13 +81,14 @@ def run(args: argparse.Namespace) -> int:
                 ), int(time_ns))
             counts["frames"] += len(frames.times_ns)
             latent_shape = tuple(rgb_latents.shape[1:])
-            for segment in segments.get(episode.name, []):
+            for segment in segments.get(episode.name, []) + _longer_segments(episode, frames, lengths):
+                horizon = segment.goal_index - segment.start_index
                 try:
-                    rows = [frames.index_of(segment.start_index + i) for i in range(HORIZON + 1)]
+                    rows = [frames.index_of(segment.start_index + i) for i in range(horizon + 1)]
                 except KeyError as missing:
                     warnings.warn(f"{decoded_path} segment {segment.id}: frame {missing} has no usable image or depth; segment skipped")
                     continue
-                actions, goal = segment_actions(frames, segment.start_index, episode.metric_waypoint_spacing)
+                actions, goal = segment_actions(frames, segment.start_index, episode.metric_waypoint_spacing, horizon)
                 time_ns = int(frames.times_ns[rows[0]])
                 message = LatentSegment(
                     timestamp=to_timestamp(time_ns), segment=segment, goal_position=Vector2(x=float(goal[0]), y=float(goal[1])),
@@ -100,3 +106,27 @@ def run(args: argparse.Namespace) -> int:
     report(NAME, f"wrote {output}: {counts['frames']} frame latents, {counts['segments']} segments and queries "
                  f"(latents {'x'.join(map(str, latent_shape or ()))} per frame, {ratio}x temporal VAE); {warnings.summary()}")
     return 0
+
+
+def _segment_lengths(text: str) -> list[int]:
+    try:
+        lengths = sorted({int(v) for v in text.split(",")})
+    except ValueError:
+        lengths = []
+    if not lengths or lengths[0] != HORIZON + 1 or any(length % 8 != 1 for length in lengths):
+        raise InputError(f"--segment-lengths {text}", f"expected lengths of 8k + 1 frames starting with {HORIZON + 1}, e.g. 9,17,33,65")
+    return lengths
+
+
+def _longer_segments(episode, frames, lengths: list[int]) -> list[Segment]:
+    """Training segments longer than 9 frames, for variable-length training."""
+    if episode.split != "train":
+        return []
+    present = set(frames.indices.tolist())
+    segments = []
+    for length in lengths[1:]:
+        for start in range(0, episode.num_frames - length + 1, (length - 1) // 2):
+            if all(i in present for i in range(start, start + length)):
+                segments.append(Segment(timestamp=to_timestamp(int(frames.times_ns[frames.index_of(start)])), id=f"{episode.name}/{start}+{length}",
+                                        kind=Segment.TRAIN, episode=episode.name, start_index=start, goal_index=start + length - 1, split="train"))
+    return segments

@@ -45,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-depth", action="store_true", help="ablation: no depth streams")
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
+    parser.add_argument("--variable-length", action="store_true",
+                        help="train on all segment lengths of the cache (swam latents --segment-lengths 9,17,33,65) with RoPE position interpolation")
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)")
     parser.add_argument("--gradient-checkpointing", action="store_true")
     parser.add_argument("--checkpoint-every", type=int)
@@ -72,13 +74,20 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     latents_path = args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
-    settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None}
+    settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length}
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
     if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
         report(NAME, f"{checkpoint} is up to date")
         return 0
 
     data = load_segments(ChannelReader(latents_path))
+    lengths = data.lengths
+    if len(lengths) > 1 and not args.variable_length:
+        lengths = {min(lengths): lengths[min(lengths)]}
+        data = _only_rows(data, lengths[min(lengths)])
+    if args.variable_length:
+        shortest = data.batch(lengths[min(lengths)][:1])["target_rgb"].shape[1]
+        config = dataclasses.replace(config, rope_base_frames=shortest)
     initial = swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs()) if args.init_from else None
     model = build_model(config, data.latent_shape[0], initial).to(args.device)
     resume = not args.fresh and folder_up_to_date(checkpoint, digest)
@@ -104,11 +113,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _finished(checkpoint: pathlib.Path, config) -> bool:
-    from swam_pipeline.model.training import load_training_state
+def _only_rows(data, rows):
+    """The segments at `rows` (the fixed-length part of a variable-length cache)."""
+    keep = rows.tolist()
+    pick = lambda items: [items[r] for r in keep] if items is not None else None
+    return dataclasses.replace(data, ids=pick(data.ids), frames=pick(data.frames), actions=pick(data.actions), goal_position=data.goal_position[rows],
+                               spacing=data.spacing[rows], rgb_clips=pick(data.rgb_clips), depth_clips=pick(data.depth_clips), start_stamps=pick(data.start_stamps))
 
-    state = load_training_state(checkpoint, config)
-    return state is not None and state["step"] >= config.steps
+
+def _finished(checkpoint: pathlib.Path, config) -> bool:
+    """The checkpoint (whose stamp matched this configuration) has all its steps."""
+    from swam_pipeline.model.training import STATE_FILE
+
+    try:
+        return int(torch.load(checkpoint / STATE_FILE, weights_only=True)["step"]) >= config.steps
+    except (OSError, KeyError, RuntimeError):
+        return False
 
 
 class _TrainingLog:
@@ -165,7 +185,8 @@ class _Previews:
             return []
         from swam_pipeline.vae import decode, tensor_to_rgb
 
-        batch = self.data.batch(torch.tensor([0, len(self.data) // 2]))
+        rows = self.data.lengths[min(self.data.lengths)]
+        batch = self.data.batch(rows[torch.tensor([0, len(rows) // 2])])
         generator = torch.Generator().manual_seed(0)
         t = torch.full((2,), self.scheduler.config.num_train_timesteps // 2)
         noise = torch.randn(batch["target_rgb"].shape, generator=generator)

@@ -32,8 +32,8 @@ def encode_frames(vae, frames: np.ndarray, batch_size: int) -> torch.Tensor:
     return torch.cat(latents)
 
 
-def segment_actions(frames: EpisodeFrames, start_index: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """(normalised deltas [8, 2], goal position [2] in waypoint units, in the start frame)."""
-    rows = [frames.index_of(start_index + i) for i in range(HORIZON + 1)]
-    waypoints = segment_waypoints(frames.position[rows], frames.yaw[rows], 0, HORIZON, spacing)
+def segment_actions(frames: EpisodeFrames, start_index: int, spacing: float, horizon: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
+    """(normalised deltas [horizon, 2], goal position [2] in waypoint units, in the start frame)."""
+    rows = [frames.index_of(start_index + i) for i in range(horizon + 1)]
+    waypoints = segment_waypoints(frames.position[rows], frames.yaw[rows], 0, horizon, spacing)
     return normalize_deltas(waypoints_to_deltas(waypoints)), waypoints[-1]

@@ -21,13 +21,21 @@ class LatentSegments:
     ids: list[str]
     frame_rgb: torch.Tensor  # [N, C, h, w] every frame's latent (float16 or float32)
     frame_depth: torch.Tensor
-    frames: torch.Tensor  # [S, F] long: rows of the segment's frames in frame_rgb, start to goal
-    actions: torch.Tensor  # [S, 8, 2] normalised deltas
+    frames: list[torch.Tensor]  # per segment: rows of its frames in frame_rgb, start to goal
+    actions: list[torch.Tensor]  # per segment: [L - 1, 2] normalised deltas
     goal_position: torch.Tensor  # [S, 2] waypoint units
     spacing: torch.Tensor  # [S] metres per waypoint unit
-    rgb_clips: torch.Tensor | None  # [S, F', C, h, w] with a 4x temporal VAE, else None
-    depth_clips: torch.Tensor | None
+    rgb_clips: list[torch.Tensor] | None  # per segment [F', C, h, w] with a 4x temporal VAE, else None
+    depth_clips: list[torch.Tensor] | None
     start_stamps: list[int]
+
+    @property
+    def lengths(self) -> dict[int, torch.Tensor]:
+        """Segment length (frames) -> the rows of the segments of that length."""
+        by_length: dict[int, list[int]] = {}
+        for row, frames in enumerate(self.frames):
+            by_length.setdefault(len(frames), []).append(row)
+        return {length: torch.tensor(rows) for length, rows in sorted(by_length.items())}
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -37,18 +45,20 @@ class LatentSegments:
         return tuple(self.frame_rgb.shape[1:])
 
     def batch(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Float32 tensors for the segments at `rows`: targets are the frames after the start."""
-        frames = self.frames[rows]
+        """Float32 tensors for the segments at `rows` (all of one length): targets are the frames after the start."""
+        rows = rows.tolist()
+        frames = torch.stack([self.frames[r] for r in rows])
         start, goal = frames[:, 0], frames[:, -1]
         if self.rgb_clips is None:
             target_rgb, target_depth = self.frame_rgb[frames[:, 1:]], self.frame_depth[frames[:, 1:]]
         else:
-            target_rgb, target_depth = self.rgb_clips[rows, 1:], self.depth_clips[rows, 1:]
+            target_rgb = torch.stack([self.rgb_clips[r][1:] for r in rows])
+            target_depth = torch.stack([self.depth_clips[r][1:] for r in rows])
         return {
             "target_rgb": target_rgb.float(), "target_depth": target_depth.float(),
             "start_rgb": self.frame_rgb[start].float(), "goal_rgb": self.frame_rgb[goal].float(),
             "start_depth": self.frame_depth[start].float(), "goal_depth": self.frame_depth[goal].float(),
-            "actions": self.actions[rows], "goal_position": self.goal_position[rows], "spacing": self.spacing[rows],
+            "actions": torch.stack([self.actions[r] for r in rows]), "goal_position": self.goal_position[rows], "spacing": self.spacing[rows],
         }
 
 
@@ -81,10 +91,9 @@ def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSeg
             depth_clips.append(from_tensor(message.depth_clip))
     if not ids:
         raise InputError(reader.paths[0], f"no {Segment.Kind.Name(kind)} segments in the latent cache")
-    if len({len(f) for f in frames}) != 1:
-        raise InputError(reader.paths[0], "segments of different lengths in one cache; train one length at a time")
+    clips = (lambda arrays: [torch.from_numpy(np.array(a)) for a in arrays] if arrays else None)
     return LatentSegments(
-        ids, torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(depth)), torch.tensor(frames), torch.tensor(actions, dtype=torch.float32),
-        torch.tensor(goals, dtype=torch.float32), torch.tensor(spacing, dtype=torch.float32),
-        torch.from_numpy(np.stack(rgb_clips)) if rgb_clips else None, torch.from_numpy(np.stack(depth_clips)) if depth_clips else None, starts,
+        ids, torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(depth)), [torch.tensor(f) for f in frames],
+        [torch.tensor(a, dtype=torch.float32) for a in actions], torch.tensor(goals, dtype=torch.float32), torch.tensor(spacing, dtype=torch.float32),
+        clips(rgb_clips), clips(depth_clips), starts,
     )

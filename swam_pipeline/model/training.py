@@ -53,6 +53,8 @@ class TrainConfig:
     gradient_checkpointing: bool = False
     checkpoint_every: int = 500
     seed: int = 0
+    # Variable-length training: temporal RoPE positions of longer segments are interpolated into
+    # this many latent frames (the 9-frame segment's 8); 0 for fixed-length training.
     rope_base_frames: int = 0
 
     def model_kwargs(self) -> dict:
@@ -119,15 +121,27 @@ def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, rank]).generate_state(1)[0]))
 
 
-def batch_rows(num_segments: int, config: TrainConfig, step: int, rank: int = 0, world: int = 1) -> torch.Tensor:
-    """This rank's rows of step `step`: epochs are seeded permutations, the global batch is split by rank."""
+def batch_rows(lengths: dict[int, torch.Tensor], config: TrainConfig, step: int, rank: int = 0, world: int = 1) -> torch.Tensor:
+    """This rank's rows of step `step`; the global batch is split by rank.
+
+    One segment length: epochs are seeded permutations of all segments. Several (variable-length
+    training, the supplement's N in {9, 17, 33, 65}): each step draws a length uniformly, then a
+    batch of that length, from a generator seeded by the step.
+    """
+    if len(lengths) > 1:
+        generator = torch.Generator().manual_seed(config.seed * 100_003 + step)
+        rows = list(lengths.values())[int(torch.randint(len(lengths), (1,), generator=generator))]
+        picks = torch.randint(len(rows), (config.batch_size,), generator=generator)
+        return rows[picks][rank::world]
+    everything = next(iter(lengths.values()))
+    num_segments = len(everything)
     start = step * config.batch_size
     rows = []
     while len(rows) < config.batch_size:
         epoch, offset = divmod(start + len(rows), num_segments)
         order = torch.randperm(num_segments, generator=torch.Generator().manual_seed(config.seed * 100_003 + epoch))
         rows.extend(order[offset : offset + config.batch_size - len(rows)].tolist())
-    return torch.tensor(rows[rank::world])
+    return everything[torch.tensor(rows[rank::world])]
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -201,13 +215,16 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
         optimizer.load_state_dict(state["optimizer"])
         start = int(state["step"])
+    lengths = data.lengths
+    if len(lengths) > 1 and not (model.config.use_rotary_positional_embeddings and model.config.rope_base_frames):
+        raise InputError("variable-length segments", "need rotary positions with interpolation (--variable-length sets rope_base_frames)")
     wrapped = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
     model.train()
     for step in range(start, config.steps):
         began = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step)
-        batch = data.batch(batch_rows(len(data), config, step, rank, world))
+        batch = data.batch(batch_rows(lengths, config, step, rank, world))
         forward = _Forward(wrapped, model) if distributed else model
         losses = compute_losses(forward, scheduler, batch, config, _step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)
