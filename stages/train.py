@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import pathlib
 import time
@@ -27,6 +28,7 @@ from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, seconds_to_ns, t
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
+from swam_pipeline.planner import PLANNER_FILE
 from swam_pipeline.model.training import TRAIN_PRESETS, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
@@ -94,8 +96,13 @@ def run(args: argparse.Namespace) -> int:
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
 
+    latents_info = ChannelReader(latents_path).metadata("swam.latents") or {}
+    planner_info = {"vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()), "metric_waypoint_spacing": float(data.spacing[0]),
+                    "latents": str(latents_path.resolve())}
+
     def write_extras(folder: pathlib.Path, step: int) -> None:
         log.write(folder / TRAINING_LOG, previews.render(model, step) if previews else [])
+        (folder / PLANNER_FILE).write_text(json.dumps(planner_info, indent=2))
         stamp_folder(folder, NAME, settings, digest)
 
     remaining = config.steps - log.last_step()

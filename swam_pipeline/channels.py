@@ -13,11 +13,15 @@ from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import Message
 
+from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
 from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
+from swam_pipeline.proto.swam.plan_pb2 import Plan
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 # Coordinate frames (x forward, y left, z up for the robot; the camera frame follows the optical
@@ -76,3 +80,14 @@ LATENT_SEGMENT = register("/latents/segment", LatentSegment, "training segments 
 # Training log (beside the checkpoint).
 TRAINING_STEP = register("/train/step", TrainingStep, "loss terms, learning rate and throughput of every training step")
 TRAINING_PREVIEW = register("/train/preview", CompressedImage, "decoded RGB predictions (x0 estimates) beside the true frames, now and then")
+
+# Joint denoising (stage 04) and VGAR refinement (stage 05).
+DENOISED = register("/denoised", DenoisedSample, "per query: denoised latents, actions and final-layer tokens X_v, X_a, with sampler and seed")
+PLAN = register("/plan", Plan, "per query: the planned actions and trajectory in the start frame (metres and waypoint units)")
+PLAN_POSES = register("/plan/poses", PosesInFrame, "the planned trajectory as poses in the start frame")
+PLAN_TRUE_POSES = register("/plan/true_poses", PosesInFrame, "the true trajectory of the query, in the start frame")
+PLAN_SCENE = register("/plan/scene", SceneUpdate, "planned (blue) and true (green) trajectories as lines, for the 3D panel")
+PLAN_TF = register("/plan/tf", FrameTransform, "world -> start frame of each query, so the 3D panel places the plan")
+PLAN_RGB = register("/plan/rgb", CompressedImage, "decoded predicted RGB frames, each at the stamp of the frame it predicts")
+PLAN_DEPTH = register("/plan/depth", RawImage, "decoded predicted normalised inverse depth (32FC1), at the predicted frames' stamps")
+PLAN_DEPTH_PREVIEW = register("/plan/depth_preview", CompressedImage, "colour-mapped preview of /plan/depth")

@@ -1,0 +1,75 @@
+"""The reverse process over the joint state (RGB latents, depth latents, actions), in one pass.
+
+Samplers: the paper's DDPM ancestral sampler over all training steps, and diffusers' DDIM and
+DPM-Solver++ with few steps. Each modality gets its own scheduler instance, since multistep
+solvers keep a history of model outputs per state.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+
+import torch
+from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
+
+from swam_pipeline.errors import InputError
+from swam_pipeline.model.transformer import SWAMTransformer
+
+SAMPLERS = ("ddpm", "ddim", "dpm++")
+
+
+def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None):
+    """A scheduler for `name` with the training scheduler's betas, set to `steps` steps (DDPM: all of them by default)."""
+    config = training_scheduler.config
+    if name == "ddpm":
+        scheduler = DDPMScheduler.from_config(config)
+        steps = steps or config.num_train_timesteps
+    elif name == "ddim":
+        scheduler = DDIMScheduler.from_config(config, clip_sample=False, set_alpha_to_one=True)
+    elif name == "dpm++":
+        scheduler = DPMSolverMultistepScheduler.from_config(config, algorithm_type="dpmsolver++", solver_order=2)
+    else:
+        raise InputError(f"--sampler {name}", f"unknown sampler; choose one of {', '.join(SAMPLERS)}")
+    scheduler.set_timesteps(steps or 10)
+    return scheduler
+
+
+@dataclass
+class Denoised:
+    rgb: torch.Tensor  # [B, F, C, h, w] clean RGB latents (scaled)
+    depth: torch.Tensor | None
+    actions: torch.Tensor  # [B, N, 2] clean normalised actions, as the diffusion leaves them
+    visual_tokens: torch.Tensor  # X_v [B, L, D] of a final forward pass on the clean state (t = 0)
+    action_tokens: torch.Tensor  # X_a [B, N, D]
+    seconds: float
+
+
+@torch.no_grad()
+def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb: torch.Tensor, start_depth: torch.Tensor | None, goal_depth: torch.Tensor | None,
+            num_frames: int, horizon: int, generator: torch.Generator) -> Denoised:
+    """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w]."""
+    began = time.perf_counter()
+    batch, channels, height, width = start_rgb.shape
+    device = start_rgb.device
+    noise = lambda *shape: torch.randn(shape, generator=generator).to(device)
+    states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": noise(batch, horizon, model.config.action_dim)}
+    conditions = {"rgb": model.conditions(start_rgb, goal_rgb, num_frames)}
+    if model.config.use_depth:
+        states["depth"] = noise(batch, num_frames, channels, height, width)
+        conditions["depth"] = model.conditions(start_depth, goal_depth, num_frames)
+    schedulers = {name: copy.deepcopy(scheduler) for name in states}
+    rotary = model.rotary_embedding(num_frames, height, width, device)
+
+    def forward(timestep):
+        t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
+        return model(states["rgb"], conditions["rgb"], states["actions"], t, states.get("depth"), conditions.get("depth"), image_rotary_emb=rotary)
+
+    for timestep in scheduler.timesteps:
+        out = forward(timestep)
+        predictions = {"rgb": out.rgb, "actions": out.actions, "depth": out.depth}
+        for name in states:
+            states[name] = schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
+    final = forward(0)
+    return Denoised(states["rgb"], states.get("depth"), states["actions"], final.visual_tokens, final.action_tokens, time.perf_counter() - began)
