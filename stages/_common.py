@@ -20,6 +20,8 @@ VAE = "vae"
 LATENTS = "03_latents.mcap"
 CHECKPOINT = "ckpt"
 TRAINING_LOG = "train_log.mcap"
+DENOISED = "04_denoised.mcap"
+PLAN = "05_plan.mcap"
 
 STAGE_METADATA = "swam.stage"
 

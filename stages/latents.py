@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--segment-lengths", default="9", help="training segment lengths in frames, e.g. 9,17,33,65 for variable-length training "
                         "(the decoded 9-frame segments and queries are always kept; longer ones are cut from the training episodes at a stride of half their length)")
-    parser.add_argument("--dtype", choices=["float16", "float32"], default="float16", help="storage type of the latents")
+    parser.add_argument("--dtype", choices=["float16", "float32"], default="float32", help="storage type of the latents (float16 halves the file; the Planner then differs by its rounding)")
     parser.add_argument("--device", default="cpu")
     add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")

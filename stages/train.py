@@ -125,7 +125,8 @@ def _only_rows(data, rows):
     keep = rows.tolist()
     pick = lambda items: [items[r] for r in keep] if items is not None else None
     return dataclasses.replace(data, ids=pick(data.ids), frames=pick(data.frames), actions=pick(data.actions), goal_position=data.goal_position[rows],
-                               spacing=data.spacing[rows], rgb_clips=pick(data.rgb_clips), depth_clips=pick(data.depth_clips), start_stamps=pick(data.start_stamps))
+                               spacing=data.spacing[rows], rgb_clips=pick(data.rgb_clips), depth_clips=pick(data.depth_clips), start_stamps=pick(data.start_stamps),
+                               segments=pick(data.segments), frame_stamps=pick(data.frame_stamps))
 
 
 def _finished(checkpoint: pathlib.Path, config) -> bool:

@@ -14,6 +14,13 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from google.protobuf.duration_pb2 import Duration
 
 from swam_pipeline.mcap_io import to_timestamp
 
@@ -88,3 +95,24 @@ def camera_calibration(time_ns: int, frame_id: str, width: int, height: int, fx:
         timestamp=to_timestamp(time_ns), frame_id=frame_id, width=width, height=height, distortion_model="plumb_bob",
         D=[0.0] * 5, K=[fx, 0, cx, 0, fy, cy, 0, 0, 1], R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
     )
+
+
+def poses_in_frame(time_ns: int, frame_id: str, points: np.ndarray) -> PosesInFrame:
+    """Planar points [N, 2] as poses heading along the path (the last keeps the previous heading)."""
+    points = np.asarray(points, np.float64)
+    steps = np.diff(np.concatenate([np.zeros((1, 2)), points]), axis=0)
+    headings = np.arctan2(steps[:, 1], steps[:, 0])
+    return PosesInFrame(timestamp=to_timestamp(time_ns), frame_id=frame_id, poses=[planar_pose(x, y, h) for (x, y), h in zip(points, headings)])
+
+
+def path_lines(time_ns: int, frame_id: str, entity_id: str, paths: list[tuple[np.ndarray, tuple[float, float, float, float]]], lifetime_s: float = 2.0) -> SceneUpdate:
+    """A SceneUpdate with one line strip per (points [N, 2], rgba) path, starting from the frame's origin."""
+    lines = []
+    for points, (r, g, b, a) in paths:
+        route = np.concatenate([np.zeros((1, 2)), np.asarray(points, np.float64)])
+        lines.append(LinePrimitive(type=LinePrimitive.LINE_STRIP, pose=planar_pose(0, 0, 0), thickness=0.04, scale_invariant=False,
+                                   points=[Point3(x=float(x), y=float(y), z=0.02) for x, y in route], color=Color(r=r, g=g, b=b, a=a)))
+    seconds = int(lifetime_s)
+    entity = SceneEntity(timestamp=to_timestamp(time_ns), frame_id=frame_id, id=entity_id, lifetime=Duration(seconds=seconds, nanos=int((lifetime_s - seconds) * 1e9)),
+                         frame_locked=True, lines=lines)
+    return SceneUpdate(entities=[entity])

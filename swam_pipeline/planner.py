@@ -60,6 +60,10 @@ class Planner:
         self.latent_frames = 8 // temporal_compression(vae)
         make_sampler(sampler, training_scheduler, steps)  # refuse an unknown sampler now
 
+    @property
+    def num_steps(self) -> int:
+        return len(make_sampler(self.sampler, self.training_scheduler, self.steps).timesteps)
+
     @classmethod
     def from_pretrained(cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, **kwargs) -> "Planner":
         """A planner from a `swam train` checkpoint folder; its planner.json names the VAE unless `vae` is given."""

@@ -28,6 +28,8 @@ class LatentSegments:
     rgb_clips: list[torch.Tensor] | None  # per segment [F', C, h, w] with a 4x temporal VAE, else None
     depth_clips: list[torch.Tensor] | None
     start_stamps: list[int]
+    segments: list = None  # swam.Segment of each
+    frame_stamps: list[list[int]] = None  # stamps of each segment's frames, start to goal
 
     @property
     def lengths(self) -> dict[int, torch.Tensor]:
@@ -72,7 +74,7 @@ def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSeg
     if not stamps:
         raise InputError(reader.paths[0], "no /latents/frame records")
     row_of = {stamp: row for row, stamp in enumerate(stamps)}
-    ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts = [], [], [], [], [], [], [], []
+    ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = [], [], [], [], [], [], [], [], [], []
     for record in reader.messages([channels.LATENT_SEGMENT.topic]):
         message = record.message
         if message.segment.kind != kind:
@@ -82,6 +84,8 @@ def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSeg
         except KeyError as missing:
             raise InputError(f"{reader.paths[0]} segment {message.segment.id}", f"frame at {missing} ns has no latent record") from None
         ids.append(message.segment.id)
+        segments.append(message.segment)
+        stamps_of.append([from_timestamp(s) for s in message.frame_stamps])
         actions.append([[d.x, d.y] for d in message.actions.deltas])
         goals.append([message.goal_position.x, message.goal_position.y])
         spacing.append(message.actions.metric_waypoint_spacing)
@@ -95,5 +99,5 @@ def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSeg
     return LatentSegments(
         ids, torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(depth)), [torch.tensor(f) for f in frames],
         [torch.tensor(a, dtype=torch.float32) for a in actions], torch.tensor(goals, dtype=torch.float32), torch.tensor(spacing, dtype=torch.float32),
-        clips(rgb_clips), clips(depth_clips), starts,
+        clips(rgb_clips), clips(depth_clips), starts, segments, stamps_of,
     )

@@ -1,0 +1,79 @@
+"""swam denoise: the checkpoint + 03_latents.mcap's queries -> 04_denoised.mcap.
+
+For every evaluation query (start frame, goal 8 frames later) the reverse process runs once, from
+noise to clean RGB latents, depth latents and 8 actions, conditioned on the start and goal latents.
+/denoised holds, per query, the latents, the actions, the final-layer tokens X_v and X_a, and the
+sampler, step count and seed (each query's noise comes from a generator seeded with --seed, so
+Planner.plan(..., seed=S) gives the same numbers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import torch
+from tqdm import tqdm
+
+from stages._common import CHECKPOINT, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date
+from swam_pipeline import channels
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
+from swam_pipeline.model.data import load_segments
+from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, Planner
+from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
+from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.sampling import SAMPLERS
+from swam_pipeline.tensors import to_tensor
+
+NAME = "denoise"
+HELP = "run SWAM's reverse process once per evaluation query: RGB-D latents and actions in one pass"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
+    parser.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER)
+    parser.add_argument("--steps", type=int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--limit", type=int, help="only the first N queries")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--force", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    latents_path = args.run_dir / LATENTS
+    checkpoint = args.ckpt or args.run_dir / CHECKPOINT
+    output = args.run_dir / DENOISED
+    steps = args.steps if args.steps is not None else (None if args.sampler == "ddpm" else DEFAULT_STEPS)
+    config = {"sampler": args.sampler, "steps": steps, "seed": args.seed, "limit": args.limit, "ckpt": str(checkpoint.resolve())}
+    digest = fingerprint(NAME, config, [latents_path, checkpoint / "model", checkpoint / "planner.json"])
+    if not args.force and up_to_date(output, digest):
+        report(NAME, f"{output} is up to date")
+        return 0
+    planner = Planner.from_pretrained(checkpoint, sampler=args.sampler, steps=steps, device=args.device)
+    queries = load_segments(ChannelReader(latents_path), kind=Segment.QUERY)
+    rows = list(range(len(queries)))[: args.limit]
+    total_seconds = 0.0
+    with tqdm(rows, desc=f"denoise ({args.sampler})", unit="query") as bar, ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, config, digest)
+        for row in bar:
+            batch = {k: v.to(args.device) for k, v in queries.batch(torch.tensor([row])).items()}
+            use_depth = planner.model.config.use_depth
+            denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
+                                               batch["goal_depth"] if use_depth else None, args.seed)
+            total_seconds += denoised.seconds
+            time_ns = queries.start_stamps[row]
+            sample = DenoisedSample(
+                timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=args.sampler, steps=planner.num_steps, seed=args.seed,
+                rgb=to_tensor(denoised.rgb[0], "rgb"), actions=to_tensor(denoised.actions[0], "actions"),
+                visual_tokens=to_tensor(denoised.visual_tokens[0], "visual_tokens"), action_tokens=to_tensor(denoised.action_tokens[0], "action_tokens"),
+                denoise_seconds=denoised.seconds, metric_waypoint_spacing=float(queries.spacing[row]),
+                frame_stamps=[to_timestamp(t) for t in queries.frame_stamps[row][1:]],
+            )
+            if denoised.depth is not None:
+                sample.depth.CopyFrom(to_tensor(denoised.depth[0], "depth"))
+            writer.write(channels.DENOISED, sample, time_ns)
+    report(NAME, f"wrote {output}: {len(rows)} queries with {args.sampler} ({planner.num_steps} steps, seed {args.seed}); "
+                 f"{total_seconds / max(1, len(rows)):.3f} s per query")
+    return 0
+

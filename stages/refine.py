@@ -1,0 +1,108 @@
+"""swam refine: 04_denoised.mcap -> 05_plan.mcap, VGAR on the final-layer tokens and the decoded plan.
+
+Per query: /plan (swam.Plan: actions, trajectory in metres and waypoint units, planning time),
+/plan/poses and /plan/true_poses (foxglove.PosesInFrame in the query's start frame), /plan/scene
+(the two paths as lines), /plan/tf (world -> the start frame), and at the stamp of each frame they
+predict: /plan/rgb, /plan/depth and /plan/depth_preview.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from stages._common import CHECKPOINT, DECODED, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date
+from swam_pipeline import channels
+from swam_pipeline.datasets.actions import segment_waypoints
+from swam_pipeline.depth import colorize
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
+from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, poses_in_frame, yaw_quaternion
+from swam_pipeline.model.data import load_segments
+from swam_pipeline.planner import Planner, actions_to_plan_arrays
+from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
+from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.proto.swam.plan_pb2 import Plan
+from swam_pipeline.tensors import from_tensor
+
+NAME = "refine"
+HELP = "apply VGAR and the action head to the denoised tokens, decode the predicted RGB-D frames: 05_plan.mcap"
+START_FRAME = "plan_start"
+PLANNED, TRUE = (0.2, 0.5, 1.0, 1.0), (0.1, 0.8, 0.2, 1.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
+    parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--force", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    denoised_path, decoded_path, latents_path = args.run_dir / DENOISED, args.run_dir / DECODED, args.run_dir / LATENTS
+    checkpoint = args.ckpt or args.run_dir / CHECKPOINT
+    output = args.run_dir / "05_plan.mcap"
+    config = {"ckpt": str(checkpoint.resolve()), "frames": not args.no_frames}
+    digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
+    if not args.force and up_to_date(output, digest):
+        report(NAME, f"{output} is up to date")
+        return 0
+    planner = Planner.from_pretrained(checkpoint, device=args.device)
+    queries = load_segments(ChannelReader(latents_path), kind=Segment.QUERY)
+    query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
+    decoded = ChannelReader(decoded_path)
+    samples = [r.message for r in ChannelReader(denoised_path).messages([channels.DENOISED.topic])]
+    with tqdm(samples, desc="refine", unit="query") as bar, ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, config, digest)
+        for sample in bar:
+            segment, time_ns = sample.segment, from_timestamp(sample.timestamp)
+            began = time.perf_counter()
+            to_model = lambda tensor: torch.from_numpy(from_tensor(tensor).copy())[None].to(args.device)
+            actions = planner.refine(to_model(sample.actions), to_model(sample.action_tokens), to_model(sample.visual_tokens))
+            vgar_seconds = time.perf_counter() - began
+            deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
+            start_x, start_y, start_yaw, true_units = _true_path(decoded, segment, sample.metric_waypoint_spacing)
+            plan = Plan(
+                timestamp=to_timestamp(time_ns), id=segment.id, source_stamp=sample.timestamp, method="swam", seed=sample.seed,
+                actions=ActionSequence(timestamp=to_timestamp(time_ns), id=segment.id, units=ActionSequence.NORMALIZED,
+                                       deltas=[Vector2(x=float(x), y=float(y)) for x, y in actions], metric_waypoint_spacing=sample.metric_waypoint_spacing),
+                waypoints_m=[Vector2(x=float(x), y=float(y)) for x, y in metres], waypoints_units=[Vector2(x=float(x), y=float(y)) for x, y in waypoints],
+                planning_latency_s=sample.denoise_seconds + vgar_seconds,
+            )
+            writer.write(channels.PLAN, plan, time_ns)
+            writer.write(channels.PLAN_TF, frame_transform(time_ns, channels.WORLD_FRAME, START_FRAME, (start_x, start_y, 0.0), yaw_quaternion(start_yaw)), time_ns)
+            writer.write(channels.PLAN_POSES, poses_in_frame(time_ns, START_FRAME, metres), time_ns)
+            writer.write(channels.PLAN_TRUE_POSES, poses_in_frame(time_ns, START_FRAME, true_units * sample.metric_waypoint_spacing), time_ns)
+            writer.write(channels.PLAN_SCENE, path_lines(time_ns, START_FRAME, segment.id, [(metres, PLANNED), (true_units * sample.metric_waypoint_spacing, TRUE)]), time_ns)
+            if not args.no_frames:
+                _write_frames(writer, planner, sample, queries, query_row[segment.id], to_model)
+    report(NAME, f"wrote {output}: {len(samples)} plans{'' if args.no_frames else ' with decoded RGB-D frames'}")
+    return 0
+
+
+def _true_path(decoded: ChannelReader, segment, spacing: float):
+    """The start pose (world) and the true waypoints in the start frame (waypoint units) from the decoded poses."""
+    episode = next(e for e in decoded.episodes() if e.name == segment.episode)
+    period = int(round(1e9 / episode.rate_hz))
+    start_ns = from_timestamp(episode.start) + segment.start_index * period
+    poses = [r.message.pose for r in decoded.messages([channels.ROBOT_POSE.topic], start_ns, start_ns + (segment.goal_index - segment.start_index) * period)]
+    position = np.array([[p.position.x, p.position.y] for p in poses])
+    yaw = np.array([2 * np.arctan2(p.orientation.z, p.orientation.w) for p in poses])
+    return position[0, 0], position[0, 1], yaw[0], segment_waypoints(position, yaw, 0, len(poses) - 1, spacing)
+
+
+def _write_frames(writer, planner: Planner, sample, queries, row: int, to_model) -> None:
+    depth_latents = to_model(sample.depth) if sample.depth.data else None
+    start = queries.batch(torch.tensor([row]))
+    rgb, depth = planner.decode_frames(to_model(sample.rgb), depth_latents, start["start_rgb"], start["start_depth"])
+    for i, stamp in enumerate(sample.frame_stamps):
+        frame_ns = from_timestamp(stamp)
+        writer.write(channels.PLAN_RGB, compressed_image(frame_ns, channels.CAMERA_FRAME, encode_jpeg(rgb[i], 90), "jpeg"), frame_ns)
+        if depth is not None:
+            writer.write(channels.PLAN_DEPTH, depth_image(frame_ns, channels.CAMERA_FRAME, depth[i]), frame_ns)
+            writer.write(channels.PLAN_DEPTH_PREVIEW, compressed_image(frame_ns, channels.CAMERA_FRAME, encode_jpeg(colorize(depth[i]), 90), "jpeg"), frame_ns)
