@@ -1,0 +1,102 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from stages.cli import main
+from swam_pipeline import channels
+from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.mcap_io import ChannelReader, from_timestamp
+from swam_pipeline.messages import decode_image, depth_array
+from swam_pipeline.planner import Planner
+from swam_pipeline.tensors import from_tensor
+from swam_pipeline.world.config import CameraConfig, WorldConfig
+from swam_pipeline.world.layout import WorldDatasetConfig, write_world
+
+SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("plan")
+    root = write_world(tmp / "synthetic", SMALL, workers=1)
+    run = tmp / "run"
+    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run)],
+                 ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2"], ["latents", "--run-dir", str(run)],
+                 ["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1"],
+                 ["denoise", "--run-dir", str(run), "--steps", "4"], ["refine", "--run-dir", str(run)]):
+        assert main(argv) == 0, argv
+    return run
+
+
+def test_stages_write_plans_that_foxglove_reads(run_dir, mcapcheck):
+    denoised = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
+    assert len(denoised) == 3 and all(d.sampler == "ddim" and d.steps == 4 and d.seed == 0 for d in denoised)
+    assert list(denoised[0].rgb.shape) == [8, 4, 8, 8] and list(denoised[0].action_tokens.shape) == [8, 32]
+    plan = ChannelReader(run_dir / "05_plan.mcap")
+    counts = plan.topics()
+    assert counts["/plan"] == counts["/plan/poses"] == counts["/plan/scene"] == counts["/plan/tf"] == 3
+    assert counts["/plan/rgb"] == counts["/plan/depth"] == 3 * 8
+    # Predicted frames are stamped at the frames they predict.
+    frame_stamps = {from_timestamp(s) for d in denoised for s in d.frame_stamps}
+    assert {r.log_time_ns for r in plan.messages([channels.PLAN_RGB.topic])} == frame_stamps
+    first = next(plan.messages([channels.PLAN.topic])).message
+    units = np.array([[w.x, w.y] for w in first.waypoints_units])
+    metres = np.array([[w.x, w.y] for w in first.waypoints_m])
+    np.testing.assert_allclose(metres, units * 0.25)
+    for name in ("04_denoised.mcap", "05_plan.mcap"):
+        mcapcheck(run_dir / name)
+
+
+def test_denoising_is_deterministic_for_a_seed(run_dir, tmp_path):
+    first = [r.message.SerializeToString(deterministic=True) for r in ChannelReader(run_dir / "04_denoised.mcap").messages()]
+    assert main(["denoise", "--run-dir", str(run_dir), "--steps", "4", "--force"]) == 0
+    again = ChannelReader(run_dir / "04_denoised.mcap").messages()
+    for before, record in zip(first, again):
+        message = record.message
+        message.denoise_seconds = 0
+        reference = type(message).FromString(before)
+        reference.denoise_seconds = 0
+        assert message == reference
+
+
+def test_planner_api_agrees_with_the_stages(run_dir):
+    planner = Planner.from_pretrained(run_dir / "ckpt", sampler="ddim", steps=4)
+    plans = [r.message for r in ChannelReader(run_dir / "05_plan.mcap").messages([channels.PLAN.topic])]
+    decoded = ChannelReader(run_dir / "01_decoded.mcap")
+    depth = ChannelReader(run_dir / "02_depth.mcap")
+    images = {r.log_time_ns: decode_image(r.message.data) for r in decoded.messages([channels.CAMERA_IMAGE.topic])}
+    depths = {r.log_time_ns: depth_array(r.message) for r in depth.messages([channels.DEPTH_IMAGE.topic])}
+    denoised = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
+    for sample, stage_plan in zip(denoised, plans):
+        start, goal = from_timestamp(sample.timestamp), from_timestamp(sample.frame_stamps[-1])
+        plan = planner.plan(images[start], images[goal], depths[start], depths[goal], seed=sample.seed)
+        np.testing.assert_allclose(plan.actions, [[d.x, d.y] for d in stage_plan.actions.deltas], atol=1e-4)
+        np.testing.assert_allclose(plan.waypoints_m, [[w.x, w.y] for w in stage_plan.waypoints_m], atol=1e-4)
+        assert plan.rgb.shape == (8, 32, 32, 3) and plan.depth.shape == (8, 32, 32)
+        assert set(plan.timings) == {"encode", "denoise", "vgar", "decode", "total"}
+    with pytest.raises(InputError, match="trained with depth"):
+        planner.plan(images[start], images[goal])
+
+
+def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, capsys):
+    import shutil
+
+    broken = tmp_path / "ckpt"
+    shutil.copytree(run_dir / "ckpt", broken)
+    (broken / "model" / "diffusion_pytorch_model.safetensors").write_bytes(b"not safetensors")
+    with pytest.raises(InputError, match="corrupt or incomplete checkpoint"):
+        Planner.from_pretrained(broken)
+    with pytest.raises(MissingResourceError, match="no SWAM checkpoint at"):
+        Planner.from_pretrained(tmp_path / "nothing")
+    # A VAE whose latents do not fit the model.
+    from swam_pipeline.vae import VAE_PRESETS
+    import dataclasses
+
+    other = dataclasses.replace(VAE_PRESETS["micro"], latent_channels=8).build()
+    other.save_pretrained(tmp_path / "vae8")
+    with pytest.raises(InputError, match="expects 4-channel latents but the VAE makes 8-channel"):
+        Planner.from_pretrained(run_dir / "ckpt", vae=tmp_path / "vae8")
+    assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(broken), "--force"]) == 2
+    assert "corrupt or incomplete checkpoint" in capsys.readouterr().err
