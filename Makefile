@@ -44,6 +44,8 @@ ifeq ($(VAE),)
 endif
 	$(SWAM) latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))
 	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))
+	$(SWAM) denoise --run-dir $(RUN_DIR)
+	$(SWAM) refine --run-dir $(RUN_DIR)
 	@echo "pipeline done: $(RUN_DIR)/ (open the .mcap files in Foxglove)"
 
 test: setup mcapcheck
@@ -64,6 +66,7 @@ bench: setup
 	$(PY) bench/bench_decode.py
 	$(PY) bench/bench_vae.py
 	$(PY) bench/bench_train.py
+	$(PY) bench/bench_plan.py
 
 clean:
 	rm -rf $(RUNS) .pytest_cache

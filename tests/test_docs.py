@@ -1,0 +1,30 @@
+import json
+import re
+
+from conftest import ROOT
+from swam_pipeline import channels
+
+
+def test_readme_lists_every_channel():
+    readme = (ROOT / "README.md").read_text()
+    for topic, channel in channels.REGISTRY.items():
+        assert f"`{topic}`" in readme, f"README.md does not document {topic}"
+        assert channel.schema_name in readme
+
+
+def test_foxglove_layout_names_only_registered_topics():
+    layout = json.loads((ROOT / "foxglove" / "swam_plan_layout.json").read_text())
+    text = json.dumps(layout["configById"])
+    topics = set(re.findall(r'"(/[a-z_/]+)', text)) | {p.split(".")[0] for p in re.findall(r'"(/[a-z_/]+\.[a-z_]+)"', text)}
+    assert topics and all(t.split(".")[0] in channels.REGISTRY for t in topics), topics
+    leaves = []
+
+    def walk(node):
+        if isinstance(node, str):
+            leaves.append(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+
+    walk(layout["layout"])
+    assert sorted(leaves) == sorted(layout["configById"])
