@@ -20,7 +20,6 @@ from dataclasses import replace
 import numpy as np
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
 from swam_pipeline.world import CameraConfig, WorldConfig, generate_trajectory, turn_statistics
 

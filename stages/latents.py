@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-import numpy as np
 from tqdm import tqdm
 
 from stages._common import DECODED, DEPTH, LATENTS, VAE, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date

@@ -23,8 +23,7 @@ from tqdm import tqdm
 
 from stages._common import CHECKPOINT, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
 from swam_pipeline import channels
-from swam_pipeline.errors import InputError
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, seconds_to_ns, to_timestamp
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments

@@ -79,3 +79,29 @@ def mcapcheck():
         return report
 
     return check
+
+
+MICRO_STAGES = {
+    "decode": lambda run, root: ["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)],
+    "depth": lambda run, root: ["depth", "--run-dir", str(run)],
+    "fit-vae": lambda run, root: ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2"],
+    "latents": lambda run, root: ["latents", "--run-dir", str(run)],
+    "train": lambda run, root: ["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1"],
+    "denoise": lambda run, root: ["denoise", "--run-dir", str(run), "--steps", "4"],
+    "refine": lambda run, root: ["refine", "--run-dir", str(run)],
+}
+
+
+def micro_run(tmp: pathlib.Path, world, through: str, extra: dict | None = None) -> pathlib.Path:
+    """A small synthetic world and the micro pipeline's stages through `through`; returns the run folder."""
+    from stages.cli import main
+    from swam_pipeline.world.layout import write_world
+
+    root = write_world(tmp / "synthetic", world, workers=1)
+    run = tmp / "run"
+    for name, argv in MICRO_STAGES.items():
+        command = argv(run, root) + (extra or {}).get(name, [])
+        assert main(command) == 0, command
+        if name == through:
+            return run
+    raise ValueError(f"no stage {through!r}")

@@ -1,33 +1,23 @@
-import json
 
 import numpy as np
 import pytest
-import torch
 
+from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.planner import Planner
-from swam_pipeline.tensors import from_tensor
 from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig, write_world
+from swam_pipeline.world.layout import WorldDatasetConfig
 
 SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("plan")
-    root = write_world(tmp / "synthetic", SMALL, workers=1)
-    run = tmp / "run"
-    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run)],
-                 ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2"], ["latents", "--run-dir", str(run)],
-                 ["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1"],
-                 ["denoise", "--run-dir", str(run), "--steps", "4"], ["refine", "--run-dir", str(run)]):
-        assert main(argv) == 0, argv
-    return run
+    return micro_run(tmp_path_factory.mktemp("plan"), SMALL, "refine")
 
 
 def test_stages_write_plans_that_foxglove_reads(run_dir, mcapcheck):

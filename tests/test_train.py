@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from conftest import ROOT
+from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.mcap_io import ChannelReader
@@ -23,13 +24,7 @@ SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, heigh
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("train")
-    root = write_world(tmp / "synthetic", SMALL, workers=1)
-    run = tmp / "run"
-    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run)],
-                 ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2"], ["latents", "--run-dir", str(run)]):
-        assert main(argv) == 0
-    return run
+    return micro_run(tmp_path_factory.mktemp("train"), SMALL, "latents")
 
 
 def _weights(folder):

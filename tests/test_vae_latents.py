@@ -6,6 +6,7 @@ import pytest
 import torch
 from diffusers import AutoencoderKLCogVideoX
 
+from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import normalize_deltas, segment_waypoints, waypoints_to_deltas
@@ -18,7 +19,7 @@ from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.tensors import from_tensor
 from swam_pipeline.vae import VAE_PRESETS, check_frame_count, decode, encode, frames_to_tensor, load_vae, psnr
 from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig, write_world
+from swam_pipeline.world.layout import WorldDatasetConfig
 
 SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=4)
 MICRO = VAE_PRESETS["micro"]
@@ -26,13 +27,7 @@ MICRO = VAE_PRESETS["micro"]
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("latents")
-    root = write_world(tmp / "synthetic", SMALL, workers=1)
-    run = tmp / "run"
-    assert main(["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)]) == 0
-    assert main(["depth", "--run-dir", str(run)]) == 0
-    assert main(["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "3"]) == 0
-    return run
+    return micro_run(tmp_path_factory.mktemp("latents"), SMALL, "fit-vae", {"fit-vae": ["--steps", "3"]})
 
 
 @pytest.mark.parametrize("ratio, frames, latent_frames", [(1, 1, 1), (1, 9, 9), (4, 1, 1), (4, 9, 3), (4, 17, 5)])
