@@ -20,7 +20,9 @@ from typing import Callable
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from diffusers import AutoencoderKLCogVideoX
+from diffusers.models.autoencoders.autoencoder_kl_cogvideox import CogVideoXCausalConv3d
 
 from swam_pipeline.errors import InputError, MissingResourceError
 
@@ -53,7 +55,28 @@ class VAEConfig:
             block_out_channels=self.block_out_channels, layers_per_block=self.layers_per_block, latent_channels=self.latent_channels,
             norm_num_groups=self.norm_num_groups, temporal_compression_ratio=self.temporal_compression_ratio,
             sample_height=self.sample_size[0], sample_width=self.sample_size[1],
-        )
+        ).apply(single_frame_fast_path)
+
+
+def _single_frame_forward(self: CogVideoXCausalConv3d, inputs: torch.Tensor, conv_cache: torch.Tensor | None = None):
+    """CogVideoXCausalConv3d.forward for one-frame clips as a 2D convolution: the same result, a third of the work.
+
+    A one-frame clip is padded causally with copies of its own frame, [x, x, x], so the 3D
+    convolution equals a 2D one with the kernel summed over time. Every other case (longer clips,
+    a cache, replicate padding, a temporal stride) runs diffusers' own forward.
+    """
+    conv = self.conv
+    if inputs.shape[2] != 1 or conv_cache is not None or self.pad_mode == "replicate" or conv.stride[0] != 1:
+        return CogVideoXCausalConv3d.forward(self, inputs, conv_cache)
+    output = F.conv2d(inputs[:, :, 0], conv.weight.sum(dim=2), conv.bias, stride=conv.stride[1:], padding=conv.padding[1:], dilation=conv.dilation[1:])
+    cache = inputs.expand(-1, -1, self.time_kernel_size - 1, -1, -1).clone() if self.time_kernel_size > 1 else inputs.clone()
+    return output[:, :, None], cache
+
+
+def single_frame_fast_path(module: torch.nn.Module) -> None:
+    """Give a CogVideoX VAE's causal convolutions the one-frame fast path (use with `vae.apply`)."""
+    if isinstance(module, CogVideoXCausalConv3d):
+        module.forward = _single_frame_forward.__get__(module)
 
 
 VAE_PRESETS: dict[str, VAEConfig] = {
@@ -74,7 +97,7 @@ def load_vae(folder: str | pathlib.Path) -> AutoencoderKLCogVideoX:
             "e.g. the vae/ folder of THUDM/CogVideoX-2b, or fit one with `swam fit-vae`"
         )
     try:
-        return AutoencoderKLCogVideoX.from_pretrained(folder).eval()
+        return AutoencoderKLCogVideoX.from_pretrained(folder).eval().apply(single_frame_fast_path)
     except (OSError, ValueError, RuntimeError) as error:
         raise InputError(folder, f"not a loadable AutoencoderKLCogVideoX ({error})") from None
 

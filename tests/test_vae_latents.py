@@ -135,3 +135,21 @@ def test_latents_with_a_4x_temporal_vae(run_dir, tmp_path):
     assert main(["latents", "--run-dir", str(run), "--vae", str(tmp_path / "vae4")]) == 0
     segment = next(ChannelReader(run / "03_latents.mcap").messages([channels.LATENT_SEGMENT.topic])).message
     assert list(segment.rgb_clip.shape) == [3, 4, 8, 8] and list(segment.depth_clip.shape) == [3, 4, 8, 8]
+
+
+def test_one_frame_fast_path_equals_diffusers_own_forward():
+    fast = MICRO.build().eval()
+    plain = AutoencoderKLCogVideoX.from_config(fast.config).eval()
+    plain.load_state_dict(fast.state_dict())
+    with torch.no_grad():
+        for frames in (1, 3):
+            clip = torch.randn(2, 3, frames, 32, 32)
+            torch.testing.assert_close(fast.encode(clip).latent_dist.mean, plain.encode(clip).latent_dist.mean, atol=1e-5, rtol=1e-5)
+            latents = plain.encode(clip).latent_dist.mean
+            torch.testing.assert_close(fast.decode(latents).sample, plain.decode(latents).sample, atol=1e-5, rtol=1e-5)
+    # Gradients agree too (fit-vae trains through the fast path).
+    clip = torch.randn(2, 3, 1, 32, 32)
+    for model in (fast, plain):
+        model.zero_grad()
+        model.decode(model.encode(clip).latent_dist.mode()).sample.square().mean().backward()
+    torch.testing.assert_close(fast.encoder.conv_in.conv.weight.grad, plain.encoder.conv_in.conv.weight.grad, atol=1e-6, rtol=1e-4)
