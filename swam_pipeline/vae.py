@@ -82,7 +82,8 @@ def single_frame_fast_path(module: torch.nn.Module) -> None:
 VAE_PRESETS: dict[str, VAEConfig] = {
     # 32x32 frames -> 4 x 8 x 8 latents: seconds per step on 2 cores, for tests and smoke runs.
     "micro": VAEConfig(block_out_channels=(8, 16, 16), latent_channels=4, norm_num_groups=4, sample_size=(32, 32), steps=30, batch_size=8, held_out_frames=32),
-    "tiny": VAEConfig(),
+    # Measured on 2 cores (bench/bench_vae.py): ~0.4 s per step of 16 one-frame clips, 770 frames/s encoding.
+    "tiny": VAEConfig(block_out_channels=(8, 16, 32, 64), steps=1100, learning_rate=2e-3),
 }
 
 
