@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     queries = load_segments(ChannelReader(latents_path), kind=Segment.QUERY)
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = ChannelReader(decoded_path)
+    episodes = {episode.name: episode for episode in decoded.episodes()}
     samples = [r.message for r in ChannelReader(denoised_path).messages([channels.DENOISED.topic])]
     with tqdm(samples, desc="refine", unit="query") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
             actions = planner.refine(to_model(sample.actions), to_model(sample.action_tokens), to_model(sample.visual_tokens))
             vgar_seconds = time.perf_counter() - began
             deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
-            start_x, start_y, start_yaw, true_units = _true_path(decoded, segment, sample.metric_waypoint_spacing)
+            start_x, start_y, start_yaw, true_units = _true_path(decoded, episodes[segment.episode], segment, sample.metric_waypoint_spacing)
             plan = Plan(
                 timestamp=to_timestamp(time_ns), id=segment.id, source_stamp=sample.timestamp, method="swam", seed=sample.seed,
                 actions=ActionSequence(timestamp=to_timestamp(time_ns), id=segment.id, units=ActionSequence.NORMALIZED,
@@ -85,9 +86,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _true_path(decoded: ChannelReader, segment, spacing: float):
+def _true_path(decoded: ChannelReader, episode, segment, spacing: float):
     """The start pose (world) and the true waypoints in the start frame (waypoint units) from the decoded poses."""
-    episode = next(e for e in decoded.episodes() if e.name == segment.episode)
     period = int(round(1e9 / episode.rate_hz))
     start_ns = from_timestamp(episode.start) + segment.start_index * period
     poses = [r.message.pose for r in decoded.messages([channels.ROBOT_POSE.topic], start_ns, start_ns + (segment.goal_index - segment.start_index) * period)]
