@@ -28,7 +28,7 @@ from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, action_statistics, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -89,8 +89,9 @@ def run(args: argparse.Namespace) -> int:
     if args.variable_length:
         shortest = data.batch(lengths[min(lengths)][:1])["target_rgb"].shape[1]
         config = dataclasses.replace(config, rope_base_frames=shortest)
-    initial = swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs()) if args.init_from else None
-    model = build_model(config, data.latent_shape[0], initial).to(args.device)
+    stats = action_statistics(data)
+    initial = swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs(), **stats) if args.init_from else None
+    model = build_model(config, data.latent_shape[0], initial, stats).to(args.device)
     resume = not args.fresh and folder_up_to_date(checkpoint, digest)
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None

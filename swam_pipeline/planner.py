@@ -100,7 +100,7 @@ class Planner:
         """VGAR and its action head on the final-layer tokens; without VGAR, the diffusion's own actions."""
         if self.model.vgar is None:
             return denoised_actions[0].cpu().numpy()
-        return self.model.refine_actions(action_tokens, visual_tokens)[0].cpu().numpy()
+        return self.model.unstandardize_actions(self.model.refine_actions(action_tokens, visual_tokens))[0].cpu().numpy()
 
     @torch.no_grad()
     def decode_frames(self, rgb_latents: torch.Tensor, depth_latents: torch.Tensor | None, start_rgb: torch.Tensor, start_depth: torch.Tensor | None):

@@ -40,7 +40,7 @@ def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None
 class Denoised:
     rgb: torch.Tensor  # [B, F, C, h, w] clean RGB latents (scaled)
     depth: torch.Tensor | None
-    actions: torch.Tensor  # [B, N, 2] clean normalised actions, as the diffusion leaves them
+    actions: torch.Tensor  # [B, N, 2] clean NWM-normalised actions, as the diffusion leaves them
     visual_tokens: torch.Tensor  # X_v [B, L, D] of a final forward pass on the clean state (t = 0)
     action_tokens: torch.Tensor  # X_a [B, N, D]
     seconds: float
@@ -72,4 +72,5 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
         for name in states:
             states[name] = schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
     final = forward(0)
-    return Denoised(states["rgb"], states.get("depth"), states["actions"], final.visual_tokens, final.action_tokens, time.perf_counter() - began)
+    actions = model.unstandardize_actions(states["actions"])
+    return Denoised(states["rgb"], states.get("depth"), actions, final.visual_tokens, final.action_tokens, time.perf_counter() - began)

@@ -96,6 +96,7 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
         noise_depth = torch.randn(batch["target_depth"].shape, generator=generator)
         noisy_depth = scheduler.add_noise(batch["target_depth"], noise_depth, timesteps)
         depth_condition = model.conditions(batch["start_depth"], batch["goal_depth"], frames)
+    actions = model.standardize_actions(actions)
     noisy_actions = scheduler.add_noise(actions, noise_actions, timesteps)
     with torch.autocast(device_type="cuda" if target_rgb.is_cuda else "cpu", dtype=torch.bfloat16, enabled=config.bf16):
         out = model(scheduler.add_noise(target_rgb, noise_rgb, timesteps), rgb_condition, noisy_actions, timesteps, noisy_depth, depth_condition)
@@ -109,8 +110,8 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
             clean = refined.float()
         else:
             alpha_bar = scheduler.alphas_cumprod.to(actions.device)[timesteps][:, None, None]
-            clean = ((noisy_actions - (1 - alpha_bar).sqrt() * out.actions.float()) / alpha_bar.sqrt()).clamp(-1.0, 1.0)
-        losses["tsr"] = trajectory_scale_loss(clean, batch["goal_position"])
+            clean = (noisy_actions - (1 - alpha_bar).sqrt() * out.actions.float()) / alpha_bar.sqrt()
+        losses["tsr"] = trajectory_scale_loss(model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"])
     else:
         losses["tsr"] = torch.zeros(())
     losses["total"] = losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]
@@ -152,14 +153,20 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     return config.learning_rate * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
 
 
-def build_model(config: TrainConfig, latent_channels: int, init_from: SWAMTransformer | None = None) -> SWAMTransformer:
+def action_statistics(data: LatentSegments) -> dict[str, list[float]]:
+    """Per-dimension mean and std of the normalised training actions (the model diffuses them standardised)."""
+    actions = torch.cat([a.reshape(-1, a.shape[-1]) for a in data.actions])
+    return {"action_mean": actions.mean(0).tolist(), "action_std": actions.std(0).clamp_min(1e-3).tolist()}
+
+
+def build_model(config: TrainConfig, latent_channels: int, init_from: SWAMTransformer | None = None, action_stats: dict | None = None) -> SWAMTransformer:
     if init_from is not None:
         return init_from
     shape = SWAMTransformer.load_config_from_preset(config.preset)
     if shape["latent_channels"] != latent_channels:
         raise InputError(f"preset {config.preset}", f"expects {shape['latent_channels']}-channel latents but the cache holds {latent_channels}-channel ones (use the matching VAE preset)")
     torch.manual_seed(config.seed)
-    return SWAMTransformer(**{**shape, **config.model_kwargs()})
+    return SWAMTransformer(**{**shape, **config.model_kwargs(), **(action_stats or {})})
 
 
 def save_checkpoint(folder: pathlib.Path, model: SWAMTransformer, scheduler: DDPMScheduler, optimizer, step: int, config: TrainConfig,

@@ -96,6 +96,11 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         # Temporal positions of a sequence longer than this are interpolated into it (RoPE
         # position interpolation, the supplement's variable-length training); 0: never.
         rope_base_frames: int = 0,
+        # Per-dimension mean and std of the normalised training actions. NWM's normalisation leaves
+        # the 8 deltas with a std near 0.06, so with unit noise the diffusion loss barely rewards
+        # reading the start and goal; the model diffuses standardised actions instead.
+        action_mean: tuple[float, ...] = (0.0, 0.0),
+        action_std: tuple[float, ...] = (1.0, 1.0),
     ):
         super().__init__()
         streams = 4 if use_depth else 2
@@ -127,6 +132,15 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             if layer is not None:
                 nn.init.zeros_(layer.weight)
                 nn.init.zeros_(layer.bias)
+
+    def standardize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        mean = torch.as_tensor(self.config.action_mean, dtype=actions.dtype, device=actions.device)
+        return (actions - mean) / torch.as_tensor(self.config.action_std, dtype=actions.dtype, device=actions.device)
+
+    def unstandardize_actions(self, standardized: torch.Tensor) -> torch.Tensor:
+        """Standardised actions (what the model diffuses and VGAR outputs) -> NWM-normalised ones."""
+        std = torch.as_tensor(self.config.action_std, dtype=standardized.dtype, device=standardized.device)
+        return standardized * std + torch.as_tensor(self.config.action_mean, dtype=standardized.dtype, device=standardized.device)
 
     @property
     def inner_dim(self) -> int:
@@ -207,7 +221,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens)
 
     def refine_actions(self, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> torch.Tensor:
-        """VGAR and the action head: clean normalised actions [B, N, 2] from the final-layer tokens."""
+        """VGAR and the action head: clean standardised actions [B, N, 2] from the final-layer tokens."""
         if self.vgar is None:
             raise ValueError("this model was built without VGAR (use_vgar=False)")
         return self.vgar(action_tokens, visual_tokens)
