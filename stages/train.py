@@ -28,7 +28,7 @@ from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, action_statistics, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, action_statistics, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     latents_path = args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
-    settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length}
+    settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length,
+                "format": TRAINING_FORMAT}
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
     if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
         report(NAME, f"{checkpoint} is up to date")

@@ -32,6 +32,9 @@ from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.transformer import SWAMTransformer
 
 MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
+# Part of every checkpoint's fingerprint: raise it when training changes what a checkpoint means,
+# so that `swam train` re-runs instead of calling an old checkpoint up to date.
+TRAINING_FORMAT = 2  # 2: actions diffused standardised
 
 
 @dataclass(frozen=True)
