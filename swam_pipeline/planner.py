@@ -26,7 +26,9 @@ from swam_pipeline.sampling import Denoised, denoise, make_sampler
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression
 
 PLANNER_FILE = "planner.json"
-DEFAULT_SAMPLER, DEFAULT_STEPS = "ddim", 10
+# Chosen by bench/bench_samplers.py on the tiny preset: DDIM with 5 steps planned as well as 10 or 25 (ATE 1.71 vs
+# 1.78 and 1.82 on 50 queries) in half the time; DDPM with 100 steps was slightly better (1.67) at 17x the time.
+DEFAULT_SAMPLER, DEFAULT_STEPS = "ddim", 5
 
 
 @dataclass
