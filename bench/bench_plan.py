@@ -3,7 +3,7 @@
     python bench/bench_plan.py [--preset tiny] [--repeats 5]
 
 Latency does not depend on the weights, so the preset's model and VAE are built untrained.
-Target (tiny, 2 cores): at most 0.5 s per episode with the default sampler (DDIM, 10 steps).
+Target (tiny, 2 cores): at most 0.5 s per episode with the default sampler (DDIM, 5 steps).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from swam_pipeline.model.training import TRAIN_PRESETS, make_scheduler
 from swam_pipeline.planner import Planner
 from swam_pipeline.vae import VAE_PRESETS
 
-SETTINGS = [("ddim", 10), ("ddim", 25), ("dpm++", 10), ("dpm++", 20), ("ddpm", 100), ("ddpm", 1000)]
+SETTINGS = [("ddim", 5), ("ddim", 10), ("ddim", 25), ("dpm++", 10), ("dpm++", 20), ("ddpm", 100), ("ddpm", 1000)]
 
 
 def main() -> None:
