@@ -9,10 +9,10 @@ predict: /plan/rgb, /plan/depth and /plan/depth_preview.
 from __future__ import annotations
 
 import argparse
+import functools
 import pathlib
 import time
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -21,7 +21,7 @@ from swam_pipeline import channels
 from swam_pipeline.datasets.actions import segment_waypoints
 from swam_pipeline.depth import colorize
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, poses_in_frame, yaw_quaternion
+from swam_pipeline.messages import planar_position_yaw, compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, poses_in_frame, yaw_quaternion
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
@@ -57,13 +57,13 @@ def run(args: argparse.Namespace) -> int:
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = ChannelReader(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
+    to_model = functools.partial(_to_model, device=args.device)
     samples = [r.message for r in ChannelReader(denoised_path).messages([channels.DENOISED.topic])]
     with tqdm(samples, desc="refine", unit="query") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for sample in bar:
             segment, time_ns = sample.segment, from_timestamp(sample.timestamp)
             began = time.perf_counter()
-            to_model = lambda tensor: torch.from_numpy(from_tensor(tensor).copy())[None].to(args.device)
             actions = planner.refine(to_model(sample.actions), to_model(sample.action_tokens), to_model(sample.visual_tokens))
             vgar_seconds = time.perf_counter() - began
             deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
@@ -86,13 +86,17 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _to_model(tensor, device: str) -> torch.Tensor:
+    """A stored swam.Tensor as a batch of one on `device`."""
+    return torch.from_numpy(from_tensor(tensor).copy())[None].to(device)
+
+
 def _true_path(decoded: ChannelReader, episode, segment, spacing: float):
     """The start pose (world) and the true waypoints in the start frame (waypoint units) from the decoded poses."""
     period = int(round(1e9 / episode.rate_hz))
     start_ns = from_timestamp(episode.start) + segment.start_index * period
     poses = [r.message.pose for r in decoded.messages([channels.ROBOT_POSE.topic], start_ns, start_ns + (segment.goal_index - segment.start_index) * period)]
-    position = np.array([[p.position.x, p.position.y] for p in poses])
-    yaw = np.array([2 * np.arctan2(p.orientation.z, p.orientation.w) for p in poses])
+    position, yaw = planar_position_yaw(poses)
     return position[0, 0], position[0, 1], yaw[0], segment_waypoints(position, yaw, 0, len(poses) - 1, spacing)
 
 

@@ -28,7 +28,7 @@ from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, action_statistics, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, action_statistics, x0_from_epsilon, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -209,8 +209,7 @@ class _Previews:
         noisy = self.scheduler.add_noise(batch["target_rgb"], noise, t)
         out = model(noisy, model.conditions(batch["start_rgb"], batch["goal_rgb"], frames), torch.randn(2, 8, 2, generator=generator), t, **depth_args)
         model.train(was_training)
-        alpha_bar = self.scheduler.alphas_cumprod[t][:, None, None, None, None]
-        estimate = (noisy - (1 - alpha_bar).sqrt() * out.rgb) / alpha_bar.sqrt()
+        estimate = x0_from_epsilon(self.scheduler, noisy, out.rgb, t)
         shown = []
         for sample in range(2):
             true = tensor_to_rgb(decode(self.vae, batch["target_rgb"][sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]

@@ -10,7 +10,7 @@ import numpy as np
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
-from swam_pipeline.messages import decode_image, depth_array
+from swam_pipeline.messages import decode_image, depth_array, planar_position_yaw
 
 
 @dataclass
@@ -56,9 +56,7 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
                 depth_maps.append(depth_by_time[record.log_time_ns])
         if not kept:
             raise InputError(f"episode {episode.name}", "no frame has an image, a pose and a depth map")
-        pose_list = [poses[t] for t in kept]
-        position = np.array([[p.position.x, p.position.y] for p in pose_list])
-        yaw = np.array([2.0 * np.arctan2(p.orientation.z, p.orientation.w) for p in pose_list])
+        position, yaw = planar_position_yaw([poses[t] for t in kept])
         yield EpisodeFrames(
             episode, np.array([frame_index(episode, t) for t in kept]), np.array(kept), np.stack(rgb),
             np.stack(depth_maps).astype(np.float32) if depth is not None else None, position, yaw,

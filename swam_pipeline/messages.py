@@ -78,6 +78,13 @@ def planar_pose(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
     return Pose(position=Vector3(x=float(x), y=float(y), z=float(z)), orientation=yaw_quaternion(float(yaw)))
 
 
+def planar_position_yaw(poses) -> tuple[np.ndarray, np.ndarray]:
+    """Positions [N, 2] and yaws [N] of planar foxglove Poses (the inverse of planar_pose)."""
+    position = np.array([[p.position.x, p.position.y] for p in poses], dtype=np.float64).reshape(-1, 2)
+    yaw = np.array([2.0 * math.atan2(p.orientation.z, p.orientation.w) for p in poses], dtype=np.float64)
+    return position, yaw
+
+
 def pose_in_frame(time_ns: int, frame_id: str, x: float, y: float, yaw: float) -> PoseInFrame:
     return PoseInFrame(timestamp=to_timestamp(time_ns), frame_id=frame_id, pose=planar_pose(x, y, yaw))
 

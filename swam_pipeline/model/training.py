@@ -80,6 +80,12 @@ def unnormalize(actions: torch.Tensor) -> torch.Tensor:
     return (actions + 1.0) / 2.0 * (high - low) + low
 
 
+def x0_from_epsilon(scheduler: DDPMScheduler, noisy: torch.Tensor, epsilon: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+    """The DDPM estimate of the clean sample: (x_t - sqrt(1 - a_t) eps) / sqrt(a_t), per batch element."""
+    alpha_bar = scheduler.alphas_cumprod.to(noisy.device)[timesteps].reshape(-1, *([1] * (noisy.dim() - 1)))
+    return (noisy - (1 - alpha_bar).sqrt() * epsilon) / alpha_bar.sqrt()
+
+
 def trajectory_scale_loss(clean_actions: torch.Tensor, goal_position: torch.Tensor) -> torch.Tensor:
     """||sum_n a_n - p_G|| / N in waypoint units, averaged over the batch."""
     endpoint = unnormalize(clean_actions).sum(dim=1)
@@ -112,8 +118,7 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
         if refined is not None:
             clean = refined.float()
         else:
-            alpha_bar = scheduler.alphas_cumprod.to(actions.device)[timesteps][:, None, None]
-            clean = (noisy_actions - (1 - alpha_bar).sqrt() * out.actions.float()) / alpha_bar.sqrt()
+            clean = x0_from_epsilon(scheduler, noisy_actions, out.actions.float(), timesteps)
         losses["tsr"] = trajectory_scale_loss(model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"])
     else:
         losses["tsr"] = torch.zeros(())
