@@ -10,6 +10,8 @@ PRESET ?= tiny
 RUNS ?= runs
 DATA_DIR ?= data/$(DATA)
 SPACING ?=
+# Raw robot logs (RECON HDF5, ROS 1 bags, ROS 2 bags) to decode instead of DATA_DIR's folder layout.
+LOGS ?=
 # A pretrained CogVideoX VAE folder (diffusers layout); without one the preset's VAE is fitted.
 VAE ?=
 # A pretrained CogVideoX transformer folder to start training from.
@@ -37,7 +39,7 @@ pipeline: setup
 ifeq ($(DATA),synthetic)
 	$(SWAM) world --preset $(PRESET) --out $(DATA_DIR)
 endif
-	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))
+	$(SWAM) decode --data $(DATA) $(if $(LOGS),--logs $(LOGS),--data-dir $(DATA_DIR)) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))
 	$(SWAM) depth --run-dir $(RUN_DIR) $(if $(DEPTH_BACKEND),--backend $(DEPTH_BACKEND)) $(if $(DEPTH_WEIGHTS),--weights $(DEPTH_WEIGHTS))
 ifeq ($(VAE),)
 	$(SWAM) fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)

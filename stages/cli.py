@@ -6,9 +6,9 @@ import argparse
 import sys
 
 from swam_pipeline.errors import InputError, MissingResourceError
-from stages import check_init, decode, denoise, depth, fit_vae, latents, refine, train, world
+from stages import check_init, decode, denoise, depth, export_gnm, fit_vae, latents, refine, train, world
 
-STAGES = [world, decode, depth, fit_vae, latents, train, denoise, refine, check_init]
+STAGES = [world, decode, export_gnm, depth, fit_vae, latents, train, denoise, refine, check_init]
 
 
 def build_parser() -> argparse.ArgumentParser:

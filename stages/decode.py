@@ -1,4 +1,4 @@
-"""swam decode: a dataset folder in the NWM/GNM layout -> 01_decoded.mcap.
+"""swam decode: a dataset folder in the NWM/GNM layout, or raw robot logs (--logs), -> 01_decoded.mcap.
 
 Channels: /episode, /segments, /camera/image (JPEG bytes passed through), /camera/depth (where the
 dataset ships depth), /camera/calibration (where it states intrinsics), /robot/pose, /tf.
@@ -7,6 +7,7 @@ dataset ships depth), /camera/calibration (where it states intrinsics), /robot/p
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 
 from tqdm import tqdm
@@ -15,6 +16,7 @@ from stages._common import DECODED, Warnings, fingerprint, record_provenance, re
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, GnmDataset
+from swam_pipeline.datasets.logs import LogDataset, LogOptions
 from swam_pipeline.datasets.specs import dataset_spec
 from swam_pipeline.decode import Frame, Timeline, read_frames, valid_starts
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
@@ -34,26 +36,54 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--splits", type=pathlib.Path, help="folder holding <data>/{train,test}/traj_names.txt (default: <data-dir>/data_splits, then <data-dir>/../data_splits)")
     parser.add_argument("--spacing", type=float, help="metres per waypoint unit (required for datasets the pipeline does not know)")
     parser.add_argument("--queries", type=int, default=DEFAULT_QUERY_COUNT, help="evaluation queries to draw when the dataset has no navigation_eval.pkl")
+    logs = parser.add_argument_group("raw logs", "read raw RECON HDF5 files, ROS 1 bags or ROS 2 bags (SQLite or MCAP) instead of the folder layout")
+    logs.add_argument("--logs", type=pathlib.Path, help="a log file, a ROS 2 bag folder, or a folder searched for logs")
+    logs.add_argument("--image-topic", action="append", help="camera topic, sensor_msgs Image or CompressedImage (repeat to try several; default: the dataset's preset)")
+    logs.add_argument("--odom-topic", action="append", help="pose topic, nav_msgs/Odometry or geometry_msgs Pose(WithCovariance)Stamped (repeat to try several)")
+    logs.add_argument("--yaw-offset", type=float, help="radians added to the odometry yaw (default: the preset's; TartanDrive pi/2)")
+    logs.add_argument("--image-size", type=_size, default=LogOptions.image_size, help="WIDTHxHEIGHT of the written frames after the 4:3 centre crop (default: 320x240, NWM's)")
+    logs.add_argument("--max-skew", type=float, default=LogOptions.max_skew_s, help="seconds an image and a pose may be apart and still be paired")
+    logs.add_argument("--keep-backward", action="store_true", help="do not cut trajectories where the robot stops or reverses")
     parser.add_argument("--run-dir", type=pathlib.Path, default=None, help="output folder (default: runs/<data>)")
     parser.add_argument("--force", action="store_true", help="re-run even when the output is up to date")
 
 
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+        if width > 0 and height > 0:
+            return width, height
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}")
+
+
 def run(args: argparse.Namespace) -> int:
     spec = dataset_spec(args.data, args.spacing)
-    data_dir = args.data_dir or pathlib.Path("data") / args.data
     run_dir = args.run_dir or pathlib.Path("runs") / args.data
     output = run_dir / DECODED
-    dataset = GnmDataset(spec, data_dir, args.splits)
-    config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "data_dir": str(data_dir.resolve())}
-    inputs = [data_dir] + ([dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else [])
+    warnings = Warnings(NAME)
+    if args.logs:
+        options = LogOptions(tuple(args.image_topic or ()), tuple(args.odom_topic or ()), args.yaw_offset, spec.rate_hz,
+                             args.image_size, args.max_skew, not args.keep_backward)
+        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "logs": str(args.logs.resolve()),
+                  "log_options": dataclasses.asdict(options)}
+        inputs = [args.logs]
+    else:
+        data_dir = args.data_dir or pathlib.Path("data") / args.data
+        dataset = GnmDataset(spec, data_dir, args.splits)
+        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "data_dir": str(data_dir.resolve())}
+        inputs = [data_dir] + ([dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else [])
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
+    if args.logs:
+        dataset = LogDataset(spec, args.logs, options, warn=warnings.warn, progress=lambda logs: tqdm(logs, desc="decode: logs", unit="log"))
+        report(NAME, f"{args.logs}: {dataset.tally.describe()}")
     if dataset.split_note:
         report(NAME, dataset.split_note)
 
-    warnings = Warnings(NAME)
     split_of = dataset.split_of()
     names = [name for split in ("train", "test") for name in dataset.trajectory_names(split)]
     with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:

@@ -16,7 +16,8 @@ from stages._common import DECODED, DEPTH, LATENTS, VAE, Shard, Warnings, add_sh
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.frames import read_episode_frames
-from swam_pipeline.latents import encode_frames, fit_to_size, segment_actions
+from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.latents import encode_frames, segment_actions
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.errors import InputError

@@ -100,6 +100,16 @@ def write_depth_png(path: pathlib.Path, depth: np.ndarray) -> None:
 def read_frames(trajectory: Trajectory, start_ns: int, timeline: Timeline) -> Iterator[Frame | FrameFault]:
     """Every frame of the trajectory, or the fault that makes it unusable (the frame is then skipped)."""
     bad_poses = set(trajectory.bad_poses)
+    if trajectory.jpeg_frames is not None:
+        width, height = trajectory.frame_size
+        for index, data in enumerate(trajectory.jpeg_frames):
+            if index in bad_poses:
+                yield FrameFault(index, f"{trajectory.folder} sample {index} of {trajectory.name}", "non-finite position or yaw")
+            elif data is None:
+                yield FrameFault(index, f"{trajectory.folder} sample {index} of {trajectory.name}", "undecodable image")
+            else:
+                yield Frame(index, timeline.frame_time(start_ns, index), data, "jpeg", width, height, None)
+        return
     pkl = trajectory.folder / "traj_data.pkl"
     for index, image_path in enumerate(trajectory.image_paths):
         if index in bad_poses:

@@ -20,7 +20,7 @@ from diffusers import DDPMScheduler
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.depth import to_model_depth
 from swam_pipeline.errors import InputError, MissingResourceError
-from swam_pipeline.latents import fit_to_size
+from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.model.transformer import SWAMTransformer
 from swam_pipeline.sampling import Denoised, denoise, make_sampler
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression

@@ -13,7 +13,7 @@ from swam_pipeline.datasets.actions import normalize_deltas, segment_waypoints, 
 from swam_pipeline.datasets.gnm import GnmDataset
 from swam_pipeline.datasets.specs import dataset_spec
 from swam_pipeline.errors import InputError, MissingResourceError
-from swam_pipeline.latents import fit_to_size
+from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.tensors import from_tensor

@@ -42,12 +42,15 @@ _IMAGE_NAME = re.compile(r"^(\d+)\.(jpg|jpeg|png)$", re.IGNORECASE)
 @dataclass
 class Trajectory:
     name: str
-    folder: pathlib.Path
+    folder: pathlib.Path  # the trajectory's folder, or the raw log it was cut from
     position: np.ndarray  # [T, 2] float64, metres, world frame
     yaw: np.ndarray  # [T] float64, radians
-    image_paths: list[pathlib.Path | None]  # None where the image file is missing
+    image_paths: list[pathlib.Path | None] | None  # None where the image file is missing; None for in-memory frames
     depth_paths: list[pathlib.Path | None] | None  # None when the dataset ships no depth
     bad_poses: list[int] = field(default_factory=list)  # frames whose pose is not finite
+    # Frames already decoded from a raw log and re-encoded as JPEG, all of one (width, height).
+    jpeg_frames: list[bytes] | None = None
+    frame_size: tuple[int, int] | None = None
 
     @property
     def num_frames(self) -> int:
@@ -80,7 +83,74 @@ def draw_query_starts(lengths: dict[str, int], count: int, seed: int) -> list[tu
     return sorted(random.Random(seed).sample(starts, min(count, len(starts))))
 
 
-class GnmDataset:
+def deterministic_split(names: list[str], dataset: str) -> tuple[dict[str, list[str]], str]:
+    """GNM's default split of trajectories without split files: 80/20, shuffled with a fixed seed; and a note saying so."""
+    names = sorted(names)
+    random.Random(SPLIT_SEED).shuffle(names)
+    cut = max(1, int(TRAIN_FRACTION * len(names))) if len(names) > 1 else len(names)
+    note = (
+        f"no data_splits/{dataset} found: made a deterministic {TRAIN_FRACTION:.0%}/{1 - TRAIN_FRACTION:.0%} "
+        f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED})"
+    )
+    return {"train": sorted(names[:cut]), "test": sorted(names[cut:])}, note
+
+
+class SplitDataset:
+    """Trajectories in a train and a test split, and the test split's planning queries."""
+
+    spec: DatasetSpec
+    splits_dir: pathlib.Path | None = None
+    split_note: str = ""
+    _splits: dict[str, list[str]]
+
+    def trajectory_names(self, split: str) -> list[str]:
+        return list(self._splits[split])
+
+    def split_of(self) -> dict[str, str]:
+        return {name: split for split in SPLITS for name in self._splits[split]}
+
+    def load(self, name: str) -> Trajectory:
+        raise NotImplementedError
+
+    def camera_intrinsics(self) -> CameraIntrinsics | None:
+        return None
+
+    def eval_queries(self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, seed: int = 0) -> tuple[list[EvalQuery], str]:
+        """The test split's planning queries and where they came from.
+
+        NWM's predefined `navigation_eval.pkl` when present; otherwise `count` deterministic
+        queries drawn from every valid start of the test trajectories. `lengths` gives each test
+        trajectory's frame count.
+        """
+        path = self.splits_dir / "test" / "navigation_eval.pkl" if self.splits_dir else None
+        if path is not None and path.is_file():
+            return self._read_nwm_queries(path, lengths), f"predefined {path}"
+        test_lengths = {name: lengths[name] for name in self.trajectory_names("test") if name in lengths}
+        chosen = draw_query_starts(test_lengths, count, seed)
+        return [EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen], f"{len(chosen)} queries drawn with seed {seed}"
+
+    @staticmethod
+    def _read_nwm_queries(path: pathlib.Path, lengths: dict[str, int]) -> list[EvalQuery]:
+        entries = load_pickle(path)
+        if not isinstance(entries, (list, tuple)):
+            raise InputError(path, f"expected a list of (trajectory, start, min_goal, max_goal), got {type(entries).__name__}")
+        queries = []
+        for i, entry in enumerate(entries):
+            if not (isinstance(entry, (list, tuple)) and len(entry) == 4):
+                raise InputError(path, f"entry {i} is not a (trajectory, start, min_goal, max_goal) tuple")
+            name, start, min_goal, max_goal = entry
+            start, min_goal, max_goal = int(start), int(min_goal), int(max_goal)
+            if min_goal != max_goal:
+                raise InputError(path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance")
+            if name not in lengths:
+                raise InputError(path, f"entry {i}: trajectory {name!r} is not in the test split")
+            if start + max_goal >= lengths[name]:
+                raise InputError(path, f"entry {i}: goal frame {start + max_goal} is past the end of {name} ({lengths[name]} frames)")
+            queries.append(EvalQuery(f"{name}/{start}", str(name), start, start + max_goal))
+        return queries
+
+
+class GnmDataset(SplitDataset):
     def __init__(self, spec: DatasetSpec, root: str | pathlib.Path, splits_root: str | pathlib.Path | None = None):
         self.spec = spec
         self.root = pathlib.Path(root)
@@ -117,19 +187,8 @@ class GnmDataset:
         names = self._all_trajectories()
         if not names:
             raise InputError(self.root, f"no trajectory folders with a traj_data.pkl ({LAYOUT_HELP})")
-        random.Random(SPLIT_SEED).shuffle(names)
-        cut = max(1, int(TRAIN_FRACTION * len(names))) if len(names) > 1 else len(names)
-        self.split_note = (
-            f"no data_splits/{self.spec.name} found: made a deterministic {TRAIN_FRACTION:.0%}/{1 - TRAIN_FRACTION:.0%} "
-            f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED})"
-        )
-        return {"train": sorted(names[:cut]), "test": sorted(names[cut:])}
-
-    def trajectory_names(self, split: str) -> list[str]:
-        return list(self._splits[split])
-
-    def split_of(self) -> dict[str, str]:
-        return {name: split for split in SPLITS for name in self._splits[split]}
+        splits, self.split_note = deterministic_split(names, self.spec.name)
+        return splits
 
     def load(self, name: str) -> Trajectory:
         folder = self.root / name
@@ -187,37 +246,3 @@ class GnmDataset:
             return CameraIntrinsics(int(data["width"]), int(data["height"]), float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]))
         except (ValueError, KeyError, TypeError) as error:
             raise InputError(path, f"expected JSON with width, height, fx, fy, cx, cy ({error})") from None
-
-    def eval_queries(self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, seed: int = 0) -> tuple[list[EvalQuery], str]:
-        """The test split's planning queries and where they came from.
-
-        NWM's predefined `navigation_eval.pkl` when present; otherwise `count` deterministic
-        queries drawn from every valid start of the test trajectories. `lengths` gives each test
-        trajectory's frame count.
-        """
-        path = self.splits_dir / "test" / "navigation_eval.pkl" if self.splits_dir else None
-        if path is not None and path.is_file():
-            return self._read_nwm_queries(path, lengths), f"predefined {path}"
-        test_lengths = {name: lengths[name] for name in self.trajectory_names("test") if name in lengths}
-        chosen = draw_query_starts(test_lengths, count, seed)
-        return [EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen], f"{len(chosen)} queries drawn with seed {seed}"
-
-    @staticmethod
-    def _read_nwm_queries(path: pathlib.Path, lengths: dict[str, int]) -> list[EvalQuery]:
-        entries = load_pickle(path)
-        if not isinstance(entries, (list, tuple)):
-            raise InputError(path, f"expected a list of (trajectory, start, min_goal, max_goal), got {type(entries).__name__}")
-        queries = []
-        for i, entry in enumerate(entries):
-            if not (isinstance(entry, (list, tuple)) and len(entry) == 4):
-                raise InputError(path, f"entry {i} is not a (trajectory, start, min_goal, max_goal) tuple")
-            name, start, min_goal, max_goal = entry
-            start, min_goal, max_goal = int(start), int(min_goal), int(max_goal)
-            if min_goal != max_goal:
-                raise InputError(path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance")
-            if name not in lengths:
-                raise InputError(path, f"entry {i}: trajectory {name!r} is not in the test split")
-            if start + max_goal >= lengths[name]:
-                raise InputError(path, f"entry {i}: goal frame {start + max_goal} is past the end of {name} ({lengths[name]} frames)")
-            queries.append(EvalQuery(f"{name}/{start}", str(name), start, start + max_goal))
-        return queries

@@ -2,9 +2,22 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from swam_pipeline.errors import InputError
+
+
+@dataclass(frozen=True)
+class LogTopics:
+    """Where a dataset's raw ROS bags keep the camera and the odometry (visualnav-transformer's choices).
+
+    Each list is tried in order and the first topic present in a bag is used.
+    """
+
+    images: tuple[str, ...]
+    odometry: tuple[str, ...]
+    yaw_offset: float = 0.0  # radians added to the odometry's yaw (TartanDrive's odometry is turned by pi/2)
 
 
 @dataclass(frozen=True)
@@ -15,6 +28,8 @@ class DatasetSpec:
     rate_hz: float = 4.0
     # Where a user gets the processed NWM/GNM layout (shown when the folder is missing).
     source: str = ""
+    # Topics of the dataset's raw ROS bags, for `swam decode --logs`.
+    log_topics: LogTopics | None = None
 
 
 _NWM_SOURCE = "process the release with visualnav-transformer's data processing scripts (or NWM's), which write the NWM/GNM layout"
@@ -23,9 +38,12 @@ KNOWN_DATASETS: dict[str, DatasetSpec] = {
     spec.name: spec
     for spec in [
         DatasetSpec("recon", 0.25, source=f"RECON (https://sites.google.com/view/recon-robot): {_NWM_SOURCE}"),
-        DatasetSpec("scand", 0.38, source=f"SCAND (https://www.cs.utexas.edu/~xiao/SCAND/): {_NWM_SOURCE}"),
-        DatasetSpec("tartan_drive", 0.72, source=f"TartanDrive (https://github.com/castacks/tartan_drive): {_NWM_SOURCE}"),
-        DatasetSpec("sacson", 0.255, source=f"SACSoN/HuRoN (https://sites.google.com/view/sacson-review/huron-dataset): {_NWM_SOURCE}"),
+        DatasetSpec("scand", 0.38, source=f"SCAND (https://www.cs.utexas.edu/~xiao/SCAND/): {_NWM_SOURCE}",
+                    log_topics=LogTopics(("/image_raw/compressed", "/camera/rgb/image_raw/compressed"), ("/odom", "/jackal_velocity_controller/odom"))),
+        DatasetSpec("tartan_drive", 0.72, source=f"TartanDrive (https://github.com/castacks/tartan_drive): {_NWM_SOURCE}",
+                    log_topics=LogTopics(("/multisense/left/image_rect_color",), ("/odometry/filtered_odom",), math.pi / 2)),
+        DatasetSpec("sacson", 0.255, source=f"SACSoN/HuRoN (https://sites.google.com/view/sacson-review/huron-dataset): {_NWM_SOURCE}",
+                    log_topics=LogTopics(("/fisheye_image/compressed",), ("/odometry",))),
         DatasetSpec("go_stanford", 0.12, source=f"GO Stanford (https://cvgl.stanford.edu/gonet/dataset/): {_NWM_SOURCE}"),
         DatasetSpec("cory_hall", 0.06, source=_NWM_SOURCE),
         DatasetSpec("seattle", 0.35, source=_NWM_SOURCE),
@@ -43,7 +61,7 @@ def dataset_spec(name: str, spacing: float | None = None) -> DatasetSpec:
         if not spacing > 0:
             raise InputError(f"dataset {name}", f"metric waypoint spacing must be positive, got {spacing}")
         if known is not None:
-            return DatasetSpec(name, float(spacing), known.rate_hz, known.source)
+            return DatasetSpec(name, float(spacing), known.rate_hz, known.source, known.log_topics)
         return DatasetSpec(name, float(spacing), source="your own robot's logs in the NWM/GNM layout")
     if known is None:
         raise InputError(

@@ -15,7 +15,6 @@ import dataclasses
 import json
 import os
 import pathlib
-import pickle
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
@@ -24,8 +23,8 @@ import numpy as np
 
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.datasets.actions import HORIZON
-from swam_pipeline.datasets.gnm import draw_query_starts
-from swam_pipeline.decode import write_depth_png
+from swam_pipeline.datasets.gnm import CameraIntrinsics, draw_query_starts
+from swam_pipeline.datasets.gnm_layout import write_camera_json, write_splits, write_trajectory
 from swam_pipeline.messages import encode_jpeg
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world import focal_px, generate_trajectory
@@ -59,10 +58,10 @@ def trajectory_name(config: WorldDatasetConfig, index: int) -> str:
     return f"{config.world.style}_{index:05d}"
 
 
-def camera_intrinsics(camera: CameraConfig) -> dict:
+def camera_intrinsics(camera: CameraConfig) -> CameraIntrinsics:
     """Pinhole intrinsics matching the renderer: square pixels, principal point at the image centre."""
     fx = focal_px(camera)
-    return {"width": camera.width, "height": camera.height, "fx": fx, "fy": fx, "cx": (camera.width - 1) / 2.0, "cy": (camera.height - 1) / 2.0}
+    return CameraIntrinsics(camera.width, camera.height, fx, fx, (camera.width - 1) / 2.0, (camera.height - 1) / 2.0)
 
 
 def manifest(config: WorldDatasetConfig) -> dict:
@@ -80,13 +79,7 @@ def is_current(root: pathlib.Path, config: WorldDatasetConfig) -> bool:
 def _write_trajectory(job: tuple[pathlib.Path, str, int, WorldConfig, int]) -> int:
     folder, name, seed, world, quality = job
     trajectory, rgb, depth = generate_trajectory(seed, world)
-    out = folder / name
-    (out / "depth").mkdir(parents=True)
-    for i in range(len(rgb)):
-        (out / f"{i}.jpg").write_bytes(encode_jpeg(rgb[i], quality))
-        write_depth_png(out / "depth" / f"{i}.png", depth[i])
-    with open(out / "traj_data.pkl", "wb") as f:
-        pickle.dump({"position": trajectory.position.astype(np.float64), "yaw": trajectory.yaw.astype(np.float64)}, f, protocol=4)
+    write_trajectory(folder / name, [(encode_jpeg(frame, quality), "jpeg") for frame in rgb], trajectory.position, trajectory.yaw, list(depth))
     return len(rgb)
 
 
@@ -107,14 +100,9 @@ def write_world(root: str | os.PathLike, config: WorldDatasetConfig, workers: in
                 frames = _write_trajectory(job)
                 on_trajectory and on_trajectory(frames)
 
-        splits = staging / "data_splits" / config.name
         train, test = names[: config.train_trajectories], names[config.train_trajectories :]
-        for split, members in (("train", train), ("test", test)):
-            (splits / split).mkdir(parents=True)
-            (splits / split / "traj_names.txt").write_text("".join(f"{n}\n" for n in members))
         chosen = draw_query_starts({n: config.world.frames_per_trajectory for n in test}, config.queries, config.seed)
-        with open(splits / "test" / "navigation_eval.pkl", "wb") as f:
-            pickle.dump([(n, k, HORIZON, HORIZON) for n, k in chosen], f, protocol=4)
-        (staging / "camera.json").write_text(json.dumps(camera_intrinsics(config.world.camera), indent=2))
+        write_splits(staging, config.name, {"train": train, "test": test}, [(n, k, HORIZON) for n, k in chosen])
+        write_camera_json(staging, camera_intrinsics(config.world.camera))
         (staging / MANIFEST).write_text(json.dumps(manifest(config), indent=2))
     return root

@@ -1,0 +1,70 @@
+"""swam export-gnm: 01_decoded.mcap -> a dataset folder in the NWM/GNM layout, for users of the reference code.
+
+Writes <out>/<trajectory>/{i}.jpg + traj_data.pkl (+ depth/{i}.png), <out>/camera.json when the run
+has a calibration, and <out>/data_splits/<dataset>/{train,test}/traj_names.txt with the run's
+evaluation queries as test/navigation_eval.pkl. `swam decode --data-dir <out>` reads it back to the same frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+from tqdm import tqdm
+
+from stages._common import DECODED, report
+from swam_pipeline import channels
+from swam_pipeline.atomic import atomic_folder
+from swam_pipeline.datasets.gnm import CameraIntrinsics
+from swam_pipeline.datasets.gnm_layout import write_camera_json, write_splits, write_trajectory
+from swam_pipeline.errors import InputError
+from swam_pipeline.frames import frame_index
+from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.messages import depth_array, planar_position_yaw
+from swam_pipeline.proto.swam.episode_pb2 import Segment
+
+NAME = "export-gnm"
+HELP = "write a run's decoded frames as a dataset folder in the NWM/GNM layout (for the reference code)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
+    parser.add_argument("--out", type=pathlib.Path, required=True, help="dataset folder to write (replaced if it exists)")
+
+
+def run(args: argparse.Namespace) -> int:
+    decoded = ChannelReader(args.run_dir / DECODED)
+    episodes = decoded.episodes()
+    if not episodes:
+        raise InputError(args.run_dir / DECODED, "no /episode message: not written by swam decode")
+    dataset = episodes[0].dataset
+    queries = [(r.message.episode, r.message.start_index, r.message.goal_index - r.message.start_index)
+               for r in decoded.messages([channels.SEGMENT.topic]) if r.message.kind == Segment.QUERY]
+    calibration = next((r.message for r in decoded.messages([channels.CAMERA_CALIBRATION.topic])), None)
+    topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic, channels.CAMERA_DEPTH.topic]
+    frames = 0
+    with atomic_folder(args.out) as staging:
+        for episode, records in tqdm(decoded.iter_episodes(topics, episodes), total=len(episodes), desc="export-gnm", unit="traj"):
+            images = [None] * episode.num_frames
+            position = np.full((episode.num_frames, 2), np.nan)
+            yaw = np.full(episode.num_frames, np.nan)
+            depth = [None] * episode.num_frames if episode.has_depth else None
+            for record in records[channels.CAMERA_IMAGE.topic]:
+                images[frame_index(episode, record.log_time_ns)] = (bytes(record.message.data), record.message.format)
+            poses = records[channels.ROBOT_POSE.topic]
+            if poses:
+                posed = [frame_index(episode, r.log_time_ns) for r in poses]
+                position[posed], yaw[posed] = planar_position_yaw([r.message.pose for r in poses])
+            for record in records[channels.CAMERA_DEPTH.topic] if depth is not None else ():
+                depth[frame_index(episode, record.log_time_ns)] = depth_array(record.message)
+            write_trajectory(staging / episode.name, images, position, yaw, depth)
+            frames += sum(image is not None for image in images)
+        splits = {split: [e.name for e in episodes if e.split == split] for split in ("train", "test")}
+        write_splits(staging, dataset, splits, queries)
+        if calibration is not None:
+            k = calibration.K
+            write_camera_json(staging, CameraIntrinsics(calibration.width, calibration.height, k[0], k[4], k[2], k[5]))
+    report(NAME, f"wrote {args.out}: {len(episodes)} trajectories ({len(splits['train'])} train, {len(splits['test'])} test), "
+                 f"{frames} frames, {len(queries)} evaluation queries in data_splits/{dataset}/test/navigation_eval.pkl")
+    return 0
