@@ -19,6 +19,7 @@ from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.latents import encode_frames, segment_actions
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
+from swam_pipeline.messages import vectors
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.errors import InputError
 from swam_pipeline.proto.swam.episode_pb2 import Segment
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
                 message = LatentSegment(
                     timestamp=to_timestamp(time_ns), segment=segment, goal_position=Vector2(x=float(goal[0]), y=float(goal[1])),
                     actions=ActionSequence(timestamp=to_timestamp(time_ns), id=segment.id, units=ActionSequence.NORMALIZED,
-                                           deltas=[Vector2(x=float(x), y=float(y)) for x, y in actions], metric_waypoint_spacing=episode.metric_waypoint_spacing),
+                                           deltas=vectors(actions), metric_waypoint_spacing=episode.metric_waypoint_spacing),
                     frame_stamps=[to_timestamp(int(frames.times_ns[r])) for r in rows],
                 )
                 if ratio != 1:

@@ -20,13 +20,11 @@ from stages._common import CHECKPOINT, DECODED, DENOISED, LATENTS, fingerprint, 
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import segment_waypoints
 from swam_pipeline.depth import colorize
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.messages import planar_position_yaw, compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, poses_in_frame, yaw_quaternion
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp
+from swam_pipeline.messages import planar_position_yaw, compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
-from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.proto.swam.episode_pb2 import Segment
-from swam_pipeline.proto.swam.plan_pb2 import Plan
 from swam_pipeline.tensors import from_tensor
 
 NAME = "refine"
@@ -68,13 +66,8 @@ def run(args: argparse.Namespace) -> int:
             vgar_seconds = time.perf_counter() - began
             deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
             start_x, start_y, start_yaw, true_units = _true_path(decoded, episodes[segment.episode], segment, sample.metric_waypoint_spacing)
-            plan = Plan(
-                timestamp=to_timestamp(time_ns), id=segment.id, source_stamp=sample.timestamp, method="swam", seed=sample.seed,
-                actions=ActionSequence(timestamp=to_timestamp(time_ns), id=segment.id, units=ActionSequence.NORMALIZED,
-                                       deltas=[Vector2(x=float(x), y=float(y)) for x, y in actions], metric_waypoint_spacing=sample.metric_waypoint_spacing),
-                waypoints_m=[Vector2(x=float(x), y=float(y)) for x, y in metres], waypoints_units=[Vector2(x=float(x), y=float(y)) for x, y in waypoints],
-                planning_latency_s=sample.denoise_seconds + vgar_seconds,
-            )
+            plan = plan_message(time_ns, segment.id, from_timestamp(sample.timestamp), sample.seed, actions, waypoints, metres,
+                                sample.metric_waypoint_spacing, sample.denoise_seconds + vgar_seconds)
             writer.write(channels.PLAN, plan, time_ns)
             writer.write(channels.PLAN_TF, frame_transform(time_ns, channels.WORLD_FRAME, START_FRAME, (start_x, start_y, 0.0), yaw_quaternion(start_yaw)), time_ns)
             writer.write(channels.PLAN_POSES, poses_in_frame(time_ns, START_FRAME, metres), time_ns)

@@ -91,3 +91,19 @@ PLAN_TF = register("/plan/tf", FrameTransform, "world -> start frame of each que
 PLAN_RGB = register("/plan/rgb", CompressedImage, "decoded predicted RGB frames, each at the stamp of the frame it predicts")
 PLAN_DEPTH = register("/plan/depth", RawImage, "decoded predicted normalised inverse depth (32FC1), at the predicted frames' stamps")
 PLAN_DEPTH_PREVIEW = register("/plan/depth_preview", CompressedImage, "colour-mapped preview of /plan/depth")
+
+# Live planning (swam live / swam replay): the goal the planner is steered to.
+GOAL_IMAGE = register("/goal/image", CompressedImage, "live: the goal observation, RGB")
+GOAL_DEPTH = register("/goal/depth", RawImage, "live: metric depth of the goal observation (32FC1, metres), for depth models without an estimator")
+
+# A channel's zenoh key: "swam" + its topic (/camera/image <-> swam/camera/image).
+ZENOH_PREFIX = "swam"
+
+
+def zenoh_key(channel: Channel) -> str:
+    return ZENOH_PREFIX + channel.topic
+
+
+def zenoh_encoding(channel: Channel) -> str:
+    """The encoding a live message is published with: protobuf and the message's full name."""
+    return f"application/protobuf;{channel.schema_name}"

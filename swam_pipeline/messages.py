@@ -23,6 +23,8 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.duration_pb2 import Duration
 
 from swam_pipeline.mcap_io import to_timestamp
+from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
+from swam_pipeline.proto.swam.plan_pb2 import Plan
 
 # base_link (x forward, y left, z up) -> optical frame (z forward, x right, y down).
 OPTICAL_ROTATION = Quaternion(x=-0.5, y=0.5, z=-0.5, w=0.5)
@@ -36,6 +38,26 @@ def image_format(data: bytes) -> str | None:
         return "png"
     if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
         return "webp"
+    return None
+
+
+def image_dimensions(data: bytes) -> tuple[int, int] | None:
+    """(width, height) read from a JPEG's or PNG's header without decoding it; None when it cannot be read."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] != b"\xff\xd8":
+        return None
+    at = 2
+    while at + 9 <= len(data):
+        if data[at] != 0xFF:
+            return None
+        marker = data[at + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            at += 2
+            continue
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # start of frame: precision, height, width
+            return int.from_bytes(data[at + 7 : at + 9], "big"), int.from_bytes(data[at + 5 : at + 7], "big")
+        at += 2 + int.from_bytes(data[at + 2 : at + 4], "big")
     return None
 
 
@@ -123,3 +145,18 @@ def path_lines(time_ns: int, frame_id: str, entity_id: str, paths: list[tuple[np
     entity = SceneEntity(timestamp=to_timestamp(time_ns), frame_id=frame_id, id=entity_id, lifetime=Duration(seconds=seconds, nanos=int((lifetime_s - seconds) * 1e9)),
                          frame_locked=True, lines=lines)
     return SceneUpdate(entities=[entity])
+
+
+def vectors(points: np.ndarray) -> list[Vector2]:
+    return [Vector2(x=float(x), y=float(y)) for x, y in points]
+
+
+def plan_message(time_ns: int, plan_id: str, source_stamp_ns: int, seed: int, actions: np.ndarray, waypoints_units: np.ndarray,
+                 waypoints_m: np.ndarray, spacing: float, latency_s: float, method: str = "swam", frames_dropped: int = 0) -> Plan:
+    """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency."""
+    return Plan(
+        timestamp=to_timestamp(time_ns), id=plan_id, source_stamp=to_timestamp(source_stamp_ns), method=method, seed=int(seed),
+        actions=ActionSequence(timestamp=to_timestamp(time_ns), id=plan_id, units=ActionSequence.NORMALIZED, deltas=vectors(actions),
+                               metric_waypoint_spacing=spacing),
+        waypoints_m=vectors(waypoints_m), waypoints_units=vectors(waypoints_units), planning_latency_s=latency_s, frames_dropped=frames_dropped,
+    )

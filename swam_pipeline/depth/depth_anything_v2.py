@@ -5,7 +5,6 @@ from __future__ import annotations
 import pathlib
 
 import numpy as np
-import torch
 
 from swam_pipeline.depth.base import RELATIVE_INVERSE_DEPTH, DepthBackend, register_backend
 from swam_pipeline.errors import MissingResourceError
@@ -31,9 +30,11 @@ class DepthAnythingV2(DepthBackend):
         self.model = DepthAnythingForDepthEstimation.from_pretrained(folder).to(device).eval()
         self.device = device
 
-    @torch.no_grad()
     def predict(self, rgb: np.ndarray, shipped: np.ndarray | None = None) -> np.ndarray:
+        import torch  # here, not at import: listing the backends must not load torch
+
         inputs = self.processor(images=list(rgb), return_tensors="pt").to(self.device)
-        predicted = self.model(**inputs).predicted_depth  # [N, h, w] at the processor's resolution
-        resized = torch.nn.functional.interpolate(predicted[:, None], size=rgb.shape[1:3], mode="bicubic", align_corners=False)
+        with torch.no_grad():
+            predicted = self.model(**inputs).predicted_depth  # [N, h, w] at the processor's resolution
+            resized = torch.nn.functional.interpolate(predicted[:, None], size=rgb.shape[1:3], mode="bicubic", align_corners=False)
         return resized[:, 0].float().cpu().numpy()

@@ -1,0 +1,397 @@
+"""Live planning over zenoh: camera frames and a goal in, plans out, every message recorded.
+
+Keys are the registry's topics under "swam" (channels.zenoh_key): the bridge subscribes
+swam/camera/image and swam/goal/image (foxglove.CompressedImage), swam/camera/depth and
+swam/goal/depth (foxglove.RawImage 32FC1, metric) for depth models without an estimator, and
+swam/robot/pose (recorded only); it publishes swam/plan (swam.Plan) and optionally swam/plan/rgb.
+
+Planning runs on one worker thread. When it is slower than the camera the latest frame wins: a
+frame replaced before the worker took it is dropped and counted. zenoh does not order messages
+across keys, so a frame is planned towards the goal that is set when its planning starts, and a
+frame that arrives before any goal waits for one. A payload that cannot be used
+(not the expected message, an oversized or undecodable image) is logged and skipped; the
+bridge keeps running.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
+
+import numpy as np
+import zenoh
+from google.protobuf.message import DecodeError, Message
+
+from swam_pipeline import channels
+from swam_pipeline.depth.base import METRIC_DEPTH, DepthBackend, to_model_depth
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
+from swam_pipeline.messages import compressed_image, decode_image, depth_array, encode_jpeg, image_dimensions, image_format, plan_message
+
+if TYPE_CHECKING:
+    from swam_pipeline.planner import Planner
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MAX_PAYLOAD_BYTES = 16 * 2**20
+MAX_IMAGE_PIXELS = 4096 * 4096
+PREDICTED_FRAME_PERIOD_NS = 250_000_000  # the plan's frames are 4 Hz steps after the source frame
+OTHER_SUBSCRIBERS_GRACE_S = 2.0
+INPUTS = (channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE)
+
+
+def zenoh_config(listen: Iterable[str] = (), connect: Iterable[str] = (), config_file: str | None = None) -> zenoh.Config:
+    """A peer that listens on `listen` and dials `connect`; scouting off unless a config file says otherwise."""
+    listen, connect = list(listen), list(connect)
+    if config_file:
+        config = zenoh.Config.from_file(str(config_file))
+    else:
+        config = zenoh.Config()
+        config.insert_json5("mode", '"peer"')
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("scouting/gossip/enabled", "false")
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+    return config
+
+
+class PayloadError(ValueError):
+    """A live message that cannot be used; the text says why."""
+
+
+def parse_payload(payload: bytes, encoding: str, channel: channels.Channel) -> Message:
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise PayloadError(f"{len(payload)} bytes, over the {MAX_PAYLOAD_BYTES} byte limit")
+    schema = encoding.partition(";")[2]
+    if schema and schema != channel.schema_name:
+        raise PayloadError(f"a {schema} message; expected {channel.schema_name}")
+    message = channel.message_type()
+    try:
+        message.ParseFromString(payload)
+    except DecodeError:
+        raise PayloadError(f"not a serialized {channel.schema_name}") from None
+    return message
+
+
+def image_of(message) -> np.ndarray:
+    """RGB of a foxglove.CompressedImage, refusing oversized and undecodable images before they cost memory."""
+    size = image_dimensions(message.data)
+    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise PayloadError(f"a {size[0]}x{size[1]} image, over the {MAX_IMAGE_PIXELS} pixel limit")
+    rgb = decode_image(message.data) if message.data else None
+    if rgb is None:
+        raise PayloadError(f"undecodable image (format {message.format!r}, {len(message.data)} bytes)")
+    if rgb.shape[0] * rgb.shape[1] > MAX_IMAGE_PIXELS:
+        raise PayloadError(f"a {rgb.shape[1]}x{rgb.shape[0]} image, over the {MAX_IMAGE_PIXELS} pixel limit")
+    return rgb
+
+
+def depth_of(message) -> np.ndarray:
+    if message.width * message.height > MAX_IMAGE_PIXELS:
+        raise PayloadError(f"a {message.width}x{message.height} depth map, over the {MAX_IMAGE_PIXELS} pixel limit")
+    try:
+        return depth_array(message)
+    except ValueError as error:
+        raise PayloadError(f"unusable depth map ({error})") from None
+
+
+@dataclass
+class Observation:
+    stamp_ns: int
+    arrived: float  # perf_counter when the image arrived
+    rgb: np.ndarray
+    depth: np.ndarray | None = None  # normalised inverse depth, once known
+
+
+@dataclass
+class BridgeStats:
+    frames: int = 0  # camera frames accepted
+    planned: int = 0
+    dropped: int = 0  # replaced by a newer frame before planning
+    without_goal: int = 0  # replaced by a newer frame while no goal was set yet
+    failed: int = 0  # planning raised
+    rejected: collections.Counter = field(default_factory=collections.Counter)  # key -> unusable payloads
+
+    def describe(self) -> str:
+        rejected = sum(self.rejected.values())
+        detail = f" ({', '.join(f'{k}: {n}' for k, n in sorted(self.rejected.items()))})" if rejected else ""
+        return (f"{self.frames} camera frames, {self.planned} plans, {self.dropped} frames dropped (a newer one arrived first), "
+                f"{self.without_goal} replaced before any goal was set, {rejected} payloads rejected{detail}" + (f", {self.failed} plans failed" if self.failed else ""))
+
+
+class _DepthPairing:
+    """Images waiting for the depth map with their stamp, and depth maps waiting for their image."""
+
+    def __init__(self, keep: int = 64):
+        self.depth_by_stamp: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
+        self.waiting: Observation | None = None
+        self.keep = keep
+
+    def add_depth(self, stamp_ns: int, depth: np.ndarray) -> Observation | None:
+        if self.waiting is not None and self.waiting.stamp_ns == stamp_ns:
+            observation, self.waiting = self.waiting, None
+            observation.depth = depth
+            return observation
+        self.depth_by_stamp[stamp_ns] = depth
+        while len(self.depth_by_stamp) > self.keep:
+            self.depth_by_stamp.popitem(last=False)
+        return None
+
+    def add_image(self, observation: Observation) -> tuple[Observation | None, Observation | None]:
+        """(complete observation or None, the earlier waiting image this one replaces or None)."""
+        depth = self.depth_by_stamp.pop(observation.stamp_ns, None)
+        if depth is not None:
+            observation.depth = depth
+            return observation, None
+        replaced, self.waiting = self.waiting, observation
+        return None, replaced
+
+
+class LiveBridge:
+    """Subscribes camera frames and the goal on a zenoh session, plans on a worker thread, publishes plans."""
+
+    def __init__(self, session: zenoh.Session, planner: "Planner", recorder: ChannelWriter | None = None, *,
+                 depth_backend: DepthBackend | None = None, publish_frames: bool = False, seed: int = 0,
+                 log: Callable[[str], None] = print):
+        self.session, self.planner, self.recorder = session, planner, recorder
+        self.depth_backend, self.publish_frames, self.seed, self.log = depth_backend, publish_frames, seed, log
+        self.streamed_depth = planner.model.config.use_depth and depth_backend is None
+        self.stats = BridgeStats()
+        self._lock = threading.Condition()
+        self._record_lock = threading.Lock()
+        self._latest: Observation | None = None
+        self._goal: Observation | None = None
+        self._camera_depth, self._goal_depth = _DepthPairing(), _DepthPairing()
+        self._stopping = False
+        self._plan_publisher = session.declare_publisher(channels.zenoh_key(channels.PLAN), encoding=channels.zenoh_encoding(channels.PLAN))
+        self._rgb_publisher = session.declare_publisher(channels.zenoh_key(channels.PLAN_RGB), encoding=channels.zenoh_encoding(channels.PLAN_RGB))
+        self._worker = threading.Thread(target=self._plan_loop, name="swam-live-planner", daemon=True)
+        self._worker.start()
+        self._subscribers = [session.declare_subscriber(channels.zenoh_key(c), self._callback(c)) for c in INPUTS]
+
+    # --- inputs (zenoh threads: keep them light) ---
+
+    def _callback(self, channel: channels.Channel):
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                message = parse_payload(sample.payload.to_bytes(), str(sample.encoding), channel)
+                self._record(channel, message)
+                self._accept(channel, message)
+            except PayloadError as error:
+                self._reject(channel, str(error))
+            except Exception as error:  # a bug or a hostile payload must not take the bridge down
+                self._reject(channel, f"{type(error).__name__}: {error}")
+        return on_sample
+
+    def _reject(self, channel: channels.Channel, reason: str) -> None:
+        with self._lock:
+            self.stats.rejected[channels.zenoh_key(channel)] += 1
+            count = self.stats.rejected[channels.zenoh_key(channel)]
+        if count <= 10 or count % 100 == 0:
+            self.log(f"skipped a message on {channels.zenoh_key(channel)}: {reason} ({count} so far)")
+
+    def _accept(self, channel: channels.Channel, message) -> None:
+        if channel is channels.ROBOT_POSE:
+            return
+        stamp = from_timestamp(message.timestamp)
+        if channel in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH):
+            depth = to_model_depth(depth_of(message)[None], METRIC_DEPTH)[0]
+            pairing = self._camera_depth if channel is channels.CAMERA_DEPTH else self._goal_depth
+            with self._lock:
+                complete = pairing.add_depth(stamp, depth)
+            if complete is not None:
+                self._complete(channel is channels.CAMERA_DEPTH, complete)
+            return
+        observation = Observation(stamp, time.perf_counter(), image_of(message))
+        is_camera = channel is channels.CAMERA_IMAGE
+        if not self.streamed_depth:
+            self._complete(is_camera, observation)
+            return
+        with self._lock:
+            complete, replaced = (self._camera_depth if is_camera else self._goal_depth).add_image(observation)
+            if is_camera and replaced is not None:
+                self.stats.dropped += 1
+        if complete is not None:
+            self._complete(is_camera, complete)
+
+    def _complete(self, is_camera: bool, observation: Observation) -> None:
+        with self._lock:
+            if is_camera:
+                self.stats.frames += 1
+                if self._latest is not None:
+                    if self._goal is None:
+                        self.stats.without_goal += 1
+                    else:
+                        self.stats.dropped += 1
+                self._latest = observation
+            else:
+                self._goal = observation
+            self._lock.notify()
+
+    # --- planning (worker thread) ---
+
+    def _estimated(self, observation: Observation) -> Observation:
+        if self.depth_backend is not None and observation.depth is None:
+            observation.depth = self.depth_backend.estimate(observation.rgb[None])[0]
+        return observation
+
+    def _plan_loop(self) -> None:
+        while True:
+            with self._lock:
+                while (self._latest is None or self._goal is None) and not self._stopping:
+                    self._lock.wait()
+                if self._stopping:
+                    return
+                # zenoh does not order messages across keys, so a frame is steered by the goal set when planning starts
+                observation, goal, self._latest = self._latest, self._goal, None
+            try:
+                self._plan_and_publish(self._estimated(observation), self._estimated(goal))
+            except Exception as error:  # keep serving: the next frame may plan fine
+                with self._lock:
+                    self.stats.failed += 1
+                    failed = self.stats.failed
+                if failed <= 10 or failed % 100 == 0:
+                    self.log(f"planning failed for the frame stamped {observation.stamp_ns} ns ({failed} so far): {type(error).__name__}: {error}")
+
+    def _plan_and_publish(self, observation: Observation, goal: Observation) -> None:
+        plan = self.planner.plan(observation.rgb, goal.rgb, observation.depth, goal.depth, seed=self.seed, decode_frames=self.publish_frames)
+        with self._lock:
+            self.stats.planned += 1
+            number, dropped = self.stats.planned, self.stats.dropped
+        message = plan_message(time.time_ns(), f"live/{number}", observation.stamp_ns, self.seed, plan.actions, plan.waypoints_units,
+                               plan.waypoints_m, self.planner.spacing, 0.0, frames_dropped=dropped)
+        message.planning_latency_s = time.perf_counter() - observation.arrived
+        self._plan_publisher.put(message.SerializeToString())
+        self._record(channels.PLAN, message)
+        if self.publish_frames and plan.rgb is not None:
+            for i, frame in enumerate(plan.rgb):
+                stamp = observation.stamp_ns + (i + 1) * PREDICTED_FRAME_PERIOD_NS
+                image = compressed_image(stamp, channels.CAMERA_FRAME, encode_jpeg(frame), "jpeg")
+                self._rgb_publisher.put(image.SerializeToString())
+                self._record(channels.PLAN_RGB, image)
+
+    def _record(self, channel: channels.Channel, message) -> None:
+        if self.recorder is not None:
+            with self._record_lock:
+                self.recorder.write(channel, message, time.time_ns())
+
+    def close(self) -> None:
+        """Stop taking messages, let a plan in progress finish, and stop the worker."""
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        with self._lock:
+            self._stopping = True
+            self._lock.notify_all()
+        self._worker.join()
+        self._plan_publisher.undeclare()
+        self._rgb_publisher.undeclare()
+
+
+# --- replay: a recorded camera channel published as a live peer ---
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    speed: float | None = 1.0  # 1.0: the recorded rate; None: as fast as possible
+    hz: float | None = None  # a fixed camera rate instead of the recorded one
+    goal_ahead: int = 8  # without a recorded goal: the frame this many steps later is the goal of each frame
+    goal_image: bytes | None = None  # a fixed goal (JPEG or PNG bytes) instead
+    depth: bool = True  # publish /camera/depth (and goal depth) where the file has it
+    loops: int = 1
+
+
+def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[tuple[channels.Channel, Message, int]]:
+    """(channel, message, log time) in publishing order, streamed: each frame's goal and depth go out before its image.
+
+    A recording with a goal channel (a `swam live` recording) replays as it arrived; a decoded
+    dataset gets the goal of frame k from frame k + goal_ahead of its episode, or the fixed goal image.
+    """
+    topics = reader.topics()
+    wanted = [c for c in INPUTS if c.topic in topics and (options.depth or c not in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH))]
+    if channels.CAMERA_IMAGE not in wanted:
+        raise PayloadError(f"no {channels.CAMERA_IMAGE.topic} channel to replay (the file has {', '.join(sorted(topics)) or 'no channels'})")
+    if options.goal_image is not None or channels.GOAL_IMAGE.topic in topics:
+        if options.goal_image is not None:
+            wanted = [c for c in wanted if c not in (channels.GOAL_IMAGE, channels.GOAL_DEPTH)]
+        first = True
+        for record in reader.messages([c.topic for c in wanted]):
+            if first and options.goal_image is not None:
+                goal = compressed_image(from_timestamp(record.message.timestamp), channels.CAMERA_FRAME, options.goal_image, image_format(options.goal_image) or "jpeg")
+                yield channels.GOAL_IMAGE, goal, record.log_time_ns
+            first = False
+            yield record.channel, record.message, record.log_time_ns
+        return
+    episodes = reader.episodes()
+    if episodes:
+        sequences = (by_topic for _, by_topic in reader.iter_episodes([c.topic for c in wanted], episodes))
+    else:
+        records = list(reader.messages([c.topic for c in wanted]))
+        sequences = iter([{c.topic: [r for r in records if r.channel is c] for c in wanted}])
+    for by_topic in sequences:
+        images = by_topic[channels.CAMERA_IMAGE.topic]
+        depth = {r.log_time_ns: r.message for r in by_topic.get(channels.CAMERA_DEPTH.topic, [])}
+        poses = {r.log_time_ns: r.message for r in by_topic.get(channels.ROBOT_POSE.topic, [])}
+        for k in range(len(images) - options.goal_ahead):
+            image, goal = images[k], images[k + options.goal_ahead]
+            if goal.log_time_ns in depth:
+                goal_depth = channels.GOAL_DEPTH.message_type()
+                goal_depth.CopyFrom(depth[goal.log_time_ns])
+                yield channels.GOAL_DEPTH, goal_depth, image.log_time_ns
+            goal_image = channels.GOAL_IMAGE.message_type()
+            goal_image.CopyFrom(goal.message)
+            yield channels.GOAL_IMAGE, goal_image, image.log_time_ns
+            if image.log_time_ns in depth:
+                yield channels.CAMERA_DEPTH, depth[image.log_time_ns], image.log_time_ns
+            if image.log_time_ns in poses:
+                yield channels.ROBOT_POSE, poses[image.log_time_ns], image.log_time_ns
+            yield channels.CAMERA_IMAGE, image.message, image.log_time_ns
+
+
+def replay(session: zenoh.Session, reader: ChannelReader, options: ReplayOptions,
+           stop: threading.Event | None = None, on_frame: Callable[[int, float], None] | None = None,
+           wait_for_subscriber_s: float = 10.0) -> int:
+    """Publish the file's replay_messages at the recorded pace (or `hz`, or flat out); returns the camera frames sent.
+
+    Waits up to `wait_for_subscriber_s` for a subscriber to the camera key, so the first frames
+    are not published into the void. `on_frame(stamp_ns, perf_counter)` is called as each camera frame goes out.
+    """
+    stop = stop or threading.Event()
+    publishers = {c.topic: session.declare_publisher(channels.zenoh_key(c), encoding=channels.zenoh_encoding(c)) for c in INPUTS}
+    camera = publishers[channels.CAMERA_IMAGE.topic]
+    deadline = time.monotonic() + wait_for_subscriber_s
+    while not camera.matching_status.matching and time.monotonic() < deadline and not stop.is_set():
+        time.sleep(0.02)
+    # the camera's subscriber is there; give its other subscriptions (goal, depth) a moment to arrive too
+    deadline = min(deadline, time.monotonic() + OTHER_SUBSCRIBERS_GRACE_S)
+    while not all(p.matching_status.matching for p in publishers.values()) and time.monotonic() < deadline and not stop.is_set():
+        time.sleep(0.02)
+    sent = 0
+    try:
+        for _ in range(options.loops):
+            began, first_ns, frame_number = None, None, 0
+            for channel, message, log_time_ns in replay_messages(reader, options):
+                if began is None:  # the clock starts with the first message, not while the file is opened
+                    began, first_ns = time.perf_counter(), log_time_ns
+                # a frame's goal and depth go out with it, at the frame's due time
+                if options.hz:
+                    due = began + frame_number / options.hz
+                elif options.speed:
+                    due = began + (log_time_ns - first_ns) / 1e9 / options.speed
+                else:
+                    due = 0.0
+                delay = due - time.perf_counter()
+                if stop.wait(max(delay, 0.0)) or stop.is_set():
+                    return sent
+                publishers[channel.topic].put(message.SerializeToString())
+                if channel is channels.CAMERA_IMAGE:
+                    frame_number += 1
+                    sent += 1
+                    if on_frame is not None:
+                        on_frame(from_timestamp(message.timestamp), time.perf_counter())
+    finally:
+        for publisher in publishers.values():
+            publisher.undeclare()
+    return sent

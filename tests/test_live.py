@@ -1,0 +1,185 @@
+"""The live bridge with real zenoh sessions in separate processes on loopback."""
+
+import swam_pipeline  # noqa: F401
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from conftest import ROOT, micro_run
+from swam_pipeline import channels
+from swam_pipeline.live import ReplayOptions, replay_messages, zenoh_config
+from swam_pipeline.mcap_io import ChannelReader, from_timestamp
+from swam_pipeline.messages import compressed_image, encode_jpeg
+from swam_pipeline.proto.swam.plan_pb2 import Plan
+from swam_pipeline.world.config import CameraConfig, WorldConfig
+from swam_pipeline.world.layout import WorldDatasetConfig
+
+SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+SWAM = [sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())"]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return micro_run(tmp_path_factory.mktemp("live"), SMALL, "train")
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class Bridge:
+    """`swam live` in its own process; its stderr is collected line by line."""
+
+    def __init__(self, run_dir, endpoint, record, *extra):
+        self.lines: list[str] = []
+        self.process = subprocess.Popen(
+            [*SWAM, "live", "--ckpt", str(run_dir / "ckpt"), "--listen", endpoint, "--record", str(record), "--threads", "1", *extra],
+            cwd=ROOT, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        self._reader = threading.Thread(target=lambda: self.lines.extend(iter(self.process.stderr.readline, "")), daemon=True)
+        self._reader.start()
+        self.wait_for("ready:", 60)
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            assert self.process.poll() is None or any(text in line for line in self.lines), "".join(self.lines)
+            assert time.monotonic() < deadline, f"no {text!r} from swam live:\n{''.join(self.lines)}"
+            time.sleep(0.05)
+
+    def stop(self, sig=signal.SIGINT) -> int:
+        self.process.send_signal(sig)
+        code = self.process.wait(30)
+        self._reader.join(5)
+        return code
+
+
+class PlanListener:
+    def __init__(self, endpoint):
+        self.session = zenoh.open(zenoh_config(connect=[endpoint]))
+        self.plans: list[Plan] = []
+        self.frames = 0
+        self._subscribers = [
+            self.session.declare_subscriber(channels.zenoh_key(channels.PLAN), lambda s: self.plans.append(Plan.FromString(s.payload.to_bytes()))),
+            self.session.declare_subscriber(channels.zenoh_key(channels.PLAN_RGB), lambda s: setattr(self, "frames", self.frames + 1)),
+        ]
+        deadline = time.monotonic() + 10
+        while not list(self.session.info.peers_zid()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)  # let the subscriptions reach the bridge
+
+    def wait_for_plans(self, count: int, timeout: float = 30) -> None:
+        deadline = time.monotonic() + timeout
+        while len(self.plans) < count and time.monotonic() < deadline:
+            time.sleep(0.05)
+
+    def close(self):
+        self.session.close()
+
+
+def replay(run_dir, endpoint, *extra) -> subprocess.CompletedProcess:
+    return subprocess.run([*SWAM, "replay", str(run_dir / "01_decoded.mcap"), "--connect", endpoint, *extra],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def camera_stamps(run_dir) -> set[int]:
+    return {from_timestamp(m.timestamp) for c, m, _ in replay_messages(ChannelReader(run_dir / "01_decoded.mcap"), ReplayOptions()) if c is channels.CAMERA_IMAGE}
+
+
+def test_frames_in_plans_out_and_the_session_is_recorded(run_dir, tmp_path, mcapcheck):
+    endpoint, record = free_endpoint(), tmp_path / "live.mcap"
+    bridge = Bridge(run_dir, endpoint, record, "--publish-frames")
+    listener = PlanListener(endpoint)
+    try:
+        result = replay(run_dir, endpoint, "--hz", "8")
+        assert result.returncode == 0, result.stderr
+        assert "sent 20 camera frames" in result.stderr  # 5 episodes x (12 - 8) frames with a goal 8 steps ahead
+        listener.wait_for_plans(1)
+        time.sleep(1.0)
+    finally:
+        listener.close()
+        code = bridge.stop(signal.SIGINT)
+    assert code == 0, "".join(bridge.lines)
+    stamps = camera_stamps(run_dir)
+    plans = listener.plans
+    assert plans and all(from_timestamp(p.source_stamp) in stamps for p in plans)
+    assert all(len(p.waypoints_units) == 8 and len(p.actions.deltas) == 8 and p.planning_latency_s > 0 for p in plans)
+    np.testing.assert_allclose([[w.x, w.y] for w in plans[0].waypoints_m], [[w.x * 0.25, w.y * 0.25] for w in plans[0].waypoints_units])
+    assert listener.frames and listener.frames % 8 == 0
+
+    reader = ChannelReader(record)  # finalised on SIGINT: summary and index present
+    counts = reader.topics()
+    assert counts["/camera/image"] == counts["/goal/image"] == counts["/camera/depth"] == counts["/goal/depth"] == 20
+    stats = {k: int(v) for k, v in reader.metadata("swam.live").items()}
+    assert stats["frames"] == 20 and stats["plans"] + stats["dropped"] + stats["without_goal"] == 20  # planned, or replaced by a newer frame
+    assert counts["/plan"] == stats["plans"] >= len(plans) and counts["/plan/rgb"] == 8 * stats["plans"]
+    assert plans[-1].frames_dropped == stats["dropped"]  # the last frame is never dropped
+    recorded = {r.message.id for r in reader.messages([channels.PLAN.topic])}
+    assert {p.id for p in plans} <= recorded
+    mcapcheck(record)
+    # the recording replays its inputs as they arrived
+    replayed = list(replay_messages(reader, ReplayOptions()))
+    times = [t for _, _, t in replayed]
+    assert times == sorted(times) and len(replayed) == 5 * 20  # camera, depth, goal, goal depth, pose: the plans are not replayed
+    assert {c for c, _, _ in replayed} == {channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE}
+    assert "stopped:" in "".join(bridge.lines)
+
+
+def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tmp_path):
+    endpoint = free_endpoint()
+    bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap")
+    listener = PlanListener(endpoint)
+    key = channels.zenoh_key(channels.CAMERA_IMAGE)
+    try:
+        huge_png = b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\x0dIHDR" + (100000).to_bytes(4, "big") * 2 + b"\x08\x02\x00\x00\x00"
+        bad = [
+            (b"\xff\xfe not protobuf \x00\x01", None),
+            (Plan(id="x").SerializeToString(), channels.zenoh_encoding(channels.PLAN)),
+            (compressed_image(1, "camera", huge_png, "png").SerializeToString(), channels.zenoh_encoding(channels.CAMERA_IMAGE)),
+            (compressed_image(1, "camera", b"\xff\xd8\xff garbage", "jpeg").SerializeToString(), channels.zenoh_encoding(channels.CAMERA_IMAGE)),
+            (b"\x00" * (17 * 2**20), None),
+        ]
+        for payload, encoding in bad:
+            listener.session.put(key, payload, encoding=encoding)
+        bridge.wait_for("skipped a message", 10)
+        result = replay(run_dir, endpoint, "--hz", "8")
+        assert result.returncode == 0, result.stderr
+        listener.wait_for_plans(1)
+    finally:
+        listener.close()
+        code = bridge.stop(signal.SIGTERM)
+    log = "".join(bridge.lines)
+    assert code == 0 and listener.plans, log
+    assert "5 payloads rejected" in log.splitlines()[-1]
+    for reason in ("not a serialized foxglove.CompressedImage", "a swam.Plan message; expected foxglove.CompressedImage",
+                   "100000x100000 image, over the", "undecodable image", "over the 16777216 byte limit"):
+        assert reason in log
+
+
+def test_a_publisher_that_comes_back_is_served_again(run_dir, tmp_path):
+    endpoint = free_endpoint()
+    bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap")
+    listener = PlanListener(endpoint)
+    try:
+        assert replay(run_dir, endpoint, "--hz", "8").returncode == 0
+        listener.wait_for_plans(1)
+        time.sleep(0.5)
+        first = len(listener.plans)
+        assert first >= 1
+        result = replay(run_dir, endpoint, "--hz", "8")  # a new process, a new zenoh session
+        assert result.returncode == 0, result.stderr
+        listener.wait_for_plans(first + 1)
+        assert len(listener.plans) > first
+    finally:
+        listener.close()
+        assert bridge.stop(signal.SIGTERM) == 0
