@@ -17,6 +17,8 @@ VAE ?=
 # A pretrained CogVideoX transformer folder to start training from.
 INIT_FROM ?=
 DEPTH_BACKEND ?=
+# Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
+SEEDS ?= 3
 DEPTH_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
 
@@ -46,9 +48,11 @@ ifeq ($(VAE),)
 endif
 	$(SWAM) latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))
 	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))
-	$(SWAM) denoise --run-dir $(RUN_DIR)
+	$(SWAM) denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)
 	$(SWAM) refine --run-dir $(RUN_DIR)
-	@echo "pipeline done: $(RUN_DIR)/ (open the .mcap files in Foxglove)"
+	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET)
+	$(SWAM) score --run-dir $(RUN_DIR)
+	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"
 
 test: setup mcapcheck
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q
@@ -69,6 +73,7 @@ bench: setup
 	$(PY) bench/bench_vae.py
 	$(PY) bench/bench_train.py
 	$(PY) bench/bench_plan.py
+	$(PY) bench/bench_live.py
 
 clean:
 	rm -rf $(RUNS) .pytest_cache

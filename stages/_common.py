@@ -22,6 +22,11 @@ CHECKPOINT = "ckpt"
 TRAINING_LOG = "train_log.mcap"
 DENOISED = "04_denoised.mcap"
 PLAN = "05_plan.mcap"
+BASELINES = "05_baselines.mcap"
+BASELINE_MODELS = "baselines"
+SCORES = "06_scores.mcap"
+SCORES_JSON = "scores.json"
+REPORT = "report.md"
 
 STAGE_METADATA = "swam.stage"
 

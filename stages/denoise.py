@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from stages._common import CHECKPOINT, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
+from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, Planner
@@ -34,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER)
     parser.add_argument("--steps", type=int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="first sampling seed")
+    parser.add_argument("--seeds", type=int, default=1, help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)")
     parser.add_argument("--limit", type=int, help="only the first N queries")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
@@ -45,7 +47,10 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
     output = args.run_dir / DENOISED
     steps = args.steps if args.steps is not None else (None if args.sampler == "ddpm" else DEFAULT_STEPS)
-    config = {"sampler": args.sampler, "steps": steps, "seed": args.seed, "limit": args.limit, "ckpt": str(checkpoint.resolve())}
+    if args.seeds < 1:
+        raise InputError(f"--seeds {args.seeds}", "needs at least one seed")
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    config = {"sampler": args.sampler, "steps": steps, "seeds": seeds, "limit": args.limit, "ckpt": str(checkpoint.resolve())}
     digest = fingerprint(NAME, config, [latents_path, checkpoint / "model", checkpoint / "planner.json"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -54,17 +59,18 @@ def run(args: argparse.Namespace) -> int:
     queries = load_segments(ChannelReader(latents_path), kind=Segment.QUERY)
     rows = list(range(len(queries)))[: args.limit]
     total_seconds = 0.0
-    with tqdm(rows, desc=f"denoise ({args.sampler})", unit="query") as bar, ChannelWriter(output) as writer:
+    with tqdm(total=len(rows) * len(seeds), desc=f"denoise ({args.sampler})", unit="sample") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        for row in bar:
+        for row, seed in ((row, seed) for row in rows for seed in seeds):
+            bar.update(1)
             batch = {k: v.to(args.device) for k, v in queries.batch(torch.tensor([row])).items()}
             use_depth = planner.model.config.use_depth
             denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
-                                               batch["goal_depth"] if use_depth else None, args.seed)
+                                               batch["goal_depth"] if use_depth else None, seed)
             total_seconds += denoised.seconds
             time_ns = queries.start_stamps[row]
             sample = DenoisedSample(
-                timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=args.sampler, steps=planner.num_steps, seed=args.seed,
+                timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=args.sampler, steps=planner.num_steps, seed=seed,
                 rgb=to_tensor(denoised.rgb[0], "rgb"), actions=to_tensor(denoised.actions[0], "actions"),
                 visual_tokens=to_tensor(denoised.visual_tokens[0], "visual_tokens"), action_tokens=to_tensor(denoised.action_tokens[0], "action_tokens"),
                 denoise_seconds=denoised.seconds, metric_waypoint_spacing=float(queries.spacing[row]),
@@ -73,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
             if denoised.depth is not None:
                 sample.depth.CopyFrom(to_tensor(denoised.depth[0], "depth"))
             writer.write(channels.DENOISED, sample, time_ns)
-    report(NAME, f"wrote {output}: {len(rows)} queries with {args.sampler} ({planner.num_steps} steps, seed {args.seed}); "
-                 f"{total_seconds / max(1, len(rows)):.3f} s per query")
+    report(NAME, f"wrote {output}: {len(rows)} queries x {len(seeds)} seeds with {args.sampler} ({planner.num_steps} steps); "
+                 f"{total_seconds / max(1, len(rows) * len(seeds)):.3f} s per sample")
     return 0
 

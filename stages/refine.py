@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     episodes = {episode.name: episode for episode in decoded.episodes()}
     to_model = functools.partial(_to_model, device=args.device)
     samples = [r.message for r in ChannelReader(denoised_path).messages([channels.DENOISED.topic])]
-    with tqdm(samples, desc="refine", unit="query") as bar, ChannelWriter(output) as writer:
+    first_seed = min((s.seed for s in samples), default=0)
+    with tqdm(samples, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for sample in bar:
             segment, time_ns = sample.segment, from_timestamp(sample.timestamp)
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
             writer.write(channels.PLAN_POSES, poses_in_frame(time_ns, START_FRAME, metres), time_ns)
             writer.write(channels.PLAN_TRUE_POSES, poses_in_frame(time_ns, START_FRAME, true_units * sample.metric_waypoint_spacing), time_ns)
             writer.write(channels.PLAN_SCENE, path_lines(time_ns, START_FRAME, segment.id, [(metres, PLANNED), (true_units * sample.metric_waypoint_spacing, TRUE)]), time_ns)
-            if not args.no_frames:
+            if not args.no_frames and sample.seed == first_seed:  # one set of frames per query to look at; score decodes every seed
                 _write_frames(writer, planner, sample, queries, query_row[segment.id], to_model)
     report(NAME, f"wrote {output}: {len(samples)} plans{'' if args.no_frames else ' with decoded RGB-D frames'}")
     return 0

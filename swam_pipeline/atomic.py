@@ -26,3 +26,14 @@ def atomic_folder(path: pathlib.Path):
         shutil.rmtree(retired, ignore_errors=True)
     else:
         os.replace(staging, path)
+
+
+def atomic_write_text(path: pathlib.Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file and a rename."""
+    path = pathlib.Path(path)
+    staging = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        staging.write_text(text)
+        os.replace(staging, path)
+    finally:
+        staging.unlink(missing_ok=True)

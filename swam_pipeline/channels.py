@@ -21,6 +21,7 @@ from google.protobuf.message import Message
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
 from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
+from swam_pipeline.proto.swam.metrics_pb2 import QueryMetrics
 from swam_pipeline.proto.swam.plan_pb2 import Plan
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
@@ -91,6 +92,9 @@ PLAN_TF = register("/plan/tf", FrameTransform, "world -> start frame of each que
 PLAN_RGB = register("/plan/rgb", CompressedImage, "decoded predicted RGB frames, each at the stamp of the frame it predicts")
 PLAN_DEPTH = register("/plan/depth", RawImage, "decoded predicted normalised inverse depth (32FC1), at the predicted frames' stamps")
 PLAN_DEPTH_PREVIEW = register("/plan/depth_preview", CompressedImage, "colour-mapped preview of /plan/depth")
+
+# Scoring (stage 06).
+QUERY_METRICS = register("/scores/query", QueryMetrics, "per query, method and seed: ATE, RPE, final distance, time and image metrics")
 
 # Live planning (swam live / swam replay): the goal the planner is steered to.
 GOAL_IMAGE = register("/goal/image", CompressedImage, "live: the goal observation, RGB")

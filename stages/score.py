@@ -1,0 +1,142 @@
+"""swam score: every method's plans against the true paths (the NWM protocol) -> 06_scores.mcap, scores.json, report.md.
+
+Reads SWAM's plans (05_plan.mcap, every sampling seed), the baselines' (05_baselines.mcap, when
+present) and SWAM's denoised latents (04_denoised.mcap), whose frames it decodes to score them
+against the true frames. Writes per-query metrics (/scores/query), scores.json and report.md with
+PNG figures in <run>/report/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from stages._common import BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
+from swam_pipeline import channels
+from swam_pipeline.atomic import atomic_folder, atomic_write_text
+from swam_pipeline.baselines import load_planning_set
+from swam_pipeline.errors import InputError
+from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
+from swam_pipeline.messages import decode_image, depth_array
+from swam_pipeline.metrics import psnr, ssim
+from swam_pipeline.model.data import load_segments
+from swam_pipeline.planner import Planner
+from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
+from swam_pipeline.scoring import QueryScore, machine_description, plot_figures, report_markdown, scores_document
+from swam_pipeline.tensors import from_tensor
+
+NAME = "score"
+HELP = "score every method's plans with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"
+LPIPS_NOTE = "unavailable (null): LPIPS needs pretrained AlexNet weights, which cannot be downloaded here; it is never reported as 0"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
+    parser.add_argument("--no-frames", action="store_true", help="skip decoding SWAM's predicted frames (no PSNR/SSIM)")
+    parser.add_argument("--force", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    run_dir = args.run_dir
+    checkpoint = args.ckpt or run_dir / CHECKPOINT
+    plan_files = [p for p in (run_dir / PLAN, run_dir / BASELINES) if p.is_file()]
+    if not plan_files:
+        raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
+    config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve())}
+    digest = fingerprint(NAME, config, [run_dir / DECODED, run_dir / DENOISED, *plan_files])
+    output = run_dir / SCORES
+    if not args.force and up_to_date(output, digest) and (run_dir / SCORES_JSON).is_file() and (run_dir / REPORT).is_file():
+        report(NAME, f"{output} is up to date")
+        return 0
+
+    decoded = ChannelReader(run_dir / DECODED)
+    queries = load_planning_set(decoded, Segment.QUERY, (8, 8))  # the true paths; frames are read at the model's size below
+    truth = {query_id: (queries.waypoints[row], int(queries.start_ns[row])) for row, query_id in enumerate(queries.ids)}
+    plans = [r.message for path in plan_files for r in ChannelReader(path).messages([channels.PLAN.topic])]
+    missing = sorted({p.id for p in plans} - set(truth))
+    if missing:
+        raise InputError(plan_files[0], f"plans for queries the decoded run does not have: {', '.join(missing[:3])}")
+
+    image_metrics, strip = {}, None
+    if not args.no_frames and (run_dir / DENOISED).is_file():
+        image_metrics, strip = _frame_metrics(run_dir, checkpoint, decoded)
+    scores = [QueryScore(p.id, p.method or "swam", int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0],
+                         float(p.planning_latency_s), image=image_metrics.get((p.id, int(p.seed)), {}) if (p.method or "swam") == "swam" else {})
+              for p in plans]
+
+    run_info = _run_info(run_dir, checkpoint, decoded, len(truth))
+    document = scores_document(scores, run_info)
+    with ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, config, digest)
+        for s in scores:
+            values = {"ate": s.ate, "rpe": s.rpe, "final_distance": s.final_distance, "time_s": s.time_s, **s.image}
+            metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()] + [Metric(name="lpips", available=False)]
+            time_ns = truth[s.id][1]
+            writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method, seed=s.seed, metrics=metrics), time_ns)
+        with atomic_folder(run_dir / "report") as folder:
+            figures = {caption: f"report/{name}" for caption, name in plot_figures(document, strip, folder).items()}
+        atomic_write_text(run_dir / SCORES_JSON, json.dumps(document, indent=1))
+        atomic_write_text(run_dir / REPORT, report_markdown(document, figures))
+    table = ", ".join(f"{name} ATE {m['ate']:.2f}" for name, m in sorted(document["methods"].items(), key=lambda item: item[1]["ate"]))
+    report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {table}")
+    return 0
+
+
+def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader):
+    """(query id, seed) -> PSNR/SSIM of SWAM's decoded frames (RGB and depth) against the true ones; and a strip for the report."""
+    planner = Planner.from_pretrained(checkpoint)
+    latents = load_segments(ChannelReader(run_dir / LATENTS), kind=Segment.QUERY)
+    row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
+    depth = ChannelReader(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
+    samples = [r.message for r in ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic])]
+    results, strip = {}, None
+    for sample in tqdm(samples, desc="score: frames", unit="sample"):
+        stamps = [from_timestamp(s) for s in sample.frame_stamps]
+        start = latents.batch(torch.tensor([row_of[sample.segment.id]]))
+        tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731
+        pred_rgb, pred_depth = planner.decode_frames(tensor(sample.rgb), tensor(sample.depth) if sample.depth.data else None, start["start_rgb"], start["start_depth"])
+        true_rgb = fit_to_size(np.stack([_frame(decoded, channels.CAMERA_IMAGE, t) for t in stamps]), planner.image_size)
+        metrics = {"psnr": float(np.mean([psnr(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)])),
+                   "ssim": float(np.mean([ssim(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)]))}
+        true_depth = None
+        if pred_depth is not None and depth is not None:
+            true_depth = fit_to_size(np.stack([_frame(depth, channels.DEPTH_IMAGE, t) for t in stamps]), planner.image_size)
+            metrics["depth_psnr"] = float(np.mean([psnr(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
+            metrics["depth_ssim"] = float(np.mean([ssim(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
+        results[(sample.segment.id, int(sample.seed))] = metrics
+        if strip is None:
+            strip = {"id": sample.segment.id, "true_rgb": true_rgb, "pred_rgb": pred_rgb, "true_depth": true_depth, "pred_depth": pred_depth}
+    return results, strip
+
+
+def _frame(reader: ChannelReader, channel, time_ns: int) -> np.ndarray:
+    record = next(reader.messages([channel.topic], time_ns, time_ns), None)
+    if record is None:
+        raise InputError(reader.paths[0], f"no {channel.topic} message at {time_ns} ns (a predicted frame's true counterpart)")
+    return decode_image(record.message.data) if channel is channels.CAMERA_IMAGE else depth_array(record.message)
+
+
+def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, queries: int) -> dict:
+    episodes = decoded.episodes()
+    info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description(), "lpips_note": LPIPS_NOTE}
+    train_config = checkpoint / "train_config.json"
+    if train_config.is_file():
+        train = json.loads(train_config.read_text())
+        info["preset"] = train.get("preset")
+        info["swam_training"] = f"{train.get('steps')} steps of batch {train.get('batch_size')} (lr {train.get('learning_rate')})"
+    gnm = run_dir / BASELINE_MODELS / "gnm" / "train_report.json"
+    if gnm.is_file():
+        g = json.loads(gnm.read_text())
+        info["gnm_training"] = f"{g['steps']} steps of batch {g['batch_size']} in {g['seconds']:.0f} s"
+    denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
+    if denoised is not None:
+        info["swam_sampler"] = f"{denoised.message.sampler}, {denoised.message.steps} steps"
+    return info

@@ -1,0 +1,78 @@
+"""Baselines and scoring on a micro run: 05_baselines.mcap, 06_scores.mcap, scores.json and report.md."""
+
+import swam_pipeline  # noqa: F401
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import micro_run
+from stages.cli import main
+from swam_pipeline import channels
+from swam_pipeline.baselines import GNMPolicy, load_planning_set
+from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.metrics import ate, rpe
+from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.world.config import CameraConfig, WorldConfig
+from swam_pipeline.world.layout import WorldDatasetConfig
+
+SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+METHOD_KEYS = {"ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "ssim", "lpips", "time_s", "queries", "seeds"}
+
+
+@pytest.fixture(scope="module")
+def scored(tmp_path_factory):
+    run = micro_run(tmp_path_factory.mktemp("score"), SMALL, "refine", {"denoise": ["--seeds", "2"]})
+    assert main(["baselines", "--run-dir", str(run), "--preset", "micro", "--threads", "1"]) == 0
+    assert main(["score", "--run-dir", str(run)]) == 0
+    return run
+
+
+def test_scores_json_keeps_its_contract(scored):
+    document = json.loads((scored / "scores.json").read_text())
+    assert set(document["methods"]) == {"swam", "mean_path", "gnm"}
+    for name, method in document["methods"].items():
+        assert METHOD_KEYS <= set(method), name
+        assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
+    assert document["methods"]["swam"]["seeds"] == [0, 1] and document["methods"]["gnm"]["seeds"] == [0]
+    assert document["methods"]["swam"]["psnr"] > 0 and document["methods"]["gnm"]["psnr"] is None
+    rows = document["per_query"]
+    assert len(rows) == 3 * 2 + 3 + 3
+    for row in rows:
+        assert {"id", "method", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
+        assert np.shape(row["pred_xy"]) == (8, 2) == np.shape(row["gt_xy"])
+        assert row["ate"] == pytest.approx(ate(np.array(row["pred_xy"]), np.array(row["gt_xy"])), abs=1e-5)
+        assert row["rpe"] == pytest.approx(rpe(np.array(row["pred_xy"]), np.array(row["gt_xy"])), abs=1e-5)
+    swam = [r for r in rows if r["method"] == "swam"]
+    for seed in (0, 1):  # per seed the mean over queries, then the mean over seeds
+        assert len([r for r in swam if r["seed"] == seed]) == 3
+    assert document["methods"]["swam"]["ate"] == pytest.approx(np.mean([r["ate"] for r in swam]))
+
+
+def test_baselines_are_real_models_on_the_same_split(scored):
+    decoded = ChannelReader(scored / "01_decoded.mcap")
+    training = load_planning_set(decoded, Segment.TRAIN, (32, 32))
+    plans = {(r.message.method, r.message.id): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])}
+    mean = training.waypoints.mean(axis=0)
+    for (method, _), plan in plans.items():
+        if method == "mean_path":
+            np.testing.assert_allclose([[w.x, w.y] for w in plan.waypoints_units], mean, atol=1e-9)
+    model = GNMPolicy.from_pretrained(scored / "baselines" / "gnm")
+    queries = load_planning_set(decoded, Segment.QUERY, tuple(model.config.image_size))
+    predicted = model.plan(queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])[0]
+    np.testing.assert_allclose([[w.x, w.y] for w in plans[("gnm", queries.ids[0])].waypoints_units], predicted, atol=1e-5)
+
+
+def test_report_and_mcap_files(scored, mcapcheck):
+    report = (scored / "report.md").read_text()
+    assert "Table 2 analogue" in report and "Table 1 analogue" in report and "| swam |" in report and "| gnm |" in report
+    assert "SWAM's ATE lower than every baseline's:" in report and "paper ATE" in report
+    for name in ("success_curves.png", "trajectories.png", "frames.png"):
+        assert (scored / "report" / name).stat().st_size > 1000
+        assert f"report/{name}" in report
+    counts = ChannelReader(scored / "06_scores.mcap").topics()
+    assert counts["/scores/query"] == 12
+    for name in ("05_baselines.mcap", "06_scores.mcap"):
+        mcapcheck(scored / name)
+    assert main(["score", "--run-dir", str(scored)]) == 0  # up to date: nothing redone
