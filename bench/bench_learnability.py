@@ -2,7 +2,7 @@
 
 Generates training and test trajectories through the world API (distinct seeds), cuts them into
 segments (start frame k, goal frame k+8, target = the 8 waypoints k+1..k+8 in the start frame,
-x forward / y left, in 0.25 m units), trains a small siamese CNN for a fixed wall-clock budget
+x forward / y left, in 0.25 m units), trains the GNM baseline's siamese CNN (swam_pipeline.baselines.GNMPolicy) for a fixed wall-clock budget
 and compares its ATE on the test segments with the training set's mean path.
 
     python bench/bench_learnability.py --minutes 10 --train-trajectories 1000 --test-trajectories 80
@@ -19,8 +19,8 @@ from dataclasses import replace
 
 import numpy as np
 import torch
-import torch.nn as nn
 
+from swam_pipeline.baselines import GNMPolicy
 from swam_pipeline.world import CameraConfig, WorldConfig, generate_trajectory, turn_statistics
 
 HORIZON = 8
@@ -58,38 +58,6 @@ def segments(pos, yaw):
 def ate(pred, gt):
     """Per-segment ATE: RMSE over the 8 waypoints of the Euclidean error (no alignment)."""
     return np.sqrt(((pred - gt) ** 2).sum(-1).mean(-1))
-
-
-class Encoder(nn.Module):
-    """Shared image encoder: 64x64 -> 64 x 8 x 8 feature map (keeps where things are)."""
-
-    def __init__(self, cin):
-        super().__init__()
-        def blk(i, o, k, s):
-            return nn.Sequential(nn.Conv2d(i, o, k, s, k // 2, bias=False), nn.BatchNorm2d(o), nn.ReLU(inplace=True))
-        self.net = nn.Sequential(blk(cin, 24, 5, 2), blk(24, 48, 3, 2), blk(48, 64, 3, 2), blk(64, 64, 3, 1))
-
-    def forward(self, x):
-        return self.net(x)
-
-
-class SiamesePolicy(nn.Module):
-    """Encode start and goal separately with shared weights, compare the feature maps
-    (both maps, their difference and product), regress the 8 waypoints."""
-
-    def __init__(self, cin=3, hidden=256):
-        super().__init__()
-        self.enc = Encoder(cin)
-        self.head = nn.Sequential(
-            nn.Conv2d(256, 96, 1, bias=False), nn.BatchNorm2d(96), nn.ReLU(inplace=True),
-            nn.Conv2d(96, 96, 3, 2, 1, bias=False), nn.BatchNorm2d(96), nn.ReLU(inplace=True),
-            nn.Flatten(), nn.Linear(96 * 16, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 2 * HORIZON))
-
-    def forward(self, start, goal):
-        b = start.shape[0]
-        f = self.enc(torch.cat([start, goal]))
-        fs, fg = f[:b], f[b:]
-        return self.head(torch.cat([fs, fg, fg - fs, fs * fg], 1)).view(b, HORIZON, 2)
 
 
 def to_input(rgb, depth, use_depth):
@@ -139,7 +107,7 @@ def main() -> None:
     mu, sd = torch.from_numpy(mean_path), torch.from_numpy(tgt.std(0) + 1e-3)
     print(f"train segments {len(ti)}; test segments {[len(segments(v[0], v[1])[0]) for v in tests.values()]}")
 
-    model = SiamesePolicy(4 if args.depth else 3).to(memory_format=torch.channels_last)
+    model = GNMPolicy(in_channels=4 if args.depth else 3).to(memory_format=torch.channels_last)
     print(f"model parameters: {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M")
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     budget = args.minutes * 60
