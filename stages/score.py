@@ -23,7 +23,9 @@ from swam_pipeline.baselines import load_planning_set
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.messages import decode_image, depth_array
+from swam_pipeline.datasets.actions import segment_waypoints
+from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
+from swam_pipeline.messages import decode_image, depth_array, planar_position_yaw
 from swam_pipeline.metrics import psnr, ssim
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
@@ -38,13 +40,18 @@ LPIPS_NOTE = "unavailable (null): LPIPS needs pretrained AlexNet weights, which 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--run-dir", type=pathlib.Path, help="a pipeline run folder")
+    target.add_argument("--recording", type=pathlib.Path, help="a `swam live` recording: its plans against the recorded /robot/pose")
+    parser.add_argument("--out", type=pathlib.Path, help="with --recording: where scores.json and report.md go (default: <recording>_scores/)")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding SWAM's predicted frames (no PSNR/SSIM)")
     parser.add_argument("--force", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.recording:
+        return _score_recording(args.recording, args.out or args.recording.with_name(f"{args.recording.stem}_scores"))
     run_dir = args.run_dir
     checkpoint = args.ckpt or run_dir / CHECKPOINT
     plan_files = [p for p in (run_dir / PLAN, run_dir / BASELINES) if p.is_file()]
@@ -81,12 +88,49 @@ def run(args: argparse.Namespace) -> int:
             metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()] + [Metric(name="lpips", available=False)]
             time_ns = truth[s.id][1]
             writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method, seed=s.seed, metrics=metrics), time_ns)
-        with atomic_folder(run_dir / "report") as folder:
-            figures = {caption: f"report/{name}" for caption, name in plot_figures(document, strip, folder).items()}
-        atomic_write_text(run_dir / SCORES_JSON, json.dumps(document, indent=1))
-        atomic_write_text(run_dir / REPORT, report_markdown(document, figures))
-    table = ", ".join(f"{name} ATE {m['ate']:.2f}" for name, m in sorted(document["methods"].items(), key=lambda item: item[1]["ate"]))
-    report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {table}")
+        _write_report(run_dir, document, strip)
+    report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {_ate_table(document)}")
+    return 0
+
+
+def _write_report(folder: pathlib.Path, document: dict, strip: dict | None) -> None:
+    with atomic_folder(folder / "report") as figures_folder:
+        figures = {caption: f"report/{name}" for caption, name in plot_figures(document, strip, figures_folder).items()}
+    atomic_write_text(folder / SCORES_JSON, json.dumps(document, indent=1))
+    atomic_write_text(folder / REPORT, report_markdown(document, figures))
+
+
+def _ate_table(document: dict) -> str:
+    return ", ".join(f"{name} ATE {m['ate']:.2f}" for name, m in sorted(document["methods"].items(), key=lambda item: item[1]["ate"]))
+
+
+def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
+    """A live session's plans against the path the robot then drove (/robot/pose at the 8 next 4 Hz stamps)."""
+    reader = ChannelReader(recording)
+    poses = {from_timestamp(r.message.timestamp): r.message.pose for r in reader.messages([channels.ROBOT_POSE.topic])}
+    plans = [r.message for r in reader.messages([channels.PLAN.topic])]
+    if not plans or not poses:
+        raise InputError(recording, f"scoring a recording needs /plan and /robot/pose messages ({len(plans)} plans, {len(poses)} poses)")
+    scores, unscored = [], 0
+    for plan in plans:
+        source = from_timestamp(plan.source_stamp)
+        stamps = [source + k * LIVE_PERIOD_NS for k in range(len(plan.waypoints_units) + 1)]
+        if not all(stamp in poses for stamp in stamps):
+            unscored += 1  # the robot's path after this frame was not recorded (the end of the session)
+            continue
+        position, yaw = planar_position_yaw([poses[stamp] for stamp in stamps])
+        truth = segment_waypoints(position, yaw, 0, len(stamps) - 1, plan.actions.metric_waypoint_spacing)
+        scores.append(QueryScore(plan.id, plan.method or "swam", int(plan.seed), np.array([[w.x, w.y] for w in plan.waypoints_units]), truth,
+                                 float(plan.planning_latency_s)))
+    if not scores:
+        raise InputError(recording, f"none of the {len(plans)} plans has the 8 recorded poses after its frame")
+    stats = reader.metadata("swam.live") or {}
+    info = {"dataset": f"live recording {recording.name}", "queries": len(scores), "unscored_plans": unscored, "machine": machine_description(),
+            "live": ", ".join(f"{k} {v}" for k, v in stats.items()), "lpips_note": LPIPS_NOTE}
+    out.mkdir(parents=True, exist_ok=True)
+    document = scores_document(scores, info)
+    _write_report(out, document, None)
+    report(NAME, f"wrote {out / SCORES_JSON} and {out / REPORT}: {len(scores)} plans scored ({unscored} without the path that followed); {_ate_table(document)}")
     return 0
 
 

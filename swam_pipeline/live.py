@@ -348,6 +348,10 @@ def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[t
             if image.log_time_ns in poses:
                 yield channels.ROBOT_POSE, poses[image.log_time_ns], image.log_time_ns
             yield channels.CAMERA_IMAGE, image.message, image.log_time_ns
+        # the path the robot drove after the last planned frame, so every plan can be scored from a recording
+        for image in images[max(0, len(images) - options.goal_ahead) :]:
+            if image.log_time_ns in poses:
+                yield channels.ROBOT_POSE, poses[image.log_time_ns], image.log_time_ns
 
 
 def replay(session: zenoh.Session, reader: ChannelReader, options: ReplayOptions,

@@ -112,7 +112,8 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     """report.md: the Table 2 and Table 1 analogues, the targets, what was run, and the figures."""
     methods, run = document["methods"], document["run"]
     lines = [f"# SWAM planning report: {run.get('dataset', '?')}", ""]
-    lines += [f"{run.get('queries', '?')} evaluation queries, preset `{run.get('preset', '?')}`, machine: {run.get('machine', '?')}. "
+    preset = f", preset `{run['preset']}`" if run.get("preset") else ""
+    lines += [f"{run.get('queries', '?')} evaluation queries{preset}, machine: {run.get('machine', '?')}. "
               "Each figure is the mean over the method's sampling seeds of the mean over queries; ATE and RPE are in waypoint units "
               "(evo, translation part, no alignment, no scale correction, as NWM); success@tau: final position within tau of the goal.", ""]
     lines += ["## Planning (Table 2 analogue)", "",

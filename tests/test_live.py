@@ -2,6 +2,7 @@
 
 import swam_pipeline  # noqa: F401
 
+import json
 import os
 import signal
 import socket
@@ -15,6 +16,7 @@ import pytest
 import zenoh
 
 from conftest import ROOT, micro_run
+from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.live import ReplayOptions, replay_messages, zenoh_config
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
@@ -130,9 +132,15 @@ def test_frames_in_plans_out_and_the_session_is_recorded(run_dir, tmp_path, mcap
     # the recording replays its inputs as they arrived
     replayed = list(replay_messages(reader, ReplayOptions()))
     times = [t for _, _, t in replayed]
-    assert times == sorted(times) and len(replayed) == 5 * 20  # camera, depth, goal, goal depth, pose: the plans are not replayed
+    assert counts["/robot/pose"] == 5 * 12  # every frame's pose, also after the last planned frame of each episode
+    assert times == sorted(times) and len(replayed) == 4 * 20 + 60  # camera, depth, goal, goal depth and poses: the plans are not replayed
     assert {c for c, _, _ in replayed} == {channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE}
     assert "stopped:" in "".join(bridge.lines)
+    # the session scores offline: each plan against the path the robot drove after its frame
+    assert main(["score", "--recording", str(record), "--out", str(tmp_path / "scores")]) == 0
+    document = json.loads((tmp_path / "scores" / "scores.json").read_text())
+    assert document["methods"]["swam"]["queries"] == stats["plans"] and document["run"]["unscored_plans"] == 0
+    assert (tmp_path / "scores" / "report.md").is_file()
 
 
 def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tmp_path):
