@@ -38,10 +38,14 @@ def main() -> None:
     parser.add_argument("--train", type=int, default=300)
     parser.add_argument("--test", type=int, default=20)
     parser.add_argument("--steps", type=int)
+    parser.add_argument("--blocks", help="block_out_channels, e.g. 8,16,32 (three levels: 4x spatial compression)")
+    parser.add_argument("--latent-channels", type=int)
+    parser.add_argument("--lr", type=float)
+    parser.add_argument("--depth-fraction", type=float)
     args = parser.parse_args()
-    config = VAE_PRESETS[args.preset]
-    if args.steps:
-        config = dataclasses.replace(config, steps=args.steps)
+    overrides = {"steps": args.steps, "latent_channels": args.latent_channels, "learning_rate": args.lr, "depth_fraction": args.depth_fraction,
+                 "block_out_channels": tuple(int(v) for v in args.blocks.split(",")) if args.blocks else None}
+    config = dataclasses.replace(VAE_PRESETS[args.preset], **{k: v for k, v in overrides.items() if v is not None})
     with ProcessPoolExecutor(2) as pool:
         train = list(pool.map(_episode, [trajectory_seed(0, i) for i in range(args.train)]))
         test = list(pool.map(_episode, [trajectory_seed(1, i) for i in range(args.test)]))

@@ -28,7 +28,7 @@ from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, action_statistics, x0_from_epsilon, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, action_statistics, clean_estimate, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -45,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)")
     parser.add_argument("--no-depth", action="store_true", help="ablation: no depth streams")
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
+    parser.add_argument("--prediction-type", choices=["epsilon", "v_prediction"], help="diffusion target (default: the preset's)")
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
     parser.add_argument("--variable-length", action="store_true",
                         help="train on all segment lengths of the cache (swam latents --segment-lengths 9,17,33,65) with RoPE position interpolation")
@@ -59,7 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace):
     config = TRAIN_PRESETS[args.preset]
-    overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every}
+    overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every,
+                 "prediction_type": args.prediction_type}
     flags = {"use_depth": not args.no_depth, "use_tsr": not args.no_tsr, "use_vgar": not args.no_vgar, "bf16": args.bf16,
              "gradient_checkpointing": args.gradient_checkpointing}
     return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
@@ -209,7 +211,7 @@ class _Previews:
         noisy = self.scheduler.add_noise(batch["target_rgb"], noise, t)
         out = model(noisy, model.conditions(batch["start_rgb"], batch["goal_rgb"], frames), torch.randn(2, 8, 2, generator=generator), t, **depth_args)
         model.train(was_training)
-        estimate = x0_from_epsilon(self.scheduler, noisy, out.rgb, t)
+        estimate = clean_estimate(self.scheduler, noisy, out.rgb, t)
         shown = []
         for sample in range(2):
             true = tensor_to_rgb(decode(self.vae, batch["target_rgb"][sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]

@@ -154,3 +154,17 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
     assert main(["train", "--run-dir", str(run), "--preset", "micro", "--variable-length", "--steps", "8", "--threads", "1"]) == 0
     assert SWAMTransformer.from_pretrained(run / "ckpt" / "model").config.rope_base_frames == 8
     assert main(["latents", "--run-dir", str(run), "--segment-lengths", "9,12"]) == 2
+
+
+@pytest.mark.parametrize("prediction_type", ["epsilon", "v_prediction"])
+def test_the_clean_estimate_inverts_the_diffusion_target(prediction_type):
+    from swam_pipeline.model.training import TrainConfig, clean_estimate, diffusion_target, make_scheduler
+
+    scheduler = make_scheduler(TrainConfig(prediction_type=prediction_type))
+    generator = torch.Generator().manual_seed(0)
+    clean, noise = torch.randn(6, 8, 2, generator=generator), torch.randn(6, 8, 2, generator=generator)
+    timesteps = torch.tensor([0, 10, 200, 500, 900, 999 if prediction_type == "v_prediction" else 950])  # epsilon cannot be inverted at t=999 in fp32
+    noisy = scheduler.add_noise(clean, noise, timesteps)
+    target = diffusion_target(scheduler, clean, noise, timesteps)
+    assert torch.allclose(clean_estimate(scheduler, noisy, target, timesteps), clean, atol=1e-3)
+    assert (prediction_type == "epsilon") == torch.equal(target, noise)
