@@ -176,10 +176,9 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelR
         train = json.loads(train_config.read_text())
         info["preset"] = train.get("preset")
         info["swam_training"] = f"{train.get('steps')} steps of batch {train.get('batch_size')} (lr {train.get('learning_rate')})"
-    gnm = run_dir / BASELINE_MODELS / "gnm" / "train_report.json"
-    if gnm.is_file():
-        g = json.loads(gnm.read_text())
-        info["gnm_training"] = f"{g['steps']} steps of batch {g['batch_size']} in {g['seconds']:.0f} s"
+    for train_report in sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")):
+        trained = json.loads(train_report.read_text())
+        info[f"{train_report.parent.name}_training"] = f"{trained['steps']} steps of batch {trained['batch_size']} in {trained['seconds']:.0f} s"
     denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
     if denoised is not None:
         info["swam_sampler"] = f"{denoised.message.sampler}, {denoised.message.steps} steps"

@@ -10,7 +10,7 @@ import pytest
 from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
-from swam_pipeline.baselines import GNMPolicy, load_planning_set
+from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy, load_planning_set
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate, rpe
 from swam_pipeline.proto.swam.episode_pb2 import Segment
@@ -31,14 +31,15 @@ def scored(tmp_path_factory):
 
 def test_scores_json_keeps_its_contract(scored):
     document = json.loads((scored / "scores.json").read_text())
-    assert set(document["methods"]) == {"swam", "mean_path", "gnm"}
+    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad"}
     for name, method in document["methods"].items():
         assert METHOD_KEYS <= set(method), name
         assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
     assert document["methods"]["swam"]["seeds"] == [0, 1] and document["methods"]["gnm"]["seeds"] == [0]
+    assert document["methods"]["nomad"]["seeds"] == [0, 1, 2]
     assert document["methods"]["swam"]["psnr"] > 0 and document["methods"]["gnm"]["psnr"] is None
     rows = document["per_query"]
-    assert len(rows) == 3 * 2 + 3 + 3
+    assert len(rows) == 3 * 2 + 3 + 3 + 3 * 3
     for row in rows:
         assert {"id", "method", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
         assert np.shape(row["pred_xy"]) == (8, 2) == np.shape(row["gt_xy"])
@@ -60,8 +61,13 @@ def test_baselines_are_real_models_on_the_same_split(scored):
             np.testing.assert_allclose([[w.x, w.y] for w in plan.waypoints_units], mean, atol=1e-9)
     model = GNMPolicy.from_pretrained(scored / "baselines" / "gnm")
     queries = load_planning_set(decoded, Segment.QUERY, tuple(model.config.image_size))
-    predicted = model.plan(queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])[0]
-    np.testing.assert_allclose([[w.x, w.y] for w in plans[("gnm", queries.ids[0])].waypoints_units], predicted, atol=1e-5)
+    first = (queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])
+    np.testing.assert_allclose([[w.x, w.y] for w in plans[("gnm", queries.ids[0])].waypoints_units], model.plan(*first)[0], atol=1e-5)
+    nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
+    seeded = {(r.message.id, r.message.seed): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic]) if r.message.method == "nomad"}
+    for seed in (0, 2):  # the stage's samples are the model's, seed for seed
+        np.testing.assert_allclose([[w.x, w.y] for w in seeded[(queries.ids[0], seed)].waypoints_units], nomad.plan(*first, seed=seed)[0], atol=1e-5)
+    assert not np.allclose(nomad.plan(*first, seed=0), nomad.plan(*first, seed=2))
 
 
 def test_report_and_mcap_files(scored, mcapcheck):
@@ -72,7 +78,7 @@ def test_report_and_mcap_files(scored, mcapcheck):
         assert (scored / "report" / name).stat().st_size > 1000
         assert f"report/{name}" in report
     counts = ChannelReader(scored / "06_scores.mcap").topics()
-    assert counts["/scores/query"] == 12
+    assert counts["/scores/query"] == 21
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
     assert main(["score", "--run-dir", str(scored)]) == 0  # up to date: nothing redone

@@ -1,7 +1,8 @@
-"""The paper's baselines, trained on the same data and split as SWAM: the mean path and GNM."""
+"""The paper's baselines, trained on the same data and split as SWAM: the mean path, GNM and NoMaD."""
 
 from swam_pipeline.baselines.data import PlanningSet, load_planning_set
 from swam_pipeline.baselines.gnm import GNMPolicy, GNMTrainConfig, GNM_PRESETS, train_gnm
 from swam_pipeline.baselines.mean_path import mean_path
+from swam_pipeline.baselines.nomad import NOMAD_PRESETS, NoMaDPolicy, NoMaDTrainConfig, train_nomad
 
-__all__ = ["PlanningSet", "load_planning_set", "GNMPolicy", "GNMTrainConfig", "GNM_PRESETS", "train_gnm", "mean_path"]
+__all__ = ["PlanningSet", "load_planning_set", "GNMPolicy", "GNMTrainConfig", "GNM_PRESETS", "train_gnm", "mean_path", "NOMAD_PRESETS", "NoMaDPolicy", "NoMaDTrainConfig", "train_nomad"]
