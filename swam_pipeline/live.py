@@ -363,7 +363,9 @@ def replay(session: zenoh.Session, reader: ChannelReader, options: ReplayOptions
     are not published into the void. `on_frame(stamp_ns, perf_counter)` is called as each camera frame goes out.
     """
     stop = stop or threading.Event()
-    publishers = {c.topic: session.declare_publisher(channels.zenoh_key(c), encoding=channels.zenoh_encoding(c)) for c in INPUTS}
+    # BLOCK rather than zenoh's default DROP: a replay delivers every recorded message; the bridge itself lets the latest frame win
+    publishers = {c.topic: session.declare_publisher(channels.zenoh_key(c), encoding=channels.zenoh_encoding(c), congestion_control=zenoh.CongestionControl.BLOCK)
+                  for c in INPUTS}
     camera = publishers[channels.CAMERA_IMAGE.topic]
     deadline = time.monotonic() + wait_for_subscriber_s
     while not camera.matching_status.matching and time.monotonic() < deadline and not stop.is_set():

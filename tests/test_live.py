@@ -157,9 +157,9 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
             (compressed_image(1, "camera", b"\xff\xd8\xff garbage", "jpeg").SerializeToString(), channels.zenoh_encoding(channels.CAMERA_IMAGE)),
             (b"\x00" * (17 * 2**20), None),
         ]
-        for payload, encoding in bad:
-            listener.session.put(key, payload, encoding=encoding)
-        bridge.wait_for("skipped a message", 10)
+        for payload, encoding in bad:  # BLOCK: a peer's put may otherwise drop a message the link cannot take at once
+            listener.session.put(key, payload, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
+        bridge.wait_for("(5 so far)", 20)
         result = replay(run_dir, endpoint, "--hz", "8")
         assert result.returncode == 0, result.stderr
         listener.wait_for_plans(1)
