@@ -7,8 +7,6 @@ waypoints in waypoint units. It is the model of bench/bench_learnability.py.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -18,6 +16,7 @@ from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.baselines.data import PlanningSet
+from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 
 
 def _block(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
@@ -57,42 +56,13 @@ class GNMPolicy(ModelMixin, ConfigMixin):
         return self(self.to_input(start_rgb), self.to_input(goal_rgb)).double().numpy()
 
 
-@dataclass(frozen=True)
-class GNMTrainConfig:
-    steps: int = 600
-    batch_size: int = 64
-    learning_rate: float = 2e-3
-    seed: int = 0
-
-
 GNM_PRESETS = {
-    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)), GNMTrainConfig(steps=20, batch_size=8)),
-    "tiny": (dict(), GNMTrainConfig()),
+    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)), BaselineTrainConfig(steps=20, batch_size=8)),
+    "tiny": (dict(), BaselineTrainConfig()),
 }
 
 
-def train_gnm(model: GNMPolicy, data: PlanningSet, config: GNMTrainConfig, on_step: Callable[[int, float], None] | None = None) -> dict:
-    """Adam on the mean squared waypoint error, cosine learning-rate decay; returns the final loss and the time taken."""
-    if not len(data):
-        raise ValueError("no training segments")
-    generator = torch.Generator().manual_seed(config.seed)
-    torch.manual_seed(config.seed)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.learning_rate, total_steps=config.steps, pct_start=0.1)
+def train_gnm(model: GNMPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None) -> dict:
+    """AdamW on the mean squared waypoint error, one-cycle learning rate; returns the final loss and the time taken."""
     targets = torch.from_numpy(data.waypoints).float()
-    model.train()
-    began, loss_value = time.perf_counter(), float("nan")
-    for step in range(config.steps):
-        rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
-        start = model.to_input(data.frames[data.start_rows[rows]])
-        goal = model.to_input(data.frames[data.goal_rows[rows]])
-        loss = nn.functional.mse_loss(model(start, goal), targets[rows])
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        schedule.step()
-        loss_value = float(loss.detach())
-        if on_step is not None:
-            on_step(step, loss_value)
-    model.eval()
-    return {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": config.steps, "batch_size": config.batch_size}
+    return fit(model, data, config, model.to_input, lambda start, goal, rows, generator: nn.functional.mse_loss(model(start, goal), targets[rows]), on_step)

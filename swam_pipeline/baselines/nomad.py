@@ -9,8 +9,6 @@ squaredcos_cap_v2 betas, clipped samples. Sampling runs the 10 DDPM steps.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -22,7 +20,8 @@ from diffusers.models.embeddings import TimestepEmbedding, Timesteps
 from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.baselines.data import PlanningSet
-from swam_pipeline.baselines.gnm import GNMPolicy, _block
+from swam_pipeline.baselines.gnm import GNMPolicy
+from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 from swam_pipeline.datasets.actions import deltas_to_waypoints, normalize_deltas, unnormalize_deltas, waypoints_to_deltas
 
 NOMAD_DIFFUSION_STEPS = 10
@@ -91,45 +90,22 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
         return deltas_to_waypoints(unnormalize_deltas(actions.double().numpy()))
 
 
-@dataclass(frozen=True)
-class NoMaDTrainConfig:
-    steps: int = 600
-    batch_size: int = 64
-    learning_rate: float = 1e-3
-    seed: int = 0
-
-
 NOMAD_PRESETS = {
-    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, context_dim=32, hidden=16, num_blocks=2, image_size=(32, 32)), NoMaDTrainConfig(steps=20, batch_size=8)),
-    "tiny": (dict(), NoMaDTrainConfig()),
+    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, context_dim=32, hidden=16, num_blocks=2, image_size=(32, 32)),
+              BaselineTrainConfig(steps=20, batch_size=8, learning_rate=1e-3)),
+    "tiny": (dict(), BaselineTrainConfig(learning_rate=1e-3)),
 }
 
 
-def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: NoMaDTrainConfig, on_step: Callable[[int, float], None] | None = None) -> dict:
+def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None) -> dict:
     """AdamW on the epsilon objective over NoMaD's 10-step schedule, one-cycle learning rate."""
-    if not len(data):
-        raise ValueError("no training segments")
-    generator = torch.Generator().manual_seed(config.seed)
-    torch.manual_seed(config.seed)
     scheduler = model.scheduler()
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.learning_rate, total_steps=config.steps, pct_start=0.1)
     targets = torch.from_numpy(normalize_deltas(waypoints_to_deltas(data.waypoints))).float()
-    model.train()
-    began, loss_value = time.perf_counter(), float("nan")
-    for step in range(config.steps):
-        rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
-        context = model.context(GNMPolicy.to_input(data.frames[data.start_rows[rows]]), GNMPolicy.to_input(data.frames[data.goal_rows[rows]]))
+
+    def batch_loss(start, goal, rows, generator):
         clean = targets[rows]
         noise = torch.randn(clean.shape, generator=generator)
-        timesteps = torch.randint(0, NOMAD_DIFFUSION_STEPS, (config.batch_size,), generator=generator)
-        loss = nn.functional.mse_loss(model(scheduler.add_noise(clean, noise, timesteps), timesteps, context), noise)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        schedule.step()
-        loss_value = float(loss.detach())
-        if on_step is not None:
-            on_step(step, loss_value)
-    model.eval()
-    return {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": config.steps, "batch_size": config.batch_size}
+        timesteps = torch.randint(0, NOMAD_DIFFUSION_STEPS, (len(rows),), generator=generator)
+        return nn.functional.mse_loss(model(scheduler.add_noise(clean, noise, timesteps), timesteps, model.context(start, goal)), noise)
+
+    return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step)
