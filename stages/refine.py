@@ -18,10 +18,10 @@ from tqdm import tqdm
 
 from stages._common import CHECKPOINT, DECODED, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
-from swam_pipeline.datasets.actions import segment_waypoints
 from swam_pipeline.depth import colorize
+from swam_pipeline.frames import segment_poses, true_path
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp
-from swam_pipeline.messages import planar_position_yaw, compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
+from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
 from swam_pipeline.proto.swam.episode_pb2 import Segment
@@ -66,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
             actions = planner.refine(to_model(sample.actions), to_model(sample.action_tokens), to_model(sample.visual_tokens))
             vgar_seconds = time.perf_counter() - began
             deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
-            start_x, start_y, start_yaw, true_units = _true_path(decoded, episodes[segment.episode], segment, sample.metric_waypoint_spacing)
+            position, yaw, true_units = true_path(segment_poses(decoded, episodes[segment.episode], segment), sample.metric_waypoint_spacing)
+            start_x, start_y, start_yaw = position[0, 0], position[0, 1], yaw[0]
             plan = plan_message(time_ns, segment.id, from_timestamp(sample.timestamp), sample.seed, actions, waypoints, metres,
                                 sample.metric_waypoint_spacing, sample.denoise_seconds + vgar_seconds)
             writer.write(channels.PLAN, plan, time_ns)
@@ -83,15 +84,6 @@ def run(args: argparse.Namespace) -> int:
 def _to_model(tensor, device: str) -> torch.Tensor:
     """A stored swam.Tensor as a batch of one on `device`."""
     return torch.from_numpy(from_tensor(tensor).copy())[None].to(device)
-
-
-def _true_path(decoded: ChannelReader, episode, segment, spacing: float):
-    """The start pose (world) and the true waypoints in the start frame (waypoint units) from the decoded poses."""
-    period = int(round(1e9 / episode.rate_hz))
-    start_ns = from_timestamp(episode.start) + segment.start_index * period
-    poses = [r.message.pose for r in decoded.messages([channels.ROBOT_POSE.topic], start_ns, start_ns + (segment.goal_index - segment.start_index) * period)]
-    position, yaw = planar_position_yaw(poses)
-    return position[0, 0], position[0, 1], yaw[0], segment_waypoints(position, yaw, 0, len(poses) - 1, spacing)
 
 
 def _write_frames(writer, planner: Planner, sample, queries, row: int, to_model) -> None:

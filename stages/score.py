@@ -19,13 +19,12 @@ from tqdm import tqdm
 from stages._common import BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
-from swam_pipeline.baselines import load_planning_set
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.datasets.actions import segment_waypoints
 from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
-from swam_pipeline.messages import decode_image, depth_array, planar_position_yaw
+from swam_pipeline.frames import segment_poses, true_path
+from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.metrics import psnr, ssim
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
@@ -65,8 +64,13 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     decoded = ChannelReader(run_dir / DECODED)
-    queries = load_planning_set(decoded, Segment.QUERY, (8, 8))  # the true paths; frames are read at the model's size below
-    truth = {query_id: (queries.waypoints[row], int(queries.start_ns[row])) for row, query_id in enumerate(queries.ids)}
+    episodes = {episode.name: episode for episode in decoded.episodes()}
+    truth = {}  # query id -> (true waypoints, log time of its start frame)
+    for record in decoded.messages([channels.SEGMENT.topic]):
+        query = record.message
+        if query.kind == Segment.QUERY:
+            episode = episodes[query.episode]
+            truth[query.id] = (true_path(segment_poses(decoded, episode, query), episode.metric_waypoint_spacing)[2], record.log_time_ns)
     plans = [r.message for path in plan_files for r in ChannelReader(path).messages([channels.PLAN.topic])]
     missing = sorted({p.id for p in plans} - set(truth))
     if missing:
@@ -79,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
                          float(p.planning_latency_s), image=image_metrics.get((p.id, int(p.seed)), {}) if (p.method or "swam") == "swam" else {})
               for p in plans]
 
-    run_info = _run_info(run_dir, checkpoint, decoded, len(truth))
+    run_info = _run_info(run_dir, checkpoint, list(episodes.values()), len(truth))
     document = scores_document(scores, run_info)
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
@@ -118,8 +122,7 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
         if not all(stamp in poses for stamp in stamps):
             unscored += 1  # the robot's path after this frame was not recorded (the end of the session)
             continue
-        position, yaw = planar_position_yaw([poses[stamp] for stamp in stamps])
-        truth = segment_waypoints(position, yaw, 0, len(stamps) - 1, plan.actions.metric_waypoint_spacing)
+        truth = true_path([poses[stamp] for stamp in stamps], plan.actions.metric_waypoint_spacing)[2]
         scores.append(QueryScore(plan.id, plan.method or "swam", int(plan.seed), np.array([[w.x, w.y] for w in plan.waypoints_units]), truth,
                                  float(plan.planning_latency_s)))
     if not scores:
@@ -168,8 +171,7 @@ def _frame(reader: ChannelReader, channel, time_ns: int) -> np.ndarray:
     return decode_image(record.message.data) if channel is channels.CAMERA_IMAGE else depth_array(record.message)
 
 
-def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, queries: int) -> dict:
-    episodes = decoded.episodes()
+def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, queries: int) -> dict:
     info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description(), "lpips_note": LPIPS_NOTE}
     train_config = checkpoint / "train_config.json"
     if train_config.is_file():

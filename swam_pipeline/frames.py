@@ -8,6 +8,7 @@ from typing import Iterator
 import numpy as np
 
 from swam_pipeline import channels
+from swam_pipeline.datasets.actions import segment_waypoints
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array, planar_position_yaw
@@ -61,3 +62,17 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
             episode, np.array([frame_index(episode, t) for t in kept]), np.array(kept), np.stack(rgb),
             np.stack(depth_maps).astype(np.float32) if depth is not None else None, position, yaw,
         )
+
+
+def segment_poses(decoded: ChannelReader, episode, segment) -> list:
+    """The robot's foxglove Poses from the segment's start frame to its goal frame, read from the decoded channels."""
+    period = int(round(1e9 / episode.rate_hz))
+    start_ns = from_timestamp(episode.start) + segment.start_index * period
+    end_ns = start_ns + (segment.goal_index - segment.start_index) * period
+    return [r.message.pose for r in decoded.messages([channels.ROBOT_POSE.topic], start_ns, end_ns)]
+
+
+def true_path(poses: list, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions [N, 2] and yaws [N] in the world, the N - 1 waypoints after the first pose in its frame, in waypoint units)."""
+    position, yaw = planar_position_yaw(poses)
+    return position, yaw, segment_waypoints(position, yaw, 0, len(poses) - 1, spacing)
