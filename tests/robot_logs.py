@@ -82,15 +82,19 @@ def robot_messages(store, image_topic: str, odom_topic: str, compressed: bool, d
     return sorted(messages, key=lambda m: m[1])
 
 
+def _write_messages(writer, messages, store, serialize) -> None:
+    connections = {}
+    for topic, time_ns, msgtype, message in messages:
+        if topic not in connections:
+            connections[topic] = writer.add_connection(topic, msgtype, typestore=store)
+        writer.write(connections[topic], time_ns, serialize(message, msgtype))
+
+
 def write_ros1_bag(path: pathlib.Path, messages) -> pathlib.Path:
     from rosbags.rosbag1 import Writer
 
     with Writer(path) as writer:
-        connections = {}
-        for topic, time_ns, msgtype, message in messages:
-            if topic not in connections:
-                connections[topic] = writer.add_connection(topic, msgtype, typestore=ROS1)
-            writer.write(connections[topic], time_ns, ROS1.serialize_ros1(message, msgtype))
+        _write_messages(writer, messages, ROS1, ROS1.serialize_ros1)
     return path
 
 
@@ -99,11 +103,7 @@ def write_ros2_bag(path: pathlib.Path, messages, storage: str = "mcap") -> pathl
 
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
-        connections = {}
-        for topic, time_ns, msgtype, message in messages:
-            if topic not in connections:
-                connections[topic] = writer.add_connection(topic, msgtype, typestore=ROS2)
-            writer.write(connections[topic], time_ns, ROS2.serialize_cdr(message, msgtype))
+        _write_messages(writer, messages, ROS2, ROS2.serialize_cdr)
     return path
 
 
