@@ -144,18 +144,24 @@ def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: Cha
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
     depth = ChannelReader(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
     samples = [r.message for r in ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic])]
-    results, strip = {}, None
+    results, strip, true_frames = {}, None, {}  # true frames per (query, channel): the seeds of a query share them
+
+    def truth(reader, channel, segment_id, stamps):
+        if (segment_id, channel.topic) not in true_frames:
+            true_frames[segment_id, channel.topic] = fit_to_size(_frames(reader, channel, stamps), planner.image_size)
+        return true_frames[segment_id, channel.topic]
+
     for sample in tqdm(samples, desc="score: frames", unit="sample"):
         stamps = [from_timestamp(s) for s in sample.frame_stamps]
         start = latents.batch(torch.tensor([row_of[sample.segment.id]]))
         tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731
         pred_rgb, pred_depth = planner.decode_frames(tensor(sample.rgb), tensor(sample.depth) if sample.depth.data else None, start["start_rgb"], start["start_depth"])
-        true_rgb = fit_to_size(np.stack([_frame(decoded, channels.CAMERA_IMAGE, t) for t in stamps]), planner.image_size)
+        true_rgb = truth(decoded, channels.CAMERA_IMAGE, sample.segment.id, stamps)
         metrics = {"psnr": float(np.mean([psnr(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)])),
                    "ssim": float(np.mean([ssim(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)]))}
         true_depth = None
         if pred_depth is not None and depth is not None:
-            true_depth = fit_to_size(np.stack([_frame(depth, channels.DEPTH_IMAGE, t) for t in stamps]), planner.image_size)
+            true_depth = truth(depth, channels.DEPTH_IMAGE, sample.segment.id, stamps)
             metrics["depth_psnr"] = float(np.mean([psnr(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
             metrics["depth_ssim"] = float(np.mean([ssim(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
         results[(sample.segment.id, int(sample.seed))] = metrics
@@ -164,11 +170,14 @@ def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: Cha
     return results, strip
 
 
-def _frame(reader: ChannelReader, channel, time_ns: int) -> np.ndarray:
-    record = next(reader.messages([channel.topic], time_ns, time_ns), None)
-    if record is None:
-        raise InputError(reader.paths[0], f"no {channel.topic} message at {time_ns} ns (a predicted frame's true counterpart)")
-    return decode_image(record.message.data) if channel is channels.CAMERA_IMAGE else depth_array(record.message)
+def _frames(reader: ChannelReader, channel, stamps: list[int]) -> np.ndarray:
+    """The channel's frames at `stamps`, read in one pass over their time range."""
+    by_time = {r.log_time_ns: r.message for r in reader.messages([channel.topic], stamps[0], stamps[-1])}
+    missing = [t for t in stamps if t not in by_time]
+    if missing:
+        raise InputError(reader.paths[0], f"no {channel.topic} message at {missing[0]} ns (a predicted frame's true counterpart)")
+    decode = (lambda message: decode_image(message.data)) if channel is channels.CAMERA_IMAGE else depth_array
+    return np.stack([decode(by_time[t]) for t in stamps])
 
 
 def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, queries: int) -> dict:
