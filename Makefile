@@ -20,6 +20,8 @@ DEPTH_BACKEND ?=
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
 SEEDS ?= 3
 DEPTH_WEIGHTS ?=
+# A folder with alexnet-owt-7be5be79.pth and alex.pth (LPIPS AlexNet v0.1); without it LPIPS is reported as null.
+LPIPS_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
 
 # Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
@@ -35,6 +37,8 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch is pinned in pyproject.toml (2.13.0, the CPU build on local disk); never unpin it.
 	$(PY) -m pip install --quiet -e '.[dev]'
+	# The reference LPIPS, for the parity test only: without torchvision (the registry's wheels are CUDA builds).
+	$(PY) -m pip install --quiet --no-deps lpips==0.1.4
 	touch $@
 
 pipeline: setup
@@ -51,7 +55,7 @@ endif
 	$(SWAM) denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)
 	$(SWAM) refine --run-dir $(RUN_DIR)
 	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET)
-	$(SWAM) score --run-dir $(RUN_DIR)
+	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"
 
 test: setup mcapcheck

@@ -21,6 +21,7 @@ from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.lpips import ALEXNET_FILE, LINEAR_FILE, load_lpips
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
 from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
 from swam_pipeline.frames import segment_poses, true_path
@@ -35,7 +36,6 @@ from swam_pipeline.tensors import from_tensor
 
 NAME = "score"
 HELP = "score every method's plans with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"
-LPIPS_NOTE = "unavailable (null): LPIPS needs pretrained AlexNet weights, which cannot be downloaded here; it is never reported as 0"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=pathlib.Path, help="with --recording: where scores.json and report.md go (default: <recording>_scores/)")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding SWAM's predicted frames (no PSNR/SSIM)")
+    parser.add_argument("--lpips-weights", type=pathlib.Path,
+                        help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null")
     parser.add_argument("--force", action="store_true")
 
 
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     plan_files = [p for p in (run_dir / PLAN, run_dir / BASELINES) if p.is_file()]
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
-    config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve())}
+    config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None}
     digest = fingerprint(NAME, config, [run_dir / DECODED, run_dir / DENOISED, *plan_files])
     output = run_dir / SCORES
     if not args.force and up_to_date(output, digest) and (run_dir / SCORES_JSON).is_file() and (run_dir / REPORT).is_file():
@@ -76,20 +78,22 @@ def run(args: argparse.Namespace) -> int:
     if missing:
         raise InputError(plan_files[0], f"plans for queries the decoded run does not have: {', '.join(missing[:3])}")
 
+    lpips, lpips_note = load_lpips(args.lpips_weights)
     image_metrics, strip = {}, None
     if not args.no_frames and (run_dir / DENOISED).is_file():
-        image_metrics, strip = _frame_metrics(run_dir, checkpoint, decoded)
+        image_metrics, strip = _frame_metrics(run_dir, checkpoint, decoded, lpips)
     scores = [QueryScore(p.id, p.method or "swam", int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0],
                          float(p.planning_latency_s), image=image_metrics.get((p.id, int(p.seed)), {}) if (p.method or "swam") == "swam" else {})
               for p in plans]
 
-    run_info = _run_info(run_dir, checkpoint, list(episodes.values()), len(truth))
+    run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth)), "lpips_note": lpips_note}
     document = scores_document(scores, run_info)
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for s in scores:
             values = {"ate": s.ate, "rpe": s.rpe, "final_distance": s.final_distance, "time_s": s.time_s, **s.image}
-            metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()] + [Metric(name="lpips", available=False)]
+            metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()]
+            metrics += [Metric(name=k, available=False) for k in ("lpips", "depth_lpips") if s.method == "swam" and k not in values]
             time_ns = truth[s.id][1]
             writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method, seed=s.seed, metrics=metrics), time_ns)
         _write_report(run_dir, document, strip)
@@ -129,7 +133,7 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
         raise InputError(recording, f"none of the {len(plans)} plans has the 8 recorded poses after its frame")
     stats = reader.metadata("swam.live") or {}
     info = {"dataset": f"live recording {recording.name}", "queries": len(scores), "unscored_plans": unscored, "machine": machine_description(),
-            "live": ", ".join(f"{k} {v}" for k, v in stats.items()), "lpips_note": LPIPS_NOTE}
+            "live": ", ".join(f"{k} {v}" for k, v in stats.items()), "lpips_note": "no frames are scored for a recording"}
     out.mkdir(parents=True, exist_ok=True)
     document = scores_document(scores, info)
     _write_report(out, document, None)
@@ -137,8 +141,9 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
     return 0
 
 
-def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader):
-    """(query id, seed) -> PSNR/SSIM of SWAM's decoded frames (RGB and depth) against the true ones; and a strip for the report."""
+def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, lpips=None):
+    """(query id, seed) -> PSNR/SSIM (and LPIPS with its weights) of SWAM's decoded frames, RGB and depth, against the true
+    ones; and a strip for the report."""
     planner = Planner.from_pretrained(checkpoint)
     latents = load_segments(ChannelReader(run_dir / LATENTS), kind=Segment.QUERY)
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
@@ -159,11 +164,15 @@ def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: Cha
         true_rgb = truth(decoded, channels.CAMERA_IMAGE, sample.segment.id, stamps)
         metrics = {"psnr": float(np.mean([psnr(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)])),
                    "ssim": float(np.mean([ssim(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)]))}
+        if lpips is not None:
+            metrics["lpips"] = float(np.mean(lpips.rgb_distance(pred_rgb, true_rgb)))
         true_depth = None
         if pred_depth is not None and depth is not None:
             true_depth = truth(depth, channels.DEPTH_IMAGE, sample.segment.id, stamps)
             metrics["depth_psnr"] = float(np.mean([psnr(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
             metrics["depth_ssim"] = float(np.mean([ssim(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
+            if lpips is not None:
+                metrics["depth_lpips"] = float(np.mean(lpips.depth_distance(pred_depth, true_depth)))
         results[(sample.segment.id, int(sample.seed))] = metrics
         if strip is None:
             strip = {"id": sample.segment.id, "true_rgb": true_rgb, "pred_rgb": pred_rgb, "true_depth": true_depth, "pred_depth": pred_depth}
@@ -181,7 +190,7 @@ def _frames(reader: ChannelReader, channel, stamps: list[int]) -> np.ndarray:
 
 
 def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, queries: int) -> dict:
-    info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description(), "lpips_note": LPIPS_NOTE}
+    info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description()}
     train_config = checkpoint / "train_config.json"
     if train_config.is_file():
         train = json.loads(train_config.read_text())

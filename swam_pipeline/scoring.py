@@ -4,7 +4,7 @@ scores.json:
     methods.<name>: ate, rpe, success@1.0, success@0.5, success@0.25, psnr, ssim, lpips, time_s,
                     queries, seeds (each metric the mean over seeds of the mean over queries;
                     null where a method does not predict frames or a metric is unavailable),
-                    plus ate_std / rpe_std over seeds, depth_psnr, depth_ssim
+                    plus ate_std / rpe_std over seeds, depth_psnr, depth_ssim, depth_lpips
     per_query: [{id, method, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
     success_curves.<name>: {tau: [...], rate: [...]}
     run: what was scored (dataset, queries, preset, training budgets, machine)
@@ -31,6 +31,10 @@ PAPER_TABLE2 = {
 }
 
 
+# Frame metrics; an absent one (LPIPS without its weights, every metric for methods without frames) aggregates to null.
+IMAGE_METRICS = ("psnr", "ssim", "lpips", "depth_psnr", "depth_ssim", "depth_lpips")
+
+
 @dataclass
 class QueryScore:
     id: str
@@ -42,7 +46,7 @@ class QueryScore:
     ate: float = 0.0
     rpe: float = 0.0
     final_distance: float = 0.0
-    image: dict[str, float] = field(default_factory=dict)  # psnr, ssim, depth_psnr, depth_ssim of the predicted frames
+    image: dict[str, float] = field(default_factory=dict)  # IMAGE_METRICS of the predicted frames (LPIPS only with its weights)
 
     def __post_init__(self):
         self.ate, self.rpe = ate(self.pred_xy, self.gt_xy), rpe(self.pred_xy, self.gt_xy)
@@ -68,11 +72,10 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
             row = {"ate": _mean(s.ate for s in seed_scores), "rpe": _mean(s.rpe for s in seed_scores),
                    **{f"success@{tau}": success_rate(distances, tau) for tau in SUCCESS_THRESHOLDS},
                    "time_s": _mean(s.time_s for s in seed_scores)}
-            for key in ("psnr", "ssim", "depth_psnr", "depth_ssim"):
+            for key in IMAGE_METRICS:
                 row[key] = _mean(s.image.get(key) for s in seed_scores)
             per_seed.append(row)
         summary = {key: _mean(row[key] for row in per_seed) for key in per_seed[0]}
-        summary["lpips"] = None  # needs AlexNet weights, which cannot be had here: never reported as 0
         summary["ate_std"] = float(np.std([row["ate"] for row in per_seed]))
         summary["rpe_std"] = float(np.std([row["rpe"] for row in per_seed]))
         summary["queries"] = len(next(iter(by_seed.values())))
@@ -125,10 +128,10 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         std = f" ± {m['ate_std']:.2f}" if len(m["seeds"]) > 1 else ""
         lines.append(f"| {name} | {_fmt(m['ate'])}{std} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
                      f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {len(m['seeds'])} | {paper_cells} |")
-    lines += ["", "## Predicted frames (Table 1 analogue)", "", "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM |", "|---|---|---|---|---|---|"]
+    lines += ["", "## Predicted frames (Table 1 analogue)", "", "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM | depth LPIPS |", "|---|---|---|---|---|---|---|"]
     for name, m in methods.items():
         if m.get("psnr") is not None:
-            lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} |")
+            lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | {_fmt(m['depth_lpips'], 3)} |")
     lines += ["", f"LPIPS: {run.get('lpips_note', 'not computed')}."]
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]

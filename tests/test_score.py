@@ -82,3 +82,22 @@ def test_report_and_mcap_files(scored, mcapcheck):
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
     assert main(["score", "--run-dir", str(scored)]) == 0  # up to date: nothing redone
+
+
+def test_lpips_with_local_weights(scored, tmp_path, capsys):
+    import shutil
+
+    from test_lpips import write_weights
+
+    run = tmp_path / "run"
+    shutil.copytree(scored, run)
+    write_weights(tmp_path / "lpips")
+    assert main(["score", "--run-dir", str(run), "--lpips-weights", str(tmp_path / "lpips")]) == 0
+    document = json.loads((run / "scores.json").read_text())
+    swam = document["methods"]["swam"]
+    assert swam["lpips"] > 0 and swam["depth_lpips"] > 0 and document["methods"]["gnm"]["lpips"] is None
+    assert str(tmp_path / "lpips") in document["run"]["lpips_note"]
+    metrics = [r.message for r in ChannelReader(run / "06_scores.mcap").messages([channels.QUERY_METRICS.topic]) if r.message.method == "swam"]
+    assert all(m.available and m.value > 0 for q in metrics for m in q.metrics if m.name == "lpips")
+    assert main(["score", "--run-dir", str(run), "--force", "--lpips-weights", str(tmp_path / "absent")]) != 0
+    assert "alexnet-owt-7be5be79.pth" in capsys.readouterr().err
