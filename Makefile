@@ -28,7 +28,7 @@ RUN_DIR := $(RUNS)/$(DATA)
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline world decode test proto bench mcapcheck clean
+.PHONY: setup pipeline ablation world decode test proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -57,6 +57,25 @@ endif
 	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET)
 	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"
+
+# The paper's Table 5: each variant is trained with the full model's budget in <run>/ablation/<name>, a run folder that
+# shares the run's decoded frames, depth, latents and VAE; score then adds the Table 5 analogue to report.md.
+ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr
+ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
+ablation_flags_swam_depth := --no-tsr --no-vgar
+ablation_flags_swam_tsr := --no-depth --no-vgar
+ablation_flags_swam_depth_tsr := --no-vgar
+
+ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
+	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+	@echo "ablation done: $(RUN_DIR)/report.md has the Table 5 analogue"
+
+ablation-%: setup
+	mkdir -p $(RUN_DIR)/ablation/$*
+	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared $(RUN_DIR)/ablation/$*/$$shared; done
+	$(SWAM) train --run-dir $(RUN_DIR)/ablation/$* --preset $(PRESET) $(ablation_flags_$*)
+	$(SWAM) denoise --run-dir $(RUN_DIR)/ablation/$* --seeds $(SEEDS)
+	$(SWAM) refine --run-dir $(RUN_DIR)/ablation/$* --method $* --no-frames
 
 test: setup mcapcheck
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q

@@ -24,6 +24,8 @@ DENOISED = "04_denoised.mcap"
 PLAN = "05_plan.mcap"
 BASELINES = "05_baselines.mcap"
 BASELINE_MODELS = "baselines"
+# `make ablation`: each Table 5 variant is a run folder <run>/ablation/<method> sharing the run's 01-03 files.
+ABLATION = "ablation"
 SCORES = "06_scores.mcap"
 SCORES_JSON = "scores.json"
 REPORT = "report.md"

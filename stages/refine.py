@@ -37,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True)
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames")
+    parser.add_argument("--method", default="swam", help="the name the plans are scored under (an ablation variant's, under <run>/ablation/<name>)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
 
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     denoised_path, decoded_path, latents_path = args.run_dir / DENOISED, args.run_dir / DECODED, args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
     output = args.run_dir / "05_plan.mcap"
-    config = {"ckpt": str(checkpoint.resolve()), "frames": not args.no_frames}
+    config = {"ckpt": str(checkpoint.resolve()), "frames": not args.no_frames, "method": args.method}
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
             position, yaw, true_units = true_path(segment_poses(decoded, episodes[segment.episode], segment), sample.metric_waypoint_spacing)
             start_x, start_y, start_yaw = position[0, 0], position[0, 1], yaw[0]
             plan = plan_message(time_ns, segment.id, from_timestamp(sample.timestamp), sample.seed, actions, waypoints, metres,
-                                sample.metric_waypoint_spacing, sample.denoise_seconds + vgar_seconds)
+                                sample.metric_waypoint_spacing, sample.denoise_seconds + vgar_seconds, method=args.method)
             writer.write(channels.PLAN, plan, time_ns)
             writer.write(channels.PLAN_TF, frame_transform(time_ns, channels.WORLD_FRAME, START_FRAME, (start_x, start_y, 0.0), yaw_quaternion(start_yaw)), time_ns)
             writer.write(channels.PLAN_POSES, poses_in_frame(time_ns, START_FRAME, metres), time_ns)

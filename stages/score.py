@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
+from stages._common import ABLATION, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
 from swam_pipeline.errors import InputError
@@ -55,11 +55,13 @@ def run(args: argparse.Namespace) -> int:
         return _score_recording(args.recording, args.out or args.recording.with_name(f"{args.recording.stem}_scores"))
     run_dir = args.run_dir
     checkpoint = args.ckpt or run_dir / CHECKPOINT
-    plan_files = [p for p in (run_dir / PLAN, run_dir / BASELINES) if p.is_file()]
+    # Runs of the joint model: the run's own and each ablation variant's (their frames are scored too).
+    model_runs = [folder for folder in (run_dir, *sorted((run_dir / ABLATION).glob("*"))) if (folder / PLAN).is_file()]
+    plan_files = [folder / PLAN for folder in model_runs] + ([run_dir / BASELINES] if (run_dir / BASELINES).is_file() else [])
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
     config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None}
-    digest = fingerprint(NAME, config, [run_dir / DECODED, run_dir / DENOISED, *plan_files])
+    digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in model_runs], *plan_files])
     output = run_dir / SCORES
     if not args.force and up_to_date(output, digest) and (run_dir / SCORES_JSON).is_file() and (run_dir / REPORT).is_file():
         report(NAME, f"{output} is up to date")
@@ -74,17 +76,24 @@ def run(args: argparse.Namespace) -> int:
             episode = episodes[query.episode]
             truth[query.id] = (true_path(segment_poses(decoded, episode, query), episode.metric_waypoint_spacing)[2], record.log_time_ns)
     plans = [r.message for path in plan_files for r in ChannelReader(path).messages([channels.PLAN.topic])]
+    for plan in plans:
+        plan.method = plan.method or "swam"
     missing = sorted({p.id for p in plans} - set(truth))
     if missing:
         raise InputError(plan_files[0], f"plans for queries the decoded run does not have: {', '.join(missing[:3])}")
 
     lpips, lpips_note = load_lpips(args.lpips_weights)
-    image_metrics, strip = {}, None
-    if not args.no_frames and (run_dir / DENOISED).is_file():
-        image_metrics, strip = _frame_metrics(run_dir, checkpoint, decoded, lpips)
-    scores = [QueryScore(p.id, p.method or "swam", int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0],
-                         float(p.planning_latency_s), image=image_metrics.get((p.id, int(p.seed)), {}) if (p.method or "swam") == "swam" else {})
-              for p in plans]
+    image_metrics, strip, true_frames = {}, None, {}  # (method, query id, seed) -> frame metrics
+    if not args.no_frames:
+        for folder in model_runs:
+            if (folder / DENOISED).is_file():
+                method = next(ChannelReader(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
+                metrics, folder_strip = _frame_metrics(run_dir, folder / DENOISED, checkpoint if folder == run_dir else folder / CHECKPOINT, decoded, lpips, method, true_frames)
+                image_metrics.update({(method, *key): value for key, value in metrics.items()})
+                strip = strip if folder != run_dir else folder_strip
+    scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0],
+                         float(p.planning_latency_s), image=image_metrics.get((p.method, p.id, int(p.seed)), {})) for p in plans]
+    frame_methods = {method for method, _, _ in image_metrics}
 
     run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth)), "lpips_note": lpips_note}
     document = scores_document(scores, run_info)
@@ -93,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         for s in scores:
             values = {"ate": s.ate, "rpe": s.rpe, "final_distance": s.final_distance, "time_s": s.time_s, **s.image}
             metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()]
-            metrics += [Metric(name=k, available=False) for k in ("lpips", "depth_lpips") if s.method == "swam" and k not in values]
+            metrics += [Metric(name=k, available=False) for k in ("lpips", "depth_lpips") if s.method in frame_methods and k not in values]
             time_ns = truth[s.id][1]
             writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method, seed=s.seed, metrics=metrics), time_ns)
         _write_report(run_dir, document, strip)
@@ -141,22 +150,22 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
     return 0
 
 
-def _frame_metrics(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, lpips=None):
+def _frame_metrics(run_dir: pathlib.Path, denoised: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, lpips, method: str, true_frames: dict):
     """(query id, seed) -> PSNR/SSIM (and LPIPS with its weights) of SWAM's decoded frames, RGB and depth, against the true
     ones; and a strip for the report."""
     planner = Planner.from_pretrained(checkpoint)
     latents = load_segments(ChannelReader(run_dir / LATENTS), kind=Segment.QUERY)
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
     depth = ChannelReader(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
-    samples = [r.message for r in ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic])]
-    results, strip, true_frames = {}, None, {}  # true frames per (query, channel): the seeds of a query share them
+    samples = [r.message for r in ChannelReader(denoised).messages([channels.DENOISED.topic])]
+    results, strip = {}, None  # true_frames: per (query, channel), shared by the seeds of a query and by the model runs
 
     def truth(reader, channel, segment_id, stamps):
         if (segment_id, channel.topic) not in true_frames:
             true_frames[segment_id, channel.topic] = fit_to_size(_frames(reader, channel, stamps), planner.image_size)
         return true_frames[segment_id, channel.topic]
 
-    for sample in tqdm(samples, desc="score: frames", unit="sample"):
+    for sample in tqdm(samples, desc=f"score: {method} frames", unit="sample"):
         stamps = [from_timestamp(s) for s in sample.frame_stamps]
         start = latents.batch(torch.tensor([row_of[sample.segment.id]]))
         tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731

@@ -30,6 +30,17 @@ PAPER_TABLE2 = {
     "swam": {"ate": 0.93, "rpe": 0.43, "time_s": 16.91},
 }
 
+# The paper's Table 5 (RECON): method -> (depth, TSR, VGAR), and its ATE, RPE, PSNR. `make ablation` trains the variants
+# under these names; cogvideox_joint is also the paper's CogVideoX baseline of Table 2.
+ABLATION_ROWS = {
+    "cogvideox_joint": ((False, False, False), (2.09, 0.70, 16.65)),
+    "swam_depth": ((True, False, False), (1.70, 0.47, 17.54)),
+    "swam_tsr": ((False, True, False), (2.06, 0.69, 16.37)),
+    "swam_depth_tsr": ((True, True, False), (1.01, 0.45, 17.30)),
+    "swam": ((True, True, True), (0.94, 0.43, 17.31)),
+}
+# Ablation variants of SWAM itself, which are not baselines it must beat.
+SWAM_VARIANTS = {name for name in ABLATION_ROWS if name.startswith("swam")}
 
 # Frame metrics; an absent one (LPIPS without its weights, every metric for methods without frames) aggregates to null.
 IMAGE_METRICS = ("psnr", "ssim", "lpips", "depth_psnr", "depth_ssim", "depth_lpips")
@@ -133,6 +144,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         if m.get("psnr") is not None:
             lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | {_fmt(m['depth_lpips'], 3)} |")
     lines += ["", f"LPIPS: {run.get('lpips_note', 'not computed')}."]
+    lines += ablation_lines(methods)
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
     for key, value in run.items():
@@ -143,13 +155,28 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def ablation_lines(methods: dict) -> list[str]:
+    """The Table 5 analogue, when `make ablation` has trained variants beside the full model."""
+    if not any(name in methods for name in ABLATION_ROWS if name != "swam"):
+        return []
+    tick = lambda on: "✓" if on else ""  # noqa: E731
+    lines = ["", "## Ablation (Table 5 analogue)", "", "Each variant trained with the full model's budget on the same data, scored on the same queries.", "",
+             "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | paper ATE / RPE / PSNR (RECON) |", "|---|---|---|---|---|---|---|---|"]
+    for name, (flags, paper) in ABLATION_ROWS.items():
+        if name in methods:
+            m = methods[name]
+            lines.append(f"| {' | '.join(tick(f) for f in flags)} | {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | "
+                         f"{paper[0]:.2f} / {paper[1]:.2f} / {paper[2]:.2f} |")
+    return lines
+
+
 def targets_lines(methods: dict) -> list[str]:
     """The issue's targets, met or missed by how much (never claimed without the figure)."""
     swam = methods.get("swam")
     if swam is None:
         return ["- SWAM was not scored."]
     lines = []
-    others = {name: m for name, m in methods.items() if name != "swam"}
+    others = {name: m for name, m in methods.items() if name not in SWAM_VARIANTS}
     if others:
         best_name, best = min(others.items(), key=lambda item: item[1]["ate"])
         verdict = "met" if swam["ate"] < best["ate"] else f"MISSED by {swam['ate'] - best['ate']:.2f} units"

@@ -101,3 +101,24 @@ def test_lpips_with_local_weights(scored, tmp_path, capsys):
     assert all(m.available and m.value > 0 for q in metrics for m in q.metrics if m.name == "lpips")
     assert main(["score", "--run-dir", str(run), "--force", "--lpips-weights", str(tmp_path / "absent")]) != 0
     assert "alexnet-owt-7be5be79.pth" in capsys.readouterr().err
+
+
+def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(scored, run)
+    variant = run / "ablation" / "cogvideox_joint"  # as `make ablation` lays it out
+    variant.mkdir(parents=True)
+    for shared in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae"):
+        (variant / shared).symlink_to(f"../../{shared}")
+    assert main(["train", "--run-dir", str(variant), "--preset", "micro", "--threads", "1", "--no-depth", "--no-tsr", "--no-vgar"]) == 0
+    assert main(["denoise", "--run-dir", str(variant), "--steps", "4", "--seeds", "2"]) == 0
+    assert main(["refine", "--run-dir", str(variant), "--method", "cogvideox_joint", "--no-frames"]) == 0
+    assert main(["score", "--run-dir", str(run)]) == 0
+    document = json.loads((run / "scores.json").read_text())
+    joint, swam = document["methods"]["cogvideox_joint"], document["methods"]["swam"]
+    assert joint["seeds"] == [0, 1] and joint["queries"] == 3 and joint["psnr"] > 0 and joint["depth_psnr"] is None
+    assert joint["ate"] != swam["ate"] and swam["depth_psnr"] > 0
+    report = (run / "report.md").read_text()
+    assert "Table 5 analogue" in report and "| cogvideox_joint |" in report.split("Table 5 analogue")[1]
