@@ -23,6 +23,9 @@ DEPTH_WEIGHTS ?=
 # A folder with alexnet-owt-7be5be79.pth and alex.pth (LPIPS AlexNet v0.1); without it LPIPS is reported as null.
 LPIPS_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
+# The zero-shot row (synthetic data): the run's models, not retrained, on an unseen scene style; ZERO_SHOT= skips it.
+ZERO_SHOT ?= indoor
+ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 
 # Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
@@ -55,6 +58,16 @@ endif
 	$(SWAM) denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)
 	$(SWAM) refine --run-dir $(RUN_DIR)
 	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET)
+ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
+	$(SWAM) world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --out $(DATA_DIR)_$(ZERO_SHOT)
+	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR)
+	$(SWAM) depth --run-dir $(ZERO_SHOT_DIR)
+	$(SWAM) latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)
+	$(SWAM) denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)
+	$(SWAM) refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames
+	$(SWAM) baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --models-from $(RUN_DIR)
+	$(SWAM) score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+endif
 	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"
 

@@ -26,6 +26,8 @@ BASELINES = "05_baselines.mcap"
 BASELINE_MODELS = "baselines"
 # `make ablation`: each Table 5 variant is a run folder <run>/ablation/<method> sharing the run's 01-03 files.
 ABLATION = "ablation"
+# The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run folder.
+ZERO_SHOT = "zero_shot"
 SCORES = "06_scores.mcap"
 SCORES_JSON = "scores.json"
 REPORT = "report.md"

@@ -4,6 +4,8 @@ Methods: mean_path (the training set's mean path, whatever the images), gnm (a d
 start and goal images -> 8 waypoints) and nomad (a goal-conditioned diffusion policy over the 8
 deltas, sampled with --seeds seeds). Each query's /plan (swam.Plan) carries the method's name and
 seed; the trained models are saved to <run>/baselines/<method> (from_pretrained folders).
+With --models-from RUN nothing is trained: RUN's models (and its mean path) plan this run's queries,
+which is how the report scores models on an unseen scene style (zero-shot).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split 
 # Trained methods: presets (model kwargs, training config), model class, training function.
 TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
 METHODS = ("mean_path", *TRAINED)
+MEAN_PATH_FILE = "mean_path.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, help="training steps of each trained baseline (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of the stochastic baselines (nomad)")
     parser.add_argument("--max-episodes", type=int, default=1000, help="training episodes held in memory")
+    parser.add_argument("--models-from", type=pathlib.Path, help="plan with the models another run trained (zero-shot: its mean path too); train nothing")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -55,7 +59,10 @@ def run(args: argparse.Namespace) -> int:
     presets = {name: (kwargs, dataclasses.replace(train, **({"steps": args.steps} if args.steps else {}))) for name, (kwargs, train) in presets.items()}
     config = {"methods": methods, "preset": args.preset, "max_episodes": args.max_episodes, "seeds": args.seeds,
               **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()}}
-    digest = fingerprint(NAME, config, [decoded_path])
+    trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
+    if trained_models is not None:
+        config["models_from"] = str(trained_models.resolve())
+    digest = fingerprint(NAME, config, [decoded_path] + ([trained_models / m for m in methods] if trained_models else []))
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
@@ -64,23 +71,29 @@ def run(args: argparse.Namespace) -> int:
 
     decoded = ChannelReader(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
-    training = load_planning_set(decoded, Segment.TRAIN, size, args.max_episodes)
     queries = load_planning_set(decoded, Segment.QUERY, size)
-    if not len(training) or not len(queries):
+    training = None if trained_models else load_planning_set(decoded, Segment.TRAIN, size, args.max_episodes)
+    if not len(queries) or (training is not None and not len(training)):
         raise InputError(decoded_path, f"the baselines need training segments and queries ({len(training)} and {len(queries)} found)")
     planners = {}  # method -> (seeds, plan(row, seed) -> waypoints)
     if "mean_path" in methods:
-        path = mean_path(training.waypoints)
+        path = _load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
+        if trained_models is None:
+            with atomic_folder(args.run_dir / BASELINE_MODELS / "mean_path") as folder:
+                (folder / MEAN_PATH_FILE).write_text(json.dumps({"waypoints_units": path.tolist(), "segments": len(training)}))
         planners["mean_path"] = ([0], lambda row, seed: path)
     for name, (kwargs, train_config) in presets.items():
         _, model_class, train_function = TRAINED[name]
-        model = model_class(**kwargs)
-        with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
-            result = train_function(model, training, train_config, on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")))
-        with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
-            model.save_pretrained(folder)
-            (folder / "train_report.json").write_text(json.dumps({**result, "segments": len(training)}, indent=2))
-        report(NAME, f"{name}: {train_config.steps} steps of {train_config.batch_size} in {result['seconds']:.0f} s, final loss {result['final_loss']:.4f}")
+        if trained_models:
+            model = _load_model(model_class, trained_models / name)
+        else:
+            model = model_class(**kwargs)
+            with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
+                result = train_function(model, training, train_config, on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")))
+            with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
+                model.save_pretrained(folder)
+                (folder / "train_report.json").write_text(json.dumps({**result, "segments": len(training)}, indent=2))
+            report(NAME, f"{name}: {train_config.steps} steps of {train_config.batch_size} in {result['seconds']:.0f} s, final loss {result['final_loss']:.4f}")
         frames = lambda row: (queries.frames[queries.start_rows[row : row + 1]], queries.frames[queries.goal_rows[row : row + 1]])  # noqa: E731
         if name == "nomad":
             planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=seed)[0])
@@ -97,5 +110,22 @@ def run(args: argparse.Namespace) -> int:
                 spacing, time_ns = float(queries.spacing[row]), int(queries.start_ns[row])
                 writer.write(channels.PLAN, plan_message(time_ns, queries.ids[row], time_ns, seed, normalize_deltas(waypoints_to_deltas(waypoints)),
                                                          waypoints, waypoints * spacing, spacing, seconds, method=method), time_ns)
-    report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} queries (trained on {len(training)} segments)")
+    trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
+    report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} queries ({trained_on})")
     return 0
+
+
+def _load_mean_path(models: pathlib.Path):
+    import numpy as np
+
+    path = models / "mean_path" / MEAN_PATH_FILE
+    try:
+        return np.array(json.loads(path.read_text())["waypoints_units"], np.float64)
+    except (OSError, ValueError, KeyError) as error:
+        raise InputError(path, f"no mean path of a trained run ({type(error).__name__}); run `swam baselines` on that run first") from None
+
+
+def _load_model(model_class, folder: pathlib.Path):
+    if not (folder / "config.json").is_file():
+        raise InputError(folder, f"no trained {folder.name} model here; run `swam baselines` on that run first")
+    return model_class.from_pretrained(folder)

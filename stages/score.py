@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import ABLATION, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
+from stages._common import ABLATION, ZERO_SHOT, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
 from swam_pipeline.errors import InputError
@@ -31,7 +31,7 @@ from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
-from swam_pipeline.scoring import QueryScore, machine_description, plot_figures, report_markdown, scores_document
+from swam_pipeline.scoring import QueryScore, machine_description, zero_shot_summary, plot_figures, report_markdown, scores_document
 from swam_pipeline.tensors import from_tensor
 
 NAME = "score"
@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
     config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None}
-    digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in model_runs], *plan_files])
+    zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
+    digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in model_runs], *plan_files, zero_shot])
     output = run_dir / SCORES
     if not args.force and up_to_date(output, digest) and (run_dir / SCORES_JSON).is_file() and (run_dir / REPORT).is_file():
         report(NAME, f"{output} is up to date")
@@ -97,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
 
     run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth)), "lpips_note": lpips_note}
     document = scores_document(scores, run_info)
+    if zero_shot.is_file():
+        document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for s in scores:

@@ -6,6 +6,8 @@ scores.json:
                     null where a method does not predict frames or a metric is unavailable),
                     plus ate_std / rpe_std over seeds, depth_psnr, depth_ssim, depth_lpips
     per_query: [{id, method, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
+    zero_shot (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
+                    models scored on an unseen scene style without retraining
     success_curves.<name>: {tau: [...], rate: [...]}
     run: what was scored (dataset, queries, preset, training budgets, machine)
 """
@@ -145,6 +147,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
             lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | {_fmt(m['depth_lpips'], 3)} |")
     lines += ["", f"LPIPS: {run.get('lpips_note', 'not computed')}."]
     lines += ablation_lines(methods)
+    lines += zero_shot_lines(document.get("zero_shot"))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
     for key, value in run.items():
@@ -153,6 +156,25 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     if figures:
         lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in figures.items()]
     return "\n".join(lines) + "\n"
+
+
+def zero_shot_summary(document: dict) -> dict:
+    """The zero-shot part of scores.json, from the scores.json of the unseen style's run."""
+    keys = ("ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "seeds")
+    return {"dataset": document["run"].get("dataset"), "queries": document["run"].get("queries"),
+            "methods": {name: {key: m.get(key) for key in keys} for name, m in document["methods"].items()}}
+
+
+def zero_shot_lines(zero_shot: dict | None) -> list[str]:
+    if not zero_shot:
+        return []
+    lines = ["", "## Zero-shot: an unseen scene style (Table 4 analogue)", "",
+             f"The models trained above, without retraining, on {zero_shot['queries']} queries of `{zero_shot['dataset']}`. "
+             "Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.", "",
+             "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | seeds |", "|---|---|---|---|---|---|---|"]
+    for name, m in sorted(zero_shot["methods"].items(), key=lambda item: item[1]["ate"]):
+        lines.append(f"| {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | {_fmt(m['success@0.25'])} | {len(m['seeds'])} |")
+    return lines
 
 
 def ablation_lines(methods: dict) -> list[str]:

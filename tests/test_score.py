@@ -122,3 +122,33 @@ def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
     assert joint["ate"] != swam["ate"] and swam["depth_psnr"] > 0
     report = (run / "report.md").read_text()
     assert "Table 5 analogue" in report and "| cogvideox_joint |" in report.split("Table 5 analogue")[1]
+
+
+def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_path, capsys):
+    import dataclasses
+    import shutil
+
+    from swam_pipeline.world.layout import write_world
+
+    run = tmp_path / "run"
+    shutil.copytree(scored, run)
+    indoor = dataclasses.replace(SMALL, world=dataclasses.replace(SMALL.world, style="indoor"), train_trajectories=1)
+    root = write_world(tmp_path / "indoor", indoor, workers=1)
+    unseen = run / "zero_shot"
+    ckpt = ["--ckpt", str(run / "ckpt")]
+    for command in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(unseen)], ["depth", "--run-dir", str(unseen)],
+                    ["latents", "--run-dir", str(unseen), "--vae", str(run / "vae")], ["denoise", "--run-dir", str(unseen), "--steps", "4", *ckpt],
+                    ["refine", "--run-dir", str(unseen), "--no-frames", *ckpt], ["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(run)],
+                    ["score", "--run-dir", str(unseen), *ckpt], ["score", "--run-dir", str(run)]):
+        assert main(command) == 0, command
+    assert not (unseen / "baselines").exists()  # nothing was trained on the unseen style
+    zero_shot = json.loads((run / "scores.json").read_text())["zero_shot"]
+    assert set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad"} and zero_shot["queries"] == 3
+    unseen_scores = json.loads((unseen / "scores.json").read_text())["methods"]
+    assert zero_shot["methods"]["gnm"]["ate"] == unseen_scores["gnm"]["ate"]
+    plans = {r.message.method: r.message for r in ChannelReader(unseen / "05_baselines.mcap").messages([channels.PLAN.topic])}
+    np.testing.assert_allclose([[w.x, w.y] for w in plans["mean_path"].waypoints_units],
+                               json.loads((run / "baselines" / "mean_path" / "mean_path.json").read_text())["waypoints_units"], atol=1e-9)
+    assert "Table 4 analogue" in (run / "report.md").read_text()
+    assert main(["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(tmp_path), "--force"]) != 0
+    assert "run `swam baselines` on that run first" in capsys.readouterr().err
