@@ -57,7 +57,8 @@ endif
 	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))
 	$(SWAM) denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)
 	$(SWAM) refine --run-dir $(RUN_DIR)
-	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET)
+	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) --world-model
+	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET) --seeds $(SEEDS) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
 	$(SWAM) world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --out $(DATA_DIR)_$(ZERO_SHOT)
 	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR)
@@ -65,7 +66,7 @@ ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
 	$(SWAM) latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)
 	$(SWAM) denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)
 	$(SWAM) refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames
-	$(SWAM) baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --models-from $(RUN_DIR)
+	$(SWAM) baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 	$(SWAM) score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 endif
 	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))

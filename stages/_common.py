@@ -28,6 +28,10 @@ BASELINE_MODELS = "baselines"
 ABLATION = "ablation"
 # The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run folder.
 ZERO_SHOT = "zero_shot"
+# The action-conditioned world model of the nwm_nomad baselines (`swam train --world-model`).
+WORLD_MODEL = "world_model"
+# 05_baselines.mcap metadata: how nwm_nomad planned (world model, sampler, ranking), for the report.
+NWM_METADATA = "swam.nwm_nomad"
 SCORES = "06_scores.mcap"
 SCORES_JSON = "scores.json"
 REPORT = "report.md"

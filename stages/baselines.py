@@ -1,8 +1,10 @@
 """swam baselines: train the baselines on the run's training split and plan every query -> 05_baselines.mcap.
 
 Methods: mean_path (the training set's mean path, whatever the images), gnm (a direct policy,
-start and goal images -> 8 waypoints) and nomad (a goal-conditioned diffusion policy over the 8
-deltas, sampled with --seeds seeds). Each query's /plan (swam.Plan) carries the method's name and
+start and goal images -> 8 waypoints), nomad (a goal-conditioned diffusion policy over the 8
+deltas, sampled with --seeds seeds) and nwm_nomad (NWM's two-stage planner: nomad's candidates
+rolled out by the action-conditioned world model of `swam train --world-model`, ranked against the
+goal; scored as nwm_nomad_x2, _x4, _x8 and _x16). Each query's /plan (swam.Plan) carries the method's name and
 seed; the trained models are saved to <run>/baselines/<method> (from_pretrained folders).
 With --models-from RUN nothing is trained: RUN's models (and its mean path) plan this run's queries,
 which is how the report scores models on an unseen scene style (zero-shot).
@@ -16,10 +18,11 @@ import json
 import pathlib
 import time
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, BASELINE_MODELS, DECODED, fingerprint, record_provenance, report, up_to_date
+from stages._common import BASELINES, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
@@ -33,7 +36,8 @@ NAME = "baselines"
 HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every query: 05_baselines.mcap"
 # Trained methods: presets (model kwargs, training config), model class, training function.
 TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
-METHODS = ("mean_path", *TRAINED)
+NWM = "nwm_nomad"
+METHODS = ("mean_path", *TRAINED, NWM)
 MEAN_PATH_FILE = "mean_path.json"
 
 
@@ -44,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, help="training steps of each trained baseline (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of the stochastic baselines (nomad)")
     parser.add_argument("--max-episodes", type=int, default=1000, help="training episodes held in memory")
+    parser.add_argument("--world-model", type=pathlib.Path, help="nwm_nomad's world model checkpoint (default: <run-dir>/world_model, or that of --models-from)")
+    parser.add_argument("--lpips-weights", type=pathlib.Path, help="rank nwm_nomad's rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM")
     parser.add_argument("--models-from", type=pathlib.Path, help="plan with the models another run trained (zero-shot: its mean path too); train nothing")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
@@ -55,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
     if unknown or not methods:
         raise InputError(f"--methods {args.methods}", f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(METHODS)}")
     decoded_path, output = args.run_dir / DECODED, args.run_dir / BASELINES
+    if NWM in methods and "nomad" not in methods:
+        raise InputError(f"--methods {args.methods}", "nwm_nomad samples its candidates from nomad: list nomad too")
+    world_model = args.world_model or (args.models_from or args.run_dir) / WORLD_MODEL
     presets = {name: TRAINED[name][0][args.preset] for name in methods if name in TRAINED}
     presets = {name: (kwargs, dataclasses.replace(train, **({"steps": args.steps} if args.steps else {}))) for name, (kwargs, train) in presets.items()}
     config = {"methods": methods, "preset": args.preset, "max_episodes": args.max_episodes, "seeds": args.seeds,
@@ -62,12 +71,18 @@ def run(args: argparse.Namespace) -> int:
     trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
     if trained_models is not None:
         config["models_from"] = str(trained_models.resolve())
-    digest = fingerprint(NAME, config, [decoded_path] + ([trained_models / m for m in methods] if trained_models else []))
+    inputs = [decoded_path] + ([trained_models / m for m in methods if m != NWM] if trained_models else [])
+    if NWM in methods:
+        config[NWM] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None}
+        inputs += [world_model / "model", args.run_dir / LATENTS]
+    digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
+    if NWM in methods:
+        _load_world_model(world_model)  # refuse a missing or wrong one before anything is trained
 
     decoded = ChannelReader(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
@@ -97,22 +112,68 @@ def run(args: argparse.Namespace) -> int:
         frames = lambda row: (queries.frames[queries.start_rows[row : row + 1]], queries.frames[queries.goal_rows[row : row + 1]])  # noqa: E731
         if name == "nomad":
             planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=seed)[0])
+            if NWM in methods:
+                planners.update(_nwm_planners(args, model, world_model, queries, frames))
         else:
             planners[name] = ([0], lambda row, seed, model=model: model.plan(*frames(row))[0])
 
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
+        if getattr(args, "nwm_note", None):
+            writer.add_metadata(NWM_METADATA, {"planner": args.nwm_note})
         for method, (seeds, plan) in planners.items():
             for row, seed in tqdm([(r, s) for r in range(len(queries)) for s in seeds], desc=f"baselines: plan ({method})", unit="sample", leave=False):
                 began = time.perf_counter()
                 waypoints = plan(row, seed)
                 seconds = time.perf_counter() - began
+                if isinstance(waypoints, tuple):  # a planner that times itself (nwm_nomad: its share of a batched rollout)
+                    waypoints, seconds = waypoints
                 spacing, time_ns = float(queries.spacing[row]), int(queries.start_ns[row])
                 writer.write(channels.PLAN, plan_message(time_ns, queries.ids[row], time_ns, seed, normalize_deltas(waypoints_to_deltas(waypoints)),
                                                          waypoints, waypoints * spacing, spacing, seconds, method=method), time_ns)
     trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
     report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} queries ({trained_on})")
     return 0
+
+
+def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> dict:
+    """nwm_nomad_x2..x16: one batched rollout of 16 candidates per query and seed serves all four (nested draws)."""
+    from swam_pipeline.baselines.nwm import CANDIDATE_COUNTS, METHOD_PREFIX, NWMPlanner, ssim_distance
+    from swam_pipeline.imaging import fit_to_size
+    from swam_pipeline.lpips import load_lpips
+    from swam_pipeline.model.data import load_segments
+
+    world = _load_world_model(world_model)
+    lpips, _ = load_lpips(args.lpips_weights)
+    distance = ssim_distance if lpips is None else (lambda frames, goal: lpips.rgb_distance(frames, np.repeat(goal[None], len(frames), axis=0)))
+    planner = NWMPlanner(nomad, world, distance)
+    latents = load_segments(ChannelReader(args.run_dir / LATENTS), kind=Segment.QUERY)
+    latent_row = {segment_id: row for row, segment_id in enumerate(latents.ids)}
+    results = {}  # (query row, seed) -> NWMResult, small: the four methods share each rollout
+
+    def result(row, seed):
+        if (row, seed) not in results:
+            start, goal = frames(row)
+            start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
+            results[row, seed] = planner.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], seed)
+        return results[row, seed]
+
+    ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
+    args.nwm_note = f"candidates from nomad, rolled out by {world_model} ({world.sampler}, {world.num_steps} steps), ranked by {ranking} of the last frame to the goal"
+    report(NAME, f"{NWM}: {args.nwm_note}")
+    seeds = list(range(args.seeds))
+    return {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: (result(row, seed).waypoints[n], result(row, seed).seconds[n])) for n in CANDIDATE_COUNTS}
+
+
+def _load_world_model(folder: pathlib.Path):
+    from swam_pipeline.planner import Planner
+
+    if not (folder / "model" / "config.json").is_file():
+        raise InputError(folder, "no world model for nwm_nomad: train it with `swam train --run-dir RUN --world-model` (or leave nwm_nomad out of --methods)")
+    world = Planner.from_pretrained(folder)
+    if world.model.condition_encoder is not None or world.model.config.use_vgar:
+        raise InputError(folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)")
+    return world
 
 
 def _load_mean_path(models: pathlib.Path):

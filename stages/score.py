@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import ABLATION, ZERO_SHOT, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
+from stages._common import ABLATION, NWM_METADATA, WORLD_MODEL, ZERO_SHOT, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
 from swam_pipeline.errors import InputError
@@ -211,6 +211,14 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, q
     for train_report in sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")):
         trained = json.loads(train_report.read_text())
         info[f"{train_report.parent.name}_training"] = f"{trained['steps']} steps of batch {trained['batch_size']} in {trained['seconds']:.0f} s"
+    world_config = run_dir / WORLD_MODEL / "train_config.json"
+    if world_config.is_file():
+        trained = json.loads(world_config.read_text())
+        info["world_model_training"] = f"{trained['steps']} steps of batch {trained['batch_size']} (lr {trained['learning_rate']}), RGB only, SWAM's backbone preset {trained['preset']}"
+    if (run_dir / BASELINES).is_file():
+        nwm = ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA)
+        if nwm:
+            info["nwm_nomad"] = nwm["planner"]
     denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
     if denoised is not None:
         info["swam_sampler"] = f"{denoised.message.sampler}, {denoised.message.steps} steps"

@@ -21,14 +21,14 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
+from stages._common import CHECKPOINT, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
 from swam_pipeline import channels
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, action_statistics, clean_estimate, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, WORLD_MODEL_PRESETS, action_statistics, clean_estimate, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -47,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
     parser.add_argument("--prediction-type", choices=["epsilon", "v_prediction"], help="diffusion target (default: the preset's)")
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
+    parser.add_argument("--world-model", action="store_true",
+                        help="train the nwm_nomad baselines' action-conditioned world model instead (RGB frames from the start frame and the "
+                             "clean actions; no goal, depth, TSR or VGAR) into <run-dir>/world_model")
     parser.add_argument("--variable-length", action="store_true",
                         help="train on all segment lengths of the cache (swam latents --segment-lengths 9,17,33,65) with RoPE position interpolation")
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)")
@@ -59,11 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace):
-    config = TRAIN_PRESETS[args.preset]
+    config = (WORLD_MODEL_PRESETS if args.world_model else TRAIN_PRESETS)[args.preset]
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every,
                  "prediction_type": args.prediction_type}
-    flags = {"use_depth": not args.no_depth, "use_tsr": not args.no_tsr, "use_vgar": not args.no_vgar, "bf16": args.bf16,
-             "gradient_checkpointing": args.gradient_checkpointing}
+    flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
+    if not args.world_model:
+        flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar)
     return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
 
 
@@ -76,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     rank = dist.get_rank() if distributed else 0
     config = config_from_args(args)
     latents_path = args.run_dir / LATENTS
-    checkpoint = args.ckpt or args.run_dir / CHECKPOINT
+    checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
     settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length,
                 "format": TRAINING_FORMAT}
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))

@@ -47,14 +47,20 @@ class Denoised:
 
 
 @torch.no_grad()
-def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb: torch.Tensor, start_depth: torch.Tensor | None, goal_depth: torch.Tensor | None,
-            num_frames: int, horizon: int, generator: torch.Generator) -> Denoised:
-    """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w]."""
+def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb: torch.Tensor | None, start_depth: torch.Tensor | None, goal_depth: torch.Tensor | None,
+            num_frames: int, horizon: int, generator: torch.Generator, given_actions: torch.Tensor | None = None) -> Denoised:
+    """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w].
+
+    given_actions [B, N, 2] (NWM-normalised): an action-conditioned world model's rollout; the actions are
+    held clean and only the frames are denoised (goal_rgb None: no goal in the condition).
+    """
     began = time.perf_counter()
     batch, channels, height, width = start_rgb.shape
     device = start_rgb.device
     noise = lambda *shape: torch.randn(shape, generator=generator).to(device)
-    states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": noise(batch, horizon, model.config.action_dim)}
+    goal_rgb = torch.zeros_like(start_rgb) if goal_rgb is None else goal_rgb
+    actions = noise(batch, horizon, model.config.action_dim) if given_actions is None else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
+    states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": actions}
     conditions = {"rgb": model.conditions(start_rgb, goal_rgb, num_frames)}
     if model.config.use_depth:
         states["depth"] = noise(batch, num_frames, channels, height, width)
@@ -70,6 +76,8 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
         out = forward(timestep)
         predictions = {"rgb": out.rgb, "actions": out.actions, "depth": out.depth}
         for name in states:
+            if name == "actions" and given_actions is not None:
+                continue
             states[name] = schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
     final = forward(0)
     actions = model.unstandardize_actions(states["actions"])

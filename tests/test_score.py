@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import micro_run
 from stages.cli import main
@@ -18,12 +19,14 @@ from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
 SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+NWM_METHODS = {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16"}
 METHOD_KEYS = {"ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "ssim", "lpips", "time_s", "queries", "seeds"}
 
 
 @pytest.fixture(scope="module")
 def scored(tmp_path_factory):
     run = micro_run(tmp_path_factory.mktemp("score"), SMALL, "refine", {"denoise": ["--seeds", "2"]})
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
     assert main(["baselines", "--run-dir", str(run), "--preset", "micro", "--threads", "1"]) == 0
     assert main(["score", "--run-dir", str(run)]) == 0
     return run
@@ -31,7 +34,7 @@ def scored(tmp_path_factory):
 
 def test_scores_json_keeps_its_contract(scored):
     document = json.loads((scored / "scores.json").read_text())
-    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad"}
+    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS}
     for name, method in document["methods"].items():
         assert METHOD_KEYS <= set(method), name
         assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
@@ -39,7 +42,7 @@ def test_scores_json_keeps_its_contract(scored):
     assert document["methods"]["nomad"]["seeds"] == [0, 1, 2]
     assert document["methods"]["swam"]["psnr"] > 0 and document["methods"]["gnm"]["psnr"] is None
     rows = document["per_query"]
-    assert len(rows) == 3 * 2 + 3 + 3 + 3 * 3
+    assert len(rows) == 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3
     for row in rows:
         assert {"id", "method", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
         assert np.shape(row["pred_xy"]) == (8, 2) == np.shape(row["gt_xy"])
@@ -143,12 +146,46 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
         assert main(command) == 0, command
     assert not (unseen / "baselines").exists()  # nothing was trained on the unseen style
     zero_shot = json.loads((run / "scores.json").read_text())["zero_shot"]
-    assert set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad"} and zero_shot["queries"] == 3
+    assert set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS} and zero_shot["queries"] == 3
     unseen_scores = json.loads((unseen / "scores.json").read_text())["methods"]
     assert zero_shot["methods"]["gnm"]["ate"] == unseen_scores["gnm"]["ate"]
     plans = {r.message.method: r.message for r in ChannelReader(unseen / "05_baselines.mcap").messages([channels.PLAN.topic])}
     np.testing.assert_allclose([[w.x, w.y] for w in plans["mean_path"].waypoints_units],
                                json.loads((run / "baselines" / "mean_path" / "mean_path.json").read_text())["waypoints_units"], atol=1e-9)
     assert "Table 4 analogue" in (run / "report.md").read_text()
-    assert main(["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(tmp_path), "--force"]) != 0
+    assert main(["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(tmp_path), "--force", "--methods", "mean_path,gnm"]) != 0
     assert "run `swam baselines` on that run first" in capsys.readouterr().err
+
+
+def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored, capsys):
+    from swam_pipeline.baselines.nwm import NWMPlanner
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.planner import Planner
+    from swam_pipeline.sampling import denoise, make_sampler
+
+    world = Planner.from_pretrained(scored / "world_model")
+    assert world.model.condition_encoder is None and not world.model.config.use_vgar and not world.model.config.use_depth
+    assert json.loads((scored / "world_model" / "train_config.json").read_text())["world_model"] is True
+    nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
+    queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), Segment.QUERY, tuple(nomad.config.image_size))
+    latents = load_segments(ChannelReader(scored / "03_latents.mcap"), Segment.QUERY)
+    row = latents.ids.index(queries.ids[0])
+    start_latent = latents.frame_rgb[latents.frames[row][0]][None].float()
+    start, goal = queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]]
+    result = NWMPlanner(nomad, world).plan(start, goal, start_latent, goal[0], seed=1)
+    candidates = nomad.plan(np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=1)
+    plans = {r.message.method: r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
+             if r.message.id == queries.ids[0] and r.message.seed == 1}
+    for n in (2, 4, 8, 16):  # the best of the first n candidates, as the stage planned it
+        np.testing.assert_allclose(result.waypoints[n], candidates[int(np.argmin(result.distances[:n]))])
+        np.testing.assert_allclose([[w.x, w.y] for w in plans[f"nwm_nomad_x{n}"].waypoints_units], result.waypoints[n], atol=1e-5)
+    assert plans["nwm_nomad_x16"].planning_latency_s > plans["nwm_nomad_x2"].planning_latency_s
+    # A rollout holds the candidate actions clean: only the frames are denoised.
+    given = torch.from_numpy(np.stack([nomad.plan(start, goal, seed=s)[0] for s in (0, 1)])).float()
+    from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
+    actions = torch.from_numpy(normalize_deltas(waypoints_to_deltas(given.double().numpy()))).float()
+    out = denoise(world.model, make_sampler("ddim", world.training_scheduler, 3), start_latent.expand(2, -1, -1, -1), None, None, None, 8, 8,
+                  torch.Generator().manual_seed(0), given_actions=actions)
+    torch.testing.assert_close(out.actions, actions)
+    assert main(["baselines", "--run-dir", str(scored), "--preset", "micro", "--world-model", str(scored / "ckpt"), "--force"]) != 0
+    assert "not a world model" in capsys.readouterr().err

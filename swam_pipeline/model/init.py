@@ -27,7 +27,8 @@ def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransform
         raise InputError(folder, f"not a loadable CogVideoXTransformer3DModel ({error})") from None
 
 
-def swam_from_cogvideox(backbone: CogVideoXTransformer3DModel, use_depth: bool = True, use_vgar: bool = True, horizon: int = 8, **overrides) -> SWAMTransformer:
+def swam_from_cogvideox(backbone: CogVideoXTransformer3DModel, use_depth: bool = True, use_vgar: bool = True, horizon: int = 8, condition_width: int = 128,
+                        **overrides) -> SWAMTransformer:
     """A SWAM model holding `backbone`'s weights; the input channels CogVideoX lacks start at zero."""
     config = backbone.config
     if config.patch_size_t is not None or config.use_learned_positional_embeddings or config.ofs_embed_dim:
@@ -35,7 +36,7 @@ def swam_from_cogvideox(backbone: CogVideoXTransformer3DModel, use_depth: bool =
     latent_channels = config.out_channels or config.in_channels
     if config.in_channels not in (latent_channels, 2 * latent_channels):
         raise InputError("--init-from", f"in_channels {config.in_channels}: expected {latent_channels} (T2V) or {2 * latent_channels} (I2V)")
-    model = SWAMTransformer(latent_channels=latent_channels, horizon=horizon, use_depth=use_depth, use_vgar=use_vgar,
+    model = SWAMTransformer(latent_channels=latent_channels, horizon=horizon, use_depth=use_depth, use_vgar=use_vgar, condition_width=condition_width,
                             **{key: config[key] for key in BACKBONE_KEYS}, **overrides)
     state = backbone.state_dict()
     target = model.backbone.state_dict()

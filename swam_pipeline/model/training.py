@@ -13,6 +13,7 @@ by (seed, s), so a run killed after its last checkpoint and restarted repeats th
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -35,7 +36,7 @@ from swam_pipeline.model.transformer import SWAMTransformer
 MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
 # Part of every checkpoint's fingerprint: raise it when training changes what a checkpoint means,
 # so that `swam train` re-runs instead of calling an old checkpoint up to date.
-TRAINING_FORMAT = 2  # 2: actions diffused standardised
+TRAINING_FORMAT = 3  # 2: actions diffused standardised; 3: the condition encoder feeds the action tokens
 
 
 @dataclass(frozen=True)
@@ -63,9 +64,17 @@ class TrainConfig:
     # "epsilon" (the paper's objective) or "v_prediction": an epsilon model's small error at high noise levels is
     # multiplied by 1/sqrt(alpha_bar) when the clean sample is rebuilt; v-prediction keeps it bounded.
     prediction_type: str = "epsilon"
+    # The action-conditioned world model of the nwm_nomad baselines (NWM's two-stage planner): the same backbone,
+    # trained to denoise the frames given the start frame and the clean actions; no goal, no action loss.
+    world_model: bool = False
+
+    def __post_init__(self):
+        if self.world_model and (self.use_tsr or self.use_vgar):
+            raise InputError("world model", "has no actions to regularise or refine: train it without TSR and VGAR")
 
     def model_kwargs(self) -> dict:
-        return {"use_depth": self.use_depth, "use_vgar": self.use_vgar, "rope_base_frames": self.rope_base_frames}
+        kwargs = {"use_depth": self.use_depth, "use_vgar": self.use_vgar, "rope_base_frames": self.rope_base_frames}
+        return {**kwargs, "condition_width": 0} if self.world_model else kwargs
 
 
 PREDICTION_TYPES = ("epsilon", "v_prediction")
@@ -76,6 +85,13 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     # noise once divided by sqrt(alpha_bar); in a 300-step trial v-prediction cut the DDIM-5 sample error from 4.1 to 0.9.
     "tiny": TrainConfig(preset="tiny", steps=1500, batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
                         prediction_type="v_prediction"),
+}
+
+# nwm_nomad's world model: SWAM's backbone and preset, RGB only; on tiny half SWAM's steps, so that the default pipeline
+# keeps to its 40-minute budget (the report states both budgets).
+WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
+    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, steps=config.steps if name == "micro" else config.steps // 2)
+    for name, config in TRAIN_PRESETS.items()
 }
 
 
@@ -120,20 +136,22 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
     noise_rgb = torch.randn(target_rgb.shape, generator=generator)
     noise_actions = torch.randn(actions.shape, generator=generator)
     frames = target_rgb.shape[1]
-    rgb_condition = model.conditions(batch["start_rgb"], batch["goal_rgb"], frames)
+    goal_rgb = torch.zeros_like(batch["goal_rgb"]) if config.world_model else batch["goal_rgb"]
+    rgb_condition = model.conditions(batch["start_rgb"], goal_rgb, frames)
     noisy_depth = depth_condition = noise_depth = None
     if config.use_depth:
         noise_depth = torch.randn(batch["target_depth"].shape, generator=generator)
         noisy_depth = scheduler.add_noise(batch["target_depth"], noise_depth, timesteps)
         depth_condition = model.conditions(batch["start_depth"], batch["goal_depth"], frames)
     actions = model.standardize_actions(actions)
-    noisy_actions = scheduler.add_noise(actions, noise_actions, timesteps)
+    noisy_actions = actions if config.world_model else scheduler.add_noise(actions, noise_actions, timesteps)
     with torch.autocast(device_type="cuda" if target_rgb.is_cuda else "cpu", dtype=torch.bfloat16, enabled=config.bf16):
         out = model(scheduler.add_noise(target_rgb, noise_rgb, timesteps), rgb_condition, noisy_actions, timesteps, noisy_depth, depth_condition)
         refined = model.refine_actions(out.action_tokens, out.visual_tokens) if config.use_vgar else None
     mse = torch.nn.functional.mse_loss
     target = functools.partial(diffusion_target, scheduler, timesteps=timesteps)
-    losses = {"rgb": mse(out.rgb.float(), target(target_rgb, noise_rgb)), "actions": mse(out.actions.float(), target(actions, noise_actions))}
+    losses = {"rgb": mse(out.rgb.float(), target(target_rgb, noise_rgb))}
+    losses["actions"] = torch.zeros(()) if config.world_model else mse(out.actions.float(), target(actions, noise_actions))
     losses["depth"] = mse(out.depth.float(), target(batch["target_depth"], noise_depth)) if config.use_depth else torch.zeros(())
     losses["vgar"] = mse(refined.float(), actions) if refined is not None else torch.zeros(())
     if config.use_tsr:

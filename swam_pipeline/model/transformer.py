@@ -12,6 +12,13 @@ One token sequence holds both modalities (the paper's Sec. 3.2):
   CogVideoX uses for text, so the blocks are used unchanged (each stream keeps its own
   adaptive-norm "expert" parameters).
 
+The conditions also reach the action tokens directly: a small siamese convolutional encoder of the
+start and goal latents (RGB and depth of each, compared as [s, g, g - s, s * g], as GNM compares its
+two images) adds one vector to every action token (one for all, so any horizon works). The paper leaves open how its action tokens read
+the conditions; measured on the tiny world, a from-scratch 4-layer transformer never learned to
+(start/goal swapped: actions moved by < 1 %; the posterior mean at t = T stayed the mean path),
+while this encoder alone, trained as a regressor on the same latents, beats the pixel GNM.
+
 Outputs: epsilon for the RGB latents (CogVideoX's own output head), for the depth latents (a new
 head) and for the actions (a new head on the final action tokens), plus the final-layer visual
 tokens X_v and action tokens X_a for VGAR. Every module CogVideoX does not have starts at zero, so
@@ -60,6 +67,22 @@ def step_code(num_steps: int, device=None) -> torch.Tensor:
     return torch.cat([torch.sin(steps * frequencies), torch.cos(steps * frequencies)], dim=-1)
 
 
+class ConditionEncoder(nn.Module):
+    """Start and goal latents [B, S, h, w] (S: RGB and depth channels of one frame) -> a vector for the action tokens [B, 1, D]."""
+
+    def __init__(self, in_channels: int, width: int, out_dim: int, hidden: int = 256):
+        super().__init__()
+        block = lambda cin, cout, stride: nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1), nn.GroupNorm(8, cout), nn.SiLU())  # noqa: E731
+        self.encoder = nn.Sequential(block(in_channels, width, 1), block(width, width, 2), block(width, width, 1))
+        self.head = nn.Sequential(block(4 * width, width, 1), block(width, width, 2), nn.AdaptiveAvgPool2d(4), nn.Flatten(),
+                                  nn.Linear(16 * width, hidden), nn.SiLU(), nn.Linear(hidden, out_dim))
+
+    def forward(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        features = self.encoder(torch.cat([start, goal]))
+        s, g = features.chunk(2)
+        return self.head(torch.cat([s, g, g - s, s * g], dim=1))[:, None]
+
+
 class SWAMTransformer(ModelMixin, ConfigMixin):
     _supports_gradient_checkpointing = True
 
@@ -101,6 +124,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         # reading the start and goal; the model diffuses standardised actions instead.
         action_mean: tuple[float, ...] = (0.0, 0.0),
         action_std: tuple[float, ...] = (1.0, 1.0),
+        # Width of the ConditionEncoder that feeds the start and goal latents to the action tokens; 0: none.
+        condition_width: int = 0,
     ):
         super().__init__()
         streams = 4 if use_depth else 2
@@ -115,6 +140,9 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         self.action_norm = nn.LayerNorm(inner, eps=norm_eps)
         self.action_proj_out = nn.Linear(inner, action_dim)
         self.vgar = VGAR(inner, num_attention_heads, action_dim, norm_eps) if use_vgar else None
+        self.condition_encoder = None
+        if condition_width:
+            self.condition_encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), condition_width, text_embed_dim)
         self.gradient_checkpointing = False
         self.zero_new_outputs()
 
@@ -128,7 +156,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
 
     def zero_new_outputs(self) -> None:
         """Zero the layers through which the new inputs and outputs enter, as the paper initialises them."""
-        for layer in (self.depth_proj_out, self.action_embedding[-1], self.action_proj_out):
+        encoder_out = self.condition_encoder.head[-1] if self.condition_encoder is not None else None
+        for layer in (self.depth_proj_out, self.action_embedding[-1], self.action_proj_out, encoder_out):
             if layer is not None:
                 nn.init.zeros_(layer.weight)
                 nn.init.zeros_(layer.bias)
@@ -205,7 +234,14 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             image_rotary_emb = self.rotary_embedding(frames, height, width, noisy_rgb.device)
 
         emb = backbone.time_embedding(backbone.time_proj(timestep).to(noisy_rgb.dtype), None)
-        tokens = backbone.embedding_dropout(backbone.patch_embed(self.embed_actions(noisy_actions), torch.cat(parts, dim=2)))
+        action_embeds = self.embed_actions(noisy_actions)
+        if self.condition_encoder is not None:
+            ends = lambda condition: (condition[:, 0], condition[:, -1])  # noqa: E731
+            (start, goal), depth_ends = ends(rgb_condition), ends(depth_condition) if self.config.use_depth else None
+            if depth_ends is not None:
+                start, goal = torch.cat([start, depth_ends[0]], dim=1), torch.cat([goal, depth_ends[1]], dim=1)
+            action_embeds = action_embeds + self.condition_encoder(start, goal)
+        tokens = backbone.embedding_dropout(backbone.patch_embed(action_embeds, torch.cat(parts, dim=2)))
         horizon = noisy_actions.shape[1]
         action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
         for block in backbone.transformer_blocks:
