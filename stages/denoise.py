@@ -37,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
     parser.add_argument("--seed", type=int, default=0, help="first sampling seed")
     parser.add_argument("--seeds", type=int, default=1, help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)")
+    parser.add_argument("--noise-scale", type=float, default=1.0,
+                        help="scale of the initial noise (sampling temperature): 1 samples the model (the paper); below 1 trades diversity for accuracy")
     parser.add_argument("--limit", type=int, help="only the first N queries")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
@@ -50,12 +52,12 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise InputError(f"--seeds {args.seeds}", "needs at least one seed")
     seeds = list(range(args.seed, args.seed + args.seeds))
-    config = {"sampler": args.sampler, "steps": steps, "seeds": seeds, "limit": args.limit, "ckpt": str(checkpoint.resolve())}
+    config = {"sampler": args.sampler, "steps": steps, "seeds": seeds, "limit": args.limit, "ckpt": str(checkpoint.resolve()), "noise_scale": args.noise_scale}
     digest = fingerprint(NAME, config, [latents_path, checkpoint / "model", checkpoint / "planner.json"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
-    planner = Planner.from_pretrained(checkpoint, sampler=args.sampler, steps=steps, device=args.device)
+    planner = Planner.from_pretrained(checkpoint, sampler=args.sampler, steps=steps, device=args.device, noise_scale=args.noise_scale)
     queries = load_segments(ChannelReader(latents_path), kind=Segment.QUERY)
     rows = list(range(len(queries)))[: args.limit]
     total_seconds = 0.0

@@ -171,7 +171,7 @@ class _TrainingLog:
         losses = record.losses
         self.steps.append((now, TrainingStep(
             timestamp=to_timestamp(now), step=record.step, loss=losses["total"], loss_rgb=losses["rgb"], loss_depth=losses["depth"],
-            loss_actions=losses["actions"], loss_vgar=losses["vgar"], loss_tsr=losses["tsr"], learning_rate=record.learning_rate,
+            loss_actions=losses["actions"], loss_vgar=losses["vgar"], loss_tsr=losses["tsr"], loss_condition=losses.get("condition", 0.0), learning_rate=record.learning_rate,
             samples_per_second=record.samples_per_second, grad_norm=record.grad_norm,
         )))
 

@@ -52,12 +52,12 @@ def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndar
 
 class Planner:
     def __init__(self, model: SWAMTransformer, vae, training_scheduler: DDPMScheduler, spacing: float, sampler: str = DEFAULT_SAMPLER,
-                 steps: int | None = DEFAULT_STEPS, device: str = "cpu"):
+                 steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = 1.0):
         if model.config.latent_channels != vae.config.latent_channels:
             raise InputError("checkpoint", f"the model expects {model.config.latent_channels}-channel latents but the VAE makes {vae.config.latent_channels}-channel ones")
         self.model, self.vae = model.to(device).eval(), vae.to(device).eval()
         self.training_scheduler, self.spacing = training_scheduler, spacing
-        self.sampler, self.steps, self.device = sampler, steps, device
+        self.sampler, self.steps, self.device, self.noise_scale = sampler, steps, device, noise_scale
         self.image_size = (int(vae.config.sample_height), int(vae.config.sample_width))
         self.latent_frames = 8 // temporal_compression(vae)
         make_sampler(sampler, training_scheduler, steps)  # refuse an unknown sampler now
@@ -95,7 +95,7 @@ class Planner:
                                      "Planner.depth_from_metric for metric maps, or a depth backend's estimate)")
         scheduler = make_sampler(self.sampler, self.training_scheduler, self.steps)
         generator = torch.Generator().manual_seed(int(seed))
-        return denoise(self.model, scheduler, start_rgb, goal_rgb, start_depth, goal_depth, self.latent_frames, 8, generator)
+        return denoise(self.model, scheduler, start_rgb, goal_rgb, start_depth, goal_depth, self.latent_frames, 8, generator, noise_scale=self.noise_scale)
 
     @torch.no_grad()
     def refine(self, denoised_actions: torch.Tensor, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> np.ndarray:

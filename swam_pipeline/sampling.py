@@ -48,16 +48,18 @@ class Denoised:
 
 @torch.no_grad()
 def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb: torch.Tensor | None, start_depth: torch.Tensor | None, goal_depth: torch.Tensor | None,
-            num_frames: int, horizon: int, generator: torch.Generator, given_actions: torch.Tensor | None = None) -> Denoised:
+            num_frames: int, horizon: int, generator: torch.Generator, given_actions: torch.Tensor | None = None, noise_scale: float = 1.0) -> Denoised:
     """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w].
 
     given_actions [B, N, 2] (NWM-normalised): an action-conditioned world model's rollout; the actions are
     held clean and only the frames are denoised (goal_rgb None: no goal in the condition).
+    noise_scale: the initial noise's scale (sampling temperature); 1 samples the model's distribution, 0 follows
+    the deterministic samplers' path from its centre.
     """
     began = time.perf_counter()
     batch, channels, height, width = start_rgb.shape
     device = start_rgb.device
-    noise = lambda *shape: torch.randn(shape, generator=generator).to(device)
+    noise = lambda *shape: (torch.randn(shape, generator=generator) * noise_scale).to(device)
     goal_rgb = torch.zeros_like(start_rgb) if goal_rgb is None else goal_rgb
     actions = noise(batch, horizon, model.config.action_dim) if given_actions is None else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
     states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": actions}

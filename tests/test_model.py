@@ -67,8 +67,26 @@ def test_gradients_reach_every_new_module_after_one_step():
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    for name in ("depth_proj_out.weight", "action_proj_out.weight", "action_embedding.2.weight", "vgar.projection.weight"):
+    for name in ("depth_proj_out.weight", "action_proj_out.weight", "action_embedding.2.weight", "vgar.projection.weight", "condition_encoder.head.6.weight"):
         assert torch.count_nonzero(dict(model.named_parameters())[name]) > 0, name
+
+
+def test_condition_encoder_starts_silent_and_then_carries_start_and_goal_to_the_actions():
+    shape = SWAMTransformer.load_config_from_preset("micro")
+    torch.manual_seed(0)
+    with_encoder = SWAMTransformer(**shape)
+    torch.manual_seed(0)
+    without = SWAMTransformer(**{**shape, "condition_width": 0})
+    without.load_state_dict({k: v for k, v in with_encoder.state_dict().items() if not k.startswith("condition_")})
+    noisy, actions = torch.randn(2, 8, 4, 8, 8), torch.randn(2, 8, 2)
+    start, goal = torch.randn(2, 4, 8, 8), torch.randn(2, 4, 8, 8)
+    condition, t = with_encoder.conditions(start, goal, 8), torch.tensor([3, 900])
+    run = lambda model, cond: model(noisy, cond, actions, t, noisy, cond)  # noqa: E731
+    torch.testing.assert_close(run(with_encoder, condition).action_tokens, run(without, condition).action_tokens)  # zero-initialised output
+    torch.nn.init.normal_(with_encoder.condition_encoder.head[-1].weight, std=0.1)
+    swapped = with_encoder.conditions(goal, start, 8)
+    # Only the end slots of the condition feed the encoder: swapping start and goal moves the action tokens directly.
+    assert (run(with_encoder, condition).condition - run(with_encoder, swapped).condition).abs().max() > 1e-3
 
 
 def test_save_and_load_round_trip(tmp_path):

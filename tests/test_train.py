@@ -64,6 +64,29 @@ def test_tsr_is_the_endpoint_error_over_n():
     assert float(trajectory_scale_loss(actions, goal)) == pytest.approx(((10 - 10.0) ** 2 + 3.0**2) ** 0.5 / 8)
 
 
+def test_condition_loss_and_its_learning_rate():
+    import dataclasses
+
+    from swam_pipeline.model.training import compute_losses, make_scheduler, parameter_groups
+
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], condition_loss_weight=2.0, condition_lr_scale=5.0)
+    torch.manual_seed(0)
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    batch = {"target_rgb": torch.randn(2, 8, 4, 8, 8), "target_depth": torch.randn(2, 8, 4, 8, 8), "start_rgb": torch.randn(2, 4, 8, 8),
+             "goal_rgb": torch.randn(2, 4, 8, 8), "start_depth": torch.randn(2, 4, 8, 8), "goal_depth": torch.randn(2, 4, 8, 8),
+             "actions": torch.rand(2, 8, 2) * 2 - 1, "goal_position": torch.tensor([[8.0, 1.0], [4.0, -2.0]])}
+    losses = compute_losses(model, make_scheduler(config), batch, config, torch.Generator().manual_seed(0))
+    # The head starts on a zero condition vector: its prediction is its bias, regressed onto p_G / N.
+    expected = torch.nn.functional.mse_loss(model.condition_head.bias.expand(2, 2), batch["goal_position"] / 8)
+    torch.testing.assert_close(losses["condition"], expected)
+    parts = ("rgb", "depth", "actions", "vgar")
+    torch.testing.assert_close(losses["total"], sum(losses[k] for k in parts) + config.lambda_tsr * losses["tsr"] + 2.0 * losses["condition"])
+    groups = parameter_groups(model, config)
+    scaled = {id(p) for p in [*model.condition_encoder.parameters(), *model.condition_head.parameters()]}
+    assert [g["lr_scale"] for g in groups] == [1.0, 5.0] and {id(p) for p in groups[1]["params"]} == scaled
+    assert sum(len(g["params"]) for g in groups) == len(list(model.parameters()))
+
+
 def _train_command(run_dir, checkpoint, steps):
     return [sys.executable, "-m", "stages.cli", "train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(checkpoint),
             "--steps", str(steps), "--checkpoint-every", "10", "--threads", "1"]

@@ -67,6 +67,12 @@ class TrainConfig:
     # The action-conditioned world model of the nwm_nomad baselines (NWM's two-stage planner): the same backbone,
     # trained to denoise the frames given the start frame and the clean actions; no goal, no action loss.
     world_model: bool = False
+    # Weight of the auxiliary regression of the mean step to the goal (p_G / N, waypoint units) from the condition
+    # encoder's vector: a direct signal at every noise level, where the diffusion loss needs the conditions only at
+    # high noise. 0: none.
+    condition_loss_weight: float = 0.0
+    # The condition encoder's learning rate, as a multiple of learning_rate (a small CNN learns faster than the blocks).
+    condition_lr_scale: float = 1.0
 
     def __post_init__(self):
         if self.world_model and (self.use_tsr or self.use_vgar):
@@ -162,7 +168,12 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
         losses["tsr"] = trajectory_scale_loss(model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"])
     else:
         losses["tsr"] = torch.zeros(())
-    losses["total"] = losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]
+    losses["condition"] = torch.zeros(())
+    if config.condition_loss_weight and out.condition is not None:
+        mean_step = model.condition_head(out.condition[:, 0].float())
+        losses["condition"] = mse(mean_step, batch["goal_position"] / actions.shape[1])
+    losses["total"] = (losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]
+                       + config.condition_loss_weight * losses["condition"])
     return losses
 
 
@@ -199,6 +210,14 @@ def learning_rate(config: TrainConfig, step: int) -> float:
         return config.learning_rate * (step + 1) / config.warmup_steps
     progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
     return config.learning_rate * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def parameter_groups(model: SWAMTransformer, config: TrainConfig) -> list[dict]:
+    """The condition encoder and its head at condition_lr_scale times the learning rate, the rest at 1."""
+    scaled = [p for module in (model.condition_encoder, model.condition_head) if module is not None for p in module.parameters()]
+    ids = {id(p) for p in scaled}
+    groups = [{"params": [p for p in model.parameters() if id(p) not in ids], "lr_scale": 1.0}]
+    return groups + ([{"params": scaled, "lr_scale": config.condition_lr_scale}] if scaled else [])
 
 
 def action_statistics(data: LatentSegments) -> dict[str, list[float]]:
@@ -260,7 +279,7 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
     scheduler = make_scheduler(config)
     if config.gradient_checkpointing:
         model.enable_gradient_checkpointing()
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate, eps=config.adam_eps)
+    optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.learning_rate, eps=config.adam_eps)
     start = 0
     state = load_training_state(checkpoint, config) if resume else None
     if state is not None and state["step"] >= config.steps:
@@ -278,7 +297,7 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
     for step in range(start, config.steps):
         began = time.perf_counter()
         for group in optimizer.param_groups:
-            group["lr"] = learning_rate(config, step)
+            group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
         batch = data.batch(batch_rows(lengths, config, step, rank, world))
         forward = _Forward(wrapped, model) if distributed else model
         losses = compute_losses(forward, scheduler, batch, config, _step_generator(config.seed, step, rank))

@@ -58,6 +58,7 @@ class SWAMOutput:
     actions: torch.Tensor  # epsilon for the normalised actions [B, N, 2]
     visual_tokens: torch.Tensor  # X_v [B, L, D]
     action_tokens: torch.Tensor  # X_a [B, N, D]
+    condition: torch.Tensor | None = None  # the ConditionEncoder's vector [B, 1, D]
 
 
 def step_code(num_steps: int, device=None) -> torch.Tensor:
@@ -140,9 +141,11 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         self.action_norm = nn.LayerNorm(inner, eps=norm_eps)
         self.action_proj_out = nn.Linear(inner, action_dim)
         self.vgar = VGAR(inner, num_attention_heads, action_dim, norm_eps) if use_vgar else None
-        self.condition_encoder = None
+        self.condition_encoder = self.condition_head = None
         if condition_width:
             self.condition_encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), condition_width, text_embed_dim)
+            # Training only: regresses the mean step to the goal from the encoder's vector (TrainConfig.condition_loss_weight).
+            self.condition_head = nn.Linear(text_embed_dim, action_dim)
         self.gradient_checkpointing = False
         self.zero_new_outputs()
 
@@ -234,13 +237,14 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             image_rotary_emb = self.rotary_embedding(frames, height, width, noisy_rgb.device)
 
         emb = backbone.time_embedding(backbone.time_proj(timestep).to(noisy_rgb.dtype), None)
-        action_embeds = self.embed_actions(noisy_actions)
+        action_embeds, condition = self.embed_actions(noisy_actions), None
         if self.condition_encoder is not None:
             ends = lambda condition: (condition[:, 0], condition[:, -1])  # noqa: E731
             (start, goal), depth_ends = ends(rgb_condition), ends(depth_condition) if self.config.use_depth else None
             if depth_ends is not None:
                 start, goal = torch.cat([start, depth_ends[0]], dim=1), torch.cat([goal, depth_ends[1]], dim=1)
-            action_embeds = action_embeds + self.condition_encoder(start, goal)
+            condition = self.condition_encoder(start, goal)
+            action_embeds = action_embeds + condition
         tokens = backbone.embedding_dropout(backbone.patch_embed(action_embeds, torch.cat(parts, dim=2)))
         horizon = noisy_actions.shape[1]
         action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
@@ -254,7 +258,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         rgb = self._unpatchify(backbone.proj_out(modulated), batch, frames, height, width)
         depth = self._unpatchify(self.depth_proj_out(modulated), batch, frames, height, width) if self.config.use_depth else None
         actions = self.action_proj_out(self.action_norm(action_tokens))
-        return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens)
+        return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens, condition)
 
     def refine_actions(self, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> torch.Tensor:
         """VGAR and the action head: clean standardised actions [B, N, 2] from the final-layer tokens."""

@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from google.protobuf import timestamp_pb2 as google_dot_protobuf_dot_timestamp__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13swam/training.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\"\x80\x02\n\x0cTrainingStep\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x0c\n\x04step\x18\x02 \x01(\x04\x12\x0c\n\x04loss\x18\x03 \x01(\x01\x12\x10\n\x08loss_rgb\x18\x04 \x01(\x01\x12\x12\n\nloss_depth\x18\x05 \x01(\x01\x12\x14\n\x0closs_actions\x18\x06 \x01(\x01\x12\x11\n\tloss_vgar\x18\x07 \x01(\x01\x12\x10\n\x08loss_tsr\x18\x08 \x01(\x01\x12\x15\n\rlearning_rate\x18\t \x01(\x01\x12\x1a\n\x12samples_per_second\x18\n \x01(\x01\x12\x11\n\tgrad_norm\x18\x0b \x01(\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13swam/training.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\"\x98\x02\n\x0cTrainingStep\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x0c\n\x04step\x18\x02 \x01(\x04\x12\x0c\n\x04loss\x18\x03 \x01(\x01\x12\x10\n\x08loss_rgb\x18\x04 \x01(\x01\x12\x12\n\nloss_depth\x18\x05 \x01(\x01\x12\x14\n\x0closs_actions\x18\x06 \x01(\x01\x12\x11\n\tloss_vgar\x18\x07 \x01(\x01\x12\x10\n\x08loss_tsr\x18\x08 \x01(\x01\x12\x15\n\rlearning_rate\x18\t \x01(\x01\x12\x1a\n\x12samples_per_second\x18\n \x01(\x01\x12\x11\n\tgrad_norm\x18\x0b \x01(\x01\x12\x16\n\x0eloss_condition\x18\x0c \x01(\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,5 +33,5 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'swam.training_pb2', _global
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_TRAININGSTEP']._serialized_start=63
-  _globals['_TRAININGSTEP']._serialized_end=319
+  _globals['_TRAININGSTEP']._serialized_end=343
 # @@protoc_insertion_point(module_scope)
