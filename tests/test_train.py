@@ -76,11 +76,16 @@ def test_condition_loss_and_its_learning_rate():
              "goal_rgb": torch.randn(2, 4, 8, 8), "start_depth": torch.randn(2, 4, 8, 8), "goal_depth": torch.randn(2, 4, 8, 8),
              "actions": torch.rand(2, 8, 2) * 2 - 1, "goal_position": torch.tensor([[8.0, 1.0], [4.0, -2.0]])}
     losses = compute_losses(model, make_scheduler(config), batch, config, torch.Generator().manual_seed(0))
-    # The head starts on a zero condition vector: its prediction is its bias, regressed onto p_G / N.
-    expected = torch.nn.functional.mse_loss(model.condition_head.bias.expand(2, 2), batch["goal_position"] / 8)
+    # The head starts on a zero condition vector: its prediction is its bias, regressed onto the standardised actions.
+    expected = torch.nn.functional.mse_loss(model.condition_head.bias.view(1, 8, 2).expand(2, -1, -1), model.standardize_actions(batch["actions"]))
     torch.testing.assert_close(losses["condition"], expected)
     parts = ("rgb", "depth", "actions", "vgar")
     torch.testing.assert_close(losses["total"], sum(losses[k] for k in parts) + config.lambda_tsr * losses["tsr"] + 2.0 * losses["condition"])
+    # Extra segments for the condition loss alone join the step's own.
+    extra = {k: torch.randn(3, 4, 8, 8) for k in ("start_rgb", "goal_rgb", "start_depth", "goal_depth")} | {"actions": torch.rand(3, 8, 2) * 2 - 1}
+    with_extra = compute_losses(model, make_scheduler(config), {**batch, "condition_batch": extra}, config, torch.Generator().manual_seed(0))
+    targets = model.standardize_actions(torch.cat([batch["actions"], extra["actions"]]))
+    torch.testing.assert_close(with_extra["condition"], torch.nn.functional.mse_loss(model.condition_head.bias.view(1, 8, 2).expand(5, -1, -1), targets))
     groups = parameter_groups(model, config)
     scaled = {id(p) for p in [*model.condition_encoder.parameters(), *model.condition_head.parameters()]}
     assert [g["lr_scale"] for g in groups] == [1.0, 5.0] and {id(p) for p in groups[1]["params"]} == scaled

@@ -63,6 +63,15 @@ class LatentSegments:
             "actions": torch.stack([self.actions[r] for r in rows]), "goal_position": self.goal_position[rows], "spacing": self.spacing[rows],
         }
 
+    def ends(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Start and goal latents and actions only (any lengths' actions cut to the shortest), for the condition loss."""
+        rows = rows.tolist()
+        start = torch.tensor([self.frames[r][0] for r in rows])
+        goal = torch.tensor([self.frames[r][-1] for r in rows])
+        steps = min(len(self.actions[r]) for r in rows)
+        return {"start_rgb": self.frame_rgb[start].float(), "goal_rgb": self.frame_rgb[goal].float(), "start_depth": self.frame_depth[start].float(),
+                "goal_depth": self.frame_depth[goal].float(), "actions": torch.stack([self.actions[r][:steps] for r in rows])}
+
 
 def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSegments:
     """All segments of `kind` (Segment.TRAIN or Segment.QUERY) from a latent cache."""

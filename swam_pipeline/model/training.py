@@ -67,12 +67,15 @@ class TrainConfig:
     # The action-conditioned world model of the nwm_nomad baselines (NWM's two-stage planner): the same backbone,
     # trained to denoise the frames given the start frame and the clean actions; no goal, no action loss.
     world_model: bool = False
-    # Weight of the auxiliary regression of the mean step to the goal (p_G / N, waypoint units) from the condition
-    # encoder's vector: a direct signal at every noise level, where the diffusion loss needs the conditions only at
-    # high noise. 0: none.
+    # Weight of the auxiliary regression of the clean (standardised) actions from the condition encoder's vector, as
+    # GNM regresses its path: a direct signal at every noise level, where the diffusion loss needs the conditions only
+    # at high noise. Segments longer than the model's horizon (variable-length training) skip it. 0: none.
     condition_loss_weight: float = 0.0
     # The condition encoder's learning rate, as a multiple of learning_rate (a small CNN learns faster than the blocks).
     condition_lr_scale: float = 1.0
+    # Extra segments per step for the condition loss alone: the encoder is a small CNN on two latents, so it can see
+    # many more segments per step than the transformer at little cost. 0: only the step's batch.
+    condition_batch_size: int = 0
 
     def __post_init__(self):
         if self.world_model and (self.use_tsr or self.use_vgar):
@@ -86,17 +89,21 @@ class TrainConfig:
 PREDICTION_TYPES = ("epsilon", "v_prediction")
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
-    "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3),
+    "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3,
+                         condition_loss_weight=1.0, condition_batch_size=8),
     # v-prediction: measured on the epsilon tiny model, its constant error at t >= 800 turned every DDIM sample into
     # noise once divided by sqrt(alpha_bar); in a 300-step trial v-prediction cut the DDIM-5 sample error from 4.1 to 0.9.
+    # The condition loss, its 5x learning rate and 64 extra segments per step: measured over 600 steps, the x0 estimate
+    # of the actions at t = T (start and goal only) reached ATE 1.44 against 1.48 without them and 1.55 for the mean path.
     "tiny": TrainConfig(preset="tiny", steps=1500, batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
-                        prediction_type="v_prediction"),
+                        prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
 }
 
 # nwm_nomad's world model: SWAM's backbone and preset, RGB only; on tiny half SWAM's steps, so that the default pipeline
 # keeps to its 40-minute budget (the report states both budgets).
 WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
-    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, steps=config.steps if name == "micro" else config.steps // 2)
+    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0,
+                            steps=config.steps if name == "micro" else config.steps // 2)
     for name, config in TRAIN_PRESETS.items()
 }
 
@@ -169,9 +176,16 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
     else:
         losses["tsr"] = torch.zeros(())
     losses["condition"] = torch.zeros(())
-    if config.condition_loss_weight and out.condition is not None:
-        mean_step = model.condition_head(out.condition[:, 0].float())
-        losses["condition"] = mse(mean_step, batch["goal_position"] / actions.shape[1])
+    if config.condition_loss_weight and out.condition is not None and actions.shape[1] == model.config.horizon:
+        vectors, targets = out.condition[:, 0].float(), actions
+        extra = batch.get("condition_batch")
+        if extra is not None and extra["actions"].shape[1] == model.config.horizon:
+            depth = config.use_depth
+            start = torch.cat([extra["start_rgb"], extra["start_depth"]], dim=1) if depth else extra["start_rgb"]
+            goal = torch.cat([extra["goal_rgb"], extra["goal_depth"]], dim=1) if depth else extra["goal_rgb"]
+            vectors = torch.cat([vectors, model.condition_encoder(start, goal)[:, 0].float()])
+            targets = torch.cat([targets, model.standardize_actions(extra["actions"])])
+        losses["condition"] = mse(model.condition_head(vectors).view(targets.shape), targets)
     losses["total"] = (losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]
                        + config.condition_loss_weight * losses["condition"])
     return losses
@@ -299,6 +313,9 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
         batch = data.batch(batch_rows(lengths, config, step, rank, world))
+        if config.condition_loss_weight and config.condition_batch_size:
+            extra_rows = torch.randint(len(data), (config.condition_batch_size // world,), generator=_step_generator(config.seed + 1, step, rank))
+            batch["condition_batch"] = data.ends(extra_rows)
         forward = _Forward(wrapped, model) if distributed else model
         losses = compute_losses(forward, scheduler, batch, config, _step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)

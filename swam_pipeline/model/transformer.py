@@ -144,8 +144,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         self.condition_encoder = self.condition_head = None
         if condition_width:
             self.condition_encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), condition_width, text_embed_dim)
-            # Training only: regresses the mean step to the goal from the encoder's vector (TrainConfig.condition_loss_weight).
-            self.condition_head = nn.Linear(text_embed_dim, action_dim)
+            # Training only: regresses the clean standardised actions from the encoder's vector (TrainConfig.condition_loss_weight).
+            self.condition_head = nn.Linear(text_embed_dim, horizon * action_dim)
         self.gradient_checkpointing = False
         self.zero_new_outputs()
 
