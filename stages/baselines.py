@@ -5,7 +5,7 @@ start and goal images -> 8 waypoints), nomad (a goal-conditioned diffusion polic
 deltas, sampled with --seeds seeds) and nwm_nomad (NWM's two-stage planner: nomad's candidates
 rolled out by the action-conditioned world model of `swam train --world-model`, ranked against the
 goal; scored as nwm_nomad_x2, _x4, _x8 and _x16). Each query's /plan (swam.Plan) carries the method's name and
-seed; the trained models are saved to <run>/baselines/<method> (from_pretrained folders).
+seed (the sampling run's; each query's noise is seeded by sampling.query_seed(seed, query id)); the trained models are saved to <run>/baselines/<method> (from_pretrained folders).
 With --models-from RUN nothing is trained: RUN's models (and its mean path) plan this run's queries,
 which is how the report scores models on an unseen scene style (zero-shot).
 """
@@ -31,6 +31,7 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
 from swam_pipeline.messages import plan_message
 from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.sampling import query_seed
 
 NAME = "baselines"
 HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every query: 05_baselines.mcap"
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     world_model = args.world_model or (args.models_from or args.run_dir) / WORLD_MODEL
     presets = {name: TRAINED[name][0][args.preset] for name in methods if name in TRAINED}
     presets = {name: (kwargs, dataclasses.replace(train, **({"steps": args.steps} if args.steps else {}))) for name, (kwargs, train) in presets.items()}
-    config = {"methods": methods, "preset": args.preset, "max_episodes": args.max_episodes, "seeds": args.seeds,
+    config = {"methods": methods, "preset": args.preset, "max_episodes": args.max_episodes, "seeds": args.seeds, "noise": "per query",
               **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()}}
     trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
     if trained_models is not None:
@@ -111,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             report(NAME, f"{name}: {train_config.steps} steps of {train_config.batch_size} in {result['seconds']:.0f} s, final loss {result['final_loss']:.4f}")
         frames = lambda row: (queries.frames[queries.start_rows[row : row + 1]], queries.frames[queries.goal_rows[row : row + 1]])  # noqa: E731
         if name == "nomad":
-            planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=seed)[0])
+            planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0])
             if NWM in methods:
                 planners.update(_nwm_planners(args, model, world_model, queries, frames))
         else:
@@ -155,7 +156,7 @@ def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> di
         if (row, seed) not in results:
             start, goal = frames(row)
             start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
-            results[row, seed] = planner.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], seed)
+            results[row, seed] = planner.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], query_seed(seed, queries.ids[row]))
         return results[row, seed]
 
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"

@@ -3,8 +3,9 @@
 For every evaluation query (start frame, goal 8 frames later) the reverse process runs once, from
 noise to clean RGB latents, depth latents and 8 actions, conditioned on the start and goal latents.
 /denoised holds, per query, the latents, the actions, the final-layer tokens X_v and X_a, and the
-sampler, step count and seed (each query's noise comes from a generator seeded with --seed, so
-Planner.plan(..., seed=S) gives the same numbers).
+sampler, step count and seed: the sampling run's seed S; the query's noise comes from a generator
+seeded with sampling.query_seed(S, query id), so Planner.plan(..., seed=query_seed(S, id)) gives
+the same numbers, and every query draws its own noise.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, Planner
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.proto.swam.episode_pb2 import Segment
-from swam_pipeline.sampling import SAMPLERS
+from swam_pipeline.sampling import SAMPLERS, query_seed
 from swam_pipeline.tensors import to_tensor
 
 NAME = "denoise"
@@ -52,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise InputError(f"--seeds {args.seeds}", "needs at least one seed")
     seeds = list(range(args.seed, args.seed + args.seeds))
-    config = {"sampler": args.sampler, "steps": steps, "seeds": seeds, "limit": args.limit, "ckpt": str(checkpoint.resolve()), "noise_scale": args.noise_scale}
+    config = {"sampler": args.sampler, "steps": steps, "seeds": seeds, "limit": args.limit, "ckpt": str(checkpoint.resolve()), "noise_scale": args.noise_scale,
+              "noise": "per query"}
     digest = fingerprint(NAME, config, [latents_path, checkpoint / "model", checkpoint / "planner.json"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -68,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
             batch = {k: v.to(args.device) for k, v in queries.batch(torch.tensor([row])).items()}
             use_depth = planner.model.config.use_depth
             denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
-                                               batch["goal_depth"] if use_depth else None, seed)
+                                               batch["goal_depth"] if use_depth else None, query_seed(seed, queries.ids[row]))
             total_seconds += denoised.seconds
             time_ns = queries.start_stamps[row]
             sample = DenoisedSample(

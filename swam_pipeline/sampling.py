@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import copy
 import time
+import zlib
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
 
@@ -18,6 +20,12 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.model.transformer import SWAMTransformer
 
 SAMPLERS = ("ddpm", "ddim", "dpm++")
+
+
+def query_seed(seed: int, query_id: str) -> int:
+    """The noise seed of one query in sampling run `seed`: each query draws its own noise (one seed for every query
+    would give all queries the same initial noise, and a run's mean would rest on that one draw)."""
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(query_id.encode())]).generate_state(1)[0])
 
 
 def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None):
@@ -81,6 +89,7 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
             if name == "actions" and given_actions is not None:
                 continue
             states[name] = schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
-    final = forward(0)
+    # The final-layer tokens of the clean state, for VGAR; a world model's rollout (given actions) needs no VGAR.
+    final = out if given_actions is not None else forward(0)
     actions = model.unstandardize_actions(states["actions"])
     return Denoised(states["rgb"], states.get("depth"), actions, final.visual_tokens, final.action_tokens, time.perf_counter() - began)

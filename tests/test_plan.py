@@ -9,6 +9,7 @@ from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.planner import Planner
+from swam_pipeline.sampling import query_seed
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
@@ -61,7 +62,7 @@ def test_planner_api_agrees_with_the_stages(run_dir):
     denoised = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
     for sample, stage_plan in zip(denoised, plans):
         start, goal = from_timestamp(sample.timestamp), from_timestamp(sample.frame_stamps[-1])
-        plan = planner.plan(images[start], images[goal], depths[start], depths[goal], seed=sample.seed)
+        plan = planner.plan(images[start], images[goal], depths[start], depths[goal], seed=query_seed(sample.seed, sample.segment.id))
         np.testing.assert_allclose(plan.actions, [[d.x, d.y] for d in stage_plan.actions.deltas], atol=1e-4)
         np.testing.assert_allclose(plan.waypoints_m, [[w.x, w.y] for w in stage_plan.waypoints_m], atol=1e-4)
         assert plan.rgb.shape == (8, 32, 32, 3) and plan.depth.shape == (8, 32, 32)

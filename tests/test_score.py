@@ -15,6 +15,7 @@ from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy, load_planning_set
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate, rpe
 from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.sampling import query_seed
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
@@ -69,7 +70,7 @@ def test_baselines_are_real_models_on_the_same_split(scored):
     nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
     seeded = {(r.message.id, r.message.seed): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic]) if r.message.method == "nomad"}
     for seed in (0, 2):  # the stage's samples are the model's, seed for seed
-        np.testing.assert_allclose([[w.x, w.y] for w in seeded[(queries.ids[0], seed)].waypoints_units], nomad.plan(*first, seed=seed)[0], atol=1e-5)
+        np.testing.assert_allclose([[w.x, w.y] for w in seeded[(queries.ids[0], seed)].waypoints_units], nomad.plan(*first, seed=query_seed(seed, queries.ids[0]))[0], atol=1e-5)
     assert not np.allclose(nomad.plan(*first, seed=0), nomad.plan(*first, seed=2))
 
 
@@ -172,8 +173,8 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     row = latents.ids.index(queries.ids[0])
     start_latent = latents.frame_rgb[latents.frames[row][0]][None].float()
     start, goal = queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]]
-    result = NWMPlanner(nomad, world).plan(start, goal, start_latent, goal[0], seed=1)
-    candidates = nomad.plan(np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=1)
+    result = NWMPlanner(nomad, world).plan(start, goal, start_latent, goal[0], seed=query_seed(1, queries.ids[0]))
+    candidates = nomad.plan(np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=query_seed(1, queries.ids[0]))
     plans = {r.message.method: r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
              if r.message.id == queries.ids[0] and r.message.seed == 1}
     for n in (2, 4, 8, 16):  # the best of the first n candidates, as the stage planned it
