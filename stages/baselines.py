@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     training = None if trained_models else load_planning_set(decoded, Segment.TRAIN, size, args.max_episodes)
     if not len(queries) or (training is not None and not len(training)):
         raise InputError(decoded_path, f"the baselines need training segments and queries ({len(training)} and {len(queries)} found)")
-    planners = {}  # method -> (seeds, plan(row, seed) -> waypoints)
+    planners, nwm_note = {}, None  # method -> (seeds, plan(row, seed) -> waypoints)
     if "mean_path" in methods:
         path = _load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
@@ -114,14 +114,15 @@ def run(args: argparse.Namespace) -> int:
         if name == "nomad":
             planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0])
             if NWM in methods:
-                planners.update(_nwm_planners(args, model, world_model, queries, frames))
+                nwm_planners, nwm_note = _nwm_planners(args, model, world_model, queries, frames)
+                planners.update(nwm_planners)
         else:
             planners[name] = ([0], lambda row, seed, model=model: model.plan(*frames(row))[0])
 
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        if getattr(args, "nwm_note", None):
-            writer.add_metadata(NWM_METADATA, {"planner": args.nwm_note})
+        if nwm_note:
+            writer.add_metadata(NWM_METADATA, {"planner": nwm_note})
         for method, (seeds, plan) in planners.items():
             for row, seed in tqdm([(r, s) for r in range(len(queries)) for s in seeds], desc=f"baselines: plan ({method})", unit="sample", leave=False):
                 began = time.perf_counter()
@@ -137,8 +138,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> dict:
-    """nwm_nomad_x2..x16: one batched rollout of 16 candidates per query and seed serves all four (nested draws)."""
+def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> tuple[dict, str]:
+    """nwm_nomad_x2..x16: one batched rollout of 16 candidates per query and seed serves all four (nested draws);
+    and a line saying how they plan, for the report."""
     from swam_pipeline.baselines.nwm import CANDIDATE_COUNTS, METHOD_PREFIX, NWMPlanner, ssim_distance
     from swam_pipeline.imaging import fit_to_size
     from swam_pipeline.lpips import load_lpips
@@ -160,10 +162,11 @@ def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> di
         return results[row, seed]
 
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
-    args.nwm_note = f"candidates from nomad, rolled out by {world_model} ({world.sampler}, {world.num_steps} steps), ranked by {ranking} of the last frame to the goal"
-    report(NAME, f"{NWM}: {args.nwm_note}")
+    note = f"candidates from nomad, rolled out by {world_model} ({world.sampler}, {world.num_steps} steps), ranked by {ranking} of the last frame to the goal"
+    report(NAME, f"{NWM}: {note}")
     seeds = list(range(args.seeds))
-    return {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: (result(row, seed).waypoints[n], result(row, seed).seconds[n])) for n in CANDIDATE_COUNTS}
+    planners = {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: (result(row, seed).waypoints[n], result(row, seed).seconds[n])) for n in CANDIDATE_COUNTS}
+    return planners, note
 
 
 def _load_world_model(folder: pathlib.Path):

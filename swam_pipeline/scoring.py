@@ -169,7 +169,8 @@ def zero_shot_lines(zero_shot: dict | None) -> list[str]:
     if not zero_shot:
         return []
     lines = ["", "## Zero-shot: an unseen scene style (Table 4 analogue)", "",
-             f"The models trained above, without retraining, on {zero_shot['queries']} queries of `{zero_shot['dataset']}`. "
+             f"The models trained above, without retraining, on {zero_shot['queries']} queries of an unseen scene style "
+             f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder). "
              "Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.", "",
              "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | seeds |", "|---|---|---|---|---|---|---|"]
     for name, m in sorted(zero_shot["methods"].items(), key=lambda item: item[1]["ate"]):
