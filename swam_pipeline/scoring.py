@@ -207,9 +207,10 @@ def targets_lines(methods: dict) -> list[str]:
     nwm = methods.get("nwm_nomad_x16")
     if nwm is not None and swam["time_s"]:
         ratio = nwm["time_s"] / swam["time_s"]
-        lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} ({ratio:.1f}x).")
+        lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} ({ratio:.1f}x; nwm_nomad's 16 "
+                     "rollouts run as one batch, each candidate charged its share).")
     else:
-        lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 is not built yet).")
+        lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 was not run: `swam baselines --methods` without it).")
     return lines
 
 
