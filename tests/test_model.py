@@ -119,3 +119,18 @@ def test_rope_interpolation_keeps_longer_sequences_in_the_trained_range():
     plain = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
     torch.testing.assert_close(plain.rotary_embedding(8, 8, 8)[0], short_cos)
     assert not torch.allclose(plain.rotary_embedding(64, 8, 8)[0], long_cos)
+
+
+def test_noise_scale_zero_makes_deterministic_samplers_ignore_the_seed():
+    from diffusers import DDPMScheduler
+
+    from swam_pipeline.sampling import denoise, make_sampler, query_seed
+
+    torch.manual_seed(0)
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro")).eval()
+    scheduler = make_sampler("ddim", DDPMScheduler(num_train_timesteps=1000, prediction_type="v_prediction"), 3)
+    start, goal = torch.randn(1, 4, 8, 8), torch.randn(1, 4, 8, 8)
+    sample = lambda seed, scale: denoise(model, scheduler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(seed), noise_scale=scale)  # noqa: E731
+    torch.testing.assert_close(sample(1, 0.0).rgb, sample(2, 0.0).rgb)
+    assert not torch.allclose(sample(1, 1.0).rgb, sample(2, 1.0).rgb)
+    assert query_seed(0, "a") != query_seed(0, "b") and query_seed(0, "a") == query_seed(0, "a") != query_seed(1, "a")
