@@ -82,9 +82,10 @@ def test_report_and_mcap_files(scored, mcapcheck):
         assert (scored / "report" / name).stat().st_size > 1000
         assert f"report/{name}" in report
     counts = ChannelReader(scored / "06_scores.mcap").topics()
-    assert counts["/scores/query"] == 21
+    assert counts["/scores/query"] == 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3  # swam x 2 seeds, mean_path, gnm, nomad x 3, nwm_nomad x4 x 3
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
+    assert "ranked by 1 - SSIM" in ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")["planner"]
     assert main(["score", "--run-dir", str(scored)]) == 0  # up to date: nothing redone
 
 
