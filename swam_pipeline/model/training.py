@@ -180,10 +180,8 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
         vectors, targets = out.condition[:, 0].float(), actions
         extra = batch.get("condition_batch")
         if extra is not None and extra["actions"].shape[1] == model.config.horizon:
-            depth = config.use_depth
-            start = torch.cat([extra["start_rgb"], extra["start_depth"]], dim=1) if depth else extra["start_rgb"]
-            goal = torch.cat([extra["goal_rgb"], extra["goal_depth"]], dim=1) if depth else extra["goal_rgb"]
-            vectors = torch.cat([vectors, model.condition_encoder(start, goal)[:, 0].float()])
+            extra_vectors = model.encode_conditions(extra["start_rgb"], extra["goal_rgb"], extra["start_depth"], extra["goal_depth"])
+            vectors = torch.cat([vectors, extra_vectors[:, 0].float()])
             targets = torch.cat([targets, model.standardize_actions(extra["actions"])])
         losses["condition"] = mse(model.condition_head(vectors).view(targets.shape), targets)
     losses["total"] = (losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]

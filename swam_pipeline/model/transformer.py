@@ -212,6 +212,13 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         condition[:, -1] = goal
         return condition
 
+    def encode_conditions(self, start_rgb: torch.Tensor, goal_rgb: torch.Tensor, start_depth: torch.Tensor | None = None,
+                          goal_depth: torch.Tensor | None = None) -> torch.Tensor:
+        """The ConditionEncoder's vector [B, 1, D] for start and goal latents [B, C, h, w] (depth ones when the model has depth)."""
+        if self.config.use_depth:
+            start_rgb, goal_rgb = torch.cat([start_rgb, start_depth], dim=1), torch.cat([goal_rgb, goal_depth], dim=1)
+        return self.condition_encoder(start_rgb, goal_rgb)
+
     def embed_actions(self, noisy_actions: torch.Tensor) -> torch.Tensor:
         code = step_code(noisy_actions.shape[1], noisy_actions.device).to(noisy_actions.dtype)
         return self.action_embedding(torch.cat([noisy_actions, code.expand(noisy_actions.shape[0], -1, -1)], dim=-1))
@@ -239,11 +246,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         emb = backbone.time_embedding(backbone.time_proj(timestep).to(noisy_rgb.dtype), None)
         action_embeds, condition = self.embed_actions(noisy_actions), None
         if self.condition_encoder is not None:
-            ends = lambda condition: (condition[:, 0], condition[:, -1])  # noqa: E731
-            (start, goal), depth_ends = ends(rgb_condition), ends(depth_condition) if self.config.use_depth else None
-            if depth_ends is not None:
-                start, goal = torch.cat([start, depth_ends[0]], dim=1), torch.cat([goal, depth_ends[1]], dim=1)
-            condition = self.condition_encoder(start, goal)
+            depth_ends = (depth_condition[:, 0], depth_condition[:, -1]) if self.config.use_depth else (None, None)
+            condition = self.encode_conditions(rgb_condition[:, 0], rgb_condition[:, -1], *depth_ends)
             action_embeds = action_embeds + condition
         tokens = backbone.embedding_dropout(backbone.patch_embed(action_embeds, torch.cat(parts, dim=2)))
         horizon = noisy_actions.shape[1]
