@@ -82,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
-    if NWM in methods:
-        _load_world_model(world_model)  # refuse a missing or wrong one before anything is trained
+    world = _load_world_model(world_model) if NWM in methods else None  # a missing or wrong one is refused before anything is trained
 
     decoded = ChannelReader(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
@@ -114,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         if name == "nomad":
             planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0])
             if NWM in methods:
-                nwm_planners, nwm_note = _nwm_planners(args, model, world_model, queries, frames)
+                nwm_planners, nwm_note = _nwm_planners(args, model, world, world_model, queries, frames)
                 planners.update(nwm_planners)
         else:
             planners[name] = ([0], lambda row, seed, model=model: model.plan(*frames(row))[0])
@@ -138,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> tuple[dict, str]:
+def _nwm_planners(args, nomad, world, world_model: pathlib.Path, queries, frames) -> tuple[dict, str]:
     """nwm_nomad_x2..x16: one batched rollout of 16 candidates per query and seed serves all four (nested draws);
     and a line saying how they plan, for the report."""
     from swam_pipeline.baselines.nwm import CANDIDATE_COUNTS, METHOD_PREFIX, NWMPlanner, ssim_distance
@@ -146,7 +145,6 @@ def _nwm_planners(args, nomad, world_model: pathlib.Path, queries, frames) -> tu
     from swam_pipeline.lpips import load_lpips
     from swam_pipeline.model.data import load_segments
 
-    world = _load_world_model(world_model)
     lpips, _ = load_lpips(args.lpips_weights)
     distance = ssim_distance if lpips is None else (lambda frames, goal: lpips.rgb_distance(frames, np.repeat(goal[None], len(frames), axis=0)))
     planner = NWMPlanner(nomad, world, distance)
