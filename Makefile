@@ -25,6 +25,8 @@ LPIPS_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
 # The zero-shot row (synthetic data): the run's models, not retrained, on an unseen scene style; ZERO_SHOT= skips it.
 ZERO_SHOT ?= indoor
+# Queries of the zero-shot row (30 unseen test trajectories); half the main row's, to keep the pipeline in its budget.
+ZERO_SHOT_QUERIES ?= 50
 ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 
 # Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
@@ -60,14 +62,14 @@ endif
 	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) --world-model
 	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET) --seeds $(SEEDS) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-	$(SWAM) world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --out $(DATA_DIR)_$(ZERO_SHOT)
+	$(SWAM) world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test 30 --queries $(ZERO_SHOT_QUERIES) --out $(DATA_DIR)_$(ZERO_SHOT)
 	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR)
 	$(SWAM) depth --run-dir $(ZERO_SHOT_DIR)
 	$(SWAM) latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)
 	$(SWAM) denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)
 	$(SWAM) refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames
 	$(SWAM) baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
-	$(SWAM) score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+	$(SWAM) score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 endif
 	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
 	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"

@@ -208,7 +208,8 @@ def targets_lines(methods: dict) -> list[str]:
     if nwm is not None and swam["time_s"]:
         ratio = nwm["time_s"] / swam["time_s"]
         lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} ({ratio:.1f}x; nwm_nomad's 16 "
-                     "rollouts run as one batch, each candidate charged its share).")
+                     "rollouts run as one batch, each candidate charged its share; `bench/bench_plan.py` also times them one after "
+                     "another, as the paper does).")
     else:
         lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 was not run: `swam baselines --methods` without it).")
     return lines

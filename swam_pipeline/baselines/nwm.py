@@ -40,11 +40,13 @@ class NWMResult:
 
 class NWMPlanner:
     def __init__(self, policy: NoMaDPolicy, world_model, distance: Callable[[np.ndarray, np.ndarray], np.ndarray] = ssim_distance,
-                 counts: tuple[int, ...] = CANDIDATE_COUNTS):
-        """world_model: a Planner holding a `swam train --world-model` checkpoint (its model, VAE and sampler)."""
+                 counts: tuple[int, ...] = CANDIDATE_COUNTS, rollout_batch: int | None = None):
+        """world_model: a Planner holding a `swam train --world-model` checkpoint (its model, VAE and sampler).
+        rollout_batch: candidates rolled out together; None: all at once, 1: one after another, as the paper times them."""
         if temporal_compression(world_model.vae) != 1:
             raise ValueError("nwm_nomad decodes the last latent frame alone: it needs a VAE without temporal compression")
         self.policy, self.world, self.distance, self.counts = policy, world_model, distance, tuple(sorted(counts))
+        self.rollout_batch = rollout_batch
 
     @torch.no_grad()
     def rollout_last_frames(self, start_latent: torch.Tensor, waypoints: np.ndarray, seed: int) -> np.ndarray:
@@ -53,9 +55,12 @@ class NWMPlanner:
         world = self.world
         scheduler = make_sampler(world.sampler, world.training_scheduler, world.steps)
         generator = torch.Generator().manual_seed(int(seed))
-        start = start_latent.expand(len(actions), -1, -1, -1).to(world.device)
-        out = denoise(world.model, scheduler, start, None, None, None, world.latent_frames, actions.shape[1], generator, given_actions=actions)
-        return tensor_to_rgb(decode(world.vae, out.rgb[:, -1:]))[:, 0]
+        frames = []
+        for chunk in torch.split(actions, self.rollout_batch or len(actions)):
+            start = start_latent.expand(len(chunk), -1, -1, -1).to(world.device)
+            out = denoise(world.model, scheduler, start, None, None, None, world.latent_frames, chunk.shape[1], generator, given_actions=chunk)
+            frames.append(tensor_to_rgb(decode(world.vae, out.rgb[:, -1:]))[:, 0])
+        return np.concatenate(frames)
 
     def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_latent: torch.Tensor, goal_image: np.ndarray, seed: int) -> NWMResult:
         """start_rgb, goal_rgb [1, H, W, 3] at the policy's size; start_latent [1, C, h, w]; goal_image at the world model's size."""
@@ -63,8 +68,9 @@ class NWMPlanner:
         began = time.perf_counter()
         candidates = self.policy.plan(np.repeat(start_rgb, count, axis=0), np.repeat(goal_rgb, count, axis=0), seed=seed)
         distances = self.distance(self.rollout_last_frames(start_latent, candidates, seed), goal_image)
-        # All candidates go through in one batch; N candidates are charged N times the per-candidate share, which
-        # is less than N rollouts one after another would take (the paper times episodes without parallelism).
+        # With rollout_batch None all candidates go through in one batch and N candidates are charged N times the
+        # per-candidate share, less than N rollouts one after another take (as the paper times them: its x2..x16
+        # times grow in proportion to N; bench/bench_plan.py measures both).
         per_candidate = (time.perf_counter() - began) / count
         choice = {n: candidates[int(np.argmin(distances[:n]))] for n in self.counts}
         return NWMResult(choice, {n: n * per_candidate for n in self.counts}, distances)

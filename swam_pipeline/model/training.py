@@ -99,11 +99,11 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
                         prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
 }
 
-# nwm_nomad's world model: SWAM's backbone and preset, RGB only; on tiny half SWAM's steps, so that the default pipeline
-# keeps to its 40-minute budget (the report states both budgets).
+# nwm_nomad's world model: SWAM's backbone and preset, RGB only; on tiny a third of SWAM's steps, so that the default
+# pipeline keeps to its 40-minute budget (the report states both budgets; 750 steps ranked no better: nwm_nomad_x16 ATE 1.57).
 WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
     name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0,
-                            steps=config.steps if name == "micro" else config.steps // 2)
+                            steps=config.steps if name == "micro" else config.steps // 3)
     for name, config in TRAIN_PRESETS.items()
 }
 
