@@ -75,9 +75,10 @@ def _compare_with_nwm(args, model, vae, scheduler, start, goal, start_depth, goa
         for n in CANDIDATE_COUNTS:
             nwm = NWMPlanner(policy, world, counts=(n,), rollout_batch=rollout_batch)
             times[n] = statistics.median(nwm.plan(start[None], goal[None], start_latent, goal, seed=i).seconds[n] for i in range(args.repeats + 1))
+        most = CANDIDATE_COUNTS[-1]
         print(f"  nwm_nomad, rollouts {label}: " + ", ".join(f"x{n} {t:.3f} s" for n, t in times.items())
-              + f"; swam {times[16] / swam_seconds:.1f}x faster than x16")
-    print("  (`swam baselines` rolls out 16 in one batch per query and charges xN N/16 of it: x16 as above)")
+              + f"; swam {times[most] / swam_seconds:.1f}x faster than x{most}")
+    print(f"  (`swam baselines` rolls out {most} in one batch per query and charges xN N/{most} of it: x{most} as above)")
 
 if __name__ == "__main__":
     main()

@@ -182,6 +182,12 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
         np.testing.assert_allclose(result.waypoints[n], candidates[int(np.argmin(result.distances[:n]))])
         np.testing.assert_allclose([[w.x, w.y] for w in plans[f"nwm_nomad_x{n}"].waypoints_units], result.waypoints[n], atol=1e-5)
     assert plans["nwm_nomad_x16"].planning_latency_s > plans["nwm_nomad_x2"].planning_latency_s
+    # Rolled out one after another (the paper's timing) or in one batch: the same noise in the same order, the same frames.
+    batched = NWMPlanner(nomad, world).rollout_last_frames(start_latent, candidates[:3], seed=5)
+    sequential = NWMPlanner(nomad, world, rollout_batch=1).rollout_last_frames(start_latent, candidates[:3], seed=5)
+    assert sequential.shape == batched.shape == (3, *world.image_size, 3)
+    np.testing.assert_allclose(sequential.astype(int), batched.astype(int), atol=1)
+    assert not np.array_equal(batched[0], batched[1])
     # A rollout holds the candidate actions clean: only the frames are denoised.
     given = torch.from_numpy(np.stack([nomad.plan(start, goal, seed=s)[0] for s in (0, 1)])).float()
     from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
