@@ -47,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
     parser.add_argument("--prediction-type", choices=["epsilon", "v_prediction"], help="diffusion target (default: the preset's)")
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
+    parser.add_argument("--vgar-into-backbone", action="store_true",
+                        help="let VGAR's loss train the backbone's final-layer tokens too (the paper's wording; measured worse at tiny)")
     parser.add_argument("--world-model", action="store_true",
                         help="train the nwm_nomad baselines' action-conditioned world model instead (RGB frames from the start frame and the "
                              "clean actions; no goal, depth, TSR or VGAR) into <run-dir>/world_model")
@@ -68,6 +70,8 @@ def config_from_args(args: argparse.Namespace):
     flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
     if not args.world_model:
         flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar)
+        if args.vgar_into_backbone:
+            flags["vgar_stop_gradient"] = False
     return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
 
 

@@ -64,6 +64,29 @@ def test_tsr_is_the_endpoint_error_over_n():
     assert float(trajectory_scale_loss(actions, goal)) == pytest.approx(((10 - 10.0) ** 2 + 3.0**2) ** 0.5 / 8)
 
 
+def _micro_batch():
+    return {"target_rgb": torch.randn(2, 8, 4, 8, 8), "target_depth": torch.randn(2, 8, 4, 8, 8), "start_rgb": torch.randn(2, 4, 8, 8),
+            "goal_rgb": torch.randn(2, 4, 8, 8), "start_depth": torch.randn(2, 4, 8, 8), "goal_depth": torch.randn(2, 4, 8, 8),
+            "actions": torch.rand(2, 8, 2) * 2 - 1, "goal_position": torch.tensor([[8.0, 1.0], [4.0, -2.0]])}
+
+
+@pytest.mark.parametrize("stop_gradient", [True, False])
+def test_vgar_loss_reaches_the_backbone_only_when_asked(stop_gradient):
+    import dataclasses
+
+    from swam_pipeline.model.training import compute_losses, make_scheduler
+
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], vgar_stop_gradient=stop_gradient)
+    torch.manual_seed(0)
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    losses = compute_losses(model, make_scheduler(config), _micro_batch(), config, torch.Generator().manual_seed(0))
+    (losses["vgar"] + config.lambda_tsr * losses["tsr"]).backward()
+    backbone = [p.grad for name, p in model.named_parameters() if name.startswith("backbone.transformer_blocks.")]
+    assert backbone
+    assert all(g is None for g in backbone) == stop_gradient
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for name, p in model.vgar.named_parameters() if "action_head" in name)
+
+
 def test_condition_loss_and_its_learning_rate():
     import dataclasses
 
@@ -72,9 +95,7 @@ def test_condition_loss_and_its_learning_rate():
     config = dataclasses.replace(TRAIN_PRESETS["micro"], condition_loss_weight=2.0, condition_lr_scale=5.0)
     torch.manual_seed(0)
     model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
-    batch = {"target_rgb": torch.randn(2, 8, 4, 8, 8), "target_depth": torch.randn(2, 8, 4, 8, 8), "start_rgb": torch.randn(2, 4, 8, 8),
-             "goal_rgb": torch.randn(2, 4, 8, 8), "start_depth": torch.randn(2, 4, 8, 8), "goal_depth": torch.randn(2, 4, 8, 8),
-             "actions": torch.rand(2, 8, 2) * 2 - 1, "goal_position": torch.tensor([[8.0, 1.0], [4.0, -2.0]])}
+    batch = _micro_batch()
     losses = compute_losses(model, make_scheduler(config), batch, config, torch.Generator().manual_seed(0))
     # The head starts on a zero condition vector: its prediction is its bias, regressed onto the standardised actions.
     expected = torch.nn.functional.mse_loss(model.condition_head.bias.view(1, 8, 2).expand(2, -1, -1), model.standardize_actions(batch["actions"]))
