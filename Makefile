@@ -46,32 +46,37 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install --quiet --no-deps lpips==0.1.4
 	touch $@
 
-pipeline: setup
+# The pipeline's stage command lines; `swam chain` runs them in one process, so torch and diffusers are imported once
+# (about 8 s a stage on 2 cores), and ends with each stage's wall time.
+PIPELINE_STEPS :=
 ifeq ($(DATA),synthetic)
-	$(SWAM) world --preset $(PRESET) --out $(DATA_DIR)
+PIPELINE_STEPS += 'world --preset $(PRESET) --out $(DATA_DIR)'
 endif
-	$(SWAM) decode --data $(DATA) $(if $(LOGS),--logs $(LOGS),--data-dir $(DATA_DIR)) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))
-	$(SWAM) depth --run-dir $(RUN_DIR) $(if $(DEPTH_BACKEND),--backend $(DEPTH_BACKEND)) $(if $(DEPTH_WEIGHTS),--weights $(DEPTH_WEIGHTS))
+PIPELINE_STEPS += 'decode --data $(DATA) $(if $(LOGS),--logs $(LOGS),--data-dir $(DATA_DIR)) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))'
+PIPELINE_STEPS += 'depth --run-dir $(RUN_DIR) $(if $(DEPTH_BACKEND),--backend $(DEPTH_BACKEND)) $(if $(DEPTH_WEIGHTS),--weights $(DEPTH_WEIGHTS))'
 ifeq ($(VAE),)
-	$(SWAM) fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)
+PIPELINE_STEPS += 'fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)'
 endif
-	$(SWAM) latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))
-	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))
-	$(SWAM) denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)
-	$(SWAM) refine --run-dir $(RUN_DIR)
-	$(SWAM) train --run-dir $(RUN_DIR) --preset $(PRESET) --world-model
-	$(SWAM) baselines --run-dir $(RUN_DIR) --preset $(PRESET) --seeds $(SEEDS) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+PIPELINE_STEPS += 'latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))'
+PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))'
+PIPELINE_STEPS += 'denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)'
+PIPELINE_STEPS += 'refine --run-dir $(RUN_DIR)'
+PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) --world-model'
+PIPELINE_STEPS += 'baselines --run-dir $(RUN_DIR) --preset $(PRESET) --seeds $(SEEDS) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-	$(SWAM) world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test 30 --queries $(ZERO_SHOT_QUERIES) --out $(DATA_DIR)_$(ZERO_SHOT)
-	$(SWAM) decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR)
-	$(SWAM) depth --run-dir $(ZERO_SHOT_DIR)
-	$(SWAM) latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)
-	$(SWAM) denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)
-	$(SWAM) refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames
-	$(SWAM) baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
-	$(SWAM) score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test 30 --queries $(ZERO_SHOT_QUERIES) --out $(DATA_DIR)_$(ZERO_SHOT)'
+PIPELINE_STEPS += 'decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR)'
+PIPELINE_STEPS += 'depth --run-dir $(ZERO_SHOT_DIR)'
+PIPELINE_STEPS += 'latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)'
+PIPELINE_STEPS += 'denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)'
+PIPELINE_STEPS += 'refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames'
+PIPELINE_STEPS += 'baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
+PIPELINE_STEPS += 'score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
 endif
-	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+PIPELINE_STEPS += 'score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
+
+pipeline: setup
+	$(SWAM) chain $(PIPELINE_STEPS)
 	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"
 
 # The paper's Table 5: each variant is trained with the full model's budget in <run>/ablation/<name>, a run folder that
@@ -89,9 +94,8 @@ ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
 ablation-%: setup
 	mkdir -p $(RUN_DIR)/ablation/$*
 	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared $(RUN_DIR)/ablation/$*/$$shared; done
-	$(SWAM) train --run-dir $(RUN_DIR)/ablation/$* --preset $(PRESET) $(ablation_flags_$*)
-	$(SWAM) denoise --run-dir $(RUN_DIR)/ablation/$* --seeds $(SEEDS)
-	$(SWAM) refine --run-dir $(RUN_DIR)/ablation/$* --method $* --no-frames
+	$(SWAM) chain 'train --run-dir $(RUN_DIR)/ablation/$* --preset $(PRESET) $(ablation_flags_$*)' \
+		'denoise --run-dir $(RUN_DIR)/ablation/$* --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/ablation/$* --method $* --no-frames'
 
 test: setup mcapcheck
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q

@@ -42,8 +42,10 @@ def main() -> None:
     parser.add_argument("--latent-channels", type=int)
     parser.add_argument("--lr", type=float)
     parser.add_argument("--depth-fraction", type=float)
+    parser.add_argument("--batch-size", type=int)
     args = parser.parse_args()
     overrides = {"steps": args.steps, "latent_channels": args.latent_channels, "learning_rate": args.lr, "depth_fraction": args.depth_fraction,
+                 "batch_size": args.batch_size,
                  "block_out_channels": tuple(int(v) for v in args.blocks.split(",")) if args.blocks else None}
     config = dataclasses.replace(VAE_PRESETS[args.preset], **{k: v for k, v in overrides.items() if v is not None})
     with ProcessPoolExecutor(2) as pool:

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
+import time
 
 from swam_pipeline.errors import InputError, MissingResourceError
 
@@ -23,6 +25,8 @@ STAGES = {
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swam", description="SWAM planning pipeline: every stage reads and writes protobuf MCAP channels.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
+    if only is None:
+        commands.add_parser("chain", help="run several stage command lines in one process (see `swam chain --help`)")
     for name, module_name in STAGES.items():
         if only is not None and name != only:
             continue
@@ -33,8 +37,40 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+CHAIN_HELP = """usage: swam chain 'STAGE ARGS...' ['STAGE ARGS...' ...]
+
+Runs the stage command lines one after another in this one process, so that torch and diffusers
+are imported once instead of once per stage (about 8 s each on 2 cores); stops at the first that
+fails, with its exit status, and ends with each stage's wall time. `make pipeline` runs this way."""
+
+
+def chain(lines: list[str]) -> int:
+    if not lines or lines[0] in ("-h", "--help"):
+        print(CHAIN_HELP)
+        return 0 if lines else 2
+    timings = []
+    began = time.perf_counter()
+    for number, line in enumerate(lines, 1):
+        argv = shlex.split(line)
+        print(f"swam chain [{number}/{len(lines)}]: swam {line}", flush=True)
+        started = time.perf_counter()
+        try:
+            code = main(argv)
+        except SystemExit as exit_:  # argparse's own errors
+            code = exit_.code if isinstance(exit_.code, int) else 2
+        timings.append((argv[0] if argv else "?", time.perf_counter() - started))
+        if code:
+            print(f"swam chain: stopped at step {number} of {len(lines)} (swam {line}) with exit status {code}", file=sys.stderr)
+            return code
+    summary = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in timings)
+    print(f"swam chain: {len(lines)} stages in {time.perf_counter() - began:.0f} s ({summary})", flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "chain":
+        return chain(argv[1:])
     chosen = argv[0] if argv and argv[0] in STAGES else None
     args = build_parser(chosen).parse_args(argv)
     try:

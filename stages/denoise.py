@@ -21,7 +21,7 @@ from swam_pipeline import channels
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, Planner
+from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, Planner
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.sampling import SAMPLERS, query_seed
@@ -38,8 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
     parser.add_argument("--seed", type=int, default=0, help="first sampling seed")
     parser.add_argument("--seeds", type=int, default=1, help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)")
-    parser.add_argument("--noise-scale", type=float, default=1.0,
-                        help="scale of the initial noise (sampling temperature): 1 samples the model (the paper); below 1 trades diversity for accuracy")
+    parser.add_argument("--noise-scale", type=float, default=DEFAULT_NOISE_SCALE,
+                        help=f"scale of the initial noise (sampling temperature; default {DEFAULT_NOISE_SCALE}, chosen on training segments): "
+                             "1 samples the model (the paper); below 1 trades diversity for accuracy")
     parser.add_argument("--limit", type=int, help="only the first N queries")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import ABLATION, NWM_METADATA, WORLD_MODEL, ZERO_SHOT, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, fingerprint, record_provenance, report, up_to_date
+from stages._common import ABLATION, NWM_METADATA, WORLD_MODEL, ZERO_SHOT, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, STAGE_METADATA, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
 from swam_pipeline.errors import InputError
@@ -221,5 +221,7 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, q
             info["nwm_nomad"] = nwm["planner"]
     denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
     if denoised is not None:
-        info["swam_sampler"] = f"{denoised.message.sampler}, {denoised.message.steps} steps"
+        provenance = ChannelReader(run_dir / DENOISED).metadata(STAGE_METADATA) or {}
+        noise_scale = json.loads(provenance.get("config", "{}")).get("noise_scale")
+        info["swam_sampler"] = f"{denoised.message.sampler}, {denoised.message.steps} steps" + (f", noise scale {noise_scale}" if noise_scale is not None else "")
     return info

@@ -29,6 +29,10 @@ PLANNER_FILE = "planner.json"
 # Chosen by bench/bench_samplers.py on the tiny preset: DDIM with 5 steps planned as well as 10 or 25 (ATE 1.71 vs
 # 1.78 and 1.82 on 50 queries) in half the time; DDPM with 100 steps was slightly better (1.67) at 17x the time.
 DEFAULT_SAMPLER, DEFAULT_STEPS = "ddim", 5
+# The initial noise's scale (sampling temperature; 1 samples the model, as the paper does). Chosen by
+# bench/bench_temperature.py on 100 TRAINING segments of the tiny run (the test queries unused): ATE 0.73 at 0 and
+# 0.25, 0.76 at 0.5, 0.80 at 0.75, 0.85 at 1; 0.25 ties with 0 and keeps the samples, and the seeds, apart.
+DEFAULT_NOISE_SCALE = 0.25
 
 
 @dataclass
@@ -52,7 +56,7 @@ def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndar
 
 class Planner:
     def __init__(self, model: SWAMTransformer, vae, training_scheduler: DDPMScheduler, spacing: float, sampler: str = DEFAULT_SAMPLER,
-                 steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = 1.0):
+                 steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = DEFAULT_NOISE_SCALE):
         if model.config.latent_channels != vae.config.latent_channels:
             raise InputError("checkpoint", f"the model expects {model.config.latent_channels}-channel latents but the VAE makes {vae.config.latent_channels}-channel ones")
         self.model, self.vae = model.to(device).eval(), vae.to(device).eval()

@@ -99,3 +99,18 @@ def test_missing_dataset_folder(tmp_path, capsys):
     assert main(["decode", "--data", "scand", "--data-dir", str(tmp_path / "none"), "--run-dir", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err
     assert "dataset 'scand' not found" in err and "traj_names.txt" in err and len(err.strip().splitlines()) == 1
+
+
+def test_chain_runs_stages_in_one_process_and_stops_at_the_first_failure(tmp_path, capsys):
+    root = make_gnm_dataset(tmp_path / "recon")
+    run = tmp_path / "run"
+    decode_line = f"decode --data recon --data-dir {root} --run-dir {run}"
+    assert main(["chain", decode_line, decode_line + " --queries 3"]) == 0
+    captured = capsys.readouterr()
+    assert "[2/2]" in captured.out and "2 stages in" in captured.out and "3 evaluation queries" in captured.err
+    # A real dataset has no depth of its own and no Depth Anything weights here: step 2 fails, step 3 never runs.
+    assert main(["chain", decode_line, f"depth --run-dir {run}", decode_line]) == 2
+    captured = capsys.readouterr()
+    assert "stopped at step 2 of 3" in captured.err and "[3/3]" not in captured.out and not (run / "02_depth.mcap").exists()
+    assert main(["chain", "decode --no-such-flag", decode_line]) == 2  # argparse's own exit is a failed step
+    assert "[2/2]" not in capsys.readouterr().out
