@@ -70,7 +70,7 @@ PIPELINE_STEPS += 'depth --run-dir $(ZERO_SHOT_DIR)'
 PIPELINE_STEPS += 'latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)'
 PIPELINE_STEPS += 'denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames'
-PIPELINE_STEPS += 'baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
+PIPELINE_STEPS += 'baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) --sequential-timing 0 $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
 PIPELINE_STEPS += 'score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
 endif
 PIPELINE_STEPS += 'score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'

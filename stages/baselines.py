@@ -51,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-episodes", type=int, default=1000, help="training episodes held in memory")
     parser.add_argument("--world-model", type=pathlib.Path, help="nwm_nomad's world model checkpoint (default: <run-dir>/world_model, or that of --models-from)")
     parser.add_argument("--lpips-weights", type=pathlib.Path, help="rank nwm_nomad's rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM")
+    parser.add_argument("--sequential-timing", type=int, default=10, metavar="Q",
+                        help="also time nwm_nomad with its rollouts one after another, as the paper times it, on the first Q queries (0: not)")
     parser.add_argument("--models-from", type=pathlib.Path, help="plan with the models another run trained (zero-shot: its mean path too); train nothing")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
@@ -74,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
         config["models_from"] = str(trained_models.resolve())
     inputs = [decoded_path] + ([trained_models / m for m in methods if m != NWM] if trained_models else [])
     if NWM in methods:
-        config[NWM] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None}
+        config[NWM] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+                       "sequential_timing": args.sequential_timing}
         inputs += [world_model / "model", args.run_dir / LATENTS]
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
@@ -90,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     training = None if trained_models else load_planning_set(decoded, Segment.TRAIN, size, args.max_episodes)
     if not len(queries) or (training is not None and not len(training)):
         raise InputError(decoded_path, f"the baselines need training segments and queries ({len(training)} and {len(queries)} found)")
-    planners, nwm_note = {}, None  # method -> (seeds, plan(row, seed) -> waypoints)
+    planners, nwm_note = {}, {}  # method -> (seeds, plan(row, seed) -> waypoints); nwm_nomad's metadata
     if "mean_path" in methods:
         path = _load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
@@ -121,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         if nwm_note:
-            writer.add_metadata(NWM_METADATA, {"planner": nwm_note})
+            writer.add_metadata(NWM_METADATA, nwm_note)
         for method, (seeds, plan) in planners.items():
             for row, seed in tqdm([(r, s) for r in range(len(queries)) for s in seeds], desc=f"baselines: plan ({method})", unit="sample", leave=False):
                 began = time.perf_counter()
@@ -160,8 +163,19 @@ def _nwm_planners(args, nomad, world, world_model: pathlib.Path, queries, frames
         return results[row, seed]
 
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
-    note = f"candidates from nomad, rolled out by {world_model} ({world.sampler}, {world.num_steps} steps), ranked by {ranking} of the last frame to the goal"
-    report(NAME, f"{NWM}: {note}")
+    note = {"planner": f"candidates from nomad, rolled out by {world_model} ({world.sampler}, {world.num_steps} steps), ranked by {ranking} of the last frame to the goal"}
+    report(NAME, f"{NWM}: {note['planner']}")
+    if args.sequential_timing > 0:
+        # The paper's timing: its x2..x16 times grow in proportion to N, so its rollouts run one after another.
+        one_by_one = NWMPlanner(nomad, world, distance, rollout_batch=1)
+        count, timed = max(CANDIDATE_COUNTS), range(min(args.sequential_timing, len(queries)))
+        seconds = []
+        for row in tqdm(timed, desc=f"baselines: {NWM} rollouts one after another", unit="query", leave=False):
+            start, goal = frames(row)
+            start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
+            seconds.append(one_by_one.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], query_seed(0, queries.ids[row])).seconds[count] / count)
+        note |= {"sequential_seconds_per_candidate": f"{float(np.mean(seconds)):.6f}", "sequential_queries": str(len(seconds))}
+        report(NAME, f"{NWM}: rollouts one after another take {np.mean(seconds):.3f} s per candidate ({len(seconds)} queries): x{count} {count * np.mean(seconds):.2f} s")
     seeds = list(range(args.seeds))
     planners = {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: (result(row, seed).waypoints[n], result(row, seed).seconds[n])) for n in CANDIDATE_COUNTS}
     return planners, note

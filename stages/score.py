@@ -31,7 +31,7 @@ from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
-from swam_pipeline.scoring import QueryScore, machine_description, zero_shot_summary, plot_figures, report_markdown, scores_document
+from swam_pipeline.scoring import add_sequential_times, QueryScore, machine_description, zero_shot_summary, plot_figures, report_markdown, scores_document
 from swam_pipeline.tensors import from_tensor
 
 NAME = "score"
@@ -98,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
 
     run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth)), "lpips_note": lpips_note}
     document = scores_document(scores, run_info)
+    nwm = ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None
+    if nwm and "sequential_seconds_per_candidate" in nwm:
+        add_sequential_times(document, float(nwm["sequential_seconds_per_candidate"]), int(nwm["sequential_queries"]))
     if zero_shot.is_file():
         document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
     with ChannelWriter(output) as writer:

@@ -4,7 +4,8 @@ scores.json:
     methods.<name>: ate, rpe, success@1.0, success@0.5, success@0.25, psnr, ssim, lpips, time_s,
                     queries, seeds (each metric the mean over seeds of the mean over queries;
                     null where a method does not predict frames or a metric is unavailable),
-                    plus ate_std / rpe_std over seeds, depth_psnr, depth_ssim, depth_lpips
+                    plus ate_std / rpe_std over seeds, depth_psnr, depth_ssim, depth_lpips; nwm_nomad_xN also
+                    time_s_sequential, its time with the N rollouts one after another (the paper's timing)
     per_query: [{id, method, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
     zero_shot (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
                     models scored on an unseen scene style without retraining
@@ -112,6 +113,17 @@ def scores_document(scores: list[QueryScore], run_info: dict) -> dict:
     }
 
 
+NWM_PREFIX = "nwm_nomad_x"
+
+
+def add_sequential_times(document: dict, seconds_per_candidate: float, queries: int) -> None:
+    """nwm_nomad_xN's time with its N rollouts one after another: N times the measured per-candidate time."""
+    for name, m in document["methods"].items():
+        if name.startswith(NWM_PREFIX):
+            m["time_s_sequential"] = int(name[len(NWM_PREFIX):]) * seconds_per_candidate
+    document["run"]["nwm_nomad_sequential_timing"] = f"rollouts one after another on {queries} queries: {seconds_per_candidate:.3f} s per candidate"
+
+
 def machine_description() -> str:
     import os
 
@@ -139,8 +151,9 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         paper = PAPER_TABLE2.get(name)
         paper_cells = f"{paper['ate']:.2f} / {paper['rpe']:.2f} | {paper['time_s']:.2f}" if paper else "— | —"
         std = f" ± {m['ate_std']:.2f}" if len(m["seeds"]) > 1 else ""
+        time_cell = _fmt(m["time_s"], 3) + (f" ({m['time_s_sequential']:.3f} one by one)" if m.get("time_s_sequential") is not None else "")
         lines.append(f"| {name} | {_fmt(m['ate'])}{std} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
-                     f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {len(m['seeds'])} | {paper_cells} |")
+                     f"{_fmt(m['success@0.25'])} | {time_cell} | {len(m['seeds'])} | {paper_cells} |")
     lines += ["", "## Predicted frames (Table 1 analogue)", "", "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM | depth LPIPS |", "|---|---|---|---|---|---|---|"]
     for name, m in methods.items():
         if m.get("psnr") is not None:
@@ -206,10 +219,16 @@ def targets_lines(methods: dict) -> list[str]:
         lines.append(f"- SWAM's ATE lower than every baseline's: {verdict} (SWAM {swam['ate']:.2f}, best baseline {best_name} {best['ate']:.2f}).")
     nwm = methods.get("nwm_nomad_x16")
     if nwm is not None and swam["time_s"]:
-        ratio = nwm["time_s"] / swam["time_s"]
-        lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} ({ratio:.1f}x; nwm_nomad's 16 "
-                     "rollouts run as one batch, each candidate charged its share; `bench/bench_plan.py` also times them one after "
-                     "another, as the paper does).")
+        batched = nwm["time_s"] / swam["time_s"]
+        batched_text = f"{batched:.1f}x with nwm_nomad's 16 rollouts run as one batch, each candidate charged its share"
+        if nwm.get("time_s_sequential") is not None:
+            ratio = nwm["time_s_sequential"] / swam["time_s"]
+            lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} with the paper's timing "
+                         f"({ratio:.1f}x: the 16 rollouts one after another, {nwm['time_s_sequential']:.2f} s against SWAM's {swam['time_s']:.3f} s); "
+                         f"{batched_text}.")
+        else:
+            lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if batched >= 10 else 'MISSED'} ({batched_text}; "
+                         "`swam baselines --sequential-timing Q` also times them one after another, as the paper does).")
     else:
         lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 was not run: `swam baselines --methods` without it).")
     return lines

@@ -53,6 +53,14 @@ def test_scores_json_keeps_its_contract(scored):
     for seed in (0, 1):  # per seed the mean over queries, then the mean over seeds
         assert len([r for r in swam if r["seed"] == seed]) == 3
     assert document["methods"]["swam"]["ate"] == pytest.approx(np.mean([r["ate"] for r in swam]))
+    # nwm_nomad is also timed with its rollouts one after another (the paper's timing), on the first queries.
+    timing = ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")
+    per_candidate = float(timing["sequential_seconds_per_candidate"])
+    assert per_candidate > 0 and timing["sequential_queries"] == "3"
+    for n in (2, 4, 8, 16):
+        assert document["methods"][f"nwm_nomad_x{n}"]["time_s_sequential"] == pytest.approx(n * per_candidate)
+    assert "time_s_sequential" not in document["methods"]["nomad"]
+    assert "with the paper's timing" in (scored / "report.md").read_text()
 
 
 def test_baselines_are_real_models_on_the_same_split(scored):
