@@ -105,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
         if trained_models:
             model = _load_model(model_class, trained_models / name)
         else:
+            # Seeded here, not only in the training loop: the initial weights would otherwise depend on whatever drew
+            # from torch's generator before (the earlier stages, under `swam chain`).
+            torch.manual_seed(train_config.seed)
             model = model_class(**kwargs)
             with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
                 result = train_function(model, training, train_config, on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")))

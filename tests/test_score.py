@@ -205,3 +205,16 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     torch.testing.assert_close(out.actions, actions)
     assert main(["baselines", "--run-dir", str(scored), "--preset", "micro", "--world-model", str(scored / "ckpt"), "--force"]) != 0
     assert "not a world model" in capsys.readouterr().err
+
+
+def test_baseline_weights_do_not_depend_on_earlier_random_draws(tmp_path):
+    import torch
+
+    run = micro_run(tmp_path, SMALL, "decode")
+    weights = []
+    for draws in (3, 1000):  # what earlier stages in the same process (`swam chain`) took from torch's generator
+        torch.rand(draws)
+        assert main(["baselines", "--run-dir", str(run), "--preset", "micro", "--methods", "mean_path,gnm", "--steps", "2", "--threads", "1", "--force"]) == 0
+        weights.append(GNMPolicy.from_pretrained(run / "baselines" / "gnm").state_dict())
+    for name, tensor in weights[0].items():
+        torch.testing.assert_close(tensor, weights[1][name])
