@@ -158,11 +158,14 @@ def _nwm_planners(args, nomad, world, world_model: pathlib.Path, queries, frames
     latent_row = {segment_id: row for row, segment_id in enumerate(latents.ids)}
     results = {}  # (query row, seed) -> NWMResult, small: the four methods share each rollout
 
+    def plan(nwm: NWMPlanner, row: int, seed: int):
+        start, goal = frames(row)
+        start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
+        return nwm.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], query_seed(seed, queries.ids[row]))
+
     def result(row, seed):
         if (row, seed) not in results:
-            start, goal = frames(row)
-            start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
-            results[row, seed] = planner.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], query_seed(seed, queries.ids[row]))
+            results[row, seed] = plan(planner, row, seed)
         return results[row, seed]
 
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
@@ -174,9 +177,7 @@ def _nwm_planners(args, nomad, world, world_model: pathlib.Path, queries, frames
         count, timed = max(CANDIDATE_COUNTS), range(min(args.sequential_timing, len(queries)))
         seconds = []
         for row in tqdm(timed, desc=f"baselines: {NWM} rollouts one after another", unit="query", leave=False):
-            start, goal = frames(row)
-            start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
-            seconds.append(one_by_one.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], query_seed(0, queries.ids[row])).seconds[count] / count)
+            seconds.append(plan(one_by_one, row, 0).seconds[count] / count)
         note |= {"sequential_seconds_per_candidate": f"{float(np.mean(seconds)):.6f}", "sequential_queries": str(len(seconds))}
         report(NAME, f"{NWM}: rollouts one after another take {np.mean(seconds):.3f} s per candidate ({len(seconds)} queries): x{count} {count * np.mean(seconds):.2f} s")
     seeds = list(range(args.seeds))
