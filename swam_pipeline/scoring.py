@@ -113,14 +113,13 @@ def scores_document(scores: list[QueryScore], run_info: dict) -> dict:
     }
 
 
-NWM_PREFIX = "nwm_nomad_x"
-
-
 def add_sequential_times(document: dict, seconds_per_candidate: float, queries: int) -> None:
     """nwm_nomad_xN's time with its N rollouts one after another: N times the measured per-candidate time."""
+    from swam_pipeline.baselines.nwm import METHOD_PREFIX  # here: the rest of scoring needs no torch
+
     for name, m in document["methods"].items():
-        if name.startswith(NWM_PREFIX):
-            m["time_s_sequential"] = int(name[len(NWM_PREFIX):]) * seconds_per_candidate
+        if name.startswith(METHOD_PREFIX):
+            m["time_s_sequential"] = int(name[len(METHOD_PREFIX):]) * seconds_per_candidate
     document["run"]["nwm_nomad_sequential_timing"] = f"rollouts one after another on {queries} queries: {seconds_per_candidate:.3f} s per candidate"
 
 
