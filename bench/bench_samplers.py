@@ -3,7 +3,7 @@
     python bench/bench_samplers.py --run-dir runs/synthetic [--limit 100]
 
 For each sampler and step count, plans every evaluation query of the run's latent cache with the
-run's checkpoint (as `swam denoise` + `swam refine` do, without decoding frames) and prints the
+run's checkpoint (as `swam denoise` + `swam refine` do with sampling seed 0, without decoding frames) and prints the
 ATE against the true 8 waypoints (waypoint units, no alignment; the mean path's ATE beside it)
 and the denoising time per query.
 """
@@ -21,15 +21,13 @@ import torch
 
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
 from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.sampling import query_seed
 
 SETTINGS = [("ddim", 5), ("ddim", 10), ("ddim", 25), ("dpm++", 5), ("dpm++", 10), ("dpm++", 20), ("ddpm", 100), ("ddpm", 1000)]
-
-
-def ate(predicted: np.ndarray, true: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum((predicted - true) ** 2, axis=-1))))
 
 
 def main() -> None:
@@ -53,7 +51,8 @@ def main() -> None:
             batch = queries.batch(torch.tensor([row]))
             depth = planner.model.config.use_depth
             began = time.perf_counter()
-            denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if depth else None, batch["goal_depth"] if depth else None, 0)
+            denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if depth else None, batch["goal_depth"] if depth else None,
+                                               query_seed(0, queries.ids[row]))
             actions = planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens)
             seconds.append(time.perf_counter() - began)
             errors.append(ate(deltas_to_waypoints(unnormalize_deltas(actions)), truth))
