@@ -19,17 +19,17 @@ import statistics
 import numpy as np
 import torch
 
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import Planner
+from swam_pipeline.planner import Planner, actions_to_plan_arrays
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.sampling import query_seed
 
 
 def waypoints(actions: np.ndarray) -> np.ndarray:
-    return deltas_to_waypoints(unnormalize_deltas(np.asarray(actions, np.float64)))
+    """Normalised deltas -> waypoints in waypoint units."""
+    return actions_to_plan_arrays(actions, 1.0)[1]
 
 
 def main() -> None:
@@ -48,8 +48,9 @@ def main() -> None:
     batch = segments.batch(torch.as_tensor(rows))
     truth = [waypoints(a.numpy()) for a in batch["actions"]]
     print(f"{len(rows)} {args.split} segments of {args.run_dir / '03_latents.mcap'}, {args.seeds} seed(s), ATE in waypoint units")
+    planner = Planner.from_pretrained(args.ckpt or args.run_dir / "ckpt")
     for scale in [float(s) for s in args.scales.split(",")]:
-        planner = Planner.from_pretrained(args.ckpt or args.run_dir / "ckpt", noise_scale=scale)
+        planner.noise_scale = scale
         per_seed = []
         for seed in range(args.seeds):
             errors = []

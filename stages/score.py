@@ -96,10 +96,10 @@ def run(args: argparse.Namespace) -> int:
                          float(p.planning_latency_s), image=image_metrics.get((p.method, p.id, int(p.seed)), {})) for p in plans]
     frame_methods = {method for method, _, _ in image_metrics}
 
-    run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth)), "lpips_note": lpips_note}
+    nwm = (ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None) or {}
+    run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth), nwm), "lpips_note": lpips_note}
     document = scores_document(scores, run_info)
-    nwm = ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None
-    if nwm and "sequential_seconds_per_candidate" in nwm:
+    if "sequential_seconds_per_candidate" in nwm:
         add_sequential_times(document, float(nwm["sequential_seconds_per_candidate"]), int(nwm["sequential_queries"]))
     if zero_shot.is_file():
         document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
@@ -204,7 +204,7 @@ def _frames(reader: ChannelReader, channel, stamps: list[int]) -> np.ndarray:
     return np.stack([decode(by_time[t]) for t in stamps])
 
 
-def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, queries: int) -> dict:
+def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, queries: int, nwm: dict) -> dict:
     info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description()}
     train_config = checkpoint / "train_config.json"
     if train_config.is_file():
@@ -218,10 +218,8 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, q
     if world_config.is_file():
         trained = json.loads(world_config.read_text())
         info["world_model_training"] = f"{trained['steps']} steps of batch {trained['batch_size']} (lr {trained['learning_rate']}), RGB only, SWAM's backbone preset {trained['preset']}"
-    if (run_dir / BASELINES).is_file():
-        nwm = ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA)
-        if nwm:
-            info["nwm_nomad"] = nwm["planner"]
+    if "planner" in nwm:
+        info["nwm_nomad"] = nwm["planner"]
     denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
     if denoised is not None:
         provenance = ChannelReader(run_dir / DENOISED).metadata(STAGE_METADATA) or {}
