@@ -16,7 +16,12 @@ LOGS ?=
 VAE ?=
 # A pretrained CogVideoX transformer folder to start training from.
 INIT_FROM ?=
-DEPTH_BACKEND ?=
+# Depth from RGB: `learned` (the run's own monocular network, trained by fit-depth on the dataset's true depth: the
+# synthetic world ships it), depth-anything-3 or depth-anything-v2 (DEPTH_WEIGHTS=DIR); `dataset` is the oracle.
+DEPTH_BACKEND ?= $(if $(filter synthetic,$(DATA)),learned,depth-anything-3)
+# Wall-clock training minutes of every learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation);
+# empty: the preset's (5 minutes at tiny).
+BUDGET_MINUTES ?=
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
 SEEDS ?= 3
 DEPTH_WEIGHTS ?=
@@ -25,15 +30,17 @@ LPIPS_WEIGHTS ?=
 RUN_DIR := $(RUNS)/$(DATA)
 # The zero-shot row (synthetic data): the run's models, not retrained, on an unseen scene style; ZERO_SHOT= skips it.
 ZERO_SHOT ?= indoor
-# Queries of the zero-shot row (30 unseen test trajectories); half the main row's, to keep the pipeline in its budget.
-ZERO_SHOT_QUERIES ?= 50
+# Queries of the zero-shot row and the unseen test trajectories they are drawn from (fewer than the main row's, to keep
+# the pipeline in its budget; the micro smoke run's are smaller still).
+ZERO_SHOT_QUERIES ?= $(if $(filter micro,$(PRESET)),8,50)
+ZERO_SHOT_TRAJECTORIES ?= $(if $(filter micro,$(PRESET)),4,30)
 ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 
 # Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation world decode test proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds world decode test proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -46,6 +53,11 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install --quiet --no-deps lpips==0.1.4
 	touch $@
 
+BUDGET := $(if $(BUDGET_MINUTES),--budget-minutes $(BUDGET_MINUTES))
+DEPTH_MODEL := $(if $(filter learned,$(DEPTH_BACKEND)),$(if $(DEPTH_WEIGHTS),$(DEPTH_WEIGHTS),$(RUN_DIR)/depth_model),$(DEPTH_WEIGHTS))
+DEPTH_ARGS := --backend $(DEPTH_BACKEND) $(if $(DEPTH_MODEL),--weights $(DEPTH_MODEL))
+LPIPS := $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+
 # The pipeline's stage command lines; `swam chain` runs them in one process, so torch and diffusers are imported once
 # (about 8 s a stage on 2 cores), and ends with each stage's wall time.
 PIPELINE_STEPS :=
@@ -53,27 +65,30 @@ ifeq ($(DATA),synthetic)
 PIPELINE_STEPS += 'world --preset $(PRESET) --out $(DATA_DIR)'
 endif
 PIPELINE_STEPS += 'decode --data $(DATA) $(if $(LOGS),--logs $(LOGS),--data-dir $(DATA_DIR)) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))'
-PIPELINE_STEPS += 'depth --run-dir $(RUN_DIR) $(if $(DEPTH_BACKEND),--backend $(DEPTH_BACKEND)) $(if $(DEPTH_WEIGHTS),--weights $(DEPTH_WEIGHTS))'
+ifeq ($(DEPTH_BACKEND)$(DEPTH_WEIGHTS),learned)
+PIPELINE_STEPS += 'fit-depth --run-dir $(RUN_DIR) --preset $(PRESET)'
+endif
+PIPELINE_STEPS += 'depth --run-dir $(RUN_DIR) $(DEPTH_ARGS)'
 ifeq ($(VAE),)
 PIPELINE_STEPS += 'fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)'
 endif
 PIPELINE_STEPS += 'latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))'
-PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) $(if $(INIT_FROM),--init-from $(INIT_FROM))'
+PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) $(BUDGET) $(if $(INIT_FROM),--init-from $(INIT_FROM))'
 PIPELINE_STEPS += 'denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir $(RUN_DIR)'
-PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) --world-model'
-PIPELINE_STEPS += 'baselines --run-dir $(RUN_DIR) --preset $(PRESET) --seeds $(SEEDS) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
+PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) $(BUDGET) --world-model'
+PIPELINE_STEPS += 'baselines --run-dir $(RUN_DIR) --preset $(PRESET) $(BUDGET) --seeds $(SEEDS) $(LPIPS)'
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test 30 --queries $(ZERO_SHOT_QUERIES) --out $(DATA_DIR)_$(ZERO_SHOT)'
-PIPELINE_STEPS += 'decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR)'
-PIPELINE_STEPS += 'depth --run-dir $(ZERO_SHOT_DIR)'
+PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out $(DATA_DIR)_$(ZERO_SHOT)'
+PIPELINE_STEPS += 'decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR) --queries $(ZERO_SHOT_QUERIES)'
+PIPELINE_STEPS += 'depth --run-dir $(ZERO_SHOT_DIR) $(DEPTH_ARGS)'
 PIPELINE_STEPS += 'latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)'
 PIPELINE_STEPS += 'denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames'
-PIPELINE_STEPS += 'baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) --sequential-timing 0 $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
-PIPELINE_STEPS += 'score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
+PIPELINE_STEPS += 'baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) --sequential-timing 0 $(LPIPS)'
+PIPELINE_STEPS += 'score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(LPIPS)'
 endif
-PIPELINE_STEPS += 'score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))'
+PIPELINE_STEPS += 'score --run-dir $(RUN_DIR) $(LPIPS)'
 
 pipeline: setup
 	$(SWAM) chain $(PIPELINE_STEPS)
@@ -81,21 +96,40 @@ pipeline: setup
 
 # The paper's Table 5: each variant is trained with the full model's budget in <run>/ablation/<name>, a run folder that
 # shares the run's decoded frames, depth, latents and VAE; score then adds the Table 5 analogue to report.md.
-ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr
+# swam_oracle_depth is the full model on the dataset's true depth (its own depth labels and latents).
+ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
 ablation_flags_swam_depth_tsr := --no-vgar
+ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
+ablation_steps_swam_oracle_depth := 'depth --run-dir $(RUN_DIR)/ablation/swam_oracle_depth --backend dataset' 'latents --run-dir $(RUN_DIR)/ablation/swam_oracle_depth'
 
 ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
-	$(SWAM) score --run-dir $(RUN_DIR) $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+	$(SWAM) score --run-dir $(RUN_DIR) $(LPIPS)
 	@echo "ablation done: $(RUN_DIR)/report.md has the Table 5 analogue"
 
 ablation-%: setup
 	mkdir -p $(RUN_DIR)/ablation/$*
-	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared $(RUN_DIR)/ablation/$*/$$shared; done
-	$(SWAM) chain 'train --run-dir $(RUN_DIR)/ablation/$* --preset $(PRESET) $(ablation_flags_$*)' \
+	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared $(RUN_DIR)/ablation/$*/$$shared; done
+	$(SWAM) chain $(ablation_steps_$*) 'train --run-dir $(RUN_DIR)/ablation/$* --preset $(PRESET) $(BUDGET) $(ablation_flags_$*)' \
 		'denoise --run-dir $(RUN_DIR)/ablation/$* --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/ablation/$* --method $* --no-frames'
+
+# The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
+# itself) in <run>/seeds/<k>, on the run's data; score then reports mean ± std over the three training runs.
+TRAINING_SEEDS := 1 2
+
+seeds: pipeline $(addprefix seed-,$(TRAINING_SEEDS))
+	$(SWAM) score --run-dir $(RUN_DIR) $(LPIPS)
+	@echo "seeds done: $(RUN_DIR)/report.md shows the spread over training runs"
+
+seed-%: setup
+	mkdir -p $(RUN_DIR)/seeds/$*
+	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared $(RUN_DIR)/seeds/$*/$$shared; done
+	$(SWAM) chain 'train --run-dir $(RUN_DIR)/seeds/$* --preset $(PRESET) $(BUDGET) --seed $*' \
+		'denoise --run-dir $(RUN_DIR)/seeds/$* --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/seeds/$* --no-frames' \
+		'train --run-dir $(RUN_DIR)/seeds/$* --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
+		'baselines --run-dir $(RUN_DIR)/seeds/$* --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
 
 test: setup mcapcheck
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q

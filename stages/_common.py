@@ -15,6 +15,8 @@ from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files, part
 
 # The run folder's files, in pipeline order.
 DECODED = "01_decoded.mcap"
+# `swam fit-depth`: the learned monocular depth network that `swam depth --backend learned` labels frames with.
+DEPTH_MODEL = "depth_model"
 DEPTH = "02_depth.mcap"
 VAE = "vae"
 LATENTS = "03_latents.mcap"
@@ -26,6 +28,9 @@ BASELINES = "05_baselines.mcap"
 BASELINE_MODELS = "baselines"
 # `make ablation`: each Table 5 variant is a run folder <run>/ablation/<method> sharing the run's 01-03 files.
 ABLATION = "ablation"
+# `make seeds`: the run's learned methods trained again with training seed k, in <run>/seeds/<k> (sharing 01-03); the
+# report's spread over training runs.
+SEEDS = "seeds"
 # The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run folder.
 ZERO_SHOT = "zero_shot"
 # The action-conditioned world model of the nwm_nomad baselines (`swam train --world-model`).

@@ -1,11 +1,20 @@
-"""swam baselines: train the baselines on the run's training split and plan every query -> 05_baselines.mcap.
+"""swam baselines: train the baselines on the run's training split and plan every test query -> 05_baselines.mcap.
 
 Methods: mean_path (the training set's mean path, whatever the images), gnm (a direct policy,
 start and goal images -> 8 waypoints), nomad (a goal-conditioned diffusion policy over the 8
-deltas, sampled with --seeds seeds) and nwm_nomad (NWM's two-stage planner: nomad's candidates
-rolled out by the action-conditioned world model of `swam train --world-model`, ranked against the
-goal; scored as nwm_nomad_x2, _x4, _x8 and _x16). Each query's /plan (swam.Plan) carries the method's name and
-seed (the sampling run's; each query's noise is seeded by sampling.query_seed(seed, query id)); the trained models are saved to <run>/baselines/<method> (from_pretrained folders).
+deltas, sampled with --seeds seeds at a temperature chosen on the val queries), nwm_nomad (the SWAM
+paper's NWM+NoMaD: nomad's candidates rolled out by the action-conditioned world model of `swam
+train --world-model`, ranked against the goal; scored as nwm_nomad_x2, _x4, _x8 and _x16) and
+nwm_cem (NWM's own planner: the cross-entropy method over straight-line paths with the same world
+model and ranking). gnm and nomad train under the same wall-clock budget as SWAM and stop early on
+their val loss; the world model under SWAM's too (`swam train --world-model`).
+
+Each query's /plan (swam.Plan) carries the method's name, the seed of the sampling run (each query's
+noise is seeded by sampling.query_seed(seed, query id)) and its planning time in parts; for the
+world-model planners, with the rollouts one after another as the paper times them (measured on
+--sequential-timing queries). /baselines/rollout holds the world model's predicted latents of the
+path nwm_nomad_x16 and nwm_cem chose, which `swam score` decodes into Table 1's world-model rows.
+The trained models go to <run>/baselines/<method> (from_pretrained folders, train_report.json).
 With --models-from RUN nothing is trained: RUN's models (and its mean path) plan this run's queries,
 which is how the report scores models on an unseen scene style (zero-shot).
 """
@@ -22,40 +31,75 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
+from stages._common import BASELINES, BASELINE_MODELS, DECODED, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
+from swam_pipeline.baselines.nomad import TEMPERATURES
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
 from swam_pipeline.errors import InputError
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import plan_message
-from swam_pipeline.proto.swam.episode_pb2 import Segment
+from swam_pipeline.metrics import ate
+from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.sampling import query_seed
+from swam_pipeline.tensors import to_tensor
 
 NAME = "baselines"
-HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every query: 05_baselines.mcap"
+HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every test query: 05_baselines.mcap"
 # Trained methods: presets (model kwargs, training config), model class, training function.
 TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
-NWM = "nwm_nomad"
-METHODS = ("mean_path", *TRAINED, NWM)
+NWM, CEM = "nwm_nomad", "nwm_cem"
+METHODS = ("mean_path", *TRAINED, NWM, CEM)
 MEAN_PATH_FILE = "mean_path.json"
+PRIOR_FILE = "prior.json"
+TRAIN_REPORT = "train_report.json"
+# The world-model planners whose chosen rollout is kept for Table 1.
+ROLLOUT_METHODS = ("nwm_nomad_x16", CEM)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, from {', '.join(METHODS)}")
-    parser.add_argument("--steps", type=int, help="training steps of each trained baseline (default: the preset's)")
-    parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of the stochastic baselines (nomad)")
+    parser.add_argument("--steps", type=int, help="training steps of each trained baseline (instead of the preset's wall-clock budget)")
+    parser.add_argument("--budget-minutes", type=float, help="wall-clock training budget of each trained baseline (default: the preset's, SWAM's)")
+    parser.add_argument("--seed", type=int, default=0, help="training seed of gnm and nomad (batches, noise, initial weights)")
+    parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)")
+    parser.add_argument("--nomad-temperature", default="auto",
+                        help=f"nomad's sampling temperature, or auto: the best of {', '.join(map(str, TEMPERATURES))} on the val queries")
+    parser.add_argument("--candidate-temperature", type=float, default=1.0, help="nomad's temperature for nwm_nomad's candidates (1: NoMaD's own sampling)")
+    parser.add_argument("--cem-seeds", type=int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)")
     parser.add_argument("--max-episodes", type=int, default=1000, help="training episodes held in memory")
-    parser.add_argument("--world-model", type=pathlib.Path, help="nwm_nomad's world model checkpoint (default: <run-dir>/world_model, or that of --models-from)")
-    parser.add_argument("--lpips-weights", type=pathlib.Path, help="rank nwm_nomad's rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM")
+    parser.add_argument("--world-model", type=pathlib.Path, help="the world model of nwm_nomad and nwm_cem (default: <run-dir>/world_model, or that of --models-from)")
+    parser.add_argument("--lpips-weights", type=pathlib.Path, help="rank world-model rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM")
     parser.add_argument("--sequential-timing", type=int, default=10, metavar="Q",
-                        help="also time nwm_nomad with its rollouts one after another, as the paper times it, on the first Q queries (0: not)")
+                        help="time the world model's rollouts one after another, as the paper does, on the first Q queries (0: charge the batched time)")
     parser.add_argument("--models-from", type=pathlib.Path, help="plan with the models another run trained (zero-shot: its mean path too); train nothing")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
+
+
+def _training_config(train, args):
+    if args.budget_minutes is not None:
+        if not args.budget_minutes > 0:
+            raise InputError(f"--budget-minutes {args.budget_minutes}", "must be a positive number of minutes")
+        train = dataclasses.replace(train, budget_s=60.0 * args.budget_minutes)
+    elif args.steps is not None:
+        train = dataclasses.replace(train, steps=args.steps, budget_s=0.0)
+    return dataclasses.replace(train, seed=args.seed)
+
+
+def _temperature(text: str) -> float | None:
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 <= value <= 10.0:
+        raise InputError(f"--nomad-temperature {text}", "expected auto or a temperature between 0 and 10")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,130 +110,231 @@ def run(args: argparse.Namespace) -> int:
     decoded_path, output = args.run_dir / DECODED, args.run_dir / BASELINES
     if NWM in methods and "nomad" not in methods:
         raise InputError(f"--methods {args.methods}", "nwm_nomad samples its candidates from nomad: list nomad too")
+    if args.seeds < 1 or args.cem_seeds < 1:
+        raise InputError(f"--seeds {args.seeds} --cem-seeds {args.cem_seeds}", "need at least one sampling seed each")
+    uses_world = NWM in methods or CEM in methods
     world_model = args.world_model or (args.models_from or args.run_dir) / WORLD_MODEL
     presets = {name: TRAINED[name][0][args.preset] for name in methods if name in TRAINED}
-    presets = {name: (kwargs, dataclasses.replace(train, **({"steps": args.steps} if args.steps else {}))) for name, (kwargs, train) in presets.items()}
+    presets = {name: (kwargs, _training_config(train, args)) for name, (kwargs, train) in presets.items()}
+    nomad_temperature = _temperature(args.nomad_temperature)
     config = {"methods": methods, "preset": args.preset, "max_episodes": args.max_episodes, "seeds": args.seeds, "noise": "per query",
+              "nomad_temperature": args.nomad_temperature, "queries": "test", "early_stop": "val loss",
               **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()}}
     trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
     if trained_models is not None:
         config["models_from"] = str(trained_models.resolve())
-    inputs = [decoded_path] + ([trained_models / m for m in methods if m != NWM] if trained_models else [])
-    if NWM in methods:
-        config[NWM] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
-                       "sequential_timing": args.sequential_timing}
-        inputs += [world_model / "model", args.run_dir / LATENTS]
+    inputs = [decoded_path] + ([trained_models / m for m in methods if m in (*TRAINED, "mean_path", CEM)] if trained_models else [])
+    if uses_world:
+        config["world"] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+                           "sequential_timing": args.sequential_timing, "candidate_temperature": args.candidate_temperature, "cem_seeds": args.cem_seeds}
+        inputs += [world_model / "model"]
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
-    world = _load_world_model(world_model) if NWM in methods else None  # a missing or wrong one is refused before anything is trained
+    world = _load_world_model(world_model) if uses_world else None  # a missing or wrong one is refused before anything is trained
 
     decoded = ChannelReader(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
-    queries = load_planning_set(decoded, Segment.QUERY, size)
-    training = None if trained_models else load_planning_set(decoded, Segment.TRAIN, size, args.max_episodes)
+    queries = load_planning_set(decoded, "test", size)
+    training = None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes)
+    val = None if trained_models else load_planning_set(decoded, "val", size)
     if not len(queries) or (training is not None and not len(training)):
-        raise InputError(decoded_path, f"the baselines need training segments and queries ({len(training)} and {len(queries)} found)")
-    planners, nwm_note = {}, {}  # method -> (seeds, plan(row, seed) -> waypoints); nwm_nomad's metadata
+        raise InputError(decoded_path, f"the baselines need training segments and test queries ({len(training)} and {len(queries)} found)")
+    # method -> (seeds, plan(row, seed) -> (waypoints [8, 2], time breakdown)); rollouts: (method, row, seed) -> latents
+    planners, rollouts, world_note = {}, {}, {}
     if "mean_path" in methods:
         path = _load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
             with atomic_folder(args.run_dir / BASELINE_MODELS / "mean_path") as folder:
                 (folder / MEAN_PATH_FILE).write_text(json.dumps({"waypoints_units": path.tolist(), "segments": len(training)}))
-        planners["mean_path"] = ([0], lambda row, seed: path)
+        planners["mean_path"] = ([0], lambda row, seed: (path, {}))
+    frames = lambda row: (queries.frames[queries.start_rows[row : row + 1]], queries.frames[queries.goal_rows[row : row + 1]])  # noqa: E731
+    models = {}
     for name, (kwargs, train_config) in presets.items():
         _, model_class, train_function = TRAINED[name]
-        if trained_models:
-            model = _load_model(model_class, trained_models / name)
-        else:
-            # Seeded here, not only in the training loop: the initial weights would otherwise depend on whatever drew
-            # from torch's generator before (the earlier stages, under `swam chain`).
-            torch.manual_seed(train_config.seed)
-            model = model_class(**kwargs)
-            with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
-                result = train_function(model, training, train_config, on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")))
-            with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
-                model.save_pretrained(folder)
-                (folder / "train_report.json").write_text(json.dumps({**result, "segments": len(training)}, indent=2))
-            report(NAME, f"{name}: {train_config.steps} steps of {train_config.batch_size} in {result['seconds']:.0f} s, final loss {result['final_loss']:.4f}")
-        frames = lambda row: (queries.frames[queries.start_rows[row : row + 1]], queries.frames[queries.goal_rows[row : row + 1]])  # noqa: E731
+        models[name] = model = _load_model(model_class, trained_models / name) if trained_models else _train(args, name, model_class, kwargs, train_config,
+                                                                                                                train_function, training, val)
         if name == "nomad":
-            planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0])
-            if NWM in methods:
-                nwm_planners, nwm_note = _nwm_planners(args, model, world, world_model, queries, frames)
-                planners.update(nwm_planners)
+            if trained_models is None:
+                _choose_temperature(args, model, val, nomad_temperature)
+            planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0]))
         else:
-            planners[name] = ([0], lambda row, seed, model=model: model.plan(*frames(row))[0])
+            planners[name] = ([0], lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row))[0]))
+    if uses_world:
+        world_planners, rollouts, world_note = _world_model_planners(args, methods, models.get("nomad"), world, world_model, queries, frames,
+                                                                     training, trained_models)
+        planners.update(world_planners)
 
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        if nwm_note:
-            writer.add_metadata(NWM_METADATA, nwm_note)
+        if world_note:
+            writer.add_metadata(NWM_METADATA, world_note)
         for method, (seeds, plan) in planners.items():
             for row, seed in tqdm([(r, s) for r in range(len(queries)) for s in seeds], desc=f"baselines: plan ({method})", unit="sample", leave=False):
-                began = time.perf_counter()
-                waypoints = plan(row, seed)
-                seconds = time.perf_counter() - began
-                if isinstance(waypoints, tuple):  # a planner that times itself (nwm_nomad: its share of a batched rollout)
-                    waypoints, seconds = waypoints
+                waypoints, breakdown = plan(row, seed)
                 spacing, time_ns = float(queries.spacing[row]), int(queries.start_ns[row])
                 writer.write(channels.PLAN, plan_message(time_ns, queries.ids[row], time_ns, seed, normalize_deltas(waypoints_to_deltas(waypoints)),
-                                                         waypoints, waypoints * spacing, spacing, seconds, method=method), time_ns)
+                                                         waypoints, waypoints * spacing, spacing, sum(breakdown.values()), method=method,
+                                                         time_breakdown=breakdown), time_ns)
+                if (method, row, seed) in rollouts:
+                    writer.write(channels.WORLD_MODEL_ROLLOUT, DenoisedSample(
+                        timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=world.sampler, steps=world.num_steps, seed=seed,
+                        rgb=to_tensor(rollouts[method, row, seed], "rgb"), metric_waypoint_spacing=spacing, method=method,
+                        frame_stamps=[to_timestamp(t) for t in queries.frame_stamps[row][1:]], timestep_spacing=world.timestep_spacing), time_ns)
     trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
-    report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} queries ({trained_on})")
+    report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} test queries ({trained_on})")
     return 0
 
 
-def _nwm_planners(args, nomad, world, world_model: pathlib.Path, queries, frames) -> tuple[dict, str]:
-    """nwm_nomad_x2..x16: one batched rollout of 16 candidates per query and seed serves all four (nested draws);
-    and a line saying how they plan, for the report."""
-    from swam_pipeline.baselines.nwm import CANDIDATE_COUNTS, METHOD_PREFIX, NWMPlanner, ssim_distance
+def _timed(plan):
+    began = time.perf_counter()
+    waypoints = plan()
+    return waypoints, {"policy": time.perf_counter() - began}
+
+
+def _train(args, name: str, model_class, kwargs: dict, train_config, train_function, training, val):
+    # Seeded here, not only in the training loop: the initial weights would otherwise depend on whatever drew
+    # from torch's generator before (the earlier stages, under `swam chain`).
+    torch.manual_seed(train_config.seed)
+    model = model_class(**kwargs)
+    with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
+        def on_budget(steps: int) -> None:
+            bar.total = steps
+            bar.refresh()
+
+        result = train_function(model, training, train_config, on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")),
+                                val=val, on_budget=on_budget)
+    with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
+        model.save_pretrained(folder)
+        (folder / TRAIN_REPORT).write_text(json.dumps({**result, "segments": len(training), "seed": train_config.seed}, indent=2))
+    stop = f", stopped early on the val loss (weights of step {result['kept_step']})" if result["stopped_early"] else \
+        f", weights of step {result['kept_step']} (best val loss)"
+    report(NAME, f"{name}: {result['steps']} steps of {train_config.batch_size} in {result['seconds']:.0f} s{stop}; final loss {result['final_loss']:.4f}")
+    return model
+
+
+def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> None:
+    """nomad's sampling temperature: the given one, or the best on the val queries (one sampling run); saved with the model."""
+    if fixed is None:
+        if val is None or not len(val):
+            raise InputError(args.run_dir / DECODED, "choosing nomad's temperature needs val queries: give --nomad-temperature T")
+        start, goal = val.frames[val.start_rows], val.frames[val.goal_rows]
+        scores = {t: float(np.mean([ate(p, g) for p, g in zip(nomad.plan(start, goal, seed=0, temperature=t), val.waypoints)])) for t in TEMPERATURES}
+        fixed = min(scores, key=scores.get)
+        report(NAME, f"nomad: temperature {fixed} chosen on {len(val)} val queries (ATE " + ", ".join(f"{t}: {v:.3f}" for t, v in scores.items()) + ")")
+        choice = {"temperature_val_ate": {str(t): round(v, 4) for t, v in scores.items()}}
+    else:
+        choice = {}
+    nomad.register_to_config(temperature=float(fixed))
+    folder = args.run_dir / BASELINE_MODELS / "nomad"
+    with atomic_folder(folder) as staging:
+        nomad.save_pretrained(staging)
+        trained = json.loads((folder / TRAIN_REPORT).read_text())
+        (staging / TRAIN_REPORT).write_text(json.dumps({**trained, "temperature": float(fixed), **choice}, indent=2))
+
+
+def _world_model_planners(args, methods, nomad, world, world_model: pathlib.Path, queries, frames, training, trained_models) -> tuple[dict, dict, dict]:
+    """nwm_nomad_x2..x16 (one set of 16 rollouts per query and seed serves all four) and nwm_cem; the chosen rollouts' latents;
+    and the metadata saying how they plan, for the report."""
+    from swam_pipeline.baselines.nwm import CANDIDATE_COUNTS, CEM_SETTINGS, METHOD_PREFIX, CEMPlanner, NWMPlanner, ssim_distance
     from swam_pipeline.imaging import fit_to_size
     from swam_pipeline.lpips import load_lpips
-    from swam_pipeline.model.data import load_segments
 
     lpips, _ = load_lpips(args.lpips_weights)
     distance = ssim_distance if lpips is None else (lambda frames, goal: lpips.rgb_distance(frames, np.repeat(goal[None], len(frames), axis=0)))
-    planner = NWMPlanner(nomad, world, distance)
-    latents = load_segments(ChannelReader(args.run_dir / LATENTS), kind=Segment.QUERY)
-    latent_row = {segment_id: row for row, segment_id in enumerate(latents.ids)}
-    results = {}  # (query row, seed) -> NWMResult, small: the four methods share each rollout
-
-    def plan(nwm: NWMPlanner, row: int, seed: int):
-        start, goal = frames(row)
-        start_latent = latents.frame_rgb[latents.frames[latent_row[queries.ids[row]]][0]][None].float()
-        return nwm.plan(start, goal, start_latent, fit_to_size(goal, world.image_size)[0], query_seed(seed, queries.ids[row]))
-
-    def result(row, seed):
-        if (row, seed) not in results:
-            results[row, seed] = plan(planner, row, seed)
-        return results[row, seed]
-
+    world_frame = lambda frame_row: fit_to_size(queries.frames[[frame_row]], world.image_size)[0]  # noqa: E731  one [H, W, 3] frame
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
-    note = {"planner": f"candidates from nomad, rolled out by {world_model} ({world.sampler}, {world.num_steps} steps), ranked by {ranking} of the last frame to the goal"}
-    report(NAME, f"{NWM}: {note['planner']}")
+    note = {"world_model": str(world_model.resolve()), "planner": f"rollouts by {world_model} ({world.sampler}, {world.num_steps} steps, {world.timestep_spacing} spacing), ranked by {ranking} "
+                       "of the last predicted frame to the goal"}
+    planners, rollouts, seeds = {}, {}, list(range(args.seeds))
+    nwm = NWMPlanner(nomad, world, distance, temperature=args.candidate_temperature) if NWM in methods else None
+    cem = prior = None
+    if CEM in methods:
+        prior = _cem_prior(args, training, trained_models)
+        cem = CEMPlanner(world, *prior, distance)
+        note["nwm_cem"] = (f"cross-entropy method over straight lines: {CEM_SETTINGS.samples} samples a round, top {CEM_SETTINGS.top_k} refit, "
+                           f"{CEM_SETTINGS.iterations} rounds ({CEM_SETTINGS.samples * CEM_SETTINGS.iterations} rollouts a query; NWM: 120 samples, top 5, "
+                           f"1 round), prior from the training paths (mean {np.round(prior[0], 3).tolist()}, std {np.round(prior[1], 3).tolist()})")
+    if nwm is not None:
+        note["nwm_nomad"] = f"candidates from nomad at temperature {args.candidate_temperature}"
+    cache = {}
+
+    def nwm_result(row, seed):
+        """One set of 16 rollouts per query and seed serves x2..x16."""
+        if (row, seed) not in cache:
+            cache.clear()
+            cache[row, seed] = nwm.plan(*frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]),
+                                        query_seed(seed, queries.ids[row]))
+        return cache[row, seed]
+
+    per_rollout = None
     if args.sequential_timing > 0:
         # The paper's timing: its x2..x16 times grow in proportion to N, so its rollouts run one after another.
-        one_by_one = NWMPlanner(nomad, world, distance, rollout_batch=1)
-        count, timed = max(CANDIDATE_COUNTS), range(min(args.sequential_timing, len(queries)))
-        seconds = []
-        for row in tqdm(timed, desc=f"baselines: {NWM} rollouts one after another", unit="query", leave=False):
-            seconds.append(plan(one_by_one, row, 0).seconds[count] / count)
-        note |= {"sequential_seconds_per_candidate": f"{float(np.mean(seconds)):.6f}", "sequential_queries": str(len(seconds))}
-        report(NAME, f"{NWM}: rollouts one after another take {np.mean(seconds):.3f} s per candidate ({len(seconds)} queries): x{count} {count * np.mean(seconds):.2f} s")
-    seeds = list(range(args.seeds))
-    planners = {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: (result(row, seed).waypoints[n], result(row, seed).seconds[n])) for n in CANDIDATE_COUNTS}
-    return planners, note
+        one_by_one = (NWMPlanner(nomad, world, distance, rollout_batch=1, temperature=args.candidate_temperature) if nwm is not None
+                      else CEMPlanner(world, *prior, distance, rollout_batch=1))
+        timed = []
+        for row in tqdm(range(min(args.sequential_timing, len(queries))), desc="baselines: world-model rollouts one after another", unit="query", leave=False):
+            if nwm is not None:
+                timed.append(one_by_one.plan(*frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0).seconds_per_rollout)
+            else:
+                result = one_by_one.plan(world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0)
+                timed.append(result.time_breakdown["rollouts"] / result.rollouts)
+        per_rollout = float(np.mean(timed))
+        note |= {"sequential_seconds_per_rollout": f"{per_rollout:.9f}", "sequential_queries": str(len(timed))}
+        report(NAME, f"world model: a rollout takes {per_rollout:.3f} s one after another ({len(timed)} queries)")
+    note["timing"] = ("rollouts one after another, as the paper times them" if per_rollout is not None else
+                      "rollouts batched, each charged its share (--sequential-timing 0)")
+
+    if nwm is not None:
+        def plan_nwm(row, seed, n):
+            result = nwm_result(row, seed)
+            breakdown = dict(result.time_breakdown[n])
+            if per_rollout is not None:
+                breakdown["rollouts"] = n * per_rollout
+            if f"{METHOD_PREFIX}{n}" in ROLLOUT_METHODS:
+                rollouts[f"{METHOD_PREFIX}{n}", row, seed] = result.latents[n]
+            return result.waypoints[n], breakdown
+
+        planners |= {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: plan_nwm(row, seed, n)) for n in CANDIDATE_COUNTS}
+    if cem is not None:
+        def plan_cem(row, seed):
+            result = cem.plan(world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), query_seed(seed, queries.ids[row]))
+            breakdown = dict(result.time_breakdown)
+            if per_rollout is not None:
+                breakdown["rollouts"] = result.rollouts * per_rollout
+            rollouts[CEM, row, seed] = result.latents
+            return result.waypoints, breakdown
+
+        planners[CEM] = (list(range(args.cem_seeds)), plan_cem)
+    report(NAME, f"world-model planners: {note['planner']}")
+    return planners, rollouts, note
+
+
+def _cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
+    """nwm_cem's prior: fitted on the training paths and saved, or a trained run's (--models-from)."""
+    from swam_pipeline.baselines.nwm import CEM_SETTINGS, straight_line_prior
+
+    if trained_models is not None:
+        path = trained_models / CEM / PRIOR_FILE
+        try:
+            saved = json.loads(path.read_text())
+            return np.array(saved["mean"], np.float64), np.array(saved["std"], np.float64)
+        except (OSError, ValueError, KeyError) as error:
+            raise InputError(path, f"no nwm_cem prior of a trained run ({type(error).__name__}); run `swam baselines` on that run first") from None
+    prior = straight_line_prior(training.waypoints)
+    with atomic_folder(args.run_dir / BASELINE_MODELS / CEM) as folder:
+        (folder / PRIOR_FILE).write_text(json.dumps({"mean": prior[0].tolist(), "std": prior[1].tolist(), "settings": dataclasses.asdict(CEM_SETTINGS)}))
+    return prior
 
 
 def _load_world_model(folder: pathlib.Path):
     from swam_pipeline.planner import Planner
 
     if not (folder / "model" / "config.json").is_file():
-        raise InputError(folder, "no world model for nwm_nomad: train it with `swam train --run-dir RUN --world-model` (or leave nwm_nomad out of --methods)")
+        raise InputError(folder, "no world model for nwm_nomad and nwm_cem: train it with `swam train --run-dir RUN --world-model` (or leave them out of --methods)")
     world = Planner.from_pretrained(folder)
     if world.model.condition_encoder is not None or world.model.config.use_vgar:
         raise InputError(folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)")
@@ -197,8 +342,6 @@ def _load_world_model(folder: pathlib.Path):
 
 
 def _load_mean_path(models: pathlib.Path):
-    import numpy as np
-
     path = models / "mean_path" / MEAN_PATH_FILE
     try:
         return np.array(json.loads(path.read_text())["waypoints_units"], np.float64)

@@ -16,7 +16,7 @@ from swam_pipeline.errors import InputError, MissingResourceError
 
 # Subcommand -> its module in stages/, in pipeline order.
 STAGES = {
-    "world": "world", "decode": "decode", "export-gnm": "export_gnm", "depth": "depth", "fit-vae": "fit_vae",
+    "world": "world", "decode": "decode", "export-gnm": "export_gnm", "fit-depth": "fit_depth", "depth": "depth", "fit-vae": "fit_vae",
     "latents": "latents", "train": "train", "denoise": "denoise", "refine": "refine", "baselines": "baselines", "score": "score", "live": "live", "replay": "replay",
     "check-init": "check_init",
 }

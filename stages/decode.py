@@ -15,7 +15,7 @@ from tqdm import tqdm
 from stages._common import DECODED, Warnings, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
-from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, GnmDataset
+from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS, GnmDataset
 from swam_pipeline.datasets.logs import LogDataset, LogOptions
 from swam_pipeline.datasets.specs import dataset_spec
 from swam_pipeline.decode import Frame, Timeline, read_frames, valid_starts
@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", type=pathlib.Path, help="dataset folder (default: data/<data>)")
     parser.add_argument("--splits", type=pathlib.Path, help="folder holding <data>/{train,test}/traj_names.txt (default: <data-dir>/data_splits, then <data-dir>/../data_splits)")
     parser.add_argument("--spacing", type=float, help="metres per waypoint unit (required for datasets the pipeline does not know)")
-    parser.add_argument("--queries", type=int, default=DEFAULT_QUERY_COUNT, help="evaluation queries to draw when the dataset has no navigation_eval.pkl")
+    parser.add_argument("--queries", type=int, default=DEFAULT_QUERY_COUNT, help="planning queries to draw for val and for test when the dataset has no navigation_eval.pkl")
     logs = parser.add_argument_group("raw logs", "read raw RECON HDF5 files, ROS 1 bags or ROS 2 bags (SQLite or MCAP) instead of the folder layout")
     logs.add_argument("--logs", type=pathlib.Path, help="a log file, a ROS 2 bag folder, or a folder searched for logs")
     logs.add_argument("--image-topic", action="append", help="camera topic, sensor_msgs Image or CompressedImage (repeat to try several; default: the dataset's preset)")
@@ -66,13 +66,13 @@ def run(args: argparse.Namespace) -> int:
     if args.logs:
         options = LogOptions(tuple(args.image_topic or ()), tuple(args.odom_topic or ()), args.yaw_offset, spec.rate_hz,
                              args.image_size, args.max_skew, not args.keep_backward)
-        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "logs": str(args.logs.resolve()),
+        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "splits": SPLITS, "logs": str(args.logs.resolve()),
                   "log_options": dataclasses.asdict(options)}
         inputs = [args.logs]
     else:
         data_dir = args.data_dir or pathlib.Path("data") / args.data
         dataset = GnmDataset(spec, data_dir, args.splits)
-        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "data_dir": str(data_dir.resolve())}
+        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "splits": SPLITS, "data_dir": str(data_dir.resolve())}
         inputs = [data_dir] + ([dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else [])
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
@@ -85,18 +85,21 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, dataset.split_note)
 
     split_of = dataset.split_of()
-    names = [name for split in ("train", "test") for name in dataset.trajectory_names(split)]
+    names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
     with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:
         trajectories = {name: dataset.load(name) for name in bar}
-    lengths = {name: t.num_frames for name, t in trajectories.items() if split_of[name] == "test"}
-    queries, query_source = dataset.eval_queries(lengths, args.queries)
+    lengths = {name: t.num_frames for name, t in trajectories.items()}
     queries_by_trajectory: dict[str, list] = {}
-    for query in queries:
-        queries_by_trajectory.setdefault(query.trajectory, []).append(query)
+    query_sources = []
+    for split in QUERY_SPLITS:
+        queries, source = dataset.eval_queries(lengths, args.queries, split)
+        query_sources.append(f"{split}: {source}")
+        for query in queries:
+            queries_by_trajectory.setdefault(query.trajectory, []).append(query)
     intrinsics = dataset.camera_intrinsics()
 
     timeline = Timeline(spec.rate_hz)
-    totals = {"episodes": 0, "frames": 0, "segments": 0, "queries": 0}
+    totals = {"episodes": 0, "frames": 0, "segments": 0, **{f"{split} queries": 0 for split in QUERY_SPLITS}}
     total_frames = sum(t.num_frames for t in trajectories.values())
     with tqdm(total=total_frames, desc="decode", unit="frame") as progress, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
@@ -134,8 +137,10 @@ def run(args: argparse.Namespace) -> int:
                 writer.write(channels.TF, frame_transform(frame.time_ns, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw)), frame.time_ns)
             totals["episodes"] += 1
             totals["frames"] += len(frames)
-    report(NAME, f"wrote {output}: {totals['episodes']} episodes, {totals['frames']} frames, {totals['segments']} training segments, "
-                 f"{totals['queries']} evaluation queries ({query_source}); {warnings.summary()}")
+    splits = ", ".join(f"{len(dataset.trajectory_names(split))} {split}" for split in SPLITS)
+    queries_text = ", ".join(f"{totals[f'{split} queries']} {split} queries" for split in QUERY_SPLITS)
+    report(NAME, f"wrote {output}: {totals['episodes']} episodes ({splits}), {totals['frames']} frames, {totals['segments']} training segments, "
+                 f"{queries_text} ({'; '.join(query_sources)}); {warnings.summary()}")
     return 0
 
 
@@ -153,5 +158,5 @@ def _write_segments(writer, episode, trajectory, skipped, queries, timeline, sta
             continue
         time_ns = timeline.frame_time(start_ns, query.start_index)
         writer.write(channels.SEGMENT, Segment(timestamp=to_timestamp(time_ns), id=query.id, kind=Segment.QUERY, episode=episode.name,
-                                               start_index=query.start_index, goal_index=query.goal_index, split="test"), time_ns)
-        totals["queries"] += 1
+                                               start_index=query.start_index, goal_index=query.goal_index, split=episode.split), time_ns)
+        totals[f"{episode.split} queries"] += 1

@@ -12,7 +12,7 @@ import pathlib
 import numpy as np
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
+from stages._common import DECODED, DEPTH, DEPTH_MODEL, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, NORMALIZATION, colorize, load_backend
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
@@ -21,14 +21,15 @@ from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
 from swam_pipeline.messages import compressed_image, decode_image, depth_array, depth_image, encode_jpeg
 
 NAME = "depth"
-HELP = "label every frame with (pseudo-)depth: the dataset's own, Depth Anything 3 or Depth Anything V2"
+HELP = "label every frame with (pseudo-)depth estimated from RGB (the learned network of fit-depth, Depth Anything 3 or V2) or the dataset's own (the oracle)"
 DEFAULT_WEIGHTS = {"depth-anything-3": "models/depth-anything-3", "depth-anything-v2": "models/depth-anything-v2"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
-    parser.add_argument("--backend", choices=sorted(BACKENDS), help="default: dataset for the synthetic world, depth-anything-3 otherwise")
-    parser.add_argument("--weights", type=pathlib.Path, help="local model folder (default: models/<backend>)")
+    parser.add_argument("--backend", choices=sorted(BACKENDS),
+                        help="default: learned when the run has a depth_model/ (swam fit-depth), else depth-anything-3; dataset: the dataset's own depth (an oracle)")
+    parser.add_argument("--weights", type=pathlib.Path, help="local model folder (default: <run-dir>/depth_model for learned, models/<backend> otherwise)")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--device", default="cpu")
     add_shard_argument(parser)
@@ -39,8 +40,9 @@ def run(args: argparse.Namespace) -> int:
     source = args.run_dir / DECODED
     reader = ChannelReader(source)
     episodes = reader.episodes()
-    backend_name = args.backend or ("dataset" if episodes and episodes[0].dataset == "synthetic" else "depth-anything-3")
-    weights = args.weights or (pathlib.Path(DEFAULT_WEIGHTS[backend_name]) if backend_name in DEFAULT_WEIGHTS else None)
+    backend_name = args.backend or ("learned" if (args.run_dir / DEPTH_MODEL).is_dir() else "depth-anything-3")
+    default_weights = {**DEFAULT_WEIGHTS, "learned": args.run_dir / DEPTH_MODEL}
+    weights = args.weights or (pathlib.Path(default_weights[backend_name]) if backend_name in default_weights else None)
     shard = Shard.parse(args.shard)
     output = shard.output(args.run_dir / DEPTH)
     config = {"backend": backend_name, "weights": str(weights.resolve()) if weights else None, "normalization": NORMALIZATION, **shard.config()}
@@ -60,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc=f"depth ({backend_name})", unit="frame") as progress, \
             ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        writer.add_metadata("swam.depth", {"backend": backend_name, "kind": backend.kind, "normalization": NORMALIZATION})
+        writer.add_metadata("swam.depth", {"backend": backend_name, "kind": backend.kind, "normalization": NORMALIZATION,
+                                           "weights": str(weights.resolve()) if weights else ""})
         batch: list[tuple[int, np.ndarray, np.ndarray | None]] = []
 
         def flush() -> None:

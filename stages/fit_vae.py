@@ -1,7 +1,8 @@
 """swam fit-vae: fit the preset's CogVideoX VAE on the run's RGB frames and depth maps -> <run>/vae/.
 
 The folder loads with AutoencoderKLCogVideoX.from_pretrained; fit_report.json beside the weights
-holds the held-out PSNR (RGB and depth apart) and the fitting time.
+holds the held-out PSNR (RGB and depth apart) and the fitting time. Held-out frames, and the latent
+statistics the scaling factor comes from, are the val split's: the test split is read by scoring alone.
 """
 
 from __future__ import annotations
@@ -54,15 +55,15 @@ def run(args: argparse.Namespace) -> int:
     decoded, depth = ChannelReader(decoded_path), ChannelReader(depth_path)
     episodes = decoded.episodes()
     train = [e for e in episodes if e.split == "train"]
-    test = [e for e in episodes if e.split == "test"]
-    if not train or not test:
-        raise InputError(decoded_path, "fitting needs episodes in both the train and the test split")
+    val = [e for e in episodes if e.split == "val"]
+    if not train or not val:
+        raise InputError(decoded_path, f"fitting needs episodes in both the train and the val split ({len(train)} and {len(val)} found)")
     chosen = [train[i] for i in np.linspace(0, len(train) - 1, min(len(train), args.max_episodes)).round().astype(int)]
     rgb, depth_maps = [], []
     for frames in tqdm(read_episode_frames(decoded, depth, chosen), total=len(chosen), desc="fit-vae: loading", unit="episode", leave=False):
         rgb.append(frames.rgb)
         depth_maps.append(frames.depth)
-    held_rgb, held_depth = _held_out(decoded, depth, test, config.held_out_frames)
+    held_rgb, held_depth = _held_out(decoded, depth, val, config.held_out_frames)
 
     with tqdm(total=config.steps, desc="fit-vae", unit="step") as bar:
         def on_step(step: int, loss: float) -> None:
@@ -79,12 +80,12 @@ def run(args: argparse.Namespace) -> int:
         (staging / "fit_report.json").write_text(json.dumps(fit_summary, indent=2))
         stamp_folder(staging, NAME, settings, digest)
     report(NAME, f"wrote {output}: {fit.steps} steps in {fit.seconds:.0f} s; held-out PSNR RGB {fit.rgb_psnr_db:.2f} dB, depth {fit.depth_psnr_db:.2f} dB "
-                 f"({len(held_rgb)} test frames)")
+                 f"({len(held_rgb)} val frames)")
     return 0
 
 
 def _held_out(decoded: ChannelReader, depth: ChannelReader, episodes, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """`count` frames spread evenly over the test episodes."""
+    """`count` frames spread evenly over the given (val) episodes."""
     rgb, depth_maps = [], []
     for frames in read_episode_frames(decoded, depth, episodes):
         rgb.append(frames.rgb)

@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     ratio = temporal_compression(vae)
 
     decoded, depth = ChannelReader(decoded_path), ChannelReader(depth_path)
+    depth_info = depth.metadata("swam.depth") or {}
     owned = [e for e in decoded.episodes() if shard.owns(e.index)]
     segments: dict[str, list] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
@@ -69,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc="latents", unit="frame") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         writer.add_metadata("swam.latents", {"vae": str(vae_dir), "scaling_factor": str(vae.config.scaling_factor), "temporal_compression_ratio": str(ratio),
-                                             "latent_channels": str(vae.config.latent_channels), "sample_size": f"{size[1]}x{size[0]}", "dtype": args.dtype})
+                                             "latent_channels": str(vae.config.latent_channels), "sample_size": f"{size[1]}x{size[0]}", "dtype": args.dtype,
+                                             "depth_backend": depth_info.get("backend", ""), "depth_weights": depth_info.get("weights", "")})
         for frames in read_episode_frames(decoded, depth, owned):
             episode = frames.episode
             rgb, depth_maps = fit_to_size(frames.rgb, size), fit_to_size(frames.depth, size)

@@ -24,7 +24,8 @@ from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
 from swam_pipeline.live import INPUTS, LiveBridge
 from swam_pipeline.mcap_io import ChannelWriter
-from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, Planner
+from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, Planner
+from swam_pipeline.sampling import TIMESTEP_SPACINGS
 
 NAME = "live"
 HELP = "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)"
@@ -38,10 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", type=pathlib.Path, help="MCAP file recording every message in and out (default: runs/live/live-<time>.mcap)")
     parser.add_argument("--no-record", action="store_true")
     parser.add_argument("--publish-frames", action="store_true", help="also decode and publish the 8 predicted RGB frames on swam/plan/rgb")
-    parser.add_argument("--depth-backend", choices=sorted(set(BACKENDS) - {"dataset"}), help="estimate depth of live frames instead of taking swam/camera/depth")
+    parser.add_argument("--depth-backend", choices=sorted(set(BACKENDS) - {"dataset"}),
+                        help="estimate depth of live frames with this backend (default: the checkpoint's own estimator; a model trained on a dataset's "
+                             "own depth has none and takes swam/camera/depth)")
     parser.add_argument("--depth-weights", type=pathlib.Path, help="the depth backend's local model folder")
     parser.add_argument("--sampler", default=DEFAULT_SAMPLER, choices=["ddpm", "ddim", "dpm++"])
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS)
+    parser.add_argument("--timestep-spacing", choices=TIMESTEP_SPACINGS, default=DEFAULT_TIMESTEP_SPACING)
     parser.add_argument("--noise-scale", type=float, default=DEFAULT_NOISE_SCALE, help="sampling temperature (1: the paper's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--duration", type=float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
@@ -52,7 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
-    planner = Planner.from_pretrained(args.ckpt, vae=args.vae, sampler=args.sampler, steps=args.steps, device=args.device, noise_scale=args.noise_scale)
+    planner = Planner.from_pretrained(args.ckpt, vae=args.vae, sampler=args.sampler, steps=args.steps, device=args.device, noise_scale=args.noise_scale,
+                                      timestep_spacing=args.timestep_spacing)
     depth_backend = load_backend(args.depth_backend, args.depth_weights, device=args.device) if args.depth_backend else None
     record = None if args.no_record else args.record or pathlib.Path("runs/live") / f"live-{datetime.datetime.now():%Y%m%d-%H%M%S}.mcap"
 

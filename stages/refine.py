@@ -24,7 +24,6 @@ from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp
 from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
-from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.tensors import from_tensor
 
 NAME = "refine"
@@ -52,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, f"{output} is up to date")
         return 0
     planner = Planner.from_pretrained(checkpoint, device=args.device)
-    queries = load_segments(ChannelReader(latents_path), kind=Segment.QUERY)
+    queries = load_segments(ChannelReader(latents_path), "test")
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = ChannelReader(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
@@ -69,8 +68,10 @@ def run(args: argparse.Namespace) -> int:
             deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
             position, yaw, true_units = true_path(segment_poses(decoded, episodes[segment.episode], segment), sample.metric_waypoint_spacing)
             start_x, start_y, start_yaw = position[0, 0], position[0, 1], yaw[0]
+            breakdown = {part.name: part.seconds for part in sample.time_breakdown} or {"denoise": sample.denoise_seconds}
+            breakdown["vgar"] = vgar_seconds
             plan = plan_message(time_ns, segment.id, from_timestamp(sample.timestamp), sample.seed, actions, waypoints, metres,
-                                sample.metric_waypoint_spacing, sample.denoise_seconds + vgar_seconds, method=args.method)
+                                sample.metric_waypoint_spacing, sum(breakdown.values()), method=args.method, time_breakdown=breakdown)
             writer.write(channels.PLAN, plan, time_ns)
             writer.write(channels.PLAN_TF, frame_transform(time_ns, channels.WORLD_FRAME, START_FRAME, (start_x, start_y, 0.0), yaw_quaternion(start_yaw)), time_ns)
             writer.write(channels.PLAN_POSES, poses_in_frame(time_ns, START_FRAME, metres), time_ns)

@@ -1,9 +1,13 @@
-"""swam score: every method's plans against the true paths (the NWM protocol) -> 06_scores.mcap, scores.json, report.md.
+"""swam score: every method's plans against the true paths of the test queries (the NWM protocol) -> 06_scores.mcap,
+scores.json, report.md.
 
-Reads SWAM's plans (05_plan.mcap, every sampling seed), the baselines' (05_baselines.mcap, when
-present) and SWAM's denoised latents (04_denoised.mcap), whose frames it decodes to score them
-against the true frames. Writes per-query metrics (/scores/query), scores.json and report.md with
-PNG figures in <run>/report/.
+Reads SWAM's plans (05_plan.mcap, every sampling seed) and the baselines' (05_baselines.mcap) of the
+run and of each training-seed run under <run>/seeds/<k> (`make seeds`: the report's spread over
+training runs) and each ablation variant under <run>/ablation/<name>; SWAM's denoised latents
+(04_denoised.mcap) and the world model's chosen rollouts (/baselines/rollout), whose frames it
+decodes to score them against the true frames. This is the one stage that reads the test split's
+answers: every choice before it was made on val. Writes per-query metrics (/scores/query),
+scores.json and report.md with PNG figures in <run>/report/.
 """
 
 from __future__ import annotations
@@ -16,26 +20,34 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import ABLATION, NWM_METADATA, WORLD_MODEL, ZERO_SHOT, BASELINES, BASELINE_MODELS, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, PLAN, REPORT, SCORES, SCORES_JSON, STAGE_METADATA, fingerprint, record_provenance, report, up_to_date
+from stages._common import (
+    ABLATION, BASELINE_MODELS, BASELINES, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, NWM_METADATA, PLAN, REPORT, SCORES, SCORES_JSON, SEEDS,
+    STAGE_METADATA, WORLD_MODEL, ZERO_SHOT, fingerprint, record_provenance, report, up_to_date,
+)
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
+from swam_pipeline.datasets.splits import selects
+from swam_pipeline.depth import to_model_depth
+from swam_pipeline.depth.base import METRIC_DEPTH
 from swam_pipeline.errors import InputError
+from swam_pipeline.frames import frames_at, read_true_depth_frames, segment_poses, true_path
 from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
 from swam_pipeline.lpips import ALEXNET_FILE, LINEAR_FILE, load_lpips
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
-from swam_pipeline.frames import segment_poses, true_path
-from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.metrics import psnr, ssim
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
-from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
-from swam_pipeline.scoring import add_sequential_times, QueryScore, machine_description, zero_shot_summary, plot_figures, report_markdown, scores_document
+from swam_pipeline.scoring import QueryScore, machine_description, plot_figures, report_markdown, scores_document, zero_shot_summary
 from swam_pipeline.tensors import from_tensor
 
 NAME = "score"
-HELP = "score every method's plans with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"
+HELP = "score every method's plans on the test queries with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"
+# Written by bench/bench_budget.py: val and test ATE against training minutes, the report's main figure.
+BUDGET_JSON = "budget.json"
+# Frames 1-7 of the 8 predicted are scored; the 8th is the goal, which SWAM is given.
+SCORED_FRAMES = 7
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     target.add_argument("--recording", type=pathlib.Path, help="a `swam live` recording: its plans against the recorded /robot/pose")
     parser.add_argument("--out", type=pathlib.Path, help="with --recording: where scores.json and report.md go (default: <recording>_scores/)")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
-    parser.add_argument("--no-frames", action="store_true", help="skip decoding SWAM's predicted frames (no PSNR/SSIM)")
+    parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames (no PSNR/SSIM)")
     parser.add_argument("--lpips-weights", type=pathlib.Path,
                         help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null")
     parser.add_argument("--force", action="store_true")
@@ -55,14 +67,19 @@ def run(args: argparse.Namespace) -> int:
         return _score_recording(args.recording, args.out or args.recording.with_name(f"{args.recording.stem}_scores"))
     run_dir = args.run_dir
     checkpoint = args.ckpt or run_dir / CHECKPOINT
-    # Runs of the joint model: the run's own and each ablation variant's (their frames are scored too).
-    model_runs = [folder for folder in (run_dir, *sorted((run_dir / ABLATION).glob("*"))) if (folder / PLAN).is_file()]
-    plan_files = [folder / PLAN for folder in model_runs] + ([run_dir / BASELINES] if (run_dir / BASELINES).is_file() else [])
+    # (training run, folder): the run itself is training seed 0; `make seeds` adds <run>/seeds/<k>.
+    training_runs = [("0", run_dir)] + [(folder.name, folder) for folder in sorted((run_dir / SEEDS).glob("*")) if folder.is_dir()]
+    ablations = [folder for folder in sorted((run_dir / ABLATION).glob("*")) if (folder / PLAN).is_file()]
+    plan_files = [(label, folder / name) for label, folder in training_runs for name in (PLAN, BASELINES) if (folder / name).is_file()]
+    plan_files += [("0", folder / PLAN) for folder in ablations]
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
-    config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None}
+    frame_runs = [folder for folder in (run_dir, *ablations) if (folder / DENOISED).is_file()]
+    config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+              "scored_frames": SCORED_FRAMES, "training_runs": [label for label, _ in training_runs]}
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
-    digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in model_runs], *plan_files, zero_shot])
+    digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in frame_runs], *[path for _, path in plan_files], zero_shot,
+                                        run_dir / BUDGET_JSON])
     output = run_dir / SCORES
     if not args.force and up_to_date(output, digest) and (run_dir / SCORES_JSON).is_file() and (run_dir / REPORT).is_file():
         report(NAME, f"{output} is up to date")
@@ -70,47 +87,57 @@ def run(args: argparse.Namespace) -> int:
 
     decoded = ChannelReader(run_dir / DECODED)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    truth = {}  # query id -> (true waypoints, log time of its start frame)
+    truth = {}  # test query id -> (true waypoints, log time of its start frame)
     for record in decoded.messages([channels.SEGMENT.topic]):
         query = record.message
-        if query.kind == Segment.QUERY:
+        if selects(query, "test"):
             episode = episodes[query.episode]
             truth[query.id] = (true_path(segment_poses(decoded, episode, query), episode.metric_waypoint_spacing)[2], record.log_time_ns)
-    plans = [r.message for path in plan_files for r in ChannelReader(path).messages([channels.PLAN.topic])]
-    for plan in plans:
-        plan.method = plan.method or "swam"
-    missing = sorted({p.id for p in plans} - set(truth))
+    plans = []  # (training run, swam.Plan)
+    for label, path in plan_files:
+        for record in ChannelReader(path).messages([channels.PLAN.topic]):
+            record.message.method = record.message.method or "swam"
+            plans.append((label, record.message))
+    missing = sorted({p.id for _, p in plans} - set(truth))
     if missing:
-        raise InputError(plan_files[0], f"plans for queries the decoded run does not have: {', '.join(missing[:3])}")
-
-    lpips, lpips_note = load_lpips(args.lpips_weights)
-    image_metrics, strip, true_frames = {}, None, {}  # (method, query id, seed) -> frame metrics
-    if not args.no_frames:
-        for folder in model_runs:
-            if (folder / DENOISED).is_file():
-                method = next(ChannelReader(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
-                metrics, folder_strip = _frame_metrics(run_dir, folder / DENOISED, checkpoint if folder == run_dir else folder / CHECKPOINT, decoded, lpips, method, true_frames)
-                image_metrics.update({(method, *key): value for key, value in metrics.items()})
-                strip = strip if folder != run_dir else folder_strip
-    scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0],
-                         float(p.planning_latency_s), image=image_metrics.get((p.method, p.id, int(p.seed)), {})) for p in plans]
-    frame_methods = {method for method, _, _ in image_metrics}
+        raise InputError(plan_files[0][1], f"plans for queries that are not test queries of the decoded run: {', '.join(missing[:3])}")
 
     nwm = (ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None) or {}
-    run_info = {**_run_info(run_dir, checkpoint, list(episodes.values()), len(truth), nwm), "lpips_note": lpips_note}
-    document = scores_document(scores, run_info)
-    if "sequential_seconds_per_candidate" in nwm:
-        add_sequential_times(document, float(nwm["sequential_seconds_per_candidate"]), int(nwm["sequential_queries"]))
+    lpips, lpips_note = load_lpips(args.lpips_weights)
+    frames = _FrameScorer(run_dir, decoded, lpips)
+    image_metrics, strip = {}, None  # (method, query id, seed) -> frame metrics
+    if not args.no_frames:
+        for folder in frame_runs:
+            method = next(ChannelReader(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
+            samples = [r.message for r in ChannelReader(folder / DENOISED).messages([channels.DENOISED.topic])]
+            metrics, folder_strip = frames.score(samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method)
+            image_metrics.update({(method, *key): value for key, value in metrics.items()})
+            strip = folder_strip if folder == run_dir else strip
+        rollouts = [r.message for r in ChannelReader(run_dir / BASELINES).messages([channels.WORLD_MODEL_ROLLOUT.topic])] if (run_dir / BASELINES).is_file() else []
+        world_model = pathlib.Path(nwm.get("world_model") or run_dir / WORLD_MODEL)
+        for method in dict.fromkeys(sample.method for sample in rollouts):
+            metrics, _ = frames.score([s for s in rollouts if s.method == method], Planner.from_pretrained(world_model), method)
+            image_metrics.update({(method, *key): value for key, value in metrics.items()})
+    scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0], float(p.planning_latency_s),
+                         image=image_metrics.get((p.method, p.id, int(p.seed)), {}) if label == "0" else {}, run=label,
+                         time_breakdown={part.name: part.seconds for part in p.time_breakdown}) for label, p in plans]
+    frame_methods = {method for method, _, _ in image_metrics}
+
+    run_info = {**_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations), "lpips_note": lpips_note}
+    document = scores_document(scores, run_info, frames.floors())
     if zero_shot.is_file():
         document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
+    if (run_dir / BUDGET_JSON).is_file():
+        document["budget"] = json.loads((run_dir / BUDGET_JSON).read_text())
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for s in scores:
             values = {"ate": s.ate, "rpe": s.rpe, "final_distance": s.final_distance, "time_s": s.time_s, **s.image}
             metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()]
-            metrics += [Metric(name=k, available=False) for k in ("lpips", "depth_lpips") if s.method in frame_methods and k not in values]
+            metrics += [Metric(name=k, available=False) for k in ("lpips", "depth_lpips") if s.method in frame_methods and s.run == "0" and k not in values]
             time_ns = truth[s.id][1]
-            writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method, seed=s.seed, metrics=metrics), time_ns)
+            writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method if s.run == "0" else f"{s.method}@run{s.run}",
+                                                              seed=s.seed, metrics=metrics), time_ns)
         _write_report(run_dir, document, strip)
     report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {_ate_table(document)}")
     return 0
@@ -143,7 +170,7 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
             continue
         truth = true_path([poses[stamp] for stamp in stamps], plan.actions.metric_waypoint_spacing)[2]
         scores.append(QueryScore(plan.id, plan.method or "swam", int(plan.seed), np.array([[w.x, w.y] for w in plan.waypoints_units]), truth,
-                                 float(plan.planning_latency_s)))
+                                 float(plan.planning_latency_s), time_breakdown={part.name: part.seconds for part in plan.time_breakdown}))
     if not scores:
         raise InputError(recording, f"none of the {len(plans)} plans has the 8 recorded poses after its frame")
     stats = reader.metadata("swam.live") or {}
@@ -156,73 +183,164 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
     return 0
 
 
-def _frame_metrics(run_dir: pathlib.Path, denoised: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, lpips, method: str, true_frames: dict):
-    """(query id, seed) -> PSNR/SSIM (and LPIPS with its weights) of SWAM's decoded frames, RGB and depth, against the true
-    ones; and a strip for the report."""
-    planner = Planner.from_pretrained(checkpoint)
-    latents = load_segments(ChannelReader(run_dir / LATENTS), kind=Segment.QUERY)
-    row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
-    depth = ChannelReader(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
-    samples = [r.message for r in ChannelReader(denoised).messages([channels.DENOISED.topic])]
-    results, strip = {}, None  # true_frames: per (query, channel), shared by the seeds of a query and by the model runs
+class _FrameScorer:
+    """PSNR/SSIM (and LPIPS with its weights) of predicted frames 1-7 against the true ones, RGB and depth, the goal slot apart;
+    and the trivial predictors' floor on the same queries. The true depth is the dataset's own where it ships one (normalised as
+    the model sees depth), else the run's depth labels."""
 
-    def truth(reader, channel, segment_id, stamps):
-        if (segment_id, channel.topic) not in true_frames:
-            true_frames[segment_id, channel.topic] = fit_to_size(_frames(reader, channel, stamps), planner.image_size)
-        return true_frames[segment_id, channel.topic]
+    def __init__(self, run_dir: pathlib.Path, decoded: ChannelReader, lpips):
+        self.run_dir, self.decoded, self.lpips = run_dir, decoded, lpips
+        self.shipped_depth = bool(decoded.episodes()) and all(e.has_depth for e in decoded.episodes())
+        self.depth_labels = ChannelReader(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
+        self.true_frames: dict = {}  # (query id, what, size) -> frames, shared by the seeds of a query and by the methods
+        self.floor_scores: dict[str, dict[str, list[float]]] = {}
+        self._latents = None
 
-    for sample in tqdm(samples, desc=f"score: {method} frames", unit="sample"):
-        stamps = [from_timestamp(s) for s in sample.frame_stamps]
-        start = latents.batch(torch.tensor([row_of[sample.segment.id]]))
+    def _truth(self, sample, what: str, size) -> np.ndarray:
+        key = (sample.segment.id, what, size)
+        if key not in self.true_frames:
+            stamps = [from_timestamp(sample.timestamp)] + [from_timestamp(s) for s in sample.frame_stamps]
+            if what == "rgb":
+                frames = frames_at(self.decoded, channels.CAMERA_IMAGE, stamps)
+            elif self.shipped_depth:
+                frames = to_model_depth(frames_at(self.decoded, channels.CAMERA_DEPTH, stamps), METRIC_DEPTH)
+            elif self.depth_labels is not None:
+                frames = frames_at(self.depth_labels, channels.DEPTH_IMAGE, stamps)
+            else:
+                return None
+            self.true_frames[key] = fit_to_size(frames, size)
+        return self.true_frames[key]
+
+    def _image_metrics(self, predicted: np.ndarray, true: np.ndarray, data_range: float, prefix: str) -> dict:
+        scored = slice(0, SCORED_FRAMES)
+        metrics = {f"{prefix}psnr": float(np.mean([psnr(p, t, data_range) for p, t in zip(predicted[scored], true[scored])])),
+                   f"{prefix}ssim": float(np.mean([ssim(p, t, data_range) for p, t in zip(predicted[scored], true[scored])]))}
+        if self.lpips is not None:
+            distance = self.lpips.rgb_distance if predicted.ndim == 4 else self.lpips.depth_distance
+            metrics[f"{prefix}lpips"] = float(np.mean(distance(predicted[scored], true[scored])))
+        if not prefix:
+            metrics["goal_psnr"] = psnr(predicted[SCORED_FRAMES], true[SCORED_FRAMES], data_range)
+        return metrics
+
+    def score(self, samples, planner: Planner, method: str) -> tuple[dict, dict | None]:
+        """(query id, seed) -> metrics of each sample's decoded frames; and a strip of the first for the report."""
+        if self._latents is None:
+            self._latents = load_segments(ChannelReader(self.run_dir / LATENTS), "test")
+            self._row_of = {segment_id: row for row, segment_id in enumerate(self._latents.ids)}
+        results, strip = {}, None
         tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731
-        pred_rgb, pred_depth = planner.decode_frames(tensor(sample.rgb), tensor(sample.depth) if sample.depth.data else None, start["start_rgb"], start["start_depth"])
-        true_rgb = truth(decoded, channels.CAMERA_IMAGE, sample.segment.id, stamps)
-        metrics = {"psnr": float(np.mean([psnr(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)])),
-                   "ssim": float(np.mean([ssim(p, t, 255.0) for p, t in zip(pred_rgb, true_rgb)]))}
-        if lpips is not None:
-            metrics["lpips"] = float(np.mean(lpips.rgb_distance(pred_rgb, true_rgb)))
-        true_depth = None
-        if pred_depth is not None and depth is not None:
-            true_depth = truth(depth, channels.DEPTH_IMAGE, sample.segment.id, stamps)
-            metrics["depth_psnr"] = float(np.mean([psnr(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
-            metrics["depth_ssim"] = float(np.mean([ssim(p, t, 2.0) for p, t in zip(pred_depth, true_depth)]))
-            if lpips is not None:
-                metrics["depth_lpips"] = float(np.mean(lpips.depth_distance(pred_depth, true_depth)))
-        results[(sample.segment.id, int(sample.seed))] = metrics
-        if strip is None:
-            strip = {"id": sample.segment.id, "true_rgb": true_rgb, "pred_rgb": pred_rgb, "true_depth": true_depth, "pred_depth": pred_depth}
-    return results, strip
+        for sample in tqdm(samples, desc=f"score: {method} frames", unit="sample"):
+            start = self._latents.batch(torch.tensor([self._row_of[sample.segment.id]]))
+            pred_rgb, pred_depth = planner.decode_frames(tensor(sample.rgb), tensor(sample.depth) if sample.depth.data else None, start["start_rgb"], start["start_depth"])
+            with_start = self._truth(sample, "rgb", planner.image_size)
+            self._floors(sample.segment.id, with_start)
+            true_rgb = with_start[1:]
+            metrics = self._image_metrics(pred_rgb, true_rgb, 255.0, "")
+            true_depth = None
+            if pred_depth is not None:
+                depth_with_start = self._truth(sample, "depth", planner.image_size)
+                if depth_with_start is not None:
+                    true_depth = depth_with_start[1:]
+                    metrics |= self._image_metrics(pred_depth, true_depth, 2.0, "depth_")
+            results[(sample.segment.id, int(sample.seed))] = metrics
+            if strip is None:
+                strip = {"id": sample.segment.id, "true_rgb": true_rgb, "pred_rgb": pred_rgb, "true_depth": true_depth, "pred_depth": pred_depth}
+        return results, strip
+
+    def _floors(self, query_id: str, frames: np.ndarray) -> None:
+        """Copying the start frame, and a linear blend of start and goal, scored on frames 1-7 (once a query)."""
+        if query_id in self.floor_scores.get("copy_start", {}):
+            return
+        start, goal, true = frames[0].astype(np.float64), frames[-1].astype(np.float64), frames[1 : 1 + SCORED_FRAMES]
+        steps = len(frames) - 1
+        candidates = {"copy_start": [start] * SCORED_FRAMES,
+                      "start_goal_blend": [np.round((1 - k / steps) * start + (k / steps) * goal) for k in range(1, 1 + SCORED_FRAMES)]}
+        for name, predicted in candidates.items():
+            self.floor_scores.setdefault(name, {})[query_id] = (float(np.mean([psnr(p, t, 255.0) for p, t in zip(predicted, true)])),
+                                                                float(np.mean([ssim(p, t, 255.0) for p, t in zip(predicted, true)])))
+
+    def floors(self) -> dict:
+        return {name: {"psnr": float(np.mean([v[0] for v in by_query.values()])), "ssim": float(np.mean([v[1] for v in by_query.values()])),
+                       "queries": len(by_query)} for name, by_query in self.floor_scores.items()}
 
 
-def _frames(reader: ChannelReader, channel, stamps: list[int]) -> np.ndarray:
-    """The channel's frames at `stamps`, read in one pass over their time range."""
-    by_time = {r.log_time_ns: r.message for r in reader.messages([channel.topic], stamps[0], stamps[-1])}
-    missing = [t for t in stamps if t not in by_time]
-    if missing:
-        raise InputError(reader.paths[0], f"no {channel.topic} message at {missing[0]} ns (a predicted frame's true counterpart)")
-    decode = (lambda message: decode_image(message.data)) if channel is channels.CAMERA_IMAGE else depth_array
-    return np.stack([decode(by_time[t]) for t in stamps])
+def _read_json(path: pathlib.Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
-def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, episodes: list, queries: int, nwm: dict) -> dict:
+def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, episodes: list, queries: int, nwm: dict, ablations: list) -> dict:
     info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description()}
-    train_config = checkpoint / "train_config.json"
-    if train_config.is_file():
-        train = json.loads(train_config.read_text())
-        info["preset"] = train.get("preset")
-        info["swam_training"] = f"{train.get('steps')} steps of batch {train.get('batch_size')} (lr {train.get('learning_rate')})"
-    for train_report in sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")):
-        trained = json.loads(train_report.read_text())
-        info[f"{train_report.parent.name}_training"] = f"{trained['steps']} steps of batch {trained['batch_size']} in {trained['seconds']:.0f} s"
-    world_config = run_dir / WORLD_MODEL / "train_config.json"
-    if world_config.is_file():
-        trained = json.loads(world_config.read_text())
-        info["world_model_training"] = f"{trained['steps']} steps of batch {trained['batch_size']} (lr {trained['learning_rate']}), RGB only, SWAM's backbone preset {trained['preset']}"
+    query_counts: dict[str, int] = {}
+    for record in decoded.messages([channels.SEGMENT.topic]):
+        for split in ("val", "test"):
+            query_counts[split] = query_counts.get(split, 0) + selects(record.message, split)
+    info["splits"] = {split: {"trajectories": sum(e.split == split for e in episodes), **({"queries": query_counts[split]} if split in query_counts else {})}
+                      for split in ("train", "val", "test")}
+    train_config = _read_json(checkpoint / "train_config.json")
+    if train_config:
+        info["preset"] = train_config.get("preset")
+    training = {}
+    sources = {"swam": checkpoint, "world_model": run_dir / WORLD_MODEL, **{folder.name: folder / CHECKPOINT for folder in ablations}}
+    for name, folder in sources.items():
+        trained = _read_json(folder / "train_report.json")
+        if trained:
+            training[name] = trained
+    for path in sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")):
+        training[path.parent.name] = _read_json(path)
+    info["training"] = training
+    budgets = sorted({round(t["budget_s"]) for t in training.values() if t and t.get("budget_s")})
+    info["training_budget"] = (f"{budgets[0]} s of wall-clock training each (steps follow from each method's measured step time)" if len(budgets) == 1
+                               else f"budgets differ: {budgets} s" if budgets else "fixed step counts")
+    seeds_runs = sorted(p.name for p in (run_dir / SEEDS).glob("*") if p.is_dir())
+    info["training_runs"] = f"seed 0 (this run) and {', '.join(seeds_runs)} (seeds/)" if seeds_runs else "one training run (seed 0): `make seeds` adds two"
+    info["depth"] = _depth_info(run_dir, decoded, episodes)
     if "planner" in nwm:
-        info["nwm_nomad"] = nwm["planner"]
+        info["world_model_planners"] = nwm["planner"]
+        info |= {key: nwm[key] for key in ("nwm_nomad", "nwm_cem") if key in nwm}
+        info["world_model_timing"] = nwm.get("timing", "")
+    nomad = training.get("nomad") or {}
+    if "temperature" in nomad:
+        info["nomad_temperature"] = f"{nomad['temperature']}" + (" (chosen on val: ATE " + ", ".join(f"{t}: {v}" for t, v in nomad["temperature_val_ate"].items()) + ")"
+                                                                 if nomad.get("temperature_val_ate") else "")
     denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
     if denoised is not None:
         provenance = ChannelReader(run_dir / DENOISED).metadata(STAGE_METADATA) or {}
         noise_scale = json.loads(provenance.get("config", "{}")).get("noise_scale")
-        info["swam_sampler"] = f"{denoised.message.sampler}, {denoised.message.steps} steps" + (f", noise scale {noise_scale}" if noise_scale is not None else "")
+        sample = denoised.message
+        info["swam_sampler"] = (f"{sample.sampler}, {sample.steps} steps, {sample.timestep_spacing or 'leading'} spacing"
+                                + (f", noise scale {noise_scale}" if noise_scale is not None else ""))
+    return info
+
+
+def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list) -> dict | None:
+    """The depth backend the run's depth stage used, and a learned one's accuracy on val (its fit) and on the test frames."""
+    if not (run_dir / DEPTH).is_file():
+        return None
+    meta = ChannelReader(run_dir / DEPTH).metadata("swam.depth") or {}
+    backend, weights = meta.get("backend", "?"), meta.get("weights") or None
+    info = {"backend": backend, "weights": weights}
+    if backend == "dataset":
+        info["note"] = "The dataset's own depth: an oracle a robot does not have."
+        return info
+    if backend != "learned" or not weights:
+        info["note"] = "Estimated from RGB."
+        return info
+    fit = _read_json(pathlib.Path(weights) / "fit_report.json") or {}
+    info["note"] = (f"Estimated from the RGB frame alone by the run's monocular network (`swam fit-depth`: {fit.get('parameters', '?')} parameters, "
+                    f"{fit.get('steps', '?')} steps in {fit.get('seconds', '?')} s on {fit.get('training_frames', '?')} training frames).")
+    info["val"] = fit.get("val")
+    test = [e for e in episodes if e.split == "test" and e.has_depth]
+    if test:
+        from swam_pipeline.depth.learned import LearnedDepth
+        from swam_pipeline.depth.mono import depth_accuracy
+
+        model = LearnedDepth(weights)
+        predicted, true = [], []
+        for rgb, metric in read_true_depth_frames(decoded, test):
+            predicted.append(model.predict(rgb))
+            true.append(metric)
+        info["test"] = depth_accuracy(np.concatenate(predicted), np.concatenate(true)).as_dict()
     return info

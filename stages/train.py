@@ -23,12 +23,13 @@ from tqdm import tqdm
 
 from stages._common import CHECKPOINT, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
 from swam_pipeline import channels
+from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, TRAINING_FORMAT, WORLD_MODEL_PRESETS, action_statistics, clean_estimate, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, TRAIN_REPORT_FILE, TRAINING_FORMAT, WORLD_MODEL_PRESETS, action_statistics, clean_estimate, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -39,7 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 03_latents.mcap")
     parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
-    parser.add_argument("--steps", type=int)
+    parser.add_argument("--steps", type=int, help="training steps (instead of the preset's wall-clock budget)")
+    parser.add_argument("--budget-minutes", type=float, help="wall-clock training budget; the step count follows from the time of the first steps "
+                        "(default: the preset's, the same for every learned method)")
+    parser.add_argument("--seed", type=int, help="training seed: batches, noise and initial weights (default 0; `make seeds` trains 0, 1, 2)")
     parser.add_argument("--batch-size", type=int, help="global batch size (split over torchrun's processes)")
     parser.add_argument("--learning-rate", type=float)
     parser.add_argument("--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)")
@@ -66,7 +70,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace):
     config = (WORLD_MODEL_PRESETS if args.world_model else TRAIN_PRESETS)[args.preset]
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every,
-                 "prediction_type": args.prediction_type}
+                 "prediction_type": args.prediction_type, "seed": args.seed}
+    if args.budget_minutes is not None:
+        if not args.budget_minutes > 0:
+            raise InputError(f"--budget-minutes {args.budget_minutes}", "must be a positive number of minutes")
+        overrides["budget_s"] = 60.0 * args.budget_minutes
+    elif args.steps is not None:
+        overrides["budget_s"] = 0.0
     flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
     if not args.world_model:
         flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar)
@@ -110,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
     latents_info = ChannelReader(latents_path).metadata("swam.latents") or {}
     planner_info = {"vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()), "metric_waypoint_spacing": float(data.spacing[0]),
                     "latents": str(latents_path.resolve())}
+    if config.use_depth and not config.world_model:
+        # The depth the model learns to read; the Planner estimates it from RGB with the same backend.
+        planner_info |= {"depth_backend": latents_info.get("depth_backend") or None, "depth_weights": latents_info.get("depth_weights") or None}
 
     def write_extras(folder: pathlib.Path, step: int) -> None:
         log.write(folder / TRAINING_LOG, previews.render(model, step) if previews else [])
@@ -123,9 +136,16 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
             bar.set_postfix(loss=f"{record.losses['total']:.4f}", lr=f"{record.learning_rate:.1e}")
 
-        train(model, data, config, checkpoint, resume=resume, on_step=on_step, write_extras=write_extras)
+        def on_budget(steps: int) -> None:
+            bar.total = steps
+            bar.refresh()
+            report(NAME, f"a {config.budget_s:.0f} s budget buys {steps} steps on this machine")
+
+        train(model, data, config, checkpoint, resume=resume, on_step=on_step, write_extras=write_extras, on_budget=on_budget)
     if rank == 0:
-        report(NAME, f"wrote {checkpoint}: {config.steps} steps of {config.batch_size} on {len(data)} segments; final loss {log.final_loss():.4f}")
+        trained = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())
+        report(NAME, f"wrote {checkpoint}: {trained['steps']} steps of {config.batch_size} on {len(data)} training segments in {trained['seconds']:.0f} s; "
+                     f"final loss {log.final_loss():.4f}")
     if distributed:
         dist.destroy_process_group()
     return 0
@@ -145,7 +165,8 @@ def _finished(checkpoint: pathlib.Path, config) -> bool:
     from swam_pipeline.model.training import STATE_FILE
 
     try:
-        return int(torch.load(checkpoint / STATE_FILE, weights_only=True)["step"]) >= config.steps
+        state = torch.load(checkpoint / STATE_FILE, weights_only=True)
+        return int(state["step"]) >= int(state.get("total_steps", config.steps))
     except (OSError, KeyError, RuntimeError):
         return False
 

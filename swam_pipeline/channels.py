@@ -93,6 +93,9 @@ PLAN_RGB = register("/plan/rgb", CompressedImage, "decoded predicted RGB frames,
 PLAN_DEPTH = register("/plan/depth", RawImage, "decoded predicted normalised inverse depth (32FC1), at the predicted frames' stamps")
 PLAN_DEPTH_PREVIEW = register("/plan/depth_preview", CompressedImage, "colour-mapped preview of /plan/depth")
 
+# The world-model baselines (05_baselines.mcap): the frames their world model predicts for the path they chose.
+WORLD_MODEL_ROLLOUT = register("/baselines/rollout", DenoisedSample, "per query and seed: the world model's predicted latents for the path nwm_nomad_x16 and nwm_cem chose")
+
 # Scoring (stage 06).
 QUERY_METRICS = register("/scores/query", QueryMetrics, "per query, method and seed: ATE, RPE, final distance, time and image metrics")
 

@@ -158,8 +158,10 @@ class LiveBridge:
                  depth_backend: DepthBackend | None = None, publish_frames: bool = False, seed: int = 0,
                  log: Callable[[str], None] = print):
         self.session, self.planner, self.recorder = session, planner, recorder
-        self.depth_backend, self.publish_frames, self.seed, self.log = depth_backend, publish_frames, seed, log
-        self.streamed_depth = planner.model.config.use_depth and depth_backend is None
+        # Without a backend given, the checkpoint's own estimator (planner.json); a model trained on a dataset's own depth has none.
+        self.depth_backend = depth_backend if depth_backend is not None else planner.depth_backend
+        self.publish_frames, self.seed, self.log = publish_frames, seed, log
+        self.streamed_depth = planner.model.config.use_depth and self.depth_backend is None
         self.stats = BridgeStats()
         self._lock = threading.Condition()
         self._record_lock = threading.Lock()

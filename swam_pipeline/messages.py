@@ -24,7 +24,7 @@ from google.protobuf.duration_pb2 import Duration
 
 from swam_pipeline.mcap_io import to_timestamp
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
-from swam_pipeline.proto.swam.plan_pb2 import Plan
+from swam_pipeline.proto.swam.plan_pb2 import Plan, TimePart
 
 # base_link (x forward, y left, z up) -> optical frame (z forward, x right, y down).
 OPTICAL_ROTATION = Quaternion(x=-0.5, y=0.5, z=-0.5, w=0.5)
@@ -151,12 +151,19 @@ def vectors(points: np.ndarray) -> list[Vector2]:
     return [Vector2(x=float(x), y=float(y)) for x, y in points]
 
 
+def time_parts(seconds: dict[str, float]) -> list[TimePart]:
+    """swam.TimePart records of a planning time's parts."""
+    return [TimePart(name=name, seconds=float(value)) for name, value in seconds.items()]
+
+
 def plan_message(time_ns: int, plan_id: str, source_stamp_ns: int, seed: int, actions: np.ndarray, waypoints_units: np.ndarray,
-                 waypoints_m: np.ndarray, spacing: float, latency_s: float, method: str = "swam", frames_dropped: int = 0) -> Plan:
-    """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency."""
+                 waypoints_m: np.ndarray, spacing: float, latency_s: float, method: str = "swam", frames_dropped: int = 0,
+                 time_breakdown: dict[str, float] | None = None) -> Plan:
+    """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency (and its parts)."""
     return Plan(
         timestamp=to_timestamp(time_ns), id=plan_id, source_stamp=to_timestamp(source_stamp_ns), method=method, seed=int(seed),
         actions=ActionSequence(timestamp=to_timestamp(time_ns), id=plan_id, units=ActionSequence.NORMALIZED, deltas=vectors(actions),
                                metric_waypoint_spacing=spacing),
         waypoints_m=vectors(waypoints_m), waypoints_units=vectors(waypoints_units), planning_latency_s=latency_s, frames_dropped=frames_dropped,
+        time_breakdown=time_parts(time_breakdown or {}),
     )

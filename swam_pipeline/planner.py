@@ -1,9 +1,13 @@
 """Planner: start and goal images in, a Plan out (actions, trajectory, predicted RGB-D frames, timings).
 
     planner = Planner.from_pretrained("runs/synthetic/ckpt")
-    plan = planner.plan(start_rgb, goal_rgb, start_depth=..., goal_depth=..., seed=0)
+    plan = planner.plan(start_rgb, goal_rgb, seed=0)
 
-It runs exactly what the denoise and refine stages run, so the same seed gives the same numbers.
+A checkpoint trained on estimated depth (`swam depth --backend learned`, Depth Anything) names its
+depth estimator in planner.json, and the planner estimates the start and goal depth from the RGB
+images with it; a model trained on a dataset's own depth (the oracle) needs the depth given.
+It runs exactly what the denoise and refine stages run, so the same seed gives the same numbers;
+plan.timings holds what a robot pays, in parts (depth, encode, denoise, vgar; decode apart).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import torch
 from diffusers import DDPMScheduler
 
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
-from swam_pipeline.depth import to_model_depth
+from swam_pipeline.depth import DepthBackend, load_backend, to_model_depth
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.model.transformer import SWAMTransformer
@@ -29,10 +33,10 @@ PLANNER_FILE = "planner.json"
 # Chosen by bench/bench_samplers.py on the tiny preset: DDIM with 5 steps planned as well as 10 or 25 (ATE 1.71 vs
 # 1.78 and 1.82 on 50 queries) in half the time; DDPM with 100 steps was slightly better (1.67) at 17x the time.
 DEFAULT_SAMPLER, DEFAULT_STEPS = "ddim", 5
-# The initial noise's scale (sampling temperature; 1 samples the model, as the paper does). Chosen by
-# bench/bench_temperature.py on 100 TRAINING segments of the tiny run (the test queries unused): ATE 0.73 at 0 and
-# 0.25, 0.76 at 0.5, 0.80 at 0.75, 0.85 at 1; 0.25 ties with 0 and keeps the samples, and the seeds, apart.
+# The initial noise's scale (sampling temperature; 1 samples the model, as the paper does), chosen by
+# bench/bench_temperature.py on the val queries (docs in README, "Planning").
 DEFAULT_NOISE_SCALE = 0.25
+DEFAULT_TIMESTEP_SPACING = "leading"
 
 
 @dataclass
@@ -44,7 +48,20 @@ class Plan:
     rgb: np.ndarray | None  # [F, H, W, 3] uint8 predicted frames after the start
     depth: np.ndarray | None  # [F, H, W] predicted normalised inverse depth
     seed: int
-    timings: dict[str, float] = field(default_factory=dict)  # seconds: encode, denoise, vgar, decode, total
+    # seconds: depth (estimating the start and goal depth), encode, denoise, vgar; total (their sum: what a robot pays);
+    # decode (the predicted frames, apart)
+    timings: dict[str, float] = field(default_factory=dict)
+    denoised: Denoised | None = None  # the reverse process's output: latents, tokens
+
+
+@dataclass
+class Conditions:
+    """Start and goal latents [1, C, h, w] (depth ones None for a model without depth)."""
+
+    start_rgb: torch.Tensor
+    goal_rgb: torch.Tensor
+    start_depth: torch.Tensor | None
+    goal_depth: torch.Tensor | None
 
 
 def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,23 +73,30 @@ def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndar
 
 class Planner:
     def __init__(self, model: SWAMTransformer, vae, training_scheduler: DDPMScheduler, spacing: float, sampler: str = DEFAULT_SAMPLER,
-                 steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = DEFAULT_NOISE_SCALE):
+                 steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = DEFAULT_NOISE_SCALE,
+                 timestep_spacing: str = DEFAULT_TIMESTEP_SPACING, depth_backend: DepthBackend | None = None):
         if model.config.latent_channels != vae.config.latent_channels:
             raise InputError("checkpoint", f"the model expects {model.config.latent_channels}-channel latents but the VAE makes {vae.config.latent_channels}-channel ones")
         self.model, self.vae = model.to(device).eval(), vae.to(device).eval()
         self.training_scheduler, self.spacing = training_scheduler, spacing
-        self.sampler, self.steps, self.device, self.noise_scale = sampler, steps, device, noise_scale
+        self.sampler, self.steps, self.device, self.noise_scale, self.timestep_spacing = sampler, steps, device, noise_scale, timestep_spacing
+        # Estimates start and goal depth from RGB; None, or a backend that reads shipped depth: depth must be given.
+        self.depth_backend = depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None
         self.image_size = (int(vae.config.sample_height), int(vae.config.sample_width))
         self.latent_frames = 8 // temporal_compression(vae)
-        make_sampler(sampler, training_scheduler, steps)  # refuse an unknown sampler now
+        self.make_sampler()  # refuse an unknown sampler or spacing now
+
+    def make_sampler(self):
+        return make_sampler(self.sampler, self.training_scheduler, self.steps, self.timestep_spacing)
 
     @property
     def num_steps(self) -> int:
-        return len(make_sampler(self.sampler, self.training_scheduler, self.steps).timesteps)
+        return len(self.make_sampler().timesteps)
 
     @classmethod
     def from_pretrained(cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, **kwargs) -> "Planner":
-        """A planner from a `swam train` checkpoint folder; its planner.json names the VAE unless `vae` is given."""
+        """A planner from a `swam train` checkpoint folder; its planner.json names the VAE (unless `vae` is given) and the
+        depth estimator the model was trained with (unless `depth_backend` is given)."""
         checkpoint = pathlib.Path(checkpoint)
         info_path = checkpoint / PLANNER_FILE
         if not (checkpoint / "model" / "config.json").is_file() or not info_path.is_file():
@@ -83,7 +107,18 @@ class Planner:
             scheduler = DDPMScheduler.from_pretrained(checkpoint / "scheduler")
         except (OSError, ValueError, RuntimeError, KeyError) as error:
             raise InputError(checkpoint, f"corrupt or incomplete checkpoint ({type(error).__name__}: {str(error).splitlines()[0][:200]})") from None
+        if "depth_backend" not in kwargs and info.get("depth_backend") not in (None, "dataset"):
+            kwargs["depth_backend"] = load_backend(info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu"))
         return cls(model, load_vae(vae or info["vae"]), scheduler, float(info["metric_waypoint_spacing"]), **kwargs)
+
+    def estimate_depth(self, *rgb: np.ndarray) -> list[np.ndarray]:
+        """The normalised inverse depth of each RGB frame [H, W, 3], from the planner's depth estimator, in one batch."""
+        if self.depth_backend is None:
+            raise InputError("plan", "this model was trained with depth and its checkpoint names no depth estimator (trained on a dataset's own "
+                                     "depth): give start_depth and goal_depth (normalised inverse depth, Planner.depth_from_metric for metric maps)")
+        if len({frame.shape for frame in rgb}) == 1:
+            return list(self.depth_backend.estimate(np.stack(rgb)))
+        return [self.depth_backend.estimate(frame[None])[0] for frame in rgb]
 
     def encode_observation(self, rgb: np.ndarray, depth: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """One RGB frame [H, W, 3] uint8 (and its normalised inverse depth [H, W]) -> latents [1, C, h, w], each encoded alone."""
@@ -97,7 +132,7 @@ class Planner:
         if self.model.config.use_depth and (start_depth is None or goal_depth is None):
             raise InputError("plan", "this model was trained with depth: give start_depth and goal_depth (normalised inverse depth, "
                                      "Planner.depth_from_metric for metric maps, or a depth backend's estimate)")
-        scheduler = make_sampler(self.sampler, self.training_scheduler, self.steps)
+        scheduler = self.make_sampler()
         generator = torch.Generator().manual_seed(int(seed))
         return denoise(self.model, scheduler, start_rgb, goal_rgb, start_depth, goal_depth, self.latent_frames, 8, generator, noise_scale=self.noise_scale)
 
@@ -119,23 +154,37 @@ class Planner:
         depth = None if depth_latents is None else tensor_to_depth(frames(depth_latents, start_depth)).reshape(-1, *self.image_size)
         return rgb, depth
 
-    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_depth: np.ndarray | None = None, goal_depth: np.ndarray | None = None,
-             seed: int = 0, decode_frames: bool = True) -> Plan:
+    def conditions(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_depth: np.ndarray | None = None,
+                   goal_depth: np.ndarray | None = None) -> tuple[Conditions, dict[str, float]]:
+        """The model's conditions from two RGB frames [H, W, 3] uint8, the depth (normalised inverse, [H, W]) estimated
+        when not given and the model uses it; and the seconds spent on depth and on encoding."""
         began = time.perf_counter()
+        if self.model.config.use_depth and (start_depth is None or goal_depth is None):
+            start_depth, goal_depth = self.estimate_depth(np.asarray(start_rgb), np.asarray(goal_rgb))
+        if not self.model.config.use_depth:
+            start_depth = goal_depth = None
+        estimated = time.perf_counter()
         start_rgb_latent, start_depth_latent = self.encode_observation(start_rgb, start_depth)
         goal_rgb_latent, goal_depth_latent = self.encode_observation(goal_rgb, goal_depth)
+        return Conditions(start_rgb_latent, goal_rgb_latent, start_depth_latent, goal_depth_latent), \
+            {"depth": estimated - began, "encode": time.perf_counter() - estimated}
+
+    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_depth: np.ndarray | None = None, goal_depth: np.ndarray | None = None,
+             seed: int = 0, decode_frames: bool = True) -> Plan:
+        """Plan from two RGB frames [H, W, 3] uint8; depth (normalised inverse, [H, W]) is estimated when not given and the model uses it."""
+        conditions, timings = self.conditions(start_rgb, goal_rgb, start_depth, goal_depth)
         encoded = time.perf_counter()
-        denoised = self.denoise_latents(start_rgb_latent, goal_rgb_latent, start_depth_latent, goal_depth_latent, seed)
+        denoised = self.denoise_latents(conditions.start_rgb, conditions.goal_rgb, conditions.start_depth, conditions.goal_depth, seed)
         refined_at = time.perf_counter()
         actions = self.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens)
         refined = time.perf_counter()
         rgb = depth = None
         if decode_frames:
-            rgb, depth = self.decode_frames(denoised.rgb, denoised.depth, start_rgb_latent, start_depth_latent)
-        done = time.perf_counter()
+            rgb, depth = self.decode_frames(denoised.rgb, denoised.depth, conditions.start_rgb, conditions.start_depth)
+        timings |= {"denoise": refined_at - encoded, "vgar": refined - refined_at}
+        timings |= {"total": sum(timings.values()), "decode": time.perf_counter() - refined}
         deltas, waypoints, metres = actions_to_plan_arrays(actions, self.spacing)
-        timings = {"encode": encoded - began, "denoise": refined_at - encoded, "vgar": refined - refined_at, "decode": done - refined, "total": done - began}
-        return Plan(actions, deltas, waypoints, metres, rgb, depth, int(seed), timings)
+        return Plan(actions, deltas, waypoints, metres, rgb, depth, int(seed), timings, denoised)
 
     @staticmethod
     def depth_from_metric(depth: np.ndarray) -> np.ndarray:

@@ -20,6 +20,9 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.model.transformer import SWAMTransformer
 
 SAMPLERS = ("ddpm", "ddim", "dpm++")
+# diffusers' timestep spacings: with "leading", 5 DDIM steps of 1,000 start at t = 800, short of pure noise;
+# "trailing" starts at t = 999 (Lin et al. 2024, "Common diffusion noise schedules and sample steps are flawed").
+TIMESTEP_SPACINGS = ("leading", "trailing", "linspace")
 
 
 def query_seed(seed: int, query_id: str) -> int:
@@ -28,16 +31,19 @@ def query_seed(seed: int, query_id: str) -> int:
     return int(np.random.SeedSequence([int(seed), zlib.crc32(query_id.encode())]).generate_state(1)[0])
 
 
-def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None):
-    """A scheduler for `name` with the training scheduler's betas, set to `steps` steps (DDPM: all of them by default)."""
+def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None, spacing: str = "leading"):
+    """A scheduler for `name` with the training scheduler's betas and the given timestep spacing, set to `steps`
+    steps (DDPM: all of them by default)."""
     config = training_scheduler.config
+    if spacing not in TIMESTEP_SPACINGS:
+        raise InputError(f"--timestep-spacing {spacing}", f"unknown spacing; choose one of {', '.join(TIMESTEP_SPACINGS)}")
     if name == "ddpm":
-        scheduler = DDPMScheduler.from_config(config)
+        scheduler = DDPMScheduler.from_config(config, timestep_spacing=spacing)
         steps = steps or config.num_train_timesteps
     elif name == "ddim":
-        scheduler = DDIMScheduler.from_config(config, clip_sample=False, set_alpha_to_one=True)
+        scheduler = DDIMScheduler.from_config(config, clip_sample=False, set_alpha_to_one=True, timestep_spacing=spacing)
     elif name == "dpm++":
-        scheduler = DPMSolverMultistepScheduler.from_config(config, algorithm_type="dpmsolver++", solver_order=2)
+        scheduler = DPMSolverMultistepScheduler.from_config(config, algorithm_type="dpmsolver++", solver_order=2, timestep_spacing=spacing)
     else:
         raise InputError(f"--sampler {name}", f"unknown sampler; choose one of {', '.join(SAMPLERS)}")
     scheduler.set_timesteps(steps or 10)

@@ -1,20 +1,29 @@
-"""Scores of every method on the evaluation queries, the scores.json contract and the report.
+"""Scores of every method on the test queries, the scores.json contract and the report.
 
 scores.json:
-    methods.<name>: ate, rpe, success@1.0, success@0.5, success@0.25, psnr, ssim, lpips, time_s,
-                    queries, seeds (each metric the mean over seeds of the mean over queries;
-                    null where a method does not predict frames or a metric is unavailable),
-                    plus ate_std / rpe_std over seeds, depth_psnr, depth_ssim, depth_lpips; nwm_nomad_xN also
-                    time_s_sequential, its time with the N rollouts one after another (the paper's timing)
-    per_query: [{id, method, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
+    methods.<name>: ate, rpe, success@1.0, success@0.5, success@0.25, psnr, ssim, lpips, depth_psnr, depth_ssim,
+                    depth_lpips, goal_psnr, time_s, time_breakdown {part: seconds}, queries, seeds, training_runs,
+                    ate_runs (the ATE of each training run), ate_std and rpe_std (over training runs when there
+                    are several, else over sampling seeds; `spread` says which), ate_seed_std, and vs_swam
+                    (better / worse / tie: a gap beyond the two methods' combined training-run std, or
+                    "not ranked" without training-run spread). Each metric is the mean over training runs of
+                    the mean over sampling seeds of the mean over queries; null where a method does not predict
+                    frames or a metric is unavailable. Frame metrics are over the predicted frames 1-7; frame 8
+                    is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
+                    RGB images to the actions (time_breakdown: its parts; decoding predicted frames is not in it).
+    frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7
+    per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
     zero_shot (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
                     models scored on an unseen scene style without retraining
     success_curves.<name>: {tau: [...], rate: [...]}
-    run: what was scored (dataset, queries, preset, training budgets, machine)
+    run: what was scored: dataset, queries, splits (trajectories and queries per split), training.<method>
+         (steps, samples_seen, seconds, budget_s, stopped_early), depth (backend, accuracy on val and test),
+         samplers, machine
 """
 
 from __future__ import annotations
 
+import json
 import math
 import platform
 from dataclasses import dataclass, field
@@ -23,7 +32,7 @@ import numpy as np
 
 from swam_pipeline.metrics import SUCCESS_THRESHOLDS, ate, final_distance, rpe, success_curve, success_rate
 
-SCORES_FORMAT = 1
+SCORES_FORMAT = 2
 # The paper's Table 2 (RECON, waypoint units) and time per episode on its GPU, for reference beside ours.
 PAPER_TABLE2 = {
     "gnm": {"ate": 1.85, "rpe": 0.54, "time_s": 0.12},
@@ -42,11 +51,15 @@ ABLATION_ROWS = {
     "swam_depth_tsr": ((True, True, False), (1.01, 0.45, 17.30)),
     "swam": ((True, True, True), (0.94, 0.43, 17.31)),
 }
+# Variants of our own beside the paper's (`make ablation`).
+EXTRA_ABLATIONS = {"swam_oracle_depth": "the full model on the dataset's true depth (an oracle: a robot has only its estimate)"}
 # Ablation variants of SWAM itself, which are not baselines it must beat.
-SWAM_VARIANTS = {name for name in ABLATION_ROWS if name.startswith("swam")}
+SWAM_VARIANTS = {name for name in (*ABLATION_ROWS, *EXTRA_ABLATIONS) if name.startswith("swam")}
+# Methods without training randomness: their spread over training runs is zero.
+DETERMINISTIC = {"mean_path"}
 
 # Frame metrics; an absent one (LPIPS without its weights, every metric for methods without frames) aggregates to null.
-IMAGE_METRICS = ("psnr", "ssim", "lpips", "depth_psnr", "depth_ssim", "depth_lpips")
+IMAGE_METRICS = ("psnr", "ssim", "lpips", "depth_psnr", "depth_ssim", "depth_lpips", "goal_psnr")
 
 
 @dataclass
@@ -61,6 +74,8 @@ class QueryScore:
     rpe: float = 0.0
     final_distance: float = 0.0
     image: dict[str, float] = field(default_factory=dict)  # IMAGE_METRICS of the predicted frames (LPIPS only with its weights)
+    run: str = "0"  # the training run (seed) of the model that planned
+    time_breakdown: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         self.ate, self.rpe = ate(self.pred_xy, self.gt_xy), rpe(self.pred_xy, self.gt_xy)
@@ -72,33 +87,74 @@ def _mean(values) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _std(values: list[float], ddof: int) -> float:
+    return float(np.std(values, ddof=ddof)) if len(values) > ddof else 0.0
+
+
 def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
-    """methods.<name> of scores.json: per seed the mean over queries, then the mean over seeds."""
+    """methods.<name> of scores.json: per training run and sampling seed the mean over queries, then the mean over seeds,
+    then over training runs."""
     methods: dict[str, dict] = {}
     for method in dict.fromkeys(s.method for s in scores):
-        by_seed: dict[int, list[QueryScore]] = {}
+        by_run: dict[str, dict[int, list[QueryScore]]] = {}
         for s in scores:
             if s.method == method:
-                by_seed.setdefault(s.seed, []).append(s)
-        per_seed = []
-        for seed_scores in by_seed.values():
-            distances = [s.final_distance for s in seed_scores]
-            row = {"ate": _mean(s.ate for s in seed_scores), "rpe": _mean(s.rpe for s in seed_scores),
-                   **{f"success@{tau}": success_rate(distances, tau) for tau in SUCCESS_THRESHOLDS},
-                   "time_s": _mean(s.time_s for s in seed_scores)}
-            for key in IMAGE_METRICS:
-                row[key] = _mean(s.image.get(key) for s in seed_scores)
-            per_seed.append(row)
-        summary = {key: _mean(row[key] for row in per_seed) for key in per_seed[0]}
-        summary["ate_std"] = float(np.std([row["ate"] for row in per_seed]))
-        summary["rpe_std"] = float(np.std([row["rpe"] for row in per_seed]))
-        summary["queries"] = len(next(iter(by_seed.values())))
-        summary["seeds"] = sorted(by_seed)
+                by_run.setdefault(s.run, {}).setdefault(s.seed, []).append(s)
+        per_run, seed_stds = [], []
+        for by_seed in by_run.values():
+            per_seed = []
+            for seed_scores in by_seed.values():
+                distances = [s.final_distance for s in seed_scores]
+                row = {"ate": _mean(s.ate for s in seed_scores), "rpe": _mean(s.rpe for s in seed_scores),
+                       **{f"success@{tau}": success_rate(distances, tau) for tau in SUCCESS_THRESHOLDS},
+                       "time_s": _mean(s.time_s for s in seed_scores)}
+                for key in IMAGE_METRICS:
+                    row[key] = _mean(s.image.get(key) for s in seed_scores)
+                per_seed.append(row)
+            per_run.append({key: _mean(row[key] for row in per_seed) for key in per_seed[0]})
+            seed_stds.append((_std([row["ate"] for row in per_seed], 0), _std([row["rpe"] for row in per_seed], 0)))
+        summary = {key: _mean(row[key] for row in per_run) for key in per_run[0]}
+        runs = len(per_run)
+        if runs > 1 or method in DETERMINISTIC:
+            summary["ate_std"], summary["rpe_std"] = _std([r["ate"] for r in per_run], 1), _std([r["rpe"] for r in per_run], 1)
+            summary["spread"] = "training runs" if method not in DETERMINISTIC else "none (deterministic)"
+        else:
+            summary["ate_std"], summary["rpe_std"] = seed_stds[0]
+            summary["spread"] = "sampling seeds"
+        summary["ate_seed_std"] = float(np.mean([std for std, _ in seed_stds]))
+        summary["ate_runs"] = [r["ate"] for r in per_run]
+        summary["training_runs"] = sorted(by_run)
+        first = next(iter(by_run.values()))
+        summary["queries"] = len(next(iter(first.values())))
+        summary["seeds"] = sorted(first)
+        parts: dict[str, list[float]] = {}
+        for s in scores:
+            if s.method == method:
+                for part, seconds in s.time_breakdown.items():
+                    parts.setdefault(part, []).append(seconds)
+        summary["time_breakdown"] = {part: float(np.mean(values)) for part, values in parts.items()}
         methods[method] = summary
+    if "swam" in methods:
+        for name, m in methods.items():
+            m["vs_swam"] = None if name == "swam" else compare(methods["swam"], m)
     return methods
 
 
-def scores_document(scores: list[QueryScore], run_info: dict) -> dict:
+def has_training_spread(m: dict) -> bool:
+    return m["spread"] != "sampling seeds"
+
+
+def compare(swam: dict, other: dict) -> str:
+    """SWAM against another method: better / worse where the ATE gap exceeds the two methods' combined training-run std
+    (sqrt(s1^2 + s2^2)), tie within it; not ranked where either lacks training runs to measure a spread."""
+    if not (has_training_spread(swam) and has_training_spread(other)):
+        return "not ranked (one training run)"
+    combined = math.hypot(swam["ate_std"], other["ate_std"])
+    gap = other["ate"] - swam["ate"]
+    return "better" if gap > combined else "worse" if -gap > combined else "tie"
+
+
+def scores_document(scores: list[QueryScore], run_info: dict, frame_floors: dict | None = None) -> dict:
     curves = {}
     for method in dict.fromkeys(s.method for s in scores):
         taus, rates = success_curve([s.final_distance for s in scores if s.method == method])
@@ -106,21 +162,12 @@ def scores_document(scores: list[QueryScore], run_info: dict) -> dict:
     return {
         "format": SCORES_FORMAT,
         "methods": aggregate(scores),
-        "per_query": [{"id": s.id, "method": s.method, "seed": s.seed, "pred_xy": np.round(s.pred_xy, 6).tolist(), "gt_xy": np.round(s.gt_xy, 6).tolist(),
-                       "ate": s.ate, "rpe": s.rpe, "time_s": s.time_s} for s in scores],
+        "frame_floors": frame_floors or {},
+        "per_query": [{"id": s.id, "method": s.method, "run": s.run, "seed": s.seed, "pred_xy": np.round(s.pred_xy, 6).tolist(),
+                       "gt_xy": np.round(s.gt_xy, 6).tolist(), "ate": s.ate, "rpe": s.rpe, "time_s": s.time_s} for s in scores],
         "success_curves": curves,
         "run": run_info,
     }
-
-
-def add_sequential_times(document: dict, seconds_per_candidate: float, queries: int) -> None:
-    """nwm_nomad_xN's time with its N rollouts one after another: N times the measured per-candidate time."""
-    from swam_pipeline.baselines.nwm import METHOD_PREFIX  # here: the rest of scoring needs no torch
-
-    for name, m in document["methods"].items():
-        if name.startswith(METHOD_PREFIX):
-            m["time_s_sequential"] = int(name[len(METHOD_PREFIX):]) * seconds_per_candidate
-    document["run"]["nwm_nomad_sequential_timing"] = f"rollouts one after another on {queries} queries: {seconds_per_candidate:.3f} s per candidate"
 
 
 def machine_description() -> str:
@@ -135,39 +182,90 @@ def _fmt(value, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
+def _ate_cell(m: dict) -> str:
+    if m["spread"] == "training runs":
+        return f"{_fmt(m['ate'])} ± {m['ate_std']:.2f} ({len(m['training_runs'])} runs)"
+    if m["spread"] == "sampling seeds" and len(m["seeds"]) > 1:
+        return f"{_fmt(m['ate'])} ± {m['ate_std']:.2f} (seeds)"
+    return _fmt(m["ate"])
+
+
+def _training_cell(training: dict | None) -> str:
+    if not training:
+        return "—"
+    cell = f"{training['seconds'] / 60:.1f} min, {training['steps']} steps of {training['batch_size']}"
+    return cell + (" (stopped early)" if training.get("stopped_early") else "")
+
+
 def report_markdown(document: dict, figures: dict[str, str]) -> str:
     """report.md: the Table 2 and Table 1 analogues, the targets, what was run, and the figures."""
     methods, run = document["methods"], document["run"]
+    training = run.get("training", {})
     lines = [f"# SWAM planning report: {run.get('dataset', '?')}", ""]
     preset = f", preset `{run['preset']}`" if run.get("preset") else ""
-    lines += [f"{run.get('queries', '?')} evaluation queries{preset}, machine: {run.get('machine', '?')}. "
-              "Each figure is the mean over the method's sampling seeds of the mean over queries; ATE and RPE are in waypoint units "
-              "(evo, translation part, no alignment, no scale correction, as NWM); success@tau: final position within tau of the goal.", ""]
+    splits = run.get("splits")
+    split_text = (" Splits: " + ", ".join(f"{name} {v['trajectories']} trajectories" + (f" / {v['queries']} queries" if v.get("queries") else "")
+                                          for name, v in splits.items()) + "; every choice was made on val, test is read here alone.") if splits else ""
+    lines += [f"{run.get('queries', '?')} test queries{preset}, machine: {run.get('machine', '?')}.{split_text} "
+              "ATE and RPE are in waypoint units (evo, translation part, no alignment, no scale correction, as NWM); success@tau: final position "
+              "within tau of the goal. ± is the std over training runs where the method was trained several times (`make seeds`), otherwise over "
+              "sampling seeds of one trained model (which says nothing of how another training run would score). vs SWAM: better or worse only "
+              "where the ATE gap exceeds the two methods' combined training-run std, else a tie.", ""]
+    if figures.get("ATE against training minutes"):
+        lines += [f"![ATE against training minutes]({figures['ATE against training minutes']})", ""]
     lines += ["## Planning (Table 2 analogue)", "",
-              "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | seeds | paper ATE / RPE (RECON) | paper time (s, GPU) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | training | vs SWAM | paper ATE / RPE (RECON) | paper time (s, GPU) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
         paper = PAPER_TABLE2.get(name)
         paper_cells = f"{paper['ate']:.2f} / {paper['rpe']:.2f} | {paper['time_s']:.2f}" if paper else "— | —"
-        std = f" ± {m['ate_std']:.2f}" if len(m["seeds"]) > 1 else ""
-        time_cell = _fmt(m["time_s"], 3) + (f" ({m['time_s_sequential']:.3f} one by one)" if m.get("time_s_sequential") is not None else "")
-        lines.append(f"| {name} | {_fmt(m['ate'])}{std} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
-                     f"{_fmt(m['success@0.25'])} | {time_cell} | {len(m['seeds'])} | {paper_cells} |")
-    lines += ["", "## Predicted frames (Table 1 analogue)", "", "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM | depth LPIPS |", "|---|---|---|---|---|---|---|"]
+        lines.append(f"| {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
+                     f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {_training_cell(training.get(_trained_as(name)))} | {m.get('vs_swam') or '—'} | {paper_cells} |")
+    timed = {name: m for name, m in methods.items() if m.get("time_breakdown")}
+    if timed:
+        lines += ["", "## Time per episode, in parts", "",
+                  "From the two RGB images to the action trajectory, as a robot pays it (decoding SWAM's predicted frames is not included). "
+                  f"World-model planners: {run.get('world_model_timing', 'rollouts as timed')}.", "",
+                  "| method | time / episode (s) | parts (s) |", "|---|---|---|"]
+        for name, m in sorted(timed.items(), key=lambda item: item[1]["time_s"] or 0):
+            parts = ", ".join(f"{part} {seconds:.4f}" for part, seconds in m["time_breakdown"].items())
+            lines.append(f"| {name} | {_fmt(m['time_s'], 3)} | {parts} |")
+    lines += ["", "## Predicted frames (Table 1 analogue)", "",
+              "Over the predicted frames 1-7 after the start (frame 8 is the goal, given to SWAM: its PSNR is the last column). "
+              "The world-model rows are the frames nwm_nomad_x16 and nwm_cem's world model predicts for the path they chose.", "",
+              "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM | depth LPIPS | goal-slot PSNR (dB) |", "|---|---|---|---|---|---|---|---|"]
     for name, m in methods.items():
         if m.get("psnr") is not None:
-            lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | {_fmt(m['depth_lpips'], 3)} |")
+            lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | "
+                         f"{_fmt(m['depth_lpips'], 3)} | {_fmt(m['goal_psnr'])} |")
+    for name, floor in document.get("frame_floors", {}).items():
+        lines.append(f"| {name} (trivial floor) | {_fmt(floor['psnr'])} | {_fmt(floor['ssim'], 3)} | — | — | — | — | — |")
     lines += ["", f"LPIPS: {run.get('lpips_note', 'not computed')}."]
+    depth = run.get("depth")
+    if depth:
+        lines += ["", "## Depth the planner sees", "", f"Backend `{depth.get('backend')}`" + (f" ({depth['weights']})" if depth.get("weights") else "") + ". "
+                  + depth.get("note", ""), ""]
+        accuracy = {split: depth[split] for split in ("val", "test") if depth.get(split)}
+        if accuracy:
+            lines += ["| split | frames | AbsRel (metric depth) | δ < 1.25 | MAE of the normalised inverse depth |", "|---|---|---|---|---|"]
+            for split, a in accuracy.items():
+                lines.append(f"| {split} | {a['frames']} | {a['abs_rel']:.3f} | {a['delta1']:.3f} | {a['normalized_inverse_depth_mae']:.3f} |")
     lines += ablation_lines(methods)
     lines += zero_shot_lines(document.get("zero_shot"))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
     for key, value in run.items():
-        if key not in ("lpips_note",):
-            lines.append(f"- {key}: {value}")
-    if figures:
-        lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in figures.items()]
+        if key not in ("lpips_note", "splits", "depth"):
+            lines.append(f"- {key}: {json.dumps(value) if isinstance(value, dict) else value}")
+    others = {caption: path for caption, path in figures.items() if caption != "ATE against training minutes"}
+    if others:
+        lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in others.items()]
     return "\n".join(lines) + "\n"
+
+
+def _trained_as(method: str) -> str:
+    """The training report a method's row shows: the world-model planners show their world model's."""
+    return "world_model" if method.startswith("nwm_") else method
 
 
 def zero_shot_summary(document: dict) -> dict:
@@ -192,21 +290,25 @@ def zero_shot_lines(zero_shot: dict | None) -> list[str]:
 
 def ablation_lines(methods: dict) -> list[str]:
     """The Table 5 analogue, when `make ablation` has trained variants beside the full model."""
-    if not any(name in methods for name in ABLATION_ROWS if name != "swam"):
+    if not any(name in methods for name in (*ABLATION_ROWS, *EXTRA_ABLATIONS) if name != "swam"):
         return []
     tick = lambda on: "✓" if on else ""  # noqa: E731
     lines = ["", "## Ablation (Table 5 analogue)", "", "Each variant trained with the full model's budget on the same data, scored on the same queries.", "",
-             "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | paper ATE / RPE / PSNR (RECON) |", "|---|---|---|---|---|---|---|---|"]
+             "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | vs SWAM | paper ATE / RPE / PSNR (RECON) |", "|---|---|---|---|---|---|---|---|---|"]
     for name, (flags, paper) in ABLATION_ROWS.items():
         if name in methods:
             m = methods[name]
-            lines.append(f"| {' | '.join(tick(f) for f in flags)} | {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | "
+            lines.append(f"| {' | '.join(tick(f) for f in flags)} | {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | {m.get('vs_swam') or '—'} | "
                          f"{paper[0]:.2f} / {paper[1]:.2f} / {paper[2]:.2f} |")
+    for name, description in EXTRA_ABLATIONS.items():
+        if name in methods:
+            m = methods[name]
+            lines.append(f"| | | | {name}: {description} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | {m.get('vs_swam') or '—'} | — |")
     return lines
 
 
 def targets_lines(methods: dict) -> list[str]:
-    """The issue's targets, met or missed by how much (never claimed without the figure)."""
+    """SWAM against every baseline and the speed target, as measured (never claimed without the figure)."""
     swam = methods.get("swam")
     if swam is None:
         return ["- SWAM was not scored."]
@@ -214,22 +316,21 @@ def targets_lines(methods: dict) -> list[str]:
     others = {name: m for name, m in methods.items() if name not in SWAM_VARIANTS}
     if others:
         best_name, best = min(others.items(), key=lambda item: item[1]["ate"])
-        verdict = "met" if swam["ate"] < best["ate"] else f"MISSED by {swam['ate'] - best['ate']:.2f} units"
-        lines.append(f"- SWAM's ATE lower than every baseline's: {verdict} (SWAM {swam['ate']:.2f}, best baseline {best_name} {best['ate']:.2f}).")
+        lines.append(f"- SWAM against the best baseline, {best_name}: {best.get('vs_swam') or compare(swam, best)} "
+                     f"(SWAM {_ate_cell(swam)}, {best_name} {_ate_cell(best)}).")
+        wording = {"better": "SWAM better than", "tie": "SWAM tied with", "worse": "SWAM worse than",
+                   "not ranked (one training run)": "not ranked against SWAM (one training run)"}
+        for verdict, text in wording.items():
+            names = sorted(name for name, m in others.items() if m.get("vs_swam") == verdict)
+            if names:
+                lines.append(f"- {text}: {', '.join(names)}.")
     nwm = methods.get("nwm_nomad_x16")
     if nwm is not None and swam["time_s"]:
-        batched = nwm["time_s"] / swam["time_s"]
-        batched_text = f"{batched:.1f}x with nwm_nomad's 16 rollouts run as one batch, each candidate charged its share"
-        if nwm.get("time_s_sequential") is not None:
-            ratio = nwm["time_s_sequential"] / swam["time_s"]
-            lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} with the paper's timing "
-                         f"({ratio:.1f}x: the 16 rollouts one after another, {nwm['time_s_sequential']:.2f} s against SWAM's {swam['time_s']:.3f} s); "
-                         f"{batched_text}.")
-        else:
-            lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if batched >= 10 else 'MISSED'} ({batched_text}; "
-                         "`swam baselines --sequential-timing Q` also times them one after another, as the paper does).")
+        ratio = nwm["time_s"] / swam["time_s"]
+        lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} ({ratio:.1f}x: "
+                     f"{nwm['time_s']:.2f} s against SWAM's {swam['time_s']:.3f} s, each from the two RGB images to the actions).")
     else:
-        lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 was not run: `swam baselines --methods` without it).")
+        lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 was not run).")
     return lines
 
 
@@ -241,6 +342,24 @@ def plot_figures(document: dict, strip: dict | None, folder) -> dict[str, str]:
     import matplotlib.pyplot as plt
 
     figures = {}
+    budget = document.get("budget")
+    if budget:
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
+        for ax, split in zip(axes, ("val", "test")):
+            for name, points in budget["methods"].items():
+                points = sorted(points, key=lambda point: point["minutes"])
+                ax.plot([p["minutes"] for p in points], [p[f"{split}_ate"] for p in points], "-o", ms=3, label=name)
+            ax.set_xscale("log")
+            ax.set_xlabel("training budget (minutes, 2 cores)")
+            ax.set_title(f"{split} queries", fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("ATE (waypoint units)")
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"ATE against training minutes ({budget.get('machine', '')})", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(folder / "budget.png", dpi=120)
+        plt.close(fig)
+        figures["ATE against training minutes"] = "budget.png"
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for name, curve in document["success_curves"].items():
         ax.plot(curve["tau"], curve["rate"], label=name)

@@ -83,6 +83,7 @@ def mcapcheck():
 
 MICRO_STAGES = {
     "decode": lambda run, root: ["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)],
+    "fit-depth": lambda run, root: ["fit-depth", "--run-dir", str(run), "--preset", "micro"],
     "depth": lambda run, root: ["depth", "--run-dir", str(run)],
     "fit-vae": lambda run, root: ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2"],
     "latents": lambda run, root: ["latents", "--run-dir", str(run)],

@@ -44,9 +44,11 @@ def test_missing_splits_give_a_deterministic_split_and_say_so(tmp_path):
     first = GnmDataset(dataset_spec("recon"), root)
     second = GnmDataset(dataset_spec("recon"), root)
     assert first.trajectory_names("train") == second.trajectory_names("train")
-    assert len(first.trajectory_names("train")) == 8 and len(first.trajectory_names("test")) == 2
-    assert set(first.trajectory_names("train")).isdisjoint(first.trajectory_names("test"))
-    assert "deterministic 80%/20%" in first.split_note
+    assert [len(first.trajectory_names(split)) for split in ("train", "val", "test")] == [7, 1, 2]
+    for split in ("train", "val", "test"):
+        assert first.trajectory_names(split) == second.trajectory_names(split)
+    assert sum(map(first.trajectory_names, ("train", "val", "test")), []) and len(set(sum(map(first.trajectory_names, ("train", "val", "test")), []))) == 10
+    assert "deterministic 80%/20%" in first.split_note and "1 training trajectories out as val" in first.split_note
 
 
 def test_missing_dataset_says_where_and_what_layout(tmp_path):
@@ -64,7 +66,7 @@ def test_nwm_predefined_queries(tmp_path):
 
 @pytest.mark.parametrize("entries, fault", [
     ([("t0", 5, 8, 8)], "past the end"),
-    ([("zz", 0, 8, 8)], "not in the test split"),
+    ([("zz", 0, 8, 8)], "not in the split of this file"),
     ([("t0", 0, 4, 8)], "one fixed distance"),
     ({"t0": 1}, "expected a list"),
 ])

@@ -107,7 +107,7 @@ def test_chain_runs_stages_in_one_process_and_stops_at_the_first_failure(tmp_pat
     decode_line = f"decode --data recon --data-dir {root} --run-dir {run}"
     assert main(["chain", decode_line, decode_line + " --queries 3"]) == 0
     captured = capsys.readouterr()
-    assert "[2/2]" in captured.out and "2 stages in" in captured.out and "3 evaluation queries" in captured.err
+    assert "[2/2]" in captured.out and "2 stages in" in captured.out and "3 test queries" in captured.err
     # A real dataset has no depth of its own and no Depth Anything weights here: step 2 fails, step 3 never runs.
     assert main(["chain", decode_line, f"depth --run-dir {run}", decode_line]) == 2
     captured = capsys.readouterr()

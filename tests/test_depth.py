@@ -32,7 +32,7 @@ def test_normalisation_orders_near_to_far():
 
 
 def test_dataset_backend_end_to_end(decoded_run, mcapcheck):
-    assert main(["depth", "--run-dir", str(decoded_run)]) == 0
+    assert main(["depth", "--run-dir", str(decoded_run), "--backend", "dataset"]) == 0
     output = decoded_run / "02_depth.mcap"
     depth = ChannelReader(output)
     assert depth.metadata("swam.depth")["backend"] == "dataset"
@@ -48,10 +48,10 @@ def test_dataset_backend_end_to_end(decoded_run, mcapcheck):
 
 
 def test_shards_union_equals_a_single_run(decoded_run, tmp_path):
-    assert main(["depth", "--run-dir", str(decoded_run), "--force"]) == 0
+    assert main(["depth", "--run-dir", str(decoded_run), "--backend", "dataset", "--force"]) == 0
     single = {r.log_time_ns: depth_array(r.message).copy() for r in ChannelReader(decoded_run / "02_depth.mcap").messages([channels.DEPTH_IMAGE.topic])}
     for k in range(2):
-        assert main(["depth", "--run-dir", str(decoded_run), "--shard", f"{k}/2"]) == 0
+        assert main(["depth", "--run-dir", str(decoded_run), "--backend", "dataset", "--shard", f"{k}/2"]) == 0
     assert not (decoded_run / "02_depth.mcap").exists()  # superseded by the parts
     parts = ChannelReader(decoded_run / "02_depth.mcap")
     assert len(parts.paths) == 2
@@ -60,7 +60,7 @@ def test_shards_union_equals_a_single_run(decoded_run, tmp_path):
     assert all(np.array_equal(merged[t], single[t]) for t in single)
     times = [r.log_time_ns for r in parts.messages([channels.DEPTH_IMAGE.topic])]
     assert times == sorted(times)
-    assert main(["depth", "--run-dir", str(decoded_run)]) == 0  # back to one file
+    assert main(["depth", "--run-dir", str(decoded_run), "--backend", "dataset"]) == 0  # back to one file
     assert [p.name for p in ChannelReader(decoded_run / "02_depth.mcap").paths] == ["02_depth.mcap"]
 
 

@@ -46,9 +46,10 @@ def test_denoising_is_deterministic_for_a_seed(run_dir, tmp_path):
     again = ChannelReader(run_dir / "04_denoised.mcap").messages()
     for before, record in zip(first, again):
         message = record.message
-        message.denoise_seconds = 0
         reference = type(message).FromString(before)
-        reference.denoise_seconds = 0
+        for sample in (message, reference):  # timings differ from run to run
+            sample.denoise_seconds = 0
+            del sample.time_breakdown[:]
         assert message == reference
 
 
@@ -66,9 +67,14 @@ def test_planner_api_agrees_with_the_stages(run_dir):
         np.testing.assert_allclose(plan.actions, [[d.x, d.y] for d in stage_plan.actions.deltas], atol=1e-4)
         np.testing.assert_allclose(plan.waypoints_m, [[w.x, w.y] for w in stage_plan.waypoints_m], atol=1e-4)
         assert plan.rgb.shape == (8, 32, 32, 3) and plan.depth.shape == (8, 32, 32)
-        assert set(plan.timings) == {"encode", "denoise", "vgar", "decode", "total"}
-    with pytest.raises(InputError, match="trained with depth"):
-        planner.plan(images[start], images[goal])
+        assert set(plan.timings) == {"depth", "encode", "denoise", "vgar", "decode", "total"}
+        # The checkpoint names its depth estimator: from RGB alone the planner estimates the depth the stages labelled.
+        from_rgb = planner.plan(images[start], images[goal], seed=query_seed(sample.seed, sample.segment.id))
+        np.testing.assert_allclose(from_rgb.actions, plan.actions, atol=1e-4)
+    assert planner.depth_backend is not None and not planner.depth_backend.uses_shipped_depth
+    without_estimator = Planner(planner.model, planner.vae, planner.training_scheduler, planner.spacing, steps=4)
+    with pytest.raises(InputError, match="names no depth estimator"):
+        without_estimator.plan(images[start], images[goal])
 
 
 def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, capsys):

@@ -14,14 +14,16 @@ from swam_pipeline import channels
 from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy, load_planning_set
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate, rpe
-from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.sampling import query_seed
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
 SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
-NWM_METHODS = {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16"}
-METHOD_KEYS = {"ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "ssim", "lpips", "time_s", "queries", "seeds"}
+NWM_METHODS = {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16", "nwm_cem"}
+METHOD_KEYS = {"ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "ssim", "lpips", "goal_psnr", "time_s", "time_breakdown", "queries",
+               "seeds", "training_runs", "ate_runs", "ate_std", "spread", "vs_swam"}
+# Plans of one micro run: swam x 2 sampling seeds, mean_path, gnm, nomad x 3, nwm_nomad_x2..x16 x 3, nwm_cem x 1, on 3 queries.
+PLANS = 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3 + 3
 
 
 @pytest.fixture(scope="module")
@@ -39,40 +41,55 @@ def test_scores_json_keeps_its_contract(scored):
     for name, method in document["methods"].items():
         assert METHOD_KEYS <= set(method), name
         assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
-    assert document["methods"]["swam"]["seeds"] == [0, 1] and document["methods"]["gnm"]["seeds"] == [0]
-    assert document["methods"]["nomad"]["seeds"] == [0, 1, 2]
-    assert document["methods"]["swam"]["psnr"] > 0 and document["methods"]["gnm"]["psnr"] is None
+        assert method["training_runs"] == ["0"]
+    methods = document["methods"]
+    assert methods["swam"]["seeds"] == [0, 1] and methods["gnm"]["seeds"] == [0] and methods["nomad"]["seeds"] == [0, 1, 2]
+    assert methods["swam"]["psnr"] > 0 and methods["gnm"]["psnr"] is None
+    # One training run: no spread over training runs, so nothing is ranked against SWAM.
+    assert methods["swam"]["spread"] == "sampling seeds" and methods["gnm"]["vs_swam"] == "not ranked (one training run)"
     rows = document["per_query"]
-    assert len(rows) == 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3
+    assert len(rows) == PLANS
     for row in rows:
-        assert {"id", "method", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
+        assert {"id", "method", "run", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
         assert np.shape(row["pred_xy"]) == (8, 2) == np.shape(row["gt_xy"])
         assert row["ate"] == pytest.approx(ate(np.array(row["pred_xy"]), np.array(row["gt_xy"])), abs=1e-5)
         assert row["rpe"] == pytest.approx(rpe(np.array(row["pred_xy"]), np.array(row["gt_xy"])), abs=1e-5)
     swam = [r for r in rows if r["method"] == "swam"]
     for seed in (0, 1):  # per seed the mean over queries, then the mean over seeds
         assert len([r for r in swam if r["seed"] == seed]) == 3
-    assert document["methods"]["swam"]["ate"] == pytest.approx(np.mean([r["ate"] for r in swam]))
-    # nwm_nomad is also timed with its rollouts one after another (the paper's timing), on the first queries.
+    assert methods["swam"]["ate"] == pytest.approx(np.mean([r["ate"] for r in swam]))
+    # Time per episode is what a robot pays, in parts: SWAM from the RGB images (depth estimation and encoding included);
+    # the world-model planners with their rollouts one after another (the paper's timing), measured on the first queries.
+    assert set(methods["swam"]["time_breakdown"]) == {"depth", "encode", "denoise", "vgar"}
+    assert methods["swam"]["time_s"] == pytest.approx(sum(methods["swam"]["time_breakdown"].values()), rel=1e-6)
     timing = ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")
-    per_candidate = float(timing["sequential_seconds_per_candidate"])
-    assert per_candidate > 0 and timing["sequential_queries"] == "3"
+    per_rollout = float(timing["sequential_seconds_per_rollout"])
+    assert per_rollout > 0 and timing["sequential_queries"] == "3"
     for n in (2, 4, 8, 16):
-        assert document["methods"][f"nwm_nomad_x{n}"]["time_s_sequential"] == pytest.approx(n * per_candidate)
-    assert "time_s_sequential" not in document["methods"]["nomad"]
-    assert "with the paper's timing" in (scored / "report.md").read_text()
+        breakdown = methods[f"nwm_nomad_x{n}"]["time_breakdown"]
+        assert set(breakdown) == {"sample", "encode", "rollouts", "rank"} and breakdown["rollouts"] == pytest.approx(n * per_rollout)
+    assert methods["nwm_cem"]["time_breakdown"]["rollouts"] == pytest.approx(32 * per_rollout)
+    # Frames 1-7 are scored; the goal slot apart. The world model's frames for the chosen path have their rows; the trivial floors too.
+    assert methods["nwm_nomad_x16"]["psnr"] > 0 and methods["nwm_cem"]["psnr"] > 0 and methods["nwm_nomad_x8"]["psnr"] is None
+    assert methods["swam"]["goal_psnr"] > 0 and set(document["frame_floors"]) == {"copy_start", "start_goal_blend"}
+    # What was run: the splits, each method's training cost, the depth the planner saw.
+    run = document["run"]
+    assert run["splits"]["test"]["queries"] == 3 and run["splits"]["val"]["trajectories"] == 1 and run["splits"]["train"]["trajectories"] == 2
+    for method in ("swam", "world_model", "gnm", "nomad"):
+        assert {"steps", "samples_seen", "seconds", "budget_s", "stopped_early"} <= set(run["training"][method]), method
+    assert run["depth"]["backend"] == "learned" and {"abs_rel", "delta1"} <= set(run["depth"]["test"]) and run["depth"]["val"]["frames"] > 0
 
 
 def test_baselines_are_real_models_on_the_same_split(scored):
     decoded = ChannelReader(scored / "01_decoded.mcap")
-    training = load_planning_set(decoded, Segment.TRAIN, (32, 32))
+    training = load_planning_set(decoded, "train", (32, 32))
     plans = {(r.message.method, r.message.id): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])}
     mean = training.waypoints.mean(axis=0)
     for (method, _), plan in plans.items():
         if method == "mean_path":
             np.testing.assert_allclose([[w.x, w.y] for w in plan.waypoints_units], mean, atol=1e-9)
     model = GNMPolicy.from_pretrained(scored / "baselines" / "gnm")
-    queries = load_planning_set(decoded, Segment.QUERY, tuple(model.config.image_size))
+    queries = load_planning_set(decoded, "test", tuple(model.config.image_size))
     first = (queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])
     np.testing.assert_allclose([[w.x, w.y] for w in plans[("gnm", queries.ids[0])].waypoints_units], model.plan(*first)[0], atol=1e-5)
     nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
@@ -85,15 +102,17 @@ def test_baselines_are_real_models_on_the_same_split(scored):
 def test_report_and_mcap_files(scored, mcapcheck):
     report = (scored / "report.md").read_text()
     assert "Table 2 analogue" in report and "Table 1 analogue" in report and "| swam |" in report and "| gnm |" in report
-    assert "SWAM's ATE lower than every baseline's:" in report and "paper ATE" in report
+    assert "SWAM against the best baseline" in report and "paper ATE" in report and "Time per episode, in parts" in report
+    assert "(trivial floor)" in report and "Depth the planner sees" in report
     for name in ("success_curves.png", "trajectories.png", "frames.png"):
         assert (scored / "report" / name).stat().st_size > 1000
         assert f"report/{name}" in report
     counts = ChannelReader(scored / "06_scores.mcap").topics()
-    assert counts["/scores/query"] == 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3  # swam x 2 seeds, mean_path, gnm, nomad x 3, nwm_nomad x4 x 3
+    assert counts["/scores/query"] == PLANS
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
     assert "ranked by 1 - SSIM" in ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")["planner"]
+    assert ChannelReader(scored / "05_baselines.mcap").topics()["/baselines/rollout"] == 3 * 3 + 3  # nwm_nomad_x16 x 3 seeds, nwm_cem
     assert main(["score", "--run-dir", str(scored)]) == 0  # up to date: nothing redone
 
 
@@ -149,7 +168,8 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     root = write_world(tmp_path / "indoor", indoor, workers=1)
     unseen = run / "zero_shot"
     ckpt = ["--ckpt", str(run / "ckpt")]
-    for command in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(unseen)], ["depth", "--run-dir", str(unseen)],
+    depth = ["--backend", "learned", "--weights", str(run / "depth_model")]
+    for command in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(unseen)], ["depth", "--run-dir", str(unseen), *depth],
                     ["latents", "--run-dir", str(unseen), "--vae", str(run / "vae")], ["denoise", "--run-dir", str(unseen), "--steps", "4", *ckpt],
                     ["refine", "--run-dir", str(unseen), "--no-frames", *ckpt], ["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(run)],
                     ["score", "--run-dir", str(unseen), *ckpt], ["score", "--run-dir", str(run)]):
@@ -168,7 +188,7 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
 
 
 def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored, capsys):
-    from swam_pipeline.baselines.nwm import NWMPlanner
+    from swam_pipeline.baselines.nwm import NWMPlanner, WorldModelRollouts
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.planner import Planner
     from swam_pipeline.sampling import denoise, make_sampler
@@ -177,13 +197,15 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     assert world.model.condition_encoder is None and not world.model.config.use_vgar and not world.model.config.use_depth
     assert json.loads((scored / "world_model" / "train_config.json").read_text())["world_model"] is True
     nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
-    queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), Segment.QUERY, tuple(nomad.config.image_size))
-    latents = load_segments(ChannelReader(scored / "03_latents.mcap"), Segment.QUERY)
+    queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), "test", tuple(nomad.config.image_size))
+    latents = load_segments(ChannelReader(scored / "03_latents.mcap"), "test")
     row = latents.ids.index(queries.ids[0])
     start_latent = latents.frame_rgb[latents.frames[row][0]][None].float()
     start, goal = queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]]
-    result = NWMPlanner(nomad, world).plan(start, goal, start_latent, goal[0], seed=query_seed(1, queries.ids[0]))
-    candidates = nomad.plan(np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=query_seed(1, queries.ids[0]))
+    result = NWMPlanner(nomad, world).plan(start, goal, start[0], goal[0], seed=query_seed(1, queries.ids[0]))
+    candidates = nomad.plan(np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=query_seed(1, queries.ids[0]), temperature=1.0)
+    # The world model conditions on the start frame it encodes itself: the cached latent of that frame.
+    torch.testing.assert_close(WorldModelRollouts(world).encode(start[0]), start_latent, atol=1e-4, rtol=1e-4)
     plans = {r.message.method: r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
              if r.message.id == queries.ids[0] and r.message.seed == 1}
     for n in (2, 4, 8, 16):  # the best of the first n candidates, as the stage planned it
@@ -191,14 +213,16 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
         np.testing.assert_allclose([[w.x, w.y] for w in plans[f"nwm_nomad_x{n}"].waypoints_units], result.waypoints[n], atol=1e-5)
     assert plans["nwm_nomad_x16"].planning_latency_s > plans["nwm_nomad_x2"].planning_latency_s
     # Rolled out one after another (the paper's timing) or in one batch: the same noise in the same order, the same frames.
-    batched = NWMPlanner(nomad, world).rollout_last_frames(start_latent, candidates[:3], seed=5)
-    sequential = NWMPlanner(nomad, world, rollout_batch=1).rollout_last_frames(start_latent, candidates[:3], seed=5)
+    from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
+
+    actions = torch.from_numpy(normalize_deltas(waypoints_to_deltas(candidates[:3]))).float()
+    batched = WorldModelRollouts(world)(start_latent, actions, seed=5).last_frames
+    sequential = WorldModelRollouts(world, rollout_batch=1)(start_latent, actions, seed=5).last_frames
     assert sequential.shape == batched.shape == (3, *world.image_size, 3)
     np.testing.assert_allclose(sequential.astype(int), batched.astype(int), atol=1)
     assert not np.array_equal(batched[0], batched[1])
     # A rollout holds the candidate actions clean: only the frames are denoised.
     given = torch.from_numpy(np.stack([nomad.plan(start, goal, seed=s)[0] for s in (0, 1)])).float()
-    from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
     actions = torch.from_numpy(normalize_deltas(waypoints_to_deltas(given.double().numpy()))).float()
     out = denoise(world.model, make_sampler("ddim", world.training_scheduler, 3), start_latent.expand(2, -1, -1, -1), None, None, None, 8, 8,
                   torch.Generator().manual_seed(0), given_actions=actions)

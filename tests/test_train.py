@@ -185,15 +185,16 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import batch_rows
 
-    world = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=20), train_trajectories=2, test_trajectories=1, queries=2)
+    world = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=20), train_trajectories=3, test_trajectories=1, queries=2)
     root = write_world(tmp_path / "synthetic", world, workers=1)
     run = tmp_path / "run"
-    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run)],
+    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run), "--backend", "dataset"],
                  ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "1"], ["latents", "--run-dir", str(run), "--segment-lengths", "9,17"]):
         assert main(argv) == 0
     data = load_segments(ChannelReader(run / "03_latents.mcap"))
     lengths = data.lengths
-    # 20-frame trajectories, 17-frame segments at a stride of 8: only the one starting at 0 fits, per training trajectory.
+    # 20-frame trajectories, 17-frame segments at a stride of 8: only the one starting at 0 fits, per training trajectory
+    # (two: the third is held out as val).
     assert sorted(lengths) == [9, 17] and len(lengths[17]) == 2
     config = TRAIN_PRESETS["micro"]
     drawn = {len(data.frames[int(batch_rows(lengths, config, step)[0])]) for step in range(20)}

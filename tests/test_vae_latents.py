@@ -91,7 +91,8 @@ def test_latents_stage(run_dir, mcapcheck):
     decoded = ChannelReader(run_dir / "01_decoded.mcap")
     expected = [r.message for r in decoded.messages([channels.SEGMENT.topic])]
     assert [s.segment.id for s in segments] == [s.id for s in expected]
-    assert sum(s.segment.kind == Segment.QUERY for s in segments) == 4
+    assert sum(s.segment.kind == Segment.QUERY and s.segment.split == "test" for s in segments) == 4
+    assert sum(s.segment.kind == Segment.QUERY and s.segment.split == "val" for s in segments) > 0
 
     # A frame's latent is that frame alone through the VAE (stored as float16).
     images = {r.log_time_ns: r.message for r in decoded.messages([channels.CAMERA_IMAGE.topic])}

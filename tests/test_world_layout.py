@@ -29,7 +29,8 @@ def test_world_is_deterministic_on_disk(tmp_path):
 def test_world_reads_as_a_dataset_with_true_depth_and_poses(tmp_path):
     root = write_world(tmp_path / "synthetic", SMALL, workers=1)
     dataset = GnmDataset(dataset_spec("synthetic"), root)
-    assert dataset.trajectory_names("train") == ["outdoor_00000", "outdoor_00001", "outdoor_00002"]
+    assert sorted(dataset.trajectory_names("train") + dataset.trajectory_names("val")) == ["outdoor_00000", "outdoor_00001", "outdoor_00002"]
+    assert len(dataset.trajectory_names("val")) == 1 and "held 1 of the 3 training trajectories out as val" in dataset.split_note
     trajectory = dataset.load("outdoor_00003")
     expected, _, depth = generate_trajectory(trajectory_seed(SMALL.seed, 3), SMALL.world)
     np.testing.assert_array_equal(trajectory.position, expected.position)

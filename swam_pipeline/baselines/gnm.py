@@ -17,6 +17,7 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
+from swam_pipeline.budget import PRESET_BUDGET_S
 
 
 def _block(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
@@ -57,12 +58,19 @@ class GNMPolicy(ModelMixin, ConfigMixin):
 
 
 GNM_PRESETS = {
-    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)), BaselineTrainConfig(steps=20, batch_size=8)),
-    "tiny": (dict(), BaselineTrainConfig()),
+    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)), BaselineTrainConfig(steps=20, batch_size=8, warmup_steps=5, val_every=10)),
+    "tiny": (dict(), BaselineTrainConfig(budget_s=PRESET_BUDGET_S["tiny"])),
 }
 
 
-def train_gnm(model: GNMPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None) -> dict:
-    """AdamW on the mean squared waypoint error, one-cycle learning rate; returns the final loss and the time taken."""
+def train_gnm(model: GNMPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None,
+              val: PlanningSet | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
+    """AdamW on the mean squared waypoint error; early stop on the val error. Returns what the training cost."""
     targets = torch.from_numpy(data.waypoints).float()
-    return fit(model, data, config, model.to_input, lambda start, goal, rows, generator: nn.functional.mse_loss(model(start, goal), targets[rows]), on_step)
+
+    def val_loss(queries: PlanningSet) -> float:
+        predicted = model(model.to_input(queries.frames[queries.start_rows]), model.to_input(queries.frames[queries.goal_rows]))
+        return float(nn.functional.mse_loss(predicted, torch.from_numpy(queries.waypoints).float()))
+
+    return fit(model, data, config, model.to_input, lambda start, goal, rows, generator: nn.functional.mse_loss(model(start, goal), targets[rows]),
+               on_step, val, val_loss, on_budget)

@@ -1,10 +1,18 @@
-"""NoMaD-like goal-conditioned diffusion policy over the 8 normalised deltas.
+"""NoMaD-like goal-conditioned diffusion policy over the 8 deltas.
 
 The start and goal frames go through the GNM baseline's siamese encoder to a context vector; a
 1D convolutional noise predictor over the 8-step action sequence, FiLM-conditioned on the context
 and the diffusion step (NoMaD's ConditionalUnet1D reduced to one level, since the sequence has 8
 steps), is trained with the epsilon objective on NoMaD's schedule: 10 diffusion steps,
-squaredcos_cap_v2 betas, clipped samples. Sampling runs the 10 DDPM steps.
+squaredcos_cap_v2 betas.
+
+Two things make it as strong as SWAM's own action diffusion, with which it shares them: it diffuses
+the NWM-normalised deltas standardised by the training set's mean and std (NWM's normalisation
+leaves them with a std near 0.06, and against unit noise the loss then barely rewards reading the
+images), and it samples at a temperature: ancestral sampling over all 10 steps (DDIM with eta 1,
+which is DDPM's posterior step) with the initial and every step's noise scaled by it, chosen on
+the val queries (`swam baselines` does so by default). Samples are clipped to the normalised range
+[-1, 1], as NoMaD clips.
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ from typing import Callable
 import numpy as np
 import torch
 import torch.nn as nn
-from diffusers import DDPMScheduler
+from diffusers import DDIMScheduler, DDPMScheduler
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.embeddings import TimestepEmbedding, Timesteps
 from diffusers.models.modeling_utils import ModelMixin
@@ -22,9 +30,12 @@ from diffusers.models.modeling_utils import ModelMixin
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.gnm import GNMPolicy
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
+from swam_pipeline.budget import PRESET_BUDGET_S
 from swam_pipeline.datasets.actions import deltas_to_waypoints, normalize_deltas, unnormalize_deltas, waypoints_to_deltas
 
 NOMAD_DIFFUSION_STEPS = 10
+# Sampling temperatures `swam baselines` tries on the val queries.
+TEMPERATURES = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 class _FiLMBlock(nn.Module):
@@ -45,7 +56,8 @@ class _FiLMBlock(nn.Module):
 class NoMaDPolicy(ModelMixin, ConfigMixin):
     @register_to_config
     def __init__(self, in_channels: int = 3, widths: tuple[int, ...] = (24, 48, 64, 64), head_width: int = 96, context_dim: int = 256,
-                 hidden: int = 128, num_blocks: int = 4, horizon: int = 8, image_size: tuple[int, int] = (64, 64)):
+                 hidden: int = 128, num_blocks: int = 4, horizon: int = 8, image_size: tuple[int, int] = (64, 64),
+                 action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0), temperature: float = 1.0):
         super().__init__()
         self.observation = GNMPolicy(in_channels, widths, head_width, context_dim, horizon, image_size)
         self.observation.head[-1] = nn.Identity()  # the GNM trunk's last hidden layer is the context
@@ -71,36 +83,52 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
             h = block(h, condition)
         return self.output(h).transpose(1, 2)
 
+    def standardize(self, actions: torch.Tensor) -> torch.Tensor:
+        return (actions - torch.tensor(self.config.action_mean)) / torch.tensor(self.config.action_std)
+
+    def unstandardize(self, standardized: torch.Tensor) -> torch.Tensor:
+        return standardized * torch.tensor(self.config.action_std) + torch.tensor(self.config.action_mean)
+
     @staticmethod
     def scheduler() -> DDPMScheduler:
-        return DDPMScheduler(num_train_timesteps=NOMAD_DIFFUSION_STEPS, beta_schedule="squaredcos_cap_v2", clip_sample=True, prediction_type="epsilon")
+        return DDPMScheduler(num_train_timesteps=NOMAD_DIFFUSION_STEPS, beta_schedule="squaredcos_cap_v2", clip_sample=False, prediction_type="epsilon")
 
     @torch.no_grad()
-    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, seed: int = 0) -> np.ndarray:
-        """Waypoints [B, horizon, 2] (waypoint units) sampled with the 10 DDPM steps from seeded noise."""
+    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, seed: int = 0, temperature: float | None = None) -> np.ndarray:
+        """Waypoints [B, horizon, 2] (waypoint units) sampled over the 10 steps from seeded noise at `temperature`
+        (default: the configured one, which `swam baselines` chooses on val)."""
         self.eval()
+        temperature = self.config.temperature if temperature is None else float(temperature)
         context = self.context(GNMPolicy.to_input(start_rgb), GNMPolicy.to_input(goal_rgb))
-        scheduler = self.scheduler()
+        scheduler = DDIMScheduler.from_config(self.scheduler().config, set_alpha_to_one=True)
         scheduler.set_timesteps(NOMAD_DIFFUSION_STEPS)
         generator = torch.Generator().manual_seed(int(seed))
-        actions = torch.randn((len(context), self.config.horizon, 2), generator=generator)
+        shape = (len(context), self.config.horizon, 2)
+        actions = torch.randn(shape, generator=generator) * temperature
         for t in scheduler.timesteps:
             noise = self(actions, t.expand(len(context)), context)
-            actions = scheduler.step(noise, t, actions, generator=generator).prev_sample
-        return deltas_to_waypoints(unnormalize_deltas(actions.double().numpy()))
+            variance_noise = torch.randn(shape, generator=generator) * temperature
+            actions = scheduler.step(noise, t, actions, eta=1.0, variance_noise=variance_noise).prev_sample
+        normalized = self.unstandardize(actions).clamp(-1.0, 1.0)
+        return deltas_to_waypoints(unnormalize_deltas(normalized.double().numpy()))
 
 
 NOMAD_PRESETS = {
     "micro": (dict(widths=(8, 16, 16, 16), head_width=16, context_dim=32, hidden=16, num_blocks=2, image_size=(32, 32)),
-              BaselineTrainConfig(steps=20, batch_size=8, learning_rate=1e-3)),
-    "tiny": (dict(), BaselineTrainConfig(learning_rate=1e-3)),
+              BaselineTrainConfig(steps=20, batch_size=8, learning_rate=1e-3, warmup_steps=5, val_every=10)),
+    "tiny": (dict(), BaselineTrainConfig(learning_rate=1e-3, budget_s=PRESET_BUDGET_S["tiny"])),
 }
 
 
-def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None) -> dict:
-    """AdamW on the epsilon objective over NoMaD's 10-step schedule, one-cycle learning rate."""
+def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None,
+                val: PlanningSet | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
+    """AdamW on the epsilon objective over NoMaD's 10-step schedule, on standardised deltas (the training set's
+    statistics go into the model's config); early stop on the val loss at every step of the schedule."""
     scheduler = model.scheduler()
-    targets = torch.from_numpy(normalize_deltas(waypoints_to_deltas(data.waypoints))).float()
+    normalized = torch.from_numpy(normalize_deltas(waypoints_to_deltas(data.waypoints))).float()
+    flat = normalized.reshape(-1, normalized.shape[-1])
+    model.register_to_config(action_mean=tuple(flat.mean(0).tolist()), action_std=tuple(flat.std(0).clamp_min(1e-3).tolist()))
+    targets = model.standardize(normalized)
 
     def batch_loss(start, goal, rows, generator):
         clean = targets[rows]
@@ -108,4 +136,13 @@ def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConf
         timesteps = torch.randint(0, NOMAD_DIFFUSION_STEPS, (len(rows),), generator=generator)
         return nn.functional.mse_loss(model(scheduler.add_noise(clean, noise, timesteps), timesteps, model.context(start, goal)), noise)
 
-    return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step)
+    def val_loss(queries: PlanningSet) -> float:
+        """The epsilon loss at every diffusion step, with the same noise at every evaluation."""
+        clean = model.standardize(torch.from_numpy(normalize_deltas(waypoints_to_deltas(queries.waypoints))).float())
+        context = model.context(GNMPolicy.to_input(queries.frames[queries.start_rows]), GNMPolicy.to_input(queries.frames[queries.goal_rows]))
+        noise = torch.randn((NOMAD_DIFFUSION_STEPS, *clean.shape), generator=torch.Generator().manual_seed(0))
+        losses = [nn.functional.mse_loss(model(scheduler.add_noise(clean, noise[t], torch.full((len(clean),), t)), torch.full((len(clean),), t), context), noise[t])
+                  for t in range(NOMAD_DIFFUSION_STEPS)]
+        return float(torch.stack(losses).mean())
+
+    return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget)

@@ -1,7 +1,9 @@
-"""The training loop the trained baselines share: seeded batches of segments, AdamW, one-cycle learning rate."""
+"""The training loop the trained baselines share: seeded batches of segments, AdamW, warm-up and cosine decay,
+a wall-clock budget (the same as every learned method's) and early stopping on the val loss."""
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -10,6 +12,7 @@ import numpy as np
 import torch
 
 from swam_pipeline.baselines.data import PlanningSet
+from swam_pipeline.budget import StepBudget, warmup_cosine
 
 
 @dataclass(frozen=True)
@@ -18,30 +21,67 @@ class BaselineTrainConfig:
     batch_size: int = 64
     learning_rate: float = 2e-3
     seed: int = 0
+    # Wall-clock seconds of training; when positive, `steps` follows from the time of the first steps (swam_pipeline.budget).
+    budget_s: float = 0.0
+    warmup_steps: int = 30
+    # The val loss is measured every `val_every` steps; training stops once it has not improved for `patience` of
+    # those, and the weights of the best one are kept. 0: no val loss, no early stop.
+    val_every: int = 50
+    patience: int = 4
 
 
 def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, to_input: Callable[[np.ndarray], torch.Tensor],
         batch_loss: Callable[[torch.Tensor, torch.Tensor, np.ndarray, torch.Generator], torch.Tensor],
-        on_step: Callable[[int, float], None] | None = None) -> dict:
-    """Minimise batch_loss(start, goal, rows, generator) over random batches; returns the final loss and the time taken."""
+        on_step: Callable[[int, float], None] | None = None, val: PlanningSet | None = None,
+        val_loss: Callable[[PlanningSet], float] | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
+    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data`; with `val` and `val_loss`, keep the
+    weights of the best val loss and stop early. Returns what the training cost (steps, samples, seconds, early stop)."""
     if not len(data):
         raise ValueError("no training segments")
     generator = torch.Generator().manual_seed(config.seed)
     torch.manual_seed(config.seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.learning_rate, total_steps=config.steps, pct_start=0.1)
+    budget = StepBudget(config.budget_s, minimum_steps=config.warmup_steps + 1) if config.budget_s else None
+    total = max(config.steps, budget.calibration_steps + 1) if budget else config.steps
+    checking = val is not None and val_loss is not None and config.val_every > 0 and len(val) > 0
+    best, best_state, since_best, history = float("inf"), None, 0, []
     model.train()
-    began, loss_value = time.perf_counter(), float("nan")
-    for step in range(config.steps):
+    began, loss_value, step = time.perf_counter(), float("nan"), 0
+    while step < total:
+        step_began = time.perf_counter()
+        for group in optimizer.param_groups:
+            group["lr"] = warmup_cosine(step, total, config.warmup_steps, config.learning_rate, 0.01)
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
         start, goal = to_input(data.frames[data.start_rows[rows]]), to_input(data.frames[data.goal_rows[rows]])
         loss = batch_loss(start, goal, rows, generator)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        schedule.step()
         loss_value = float(loss.detach())
         if on_step is not None:
             on_step(step, loss_value)
+        if budget is not None and (steps := budget.record(step, time.perf_counter() - step_began)) is not None:
+            total = steps
+            if on_budget is not None:
+                on_budget(total)
+        step += 1
+        if checking and (step % config.val_every == 0 or step == total):
+            model.eval()
+            with torch.no_grad():
+                current = float(val_loss(val))
+            model.train()
+            history.append((step, current))
+            if current < best:
+                best, best_state, since_best = current, copy.deepcopy(model.state_dict()), 0
+            else:
+                since_best += 1
+                if config.patience and since_best >= config.patience:
+                    break
+    stopped_early = step < total
+    if best_state is not None:
+        model.load_state_dict(best_state)
     model.eval()
-    return {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": config.steps, "batch_size": config.batch_size}
+    best_step = min(history, key=lambda item: item[1])[0] if history else step
+    return {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": step, "batch_size": config.batch_size,
+            "samples_seen": step * config.batch_size, "budget_s": config.budget_s, "planned_steps": total, "stopped_early": stopped_early,
+            "kept_step": best_step, "best_val_loss": best if history else None}

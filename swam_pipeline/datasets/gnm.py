@@ -4,7 +4,8 @@ the synthetic world and any robot's logs processed the same way.
     <root>/<trajectory>/0.jpg ... (T-1).jpg, traj_data.pkl {"position": [T,2], "yaw": [T]}
     <root>/<trajectory>/depth/<i>.png     optional: metric depth, uint16 millimetres, 0 = no return
     <splits>/<dataset>/{train,test}/traj_names.txt
-    <splits>/<dataset>/test/navigation_eval.pkl   optional: NWM's planning queries,
+    <splits>/<dataset>/val/traj_names.txt         optional: the validation split (else carved from train)
+    <splits>/<dataset>/{val,test}/navigation_eval.pkl   optional: NWM's planning queries,
                                                    a list of (trajectory, start, min_goal, max_goal)
     <root>/camera.json                            optional: pinhole intrinsics {width, height, fx, fy, cx, cy}
 
@@ -26,10 +27,15 @@ from swam_pipeline.datasets.safe_pickle import load_pickle
 from swam_pipeline.datasets.specs import DatasetSpec
 from swam_pipeline.errors import InputError, MissingResourceError
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")
+# Splits whose planning queries are drawn; every choice is made on val, and test is read by scoring alone.
+QUERY_SPLITS = ("val", "test")
 TRAIN_FRACTION = 0.8  # GNM's data_split.py default
+VAL_FRACTION = 0.1  # of the training trajectories, when the dataset has no val split of its own
 SPLIT_SEED = 0
 DEFAULT_QUERY_COUNT = 100
+# Query draws of the two splits use different seeds, so val and test queries are never drawn alike.
+QUERY_SEEDS = {"test": 0, "val": 1}
 
 LAYOUT_HELP = (
     "expected the NWM/GNM layout: <DATA_DIR>/<trajectory>/{0,1,...}.jpg and traj_data.pkl "
@@ -83,20 +89,30 @@ def draw_query_starts(lengths: dict[str, int], count: int, seed: int) -> list[tu
     return sorted(random.Random(seed).sample(starts, min(count, len(starts))))
 
 
+def carve_validation(train: list[str]) -> tuple[list[str], list[str]]:
+    """(train, val): a deterministic tenth of the training trajectories (at least one) held out for choosing; none of fewer than 3."""
+    names = sorted(train)
+    count = max(1, round(VAL_FRACTION * len(names))) if len(names) >= 3 else 0
+    random.Random(SPLIT_SEED + 1).shuffle(names)
+    return sorted(names[count:]), sorted(names[:count])
+
+
 def deterministic_split(names: list[str], dataset: str) -> tuple[dict[str, list[str]], str]:
-    """GNM's default split of trajectories without split files: 80/20, shuffled with a fixed seed; and a note saying so."""
+    """GNM's default split of trajectories without split files: 80/20, shuffled with a fixed seed, then a tenth of
+    train held out as val; and a note saying so."""
     names = sorted(names)
     random.Random(SPLIT_SEED).shuffle(names)
     cut = max(1, int(TRAIN_FRACTION * len(names))) if len(names) > 1 else len(names)
+    train, val = carve_validation(names[:cut])
     note = (
         f"no data_splits/{dataset} found: made a deterministic {TRAIN_FRACTION:.0%}/{1 - TRAIN_FRACTION:.0%} "
-        f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED})"
+        f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED}) and held {len(val)} training trajectories out as val"
     )
-    return {"train": sorted(names[:cut]), "test": sorted(names[cut:])}, note
+    return {"train": train, "val": val, "test": sorted(names[cut:])}, note
 
 
 class SplitDataset:
-    """Trajectories in a train and a test split, and the test split's planning queries."""
+    """Trajectories in train, val and test splits, and the planning queries of val and test."""
 
     spec: DatasetSpec
     splits_dir: pathlib.Path | None = None
@@ -115,19 +131,20 @@ class SplitDataset:
     def camera_intrinsics(self) -> CameraIntrinsics | None:
         return None
 
-    def eval_queries(self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, seed: int = 0) -> tuple[list[EvalQuery], str]:
-        """The test split's planning queries and where they came from.
+    def eval_queries(self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, split: str = "test") -> tuple[list[EvalQuery], str]:
+        """The planning queries of `split` (val or test) and where they came from.
 
-        NWM's predefined `navigation_eval.pkl` when present; otherwise `count` deterministic
-        queries drawn from every valid start of the test trajectories. `lengths` gives each test
+        NWM's predefined `<split>/navigation_eval.pkl` when present; otherwise `count` deterministic
+        queries drawn from every valid start of the split's trajectories. `lengths` gives each
         trajectory's frame count.
         """
-        path = self.splits_dir / "test" / "navigation_eval.pkl" if self.splits_dir else None
+        path = self.splits_dir / split / "navigation_eval.pkl" if self.splits_dir else None
+        members = set(self.trajectory_names(split))
         if path is not None and path.is_file():
-            return self._read_nwm_queries(path, lengths), f"predefined {path}"
-        test_lengths = {name: lengths[name] for name in self.trajectory_names("test") if name in lengths}
-        chosen = draw_query_starts(test_lengths, count, seed)
-        return [EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen], f"{len(chosen)} queries drawn with seed {seed}"
+            return self._read_nwm_queries(path, {name: n for name, n in lengths.items() if name in members}), f"predefined {path}"
+        split_lengths = {name: lengths[name] for name in sorted(members) if name in lengths}
+        chosen = draw_query_starts(split_lengths, count, QUERY_SEEDS[split])
+        return [EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen], f"{len(chosen)} drawn with seed {QUERY_SEEDS[split]}"
 
     @staticmethod
     def _read_nwm_queries(path: pathlib.Path, lengths: dict[str, int]) -> list[EvalQuery]:
@@ -143,7 +160,7 @@ class SplitDataset:
             if min_goal != max_goal:
                 raise InputError(path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance")
             if name not in lengths:
-                raise InputError(path, f"entry {i}: trajectory {name!r} is not in the test split")
+                raise InputError(path, f"entry {i}: trajectory {name!r} is not in the split of this file")
             if start + max_goal >= lengths[name]:
                 raise InputError(path, f"entry {i}: goal frame {start + max_goal} is past the end of {name} ({lengths[name]} frames)")
             queries.append(EvalQuery(f"{name}/{start}", str(name), start, start + max_goal))
@@ -180,9 +197,18 @@ class GnmDataset(SplitDataset):
             splits = {}
             for split in SPLITS:
                 path = self.splits_dir / split / "traj_names.txt"
+                if split == "val" and not path.is_file():
+                    splits["train"], splits["val"] = carve_validation(splits["train"])
+                    self.split_note = (f"no {path}: held {len(splits['val'])} of the {len(splits['train']) + len(splits['val'])} "
+                                       f"training trajectories out as val (deterministic, seed {SPLIT_SEED + 1})")
+                    continue
                 if not path.is_file():
                     raise InputError(path, f"missing split file ({LAYOUT_HELP})")
                 splits[split] = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+            for first, second in (("train", "val"), ("train", "test"), ("val", "test")):
+                shared = sorted(set(splits[first]) & set(splits[second]))
+                if shared:
+                    raise InputError(self.splits_dir, f"trajectory {shared[0]!r} is in both the {first} and the {second} split")
             return splits
         names = self._all_trajectories()
         if not names:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import cv2
 
-from swam_pipeline.depth import dataset, depth_anything_3, depth_anything_v2  # noqa: F401  (they register themselves)
+from swam_pipeline.depth import dataset, depth_anything_3, depth_anything_v2, learned  # noqa: F401  (they register themselves)
 from swam_pipeline.depth.base import BACKENDS, NORMALIZATION, DepthBackend, inverse_depth, normalize_inverse_depth, to_model_depth
 from swam_pipeline.errors import InputError
 

@@ -8,9 +8,9 @@ import numpy as np
 import torch
 
 from swam_pipeline import channels
+from swam_pipeline.datasets.splits import check_readable, selects
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
-from swam_pipeline.proto.swam.episode_pb2 import Segment
 from swam_pipeline.tensors import from_tensor
 
 
@@ -73,8 +73,9 @@ class LatentSegments:
                 "goal_depth": self.frame_depth[goal].float(), "actions": torch.stack([self.actions[r][:steps] for r in rows])}
 
 
-def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSegments:
-    """All segments of `kind` (Segment.TRAIN or Segment.QUERY) from a latent cache."""
+def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments:
+    """The segments of `split` from a latent cache: "train" (training segments), "val" or "test" (planning queries)."""
+    check_readable(split)
     stamps, rgb, depth = [], [], []
     for record in reader.messages([channels.LATENT_FRAME.topic]):
         stamps.append(record.log_time_ns)
@@ -86,7 +87,7 @@ def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSeg
     ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = [], [], [], [], [], [], [], [], [], []
     for record in reader.messages([channels.LATENT_SEGMENT.topic]):
         message = record.message
-        if message.segment.kind != kind:
+        if not selects(message.segment, split):
             continue
         try:
             frames.append([row_of[from_timestamp(s)] for s in message.frame_stamps])
@@ -103,7 +104,7 @@ def load_segments(reader: ChannelReader, kind: int = Segment.TRAIN) -> LatentSeg
             rgb_clips.append(from_tensor(message.rgb_clip))
             depth_clips.append(from_tensor(message.depth_clip))
     if not ids:
-        raise InputError(reader.paths[0], f"no {Segment.Kind.Name(kind)} segments in the latent cache")
+        raise InputError(reader.paths[0], f"no {split} segments in the latent cache")
     clips = (lambda arrays: [torch.from_numpy(np.array(a)) for a in arrays] if arrays else None)
     return LatentSegments(
         ids, torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(depth)), [torch.tensor(f) for f in frames],

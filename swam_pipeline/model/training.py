@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import pathlib
 import time
 from dataclasses import asdict, dataclass
@@ -28,21 +27,29 @@ import torch.distributed as dist
 from diffusers import DDPMScheduler
 
 from swam_pipeline.atomic import atomic_folder
+from swam_pipeline.budget import PRESET_BUDGET_S, StepBudget, warmup_cosine
 from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.transformer import SWAMTransformer
 
 MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
+# What the training cost: steps, samples seen, wall seconds, the budget (the report's run.training.<method>).
+TRAIN_REPORT_FILE = "train_report.json"
 # Part of every checkpoint's fingerprint: raise it when training changes what a checkpoint means,
 # so that `swam train` re-runs instead of calling an old checkpoint up to date.
-TRAINING_FORMAT = 4  # 2: actions diffused standardised; 3: the condition encoder feeds the action tokens; 4: VGAR on detached tokens
+# 2: actions diffused standardised; 3: the condition encoder feeds the action tokens; 4: VGAR on detached tokens;
+# 5: wall-clock budgets, and the val split held out of training.
+TRAINING_FORMAT = 5
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     preset: str = "tiny"
     steps: int = 3000
+    # Wall-clock seconds of training; when positive, `steps` is set from the time of the first steps (swam_pipeline.budget)
+    # so that every learned method gets the same budget on this machine. 0: train `steps` steps.
+    budget_s: float = 0.0
     batch_size: int = 16
     learning_rate: float = 1e-4
     adam_eps: float = 1e-15
@@ -100,15 +107,13 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     # noise once divided by sqrt(alpha_bar); in a 300-step trial v-prediction cut the DDIM-5 sample error from 4.1 to 0.9.
     # The condition loss, its 5x learning rate and 64 extra segments per step: measured over 600 steps, the x0 estimate
     # of the actions at t = T (start and goal only) reached ATE 1.44 against 1.48 without them and 1.55 for the mean path.
-    "tiny": TrainConfig(preset="tiny", steps=1500, batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
+    "tiny": TrainConfig(preset="tiny", steps=1500, budget_s=PRESET_BUDGET_S["tiny"], batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
                         prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
 }
 
-# nwm_nomad's world model: SWAM's backbone and preset, RGB only; on tiny a third of SWAM's steps, so that the default
-# pipeline keeps to its 40-minute budget (the report states both budgets; 750 steps ranked no better: nwm_nomad_x16 ATE 1.57).
+# nwm_nomad's world model: SWAM's backbone and preset, RGB only, under SWAM's training budget.
 WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
-    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0,
-                            steps=config.steps if name == "micro" else config.steps // 3)
+    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0)
     for name, config in TRAIN_PRESETS.items()
 }
 
@@ -228,10 +233,7 @@ def batch_rows(lengths: dict[int, torch.Tensor], config: TrainConfig, step: int,
 
 def learning_rate(config: TrainConfig, step: int) -> float:
     """Linear warm-up, then cosine decay to a tenth."""
-    if step < config.warmup_steps:
-        return config.learning_rate * (step + 1) / config.warmup_steps
-    progress = (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps)
-    return config.learning_rate * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+    return warmup_cosine(step, config.steps, config.warmup_steps, config.learning_rate, 0.1)
 
 
 def parameter_groups(model: SWAMTransformer, config: TrainConfig) -> list[dict]:
@@ -258,28 +260,45 @@ def build_model(config: TrainConfig, latent_channels: int, init_from: SWAMTransf
     return SWAMTransformer(**{**shape, **config.model_kwargs(), **(action_stats or {})})
 
 
+def training_report(config: TrainConfig, steps: int, seconds: float) -> dict:
+    """What a training run cost, in the terms every learned method's report uses."""
+    return {"steps": steps, "batch_size": config.batch_size, "samples_seen": steps * config.batch_size,
+            "condition_samples_seen": steps * config.condition_batch_size if config.condition_loss_weight else 0,
+            "seconds": round(seconds, 1), "budget_s": config.budget_s, "stopped_early": False}
+
+
 def save_checkpoint(folder: pathlib.Path, model: SWAMTransformer, scheduler: DDPMScheduler, optimizer, step: int, config: TrainConfig,
-                    write_extras: Callable[[pathlib.Path, int], None] | None = None) -> None:
+                    write_extras: Callable[[pathlib.Path, int], None] | None = None, seconds: float = 0.0) -> None:
     """Write the checkpoint atomically: the folder is replaced only once it is complete."""
     with atomic_folder(folder) as staging:
         model.save_pretrained(staging / MODEL_DIR)
         scheduler.save_pretrained(staging / SCHEDULER_DIR)
-        torch.save({"step": step, "optimizer": optimizer.state_dict()}, staging / STATE_FILE)
+        torch.save({"step": step, "total_steps": config.steps, "seconds": seconds, "optimizer": optimizer.state_dict()}, staging / STATE_FILE)
         (staging / CONFIG_FILE).write_text(json.dumps(asdict(config), indent=2))
+        (staging / TRAIN_REPORT_FILE).write_text(json.dumps(training_report(config, step, seconds), indent=2))
         if write_extras:
             write_extras(staging, step)
 
 
+def _comparable(config: dict) -> dict:
+    """A configuration as saved, without the step count a budget sets."""
+    return {k: v for k, v in config.items() if not (k == "steps" and config.get("budget_s"))}
+
+
 def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | None:
-    """The saved step and optimizer state when `folder` holds a checkpoint of the same configuration."""
+    """The saved step and optimizer state when `folder` holds a checkpoint of the same configuration
+    (under a budget, of any step count: the saved one, in "total_steps", is the run's)."""
     try:
         saved = json.loads((folder / CONFIG_FILE).read_text())
     except (OSError, ValueError):
         return None
-    if saved != json.loads(json.dumps(asdict(config))):
+    if _comparable(saved) != _comparable(json.loads(json.dumps(asdict(config)))):
         return None
     # weights_only: the state holds tensors and numbers only, and nothing else may be unpickled.
-    return torch.load(folder / STATE_FILE, weights_only=True)
+    state = torch.load(folder / STATE_FILE, weights_only=True)
+    state.setdefault("total_steps", saved["steps"])
+    state.setdefault("seconds", 0.0)
+    return state
 
 
 @dataclass
@@ -292,8 +311,10 @@ class StepRecord:
 
 
 def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, checkpoint: pathlib.Path, resume: bool = True,
-          on_step: Callable[[StepRecord], None] | None = None, write_extras: Callable[[pathlib.Path, int], None] | None = None) -> SWAMTransformer:
-    """Train `model` for config.steps, checkpointing to `checkpoint`; continues a matching checkpoint there."""
+          on_step: Callable[[StepRecord], None] | None = None, write_extras: Callable[[pathlib.Path, int], None] | None = None,
+          on_budget: Callable[[int], None] | None = None) -> SWAMTransformer:
+    """Train `model` for config.steps (or config.budget_s seconds: on_budget(steps) is told the count once measured),
+    checkpointing to `checkpoint`; continues a matching checkpoint there."""
     distributed = dist.is_available() and dist.is_initialized()
     rank, world = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
     if config.batch_size % world:
@@ -302,8 +323,14 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
     if config.gradient_checkpointing:
         model.enable_gradient_checkpointing()
     optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.learning_rate, eps=config.adam_eps)
-    start = 0
+    start, seconds_before = 0, 0.0
     state = load_training_state(checkpoint, config) if resume else None
+    if state is not None:
+        config = dataclasses.replace(config, steps=int(state["total_steps"]))
+        seconds_before = float(state["seconds"])
+        if config.budget_s and on_budget is not None and rank == 0:
+            on_budget(config.steps)
+    budget = StepBudget(config.budget_s, minimum_steps=config.warmup_steps + 1) if config.budget_s and state is None else None
     if state is not None and state["step"] >= config.steps:
         model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
         return model.eval()
@@ -316,7 +343,11 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         raise InputError("variable-length segments", "need rotary positions with interpolation (--variable-length sets rope_base_frames)")
     wrapped = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
     model.train()
-    for step in range(start, config.steps):
+    if budget is not None:
+        config = dataclasses.replace(config, steps=max(config.steps, budget.calibration_steps + 1, config.warmup_steps + 1))
+    loop_began = time.perf_counter()
+    step = start
+    while step < config.steps:
         began = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
@@ -330,14 +361,23 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         losses["total"].backward()
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
         optimizer.step()
+        elapsed = time.perf_counter() - began
         if on_step and rank == 0:
-            elapsed = time.perf_counter() - began
             on_step(StepRecord(step, {k: v.item() for k, v in losses.items()}, optimizer.param_groups[0]["lr"], config.batch_size / elapsed, grad_norm))
+        if budget is not None and (total := budget.record(step, elapsed)) is not None:
+            if distributed:  # every rank takes rank 0's count
+                count = torch.tensor([total])
+                dist.broadcast(count, 0)
+                total = int(count)
+            config = dataclasses.replace(config, steps=total)
+            if on_budget is not None and rank == 0:
+                on_budget(total)
         done = step + 1
         if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
-            save_checkpoint(checkpoint, model, scheduler, optimizer, done, config, write_extras)
+            save_checkpoint(checkpoint, model, scheduler, optimizer, done, config, write_extras, seconds_before + time.perf_counter() - loop_began)
         if distributed:
             dist.barrier()
+        step = done
     model.eval()
     return model
 

@@ -24,16 +24,17 @@ _sym_db = _symbol_database.Default()
 
 from google.protobuf import timestamp_pb2 as google_dot_protobuf_dot_timestamp__pb2
 from swam_pipeline.proto.swam import episode_pb2 as swam_dot_episode__pb2
+from swam_pipeline.proto.swam import plan_pb2 as swam_dot_plan__pb2
 from swam_pipeline.proto.swam import tensor_pb2 as swam_dot_tensor__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13swam/denoised.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\x1a\x12swam/episode.proto\x1a\x11swam/tensor.proto\"\x9a\x03\n\x0e\x44\x65noisedSample\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x1e\n\x07segment\x18\x02 \x01(\x0b\x32\r.swam.Segment\x12\x0f\n\x07sampler\x18\x03 \x01(\t\x12\r\n\x05steps\x18\x04 \x01(\r\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12\x19\n\x03rgb\x18\x06 \x01(\x0b\x32\x0c.swam.Tensor\x12\x1b\n\x05\x64\x65pth\x18\x07 \x01(\x0b\x32\x0c.swam.Tensor\x12\x1d\n\x07\x61\x63tions\x18\x08 \x01(\x0b\x32\x0c.swam.Tensor\x12#\n\rvisual_tokens\x18\t \x01(\x0b\x32\x0c.swam.Tensor\x12#\n\raction_tokens\x18\n \x01(\x0b\x32\x0c.swam.Tensor\x12\x17\n\x0f\x64\x65noise_seconds\x18\x0b \x01(\x01\x12\x1f\n\x17metric_waypoint_spacing\x18\x0c \x01(\x01\x12\x30\n\x0c\x66rame_stamps\x18\r \x03(\x0b\x32\x1a.google.protobuf.Timestampb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13swam/denoised.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\x1a\x12swam/episode.proto\x1a\x0fswam/plan.proto\x1a\x11swam/tensor.proto\"\xec\x03\n\x0e\x44\x65noisedSample\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x1e\n\x07segment\x18\x02 \x01(\x0b\x32\r.swam.Segment\x12\x0f\n\x07sampler\x18\x03 \x01(\t\x12\r\n\x05steps\x18\x04 \x01(\r\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12\x19\n\x03rgb\x18\x06 \x01(\x0b\x32\x0c.swam.Tensor\x12\x1b\n\x05\x64\x65pth\x18\x07 \x01(\x0b\x32\x0c.swam.Tensor\x12\x1d\n\x07\x61\x63tions\x18\x08 \x01(\x0b\x32\x0c.swam.Tensor\x12#\n\rvisual_tokens\x18\t \x01(\x0b\x32\x0c.swam.Tensor\x12#\n\raction_tokens\x18\n \x01(\x0b\x32\x0c.swam.Tensor\x12\x17\n\x0f\x64\x65noise_seconds\x18\x0b \x01(\x01\x12\x1f\n\x17metric_waypoint_spacing\x18\x0c \x01(\x01\x12\x30\n\x0c\x66rame_stamps\x18\r \x03(\x0b\x32\x1a.google.protobuf.Timestamp\x12&\n\x0etime_breakdown\x18\x0e \x03(\x0b\x32\x0e.swam.TimePart\x12\x18\n\x10timestep_spacing\x18\x0f \x01(\t\x12\x0e\n\x06method\x18\x10 \x01(\tb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'swam.denoised_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_DENOISEDSAMPLE']._serialized_start=102
-  _globals['_DENOISEDSAMPLE']._serialized_end=512
+  _globals['_DENOISEDSAMPLE']._serialized_start=119
+  _globals['_DENOISEDSAMPLE']._serialized_end=611
 # @@protoc_insertion_point(module_scope)

@@ -1,0 +1,52 @@
+"""Training budgets in wall-clock seconds, the same for every learned method, and the schedule they share.
+
+A budget is turned into a step count by timing the method's first steps on this machine: a few
+untimed steps pay for allocation and warm-up, then the mean of the timed ones divides the budget.
+The count is fixed from then on (and saved with the checkpoint, so a resumed run repeats it), so the
+learning-rate schedule is an ordinary step schedule and a run stays reproducible on one machine.
+"""
+
+from __future__ import annotations
+
+import math
+
+# The default pipeline's budget per learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation),
+# chosen so that `make pipeline` at the tiny preset keeps within its 45 minutes on 2 cores.
+PRESET_BUDGET_S = {"micro": 0.0, "tiny": 300.0}
+
+
+class StepBudget:
+    """Counts the steps a wall-clock budget buys, from the measured time of the first ones."""
+
+    UNTIMED_STEPS = 3
+    TIMED_STEPS = 20
+
+    def __init__(self, seconds: float, first_step: int = 0, minimum_steps: int = 1):
+        if not (seconds > 0 and math.isfinite(seconds)):
+            raise ValueError(f"a training budget must be a positive number of seconds, got {seconds}")
+        self.seconds, self.minimum_steps = float(seconds), minimum_steps
+        self._first, self._timed, self.steps = first_step, [], None
+
+    @property
+    def calibration_steps(self) -> int:
+        return self.UNTIMED_STEPS + self.TIMED_STEPS
+
+    def record(self, step: int, seconds: float) -> int | None:
+        """Report one step's duration; returns the total step count the step after it becomes known, else None."""
+        if self.steps is not None:
+            return None
+        if step - self._first >= self.UNTIMED_STEPS:
+            self._timed.append(seconds)
+        if len(self._timed) < self.TIMED_STEPS:
+            return None
+        mean = sum(self._timed) / len(self._timed)
+        self.steps = max(self.minimum_steps, step + 1, int(self.seconds / max(mean, 1e-9)))
+        return self.steps
+
+
+def warmup_cosine(step: int, total_steps: int, warmup_steps: int, peak: float, final_fraction: float) -> float:
+    """Linear warm-up to `peak` over `warmup_steps`, then cosine decay to `final_fraction * peak` at `total_steps`."""
+    if step < warmup_steps:
+        return peak * (step + 1) / warmup_steps
+    progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
+    return peak * (final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * progress)))
