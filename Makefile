@@ -20,7 +20,7 @@ INIT_FROM ?=
 # synthetic world ships it), depth-anything-3 or depth-anything-v2 (DEPTH_WEIGHTS=DIR); `dataset` is the oracle.
 DEPTH_BACKEND ?= $(if $(filter synthetic,$(DATA)),learned,depth-anything-3)
 # Wall-clock training minutes of every learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation);
-# empty: the preset's (5 minutes at tiny).
+# empty: the preset's (4 minutes at tiny).
 BUDGET_MINUTES ?=
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
 SEEDS ?= 3
@@ -32,7 +32,7 @@ RUN_DIR := $(RUNS)/$(DATA)
 ZERO_SHOT ?= indoor
 # Queries of the zero-shot row and the unseen test trajectories they are drawn from (fewer than the main row's, to keep
 # the pipeline in its budget; the micro smoke run's are smaller still).
-ZERO_SHOT_QUERIES ?= $(if $(filter micro,$(PRESET)),8,50)
+ZERO_SHOT_QUERIES ?= $(if $(filter micro,$(PRESET)),8,30)
 ZERO_SHOT_TRAJECTORIES ?= $(if $(filter micro,$(PRESET)),4,30)
 ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 

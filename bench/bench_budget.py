@@ -1,14 +1,17 @@
-"""ATE against training minutes, SWAM and GNM, on a pipeline run's data (the issue's budget curve).
+"""ATE against training minutes for every learned method, on a pipeline run's data: the report's main figure.
 
-    python bench/bench_budget.py --run-dir runs/synthetic [--swam-steps 3000] [--eval-every 500] [--gnm-steps 75,150,300,600,1200]
+    python bench/bench_budget.py --run-dir runs/synthetic [--minutes 2,5,10,20] [--queries 50] [--methods swam,gnm,nomad,nwm_nomad_x16]
 
-SWAM: one `tiny` training run of --swam-steps steps on the run's latent cache; every --eval-every
-steps its checkpoint plans the evaluation queries (DDIM 5 steps, 1 seed, VGAR) and is scored with
-the pipeline's ATE; the x0 estimate of the actions at t = T (the model's posterior mean given start
-and goal only) is scored too. The learning-rate schedule is that of the whole run, so an
-intermediate point is not exactly a shorter run. GNM: one run per step count (its one-cycle
-schedule needs the total). Minutes are training wall-clock minutes on this machine. Prints one
-JSON line per point and a table; writes nothing into the run.
+Each method is trained from scratch once per budget, with the same wall-clock budget on this machine
+(swam_pipeline.budget: the step count follows from the time of the first steps), as the pipeline
+trains it (the presets of `tiny`; gnm and nomad stop early on the val loss; nomad's temperature is
+chosen on val). nwm_nomad_x16 plans with the world model and the nomad of the same budget: its
+budget is one world model and one nomad. Every trained model plans --queries val queries and as many
+test queries (1 sampling seed, each query its own noise); the points go to <run-dir>/budget.json,
+which `swam score` draws as the report's first figure (val and test ATE against minutes, one line a
+method). The curves choose nothing: the val line is there to be read beside the test line. Runs for
+hours at the default budgets (about 40 minutes of training a method); nothing else should run on
+the machine meanwhile, since the budgets are wall-clock.
 """
 
 from __future__ import annotations
@@ -17,113 +20,162 @@ import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting befor
 
 import argparse
 import dataclasses
+import datetime
 import json
 import pathlib
 import sys
 import tempfile
-import time
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+from swam_pipeline.atomic import atomic_write_text
+from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, train_gnm, train_nomad
+from swam_pipeline.baselines.nomad import TEMPERATURES
+from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
+from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
+from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.model.data import load_segments
+from swam_pipeline.model.training import TRAIN_PRESETS, TRAIN_REPORT_FILE, WORLD_MODEL_PRESETS, action_statistics, build_model, make_scheduler, train
+from swam_pipeline.planner import Planner
+from swam_pipeline.sampling import query_seed
+from swam_pipeline.scoring import machine_description
+from swam_pipeline.vae import load_vae
+
+METHODS = ("swam", "gnm", "nomad", "nwm_nomad_x16")
 
 
-def swam_points(run_dir: pathlib.Path, steps: int, every: int, queries: int) -> list[dict]:
-    from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
-    from swam_pipeline.mcap_io import ChannelReader
-    from swam_pipeline.metrics import ate
-    from swam_pipeline.model.data import load_segments
-    from swam_pipeline.model.training import TRAIN_PRESETS, action_statistics, build_model, clean_estimate, make_scheduler, train
-    from swam_pipeline.proto.swam.episode_pb2 import Segment
-    from swam_pipeline.sampling import denoise, make_sampler
+class Run:
+    """The run's data, loaded once: the latent cache (SWAM, the world model) and the frames (the pixel baselines)."""
 
-    reader = ChannelReader(run_dir / "03_latents.mcap")
-    data, evaluation = load_segments(reader, Segment.TRAIN), load_segments(reader, Segment.QUERY)
-    batch = evaluation.batch(torch.arange(min(queries, len(evaluation))))
-    truth = [deltas_to_waypoints(unnormalize_deltas(a.double().numpy())) for a in batch["actions"]]
-    score = lambda actions: float(np.mean([ate(deltas_to_waypoints(unnormalize_deltas(a.astype(np.float64))), t) for a, t in zip(actions, truth)]))  # noqa: E731
-    config = dataclasses.replace(TRAIN_PRESETS["tiny"], steps=steps, checkpoint_every=steps)
-    model = build_model(config, data.latent_shape[0], action_stats=action_statistics(data))
-    scheduler = make_scheduler(config)
-    points, clock = [], {"train_s": 0.0, "last": time.perf_counter()}
+    def __init__(self, run_dir: pathlib.Path, queries: int):
+        latents = ChannelReader(run_dir / "03_latents.mcap")
+        self.train_latents = load_segments(latents)
+        self.query_latents = {split: load_segments(latents, split) for split in ("val", "test")}
+        self.latent_rows = {split: planning_rows(s, queries) for split, s in self.query_latents.items()}
+        decoded = ChannelReader(run_dir / "01_decoded.mcap")
+        size = tuple(GNMPolicy(**GNM_PRESETS["tiny"][0]).config.image_size)
+        self.training = load_planning_set(decoded, "train", size, 1000)
+        self.queries = {}
+        for split in ("val", "test"):
+            frames = load_planning_set(decoded, split, size)
+            pick = np.unique(np.linspace(0, len(frames) - 1, min(queries, len(frames))).round().astype(int))
+            self.queries[split] = (frames, pick)
+        self.vae = load_vae(pathlib.Path(json.loads((run_dir / "ckpt" / "planner.json").read_text())["vae"]))
+        self.planner_info = json.loads((run_dir / "ckpt" / "planner.json").read_text())
 
-    @torch.no_grad()
-    def evaluate(step: int) -> None:
-        model.eval()
-        n = len(truth)
-        start_depth, goal_depth = batch["start_depth"], batch["goal_depth"]
-        out = denoise(model, make_sampler("ddim", scheduler, 5), batch["start_rgb"], batch["goal_rgb"], start_depth, goal_depth, 8, 8, torch.Generator().manual_seed(0))
-        planned = model.unstandardize_actions(model.refine_actions(out.action_tokens, out.visual_tokens)).numpy()
-        t = torch.full((n,), scheduler.config.num_train_timesteps - 1)
-        generator = torch.Generator().manual_seed(1)
-        noisy = lambda x: scheduler.add_noise(x, torch.randn(x.shape, generator=generator), t)  # noqa: E731
-        actions = noisy(model.standardize_actions(batch["actions"]))
-        rgb_condition = model.conditions(batch["start_rgb"], batch["goal_rgb"], 8)
-        depth_condition = model.conditions(start_depth, goal_depth, 8)
-        x0 = model(noisy(batch["target_rgb"]), rgb_condition, actions, t, noisy(batch["target_depth"]), depth_condition).actions
-        posterior_mean = model.unstandardize_actions(clean_estimate(scheduler, actions, x0, t)).numpy()
-        point = {"method": "swam", "steps": step, "train_minutes": round(clock["train_s"] / 60, 2), "ate": round(score(planned), 4),
-                 "ate_posterior_mean": round(score(posterior_mean), 4), "queries": n}
-        print(json.dumps(point), flush=True)
-        points.append(point)
-        model.train()
 
-    def on_step(record) -> None:
-        now = time.perf_counter()
-        clock["train_s"] += now - clock["last"]
-        if (record.step + 1) % every == 0 or record.step + 1 == steps:
-            evaluate(record.step + 1)
-        clock["last"] = time.perf_counter()
+def _pixel_ate(plan, split_queries) -> float:
+    frames, pick = split_queries
+    planned = np.concatenate([plan(frames, [row]) for row in pick])
+    return mean_ate(planned, frames.waypoints[pick])
 
+
+def swam_point(run: Run, seconds: float) -> dict:
+    config = dataclasses.replace(TRAIN_PRESETS["tiny"], budget_s=seconds)
+    model = build_model(config, run.train_latents.latent_shape[0], action_stats=action_statistics(run.train_latents))
     with tempfile.TemporaryDirectory() as folder:
-        train(model, data, config, pathlib.Path(folder) / "ckpt", resume=False, on_step=on_step)
-    return points
+        train(model, run.train_latents, config, pathlib.Path(folder) / "ckpt", resume=False)
+        trained = json.loads((pathlib.Path(folder) / "ckpt" / TRAIN_REPORT_FILE).read_text())
+    from swam_pipeline.depth import load_backend
+
+    depth = run.planner_info.get("depth_backend")
+    planner = Planner(model, run.vae, make_scheduler(config), float(run.planner_info["metric_waypoint_spacing"]),
+                      depth_backend=load_backend(depth, run.planner_info.get("depth_weights")) if depth not in (None, "dataset") else None)
+    scores = {split: mean_ate(plan_cached(planner, s, run.latent_rows[split]), true_waypoints(s, run.latent_rows[split]))
+              for split, s in run.query_latents.items()}
+    return {**scores, "steps": trained["steps"], "seconds": trained["seconds"]}
 
 
-def gnm_points(run_dir: pathlib.Path, step_counts: list[int]) -> list[dict]:
-    from swam_pipeline.baselines import GNM_PRESETS, GNMPolicy, load_planning_set, train_gnm
-    from swam_pipeline.mcap_io import ChannelReader
-    from swam_pipeline.metrics import ate
-    from swam_pipeline.proto.swam.episode_pb2 import Segment
-
-    decoded = ChannelReader(run_dir / "01_decoded.mcap")
+def gnm_point(run: Run, seconds: float) -> tuple[dict, GNMPolicy]:
     kwargs, config = GNM_PRESETS["tiny"]
-    size = tuple(GNMPolicy(**kwargs).config.image_size)
-    training, queries = load_planning_set(decoded, Segment.TRAIN, size, 1000), load_planning_set(decoded, Segment.QUERY, size)
-    points = []
-    for steps in step_counts:
-        model = GNMPolicy(**kwargs)
-        result = train_gnm(model, training, dataclasses.replace(config, steps=steps))
-        planned = model.plan(queries.frames[queries.start_rows], queries.frames[queries.goal_rows])
-        point = {"method": "gnm", "steps": steps, "train_minutes": round(result["seconds"] / 60, 2),
-                 "ate": round(float(np.mean([ate(p, t) for p, t in zip(planned, queries.waypoints)])), 4), "queries": len(queries)}
-        print(json.dumps(point), flush=True)
-        points.append(point)
-    return points
+    torch.manual_seed(config.seed)
+    model = GNMPolicy(**kwargs)
+    result = train_gnm(model, run.training, dataclasses.replace(config, budget_s=seconds), val=run.queries["val"][0])
+    scores = {split: _pixel_ate(lambda f, rows: model.plan(f.frames[f.start_rows[rows]], f.frames[f.goal_rows[rows]]), q) for split, q in run.queries.items()}
+    return {**scores, "steps": result["steps"], "seconds": result["seconds"], "stopped_early": result["stopped_early"]}, model
 
 
-def main() -> int:
+def nomad_point(run: Run, seconds: float) -> tuple[dict, NoMaDPolicy]:
+    kwargs, config = NOMAD_PRESETS["tiny"]
+    torch.manual_seed(config.seed)
+    model = NoMaDPolicy(**kwargs)
+    val_frames = run.queries["val"][0]
+    result = train_nomad(model, run.training, dataclasses.replace(config, budget_s=seconds), val=val_frames)
+    start, goal = val_frames.frames[val_frames.start_rows], val_frames.frames[val_frames.goal_rows]
+    choice = {t: mean_ate(model.plan(start, goal, seed=0, temperature=t), val_frames.waypoints) for t in TEMPERATURES}
+    model.register_to_config(temperature=min(choice, key=choice.get))
+
+    def plan(frames, rows):
+        return model.plan(frames.frames[frames.start_rows[rows]], frames.frames[frames.goal_rows[rows]], seed=query_seed(0, frames.ids[rows[0]]))
+
+    scores = {split: _pixel_ate(plan, q) for split, q in run.queries.items()}
+    return {**scores, "steps": result["steps"], "seconds": result["seconds"], "stopped_early": result["stopped_early"],
+            "temperature": model.config.temperature}, model
+
+
+def nwm_point(run: Run, seconds: float, nomad: NoMaDPolicy, nomad_seconds: float) -> dict:
+    config = dataclasses.replace(WORLD_MODEL_PRESETS["tiny"], budget_s=seconds)
+    model = build_model(config, run.train_latents.latent_shape[0], action_stats=action_statistics(run.train_latents))
+    with tempfile.TemporaryDirectory() as folder:
+        train(model, run.train_latents, config, pathlib.Path(folder) / "ckpt", resume=False)
+        trained = json.loads((pathlib.Path(folder) / "ckpt" / TRAIN_REPORT_FILE).read_text())
+    world = Planner(model, run.vae, make_scheduler(config), float(run.planner_info["metric_waypoint_spacing"]))
+    planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=1.0)
+
+    def plan(frames, rows):
+        start, goal = frames.frames[frames.start_rows[rows]], frames.frames[frames.goal_rows[rows]]
+        result = planner.plan(start, goal, fit_to_size(start, world.image_size)[0], fit_to_size(goal, world.image_size)[0], query_seed(0, frames.ids[rows[0]]))
+        return result.waypoints[16][None]
+
+    scores = {split: _pixel_ate(plan, q) for split, q in run.queries.items()}
+    return {**scores, "steps": trained["steps"], "seconds": trained["seconds"] + nomad_seconds, "world_model_seconds": trained["seconds"]}
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"), help="a `make pipeline` run (01_decoded, 03_latents)")
-    parser.add_argument("--swam-steps", type=int, default=3000)
-    parser.add_argument("--eval-every", type=int, default=500)
-    parser.add_argument("--gnm-steps", default="75,150,300,600,1200")
-    parser.add_argument("--queries", type=int, default=100)
-    parser.add_argument("--skip", choices=["swam", "gnm"], help="leave one method out")
-    args = parser.parse_args()
-    for name in ("01_decoded.mcap", "03_latents.mcap"):
+    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"), help="a `make pipeline` run (01_decoded, 03_latents, ckpt)")
+    parser.add_argument("--minutes", default="2,5,10,20", help="training budgets, minutes of wall clock")
+    parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--queries", type=int, default=50, help="val queries, and as many test queries, each point is scored on")
+    args = parser.parse_args(argv)
+    for name in ("01_decoded.mcap", "03_latents.mcap", "ckpt/planner.json"):
         if not (args.run_dir / name).is_file():
             print(f"bench_budget: {args.run_dir / name} is missing: run `make pipeline` first", file=sys.stderr)
             return 2
-    points = []
-    if args.skip != "gnm":
-        points += gnm_points(args.run_dir, [int(s) for s in args.gnm_steps.split(",")])
-    if args.skip != "swam":
-        points += swam_points(args.run_dir, args.swam_steps, args.eval_every, args.queries)
-    print("\n| method | steps | training minutes | ATE | ATE of the posterior mean at t = T |\n|---|---|---|---|---|")
-    for p in points:
-        print(f"| {p['method']} | {p['steps']} | {p['train_minutes']:.1f} | {p['ate']:.3f} | {p.get('ate_posterior_mean', '—')} |")
+    methods = [m for m in args.methods.split(",") if m]
+    run = Run(args.run_dir, args.queries)
+    output = args.run_dir / "budget.json"
+    document = json.loads(output.read_text()) if output.is_file() else {"methods": {}}
+    document |= {"machine": machine_description(), "date": f"{datetime.date.today()}", "queries": args.queries,
+                 "note": "each point one training run from scratch under that wall-clock budget; 1 sampling seed"}
+
+    def record(method: str, minutes: float, point: dict) -> None:
+        points = [p for p in document["methods"].get(method, []) if p["minutes"] != minutes]
+        document["methods"][method] = sorted(points + [{"minutes": minutes, "val_ate": round(point.pop("val"), 4),
+                                                       "test_ate": round(point.pop("test"), 4), **point}], key=lambda p: p["minutes"])
+        atomic_write_text(output, json.dumps(document, indent=1))
+        print(json.dumps({"method": method, **document["methods"][method][-1]}), flush=True)
+
+    for minutes in [float(m) for m in args.minutes.split(",")]:
+        seconds = 60.0 * minutes
+        if "swam" in methods:
+            record("swam", minutes, swam_point(run, seconds))
+        if "gnm" in methods:
+            record("gnm", minutes, gnm_point(run, seconds)[0])
+        if "nomad" in methods or "nwm_nomad_x16" in methods:
+            point, nomad = nomad_point(run, seconds)
+            nomad_seconds = point["seconds"]
+            if "nomad" in methods:
+                record("nomad", minutes, point)
+            if "nwm_nomad_x16" in methods:
+                record("nwm_nomad_x16", minutes, nwm_point(run, seconds, nomad, nomad_seconds))
+    print("\n| method | minutes | steps | val ATE | test ATE |\n|---|---|---|---|---|")
+    for method, points in document["methods"].items():
+        for p in points:
+            print(f"| {method} | {p['minutes']:g} | {p['steps']} | {p['val_ate']:.3f} | {p['test_ate']:.3f} |")
+    print(f"wrote {output}; `swam score --run-dir {args.run_dir}` draws it")
     return 0
 
 

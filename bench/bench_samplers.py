@@ -1,11 +1,12 @@
-"""Accuracy per second of the samplers on a trained run: which default should `swam denoise` use?
+"""Which sampler, step count and timestep spacing should `swam denoise` use? Chosen on the val queries.
 
-    python bench/bench_samplers.py --run-dir runs/synthetic [--limit 100]
+    python bench/bench_samplers.py --run-dir runs/synthetic [--limit 100] [--seeds 2]
 
-For each sampler and step count, plans every evaluation query of the run's latent cache with the
-run's checkpoint (as `swam denoise` + `swam refine` do with sampling seed 0, without decoding frames) and prints the
-ATE against the true 8 waypoints (waypoint units, no alignment; the mean path's ATE beside it)
-and the denoising time per query.
+For each setting, plans the run's val queries with its checkpoint from the latent cache (as `swam
+denoise` + `swam refine` do, each query its own noise, VGAR applied, no frames decoded) and prints
+the ATE against the true 8 waypoints (waypoint units; the mean path's beside it), the denoising time
+per query, and the setting with the lowest val ATE. The test queries are never read: the default
+is chosen here, and `swam score` alone reads test.
 """
 
 from __future__ import annotations
@@ -17,46 +18,51 @@ import pathlib
 import time
 
 import numpy as np
-import torch
 
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
 from swam_pipeline.mcap_io import ChannelReader
-from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
-from swam_pipeline.proto.swam.episode_pb2 import Segment
-from swam_pipeline.sampling import query_seed
 
-SETTINGS = [("ddim", 5), ("ddim", 10), ("ddim", 25), ("dpm++", 5), ("dpm++", 10), ("dpm++", 20), ("ddpm", 100), ("ddpm", 1000)]
+SETTINGS = [("ddim", 5, "leading"), ("ddim", 5, "trailing"), ("ddim", 5, "linspace"), ("ddim", 10, "leading"), ("ddim", 10, "trailing"),
+            ("ddim", 25, "trailing"), ("dpm++", 5, "trailing"), ("dpm++", 10, "trailing"), ("ddpm", 100, "trailing")]
 
 
-def main() -> None:
+def parse_setting(text: str) -> tuple[str, int, str]:
+    sampler, steps, *spacing = text.split(":")
+    return sampler, int(steps), spacing[0] if spacing else "leading"
+
+
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"))
-    parser.add_argument("--limit", type=int, default=100)
-    parser.add_argument("--settings", nargs="*", help="sampler:steps pairs, e.g. ddim:10 dpm++:20")
-    args = parser.parse_args()
-    settings = [(s.split(":")[0], int(s.split(":")[1])) for s in args.settings] if args.settings else SETTINGS
+    parser.add_argument("--ckpt", type=pathlib.Path, help="default: <run-dir>/ckpt")
+    parser.add_argument("--limit", type=int, default=100, help="val queries")
+    parser.add_argument("--seeds", type=int, default=1, help="sampling seeds per query")
+    parser.add_argument("--noise-scale", type=float, help="sampling temperature (default: the planner's)")
+    parser.add_argument("--settings", nargs="*", help="sampler:steps[:spacing] triples, e.g. ddim:10:trailing dpm++:20")
+    args = parser.parse_args(argv)
+    settings = [parse_setting(s) for s in args.settings] if args.settings else SETTINGS
     latents = ChannelReader(args.run_dir / "03_latents.mcap")
-    queries = load_segments(latents, kind=Segment.QUERY)
-    train = load_segments(latents, kind=Segment.TRAIN)
-    rows = list(range(min(args.limit, len(queries))))
-    true = [deltas_to_waypoints(unnormalize_deltas(queries.actions[r].numpy())) for r in rows]
-    mean_path = np.mean([deltas_to_waypoints(unnormalize_deltas(a.numpy())) for a in train.actions], axis=0)
-    print(f"{len(rows)} queries; mean-path ATE {np.mean([ate(mean_path, t) for t in true]):.3f} waypoint units")
-    for sampler, steps in settings:
-        planner = Planner.from_pretrained(args.run_dir / "ckpt", sampler=sampler, steps=steps)
-        errors, seconds = [], []
-        for row, truth in zip(rows, true):
-            batch = queries.batch(torch.tensor([row]))
-            depth = planner.model.config.use_depth
-            began = time.perf_counter()
-            denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if depth else None, batch["goal_depth"] if depth else None,
-                                               query_seed(0, queries.ids[row]))
-            actions = planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens)
-            seconds.append(time.perf_counter() - began)
-            errors.append(ate(deltas_to_waypoints(unnormalize_deltas(actions)), truth))
-        print(f"  {sampler:5s} {steps:4d} steps: ATE {np.mean(errors):.3f}, {np.mean(seconds):.3f} s per query")
+    val, train = load_segments(latents, "val"), load_segments(latents, "train")
+    rows = planning_rows(val, args.limit)
+    truth = true_waypoints(val, rows)
+    mean_path = true_waypoints(train, planning_rows(train)).mean(axis=0)
+    print(f"{len(rows)} VAL queries of {args.run_dir} (the test split is not read), {args.seeds} sampling seed(s); "
+          f"mean-path ATE {mean_ate(np.repeat(mean_path[None], len(rows), 0), truth):.3f} waypoint units", flush=True)
+    results = {}
+    for sampler, steps, spacing in settings:
+        kwargs = {} if args.noise_scale is None else {"noise_scale": args.noise_scale}
+        planner = Planner.from_pretrained(args.ckpt or args.run_dir / "ckpt", sampler=sampler, steps=steps, timestep_spacing=spacing, **kwargs)
+        began = time.perf_counter()
+        scores = [mean_ate(plan_cached(planner, val, rows, seed), truth) for seed in range(args.seeds)]
+        seconds = (time.perf_counter() - began) / (len(rows) * args.seeds)
+        results[(sampler, steps, spacing)] = (float(np.mean(scores)), seconds)
+        print(f"  {sampler:5s} {steps:4d} steps, {spacing:8s}: val ATE {np.mean(scores):.3f}"
+              + (f" (seeds {', '.join(f'{s:.3f}' for s in scores)})" if args.seeds > 1 else "") + f", {seconds:.3f} s per query", flush=True)
+    best = min(results, key=lambda key: results[key][0])
+    print(f"lowest val ATE: {best[0]} {best[1]} steps, {best[2]} spacing ({results[best][0]:.3f})")
+    return {f"{s}:{n}:{sp}": value for (s, n, sp), value in results.items()}
 
 
 if __name__ == "__main__":

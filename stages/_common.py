@@ -187,3 +187,18 @@ def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
         return json.loads((folder / FOLDER_STAMP).read_text()).get("fingerprint") == digest
     except (OSError, ValueError):
         return False
+
+
+def add_budget_argument(parser, default: str) -> None:
+    parser.add_argument("--budget-minutes", type=float, help="wall-clock training budget; the step count follows from the time of the first steps "
+                        f"(default: {default})")
+
+
+def budget_seconds(args) -> float | None:
+    """--budget-minutes in seconds (None when not given); a count that is not a positive number is refused."""
+    minutes = args.budget_minutes
+    if minutes is None:
+        return None
+    if not (minutes > 0 and minutes != float("inf")):
+        raise InputError(f"--budget-minutes {minutes}", "must be a positive number of minutes")
+    return 60.0 * minutes

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, BASELINE_MODELS, DECODED, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
+from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, from {', '.join(METHODS)}")
     parser.add_argument("--steps", type=int, help="training steps of each trained baseline (instead of the preset's wall-clock budget)")
-    parser.add_argument("--budget-minutes", type=float, help="wall-clock training budget of each trained baseline (default: the preset's, SWAM's)")
+    add_budget_argument(parser, "the preset's, SWAM's")
     parser.add_argument("--seed", type=int, default=0, help="training seed of gnm and nomad (batches, noise, initial weights)")
     parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)")
     parser.add_argument("--nomad-temperature", default="auto",
@@ -81,10 +81,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _training_config(train, args):
-    if args.budget_minutes is not None:
-        if not args.budget_minutes > 0:
-            raise InputError(f"--budget-minutes {args.budget_minutes}", "must be a positive number of minutes")
-        train = dataclasses.replace(train, budget_s=60.0 * args.budget_minutes)
+    if (budget := budget_seconds(args)) is not None:
+        train = dataclasses.replace(train, budget_s=budget)
     elif args.steps is not None:
         train = dataclasses.replace(train, steps=args.steps, budget_s=0.0)
     return dataclasses.replace(train, seed=args.seed)
@@ -125,7 +123,10 @@ def run(args: argparse.Namespace) -> int:
         config["models_from"] = str(trained_models.resolve())
     inputs = [decoded_path] + ([trained_models / m for m in methods if m in (*TRAINED, "mean_path", CEM)] if trained_models else [])
     if uses_world:
+        from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
+
         config["world"] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+                           "sampler": [DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING],
                            "sequential_timing": args.sequential_timing, "candidate_temperature": args.candidate_temperature, "cem_seeds": args.cem_seeds}
         inputs += [world_model / "model"]
     digest = fingerprint(NAME, config, inputs)
@@ -263,9 +264,8 @@ def _world_model_planners(args, methods, nomad, world, world_model: pathlib.Path
     cache = {}
 
     def nwm_result(row, seed):
-        """One set of 16 rollouts per query and seed serves x2..x16."""
+        """One set of 16 rollouts per query and seed serves x2..x16 (planned one method after another: kept for all)."""
         if (row, seed) not in cache:
-            cache.clear()
             cache[row, seed] = nwm.plan(*frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]),
                                         query_seed(seed, queries.ids[row]))
         return cache[row, seed]

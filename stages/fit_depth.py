@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder
+from stages._common import DECODED, add_budget_argument, budget_seconds, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
 from swam_pipeline.depth.mono import DEPTH_FIT_PRESETS, fit_depth
@@ -33,7 +33,7 @@ FIT_REPORT = "fit_report.json"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap (with the dataset's depth)")
     parser.add_argument("--preset", choices=sorted(DEPTH_FIT_PRESETS), default="tiny")
-    parser.add_argument("--budget-minutes", type=float, help="wall-clock fitting budget (default: the preset's, 1.5 minutes at tiny)")
+    add_budget_argument(parser, "the preset's, 1.5 minutes at tiny")
     parser.add_argument("--max-episodes", type=int, default=300, help="training episodes held in memory")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
@@ -41,10 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = DEPTH_FIT_PRESETS[args.preset]
-    if args.budget_minutes is not None:
-        if not args.budget_minutes > 0:
-            raise InputError(f"--budget-minutes {args.budget_minutes}", "must be a positive number of minutes")
-        config = dataclasses.replace(config, budget_s=60.0 * args.budget_minutes)
+    if (budget := budget_seconds(args)) is not None:
+        config = dataclasses.replace(config, budget_s=budget)
     decoded_path, output = args.run_dir / DECODED, args.run_dir / DEPTH_MODEL
     settings = {"preset": args.preset, "config": dataclasses.asdict(config), "max_episodes": args.max_episodes}
     digest = fingerprint(NAME, settings, [decoded_path])

@@ -21,9 +21,8 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
+from stages._common import CHECKPOINT, add_budget_argument, budget_seconds, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
 from swam_pipeline import channels
-from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
@@ -41,8 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--steps", type=int, help="training steps (instead of the preset's wall-clock budget)")
-    parser.add_argument("--budget-minutes", type=float, help="wall-clock training budget; the step count follows from the time of the first steps "
-                        "(default: the preset's, the same for every learned method)")
+    add_budget_argument(parser, "the preset's, the same for every learned method")
     parser.add_argument("--seed", type=int, help="training seed: batches, noise and initial weights (default 0; `make seeds` trains 0, 1, 2)")
     parser.add_argument("--batch-size", type=int, help="global batch size (split over torchrun's processes)")
     parser.add_argument("--learning-rate", type=float)
@@ -71,10 +69,8 @@ def config_from_args(args: argparse.Namespace):
     config = (WORLD_MODEL_PRESETS if args.world_model else TRAIN_PRESETS)[args.preset]
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every,
                  "prediction_type": args.prediction_type, "seed": args.seed}
-    if args.budget_minutes is not None:
-        if not args.budget_minutes > 0:
-            raise InputError(f"--budget-minutes {args.budget_minutes}", "must be a positive number of minutes")
-        overrides["budget_s"] = 60.0 * args.budget_minutes
+    if (budget := budget_seconds(args)) is not None:
+        overrides["budget_s"] = budget
     elif args.steps is not None:
         overrides["budget_s"] = 0.0
     flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}

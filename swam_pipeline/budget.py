@@ -12,7 +12,7 @@ import math
 
 # The default pipeline's budget per learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation),
 # chosen so that `make pipeline` at the tiny preset keeps within its 45 minutes on 2 cores.
-PRESET_BUDGET_S = {"micro": 0.0, "tiny": 300.0}
+PRESET_BUDGET_S = {"micro": 0.0, "tiny": 240.0}
 
 
 class StepBudget:
@@ -50,3 +50,23 @@ def warmup_cosine(step: int, total_steps: int, warmup_steps: int, peak: float, f
         return peak * (step + 1) / warmup_steps
     progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
     return peak * (final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
+
+class BudgetedSchedule:
+    """A training run's step count (fixed, or bought by a wall-clock budget) and its warm-up and cosine learning rate."""
+
+    def __init__(self, steps: int, budget_s: float, warmup_steps: int, peak: float, final_fraction: float):
+        self.budget = StepBudget(budget_s, minimum_steps=warmup_steps + 1) if budget_s else None
+        self.total = max(steps, self.budget.calibration_steps + 1) if self.budget else steps
+        self.warmup_steps, self.peak, self.final_fraction = warmup_steps, peak, final_fraction
+
+    def set_learning_rate(self, optimizer, step: int) -> None:
+        for group in optimizer.param_groups:
+            group["lr"] = warmup_cosine(step, self.total, self.warmup_steps, self.peak, self.final_fraction) * group.get("lr_scale", 1.0)
+
+    def record(self, step: int, seconds: float) -> int | None:
+        """Report a step's duration; returns the step count the budget buys once it is measured (once), else None."""
+        steps = self.budget.record(step, seconds) if self.budget is not None else None
+        if steps is not None:
+            self.total = steps
+        return steps

@@ -9,6 +9,7 @@ import numpy as np
 
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import segment_waypoints
+from swam_pipeline.datasets.splits import check_readable
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array, planar_position_yaw
@@ -40,6 +41,7 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
     topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic]
     depth_episodes = depth.iter_episodes([channels.DEPTH_IMAGE.topic], episodes) if depth is not None else None
     for episode, records in decoded.iter_episodes(topics, episodes):
+        check_readable(episode.split or "train")
         images = records[channels.CAMERA_IMAGE.topic]
         poses = {r.log_time_ns: r.message.pose for r in records[channels.ROBOT_POSE.topic]}
         depth_by_time = {}
@@ -95,6 +97,7 @@ def read_true_depth_frames(decoded: ChannelReader, episodes) -> Iterator[tuple[n
     """(RGB [T, H, W, 3] uint8, metric depth [T, H, W]) of the frames of each episode that have both, from the
     dataset's own depth (/camera/depth of the decoded file)."""
     for episode, records in decoded.iter_episodes([channels.CAMERA_IMAGE.topic, channels.CAMERA_DEPTH.topic], episodes):
+        check_readable(episode.split or "train")
         depth = {r.log_time_ns: r.message for r in records[channels.CAMERA_DEPTH.topic]}
         rgb, metric = [], []
         for record in records[channels.CAMERA_IMAGE.topic]:

@@ -30,13 +30,10 @@ from swam_pipeline.sampling import Denoised, denoise, make_sampler
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression
 
 PLANNER_FILE = "planner.json"
-# Chosen by bench/bench_samplers.py on the tiny preset: DDIM with 5 steps planned as well as 10 or 25 (ATE 1.71 vs
-# 1.78 and 1.82 on 50 queries) in half the time; DDPM with 100 steps was slightly better (1.67) at 17x the time.
-DEFAULT_SAMPLER, DEFAULT_STEPS = "ddim", 5
-# The initial noise's scale (sampling temperature; 1 samples the model, as the paper does), chosen by
-# bench/bench_temperature.py on the val queries (docs in README, "Planning").
+# Sampler, steps, timestep spacing and temperature (the initial noise's scale; 1 samples the model, as the paper does),
+# each chosen on the val queries by bench/bench_samplers.py and bench/bench_temperature.py (README, "Planning").
+DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING = "ddim", 5, "trailing"
 DEFAULT_NOISE_SCALE = 0.25
-DEFAULT_TIMESTEP_SPACING = "leading"
 
 
 @dataclass

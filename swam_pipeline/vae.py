@@ -87,8 +87,9 @@ VAE_PRESETS: dict[str, VAEConfig] = {
     # batches of 16 (0.42 s a step against 0.22 s), 1,300 steps: 26.6 / 35.4 dB in 502 s, 1,200 steps 26.4 / 35.0 in
     # 510 s. Other trials (batches of 16, 1,300 steps): 4 channels at lr 4e-3 with a quarter depth 24.2 / 34.3;
     # 8 channels so 25.4 / 35.3; 16 channels at lr 6e-3 with 15 % depth 25.6 / 33.9 in 491 s.
-    # (The earlier 8x preset, (8, 16, 32, 64) with 16 channels, reached 21.2 / 30.5 dB in 587 s.)
-    "tiny": VAEConfig(block_out_channels=(8, 16, 32), latent_channels=8, steps=2000, batch_size=8, learning_rate=6e-3, depth_fraction=0.15),
+    # (The earlier 8x preset, (8, 16, 32, 64) with 16 channels, reached 21.2 / 30.5 dB in 587 s.) 1,600 steps keep the
+    # default pipeline within its 45 minutes now that it also fits a depth network and trains every method for 4 minutes.
+    "tiny": VAEConfig(block_out_channels=(8, 16, 32), latent_channels=8, steps=1600, batch_size=8, learning_rate=6e-3, depth_fraction=0.15),
 }
 
 

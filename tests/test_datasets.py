@@ -123,3 +123,33 @@ def test_actions_follow_the_nwm_convention():
     np.testing.assert_allclose(normalized[0], [2 * (2.0 + 2.5) / 7.5 - 1, 0.0])
     np.testing.assert_allclose(actions.unnormalize_deltas(normalized), deltas)
     assert set(KNOWN_DATASETS) >= set(SPACINGS)
+
+
+def test_val_is_carved_from_train_deterministically_and_the_splits_are_disjoint(tmp_path):
+    lengths = {f"r{i:02d}": 12 for i in range(30)}
+    root = make_gnm_dataset(tmp_path / "recon", lengths=lengths, test=("r00", "r01", "r02"))
+    first, second = GnmDataset(dataset_spec("recon"), root), GnmDataset(dataset_spec("recon"), root)
+    splits = {split: first.trajectory_names(split) for split in ("train", "val", "test")}
+    assert splits == {split: second.trajectory_names(split) for split in splits}
+    assert len(splits["val"]) == 3 and len(splits["train"]) == 24 and splits["test"] == ["r00", "r01", "r02"]
+    assert sorted(sum(splits.values(), [])) == sorted(lengths)  # every trajectory in exactly one split
+    assert "held 3 of the 27 training trajectories out as val" in first.split_note
+    # Each query split draws its own queries from its own trajectories only, deterministically.
+    val_queries, _ = first.eval_queries(lengths, 10, "val")
+    test_queries, _ = first.eval_queries(lengths, 10, "test")
+    assert {q.trajectory for q in val_queries} <= set(splits["val"]) and {q.trajectory for q in test_queries} <= set(splits["test"])
+    assert val_queries == second.eval_queries(lengths, 10, "val")[0]
+
+
+def test_a_datasets_own_val_split_is_used_and_overlaps_are_refused(tmp_path):
+    lengths = {"a0": 12, "a1": 12, "a2": 12, "v0": 12, "t0": 12}
+    root = make_gnm_dataset(tmp_path / "recon", lengths=lengths)
+    base = root / "data_splits" / "recon"
+    (base / "train" / "traj_names.txt").write_text("a0\na1\na2\n")
+    (base / "val").mkdir()
+    (base / "val" / "traj_names.txt").write_text("v0\n")
+    dataset = GnmDataset(dataset_spec("recon"), root)
+    assert dataset.trajectory_names("val") == ["v0"] and dataset.trajectory_names("train") == ["a0", "a1", "a2"] and not dataset.split_note
+    (base / "val" / "traj_names.txt").write_text("v0\na1\n")
+    with pytest.raises(InputError, match="'a1' is in both the train and the val split"):
+        GnmDataset(dataset_spec("recon"), root)

@@ -110,3 +110,31 @@ def test_dataset_backend_without_shipped_depth_is_an_error(tmp_path, capsys):
     assert main(["decode", "--data", "recon", "--data-dir", str(root), "--run-dir", str(tmp_path / "run")]) == 0
     assert main(["depth", "--run-dir", str(tmp_path / "run"), "--backend", "dataset"]) == 2
     assert "the dataset ships no depth" in capsys.readouterr().err
+
+
+def test_learned_depth_sees_rgb_only(tmp_path):
+    """The learned backend labels frames from RGB alone: the same labels whether or not the dataset ships depth."""
+    import shutil
+
+    root = write_world(tmp_path / "synthetic", SMALL, workers=1)
+    with_depth = tmp_path / "with_depth"
+    assert main(["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(with_depth)]) == 0
+    assert main(["fit-depth", "--run-dir", str(with_depth), "--preset", "micro"]) == 0
+    report = __import__("json").loads((with_depth / "depth_model" / "fit_report.json").read_text())
+    assert report["val"]["frames"] > 0 and 0 <= report["val"]["delta1"] <= 1 and report["parameters"] > 0
+    without = tmp_path / "synthetic_no_depth"
+    shutil.copytree(root, without)
+    for folder in without.glob("*/depth"):
+        shutil.rmtree(folder)
+    no_depth = tmp_path / "no_depth"
+    assert main(["decode", "--data", "synthetic", "--data-dir", str(without), "--run-dir", str(no_depth)]) == 0
+    assert "/camera/depth" not in ChannelReader(no_depth / "01_decoded.mcap").topics()
+    weights = ["--backend", "learned", "--weights", str(with_depth / "depth_model")]
+    for run in (with_depth, no_depth):
+        assert main(["depth", "--run-dir", str(run), *weights]) == 0
+    labels = [[depth_array(r.message) for r in ChannelReader(run / "02_depth.mcap").messages([channels.DEPTH_IMAGE.topic])] for run in (with_depth, no_depth)]
+    assert len(labels[0]) == len(labels[1]) > 0
+    for first, second in zip(*labels):
+        np.testing.assert_array_equal(first, second)
+    # fit-depth needs the dataset's own depth, and says so.
+    assert main(["fit-depth", "--run-dir", str(no_depth), "--preset", "micro"]) == 2

@@ -96,7 +96,7 @@ def test_baselines_are_real_models_on_the_same_split(scored):
     seeded = {(r.message.id, r.message.seed): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic]) if r.message.method == "nomad"}
     for seed in (0, 2):  # the stage's samples are the model's, seed for seed
         np.testing.assert_allclose([[w.x, w.y] for w in seeded[(queries.ids[0], seed)].waypoints_units], nomad.plan(*first, seed=query_seed(seed, queries.ids[0]))[0], atol=1e-5)
-    assert not np.allclose(nomad.plan(*first, seed=0), nomad.plan(*first, seed=2))
+    assert not np.allclose(nomad.plan(*first, seed=0, temperature=1.0), nomad.plan(*first, seed=2, temperature=1.0))
 
 
 def test_report_and_mcap_files(scored, mcapcheck):
@@ -242,3 +242,25 @@ def test_baseline_weights_do_not_depend_on_earlier_random_draws(tmp_path):
         weights.append(GNMPolicy.from_pretrained(run / "baselines" / "gnm").state_dict())
     for name, tensor in weights[0].items():
         torch.testing.assert_close(tensor, weights[1][name])
+
+
+def test_nwm_cem_plans_straight_lines_and_nomad_samples_at_a_temperature_chosen_on_val(scored):
+    plans = [r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic]) if r.message.method == "nwm_cem"]
+    assert len(plans) == 3
+    for plan in plans:  # NWM's CEM draws one normalised delta repeated over the horizon
+        deltas = np.array([[d.x, d.y] for d in plan.actions.deltas])
+        np.testing.assert_allclose(deltas, np.repeat(deltas[:1], 8, axis=0), atol=1e-6)
+    prior = json.loads((scored / "baselines" / "nwm_cem" / "prior.json").read_text())
+    assert len(prior["mean"]) == 2 and all(s > 0 for s in prior["std"])
+    trained = json.loads((scored / "baselines" / "nomad" / "train_report.json").read_text())
+    nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
+    assert nomad.config.temperature == trained["temperature"]
+    assert set(trained["temperature_val_ate"]) == {"0.0", "0.25", "0.5", "0.75", "1.0"}
+    chosen = min(trained["temperature_val_ate"], key=trained["temperature_val_ate"].get)
+    assert nomad.config.temperature == float(chosen)
+    # Diffused standardised: the training set's statistics are in the model's config.
+    assert nomad.config.action_std[0] < 0.5 and nomad.config.action_std != (1.0, 1.0)
+    # At temperature 0 the sampler is deterministic whatever the seed.
+    queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), "test", tuple(nomad.config.image_size))
+    first = (queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])
+    np.testing.assert_allclose(nomad.plan(*first, seed=0, temperature=0.0), nomad.plan(*first, seed=5, temperature=0.0))

@@ -3,8 +3,7 @@
 The start and goal frames go through the GNM baseline's siamese encoder to a context vector; a
 1D convolutional noise predictor over the 8-step action sequence, FiLM-conditioned on the context
 and the diffusion step (NoMaD's ConditionalUnet1D reduced to one level, since the sequence has 8
-steps), is trained with the epsilon objective on NoMaD's schedule: 10 diffusion steps,
-squaredcos_cap_v2 betas.
+steps), is trained on NoMaD's schedule: 10 diffusion steps, squaredcos_cap_v2 betas.
 
 Two things make it as strong as SWAM's own action diffusion, with which it shares them: it diffuses
 the NWM-normalised deltas standardised by the training set's mean and std (NWM's normalisation
@@ -12,7 +11,11 @@ leaves them with a std near 0.06, and against unit noise the loss then barely re
 images), and it samples at a temperature: ancestral sampling over all 10 steps (DDIM with eta 1,
 which is DDPM's posterior step) with the initial and every step's noise scaled by it, chosen on
 the val queries (`swam baselines` does so by default). Samples are clipped to the normalised range
-[-1, 1], as NoMaD clips.
+[-1, 1], as NoMaD clips, and so is every step's estimate of the clean sample. The objective is v-prediction, as
+SWAM's: with NoMaD's epsilon objective and this schedule (alpha_bar 2.4e-5 at the last step) an estimate of the
+clean sample multiplies the noise-prediction error by 200 at the first sampling step; NoMaD clipped it to [-1, 1]
+where the deltas have a std of 0.06 (measured: unclipped epsilon sampling scored ATE 2.6 on val, worse than the
+mean path's 1.5).
 """
 
 from __future__ import annotations
@@ -57,7 +60,8 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
     @register_to_config
     def __init__(self, in_channels: int = 3, widths: tuple[int, ...] = (24, 48, 64, 64), head_width: int = 96, context_dim: int = 256,
                  hidden: int = 128, num_blocks: int = 4, horizon: int = 8, image_size: tuple[int, int] = (64, 64),
-                 action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0), temperature: float = 1.0):
+                 action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0), temperature: float = 1.0,
+                 prediction_type: str = "v_prediction"):
         super().__init__()
         self.observation = GNMPolicy(in_channels, widths, head_width, context_dim, horizon, image_size)
         self.observation.head[-1] = nn.Identity()  # the GNM trunk's last hidden layer is the context
@@ -76,7 +80,7 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
         return self.observation.head(torch.cat([s, g, g - s, s * g], dim=1))
 
     def forward(self, noisy_actions: torch.Tensor, timesteps: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        """Predicted noise [B, horizon, 2] for noisy normalised deltas [B, horizon, 2]."""
+        """The diffusion target (noise or velocity, config.prediction_type) [B, horizon, 2] for noisy standardised deltas [B, horizon, 2]."""
         condition = torch.cat([context, self.time_embedding(self.time_proj(timesteps).to(context.dtype))], dim=1)
         h = self.input(noisy_actions.transpose(1, 2))
         for block in self.residual_blocks:
@@ -89,9 +93,16 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
     def unstandardize(self, standardized: torch.Tensor) -> torch.Tensor:
         return standardized * torch.tensor(self.config.action_std) + torch.tensor(self.config.action_mean)
 
-    @staticmethod
-    def scheduler() -> DDPMScheduler:
-        return DDPMScheduler(num_train_timesteps=NOMAD_DIFFUSION_STEPS, beta_schedule="squaredcos_cap_v2", clip_sample=False, prediction_type="epsilon")
+    def scheduler(self) -> DDPMScheduler:
+        """NoMaD's 10-step squaredcos schedule; v-prediction, and x0 clipped to the standardised actions' range."""
+        return DDPMScheduler(num_train_timesteps=NOMAD_DIFFUSION_STEPS, beta_schedule="squaredcos_cap_v2", prediction_type=self.config.prediction_type,
+                             clip_sample=True, clip_sample_range=self.clip_range)
+
+    @property
+    def clip_range(self) -> float:
+        """The largest standardised value a normalised action in [-1, 1] can take (NoMaD clips to [-1, 1] before standardising)."""
+        mean, std = np.asarray(self.config.action_mean), np.asarray(self.config.action_std)
+        return float(np.max(np.maximum(np.abs(1.0 - mean), np.abs(-1.0 - mean)) / std))
 
     @torch.no_grad()
     def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, seed: int = 0, temperature: float | None = None) -> np.ndarray:
@@ -124,25 +135,27 @@ def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConf
                 val: PlanningSet | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
     """AdamW on the epsilon objective over NoMaD's 10-step schedule, on standardised deltas (the training set's
     statistics go into the model's config); early stop on the val loss at every step of the schedule."""
-    scheduler = model.scheduler()
     normalized = torch.from_numpy(normalize_deltas(waypoints_to_deltas(data.waypoints))).float()
     flat = normalized.reshape(-1, normalized.shape[-1])
     model.register_to_config(action_mean=tuple(flat.mean(0).tolist()), action_std=tuple(flat.std(0).clamp_min(1e-3).tolist()))
+    scheduler = model.scheduler()
     targets = model.standardize(normalized)
+
+    def loss(clean, noise, timesteps, context):
+        target = scheduler.get_velocity(clean, noise, timesteps) if scheduler.config.prediction_type == "v_prediction" else noise
+        return nn.functional.mse_loss(model(scheduler.add_noise(clean, noise, timesteps), timesteps, context), target)
 
     def batch_loss(start, goal, rows, generator):
         clean = targets[rows]
         noise = torch.randn(clean.shape, generator=generator)
         timesteps = torch.randint(0, NOMAD_DIFFUSION_STEPS, (len(rows),), generator=generator)
-        return nn.functional.mse_loss(model(scheduler.add_noise(clean, noise, timesteps), timesteps, model.context(start, goal)), noise)
+        return loss(clean, noise, timesteps, model.context(start, goal))
 
     def val_loss(queries: PlanningSet) -> float:
-        """The epsilon loss at every diffusion step, with the same noise at every evaluation."""
+        """The diffusion loss at every step of the schedule, with the same noise at every evaluation."""
         clean = model.standardize(torch.from_numpy(normalize_deltas(waypoints_to_deltas(queries.waypoints))).float())
         context = model.context(GNMPolicy.to_input(queries.frames[queries.start_rows]), GNMPolicy.to_input(queries.frames[queries.goal_rows]))
         noise = torch.randn((NOMAD_DIFFUSION_STEPS, *clean.shape), generator=torch.Generator().manual_seed(0))
-        losses = [nn.functional.mse_loss(model(scheduler.add_noise(clean, noise[t], torch.full((len(clean),), t)), torch.full((len(clean),), t), context), noise[t])
-                  for t in range(NOMAD_DIFFUSION_STEPS)]
-        return float(torch.stack(losses).mean())
+        return float(torch.stack([loss(clean, noise[t], torch.full((len(clean),), t), context) for t in range(NOMAD_DIFFUSION_STEPS)]).mean())
 
     return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget)

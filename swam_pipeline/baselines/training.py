@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from swam_pipeline.baselines.data import PlanningSet
-from swam_pipeline.budget import StepBudget, warmup_cosine
+from swam_pipeline.budget import BudgetedSchedule
 
 
 @dataclass(frozen=True)
@@ -24,10 +24,11 @@ class BaselineTrainConfig:
     # Wall-clock seconds of training; when positive, `steps` follows from the time of the first steps (swam_pipeline.budget).
     budget_s: float = 0.0
     warmup_steps: int = 30
-    # The val loss is measured every `val_every` steps; training stops once it has not improved for `patience` of
-    # those, and the weights of the best one are kept. 0: no val loss, no early stop.
+    # The val loss is measured every `val_every` steps and the weights of the best are kept (0: no val loss); training
+    # stops once it has not improved for `patience` of those (0: never, the whole budget is spent). Measured at tiny:
+    # with patience 4 GNM stopped at step 700 of the 2,600 its budget bought, its learning rate still high.
     val_every: int = 50
-    patience: int = 4
+    patience: int = 0
 
 
 def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, to_input: Callable[[np.ndarray], torch.Tensor],
@@ -41,16 +42,14 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
     generator = torch.Generator().manual_seed(config.seed)
     torch.manual_seed(config.seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
-    budget = StepBudget(config.budget_s, minimum_steps=config.warmup_steps + 1) if config.budget_s else None
-    total = max(config.steps, budget.calibration_steps + 1) if budget else config.steps
+    schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate, 0.01)
     checking = val is not None and val_loss is not None and config.val_every > 0 and len(val) > 0
     best, best_state, since_best, history = float("inf"), None, 0, []
     model.train()
     began, loss_value, step = time.perf_counter(), float("nan"), 0
-    while step < total:
+    while step < schedule.total:
         step_began = time.perf_counter()
-        for group in optimizer.param_groups:
-            group["lr"] = warmup_cosine(step, total, config.warmup_steps, config.learning_rate, 0.01)
+        schedule.set_learning_rate(optimizer, step)
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
         start, goal = to_input(data.frames[data.start_rows[rows]]), to_input(data.frames[data.goal_rows[rows]])
         loss = batch_loss(start, goal, rows, generator)
@@ -60,12 +59,10 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
         loss_value = float(loss.detach())
         if on_step is not None:
             on_step(step, loss_value)
-        if budget is not None and (steps := budget.record(step, time.perf_counter() - step_began)) is not None:
-            total = steps
-            if on_budget is not None:
-                on_budget(total)
+        if (steps := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:
+            on_budget(steps)
         step += 1
-        if checking and (step % config.val_every == 0 or step == total):
+        if checking and (step % config.val_every == 0 or step == schedule.total):
             model.eval()
             with torch.no_grad():
                 current = float(val_loss(val))
@@ -77,11 +74,11 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
                 since_best += 1
                 if config.patience and since_best >= config.patience:
                     break
-    stopped_early = step < total
+    stopped_early = step < schedule.total
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
     best_step = min(history, key=lambda item: item[1])[0] if history else step
     return {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": step, "batch_size": config.batch_size,
-            "samples_seen": step * config.batch_size, "budget_s": config.budget_s, "planned_steps": total, "stopped_early": stopped_early,
+            "samples_seen": step * config.batch_size, "budget_s": config.budget_s, "planned_steps": schedule.total, "stopped_early": stopped_early,
             "kept_step": best_step, "best_val_loss": best if history else None}

@@ -22,7 +22,7 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from swam_pipeline.budget import StepBudget, warmup_cosine
+from swam_pipeline.budget import BudgetedSchedule
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
@@ -91,6 +91,7 @@ class DepthFitConfig:
     learning_rate: float = 2e-3
     warmup_steps: int = 30
     val_every: int = 100
+    val_frames: int = 512  # val frames the weights are chosen on
     seed: int = 0
 
 
@@ -138,17 +139,17 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
     inputs = model.to_input(fit_to_size(rgb, size))
     targets = torch.from_numpy(np.clip(inverse_depth(fit_to_size(depth, size)), 0.0, MAX_INVERSE_DEPTH))
     val_small_rgb, val_small_depth = fit_to_size(val_rgb, size), fit_to_size(val_depth, size)
+    # Choosing the weights on a spread subset keeps the evaluations cheap; the report's val figure uses every frame.
+    pick = np.unique(np.linspace(0, len(val_small_rgb) - 1, min(len(val_small_rgb), config.val_frames)).round().astype(int))
     generator = torch.Generator().manual_seed(config.seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
-    budget = StepBudget(config.budget_s, minimum_steps=config.warmup_steps + 1) if config.budget_s else None
-    total = max(config.steps, budget.calibration_steps + 1) if budget else config.steps
+    schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate, 0.01)
     best, best_state, step, loss_value = None, None, 0, float("nan")
     began = time.perf_counter()
     model.train()
-    while step < total:
+    while step < schedule.total:
         step_began = time.perf_counter()
-        for group in optimizer.param_groups:
-            group["lr"] = warmup_cosine(step, total, config.warmup_steps, config.learning_rate, 0.01)
+        schedule.set_learning_rate(optimizer, step)
         rows = torch.randint(len(inputs), (config.batch_size,), generator=generator)
         batch = inputs[rows]
         flip = torch.rand(len(rows), generator=generator) < 0.5  # a mirrored view is as likely a scene
@@ -160,15 +161,15 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
         loss_value = float(loss.detach())
         if on_step is not None:
             on_step(step, loss_value)
-        if budget is not None and (steps := budget.record(step, time.perf_counter() - step_began)) is not None:
-            total = steps
+        schedule.record(step, time.perf_counter() - step_began)
         step += 1
-        if step % config.val_every == 0 or step == total:
-            accuracy = depth_accuracy(model.predict_inverse_depth(val_small_rgb), val_small_depth)
+        if step % config.val_every == 0 or step == schedule.total:
+            accuracy = depth_accuracy(model.predict_inverse_depth(val_small_rgb[pick]), val_small_depth[pick])
             model.train()
             if best is None or accuracy.abs_rel < best.abs_rel:
                 best, best_state = accuracy, copy.deepcopy(model.state_dict())
     model.load_state_dict(best_state)
     model.eval()
+    best = depth_accuracy(model.predict_inverse_depth(val_small_rgb), val_small_depth)
     return model, {"steps": step, "batch_size": config.batch_size, "seconds": round(time.perf_counter() - began, 1), "budget_s": config.budget_s,
                    "final_loss": loss_value, "val": best.as_dict(), "parameters": sum(p.numel() for p in model.parameters())}

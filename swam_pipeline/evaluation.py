@@ -1,0 +1,46 @@
+"""Planning a split's cached queries in process, for the benches that choose settings (on val) and draw curves.
+
+The stages plan the test queries from their RGB images and time every part; these helpers plan
+from the latent cache (the same conditions: the cache holds the same frames through the same VAE
+and depth backend) and only score, which is what a choice needs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.metrics import ate
+from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.planner import Planner, actions_to_plan_arrays
+from swam_pipeline.sampling import query_seed
+
+
+def planning_rows(segments: LatentSegments, limit: int | None = None) -> list[int]:
+    """Rows of the planning horizon's segments (9 frames), evenly spread when there are more than `limit`."""
+    candidates = segments.lengths[min(segments.lengths)].numpy()
+    if limit is None or limit >= len(candidates):
+        return candidates.tolist()
+    return candidates[np.unique(np.linspace(0, len(candidates) - 1, limit).round().astype(int))].tolist()
+
+
+def true_waypoints(segments: LatentSegments, rows: list[int]) -> np.ndarray:
+    """[R, 8, 2] true waypoints (waypoint units) of the segments at `rows`."""
+    return np.stack([deltas_to_waypoints(unnormalize_deltas(segments.actions[r].double().numpy())) for r in rows])
+
+
+def plan_cached(planner: Planner, segments: LatentSegments, rows: list[int], seed: int = 0) -> np.ndarray:
+    """[R, 8, 2] waypoints the planner plans (after VGAR) from the cached start and goal latents; each query its own noise."""
+    use_depth = planner.model.config.use_depth
+    planned = []
+    for row in rows:
+        batch = {k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()}
+        denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
+                                           batch["goal_depth"] if use_depth else None, query_seed(seed, segments.ids[row]))
+        planned.append(actions_to_plan_arrays(planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens), 1.0)[1])
+    return np.stack(planned)
+
+
+def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.mean([ate(p, t) for p, t in zip(planned, truth)]))

@@ -1,0 +1,61 @@
+"""The benches that choose settings read the val queries only; the one stage that reads test is score."""
+
+import swam_pipeline  # noqa: F401
+
+import importlib.util
+import pathlib
+
+import pytest
+
+from conftest import ROOT, micro_run
+from stages.cli import main
+from swam_pipeline.datasets.splits import HELD_OUT_ENV, HeldOutSplitError
+from swam_pipeline.world.config import CameraConfig, WorldConfig
+from swam_pipeline.world.layout import WorldDatasetConfig
+
+SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+
+
+def _bench(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return micro_run(tmp_path_factory.mktemp("benches"), SMALL, "train")
+
+
+@pytest.mark.parametrize("name, argv", [("bench_samplers", ["--settings", "ddim:2:leading", "ddim:2:trailing"]), ("bench_temperature", ["--scales", "0,1"])])
+def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, argv):
+    bench = _bench(name)
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    results = bench.main(["--run-dir", str(run_dir), *argv])
+    assert len(results) == 2 and all(value is not None for value in results.values())
+    monkeypatch.setenv(HELD_OUT_ENV, "val")  # the guard is live: the same bench with val held out fails
+    with pytest.raises(HeldOutSplitError):
+        bench.main(["--run-dir", str(run_dir), *argv])
+
+
+def test_fitting_and_training_never_read_the_test_split(tmp_path, monkeypatch):
+    run = micro_run(tmp_path, SMALL, "latents")
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    for argv in (["fit-depth", "--run-dir", str(run), "--preset", "micro", "--force"], ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2", "--force"],
+                 ["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1"]):
+        assert main(argv) == 0, argv
+    with pytest.raises(HeldOutSplitError):  # and planning the test queries does read them
+        main(["denoise", "--run-dir", str(run), "--steps", "2"])
+
+
+def test_a_training_budget_sets_the_steps_and_a_resumed_run_keeps_them(tmp_path):
+    import json
+
+    run = micro_run(tmp_path, SMALL, "latents")
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0
+    trained = json.loads((run / "ckpt" / "train_report.json").read_text())
+    assert trained["budget_s"] == pytest.approx(1.2) and trained["steps"] >= 23 and trained["samples_seen"] == trained["steps"] * 4
+    assert json.loads((run / "ckpt" / "train_config.json").read_text())["steps"] == trained["steps"]
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0  # up to date
+    assert json.loads((run / "ckpt" / "train_report.json").read_text())["steps"] == trained["steps"]
