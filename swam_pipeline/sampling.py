@@ -62,13 +62,15 @@ class Denoised:
 
 @torch.no_grad()
 def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb: torch.Tensor | None, start_depth: torch.Tensor | None, goal_depth: torch.Tensor | None,
-            num_frames: int, horizon: int, generator: torch.Generator, given_actions: torch.Tensor | None = None, noise_scale: float = 1.0) -> Denoised:
+            num_frames: int, horizon: int, generator: torch.Generator, given_actions: torch.Tensor | None = None, noise_scale: float = 1.0,
+            trace: list | None = None) -> Denoised:
     """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w].
 
     given_actions [B, N, 2] (NWM-normalised): an action-conditioned world model's rollout; the actions are
     held clean and only the frames are denoised (goal_rgb None: no goal in the condition).
     noise_scale: the initial noise's scale (sampling temperature); 1 samples the model's distribution, 0 follows
     the deterministic samplers' path from its centre.
+    trace: a list that receives, at every step, (timestep, the model's estimate of the clean NWM-normalised actions [B, N, 2]).
     """
     began = time.perf_counter()
     batch, channels, height, width = start_rgb.shape
@@ -91,6 +93,11 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
     for timestep in scheduler.timesteps:
         out = forward(timestep)
         predictions = {"rgb": out.rgb, "actions": out.actions, "depth": out.depth}
+        if trace is not None:
+            from swam_pipeline.model.training import clean_estimate
+
+            t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
+            trace.append((int(timestep), model.unstandardize_actions(clean_estimate(scheduler, states["actions"], out.actions, t))))
         for name in states:
             if name == "actions" and given_actions is not None:
                 continue

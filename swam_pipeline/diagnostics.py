@@ -1,0 +1,66 @@
+"""How much a joint model's actions follow its conditions, and when in sampling they are decided.
+
+- Condition sensitivity: the planned path's change when the goal is replaced by another query's, or
+  start and goal are swapped, as a fraction of the true path's change (the two queries' true paths;
+  the path from the goal back to the start). 1 means the plan moves as much as the world says it
+  should; a model whose actions ignore the conditions scores near 0.
+- The ATE of the model's estimate of the clean actions at the first sampling step (t = T: the
+  posterior mean given start and goal only), at the middle step and at the last, before VGAR.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.metrics import ate
+from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.planner import Planner, actions_to_plan_arrays
+from swam_pipeline.sampling import denoise, query_seed
+
+
+def _waypoints(normalized_actions: torch.Tensor) -> np.ndarray:
+    return deltas_to_waypoints(unnormalize_deltas(normalized_actions[0].double().cpu().numpy()))
+
+
+def _plan(planner: Planner, start: dict, goal: dict, seed: int, trace: list | None = None) -> np.ndarray:
+    """Waypoints planned (after VGAR) from the start latents of `start` and the goal latents of `goal` (segment batches)."""
+    use_depth = planner.model.config.use_depth
+    out = denoise(planner.model, planner.make_sampler(), start["start_rgb"], goal["goal_rgb"], start["start_depth"] if use_depth else None,
+                  goal["goal_depth"] if use_depth else None, planner.latent_frames, planner.model.config.horizon,
+                  torch.Generator().manual_seed(int(seed)), noise_scale=planner.noise_scale, trace=trace)
+    return actions_to_plan_arrays(planner.refine(out.actions, out.action_tokens, out.visual_tokens), 1.0)[1]
+
+
+def _swapped(batch: dict) -> dict:
+    return {"start_rgb": batch["goal_rgb"], "goal_rgb": batch["start_rgb"], "start_depth": batch["goal_depth"], "goal_depth": batch["start_depth"]}
+
+
+def condition_diagnostics(planner: Planner, segments: LatentSegments, rows: list[int], truth: np.ndarray, reverse_truth: np.ndarray | None = None,
+                          seed: int = 0) -> dict:
+    """Sensitivity and x0 ATEs over the segments at `rows` (at least 2); truth [R, 8, 2] their true waypoints, reverse_truth the
+    true waypoints from each goal back to its start in the goal's frame (None: no swap sensitivity)."""
+    if len(rows) < 2:
+        raise ValueError("condition diagnostics need at least two queries")
+    batches = [{k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()} for row in rows]
+    planned, replaced, swapped, x0 = [], [], [], {"t=T": [], "mid": [], "end": []}
+    with torch.no_grad():
+        for i, (row, batch) in enumerate(zip(rows, batches)):
+            seed_i = query_seed(seed, segments.ids[row])
+            trace: list = []
+            planned.append(_plan(planner, batch, batch, seed_i, trace))
+            for key, position in (("t=T", 0), ("mid", len(trace) // 2), ("end", -1)):
+                x0[key].append(ate(_waypoints(trace[position][1]), truth[i]))
+            replaced.append(_plan(planner, batch, batches[(i + 1) % len(rows)], seed_i))
+            if reverse_truth is not None:
+                swapped.append(_plan(planner, _swapped(batch), _swapped(batch), seed_i))
+    other = np.roll(np.arange(len(rows)), -1)
+    result = {"queries": len(rows),
+              "goal_replaced": float(np.mean([ate(replaced[i], planned[i]) for i in range(len(rows))])
+                                     / np.mean([ate(truth[other[i]], truth[i]) for i in range(len(rows))])),
+              "x0_ate": {key: float(np.mean(values)) for key, values in x0.items()}}
+    if reverse_truth is not None:
+        result["start_goal_swapped"] = float(np.mean([ate(swapped[i], planned[i]) for i in range(len(rows))])
+                                             / np.mean([ate(reverse_truth[i], truth[i]) for i in range(len(rows))]))
+    return result
