@@ -96,14 +96,20 @@ pipeline: setup
 
 # The paper's Table 5: each variant is trained with the full model's budget in <run>/ablation/<name>, a run folder that
 # shares the run's decoded frames, depth, latents and VAE; score then adds the Table 5 analogue to report.md.
-# swam_oracle_depth is the full model on the dataset's true depth (its own depth labels and latents).
-ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth
+# swam_oracle_depth is the full model on the dataset's true depth (its own depth labels and latents);
+# swam_no_condition_encoder the full model without the ConditionEncoder beside the transformer, and
+# condition_encoder_only that encoder trained alone as a regressor (what joint modelling adds to it).
+ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
 ablation_flags_swam_depth_tsr := --no-vgar
+ablation_flags_swam_no_condition_encoder := --no-condition-encoder
 ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
 ablation_steps_swam_oracle_depth := 'depth --run-dir $(RUN_DIR)/ablation/swam_oracle_depth --backend dataset' 'latents --run-dir $(RUN_DIR)/ablation/swam_oracle_depth'
+ablation_chain = $(ablation_steps_$(1)) 'train --run-dir $(RUN_DIR)/ablation/$(1) --preset $(PRESET) $(BUDGET) $(ablation_flags_$(1))' \
+	'denoise --run-dir $(RUN_DIR)/ablation/$(1) --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/ablation/$(1) --method $(1) --no-frames'
+ablation_chain_condition_encoder_only := 'baselines --run-dir $(RUN_DIR)/ablation/condition_encoder_only --preset $(PRESET) $(BUDGET) --methods condition_encoder_only'
 
 ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
 	$(SWAM) score --run-dir $(RUN_DIR) $(LPIPS)
@@ -112,8 +118,7 @@ ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
 ablation-%: setup
 	mkdir -p $(RUN_DIR)/ablation/$*
 	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared $(RUN_DIR)/ablation/$*/$$shared; done
-	$(SWAM) chain $(ablation_steps_$*) 'train --run-dir $(RUN_DIR)/ablation/$* --preset $(PRESET) $(BUDGET) $(ablation_flags_$*)' \
-		'denoise --run-dir $(RUN_DIR)/ablation/$* --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/ablation/$* --method $* --no-frames'
+	$(SWAM) chain $(or $(ablation_chain_$*),$(call ablation_chain,$*))
 
 # The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
 # itself) in <run>/seeds/<k>, on the run's data; score then reports mean ± std over the three training runs.

@@ -73,7 +73,7 @@ def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str
         elif path.exists():
             _tree_signature(path, digest)
         else:
-            digest.update(f"missing {path}".encode())
+            digest.update(f"missing {path.resolve()}".encode())
     return digest.hexdigest()
 
 

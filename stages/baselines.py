@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
+from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
@@ -50,7 +50,10 @@ HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split 
 # Trained methods: presets (model kwargs, training config), model class, training function.
 TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
 NWM, CEM = "nwm_nomad", "nwm_cem"
-METHODS = ("mean_path", *TRAINED, NWM, CEM)
+# SWAM's condition encoder trained alone on the latent cache: an ablation (`make ablation`), not one of the default methods.
+REGRESSOR = "condition_encoder_only"
+DEFAULT_METHODS = ("mean_path", *TRAINED, NWM, CEM)
+METHODS = (*DEFAULT_METHODS, REGRESSOR)
 MEAN_PATH_FILE = "mean_path.json"
 PRIOR_FILE = "prior.json"
 TRAIN_REPORT = "train_report.json"
@@ -61,7 +64,7 @@ ROLLOUT_METHODS = ("nwm_nomad_x16", CEM)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
-    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, from {', '.join(METHODS)}")
+    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"comma-separated, from {', '.join(METHODS)} (default: all but {REGRESSOR})")
     parser.add_argument("--steps", type=int, help="training steps of each trained baseline (instead of the preset's wall-clock budget)")
     add_budget_argument(parser, "the preset's, SWAM's")
     parser.add_argument("--seed", type=int, default=0, help="training seed of gnm and nomad (batches, noise, initial weights)")
@@ -121,7 +124,9 @@ def run(args: argparse.Namespace) -> int:
     trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
     if trained_models is not None:
         config["models_from"] = str(trained_models.resolve())
-    inputs = [decoded_path] + ([trained_models / m for m in methods if m in (*TRAINED, "mean_path", CEM)] if trained_models else [])
+    inputs = [decoded_path] + ([trained_models / m for m in methods if m in (*TRAINED, "mean_path", CEM, REGRESSOR)] if trained_models else [])
+    if REGRESSOR in methods:
+        inputs.append(args.run_dir / LATENTS)
     if uses_world:
         from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
 
@@ -164,6 +169,8 @@ def run(args: argparse.Namespace) -> int:
             planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0]))
         else:
             planners[name] = ([0], lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row))[0]))
+    if REGRESSOR in methods:
+        planners[REGRESSOR] = _condition_regressor(args, trained_models, queries, presets_name=args.preset)
     if uses_world:
         world_planners, rollouts, world_note = _world_model_planners(args, methods, models.get("nomad"), world, world_model, queries, frames,
                                                                      training, trained_models)
@@ -188,6 +195,29 @@ def run(args: argparse.Namespace) -> int:
     trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
     report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} test queries ({trained_on})")
     return 0
+
+
+def _condition_regressor(args, trained_models, queries, presets_name: str):
+    """condition_encoder_only: trained (or loaded) on the run's latent cache; plans each test query from its cached latents."""
+    from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import TRAIN_PRESETS
+
+    reader = ChannelReader(args.run_dir / LATENTS)
+    if trained_models:
+        model = _load_model(ConditionRegressor, trained_models / REGRESSOR)
+    else:
+        config = _training_config(TRAIN_PRESETS[presets_name], args)
+        with tqdm(desc=f"baselines: {REGRESSOR}", unit="step") as bar:
+            model, result = train_condition_regressor(load_segments(reader), load_segments(reader, "val"), presets_name, config,
+                                                      on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")))
+        with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
+            model.save_pretrained(folder)
+            (folder / TRAIN_REPORT).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
+        report(NAME, f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of step {result['kept_step']}")
+    latents = load_segments(reader, "test")
+    row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
+    return [0], lambda row, seed: _timed(lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]])))[0])
 
 
 def _timed(plan):

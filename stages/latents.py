@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     latent_shape = None
     with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc="latents", unit="frame") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        writer.add_metadata("swam.latents", {"vae": str(vae_dir), "scaling_factor": str(vae.config.scaling_factor), "temporal_compression_ratio": str(ratio),
+        writer.add_metadata("swam.latents", {"vae": str(vae_dir.resolve()), "scaling_factor": str(vae.config.scaling_factor), "temporal_compression_ratio": str(ratio),
                                              "latent_channels": str(vae.config.latent_channels), "sample_size": f"{size[1]}x{size[0]}", "dtype": args.dtype,
                                              "depth_backend": depth_info.get("backend", ""), "depth_weights": depth_info.get("weights", "")})
         for frames in read_episode_frames(decoded, depth, owned):

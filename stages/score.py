@@ -30,6 +30,7 @@ from swam_pipeline.datasets.splits import selects
 from swam_pipeline.depth import to_model_depth
 from swam_pipeline.depth.base import METRIC_DEPTH
 from swam_pipeline.errors import InputError
+from swam_pipeline.datasets.actions import segment_waypoints
 from swam_pipeline.frames import frames_at, read_true_depth_frames, segment_poses, true_path
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
@@ -48,6 +49,8 @@ HELP = "score every method's plans on the test queries with the NWM protocol (AT
 BUDGET_JSON = "budget.json"
 # Frames 1-7 of the 8 predicted are scored; the 8th is the goal, which SWAM is given.
 SCORED_FRAMES = 7
+# Test queries the condition diagnostics run on (three plans each).
+DIAGNOSTIC_QUERIES = 50
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=pathlib.Path, help="with --recording: where scores.json and report.md go (default: <recording>_scores/)")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames (no PSNR/SSIM)")
+    parser.add_argument("--no-diagnostics", action="store_true", help="skip the joint models' condition diagnostics (sensitivity, x0 ATE along sampling)")
     parser.add_argument("--lpips-weights", type=pathlib.Path,
                         help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null")
     parser.add_argument("--force", action="store_true")
@@ -69,13 +73,13 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = args.ckpt or run_dir / CHECKPOINT
     # (training run, folder): the run itself is training seed 0; `make seeds` adds <run>/seeds/<k>.
     training_runs = [("0", run_dir)] + [(folder.name, folder) for folder in sorted((run_dir / SEEDS).glob("*")) if folder.is_dir()]
-    ablations = [folder for folder in sorted((run_dir / ABLATION).glob("*")) if (folder / PLAN).is_file()]
-    plan_files = [(label, folder / name) for label, folder in training_runs for name in (PLAN, BASELINES) if (folder / name).is_file()]
-    plan_files += [("0", folder / PLAN) for folder in ablations]
+    ablations = [folder for folder in sorted((run_dir / ABLATION).glob("*")) if (folder / PLAN).is_file() or (folder / BASELINES).is_file()]
+    plan_files = [(label, folder / name) for label, folder in [*training_runs, *(("0", folder) for folder in ablations)]
+                  for name in (PLAN, BASELINES) if (folder / name).is_file()]
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
     frame_runs = [folder for folder in (run_dir, *ablations) if (folder / DENOISED).is_file()]
-    config = {"frames": not args.no_frames, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+    config = {"frames": not args.no_frames, "diagnostics": not args.no_diagnostics, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
               "scored_frames": SCORED_FRAMES, "training_runs": [label for label, _ in training_runs]}
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
     digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in frame_runs], *[path for _, path in plan_files], zero_shot,
@@ -87,12 +91,14 @@ def run(args: argparse.Namespace) -> int:
 
     decoded = ChannelReader(run_dir / DECODED)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    truth = {}  # test query id -> (true waypoints, log time of its start frame)
+    truth, reverse_truth = {}, {}  # test query id -> (true waypoints, log time of its start frame); the path from its goal back
     for record in decoded.messages([channels.SEGMENT.topic]):
         query = record.message
         if selects(query, "test"):
             episode = episodes[query.episode]
-            truth[query.id] = (true_path(segment_poses(decoded, episode, query), episode.metric_waypoint_spacing)[2], record.log_time_ns)
+            position, yaw, waypoints = true_path(segment_poses(decoded, episode, query), episode.metric_waypoint_spacing)
+            truth[query.id] = (waypoints, record.log_time_ns)
+            reverse_truth[query.id] = segment_waypoints(position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing)
     plans = []  # (training run, swam.Plan)
     for label, path in plan_files:
         for record in ChannelReader(path).messages([channels.PLAN.topic]):
@@ -118,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         for method in dict.fromkeys(sample.method for sample in rollouts):
             metrics, _ = frames.score([s for s in rollouts if s.method == method], Planner.from_pretrained(world_model), method)
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
+    diagnostics = {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, ablations, truth, reverse_truth)
     scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0], float(p.planning_latency_s),
                          image=image_metrics.get((p.method, p.id, int(p.seed)), {}) if label == "0" else {}, run=label,
                          time_breakdown={part.name: part.seconds for part in p.time_breakdown}) for label, p in plans]
@@ -125,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
 
     run_info = {**_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations), "lpips_note": lpips_note}
     document = scores_document(scores, run_info, frames.floors())
+    document["diagnostics"] = diagnostics
     if zero_shot.is_file():
         document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
     if (run_dir / BUDGET_JSON).is_file():
@@ -141,6 +149,30 @@ def run(args: argparse.Namespace) -> int:
         _write_report(run_dir, document, strip)
     report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {_ate_table(document)}")
     return 0
+
+
+def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, ablations: list, truth: dict, reverse_truth: dict) -> dict:
+    """Per joint model (the run's and each ablation variant's): its actions' sensitivity to the conditions and the ATE of its
+    clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test queries (one sampling seed), from each
+    model's own latent cache (an oracle variant's holds the true depth)."""
+    from swam_pipeline.diagnostics import condition_diagnostics
+
+    results, caches = {}, {}
+    for folder in (run_dir, *ablations):
+        if not (folder / PLAN).is_file():
+            continue
+        cache = (folder / LATENTS).resolve()
+        if cache not in caches:
+            caches[cache] = load_segments(ChannelReader(cache), "test")
+        latents = caches[cache]
+        rows = [row for row, segment_id in enumerate(latents.ids) if segment_id in truth][:DIAGNOSTIC_QUERIES]
+        if len(rows) < 2:
+            continue
+        ids = [latents.ids[row] for row in rows]
+        method = next(ChannelReader(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
+        planner = Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT)
+        results[method] = condition_diagnostics(planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids]))
+    return results
 
 
 def _write_report(folder: pathlib.Path, document: dict, strip: dict | None) -> None:
@@ -288,8 +320,9 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelR
         trained = _read_json(folder / "train_report.json")
         if trained:
             training[name] = trained
-    for path in sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")):
-        training[path.parent.name] = _read_json(path)
+    for path in [*sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")), *(f / BASELINE_MODELS / f.name / "train_report.json" for f in ablations)]:
+        if path.is_file():
+            training[path.parent.name] = _read_json(path)
     info["training"] = training
     budgets = sorted({round(t["budget_s"]) for t in training.values() if t and t.get("budget_s")})
     info["training_budget"] = (f"{budgets[0]} s of wall-clock training each (steps follow from each method's measured step time)" if len(budgets) == 1

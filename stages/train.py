@@ -49,6 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
     parser.add_argument("--prediction-type", choices=["epsilon", "v_prediction"], help="diffusion target (default: the preset's)")
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
+    parser.add_argument("--no-condition-encoder", action="store_true",
+                        help="ablation: no ConditionEncoder beside the transformer (the action tokens read start and goal through the transformer alone)")
     parser.add_argument("--vgar-into-backbone", action="store_true",
                         help="let VGAR's loss train the backbone's final-layer tokens too (the paper's wording; measured worse at tiny)")
     parser.add_argument("--world-model", action="store_true",
@@ -75,7 +77,7 @@ def config_from_args(args: argparse.Namespace):
         overrides["budget_s"] = 0.0
     flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
     if not args.world_model:
-        flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar)
+        flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar, use_condition_encoder=not args.no_condition_encoder)
         if args.vgar_into_backbone:
             flags["vgar_stop_gradient"] = False
     return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
@@ -93,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
     settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length,
                 "format": TRAINING_FORMAT}
+    if config.use_condition_encoder:
+        del settings["use_condition_encoder"]  # at its default it leaves the fingerprint as it was before the switch existed
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
     if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
         report(NAME, f"{checkpoint} is up to date")

@@ -12,6 +12,7 @@ scores.json:
                     is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
                     RGB images to the actions (time_breakdown: its parts; decoding predicted frames is not in it).
     frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7
+    diagnostics.<joint model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}} (swam_pipeline.diagnostics)
     per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
     zero_shot (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
                     models scored on an unseen scene style without retraining
@@ -52,9 +53,13 @@ ABLATION_ROWS = {
     "swam": ((True, True, True), (0.94, 0.43, 17.31)),
 }
 # Variants of our own beside the paper's (`make ablation`).
-EXTRA_ABLATIONS = {"swam_oracle_depth": "the full model on the dataset's true depth (an oracle: a robot has only its estimate)"}
-# Ablation variants of SWAM itself, which are not baselines it must beat.
-SWAM_VARIANTS = {name for name in (*ABLATION_ROWS, *EXTRA_ABLATIONS) if name.startswith("swam")}
+EXTRA_ABLATIONS = {
+    "swam_oracle_depth": "the full model on the dataset's true depth (an oracle: a robot has only its estimate)",
+    "swam_no_condition_encoder": "the full model without the ConditionEncoder: the action tokens read start and goal through the transformer alone",
+    "condition_encoder_only": "SWAM's ConditionEncoder trained alone as a regressor on the same latents: what the joint model adds to it",
+}
+# Ablation variants, which are not baselines SWAM must beat.
+SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
 # Methods without training randomness: their spread over training runs is zero.
 DETERMINISTIC = {"mean_path"}
 
@@ -251,6 +256,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
             for split, a in accuracy.items():
                 lines.append(f"| {split} | {a['frames']} | {a['abs_rel']:.3f} | {a['delta1']:.3f} | {a['normalized_inverse_depth_mae']:.3f} |")
     lines += ablation_lines(methods)
+    lines += diagnostics_lines(document.get("diagnostics"))
     lines += zero_shot_lines(document.get("zero_shot"))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
@@ -266,6 +272,22 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
 def _trained_as(method: str) -> str:
     """The training report a method's row shows: the world-model planners show their world model's."""
     return "world_model" if method.startswith("nwm_") else method
+
+
+def diagnostics_lines(diagnostics: dict | None) -> list[str]:
+    """How much each joint model's actions follow the conditions (swam_pipeline.diagnostics)."""
+    if not diagnostics:
+        return []
+    lines = ["", "## Do the actions read the conditions?", "",
+             "Sensitivity: the planned path's change when the goal is replaced by another query's, or start and goal are swapped, as a fraction "
+             "of the true path's change (1: as much as the world says; near 0: the actions ignore the conditions). x0 ATE: the model's estimate "
+             "of the clean actions at the first sampling step (t = T, the posterior mean given start and goal), the middle step and the last, "
+             "before VGAR. One sampling seed.", "",
+             "| model | queries | goal replaced | start and goal swapped | x0 ATE at t = T | mid | last |", "|---|---|---|---|---|---|---|"]
+    for name, d in diagnostics.items():
+        x0 = d["x0_ate"]
+        lines.append(f"| {name} | {d['queries']} | {d['goal_replaced']:.2f} | {_fmt(d.get('start_goal_swapped'))} | {x0['t=T']:.2f} | {x0['mid']:.2f} | {x0['end']:.2f} |")
+    return lines
 
 
 def zero_shot_summary(document: dict) -> dict:

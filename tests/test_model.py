@@ -134,3 +134,13 @@ def test_noise_scale_zero_makes_deterministic_samplers_ignore_the_seed():
     torch.testing.assert_close(sample(1, 0.0).rgb, sample(2, 0.0).rgb)
     assert not torch.allclose(sample(1, 1.0).rgb, sample(2, 1.0).rgb)
     assert query_seed(0, "a") != query_seed(0, "b") and query_seed(0, "a") == query_seed(0, "a") != query_seed(1, "a")
+
+
+def test_the_rotary_grid_crop_is_diffusers_own():
+    from diffusers.pipelines.cogvideo.pipeline_cogvideox import get_resize_crop_region_for_grid as reference
+
+    from swam_pipeline.model.transformer import get_resize_crop_region_for_grid
+
+    for src in [(4, 4), (8, 8), (30, 45), (60, 90), (7, 13), (13, 7), (1, 50)]:
+        for target in [(4, 4), (45, 30), (90, 60), (8, 16)]:
+            assert get_resize_crop_region_for_grid(src, *target) == reference(src, *target)

@@ -264,3 +264,55 @@ def test_nwm_cem_plans_straight_lines_and_nomad_samples_at_a_temperature_chosen_
     queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), "test", tuple(nomad.config.image_size))
     first = (queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])
     np.testing.assert_allclose(nomad.plan(*first, seed=0, temperature=0.0), nomad.plan(*first, seed=5, temperature=0.0))
+
+
+def test_condition_diagnostics_measure_what_the_actions_read(scored):
+    document = json.loads((scored / "scores.json").read_text())
+    swam = document["diagnostics"]["swam"]
+    assert swam["queries"] == 3 and set(swam["x0_ate"]) == {"t=T", "mid", "end"}
+    assert swam["goal_replaced"] >= 0 and swam["start_goal_swapped"] >= 0
+    assert "Do the actions read the conditions?" in (scored / "report.md").read_text()
+    # The sensitivity is a ratio of plan changes to true changes: a planner that ignores its conditions scores 0.
+    from swam_pipeline.diagnostics import condition_diagnostics
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.planner import Planner
+
+    planner = Planner.from_pretrained(scored / "ckpt")
+    latents = load_segments(ChannelReader(scored / "03_latents.mcap"), "test")
+    truth = np.stack([np.cumsum(np.ones((8, 2)) * (i + 1), axis=0) for i in range(len(latents))])
+    deaf = planner.model.condition_encoder
+    planner.model.condition_encoder = None  # the action tokens then see no start or goal through the encoder
+    with torch.no_grad():
+        for parameter in planner.model.parameters():
+            parameter.zero_()  # and the backbone ignores everything: every plan is the same
+    result = condition_diagnostics(planner, latents, list(range(len(latents))), truth, truth[:, ::-1].copy())
+    planner.model.condition_encoder = deaf
+    assert result["goal_replaced"] == pytest.approx(0.0, abs=1e-6) and result["start_goal_swapped"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_condition_encoder_ablations(scored, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(scored, run)
+    for name in ("swam_no_condition_encoder", "condition_encoder_only"):  # as `make ablation` lays them out
+        variant = run / "ablation" / name
+        variant.mkdir(parents=True)
+        for shared in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae"):
+            (variant / shared).symlink_to(f"../../{shared}")
+    without = run / "ablation" / "swam_no_condition_encoder"
+    assert main(["train", "--run-dir", str(without), "--preset", "micro", "--threads", "1", "--no-condition-encoder"]) == 0
+    assert main(["denoise", "--run-dir", str(without), "--steps", "2"]) == 0
+    assert main(["refine", "--run-dir", str(without), "--method", "swam_no_condition_encoder", "--no-frames"]) == 0
+    from swam_pipeline.planner import Planner
+
+    assert Planner.from_pretrained(without / "ckpt").model.condition_encoder is None
+    alone = run / "ablation" / "condition_encoder_only"
+    assert main(["baselines", "--run-dir", str(alone), "--preset", "micro", "--methods", "condition_encoder_only", "--threads", "1"]) == 0
+    assert main(["score", "--run-dir", str(run)]) == 0
+    document = json.loads((run / "scores.json").read_text())
+    assert {"swam_no_condition_encoder", "condition_encoder_only"} <= set(document["methods"])
+    assert document["methods"]["condition_encoder_only"]["queries"] == 3
+    assert "swam_no_condition_encoder" in document["diagnostics"] and "condition_encoder_only" in document["run"]["training"]
+    report = (run / "report.md").read_text().split("Table 5 analogue")[1]
+    assert "condition_encoder_only" in report and "swam_no_condition_encoder" in report

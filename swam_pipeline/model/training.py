@@ -88,6 +88,9 @@ class TrainConfig:
     # Extra segments per step for the condition loss alone: the encoder is a small CNN on two latents, so it can see
     # many more segments per step than the transformer at little cost. 0: only the step's batch.
     condition_batch_size: int = 0
+    # The ConditionEncoder beside the transformer (the preset's condition_width); False: the action tokens read start and
+    # goal through the transformer alone (the swam_no_condition_encoder ablation).
+    use_condition_encoder: bool = True
 
     def __post_init__(self):
         if self.world_model and (self.use_tsr or self.use_vgar):
@@ -95,7 +98,7 @@ class TrainConfig:
 
     def model_kwargs(self) -> dict:
         kwargs = {"use_depth": self.use_depth, "use_vgar": self.use_vgar, "rope_base_frames": self.rope_base_frames}
-        return {**kwargs, "condition_width": 0} if self.world_model else kwargs
+        return {**kwargs, "condition_width": 0} if self.world_model or not self.use_condition_encoder else kwargs
 
 
 PREDICTION_TYPES = ("epsilon", "v_prediction")

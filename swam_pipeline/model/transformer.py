@@ -36,7 +36,6 @@ from diffusers import CogVideoXTransformer3DModel
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.embeddings import get_3d_rotary_pos_embed
 from diffusers.models.modeling_utils import ModelMixin
-from diffusers.pipelines.cogvideo.pipeline_cogvideox import get_resize_crop_region_for_grid
 from torch import nn
 
 from swam_pipeline.model.vgar import VGAR
@@ -49,6 +48,23 @@ BACKBONE_KEYS = (
     "use_rotary_positional_embeddings", "flip_sin_to_cos", "freq_shift", "patch_bias",
 )
 STEP_CODE_DIM = 16
+
+
+def get_resize_crop_region_for_grid(src: tuple[int, int], tgt_width: int, tgt_height: int) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The crop of CogVideoX's rotary grid for a latent grid `src` (height, width): ((top, left), (bottom, right)).
+
+    Copied from diffusers 0.43.0, diffusers/pipelines/cogvideo/pipeline_cogvideox.py (Apache-2.0), so that the model
+    imports only diffusers' model modules: the pipeline module imports Hugging Face transformers at its top.
+    tests/test_model.py checks it against diffusers' own.
+    """
+    height, width = src
+    if height / width > tgt_height / tgt_width:
+        resize_height, resize_width = tgt_height, int(round(tgt_height / height * width))
+    else:
+        resize_width, resize_height = tgt_width, int(round(tgt_width / width * height))
+    crop_top = int(round((tgt_height - resize_height) / 2.0))
+    crop_left = int(round((tgt_width - resize_width) / 2.0))
+    return (crop_top, crop_left), (crop_top + resize_height, crop_left + resize_width)
 
 
 @dataclass

@@ -1,0 +1,108 @@
+"""SWAM's condition encoder alone: the `condition_encoder_only` ablation.
+
+The ConditionEncoder SWAM adds beside its transformer (a siamese CNN on the start and goal latents,
+RGB and depth) and the head its auxiliary loss trains, regressing the clean standardised actions,
+trained by that loss alone on the same latent cache, at the same learning rate and with the same
+segments a step (SWAM's batch and its extra condition segments), under the same wall-clock budget.
+What it scores is what SWAM's joint modelling adds to, or takes from, a direct regressor on its own
+inputs.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn as nn
+from diffusers.configuration_utils import ConfigMixin, register_to_config
+from diffusers.models.modeling_utils import ModelMixin
+
+from swam_pipeline.budget import BudgetedSchedule
+from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, action_statistics
+from swam_pipeline.model.transformer import ConditionEncoder, SWAMTransformer
+
+
+class ConditionRegressor(ModelMixin, ConfigMixin):
+    @register_to_config
+    def __init__(self, latent_channels: int = 8, use_depth: bool = True, width: int = 32, out_dim: int = 128, horizon: int = 8, action_dim: int = 2,
+                 action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0)):
+        super().__init__()
+        self.encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), width, out_dim)
+        self.head = nn.Linear(out_dim, horizon * action_dim)
+
+    @classmethod
+    def from_preset(cls, preset: str, latent_channels: int, action_stats: dict) -> "ConditionRegressor":
+        """The encoder and head of the preset's SWAM model."""
+        shape = SWAMTransformer.load_config_from_preset(preset)
+        return cls(latent_channels, TRAIN_PRESETS[preset].use_depth, shape["condition_width"], shape["text_embed_dim"], shape["horizon"],
+                   shape["action_dim"], tuple(action_stats["action_mean"]), tuple(action_stats["action_std"]))
+
+    def forward(self, start_rgb, goal_rgb, start_depth=None, goal_depth=None) -> torch.Tensor:
+        """Start and goal latents [B, C, h, w] -> standardised actions [B, horizon, action_dim]."""
+        if self.config.use_depth:
+            start_rgb, goal_rgb = torch.cat([start_rgb, start_depth], dim=1), torch.cat([goal_rgb, goal_depth], dim=1)
+        return self.head(self.encoder(start_rgb, goal_rgb)[:, 0]).view(-1, self.config.horizon, self.config.action_dim)
+
+    def unstandardize(self, standardized: torch.Tensor) -> torch.Tensor:
+        return standardized * torch.tensor(self.config.action_std) + torch.tensor(self.config.action_mean)
+
+    @torch.no_grad()
+    def plan(self, batch: dict) -> np.ndarray:
+        """Waypoints [B, horizon, 2] (waypoint units) for a LatentSegments batch's start and goal latents."""
+        self.eval()
+        standardized = self(batch["start_rgb"], batch["goal_rgb"], batch.get("start_depth"), batch.get("goal_depth"))
+        return deltas_to_waypoints(unnormalize_deltas(self.unstandardize(standardized).clamp(-1.0, 1.0).double().numpy()))
+
+
+def train_condition_regressor(data: LatentSegments, val: LatentSegments, preset: str = "tiny", config: TrainConfig | None = None,
+                              on_step: Callable[[int, float], None] | None = None) -> tuple[ConditionRegressor, dict]:
+    """Train the regressor as SWAM trains its encoder: the condition loss alone on batch_size + condition_batch_size segments a
+    step, at condition_lr_scale times SWAM's learning rate, SWAM's warm-up and decay, for SWAM's budget; the weights of the best
+    val loss are kept."""
+    config = config or TRAIN_PRESETS[preset]
+    torch.manual_seed(config.seed)
+    model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data))
+    standardize = lambda actions: (actions - torch.tensor(model.config.action_mean)) / torch.tensor(model.config.action_std)  # noqa: E731
+    rows = data.lengths[min(data.lengths)]
+    val_rows = val.lengths[min(val.lengths)]
+    val_batch = val.batch(val_rows)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate * config.condition_lr_scale, eps=config.adam_eps)
+    schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate * config.condition_lr_scale, 0.1)
+    generator = torch.Generator().manual_seed(config.seed)
+    per_step = config.batch_size + config.condition_batch_size
+    best, best_state, step, began, loss_value = float("inf"), None, 0, time.perf_counter(), float("nan")
+
+    def loss_of(batch: dict) -> torch.Tensor:
+        predicted = model(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"], batch["goal_depth"])
+        return nn.functional.mse_loss(predicted, standardize(batch["actions"]))
+
+    model.train()
+    while step < schedule.total:
+        step_began = time.perf_counter()
+        schedule.set_learning_rate(optimizer, step)
+        loss = loss_of(data.ends(rows[torch.randint(len(rows), (per_step,), generator=generator)]))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+        loss_value = float(loss.detach())
+        if on_step is not None:
+            on_step(step, loss_value)
+        schedule.record(step, time.perf_counter() - step_began)
+        step += 1
+        if step % 100 == 0 or step == schedule.total:
+            model.eval()
+            with torch.no_grad():
+                current = float(loss_of(val_batch))
+            model.train()
+            if current < best:
+                best, best_state, best_step = current, copy.deepcopy(model.state_dict()), step
+    model.load_state_dict(best_state)
+    model.eval()
+    return model, {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": step, "batch_size": per_step, "samples_seen": step * per_step,
+                   "budget_s": config.budget_s, "stopped_early": False, "kept_step": best_step, "best_val_loss": best}
