@@ -55,40 +55,40 @@ $(VENV)/.installed: pyproject.toml
 
 BUDGET := $(if $(BUDGET_MINUTES),--budget-minutes $(BUDGET_MINUTES))
 DEPTH_MODEL := $(if $(filter learned,$(DEPTH_BACKEND)),$(if $(DEPTH_WEIGHTS),$(DEPTH_WEIGHTS),$(RUN_DIR)/depth_model),$(DEPTH_WEIGHTS))
-DEPTH_ARGS := --backend $(DEPTH_BACKEND) $(if $(DEPTH_MODEL),--weights $(DEPTH_MODEL))
-LPIPS := $(if $(LPIPS_WEIGHTS),--lpips-weights $(LPIPS_WEIGHTS))
+DEPTH_ARGS := --backend $(DEPTH_BACKEND) $(if $(DEPTH_MODEL),--weights "$(DEPTH_MODEL)")
+LPIPS := $(if $(LPIPS_WEIGHTS),--lpips-weights "$(LPIPS_WEIGHTS)")
 
 # The pipeline's stage command lines; `swam chain` runs them in one process, so torch and diffusers are imported once
 # (about 8 s a stage on 2 cores), and ends with each stage's wall time.
 PIPELINE_STEPS :=
 ifeq ($(DATA),synthetic)
-PIPELINE_STEPS += 'world --preset $(PRESET) --out $(DATA_DIR)'
+PIPELINE_STEPS += 'world --preset $(PRESET) --out "$(DATA_DIR)"'
 endif
-PIPELINE_STEPS += 'decode --data $(DATA) $(if $(LOGS),--logs $(LOGS),--data-dir $(DATA_DIR)) --run-dir $(RUN_DIR) $(if $(SPACING),--spacing $(SPACING))'
+PIPELINE_STEPS += 'decode --data $(DATA) $(if $(LOGS),--logs "$(LOGS)",--data-dir "$(DATA_DIR)") --run-dir "$(RUN_DIR)" $(if $(SPACING),--spacing $(SPACING))'
 ifeq ($(DEPTH_BACKEND)$(DEPTH_WEIGHTS),learned)
-PIPELINE_STEPS += 'fit-depth --run-dir $(RUN_DIR) --preset $(PRESET)'
+PIPELINE_STEPS += 'fit-depth --run-dir "$(RUN_DIR)" --preset $(PRESET)'
 endif
-PIPELINE_STEPS += 'depth --run-dir $(RUN_DIR) $(DEPTH_ARGS)'
+PIPELINE_STEPS += 'depth --run-dir "$(RUN_DIR)" $(DEPTH_ARGS)'
 ifeq ($(VAE),)
-PIPELINE_STEPS += 'fit-vae --run-dir $(RUN_DIR) --preset $(PRESET)'
+PIPELINE_STEPS += 'fit-vae --run-dir "$(RUN_DIR)" --preset $(PRESET)'
 endif
-PIPELINE_STEPS += 'latents --run-dir $(RUN_DIR) $(if $(VAE),--vae $(VAE))'
-PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) $(BUDGET) $(if $(INIT_FROM),--init-from $(INIT_FROM))'
-PIPELINE_STEPS += 'denoise --run-dir $(RUN_DIR) --seeds $(SEEDS)'
-PIPELINE_STEPS += 'refine --run-dir $(RUN_DIR)'
-PIPELINE_STEPS += 'train --run-dir $(RUN_DIR) --preset $(PRESET) $(BUDGET) --world-model'
-PIPELINE_STEPS += 'baselines --run-dir $(RUN_DIR) --preset $(PRESET) $(BUDGET) --seeds $(SEEDS) $(LPIPS)'
+PIPELINE_STEPS += 'latents --run-dir "$(RUN_DIR)" $(if $(VAE),--vae "$(VAE)")'
+PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) $(if $(INIT_FROM),--init-from "$(INIT_FROM)")'
+PIPELINE_STEPS += 'denoise --run-dir "$(RUN_DIR)" --seeds $(SEEDS)'
+PIPELINE_STEPS += 'refine --run-dir "$(RUN_DIR)"'
+PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --world-model'
+PIPELINE_STEPS += 'baselines --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --seeds $(SEEDS) $(LPIPS)'
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out $(DATA_DIR)_$(ZERO_SHOT)'
-PIPELINE_STEPS += 'decode --data $(DATA) --data-dir $(DATA_DIR)_$(ZERO_SHOT) --run-dir $(ZERO_SHOT_DIR) --queries $(ZERO_SHOT_QUERIES)'
-PIPELINE_STEPS += 'depth --run-dir $(ZERO_SHOT_DIR) $(DEPTH_ARGS)'
-PIPELINE_STEPS += 'latents --run-dir $(ZERO_SHOT_DIR) --vae $(if $(VAE),$(VAE),$(RUN_DIR)/vae)'
-PIPELINE_STEPS += 'denoise --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --seeds $(SEEDS)'
-PIPELINE_STEPS += 'refine --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames'
-PIPELINE_STEPS += 'baselines --run-dir $(ZERO_SHOT_DIR) --preset $(PRESET) --seeds $(SEEDS) --models-from $(RUN_DIR) --sequential-timing 0 $(LPIPS)'
-PIPELINE_STEPS += 'score --run-dir $(ZERO_SHOT_DIR) --ckpt $(RUN_DIR)/ckpt --no-frames $(LPIPS)'
+PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out "$(DATA_DIR)_$(ZERO_SHOT)"'
+PIPELINE_STEPS += 'decode --data $(DATA) --data-dir "$(DATA_DIR)_$(ZERO_SHOT)" --run-dir "$(ZERO_SHOT_DIR)" --queries $(ZERO_SHOT_QUERIES)'
+PIPELINE_STEPS += 'depth --run-dir "$(ZERO_SHOT_DIR)" $(DEPTH_ARGS)'
+PIPELINE_STEPS += 'latents --run-dir "$(ZERO_SHOT_DIR)" --vae "$(if $(VAE),$(VAE),$(RUN_DIR)/vae)"'
+PIPELINE_STEPS += 'denoise --run-dir "$(ZERO_SHOT_DIR)" --ckpt "$(RUN_DIR)/ckpt" --seeds $(SEEDS)'
+PIPELINE_STEPS += 'refine --run-dir "$(ZERO_SHOT_DIR)" --ckpt "$(RUN_DIR)/ckpt" --no-frames'
+PIPELINE_STEPS += 'baselines --run-dir "$(ZERO_SHOT_DIR)" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(RUN_DIR)" --sequential-timing 0 $(LPIPS)'
+PIPELINE_STEPS += 'score --run-dir "$(ZERO_SHOT_DIR)" --ckpt "$(RUN_DIR)/ckpt" --no-frames $(LPIPS)'
 endif
-PIPELINE_STEPS += 'score --run-dir $(RUN_DIR) $(LPIPS)'
+PIPELINE_STEPS += 'score --run-dir "$(RUN_DIR)" $(LPIPS)'
 
 pipeline: setup
 	$(SWAM) chain $(PIPELINE_STEPS)
@@ -106,18 +106,18 @@ ablation_flags_swam_tsr := --no-depth --no-vgar
 ablation_flags_swam_depth_tsr := --no-vgar
 ablation_flags_swam_no_condition_encoder := --no-condition-encoder
 ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
-ablation_steps_swam_oracle_depth := 'depth --run-dir $(RUN_DIR)/ablation/swam_oracle_depth --backend dataset' 'latents --run-dir $(RUN_DIR)/ablation/swam_oracle_depth'
-ablation_chain = $(ablation_steps_$(1)) 'train --run-dir $(RUN_DIR)/ablation/$(1) --preset $(PRESET) $(BUDGET) $(ablation_flags_$(1))' \
-	'denoise --run-dir $(RUN_DIR)/ablation/$(1) --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/ablation/$(1) --method $(1) --no-frames'
-ablation_chain_condition_encoder_only := 'baselines --run-dir $(RUN_DIR)/ablation/condition_encoder_only --preset $(PRESET) $(BUDGET) --methods condition_encoder_only'
+ablation_steps_swam_oracle_depth := 'depth --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth" --backend dataset' 'latents --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth"'
+ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(1)" --preset $(PRESET) $(BUDGET) $(ablation_flags_$(1))' \
+	'denoise --run-dir "$(RUN_DIR)/ablation/$(1)" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/$(1)" --method $(1) --no-frames'
+ablation_chain_condition_encoder_only := 'baselines --run-dir "$(RUN_DIR)/ablation/condition_encoder_only" --preset $(PRESET) $(BUDGET) --methods condition_encoder_only'
 
 ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
-	$(SWAM) score --run-dir $(RUN_DIR) $(LPIPS)
+	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 	@echo "ablation done: $(RUN_DIR)/report.md has the Table 5 analogue"
 
 ablation-%: setup
-	mkdir -p $(RUN_DIR)/ablation/$*
-	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared $(RUN_DIR)/ablation/$*/$$shared; done
+	mkdir -p "$(RUN_DIR)/ablation/$*"
+	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/$$shared"; done
 	$(SWAM) chain $(or $(ablation_chain_$*),$(call ablation_chain,$*))
 
 # The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
@@ -125,16 +125,16 @@ ablation-%: setup
 TRAINING_SEEDS := 1 2
 
 seeds: pipeline $(addprefix seed-,$(TRAINING_SEEDS))
-	$(SWAM) score --run-dir $(RUN_DIR) $(LPIPS)
+	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 	@echo "seeds done: $(RUN_DIR)/report.md shows the spread over training runs"
 
 seed-%: setup
-	mkdir -p $(RUN_DIR)/seeds/$*
-	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared $(RUN_DIR)/seeds/$*/$$shared; done
-	$(SWAM) chain 'train --run-dir $(RUN_DIR)/seeds/$* --preset $(PRESET) $(BUDGET) --seed $*' \
-		'denoise --run-dir $(RUN_DIR)/seeds/$* --seeds $(SEEDS)' 'refine --run-dir $(RUN_DIR)/seeds/$* --no-frames' \
-		'train --run-dir $(RUN_DIR)/seeds/$* --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
-		'baselines --run-dir $(RUN_DIR)/seeds/$* --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
+	mkdir -p "$(RUN_DIR)/seeds/$*"
+	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared "$(RUN_DIR)/seeds/$*/$$shared"; done
+	$(SWAM) chain 'train --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --seed $*' \
+		'denoise --run-dir "$(RUN_DIR)/seeds/$*" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/seeds/$*" --no-frames' \
+		'train --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
+		'baselines --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
 
 test: setup mcapcheck
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q

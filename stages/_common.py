@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
+import math
 import os
 import pathlib
 import sys
 from typing import Iterable
 
-from swam_pipeline import __version__
+from swam_pipeline import __version__, channels
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files, part_path
 
@@ -42,6 +44,34 @@ SCORES_JSON = "scores.json"
 REPORT = "report.md"
 
 STAGE_METADATA = "swam.stage"
+
+# What each run file must be before a stage reads it: the stage that writes it and the channels its readers need.
+FILE_KINDS = {
+    DECODED: ("decode", (channels.EPISODE, channels.CAMERA_IMAGE)),
+    DEPTH: ("depth", (channels.DEPTH_IMAGE,)),
+    LATENTS: ("latents", (channels.LATENT_SEGMENT,)),
+    DENOISED: ("denoise", (channels.DENOISED,)),
+    PLAN: ("refine", (channels.PLAN,)),
+    BASELINES: ("baselines", (channels.PLAN,)),
+}
+
+
+def read_run_file(path: str | os.PathLike) -> ChannelReader:
+    """A reader of one of the run's files, once it is known to be the kind its name says (FILE_KINDS)."""
+    path = pathlib.Path(path)
+    reader = ChannelReader(path)
+    kind = FILE_KINDS.get(path.name)
+    if kind is None:
+        return reader
+    stage, needed = kind
+    written_by = (reader.metadata(STAGE_METADATA) or {}).get("stage")
+    if written_by != stage:
+        raise InputError(path, f"not the output of `swam {stage}` (written by {f'`swam {written_by}`' if written_by else 'something else: no swam.stage metadata'})")
+    counts = reader.topics()
+    for channel in needed:
+        if not counts.get(channel.topic):
+            raise InputError(path, f"has no {channel.topic} messages ({channel.schema_name}), which `swam {stage}` writes")
+    return reader
 
 
 def _tree_signature(path: pathlib.Path, digest) -> None:
@@ -190,7 +220,7 @@ def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
 
 
 def add_budget_argument(parser, default: str) -> None:
-    parser.add_argument("--budget-minutes", type=float, help="wall-clock training budget; the step count follows from the time of the first steps "
+    parser.add_argument("--budget-minutes", type=positive_float, help="wall-clock training budget; the step count follows from the time of the first steps "
                         f"(default: {default})")
 
 
@@ -202,3 +232,24 @@ def budget_seconds(args) -> float | None:
     if not (minutes > 0 and minutes != float("inf")):
         raise InputError(f"--budget-minutes {minutes}", "must be a positive number of minutes")
     return 60.0 * minutes
+
+
+def _number(kind, test, requirement: str):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {requirement}, not {text!r}") from None
+        if not test(value):
+            raise argparse.ArgumentTypeError(f"expected {requirement}, not {text!r}")
+        return value
+    parse.__name__ = requirement
+    return parse
+
+
+# argparse types: a bad count or rate is refused when the command line is read, before any work.
+positive_int = _number(int, lambda v: v > 0, "a positive integer")
+non_negative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
+finite_float = _number(float, math.isfinite, "a finite number")
+positive_float = _number(float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
+non_negative_float = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")

@@ -31,14 +31,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date
+from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date, read_run_file, non_negative_float, non_negative_int, positive_int
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
 from swam_pipeline.baselines.nomad import TEMPERATURES
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
 from swam_pipeline.errors import InputError
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
+from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import plan_message
 from swam_pipeline.metrics import ate
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
@@ -65,21 +65,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"comma-separated, from {', '.join(METHODS)} (default: all but {REGRESSOR})")
-    parser.add_argument("--steps", type=int, help="training steps of each trained baseline (instead of the preset's wall-clock budget)")
+    parser.add_argument("--steps", type=positive_int, help="training steps of each trained baseline (instead of the preset's wall-clock budget)")
     add_budget_argument(parser, "the preset's, SWAM's")
-    parser.add_argument("--seed", type=int, default=0, help="training seed of gnm and nomad (batches, noise, initial weights)")
-    parser.add_argument("--seeds", type=int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="training seed of gnm and nomad (batches, noise, initial weights)")
+    parser.add_argument("--seeds", type=positive_int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)")
     parser.add_argument("--nomad-temperature", default="auto",
                         help=f"nomad's sampling temperature, or auto: the best of {', '.join(map(str, TEMPERATURES))} on the val queries")
-    parser.add_argument("--candidate-temperature", type=float, default=1.0, help="nomad's temperature for nwm_nomad's candidates (1: NoMaD's own sampling)")
-    parser.add_argument("--cem-seeds", type=int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)")
-    parser.add_argument("--max-episodes", type=int, default=1000, help="training episodes held in memory")
+    parser.add_argument("--candidate-temperature", type=non_negative_float, default=1.0, help="nomad's temperature for nwm_nomad's candidates (1: NoMaD's own sampling)")
+    parser.add_argument("--cem-seeds", type=positive_int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)")
+    parser.add_argument("--max-episodes", type=positive_int, default=1000, help="training episodes held in memory")
     parser.add_argument("--world-model", type=pathlib.Path, help="the world model of nwm_nomad and nwm_cem (default: <run-dir>/world_model, or that of --models-from)")
     parser.add_argument("--lpips-weights", type=pathlib.Path, help="rank world-model rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM")
-    parser.add_argument("--sequential-timing", type=int, default=10, metavar="Q",
+    parser.add_argument("--sequential-timing", type=non_negative_int, default=10, metavar="Q",
                         help="time the world model's rollouts one after another, as the paper does, on the first Q queries (0: charge the batched time)")
     parser.add_argument("--models-from", type=pathlib.Path, help="plan with the models another run trained (zero-shot: its mean path too); train nothing")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
 
@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     world = _load_world_model(world_model) if uses_world else None  # a missing or wrong one is refused before anything is trained
 
-    decoded = ChannelReader(decoded_path)
+    decoded = read_run_file(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
     queries = load_planning_set(decoded, "test", size)
     training = None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes)
@@ -203,7 +203,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import TRAIN_PRESETS
 
-    reader = ChannelReader(args.run_dir / LATENTS)
+    reader = read_run_file(args.run_dir / LATENTS)
     if trained_models:
         model = _load_model(ConditionRegressor, trained_models / REGRESSOR)
     else:
@@ -365,7 +365,7 @@ def _load_world_model(folder: pathlib.Path):
 
     if not (folder / "model" / "config.json").is_file():
         raise InputError(folder, "no world model for nwm_nomad and nwm_cem: train it with `swam train --run-dir RUN --world-model` (or leave them out of --methods)")
-    world = Planner.from_pretrained(folder)
+    world = Planner.from_pretrained(folder, world_model=True)
     if world.model.condition_encoder is not None or world.model.config.use_vgar:
         raise InputError(folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)")
     return world

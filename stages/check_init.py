@@ -13,7 +13,7 @@ import pathlib
 import torch
 from diffusers import CogVideoXTransformer3DModel
 
-from stages._common import report
+from stages._common import report, non_negative_int, positive_float
 from swam_pipeline.model import BACKBONE_KEYS, SWAM_PRESETS, SWAMTransformer, init_difference, load_cogvideox_transformer, swam_from_cogvideox
 
 NAME = "check-init"
@@ -25,8 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--init-from", type=pathlib.Path, help="a CogVideoX transformer folder (diffusers layout)")
     source.add_argument("--preset", choices=sorted(SWAM_PRESETS), default="micro", help="or a randomly initialised CogVideoX of this preset's shape")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--tolerance", type=float, default=TOLERANCE)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--tolerance", type=positive_float, default=TOLERANCE)
 
 
 def run(args: argparse.Namespace) -> int:

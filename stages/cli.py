@@ -12,7 +12,7 @@ import shlex
 import sys
 import time
 
-from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.errors import InputError, MissingResourceError, TrainingDiverged
 
 # Subcommand -> its module in stages/, in pipeline order.
 STAGES = {
@@ -22,8 +22,15 @@ STAGES = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """Errors in the command line are one line, naming the argument."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swam", description="SWAM planning pipeline: every stage reads and writes protobuf MCAP channels.")
+    parser = _Parser(prog="swam", description="SWAM planning pipeline: every stage reads and writes protobuf MCAP channels.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
     if only is None:
         commands.add_parser("chain", help="run several stage command lines in one process (see `swam chain --help`)")
@@ -75,8 +82,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser(chosen).parse_args(argv)
     try:
         return args.run(args) or 0
-    except (InputError, MissingResourceError) as error:
+    except (InputError, MissingResourceError, TrainingDiverged) as error:
         print(f"swam {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # a file that vanished or cannot be read: one line, the outputs are left as they were
+        print(f"swam {args.command}: error: {error.filename or ''}{': ' if error.filename else ''}{error.strerror or error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"swam {args.command}: interrupted; no partial output was left", file=sys.stderr)

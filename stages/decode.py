@@ -12,7 +12,7 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import DECODED, Warnings, fingerprint, record_provenance, report, up_to_date
+from stages._common import DECODED, Warnings, fingerprint, record_provenance, report, up_to_date, finite_float, non_negative_int, positive_float
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS, GnmDataset
@@ -34,15 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", default="synthetic", help="dataset name (recon, scand, tartan_drive, sacson, go_stanford, synthetic, or your own)")
     parser.add_argument("--data-dir", type=pathlib.Path, help="dataset folder (default: data/<data>)")
     parser.add_argument("--splits", type=pathlib.Path, help="folder holding <data>/{train,test}/traj_names.txt (default: <data-dir>/data_splits, then <data-dir>/../data_splits)")
-    parser.add_argument("--spacing", type=float, help="metres per waypoint unit (required for datasets the pipeline does not know)")
-    parser.add_argument("--queries", type=int, default=DEFAULT_QUERY_COUNT, help="planning queries to draw for val and for test when the dataset has no navigation_eval.pkl")
+    parser.add_argument("--spacing", type=positive_float, help="metres per waypoint unit (required for datasets the pipeline does not know)")
+    parser.add_argument("--queries", type=non_negative_int, default=DEFAULT_QUERY_COUNT, help="planning queries to draw for val and for test when the dataset has no navigation_eval.pkl")
     logs = parser.add_argument_group("raw logs", "read raw RECON HDF5 files, ROS 1 bags or ROS 2 bags (SQLite or MCAP) instead of the folder layout")
     logs.add_argument("--logs", type=pathlib.Path, help="a log file, a ROS 2 bag folder, or a folder searched for logs")
     logs.add_argument("--image-topic", action="append", help="camera topic, sensor_msgs Image or CompressedImage (repeat to try several; default: the dataset's preset)")
     logs.add_argument("--odom-topic", action="append", help="pose topic, nav_msgs/Odometry or geometry_msgs Pose(WithCovariance)Stamped (repeat to try several)")
-    logs.add_argument("--yaw-offset", type=float, help="radians added to the odometry yaw (default: the preset's; TartanDrive pi/2)")
+    logs.add_argument("--yaw-offset", type=finite_float, help="radians added to the odometry yaw (default: the preset's; TartanDrive pi/2)")
     logs.add_argument("--image-size", type=_size, default=LogOptions.image_size, help="WIDTHxHEIGHT of the written frames after the 4:3 centre crop (default: 320x240, NWM's)")
-    logs.add_argument("--max-skew", type=float, default=LogOptions.max_skew_s, help="seconds an image and a pose may be apart and still be paired")
+    logs.add_argument("--max-skew", type=positive_float, default=LogOptions.max_skew_s, help="seconds an image and a pose may be apart and still be paired")
     logs.add_argument("--keep-backward", action="store_true", help="do not cut trajectories where the robot stops or reverses")
     parser.add_argument("--run-dir", type=pathlib.Path, default=None, help="output folder (default: runs/<data>)")
     parser.add_argument("--force", action="store_true", help="re-run even when the output is up to date")

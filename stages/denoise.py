@@ -18,12 +18,12 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, fingerprint, record_provenance, report, up_to_date
+from stages._common import CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, fingerprint, record_provenance, report, up_to_date, read_run_file, non_negative_float, non_negative_int, positive_int
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import frames_at
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
-from swam_pipeline.messages import time_parts
+from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
+from swam_pipeline.messages import require_finite, time_parts
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, Planner
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
@@ -38,15 +38,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True)
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER)
-    parser.add_argument("--steps", type=int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
+    parser.add_argument("--steps", type=positive_int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
     parser.add_argument("--timestep-spacing", choices=TIMESTEP_SPACINGS, default=DEFAULT_TIMESTEP_SPACING,
                         help=f"where the sampler's steps fall in the training schedule (default: {DEFAULT_TIMESTEP_SPACING}, chosen on val)")
-    parser.add_argument("--seed", type=int, default=0, help="first sampling seed")
-    parser.add_argument("--seeds", type=int, default=1, help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)")
-    parser.add_argument("--noise-scale", type=float, default=DEFAULT_NOISE_SCALE,
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="first sampling seed")
+    parser.add_argument("--seeds", type=positive_int, default=1, help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)")
+    parser.add_argument("--noise-scale", type=non_negative_float, default=DEFAULT_NOISE_SCALE,
                         help=f"scale of the initial noise (sampling temperature; default {DEFAULT_NOISE_SCALE}, chosen on val): "
                              "1 samples the model (the paper); below 1 trades diversity for accuracy")
-    parser.add_argument("--limit", type=int, help="only the first N queries")
+    parser.add_argument("--limit", type=positive_int, help="only the first N queries")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
 
@@ -67,10 +67,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     planner = Planner.from_pretrained(checkpoint, sampler=args.sampler, steps=steps, device=args.device, noise_scale=args.noise_scale,
                                       timestep_spacing=args.timestep_spacing)
-    queries = load_segments(ChannelReader(latents_path), "test")
-    decoded = ChannelReader(decoded_path)
+    queries = load_segments(read_run_file(latents_path), "test")
+    decoded = read_run_file(decoded_path)
     # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in training.
-    oracle_depth = ChannelReader(depth_path) if planner.model.config.use_depth and planner.depth_backend is None else None
+    oracle_depth = read_run_file(depth_path) if planner.model.config.use_depth and planner.depth_backend is None else None
     rows = list(range(len(queries)))[: args.limit]
     totals: dict[str, float] = {}
     with tqdm(total=len(rows) * len(seeds), desc=f"denoise ({args.sampler})", unit="sample") as bar, ChannelWriter(output) as writer:
@@ -89,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
                 for part, seconds in timings.items():
                     totals[part] = totals.get(part, 0.0) + seconds
                 time_ns = queries.start_stamps[row]
+                require_finite(f"{output} query {queries.ids[row]} seed {seed}", actions=denoised.actions, rgb_latents=denoised.rgb, depth_latents=denoised.depth)
                 sample = DenoisedSample(
                     timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=args.sampler, steps=planner.num_steps, seed=seed,
                     rgb=to_tensor(denoised.rgb[0], "rgb"), actions=to_tensor(denoised.actions[0], "actions"),

@@ -12,12 +12,12 @@ import pathlib
 import numpy as np
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, DEPTH_MODEL, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
+from stages._common import DECODED, DEPTH, DEPTH_MODEL, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date, read_run_file, positive_int
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, NORMALIZATION, colorize, load_backend
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
 from swam_pipeline.errors import MissingResourceError
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
+from swam_pipeline.mcap_io import ChannelWriter
 from swam_pipeline.messages import compressed_image, decode_image, depth_array, depth_image, encode_jpeg
 
 NAME = "depth"
@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=sorted(BACKENDS),
                         help="default: learned when the run has a depth_model/ (swam fit-depth), else depth-anything-3; dataset: the dataset's own depth (an oracle)")
     parser.add_argument("--weights", type=pathlib.Path, help="local model folder (default: <run-dir>/depth_model for learned, models/<backend> otherwise)")
-    parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--batch-size", type=positive_int, default=16)
     parser.add_argument("--device", default="cpu")
     add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     source = args.run_dir / DECODED
-    reader = ChannelReader(source)
+    reader = read_run_file(source)
     episodes = reader.episodes()
     backend_name = args.backend or ("learned" if (args.run_dir / DEPTH_MODEL).is_dir() else "depth-anything-3")
     default_weights = {**DEFAULT_WEIGHTS, "learned": args.run_dir / DEPTH_MODEL}

@@ -13,14 +13,13 @@ import pathlib
 import numpy as np
 from tqdm import tqdm
 
-from stages._common import DECODED, report
+from stages._common import DECODED, report, read_run_file
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.datasets.gnm import CameraIntrinsics
 from swam_pipeline.datasets.gnm_layout import write_camera_json, write_splits, write_trajectory
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import frame_index
-from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.messages import depth_array, planar_position_yaw
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 
@@ -34,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    decoded = ChannelReader(args.run_dir / DECODED)
+    decoded = read_run_file(args.run_dir / DECODED)
     episodes = decoded.episodes()
     if not episodes:
         raise InputError(args.run_dir / DECODED, "no /episode message: not written by swam decode")

@@ -17,13 +17,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, add_budget_argument, budget_seconds, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder
+from stages._common import DECODED, add_budget_argument, budget_seconds, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
 from swam_pipeline.depth.mono import DEPTH_FIT_PRESETS, fit_depth
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import read_true_depth_frames
-from swam_pipeline.mcap_io import ChannelReader
 
 NAME = "fit-depth"
 HELP = "train the library's monocular depth network (RGB in, depth out) on the training split's true depth: <run>/depth_model/"
@@ -34,8 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap (with the dataset's depth)")
     parser.add_argument("--preset", choices=sorted(DEPTH_FIT_PRESETS), default="tiny")
     add_budget_argument(parser, "the preset's, 1.5 minutes at tiny")
-    parser.add_argument("--max-episodes", type=int, default=300, help="training episodes held in memory")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--max-episodes", type=positive_int, default=300, help="training episodes held in memory")
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
 
@@ -51,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
-    decoded = ChannelReader(decoded_path)
+    decoded = read_run_file(decoded_path)
     episodes = decoded.episodes()
     lacking = [e.name for e in episodes if not e.has_depth]
     if lacking:

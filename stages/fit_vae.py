@@ -16,11 +16,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, report, stamp_folder
+from stages._common import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import read_episode_frames
-from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.vae import VAE_PRESETS, fit_vae
 
 NAME = "fit-vae"
@@ -30,10 +29,10 @@ HELP = "fit the preset's CogVideoX VAE on the run's RGB frames and depth (when n
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap")
     parser.add_argument("--preset", choices=sorted(VAE_PRESETS), default="tiny")
-    parser.add_argument("--steps", type=int, help="optimisation steps (default: the preset's)")
+    parser.add_argument("--steps", type=positive_int, help="optimisation steps (default: the preset's)")
     parser.add_argument("--temporal-compression", type=int, choices=[1, 4], help="1 (a latent per frame) or 4 (CogVideoX's)")
-    parser.add_argument("--max-episodes", type=int, default=400, help="training episodes held in memory for fitting")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--max-episodes", type=positive_int, default=400, help="training episodes held in memory for fitting")
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
 
@@ -52,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    decoded, depth = ChannelReader(decoded_path), ChannelReader(depth_path)
+    decoded, depth = read_run_file(decoded_path), read_run_file(depth_path)
     episodes = decoded.episodes()
     train = [e for e in episodes if e.split == "train"]
     val = [e for e in episodes if e.split == "val"]

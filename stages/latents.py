@@ -12,13 +12,13 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, LATENTS, VAE, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date
+from stages._common import DECODED, DEPTH, LATENTS, VAE, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date, read_run_file, positive_int
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.latents import encode_frames, segment_actions
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
+from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import vectors
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.errors import InputError
@@ -34,7 +34,7 @@ HELP = "encode every frame, training segment and evaluation query with the froze
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap")
     parser.add_argument("--vae", type=pathlib.Path, help="VAE folder (diffusers layout; a CogVideoX folder with vae/ works too); default: <run-dir>/vae from fit-vae")
-    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--batch-size", type=positive_int, default=64)
     parser.add_argument("--segment-lengths", default="9", help="training segment lengths in frames, e.g. 9,17,33,65 for variable-length training "
                         "(the decoded 9-frame segments and queries are always kept; longer ones are cut from the training episodes at a stride of half their length)")
     parser.add_argument("--dtype", choices=["float16", "float32"], default="float32", help="storage type of the latents (float16 halves the file; the Planner then differs by its rounding)")
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     size = (int(vae.config.sample_height), int(vae.config.sample_width))
     ratio = temporal_compression(vae)
 
-    decoded, depth = ChannelReader(decoded_path), ChannelReader(depth_path)
+    decoded, depth = read_run_file(decoded_path), read_run_file(depth_path)
     depth_info = depth.metadata("swam.depth") or {}
     owned = [e for e in decoded.episodes() if shard.owns(e.index)]
     segments: dict[str, list] = {}

@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from stages._common import report
+from stages._common import report, non_negative_float, non_negative_int, positive_float, positive_int
 from stages._zenoh import add_zenoh_arguments, open_session
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
@@ -44,12 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "own depth has none and takes swam/camera/depth)")
     parser.add_argument("--depth-weights", type=pathlib.Path, help="the depth backend's local model folder")
     parser.add_argument("--sampler", default=DEFAULT_SAMPLER, choices=["ddpm", "ddim", "dpm++"])
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS)
+    parser.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS)
     parser.add_argument("--timestep-spacing", choices=TIMESTEP_SPACINGS, default=DEFAULT_TIMESTEP_SPACING)
-    parser.add_argument("--noise-scale", type=float, default=DEFAULT_NOISE_SCALE, help="sampling temperature (1: the paper's)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--duration", type=float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--noise-scale", type=non_negative_float, default=DEFAULT_NOISE_SCALE, help="sampling temperature (1: the paper's)")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--device", default="cpu")
 
 

@@ -16,11 +16,11 @@ import time
 import torch
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, DECODED, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date
+from stages._common import CHECKPOINT, DECODED, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date, read_run_file
 from swam_pipeline import channels
 from swam_pipeline.depth import colorize
 from swam_pipeline.frames import segment_poses, true_path
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp
+from swam_pipeline.mcap_io import ChannelWriter, from_timestamp
 from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
@@ -50,13 +50,13 @@ def run(args: argparse.Namespace) -> int:
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
-    planner = Planner.from_pretrained(checkpoint, device=args.device)
-    queries = load_segments(ChannelReader(latents_path), "test")
+    samples = [r.message for r in read_run_file(denoised_path).messages([channels.DENOISED.topic])]
+    queries = load_segments(read_run_file(latents_path), "test")
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
-    decoded = ChannelReader(decoded_path)
+    decoded = read_run_file(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
+    planner = Planner.from_pretrained(checkpoint, device=args.device)
     to_model = functools.partial(_to_model, device=args.device)
-    samples = [r.message for r in ChannelReader(denoised_path).messages([channels.DENOISED.topic])]
     first_seed = min((s.seed for s in samples), default=0)
     with tqdm(samples, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)

@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 
-from stages._common import report
+from stages._common import report, non_negative_float, positive_float, positive_int
 from stages._zenoh import add_zenoh_arguments, open_session
 from swam_pipeline.errors import InputError
 from swam_pipeline.live import PayloadError, ReplayOptions, replay
@@ -28,14 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=pathlib.Path, help="an MCAP file with /camera/image (01_decoded.mcap or a swam live recording)")
     add_zenoh_arguments(parser, "connect to")
     pace = parser.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0, help="multiple of the recorded rate (default 1: as recorded)")
-    pace.add_argument("--hz", type=float, help="publish camera frames at this fixed rate instead")
+    pace.add_argument("--speed", type=positive_float, default=1.0, help="multiple of the recorded rate (default 1: as recorded)")
+    pace.add_argument("--hz", type=positive_float, help="publish camera frames at this fixed rate instead")
     pace.add_argument("--fast", action="store_true", help="as fast as possible")
-    parser.add_argument("--goal-ahead", type=int, default=8, help="without a recorded goal: each frame's goal is the frame this many steps later")
+    parser.add_argument("--goal-ahead", type=positive_int, default=8, help="without a recorded goal: each frame's goal is the frame this many steps later")
     parser.add_argument("--goal-image", type=pathlib.Path, help="a fixed goal image (JPEG or PNG) instead")
     parser.add_argument("--no-depth", action="store_true", help="do not publish depth")
-    parser.add_argument("--loop", type=int, default=1, help="times to play the file")
-    parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for a subscriber before publishing")
+    parser.add_argument("--loop", type=positive_int, default=1, help="times to play the file")
+    parser.add_argument("--wait", type=non_negative_float, default=10.0, help="seconds to wait for a subscriber before publishing")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from stages._common import (
     ABLATION, BASELINE_MODELS, BASELINES, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, NWM_METADATA, PLAN, REPORT, SCORES, SCORES_JSON, SEEDS,
-    STAGE_METADATA, WORLD_MODEL, ZERO_SHOT, fingerprint, record_provenance, report, up_to_date,
+    STAGE_METADATA, WORLD_MODEL, ZERO_SHOT, fingerprint, read_run_file, record_provenance, report, up_to_date,
 )
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, f"{output} is up to date")
         return 0
 
-    decoded = ChannelReader(run_dir / DECODED)
+    decoded = read_run_file(run_dir / DECODED)
     episodes = {episode.name: episode for episode in decoded.episodes()}
     truth, reverse_truth = {}, {}  # test query id -> (true waypoints, log time of its start frame); the path from its goal back
     for record in decoded.messages([channels.SEGMENT.topic]):
@@ -101,28 +101,28 @@ def run(args: argparse.Namespace) -> int:
             reverse_truth[query.id] = segment_waypoints(position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing)
     plans = []  # (training run, swam.Plan)
     for label, path in plan_files:
-        for record in ChannelReader(path).messages([channels.PLAN.topic]):
+        for record in read_run_file(path).messages([channels.PLAN.topic]):
             record.message.method = record.message.method or "swam"
             plans.append((label, record.message))
     missing = sorted({p.id for _, p in plans} - set(truth))
     if missing:
         raise InputError(plan_files[0][1], f"plans for queries that are not test queries of the decoded run: {', '.join(missing[:3])}")
 
-    nwm = (ChannelReader(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None) or {}
+    nwm = (read_run_file(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None) or {}
     lpips, lpips_note = load_lpips(args.lpips_weights)
     frames = _FrameScorer(run_dir, decoded, lpips)
     image_metrics, strip = {}, None  # (method, query id, seed) -> frame metrics
     if not args.no_frames:
         for folder in frame_runs:
-            method = next(ChannelReader(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
-            samples = [r.message for r in ChannelReader(folder / DENOISED).messages([channels.DENOISED.topic])]
+            method = next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
+            samples = [r.message for r in read_run_file(folder / DENOISED).messages([channels.DENOISED.topic])]
             metrics, folder_strip = frames.score(samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method)
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
             strip = folder_strip if folder == run_dir else strip
-        rollouts = [r.message for r in ChannelReader(run_dir / BASELINES).messages([channels.WORLD_MODEL_ROLLOUT.topic])] if (run_dir / BASELINES).is_file() else []
+        rollouts = [r.message for r in read_run_file(run_dir / BASELINES).messages([channels.WORLD_MODEL_ROLLOUT.topic])] if (run_dir / BASELINES).is_file() else []
         world_model = pathlib.Path(nwm.get("world_model") or run_dir / WORLD_MODEL)
         for method in dict.fromkeys(sample.method for sample in rollouts):
-            metrics, _ = frames.score([s for s in rollouts if s.method == method], Planner.from_pretrained(world_model), method)
+            metrics, _ = frames.score([s for s in rollouts if s.method == method], Planner.from_pretrained(world_model, world_model=True), method)
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
     diagnostics = {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, ablations, truth, reverse_truth)
     scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0], float(p.planning_latency_s),
@@ -163,13 +163,13 @@ def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, abla
             continue
         cache = (folder / LATENTS).resolve()
         if cache not in caches:
-            caches[cache] = load_segments(ChannelReader(cache), "test")
+            caches[cache] = load_segments(read_run_file(cache), "test")
         latents = caches[cache]
         rows = [row for row, segment_id in enumerate(latents.ids) if segment_id in truth][:DIAGNOSTIC_QUERIES]
         if len(rows) < 2:
             continue
         ids = [latents.ids[row] for row in rows]
-        method = next(ChannelReader(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
+        method = next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
         planner = Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT)
         results[method] = condition_diagnostics(planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids]))
     return results
@@ -223,7 +223,7 @@ class _FrameScorer:
     def __init__(self, run_dir: pathlib.Path, decoded: ChannelReader, lpips):
         self.run_dir, self.decoded, self.lpips = run_dir, decoded, lpips
         self.shipped_depth = bool(decoded.episodes()) and all(e.has_depth for e in decoded.episodes())
-        self.depth_labels = ChannelReader(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
+        self.depth_labels = read_run_file(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
         self.true_frames: dict = {}  # (query id, what, size) -> frames, shared by the seeds of a query and by the methods
         self.floor_scores: dict[str, dict[str, list[float]]] = {}
         self._latents = None
@@ -257,7 +257,7 @@ class _FrameScorer:
     def score(self, samples, planner: Planner, method: str) -> tuple[dict, dict | None]:
         """(query id, seed) -> metrics of each sample's decoded frames; and a strip of the first for the report."""
         if self._latents is None:
-            self._latents = load_segments(ChannelReader(self.run_dir / LATENTS), "test")
+            self._latents = load_segments(read_run_file(self.run_dir / LATENTS), "test")
             self._row_of = {segment_id: row for row, segment_id in enumerate(self._latents.ids)}
         results, strip = {}, None
         tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731
@@ -338,9 +338,9 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelR
     if "temperature" in nomad:
         info["nomad_temperature"] = f"{nomad['temperature']}" + (" (chosen on val: ATE " + ", ".join(f"{t}: {v}" for t, v in nomad["temperature_val_ate"].items()) + ")"
                                                                  if nomad.get("temperature_val_ate") else "")
-    denoised = next(ChannelReader(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
+    denoised = next(read_run_file(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
     if denoised is not None:
-        provenance = ChannelReader(run_dir / DENOISED).metadata(STAGE_METADATA) or {}
+        provenance = read_run_file(run_dir / DENOISED).metadata(STAGE_METADATA) or {}
         noise_scale = json.loads(provenance.get("config", "{}")).get("noise_scale")
         sample = denoised.message
         info["swam_sampler"] = (f"{sample.sampler}, {sample.steps} steps, {sample.timestep_spacing or 'leading'} spacing"
@@ -352,7 +352,7 @@ def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list) -
     """The depth backend the run's depth stage used, and a learned one's accuracy on val (its fit) and on the test frames."""
     if not (run_dir / DEPTH).is_file():
         return None
-    meta = ChannelReader(run_dir / DEPTH).metadata("swam.depth") or {}
+    meta = read_run_file(run_dir / DEPTH).metadata("swam.depth") or {}
     backend, weights = meta.get("backend", "?"), meta.get("weights") or None
     info = {"backend": backend, "weights": weights}
     if backend == "dataset":

@@ -21,7 +21,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, add_budget_argument, budget_seconds, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder
+from stages._common import CHECKPOINT, add_budget_argument, budget_seconds, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_float, positive_int
 from swam_pipeline import channels
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
@@ -39,11 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 03_latents.mcap")
     parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
-    parser.add_argument("--steps", type=int, help="training steps (instead of the preset's wall-clock budget)")
+    parser.add_argument("--steps", type=positive_int, help="training steps (instead of the preset's wall-clock budget)")
     add_budget_argument(parser, "the preset's, the same for every learned method")
-    parser.add_argument("--seed", type=int, help="training seed: batches, noise and initial weights (default 0; `make seeds` trains 0, 1, 2)")
-    parser.add_argument("--batch-size", type=int, help="global batch size (split over torchrun's processes)")
-    parser.add_argument("--learning-rate", type=float)
+    parser.add_argument("--seed", type=non_negative_int, help="training seed: batches, noise and initial weights (default 0; `make seeds` trains 0, 1, 2)")
+    parser.add_argument("--batch-size", type=positive_int, help="global batch size (split over torchrun's processes)")
+    parser.add_argument("--learning-rate", type=positive_float)
     parser.add_argument("--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)")
     parser.add_argument("--no-depth", action="store_true", help="ablation: no depth streams")
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
@@ -60,10 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="train on all segment lengths of the cache (swam latents --segment-lengths 9,17,33,65) with RoPE position interpolation")
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)")
     parser.add_argument("--gradient-checkpointing", action="store_true")
-    parser.add_argument("--checkpoint-every", type=int)
+    parser.add_argument("--checkpoint-every", type=positive_int)
     parser.add_argument("--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--fresh", action="store_true", help="start from scratch even when a checkpoint of this configuration exists")
 
 
@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, f"{checkpoint} is up to date")
         return 0
 
-    data = load_segments(ChannelReader(latents_path))
+    data = load_segments(read_run_file(latents_path))
     lengths = data.lengths
     if len(lengths) > 1 and not args.variable_length:
         lengths = {min(lengths): lengths[min(lengths)]}
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
 
-    latents_info = ChannelReader(latents_path).metadata("swam.latents") or {}
+    latents_info = read_run_file(latents_path).metadata("swam.latents") or {}
     planner_info = {"vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()), "metric_waypoint_spacing": float(data.spacing[0]),
                     "latents": str(latents_path.resolve())}
     if config.use_depth and not config.world_model:

@@ -9,7 +9,7 @@ import re
 
 from tqdm import tqdm
 
-from stages._common import report
+from stages._common import report, non_negative_int, positive_int
 from swam_pipeline.errors import InputError
 from swam_pipeline.world.layout import WORLD_PRESETS, is_current, write_world
 
@@ -20,14 +20,14 @@ HELP = "render the synthetic world (true depth and poses) in the layout of the r
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(WORLD_PRESETS), default="tiny")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("data/synthetic"), help="dataset folder to write (default: data/synthetic)")
-    parser.add_argument("--seed", type=int, help="world seed (default: the preset's)")
-    parser.add_argument("--train", type=int, help="training trajectories")
-    parser.add_argument("--test", type=int, help="test trajectories")
-    parser.add_argument("--frames", type=int, help="frames per trajectory (4 Hz)")
-    parser.add_argument("--queries", type=int, help="evaluation queries in navigation_eval.pkl")
+    parser.add_argument("--seed", type=non_negative_int, help="world seed (default: the preset's)")
+    parser.add_argument("--train", type=positive_int, help="training trajectories")
+    parser.add_argument("--test", type=positive_int, help="test trajectories")
+    parser.add_argument("--frames", type=positive_int, help="frames per trajectory (4 Hz)")
+    parser.add_argument("--queries", type=positive_int, help="evaluation queries in navigation_eval.pkl")
     parser.add_argument("--style", choices=["outdoor", "indoor"], help="scene style")
     parser.add_argument("--size", help="camera image size WxH, e.g. 64x64 or 160x120")
-    parser.add_argument("--workers", type=int, help="rendering processes (default: one per core)")
+    parser.add_argument("--workers", type=positive_int, help="rendering processes (default: one per core)")
     parser.add_argument("--force", action="store_true", help="re-render even when the folder matches the configuration")
 
 

@@ -1,39 +1,124 @@
-"""Outputs that appear whole or not at all."""
+"""Outputs that appear whole or not at all.
+
+A folder is written as `.<name>.tmp-<pid>`, renamed `.<name>.new-<pid>` once complete, and then
+swapped in for `<name>` (the old one renamed `.<name>.old-<pid>` and removed). A kill at any point
+leaves a complete folder that `recover_folder` (run before every write and by readers that resume)
+puts back where it belongs: `<name>` itself, or the complete `.new-` folder when `<name>` is gone or
+older. Folders left by dead processes are removed.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import glob
 import os
 import pathlib
 import shutil
+
+from swam_pipeline.errors import InputError
+
+STAGING, COMPLETE, RETIRED = ".tmp-", ".new-", ".old-"
+# OS errors that mean the output cannot be written where it was asked for (full, read-only, not allowed).
+OUTPUT_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG}
+
+
+def _siblings(path: pathlib.Path, mark: str) -> list[tuple[int, pathlib.Path]]:
+    """(pid, folder) of every `.<name><mark><pid>` beside `path`."""
+    found = []
+    for candidate in path.parent.glob(f".{glob.escape(path.name)}{mark}*"):
+        pid = candidate.name.rsplit(mark, 1)[1]
+        if pid.isdigit():
+            found.append((int(pid), candidate))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove(path: pathlib.Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def recover_folder(path: str | os.PathLike) -> None:
+    """Finish a swap a killed process left half done, and remove what dead processes left behind."""
+    path = pathlib.Path(path)
+    if not path.parent.is_dir():
+        return
+    complete = [(folder.stat().st_mtime_ns, folder) for pid, folder in _siblings(path, COMPLETE) if not _alive(pid)]
+    if complete:
+        newest = max(complete)[1]
+        if path.exists():
+            _swap(newest, path)
+        else:
+            os.replace(newest, path)
+    for mark in (STAGING, COMPLETE, RETIRED):
+        for pid, folder in _siblings(path, mark):
+            if not _alive(pid):
+                _remove(folder)
+
+
+def _swap(complete: pathlib.Path, path: pathlib.Path) -> None:
+    retired = path.with_name(f".{path.name}{RETIRED}{os.getpid()}")
+    _remove(retired)
+    os.replace(path, retired)
+    os.replace(complete, path)
+    _remove(retired)
 
 
 @contextlib.contextmanager
 def atomic_folder(path: pathlib.Path):
     """Yields a temporary folder that replaces `path` only if the block completes."""
-    staging = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
+    path = pathlib.Path(path)
+    try:
+        recover_folder(path)
+        staging = path.with_name(f".{path.name}{STAGING}{os.getpid()}")
+        _remove(staging)
+        staging.mkdir(parents=True)
+    except OSError as error:
+        raise InputError(path.parent, f"cannot write here ({error.strerror})") from None
     try:
         yield staging
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
+    except OSError as error:
+        _remove(staging)
+        if error.errno in OUTPUT_ERRNOS:
+            raise InputError(path, f"cannot write ({error.strerror})") from None
         raise
-    if path.exists():
-        retired = path.with_name(f".{path.name}.old-{os.getpid()}")
-        os.replace(path, retired)
-        os.replace(staging, path)
-        shutil.rmtree(retired, ignore_errors=True)
-    else:
-        os.replace(staging, path)
+    except BaseException:
+        _remove(staging)
+        raise
+    complete = path.with_name(f".{path.name}{COMPLETE}{os.getpid()}")
+    try:
+        os.replace(staging, complete)
+        if path.exists():
+            _swap(complete, path)
+        else:
+            os.replace(complete, path)
+    except OSError as error:
+        _remove(staging)
+        raise InputError(path, f"cannot write ({error.strerror})") from None
 
 
 def atomic_write_text(path: pathlib.Path, text: str) -> None:
     """Write `text` to `path` through a temporary file and a rename."""
     path = pathlib.Path(path)
-    staging = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    staging = path.with_name(f".{path.name}{STAGING}{os.getpid()}")
     try:
         staging.write_text(text)
         os.replace(staging, path)
+    except OSError as error:
+        raise InputError(path, f"cannot write ({error.strerror})") from None
     finally:
         staging.unlink(missing_ok=True)

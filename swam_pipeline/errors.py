@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 
@@ -19,3 +20,19 @@ class InputError(Exception):
 
 class MissingResourceError(Exception):
     """Something the user must supply (a dataset folder, model weights) is not where it is expected."""
+
+
+class TrainingDiverged(Exception):
+    """A loss or gradient became NaN or infinite: training stops before the weights take the step."""
+
+
+def check_finite_step(step: int, losses: dict, grad_norm: float | None = None) -> None:
+    """Raise TrainingDiverged at the first non-finite loss term or gradient norm of `step`, naming it."""
+    for name, value in losses.items():
+        value = float(value.detach()) if hasattr(value, "detach") else float(value)
+        if not math.isfinite(value):
+            raise TrainingDiverged(f"step {step}: loss term {name!r} is {value}; the weights were not updated and no checkpoint "
+                                   "was written from this step (lower --learning-rate, or check the inputs)")
+    if grad_norm is not None and not math.isfinite(grad_norm):
+        raise TrainingDiverged(f"step {step}: the gradient norm is {grad_norm}; "
+                               "the weights were not updated and no checkpoint was written from this step (lower --learning-rate, or check the inputs)")

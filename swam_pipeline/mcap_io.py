@@ -4,26 +4,36 @@ The writer never leaves a half-written file: it writes to a temporary file besid
 and only a complete, indexed file is renamed into place. The reader streams messages by topic
 and time from one file or from several part files as if they were one, and groups them by
 episode.
+
+Nothing corrupt is read as if it were whole: the writer stores the CRCs of the data section,
+every chunk and the summary; the reader checks the summary's and the data section's once per file
+(`verify_file`), every chunk's as it reads it, and on a full read of a topic the message count
+against the summary's. Any mismatch is an InputError naming the file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import heapq
 import os
 import pathlib
 import re
+import struct
+import zlib
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
 from google.protobuf.message import DecodeError, Message
 from google.protobuf.timestamp_pb2 import Timestamp
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import SeekingReader
+from mcap.well_known import MessageEncoding
 from mcap.writer import CompressionType
-from mcap_protobuf.writer import Writer
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import register_schema
 
-from swam_pipeline import channels
+from swam_pipeline import __version__, channels
+from swam_pipeline.atomic import OUTPUT_ERRNOS
 from swam_pipeline.channels import Channel
 from swam_pipeline.errors import InputError
 
@@ -55,37 +65,55 @@ class ChannelWriter:
         self._chunk_size = chunk_size
         self._temp_path = self.path.with_name(f".{self.path.name}{TEMP_MARK}{os.getpid()}")
         self._file = None
-        self._writer: Writer | None = None
+        self._writer: McapWriter | None = None
+        self._channel_ids: dict[str, int] = {}
         self.counts: dict[str, int] = {}
 
     def __enter__(self) -> "ChannelWriter":
         self.path.parent.mkdir(parents=True, exist_ok=True)
         for stale in self.path.parent.glob(f".{glob.escape(self.path.name)}{TEMP_MARK}*"):
             stale.unlink(missing_ok=True)
-        self._file = open(self._temp_path, "wb")
-        self._writer = Writer(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
+        try:
+            self._file = open(self._temp_path, "wb")
+        except OSError as error:
+            raise InputError(self.path.parent, f"cannot write here ({error.strerror})") from None
+        self._writer = McapWriter(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
+        self._writer.start(profile="", library=f"swam-pipeline {__version__}")
         return self
 
     def write(self, channel: Channel, message: Message, log_time_ns: int) -> None:
         if not isinstance(message, channel.message_type):
             raise TypeError(f"{channel.topic} carries {channel.schema_name}, not {type(message).DESCRIPTOR.full_name}")
-        self._writer.write_message(channel.topic, message, log_time=log_time_ns, publish_time=log_time_ns)
+        channel_id = self._channel_ids.get(channel.topic)
+        if channel_id is None:
+            schema_id = register_schema(self._writer, channel.message_type)
+            channel_id = self._channel_ids[channel.topic] = self._writer.register_channel(channel.topic, MessageEncoding.Protobuf, schema_id)
+        self._writer.add_message(channel_id, log_time=log_time_ns, data=message.SerializeToString(), publish_time=log_time_ns)
         self.counts[channel.topic] = self.counts.get(channel.topic, 0) + 1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, data)
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        if isinstance(exc, OSError) and exc.errno in OUTPUT_ERRNOS:
+            self._file.close()
+            self._temp_path.unlink(missing_ok=True)
+            raise InputError(self.path, f"cannot write ({exc.strerror})") from None
         try:
             if exc_type is None:
                 self._writer.finish()
                 self._file.flush()
                 os.fsync(self._file.fileno())
-        finally:
             self._file.close()
             if exc_type is None:
                 os.replace(self._temp_path, self.path)
-            else:
+        except OSError as error:
+            exc_type = type(error)
+            raise InputError(self.path, f"cannot write ({error.strerror})") from None
+        finally:
+            if not self._file.closed:
+                self._file.close()
+            if exc_type is not None:
                 self._temp_path.unlink(missing_ok=True)
 
 
@@ -132,18 +160,10 @@ class ChannelReader:
             self.paths = part_files(path)
         else:
             self.paths = [pathlib.Path(p) for p in path]
-        for p in self.paths:
-            self._summary(p)  # fail early, with the file's name, on a file that is not MCAP
+        self._summaries = {p: verify_file(p) for p in self.paths}
 
     def _summary(self, path: pathlib.Path):
-        try:
-            with open(path, "rb") as f:
-                summary = make_reader(f).get_summary()
-        except (McapError, OSError, ValueError, EOFError) as error:
-            raise InputError(path, f"not a readable MCAP file ({error})") from None
-        if summary is None:
-            raise InputError(path, "MCAP file has no summary section (was it written completely?)")
-        return summary
+        return self._summaries[path]
 
     def topics(self) -> dict[str, int]:
         """Message count per topic, over all files."""
@@ -157,30 +177,35 @@ class ChannelReader:
     def metadata(self, name: str) -> dict[str, str] | None:
         """The first metadata record called `name`, from the first file that has one."""
         for path in self.paths:
-            with open(path, "rb") as f:
-                for record in make_reader(f).iter_metadata():
+            with _as_input_error(path, "corrupt metadata"), open(path, "rb") as f:
+                for record in _seeking_reader(f, self._summary(path)).iter_metadata():
                     if record.name == name:
                         return dict(record.metadata)
         return None
 
     def _iter_file(self, path: pathlib.Path, topics, start_ns, end_ns) -> Iterator[Record]:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            try:
-                for schema, mcap_channel, message in reader.iter_messages(topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True):
-                    channel = channels.REGISTRY.get(mcap_channel.topic)
-                    where = f"{path} {mcap_channel.topic} at {message.log_time} ns"
-                    if channel is None:
-                        raise InputError(where, "unknown channel (not in swam_pipeline.channels)")
-                    if schema is None or schema.name != channel.schema_name:
-                        raise InputError(where, f"schema {schema.name if schema else None!r}, expected {channel.schema_name}")
-                    try:
-                        decoded = channel.message_type.FromString(message.data)
-                    except DecodeError as error:
-                        raise InputError(where, f"cannot decode {channel.schema_name}: {error}") from None
-                    yield Record(channel, decoded, message.log_time)
-            except McapError as error:
-                raise InputError(path, f"corrupt MCAP data ({error})") from None
+        summary = self._summary(path)
+        whole = start_ns is None and end_ns is None
+        counts: dict[str, int] = {}
+        with _as_input_error(path, "corrupt MCAP data"), open(path, "rb") as f:
+            for schema, mcap_channel, message in _seeking_reader(f, summary).iter_messages(topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True):
+                channel = channels.REGISTRY.get(mcap_channel.topic)
+                where = f"{path} {mcap_channel.topic} at {message.log_time} ns"
+                if channel is None:
+                    raise InputError(where, "unknown channel (not in swam_pipeline.channels)")
+                if schema is None or schema.name != channel.schema_name:
+                    raise InputError(where, f"schema {schema.name if schema else None!r}, expected {channel.schema_name}")
+                try:
+                    decoded = channel.message_type.FromString(message.data)
+                except DecodeError as error:
+                    raise InputError(where, f"cannot decode {channel.schema_name}: {error}") from None
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                yield Record(channel, decoded, message.log_time)
+        if whole:
+            expected = _message_counts(summary)
+            for topic in expected if topics is None else topics:
+                if counts.get(topic, 0) != expected.get(topic, 0):
+                    raise InputError(path, f"{topic}: read {counts.get(topic, 0)} messages, the file's summary counts {expected.get(topic, 0)} (corrupt file)")
 
     def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[Record]:
         """Messages of `topics` (all when None) with start_ns <= log time <= end_ns, in log-time order."""
@@ -202,3 +227,92 @@ class ChannelReader:
             for record in self.messages(topic_list, start, end):
                 grouped[record.channel.topic].append(record)
             yield episode, grouped
+
+
+def _message_counts(summary) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for channel_id, channel in summary.channels.items():
+        counts[channel.topic] = counts.get(channel.topic, 0) + summary.statistics.channel_message_counts.get(channel_id, 0)
+    return counts
+
+
+@contextlib.contextmanager
+def _as_input_error(path: pathlib.Path, what: str):
+    """Whatever a damaged file makes the MCAP library or zstd raise becomes one InputError naming the file."""
+    try:
+        yield
+    except InputError:
+        raise
+    except Exception as error:  # noqa: BLE001 - struct.error, zstd's, CRC and record errors: all mean a damaged file
+        detail = error.strerror if isinstance(error, OSError) and error.strerror else (str(error) or type(error).__name__)
+        raise InputError(path, f"{what} ({detail})") from None
+
+
+def _seeking_reader(stream, summary) -> SeekingReader:
+    reader = SeekingReader(stream, validate_crcs=True)
+    reader._summary = summary  # verified once by verify_file: not parsed again on every read
+    return reader
+
+
+# MCAP's footer record: opcode, length, summary_start, summary_offset_start, summary_crc; then the magic.
+_FOOTER = struct.Struct("<BQQQI")
+_MAGIC = b"\x89MCAP0\r\n"
+_DATA_END_SIZE = 1 + 8 + 4
+_DATA_END_OPCODE = 0x0F
+_verified: dict[tuple, object] = {}
+
+
+def verify_file(path: str | os.PathLike):
+    """The file's summary, once its magic, summary CRC and data section CRC (where the writer stored them) are checked.
+
+    Raises InputError naming the file for anything that is not a complete, undamaged MCAP file. The
+    result is cached by (path, size, mtime), so a file is read through once however often it is opened.
+    """
+    path = pathlib.Path(path)
+    try:
+        stat = path.stat()
+    except OSError as error:
+        raise InputError(path, f"cannot read ({error.strerror})") from None
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns, stat.st_ino)
+    if key in _verified:
+        return _verified[key]
+    with _as_input_error(path, "not a readable MCAP file"), open(path, "rb") as f:
+        size = stat.st_size
+        if size < 2 * len(_MAGIC) + _FOOTER.size:
+            raise InputError(path, f"not a readable MCAP file (only {size} bytes)")
+        head = f.read(len(_MAGIC))
+        f.seek(size - _FOOTER.size - len(_MAGIC))
+        footer = f.read(_FOOTER.size + len(_MAGIC))
+        if head != _MAGIC:
+            raise InputError(path, "not a readable MCAP file (no MCAP magic at its start)")
+        if footer[-len(_MAGIC):] != _MAGIC:
+            raise InputError(path, "MCAP file is truncated (no magic at its end: was it written completely?)")
+        _, _, summary_start, _, summary_crc = _FOOTER.unpack(footer[: _FOOTER.size])
+        if summary_start == 0:
+            raise InputError(path, "MCAP file has no summary section (was it written completely?)")
+        if not len(_MAGIC) + _DATA_END_SIZE <= summary_start <= size - _FOOTER.size - len(_MAGIC):
+            raise InputError(path, f"corrupt MCAP footer (summary offset {summary_start} outside the file)")
+        if summary_crc:
+            f.seek(summary_start)
+            covered = f.read(size - len(_MAGIC) - 4 - summary_start)
+            if zlib.crc32(covered) != summary_crc:
+                raise InputError(path, "corrupt MCAP summary (CRC mismatch)")
+        f.seek(summary_start - _DATA_END_SIZE)
+        data_end = f.read(_DATA_END_SIZE)
+        if data_end[0] != _DATA_END_OPCODE or struct.unpack("<Q", data_end[1:9])[0] != 4:
+            raise InputError(path, "corrupt MCAP file (no data-end record before the summary)")
+        data_crc = struct.unpack("<I", data_end[-4:])[0]
+        if data_crc:
+            f.seek(0)
+            crc, remaining = 0, summary_start - _DATA_END_SIZE
+            while remaining:
+                block = f.read(min(remaining, 1 << 22))
+                if not block:
+                    raise InputError(path, "MCAP file is truncated")
+                crc, remaining = zlib.crc32(block, crc), remaining - len(block)
+            if crc != data_crc:
+                raise InputError(path, "corrupt MCAP data section (CRC mismatch)")
+        f.seek(0)
+        summary = SeekingReader(f).get_summary()
+    _verified[key] = summary
+    return summary

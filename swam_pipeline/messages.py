@@ -22,6 +22,7 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.duration_pb2 import Duration
 
+from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import to_timestamp
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.proto.swam.plan_pb2 import Plan, TimePart
@@ -156,10 +157,18 @@ def time_parts(seconds: dict[str, float]) -> list[TimePart]:
     return [TimePart(name=name, seconds=float(value)) for name, value in seconds.items()]
 
 
+def require_finite(where: str, **arrays) -> None:
+    """Nothing non-finite is written: an InputError naming `where` and the array at the first NaN or inf."""
+    for name, array in arrays.items():
+        if array is not None and not np.isfinite(np.asarray(array, np.float64)).all():
+            raise InputError(where, f"non-finite {name} (NaN or inf): not written")
+
+
 def plan_message(time_ns: int, plan_id: str, source_stamp_ns: int, seed: int, actions: np.ndarray, waypoints_units: np.ndarray,
                  waypoints_m: np.ndarray, spacing: float, latency_s: float, method: str = "swam", frames_dropped: int = 0,
                  time_breakdown: dict[str, float] | None = None) -> Plan:
     """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency (and its parts)."""
+    require_finite(f"plan {plan_id} (seed {seed})", actions=actions, waypoints=waypoints_units, metric_waypoints=waypoints_m)
     return Plan(
         timestamp=to_timestamp(time_ns), id=plan_id, source_stamp=to_timestamp(source_stamp_ns), method=method, seed=int(seed),
         actions=ActionSequence(timestamp=to_timestamp(time_ns), id=plan_id, units=ActionSequence.NORMALIZED, deltas=vectors(actions),

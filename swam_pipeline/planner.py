@@ -25,6 +25,7 @@ from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_delt
 from swam_pipeline.depth import DepthBackend, load_backend, to_model_depth
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.model.training import CONFIG_FILE as TRAIN_CONFIG_FILE
 from swam_pipeline.model.transformer import SWAMTransformer
 from swam_pipeline.sampling import Denoised, denoise, make_sampler
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression
@@ -91,14 +92,20 @@ class Planner:
         return len(self.make_sampler().timesteps)
 
     @classmethod
-    def from_pretrained(cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, **kwargs) -> "Planner":
+    def from_pretrained(cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, world_model: bool = False, **kwargs) -> "Planner":
         """A planner from a `swam train` checkpoint folder; its planner.json names the VAE (unless `vae` is given) and the
-        depth estimator the model was trained with (unless `depth_backend` is given)."""
+        depth estimator the model was trained with (unless `depth_backend` is given). `world_model`: the checkpoint must be
+        the action-conditioned world model of `swam train --world-model` (otherwise it must be a SWAM planner's)."""
         checkpoint = pathlib.Path(checkpoint)
         info_path = checkpoint / PLANNER_FILE
         if not (checkpoint / "model" / "config.json").is_file() or not info_path.is_file():
             raise MissingResourceError(f"no SWAM checkpoint at {checkpoint}: expected model/, scheduler/ and {PLANNER_FILE} as `swam train` writes them")
         try:
+            trained_as_world_model = bool(json.loads((checkpoint / TRAIN_CONFIG_FILE).read_text()).get("world_model", False)) \
+                if (checkpoint / TRAIN_CONFIG_FILE).is_file() else False
+            if trained_as_world_model != world_model:
+                raise InputError(checkpoint, "a world model's checkpoint (`swam train --world-model`), not a SWAM planner's" if trained_as_world_model
+                                 else "a SWAM planner's checkpoint, not a world model's (`swam train --world-model`)")
             info = json.loads(info_path.read_text())
             model = SWAMTransformer.from_pretrained(checkpoint / "model")
             scheduler = DDPMScheduler.from_pretrained(checkpoint / "scheduler")

@@ -193,7 +193,7 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     from swam_pipeline.planner import Planner
     from swam_pipeline.sampling import denoise, make_sampler
 
-    world = Planner.from_pretrained(scored / "world_model")
+    world = Planner.from_pretrained(scored / "world_model", world_model=True)
     assert world.model.condition_encoder is None and not world.model.config.use_vgar and not world.model.config.use_depth
     assert json.loads((scored / "world_model" / "train_config.json").read_text())["world_model"] is True
     nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")

@@ -13,6 +13,7 @@ import torch
 
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.budget import BudgetedSchedule
+from swam_pipeline.errors import check_finite_step
 
 
 @dataclass(frozen=True)
@@ -55,8 +56,9 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
         loss = batch_loss(start, goal, rows, generator)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        optimizer.step()
         loss_value = float(loss.detach())
+        check_finite_step(step, {"loss": loss_value})
+        optimizer.step()
         if on_step is not None:
             on_step(step, loss_value)
         if (steps := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:

@@ -24,7 +24,7 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.budget import BudgetedSchedule
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
-from swam_pipeline.errors import InputError
+from swam_pipeline.errors import InputError, check_finite_step
 from swam_pipeline.imaging import fit_to_size
 
 MAX_INVERSE_DEPTH = 10.0  # 1/m: nothing nearer than 10 cm
@@ -157,8 +157,9 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
         loss = nn.functional.l1_loss(model(batch), target)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        optimizer.step()
         loss_value = float(loss.detach())
+        check_finite_step(step, {"l1": loss_value})
+        optimizer.step()
         if on_step is not None:
             on_step(step, loss_value)
         schedule.record(step, time.perf_counter() - step_began)

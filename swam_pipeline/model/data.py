@@ -83,6 +83,9 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
         depth.append(from_tensor(record.message.depth))
     if not stamps:
         raise InputError(reader.paths[0], "no /latents/frame records")
+    for stamp, r, d in zip(stamps, rgb, depth):
+        if not (np.isfinite(r).all() and np.isfinite(d).all()):
+            raise InputError(f"{reader.paths[0]} /latents/frame at {stamp} ns", "non-finite latents")
     row_of = {stamp: row for row, stamp in enumerate(stamps)}
     ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = [], [], [], [], [], [], [], [], [], []
     for record in reader.messages([channels.LATENT_SEGMENT.topic]):
@@ -97,6 +100,8 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
         segments.append(message.segment)
         stamps_of.append([from_timestamp(s) for s in message.frame_stamps])
         actions.append([[d.x, d.y] for d in message.actions.deltas])
+        if not np.isfinite(actions[-1]).all():
+            raise InputError(f"{reader.paths[0]} segment {message.segment.id}", "non-finite actions")
         goals.append([message.goal_position.x, message.goal_position.y])
         spacing.append(message.actions.metric_waypoint_spacing)
         starts.append(record.log_time_ns)

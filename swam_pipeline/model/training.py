@@ -26,10 +26,10 @@ import torch
 import torch.distributed as dist
 from diffusers import DDPMScheduler
 
-from swam_pipeline.atomic import atomic_folder
+from swam_pipeline.atomic import atomic_folder, recover_folder
 from swam_pipeline.budget import PRESET_BUDGET_S, StepBudget, warmup_cosine
 from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
-from swam_pipeline.errors import InputError
+from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.transformer import SWAMTransformer
 
@@ -272,7 +272,10 @@ def training_report(config: TrainConfig, steps: int, seconds: float) -> dict:
 
 def save_checkpoint(folder: pathlib.Path, model: SWAMTransformer, scheduler: DDPMScheduler, optimizer, step: int, config: TrainConfig,
                     write_extras: Callable[[pathlib.Path, int], None] | None = None, seconds: float = 0.0) -> None:
-    """Write the checkpoint atomically: the folder is replaced only once it is complete."""
+    """Write the checkpoint atomically: the folder is replaced only once it is complete (and never by non-finite weights)."""
+    for name, parameter in model.named_parameters():
+        if not torch.isfinite(parameter).all():
+            raise TrainingDiverged(f"step {step}: parameter {name} is not finite; the checkpoint at {folder} was left as it was")
     with atomic_folder(folder) as staging:
         model.save_pretrained(staging / MODEL_DIR)
         scheduler.save_pretrained(staging / SCHEDULER_DIR)
@@ -327,6 +330,10 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         model.enable_gradient_checkpointing()
     optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.learning_rate, eps=config.adam_eps)
     start, seconds_before = 0, 0.0
+    if rank == 0:
+        recover_folder(checkpoint)  # a checkpoint swap a kill interrupted: the complete checkpoint is put back before resuming
+    if distributed:
+        dist.barrier()
     state = load_training_state(checkpoint, config) if resume else None
     if state is not None:
         config = dataclasses.replace(config, steps=int(state["total_steps"]))
@@ -363,6 +370,7 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
+        check_finite_step(step, losses, grad_norm)
         optimizer.step()
         elapsed = time.perf_counter() - began
         if on_step and rank == 0:
