@@ -78,14 +78,14 @@ def _tree_signature(path: pathlib.Path, digest) -> None:
     """Names, sizes and modification times of every file under `path` (what make would look at)."""
     if path.is_file():
         stat = path.stat()
-        digest.update(f"{path.name}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
+        digest.update(f"{path.name}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode("utf-8", "surrogateescape"))
         return
     for root, dirs, files in os.walk(path):
         dirs.sort()
         for name in sorted(files):
             full = pathlib.Path(root, name)
             stat = full.stat()
-            digest.update(f"{full.relative_to(path)}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
+            digest.update(f"{full.relative_to(path)}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode("utf-8", "surrogateescape"))
 
 
 def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str:
@@ -103,7 +103,7 @@ def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str
         elif path.exists():
             _tree_signature(path, digest)
         else:
-            digest.update(f"missing {path.resolve()}".encode())
+            digest.update(f"missing {path.resolve()}".encode("utf-8", "surrogateescape"))
     return digest.hexdigest()
 
 

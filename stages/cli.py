@@ -12,7 +12,7 @@ import shlex
 import sys
 import time
 
-from swam_pipeline.errors import InputError, MissingResourceError, TrainingDiverged
+from swam_pipeline.errors import InputError, MissingResourceError, TrainingDiverged, is_utf8
 
 # Subcommand -> its module in stages/, in pipeline order.
 STAGES = {
@@ -79,6 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "chain":
         return chain(argv[1:])
     chosen = argv[0] if argv and argv[0] in STAGES else None
+    for argument in argv:
+        if not is_utf8(argument):
+            print(f"swam {chosen or ''}: error: argument {argument.encode('utf-8', 'surrogateescape')!r} is not valid UTF-8 "
+                  "(file names in MCAP files must be)", file=sys.stderr)
+            return 2
     args = build_parser(chosen).parse_args(argv)
     try:
         return args.run(args) or 0

@@ -83,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, f"{args.logs}: {dataset.tally.describe()}")
     if dataset.split_note:
         report(NAME, dataset.split_note)
+    for name in dataset.unreadable_names:
+        warnings.warn(f"skipped trajectory {name.encode('utf-8', 'surrogateescape')!r} in {data_dir}: its folder name is not valid UTF-8")
 
     split_of = dataset.split_of()
     names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
@@ -107,7 +109,10 @@ def run(args: argparse.Namespace) -> int:
             start_ns, end_ns = timeline.place(trajectory.num_frames)
             frames: list[Frame] = []
             for item in read_frames(trajectory, start_ns, timeline):
-                if isinstance(item, Frame):
+                if isinstance(item, Frame) and frames and (item.width, item.height) != (frames[0].width, frames[0].height):
+                    warnings.warn(f"skipped frame {item.index} of {trajectory.folder}: {item.width}x{item.height}, the episode's frames are "
+                                  f"{frames[0].width}x{frames[0].height}")
+                elif isinstance(item, Frame):
                     frames.append(item)
                 else:
                     warnings.warn(f"skipped frame: {item}")

@@ -85,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
             if writer:
                 stats = bridge.stats
                 writer.add_metadata("swam.live", {"frames": str(stats.frames), "plans": str(stats.planned), "dropped": str(stats.dropped),
-                                                  "without_goal": str(stats.without_goal), "rejected": str(sum(stats.rejected.values()))})
+                                                  "without_goal": str(stats.without_goal), "rejected": str(sum(stats.rejected.values())),
+                                                  **{f"rejected {key} {reason}": str(n) for (key, reason), n in sorted(stats.rejected.items())}})
     finally:
         session.close()
         for sig, handler in previous.items():

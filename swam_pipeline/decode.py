@@ -17,7 +17,7 @@ import numpy as np
 from swam_pipeline.datasets.gnm import Trajectory
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import NS_PER_S, seconds_to_ns
-from swam_pipeline.messages import decode_image, image_format
+from swam_pipeline.messages import ImageError, image_format, read_image
 
 TIMELINE_START_NS = NS_PER_S  # not 0: Foxglove and mcapcheck treat a zero stamp as unset
 EPISODE_GAP_NS = NS_PER_S
@@ -64,20 +64,16 @@ class Timeline:
 
 
 def read_image_file(path: pathlib.Path) -> tuple[bytes, str, int, int]:
-    """The file's bytes unchanged, its format and size; InputError when it is not a whole image."""
+    """The file's bytes unchanged, its format and size; InputError when it is not a whole, acceptable image (read_image)."""
     try:
         data = path.read_bytes()
     except OSError as error:
         raise InputError(path, f"cannot read image ({error.strerror or error})") from None
-    fmt = image_format(data)
-    if fmt is None:
-        raise InputError(path, "not a JPEG, PNG or WebP image")
-    if fmt == "jpeg" and b"\xff\xd9" not in data[-16:]:
-        raise InputError(path, "truncated JPEG (no end-of-image marker)")
-    rgb = decode_image(data)
-    if rgb is None:
-        raise InputError(path, f"corrupt {fmt.upper()} (cannot be decoded)")
-    return data, fmt, rgb.shape[1], rgb.shape[0]
+    try:
+        rgb = read_image(data)
+    except ImageError as error:
+        raise InputError(path, str(error)) from None
+    return data, image_format(data), rgb.shape[1], rgb.shape[0]
 
 
 def read_depth_png(path: pathlib.Path) -> np.ndarray:

@@ -36,3 +36,12 @@ def check_finite_step(step: int, losses: dict, grad_norm: float | None = None) -
     if grad_norm is not None and not math.isfinite(grad_norm):
         raise TrainingDiverged(f"step {step}: the gradient norm is {grad_norm}; "
                                "the weights were not updated and no checkpoint was written from this step (lower --learning-rate, or check the inputs)")
+
+
+def is_utf8(name: str) -> bool:
+    """Whether a file name (as os gives it, undecodable bytes as surrogates) is valid UTF-8, as names in MCAP must be."""
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True

@@ -29,14 +29,13 @@ from google.protobuf.message import DecodeError, Message
 from swam_pipeline import channels
 from swam_pipeline.depth.base import METRIC_DEPTH, DepthBackend, to_model_depth
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.messages import compressed_image, decode_image, depth_array, encode_jpeg, image_dimensions, image_format, plan_message
+from swam_pipeline.messages import MAX_IMAGE_PIXELS, ImageError, compressed_image, depth_array, encode_jpeg, image_format, plan_message, read_image
 
 if TYPE_CHECKING:
     from swam_pipeline.planner import Planner
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_PAYLOAD_BYTES = 16 * 2**20
-MAX_IMAGE_PIXELS = 4096 * 4096
 PREDICTED_FRAME_PERIOD_NS = 250_000_000  # the plan's frames are 4 Hz steps after the source frame
 OTHER_SUBSCRIBERS_GRACE_S = 2.0
 INPUTS = (channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE)
@@ -60,43 +59,42 @@ def zenoh_config(listen: Iterable[str] = (), connect: Iterable[str] = (), config
 
 
 class PayloadError(ValueError):
-    """A live message that cannot be used; the text says why."""
+    """A live message that cannot be used; the text says why and `reason` names the kind of fault (for the counts)."""
+
+    def __init__(self, text: str, reason: str = "unusable"):
+        super().__init__(text)
+        self.reason = reason
 
 
 def parse_payload(payload: bytes, encoding: str, channel: channels.Channel) -> Message:
     if len(payload) > MAX_PAYLOAD_BYTES:
-        raise PayloadError(f"{len(payload)} bytes, over the {MAX_PAYLOAD_BYTES} byte limit")
+        raise PayloadError(f"{len(payload)} bytes, over the {MAX_PAYLOAD_BYTES} byte limit", "too large")
     schema = encoding.partition(";")[2]
     if schema and schema != channel.schema_name:
-        raise PayloadError(f"a {schema} message; expected {channel.schema_name}")
+        raise PayloadError(f"a {schema} message; expected {channel.schema_name}", "wrong schema")
     message = channel.message_type()
     try:
         message.ParseFromString(payload)
     except DecodeError:
-        raise PayloadError(f"not a serialized {channel.schema_name}") from None
+        raise PayloadError(f"not a serialized {channel.schema_name}", "not protobuf") from None
     return message
 
 
 def image_of(message) -> np.ndarray:
-    """RGB of a foxglove.CompressedImage, refusing oversized and undecodable images before they cost memory."""
-    size = image_dimensions(message.data)
-    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
-        raise PayloadError(f"a {size[0]}x{size[1]} image, over the {MAX_IMAGE_PIXELS} pixel limit")
-    rgb = decode_image(message.data) if message.data else None
-    if rgb is None:
-        raise PayloadError(f"undecodable image (format {message.format!r}, {len(message.data)} bytes)")
-    if rgb.shape[0] * rgb.shape[1] > MAX_IMAGE_PIXELS:
-        raise PayloadError(f"a {rgb.shape[1]}x{rgb.shape[0]} image, over the {MAX_IMAGE_PIXELS} pixel limit")
-    return rgb
+    """RGB of a foxglove.CompressedImage, refusing oversized and undecodable images before they cost memory (read_image)."""
+    try:
+        return read_image(message.data)
+    except ImageError as error:
+        raise PayloadError(f"{error} (format {message.format!r})", "bad image") from None
 
 
 def depth_of(message) -> np.ndarray:
     if message.width * message.height > MAX_IMAGE_PIXELS:
-        raise PayloadError(f"a {message.width}x{message.height} depth map, over the {MAX_IMAGE_PIXELS} pixel limit")
+        raise PayloadError(f"a {message.width}x{message.height} depth map, over the {MAX_IMAGE_PIXELS} pixel limit", "bad depth")
     try:
         return depth_array(message)
     except ValueError as error:
-        raise PayloadError(f"unusable depth map ({error})") from None
+        raise PayloadError(f"unusable depth map ({error})", "bad depth") from None
 
 
 @dataclass
@@ -114,11 +112,11 @@ class BridgeStats:
     dropped: int = 0  # replaced by a newer frame before planning
     without_goal: int = 0  # replaced by a newer frame while no goal was set yet
     failed: int = 0  # planning raised
-    rejected: collections.Counter = field(default_factory=collections.Counter)  # key -> unusable payloads
+    rejected: collections.Counter = field(default_factory=collections.Counter)  # (key, reason) -> unusable payloads
 
     def describe(self) -> str:
         rejected = sum(self.rejected.values())
-        detail = f" ({', '.join(f'{k}: {n}' for k, n in sorted(self.rejected.items()))})" if rejected else ""
+        detail = f" ({', '.join(f'{k} {reason}: {n}' for (k, reason), n in sorted(self.rejected.items()))})" if rejected else ""
         return (f"{self.frames} camera frames, {self.planned} plans, {self.dropped} frames dropped (a newer one arrived first), "
                 f"{self.without_goal} replaced before any goal was set, {rejected} payloads rejected{detail}" + (f", {self.failed} plans failed" if self.failed else ""))
 
@@ -181,20 +179,22 @@ class LiveBridge:
         def on_sample(sample: zenoh.Sample) -> None:
             try:
                 message = parse_payload(sample.payload.to_bytes(), str(sample.encoding), channel)
-                self._record(channel, message)
                 self._accept(channel, message)
+                # Only what was accepted is recorded: the recording's typed channels hold valid messages only.
+                self._record(channel, message)
             except PayloadError as error:
-                self._reject(channel, str(error))
+                self._reject(channel, error.reason, str(error))
             except Exception as error:  # a bug or a hostile payload must not take the bridge down
-                self._reject(channel, f"{type(error).__name__}: {error}")
+                self._reject(channel, "error", f"{type(error).__name__}: {error}")
         return on_sample
 
-    def _reject(self, channel: channels.Channel, reason: str) -> None:
+    def _reject(self, channel: channels.Channel, reason: str, text: str) -> None:
+        key = channels.zenoh_key(channel)
         with self._lock:
-            self.stats.rejected[channels.zenoh_key(channel)] += 1
-            count = self.stats.rejected[channels.zenoh_key(channel)]
+            self.stats.rejected[key, reason] += 1
+            count = sum(n for (k, _), n in self.stats.rejected.items() if k == key)
         if count <= 10 or count % 100 == 0:
-            self.log(f"skipped a message on {channels.zenoh_key(channel)}: {reason} ({count} so far)")
+            self.log(f"skipped a message on {key}: {text} ({count} so far)")
 
     def _accept(self, channel: channels.Channel, message) -> None:
         if channel is channels.ROBOT_POSE:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import zlib
 
 import cv2
 import numpy as np
+import simplejpeg
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -31,35 +33,73 @@ from swam_pipeline.proto.swam.plan_pb2 import Plan, TimePart
 OPTICAL_ROTATION = Quaternion(x=-0.5, y=0.5, z=-0.5, w=0.5)
 
 
+# Images the pipeline accepts, checked from the header before anything is decoded (a 2 KB payload may claim
+# 60000x60000): JPEG and PNG, each side at least MIN_IMAGE_SIDE and at most MAX_IMAGE_PIXELS pixels in all.
+MIN_IMAGE_SIDE = 8
+MAX_IMAGE_PIXELS = 4096 * 4096
+
+
+class ImageError(ValueError):
+    """Bytes that are not a whole, acceptable image; the text says why."""
+
+
 def image_format(data: bytes) -> str | None:
-    """"jpeg", "png" or "webp" from the magic bytes, None for anything else."""
+    """"jpeg" or "png" from the magic bytes, None for anything else."""
     if data[:3] == b"\xff\xd8\xff":
         return "jpeg"
     if data[:8] == b"\x89PNG\r\n\x1a\n":
         return "png"
-    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
-        return "webp"
     return None
 
 
 def image_dimensions(data: bytes) -> tuple[int, int] | None:
-    """(width, height) read from a JPEG's or PNG's header without decoding it; None when it cannot be read."""
-    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
-        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-    if data[:2] != b"\xff\xd8":
-        return None
-    at = 2
-    while at + 9 <= len(data):
-        if data[at] != 0xFF:
+    """(width, height) from a JPEG's (libjpeg-turbo's header reader) or PNG's (IHDR) header; None when it cannot be read."""
+    fmt = image_format(data)
+    if fmt == "png":
+        if len(data) < 33 or data[12:16] != b"IHDR" or zlib.crc32(data[12:29]) != int.from_bytes(data[29:33], "big"):
             return None
-        marker = data[at + 1]
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
-            at += 2
-            continue
-        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # start of frame: precision, height, width
-            return int.from_bytes(data[at + 7 : at + 9], "big"), int.from_bytes(data[at + 5 : at + 7], "big")
-        at += 2 + int.from_bytes(data[at + 2 : at + 4], "big")
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if fmt == "jpeg":
+        try:
+            height, width, _, _ = simplejpeg.decode_jpeg_header(data)
+        except ValueError:
+            return None
+        return width, height
     return None
+
+
+def read_image(data: bytes) -> np.ndarray:
+    """RGB uint8 [H, W, 3] of a JPEG or PNG, its size checked from the header first; ImageError says what is wrong.
+
+    JPEGs are decoded strictly (libjpeg-turbo through simplejpeg): damage that the decoder notices (a truncated or
+    garbled entropy-coded segment, extraneous bytes) is an error, not a silently wrong frame.
+    """
+    fmt = image_format(data)
+    if fmt is None:
+        raise ImageError(f"not a JPEG or PNG image ({len(data)} bytes)")
+    if fmt == "jpeg" and b"\xff\xd9" not in data[-16:]:
+        raise ImageError("truncated JPEG (no end-of-image marker)")
+    size = image_dimensions(data)
+    if size is None:
+        raise ImageError(f"unreadable {fmt.upper()} header")
+    width, height = size
+    if width * height > MAX_IMAGE_PIXELS:
+        raise ImageError(f"a {width}x{height} image, over the {MAX_IMAGE_PIXELS} pixel limit")
+    if min(width, height) < MIN_IMAGE_SIDE:
+        raise ImageError(f"a {width}x{height} image, under the {MIN_IMAGE_SIDE} pixel minimum side")
+    try:
+        if fmt == "jpeg":
+            rgb = simplejpeg.decode_jpeg(data, colorspace="RGB", strict=True)
+        else:
+            bgr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+            rgb = None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    except (ValueError, cv2.error) as error:
+        raise ImageError(f"corrupt {fmt.upper()} ({str(error).strip().splitlines()[0][:120]})") from None
+    if rgb is None:
+        raise ImageError(f"corrupt {fmt.upper()} (cannot be decoded)")
+    if rgb.shape[:2] != (height, width):
+        raise ImageError(f"corrupt {fmt.upper()} (the header says {width}x{height}, the data {rgb.shape[1]}x{rgb.shape[0]})")
+    return rgb
 
 
 def compressed_image(time_ns: int, frame_id: str, data: bytes, fmt: str) -> CompressedImage:
@@ -74,9 +114,11 @@ def encode_jpeg(rgb: np.ndarray, quality: int = 95) -> bytes:
 
 
 def decode_image(data: bytes) -> np.ndarray | None:
-    """RGB uint8 [H, W, 3], or None when the bytes are not a decodable image."""
-    bgr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
-    return None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    """RGB uint8 [H, W, 3], or None when the bytes are not an acceptable, whole image (read_image says why)."""
+    try:
+        return read_image(data)
+    except ImageError:
+        return None
 
 
 def depth_image(time_ns: int, frame_id: str, depth: np.ndarray) -> RawImage:

@@ -71,7 +71,7 @@ def test_bad_frames_are_skipped_and_counted(tmp_path, capsys):
     (root / "a1" / "2.jpg").unlink()  # missing
     assert decode(tmp_path, root) == 0
     err = capsys.readouterr().err
-    assert "a0/3.jpg: truncated JPEG" in err and "a0/5.jpg: corrupt JPEG" in err and "a1/2.jpg: missing image" in err
+    assert "a0/3.jpg: truncated JPEG" in err and "a0/5.jpg: unreadable JPEG header" in err and "a1/2.jpg: missing image" in err
     assert "3 warnings" in err
     reader = ChannelReader(tmp_path / "run" / "01_decoded.mcap")
     episodes = {e.name: e for e in reader.episodes()}

@@ -227,3 +227,164 @@ def test_bad_arguments_are_refused_in_one_line_before_any_work(argv, argument, c
     assert exit_.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"argument {argument}: expected" in err[0], err
+
+
+def _jpeg(width=32, height=24, seed=0):
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    image = cv2.GaussianBlur((rng.random((height, width, 3)) * 255).astype(np.uint8), (5, 5), 2)
+    return cv2.imencode(".jpg", image)[1].tobytes()
+
+
+def _with_size(jpeg: bytes, width: int, height: int) -> bytes:
+    """The JPEG with its start-of-frame header rewritten to claim another size (the data left as it is)."""
+    at = jpeg.index(b"\xff\xc0")
+    return jpeg[: at + 5] + height.to_bytes(2, "big") + width.to_bytes(2, "big") + jpeg[at + 9:]
+
+
+def test_images_are_checked_from_their_header_before_decoding():
+    import cv2
+
+    from swam_pipeline.messages import ImageError, read_image
+
+    assert read_image(_jpeg()).shape == (24, 32, 3)
+    with pytest.raises(ImageError, match="60000x60000 image, over the"):
+        read_image(_with_size(_jpeg(), 60000, 60000))
+    fill_byte = _jpeg().replace(b"\xff\xc0", b"\xff\xff\xc0", 1)  # legal: fill bytes may precede a marker
+    with pytest.raises(ImageError, match="over the"):
+        read_image(_with_size(fill_byte, 8000, 8000))
+    with pytest.raises(ImageError, match="under the"):
+        read_image(cv2.imencode(".png", np.zeros((1, 1, 3), np.uint8))[1].tobytes())
+    with pytest.raises(ImageError, match="not a JPEG or PNG"):
+        read_image(b"RIFF\x00\x00\x00\x00WEBPVP8 " + bytes(64))
+    with pytest.raises(ImageError, match="unreadable PNG header"):
+        png = bytearray(cv2.imencode(".png", np.zeros((64, 64, 3), np.uint8))[1].tobytes())
+        png[18] ^= 0x40  # the IHDR's width, without fixing its CRC
+        read_image(bytes(png))
+
+
+def test_damage_the_jpeg_decoder_notices_is_an_error_not_a_wrong_frame():
+    from swam_pipeline.messages import ImageError, read_image
+
+    data = _jpeg(64, 64)
+    refused = 0
+    for offset in range(len(data) // 3, len(data) - 2, 5):
+        damaged = bytearray(data)
+        damaged[offset] ^= 0x5A
+        try:
+            read_image(bytes(damaged))
+        except ImageError as error:
+            assert "corrupt JPEG" in str(error) or "header" in str(error)
+            refused += 1
+    with pytest.raises(ImageError, match="truncated JPEG"):
+        read_image(data[: len(data) // 2])
+    with pytest.raises(ImageError, match="corrupt JPEG"):
+        read_image(data[: len(data) // 2] + b"\xff\xd9")
+    assert refused > 10
+
+
+def test_frames_of_another_size_or_damaged_are_skipped_with_a_counted_warning(tmp_path, capsys):
+    import cv2
+
+    from conftest import make_gnm_dataset
+    from stages.cli import main
+    from swam_pipeline.mcap_io import ChannelReader
+
+    root = make_gnm_dataset(tmp_path / "data", lengths={"a0": 14, "t0": 14})
+    folder = root / "a0"
+    bad = {folder / "3.jpg": cv2.imencode(".jpg", np.zeros((48, 40, 3), np.uint8))[1].tobytes(),
+           folder / "5.jpg": _with_size(_jpeg(), 60000, 60000),
+           folder / "7.jpg": _jpeg()[:-60]}
+    for path, data in bad.items():
+        path.write_bytes(data)
+    run = tmp_path / "run"
+    assert main(["decode", "--data", "recon", "--data-dir", str(root), "--run-dir", str(run)]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert "skipped frame 3 of" in err and "40x48, the episode's frames are 32x24" in err
+    assert "5.jpg: a 60000x60000 image, over the" in err
+    assert "7.jpg: truncated JPEG" in err
+    assert "3 warnings" in err
+    episode = next(e for e in ChannelReader(run / "01_decoded.mcap").episodes() if e.name.endswith("a0"))
+    assert {3, 5, 7} <= set(episode.skipped_frames)
+
+
+# Property-based: whatever the bytes, the readers answer with their own one-line error, never anything else.
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_SOME = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def _mutations(base: bytes):
+    """Bytes near a valid `base`: truncated, with bytes overwritten, or with random bytes spliced in."""
+    return st.one_of(
+        st.integers(0, len(base)).map(lambda n: base[:n]),
+        st.lists(st.tuples(st.integers(0, len(base) - 1), st.integers(0, 255)), min_size=1, max_size=8).map(
+            lambda edits: bytes(b if i not in dict(edits) else dict(edits)[i] for i, b in enumerate(base))),
+        st.tuples(st.integers(0, len(base)), st.binary(max_size=64)).map(lambda cut: base[: cut[0]] + cut[1] + base[cut[0]:]),
+        st.binary(max_size=512),
+    )
+
+
+@_SOME
+@given(data=_mutations(_jpeg()))
+def test_image_reader_answers_any_bytes_with_an_image_error(data):
+    from swam_pipeline.messages import ImageError, read_image
+
+    try:
+        rgb = read_image(data)
+    except ImageError:
+        return
+    assert rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3
+
+
+@_SOME
+@given(payload=st.one_of(st.binary(max_size=2048), st.builds(lambda d, f: __import__("foxglove_schemas_protobuf.CompressedImage_pb2", fromlist=["x"])
+                                                             .CompressedImage(data=d, format=f).SerializeToString(), _mutations(_jpeg()), st.text(max_size=8))))
+def test_live_payloads_are_parsed_or_refused_with_a_payload_error(payload):
+    from swam_pipeline.live import PayloadError, image_of, parse_payload
+
+    try:
+        image_of(parse_payload(payload, "application/protobuf;foxglove.CompressedImage", channels.CAMERA_IMAGE))
+    except PayloadError:
+        pass
+
+
+@pytest.fixture(scope="module")
+def small_mcap(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mcap") / "small.mcap"
+    _write(path, frames=4, chunk_size=300)
+    return path.read_bytes()
+
+
+@_SOME
+@given(data=st.data())
+def test_mcap_reader_answers_any_damage_with_an_input_error(small_mcap, tmp_path_factory, data):
+    damaged = data.draw(_mutations(small_mcap))
+    path = tmp_path_factory.mktemp("fuzz") / "f.mcap"
+    path.write_bytes(damaged)
+    try:
+        messages = _read_everything(path)
+    except InputError as error:
+        assert "f.mcap" in str(error)
+        return
+    assert damaged == small_mcap or len(messages) == 9
+
+
+def test_names_that_are_not_utf8_are_skipped_or_refused_in_one_line(tmp_path, capsys):
+    import os
+    import shutil
+
+    from conftest import make_gnm_dataset
+    from stages.cli import main
+
+    root = make_gnm_dataset(tmp_path / "data", lengths={"a0": 14, "a1": 14, "t0": 14}, splits=False)
+    shutil.copytree(root / "a1", os.fsdecode(bytes(root / "a1") + b"\xff\xfe"))
+    assert main(["decode", "--data", "recon", "--data-dir", str(root), "--run-dir", str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err
+    assert "its folder name is not valid UTF-8" in err and "Traceback" not in err
+    bad_run = os.fsdecode(bytes(tmp_path) + b"/run\xff")
+    assert main(["decode", "--data", "recon", "--data-dir", str(root), "--run-dir", bad_run]) == 2
+    _one_line_error(capsys, "is not valid UTF-8")

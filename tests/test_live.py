@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 
 import numpy as np
 import pytest
@@ -143,13 +144,14 @@ def test_frames_in_plans_out_and_the_session_is_recorded(run_dir, tmp_path, mcap
     assert (tmp_path / "scores" / "report.md").is_file()
 
 
-def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tmp_path):
+def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tmp_path, mcapcheck):
     endpoint = free_endpoint()
     bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap")
     listener = PlanListener(endpoint)
     key = channels.zenoh_key(channels.CAMERA_IMAGE)
     try:
-        huge_png = b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\x0dIHDR" + (100000).to_bytes(4, "big") * 2 + b"\x08\x02\x00\x00\x00"
+        header = b"IHDR" + (100000).to_bytes(4, "big") * 2 + b"\x08\x02\x00\x00\x00"
+        huge_png = b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\x0d" + header + zlib.crc32(header).to_bytes(4, "big")
         bad = [
             (b"\xff\xfe not protobuf \x00\x01", None),
             (Plan(id="x").SerializeToString(), channels.zenoh_encoding(channels.PLAN)),
@@ -170,8 +172,13 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
     assert code == 0 and listener.plans, log
     assert "5 payloads rejected" in log.splitlines()[-1]
     for reason in ("not a serialized foxglove.CompressedImage", "a swam.Plan message; expected foxglove.CompressedImage",
-                   "100000x100000 image, over the", "undecodable image", "over the 16777216 byte limit"):
+                   "100000x100000 image, over the", "unreadable JPEG header", "over the 16777216 byte limit"):
         assert reason in log
+    counted = ChannelReader(tmp_path / "live.mcap").metadata("swam.live")
+    for reason in ("not protobuf", "wrong schema", "bad image", "too large"):
+        assert int(counted[f"rejected {key} {reason}"]) >= 1, counted
+    assert int(counted["rejected"]) == 5
+    mcapcheck(tmp_path / "live.mcap")  # the rejected payloads were not recorded on typed channels
 
 
 def test_a_publisher_that_comes_back_is_served_again(run_dir, tmp_path):

@@ -25,7 +25,7 @@ import numpy as np
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.safe_pickle import load_pickle
 from swam_pipeline.datasets.specs import DatasetSpec
-from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.errors import InputError, MissingResourceError, is_utf8
 
 SPLITS = ("train", "val", "test")
 # Splits whose planning queries are drawn; every choice is made on val, and test is read by scoring alone.
@@ -117,6 +117,8 @@ class SplitDataset:
     spec: DatasetSpec
     splits_dir: pathlib.Path | None = None
     split_note: str = ""
+    # Trajectory folders skipped because their names are not valid UTF-8 (the decode stage warns of each).
+    unreadable_names: list[str] = []
     _splits: dict[str, list[str]]
 
     def trajectory_names(self, split: str) -> list[str]:
@@ -190,7 +192,9 @@ class GnmDataset(SplitDataset):
         return None
 
     def _all_trajectories(self) -> list[str]:
-        return sorted(p.parent.name for p in self.root.glob("*/traj_data.pkl"))
+        names = sorted(p.parent.name for p in self.root.glob("*/traj_data.pkl"))
+        self.unreadable_names = [name for name in names if not is_utf8(name)]
+        return [name for name in names if is_utf8(name)]
 
     def _read_splits(self) -> dict[str, list[str]]:
         if self.splits_dir is not None:
@@ -204,7 +208,11 @@ class GnmDataset(SplitDataset):
                     continue
                 if not path.is_file():
                     raise InputError(path, f"missing split file ({LAYOUT_HELP})")
-                splits[split] = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+                try:
+                    text = path.read_bytes().decode("utf-8")
+                except UnicodeDecodeError as error:
+                    raise InputError(path, f"not UTF-8 text (byte {error.start})") from None
+                splits[split] = [line.strip() for line in text.splitlines() if line.strip()]
             for first, second in (("train", "val"), ("train", "test"), ("val", "test")):
                 shared = sorted(set(splits[first]) & set(splits[second]))
                 if shared:

@@ -9,6 +9,7 @@ import numpy as np
 
 from swam_pipeline.datasets.logs.sampling import RateSampler, SampledLog, prepare_frame, quaternion_yaw
 from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.messages import MAX_IMAGE_PIXELS, MIN_IMAGE_SIDE, decode_image
 
 IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped", "geometry_msgs/msg/PoseStamped")
@@ -32,9 +33,10 @@ def _rosbags():
 def image_to_rgb(message, msgtype: str) -> np.ndarray | None:
     """RGB uint8 [H, W, 3] of a sensor_msgs image, None when its bytes do not decode."""
     if msgtype.endswith("CompressedImage"):
-        bgr = cv2.imdecode(np.frombuffer(bytes(message.data), np.uint8), cv2.IMREAD_COLOR)
-        return None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return decode_image(bytes(message.data))
     channels = _CHANNELS[message.encoding]
+    if message.width * message.height > MAX_IMAGE_PIXELS or min(message.width, message.height) < MIN_IMAGE_SIDE:
+        return None
     data = np.frombuffer(bytes(message.data), np.uint8)
     if message.step < message.width * channels or len(data) < message.step * message.height:
         return None
