@@ -4,8 +4,8 @@
 
 Each method is trained from scratch once per budget, with the same wall-clock budget on this machine
 (swam_pipeline.budget: the step count follows from the time of the first steps), as the pipeline
-trains it (the presets of `tiny`; gnm and nomad stop early on the val loss; nomad's temperature is
-chosen on val). nwm_nomad_x16 plans with the world model and the nomad of the same budget: its
+trains it (the presets of `tiny`; gnm and nomad keep the weights of their best val loss; nomad's
+temperature is chosen on val). nwm_nomad_x16 plans with the world model and the nomad of the same budget: its
 budget is one world model and one nomad. Every trained model plans --queries val queries and as many
 test queries (1 sampling seed, each query its own noise); the points go to <run-dir>/budget.json,
 which `swam score` draws as the report's first figure (val and test ATE against minutes, one line a

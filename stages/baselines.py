@@ -6,8 +6,8 @@ deltas, sampled with --seeds seeds at a temperature chosen on the val queries), 
 paper's NWM+NoMaD: nomad's candidates rolled out by the action-conditioned world model of `swam
 train --world-model`, ranked against the goal; scored as nwm_nomad_x2, _x4, _x8 and _x16) and
 nwm_cem (NWM's own planner: the cross-entropy method over straight-line paths with the same world
-model and ranking). gnm and nomad train under the same wall-clock budget as SWAM and stop early on
-their val loss; the world model under SWAM's too (`swam train --world-model`).
+model and ranking). gnm and nomad train under the same wall-clock budget as SWAM and keep the weights
+of their best val loss; the world model trains under SWAM's too (`swam train --world-model`).
 
 Each query's /plan (swam.Plan) carries the method's name, the seed of the sampling run (each query's
 noise is seeded by sampling.query_seed(seed, query id)) and its planning time in parts; for the

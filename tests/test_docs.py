@@ -5,11 +5,11 @@ from conftest import ROOT
 from swam_pipeline import channels
 
 
-def test_readme_lists_every_channel():
-    readme = (ROOT / "README.md").read_text()
+def test_the_foxglove_page_lists_every_channel():
+    page = (ROOT / "docs" / "foxglove.md").read_text()
     for topic, channel in channels.REGISTRY.items():
-        assert f"`{topic}`" in readme, f"README.md does not document {topic}"
-        assert channel.schema_name in readme
+        assert f"`{topic}`" in page, f"docs/foxglove.md does not document {topic}"
+        assert channel.schema_name in page
 
 
 def test_foxglove_layout_names_only_registered_topics():

@@ -388,3 +388,14 @@ def test_names_that_are_not_utf8_are_skipped_or_refused_in_one_line(tmp_path, ca
     bad_run = os.fsdecode(bytes(tmp_path) + b"/run\xff")
     assert main(["decode", "--data", "recon", "--data-dir", str(root), "--run-dir", bad_run]) == 2
     _one_line_error(capsys, "is not valid UTF-8")
+
+
+def test_an_output_that_cannot_be_written_is_one_line_and_leaves_nothing(micro, tmp_path, capsys):
+    from stages.cli import main
+
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("a file where the run folder should be")
+    root = next(p for p in micro.parent.iterdir() if p.name == "synthetic")
+    assert main(["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(blocker / "run")]) == 2
+    _one_line_error(capsys, "not-a-folder")
+    assert blocker.read_text() == "a file where the run folder should be"

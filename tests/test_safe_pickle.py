@@ -51,3 +51,16 @@ def test_truncated_and_missing_pickles_name_the_file(tmp_path):
         load_pickle(path)
     with pytest.raises(InputError, match="nope.pkl: file not found"):
         load_pickle(tmp_path / "nope.pkl")
+
+
+def test_a_pickle_whose_allowed_builder_raises_is_one_line(tmp_path):
+    import pytest
+
+    from swam_pipeline.datasets.safe_pickle import load_pickle
+    from swam_pipeline.errors import InputError
+
+    path = tmp_path / "codec.pkl"
+    # _codecs.encode (which protocol-2 pickles of bytes use) with a codec that does not exist: LookupError
+    path.write_bytes(b"c_codecs\nencode\n(Vx\nVno-such-codec\ntR.")
+    with pytest.raises(InputError, match="codec.pkl"):
+        load_pickle(path)

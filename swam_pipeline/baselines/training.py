@@ -37,7 +37,8 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
         on_step: Callable[[int, float], None] | None = None, val: PlanningSet | None = None,
         val_loss: Callable[[PlanningSet], float] | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
     """Minimise batch_loss(start, goal, rows, generator) over random batches of `data`; with `val` and `val_loss`, keep the
-    weights of the best val loss and stop early. Returns what the training cost (steps, samples, seconds, early stop)."""
+    weights of the best val loss (and stop early after `patience` evaluations without improvement, when it is set).
+    Returns what the training cost (steps, samples, seconds, the step whose weights were kept, whether it stopped early)."""
     if not len(data):
         raise ValueError("no training segments")
     generator = torch.Generator().manual_seed(config.seed)

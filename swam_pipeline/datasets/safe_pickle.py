@@ -61,7 +61,7 @@ def load_pickle(path: str | os.PathLike) -> Any:
         raise InputError(path, "file not found") from None
     except RefusedPickleError as error:
         raise InputError(path, f"unsafe pickle ({error})") from None
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, MemoryError) as error:
-        raise InputError(path, f"unreadable pickle ({type(error).__name__}: {error})") from None
     except OSError as error:
         raise InputError(path, f"cannot read ({error.strerror or error})") from None
+    except (Exception, RecursionError) as error:  # noqa: BLE001 - whatever a damaged or hostile pickle makes the allowed builders raise
+        raise InputError(path, f"unreadable pickle ({type(error).__name__}: {str(error)[:200]})") from None
