@@ -323,6 +323,12 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelR
     for path in [*sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")), *(f / BASELINE_MODELS / f.name / "train_report.json" for f in ablations)]:
         if path.is_file():
             training[path.parent.name] = _read_json(path)
+    for folder in sorted(p for p in (run_dir / SEEDS).glob("*") if p.is_dir()):  # the other training runs' costs, beside the run's
+        for name, path in [("swam", folder / CHECKPOINT / "train_report.json"), ("world_model", folder / WORLD_MODEL / "train_report.json"),
+                           *((p.parent.name, p) for p in sorted((folder / BASELINE_MODELS).glob("*/train_report.json")))]:
+            trained = _read_json(path) if path.is_file() else None
+            if trained and name in training:
+                training[name].setdefault("other_runs", []).append({"run": folder.name, **{k: trained.get(k) for k in ("steps", "seconds", "kept_step")}})
     info["training"] = training
     budgets = sorted({round(t["budget_s"]) for t in training.values() if t and t.get("budget_s")})
     info["training_budget"] = (f"{budgets[0]} s of wall-clock training each (steps follow from each method's measured step time)" if len(budgets) == 1

@@ -198,8 +198,11 @@ def _ate_cell(m: dict) -> str:
 def _training_cell(training: dict | None) -> str:
     if not training:
         return "—"
-    cell = f"{training['seconds'] / 60:.1f} min, {training['steps']} steps of {training['batch_size']}"
-    return cell + (" (stopped early)" if training.get("stopped_early") else "")
+    runs = [training, *training.get("other_runs", [])]
+    minutes, steps = [r["seconds"] / 60 for r in runs if r.get("seconds")], [r["steps"] for r in runs if r.get("steps")]
+    span = (lambda values, fmt: fmt(min(values)) if min(values) == max(values) else f"{fmt(min(values))}-{fmt(max(values))}")
+    cell = f"{span(minutes, lambda v: f'{v:.1f}')} min, {span(steps, str)} steps of {training['batch_size']}"
+    return cell + (f" ({len(runs)} runs)" if len(runs) > 1 else "") + (" (stopped early)" if training.get("stopped_early") else "")
 
 
 def report_markdown(document: dict, figures: dict[str, str]) -> str:
@@ -214,12 +217,12 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += [f"{run.get('queries', '?')} test queries{preset}, machine: {run.get('machine', '?')}.{split_text} "
               "ATE and RPE are in waypoint units (evo, translation part, no alignment, no scale correction, as NWM); success@tau: final position "
               "within tau of the goal. ± is the std over training runs where the method was trained several times (`make seeds`), otherwise over "
-              "sampling seeds of one trained model (which says nothing of how another training run would score). vs SWAM: better or worse only "
+              "sampling seeds of one trained model (which says nothing of how another training run would score). SWAM is: SWAM's standing against the method, better or worse only "
               "where the ATE gap exceeds the two methods' combined training-run std, else a tie.", ""]
     if figures.get("ATE against training minutes"):
         lines += [f"![ATE against training minutes]({figures['ATE against training minutes']})", ""]
     lines += ["## Planning (Table 2 analogue)", "",
-              "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | training | vs SWAM | paper ATE / RPE (RECON) | paper time (s, GPU) |",
+              "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | training | SWAM is | paper ATE / RPE (RECON) | paper time (s, GPU) |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
         paper = PAPER_TABLE2.get(name)
@@ -316,7 +319,7 @@ def ablation_lines(methods: dict) -> list[str]:
         return []
     tick = lambda on: "✓" if on else ""  # noqa: E731
     lines = ["", "## Ablation (Table 5 analogue)", "", "Each variant trained with the full model's budget on the same data, scored on the same queries.", "",
-             "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | vs SWAM | paper ATE / RPE / PSNR (RECON) |", "|---|---|---|---|---|---|---|---|---|"]
+             "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | SWAM is | paper ATE / RPE / PSNR (RECON) |", "|---|---|---|---|---|---|---|---|---|"]
     for name, (flags, paper) in ABLATION_ROWS.items():
         if name in methods:
             m = methods[name]
