@@ -99,7 +99,7 @@ pipeline: setup
 # swam_oracle_depth is the full model on the dataset's true depth (its own depth labels and latents);
 # swam_no_condition_encoder the full model without the ConditionEncoder beside the transformer, and
 # condition_encoder_only that encoder trained alone as a regressor (what joint modelling adds to it).
-ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only
+ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
@@ -109,6 +109,9 @@ ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
 ablation_steps_swam_oracle_depth := 'depth --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth" --backend dataset' 'latents --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth"'
 ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(1)" --preset $(PRESET) $(BUDGET) $(ablation_flags_$(1))' \
 	'denoise --run-dir "$(RUN_DIR)/ablation/$(1)" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/$(1)" --method $(1) --no-frames'
+# swam_vgar: the run's own model and samples, planned with VGAR's actions instead of the diffusion's.
+ablation_shared_swam_vgar := 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae 04_denoised.mcap ckpt
+ablation_chain_swam_vgar := 'refine --run-dir "$(RUN_DIR)/ablation/swam_vgar" --method swam_vgar --actions vgar --no-frames'
 ablation_chain_condition_encoder_only := 'baselines --run-dir "$(RUN_DIR)/ablation/condition_encoder_only" --preset $(PRESET) $(BUDGET) --methods condition_encoder_only'
 
 ablation: pipeline $(addprefix ablation-,$(ABLATIONS))

@@ -3,8 +3,8 @@
     python bench/bench_samplers.py --run-dir runs/synthetic [--limit 100] [--seeds 2]
 
 For each setting, plans the run's val queries with its checkpoint from the latent cache (as `swam
-denoise` + `swam refine` do, each query its own noise, VGAR applied, no frames decoded) and prints
-the ATE against the true 8 waypoints (waypoint units; the mean path's beside it), the denoising time
+denoise` + `swam refine` do, each query its own noise, no frames decoded) and prints the ATE against
+the true 8 waypoints of the plans from VGAR and of the diffusion's own actions (waypoint units; the mean path's beside it), the denoising time
 per query, and the setting with the lowest val ATE. The test queries are never read: the default
 is chosen here, and `swam score` alone reads test.
 """
@@ -19,7 +19,8 @@ import time
 
 import numpy as np
 
-from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
+from swam_pipeline.evaluation import mean_ate, plan_cached_sources, planning_rows, true_waypoints
+from swam_pipeline.planner import ACTION_SOURCES
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
@@ -55,14 +56,16 @@ def main(argv: list[str] | None = None) -> dict:
         kwargs = {} if args.noise_scale is None else {"noise_scale": args.noise_scale}
         planner = Planner.from_pretrained(args.ckpt or args.run_dir / "ckpt", sampler=sampler, steps=steps, timestep_spacing=spacing, **kwargs)
         began = time.perf_counter()
-        scores = [mean_ate(plan_cached(planner, val, rows, seed), truth) for seed in range(args.seeds)]
+        planned = [plan_cached_sources(planner, val, rows, seed) for seed in range(args.seeds)]
         seconds = (time.perf_counter() - began) / (len(rows) * args.seeds)
-        results[(sampler, steps, spacing)] = (float(np.mean(scores)), seconds)
-        print(f"  {sampler:5s} {steps:4d} steps, {spacing:8s}: val ATE {np.mean(scores):.3f}"
-              + (f" (seeds {', '.join(f'{s:.3f}' for s in scores)})" if args.seeds > 1 else "") + f", {seconds:.3f} s per query", flush=True)
+        for source in ACTION_SOURCES:
+            scores = [mean_ate(p[source], truth) for p in planned]
+            results[(sampler, steps, spacing, source)] = (float(np.mean(scores)), seconds)
+            print(f"  {sampler:5s} {steps:4d} steps, {spacing:8s}, actions from {source:9s}: val ATE {np.mean(scores):.3f}"
+                  + (f" (seeds {', '.join(f'{s:.3f}' for s in scores)})" if args.seeds > 1 else "") + f", {seconds:.3f} s per query", flush=True)
     best = min(results, key=lambda key: results[key][0])
-    print(f"lowest val ATE: {best[0]} {best[1]} steps, {best[2]} spacing ({results[best][0]:.3f})")
-    return {f"{s}:{n}:{sp}": value for (s, n, sp), value in results.items()}
+    print(f"lowest val ATE: {best[0]} {best[1]} steps, {best[2]} spacing, actions from {best[3]} ({results[best][0]:.3f})")
+    return {":".join(map(str, key)): value for key, value in results.items()}
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
 from swam_pipeline.live import INPUTS, LiveBridge
 from swam_pipeline.mcap_io import ChannelWriter
-from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, Planner
+from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, Planner
 from swam_pipeline.sampling import TIMESTEP_SPACINGS
 
 NAME = "live"
@@ -50,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--actions", choices=ACTION_SOURCES, default=DEFAULT_ACTION_SOURCE, help="VGAR's actions or the diffusion's own")
     parser.add_argument("--device", default="cpu")
 
 
@@ -57,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     planner = Planner.from_pretrained(args.ckpt, vae=args.vae, sampler=args.sampler, steps=args.steps, device=args.device, noise_scale=args.noise_scale,
-                                      timestep_spacing=args.timestep_spacing)
+                                      timestep_spacing=args.timestep_spacing, action_source=args.actions)
     depth_backend = load_backend(args.depth_backend, args.depth_weights, device=args.device) if args.depth_backend else None
     record = None if args.no_record else args.record or pathlib.Path("runs/live") / f"live-{datetime.datetime.now():%Y%m%d-%H%M%S}.mcap"
 

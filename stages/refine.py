@@ -23,7 +23,7 @@ from swam_pipeline.frames import segment_poses, true_path
 from swam_pipeline.mcap_io import ChannelWriter, from_timestamp
 from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import Planner, actions_to_plan_arrays
+from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, Planner, actions_to_plan_arrays
 from swam_pipeline.tensors import from_tensor
 
 NAME = "refine"
@@ -37,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames")
     parser.add_argument("--method", default="swam", help="the name the plans are scored under (an ablation variant's, under <run>/ablation/<name>)")
+    parser.add_argument("--actions", choices=ACTION_SOURCES, default=DEFAULT_ACTION_SOURCE,
+                        help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
 
@@ -45,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     denoised_path, decoded_path, latents_path = args.run_dir / DENOISED, args.run_dir / DECODED, args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
     output = args.run_dir / "05_plan.mcap"
-    config = {"ckpt": str(checkpoint.resolve()), "frames": not args.no_frames, "method": args.method}
+    config = {"ckpt": str(checkpoint.resolve()), "frames": not args.no_frames, "method": args.method, "actions": args.actions}
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -55,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = read_run_file(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    planner = Planner.from_pretrained(checkpoint, device=args.device)
+    planner = Planner.from_pretrained(checkpoint, device=args.device, action_source=args.actions)
     to_model = functools.partial(_to_model, device=args.device)
     first_seed = min((s.seed for s in samples), default=0)
     with tqdm(samples, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:

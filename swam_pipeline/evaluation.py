@@ -13,7 +13,7 @@ import torch
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import LatentSegments
-from swam_pipeline.planner import Planner, actions_to_plan_arrays
+from swam_pipeline.planner import ACTION_SOURCES, Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import query_seed
 
 
@@ -31,15 +31,27 @@ def true_waypoints(segments: LatentSegments, rows: list[int]) -> np.ndarray:
 
 
 def plan_cached(planner: Planner, segments: LatentSegments, rows: list[int], seed: int = 0) -> np.ndarray:
-    """[R, 8, 2] waypoints the planner plans (after VGAR) from the cached start and goal latents; each query its own noise."""
+    """[R, 8, 2] waypoints the planner plans from the cached start and goal latents; each query its own noise."""
+    return plan_cached_sources(planner, segments, rows, seed, (planner.action_source,))[planner.action_source]
+
+
+def plan_cached_sources(planner: Planner, segments: LatentSegments, rows: list[int], seed: int = 0,
+                        sources: tuple[str, ...] = ACTION_SOURCES) -> dict[str, np.ndarray]:
+    """{action source: [R, 8, 2] waypoints} from one denoising pass per query: VGAR's and the diffusion's own actions."""
     use_depth = planner.model.config.use_depth
-    planned = []
-    for row in rows:
-        batch = {k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()}
-        denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
-                                           batch["goal_depth"] if use_depth else None, query_seed(seed, segments.ids[row]))
-        planned.append(actions_to_plan_arrays(planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens), 1.0)[1])
-    return np.stack(planned)
+    planned = {source: [] for source in sources}
+    chosen = planner.action_source
+    try:
+        for row in rows:
+            batch = {k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()}
+            denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
+                                               batch["goal_depth"] if use_depth else None, query_seed(seed, segments.ids[row]))
+            for source in sources:
+                planner.action_source = source
+                planned[source].append(actions_to_plan_arrays(planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens), 1.0)[1])
+    finally:
+        planner.action_source = chosen
+    return {source: np.stack(waypoints) for source, waypoints in planned.items()}
 
 
 def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:

@@ -35,6 +35,11 @@ PLANNER_FILE = "planner.json"
 # each chosen on the val queries by bench/bench_samplers.py and bench/bench_temperature.py (README, "Planning").
 DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING = "ddim", 5, "trailing"
 DEFAULT_NOISE_SCALE = 0.25
+# Where a plan's actions come from: the diffusion's own denoised actions, or VGAR's refinement of the final-layer tokens
+# (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of three training
+# runs at tiny (docs/results.md).
+ACTION_SOURCES = ("diffusion", "vgar")
+DEFAULT_ACTION_SOURCE = "diffusion"
 
 
 @dataclass
@@ -72,12 +77,16 @@ def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndar
 class Planner:
     def __init__(self, model: SWAMTransformer, vae, training_scheduler: DDPMScheduler, spacing: float, sampler: str = DEFAULT_SAMPLER,
                  steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = DEFAULT_NOISE_SCALE,
-                 timestep_spacing: str = DEFAULT_TIMESTEP_SPACING, depth_backend: DepthBackend | None = None):
+                 timestep_spacing: str = DEFAULT_TIMESTEP_SPACING, depth_backend: DepthBackend | None = None,
+                 action_source: str = DEFAULT_ACTION_SOURCE):
         if model.config.latent_channels != vae.config.latent_channels:
             raise InputError("checkpoint", f"the model expects {model.config.latent_channels}-channel latents but the VAE makes {vae.config.latent_channels}-channel ones")
         self.model, self.vae = model.to(device).eval(), vae.to(device).eval()
         self.training_scheduler, self.spacing = training_scheduler, spacing
         self.sampler, self.steps, self.device, self.noise_scale, self.timestep_spacing = sampler, steps, device, noise_scale, timestep_spacing
+        if action_source not in ACTION_SOURCES:
+            raise InputError(f"action source {action_source!r}", f"expected one of {', '.join(ACTION_SOURCES)}")
+        self.action_source = action_source
         # Estimates start and goal depth from RGB; None, or a backend that reads shipped depth: depth must be given.
         self.depth_backend = depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None
         self.image_size = (int(vae.config.sample_height), int(vae.config.sample_width))
@@ -142,9 +151,10 @@ class Planner:
 
     @torch.no_grad()
     def refine(self, denoised_actions: torch.Tensor, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> np.ndarray:
-        """VGAR and its action head on the final-layer tokens; without VGAR, the diffusion's own actions."""
-        if self.model.vgar is None:
-            return denoised_actions[0].cpu().numpy()
+        """VGAR and its action head on the final-layer tokens; without VGAR (or with action_source "diffusion"), the
+        diffusion's own actions."""
+        if self.model.vgar is None or self.action_source == "diffusion":
+            return denoised_actions[0].clamp(-1.0, 1.0).cpu().numpy()  # the normalised actions' range, as NoMaD clips its samples
         return self.model.unstandardize_actions(self.model.refine_actions(action_tokens, visual_tokens))[0].cpu().numpy()
 
     @torch.no_grad()

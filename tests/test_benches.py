@@ -33,7 +33,8 @@ def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, 
     bench = _bench(name)
     monkeypatch.setenv(HELD_OUT_ENV, "test")
     results = bench.main(["--run-dir", str(run_dir), *argv])
-    assert len(results) == 2 and all(value is not None for value in results.values())
+    # bench_samplers scores each setting's plans twice: VGAR's actions and the diffusion's own
+    assert len(results) == (4 if name == "bench_samplers" else 2) and all(value is not None for value in results.values())
     monkeypatch.setenv(HELD_OUT_ENV, "val")  # the guard is live: the same bench with val held out fails
     with pytest.raises(HeldOutSplitError):
         bench.main(["--run-dir", str(run_dir), *argv])
