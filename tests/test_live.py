@@ -172,7 +172,7 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
     assert code == 0 and listener.plans, log
     assert "5 payloads rejected" in log.splitlines()[-1]
     for reason in ("not a serialized foxglove.CompressedImage", "a swam.Plan message; expected foxglove.CompressedImage",
-                   "100000x100000 image, over the", "unreadable JPEG header", "over the 16777216 byte limit"):
+                   "100000x100000 image, over the", "truncated JPEG", "over the 16777216 byte limit"):
         assert reason in log
     counted = ChannelReader(tmp_path / "live.mcap").metadata("swam.live")
     for reason in ("not protobuf", "wrong schema", "bad image", "too large"):

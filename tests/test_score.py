@@ -151,7 +151,13 @@ def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
     document = json.loads((run / "scores.json").read_text())
     joint, swam = document["methods"]["cogvideox_joint"], document["methods"]["swam"]
     assert joint["seeds"] == [0, 1] and joint["queries"] == 3 and joint["psnr"] > 0 and joint["depth_psnr"] is None
-    assert joint["ate"] != swam["ate"] and swam["depth_psnr"] > 0
+    assert swam["depth_psnr"] > 0
+    from swam_pipeline.mcap_io import ChannelReader
+
+    planned = {(r.message.id, r.message.seed): [[w.x, w.y] for w in r.message.waypoints_units]
+               for r in ChannelReader(variant / "05_plan.mcap").messages([channels.PLAN.topic])}
+    scored_plans = {(q["id"], q["seed"]): q["pred_xy"] for q in document["per_query"] if q["method"] == "cogvideox_joint"}
+    assert scored_plans.keys() == planned.keys() and all(np.allclose(scored_plans[k], planned[k]) for k in planned)  # the variant's own plans
     report = (run / "report.md").read_text()
     assert "Table 5 analogue" in report and "| cogvideox_joint |" in report.split("Table 5 analogue")[1]
 
