@@ -152,6 +152,15 @@ class Warnings:
         return f"{self.count} warning{'s' if self.count != 1 else ''}" if self.count else "no warnings"
 
 
+def step_progress(bar, every: int = 10):
+    """on_step(step, loss) for a training loop: advances the progress bar and shows the loss every `every` steps."""
+    def on_step(step: int, loss: float) -> None:
+        bar.update(1)
+        if step % every == 0:
+            bar.set_postfix(loss=f"{loss:.4f}")
+    return on_step
+
+
 def report(stage: str, text: str) -> None:
     print(f"swam {stage}: {text}", file=sys.stderr)
 

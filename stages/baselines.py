@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date, read_run_file, non_negative_float, non_negative_int, positive_int
+from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date, read_run_file, non_negative_float, non_negative_int, positive_int, step_progress
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
@@ -210,7 +210,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
         config = _training_config(TRAIN_PRESETS[presets_name], args)
         with tqdm(desc=f"baselines: {REGRESSOR}", unit="step") as bar:
             model, result = train_condition_regressor(load_segments(reader), load_segments(reader, "val"), presets_name, config,
-                                                      on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")))
+                                                      on_step=step_progress(bar, 1))
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
             model.save_pretrained(folder)
             (folder / TRAIN_REPORT).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
@@ -236,7 +236,7 @@ def _train(args, name: str, model_class, kwargs: dict, train_config, train_funct
             bar.total = steps
             bar.refresh()
 
-        result = train_function(model, training, train_config, on_step=lambda step, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.3f}")),
+        result = train_function(model, training, train_config, on_step=step_progress(bar, 1),
                                 val=val, on_budget=on_budget)
     with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
         model.save_pretrained(folder)

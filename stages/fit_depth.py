@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, add_budget_argument, budget_seconds, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int
+from stages._common import DECODED, add_budget_argument, budget_seconds, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int, step_progress
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
 from swam_pipeline.depth.mono import DEPTH_FIT_PRESETS, fit_depth
@@ -63,12 +63,7 @@ def run(args: argparse.Namespace) -> int:
     rgb, depth = _load(decoded, chosen, "training")
     val_rgb, val_depth = _load(decoded, val, "val")
     with tqdm(desc="fit-depth", unit="step") as bar:
-        def on_step(step: int, loss: float) -> None:
-            bar.update(1)
-            if step % 20 == 0:
-                bar.set_postfix(loss=f"{loss:.4f}")
-
-        model, summary = fit_depth(config, rgb, depth, val_rgb, val_depth, on_step)
+        model, summary = fit_depth(config, rgb, depth, val_rgb, val_depth, step_progress(bar, 20))
     with atomic_folder(output) as staging:
         model.save_pretrained(staging)
         (staging / FIT_REPORT).write_text(json.dumps({"preset": args.preset, "training_frames": len(rgb), "val_frames": len(val_rgb), **summary}, indent=2))

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int
+from stages._common import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int, step_progress
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import read_episode_frames
@@ -65,12 +65,7 @@ def run(args: argparse.Namespace) -> int:
     held_rgb, held_depth = _held_out(decoded, depth, val, config.held_out_frames)
 
     with tqdm(total=config.steps, desc="fit-vae", unit="step") as bar:
-        def on_step(step: int, loss: float) -> None:
-            bar.update(1)
-            if step % 10 == 0:
-                bar.set_postfix(loss=f"{loss:.4f}")
-
-        vae, fit = fit_vae(config, rgb, depth_maps, held_rgb, held_depth, on_step)
+        vae, fit = fit_vae(config, rgb, depth_maps, held_rgb, held_depth, step_progress(bar, 10))
     with atomic_folder(output) as staging:
         vae.save_pretrained(staging)
         fit_summary = {"preset": args.preset, "steps": fit.steps, "seconds": round(fit.seconds, 1), "rgb_psnr_db": round(fit.rgb_psnr_db, 2),

@@ -24,7 +24,8 @@ import torch.nn.functional as F
 from diffusers import AutoencoderKLCogVideoX
 from diffusers.models.autoencoders.autoencoder_kl_cogvideox import CogVideoXCausalConv3d
 
-from swam_pipeline.errors import InputError, MissingResourceError, check_finite_step
+from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.optim import take_step
 
 
 @dataclass(frozen=True)
@@ -205,10 +206,7 @@ def fit_vae(config: VAEConfig, rgb: list[np.ndarray], depth: list[np.ndarray], h
         posterior = vae.encode(x).latent_dist
         reconstruction = vae.decode(posterior.sample()).sample
         loss = torch.nn.functional.mse_loss(reconstruction, x) + config.kl_weight * posterior.kl().mean()
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        check_finite_step(step, {"reconstruction + kl": loss}, float(torch.nn.utils.clip_grad_norm_(vae.parameters(), 1.0)))
-        optimizer.step()
+        take_step(optimizer, loss, step, "reconstruction + kl", vae.parameters(), 1.0)
         schedule.step()
         report.losses.append(loss.item())
         if on_step:

@@ -25,7 +25,7 @@ from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_delt
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, action_statistics
 from swam_pipeline.model.transformer import ConditionEncoder, SWAMTransformer
-from swam_pipeline.errors import check_finite_step
+from swam_pipeline.optim import take_step
 
 
 class ConditionRegressor(ModelMixin, ConfigMixin):
@@ -87,11 +87,7 @@ def train_condition_regressor(data: LatentSegments, val: LatentSegments, preset:
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
         loss = loss_of(data.ends(rows[torch.randint(len(rows), (per_step,), generator=generator)]))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        check_finite_step(step, {"regression": loss}, float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)))
-        optimizer.step()
-        loss_value = float(loss.detach())
+        loss_value = take_step(optimizer, loss, step, "regression", model.parameters(), config.grad_clip)
         if on_step is not None:
             on_step(step, loss_value)
         schedule.record(step, time.perf_counter() - step_began)

@@ -13,7 +13,7 @@ import torch
 
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.budget import BudgetedSchedule
-from swam_pipeline.errors import check_finite_step
+from swam_pipeline.optim import take_step
 
 
 @dataclass(frozen=True)
@@ -55,11 +55,7 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
         start, goal = to_input(data.frames[data.start_rows[rows]]), to_input(data.frames[data.goal_rows[rows]])
         loss = batch_loss(start, goal, rows, generator)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        loss_value = float(loss.detach())
-        check_finite_step(step, {"loss": loss_value})
-        optimizer.step()
+        loss_value = take_step(optimizer, loss, step)
         if on_step is not None:
             on_step(step, loss_value)
         if (steps := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:

@@ -24,8 +24,9 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.budget import BudgetedSchedule
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
-from swam_pipeline.errors import InputError, check_finite_step
+from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.optim import take_step
 
 MAX_INVERSE_DEPTH = 10.0  # 1/m: nothing nearer than 10 cm
 
@@ -155,11 +156,7 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
         flip = torch.rand(len(rows), generator=generator) < 0.5  # a mirrored view is as likely a scene
         batch, target = torch.where(flip[:, None, None, None], batch.flip(-1), batch), torch.where(flip[:, None, None], targets[rows].flip(-1), targets[rows])
         loss = nn.functional.l1_loss(model(batch), target)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        loss_value = float(loss.detach())
-        check_finite_step(step, {"l1": loss_value})
-        optimizer.step()
+        loss_value = take_step(optimizer, loss, step, "l1")
         if on_step is not None:
             on_step(step, loss_value)
         schedule.record(step, time.perf_counter() - step_began)
