@@ -83,13 +83,8 @@ def single_frame_fast_path(module: torch.nn.Module) -> None:
 VAE_PRESETS: dict[str, VAEConfig] = {
     # 32x32 frames -> 4 x 8 x 8 latents: seconds per step on 2 cores, for tests and smoke runs.
     "micro": VAEConfig(block_out_channels=(8, 16, 16), latent_channels=4, norm_num_groups=4, sample_size=(32, 32), steps=30, batch_size=8, held_out_frames=32),
-    # 64x64 frames -> 8 x 16 x 16 latents (4x spatial compression). Measured on 2 cores (bench/bench_vae.py, on a machine
-    # ~20 % slower than the earlier figures'): batches of 8 clips, 2,000 steps: 27.5 / 36.9 dB (RGB / depth) in 452 s;
-    # batches of 16 (0.42 s a step against 0.22 s), 1,300 steps: 26.6 / 35.4 dB in 502 s, 1,200 steps 26.4 / 35.0 in
-    # 510 s. Other trials (batches of 16, 1,300 steps): 4 channels at lr 4e-3 with a quarter depth 24.2 / 34.3;
-    # 8 channels so 25.4 / 35.3; 16 channels at lr 6e-3 with 15 % depth 25.6 / 33.9 in 491 s.
-    # (The earlier 8x preset, (8, 16, 32, 64) with 16 channels, reached 21.2 / 30.5 dB in 587 s.) 1,600 steps keep the
-    # default pipeline within its 45 minutes now that it also fits a depth network and trains every method for 4 minutes.
+    # 64x64 frames -> 8 x 16 x 16 latents (4x spatial compression): many small batches beat fewer large ones in equal time
+    # (the trials: docs/results.md, "The VAE preset"); 1,600 steps keep the default pipeline within its 45 minutes.
     "tiny": VAEConfig(block_out_channels=(8, 16, 32), latent_channels=8, steps=1600, batch_size=8, learning_rate=6e-3, depth_fraction=0.15),
 }
 

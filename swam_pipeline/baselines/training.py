@@ -26,8 +26,8 @@ class BaselineTrainConfig:
     budget_s: float = 0.0
     warmup_steps: int = 30
     # The val loss is measured every `val_every` steps and the weights of the best are kept (0: no val loss); training
-    # stops once it has not improved for `patience` of those (0: never, the whole budget is spent). Measured at tiny:
-    # with patience 4 GNM stopped at step 700 of the 2,600 its budget bought, its learning rate still high.
+    # stops once it has not improved for `patience` of those (0: never, the whole budget is spent; stopping early left
+    # GNM's learning rate high at a quarter of its budget, docs/results.md).
     val_every: int = 50
     patience: int = 0
 

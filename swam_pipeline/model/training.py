@@ -58,10 +58,9 @@ class TrainConfig:
     use_depth: bool = True
     use_tsr: bool = True
     use_vgar: bool = True
-    # VGAR's loss (and TSR's, which sees VGAR's output) trains the VGAR module only, not the backbone under it. Measured
-    # at tiny (one training run each, 100 queries): with the gradient flowing into the shared final-layer tokens, the
-    # diffusion's own actions scored ATE 1.32 / 1.29 (seeds 0 / 1) against 1.26 / 1.19 with it stopped, and the variant
-    # without VGAR 1.18: the regression pulled the tokens away from what the denoiser needs. False: the paper's wording.
+    # VGAR's loss (and TSR's, which sees VGAR's output) trains the VGAR module only, not the backbone under it: flowing
+    # into the shared final-layer tokens it pulled them away from what the denoiser needs (docs/model.md). False: the
+    # paper's wording.
     vgar_stop_gradient: bool = True
     lambda_tsr: float = 0.1
     num_train_timesteps: int = 1000
@@ -106,10 +105,9 @@ PREDICTION_TYPES = ("epsilon", "v_prediction")
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3,
                          condition_loss_weight=1.0, condition_batch_size=8),
-    # v-prediction: measured on the epsilon tiny model, its constant error at t >= 800 turned every DDIM sample into
-    # noise once divided by sqrt(alpha_bar); in a 300-step trial v-prediction cut the DDIM-5 sample error from 4.1 to 0.9.
-    # The condition loss, its 5x learning rate and 64 extra segments per step: measured over 600 steps, the x0 estimate
-    # of the actions at t = T (start and goal only) reached ATE 1.44 against 1.48 without them and 1.55 for the mean path.
+    # v-prediction: an epsilon model's error at large t, divided by sqrt(alpha_bar), turned DDIM samples into noise. The
+    # condition loss, its learning-rate scale and extra segments make the action tokens read start and goal. The
+    # measurements behind both: docs/results.md.
     "tiny": TrainConfig(preset="tiny", steps=1500, budget_s=PRESET_BUDGET_S["tiny"], batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
                         prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
 }
