@@ -28,3 +28,11 @@ def test_foxglove_layout_names_only_registered_topics():
 
     walk(layout["layout"])
     assert sorted(leaves) == sorted(layout["configById"])
+
+
+def test_the_readme_is_a_front_door_and_every_link_resolves():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 150
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", page.read_text()):
+            assert (page.parent / target).exists(), f"{page.name} links to {target}, which does not exist"
