@@ -234,13 +234,8 @@ def add_budget_argument(parser, default: str) -> None:
 
 
 def budget_seconds(args) -> float | None:
-    """--budget-minutes in seconds (None when not given); a count that is not a positive number is refused."""
-    minutes = args.budget_minutes
-    if minutes is None:
-        return None
-    if not (minutes > 0 and minutes != float("inf")):
-        raise InputError(f"--budget-minutes {minutes}", "must be a positive number of minutes")
-    return 60.0 * minutes
+    """--budget-minutes in seconds (None when not given; its type refuses anything but a finite positive number)."""
+    return None if args.budget_minutes is None else 60.0 * args.budget_minutes
 
 
 def _number(kind, test, requirement: str):

@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                   for name in (PLAN, BASELINES) if (folder / name).is_file()]
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
-    frame_runs = [folder for folder in (run_dir, *ablations) if (folder / DENOISED).is_file()]
+    frame_runs = [folder for folder in (run_dir, *ablations) if (folder / DENOISED).is_file() and (folder / PLAN).is_file()]
     config = {"frames": not args.no_frames, "diagnostics": not args.no_diagnostics, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
               "scored_frames": SCORED_FRAMES, "training_runs": [label for label, _ in training_runs]}
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
@@ -111,12 +111,16 @@ def run(args: argparse.Namespace) -> int:
     nwm = (read_run_file(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None) or {}
     lpips, lpips_note = load_lpips(args.lpips_weights)
     frames = _FrameScorer(run_dir, decoded, lpips)
+    methods_of = {folder: _plan_method(folder) for folder in (run_dir, *ablations) if (folder / PLAN).is_file()}
     image_metrics, strip = {}, None  # (method, query id, seed) -> frame metrics
     if not args.no_frames:
+        scored = {}  # resolved 04_denoised -> its frame metrics: a variant planning from the run's own samples shares them
         for folder in frame_runs:
-            method = next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
-            samples = [r.message for r in read_run_file(folder / DENOISED).messages([channels.DENOISED.topic])]
-            metrics, folder_strip = frames.score(samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method)
+            method, samples_path = methods_of[folder], (folder / DENOISED).resolve()
+            if samples_path not in scored:
+                samples = [r.message for r in read_run_file(samples_path).messages([channels.DENOISED.topic])]
+                scored[samples_path] = frames.score(samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method)
+            metrics, folder_strip = scored[samples_path]
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
             strip = folder_strip if folder == run_dir else strip
         rollouts = [r.message for r in read_run_file(run_dir / BASELINES).messages([channels.WORLD_MODEL_ROLLOUT.topic])] if (run_dir / BASELINES).is_file() else []
@@ -124,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         for method in dict.fromkeys(sample.method for sample in rollouts):
             metrics, _ = frames.score([s for s in rollouts if s.method == method], Planner.from_pretrained(world_model, world_model=True), method)
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
-    diagnostics = {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, ablations, truth, reverse_truth)
+    diagnostics = {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth)
     scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0], float(p.planning_latency_s),
                          image=image_metrics.get((p.method, p.id, int(p.seed)), {}) if label == "0" else {}, run=label,
                          time_breakdown={part.name: part.seconds for part in p.time_breakdown}) for label, p in plans]
@@ -151,16 +155,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, ablations: list, truth: dict, reverse_truth: dict) -> dict:
-    """Per joint model (the run's and each ablation variant's): its actions' sensitivity to the conditions and the ATE of its
-    clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test queries (one sampling seed), from each
-    model's own latent cache (an oracle variant's holds the true depth)."""
+def _plan_method(folder: pathlib.Path) -> str:
+    """The method a folder's 05_plan.mcap plans under (its first plan's)."""
+    return next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
+
+
+def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, methods_of: dict, truth: dict, reverse_truth: dict) -> dict:
+    """Per joint model (the run's and each ablation variant's, each checkpoint once): its actions' sensitivity to the conditions
+    and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test queries (one sampling seed),
+    from each model's own latent cache (an oracle variant's holds the true depth)."""
     from swam_pipeline.diagnostics import condition_diagnostics
 
-    results, caches = {}, {}
-    for folder in (run_dir, *ablations):
-        if not (folder / PLAN).is_file():
+    results, caches, diagnosed = {}, {}, set()
+    for folder, method in methods_of.items():
+        model = (checkpoint if folder == run_dir else folder / CHECKPOINT).resolve()
+        if model in diagnosed:
             continue
+        diagnosed.add(model)
         cache = (folder / LATENTS).resolve()
         if cache not in caches:
             caches[cache] = load_segments(read_run_file(cache), "test")
@@ -169,8 +180,7 @@ def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, abla
         if len(rows) < 2:
             continue
         ids = [latents.ids[row] for row in rows]
-        method = next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
-        planner = Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT)
+        planner = Planner.from_pretrained(model)
         results[method] = condition_diagnostics(planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids]))
     return results
 

@@ -33,12 +33,12 @@ from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
 
 from swam_pipeline import __version__, channels
-from swam_pipeline.atomic import OUTPUT_ERRNOS
+from swam_pipeline.atomic import OUTPUT_ERRNOS, STAGING
 from swam_pipeline.channels import Channel
 from swam_pipeline.errors import InputError
 
 NS_PER_S = 1_000_000_000
-TEMP_MARK = ".tmp-"
+TEMP_MARK = STAGING
 
 
 def to_timestamp(time_ns: int) -> Timestamp:
@@ -95,26 +95,20 @@ class ChannelWriter:
         self._writer.add_metadata(name, data)
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if isinstance(exc, OSError) and exc.errno in OUTPUT_ERRNOS:
-            self._file.close()
-            self._temp_path.unlink(missing_ok=True)
-            raise InputError(self.path, f"cannot write ({exc.strerror})") from None
         try:
             if exc_type is None:
                 self._writer.finish()
                 self._file.flush()
                 os.fsync(self._file.fileno())
-            self._file.close()
-            if exc_type is None:
+                self._file.close()
                 os.replace(self._temp_path, self.path)
         except OSError as error:
-            exc_type = type(error)
             raise InputError(self.path, f"cannot write ({error.strerror})") from None
         finally:
-            if not self._file.closed:
-                self._file.close()
-            if exc_type is not None:
-                self._temp_path.unlink(missing_ok=True)
+            self._file.close()
+            self._temp_path.unlink(missing_ok=True)  # gone already once renamed into place
+        if isinstance(exc, OSError) and exc.errno in OUTPUT_ERRNOS:
+            raise InputError(self.path, f"cannot write ({exc.strerror})") from None
 
 
 @dataclass(frozen=True)
@@ -160,35 +154,31 @@ class ChannelReader:
             self.paths = part_files(path)
         else:
             self.paths = [pathlib.Path(p) for p in path]
-        self._summaries = {p: verify_file(p) for p in self.paths}
-
-    def _summary(self, path: pathlib.Path):
-        return self._summaries[path]
+        self._verified = {p: verify_file(p) for p in self.paths}
 
     def topics(self) -> dict[str, int]:
         """Message count per topic, over all files."""
         counts: dict[str, int] = {}
-        for path in self.paths:
-            summary = self._summary(path)
-            for channel_id, channel in summary.channels.items():
-                counts[channel.topic] = counts.get(channel.topic, 0) + summary.statistics.channel_message_counts.get(channel_id, 0)
+        for verified in self._verified.values():
+            for topic, count in _message_counts(verified.summary).items():
+                counts[topic] = counts.get(topic, 0) + count
         return counts
 
     def metadata(self, name: str) -> dict[str, str] | None:
         """The first metadata record called `name`, from the first file that has one."""
         for path in self.paths:
             with _as_input_error(path, "corrupt metadata"), open(path, "rb") as f:
-                for record in _seeking_reader(f, self._summary(path)).iter_metadata():
+                for record in _seeking_reader(f, self._verified[path]).iter_metadata():
                     if record.name == name:
                         return dict(record.metadata)
         return None
 
     def _iter_file(self, path: pathlib.Path, topics, start_ns, end_ns) -> Iterator[Record]:
-        summary = self._summary(path)
+        verified = self._verified[path]
         whole = start_ns is None and end_ns is None
         counts: dict[str, int] = {}
         with _as_input_error(path, "corrupt MCAP data"), open(path, "rb") as f:
-            for schema, mcap_channel, message in _seeking_reader(f, summary).iter_messages(topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True):
+            for schema, mcap_channel, message in _seeking_reader(f, verified).iter_messages(topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True):
                 channel = channels.REGISTRY.get(mcap_channel.topic)
                 where = f"{path} {mcap_channel.topic} at {message.log_time} ns"
                 if channel is None:
@@ -202,7 +192,7 @@ class ChannelReader:
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
                 yield Record(channel, decoded, message.log_time)
         if whole:
-            expected = _message_counts(summary)
+            expected = _message_counts(verified.summary)
             for topic in expected if topics is None else topics:
                 if counts.get(topic, 0) != expected.get(topic, 0):
                     raise InputError(path, f"{topic}: read {counts.get(topic, 0)} messages, the file's summary counts {expected.get(topic, 0)} (corrupt file)")
@@ -248,9 +238,18 @@ def _as_input_error(path: pathlib.Path, what: str):
         raise InputError(path, f"{what} ({detail})") from None
 
 
-def _seeking_reader(stream, summary) -> SeekingReader:
-    reader = SeekingReader(stream, validate_crcs=True)
-    reader._summary = summary  # verified once by verify_file: not parsed again on every read
+@dataclass(frozen=True)
+class VerifiedFile:
+    """What verify_file found: the file's summary, and whether its whole data section was checked against its CRC (then a
+    read need not check each chunk's CRC again)."""
+
+    summary: object
+    data_crc_checked: bool
+
+
+def _seeking_reader(stream, verified: VerifiedFile) -> SeekingReader:
+    reader = SeekingReader(stream, validate_crcs=not verified.data_crc_checked)
+    reader._summary = verified.summary  # verified once by verify_file: not parsed again on every read
     return reader
 
 
@@ -259,10 +258,10 @@ _FOOTER = struct.Struct("<BQQQI")
 _MAGIC = b"\x89MCAP0\r\n"
 _DATA_END_SIZE = 1 + 8 + 4
 _DATA_END_OPCODE = 0x0F
-_verified: dict[tuple, object] = {}
+_verified: dict[tuple, VerifiedFile] = {}
 
 
-def verify_file(path: str | os.PathLike):
+def verify_file(path: str | os.PathLike) -> VerifiedFile:
     """The file's summary, once its magic, summary CRC and data section CRC (where the writer stored them) are checked.
 
     Raises InputError naming the file for anything that is not a complete, undamaged MCAP file. The
@@ -313,6 +312,6 @@ def verify_file(path: str | os.PathLike):
             if crc != data_crc:
                 raise InputError(path, "corrupt MCAP data section (CRC mismatch)")
         f.seek(0)
-        summary = SeekingReader(f).get_summary()
-    _verified[key] = summary
-    return summary
+        verified = VerifiedFile(SeekingReader(f).get_summary(), bool(data_crc))
+    _verified[key] = verified
+    return verified

@@ -150,10 +150,10 @@ class Planner:
         return denoise(self.model, scheduler, start_rgb, goal_rgb, start_depth, goal_depth, self.latent_frames, 8, generator, noise_scale=self.noise_scale)
 
     @torch.no_grad()
-    def refine(self, denoised_actions: torch.Tensor, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> np.ndarray:
-        """VGAR and its action head on the final-layer tokens; without VGAR (or with action_source "diffusion"), the
-        diffusion's own actions."""
-        if self.model.vgar is None or self.action_source == "diffusion":
+    def refine(self, denoised_actions: torch.Tensor, action_tokens: torch.Tensor, visual_tokens: torch.Tensor, source: str | None = None) -> np.ndarray:
+        """The plan's actions from `source` (default: the planner's action_source): VGAR and its action head on the
+        final-layer tokens, or (also for a model without VGAR) the diffusion's own actions."""
+        if self.model.vgar is None or (source or self.action_source) == "diffusion":
             return denoised_actions[0].clamp(-1.0, 1.0).cpu().numpy()  # the normalised actions' range, as NoMaD clips its samples
         return self.model.unstandardize_actions(self.model.refine_actions(action_tokens, visual_tokens))[0].cpu().numpy()
 
