@@ -46,7 +46,6 @@ from swam_pipeline.sampling import query_seed
 from swam_pipeline.tensors import to_tensor
 
 NAME = "baselines"
-HELP = "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every test query: 05_baselines.mcap"
 # Trained methods: presets (model kwargs, training config), model class, training function.
 TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
 NWM, CEM = "nwm_nomad", "nwm_cem"

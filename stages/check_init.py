@@ -17,7 +17,6 @@ from stages._common import report, non_negative_int, positive_float
 from swam_pipeline.model import BACKBONE_KEYS, SWAM_PRESETS, SWAMTransformer, init_difference, load_cogvideox_transformer, swam_from_cogvideox
 
 NAME = "check-init"
-HELP = "check that SWAM built from CogVideoX weights reproduces CogVideoX's output (new inputs at zero)"
 TOLERANCE = 1e-5
 
 

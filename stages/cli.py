@@ -1,7 +1,7 @@
 """The `swam` command: one subcommand per stage.
 
 Only the chosen stage's module is imported, so light commands (`swam replay`, `swam world`) do
-not pay for torch, diffusers and transformers; `swam --help` imports them all to list them.
+not pay for torch, diffusers and transformers, and `swam --help` imports none.
 """
 
 from __future__ import annotations
@@ -14,11 +14,24 @@ import time
 
 from swam_pipeline.errors import InputError, MissingResourceError, TrainingDiverged, is_utf8
 
-# Subcommand -> its module in stages/, in pipeline order.
+# Subcommand -> (its module in stages/, its one-line help), in pipeline order. The help lives here so that `swam --help`
+# lists the stages without importing them.
 STAGES = {
-    "world": "world", "decode": "decode", "export-gnm": "export_gnm", "fit-depth": "fit_depth", "depth": "depth", "fit-vae": "fit_vae",
-    "latents": "latents", "train": "train", "denoise": "denoise", "refine": "refine", "baselines": "baselines", "score": "score", "live": "live", "replay": "replay",
-    "check-init": "check_init",
+    "world": ("world", "render the synthetic world (true depth and poses) in the layout of the real datasets"),
+    "decode": ("decode", "decode a dataset folder (NWM/GNM layout) into 01_decoded.mcap"),
+    "export-gnm": ("export_gnm", "write a run's decoded frames as a dataset folder in the NWM/GNM layout (for the reference code)"),
+    "fit-depth": ("fit_depth", "train the library's monocular depth network (RGB in, depth out) on the training split's true depth: <run>/depth_model/"),
+    "depth": ("depth", "label every frame with (pseudo-)depth estimated from RGB (the learned network of fit-depth, Depth Anything 3 or V2) or the dataset's own (the oracle)"),
+    "fit-vae": ("fit_vae", "fit the preset's CogVideoX VAE on the run's RGB frames and depth (when no pretrained VAE is given)"),
+    "latents": ("latents", "encode every frame, training segment and evaluation query with the frozen VAE into 03_latents.mcap"),
+    "train": ("train", "train the SWAM joint world-action model on the latent cache"),
+    "denoise": ("denoise", "run SWAM's reverse process once per evaluation query: RGB-D latents and actions in one pass"),
+    "refine": ("refine", "apply VGAR and the action head to the denoised tokens, decode the predicted RGB-D frames: 05_plan.mcap"),
+    "baselines": ("baselines", "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every test query: 05_baselines.mcap"),
+    "score": ("score", "score every method's plans on the test queries with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"),
+    "live": ("live", "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)"),
+    "replay": ("replay", "publish a recorded camera channel and goal over zenoh (swam/camera/image, swam/goal/image)"),
+    "check-init": ("check_init", "check that SWAM built from CogVideoX weights reproduces CogVideoX's output (new inputs at zero)"),
 }
 
 
@@ -34,11 +47,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
     if only is None:
         commands.add_parser("chain", help="run several stage command lines in one process (see `swam chain --help`)")
-    for name, module_name in STAGES.items():
-        if only is not None and name != only:
+    for name, (module_name, help_text) in STAGES.items():
+        if name != only:
+            commands.add_parser(name, help=help_text)  # listed only: the chosen stage alone is imported
             continue
         stage = importlib.import_module(f"stages.{module_name}")
-        sub = commands.add_parser(name, help=stage.HELP, description=stage.HELP)
+        sub = commands.add_parser(name, help=help_text, description=help_text)
         stage.add_arguments(sub)
         sub.set_defaults(run=stage.run)
     return parser

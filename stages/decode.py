@@ -26,7 +26,6 @@ from swam_pipeline.messages import (
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
 
 NAME = "decode"
-HELP = "decode a dataset folder (NWM/GNM layout) into 01_decoded.mcap"
 CAMERA_HEIGHT_M = 0.5  # where the camera frame is drawn in the 3D panel; the layout does not record it
 
 

@@ -31,7 +31,6 @@ from swam_pipeline.sampling import SAMPLERS, TIMESTEP_SPACINGS, query_seed
 from swam_pipeline.tensors import to_tensor
 
 NAME = "denoise"
-HELP = "run SWAM's reverse process once per evaluation query: RGB-D latents and actions in one pass"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -21,7 +21,6 @@ from swam_pipeline.mcap_io import ChannelWriter
 from swam_pipeline.messages import compressed_image, decode_image, depth_array, depth_image, encode_jpeg
 
 NAME = "depth"
-HELP = "label every frame with (pseudo-)depth estimated from RGB (the learned network of fit-depth, Depth Anything 3 or V2) or the dataset's own (the oracle)"
 DEFAULT_WEIGHTS = {"depth-anything-3": "models/depth-anything-3", "depth-anything-v2": "models/depth-anything-v2"}
 
 

@@ -24,7 +24,6 @@ from swam_pipeline.messages import depth_array, planar_position_yaw
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 
 NAME = "export-gnm"
-HELP = "write a run's decoded frames as a dataset folder in the NWM/GNM layout (for the reference code)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

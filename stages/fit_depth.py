@@ -25,7 +25,6 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.frames import read_true_depth_frames
 
 NAME = "fit-depth"
-HELP = "train the library's monocular depth network (RGB in, depth out) on the training split's true depth: <run>/depth_model/"
 FIT_REPORT = "fit_report.json"
 
 

@@ -23,7 +23,6 @@ from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.vae import VAE_PRESETS, fit_vae
 
 NAME = "fit-vae"
-HELP = "fit the preset's CogVideoX VAE on the run's RGB frames and depth (when no pretrained VAE is given)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

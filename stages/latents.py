@@ -28,7 +28,6 @@ from swam_pipeline.tensors import to_tensor
 from swam_pipeline.vae import encode, load_vae, temporal_compression
 
 NAME = "latents"
-HELP = "encode every frame, training segment and evaluation query with the frozen VAE into 03_latents.mcap"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

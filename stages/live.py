@@ -28,7 +28,6 @@ from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, DEFAULT
 from swam_pipeline.sampling import TIMESTEP_SPACINGS
 
 NAME = "live"
-HELP = "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)"
 STATUS_EVERY_S = 10.0
 
 

@@ -27,7 +27,6 @@ from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, Planner
 from swam_pipeline.tensors import from_tensor
 
 NAME = "refine"
-HELP = "apply VGAR and the action head to the denoised tokens, decode the predicted RGB-D frames: 05_plan.mcap"
 START_FRAME = "plan_start"
 PLANNED, TRUE = (0.2, 0.5, 1.0, 1.0), (0.1, 0.8, 0.2, 1.0)
 

@@ -21,7 +21,6 @@ from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.messages import image_format
 
 NAME = "replay"
-HELP = "publish a recorded camera channel and goal over zenoh (swam/camera/image, swam/goal/image)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

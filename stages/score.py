@@ -44,7 +44,6 @@ from swam_pipeline.scoring import QueryScore, machine_description, plot_figures,
 from swam_pipeline.tensors import from_tensor
 
 NAME = "score"
-HELP = "score every method's plans on the test queries with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"
 # Written by bench/bench_budget.py: val and test ATE against training minutes, the report's main figure.
 BUDGET_JSON = "budget.json"
 # Frames 1-7 of the 8 predicted are scored; the 8th is the goal, which SWAM is given.

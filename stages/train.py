@@ -27,12 +27,12 @@ from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
+from swam_pipeline.model.transformer import FRAME_PRIORS
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, TRAIN_REPORT_FILE, TRAINING_FORMAT, WORLD_MODEL_PRESETS, action_statistics, clean_estimate, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, TRAIN_REPORT_FILE, TRAINING_FORMAT, WORLD_MODEL_PRESETS, action_statistics, clean_estimate, noise_batch, StepRecord, build_model, make_scheduler, train
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
-HELP = "train the SWAM joint world-action model on the latent cache"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
     parser.add_argument("--no-condition-encoder", action="store_true",
                         help="ablation: no ConditionEncoder beside the transformer (the action tokens read start and goal through the transformer alone)")
+    parser.add_argument("--frame-prior", choices=FRAME_PRIORS,
+                        help="what the frames are diffused relative to: none (the latents) or blend (their residual from the blend of start and "
+                             "goal latents; default: the preset's)")
+    parser.add_argument("--pair-condition", action="store_true", help="every frame slot also carries the start and goal latents")
+    parser.add_argument("--condition-to-frames", action="store_true", help="the condition encoder's vector also modulates the frame tokens")
     parser.add_argument("--vgar-into-backbone", action="store_true",
                         help="let VGAR's loss train the backbone's final-layer tokens too (the paper's wording; measured worse at tiny)")
     parser.add_argument("--world-model", action="store_true",
@@ -80,6 +85,9 @@ def config_from_args(args: argparse.Namespace):
         flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar, use_condition_encoder=not args.no_condition_encoder)
         if args.vgar_into_backbone:
             flags["vgar_stop_gradient"] = False
+        if args.frame_prior:
+            flags["frame_prior"] = args.frame_prior
+        flags.update({name: True for name in ("pair_condition", "condition_to_frames") if getattr(args, name)})
     return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
 
 
@@ -95,8 +103,9 @@ def run(args: argparse.Namespace) -> int:
     checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
     settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length,
                 "format": TRAINING_FORMAT}
-    if config.use_condition_encoder:
-        del settings["use_condition_encoder"]  # at its default it leaves the fingerprint as it was before the switch existed
+    for switch in ("use_condition_encoder", "frame_prior", "condition_to_frames", "pair_condition", "frame_loss_weight", "action_loss_weight"):
+        if settings[switch] == getattr(TrainConfig, switch):
+            del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
     if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
         report(NAME, f"{checkpoint} is up to date")
@@ -227,20 +236,13 @@ class _Previews:
 
         rows = self.data.lengths[min(self.data.lengths)]
         batch = self.data.batch(rows[torch.tensor([0, len(rows) // 2])])
-        generator = torch.Generator().manual_seed(0)
         t = torch.full((2,), self.scheduler.config.num_train_timesteps // 2)
-        noise = torch.randn(batch["target_rgb"].shape, generator=generator)
-        frames = batch["target_rgb"].shape[1]
-        depth_args = {}
-        if self.config.use_depth:
-            depth_args = {"noisy_depth": self.scheduler.add_noise(batch["target_depth"], torch.randn(batch["target_depth"].shape, generator=generator), t),
-                          "depth_condition": model.conditions(batch["start_depth"], batch["goal_depth"], frames)}
+        noised = noise_batch(model, self.scheduler, batch, t, torch.Generator().manual_seed(0), self.config.use_depth, self.config.world_model)
         was_training = model.training
         model.eval()
-        noisy = self.scheduler.add_noise(batch["target_rgb"], noise, t)
-        out = model(noisy, model.conditions(batch["start_rgb"], batch["goal_rgb"], frames), torch.randn(2, 8, 2, generator=generator), t, **depth_args)
+        out = model(**noised.inputs)
         model.train(was_training)
-        estimate = clean_estimate(self.scheduler, noisy, out.rgb, t)
+        estimate = noised.latents("rgb", clean_estimate(self.scheduler, noised.inputs["noisy_rgb"], out.rgb, t))
         shown = []
         for sample in range(2):
             true = tensor_to_rgb(decode(self.vae, batch["target_rgb"][sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]

@@ -14,7 +14,6 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.world.layout import WORLD_PRESETS, is_current, write_world
 
 NAME = "world"
-HELP = "render the synthetic world (true depth and poses) in the layout of the real datasets"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -75,6 +75,26 @@ def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndar
 
 
 class Planner:
+    r"""
+    Plans from two RGB frames with a trained SWAM model: depth estimated, start and goal encoded, one reverse pass over
+    frames and actions, the plan's actions taken from the diffusion (or VGAR), the predicted frames decoded if asked.
+
+    Parameters:
+        model (`SWAMTransformer`): the trained model (`Planner.from_pretrained` loads a `swam train` checkpoint).
+        vae (`AutoencoderKLCogVideoX`): the VAE whose latents the model was trained on.
+        training_scheduler (`DDPMScheduler`): the model's training schedule; the sampler takes its betas and target.
+        spacing (`float`): metres per waypoint unit of the training data (the plan's metric scale).
+        sampler (`str`, defaults to `"ddim"`): `"ddim"`, `"dpm++"` or `"ddpm"`.
+        steps (`int`, defaults to 5): sampling steps (DDPM: None for all of them).
+        device (`str`, defaults to `"cpu"`): where the model runs.
+        noise_scale (`float`, defaults to 0.25): scale of the initial noise (the sampling temperature, chosen on val).
+        timestep_spacing (`str`, defaults to `"trailing"`): diffusers' timestep spacing, `"leading"`, `"trailing"` or
+            `"linspace"`.
+        depth_backend (`DepthBackend`, *optional*): estimates start and goal depth from RGB; without one, a model
+            that uses depth must be given it.
+        action_source (`str`, defaults to `"diffusion"`): the plan's actions: the diffusion's own, or `"vgar"`'s.
+    """
+
     def __init__(self, model: SWAMTransformer, vae, training_scheduler: DDPMScheduler, spacing: float, sampler: str = DEFAULT_SAMPLER,
                  steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = DEFAULT_NOISE_SCALE,
                  timestep_spacing: str = DEFAULT_TIMESTEP_SPACING, depth_backend: DepthBackend | None = None,

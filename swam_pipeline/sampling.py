@@ -76,6 +76,7 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
     batch, channels, height, width = start_rgb.shape
     device = start_rgb.device
     noise = lambda *shape: (torch.randn(shape, generator=generator) * noise_scale).to(device)
+    priors = {"rgb": model.frame_prior(start_rgb, goal_rgb, num_frames)}
     goal_rgb = torch.zeros_like(start_rgb) if goal_rgb is None else goal_rgb
     actions = noise(batch, horizon, model.config.action_dim) if given_actions is None else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
     states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": actions}
@@ -83,6 +84,7 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
     if model.config.use_depth:
         states["depth"] = noise(batch, num_frames, channels, height, width)
         conditions["depth"] = model.conditions(start_depth, goal_depth, num_frames)
+        priors["depth"] = model.frame_prior(start_depth, goal_depth, num_frames)
     schedulers = {name: copy.deepcopy(scheduler) for name in states}
     rotary = model.rotary_embedding(num_frames, height, width, device)
 
@@ -105,4 +107,5 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
     # The final-layer tokens of the clean state, for VGAR; a world model's rollout (given actions) needs no VGAR.
     final = out if given_actions is not None else forward(0)
     actions = model.unstandardize_actions(states["actions"])
-    return Denoised(states["rgb"], states.get("depth"), actions, final.visual_tokens, final.action_tokens, time.perf_counter() - began)
+    latents = {name: states[name] if priors[name] is None else states[name] + priors[name] for name in priors}
+    return Denoised(latents["rgb"], latents.get("depth"), actions, final.visual_tokens, final.action_tokens, time.perf_counter() - began)

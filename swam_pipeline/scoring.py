@@ -58,6 +58,7 @@ EXTRA_ABLATIONS = {
     "swam_no_condition_encoder": "the full model without the ConditionEncoder: the action tokens read start and goal through the transformer alone",
     "condition_encoder_only": "SWAM's ConditionEncoder trained alone as a regressor on the same latents: what the joint model adds to it",
     "swam_vgar": "the full model planning with VGAR's refined actions (the paper's); swam plans with the diffusion's own, chosen on val",
+    "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the goal slot is then given)",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}

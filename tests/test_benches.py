@@ -5,6 +5,7 @@ import swam_pipeline  # noqa: F401
 import importlib.util
 import pathlib
 
+import numpy as np
 import pytest
 
 from conftest import ROOT, micro_run
@@ -38,6 +39,16 @@ def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, 
     monkeypatch.setenv(HELD_OUT_ENV, "val")  # the guard is live: the same bench with val held out fails
     with pytest.raises(HeldOutSplitError):
         bench.main(["--run-dir", str(run_dir), *argv])
+
+
+def test_the_frames_bench_trains_and_measures_on_val_only(run_dir, monkeypatch):
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    summary = _bench("bench_frames").main(["--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--queries", "2",
+                                           "--set", "frame_prior='blend'"])
+    final = summary["history"][-1]
+    assert final["step"] == 2 and summary["set"] == {"frame_prior": "blend"}
+    assert all(np.isfinite(final[key]) for key in ("goal_psnr@T", "x0_mse@999", "psnr[ddim5t]", "ate[diffusion]", "sensitivity[goal_replaced]"))
+    assert summary["floors"]["blend"] > 0 and summary["vae_goal_psnr"] > 0
 
 
 def test_fitting_and_training_never_read_the_test_split(tmp_path, monkeypatch):

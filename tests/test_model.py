@@ -144,3 +144,48 @@ def test_the_rotary_grid_crop_is_diffusers_own():
     for src in [(4, 4), (8, 8), (30, 45), (60, 90), (7, 13), (13, 7), (1, 50)]:
         for target in [(4, 4), (45, 30), (90, 60), (8, 16)]:
             assert get_resize_crop_region_for_grid(src, *target) == reference(src, *target)
+
+
+def test_blend_prior_makes_the_goal_slot_the_given_goal_and_sampling_adds_it_back():
+    from diffusers import DDPMScheduler
+
+    from swam_pipeline.model.training import noise_batch
+    from swam_pipeline.sampling import denoise, make_sampler
+
+    torch.manual_seed(0)
+    model = SWAMTransformer(**{**SWAMTransformer.load_config_from_preset("micro"), "frame_prior": "blend"}).eval()
+    start, goal = torch.randn(2, 4, 8, 8), torch.randn(2, 4, 8, 8)
+    prior = model.frame_prior(start, goal, 8)
+    torch.testing.assert_close(prior[:, -1], goal)
+    torch.testing.assert_close(prior[:, 3], 0.5 * start + 0.5 * goal)
+    torch.testing.assert_close(model.frame_prior(start, None, 8)[:, 5], start)  # a world model knows no goal
+    scheduler = DDPMScheduler(num_train_timesteps=1000, prediction_type="v_prediction")
+    target = torch.randn(2, 8, 4, 8, 8)
+    target[:, -1] = goal
+    batch = {"target_rgb": target, "target_depth": target, "start_rgb": start, "goal_rgb": goal, "start_depth": start, "goal_depth": goal,
+             "actions": torch.zeros(2, 8, 2)}
+    noised = noise_batch(model, scheduler, batch, torch.tensor([10, 900]), torch.Generator().manual_seed(0), use_depth=True)
+    assert noised.clean["rgb"][:, -1].abs().max() < 1e-6  # the goal slot's residual: nothing to learn
+    torch.testing.assert_close(noised.latents("rgb", noised.clean["rgb"]), target)
+    sampler = make_sampler("ddim", scheduler, 3)
+    plain = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro")).eval()
+    plain.load_state_dict(model.state_dict())
+    with_prior = denoise(model, sampler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(1))
+    without = denoise(plain, sampler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(1))
+    torch.testing.assert_close(with_prior.rgb, without.rgb + prior)  # same weights, same draws: the samples differ by the prior only
+    torch.testing.assert_close(with_prior.depth, without.depth + prior)
+
+
+def test_pair_condition_puts_start_and_goal_in_every_slot_and_condition_to_frames_starts_silent():
+    torch.manual_seed(0)
+    condition = SWAMTransformer.conditions(torch.randn(1, 4, 8, 8), torch.randn(1, 4, 8, 8), 8)
+    paired = SWAMTransformer.pair(condition)
+    assert paired.shape == (1, 8, 8, 8, 8)
+    torch.testing.assert_close(paired[:, 4, :4], condition[:, 0])
+    torch.testing.assert_close(paired[:, 2, 4:], condition[:, -1])
+    config = SWAMTransformer.load_config_from_preset("micro")
+    model = SWAMTransformer(**{**config, "pair_condition": True, "condition_to_frames": True})
+    assert model.backbone.patch_embed.proj.in_channels == 2 * 4 * 4
+    torch.testing.assert_close(model.condition_frames_proj.weight, torch.zeros_like(model.condition_frames_proj.weight))
+    out = model(torch.randn(1, 8, 4, 8, 8), condition, torch.randn(1, 8, 2), torch.tensor([500]), torch.randn(1, 8, 4, 8, 8), condition)
+    assert out.rgb.shape == (1, 8, 4, 8, 8) and torch.isfinite(out.rgb).all()

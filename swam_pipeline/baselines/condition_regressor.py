@@ -29,6 +29,19 @@ from swam_pipeline.optim import take_step
 
 
 class ConditionRegressor(ModelMixin, ConfigMixin):
+    r"""
+    SWAM's `ConditionEncoder` trained alone as a regressor of the clean actions (the `condition_encoder_only` row).
+
+    Parameters:
+        latent_channels (`int`, defaults to 8): channels of each VAE latent.
+        use_depth (`bool`, defaults to `True`): read the depth latents of start and goal beside the RGB ones.
+        width (`int`, defaults to 32): the encoder's channels (SWAM's `condition_width`).
+        out_dim (`int`, defaults to 128): width of the encoder's vector.
+        horizon, action_dim (`int`): actions per plan and numbers per action.
+        action_mean, action_std (`tuple[float, ...]`): statistics of the NWM-normalised training actions; the
+            regressor predicts them standardised.
+    """
+
     @register_to_config
     def __init__(self, latent_channels: int = 8, use_depth: bool = True, width: int = 32, out_dim: int = 128, horizon: int = 8, action_dim: int = 2,
                  action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0)):

@@ -25,6 +25,19 @@ def _block(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
 
 
 class GNMPolicy(ModelMixin, ConfigMixin):
+    r"""
+    GNM's siamese regressor (Shah et al. 2023, reduced): a CNN encodes start and goal images alike, their features are
+    compared as [s, g, g - s, s * g] and a head regresses the waypoints.
+
+    Parameters:
+        in_channels (`int`, defaults to 3): image channels.
+        widths (`tuple[int, ...]`): channels of the encoder's convolution blocks (all but the last halve the resolution).
+        head_width (`int`, defaults to 96): channels of the comparison head.
+        hidden (`int`, defaults to 256): width of the head's last hidden layer (NoMaD's context vector).
+        horizon (`int`, defaults to 8): waypoints per plan.
+        image_size (`tuple[int, int]`): (height, width) the frames are fitted to.
+    """
+
     @register_to_config
     def __init__(self, in_channels: int = 3, widths: tuple[int, ...] = (24, 48, 64, 64), head_width: int = 96, hidden: int = 256,
                  horizon: int = 8, image_size: tuple[int, int] = (64, 64)):

@@ -57,6 +57,21 @@ class _FiLMBlock(nn.Module):
 
 
 class NoMaDPolicy(ModelMixin, ConfigMixin):
+    r"""
+    A NoMaD-like goal-conditioned diffusion policy: GNM's trunk gives a context vector, a 1D convolutional denoiser
+    over the waypoint deltas is FiLM-conditioned on the context and the timestep.
+
+    Parameters:
+        in_channels, widths, head_width, horizon, image_size: the GNM trunk's (`GNMPolicy`).
+        context_dim (`int`, defaults to 256): width of the context vector (the trunk's last hidden layer).
+        hidden (`int`, defaults to 128): channels of the denoiser's residual blocks.
+        num_blocks (`int`, defaults to 4): FiLM residual blocks.
+        action_mean, action_std (`tuple[float, ...]`): statistics of the NWM-normalised training deltas; the policy
+            diffuses them standardised.
+        temperature (`float`, defaults to 1.0): scale of the initial and every step's sampling noise (chosen on val).
+        prediction_type (`str`, defaults to `"v_prediction"`): the diffusion target, `"epsilon"` or `"v_prediction"`.
+    """
+
     @register_to_config
     def __init__(self, in_channels: int = 3, widths: tuple[int, ...] = (24, 48, 64, 64), head_width: int = 96, context_dim: int = 256,
                  hidden: int = 128, num_blocks: int = 4, horizon: int = 8, image_size: tuple[int, int] = (64, 64),

@@ -1,7 +1,16 @@
-"""Model presets: `micro` for tests (seconds), `tiny` for the default pipeline (minutes on 2 cores),
-and the shapes of the real CogVideoX transformers for users with their weights and GPUs."""
+"""What each preset is, in one place: `micro` for tests (seconds), `tiny` for the default pipeline (minutes on 2
+cores), and the shapes of the real CogVideoX transformers for users with their weights and GPUs.
+
+SWAM_PRESETS holds the model's shape (SWAMTransformer arguments), TRAIN_PRESETS how it trains (TrainConfig),
+WORLD_MODEL_PRESETS nwm_nomad's world model, which shares SWAM's shape and budget.
+"""
 
 from __future__ import annotations
+
+import dataclasses
+
+from swam_pipeline.budget import PRESET_BUDGET_S
+from swam_pipeline.model.config import TrainConfig
 
 SWAM_PRESETS: dict[str, dict] = {
     # Latents of the micro VAE: 4 channels, 8x8.
@@ -19,4 +28,20 @@ SWAM_PRESETS: dict[str, dict] = {
     "cogvideox-5b": dict(latent_channels=16, num_attention_heads=48, attention_head_dim=64, time_embed_dim=512, text_embed_dim=4096, num_layers=42,
                          sample_width=90, sample_height=60, sample_frames=49, temporal_compression_ratio=4, use_rotary_positional_embeddings=True,
                          condition_width=128),
+}
+
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3,
+                         condition_loss_weight=1.0, condition_batch_size=8),
+    # v-prediction: an epsilon model's error at large t, divided by sqrt(alpha_bar), turned DDIM samples into noise. The
+    # condition loss, its learning-rate scale and extra segments make the action tokens read start and goal. The
+    # measurements behind both: docs/results.md.
+    "tiny": TrainConfig(preset="tiny", steps=1500, budget_s=PRESET_BUDGET_S["tiny"], batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
+                        prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
+}
+
+# nwm_nomad's world model: SWAM's backbone and preset, RGB only, under SWAM's training budget.
+WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
+    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0)
+    for name, config in TRAIN_PRESETS.items()
 }

@@ -1,7 +1,7 @@
 """Training SWAM: the joint DDPM objective, TSR, checkpoints that resume exactly, data parallelism.
 
-Objective (the paper's Sec. 3.4): epsilon prediction on everything diffused (RGB latents, depth
-latents, actions; each modality's mean squared error, summed, so that 16 action numbers weigh as
+Objective (the paper's Sec. 3.4): the DDPM objective, epsilon or v prediction, on everything
+diffused (RGB latents, depth latents, actions; each modality's mean squared error, summed, so that 16 action numbers weigh as
 much as thousands of latent numbers), plus lambda_TSR * ||p_hat_N - p_G|| / N, where p_hat_N sums
 the x0 estimates of the actions in waypoint units and p_G is the true goal position. With VGAR,
 its action head regresses the clean actions from the final-layer tokens (detached by default:
@@ -27,10 +27,12 @@ import torch.distributed as dist
 from diffusers import DDPMScheduler
 
 from swam_pipeline.atomic import atomic_folder, recover_folder
-from swam_pipeline.budget import PRESET_BUDGET_S, StepBudget, warmup_cosine
+from swam_pipeline.budget import StepBudget, warmup_cosine
 from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
+from swam_pipeline.model.config import PREDICTION_TYPES, TrainConfig
 from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.model.presets import TRAIN_PRESETS, WORLD_MODEL_PRESETS  # noqa: F401  (re-exported beside train())
 from swam_pipeline.model.transformer import SWAMTransformer
 
 MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
@@ -41,82 +43,6 @@ TRAIN_REPORT_FILE = "train_report.json"
 # 2: actions diffused standardised; 3: the condition encoder feeds the action tokens; 4: VGAR on detached tokens;
 # 5: wall-clock budgets, and the val split held out of training.
 TRAINING_FORMAT = 5
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    preset: str = "tiny"
-    steps: int = 3000
-    # Wall-clock seconds of training; when positive, `steps` is set from the time of the first steps (swam_pipeline.budget)
-    # so that every learned method gets the same budget on this machine. 0: train `steps` steps.
-    budget_s: float = 0.0
-    batch_size: int = 16
-    learning_rate: float = 1e-4
-    adam_eps: float = 1e-15
-    warmup_steps: int = 100  # the paper's 1,000 on its 10x longer runs
-    grad_clip: float = 1.0
-    use_depth: bool = True
-    use_tsr: bool = True
-    use_vgar: bool = True
-    # VGAR's loss (and TSR's, which sees VGAR's output) trains the VGAR module only, not the backbone under it: flowing
-    # into the shared final-layer tokens it pulled them away from what the denoiser needs (docs/model.md). False: the
-    # paper's wording.
-    vgar_stop_gradient: bool = True
-    lambda_tsr: float = 0.1
-    num_train_timesteps: int = 1000
-    beta_schedule: str = "squaredcos_cap_v2"
-    bf16: bool = False
-    gradient_checkpointing: bool = False
-    checkpoint_every: int = 500
-    seed: int = 0
-    # Variable-length training: temporal RoPE positions of longer segments are interpolated into
-    # this many latent frames (the 9-frame segment's 8); 0 for fixed-length training.
-    rope_base_frames: int = 0
-    # "epsilon" (the paper's objective) or "v_prediction": an epsilon model's small error at high noise levels is
-    # multiplied by 1/sqrt(alpha_bar) when the clean sample is rebuilt; v-prediction keeps it bounded.
-    prediction_type: str = "epsilon"
-    # The action-conditioned world model of the nwm_nomad baselines (NWM's two-stage planner): the same backbone,
-    # trained to denoise the frames given the start frame and the clean actions; no goal, no action loss.
-    world_model: bool = False
-    # Weight of the auxiliary regression of the clean (standardised) actions from the condition encoder's vector, as
-    # GNM regresses its path: a direct signal at every noise level, where the diffusion loss needs the conditions only
-    # at high noise. Segments longer than the model's horizon (variable-length training) skip it. 0: none.
-    condition_loss_weight: float = 0.0
-    # The condition encoder's learning rate, as a multiple of learning_rate (a small CNN learns faster than the blocks).
-    condition_lr_scale: float = 1.0
-    # Extra segments per step for the condition loss alone: the encoder is a small CNN on two latents, so it can see
-    # many more segments per step than the transformer at little cost. 0: only the step's batch.
-    condition_batch_size: int = 0
-    # The ConditionEncoder beside the transformer (the preset's condition_width); False: the action tokens read start and
-    # goal through the transformer alone (the swam_no_condition_encoder ablation).
-    use_condition_encoder: bool = True
-
-    def __post_init__(self):
-        if self.world_model and (self.use_tsr or self.use_vgar):
-            raise InputError("world model", "has no actions to regularise or refine: train it without TSR and VGAR")
-
-    def model_kwargs(self) -> dict:
-        kwargs = {"use_depth": self.use_depth, "use_vgar": self.use_vgar, "rope_base_frames": self.rope_base_frames}
-        return {**kwargs, "condition_width": 0} if self.world_model or not self.use_condition_encoder else kwargs
-
-
-PREDICTION_TYPES = ("epsilon", "v_prediction")
-
-TRAIN_PRESETS: dict[str, TrainConfig] = {
-    "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3,
-                         condition_loss_weight=1.0, condition_batch_size=8),
-    # v-prediction: an epsilon model's error at large t, divided by sqrt(alpha_bar), turned DDIM samples into noise. The
-    # condition loss, its learning-rate scale and extra segments make the action tokens read start and goal. The
-    # measurements behind both: docs/results.md.
-    "tiny": TrainConfig(preset="tiny", steps=1500, budget_s=PRESET_BUDGET_S["tiny"], batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
-                        prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
-}
-
-# nwm_nomad's world model: SWAM's backbone and preset, RGB only, under SWAM's training budget.
-WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
-    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0)
-    for name, config in TRAIN_PRESETS.items()
-}
 
 
 def make_scheduler(config: TrainConfig) -> DDPMScheduler:
@@ -153,24 +79,54 @@ def trajectory_scale_loss(clean_actions: torch.Tensor, goal_position: torch.Tens
     return (endpoint - goal_position).norm(dim=-1).mean() / clean_actions.shape[1]
 
 
+@dataclass
+class Noised:
+    """One forward pass's inputs, drawn for a batch at `timesteps`, and what they were made from.
+
+    clean["rgb"] and clean["depth"] are what is diffused: the latents, or their residual from the model's frame prior
+    (prior[...]; None without one). Actions are standardised; a world model's are given clean."""
+
+    timesteps: torch.Tensor
+    inputs: dict[str, torch.Tensor | None]  # the model's keyword arguments
+    clean: dict[str, torch.Tensor | None]  # rgb, depth, actions
+    noise: dict[str, torch.Tensor | None]
+    prior: dict[str, torch.Tensor | None]
+
+    def latents(self, name: str, diffused: torch.Tensor) -> torch.Tensor:
+        """A clean estimate of the diffused `name` ("rgb", "depth") as latents, the prior added back."""
+        return diffused if self.prior[name] is None else diffused + self.prior[name]
+
+
+def noise_batch(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, timesteps: torch.Tensor, generator: torch.Generator,
+                use_depth: bool, world_model: bool = False) -> Noised:
+    """Noise a batch of segments at `timesteps` as training does (the random draws in a fixed order, from `generator`)."""
+    frames = batch["target_rgb"].shape[1]
+    goal = None if world_model else batch["goal_rgb"]
+    prior = {"rgb": model.frame_prior(batch["start_rgb"], goal, frames), "depth": None}
+    clean = {"rgb": batch["target_rgb"] if prior["rgb"] is None else batch["target_rgb"] - prior["rgb"], "depth": None,
+             "actions": model.standardize_actions(batch["actions"])}
+    noise = {"rgb": torch.randn(batch["target_rgb"].shape, generator=generator), "actions": torch.randn(batch["actions"].shape, generator=generator),
+             "depth": None}
+    inputs = {"noisy_rgb": scheduler.add_noise(clean["rgb"], noise["rgb"], timesteps),
+              "rgb_condition": model.conditions(batch["start_rgb"], torch.zeros_like(batch["goal_rgb"]) if world_model else batch["goal_rgb"], frames),
+              "noisy_actions": clean["actions"] if world_model else scheduler.add_noise(clean["actions"], noise["actions"], timesteps),
+              "timestep": timesteps, "noisy_depth": None, "depth_condition": None}
+    if use_depth:
+        noise["depth"] = torch.randn(batch["target_depth"].shape, generator=generator)
+        prior["depth"] = model.frame_prior(batch["start_depth"], batch["goal_depth"], frames)
+        clean["depth"] = batch["target_depth"] if prior["depth"] is None else batch["target_depth"] - prior["depth"]
+        inputs["noisy_depth"] = scheduler.add_noise(clean["depth"], noise["depth"], timesteps)
+        inputs["depth_condition"] = model.conditions(batch["start_depth"], batch["goal_depth"], frames)
+    return Noised(timesteps, inputs, clean, noise, prior)
+
+
 def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, config: TrainConfig, generator: torch.Generator) -> dict[str, torch.Tensor]:
-    target_rgb, actions = batch["target_rgb"], batch["actions"]
-    size = target_rgb.shape[0]
+    size = batch["target_rgb"].shape[0]
     timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (size,), generator=generator)
-    noise_rgb = torch.randn(target_rgb.shape, generator=generator)
-    noise_actions = torch.randn(actions.shape, generator=generator)
-    frames = target_rgb.shape[1]
-    goal_rgb = torch.zeros_like(batch["goal_rgb"]) if config.world_model else batch["goal_rgb"]
-    rgb_condition = model.conditions(batch["start_rgb"], goal_rgb, frames)
-    noisy_depth = depth_condition = noise_depth = None
-    if config.use_depth:
-        noise_depth = torch.randn(batch["target_depth"].shape, generator=generator)
-        noisy_depth = scheduler.add_noise(batch["target_depth"], noise_depth, timesteps)
-        depth_condition = model.conditions(batch["start_depth"], batch["goal_depth"], frames)
-    actions = model.standardize_actions(actions)
-    noisy_actions = actions if config.world_model else scheduler.add_noise(actions, noise_actions, timesteps)
-    with torch.autocast(device_type="cuda" if target_rgb.is_cuda else "cpu", dtype=torch.bfloat16, enabled=config.bf16):
-        out = model(scheduler.add_noise(target_rgb, noise_rgb, timesteps), rgb_condition, noisy_actions, timesteps, noisy_depth, depth_condition)
+    noised = noise_batch(model, scheduler, batch, timesteps, generator, config.use_depth, config.world_model)
+    actions, noisy_actions = noised.clean["actions"], noised.inputs["noisy_actions"]
+    with torch.autocast(device_type="cuda" if actions.is_cuda else "cpu", dtype=torch.bfloat16, enabled=config.bf16):
+        out = model(**noised.inputs)
         refined = None
         if config.use_vgar:
             action_tokens, visual_tokens = out.action_tokens, out.visual_tokens
@@ -179,9 +135,9 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
             refined = model.refine_actions(action_tokens, visual_tokens)
     mse = torch.nn.functional.mse_loss
     target = functools.partial(diffusion_target, scheduler, timesteps=timesteps)
-    losses = {"rgb": mse(out.rgb.float(), target(target_rgb, noise_rgb))}
-    losses["actions"] = torch.zeros(()) if config.world_model else mse(out.actions.float(), target(actions, noise_actions))
-    losses["depth"] = mse(out.depth.float(), target(batch["target_depth"], noise_depth)) if config.use_depth else torch.zeros(())
+    losses = {"rgb": mse(out.rgb.float(), target(noised.clean["rgb"], noised.noise["rgb"]))}
+    losses["actions"] = torch.zeros(()) if config.world_model else mse(out.actions.float(), target(actions, noised.noise["actions"]))
+    losses["depth"] = mse(out.depth.float(), target(noised.clean["depth"], noised.noise["depth"])) if config.use_depth else torch.zeros(())
     losses["vgar"] = mse(refined.float(), actions) if refined is not None else torch.zeros(())
     if config.use_tsr:
         if refined is not None:
@@ -200,7 +156,8 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
             vectors = torch.cat([vectors, extra_vectors[:, 0].float()])
             targets = torch.cat([targets, model.standardize_actions(extra["actions"])])
         losses["condition"] = mse(model.condition_head(vectors).view(targets.shape), targets)
-    losses["total"] = (losses["rgb"] + losses["depth"] + losses["actions"] + losses["vgar"] + config.lambda_tsr * losses["tsr"]
+    losses["total"] = (config.frame_loss_weight * (losses["rgb"] + losses["depth"]) + config.action_loss_weight * losses["actions"] + losses["vgar"]
+                       + config.lambda_tsr * losses["tsr"]
                        + config.condition_loss_weight * losses["condition"])
     return losses
 
@@ -296,6 +253,7 @@ def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | Non
         saved = json.loads((folder / CONFIG_FILE).read_text())
     except (OSError, ValueError):
         return None
+    saved = {**asdict(TrainConfig()), **saved}  # switches added since it was saved were at their defaults
     if _comparable(saved) != _comparable(json.loads(json.dumps(asdict(config)))):
         return None
     # weights_only: the state holds tensors and numbers only, and nothing else may be unpickled.

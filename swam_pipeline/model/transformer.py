@@ -19,8 +19,15 @@ the conditions; measured on the tiny world, a from-scratch 4-layer transformer n
 (start/goal swapped: actions moved by < 1 %; the posterior mean at t = T stayed the mean path),
 while this encoder alone, trained as a regressor on the same latents, beats the pixel GNM.
 
-Outputs: epsilon for the RGB latents (CogVideoX's own output head), for the depth latents (a new
-head) and for the actions (a new head on the final action tokens), plus the final-layer visual
+The frames may be diffused relative to a prior (`frame_prior="blend"`; the `swam_blend_prior` ablation): the
+target of frame k of F is its latent minus the blend (1 - k/F) start + (k/F) goal, so the goal slot's
+target is zero and the model starts from the trivial interpolation instead of having to learn to copy
+its condition (measured: within the tiny budget it did not; docs/results.md). Sampling adds the prior
+back.
+
+Outputs: the diffusion target (epsilon or v, as the scheduler was trained) for the RGB latents
+(CogVideoX's own output head), for the depth latents (a new head) and for the actions (a new head
+on the final action tokens), plus the final-layer visual
 tokens X_v and action tokens X_a for VGAR. Every module CogVideoX does not have starts at zero, so
 a model built from pretrained CogVideoX weights first behaves as that generator.
 """
@@ -48,6 +55,7 @@ BACKBONE_KEYS = (
     "use_rotary_positional_embeddings", "flip_sin_to_cos", "freq_shift", "patch_bias",
 )
 STEP_CODE_DIM = 16
+FRAME_PRIORS = ("none", "blend")
 
 
 def get_resize_crop_region_for_grid(src: tuple[int, int], tgt_width: int, tgt_height: int) -> tuple[tuple[int, int], tuple[int, int]]:
@@ -69,9 +77,9 @@ def get_resize_crop_region_for_grid(src: tuple[int, int], tgt_width: int, tgt_he
 
 @dataclass
 class SWAMOutput:
-    rgb: torch.Tensor  # epsilon for the RGB latents [B, F, C, h, w]
-    depth: torch.Tensor | None  # epsilon for the depth latents [B, F, C, h, w]
-    actions: torch.Tensor  # epsilon for the normalised actions [B, N, 2]
+    rgb: torch.Tensor  # the diffusion target (epsilon or v) for the RGB latents [B, F, C, h, w]
+    depth: torch.Tensor | None  # ... for the depth latents [B, F, C, h, w]
+    actions: torch.Tensor  # ... for the standardised actions [B, N, 2]
     visual_tokens: torch.Tensor  # X_v [B, L, D]
     action_tokens: torch.Tensor  # X_a [B, N, D]
     condition: torch.Tensor | None = None  # the ConditionEncoder's vector [B, 1, D]
@@ -101,6 +109,34 @@ class ConditionEncoder(nn.Module):
 
 
 class SWAMTransformer(ModelMixin, ConfigMixin):
+    r"""
+    The joint world-action denoiser: CogVideoX's transformer over the frame latents (RGB and depth) and the action tokens.
+
+    Parameters:
+        latent_channels (`int`, defaults to 16): channels of the VAE's latents (each of RGB and depth).
+        num_attention_heads, attention_head_dim, time_embed_dim, text_embed_dim, num_layers, dropout, attention_bias,
+        sample_width, sample_height, sample_frames, patch_size, temporal_compression_ratio, activation_fn,
+        timestep_activation_fn, norm_elementwise_affine, norm_eps, spatial_interpolation_scale, temporal_interpolation_scale,
+        use_rotary_positional_embeddings, flip_sin_to_cos, freq_shift, patch_bias:
+            passed unchanged to `CogVideoXTransformer3DModel` (see its documentation); `text_embed_dim` is the width of the
+            action tokens before the patch embedding's projection.
+        horizon (`int`, defaults to 8): actions per plan (the action tokens).
+        action_dim (`int`, defaults to 2): numbers per action (planar x, y deltas).
+        use_depth (`bool`, defaults to `True`): diffuse depth latents beside RGB and take depth conditions.
+        use_vgar (`bool`, defaults to `True`): build the VGAR module that refines the actions from the final-layer tokens.
+        rope_base_frames (`int`, defaults to 0): temporal rotary positions of longer sequences are interpolated into this
+            many latent frames (variable-length training); 0 never interpolates.
+        action_mean, action_std (`tuple[float, ...]`): per-dimension statistics of the NWM-normalised training actions;
+            the model diffuses the actions standardised by them.
+        condition_width (`int`, defaults to 0): width of the `ConditionEncoder` that adds a start-and-goal vector to
+            every action token; 0 builds none.
+        condition_to_frames (`bool`, defaults to `False`): that vector also joins the timestep embedding, so it
+            modulates the frame tokens too.
+        frame_prior (`str`, defaults to `"none"`): what the frames are diffused relative to: `"none"` (the latents) or
+            `"blend"` (their residual from the linear blend of start and goal latents; see `frame_prior()`).
+        pair_condition (`bool`, defaults to `False`): every frame slot also carries the start and goal latents.
+    """
+
     _supports_gradient_checkpointing = True
 
     @register_to_config
@@ -143,9 +179,20 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         action_std: tuple[float, ...] = (1.0, 1.0),
         # Width of the ConditionEncoder that feeds the start and goal latents to the action tokens; 0: none.
         condition_width: int = 0,
+        # The ConditionEncoder's vector also joins the timestep embedding that modulates every block (both streams), so the
+        # frames' loss trains the encoder too: predicting the frames between start and goal needs the motion between them.
+        condition_to_frames: bool = False,
+        # What the frames are diffused relative to: "none" (the latents themselves, the paper's) or "blend" (the residual
+        # from the linear blend of the start and goal latents, or from the start latent where no goal is given).
+        frame_prior: str = "none",
+        # Every frame slot also carries the start and goal latents side by side (extra input channels), so each visual
+        # token holds start and goal at its own place, as GNM stacks its two images, for the frame and action tokens to compare.
+        pair_condition: bool = False,
     ):
         super().__init__()
-        streams = 4 if use_depth else 2
+        if frame_prior not in FRAME_PRIORS:
+            raise ValueError(f"frame_prior {frame_prior!r}: expected one of {', '.join(FRAME_PRIORS)}")
+        streams = (4 if use_depth else 2) * (2 if pair_condition else 1)
         self.backbone = CogVideoXTransformer3DModel(
             in_channels=streams * latent_channels, out_channels=latent_channels, max_text_seq_length=horizon,
             **{key: value for key, value in self.config.items() if key in BACKBONE_KEYS},
@@ -162,6 +209,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             self.condition_encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), condition_width, text_embed_dim)
             # Training only: regresses the clean standardised actions from the encoder's vector (TrainConfig.condition_loss_weight).
             self.condition_head = nn.Linear(text_embed_dim, horizon * action_dim)
+        self.condition_frames_proj = nn.Linear(text_embed_dim, time_embed_dim) if condition_width and condition_to_frames else None
         self.gradient_checkpointing = False
         self.zero_new_outputs()
 
@@ -176,7 +224,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
     def zero_new_outputs(self) -> None:
         """Zero the layers through which the new inputs and outputs enter, as the paper initialises them."""
         encoder_out = self.condition_encoder.head[-1] if self.condition_encoder is not None else None
-        for layer in (self.depth_proj_out, self.action_embedding[-1], self.action_proj_out, encoder_out):
+        for layer in (self.depth_proj_out, self.action_embedding[-1], self.action_proj_out, encoder_out, self.condition_frames_proj):
             if layer is not None:
                 nn.init.zeros_(layer.weight)
                 nn.init.zeros_(layer.bias)
@@ -228,6 +276,22 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         condition[:, -1] = goal
         return condition
 
+    @staticmethod
+    def pair(condition: torch.Tensor) -> torch.Tensor:
+        """[B, F, C, h, w] condition (start in slot 0, goal in the last) -> [B, F, 2C, h, w]: start and goal in every slot."""
+        frames = condition.shape[1]
+        return torch.cat([condition[:, :1], condition[:, -1:]], dim=2).expand(-1, frames, -1, -1, -1)
+
+    def frame_prior(self, start: torch.Tensor, goal: torch.Tensor | None, num_frames: int) -> torch.Tensor | None:
+        """The latents [B, F, C, h, w] the frames after the start are diffused relative to (None: the latents themselves):
+        frame k of F is (1 - k/F) start + (k/F) goal, so the goal slot is the goal; with no goal, the start repeated."""
+        if self.config.frame_prior == "none":
+            return None
+        if goal is None:
+            return start[:, None].expand(-1, num_frames, *start.shape[1:])
+        weights = torch.arange(1, num_frames + 1, device=start.device, dtype=start.dtype).div_(num_frames).view(1, -1, 1, 1, 1)
+        return (1 - weights) * start[:, None] + weights * goal[:, None]
+
     def encode_conditions(self, start_rgb: torch.Tensor, goal_rgb: torch.Tensor, start_depth: torch.Tensor | None = None,
                           goal_depth: torch.Tensor | None = None) -> torch.Tensor:
         """The ConditionEncoder's vector [B, 1, D] for start and goal latents [B, C, h, w] (depth ones when the model has depth)."""
@@ -256,6 +320,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             if noisy_depth is None or depth_condition is None:
                 raise ValueError("this model was built with depth: pass noisy_depth and depth_condition")
             parts += [noisy_depth, depth_condition]
+        if self.config.pair_condition:
+            parts += [self.pair(rgb_condition)] + ([self.pair(depth_condition)] if self.config.use_depth else [])
         if image_rotary_emb is None:
             image_rotary_emb = self.rotary_embedding(frames, height, width, noisy_rgb.device)
 
@@ -265,6 +331,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             depth_ends = (depth_condition[:, 0], depth_condition[:, -1]) if self.config.use_depth else (None, None)
             condition = self.encode_conditions(rgb_condition[:, 0], rgb_condition[:, -1], *depth_ends)
             action_embeds = action_embeds + condition
+            if self.condition_frames_proj is not None:
+                emb = emb + self.condition_frames_proj(condition[:, 0])
         tokens = backbone.embedding_dropout(backbone.patch_embed(action_embeds, torch.cat(parts, dim=2)))
         horizon = noisy_actions.shape[1]
         action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
