@@ -40,7 +40,7 @@ ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds world decode test proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds world decode test lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -142,8 +142,17 @@ seed-%: setup
 		'train --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
 		'baselines --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
 
-test: setup mcapcheck
+test: setup mcapcheck lint
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q
+
+# ruff's formatter and linter (pyproject's [tool.ruff]); `make format` rewrites, `make lint` only checks.
+lint: setup
+	$(PY) -m ruff format --check --quiet .
+	$(PY) -m ruff check --quiet .
+
+format: setup
+	$(PY) -m ruff format --quiet .
+	$(PY) -m ruff check --fix --quiet .
 
 mcapcheck:
 	@if [ -f $(MCAPCHECK_DIR)/node_modules/.package-lock.json ]; then :; \
