@@ -1,6 +1,7 @@
 """ATE against training minutes for every learned method, on a pipeline run's data: the report's main figure.
 
-    python bench/bench_budget.py --run-dir runs/synthetic [--minutes 2,5,10,20] [--queries 50] [--methods swam,gnm,nomad,nwm_nomad_x16]
+    python bench/bench_budget.py --run-dir runs/synthetic [--minutes 2,5,10,20] [--queries 50] [--methods
+    swam,gnm,nomad,nwm_nomad_x16]
 
 Each method is trained from scratch once per budget, with the same wall-clock budget on this machine
 (swam_pipeline.budget: the step count follows from the time of the first steps), as the pipeline
@@ -30,14 +31,30 @@ import numpy as np
 import torch
 
 from swam_pipeline.atomic import atomic_write_text
-from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, train_gnm, train_nomad
+from swam_pipeline.baselines import (
+    GNM_PRESETS,
+    NOMAD_PRESETS,
+    GNMPolicy,
+    NoMaDPolicy,
+    load_planning_set,
+    train_gnm,
+    train_nomad,
+)
 from swam_pipeline.baselines.nomad import TEMPERATURES
 from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
 from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.model.training import TRAIN_PRESETS, TRAIN_REPORT_FILE, WORLD_MODEL_PRESETS, action_statistics, build_model, make_scheduler, train
+from swam_pipeline.model.training import (
+    TRAIN_PRESETS,
+    TRAIN_REPORT_FILE,
+    WORLD_MODEL_PRESETS,
+    action_statistics,
+    build_model,
+    make_scheduler,
+    train,
+)
 from swam_pipeline.planner import Planner
 from swam_pipeline.sampling import query_seed
 from swam_pipeline.scoring import machine_description
@@ -81,10 +98,19 @@ def swam_point(run: Run, seconds: float) -> dict:
     from swam_pipeline.depth import load_backend
 
     depth = run.planner_info.get("depth_backend")
-    planner = Planner(model, run.vae, make_scheduler(config), float(run.planner_info["metric_waypoint_spacing"]),
-                      depth_backend=load_backend(depth, run.planner_info.get("depth_weights")) if depth not in (None, "dataset") else None)
-    scores = {split: mean_ate(plan_cached(planner, s, run.latent_rows[split]), true_waypoints(s, run.latent_rows[split]))
-              for split, s in run.query_latents.items()}
+    planner = Planner(
+        model,
+        run.vae,
+        make_scheduler(config),
+        float(run.planner_info["metric_waypoint_spacing"]),
+        depth_backend=load_backend(depth, run.planner_info.get("depth_weights"))
+        if depth not in (None, "dataset")
+        else None,
+    )
+    scores = {
+        split: mean_ate(plan_cached(planner, s, run.latent_rows[split]), true_waypoints(s, run.latent_rows[split]))
+        for split, s in run.query_latents.items()
+    }
     return {**scores, "steps": trained["steps"], "seconds": trained["seconds"]}
 
 
@@ -93,8 +119,16 @@ def gnm_point(run: Run, seconds: float) -> tuple[dict, GNMPolicy]:
     torch.manual_seed(config.seed)
     model = GNMPolicy(**kwargs)
     result = train_gnm(model, run.training, dataclasses.replace(config, budget_s=seconds), val=run.queries["val"][0])
-    scores = {split: _pixel_ate(lambda f, rows: model.plan(f.frames[f.start_rows[rows]], f.frames[f.goal_rows[rows]]), q) for split, q in run.queries.items()}
-    return {**scores, "steps": result["steps"], "seconds": result["seconds"], "stopped_early": result["stopped_early"]}, model
+    scores = {
+        split: _pixel_ate(lambda f, rows: model.plan(f.frames[f.start_rows[rows]], f.frames[f.goal_rows[rows]]), q)
+        for split, q in run.queries.items()
+    }
+    return {
+        **scores,
+        "steps": result["steps"],
+        "seconds": result["seconds"],
+        "stopped_early": result["stopped_early"],
+    }, model
 
 
 def nomad_point(run: Run, seconds: float) -> tuple[dict, NoMaDPolicy]:
@@ -108,11 +142,20 @@ def nomad_point(run: Run, seconds: float) -> tuple[dict, NoMaDPolicy]:
     model.register_to_config(temperature=min(choice, key=choice.get))
 
     def plan(frames, rows):
-        return model.plan(frames.frames[frames.start_rows[rows]], frames.frames[frames.goal_rows[rows]], seed=query_seed(0, frames.ids[rows[0]]))
+        return model.plan(
+            frames.frames[frames.start_rows[rows]],
+            frames.frames[frames.goal_rows[rows]],
+            seed=query_seed(0, frames.ids[rows[0]]),
+        )
 
     scores = {split: _pixel_ate(plan, q) for split, q in run.queries.items()}
-    return {**scores, "steps": result["steps"], "seconds": result["seconds"], "stopped_early": result["stopped_early"],
-            "temperature": model.config.temperature}, model
+    return {
+        **scores,
+        "steps": result["steps"],
+        "seconds": result["seconds"],
+        "stopped_early": result["stopped_early"],
+        "temperature": model.config.temperature,
+    }, model
 
 
 def nwm_point(run: Run, seconds: float, nomad: NoMaDPolicy, nomad_seconds: float) -> dict:
@@ -126,19 +169,37 @@ def nwm_point(run: Run, seconds: float, nomad: NoMaDPolicy, nomad_seconds: float
 
     def plan(frames, rows):
         start, goal = frames.frames[frames.start_rows[rows]], frames.frames[frames.goal_rows[rows]]
-        result = planner.plan(start, goal, fit_to_size(start, world.image_size)[0], fit_to_size(goal, world.image_size)[0], query_seed(0, frames.ids[rows[0]]))
+        result = planner.plan(
+            start,
+            goal,
+            fit_to_size(start, world.image_size)[0],
+            fit_to_size(goal, world.image_size)[0],
+            query_seed(0, frames.ids[rows[0]]),
+        )
         return result.waypoints[16][None]
 
     scores = {split: _pixel_ate(plan, q) for split, q in run.queries.items()}
-    return {**scores, "steps": trained["steps"], "seconds": trained["seconds"] + nomad_seconds, "world_model_seconds": trained["seconds"]}
+    return {
+        **scores,
+        "steps": trained["steps"],
+        "seconds": trained["seconds"] + nomad_seconds,
+        "world_model_seconds": trained["seconds"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"), help="a `make pipeline` run (01_decoded, 03_latents, ckpt)")
+    parser.add_argument(
+        "--run-dir",
+        type=pathlib.Path,
+        default=pathlib.Path("runs/synthetic"),
+        help="a `make pipeline` run (01_decoded, 03_latents, ckpt)",
+    )
     parser.add_argument("--minutes", default="2,5,10,20", help="training budgets, minutes of wall clock")
     parser.add_argument("--methods", default=",".join(METHODS))
-    parser.add_argument("--queries", type=int, default=50, help="val queries, and as many test queries, each point is scored on")
+    parser.add_argument(
+        "--queries", type=int, default=50, help="val queries, and as many test queries, each point is scored on"
+    )
     args = parser.parse_args(argv)
     for name in ("01_decoded.mcap", "03_latents.mcap", "ckpt/planner.json"):
         if not (args.run_dir / name).is_file():
@@ -148,13 +209,27 @@ def main(argv: list[str] | None = None) -> int:
     run = Run(args.run_dir, args.queries)
     output = args.run_dir / "budget.json"
     document = json.loads(output.read_text()) if output.is_file() else {"methods": {}}
-    document |= {"machine": machine_description(), "date": f"{datetime.date.today()}", "queries": args.queries,
-                 "note": "each point one training run from scratch under that wall-clock budget; 1 sampling seed"}
+    document |= {
+        "machine": machine_description(),
+        "date": f"{datetime.date.today()}",
+        "queries": args.queries,
+        "note": "each point one training run from scratch under that wall-clock budget; 1 sampling seed",
+    }
 
     def record(method: str, minutes: float, point: dict) -> None:
         points = [p for p in document["methods"].get(method, []) if p["minutes"] != minutes]
-        document["methods"][method] = sorted(points + [{"minutes": minutes, "val_ate": round(point.pop("val"), 4),
-                                                       "test_ate": round(point.pop("test"), 4), **point}], key=lambda p: p["minutes"])
+        document["methods"][method] = sorted(
+            points
+            + [
+                {
+                    "minutes": minutes,
+                    "val_ate": round(point.pop("val"), 4),
+                    "test_ate": round(point.pop("test"), 4),
+                    **point,
+                }
+            ],
+            key=lambda p: p["minutes"],
+        )
         atomic_write_text(output, json.dumps(document, indent=1))
         print(json.dumps({"method": method, **document["methods"][method][-1]}), flush=True)
 

@@ -24,7 +24,9 @@ def bench(size: str, trajectories: int, frames: int, repeats: int) -> None:
     width, height = map(int, size.split("x"))
     config = WorldDatasetConfig(
         world=WorldConfig(camera=CameraConfig(width=width, height=height), frames_per_trajectory=frames),
-        train_trajectories=trajectories - max(1, trajectories // 10), test_trajectories=max(1, trajectories // 10), queries=20,
+        train_trajectories=trajectories - max(1, trajectories // 10),
+        test_trajectories=max(1, trajectories // 10),
+        queries=20,
     )
     with tempfile.TemporaryDirectory() as tmp:
         root = write_world(pathlib.Path(tmp) / "synthetic", config)
@@ -32,10 +34,24 @@ def bench(size: str, trajectories: int, frames: int, repeats: int) -> None:
         rates = []
         for _ in range(repeats):
             start = time.perf_counter()
-            swam(["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(pathlib.Path(tmp) / "run"), "--force"])
+            swam(
+                [
+                    "decode",
+                    "--data",
+                    "synthetic",
+                    "--data-dir",
+                    str(root),
+                    "--run-dir",
+                    str(pathlib.Path(tmp) / "run"),
+                    "--force",
+                ]
+            )
             rates.append(total / (time.perf_counter() - start))
         size_mb = (pathlib.Path(tmp) / "run" / "01_decoded.mcap").stat().st_size / 1e6
-    print(f"decode {size}: {total} frames, best {max(rates):.0f} frames/s, median {sorted(rates)[len(rates) // 2]:.0f} frames/s over {repeats} runs; output {size_mb:.1f} MB (with depth)")
+    print(
+        f"decode {size}: {total} frames, best {max(rates):.0f} frames/s, median {sorted(rates)[len(rates) // 2]:.0f} "
+        f"frames/s over {repeats} runs; output {size_mb:.1f} MB (with depth)"
+    )
 
 
 def main() -> None:

@@ -10,8 +10,9 @@ under a wall-clock budget and, every --eval-every steps and at the end, prints f
   given in that very slot of the condition) at t = T, decoded, as PSNR against the true goal frame,
   beside the VAE's own reconstruction of it (the ceiling);
 - x0 error: the latent mean squared error of the one-step clean estimate of frames 1-7 at several t;
-- sampled frames: DDIM samples at the planner's temperature, decoded, PSNR and SSIM on frames 1-7 against the true frames, with the
-  trivial predictors (copying the start frame, blending start and goal) beside them;
+- sampled frames: DDIM samples at the planner's temperature, decoded, PSNR and SSIM on frames 1-7
+  against the true frames, with the trivial predictors (copying the start frame, blending start and
+  goal) beside them;
 - the val ATE of the diffusion's own actions and of VGAR's, the mean path's, and the condition diagnostics
   (swam_pipeline.diagnostics: the plan's change when the goal is replaced, as a fraction of the true change).
 
@@ -40,11 +41,19 @@ from swam_pipeline.frames import frames_at
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import psnr, ssim
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.model.training import TRAIN_PRESETS, action_statistics, build_model, clean_estimate, make_scheduler, noise_batch, train
+from swam_pipeline.model.training import (
+    TRAIN_PRESETS,
+    action_statistics,
+    build_model,
+    clean_estimate,
+    make_scheduler,
+    noise_batch,
+    train,
+)
 from swam_pipeline.model.transformer import SWAMTransformer
 from swam_pipeline.planner import DEFAULT_NOISE_SCALE, Planner
 from swam_pipeline.sampling import denoise, make_sampler, query_seed
-from swam_pipeline.vae import decode, encode, load_vae, tensor_to_rgb
+from swam_pipeline.vae import decode, load_vae, tensor_to_rgb
 
 SCORED = slice(0, 7)  # frames 1-7: frame 8 is the goal, an input
 ONE_STEP_T = (999, 750, 500, 250, 50)
@@ -67,7 +76,9 @@ class ValFrames:
     def __init__(self, run_dir: pathlib.Path, segments, rows: list[int], vae):
         self.segments, self.rows, self.vae = segments, rows, vae
         decoded = ChannelReader(run_dir / "01_decoded.mcap")
-        self.frames = [frames_at(decoded, channels.CAMERA_IMAGE, segments.frame_stamps[row]) for row in rows]  # start .. goal
+        self.frames = [
+            frames_at(decoded, channels.CAMERA_IMAGE, segments.frame_stamps[row]) for row in rows
+        ]  # start .. goal
         batch = segments.batch(torch.tensor(rows))
         self.batch = batch
         with torch.no_grad():
@@ -77,21 +88,43 @@ class ValFrames:
         for f in self.frames:
             start, goal, steps = f[0].astype(np.float64), f[-1].astype(np.float64), len(f) - 1
             copy.append(np.mean([psnr(start, t, 255.0) for t in f[1:8]]))
-            blend.append(np.mean([psnr(np.round((1 - k / steps) * start + k / steps * goal), f[k], 255.0) for k in range(1, 8)]))
+            blend.append(
+                np.mean([psnr(np.round((1 - k / steps) * start + k / steps * goal), f[k], 255.0) for k in range(1, 8)])
+            )
         self.floors = {"copy_start": float(np.mean(copy)), "blend": float(np.mean(blend))}
         weights = torch.arange(1, 9, dtype=torch.float32).div_(8).view(1, -1, 1, 1, 1)
-        self.floors["latent_blend"] = self.frame_scores((1 - weights) * batch["start_rgb"][:, None] + weights * batch["goal_rgb"][:, None])["psnr"]
+        self.floors["latent_blend"] = self.frame_scores(
+            (1 - weights) * batch["start_rgb"][:, None] + weights * batch["goal_rgb"][:, None]
+        )["psnr"]
 
     def decoded(self, latents: torch.Tensor) -> np.ndarray:
         """[B, F, C, h, w] RGB latents -> [B, F, H, W, 3] uint8, each frame decoded alone (as it was encoded)."""
         with torch.no_grad():
-            return tensor_to_rgb(decode(self.vae, latents.flatten(0, 1)[:, None]))[:, 0].reshape(*latents.shape[:2], *self.frames[0].shape[1:])
+            return tensor_to_rgb(decode(self.vae, latents.flatten(0, 1)[:, None]))[:, 0].reshape(
+                *latents.shape[:2], *self.frames[0].shape[1:]
+            )
 
     def frame_scores(self, latents: torch.Tensor) -> dict:
         predicted = self.decoded(latents)
-        return {"psnr": float(np.mean([np.mean([psnr(p, t, 255.0) for p, t in zip(pr[SCORED], f[1:][SCORED])]) for pr, f in zip(predicted, self.frames)])),
-                "ssim": float(np.mean([np.mean([ssim(p, t, 255.0) for p, t in zip(pr[SCORED], f[1:][SCORED])]) for pr, f in zip(predicted, self.frames)])),
-                "goal_psnr": float(np.mean([psnr(pr[-1], f[-1], 255.0) for pr, f in zip(predicted, self.frames)]))}
+        return {
+            "psnr": float(
+                np.mean(
+                    [
+                        np.mean([psnr(p, t, 255.0) for p, t in zip(pr[SCORED], f[1:][SCORED])])
+                        for pr, f in zip(predicted, self.frames)
+                    ]
+                )
+            ),
+            "ssim": float(
+                np.mean(
+                    [
+                        np.mean([ssim(p, t, 255.0) for p, t in zip(pr[SCORED], f[1:][SCORED])])
+                        for pr, f in zip(predicted, self.frames)
+                    ]
+                )
+            ),
+            "goal_psnr": float(np.mean([psnr(pr[-1], f[-1], 255.0) for pr, f in zip(predicted, self.frames)])),
+        }
 
 
 @torch.no_grad()
@@ -119,9 +152,18 @@ def sampled(model: SWAMTransformer, scheduler, val: ValFrames, sampler: str, ste
     for i, row in enumerate(val.rows):
         pick = lambda key: b[key][i : i + 1]  # noqa: E731
         depth = model.config.use_depth
-        out = denoise(model, make_sampler(sampler, scheduler, steps, spacing), pick("start_rgb"), pick("goal_rgb"),
-                      pick("start_depth") if depth else None, pick("goal_depth") if depth else None, b["target_rgb"].shape[1], model.config.horizon,
-                      torch.Generator().manual_seed(query_seed(0, val.segments.ids[row])), noise_scale=DEFAULT_NOISE_SCALE)
+        out = denoise(
+            model,
+            make_sampler(sampler, scheduler, steps, spacing),
+            pick("start_rgb"),
+            pick("goal_rgb"),
+            pick("start_depth") if depth else None,
+            pick("goal_depth") if depth else None,
+            b["target_rgb"].shape[1],
+            model.config.horizon,
+            torch.Generator().manual_seed(query_seed(0, val.segments.ids[row])),
+            noise_scale=DEFAULT_NOISE_SCALE,
+        )
         rgb.append(out.rgb[0])
     return val.frame_scores(torch.stack(rgb))
 
@@ -156,7 +198,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--queries", type=int, default=32, help="val queries")
     parser.add_argument("--set", nargs="*", default=[], help="TrainConfig overrides, key=value")
     parser.add_argument("--model", nargs="*", default=[], help="SWAMTransformer config overrides, key=value")
-    parser.add_argument("--final-sweep", action="store_true", help="at the end, sample with leading/trailing spacing at 5, 25 and 100 steps")
+    parser.add_argument(
+        "--final-sweep",
+        action="store_true",
+        help="at the end, sample with leading/trailing spacing at 5, 25 and 100 steps",
+    )
     parser.add_argument("--json", type=pathlib.Path, help="append the results as one JSON line to this file")
     parser.add_argument("--label", default="")
     args = parser.parse_args(argv)
@@ -174,18 +220,34 @@ def main(argv: list[str] | None = None) -> dict:
     model_overrides = _overrides(args.model)
     shape = SWAMTransformer.load_config_from_preset(config.preset)
     torch.manual_seed(config.seed)
-    model = SWAMTransformer(**{**shape, **config.model_kwargs(), **action_statistics(data), **model_overrides}) if model_overrides \
+    model = (
+        SWAMTransformer(**{**shape, **config.model_kwargs(), **action_statistics(data), **model_overrides})
+        if model_overrides
         else build_model(config, data.latent_shape[0], action_stats=action_statistics(data))
+    )
     scheduler = make_scheduler(config)
-    print(f"{args.label or 'run'}: {len(data)} train segments, {len(rows)} VAL queries (test is not read); trivial floors on frames 1-7: "
-          f"copy start {val.floors['copy_start']:.2f} dB, blend {val.floors['blend']:.2f} dB, latent blend {val.floors['latent_blend']:.2f} dB; VAE's own goal {val.vae_goal_psnr:.2f} dB; "
-          f"{sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters", flush=True)
+    print(
+        f"{args.label or 'run'}: {len(data)} train segments, {len(rows)} VAL queries (test is not read); trivial "
+        f"floors on frames 1-7: "
+        f"copy start {val.floors['copy_start']:.2f} dB, blend {val.floors['blend']:.2f} dB, latent blend "
+        f"{val.floors['latent_blend']:.2f} dB; VAE's own goal {val.vae_goal_psnr:.2f} dB; "
+        f"{sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters",
+        flush=True,
+    )
     settings = [("ddim", 5, "trailing")]
     history, began, losses = [], time.perf_counter(), []
 
     def report(step: int, final: bool = False) -> None:
-        result = {"step": step, "seconds": round(time.perf_counter() - began, 1), "loss": {k: float(np.mean([l[k] for l in losses[-50:]])) for k in losses[-1]}}
-        sweep = [(s, n, sp) for sp in ("leading", "trailing") for n in (5, 25, 100) for s in ("ddim",)] if final and args.final_sweep else settings
+        result = {
+            "step": step,
+            "seconds": round(time.perf_counter() - began, 1),
+            "loss": {k: float(np.mean([record[k] for record in losses[-50:]])) for k in losses[-1]},
+        }
+        sweep = (
+            [(s, n, sp) for sp in ("leading", "trailing") for n in (5, 25, 100) for s in ("ddim",)]
+            if final and args.final_sweep
+            else settings
+        )
         result |= evaluate(model, scheduler, val, vae, spacing, sweep)
         history.append(result)
         print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in result.items()}), flush=True)
@@ -198,7 +260,14 @@ def main(argv: list[str] | None = None) -> dict:
     with tempfile.TemporaryDirectory() as folder:
         train(model, data, config, pathlib.Path(folder) / "ckpt", resume=False, on_step=on_step)
     report(len(losses), final=True)
-    summary = {"label": args.label, "set": overrides, "model": model_overrides, "floors": val.floors, "vae_goal_psnr": val.vae_goal_psnr, "history": history}
+    summary = {
+        "label": args.label,
+        "set": overrides,
+        "model": model_overrides,
+        "floors": val.floors,
+        "vae_goal_psnr": val.vae_goal_psnr,
+        "history": history,
+    }
     if args.json:
         with args.json.open("a") as handle:
             handle.write(json.dumps(summary) + "\n")

@@ -2,11 +2,13 @@
 
 Generates training and test trajectories through the world API (distinct seeds), cuts them into
 segments (start frame k, goal frame k+8, target = the 8 waypoints k+1..k+8 in the start frame,
-x forward / y left, in 0.25 m units), trains the GNM baseline's siamese CNN (swam_pipeline.baselines.GNMPolicy) for a fixed wall-clock budget
-and compares its ATE on the test segments with the training set's mean path.
+x forward / y left, in 0.25 m units), trains the GNM baseline's siamese CNN
+(swam_pipeline.baselines.GNMPolicy) for a fixed wall-clock budget and compares its ATE on the test
+segments with the training set's mean path.
 
     python bench/bench_learnability.py --minutes 10 --train-trajectories 1000 --test-trajectories 80
 """
+
 from __future__ import annotations
 
 import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
@@ -95,13 +97,17 @@ def main() -> None:
         tests[args.zero_shot_style] = generate(test_seeds, replace(cfg, style=args.zero_shot_style), args.workers)
     gen_s = time.perf_counter() - t0
     n_frames = (args.train_trajectories + args.test_trajectories * len(tests)) * cfg.frames_per_trajectory
-    print(f"generation: {n_frames} frames in {gen_s:.1f} s ({n_frames / gen_s:.0f} frames/s incl. scene+drive, "
-          f"{args.workers} workers)")
+    print(
+        f"generation: {n_frames} frames in {gen_s:.1f} s ({n_frames / gen_s:.0f} frames/s incl. scene+drive, "
+        f"{args.workers} workers)"
+    )
 
     pos, yaw, rgb, depth = train
     turns = np.concatenate([turn_statistics(y, HORIZON) for y in yaw])
-    print(f"train: {len(yaw)} trajectories; turn over 8 steps median {np.median(turns):.2f} rad, "
-          f"p90 {np.percentile(turns, 90):.2f}")
+    print(
+        f"train: {len(yaw)} trajectories; turn over 8 steps median {np.median(turns):.2f} rad, "
+        f"p90 {np.percentile(turns, 90):.2f}"
+    )
     ti, ki, tgt = segments(pos, yaw)
     mean_path = tgt.mean(0)
     mu, sd = torch.from_numpy(mean_path), torch.from_numpy(tgt.std(0) + 1e-3)
@@ -136,8 +142,11 @@ def main() -> None:
         opt.step()
         steps, seen = steps + 1, seen + args.batch
         if steps % 200 == 0:
-            print(f"  step {steps} ({time.perf_counter() - t_start:.0f} s, {seen / len(ti):.1f} epochs) "
-                  f"train MSE {loss.item():.3f}", flush=True)
+            print(
+                f"  step {steps} ({time.perf_counter() - t_start:.0f} s, {seen / len(ti):.1f} epochs) "
+                f"train MSE {loss.item():.3f}",
+                flush=True,
+            )
     train_s = time.perf_counter() - t_start
     print(f"trained {steps} steps, {seen / len(ti):.1f} epochs, {seen / train_s:.0f} samples/s, {train_s:.0f} s")
 
@@ -156,15 +165,19 @@ def main() -> None:
         f_pol = np.linalg.norm(pred[:, -1] - sgt[:, -1], axis=-1)
         f_mean = np.linalg.norm(mean_path[-1] - sgt[:, -1], axis=-1)
         tag = "" if name == args.style else " (unseen style, zero-shot)"
-        print(f"[test {name}{tag}] {len(sti)} segments: ATE policy {a_pol.mean():.3f}, mean path {a_mean.mean():.3f}, "
-              f"ratio {a_pol.mean() / a_mean.mean():.3f} ({100 * (1 - a_pol.mean() / a_mean.mean()):.1f}% below); "
-              f"final error {f_pol.mean():.3f} vs {f_mean.mean():.3f}")
+        print(
+            f"[test {name}{tag}] {len(sti)} segments: ATE policy {a_pol.mean():.3f}, mean path {a_mean.mean():.3f}, "
+            f"ratio {a_pol.mean() / a_mean.mean():.3f} ({100 * (1 - a_pol.mean() / a_mean.mean()):.1f}% below); "
+            f"final error {f_pol.mean():.3f} vs {f_mean.mean():.3f}"
+        )
         dist = np.linalg.norm(sgt[:, -1], axis=-1) * UNIT_M
         for lo, hi in ((0, 1.2), (1.2, 1.8), (1.8, 10)):
             m = (dist >= lo) & (dist < hi)
             if m.any():
-                print(f"    8-step distance {lo:.1f}-{hi:.1f} m ({m.sum()}): ATE {a_pol[m].mean():.3f} vs "
-                      f"mean path {a_mean[m].mean():.3f}")
+                print(
+                    f"    8-step distance {lo:.1f}-{hi:.1f} m ({m.sum()}): ATE {a_pol[m].mean():.3f} vs "
+                    f"mean path {a_mean[m].mean():.3f}"
+                )
 
 
 if __name__ == "__main__":

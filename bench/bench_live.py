@@ -53,7 +53,10 @@ def micro_world_decoded(folder: pathlib.Path) -> pathlib.Path:
     from stages.cli import main
 
     assert main(["world", "--preset", "micro", "--out", str(folder / "world")]) == 0
-    assert main(["decode", "--data", "synthetic", "--data-dir", str(folder / "world"), "--run-dir", str(folder / "run")]) == 0
+    assert (
+        main(["decode", "--data", "synthetic", "--data-dir", str(folder / "world"), "--run-dir", str(folder / "run")])
+        == 0
+    )
     return folder / "run" / "01_decoded.mcap"
 
 
@@ -69,15 +72,29 @@ def measure(session, reader, hz: float, seconds: float, received: list, sent_at:
     timer = threading.Timer(seconds, stop.set)
     timer.start()
     began = time.perf_counter()
-    sent = replay(session, reader, ReplayOptions(hz=hz, loops=1000), stop, on_frame=lambda stamp, at: sent_at.__setitem__(stamp, at))
+    sent = replay(
+        session,
+        reader,
+        ReplayOptions(hz=hz, loops=1000),
+        stop,
+        on_frame=lambda stamp, at: sent_at.__setitem__(stamp, at),
+    )
     elapsed = time.perf_counter() - began
     time.sleep(1.0)  # the last plan in flight
     timer.cancel()
     plans = list(received)
     latencies = [arrived - sent_at[stamp] for stamp, arrived, _, _ in plans if stamp in sent_at]
     dropped = plans[-1][3] - plans[0][3] if len(plans) > 1 else 0
-    return {"hz": hz, "sent": sent, "plans": len(plans), "seconds": elapsed, "plans_per_s": len(plans) / elapsed,
-            "dropped": dropped, "latency": latencies, "bridge_latency": [p[2] for p in plans]}
+    return {
+        "hz": hz,
+        "sent": sent,
+        "plans": len(plans),
+        "seconds": elapsed,
+        "plans_per_s": len(plans) / elapsed,
+        "dropped": dropped,
+        "latency": latencies,
+        "bridge_latency": [p[2] for p in plans],
+    }
 
 
 def main() -> None:
@@ -88,14 +105,32 @@ def main() -> None:
     parser.add_argument("--rates", type=float, nargs="+", default=[4.0, 15.0])
     args = parser.parse_args()
     scratch = tempfile.TemporaryDirectory()
-    ckpt = args.ckpt if (args.ckpt / "planner.json").is_file() else untrained_checkpoint(pathlib.Path(scratch.name) / "ckpt")
+    ckpt = (
+        args.ckpt
+        if (args.ckpt / "planner.json").is_file()
+        else untrained_checkpoint(pathlib.Path(scratch.name) / "ckpt")
+    )
     decoded = args.decoded if args.decoded.is_file() else micro_world_decoded(pathlib.Path(scratch.name))
     print(f"checkpoint {ckpt}{' (untrained tiny preset)' if ckpt != args.ckpt else ''}; frames from {decoded}")
 
     endpoint = free_endpoint()
-    bridge = subprocess.Popen([sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())", "live", "--ckpt", str(ckpt),
-                               "--listen", endpoint, "--no-record"], cwd=ROOT, stderr=subprocess.PIPE, text=True,
-                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from stages.cli import main; sys.exit(main())",
+            "live",
+            "--ckpt",
+            str(ckpt),
+            "--listen",
+            endpoint,
+            "--no-record",
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     for line in iter(bridge.stderr.readline, ""):
         if "ready:" in line:
             break
@@ -110,20 +145,28 @@ def main() -> None:
 
     def on_plan(sample) -> None:
         plan = Plan.FromString(sample.payload.to_bytes())
-        received.append((from_timestamp(plan.source_stamp), time.perf_counter(), plan.planning_latency_s, plan.frames_dropped))
+        received.append(
+            (from_timestamp(plan.source_stamp), time.perf_counter(), plan.planning_latency_s, plan.frames_dropped)
+        )
 
     subscriber = session.declare_subscriber(channels.zenoh_key(channels.PLAN), on_plan)
     time.sleep(1.0)
     reader = ChannelReader(decoded)
     try:
         measure(session, reader, 4.0, 3.0, received, sent_at)  # warm-up: first plans load kernels
-        print(f"{'input':>8} {'frames':>7} {'plans':>6} {'plans/s':>8} {'dropped':>8} {'e2e median':>11} {'e2e p90':>8} {'bridge median':>14}")
+        print(
+            f"{'input':>8} {'frames':>7} {'plans':>6} {'plans/s':>8} {'dropped':>8} {'e2e median':>11} {'e2e p90':>8} "
+            f"{'bridge median':>14}"
+        )
         for hz in args.rates:
             r = measure(session, reader, hz, args.seconds, received, sent_at)
             latency = sorted(r["latency"])
             p90 = latency[int(0.9 * (len(latency) - 1))] if latency else float("nan")
-            print(f"{hz:>6.0f}Hz {r['sent']:>7} {r['plans']:>6} {r['plans_per_s']:>8.2f} {r['dropped']:>8} "
-                  f"{statistics.median(latency) if latency else float('nan'):>10.3f}s {p90:>7.3f}s {statistics.median(r['bridge_latency']):>13.3f}s")
+            print(
+                f"{hz:>6.0f}Hz {r['sent']:>7} {r['plans']:>6} {r['plans_per_s']:>8.2f} {r['dropped']:>8} "
+                f"{statistics.median(latency) if latency else float('nan'):>10.3f}s {p90:>7.3f}s "
+                f"{statistics.median(r['bridge_latency']):>13.3f}s"
+            )
     finally:
         subscriber.undeclare()
         session.close()

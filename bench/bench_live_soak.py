@@ -52,7 +52,7 @@ def hostile_payloads(rng: np.random.Generator):
     """(channel, payload, encoding) forever, cycling through the categories."""
     jpeg = encode_jpeg((rng.random((64, 64, 3)) * 255).astype(np.uint8))
     sof = jpeg.index(b"\xff\xc0")
-    huge_jpeg = jpeg[: sof + 5] + (30000).to_bytes(2, "big") * 2 + jpeg[sof + 9:]
+    huge_jpeg = jpeg[: sof + 5] + (30000).to_bytes(2, "big") * 2 + jpeg[sof + 9 :]
     fill_jpeg = jpeg[:sof] + b"\xff" + huge_jpeg[sof:]
     header = b"IHDR" + (60000).to_bytes(4, "big") * 2 + b"\x08\x02\x00\x00\x00"
     huge_png = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0d" + header + zlib.crc32(header).to_bytes(4, "big") + bytes(64)
@@ -82,7 +82,9 @@ def main() -> None:
     parser.add_argument("--ckpt", type=pathlib.Path, default=ROOT / "runs/synthetic/ckpt")
     parser.add_argument("--decoded", type=pathlib.Path, default=ROOT / "runs/synthetic/01_decoded.mcap")
     parser.add_argument("--payloads", type=int, default=100_000)
-    parser.add_argument("--oversized", type=int, default=5, help="payloads over the size limit (17 MiB each) among them")
+    parser.add_argument(
+        "--oversized", type=int, default=5, help="payloads over the size limit (17 MiB each) among them"
+    )
     args = parser.parse_args()
     scratch = tempfile.TemporaryDirectory()
     folder = pathlib.Path(scratch.name)
@@ -90,9 +92,24 @@ def main() -> None:
     decoded = args.decoded if args.decoded.is_file() else micro_world_decoded(folder)
     record = folder / "live.mcap"
     endpoint = free_endpoint()
-    bridge = subprocess.Popen([sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())", "live", "--ckpt", str(ckpt),
-                               "--listen", endpoint, "--record", str(record)], cwd=ROOT, stderr=subprocess.PIPE, text=True,
-                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from stages.cli import main; sys.exit(main())",
+            "live",
+            "--ckpt",
+            str(ckpt),
+            "--listen",
+            endpoint,
+            "--record",
+            str(record),
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     log: list[str] = []
     for line in iter(bridge.stderr.readline, ""):
         log.append(line)
@@ -100,12 +117,16 @@ def main() -> None:
             break
     else:
         raise SystemExit("swam live did not start:\n" + "".join(log))
-    threading.Thread(target=lambda: [log.append(line) for line in iter(bridge.stderr.readline, "")], daemon=True).start()
+    threading.Thread(
+        target=lambda: [log.append(line) for line in iter(bridge.stderr.readline, "")], daemon=True
+    ).start()
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
     plans: list[float] = []
-    subscriber = session.declare_subscriber(channels.zenoh_key(channels.PLAN), lambda sample: plans.append(time.perf_counter()))
+    subscriber = session.declare_subscriber(
+        channels.zenoh_key(channels.PLAN), lambda sample: plans.append(time.perf_counter())
+    )
     time.sleep(1.0)
     reader = ChannelReader(decoded)
 
@@ -136,7 +157,8 @@ def main() -> None:
             if publisher is None:
                 kwargs = {"encoding": encoding} if encoding else {}
                 publisher = publishers[channel.topic, encoding] = session.declare_publisher(
-                    channels.zenoh_key(channel), congestion_control=zenoh.CongestionControl.BLOCK, **kwargs)
+                    channels.zenoh_key(channel), congestion_control=zenoh.CongestionControl.BLOCK, **kwargs
+                )
             publisher.put(payload)
         sent_s = time.perf_counter() - began
         time.sleep(3.0)
@@ -152,16 +174,25 @@ def main() -> None:
     time.sleep(0.5)
     stopped = next((line for line in reversed(log) if "stopped:" in line), "").strip()
     print(f"warm-up: {warm_plans} plans from real frames; resident memory {warm:.0f} MB")
-    print(f"{args.payloads} hostile payloads ({args.oversized} of 17 MiB) sent in {sent_s:.1f} s; resident memory after them {flooded:.0f} MB "
-          f"({flooded - warm:+.0f} MB)")
+    print(
+        f"{args.payloads} hostile payloads ({args.oversized} of 17 MiB) sent in {sent_s:.1f} s; resident memory after "
+        f"them {flooded:.0f} MB "
+        f"({flooded - warm:+.0f} MB)"
+    )
     print(f"afterwards: {after_plans} plans from real frames; resident memory {final:.0f} MB ({final - warm:+.0f} MB)")
     print(f"bridge: {stopped}")
     counted = ChannelReader(record).metadata("swam.live") or {}
-    print(f"recording {record.stat().st_size / 1e6:.1f} MB; payloads rejected (recording metadata): {counted.get('rejected')}")
+    print(
+        f"recording {record.stat().st_size / 1e6:.1f} MB; payloads rejected (recording metadata): "
+        f"{counted.get('rejected')}"
+    )
     checker = os.environ.get("MCAPCHECK")
     if checker:
         result = subprocess.run(["node", checker, str(record), "--strict"], capture_output=True, text=True)
-        print(f"mcapcheck --strict on the recording: exit {result.returncode}; {result.stdout.strip().splitlines()[-1] if result.stdout.strip() else ''}")
+        print(
+            f"mcapcheck --strict on the recording: exit {result.returncode}; "
+            f"{result.stdout.strip().splitlines()[-1] if result.stdout.strip() else ''}"
+        )
     scratch.cleanup()
 
 

@@ -30,12 +30,20 @@ from swam_pipeline.model.training import TRAIN_PRESETS, WORLD_MODEL_PRESETS, mak
 from swam_pipeline.planner import Planner
 from swam_pipeline.vae import VAE_PRESETS
 
-SETTINGS = [("ddim", 5, "leading"), ("ddim", 5, "trailing"), ("ddim", 10, "trailing"), ("ddim", 25, "trailing"), ("dpm++", 10, "trailing"),
-            ("ddpm", 100, "trailing"), ("ddpm", 1000, "leading")]
+SETTINGS = [
+    ("ddim", 5, "leading"),
+    ("ddim", 5, "trailing"),
+    ("ddim", 10, "trailing"),
+    ("ddim", 25, "trailing"),
+    ("dpm++", 10, "trailing"),
+    ("ddpm", 100, "trailing"),
+    ("ddpm", 1000, "leading"),
+]
 
 
 def _untrained_depth(preset: str) -> LearnedDepth:
-    """The learned depth backend with an untrained network of the preset's shape (latency does not depend on weights)."""
+    """The learned depth backend with an untrained network of the preset's shape (latency does not depend on
+    weights)."""
     import tempfile
 
     config = DEPTH_FIT_PRESETS[preset]
@@ -56,39 +64,59 @@ def main() -> None:
     rng = np.random.default_rng(0)
     start, goal = (rng.integers(0, 255, (*size, 3), dtype=np.uint8) for _ in range(2))
     depth = _untrained_depth(args.preset)
-    print(f"planning latency, {args.preset} preset ({sum(p.numel() for p in model.parameters()) / 1e6:.2f}M-parameter model, {size[1]}x{size[0]} frames), "
-          f"torch threads {torch.get_num_threads()}, median of {args.repeats}:")
+    print(
+        f"planning latency, {args.preset} preset ({sum(p.numel() for p in model.parameters()) / 1e6:.2f}M-parameter "
+        f"model, {size[1]}x{size[0]} frames), "
+        f"torch threads {torch.get_num_threads()}, median of {args.repeats}:"
+    )
     for sampler, steps, spacing in SETTINGS:
-        planner = Planner(model, vae, scheduler, 0.25, sampler=sampler, steps=steps, timestep_spacing=spacing, depth_backend=depth)
+        planner = Planner(
+            model, vae, scheduler, 0.25, sampler=sampler, steps=steps, timestep_spacing=spacing, depth_backend=depth
+        )
         planner.plan(start, goal)
         runs = [planner.plan(start, goal, seed=i).timings for i in range(args.repeats if steps < 500 else 1)]
         median = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
-        print(f"  {sampler:5s} {steps:4d} steps ({spacing}): total {median['total']:.3f} s = depth {median['depth']:.3f} + encode {median['encode']:.3f} "
-              f"+ denoise {median['denoise']:.3f} + VGAR {median['vgar'] * 1000:.1f} ms; decoding the frames {median['decode']:.3f} s more")
+        print(
+            f"  {sampler:5s} {steps:4d} steps ({spacing}): total {median['total']:.3f} s = depth "
+            f"{median['depth']:.3f} + encode {median['encode']:.3f} "
+            f"+ denoise {median['denoise']:.3f} + VGAR {median['vgar'] * 1000:.1f} ms; decoding the frames "
+            f"{median['decode']:.3f} s more"
+        )
     _compare_with_nwm(args, model, vae, scheduler, start, goal, depth)
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
 
 
 def _compare_with_nwm(args, model, vae, scheduler, start, goal, depth) -> None:
-    """SWAM's episode against nwm_nomad_xN's (N nomad candidates, the start frame encoded, N rollouts, the last frames decoded and
-    ranked), each from the two RGB images, as the stages time them."""
+    """SWAM's episode against nwm_nomad_xN's (N nomad candidates, the start frame encoded, N rollouts, the last
+    frames decoded and ranked), each from the two RGB images, as the stages time them."""
     swam = Planner(model, vae, scheduler, 0.25, depth_backend=depth)
     runs = [swam.plan(start, goal, seed=i, decode_frames=False).timings for i in range(args.repeats + 1)][1:]
     swam_seconds = statistics.median(r["total"] for r in runs)
     world_config = WORLD_MODEL_PRESETS[args.preset]
-    world_model = SWAMTransformer(**{**SWAMTransformer.load_config_from_preset(args.preset), **world_config.model_kwargs()})
+    world_model = SWAMTransformer(
+        **{**SWAMTransformer.load_config_from_preset(args.preset), **world_config.model_kwargs()}
+    )
     world = Planner(world_model, vae, make_scheduler(world_config), 0.25)
     policy = NoMaDPolicy(image_size=start.shape[:2]).eval()
-    print(f"SWAM against nwm_nomad (nomad candidates + world-model rollouts, {world.sampler} {world.num_steps} steps), median of {args.repeats}:")
+    print(
+        f"SWAM against nwm_nomad (nomad candidates + world-model rollouts, {world.sampler} {world.num_steps} steps), "
+        f"median of {args.repeats}:"
+    )
     print(f"  swam: {swam_seconds:.3f} s per episode (depth, encode, denoise, VGAR)")
     for label, rollout_batch in (("one after another (the paper's timing)", 1), ("in one batch", None)):
         times = {}
         for n in CANDIDATE_COUNTS:
             nwm = NWMPlanner(policy, world, counts=(n,), rollout_batch=rollout_batch)
-            times[n] = statistics.median(sum(nwm.plan(start[None], goal[None], start, goal, seed=i).time_breakdown[n].values()) for i in range(args.repeats + 1))
+            times[n] = statistics.median(
+                sum(nwm.plan(start[None], goal[None], start, goal, seed=i).time_breakdown[n].values())
+                for i in range(args.repeats + 1)
+            )
         most = CANDIDATE_COUNTS[-1]
-        print(f"  nwm_nomad, rollouts {label}: " + ", ".join(f"x{n} {t:.3f} s" for n, t in times.items())
-              + f"; swam {times[most] / swam_seconds:.1f}x faster than x{most}")
+        print(
+            f"  nwm_nomad, rollouts {label}: "
+            + ", ".join(f"x{n} {t:.3f} s" for n, t in times.items())
+            + f"; swam {times[most] / swam_seconds:.1f}x faster than x{most}"
+        )
 
 
 if __name__ == "__main__":

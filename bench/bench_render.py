@@ -1,7 +1,8 @@
 """Rendering speed and motion statistics of the synthetic world.
 
-    python bench/bench_render.py [--repeats 5] [--seeds 200] [--style outdoor]
+python bench/bench_render.py [--repeats 5] [--seeds 200] [--style outdoor]
 """
+
 from __future__ import annotations
 
 import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
@@ -63,11 +64,16 @@ def motion_stats(style: str, seeds: int) -> None:
     gen = time.perf_counter() - t
     turns, speeds = np.concatenate(turns), np.concatenate(speeds)
     print(f"[{style}] {seeds} trajectories (scene+drive {gen / seeds * 1e3:.1f} ms each)")
-    print(f"  |yaw change| over 8 steps: median {np.median(turns):.3f} rad, p90 {np.percentile(turns, 90):.3f}, "
-          f"p99 {np.percentile(turns, 99):.3f}")
+    print(
+        f"  |yaw change| over 8 steps: median {np.median(turns):.3f} rad, p90 {np.percentile(turns, 90):.3f}, "
+        f"p99 {np.percentile(turns, 99):.3f}"
+    )
     q = np.percentile(speeds, [5, 25, 50, 75, 95])
-    print("  speed m/s: p5 {:.2f} p25 {:.2f} median {:.2f} p75 {:.2f} p95 {:.2f}; stopped steps {:.2%}".format(
-        *q, np.mean(speeds < 0.05)))
+    print(
+        "  speed m/s: p5 {:.2f} p25 {:.2f} median {:.2f} p75 {:.2f} p95 {:.2f}; stopped steps {:.2%}".format(
+            *q, np.mean(speeds < 0.05)
+        )
+    )
 
 
 def main() -> None:
@@ -81,12 +87,16 @@ def main() -> None:
     for style in styles:
         for cam in (CameraConfig(64, 64), CameraConfig(160, 120), CameraConfig(320, 240)):
             r = fps(style, cam, args.repeats if cam.width < 320 else 2)
-            print(f"[{style}] {cam.width}x{cam.height} fov {cam.fov_deg:g}: best {max(r):.0f} frames/s, "
-                  f"median {np.median(r):.0f} (single process)")
+            print(
+                f"[{style}] {cam.width}x{cam.height} fov {cam.fov_deg:g}: best {max(r):.0f} frames/s, "
+                f"median {np.median(r):.0f} (single process)"
+            )
         for cam in (CameraConfig(64, 64), CameraConfig(160, 120)):
             r, wall = fps_parallel(style, cam, args.workers)
-            print(f"[{style}] {cam.width}x{cam.height}: {args.workers} processes: {r:.0f} frames/s rendering, "
-                  f"{wall:.0f} frames/s wall clock incl. scene + drive")
+            print(
+                f"[{style}] {cam.width}x{cam.height}: {args.workers} processes: {r:.0f} frames/s rendering, "
+                f"{wall:.0f} frames/s wall clock incl. scene + drive"
+            )
     for style in styles:
         motion_stats(style, args.seeds)
 

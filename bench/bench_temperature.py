@@ -1,4 +1,6 @@
-"""Planning ATE on the val queries against the sampling temperature (the initial noise's scale, `swam denoise --noise-scale`).
+"""Planning ATE on the val queries against the sampling temperature.
+
+The temperature is the initial noise's scale, `swam denoise --noise-scale`.
 
     python bench/bench_temperature.py --run-dir runs/synthetic [--limit 100] [--seeds 2] [--scales 0,0.25,0.5,0.75,1]
 
@@ -35,15 +37,25 @@ def main(argv: list[str] | None = None) -> dict:
     val = load_segments(ChannelReader(args.run_dir / "03_latents.mcap"), "val")
     rows = planning_rows(val, args.limit)
     truth = true_waypoints(val, rows)
-    print(f"{len(rows)} VAL queries of {args.run_dir} (the test split is not read), {args.seeds} seed(s), ATE in waypoint units", flush=True)
-    planner = Planner.from_pretrained(args.ckpt or args.run_dir / "ckpt", **({"timestep_spacing": args.timestep_spacing} if args.timestep_spacing else {}))
+    print(
+        f"{len(rows)} VAL queries of {args.run_dir} (the test split is not read), {args.seeds} seed(s), "
+        "ATE in waypoint units",
+        flush=True,
+    )
+    planner = Planner.from_pretrained(
+        args.ckpt or args.run_dir / "ckpt",
+        **({"timestep_spacing": args.timestep_spacing} if args.timestep_spacing else {}),
+    )
     results = {}
     for scale in [float(s) for s in args.scales.split(",")]:
         planner.noise_scale = scale
         per_seed = [mean_ate(plan_cached(planner, val, rows, seed), truth) for seed in range(args.seeds)]
         results[scale] = float(np.mean(per_seed))
-        print(f"noise scale {scale:4.2f}: val ATE {results[scale]:.3f}" + (f" (seeds: {', '.join(f'{x:.3f}' for x in per_seed)})" if args.seeds > 1 else ""),
-              flush=True)
+        print(
+            f"noise scale {scale:4.2f}: val ATE {results[scale]:.3f}"
+            + (f" (seeds: {', '.join(f'{x:.3f}' for x in per_seed)})" if args.seeds > 1 else ""),
+            flush=True,
+        )
     best = min(results, key=results.get)
     print(f"lowest val ATE at noise scale {best} ({results[best]:.3f})")
     return results

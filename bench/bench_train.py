@@ -34,9 +34,14 @@ def measure(preset: str, steps: int, batch: int) -> dict:
     c, h, w = shape["latent_channels"], shape["sample_height"], shape["sample_width"]
     frames = 8
     batch_data = {
-        "target_rgb": torch.randn(batch, frames, c, h, w), "target_depth": torch.randn(batch, frames, c, h, w),
-        "start_rgb": torch.randn(batch, c, h, w), "goal_rgb": torch.randn(batch, c, h, w), "start_depth": torch.randn(batch, c, h, w),
-        "goal_depth": torch.randn(batch, c, h, w), "actions": torch.rand(batch, 8, 2) * 2 - 1, "goal_position": torch.randn(batch, 2) * 5,
+        "target_rgb": torch.randn(batch, frames, c, h, w),
+        "target_depth": torch.randn(batch, frames, c, h, w),
+        "start_rgb": torch.randn(batch, c, h, w),
+        "goal_rgb": torch.randn(batch, c, h, w),
+        "start_depth": torch.randn(batch, c, h, w),
+        "goal_depth": torch.randn(batch, c, h, w),
+        "actions": torch.rand(batch, 8, 2) * 2 - 1,
+        "goal_position": torch.randn(batch, 2) * 5,
     }
 
     def step(generator):
@@ -55,9 +60,17 @@ def measure(preset: str, steps: int, batch: int) -> dict:
     for _ in range(steps):
         step(generator)
     seconds = (time.perf_counter() - start) / steps
-    return {"preset": preset, "parameters_m": sum(p.numel() for p in model.parameters()) / 1e6, "batch": batch, "step_s": seconds,
-            "samples_per_s": batch / seconds, "gflop_per_step": flops / 1e9, "gflop_per_s": flops / 1e9 / seconds,
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "threads": torch.get_num_threads()}
+    return {
+        "preset": preset,
+        "parameters_m": sum(p.numel() for p in model.parameters()) / 1e6,
+        "batch": batch,
+        "step_s": seconds,
+        "samples_per_s": batch / seconds,
+        "gflop_per_step": flops / 1e9,
+        "gflop_per_s": flops / 1e9 / seconds,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "threads": torch.get_num_threads(),
+    }
 
 
 def matmul_gflops(n: int = 1024, repeats: int = 10) -> float:
@@ -81,10 +94,19 @@ def main() -> None:
         return
     print(f"matmul 1024x1024 fp32: {matmul_gflops():.1f} GFLOP/s (threads {torch.get_num_threads()})")
     for preset in args.presets:
-        out = subprocess.run([sys.executable, __file__, "--child", preset, "--steps", str(args.steps), "--batch", str(args.batch)], capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, __file__, "--child", preset, "--steps", str(args.steps), "--batch", str(args.batch)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"train {r['preset']}: {r['parameters_m']:.2f}M parameters, batch {r['batch']}: {r['step_s'] * 1000:.0f} ms/step, "
-              f"{r['samples_per_s']:.1f} samples/s, {r['gflop_per_step']:.2f} GFLOP/step = {r['gflop_per_s']:.1f} GFLOP/s, peak RSS {r['peak_rss_mb']:.0f} MB")
+        print(
+            f"train {r['preset']}: {r['parameters_m']:.2f}M parameters, batch {r['batch']}: {r['step_s'] * 1000:.0f} "
+            f"ms/step, "
+            f"{r['samples_per_s']:.1f} samples/s, {r['gflop_per_step']:.2f} GFLOP/step = {r['gflop_per_s']:.1f} "
+            f"GFLOP/s, peak RSS {r['peak_rss_mb']:.0f} MB"
+        )
 
 
 if __name__ == "__main__":

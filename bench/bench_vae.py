@@ -44,9 +44,14 @@ def main() -> None:
     parser.add_argument("--depth-fraction", type=float)
     parser.add_argument("--batch-size", type=int)
     args = parser.parse_args()
-    overrides = {"steps": args.steps, "latent_channels": args.latent_channels, "learning_rate": args.lr, "depth_fraction": args.depth_fraction,
-                 "batch_size": args.batch_size,
-                 "block_out_channels": tuple(int(v) for v in args.blocks.split(",")) if args.blocks else None}
+    overrides = {
+        "steps": args.steps,
+        "latent_channels": args.latent_channels,
+        "learning_rate": args.lr,
+        "depth_fraction": args.depth_fraction,
+        "batch_size": args.batch_size,
+        "block_out_channels": tuple(int(v) for v in args.blocks.split(",")) if args.blocks else None,
+    }
     config = dataclasses.replace(VAE_PRESETS[args.preset], **{k: v for k, v in overrides.items() if v is not None})
     with ProcessPoolExecutor(2) as pool:
         train = list(pool.map(_episode, [trajectory_seed(0, i) for i in range(args.train)]))
@@ -56,14 +61,20 @@ def main() -> None:
     held_depth = np.concatenate([t[1] for t in test])[held]
     start = time.perf_counter()
     vae, report = fit_vae(config, [t[0] for t in train], [t[1] for t in train], held_rgb, held_depth)
-    print(f"fit {args.preset}: {report.steps} steps of {config.batch_size} clips in {time.perf_counter() - start:.0f} s "
-          f"({report.seconds / report.steps:.2f} s/step); held-out PSNR RGB {report.rgb_psnr_db:.2f} dB, depth {report.depth_psnr_db:.2f} dB "
-          f"({len(held_rgb)} frames); torch threads {torch.get_num_threads()}")
+    print(
+        f"fit {args.preset}: {report.steps} steps of {config.batch_size} clips in {time.perf_counter() - start:.0f} s "
+        f"({report.seconds / report.steps:.2f} s/step); held-out PSNR RGB {report.rgb_psnr_db:.2f} dB, depth "
+        f"{report.depth_psnr_db:.2f} dB "
+        f"({len(held_rgb)} frames); torch threads {torch.get_num_threads()}"
+    )
     frames = np.concatenate([t[0] for t in test])
     start = time.perf_counter()
     encode_frames(vae, frames, 64)
     rate = len(frames) / (time.perf_counter() - start)
-    print(f"encode {args.preset}: {rate:.0f} frames/s (one-frame clips, batches of 64); a run encodes every frame twice (RGB and depth)")
+    print(
+        f"encode {args.preset}: {rate:.0f} frames/s (one-frame clips, batches of 64); a run encodes every frame twice "
+        f"(RGB and depth)"
+    )
 
 
 if __name__ == "__main__":

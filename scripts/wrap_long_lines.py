@@ -22,7 +22,8 @@ PREFIX_CHARS = "rRbBfFuU"
 
 
 def _split_point(body: str, room: int, is_f: bool) -> int | None:
-    """The index in `body` after which to split (a space, outside f-string braces, not after a backslash), fitting `room`."""
+    """The index in `body` after which to split (a space, outside f-string braces, not after a backslash), fitting
+    `room`."""
     depth, best = 0, None
     for index, char in enumerate(body):
         if is_f and char == "{":
@@ -60,13 +61,18 @@ def _docstring_rows(tree: ast.AST) -> set[int]:
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
             first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+            if (
+                isinstance(first, ast.Expr)
+                and isinstance(first.value, ast.Constant)
+                and isinstance(first.value.value, str)
+            ):
                 rows.add(first.lineno - 1)
     return rows
 
 
 def _reflow_docstring(lines: list[str], first: int, last: int, length: int) -> list[str]:
-    """The docstring's lines first..last with each paragraph that has a line over `length` re-wrapped at its indentation."""
+    """The docstring's lines first..last with each paragraph that has a line over `length` re-wrapped at its
+    indentation."""
     block = [line.rstrip("\n") for line in lines[first : last + 1]]
     out, index = [], 0
     while index < len(block):
@@ -76,16 +82,27 @@ def _reflow_docstring(lines: list[str], first: int, last: int, length: int) -> l
         head, body = line[:start_col], line[start_col:]
         indent = body[: len(body) - len(body.lstrip())]
         end = index + 1
+
         def continues(next_line: str) -> bool:
             stripped = next_line.strip()
-            return bool(stripped) and next_line[: len(next_line) - len(next_line.lstrip())] == (indent if index else next_line[:len(next_line) - len(next_line.lstrip())]) \
-                and not stripped.startswith(("-", "*", "|", ">>>", '"""', "'''")) and not stripped.endswith(":")
+            return (
+                bool(stripped)
+                and next_line[: len(next_line) - len(next_line.lstrip())]
+                == (indent if index else next_line[: len(next_line) - len(next_line.lstrip())])
+                and not stripped.startswith(("-", "*", "|", ">>>", '"""', "'''"))
+                and not stripped.endswith(":")
+            )
+
         while end < len(block) and continues(block[end]) and not block[end].rstrip().endswith(('"""', "'''")):
             end += 1
         if end < len(block) and continues(block[end]) and block[end].rstrip().endswith(('"""', "'''")):
             end += 1
         paragraph = block[index:end]
-        if any(len(p) > length for p in paragraph) and body.strip() and not body.lstrip().startswith(("-", "*", "|", ">>>")):
+        if (
+            any(len(p) > length for p in paragraph)
+            and body.strip()
+            and not body.lstrip().startswith(("-", "*", "|", ">>>"))
+        ):
             closing = ""
             text = " ".join(p.strip() for p in [body] + paragraph[1:])
             for quote in ('"""', "'''"):
@@ -115,7 +132,11 @@ def _normalised(tree: ast.AST) -> str:
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
             first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+            if (
+                isinstance(first, ast.Expr)
+                and isinstance(first.value, ast.Constant)
+                and isinstance(first.value.value, str)
+            ):
                 first.value.value = " ".join(first.value.value.split())
     return ast.dump(tree)
 
@@ -125,7 +146,9 @@ def wrap_docstrings(source: str, length: int) -> str:
     tree = ast.parse(source)
     for node in sorted((n for n in ast.walk(tree) if isinstance(n, ast.Expr)), key=lambda n: -n.lineno):
         first, last = node.lineno - 1, node.end_lineno - 1
-        if first not in _docstring_rows(tree) or not any(len(l.rstrip("\n")) > length for l in lines[first : last + 1]):
+        if first not in _docstring_rows(tree) or not any(
+            len(line.rstrip("\n")) > length for line in lines[first : last + 1]
+        ):
             continue
         lines[first : last + 1] = _reflow_docstring(lines, first, last, length)
     return "".join(lines)
@@ -152,7 +175,9 @@ def wrap_once(source: str, length: int) -> str:
         if tok.type == tokenize.STRING and depth_at[tok.start] > 0 and tok.end[1] > length:
             pieces = _split_string(tok.string, length - tok.start[1])
             if pieces:
-                edits[row] = line[: tok.start[1]] + pieces[0] + "\n" + indent + "    " + pieces[1] + line[tok.end[1]:] + "\n"
+                edits[row] = (
+                    line[: tok.start[1]] + pieces[0] + "\n" + indent + "    " + pieces[1] + line[tok.end[1] :] + "\n"
+                )
         elif tok.type == tokenize.COMMENT:
             code = line[: tok.start[1]].rstrip()
             width = max(40, length - len(indent))

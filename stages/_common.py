@@ -33,7 +33,8 @@ ABLATION = "ablation"
 # `make seeds`: the run's learned methods trained again with training seed k, in <run>/seeds/<k> (sharing 01-03); the
 # report's spread over training runs.
 SEEDS = "seeds"
-# The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run folder.
+# The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run
+# folder.
 ZERO_SHOT = "zero_shot"
 # The action-conditioned world model of the nwm_nomad baselines (`swam train --world-model`).
 WORLD_MODEL = "world_model"
@@ -66,11 +67,17 @@ def read_run_file(path: str | os.PathLike) -> ChannelReader:
     stage, needed = kind
     written_by = (reader.metadata(STAGE_METADATA) or {}).get("stage")
     if written_by != stage:
-        raise InputError(path, f"not the output of `swam {stage}` (written by {f'`swam {written_by}`' if written_by else 'something else: no swam.stage metadata'})")
+        raise InputError(
+            path,
+            f"not the output of `swam {stage}` (written by "
+            f"{f'`swam {written_by}`' if written_by else 'something else: no swam.stage metadata'})",
+        )
     counts = reader.topics()
     for channel in needed:
         if not counts.get(channel.topic):
-            raise InputError(path, f"has no {channel.topic} messages ({channel.schema_name}), which `swam {stage}` writes")
+            raise InputError(
+                path, f"has no {channel.topic} messages ({channel.schema_name}), which `swam {stage}` writes"
+            )
     return reader
 
 
@@ -85,7 +92,9 @@ def _tree_signature(path: pathlib.Path, digest) -> None:
         for name in sorted(files):
             full = pathlib.Path(root, name)
             stat = full.stat()
-            digest.update(f"{full.relative_to(path)}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode("utf-8", "surrogateescape"))
+            digest.update(
+                f"{full.relative_to(path)}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode("utf-8", "surrogateescape")
+            )
 
 
 def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str:
@@ -94,7 +103,9 @@ def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str
     An MCAP input written by a stage contributes its own fingerprint, so an unchanged upstream
     stage that was re-run without effect does not invalidate what follows.
     """
-    digest = hashlib.sha256(json.dumps({"stage": stage, "version": __version__, "config": config}, sort_keys=True, default=str).encode())
+    digest = hashlib.sha256(
+        json.dumps({"stage": stage, "version": __version__, "config": config}, sort_keys=True, default=str).encode()
+    )
     for path in inputs:
         path = pathlib.Path(path)
         stored = _stored_fingerprints(path) if path.suffix == ".mcap" else None
@@ -130,7 +141,15 @@ def up_to_date(output: pathlib.Path, digest: str) -> bool:
 
 
 def record_provenance(writer: ChannelWriter, stage: str, config: dict, digest: str) -> None:
-    writer.add_metadata(STAGE_METADATA, {"stage": stage, "fingerprint": digest, "version": __version__, "config": json.dumps(config, sort_keys=True, default=str)})
+    writer.add_metadata(
+        STAGE_METADATA,
+        {
+            "stage": stage,
+            "fingerprint": digest,
+            "version": __version__,
+            "config": json.dumps(config, sort_keys=True, default=str),
+        },
+    )
 
 
 class Warnings:
@@ -154,10 +173,12 @@ class Warnings:
 
 def step_progress(bar, every: int = 10):
     """on_step(step, loss) for a training loop: advances the progress bar and shows the loss every `every` steps."""
+
     def on_step(step: int, loss: float) -> None:
         bar.update(1)
         if step % every == 0:
             bar.set_postfix(loss=f"{loss:.4f}")
+
     return on_step
 
 
@@ -186,7 +207,9 @@ class Shard:
         try:
             index, count = (int(v) for v in text.split("/"))
         except ValueError:
-            raise InputError(f"--shard {text}", "expected K/N, e.g. 0/4, or auto (torchrun's RANK/WORLD_SIZE)") from None
+            raise InputError(
+                f"--shard {text}", "expected K/N, e.g. 0/4, or auto (torchrun's RANK/WORLD_SIZE)"
+            ) from None
         return cls(index, count)
 
     def owns(self, episode_index: int) -> bool:
@@ -211,14 +234,20 @@ class Shard:
 
 
 def add_shard_argument(parser) -> None:
-    parser.add_argument("--shard", help="K/N: process every N-th episode starting at K and write a part file (or auto, under torchrun)")
+    parser.add_argument(
+        "--shard", help="K/N: process every N-th episode starting at K and write a part file (or auto, under torchrun)"
+    )
 
 
 FOLDER_STAMP = "swam_stage.json"
 
 
 def stamp_folder(folder: pathlib.Path, stage: str, config: dict, digest: str) -> None:
-    (folder / FOLDER_STAMP).write_text(json.dumps({"stage": stage, "fingerprint": digest, "version": __version__, "config": config}, indent=2, default=str))
+    (folder / FOLDER_STAMP).write_text(
+        json.dumps(
+            {"stage": stage, "fingerprint": digest, "version": __version__, "config": config}, indent=2, default=str
+        )
+    )
 
 
 def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
@@ -229,8 +258,12 @@ def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
 
 
 def add_budget_argument(parser, default: str) -> None:
-    parser.add_argument("--budget-minutes", type=positive_float, help="wall-clock training budget; the step count follows from the time of the first steps "
-                        f"(default: {default})")
+    parser.add_argument(
+        "--budget-minutes",
+        type=positive_float,
+        help="wall-clock training budget; the step count follows from the time of the first steps "
+        f"(default: {default})",
+    )
 
 
 def budget_seconds(args) -> float | None:
@@ -247,6 +280,7 @@ def _number(kind, test, requirement: str):
         if not test(value):
             raise argparse.ArgumentTypeError(f"expected {requirement}, not {text!r}")
         return value
+
     parse.__name__ = requirement
     return parse
 

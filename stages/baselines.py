@@ -31,10 +31,37 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import BASELINES, add_budget_argument, budget_seconds, BASELINE_MODELS, DECODED, LATENTS, NWM_METADATA, WORLD_MODEL, fingerprint, record_provenance, report, up_to_date, read_run_file, non_negative_float, non_negative_int, positive_int, step_progress
+from stages._common import (
+    BASELINES,
+    add_budget_argument,
+    budget_seconds,
+    BASELINE_MODELS,
+    DECODED,
+    LATENTS,
+    NWM_METADATA,
+    WORLD_MODEL,
+    fingerprint,
+    record_provenance,
+    report,
+    up_to_date,
+    read_run_file,
+    non_negative_float,
+    non_negative_int,
+    positive_int,
+    step_progress,
+)
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
-from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS, GNMPolicy, NoMaDPolicy, load_planning_set, mean_path, train_gnm, train_nomad
+from swam_pipeline.baselines import (
+    GNM_PRESETS,
+    NOMAD_PRESETS,
+    GNMPolicy,
+    NoMaDPolicy,
+    load_planning_set,
+    mean_path,
+    train_gnm,
+    train_nomad,
+)
 from swam_pipeline.baselines.nomad import TEMPERATURES
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
 from swam_pipeline.errors import InputError
@@ -49,7 +76,8 @@ NAME = "baselines"
 # Trained methods: presets (model kwargs, training config), model class, training function.
 TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
 NWM, CEM = "nwm_nomad", "nwm_cem"
-# SWAM's condition encoder trained alone on the latent cache: an ablation (`make ablation`), not one of the default methods.
+# SWAM's condition encoder trained alone on the latent cache: an ablation (`make ablation`), not one of the default
+# methods.
 REGRESSOR = "condition_encoder_only"
 DEFAULT_METHODS = ("mean_path", *TRAINED, NWM, CEM)
 METHODS = (*DEFAULT_METHODS, REGRESSOR)
@@ -63,21 +91,65 @@ ROLLOUT_METHODS = ("nwm_nomad_x16", CEM)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
-    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"comma-separated, from {', '.join(METHODS)} (default: all but {REGRESSOR})")
-    parser.add_argument("--steps", type=positive_int, help="training steps of each trained baseline (instead of the preset's wall-clock budget)")
+    parser.add_argument(
+        "--methods",
+        default=",".join(DEFAULT_METHODS),
+        help=f"comma-separated, from {', '.join(METHODS)} (default: all but {REGRESSOR})",
+    )
+    parser.add_argument(
+        "--steps",
+        type=positive_int,
+        help="training steps of each trained baseline (instead of the preset's wall-clock budget)",
+    )
     add_budget_argument(parser, "the preset's, SWAM's")
-    parser.add_argument("--seed", type=non_negative_int, default=0, help="training seed of gnm and nomad (batches, noise, initial weights)")
-    parser.add_argument("--seeds", type=positive_int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)")
-    parser.add_argument("--nomad-temperature", default="auto",
-                        help=f"nomad's sampling temperature, or auto: the best of {', '.join(map(str, TEMPERATURES))} on the val queries")
-    parser.add_argument("--candidate-temperature", type=non_negative_float, default=1.0, help="nomad's temperature for nwm_nomad's candidates (1: NoMaD's own sampling)")
-    parser.add_argument("--cem-seeds", type=positive_int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)")
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="training seed of gnm and nomad (batches, noise, initial weights)",
+    )
+    parser.add_argument(
+        "--seeds", type=positive_int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)"
+    )
+    parser.add_argument(
+        "--nomad-temperature",
+        default="auto",
+        help=f"nomad's sampling temperature, or auto: the best of {', '.join(map(str, TEMPERATURES))} on the val "
+        f"queries",
+    )
+    parser.add_argument(
+        "--candidate-temperature",
+        type=non_negative_float,
+        default=1.0,
+        help="nomad's temperature for nwm_nomad's candidates (1: NoMaD's own sampling)",
+    )
+    parser.add_argument(
+        "--cem-seeds", type=positive_int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)"
+    )
     parser.add_argument("--max-episodes", type=positive_int, default=1000, help="training episodes held in memory")
-    parser.add_argument("--world-model", type=pathlib.Path, help="the world model of nwm_nomad and nwm_cem (default: <run-dir>/world_model, or that of --models-from)")
-    parser.add_argument("--lpips-weights", type=pathlib.Path, help="rank world-model rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM")
-    parser.add_argument("--sequential-timing", type=non_negative_int, default=10, metavar="Q",
-                        help="time the world model's rollouts one after another, as the paper does, on the first Q queries (0: charge the batched time)")
-    parser.add_argument("--models-from", type=pathlib.Path, help="plan with the models another run trained (zero-shot: its mean path too); train nothing")
+    parser.add_argument(
+        "--world-model",
+        type=pathlib.Path,
+        help="the world model of nwm_nomad and nwm_cem (default: <run-dir>/world_model, or that of --models-from)",
+    )
+    parser.add_argument(
+        "--lpips-weights",
+        type=pathlib.Path,
+        help="rank world-model rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM",
+    )
+    parser.add_argument(
+        "--sequential-timing",
+        type=non_negative_int,
+        default=10,
+        metavar="Q",
+        help="time the world model's rollouts one after another, as the paper does, on the first Q queries (0: charge "
+        "the batched time)",
+    )
+    parser.add_argument(
+        "--models-from",
+        type=pathlib.Path,
+        help="plan with the models another run trained (zero-shot: its mean path too); train nothing",
+    )
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -106,7 +178,10 @@ def run(args: argparse.Namespace) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = sorted(set(methods) - set(METHODS))
     if unknown or not methods:
-        raise InputError(f"--methods {args.methods}", f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(METHODS)}")
+        raise InputError(
+            f"--methods {args.methods}",
+            f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(METHODS)}",
+        )
     decoded_path, output = args.run_dir / DECODED, args.run_dir / BASELINES
     if NWM in methods and "nomad" not in methods:
         raise InputError(f"--methods {args.methods}", "nwm_nomad samples its candidates from nomad: list nomad too")
@@ -117,21 +192,36 @@ def run(args: argparse.Namespace) -> int:
     presets = {name: TRAINED[name][0][args.preset] for name in methods if name in TRAINED}
     presets = {name: (kwargs, _training_config(train, args)) for name, (kwargs, train) in presets.items()}
     nomad_temperature = _temperature(args.nomad_temperature)
-    config = {"methods": methods, "preset": args.preset, "max_episodes": args.max_episodes, "seeds": args.seeds, "noise": "per query",
-              "nomad_temperature": args.nomad_temperature, "queries": "test", "early_stop": "val loss",
-              **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()}}
+    config = {
+        "methods": methods,
+        "preset": args.preset,
+        "max_episodes": args.max_episodes,
+        "seeds": args.seeds,
+        "noise": "per query",
+        "nomad_temperature": args.nomad_temperature,
+        "queries": "test",
+        "early_stop": "val loss",
+        **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()},
+    }
     trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
     if trained_models is not None:
         config["models_from"] = str(trained_models.resolve())
-    inputs = [decoded_path] + ([trained_models / m for m in methods if m in (*TRAINED, "mean_path", CEM, REGRESSOR)] if trained_models else [])
+    inputs = [decoded_path] + (
+        [trained_models / m for m in methods if m in (*TRAINED, "mean_path", CEM, REGRESSOR)] if trained_models else []
+    )
     if REGRESSOR in methods:
         inputs.append(args.run_dir / LATENTS)
     if uses_world:
         from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
 
-        config["world"] = {"world_model": str(world_model.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
-                           "sampler": [DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING],
-                           "sequential_timing": args.sequential_timing, "candidate_temperature": args.candidate_temperature, "cem_seeds": args.cem_seeds}
+        config["world"] = {
+            "world_model": str(world_model.resolve()),
+            "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+            "sampler": [DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING],
+            "sequential_timing": args.sequential_timing,
+            "candidate_temperature": args.candidate_temperature,
+            "cem_seeds": args.cem_seeds,
+        }
         inputs += [world_model / "model"]
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
@@ -139,7 +229,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
-    world = _load_world_model(world_model) if uses_world else None  # a missing or wrong one is refused before anything is trained
+    world = (
+        _load_world_model(world_model) if uses_world else None
+    )  # a missing or wrong one is refused before anything is trained
 
     decoded = read_run_file(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
@@ -147,32 +239,50 @@ def run(args: argparse.Namespace) -> int:
     training = None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes)
     val = None if trained_models else load_planning_set(decoded, "val", size)
     if not len(queries) or (training is not None and not len(training)):
-        raise InputError(decoded_path, f"the baselines need training segments and test queries ({len(training)} and {len(queries)} found)")
-    # method -> (seeds, plan(row, seed) -> (waypoints [8, 2], time breakdown)); rollouts: (method, row, seed) -> latents
+        raise InputError(
+            decoded_path,
+            f"the baselines need training segments and test queries ({len(training)} and {len(queries)} found)",
+        )
+    # method -> (seeds, plan(row, seed) -> (waypoints [8, 2], time breakdown)); rollouts: (method, row, seed) ->
+    # latents
     planners, rollouts, world_note = {}, {}, {}
     if "mean_path" in methods:
         path = _load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
             with atomic_folder(args.run_dir / BASELINE_MODELS / "mean_path") as folder:
-                (folder / MEAN_PATH_FILE).write_text(json.dumps({"waypoints_units": path.tolist(), "segments": len(training)}))
+                (folder / MEAN_PATH_FILE).write_text(
+                    json.dumps({"waypoints_units": path.tolist(), "segments": len(training)})
+                )
         planners["mean_path"] = ([0], lambda row, seed: (path, {}))
-    frames = lambda row: (queries.frames[queries.start_rows[row : row + 1]], queries.frames[queries.goal_rows[row : row + 1]])  # noqa: E731
+    frames = lambda row: (
+        queries.frames[queries.start_rows[row : row + 1]],
+        queries.frames[queries.goal_rows[row : row + 1]],
+    )  # noqa: E731
     models = {}
     for name, (kwargs, train_config) in presets.items():
         _, model_class, train_function = TRAINED[name]
-        models[name] = model = _load_model(model_class, trained_models / name) if trained_models else _train(args, name, model_class, kwargs, train_config,
-                                                                                                                train_function, training, val)
+        models[name] = model = (
+            _load_model(model_class, trained_models / name)
+            if trained_models
+            else _train(args, name, model_class, kwargs, train_config, train_function, training, val)
+        )
         if name == "nomad":
             if trained_models is None:
                 _choose_temperature(args, model, val, nomad_temperature)
-            planners[name] = (list(range(args.seeds)), lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0]))
+            planners[name] = (
+                list(range(args.seeds)),
+                lambda row, seed, model=model: _timed(
+                    lambda: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0]
+                ),
+            )
         else:
             planners[name] = ([0], lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row))[0]))
     if REGRESSOR in methods:
         planners[REGRESSOR] = _condition_regressor(args, trained_models, queries, presets_name=args.preset)
     if uses_world:
-        world_planners, rollouts, world_note = _world_model_planners(args, methods, models.get("nomad"), world, world_model, queries, frames,
-                                                                     training, trained_models)
+        world_planners, rollouts, world_note = _world_model_planners(
+            args, methods, models.get("nomad"), world, world_model, queries, frames, training, trained_models
+        )
         planners.update(world_planners)
 
     with ChannelWriter(output) as writer:
@@ -180,24 +290,56 @@ def run(args: argparse.Namespace) -> int:
         if world_note:
             writer.add_metadata(NWM_METADATA, world_note)
         for method, (seeds, plan) in planners.items():
-            for row, seed in tqdm([(r, s) for r in range(len(queries)) for s in seeds], desc=f"baselines: plan ({method})", unit="sample", leave=False):
+            for row, seed in tqdm(
+                [(r, s) for r in range(len(queries)) for s in seeds],
+                desc=f"baselines: plan ({method})",
+                unit="sample",
+                leave=False,
+            ):
                 waypoints, breakdown = plan(row, seed)
                 spacing, time_ns = float(queries.spacing[row]), int(queries.start_ns[row])
-                writer.write(channels.PLAN, plan_message(time_ns, queries.ids[row], time_ns, seed, normalize_deltas(waypoints_to_deltas(waypoints)),
-                                                         waypoints, waypoints * spacing, spacing, sum(breakdown.values()), method=method,
-                                                         time_breakdown=breakdown), time_ns)
+                writer.write(
+                    channels.PLAN,
+                    plan_message(
+                        time_ns,
+                        queries.ids[row],
+                        time_ns,
+                        seed,
+                        normalize_deltas(waypoints_to_deltas(waypoints)),
+                        waypoints,
+                        waypoints * spacing,
+                        spacing,
+                        sum(breakdown.values()),
+                        method=method,
+                        time_breakdown=breakdown,
+                    ),
+                    time_ns,
+                )
                 if (method, row, seed) in rollouts:
-                    writer.write(channels.WORLD_MODEL_ROLLOUT, DenoisedSample(
-                        timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=world.sampler, steps=world.num_steps, seed=seed,
-                        rgb=to_tensor(rollouts[method, row, seed], "rgb"), metric_waypoint_spacing=spacing, method=method,
-                        frame_stamps=[to_timestamp(t) for t in queries.frame_stamps[row][1:]], timestep_spacing=world.timestep_spacing), time_ns)
+                    writer.write(
+                        channels.WORLD_MODEL_ROLLOUT,
+                        DenoisedSample(
+                            timestamp=to_timestamp(time_ns),
+                            segment=queries.segments[row],
+                            sampler=world.sampler,
+                            steps=world.num_steps,
+                            seed=seed,
+                            rgb=to_tensor(rollouts[method, row, seed], "rgb"),
+                            metric_waypoint_spacing=spacing,
+                            method=method,
+                            frame_stamps=[to_timestamp(t) for t in queries.frame_stamps[row][1:]],
+                            timestep_spacing=world.timestep_spacing,
+                        ),
+                        time_ns,
+                    )
     trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
     report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} test queries ({trained_on})")
     return 0
 
 
 def _condition_regressor(args, trained_models, queries, presets_name: str):
-    """condition_encoder_only: trained (or loaded) on the run's latent cache; plans each test query from its cached latents."""
+    """condition_encoder_only: trained (or loaded) on the run's latent cache; plans each test query from its cached
+    latents."""
     from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import TRAIN_PRESETS
@@ -208,15 +350,26 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
     else:
         config = _training_config(TRAIN_PRESETS[presets_name], args)
         with tqdm(desc=f"baselines: {REGRESSOR}", unit="step") as bar:
-            model, result = train_condition_regressor(load_segments(reader), load_segments(reader, "val"), presets_name, config,
-                                                      on_step=step_progress(bar, 1))
+            model, result = train_condition_regressor(
+                load_segments(reader),
+                load_segments(reader, "val"),
+                presets_name,
+                config,
+                on_step=step_progress(bar, 1),
+            )
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
             model.save_pretrained(folder)
             (folder / TRAIN_REPORT).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
-        report(NAME, f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of step {result['kept_step']}")
+        report(
+            NAME,
+            f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of "
+            f"step {result['kept_step']}",
+        )
     latents = load_segments(reader, "test")
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
-    return [0], lambda row, seed: _timed(lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]])))[0])
+    return [0], lambda row, seed: _timed(
+        lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]])))[0]
+    )
 
 
 def _timed(plan):
@@ -231,30 +384,54 @@ def _train(args, name: str, model_class, kwargs: dict, train_config, train_funct
     torch.manual_seed(train_config.seed)
     model = model_class(**kwargs)
     with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
+
         def on_budget(steps: int) -> None:
             bar.total = steps
             bar.refresh()
 
-        result = train_function(model, training, train_config, on_step=step_progress(bar, 1),
-                                val=val, on_budget=on_budget)
+        result = train_function(
+            model, training, train_config, on_step=step_progress(bar, 1), val=val, on_budget=on_budget
+        )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
         model.save_pretrained(folder)
-        (folder / TRAIN_REPORT).write_text(json.dumps({**result, "segments": len(training), "seed": train_config.seed}, indent=2))
-    stop = f", stopped early on the val loss (weights of step {result['kept_step']})" if result["stopped_early"] else \
-        f", weights of step {result['kept_step']} (best val loss)"
-    report(NAME, f"{name}: {result['steps']} steps of {train_config.batch_size} in {result['seconds']:.0f} s{stop}; final loss {result['final_loss']:.4f}")
+        (folder / TRAIN_REPORT).write_text(
+            json.dumps({**result, "segments": len(training), "seed": train_config.seed}, indent=2)
+        )
+    stop = (
+        f", stopped early on the val loss (weights of step {result['kept_step']})"
+        if result["stopped_early"]
+        else f", weights of step {result['kept_step']} (best val loss)"
+    )
+    report(
+        NAME,
+        f"{name}: {result['steps']} steps of {train_config.batch_size} in {result['seconds']:.0f} s{stop}; final loss "
+        f"{result['final_loss']:.4f}",
+    )
     return model
 
 
 def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> None:
-    """nomad's sampling temperature: the given one, or the best on the val queries (one sampling run); saved with the model."""
+    """nomad's sampling temperature: the given one, or the best on the val queries (one sampling run); saved with
+    the model."""
     if fixed is None:
         if val is None or not len(val):
-            raise InputError(args.run_dir / DECODED, "choosing nomad's temperature needs val queries: give --nomad-temperature T")
+            raise InputError(
+                args.run_dir / DECODED, "choosing nomad's temperature needs val queries: give --nomad-temperature T"
+            )
         start, goal = val.frames[val.start_rows], val.frames[val.goal_rows]
-        scores = {t: float(np.mean([ate(p, g) for p, g in zip(nomad.plan(start, goal, seed=0, temperature=t), val.waypoints)])) for t in TEMPERATURES}
+        scores = {
+            t: float(
+                np.mean([ate(p, g) for p, g in zip(nomad.plan(start, goal, seed=0, temperature=t), val.waypoints)])
+            )
+            for t in TEMPERATURES
+        }
         fixed = min(scores, key=scores.get)
-        report(NAME, f"nomad: temperature {fixed} chosen on {len(val)} val queries (ATE " + ", ".join(f"{t}: {v:.3f}" for t, v in scores.items()) + ")")
+        report(
+            NAME,
+            f"nomad: temperature {fixed} chosen on {len(val)} val queries (ATE "
+            + ", ".join(f"{t}: {v:.3f}" for t, v in scores.items())
+            + ")",
+        )
         choice = {"temperature_val_ate": {str(t): round(v, 4) for t, v in scores.items()}}
     else:
         choice = {}
@@ -266,58 +443,101 @@ def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> N
         (staging / TRAIN_REPORT).write_text(json.dumps({**trained, "temperature": float(fixed), **choice}, indent=2))
 
 
-def _world_model_planners(args, methods, nomad, world, world_model: pathlib.Path, queries, frames, training, trained_models) -> tuple[dict, dict, dict]:
-    """nwm_nomad_x2..x16 (one set of 16 rollouts per query and seed serves all four) and nwm_cem; the chosen rollouts' latents;
-    and the metadata saying how they plan, for the report."""
-    from swam_pipeline.baselines.nwm import CANDIDATE_COUNTS, CEM_SETTINGS, METHOD_PREFIX, CEMPlanner, NWMPlanner, ssim_distance
+def _world_model_planners(
+    args, methods, nomad, world, world_model: pathlib.Path, queries, frames, training, trained_models
+) -> tuple[dict, dict, dict]:
+    """nwm_nomad_x2..x16 (one set of 16 rollouts per query and seed serves all four) and nwm_cem; the chosen
+    rollouts' latents; and the metadata saying how they plan, for the report."""
+    from swam_pipeline.baselines.nwm import (
+        CANDIDATE_COUNTS,
+        CEM_SETTINGS,
+        METHOD_PREFIX,
+        CEMPlanner,
+        NWMPlanner,
+        ssim_distance,
+    )
     from swam_pipeline.imaging import fit_to_size
     from swam_pipeline.lpips import load_lpips
 
     lpips, _ = load_lpips(args.lpips_weights)
-    distance = ssim_distance if lpips is None else (lambda frames, goal: lpips.rgb_distance(frames, np.repeat(goal[None], len(frames), axis=0)))
+    distance = (
+        ssim_distance
+        if lpips is None
+        else (lambda frames, goal: lpips.rgb_distance(frames, np.repeat(goal[None], len(frames), axis=0)))
+    )
     world_frame = lambda frame_row: fit_to_size(queries.frames[[frame_row]], world.image_size)[0]  # noqa: E731  one [H, W, 3] frame
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
-    note = {"world_model": str(world_model.resolve()), "planner": f"rollouts by {world_model} ({world.sampler}, {world.num_steps} steps, {world.timestep_spacing} spacing), ranked by {ranking} "
-                       "of the last predicted frame to the goal"}
+    note = {
+        "world_model": str(world_model.resolve()),
+        "planner": f"rollouts by {world_model} ({world.sampler}, {world.num_steps} steps, {world.timestep_spacing} "
+        f"spacing), ranked by {ranking} "
+        "of the last predicted frame to the goal",
+    }
     planners, rollouts, seeds = {}, {}, list(range(args.seeds))
     nwm = NWMPlanner(nomad, world, distance, temperature=args.candidate_temperature) if NWM in methods else None
     cem = prior = None
     if CEM in methods:
         prior = _cem_prior(args, training, trained_models)
         cem = CEMPlanner(world, *prior, distance)
-        note["nwm_cem"] = (f"cross-entropy method over straight lines: {CEM_SETTINGS.samples} samples a round, top {CEM_SETTINGS.top_k} refit, "
-                           f"{CEM_SETTINGS.iterations} rounds ({CEM_SETTINGS.samples * CEM_SETTINGS.iterations} rollouts a query; NWM: 120 samples, top 5, "
-                           f"1 round), prior from the training paths (mean {np.round(prior[0], 3).tolist()}, std {np.round(prior[1], 3).tolist()})")
+        note["nwm_cem"] = (
+            f"cross-entropy method over straight lines: {CEM_SETTINGS.samples} samples a round, top "
+            f"{CEM_SETTINGS.top_k} refit, "
+            f"{CEM_SETTINGS.iterations} rounds ({CEM_SETTINGS.samples * CEM_SETTINGS.iterations} rollouts a query; "
+            f"NWM: 120 samples, top 5, "
+            f"1 round), prior from the training paths (mean {np.round(prior[0], 3).tolist()}, std "
+            f"{np.round(prior[1], 3).tolist()})"
+        )
     if nwm is not None:
         note["nwm_nomad"] = f"candidates from nomad at temperature {args.candidate_temperature}"
     cache = {}
 
     def nwm_result(row, seed):
-        """One set of 16 rollouts per query and seed serves x2..x16 (planned one method after another: kept for all)."""
+        """One set of 16 rollouts per query and seed serves x2..x16 (planned one method after another: kept for
+        all)."""
         if (row, seed) not in cache:
-            cache[row, seed] = nwm.plan(*frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]),
-                                        query_seed(seed, queries.ids[row]))
+            cache[row, seed] = nwm.plan(
+                *frames(row),
+                world_frame(queries.start_rows[row]),
+                world_frame(queries.goal_rows[row]),
+                query_seed(seed, queries.ids[row]),
+            )
         return cache[row, seed]
 
     per_rollout = None
     if args.sequential_timing > 0:
         # The paper's timing: its x2..x16 times grow in proportion to N, so its rollouts run one after another.
-        one_by_one = (NWMPlanner(nomad, world, distance, rollout_batch=1, temperature=args.candidate_temperature) if nwm is not None
-                      else CEMPlanner(world, *prior, distance, rollout_batch=1))
+        one_by_one = (
+            NWMPlanner(nomad, world, distance, rollout_batch=1, temperature=args.candidate_temperature)
+            if nwm is not None
+            else CEMPlanner(world, *prior, distance, rollout_batch=1)
+        )
         timed = []
-        for row in tqdm(range(min(args.sequential_timing, len(queries))), desc="baselines: world-model rollouts one after another", unit="query", leave=False):
+        for row in tqdm(
+            range(min(args.sequential_timing, len(queries))),
+            desc="baselines: world-model rollouts one after another",
+            unit="query",
+            leave=False,
+        ):
             if nwm is not None:
-                timed.append(one_by_one.plan(*frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0).seconds_per_rollout)
+                timed.append(
+                    one_by_one.plan(
+                        *frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0
+                    ).seconds_per_rollout
+                )
             else:
                 result = one_by_one.plan(world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0)
                 timed.append(result.time_breakdown["rollouts"] / result.rollouts)
         per_rollout = float(np.mean(timed))
         note |= {"sequential_seconds_per_rollout": f"{per_rollout:.9f}", "sequential_queries": str(len(timed))}
         report(NAME, f"world model: a rollout takes {per_rollout:.3f} s one after another ({len(timed)} queries)")
-    note["timing"] = ("rollouts one after another, as the paper times them" if per_rollout is not None else
-                      "rollouts batched, each charged its share (--sequential-timing 0)")
+    note["timing"] = (
+        "rollouts one after another, as the paper times them"
+        if per_rollout is not None
+        else "rollouts batched, each charged its share (--sequential-timing 0)"
+    )
 
     if nwm is not None:
+
         def plan_nwm(row, seed, n):
             result = nwm_result(row, seed)
             breakdown = dict(result.time_breakdown[n])
@@ -327,10 +547,17 @@ def _world_model_planners(args, methods, nomad, world, world_model: pathlib.Path
                 rollouts[f"{METHOD_PREFIX}{n}", row, seed] = result.latents[n]
             return result.waypoints[n], breakdown
 
-        planners |= {f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: plan_nwm(row, seed, n)) for n in CANDIDATE_COUNTS}
+        planners |= {
+            f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: plan_nwm(row, seed, n)) for n in CANDIDATE_COUNTS
+        }
     if cem is not None:
+
         def plan_cem(row, seed):
-            result = cem.plan(world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), query_seed(seed, queries.ids[row]))
+            result = cem.plan(
+                world_frame(queries.start_rows[row]),
+                world_frame(queries.goal_rows[row]),
+                query_seed(seed, queries.ids[row]),
+            )
             breakdown = dict(result.time_breakdown)
             if per_rollout is not None:
                 breakdown["rollouts"] = result.rollouts * per_rollout
@@ -352,10 +579,17 @@ def _cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
             saved = json.loads(path.read_text())
             return np.array(saved["mean"], np.float64), np.array(saved["std"], np.float64)
         except (OSError, ValueError, KeyError) as error:
-            raise InputError(path, f"no nwm_cem prior of a trained run ({type(error).__name__}); run `swam baselines` on that run first") from None
+            raise InputError(
+                path,
+                f"no nwm_cem prior of a trained run ({type(error).__name__}); run `swam baselines` on that run first",
+            ) from None
     prior = straight_line_prior(training.waypoints)
     with atomic_folder(args.run_dir / BASELINE_MODELS / CEM) as folder:
-        (folder / PRIOR_FILE).write_text(json.dumps({"mean": prior[0].tolist(), "std": prior[1].tolist(), "settings": dataclasses.asdict(CEM_SETTINGS)}))
+        (folder / PRIOR_FILE).write_text(
+            json.dumps(
+                {"mean": prior[0].tolist(), "std": prior[1].tolist(), "settings": dataclasses.asdict(CEM_SETTINGS)}
+            )
+        )
     return prior
 
 
@@ -363,10 +597,16 @@ def _load_world_model(folder: pathlib.Path):
     from swam_pipeline.planner import Planner
 
     if not (folder / "model" / "config.json").is_file():
-        raise InputError(folder, "no world model for nwm_nomad and nwm_cem: train it with `swam train --run-dir RUN --world-model` (or leave them out of --methods)")
+        raise InputError(
+            folder,
+            "no world model for nwm_nomad and nwm_cem: train it with `swam train --run-dir RUN --world-model` (or "
+            "leave them out of --methods)",
+        )
     world = Planner.from_pretrained(folder, world_model=True)
     if world.model.condition_encoder is not None or world.model.config.use_vgar:
-        raise InputError(folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)")
+        raise InputError(
+            folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)"
+        )
     return world
 
 
@@ -375,7 +615,9 @@ def _load_mean_path(models: pathlib.Path):
     try:
         return np.array(json.loads(path.read_text())["waypoints_units"], np.float64)
     except (OSError, ValueError, KeyError) as error:
-        raise InputError(path, f"no mean path of a trained run ({type(error).__name__}); run `swam baselines` on that run first") from None
+        raise InputError(
+            path, f"no mean path of a trained run ({type(error).__name__}); run `swam baselines` on that run first"
+        ) from None
 
 
 def _load_model(model_class, folder: pathlib.Path):

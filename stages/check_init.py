@@ -14,7 +14,14 @@ import torch
 from diffusers import CogVideoXTransformer3DModel
 
 from stages._common import report, non_negative_int, positive_float
-from swam_pipeline.model import BACKBONE_KEYS, SWAM_PRESETS, SWAMTransformer, init_difference, load_cogvideox_transformer, swam_from_cogvideox
+from swam_pipeline.model import (
+    BACKBONE_KEYS,
+    SWAM_PRESETS,
+    SWAMTransformer,
+    init_difference,
+    load_cogvideox_transformer,
+    swam_from_cogvideox,
+)
 
 NAME = "check-init"
 TOLERANCE = 1e-5
@@ -23,7 +30,12 @@ TOLERANCE = 1e-5
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--init-from", type=pathlib.Path, help="a CogVideoX transformer folder (diffusers layout)")
-    source.add_argument("--preset", choices=sorted(SWAM_PRESETS), default="micro", help="or a randomly initialised CogVideoX of this preset's shape")
+    source.add_argument(
+        "--preset",
+        choices=sorted(SWAM_PRESETS),
+        default="micro",
+        help="or a randomly initialised CogVideoX of this preset's shape",
+    )
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--tolerance", type=positive_float, default=TOLERANCE)
 
@@ -35,9 +47,13 @@ def run(args: argparse.Namespace) -> int:
     else:
         shape = SWAMTransformer.load_config_from_preset(args.preset)
         torch.manual_seed(args.seed)
-        backbone = CogVideoXTransformer3DModel(in_channels=shape["latent_channels"], out_channels=shape["latent_channels"],
-                                               **{k: v for k, v in shape.items() if k in BACKBONE_KEYS})
-        # A freshly built CogVideoX zeroes its output layers' gates; give every weight a value so the check means something.
+        backbone = CogVideoXTransformer3DModel(
+            in_channels=shape["latent_channels"],
+            out_channels=shape["latent_channels"],
+            **{k: v for k, v in shape.items() if k in BACKBONE_KEYS},
+        )
+        # A freshly built CogVideoX zeroes its output layers' gates; give every weight a value so the check means
+        # something.
         with torch.no_grad():
             for parameter in backbone.parameters():
                 parameter.normal_(0.0, 0.05)
@@ -45,5 +61,9 @@ def run(args: argparse.Namespace) -> int:
     model = swam_from_cogvideox(backbone)
     difference = init_difference(backbone, model, seed=args.seed)
     passed = difference <= args.tolerance
-    report(NAME, f"{source}: largest |SWAM RGB - CogVideoX| = {difference:.3e} ({'ok' if passed else 'FAILED'}, tolerance {args.tolerance:g})")
+    report(
+        NAME,
+        f"{source}: largest |SWAM RGB - CogVideoX| = {difference:.3e} ({'ok' if passed else 'FAILED'}, tolerance "
+        f"{args.tolerance:g})",
+    )
     return 0 if passed else 1

@@ -14,24 +14,62 @@ import time
 
 from swam_pipeline.errors import InputError, MissingResourceError, TrainingDiverged, is_utf8
 
-# Subcommand -> (its module in stages/, its one-line help), in pipeline order. The help lives here so that `swam --help`
+# Subcommand -> (its module in stages/, its one-line help), in pipeline order. The help lives here so that `swam
+# --help`
 # lists the stages without importing them.
 STAGES = {
     "world": ("world", "render the synthetic world (true depth and poses) in the layout of the real datasets"),
     "decode": ("decode", "decode a dataset folder (NWM/GNM layout) into 01_decoded.mcap"),
-    "export-gnm": ("export_gnm", "write a run's decoded frames as a dataset folder in the NWM/GNM layout (for the reference code)"),
-    "fit-depth": ("fit_depth", "train the library's monocular depth network (RGB in, depth out) on the training split's true depth: <run>/depth_model/"),
-    "depth": ("depth", "label every frame with (pseudo-)depth estimated from RGB (the learned network of fit-depth, Depth Anything 3 or V2) or the dataset's own (the oracle)"),
-    "fit-vae": ("fit_vae", "fit the preset's CogVideoX VAE on the run's RGB frames and depth (when no pretrained VAE is given)"),
-    "latents": ("latents", "encode every frame, training segment and evaluation query with the frozen VAE into 03_latents.mcap"),
+    "export-gnm": (
+        "export_gnm",
+        "write a run's decoded frames as a dataset folder in the NWM/GNM layout (for the reference code)",
+    ),
+    "fit-depth": (
+        "fit_depth",
+        "train the library's monocular depth network (RGB in, depth out) on the training split's true depth: "
+        "<run>/depth_model/",
+    ),
+    "depth": (
+        "depth",
+        "label every frame with (pseudo-)depth estimated from RGB (the learned network of fit-depth, Depth Anything 3 "
+        "or V2) or the dataset's own (the oracle)",
+    ),
+    "fit-vae": (
+        "fit_vae",
+        "fit the preset's CogVideoX VAE on the run's RGB frames and depth (when no pretrained VAE is given)",
+    ),
+    "latents": (
+        "latents",
+        "encode every frame, training segment and evaluation query with the frozen VAE into 03_latents.mcap",
+    ),
     "train": ("train", "train the SWAM joint world-action model on the latent cache"),
-    "denoise": ("denoise", "run SWAM's reverse process once per evaluation query: RGB-D latents and actions in one pass"),
-    "refine": ("refine", "apply VGAR and the action head to the denoised tokens, decode the predicted RGB-D frames: 05_plan.mcap"),
-    "baselines": ("baselines", "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every test query: 05_baselines.mcap"),
-    "score": ("score", "score every method's plans on the test queries with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): 06_scores.mcap, scores.json, report.md"),
-    "live": ("live", "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)"),
+    "denoise": (
+        "denoise",
+        "run SWAM's reverse process once per evaluation query: RGB-D latents and actions in one pass",
+    ),
+    "refine": (
+        "refine",
+        "apply VGAR and the action head to the denoised tokens, decode the predicted RGB-D frames: 05_plan.mcap",
+    ),
+    "baselines": (
+        "baselines",
+        "train the baselines (mean_path, gnm, nomad) on the run's training split and plan every test query: "
+        "05_baselines.mcap",
+    ),
+    "score": (
+        "score",
+        "score every method's plans on the test queries with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): "
+        "06_scores.mcap, scores.json, report.md",
+    ),
+    "live": (
+        "live",
+        "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)",
+    ),
     "replay": ("replay", "publish a recorded camera channel and goal over zenoh (swam/camera/image, swam/goal/image)"),
-    "check-init": ("check_init", "check that SWAM built from CogVideoX weights reproduces CogVideoX's output (new inputs at zero)"),
+    "check-init": (
+        "check_init",
+        "check that SWAM built from CogVideoX weights reproduces CogVideoX's output (new inputs at zero)",
+    ),
 }
 
 
@@ -43,7 +81,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = _Parser(prog="swam", description="SWAM planning pipeline: every stage reads and writes protobuf MCAP channels.")
+    parser = _Parser(
+        prog="swam", description="SWAM planning pipeline: every stage reads and writes protobuf MCAP channels."
+    )
     commands = parser.add_subparsers(dest="command", required=True, metavar="STAGE")
     if only is None:
         commands.add_parser("chain", help="run several stage command lines in one process (see `swam chain --help`)")
@@ -81,7 +121,10 @@ def chain(lines: list[str]) -> int:
             code = exit_.code if isinstance(exit_.code, int) else 2
         timings.append((argv[0] if argv else "?", time.perf_counter() - started))
         if code:
-            print(f"swam chain: stopped at step {number} of {len(lines)} (swam {line}) with exit status {code}", file=sys.stderr)
+            print(
+                f"swam chain: stopped at step {number} of {len(lines)} (swam {line}) with exit status {code}",
+                file=sys.stderr,
+            )
             return code
     summary = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in timings)
     print(f"swam chain: {len(lines)} stages in {time.perf_counter() - began:.0f} s ({summary})", flush=True)
@@ -95,8 +138,12 @@ def main(argv: list[str] | None = None) -> int:
     chosen = argv[0] if argv and argv[0] in STAGES else None
     for argument in argv:
         if not is_utf8(argument):
-            print(f"swam {chosen or ''}: error: argument {argument.encode('utf-8', 'surrogateescape')!r} is not valid UTF-8 "
-                  "(file names in MCAP files must be)", file=sys.stderr)
+            print(
+                f"swam {chosen or ''}: error: argument {argument.encode('utf-8', 'surrogateescape')!r} is not valid "
+                f"UTF-8 "
+                "(file names in MCAP files must be)",
+                file=sys.stderr,
+            )
             return 2
     args = build_parser(chosen).parse_args(argv)
     try:
@@ -105,7 +152,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swam {args.command}: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:  # a file that vanished or cannot be read: one line, the outputs are left as they were
-        print(f"swam {args.command}: error: {error.filename or ''}{': ' if error.filename else ''}{error.strerror or error}", file=sys.stderr)
+        print(
+            f"swam {args.command}: error: "
+            f"{error.filename or ''}{': ' if error.filename else ''}{error.strerror or error}",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print(f"swam {args.command}: interrupted; no partial output was left", file=sys.stderr)

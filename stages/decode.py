@@ -12,7 +12,17 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import DECODED, Warnings, fingerprint, record_provenance, report, up_to_date, finite_float, non_negative_int, positive_float
+from stages._common import (
+    DECODED,
+    Warnings,
+    fingerprint,
+    record_provenance,
+    report,
+    up_to_date,
+    finite_float,
+    non_negative_int,
+    positive_float,
+)
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS, GnmDataset
@@ -21,7 +31,13 @@ from swam_pipeline.datasets.specs import dataset_spec
 from swam_pipeline.decode import Frame, Timeline, read_frames, valid_starts
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import (
-    OPTICAL_ROTATION, camera_calibration, compressed_image, depth_image, frame_transform, pose_in_frame, yaw_quaternion,
+    OPTICAL_ROTATION,
+    camera_calibration,
+    compressed_image,
+    depth_image,
+    frame_transform,
+    pose_in_frame,
+    yaw_quaternion,
 )
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
 
@@ -30,19 +46,66 @@ CAMERA_HEIGHT_M = 0.5  # where the camera frame is drawn in the 3D panel; the la
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default="synthetic", help="dataset name (recon, scand, tartan_drive, sacson, go_stanford, synthetic, or your own)")
+    parser.add_argument(
+        "--data",
+        default="synthetic",
+        help="dataset name (recon, scand, tartan_drive, sacson, go_stanford, synthetic, or your own)",
+    )
     parser.add_argument("--data-dir", type=pathlib.Path, help="dataset folder (default: data/<data>)")
-    parser.add_argument("--splits", type=pathlib.Path, help="folder holding <data>/{train,test}/traj_names.txt (default: <data-dir>/data_splits, then <data-dir>/../data_splits)")
-    parser.add_argument("--spacing", type=positive_float, help="metres per waypoint unit (required for datasets the pipeline does not know)")
-    parser.add_argument("--queries", type=non_negative_int, default=DEFAULT_QUERY_COUNT, help="planning queries to draw for val and for test when the dataset has no navigation_eval.pkl")
-    logs = parser.add_argument_group("raw logs", "read raw RECON HDF5 files, ROS 1 bags or ROS 2 bags (SQLite or MCAP) instead of the folder layout")
-    logs.add_argument("--logs", type=pathlib.Path, help="a log file, a ROS 2 bag folder, or a folder searched for logs")
-    logs.add_argument("--image-topic", action="append", help="camera topic, sensor_msgs Image or CompressedImage (repeat to try several; default: the dataset's preset)")
-    logs.add_argument("--odom-topic", action="append", help="pose topic, nav_msgs/Odometry or geometry_msgs Pose(WithCovariance)Stamped (repeat to try several)")
-    logs.add_argument("--yaw-offset", type=finite_float, help="radians added to the odometry yaw (default: the preset's; TartanDrive pi/2)")
-    logs.add_argument("--image-size", type=_size, default=LogOptions.image_size, help="WIDTHxHEIGHT of the written frames after the 4:3 centre crop (default: 320x240, NWM's)")
-    logs.add_argument("--max-skew", type=positive_float, default=LogOptions.max_skew_s, help="seconds an image and a pose may be apart and still be paired")
-    logs.add_argument("--keep-backward", action="store_true", help="do not cut trajectories where the robot stops or reverses")
+    parser.add_argument(
+        "--splits",
+        type=pathlib.Path,
+        help="folder holding <data>/{train,test}/traj_names.txt (default: <data-dir>/data_splits, then "
+        "<data-dir>/../data_splits)",
+    )
+    parser.add_argument(
+        "--spacing",
+        type=positive_float,
+        help="metres per waypoint unit (required for datasets the pipeline does not know)",
+    )
+    parser.add_argument(
+        "--queries",
+        type=non_negative_int,
+        default=DEFAULT_QUERY_COUNT,
+        help="planning queries to draw for val and for test when the dataset has no navigation_eval.pkl",
+    )
+    logs = parser.add_argument_group(
+        "raw logs", "read raw RECON HDF5 files, ROS 1 bags or ROS 2 bags (SQLite or MCAP) instead of the folder layout"
+    )
+    logs.add_argument(
+        "--logs", type=pathlib.Path, help="a log file, a ROS 2 bag folder, or a folder searched for logs"
+    )
+    logs.add_argument(
+        "--image-topic",
+        action="append",
+        help="camera topic, sensor_msgs Image or CompressedImage (repeat to try several; default: the dataset's "
+        "preset)",
+    )
+    logs.add_argument(
+        "--odom-topic",
+        action="append",
+        help="pose topic, nav_msgs/Odometry or geometry_msgs Pose(WithCovariance)Stamped (repeat to try several)",
+    )
+    logs.add_argument(
+        "--yaw-offset",
+        type=finite_float,
+        help="radians added to the odometry yaw (default: the preset's; TartanDrive pi/2)",
+    )
+    logs.add_argument(
+        "--image-size",
+        type=_size,
+        default=LogOptions.image_size,
+        help="WIDTHxHEIGHT of the written frames after the 4:3 centre crop (default: 320x240, NWM's)",
+    )
+    logs.add_argument(
+        "--max-skew",
+        type=positive_float,
+        default=LogOptions.max_skew_s,
+        help="seconds an image and a pose may be apart and still be paired",
+    )
+    logs.add_argument(
+        "--keep-backward", action="store_true", help="do not cut trajectories where the robot stops or reverses"
+    )
     parser.add_argument("--run-dir", type=pathlib.Path, default=None, help="output folder (default: runs/<data>)")
     parser.add_argument("--force", action="store_true", help="re-run even when the output is up to date")
 
@@ -63,27 +126,57 @@ def run(args: argparse.Namespace) -> int:
     output = run_dir / DECODED
     warnings = Warnings(NAME)
     if args.logs:
-        options = LogOptions(tuple(args.image_topic or ()), tuple(args.odom_topic or ()), args.yaw_offset, spec.rate_hz,
-                             args.image_size, args.max_skew, not args.keep_backward)
-        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "splits": SPLITS, "logs": str(args.logs.resolve()),
-                  "log_options": dataclasses.asdict(options)}
+        options = LogOptions(
+            tuple(args.image_topic or ()),
+            tuple(args.odom_topic or ()),
+            args.yaw_offset,
+            spec.rate_hz,
+            args.image_size,
+            args.max_skew,
+            not args.keep_backward,
+        )
+        config = {
+            "dataset": spec.name,
+            "spacing": spec.metric_waypoint_spacing,
+            "queries": args.queries,
+            "splits": SPLITS,
+            "logs": str(args.logs.resolve()),
+            "log_options": dataclasses.asdict(options),
+        }
         inputs = [args.logs]
     else:
         data_dir = args.data_dir or pathlib.Path("data") / args.data
         dataset = GnmDataset(spec, data_dir, args.splits)
-        config = {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "queries": args.queries, "splits": SPLITS, "data_dir": str(data_dir.resolve())}
-        inputs = [data_dir] + ([dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else [])
+        config = {
+            "dataset": spec.name,
+            "spacing": spec.metric_waypoint_spacing,
+            "queries": args.queries,
+            "splits": SPLITS,
+            "data_dir": str(data_dir.resolve()),
+        }
+        inputs = [data_dir] + (
+            [dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else []
+        )
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
     if args.logs:
-        dataset = LogDataset(spec, args.logs, options, warn=warnings.warn, progress=lambda logs: tqdm(logs, desc="decode: logs", unit="log"))
+        dataset = LogDataset(
+            spec,
+            args.logs,
+            options,
+            warn=warnings.warn,
+            progress=lambda logs: tqdm(logs, desc="decode: logs", unit="log"),
+        )
         report(NAME, f"{args.logs}: {dataset.tally.describe()}")
     if dataset.split_note:
         report(NAME, dataset.split_note)
     for name in dataset.unreadable_names:
-        warnings.warn(f"skipped trajectory {name.encode('utf-8', 'surrogateescape')!r} in {data_dir}: its folder name is not valid UTF-8")
+        warnings.warn(
+            f"skipped trajectory {name.encode('utf-8', 'surrogateescape')!r} in {data_dir}: its folder name is not "
+            f"valid UTF-8"
+        )
 
     split_of = dataset.split_of()
     names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
@@ -108,9 +201,16 @@ def run(args: argparse.Namespace) -> int:
             start_ns, end_ns = timeline.place(trajectory.num_frames)
             frames: list[Frame] = []
             for item in read_frames(trajectory, start_ns, timeline):
-                if isinstance(item, Frame) and frames and (item.width, item.height) != (frames[0].width, frames[0].height):
-                    warnings.warn(f"skipped frame {item.index} of {trajectory.folder}: {item.width}x{item.height}, the episode's frames are "
-                                  f"{frames[0].width}x{frames[0].height}")
+                if (
+                    isinstance(item, Frame)
+                    and frames
+                    and (item.width, item.height) != (frames[0].width, frames[0].height)
+                ):
+                    warnings.warn(
+                        f"skipped frame {item.index} of {trajectory.folder}: {item.width}x{item.height}, the "
+                        f"episode's frames are "
+                        f"{frames[0].width}x{frames[0].height}"
+                    )
                 elif isinstance(item, Frame):
                     frames.append(item)
                 else:
@@ -121,30 +221,89 @@ def run(args: argparse.Namespace) -> int:
                 continue
             skipped = sorted(set(range(trajectory.num_frames)) - {f.index for f in frames})
             episode = Episode(
-                timestamp=to_timestamp(start_ns), dataset=spec.name, name=name, split=split_of[name],
-                num_frames=trajectory.num_frames, rate_hz=spec.rate_hz, metric_waypoint_spacing=spec.metric_waypoint_spacing,
-                start=to_timestamp(start_ns), end=to_timestamp(end_ns), image_width=frames[0].width, image_height=frames[0].height,
-                has_depth=trajectory.depth_paths is not None, skipped_frames=skipped, index=totals["episodes"],
+                timestamp=to_timestamp(start_ns),
+                dataset=spec.name,
+                name=name,
+                split=split_of[name],
+                num_frames=trajectory.num_frames,
+                rate_hz=spec.rate_hz,
+                metric_waypoint_spacing=spec.metric_waypoint_spacing,
+                start=to_timestamp(start_ns),
+                end=to_timestamp(end_ns),
+                image_width=frames[0].width,
+                image_height=frames[0].height,
+                has_depth=trajectory.depth_paths is not None,
+                skipped_frames=skipped,
+                index=totals["episodes"],
             )
             writer.write(channels.EPISODE, episode, start_ns)
-            writer.write(channels.TF, frame_transform(start_ns, channels.BASE_FRAME, channels.CAMERA_FRAME, (0.0, 0.0, CAMERA_HEIGHT_M), OPTICAL_ROTATION), start_ns)
+            writer.write(
+                channels.TF,
+                frame_transform(
+                    start_ns, channels.BASE_FRAME, channels.CAMERA_FRAME, (0.0, 0.0, CAMERA_HEIGHT_M), OPTICAL_ROTATION
+                ),
+                start_ns,
+            )
             if intrinsics is not None:
-                writer.write(channels.CAMERA_CALIBRATION, camera_calibration(start_ns, channels.CAMERA_FRAME, intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy), start_ns)
-            _write_segments(writer, episode, trajectory, skipped, queries_by_trajectory.get(name, []), timeline, start_ns, warnings, totals)
+                writer.write(
+                    channels.CAMERA_CALIBRATION,
+                    camera_calibration(
+                        start_ns,
+                        channels.CAMERA_FRAME,
+                        intrinsics.width,
+                        intrinsics.height,
+                        intrinsics.fx,
+                        intrinsics.fy,
+                        intrinsics.cx,
+                        intrinsics.cy,
+                    ),
+                    start_ns,
+                )
+            _write_segments(
+                writer,
+                episode,
+                trajectory,
+                skipped,
+                queries_by_trajectory.get(name, []),
+                timeline,
+                start_ns,
+                warnings,
+                totals,
+            )
             for frame in frames:
                 x, y = trajectory.position[frame.index]
                 yaw = float(trajectory.yaw[frame.index])
-                writer.write(channels.CAMERA_IMAGE, compressed_image(frame.time_ns, channels.CAMERA_FRAME, frame.image, frame.format), frame.time_ns)
+                writer.write(
+                    channels.CAMERA_IMAGE,
+                    compressed_image(frame.time_ns, channels.CAMERA_FRAME, frame.image, frame.format),
+                    frame.time_ns,
+                )
                 if frame.depth is not None:
-                    writer.write(channels.CAMERA_DEPTH, depth_image(frame.time_ns, channels.CAMERA_FRAME, frame.depth), frame.time_ns)
-                writer.write(channels.ROBOT_POSE, pose_in_frame(frame.time_ns, channels.WORLD_FRAME, x, y, yaw), frame.time_ns)
-                writer.write(channels.TF, frame_transform(frame.time_ns, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw)), frame.time_ns)
+                    writer.write(
+                        channels.CAMERA_DEPTH,
+                        depth_image(frame.time_ns, channels.CAMERA_FRAME, frame.depth),
+                        frame.time_ns,
+                    )
+                writer.write(
+                    channels.ROBOT_POSE, pose_in_frame(frame.time_ns, channels.WORLD_FRAME, x, y, yaw), frame.time_ns
+                )
+                writer.write(
+                    channels.TF,
+                    frame_transform(
+                        frame.time_ns, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw)
+                    ),
+                    frame.time_ns,
+                )
             totals["episodes"] += 1
             totals["frames"] += len(frames)
     splits = ", ".join(f"{len(dataset.trajectory_names(split))} {split}" for split in SPLITS)
     queries_text = ", ".join(f"{totals[f'{split} queries']} {split} queries" for split in QUERY_SPLITS)
-    report(NAME, f"wrote {output}: {totals['episodes']} episodes ({splits}), {totals['frames']} frames, {totals['segments']} training segments, "
-                 f"{queries_text} ({'; '.join(query_sources)}); {warnings.summary()}")
+    report(
+        NAME,
+        f"wrote {output}: {totals['episodes']} episodes ({splits}), {totals['frames']} frames, {totals['segments']} "
+        f"training segments, "
+        f"{queries_text} ({'; '.join(query_sources)}); {warnings.summary()}",
+    )
     return 0
 
 
@@ -153,14 +312,36 @@ def _write_segments(writer, episode, trajectory, skipped, queries, timeline, sta
     if episode.split == "train":
         for k in valid_starts(trajectory.num_frames, skipped_set, HORIZON):
             time_ns = timeline.frame_time(start_ns, k)
-            writer.write(channels.SEGMENT, Segment(timestamp=to_timestamp(time_ns), id=f"{episode.name}/{k}", kind=Segment.TRAIN, episode=episode.name,
-                                                   start_index=k, goal_index=k + HORIZON, split="train"), time_ns)
+            writer.write(
+                channels.SEGMENT,
+                Segment(
+                    timestamp=to_timestamp(time_ns),
+                    id=f"{episode.name}/{k}",
+                    kind=Segment.TRAIN,
+                    episode=episode.name,
+                    start_index=k,
+                    goal_index=k + HORIZON,
+                    split="train",
+                ),
+                time_ns,
+            )
             totals["segments"] += 1
     for query in queries:
         if any(i in skipped_set for i in range(query.start_index, query.goal_index + 1)):
             warnings.warn(f"dropped evaluation query {query.id}: it spans a skipped frame")
             continue
         time_ns = timeline.frame_time(start_ns, query.start_index)
-        writer.write(channels.SEGMENT, Segment(timestamp=to_timestamp(time_ns), id=query.id, kind=Segment.QUERY, episode=episode.name,
-                                               start_index=query.start_index, goal_index=query.goal_index, split=episode.split), time_ns)
+        writer.write(
+            channels.SEGMENT,
+            Segment(
+                timestamp=to_timestamp(time_ns),
+                id=query.id,
+                kind=Segment.QUERY,
+                episode=episode.name,
+                start_index=query.start_index,
+                goal_index=query.goal_index,
+                split=episode.split,
+            ),
+            time_ns,
+        )
         totals[f"{episode.split} queries"] += 1

@@ -18,14 +18,34 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, fingerprint, record_provenance, report, up_to_date, read_run_file, non_negative_float, non_negative_int, positive_int
+from stages._common import (
+    CHECKPOINT,
+    DECODED,
+    DENOISED,
+    DEPTH,
+    LATENTS,
+    fingerprint,
+    record_provenance,
+    report,
+    up_to_date,
+    read_run_file,
+    non_negative_float,
+    non_negative_int,
+    positive_int,
+)
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import frames_at
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import require_finite, time_parts
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, Planner
+from swam_pipeline.planner import (
+    DEFAULT_NOISE_SCALE,
+    DEFAULT_SAMPLER,
+    DEFAULT_STEPS,
+    DEFAULT_TIMESTEP_SPACING,
+    Planner,
+)
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.sampling import SAMPLERS, TIMESTEP_SPACINGS, query_seed
 from swam_pipeline.tensors import to_tensor
@@ -37,14 +57,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True)
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER)
-    parser.add_argument("--steps", type=positive_int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)")
-    parser.add_argument("--timestep-spacing", choices=TIMESTEP_SPACINGS, default=DEFAULT_TIMESTEP_SPACING,
-                        help=f"where the sampler's steps fall in the training schedule (default: {DEFAULT_TIMESTEP_SPACING}, chosen on val)")
+    parser.add_argument(
+        "--steps", type=positive_int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)"
+    )
+    parser.add_argument(
+        "--timestep-spacing",
+        choices=TIMESTEP_SPACINGS,
+        default=DEFAULT_TIMESTEP_SPACING,
+        help=f"where the sampler's steps fall in the training schedule (default: {DEFAULT_TIMESTEP_SPACING}, chosen "
+        f"on val)",
+    )
     parser.add_argument("--seed", type=non_negative_int, default=0, help="first sampling seed")
-    parser.add_argument("--seeds", type=positive_int, default=1, help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)")
-    parser.add_argument("--noise-scale", type=non_negative_float, default=DEFAULT_NOISE_SCALE,
-                        help=f"scale of the initial noise (sampling temperature; default {DEFAULT_NOISE_SCALE}, chosen on val): "
-                             "1 samples the model (the paper); below 1 trades diversity for accuracy")
+    parser.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=1,
+        help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)",
+    )
+    parser.add_argument(
+        "--noise-scale",
+        type=non_negative_float,
+        default=DEFAULT_NOISE_SCALE,
+        help=f"scale of the initial noise (sampling temperature; default {DEFAULT_NOISE_SCALE}, chosen on val): "
+        "1 samples the model (the paper); below 1 trades diversity for accuracy",
+    )
     parser.add_argument("--limit", type=positive_int, help="only the first N queries")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
@@ -58,21 +94,44 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise InputError(f"--seeds {args.seeds}", "needs at least one seed")
     seeds = list(range(args.seed, args.seed + args.seeds))
-    config = {"sampler": args.sampler, "steps": steps, "timestep_spacing": args.timestep_spacing, "seeds": seeds, "limit": args.limit,
-              "ckpt": str(checkpoint.resolve()), "noise_scale": args.noise_scale, "noise": "per query", "conditions": "from the RGB images"}
-    digest = fingerprint(NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"])
+    config = {
+        "sampler": args.sampler,
+        "steps": steps,
+        "timestep_spacing": args.timestep_spacing,
+        "seeds": seeds,
+        "limit": args.limit,
+        "ckpt": str(checkpoint.resolve()),
+        "noise_scale": args.noise_scale,
+        "noise": "per query",
+        "conditions": "from the RGB images",
+    }
+    digest = fingerprint(
+        NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
+    )
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
-    planner = Planner.from_pretrained(checkpoint, sampler=args.sampler, steps=steps, device=args.device, noise_scale=args.noise_scale,
-                                      timestep_spacing=args.timestep_spacing)
+    planner = Planner.from_pretrained(
+        checkpoint,
+        sampler=args.sampler,
+        steps=steps,
+        device=args.device,
+        noise_scale=args.noise_scale,
+        timestep_spacing=args.timestep_spacing,
+    )
     queries = load_segments(read_run_file(latents_path), "test")
     decoded = read_run_file(decoded_path)
-    # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in training.
-    oracle_depth = read_run_file(depth_path) if planner.model.config.use_depth and planner.depth_backend is None else None
+    # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in
+    # training.
+    oracle_depth = (
+        read_run_file(depth_path) if planner.model.config.use_depth and planner.depth_backend is None else None
+    )
     rows = list(range(len(queries)))[: args.limit]
     totals: dict[str, float] = {}
-    with tqdm(total=len(rows) * len(seeds), desc=f"denoise ({args.sampler})", unit="sample") as bar, ChannelWriter(output) as writer:
+    with (
+        tqdm(total=len(rows) * len(seeds), desc=f"denoise ({args.sampler})", unit="sample") as bar,
+        ChannelWriter(output) as writer,
+    ):
         record_provenance(writer, NAME, config, digest)
         for row in rows:
             stamps = queries.frame_stamps[row]
@@ -82,26 +141,53 @@ def run(args: argparse.Namespace) -> int:
             for seed in seeds:
                 bar.update(1)
                 conditions, timings = planner.conditions(start_rgb, goal_rgb, *depths)
-                denoised = planner.denoise_latents(conditions.start_rgb, conditions.goal_rgb, conditions.start_depth, conditions.goal_depth,
-                                                   query_seed(seed, queries.ids[row]))
+                denoised = planner.denoise_latents(
+                    conditions.start_rgb,
+                    conditions.goal_rgb,
+                    conditions.start_depth,
+                    conditions.goal_depth,
+                    query_seed(seed, queries.ids[row]),
+                )
                 timings["denoise"] = denoised.seconds
                 for part, seconds in timings.items():
                     totals[part] = totals.get(part, 0.0) + seconds
                 time_ns = queries.start_stamps[row]
-                require_finite(f"{output} query {queries.ids[row]} seed {seed}", actions=denoised.actions, rgb_latents=denoised.rgb, depth_latents=denoised.depth)
+                require_finite(
+                    f"{output} query {queries.ids[row]} seed {seed}",
+                    actions=denoised.actions,
+                    rgb_latents=denoised.rgb,
+                    depth_latents=denoised.depth,
+                )
                 sample = DenoisedSample(
-                    timestamp=to_timestamp(time_ns), segment=queries.segments[row], sampler=args.sampler, steps=planner.num_steps, seed=seed,
-                    rgb=to_tensor(denoised.rgb[0], "rgb"), actions=to_tensor(denoised.actions[0], "actions"),
-                    visual_tokens=to_tensor(denoised.visual_tokens[0], "visual_tokens"), action_tokens=to_tensor(denoised.action_tokens[0], "action_tokens"),
-                    denoise_seconds=denoised.seconds, metric_waypoint_spacing=float(queries.spacing[row]),
-                    frame_stamps=[to_timestamp(t) for t in stamps[1:]], time_breakdown=time_parts(timings), timestep_spacing=args.timestep_spacing,
+                    timestamp=to_timestamp(time_ns),
+                    segment=queries.segments[row],
+                    sampler=args.sampler,
+                    steps=planner.num_steps,
+                    seed=seed,
+                    rgb=to_tensor(denoised.rgb[0], "rgb"),
+                    actions=to_tensor(denoised.actions[0], "actions"),
+                    visual_tokens=to_tensor(denoised.visual_tokens[0], "visual_tokens"),
+                    action_tokens=to_tensor(denoised.action_tokens[0], "action_tokens"),
+                    denoise_seconds=denoised.seconds,
+                    metric_waypoint_spacing=float(queries.spacing[row]),
+                    frame_stamps=[to_timestamp(t) for t in stamps[1:]],
+                    time_breakdown=time_parts(timings),
+                    timestep_spacing=args.timestep_spacing,
                 )
                 if denoised.depth is not None:
                     sample.depth.CopyFrom(to_tensor(denoised.depth[0], "depth"))
                 writer.write(channels.DENOISED, sample, time_ns)
     count = max(1, len(rows) * len(seeds))
-    depth_source = "oracle depth read from 02_depth.mcap" if oracle_depth is not None else \
-        (f"depth estimated by {planner.depth_backend.name}" if planner.depth_backend is not None else "no depth")
-    report(NAME, f"wrote {output}: {len(rows)} test queries x {len(seeds)} seeds with {args.sampler} ({planner.num_steps} steps, "
-                 f"{args.timestep_spacing} spacing), {depth_source}; per sample " + ", ".join(f"{k} {v / count:.3f} s" for k, v in totals.items()))
+    depth_source = (
+        "oracle depth read from 02_depth.mcap"
+        if oracle_depth is not None
+        else (f"depth estimated by {planner.depth_backend.name}" if planner.depth_backend is not None else "no depth")
+    )
+    report(
+        NAME,
+        f"wrote {output}: {len(rows)} test queries x {len(seeds)} seeds with {args.sampler} ({planner.num_steps} "
+        f"steps, "
+        f"{args.timestep_spacing} spacing), {depth_source}; per sample "
+        + ", ".join(f"{k} {v / count:.3f} s" for k, v in totals.items()),
+    )
     return 0

@@ -12,7 +12,20 @@ import pathlib
 import numpy as np
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, DEPTH_MODEL, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date, read_run_file, positive_int
+from stages._common import (
+    DECODED,
+    DEPTH,
+    DEPTH_MODEL,
+    Shard,
+    Warnings,
+    add_shard_argument,
+    fingerprint,
+    record_provenance,
+    report,
+    up_to_date,
+    read_run_file,
+    positive_int,
+)
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, NORMALIZATION, colorize, load_backend
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
@@ -26,9 +39,17 @@ DEFAULT_WEIGHTS = {"depth-anything-3": "models/depth-anything-3", "depth-anythin
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
-    parser.add_argument("--backend", choices=sorted(BACKENDS),
-                        help="default: learned when the run has a depth_model/ (swam fit-depth), else depth-anything-3; dataset: the dataset's own depth (an oracle)")
-    parser.add_argument("--weights", type=pathlib.Path, help="local model folder (default: <run-dir>/depth_model for learned, models/<backend> otherwise)")
+    parser.add_argument(
+        "--backend",
+        choices=sorted(BACKENDS),
+        help="default: learned when the run has a depth_model/ (swam fit-depth), else depth-anything-3; dataset: the "
+        "dataset's own depth (an oracle)",
+    )
+    parser.add_argument(
+        "--weights",
+        type=pathlib.Path,
+        help="local model folder (default: <run-dir>/depth_model for learned, models/<backend> otherwise)",
+    )
     parser.add_argument("--batch-size", type=positive_int, default=16)
     parser.add_argument("--device", default="cpu")
     add_shard_argument(parser)
@@ -41,10 +62,17 @@ def run(args: argparse.Namespace) -> int:
     episodes = reader.episodes()
     backend_name = args.backend or ("learned" if (args.run_dir / DEPTH_MODEL).is_dir() else "depth-anything-3")
     default_weights = {**DEFAULT_WEIGHTS, "learned": args.run_dir / DEPTH_MODEL}
-    weights = args.weights or (pathlib.Path(default_weights[backend_name]) if backend_name in default_weights else None)
+    weights = args.weights or (
+        pathlib.Path(default_weights[backend_name]) if backend_name in default_weights else None
+    )
     shard = Shard.parse(args.shard)
     output = shard.output(args.run_dir / DEPTH)
-    config = {"backend": backend_name, "weights": str(weights.resolve()) if weights else None, "normalization": NORMALIZATION, **shard.config()}
+    config = {
+        "backend": backend_name,
+        "weights": str(weights.resolve()) if weights else None,
+        "normalization": NORMALIZATION,
+        **shard.config(),
+    }
     digest = fingerprint(NAME, config, [source] + ([weights] if weights else []))
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -55,14 +83,30 @@ def run(args: argparse.Namespace) -> int:
     owned = [e for e in episodes if shard.owns(e.index)]
     lacking = [e.name for e in owned if not e.has_depth]
     if backend.uses_shipped_depth and lacking:
-        raise MissingResourceError(f"{source}: episode {lacking[0]}{f' and {len(lacking) - 1} more' if len(lacking) > 1 else ''}: {NO_SHIPPED_DEPTH}")
+        raise MissingResourceError(
+            f"{source}: episode {lacking[0]}{f' and {len(lacking) - 1} more' if len(lacking) > 1 else ''}: "
+            f"{NO_SHIPPED_DEPTH}"
+        )
     warnings = Warnings(NAME)
     written = 0
-    with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc=f"depth ({backend_name})", unit="frame") as progress, \
-            ChannelWriter(output) as writer:
+    with (
+        tqdm(
+            total=sum(e.num_frames - len(e.skipped_frames) for e in owned),
+            desc=f"depth ({backend_name})",
+            unit="frame",
+        ) as progress,
+        ChannelWriter(output) as writer,
+    ):
         record_provenance(writer, NAME, config, digest)
-        writer.add_metadata("swam.depth", {"backend": backend_name, "kind": backend.kind, "normalization": NORMALIZATION,
-                                           "weights": str(weights.resolve()) if weights else ""})
+        writer.add_metadata(
+            "swam.depth",
+            {
+                "backend": backend_name,
+                "kind": backend.kind,
+                "normalization": NORMALIZATION,
+                "weights": str(weights.resolve()) if weights else "",
+            },
+        )
         batch: list[tuple[int, np.ndarray, np.ndarray | None]] = []
 
         def flush() -> None:
@@ -73,7 +117,11 @@ def run(args: argparse.Namespace) -> int:
             shipped = np.stack([b[2] for b in batch]) if backend.uses_shipped_depth else None
             for (time_ns, _, _), normalized in zip(batch, backend.estimate(rgb, shipped)):
                 writer.write(channels.DEPTH_IMAGE, depth_image(time_ns, channels.CAMERA_FRAME, normalized), time_ns)
-                writer.write(channels.DEPTH_PREVIEW, compressed_image(time_ns, channels.CAMERA_FRAME, encode_jpeg(colorize(normalized), 90), "jpeg"), time_ns)
+                writer.write(
+                    channels.DEPTH_PREVIEW,
+                    compressed_image(time_ns, channels.CAMERA_FRAME, encode_jpeg(colorize(normalized), 90), "jpeg"),
+                    time_ns,
+                )
             written += len(batch)
             progress.update(len(batch))
             batch.clear()
@@ -83,7 +131,10 @@ def run(args: argparse.Namespace) -> int:
             for record in records[channels.CAMERA_IMAGE.topic]:
                 rgb = decode_image(record.message.data)
                 if rgb is None or (backend.uses_shipped_depth and record.log_time_ns not in shipped):
-                    warnings.warn(f"{source} {channels.CAMERA_IMAGE.topic} at {record.log_time_ns} ns ({episode.name}): {'undecodable image' if rgb is None else 'no shipped depth'}; frame skipped")
+                    warnings.warn(
+                        f"{source} {channels.CAMERA_IMAGE.topic} at {record.log_time_ns} ns ({episode.name}): "
+                        f"{'undecodable image' if rgb is None else 'no shipped depth'}; frame skipped"
+                    )
                     progress.update(1)
                     continue
                 if batch and batch[0][1].shape != rgb.shape:
@@ -93,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
                     flush()
         flush()
     shard.remove_superseded(args.run_dir / DEPTH)
-    report(NAME, f"wrote {output}: {written} depth frames from {len(owned)} episodes with {backend_name}; {warnings.summary()}")
+    report(
+        NAME,
+        f"wrote {output}: {written} depth frames from {len(owned)} episodes with {backend_name}; {warnings.summary()}",
+    )
     return 0
-

@@ -28,7 +28,9 @@ NAME = "export-gnm"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
-    parser.add_argument("--out", type=pathlib.Path, required=True, help="dataset folder to write (replaced if it exists)")
+    parser.add_argument(
+        "--out", type=pathlib.Path, required=True, help="dataset folder to write (replaced if it exists)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,13 +39,18 @@ def run(args: argparse.Namespace) -> int:
     if not episodes:
         raise InputError(args.run_dir / DECODED, "no /episode message: not written by swam decode")
     dataset = episodes[0].dataset
-    queries = [(r.message.episode, r.message.start_index, r.message.goal_index - r.message.start_index)
-               for r in decoded.messages([channels.SEGMENT.topic]) if r.message.kind == Segment.QUERY]
+    queries = [
+        (r.message.episode, r.message.start_index, r.message.goal_index - r.message.start_index)
+        for r in decoded.messages([channels.SEGMENT.topic])
+        if r.message.kind == Segment.QUERY
+    ]
     calibration = next((r.message for r in decoded.messages([channels.CAMERA_CALIBRATION.topic])), None)
     topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic, channels.CAMERA_DEPTH.topic]
     frames = 0
     with atomic_folder(args.out) as staging:
-        for episode, records in tqdm(decoded.iter_episodes(topics, episodes), total=len(episodes), desc="export-gnm", unit="traj"):
+        for episode, records in tqdm(
+            decoded.iter_episodes(topics, episodes), total=len(episodes), desc="export-gnm", unit="traj"
+        ):
             images = [None] * episode.num_frames
             position = np.full((episode.num_frames, 2), np.nan)
             yaw = np.full(episode.num_frames, np.nan)
@@ -63,6 +70,9 @@ def run(args: argparse.Namespace) -> int:
         if calibration is not None:
             k = calibration.K
             write_camera_json(staging, CameraIntrinsics(calibration.width, calibration.height, k[0], k[4], k[2], k[5]))
-    report(NAME, f"wrote {args.out}: {len(episodes)} trajectories ({len(splits['train'])} train, {len(splits['test'])} test), "
-                 f"{frames} frames, {len(queries)} evaluation queries in data_splits/{dataset}/test/navigation_eval.pkl")
+    report(
+        NAME,
+        f"wrote {args.out}: {len(episodes)} trajectories ({len(splits['train'])} train, {len(splits['test'])} test), "
+        f"{frames} frames, {len(queries)} evaluation queries in data_splits/{dataset}/test/navigation_eval.pkl",
+    )
     return 0

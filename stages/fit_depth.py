@@ -1,4 +1,5 @@
-"""swam fit-depth: train the library's monocular depth network on the training split's true depth -> <run>/depth_model/.
+"""swam fit-depth: train the library's monocular depth network on the training split's true depth ->
+<run>/depth_model/.
 
 The folder loads with MonoDepthNet.from_pretrained and is what `swam depth --backend learned --weights
 <run>/depth_model` labels every frame with; fit_report.json beside the weights holds the fitting cost
@@ -17,11 +18,25 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, add_budget_argument, budget_seconds, DEPTH_MODEL, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int, step_progress
+from stages._common import (
+    DECODED,
+    add_budget_argument,
+    budget_seconds,
+    DEPTH_MODEL,
+    fingerprint,
+    folder_up_to_date,
+    report,
+    stamp_folder,
+    read_run_file,
+    non_negative_int,
+    positive_int,
+    step_progress,
+)
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
 from swam_pipeline.depth.mono import DEPTH_FIT_PRESETS, fit_depth
 from swam_pipeline.errors import InputError
+from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.frames import read_true_depth_frames
 
 NAME = "fit-depth"
@@ -29,7 +44,12 @@ FIT_REPORT = "fit_report.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap (with the dataset's depth)")
+    parser.add_argument(
+        "--run-dir",
+        type=pathlib.Path,
+        required=True,
+        help="run folder holding 01_decoded.mcap (with the dataset's depth)",
+    )
     parser.add_argument("--preset", choices=sorted(DEPTH_FIT_PRESETS), default="tiny")
     add_budget_argument(parser, "the preset's, 1.5 minutes at tiny")
     parser.add_argument("--max-episodes", type=positive_int, default=300, help="training episodes held in memory")
@@ -53,11 +73,16 @@ def run(args: argparse.Namespace) -> int:
     episodes = decoded.episodes()
     lacking = [e.name for e in episodes if not e.has_depth]
     if lacking:
-        raise InputError(decoded_path, f"episode {lacking[0]}: {NO_SHIPPED_DEPTH}; fit-depth learns from the dataset's own depth")
+        raise InputError(
+            decoded_path, f"episode {lacking[0]}: {NO_SHIPPED_DEPTH}; fit-depth learns from the dataset's own depth"
+        )
     train = [e for e in episodes if e.split == "train"]
     val = [e for e in episodes if e.split == "val"]
     if not train or not val:
-        raise InputError(decoded_path, f"fit-depth needs episodes in the train and the val split ({len(train)} and {len(val)} found)")
+        raise InputError(
+            decoded_path,
+            f"fit-depth needs episodes in the train and the val split ({len(train)} and {len(val)} found)",
+        )
     chosen = [train[i] for i in np.linspace(0, len(train) - 1, min(len(train), args.max_episodes)).round().astype(int)]
     rgb, depth = _load(decoded, chosen, "training")
     val_rgb, val_depth = _load(decoded, val, "val")
@@ -65,17 +90,31 @@ def run(args: argparse.Namespace) -> int:
         model, summary = fit_depth(config, rgb, depth, val_rgb, val_depth, step_progress(bar, 20))
     with atomic_folder(output) as staging:
         model.save_pretrained(staging)
-        (staging / FIT_REPORT).write_text(json.dumps({"preset": args.preset, "training_frames": len(rgb), "val_frames": len(val_rgb), **summary}, indent=2))
+        (staging / FIT_REPORT).write_text(
+            json.dumps(
+                {"preset": args.preset, "training_frames": len(rgb), "val_frames": len(val_rgb), **summary}, indent=2
+            )
+        )
         stamp_folder(staging, NAME, settings, digest)
     val_accuracy = summary["val"]
-    report(NAME, f"wrote {output}: {summary['steps']} steps of {config.batch_size} in {summary['seconds']:.0f} s on {len(rgb)} frames; "
-                 f"val AbsRel {val_accuracy['abs_rel']:.3f}, delta<1.25 {val_accuracy['delta1']:.3f} ({len(val_rgb)} frames)")
+    report(
+        NAME,
+        f"wrote {output}: {summary['steps']} steps of {config.batch_size} in {summary['seconds']:.0f} s on {len(rgb)} "
+        f"frames; "
+        f"val AbsRel {val_accuracy['abs_rel']:.3f}, delta<1.25 {val_accuracy['delta1']:.3f} ({len(val_rgb)} frames)",
+    )
     return 0
 
 
 def _load(decoded: ChannelReader, episodes, what: str) -> tuple[np.ndarray, np.ndarray]:
     rgb, depth = [], []
-    for frames, metric in tqdm(read_true_depth_frames(decoded, episodes), total=len(episodes), desc=f"fit-depth: loading {what} frames", unit="episode", leave=False):
+    for frames, metric in tqdm(
+        read_true_depth_frames(decoded, episodes),
+        total=len(episodes),
+        desc=f"fit-depth: loading {what} frames",
+        unit="episode",
+        leave=False,
+    ):
         rgb.append(frames)
         depth.append(metric)
     if not rgb:

@@ -16,9 +16,22 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_int, step_progress
+from stages._common import (
+    DECODED,
+    DEPTH,
+    VAE,
+    fingerprint,
+    folder_up_to_date,
+    report,
+    stamp_folder,
+    read_run_file,
+    non_negative_int,
+    positive_int,
+    step_progress,
+)
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.errors import InputError
+from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.vae import VAE_PRESETS, fit_vae
 
@@ -26,11 +39,17 @@ NAME = "fit-vae"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap")
+    parser.add_argument(
+        "--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap"
+    )
     parser.add_argument("--preset", choices=sorted(VAE_PRESETS), default="tiny")
     parser.add_argument("--steps", type=positive_int, help="optimisation steps (default: the preset's)")
-    parser.add_argument("--temporal-compression", type=int, choices=[1, 4], help="1 (a latent per frame) or 4 (CogVideoX's)")
-    parser.add_argument("--max-episodes", type=positive_int, default=400, help="training episodes held in memory for fitting")
+    parser.add_argument(
+        "--temporal-compression", type=int, choices=[1, 4], help="1 (a latent per frame) or 4 (CogVideoX's)"
+    )
+    parser.add_argument(
+        "--max-episodes", type=positive_int, default=400, help="training episodes held in memory for fitting"
+    )
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -55,10 +74,19 @@ def run(args: argparse.Namespace) -> int:
     train = [e for e in episodes if e.split == "train"]
     val = [e for e in episodes if e.split == "val"]
     if not train or not val:
-        raise InputError(decoded_path, f"fitting needs episodes in both the train and the val split ({len(train)} and {len(val)} found)")
+        raise InputError(
+            decoded_path,
+            f"fitting needs episodes in both the train and the val split ({len(train)} and {len(val)} found)",
+        )
     chosen = [train[i] for i in np.linspace(0, len(train) - 1, min(len(train), args.max_episodes)).round().astype(int)]
     rgb, depth_maps = [], []
-    for frames in tqdm(read_episode_frames(decoded, depth, chosen), total=len(chosen), desc="fit-vae: loading", unit="episode", leave=False):
+    for frames in tqdm(
+        read_episode_frames(decoded, depth, chosen),
+        total=len(chosen),
+        desc="fit-vae: loading",
+        unit="episode",
+        leave=False,
+    ):
         rgb.append(frames.rgb)
         depth_maps.append(frames.depth)
     held_rgb, held_depth = _held_out(decoded, depth, val, config.held_out_frames)
@@ -67,13 +95,25 @@ def run(args: argparse.Namespace) -> int:
         vae, fit = fit_vae(config, rgb, depth_maps, held_rgb, held_depth, step_progress(bar, 10))
     with atomic_folder(output) as staging:
         vae.save_pretrained(staging)
-        fit_summary = {"preset": args.preset, "steps": fit.steps, "seconds": round(fit.seconds, 1), "rgb_psnr_db": round(fit.rgb_psnr_db, 2),
-                       "depth_psnr_db": round(fit.depth_psnr_db, 2), "scaling_factor": fit.scaling_factor, "held_out_frames": len(held_rgb),
-                       "temporal_compression_ratio": config.temporal_compression_ratio, "final_loss": fit.losses[-1]}
+        fit_summary = {
+            "preset": args.preset,
+            "steps": fit.steps,
+            "seconds": round(fit.seconds, 1),
+            "rgb_psnr_db": round(fit.rgb_psnr_db, 2),
+            "depth_psnr_db": round(fit.depth_psnr_db, 2),
+            "scaling_factor": fit.scaling_factor,
+            "held_out_frames": len(held_rgb),
+            "temporal_compression_ratio": config.temporal_compression_ratio,
+            "final_loss": fit.losses[-1],
+        }
         (staging / "fit_report.json").write_text(json.dumps(fit_summary, indent=2))
         stamp_folder(staging, NAME, settings, digest)
-    report(NAME, f"wrote {output}: {fit.steps} steps in {fit.seconds:.0f} s; held-out PSNR RGB {fit.rgb_psnr_db:.2f} dB, depth {fit.depth_psnr_db:.2f} dB "
-                 f"({len(held_rgb)} val frames)")
+    report(
+        NAME,
+        f"wrote {output}: {fit.steps} steps in {fit.seconds:.0f} s; held-out PSNR RGB {fit.rgb_psnr_db:.2f} dB, depth "
+        f"{fit.depth_psnr_db:.2f} dB "
+        f"({len(held_rgb)} val frames)",
+    )
     return 0
 
 

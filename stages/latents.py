@@ -12,7 +12,21 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import DECODED, DEPTH, LATENTS, VAE, Shard, Warnings, add_shard_argument, fingerprint, record_provenance, report, up_to_date, read_run_file, positive_int
+from stages._common import (
+    DECODED,
+    DEPTH,
+    LATENTS,
+    VAE,
+    Shard,
+    Warnings,
+    add_shard_argument,
+    fingerprint,
+    record_provenance,
+    report,
+    up_to_date,
+    read_run_file,
+    positive_int,
+)
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.frames import read_episode_frames
@@ -31,12 +45,29 @@ NAME = "latents"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap")
-    parser.add_argument("--vae", type=pathlib.Path, help="VAE folder (diffusers layout; a CogVideoX folder with vae/ works too); default: <run-dir>/vae from fit-vae")
+    parser.add_argument(
+        "--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap and 02_depth.mcap"
+    )
+    parser.add_argument(
+        "--vae",
+        type=pathlib.Path,
+        help="VAE folder (diffusers layout; a CogVideoX folder with vae/ works too); default: <run-dir>/vae from "
+        "fit-vae",
+    )
     parser.add_argument("--batch-size", type=positive_int, default=64)
-    parser.add_argument("--segment-lengths", default="9", help="training segment lengths in frames, e.g. 9,17,33,65 for variable-length training "
-                        "(the decoded 9-frame segments and queries are always kept; longer ones are cut from the training episodes at a stride of half their length)")
-    parser.add_argument("--dtype", choices=["float16", "float32"], default="float32", help="storage type of the latents (float16 halves the file; the Planner then differs by its rounding)")
+    parser.add_argument(
+        "--segment-lengths",
+        default="9",
+        help="training segment lengths in frames, e.g. 9,17,33,65 for variable-length training "
+        "(the decoded 9-frame segments and queries are always kept; longer ones are cut from the training episodes at "
+        "a stride of half their length)",
+    )
+    parser.add_argument(
+        "--dtype",
+        choices=["float16", "float32"],
+        default="float32",
+        help="storage type of the latents (float16 halves the file; the Planner then differs by its rounding)",
+    )
     parser.add_argument("--device", default="cpu")
     add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
@@ -66,21 +97,41 @@ def run(args: argparse.Namespace) -> int:
     warnings = Warnings(NAME)
     counts = {"frames": 0, "segments": 0}
     latent_shape = None
-    with tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc="latents", unit="frame") as bar, ChannelWriter(output) as writer:
+    with (
+        tqdm(total=sum(e.num_frames - len(e.skipped_frames) for e in owned), desc="latents", unit="frame") as bar,
+        ChannelWriter(output) as writer,
+    ):
         record_provenance(writer, NAME, config, digest)
-        writer.add_metadata("swam.latents", {"vae": str(vae_dir.resolve()), "scaling_factor": str(vae.config.scaling_factor), "temporal_compression_ratio": str(ratio),
-                                             "latent_channels": str(vae.config.latent_channels), "sample_size": f"{size[1]}x{size[0]}", "dtype": args.dtype,
-                                             "depth_backend": depth_info.get("backend", ""), "depth_weights": depth_info.get("weights", "")})
+        writer.add_metadata(
+            "swam.latents",
+            {
+                "vae": str(vae_dir.resolve()),
+                "scaling_factor": str(vae.config.scaling_factor),
+                "temporal_compression_ratio": str(ratio),
+                "latent_channels": str(vae.config.latent_channels),
+                "sample_size": f"{size[1]}x{size[0]}",
+                "dtype": args.dtype,
+                "depth_backend": depth_info.get("backend", ""),
+                "depth_weights": depth_info.get("weights", ""),
+            },
+        )
         for frames in read_episode_frames(decoded, depth, owned):
             episode = frames.episode
             rgb, depth_maps = fit_to_size(frames.rgb, size), fit_to_size(frames.depth, size)
             rgb_latents = encode_frames(vae, rgb, args.batch_size)
             depth_latents = encode_frames(vae, depth_maps, args.batch_size)
             for row, time_ns in enumerate(frames.times_ns):
-                writer.write(channels.LATENT_FRAME, LatentFrame(
-                    timestamp=to_timestamp(int(time_ns)), episode=episode.name, index=int(frames.indices[row]),
-                    rgb=to_tensor(rgb_latents[row], "rgb", args.dtype), depth=to_tensor(depth_latents[row], "depth", args.dtype),
-                ), int(time_ns))
+                writer.write(
+                    channels.LATENT_FRAME,
+                    LatentFrame(
+                        timestamp=to_timestamp(int(time_ns)),
+                        episode=episode.name,
+                        index=int(frames.indices[row]),
+                        rgb=to_tensor(rgb_latents[row], "rgb", args.dtype),
+                        depth=to_tensor(depth_latents[row], "depth", args.dtype),
+                    ),
+                    int(time_ns),
+                )
             counts["frames"] += len(frames.times_ns)
             latent_shape = tuple(rgb_latents.shape[1:])
             for segment in segments.get(episode.name, []) + _longer_segments(episode, frames, lengths):
@@ -88,25 +139,40 @@ def run(args: argparse.Namespace) -> int:
                 try:
                     rows = [frames.index_of(segment.start_index + i) for i in range(horizon + 1)]
                 except KeyError as missing:
-                    warnings.warn(f"{decoded_path} segment {segment.id}: frame {missing} has no usable image or depth; segment skipped")
+                    warnings.warn(
+                        f"{decoded_path} segment {segment.id}: frame {missing} has no usable image or depth; segment "
+                        f"skipped"
+                    )
                     continue
                 actions, goal = segment_actions(frames, segment.start_index, episode.metric_waypoint_spacing, horizon)
                 time_ns = int(frames.times_ns[rows[0]])
                 message = LatentSegment(
-                    timestamp=to_timestamp(time_ns), segment=segment, goal_position=Vector2(x=float(goal[0]), y=float(goal[1])),
-                    actions=ActionSequence(timestamp=to_timestamp(time_ns), id=segment.id, units=ActionSequence.NORMALIZED,
-                                           deltas=vectors(actions), metric_waypoint_spacing=episode.metric_waypoint_spacing),
+                    timestamp=to_timestamp(time_ns),
+                    segment=segment,
+                    goal_position=Vector2(x=float(goal[0]), y=float(goal[1])),
+                    actions=ActionSequence(
+                        timestamp=to_timestamp(time_ns),
+                        id=segment.id,
+                        units=ActionSequence.NORMALIZED,
+                        deltas=vectors(actions),
+                        metric_waypoint_spacing=episode.metric_waypoint_spacing,
+                    ),
                     frame_stamps=[to_timestamp(int(frames.times_ns[r])) for r in rows],
                 )
                 if ratio != 1:
                     message.rgb_clip.CopyFrom(to_tensor(encode(vae, rgb[rows][None])[0], "rgb_clip", args.dtype))
-                    message.depth_clip.CopyFrom(to_tensor(encode(vae, depth_maps[rows][None])[0], "depth_clip", args.dtype))
+                    message.depth_clip.CopyFrom(
+                        to_tensor(encode(vae, depth_maps[rows][None])[0], "depth_clip", args.dtype)
+                    )
                 writer.write(channels.LATENT_SEGMENT, message, time_ns)
                 counts["segments"] += 1
             bar.update(len(frames.times_ns))
     shard.remove_superseded(args.run_dir / LATENTS)
-    report(NAME, f"wrote {output}: {counts['frames']} frame latents, {counts['segments']} segments and queries "
-                 f"(latents {'x'.join(map(str, latent_shape or ()))} per frame, {ratio}x temporal VAE); {warnings.summary()}")
+    report(
+        NAME,
+        f"wrote {output}: {counts['frames']} frame latents, {counts['segments']} segments and queries "
+        f"(latents {'x'.join(map(str, latent_shape or ()))} per frame, {ratio}x temporal VAE); {warnings.summary()}",
+    )
     return 0
 
 
@@ -116,7 +182,10 @@ def _segment_lengths(text: str) -> list[int]:
     except ValueError:
         lengths = []
     if not lengths or lengths[0] != HORIZON + 1 or any(length % 8 != 1 for length in lengths):
-        raise InputError(f"--segment-lengths {text}", f"expected lengths of 8k + 1 frames starting with {HORIZON + 1}, e.g. 9,17,33,65")
+        raise InputError(
+            f"--segment-lengths {text}",
+            f"expected lengths of 8k + 1 frames starting with {HORIZON + 1}, e.g. 9,17,33,65",
+        )
     return lengths
 
 
@@ -129,6 +198,15 @@ def _longer_segments(episode, frames, lengths: list[int]) -> list[Segment]:
     for length in lengths[1:]:
         for start in range(0, episode.num_frames - length + 1, (length - 1) // 2):
             if all(i in present for i in range(start, start + length)):
-                segments.append(Segment(timestamp=to_timestamp(int(frames.times_ns[frames.index_of(start)])), id=f"{episode.name}/{start}+{length}",
-                                        kind=Segment.TRAIN, episode=episode.name, start_index=start, goal_index=start + length - 1, split="train"))
+                segments.append(
+                    Segment(
+                        timestamp=to_timestamp(int(frames.times_ns[frames.index_of(start)])),
+                        id=f"{episode.name}/{start}+{length}",
+                        kind=Segment.TRAIN,
+                        episode=episode.name,
+                        start_index=start,
+                        goal_index=start + length - 1,
+                        split="train",
+                    )
+                )
     return segments

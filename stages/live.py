@@ -24,7 +24,15 @@ from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
 from swam_pipeline.live import INPUTS, LiveBridge
 from swam_pipeline.mcap_io import ChannelWriter
-from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, Planner
+from swam_pipeline.planner import (
+    ACTION_SOURCES,
+    DEFAULT_ACTION_SOURCE,
+    DEFAULT_NOISE_SCALE,
+    DEFAULT_SAMPLER,
+    DEFAULT_STEPS,
+    DEFAULT_TIMESTEP_SPACING,
+    Planner,
+)
 from swam_pipeline.sampling import TIMESTEP_SPACINGS
 
 NAME = "live"
@@ -32,34 +40,74 @@ STATUS_EVERY_S = 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ckpt", type=pathlib.Path, required=True, help="a `swam train` checkpoint folder (e.g. runs/synthetic/ckpt)")
+    parser.add_argument(
+        "--ckpt", type=pathlib.Path, required=True, help="a `swam train` checkpoint folder (e.g. runs/synthetic/ckpt)"
+    )
     parser.add_argument("--vae", type=pathlib.Path, help="VAE folder (default: the one the checkpoint names)")
     add_zenoh_arguments(parser, "listen on")
-    parser.add_argument("--record", type=pathlib.Path, help="MCAP file recording every message in and out (default: runs/live/live-<time>.mcap)")
+    parser.add_argument(
+        "--record",
+        type=pathlib.Path,
+        help="MCAP file recording every message in and out (default: runs/live/live-<time>.mcap)",
+    )
     parser.add_argument("--no-record", action="store_true")
-    parser.add_argument("--publish-frames", action="store_true", help="also decode and publish the 8 predicted RGB frames on swam/plan/rgb")
-    parser.add_argument("--depth-backend", choices=sorted(set(BACKENDS) - {"dataset"}),
-                        help="estimate depth of live frames with this backend (default: the checkpoint's own estimator; a model trained on a dataset's "
-                             "own depth has none and takes swam/camera/depth)")
+    parser.add_argument(
+        "--publish-frames",
+        action="store_true",
+        help="also decode and publish the 8 predicted RGB frames on swam/plan/rgb",
+    )
+    parser.add_argument(
+        "--depth-backend",
+        choices=sorted(set(BACKENDS) - {"dataset"}),
+        help="estimate depth of live frames with this backend (default: the checkpoint's own estimator; a model "
+        "trained on a dataset's "
+        "own depth has none and takes swam/camera/depth)",
+    )
     parser.add_argument("--depth-weights", type=pathlib.Path, help="the depth backend's local model folder")
     parser.add_argument("--sampler", default=DEFAULT_SAMPLER, choices=["ddpm", "ddim", "dpm++"])
     parser.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS)
     parser.add_argument("--timestep-spacing", choices=TIMESTEP_SPACINGS, default=DEFAULT_TIMESTEP_SPACING)
-    parser.add_argument("--noise-scale", type=non_negative_float, default=DEFAULT_NOISE_SCALE, help="sampling temperature (1: the paper's)")
+    parser.add_argument(
+        "--noise-scale",
+        type=non_negative_float,
+        default=DEFAULT_NOISE_SCALE,
+        help="sampling temperature (1: the paper's)",
+    )
     parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    parser.add_argument(
+        "--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)"
+    )
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
-    parser.add_argument("--actions", choices=ACTION_SOURCES, default=DEFAULT_ACTION_SOURCE, help="VGAR's actions or the diffusion's own")
+    parser.add_argument(
+        "--actions",
+        choices=ACTION_SOURCES,
+        default=DEFAULT_ACTION_SOURCE,
+        help="VGAR's actions or the diffusion's own",
+    )
     parser.add_argument("--device", default="cpu")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
-    planner = Planner.from_pretrained(args.ckpt, vae=args.vae, sampler=args.sampler, steps=args.steps, device=args.device, noise_scale=args.noise_scale,
-                                      timestep_spacing=args.timestep_spacing, action_source=args.actions)
-    depth_backend = load_backend(args.depth_backend, args.depth_weights, device=args.device) if args.depth_backend else None
-    record = None if args.no_record else args.record or pathlib.Path("runs/live") / f"live-{datetime.datetime.now():%Y%m%d-%H%M%S}.mcap"
+    planner = Planner.from_pretrained(
+        args.ckpt,
+        vae=args.vae,
+        sampler=args.sampler,
+        steps=args.steps,
+        device=args.device,
+        noise_scale=args.noise_scale,
+        timestep_spacing=args.timestep_spacing,
+        action_source=args.actions,
+    )
+    depth_backend = (
+        load_backend(args.depth_backend, args.depth_weights, device=args.device) if args.depth_backend else None
+    )
+    record = (
+        None
+        if args.no_record
+        else args.record or pathlib.Path("runs/live") / f"live-{datetime.datetime.now():%Y%m%d-%H%M%S}.mcap"
+    )
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -67,12 +115,29 @@ def run(args: argparse.Namespace) -> int:
     try:
         writer = ChannelWriter(record) if record else None
         with writer if writer else contextlib.nullcontext():
-            bridge = LiveBridge(session, planner, writer, depth_backend=depth_backend, publish_frames=args.publish_frames,
-                                seed=args.seed, log=lambda text: report(NAME, text))
-            needs = "" if not bridge.streamed_depth else f"; this model plans with depth: publish metric depth on {channels.zenoh_key(channels.CAMERA_DEPTH)} and {channels.zenoh_key(channels.GOAL_DEPTH)}, stamped like the images"
-            report(NAME, f"ready: subscribed to {', '.join(channels.zenoh_key(c) for c in INPUTS)}; publishing {channels.zenoh_key(channels.PLAN)}"
-                         f"{' and ' + channels.zenoh_key(channels.PLAN_RGB) if args.publish_frames else ''}; "
-                         f"recording to {record or 'nothing'}{needs}")
+            bridge = LiveBridge(
+                session,
+                planner,
+                writer,
+                depth_backend=depth_backend,
+                publish_frames=args.publish_frames,
+                seed=args.seed,
+                log=lambda text: report(NAME, text),
+            )
+            needs = (
+                ""
+                if not bridge.streamed_depth
+                else f"; this model plans with depth: publish metric depth on "
+                f"{channels.zenoh_key(channels.CAMERA_DEPTH)} and {channels.zenoh_key(channels.GOAL_DEPTH)}, "
+                f"stamped like the images"
+            )
+            report(
+                NAME,
+                f"ready: subscribed to {', '.join(channels.zenoh_key(c) for c in INPUTS)}; publishing "
+                f"{channels.zenoh_key(channels.PLAN)}"
+                f"{' and ' + channels.zenoh_key(channels.PLAN_RGB) if args.publish_frames else ''}; "
+                f"recording to {record or 'nothing'}{needs}",
+            )
             began, last_status, last_frames = time.monotonic(), time.monotonic(), -1
             while not stop.wait(0.2):
                 now = time.monotonic()
@@ -84,13 +149,20 @@ def run(args: argparse.Namespace) -> int:
             bridge.close()
             if writer:
                 stats = bridge.stats
-                writer.add_metadata("swam.live", {"frames": str(stats.frames), "plans": str(stats.planned), "dropped": str(stats.dropped),
-                                                  "without_goal": str(stats.without_goal), "rejected": str(sum(stats.rejected.values())),
-                                                  **{f"rejected {key} {reason}": str(n) for (key, reason), n in sorted(stats.rejected.items())}})
+                writer.add_metadata(
+                    "swam.live",
+                    {
+                        "frames": str(stats.frames),
+                        "plans": str(stats.planned),
+                        "dropped": str(stats.dropped),
+                        "without_goal": str(stats.without_goal),
+                        "rejected": str(sum(stats.rejected.values())),
+                        **{f"rejected {key} {reason}": str(n) for (key, reason), n in sorted(stats.rejected.items())},
+                    },
+                )
     finally:
         session.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     report(NAME, f"stopped: {bridge.stats.describe()}{f'; recorded {record}' if record else ''}")
     return 0
-

@@ -16,12 +16,31 @@ import time
 import torch
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, DECODED, DENOISED, LATENTS, fingerprint, record_provenance, report, up_to_date, read_run_file
+from stages._common import (
+    CHECKPOINT,
+    DECODED,
+    DENOISED,
+    LATENTS,
+    fingerprint,
+    record_provenance,
+    report,
+    up_to_date,
+    read_run_file,
+)
 from swam_pipeline import channels
 from swam_pipeline.depth import colorize
 from swam_pipeline.frames import segment_poses, true_path
 from swam_pipeline.mcap_io import ChannelWriter, from_timestamp
-from swam_pipeline.messages import compressed_image, depth_image, encode_jpeg, frame_transform, path_lines, plan_message, poses_in_frame, yaw_quaternion
+from swam_pipeline.messages import (
+    compressed_image,
+    depth_image,
+    encode_jpeg,
+    frame_transform,
+    path_lines,
+    plan_message,
+    poses_in_frame,
+    yaw_quaternion,
+)
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, Planner, actions_to_plan_arrays
 from swam_pipeline.tensors import from_tensor
@@ -35,9 +54,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True)
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames")
-    parser.add_argument("--method", default="swam", help="the name the plans are scored under (an ablation variant's, under <run>/ablation/<name>)")
-    parser.add_argument("--actions", choices=ACTION_SOURCES, default=DEFAULT_ACTION_SOURCE,
-                        help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)")
+    parser.add_argument(
+        "--method",
+        default="swam",
+        help="the name the plans are scored under (an ablation variant's, under <run>/ablation/<name>)",
+    )
+    parser.add_argument(
+        "--actions",
+        choices=ACTION_SOURCES,
+        default=DEFAULT_ACTION_SOURCE,
+        help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)",
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--force", action="store_true")
 
@@ -46,7 +73,12 @@ def run(args: argparse.Namespace) -> int:
     denoised_path, decoded_path, latents_path = args.run_dir / DENOISED, args.run_dir / DECODED, args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
     output = args.run_dir / "05_plan.mcap"
-    config = {"ckpt": str(checkpoint.resolve()), "frames": not args.no_frames, "method": args.method, "actions": args.actions}
+    config = {
+        "ckpt": str(checkpoint.resolve()),
+        "frames": not args.no_frames,
+        "method": args.method,
+        "actions": args.actions,
+    }
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -64,21 +96,59 @@ def run(args: argparse.Namespace) -> int:
         for sample in bar:
             segment, time_ns = sample.segment, from_timestamp(sample.timestamp)
             began = time.perf_counter()
-            actions = planner.refine(to_model(sample.actions), to_model(sample.action_tokens), to_model(sample.visual_tokens))
+            actions = planner.refine(
+                to_model(sample.actions), to_model(sample.action_tokens), to_model(sample.visual_tokens)
+            )
             vgar_seconds = time.perf_counter() - began
             deltas, waypoints, metres = actions_to_plan_arrays(actions, sample.metric_waypoint_spacing)
-            position, yaw, true_units = true_path(segment_poses(decoded, episodes[segment.episode], segment), sample.metric_waypoint_spacing)
+            position, yaw, true_units = true_path(
+                segment_poses(decoded, episodes[segment.episode], segment), sample.metric_waypoint_spacing
+            )
             start_x, start_y, start_yaw = position[0, 0], position[0, 1], yaw[0]
-            breakdown = {part.name: part.seconds for part in sample.time_breakdown} or {"denoise": sample.denoise_seconds}
+            breakdown = {part.name: part.seconds for part in sample.time_breakdown} or {
+                "denoise": sample.denoise_seconds
+            }
             breakdown["vgar"] = vgar_seconds
-            plan = plan_message(time_ns, segment.id, from_timestamp(sample.timestamp), sample.seed, actions, waypoints, metres,
-                                sample.metric_waypoint_spacing, sum(breakdown.values()), method=args.method, time_breakdown=breakdown)
+            plan = plan_message(
+                time_ns,
+                segment.id,
+                from_timestamp(sample.timestamp),
+                sample.seed,
+                actions,
+                waypoints,
+                metres,
+                sample.metric_waypoint_spacing,
+                sum(breakdown.values()),
+                method=args.method,
+                time_breakdown=breakdown,
+            )
             writer.write(channels.PLAN, plan, time_ns)
-            writer.write(channels.PLAN_TF, frame_transform(time_ns, channels.WORLD_FRAME, START_FRAME, (start_x, start_y, 0.0), yaw_quaternion(start_yaw)), time_ns)
+            writer.write(
+                channels.PLAN_TF,
+                frame_transform(
+                    time_ns, channels.WORLD_FRAME, START_FRAME, (start_x, start_y, 0.0), yaw_quaternion(start_yaw)
+                ),
+                time_ns,
+            )
             writer.write(channels.PLAN_POSES, poses_in_frame(time_ns, START_FRAME, metres), time_ns)
-            writer.write(channels.PLAN_TRUE_POSES, poses_in_frame(time_ns, START_FRAME, true_units * sample.metric_waypoint_spacing), time_ns)
-            writer.write(channels.PLAN_SCENE, path_lines(time_ns, START_FRAME, segment.id, [(metres, PLANNED), (true_units * sample.metric_waypoint_spacing, TRUE)]), time_ns)
-            if not args.no_frames and sample.seed == first_seed:  # one set of frames per query to look at; score decodes every seed
+            writer.write(
+                channels.PLAN_TRUE_POSES,
+                poses_in_frame(time_ns, START_FRAME, true_units * sample.metric_waypoint_spacing),
+                time_ns,
+            )
+            writer.write(
+                channels.PLAN_SCENE,
+                path_lines(
+                    time_ns,
+                    START_FRAME,
+                    segment.id,
+                    [(metres, PLANNED), (true_units * sample.metric_waypoint_spacing, TRUE)],
+                ),
+                time_ns,
+            )
+            if (
+                not args.no_frames and sample.seed == first_seed
+            ):  # one set of frames per query to look at; score decodes every seed
                 _write_frames(writer, planner, sample, queries, query_row[segment.id], to_model)
     report(NAME, f"wrote {output}: {len(samples)} plans{'' if args.no_frames else ' with decoded RGB-D frames'}")
     return 0
@@ -95,7 +165,15 @@ def _write_frames(writer, planner: Planner, sample, queries, row: int, to_model)
     rgb, depth = planner.decode_frames(to_model(sample.rgb), depth_latents, start["start_rgb"], start["start_depth"])
     for i, stamp in enumerate(sample.frame_stamps):
         frame_ns = from_timestamp(stamp)
-        writer.write(channels.PLAN_RGB, compressed_image(frame_ns, channels.CAMERA_FRAME, encode_jpeg(rgb[i], 90), "jpeg"), frame_ns)
+        writer.write(
+            channels.PLAN_RGB,
+            compressed_image(frame_ns, channels.CAMERA_FRAME, encode_jpeg(rgb[i], 90), "jpeg"),
+            frame_ns,
+        )
         if depth is not None:
             writer.write(channels.PLAN_DEPTH, depth_image(frame_ns, channels.CAMERA_FRAME, depth[i]), frame_ns)
-            writer.write(channels.PLAN_DEPTH_PREVIEW, compressed_image(frame_ns, channels.CAMERA_FRAME, encode_jpeg(colorize(depth[i]), 90), "jpeg"), frame_ns)
+            writer.write(
+                channels.PLAN_DEPTH_PREVIEW,
+                compressed_image(frame_ns, channels.CAMERA_FRAME, encode_jpeg(colorize(depth[i]), 90), "jpeg"),
+                frame_ns,
+            )

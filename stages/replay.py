@@ -24,17 +24,28 @@ NAME = "replay"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=pathlib.Path, help="an MCAP file with /camera/image (01_decoded.mcap or a swam live recording)")
+    parser.add_argument(
+        "file", type=pathlib.Path, help="an MCAP file with /camera/image (01_decoded.mcap or a swam live recording)"
+    )
     add_zenoh_arguments(parser, "connect to")
     pace = parser.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=positive_float, default=1.0, help="multiple of the recorded rate (default 1: as recorded)")
+    pace.add_argument(
+        "--speed", type=positive_float, default=1.0, help="multiple of the recorded rate (default 1: as recorded)"
+    )
     pace.add_argument("--hz", type=positive_float, help="publish camera frames at this fixed rate instead")
     pace.add_argument("--fast", action="store_true", help="as fast as possible")
-    parser.add_argument("--goal-ahead", type=positive_int, default=8, help="without a recorded goal: each frame's goal is the frame this many steps later")
+    parser.add_argument(
+        "--goal-ahead",
+        type=positive_int,
+        default=8,
+        help="without a recorded goal: each frame's goal is the frame this many steps later",
+    )
     parser.add_argument("--goal-image", type=pathlib.Path, help="a fixed goal image (JPEG or PNG) instead")
     parser.add_argument("--no-depth", action="store_true", help="do not publish depth")
     parser.add_argument("--loop", type=positive_int, default=1, help="times to play the file")
-    parser.add_argument("--wait", type=non_negative_float, default=10.0, help="seconds to wait for a subscriber before publishing")
+    parser.add_argument(
+        "--wait", type=non_negative_float, default=10.0, help="seconds to wait for a subscriber before publishing"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,8 +56,14 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(args.goal_image, "not a JPEG or PNG image")
     if args.speed is not None and not args.speed > 0:
         raise InputError(f"--speed {args.speed}", "must be positive")
-    options = ReplayOptions(speed=None if args.fast else args.speed, hz=args.hz, goal_ahead=args.goal_ahead, goal_image=goal_image,
-                            depth=not args.no_depth, loops=args.loop)
+    options = ReplayOptions(
+        speed=None if args.fast else args.speed,
+        hz=args.hz,
+        goal_ahead=args.goal_ahead,
+        goal_image=goal_image,
+        depth=not args.no_depth,
+        loops=args.loop,
+    )
     reader = ChannelReader(args.file)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -63,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
     elapsed = time.perf_counter() - began
     if not sent and not stop.is_set():
-        raise InputError(args.file, f"no camera frame to replay (episodes no longer than --goal-ahead {args.goal_ahead}?)")
+        raise InputError(
+            args.file, f"no camera frame to replay (episodes no longer than --goal-ahead {args.goal_ahead}?)"
+        )
     report(NAME, f"sent {sent} camera frames in {elapsed:.1f} s ({sent / max(elapsed, 1e-9):.1f} frames/s)")
     return 0

@@ -21,8 +21,28 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
-    ABLATION, BASELINE_MODELS, BASELINES, CHECKPOINT, DECODED, DENOISED, DEPTH, LATENTS, NWM_METADATA, PLAN, REPORT, SCORES, SCORES_JSON, SEEDS,
-    STAGE_METADATA, WORLD_MODEL, ZERO_SHOT, fingerprint, read_run_file, record_provenance, report, up_to_date,
+    ABLATION,
+    BASELINE_MODELS,
+    BASELINES,
+    CHECKPOINT,
+    DECODED,
+    DENOISED,
+    DEPTH,
+    LATENTS,
+    NWM_METADATA,
+    PLAN,
+    REPORT,
+    SCORES,
+    SCORES_JSON,
+    SEEDS,
+    STAGE_METADATA,
+    WORLD_MODEL,
+    ZERO_SHOT,
+    fingerprint,
+    read_run_file,
+    record_provenance,
+    report,
+    up_to_date,
 )
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
@@ -40,7 +60,14 @@ from swam_pipeline.metrics import psnr, ssim
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
-from swam_pipeline.scoring import QueryScore, machine_description, plot_figures, report_markdown, scores_document, zero_shot_summary
+from swam_pipeline.scoring import (
+    QueryScore,
+    machine_description,
+    plot_figures,
+    report_markdown,
+    scores_document,
+    zero_shot_summary,
+)
 from swam_pipeline.tensors import from_tensor
 
 NAME = "score"
@@ -55,13 +82,26 @@ DIAGNOSTIC_QUERIES = 50
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     target = parser.add_mutually_exclusive_group(required=True)
     target.add_argument("--run-dir", type=pathlib.Path, help="a pipeline run folder")
-    target.add_argument("--recording", type=pathlib.Path, help="a `swam live` recording: its plans against the recorded /robot/pose")
-    parser.add_argument("--out", type=pathlib.Path, help="with --recording: where scores.json and report.md go (default: <recording>_scores/)")
+    target.add_argument(
+        "--recording", type=pathlib.Path, help="a `swam live` recording: its plans against the recorded /robot/pose"
+    )
+    parser.add_argument(
+        "--out",
+        type=pathlib.Path,
+        help="with --recording: where scores.json and report.md go (default: <recording>_scores/)",
+    )
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--no-frames", action="store_true", help="skip decoding the predicted frames (no PSNR/SSIM)")
-    parser.add_argument("--no-diagnostics", action="store_true", help="skip the joint models' condition diagnostics (sensitivity, x0 ATE along sampling)")
-    parser.add_argument("--lpips-weights", type=pathlib.Path,
-                        help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null")
+    parser.add_argument(
+        "--no-diagnostics",
+        action="store_true",
+        help="skip the joint models' condition diagnostics (sensitivity, x0 ATE along sampling)",
+    )
+    parser.add_argument(
+        "--lpips-weights",
+        type=pathlib.Path,
+        help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null",
+    )
     parser.add_argument("--force", action="store_true")
 
 
@@ -71,33 +111,72 @@ def run(args: argparse.Namespace) -> int:
     run_dir = args.run_dir
     checkpoint = args.ckpt or run_dir / CHECKPOINT
     # (training run, folder): the run itself is training seed 0; `make seeds` adds <run>/seeds/<k>.
-    training_runs = [("0", run_dir)] + [(folder.name, folder) for folder in sorted((run_dir / SEEDS).glob("*")) if folder.is_dir()]
-    ablations = [folder for folder in sorted((run_dir / ABLATION).glob("*")) if (folder / PLAN).is_file() or (folder / BASELINES).is_file()]
-    plan_files = [(label, folder / name) for label, folder in [*training_runs, *(("0", folder) for folder in ablations)]
-                  for name in (PLAN, BASELINES) if (folder / name).is_file()]
+    training_runs = [("0", run_dir)] + [
+        (folder.name, folder) for folder in sorted((run_dir / SEEDS).glob("*")) if folder.is_dir()
+    ]
+    ablations = [
+        folder
+        for folder in sorted((run_dir / ABLATION).glob("*"))
+        if (folder / PLAN).is_file() or (folder / BASELINES).is_file()
+    ]
+    plan_files = [
+        (label, folder / name)
+        for label, folder in [*training_runs, *(("0", folder) for folder in ablations)]
+        for name in (PLAN, BASELINES)
+        if (folder / name).is_file()
+    ]
     if not plan_files:
         raise InputError(run_dir, f"nothing to score: no {PLAN} (swam refine) or {BASELINES} (swam baselines)")
-    frame_runs = [folder for folder in (run_dir, *ablations) if (folder / DENOISED).is_file() and (folder / PLAN).is_file()]
-    config = {"frames": not args.no_frames, "diagnostics": not args.no_diagnostics, "ckpt": str(checkpoint.resolve()), "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
-              "scored_frames": SCORED_FRAMES, "training_runs": [label for label, _ in training_runs]}
+    frame_runs = [
+        folder for folder in (run_dir, *ablations) if (folder / DENOISED).is_file() and (folder / PLAN).is_file()
+    ]
+    config = {
+        "frames": not args.no_frames,
+        "diagnostics": not args.no_diagnostics,
+        "ckpt": str(checkpoint.resolve()),
+        "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+        "scored_frames": SCORED_FRAMES,
+        "training_runs": [label for label, _ in training_runs],
+    }
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
-    digest = fingerprint(NAME, config, [run_dir / DECODED, *[folder / DENOISED for folder in frame_runs], *[path for _, path in plan_files], zero_shot,
-                                        run_dir / BUDGET_JSON])
+    digest = fingerprint(
+        NAME,
+        config,
+        [
+            run_dir / DECODED,
+            *[folder / DENOISED for folder in frame_runs],
+            *[path for _, path in plan_files],
+            zero_shot,
+            run_dir / BUDGET_JSON,
+        ],
+    )
     output = run_dir / SCORES
-    if not args.force and up_to_date(output, digest) and (run_dir / SCORES_JSON).is_file() and (run_dir / REPORT).is_file():
+    if (
+        not args.force
+        and up_to_date(output, digest)
+        and (run_dir / SCORES_JSON).is_file()
+        and (run_dir / REPORT).is_file()
+    ):
         report(NAME, f"{output} is up to date")
         return 0
 
     decoded = read_run_file(run_dir / DECODED)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    truth, reverse_truth = {}, {}  # test query id -> (true waypoints, log time of its start frame); the path from its goal back
+    truth, reverse_truth = (
+        {},
+        {},
+    )  # test query id -> (true waypoints, log time of its start frame); the path from its goal back
     for record in decoded.messages([channels.SEGMENT.topic]):
         query = record.message
         if selects(query, "test"):
             episode = episodes[query.episode]
-            position, yaw, waypoints = true_path(segment_poses(decoded, episode, query), episode.metric_waypoint_spacing)
+            position, yaw, waypoints = true_path(
+                segment_poses(decoded, episode, query), episode.metric_waypoint_spacing
+            )
             truth[query.id] = (waypoints, record.log_time_ns)
-            reverse_truth[query.id] = segment_waypoints(position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing)
+            reverse_truth[query.id] = segment_waypoints(
+                position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing
+            )
     plans = []  # (training run, swam.Plan)
     for label, path in plan_files:
         for record in read_run_file(path).messages([channels.PLAN.topic]):
@@ -105,35 +184,67 @@ def run(args: argparse.Namespace) -> int:
             plans.append((label, record.message))
     missing = sorted({p.id for _, p in plans} - set(truth))
     if missing:
-        raise InputError(plan_files[0][1], f"plans for queries that are not test queries of the decoded run: {', '.join(missing[:3])}")
+        raise InputError(
+            plan_files[0][1],
+            f"plans for queries that are not test queries of the decoded run: {', '.join(missing[:3])}",
+        )
 
-    nwm = (read_run_file(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None) or {}
+    nwm = (
+        read_run_file(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None
+    ) or {}
     lpips, lpips_note = load_lpips(args.lpips_weights)
     frames = _FrameScorer(run_dir, decoded, lpips)
     methods_of = {folder: _plan_method(folder) for folder in (run_dir, *ablations) if (folder / PLAN).is_file()}
     image_metrics, strip = {}, None  # (method, query id, seed) -> frame metrics
     if not args.no_frames:
-        scored = {}  # resolved 04_denoised -> its frame metrics: a variant planning from the run's own samples shares them
+        # resolved 04_denoised -> its frame metrics: a variant planning from the run's own samples shares them
+        scored = {}
         for folder in frame_runs:
             method, samples_path = methods_of[folder], (folder / DENOISED).resolve()
             if samples_path not in scored:
                 samples = [r.message for r in read_run_file(samples_path).messages([channels.DENOISED.topic])]
-                scored[samples_path] = frames.score(samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method)
+                scored[samples_path] = frames.score(
+                    samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method
+                )
             metrics, folder_strip = scored[samples_path]
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
             strip = folder_strip if folder == run_dir else strip
-        rollouts = [r.message for r in read_run_file(run_dir / BASELINES).messages([channels.WORLD_MODEL_ROLLOUT.topic])] if (run_dir / BASELINES).is_file() else []
+        rollouts = (
+            [r.message for r in read_run_file(run_dir / BASELINES).messages([channels.WORLD_MODEL_ROLLOUT.topic])]
+            if (run_dir / BASELINES).is_file()
+            else []
+        )
         world_model = pathlib.Path(nwm.get("world_model") or run_dir / WORLD_MODEL)
         for method in dict.fromkeys(sample.method for sample in rollouts):
-            metrics, _ = frames.score([s for s in rollouts if s.method == method], Planner.from_pretrained(world_model, world_model=True), method)
+            metrics, _ = frames.score(
+                [s for s in rollouts if s.method == method],
+                Planner.from_pretrained(world_model, world_model=True),
+                method,
+            )
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
-    diagnostics = {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth)
-    scores = [QueryScore(p.id, p.method, int(p.seed), np.array([[w.x, w.y] for w in p.waypoints_units]), truth[p.id][0], float(p.planning_latency_s),
-                         image=image_metrics.get((p.method, p.id, int(p.seed)), {}) if label == "0" else {}, run=label,
-                         time_breakdown={part.name: part.seconds for part in p.time_breakdown}) for label, p in plans]
+    diagnostics = (
+        {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth)
+    )
+    scores = [
+        QueryScore(
+            p.id,
+            p.method,
+            int(p.seed),
+            np.array([[w.x, w.y] for w in p.waypoints_units]),
+            truth[p.id][0],
+            float(p.planning_latency_s),
+            image=image_metrics.get((p.method, p.id, int(p.seed)), {}) if label == "0" else {},
+            run=label,
+            time_breakdown={part.name: part.seconds for part in p.time_breakdown},
+        )
+        for label, p in plans
+    ]
     frame_methods = {method for method, _, _ in image_metrics}
 
-    run_info = {**_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations), "lpips_note": lpips_note}
+    run_info = {
+        **_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations),
+        "lpips_note": lpips_note,
+    }
     document = scores_document(scores, run_info, frames.floors())
     document["diagnostics"] = diagnostics
     if zero_shot.is_file():
@@ -145,10 +256,23 @@ def run(args: argparse.Namespace) -> int:
         for s in scores:
             values = {"ate": s.ate, "rpe": s.rpe, "final_distance": s.final_distance, "time_s": s.time_s, **s.image}
             metrics = [Metric(name=k, value=float(v), available=True) for k, v in values.items()]
-            metrics += [Metric(name=k, available=False) for k in ("lpips", "depth_lpips") if s.method in frame_methods and s.run == "0" and k not in values]
+            metrics += [
+                Metric(name=k, available=False)
+                for k in ("lpips", "depth_lpips")
+                if s.method in frame_methods and s.run == "0" and k not in values
+            ]
             time_ns = truth[s.id][1]
-            writer.write(channels.QUERY_METRICS, QueryMetrics(timestamp=to_timestamp(time_ns), query_id=s.id, method=s.method if s.run == "0" else f"{s.method}@run{s.run}",
-                                                              seed=s.seed, metrics=metrics), time_ns)
+            writer.write(
+                channels.QUERY_METRICS,
+                QueryMetrics(
+                    timestamp=to_timestamp(time_ns),
+                    query_id=s.id,
+                    method=s.method if s.run == "0" else f"{s.method}@run{s.run}",
+                    seed=s.seed,
+                    metrics=metrics,
+                ),
+                time_ns,
+            )
         _write_report(run_dir, document, strip)
     report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {_ate_table(document)}")
     return 0
@@ -159,10 +283,12 @@ def _plan_method(folder: pathlib.Path) -> str:
     return next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
 
 
-def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, methods_of: dict, truth: dict, reverse_truth: dict) -> dict:
-    """Per joint model (the run's and each ablation variant's, each checkpoint once): its actions' sensitivity to the conditions
-    and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test queries (one sampling seed),
-    from each model's own latent cache (an oracle variant's holds the true depth)."""
+def _condition_diagnostics(
+    run_dir: pathlib.Path, checkpoint: pathlib.Path, methods_of: dict, truth: dict, reverse_truth: dict
+) -> dict:
+    """Per joint model (the run's and each ablation variant's, each checkpoint once): its actions' sensitivity to
+    the conditions and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test
+    queries (one sampling seed), from each model's own latent cache (an oracle variant's holds the true depth)."""
     from swam_pipeline.diagnostics import condition_diagnostics
 
     results, caches, diagnosed = {}, {}, set()
@@ -180,19 +306,26 @@ def _condition_diagnostics(run_dir: pathlib.Path, checkpoint: pathlib.Path, meth
             continue
         ids = [latents.ids[row] for row in rows]
         planner = Planner.from_pretrained(model)
-        results[method] = condition_diagnostics(planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids]))
+        results[method] = condition_diagnostics(
+            planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids])
+        )
     return results
 
 
 def _write_report(folder: pathlib.Path, document: dict, strip: dict | None) -> None:
     with atomic_folder(folder / "report") as figures_folder:
-        figures = {caption: f"report/{name}" for caption, name in plot_figures(document, strip, figures_folder).items()}
+        figures = {
+            caption: f"report/{name}" for caption, name in plot_figures(document, strip, figures_folder).items()
+        }
     atomic_write_text(folder / SCORES_JSON, json.dumps(document, indent=1))
     atomic_write_text(folder / REPORT, report_markdown(document, figures))
 
 
 def _ate_table(document: dict) -> str:
-    return ", ".join(f"{name} ATE {m['ate']:.2f}" for name, m in sorted(document["methods"].items(), key=lambda item: item[1]["ate"]))
+    return ", ".join(
+        f"{name} ATE {m['ate']:.2f}"
+        for name, m in sorted(document["methods"].items(), key=lambda item: item[1]["ate"])
+    )
 
 
 def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
@@ -201,7 +334,10 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
     poses = {from_timestamp(r.message.timestamp): r.message.pose for r in reader.messages([channels.ROBOT_POSE.topic])}
     plans = [r.message for r in reader.messages([channels.PLAN.topic])]
     if not plans or not poses:
-        raise InputError(recording, f"scoring a recording needs /plan and /robot/pose messages ({len(plans)} plans, {len(poses)} poses)")
+        raise InputError(
+            recording,
+            f"scoring a recording needs /plan and /robot/pose messages ({len(plans)} plans, {len(poses)} poses)",
+        )
     scores, unscored = [], 0
     for plan in plans:
         source = from_timestamp(plan.source_stamp)
@@ -210,30 +346,50 @@ def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:
             unscored += 1  # the robot's path after this frame was not recorded (the end of the session)
             continue
         truth = true_path([poses[stamp] for stamp in stamps], plan.actions.metric_waypoint_spacing)[2]
-        scores.append(QueryScore(plan.id, plan.method or "swam", int(plan.seed), np.array([[w.x, w.y] for w in plan.waypoints_units]), truth,
-                                 float(plan.planning_latency_s), time_breakdown={part.name: part.seconds for part in plan.time_breakdown}))
+        scores.append(
+            QueryScore(
+                plan.id,
+                plan.method or "swam",
+                int(plan.seed),
+                np.array([[w.x, w.y] for w in plan.waypoints_units]),
+                truth,
+                float(plan.planning_latency_s),
+                time_breakdown={part.name: part.seconds for part in plan.time_breakdown},
+            )
+        )
     if not scores:
         raise InputError(recording, f"none of the {len(plans)} plans has the 8 recorded poses after its frame")
     stats = reader.metadata("swam.live") or {}
-    info = {"dataset": f"live recording {recording.name}", "queries": len(scores), "unscored_plans": unscored, "machine": machine_description(),
-            "live": ", ".join(f"{k} {v}" for k, v in stats.items()), "lpips_note": "no frames are scored for a recording"}
+    info = {
+        "dataset": f"live recording {recording.name}",
+        "queries": len(scores),
+        "unscored_plans": unscored,
+        "machine": machine_description(),
+        "live": ", ".join(f"{k} {v}" for k, v in stats.items()),
+        "lpips_note": "no frames are scored for a recording",
+    }
     out.mkdir(parents=True, exist_ok=True)
     document = scores_document(scores, info)
     _write_report(out, document, None)
-    report(NAME, f"wrote {out / SCORES_JSON} and {out / REPORT}: {len(scores)} plans scored ({unscored} without the path that followed); {_ate_table(document)}")
+    report(
+        NAME,
+        f"wrote {out / SCORES_JSON} and {out / REPORT}: {len(scores)} plans scored ({unscored} without the path that "
+        f"followed); {_ate_table(document)}",
+    )
     return 0
 
 
 class _FrameScorer:
-    """PSNR/SSIM (and LPIPS with its weights) of predicted frames 1-7 against the true ones, RGB and depth, the goal slot apart;
-    and the trivial predictors' floor on the same queries. The true depth is the dataset's own where it ships one (normalised as
-    the model sees depth), else the run's depth labels."""
+    """PSNR/SSIM (and LPIPS with its weights) of predicted frames 1-7 against the true ones, RGB and depth, the goal
+    slot apart; and the trivial predictors' floor on the same queries. The true depth is the dataset's own where it
+    ships one (normalised as the model sees depth), else the run's depth labels."""
 
     def __init__(self, run_dir: pathlib.Path, decoded: ChannelReader, lpips):
         self.run_dir, self.decoded, self.lpips = run_dir, decoded, lpips
         self.shipped_depth = bool(decoded.episodes()) and all(e.has_depth for e in decoded.episodes())
         self.depth_labels = read_run_file(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
-        self.true_frames: dict = {}  # (query id, what, size) -> frames, shared by the seeds of a query and by the methods
+        # (query id, what, size) -> frames, shared by the seeds of a query and by the methods
+        self.true_frames: dict = {}
         self.floor_scores: dict[str, dict[str, list[float]]] = {}
         self._latents = None
 
@@ -254,8 +410,10 @@ class _FrameScorer:
 
     def _image_metrics(self, predicted: np.ndarray, true: np.ndarray, data_range: float, prefix: str) -> dict:
         scored = slice(0, SCORED_FRAMES)
-        metrics = {f"{prefix}psnr": float(np.mean([psnr(p, t, data_range) for p, t in zip(predicted[scored], true[scored])])),
-                   f"{prefix}ssim": float(np.mean([ssim(p, t, data_range) for p, t in zip(predicted[scored], true[scored])]))}
+        metrics = {
+            f"{prefix}psnr": float(np.mean([psnr(p, t, data_range) for p, t in zip(predicted[scored], true[scored])])),
+            f"{prefix}ssim": float(np.mean([ssim(p, t, data_range) for p, t in zip(predicted[scored], true[scored])])),
+        }
         if self.lpips is not None:
             distance = self.lpips.rgb_distance if predicted.ndim == 4 else self.lpips.depth_distance
             metrics[f"{prefix}lpips"] = float(np.mean(distance(predicted[scored], true[scored])))
@@ -272,7 +430,12 @@ class _FrameScorer:
         tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731
         for sample in tqdm(samples, desc=f"score: {method} frames", unit="sample"):
             start = self._latents.batch(torch.tensor([self._row_of[sample.segment.id]]))
-            pred_rgb, pred_depth = planner.decode_frames(tensor(sample.rgb), tensor(sample.depth) if sample.depth.data else None, start["start_rgb"], start["start_depth"])
+            pred_rgb, pred_depth = planner.decode_frames(
+                tensor(sample.rgb),
+                tensor(sample.depth) if sample.depth.data else None,
+                start["start_rgb"],
+                start["start_depth"],
+            )
             with_start = self._truth(sample, "rgb", planner.image_size)
             self._floors(sample.segment.id, with_start)
             true_rgb = with_start[1:]
@@ -285,7 +448,13 @@ class _FrameScorer:
                     metrics |= self._image_metrics(pred_depth, true_depth, 2.0, "depth_")
             results[(sample.segment.id, int(sample.seed))] = metrics
             if strip is None:
-                strip = {"id": sample.segment.id, "true_rgb": true_rgb, "pred_rgb": pred_rgb, "true_depth": true_depth, "pred_depth": pred_depth}
+                strip = {
+                    "id": sample.segment.id,
+                    "true_rgb": true_rgb,
+                    "pred_rgb": pred_rgb,
+                    "true_depth": true_depth,
+                    "pred_depth": pred_depth,
+                }
         return results, strip
 
     def _floors(self, query_id: str, frames: np.ndarray) -> None:
@@ -294,15 +463,27 @@ class _FrameScorer:
             return
         start, goal, true = frames[0].astype(np.float64), frames[-1].astype(np.float64), frames[1 : 1 + SCORED_FRAMES]
         steps = len(frames) - 1
-        candidates = {"copy_start": [start] * SCORED_FRAMES,
-                      "start_goal_blend": [np.round((1 - k / steps) * start + (k / steps) * goal) for k in range(1, 1 + SCORED_FRAMES)]}
+        candidates = {
+            "copy_start": [start] * SCORED_FRAMES,
+            "start_goal_blend": [
+                np.round((1 - k / steps) * start + (k / steps) * goal) for k in range(1, 1 + SCORED_FRAMES)
+            ],
+        }
         for name, predicted in candidates.items():
-            self.floor_scores.setdefault(name, {})[query_id] = (float(np.mean([psnr(p, t, 255.0) for p, t in zip(predicted, true)])),
-                                                                float(np.mean([ssim(p, t, 255.0) for p, t in zip(predicted, true)])))
+            self.floor_scores.setdefault(name, {})[query_id] = (
+                float(np.mean([psnr(p, t, 255.0) for p, t in zip(predicted, true)])),
+                float(np.mean([ssim(p, t, 255.0) for p, t in zip(predicted, true)])),
+            )
 
     def floors(self) -> dict:
-        return {name: {"psnr": float(np.mean([v[0] for v in by_query.values()])), "ssim": float(np.mean([v[1] for v in by_query.values()])),
-                       "queries": len(by_query)} for name, by_query in self.floor_scores.items()}
+        return {
+            name: {
+                "psnr": float(np.mean([v[0] for v in by_query.values()])),
+                "ssim": float(np.mean([v[1] for v in by_query.values()])),
+                "queries": len(by_query),
+            }
+            for name, by_query in self.floor_scores.items()
+        }
 
 
 def _read_json(path: pathlib.Path) -> dict | None:
@@ -312,38 +493,74 @@ def _read_json(path: pathlib.Path) -> dict | None:
         return None
 
 
-def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelReader, episodes: list, queries: int, nwm: dict, ablations: list) -> dict:
+def _run_info(
+    run_dir: pathlib.Path,
+    checkpoint: pathlib.Path,
+    decoded: ChannelReader,
+    episodes: list,
+    queries: int,
+    nwm: dict,
+    ablations: list,
+) -> dict:
     info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description()}
     query_counts: dict[str, int] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
         for split in ("val", "test"):
             query_counts[split] = query_counts.get(split, 0) + selects(record.message, split)
-    info["splits"] = {split: {"trajectories": sum(e.split == split for e in episodes), **({"queries": query_counts[split]} if split in query_counts else {})}
-                      for split in ("train", "val", "test")}
+    info["splits"] = {
+        split: {
+            "trajectories": sum(e.split == split for e in episodes),
+            **({"queries": query_counts[split]} if split in query_counts else {}),
+        }
+        for split in ("train", "val", "test")
+    }
     train_config = _read_json(checkpoint / "train_config.json")
     if train_config:
         info["preset"] = train_config.get("preset")
     training = {}
-    sources = {"swam": checkpoint, "world_model": run_dir / WORLD_MODEL, **{folder.name: folder / CHECKPOINT for folder in ablations}}
+    sources = {
+        "swam": checkpoint,
+        "world_model": run_dir / WORLD_MODEL,
+        **{folder.name: folder / CHECKPOINT for folder in ablations},
+    }
     for name, folder in sources.items():
         trained = _read_json(folder / "train_report.json")
         if trained:
             training[name] = trained
-    for path in [*sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")), *(f / BASELINE_MODELS / f.name / "train_report.json" for f in ablations)]:
+    for path in [
+        *sorted((run_dir / BASELINE_MODELS).glob("*/train_report.json")),
+        *(f / BASELINE_MODELS / f.name / "train_report.json" for f in ablations),
+    ]:
         if path.is_file():
             training[path.parent.name] = _read_json(path)
-    for folder in sorted(p for p in (run_dir / SEEDS).glob("*") if p.is_dir()):  # the other training runs' costs, beside the run's
-        for name, path in [("swam", folder / CHECKPOINT / "train_report.json"), ("world_model", folder / WORLD_MODEL / "train_report.json"),
-                           *((p.parent.name, p) for p in sorted((folder / BASELINE_MODELS).glob("*/train_report.json")))]:
+    for folder in sorted(
+        p for p in (run_dir / SEEDS).glob("*") if p.is_dir()
+    ):  # the other training runs' costs, beside the run's
+        for name, path in [
+            ("swam", folder / CHECKPOINT / "train_report.json"),
+            ("world_model", folder / WORLD_MODEL / "train_report.json"),
+            *((p.parent.name, p) for p in sorted((folder / BASELINE_MODELS).glob("*/train_report.json"))),
+        ]:
             trained = _read_json(path) if path.is_file() else None
             if trained and name in training:
-                training[name].setdefault("other_runs", []).append({"run": folder.name, **{k: trained.get(k) for k in ("steps", "seconds", "kept_step")}})
+                training[name].setdefault("other_runs", []).append(
+                    {"run": folder.name, **{k: trained.get(k) for k in ("steps", "seconds", "kept_step")}}
+                )
     info["training"] = training
     budgets = sorted({round(t["budget_s"]) for t in training.values() if t and t.get("budget_s")})
-    info["training_budget"] = (f"{budgets[0]} s of wall-clock training each (steps follow from each method's measured step time)" if len(budgets) == 1
-                               else f"budgets differ: {budgets} s" if budgets else "fixed step counts")
+    info["training_budget"] = (
+        f"{budgets[0]} s of wall-clock training each (steps follow from each method's measured step time)"
+        if len(budgets) == 1
+        else f"budgets differ: {budgets} s"
+        if budgets
+        else "fixed step counts"
+    )
     seeds_runs = sorted(p.name for p in (run_dir / SEEDS).glob("*") if p.is_dir())
-    info["training_runs"] = f"seed 0 (this run) and {', '.join(seeds_runs)} (seeds/)" if seeds_runs else "one training run (seed 0): `make seeds` adds two"
+    info["training_runs"] = (
+        f"seed 0 (this run) and {', '.join(seeds_runs)} (seeds/)"
+        if seeds_runs
+        else "one training run (seed 0): `make seeds` adds two"
+    )
     info["depth"] = _depth_info(run_dir, decoded, episodes)
     if "planner" in nwm:
         info["world_model_planners"] = nwm["planner"]
@@ -351,20 +568,30 @@ def _run_info(run_dir: pathlib.Path, checkpoint: pathlib.Path, decoded: ChannelR
         info["world_model_timing"] = nwm.get("timing", "")
     nomad = training.get("nomad") or {}
     if "temperature" in nomad:
-        info["nomad_temperature"] = f"{nomad['temperature']}" + (" (chosen on val: ATE " + ", ".join(f"{t}: {v}" for t, v in nomad["temperature_val_ate"].items()) + ")"
-                                                                 if nomad.get("temperature_val_ate") else "")
-    denoised = next(read_run_file(run_dir / DENOISED).messages([channels.DENOISED.topic]), None) if (run_dir / DENOISED).is_file() else None
+        info["nomad_temperature"] = f"{nomad['temperature']}" + (
+            " (chosen on val: ATE " + ", ".join(f"{t}: {v}" for t, v in nomad["temperature_val_ate"].items()) + ")"
+            if nomad.get("temperature_val_ate")
+            else ""
+        )
+    denoised = (
+        next(read_run_file(run_dir / DENOISED).messages([channels.DENOISED.topic]), None)
+        if (run_dir / DENOISED).is_file()
+        else None
+    )
     if denoised is not None:
         provenance = read_run_file(run_dir / DENOISED).metadata(STAGE_METADATA) or {}
         noise_scale = json.loads(provenance.get("config", "{}")).get("noise_scale")
         sample = denoised.message
-        info["swam_sampler"] = (f"{sample.sampler}, {sample.steps} steps, {sample.timestep_spacing or 'leading'} spacing"
-                                + (f", noise scale {noise_scale}" if noise_scale is not None else ""))
+        info["swam_sampler"] = (
+            f"{sample.sampler}, {sample.steps} steps, {sample.timestep_spacing or 'leading'} spacing"
+            + (f", noise scale {noise_scale}" if noise_scale is not None else "")
+        )
     return info
 
 
 def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list) -> dict | None:
-    """The depth backend the run's depth stage used, and a learned one's accuracy on val (its fit) and on the test frames."""
+    """The depth backend the run's depth stage used, and a learned one's accuracy on val (its fit) and on the test
+    frames."""
     if not (run_dir / DEPTH).is_file():
         return None
     meta = read_run_file(run_dir / DEPTH).metadata("swam.depth") or {}
@@ -377,8 +604,12 @@ def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list) -
         info["note"] = "Estimated from RGB."
         return info
     fit = _read_json(pathlib.Path(weights) / "fit_report.json") or {}
-    info["note"] = (f"Estimated from the RGB frame alone by the run's monocular network (`swam fit-depth`: {fit.get('parameters', '?')} parameters, "
-                    f"{fit.get('steps', '?')} steps in {fit.get('seconds', '?')} s on {fit.get('training_frames', '?')} training frames).")
+    info["note"] = (
+        f"Estimated from the RGB frame alone by the run's monocular network (`swam fit-depth`: "
+        f"{fit.get('parameters', '?')} parameters, "
+        f"{fit.get('steps', '?')} steps in {fit.get('seconds', '?')} s on {fit.get('training_frames', '?')} training "
+        f"frames)."
+    )
     info["val"] = fit.get("val")
     test = [e for e in episodes if e.split == "test" and e.has_depth]
     if test:

@@ -21,7 +21,23 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from stages._common import CHECKPOINT, add_budget_argument, budget_seconds, WORLD_MODEL, LATENTS, TRAINING_LOG, VAE, fingerprint, folder_up_to_date, report, stamp_folder, read_run_file, non_negative_int, positive_float, positive_int
+from stages._common import (
+    CHECKPOINT,
+    add_budget_argument,
+    budget_seconds,
+    WORLD_MODEL,
+    LATENTS,
+    TRAINING_LOG,
+    VAE,
+    fingerprint,
+    folder_up_to_date,
+    report,
+    stamp_folder,
+    read_run_file,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from swam_pipeline import channels
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
@@ -29,7 +45,20 @@ from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.model.transformer import FRAME_PRIORS
 from swam_pipeline.planner import PLANNER_FILE
-from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, TRAIN_REPORT_FILE, TRAINING_FORMAT, WORLD_MODEL_PRESETS, action_statistics, clean_estimate, noise_batch, StepRecord, build_model, make_scheduler, train
+from swam_pipeline.model.training import (
+    TRAIN_PRESETS,
+    TrainConfig,
+    TRAIN_REPORT_FILE,
+    TRAINING_FORMAT,
+    WORLD_MODEL_PRESETS,
+    action_statistics,
+    clean_estimate,
+    noise_batch,
+    StepRecord,
+    build_model,
+    make_scheduler,
+    train,
+)
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
 NAME = "train"
@@ -39,50 +68,103 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 03_latents.mcap")
     parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
-    parser.add_argument("--steps", type=positive_int, help="training steps (instead of the preset's wall-clock budget)")
+    parser.add_argument(
+        "--steps", type=positive_int, help="training steps (instead of the preset's wall-clock budget)"
+    )
     add_budget_argument(parser, "the preset's, the same for every learned method")
-    parser.add_argument("--seed", type=non_negative_int, help="training seed: batches, noise and initial weights (default 0; `make seeds` trains 0, 1, 2)")
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        help="training seed: batches, noise and initial weights (default 0; `make seeds` trains 0, 1, 2)",
+    )
     parser.add_argument("--batch-size", type=positive_int, help="global batch size (split over torchrun's processes)")
     parser.add_argument("--learning-rate", type=positive_float)
-    parser.add_argument("--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)")
+    parser.add_argument(
+        "--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)"
+    )
     parser.add_argument("--no-depth", action="store_true", help="ablation: no depth streams")
     parser.add_argument("--no-tsr", action="store_true", help="ablation: no trajectory-scale regularisation")
-    parser.add_argument("--prediction-type", choices=["epsilon", "v_prediction"], help="diffusion target (default: the preset's)")
+    parser.add_argument(
+        "--prediction-type", choices=["epsilon", "v_prediction"], help="diffusion target (default: the preset's)"
+    )
     parser.add_argument("--no-vgar", action="store_true", help="ablation: no visual-guided action refinement")
-    parser.add_argument("--no-condition-encoder", action="store_true",
-                        help="ablation: no ConditionEncoder beside the transformer (the action tokens read start and goal through the transformer alone)")
-    parser.add_argument("--frame-prior", choices=FRAME_PRIORS,
-                        help="what the frames are diffused relative to: none (the latents) or blend (their residual from the blend of start and "
-                             "goal latents; default: the preset's)")
-    parser.add_argument("--pair-condition", action="store_true", help="every frame slot also carries the start and goal latents")
-    parser.add_argument("--condition-to-frames", action="store_true", help="the condition encoder's vector also modulates the frame tokens")
-    parser.add_argument("--vgar-into-backbone", action="store_true",
-                        help="let VGAR's loss train the backbone's final-layer tokens too (the paper's wording; measured worse at tiny)")
-    parser.add_argument("--world-model", action="store_true",
-                        help="train the nwm_nomad baselines' action-conditioned world model instead (RGB frames from the start frame and the "
-                             "clean actions; no goal, depth, TSR or VGAR) into <run-dir>/world_model")
-    parser.add_argument("--variable-length", action="store_true",
-                        help="train on all segment lengths of the cache (swam latents --segment-lengths 9,17,33,65) with RoPE position interpolation")
-    parser.add_argument("--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)")
+    parser.add_argument(
+        "--no-condition-encoder",
+        action="store_true",
+        help="ablation: no ConditionEncoder beside the transformer (the action tokens read start and goal through the "
+        "transformer alone)",
+    )
+    parser.add_argument(
+        "--frame-prior",
+        choices=FRAME_PRIORS,
+        help="what the frames are diffused relative to: none (the latents) or blend (their residual from the blend of "
+        "start and "
+        "goal latents; default: the preset's)",
+    )
+    parser.add_argument(
+        "--pair-condition", action="store_true", help="every frame slot also carries the start and goal latents"
+    )
+    parser.add_argument(
+        "--condition-to-frames",
+        action="store_true",
+        help="the condition encoder's vector also modulates the frame tokens",
+    )
+    parser.add_argument(
+        "--vgar-into-backbone",
+        action="store_true",
+        help="let VGAR's loss train the backbone's final-layer tokens too (the paper's wording; measured worse at "
+        "tiny)",
+    )
+    parser.add_argument(
+        "--world-model",
+        action="store_true",
+        help="train the nwm_nomad baselines' action-conditioned world model instead (RGB frames from the start frame "
+        "and the "
+        "clean actions; no goal, depth, TSR or VGAR) into <run-dir>/world_model",
+    )
+    parser.add_argument(
+        "--variable-length",
+        action="store_true",
+        help="train on all segment lengths of the cache (swam latents --segment-lengths 9,17,33,65) with RoPE "
+        "position interpolation",
+    )
+    parser.add_argument(
+        "--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)"
+    )
     parser.add_argument("--gradient-checkpointing", action="store_true")
     parser.add_argument("--checkpoint-every", type=positive_int)
-    parser.add_argument("--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)")
+    parser.add_argument(
+        "--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)"
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
-    parser.add_argument("--fresh", action="store_true", help="start from scratch even when a checkpoint of this configuration exists")
+    parser.add_argument(
+        "--fresh", action="store_true", help="start from scratch even when a checkpoint of this configuration exists"
+    )
 
 
 def config_from_args(args: argparse.Namespace):
     config = (WORLD_MODEL_PRESETS if args.world_model else TRAIN_PRESETS)[args.preset]
-    overrides = {"steps": args.steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate, "checkpoint_every": args.checkpoint_every,
-                 "prediction_type": args.prediction_type, "seed": args.seed}
+    overrides = {
+        "steps": args.steps,
+        "batch_size": args.batch_size,
+        "learning_rate": args.learning_rate,
+        "checkpoint_every": args.checkpoint_every,
+        "prediction_type": args.prediction_type,
+        "seed": args.seed,
+    }
     if (budget := budget_seconds(args)) is not None:
         overrides["budget_s"] = budget
     elif args.steps is not None:
         overrides["budget_s"] = 0.0
     flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
     if not args.world_model:
-        flags.update(use_depth=not args.no_depth, use_tsr=not args.no_tsr, use_vgar=not args.no_vgar, use_condition_encoder=not args.no_condition_encoder)
+        flags.update(
+            use_depth=not args.no_depth,
+            use_tsr=not args.no_tsr,
+            use_vgar=not args.no_vgar,
+            use_condition_encoder=not args.no_condition_encoder,
+        )
         if args.vgar_into_backbone:
             flags["vgar_stop_gradient"] = False
         if args.frame_prior:
@@ -101,9 +183,20 @@ def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     latents_path = args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
-    settings = {**dataclasses.asdict(config), "init_from": str(args.init_from) if args.init_from else None, "variable_length": args.variable_length,
-                "format": TRAINING_FORMAT}
-    for switch in ("use_condition_encoder", "frame_prior", "condition_to_frames", "pair_condition", "frame_loss_weight", "action_loss_weight"):
+    settings = {
+        **dataclasses.asdict(config),
+        "init_from": str(args.init_from) if args.init_from else None,
+        "variable_length": args.variable_length,
+        "format": TRAINING_FORMAT,
+    }
+    for switch in (
+        "use_condition_encoder",
+        "frame_prior",
+        "condition_to_frames",
+        "pair_condition",
+        "frame_loss_weight",
+        "action_loss_weight",
+    ):
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
@@ -120,18 +213,28 @@ def run(args: argparse.Namespace) -> int:
         shortest = data.batch(lengths[min(lengths)][:1])["target_rgb"].shape[1]
         config = dataclasses.replace(config, rope_base_frames=shortest)
     stats = action_statistics(data)
-    initial = swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs(), **stats) if args.init_from else None
+    initial = (
+        swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs(), **stats)
+        if args.init_from
+        else None
+    )
     model = build_model(config, data.latent_shape[0], initial, stats).to(args.device)
     resume = not args.fresh and folder_up_to_date(checkpoint, digest)
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
 
     latents_info = read_run_file(latents_path).metadata("swam.latents") or {}
-    planner_info = {"vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()), "metric_waypoint_spacing": float(data.spacing[0]),
-                    "latents": str(latents_path.resolve())}
+    planner_info = {
+        "vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()),
+        "metric_waypoint_spacing": float(data.spacing[0]),
+        "latents": str(latents_path.resolve()),
+    }
     if config.use_depth and not config.world_model:
         # The depth the model learns to read; the Planner estimates it from RGB with the same backend.
-        planner_info |= {"depth_backend": latents_info.get("depth_backend") or None, "depth_weights": latents_info.get("depth_weights") or None}
+        planner_info |= {
+            "depth_backend": latents_info.get("depth_backend") or None,
+            "depth_weights": latents_info.get("depth_weights") or None,
+        }
 
     def write_extras(folder: pathlib.Path, step: int) -> None:
         log.write(folder / TRAINING_LOG, previews.render(model, step) if previews else [])
@@ -139,7 +242,10 @@ def run(args: argparse.Namespace) -> int:
         stamp_folder(folder, NAME, settings, digest)
 
     remaining = config.steps - log.last_step()
-    with tqdm(total=config.steps, initial=config.steps - remaining, desc="train", unit="step", disable=rank != 0) as bar:
+    with tqdm(
+        total=config.steps, initial=config.steps - remaining, desc="train", unit="step", disable=rank != 0
+    ) as bar:
+
         def on_step(record: StepRecord) -> None:
             log.add(record)
             bar.update(1)
@@ -150,11 +256,24 @@ def run(args: argparse.Namespace) -> int:
             bar.refresh()
             report(NAME, f"a {config.budget_s:.0f} s budget buys {steps} steps on this machine")
 
-        train(model, data, config, checkpoint, resume=resume, on_step=on_step, write_extras=write_extras, on_budget=on_budget)
+        train(
+            model,
+            data,
+            config,
+            checkpoint,
+            resume=resume,
+            on_step=on_step,
+            write_extras=write_extras,
+            on_budget=on_budget,
+        )
     if rank == 0:
         trained = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())
-        report(NAME, f"wrote {checkpoint}: {trained['steps']} steps of {config.batch_size} on {len(data)} training segments in {trained['seconds']:.0f} s; "
-                     f"final loss {log.final_loss():.4f}")
+        report(
+            NAME,
+            f"wrote {checkpoint}: {trained['steps']} steps of {config.batch_size} on {len(data)} training segments in "
+            f"{trained['seconds']:.0f} s; "
+            f"final loss {log.final_loss():.4f}",
+        )
     if distributed:
         dist.destroy_process_group()
     return 0
@@ -164,9 +283,19 @@ def _only_rows(data, rows):
     """The segments at `rows` (the fixed-length part of a variable-length cache)."""
     keep = rows.tolist()
     pick = lambda items: [items[r] for r in keep] if items is not None else None
-    return dataclasses.replace(data, ids=pick(data.ids), frames=pick(data.frames), actions=pick(data.actions), goal_position=data.goal_position[rows],
-                               spacing=data.spacing[rows], rgb_clips=pick(data.rgb_clips), depth_clips=pick(data.depth_clips), start_stamps=pick(data.start_stamps),
-                               segments=pick(data.segments), frame_stamps=pick(data.frame_stamps))
+    return dataclasses.replace(
+        data,
+        ids=pick(data.ids),
+        frames=pick(data.frames),
+        actions=pick(data.actions),
+        goal_position=data.goal_position[rows],
+        spacing=data.spacing[rows],
+        rgb_clips=pick(data.rgb_clips),
+        depth_clips=pick(data.depth_clips),
+        start_stamps=pick(data.start_stamps),
+        segments=pick(data.segments),
+        frame_stamps=pick(data.frame_stamps),
+    )
 
 
 def _finished(checkpoint: pathlib.Path, config) -> bool:
@@ -203,11 +332,25 @@ class _TrainingLog:
             self.steps.pop()
         now = time.time_ns()
         losses = record.losses
-        self.steps.append((now, TrainingStep(
-            timestamp=to_timestamp(now), step=record.step, loss=losses["total"], loss_rgb=losses["rgb"], loss_depth=losses["depth"],
-            loss_actions=losses["actions"], loss_vgar=losses["vgar"], loss_tsr=losses["tsr"], loss_condition=losses.get("condition", 0.0), learning_rate=record.learning_rate,
-            samples_per_second=record.samples_per_second, grad_norm=record.grad_norm,
-        )))
+        self.steps.append(
+            (
+                now,
+                TrainingStep(
+                    timestamp=to_timestamp(now),
+                    step=record.step,
+                    loss=losses["total"],
+                    loss_rgb=losses["rgb"],
+                    loss_depth=losses["depth"],
+                    loss_actions=losses["actions"],
+                    loss_vgar=losses["vgar"],
+                    loss_tsr=losses["tsr"],
+                    loss_condition=losses.get("condition", 0.0),
+                    learning_rate=record.learning_rate,
+                    samples_per_second=record.samples_per_second,
+                    grad_norm=record.grad_norm,
+                ),
+            )
+        )
 
     def write(self, path: pathlib.Path, new_previews: list) -> None:
         self.previews.extend(new_previews)
@@ -237,7 +380,15 @@ class _Previews:
         rows = self.data.lengths[min(self.data.lengths)]
         batch = self.data.batch(rows[torch.tensor([0, len(rows) // 2])])
         t = torch.full((2,), self.scheduler.config.num_train_timesteps // 2)
-        noised = noise_batch(model, self.scheduler, batch, t, torch.Generator().manual_seed(0), self.config.use_depth, self.config.world_model)
+        noised = noise_batch(
+            model,
+            self.scheduler,
+            batch,
+            t,
+            torch.Generator().manual_seed(0),
+            self.config.use_depth,
+            self.config.world_model,
+        )
         was_training = model.training
         model.eval()
         out = model(**noised.inputs)
@@ -245,8 +396,17 @@ class _Previews:
         estimate = noised.latents("rgb", clean_estimate(self.scheduler, noised.inputs["noisy_rgb"], out.rgb, t))
         shown = []
         for sample in range(2):
-            true = tensor_to_rgb(decode(self.vae, batch["target_rgb"][sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]
+            true = tensor_to_rgb(decode(self.vae, batch["target_rgb"][sample : sample + 1].flatten(0, 1)[:, None]))[
+                :, 0
+            ]
             predicted = tensor_to_rgb(decode(self.vae, estimate[sample : sample + 1].flatten(0, 1)[:, None]))[:, 0]
-            shown.append(np.concatenate([np.concatenate(list(true), axis=1), np.concatenate(list(predicted), axis=1)], axis=0))
+            shown.append(
+                np.concatenate([np.concatenate(list(true), axis=1), np.concatenate(list(predicted), axis=1)], axis=0)
+            )
         now = time.time_ns()
-        return [(now, compressed_image(now, f"preview_step_{step}", encode_jpeg(np.concatenate(shown, axis=0), 90), "jpeg"))]
+        return [
+            (
+                now,
+                compressed_image(now, f"preview_step_{step}", encode_jpeg(np.concatenate(shown, axis=0), 90), "jpeg"),
+            )
+        ]

@@ -18,7 +18,12 @@ NAME = "world"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(WORLD_PRESETS), default="tiny")
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("data/synthetic"), help="dataset folder to write (default: data/synthetic)")
+    parser.add_argument(
+        "--out",
+        type=pathlib.Path,
+        default=pathlib.Path("data/synthetic"),
+        help="dataset folder to write (default: data/synthetic)",
+    )
     parser.add_argument("--seed", type=non_negative_int, help="world seed (default: the preset's)")
     parser.add_argument("--train", type=positive_int, help="training trajectories")
     parser.add_argument("--test", type=positive_int, help="test trajectories")
@@ -27,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--style", choices=["outdoor", "indoor"], help="scene style")
     parser.add_argument("--size", help="camera image size WxH, e.g. 64x64 or 160x120")
     parser.add_argument("--workers", type=positive_int, help="rendering processes (default: one per core)")
-    parser.add_argument("--force", action="store_true", help="re-render even when the folder matches the configuration")
+    parser.add_argument(
+        "--force", action="store_true", help="re-render even when the folder matches the configuration"
+    )
 
 
 def config_from_args(args: argparse.Namespace):
@@ -38,11 +45,22 @@ def config_from_args(args: argparse.Namespace):
         if not match:
             raise InputError(f"--size {args.size}", "expected WIDTHxHEIGHT, e.g. 64x64")
         camera = dataclasses.replace(camera, width=int(match.group(1)), height=int(match.group(2)))
-    world = dataclasses.replace(world, camera=camera, **{k: v for k, v in {"style": args.style, "frames_per_trajectory": args.frames}.items() if v is not None})
-    overrides = {"seed": args.seed, "train_trajectories": args.train, "test_trajectories": args.test, "queries": args.queries}
+    world = dataclasses.replace(
+        world,
+        camera=camera,
+        **{k: v for k, v in {"style": args.style, "frames_per_trajectory": args.frames}.items() if v is not None},
+    )
+    overrides = {
+        "seed": args.seed,
+        "train_trajectories": args.train,
+        "test_trajectories": args.test,
+        "queries": args.queries,
+    }
     config = dataclasses.replace(config, world=world, **{k: v for k, v in overrides.items() if v is not None})
     if world.frames_per_trajectory <= 8:
-        raise InputError(f"--frames {world.frames_per_trajectory}", "a trajectory needs more than 8 frames (the planning horizon)")
+        raise InputError(
+            f"--frames {world.frames_per_trajectory}", "a trajectory needs more than 8 frames (the planning horizon)"
+        )
     if config.train_trajectories < 1 or config.test_trajectories < 1:
         raise InputError("--train/--test", "both splits need at least one trajectory")
     return config
@@ -57,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=total * config.world.frames_per_trajectory, desc="world", unit="frame") as progress:
         write_world(args.out, config, workers=args.workers, on_trajectory=progress.update)
     camera = config.world.camera
-    report(NAME, f"wrote {args.out}: {config.train_trajectories} train + {config.test_trajectories} test trajectories of "
-                 f"{config.world.frames_per_trajectory} frames at {camera.width}x{camera.height}, {config.queries} queries (seed {config.seed})")
+    report(
+        NAME,
+        f"wrote {args.out}: {config.train_trajectories} train + {config.test_trajectories} test trajectories of "
+        f"{config.world.frames_per_trajectory} frames at {camera.width}x{camera.height}, {config.queries} queries "
+        f"(seed {config.seed})",
+    )
     return 0

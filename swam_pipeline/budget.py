@@ -53,7 +53,8 @@ def warmup_cosine(step: int, total_steps: int, warmup_steps: int, peak: float, f
 
 
 class BudgetedSchedule:
-    """A training run's step count (fixed, or bought by a wall-clock budget) and its warm-up and cosine learning rate."""
+    """A training run's step count (fixed, or bought by a wall-clock budget) and its warm-up and cosine learning
+    rate."""
 
     def __init__(self, steps: int, budget_s: float, warmup_steps: int, peak: float, final_fraction: float):
         self.budget = StepBudget(budget_s, minimum_steps=warmup_steps + 1) if budget_s else None
@@ -62,7 +63,9 @@ class BudgetedSchedule:
 
     def set_learning_rate(self, optimizer, step: int) -> None:
         for group in optimizer.param_groups:
-            group["lr"] = warmup_cosine(step, self.total, self.warmup_steps, self.peak, self.final_fraction) * group.get("lr_scale", 1.0)
+            group["lr"] = warmup_cosine(
+                step, self.total, self.warmup_steps, self.peak, self.final_fraction
+            ) * group.get("lr_scale", 1.0)
 
     def record(self, step: int, seconds: float) -> int | None:
         """Report a step's duration; returns the step count the budget buys once it is measured (once), else None."""

@@ -65,43 +65,83 @@ def lookup(topic: str) -> Channel:
 EPISODE = register("/episode", Episode, "one per trajectory, at its first frame")
 SEGMENT = register("/segments", Segment, "training segments and evaluation queries, at their start frame")
 CAMERA_IMAGE = register("/camera/image", CompressedImage, "the RGB camera frame, JPEG bytes as recorded")
-CAMERA_DEPTH = register("/camera/depth", RawImage, "metric z-depth shipped with the dataset (32FC1, metres, +inf: no return)")
-CAMERA_CALIBRATION = register("/camera/calibration", CameraCalibration, "pinhole intrinsics, where the dataset states them")
+CAMERA_DEPTH = register(
+    "/camera/depth", RawImage, "metric z-depth shipped with the dataset (32FC1, metres, +inf: no return)"
+)
+CAMERA_CALIBRATION = register(
+    "/camera/calibration", CameraCalibration, "pinhole intrinsics, where the dataset states them"
+)
 ROBOT_POSE = register("/robot/pose", PoseInFrame, "the robot's pose in the world frame")
 TF = register("/tf", FrameTransform, "world -> base_link per frame; base_link -> camera once per episode")
 
 # Pseudo-depth (stage 02).
-DEPTH_IMAGE = register("/depth/image", RawImage, "normalised inverse depth the model sees (32FC1, [-1, 1], near = +1), one per camera frame")
+DEPTH_IMAGE = register(
+    "/depth/image",
+    RawImage,
+    "normalised inverse depth the model sees (32FC1, [-1, 1], near = +1), one per camera frame",
+)
 DEPTH_PREVIEW = register("/depth/preview", CompressedImage, "colour-mapped preview of /depth/image (near: bright)")
 
 # Latent cache (stage 03).
-LATENT_FRAME = register("/latents/frame", LatentFrame, "VAE latents of every frame (RGB and depth), each encoded as a one-frame clip")
-LATENT_SEGMENT = register("/latents/segment", LatentSegment, "training segments and queries: normalised actions, goal position, clip latents (4x temporal VAE)")
+LATENT_FRAME = register(
+    "/latents/frame", LatentFrame, "VAE latents of every frame (RGB and depth), each encoded as a one-frame clip"
+)
+LATENT_SEGMENT = register(
+    "/latents/segment",
+    LatentSegment,
+    "training segments and queries: normalised actions, goal position, clip latents (4x temporal VAE)",
+)
 
 # Training log (beside the checkpoint).
-TRAINING_STEP = register("/train/step", TrainingStep, "loss terms, learning rate and throughput of every training step")
-TRAINING_PREVIEW = register("/train/preview", CompressedImage, "decoded RGB predictions (x0 estimates) beside the true frames, now and then")
+TRAINING_STEP = register(
+    "/train/step", TrainingStep, "loss terms, learning rate and throughput of every training step"
+)
+TRAINING_PREVIEW = register(
+    "/train/preview", CompressedImage, "decoded RGB predictions (x0 estimates) beside the true frames, now and then"
+)
 
 # Joint denoising (stage 04) and VGAR refinement (stage 05).
-DENOISED = register("/denoised", DenoisedSample, "per query: denoised latents, actions and final-layer tokens X_v, X_a, with sampler and seed")
-PLAN = register("/plan", Plan, "per query: the planned actions and trajectory in the start frame (metres and waypoint units)")
+DENOISED = register(
+    "/denoised",
+    DenoisedSample,
+    "per query: denoised latents, actions and final-layer tokens X_v, X_a, with sampler and seed",
+)
+PLAN = register(
+    "/plan", Plan, "per query: the planned actions and trajectory in the start frame (metres and waypoint units)"
+)
 PLAN_POSES = register("/plan/poses", PosesInFrame, "the planned trajectory as poses in the start frame")
 PLAN_TRUE_POSES = register("/plan/true_poses", PosesInFrame, "the true trajectory of the query, in the start frame")
-PLAN_SCENE = register("/plan/scene", SceneUpdate, "planned (blue) and true (green) trajectories as lines, for the 3D panel")
+PLAN_SCENE = register(
+    "/plan/scene", SceneUpdate, "planned (blue) and true (green) trajectories as lines, for the 3D panel"
+)
 PLAN_TF = register("/plan/tf", FrameTransform, "world -> start frame of each query, so the 3D panel places the plan")
-PLAN_RGB = register("/plan/rgb", CompressedImage, "decoded predicted RGB frames, each at the stamp of the frame it predicts")
-PLAN_DEPTH = register("/plan/depth", RawImage, "decoded predicted normalised inverse depth (32FC1), at the predicted frames' stamps")
+PLAN_RGB = register(
+    "/plan/rgb", CompressedImage, "decoded predicted RGB frames, each at the stamp of the frame it predicts"
+)
+PLAN_DEPTH = register(
+    "/plan/depth", RawImage, "decoded predicted normalised inverse depth (32FC1), at the predicted frames' stamps"
+)
 PLAN_DEPTH_PREVIEW = register("/plan/depth_preview", CompressedImage, "colour-mapped preview of /plan/depth")
 
 # The world-model baselines (05_baselines.mcap): the frames their world model predicts for the path they chose.
-WORLD_MODEL_ROLLOUT = register("/baselines/rollout", DenoisedSample, "per query and seed: the world model's predicted latents for the path nwm_nomad_x16 and nwm_cem chose")
+WORLD_MODEL_ROLLOUT = register(
+    "/baselines/rollout",
+    DenoisedSample,
+    "per query and seed: the world model's predicted latents for the path nwm_nomad_x16 and nwm_cem chose",
+)
 
 # Scoring (stage 06).
-QUERY_METRICS = register("/scores/query", QueryMetrics, "per query, method and seed: ATE, RPE, final distance, time and image metrics")
+QUERY_METRICS = register(
+    "/scores/query", QueryMetrics, "per query, method and seed: ATE, RPE, final distance, time and image metrics"
+)
 
 # Live planning (swam live / swam replay): the goal the planner is steered to.
 GOAL_IMAGE = register("/goal/image", CompressedImage, "live: the goal observation, RGB")
-GOAL_DEPTH = register("/goal/depth", RawImage, "live: metric depth of the goal observation (32FC1, metres), for depth models without an estimator")
+GOAL_DEPTH = register(
+    "/goal/depth",
+    RawImage,
+    "live: metric depth of the goal observation (32FC1, metres), for depth models without an estimator",
+)
 
 # A channel's zenoh key: "swam" + its topic (/camera/image <-> swam/camera/image).
 ZENOH_PREFIX = "swam"

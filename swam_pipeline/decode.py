@@ -64,7 +64,8 @@ class Timeline:
 
 
 def read_image_file(path: pathlib.Path) -> tuple[bytes, str, int, int]:
-    """The file's bytes unchanged, its format and size; InputError when it is not a whole, acceptable image (read_image)."""
+    """The file's bytes unchanged, its format and size; InputError when it is not a whole, acceptable image
+    (read_image)."""
     try:
         data = path.read_bytes()
     except OSError as error:
@@ -100,9 +101,13 @@ def read_frames(trajectory: Trajectory, start_ns: int, timeline: Timeline) -> It
         width, height = trajectory.frame_size
         for index, data in enumerate(trajectory.jpeg_frames):
             if index in bad_poses:
-                yield FrameFault(index, f"{trajectory.folder} sample {index} of {trajectory.name}", "non-finite position or yaw")
+                yield FrameFault(
+                    index, f"{trajectory.folder} sample {index} of {trajectory.name}", "non-finite position or yaw"
+                )
             elif data is None:
-                yield FrameFault(index, f"{trajectory.folder} sample {index} of {trajectory.name}", "undecodable image")
+                yield FrameFault(
+                    index, f"{trajectory.folder} sample {index} of {trajectory.name}", "undecodable image"
+                )
             else:
                 yield Frame(index, timeline.frame_time(start_ns, index), data, "jpeg", width, height, None)
         return
@@ -123,7 +128,9 @@ def read_frames(trajectory: Trajectory, start_ns: int, timeline: Timeline) -> It
                     raise InputError(trajectory.folder / "depth" / f"{index}.png", "missing depth map")
                 depth = read_depth_png(depth_path)
                 if depth.shape != (height, width):
-                    raise InputError(depth_path, f"depth is {depth.shape[1]}x{depth.shape[0]}, image is {width}x{height}")
+                    raise InputError(
+                        depth_path, f"depth is {depth.shape[1]}x{depth.shape[0]}, image is {width}x{height}"
+                    )
         except InputError as error:
             yield FrameFault(index, error.where, error.fault)
             continue

@@ -25,22 +25,45 @@ def _waypoints(normalized_actions: torch.Tensor) -> np.ndarray:
 
 
 def _plan(planner: Planner, start: dict, goal: dict, seed: int, trace: list | None = None) -> np.ndarray:
-    """Waypoints planned (after VGAR) from the start latents of `start` and the goal latents of `goal` (segment batches)."""
+    """Waypoints planned (after VGAR) from the start latents of `start` and the goal latents of `goal` (segment
+    batches)."""
     use_depth = planner.model.config.use_depth
-    out = denoise(planner.model, planner.make_sampler(), start["start_rgb"], goal["goal_rgb"], start["start_depth"] if use_depth else None,
-                  goal["goal_depth"] if use_depth else None, planner.latent_frames, planner.model.config.horizon,
-                  torch.Generator().manual_seed(int(seed)), noise_scale=planner.noise_scale, trace=trace)
+    out = denoise(
+        planner.model,
+        planner.make_sampler(),
+        start["start_rgb"],
+        goal["goal_rgb"],
+        start["start_depth"] if use_depth else None,
+        goal["goal_depth"] if use_depth else None,
+        planner.latent_frames,
+        planner.model.config.horizon,
+        torch.Generator().manual_seed(int(seed)),
+        noise_scale=planner.noise_scale,
+        trace=trace,
+    )
     return actions_to_plan_arrays(planner.refine(out.actions, out.action_tokens, out.visual_tokens), 1.0)[1]
 
 
 def _swapped(batch: dict) -> dict:
-    return {"start_rgb": batch["goal_rgb"], "goal_rgb": batch["start_rgb"], "start_depth": batch["goal_depth"], "goal_depth": batch["start_depth"]}
+    return {
+        "start_rgb": batch["goal_rgb"],
+        "goal_rgb": batch["start_rgb"],
+        "start_depth": batch["goal_depth"],
+        "goal_depth": batch["start_depth"],
+    }
 
 
-def condition_diagnostics(planner: Planner, segments: LatentSegments, rows: list[int], truth: np.ndarray, reverse_truth: np.ndarray | None = None,
-                          seed: int = 0) -> dict:
-    """Sensitivity and x0 ATEs over the segments at `rows` (at least 2); truth [R, 8, 2] their true waypoints, reverse_truth the
-    true waypoints from each goal back to its start in the goal's frame (None: no swap sensitivity)."""
+def condition_diagnostics(
+    planner: Planner,
+    segments: LatentSegments,
+    rows: list[int],
+    truth: np.ndarray,
+    reverse_truth: np.ndarray | None = None,
+    seed: int = 0,
+) -> dict:
+    """Sensitivity and x0 ATEs over the segments at `rows` (at least 2); truth [R, 8, 2] their true waypoints,
+    reverse_truth the true waypoints from each goal back to its start in the goal's frame (None: no swap
+    sensitivity)."""
     if len(rows) < 2:
         raise ValueError("condition diagnostics need at least two queries")
     batches = [{k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()} for row in rows]
@@ -56,11 +79,17 @@ def condition_diagnostics(planner: Planner, segments: LatentSegments, rows: list
             if reverse_truth is not None:
                 swapped.append(_plan(planner, _swapped(batch), _swapped(batch), seed_i))
     other = np.roll(np.arange(len(rows)), -1)
-    result = {"queries": len(rows),
-              "goal_replaced": float(np.mean([ate(replaced[i], planned[i]) for i in range(len(rows))])
-                                     / np.mean([ate(truth[other[i]], truth[i]) for i in range(len(rows))])),
-              "x0_ate": {key: float(np.mean(values)) for key, values in x0.items()}}
+    result = {
+        "queries": len(rows),
+        "goal_replaced": float(
+            np.mean([ate(replaced[i], planned[i]) for i in range(len(rows))])
+            / np.mean([ate(truth[other[i]], truth[i]) for i in range(len(rows))])
+        ),
+        "x0_ate": {key: float(np.mean(values)) for key, values in x0.items()},
+    }
     if reverse_truth is not None:
-        result["start_goal_swapped"] = float(np.mean([ate(swapped[i], planned[i]) for i in range(len(rows))])
-                                             / np.mean([ate(reverse_truth[i], truth[i]) for i in range(len(rows))]))
+        result["start_goal_swapped"] = float(
+            np.mean([ate(swapped[i], planned[i]) for i in range(len(rows))])
+            / np.mean([ate(reverse_truth[i], truth[i]) for i in range(len(rows))])
+        )
     return result

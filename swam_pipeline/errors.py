@@ -31,15 +31,21 @@ def check_finite_step(step: int, losses: dict, grad_norm: float | None = None) -
     for name, value in losses.items():
         value = float(value.detach()) if hasattr(value, "detach") else float(value)
         if not math.isfinite(value):
-            raise TrainingDiverged(f"step {step}: loss term {name!r} is {value}; the weights were not updated and no checkpoint "
-                                   "was written from this step (lower --learning-rate, or check the inputs)")
+            raise TrainingDiverged(
+                f"step {step}: loss term {name!r} is {value}; the weights were not updated and no checkpoint "
+                "was written from this step (lower --learning-rate, or check the inputs)"
+            )
     if grad_norm is not None and not math.isfinite(grad_norm):
-        raise TrainingDiverged(f"step {step}: the gradient norm is {grad_norm}; "
-                               "the weights were not updated and no checkpoint was written from this step (lower --learning-rate, or check the inputs)")
+        raise TrainingDiverged(
+            f"step {step}: the gradient norm is {grad_norm}; "
+            "the weights were not updated and no checkpoint was written from this step (lower --learning-rate, or "
+            "check the inputs)"
+        )
 
 
 def is_utf8(name: str) -> bool:
-    """Whether a file name (as os gives it, undecodable bytes as surrogates) is valid UTF-8, as names in MCAP must be."""
+    """Whether a file name (as os gives it, undecodable bytes as surrogates) is valid UTF-8, as names in MCAP must
+    be."""
     try:
         name.encode("utf-8")
     except UnicodeEncodeError:

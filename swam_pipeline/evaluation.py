@@ -35,17 +35,32 @@ def plan_cached(planner: Planner, segments: LatentSegments, rows: list[int], see
     return plan_cached_sources(planner, segments, rows, seed, (planner.action_source,))[planner.action_source]
 
 
-def plan_cached_sources(planner: Planner, segments: LatentSegments, rows: list[int], seed: int = 0,
-                        sources: tuple[str, ...] = ACTION_SOURCES) -> dict[str, np.ndarray]:
-    """{action source: [R, 8, 2] waypoints} from one denoising pass per query: VGAR's and the diffusion's own actions."""
+def plan_cached_sources(
+    planner: Planner,
+    segments: LatentSegments,
+    rows: list[int],
+    seed: int = 0,
+    sources: tuple[str, ...] = ACTION_SOURCES,
+) -> dict[str, np.ndarray]:
+    """{action source: [R, 8, 2] waypoints} from one denoising pass per query: VGAR's and the diffusion's own
+    actions."""
     use_depth = planner.model.config.use_depth
     planned = {source: [] for source in sources}
     for row in rows:
         batch = {k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()}
-        denoised = planner.denoise_latents(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"] if use_depth else None,
-                                           batch["goal_depth"] if use_depth else None, query_seed(seed, segments.ids[row]))
+        denoised = planner.denoise_latents(
+            batch["start_rgb"],
+            batch["goal_rgb"],
+            batch["start_depth"] if use_depth else None,
+            batch["goal_depth"] if use_depth else None,
+            query_seed(seed, segments.ids[row]),
+        )
         for source in sources:
-            planned[source].append(actions_to_plan_arrays(planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens, source), 1.0)[1])
+            planned[source].append(
+                actions_to_plan_arrays(
+                    planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens, source), 1.0
+                )[1]
+            )
     return {source: np.stack(waypoints) for source, waypoints in planned.items()}
 
 

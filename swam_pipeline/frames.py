@@ -51,7 +51,11 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
         kept, rgb, depth_maps = [], [], []
         for record in images:
             image = decode_image(record.message.data)
-            if image is None or record.log_time_ns not in poses or (depth is not None and record.log_time_ns not in depth_by_time):
+            if (
+                image is None
+                or record.log_time_ns not in poses
+                or (depth is not None and record.log_time_ns not in depth_by_time)
+            ):
                 continue
             kept.append(record.log_time_ns)
             rgb.append(image)
@@ -61,8 +65,13 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
             raise InputError(f"episode {episode.name}", "no frame has an image, a pose and a depth map")
         position, yaw = planar_position_yaw([poses[t] for t in kept])
         yield EpisodeFrames(
-            episode, np.array([frame_index(episode, t) for t in kept]), np.array(kept), np.stack(rgb),
-            np.stack(depth_maps).astype(np.float32) if depth is not None else None, position, yaw,
+            episode,
+            np.array([frame_index(episode, t) for t in kept]),
+            np.array(kept),
+            np.stack(rgb),
+            np.stack(depth_maps).astype(np.float32) if depth is not None else None,
+            position,
+            yaw,
         )
 
 
@@ -75,13 +84,15 @@ def segment_poses(decoded: ChannelReader, episode, segment) -> list:
 
 
 def true_path(poses: list, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(positions [N, 2] and yaws [N] in the world, the N - 1 waypoints after the first pose in its frame, in waypoint units)."""
+    """(positions [N, 2] and yaws [N] in the world, the N - 1 waypoints after the first pose in its frame, in
+    waypoint units)."""
     position, yaw = planar_position_yaw(poses)
     return position, yaw, segment_waypoints(position, yaw, 0, len(poses) - 1, spacing)
 
 
 def frames_at(reader: ChannelReader, channel, stamps: list[int]) -> np.ndarray:
-    """The image channel's frames at `stamps` (RGB [N, H, W, 3] uint8, or depth [N, H, W]), read in one pass over their time range."""
+    """The image channel's frames at `stamps` (RGB [N, H, W, 3] uint8, or depth [N, H, W]), read in one pass over
+    their time range."""
     by_time = {r.log_time_ns: r.message for r in reader.messages([channel.topic], min(stamps), max(stamps))}
     missing = [t for t in stamps if t not in by_time]
     if missing:
@@ -89,14 +100,19 @@ def frames_at(reader: ChannelReader, channel, stamps: list[int]) -> np.ndarray:
     decode = decode_image if channel.message_type.DESCRIPTOR.full_name == "foxglove.CompressedImage" else None
     frames = [decode(by_time[t].data) if decode else depth_array(by_time[t]) for t in stamps]
     if decode and any(frame is None for frame in frames):
-        raise InputError(reader.paths[0], f"an undecodable {channel.topic} image at {stamps[[f is None for f in frames].index(True)]} ns")
+        raise InputError(
+            reader.paths[0],
+            f"an undecodable {channel.topic} image at {stamps[[f is None for f in frames].index(True)]} ns",
+        )
     return np.stack(frames)
 
 
 def read_true_depth_frames(decoded: ChannelReader, episodes) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """(RGB [T, H, W, 3] uint8, metric depth [T, H, W]) of the frames of each episode that have both, from the
     dataset's own depth (/camera/depth of the decoded file)."""
-    for episode, records in decoded.iter_episodes([channels.CAMERA_IMAGE.topic, channels.CAMERA_DEPTH.topic], episodes):
+    for episode, records in decoded.iter_episodes(
+        [channels.CAMERA_IMAGE.topic, channels.CAMERA_DEPTH.topic], episodes
+    ):
         check_readable(episode.split or "train")
         depth = {r.log_time_ns: r.message for r in records[channels.CAMERA_DEPTH.topic]}
         rgb, metric = [], []

@@ -9,7 +9,8 @@ ASPECT = 4.0 / 3.0  # NWM and GNM centre-crop frames to 4:3 before resizing
 
 
 def centre_crop(frames: np.ndarray, aspect: float = ASPECT, wider_only: bool = False) -> np.ndarray:
-    """Frames [N, H, W, ...] centre-cropped to width / height = aspect (with wider_only, only frames wider than that)."""
+    """Frames [N, H, W, ...] centre-cropped to width / height = aspect (with wider_only, only frames wider than
+    that)."""
     height, width = frames.shape[1:3]
     crop_width = min(width, int(round(height * aspect)))
     crop_height = height if wider_only else min(height, int(round(width / aspect)))

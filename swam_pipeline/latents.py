@@ -16,7 +16,9 @@ def encode_frames(vae, frames: np.ndarray, batch_size: int) -> torch.Tensor:
     return torch.cat(latents)
 
 
-def segment_actions(frames: EpisodeFrames, start_index: int, spacing: float, horizon: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
+def segment_actions(
+    frames: EpisodeFrames, start_index: int, spacing: float, horizon: int = HORIZON
+) -> tuple[np.ndarray, np.ndarray]:
     """(normalised deltas [horizon, 2], goal position [2] in waypoint units, in the start frame)."""
     rows = [frames.index_of(start_index + i) for i in range(horizon + 1)]
     waypoints = segment_waypoints(frames.position[rows], frames.yaw[rows], 0, horizon, spacing)

@@ -28,8 +28,17 @@ from google.protobuf.message import DecodeError, Message
 
 from swam_pipeline import channels
 from swam_pipeline.depth.base import METRIC_DEPTH, DepthBackend, to_model_depth
-from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.messages import MAX_IMAGE_PIXELS, ImageError, compressed_image, depth_array, encode_jpeg, image_format, plan_message, read_image
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp
+from swam_pipeline.messages import (
+    MAX_IMAGE_PIXELS,
+    ImageError,
+    compressed_image,
+    depth_array,
+    encode_jpeg,
+    image_format,
+    plan_message,
+    read_image,
+)
 
 if TYPE_CHECKING:
     from swam_pipeline.planner import Planner
@@ -41,7 +50,9 @@ OTHER_SUBSCRIBERS_GRACE_S = 2.0
 INPUTS = (channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE)
 
 
-def zenoh_config(listen: Iterable[str] = (), connect: Iterable[str] = (), config_file: str | None = None) -> zenoh.Config:
+def zenoh_config(
+    listen: Iterable[str] = (), connect: Iterable[str] = (), config_file: str | None = None
+) -> zenoh.Config:
     """A peer that listens on `listen` and dials `connect`; scouting off unless a config file says otherwise."""
     listen, connect = list(listen), list(connect)
     if config_file:
@@ -81,7 +92,8 @@ def parse_payload(payload: bytes, encoding: str, channel: channels.Channel) -> M
 
 
 def image_of(message) -> np.ndarray:
-    """RGB of a foxglove.CompressedImage, refusing oversized and undecodable images before they cost memory (read_image)."""
+    """RGB of a foxglove.CompressedImage, refusing oversized and undecodable images before they cost memory
+    (read_image)."""
     try:
         return read_image(message.data)
     except ImageError as error:
@@ -90,7 +102,9 @@ def image_of(message) -> np.ndarray:
 
 def depth_of(message) -> np.ndarray:
     if message.width * message.height > MAX_IMAGE_PIXELS:
-        raise PayloadError(f"a {message.width}x{message.height} depth map, over the {MAX_IMAGE_PIXELS} pixel limit", "bad depth")
+        raise PayloadError(
+            f"a {message.width}x{message.height} depth map, over the {MAX_IMAGE_PIXELS} pixel limit", "bad depth"
+        )
     try:
         return depth_array(message)
     except ValueError as error:
@@ -116,9 +130,17 @@ class BridgeStats:
 
     def describe(self) -> str:
         rejected = sum(self.rejected.values())
-        detail = f" ({', '.join(f'{k} {reason}: {n}' for (k, reason), n in sorted(self.rejected.items()))})" if rejected else ""
-        return (f"{self.frames} camera frames, {self.planned} plans, {self.dropped} frames dropped (a newer one arrived first), "
-                f"{self.without_goal} replaced before any goal was set, {rejected} payloads rejected{detail}" + (f", {self.failed} plans failed" if self.failed else ""))
+        detail = (
+            f" ({', '.join(f'{k} {reason}: {n}' for (k, reason), n in sorted(self.rejected.items()))})"
+            if rejected
+            else ""
+        )
+        return (
+            f"{self.frames} camera frames, {self.planned} plans, {self.dropped} frames dropped (a newer one arrived "
+            f"first), "
+            f"{self.without_goal} replaced before any goal was set, {rejected} payloads rejected{detail}"
+            + (f", {self.failed} plans failed" if self.failed else "")
+        )
 
 
 class _DepthPairing:
@@ -152,11 +174,20 @@ class _DepthPairing:
 class LiveBridge:
     """Subscribes camera frames and the goal on a zenoh session, plans on a worker thread, publishes plans."""
 
-    def __init__(self, session: zenoh.Session, planner: "Planner", recorder: ChannelWriter | None = None, *,
-                 depth_backend: DepthBackend | None = None, publish_frames: bool = False, seed: int = 0,
-                 log: Callable[[str], None] = print):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        planner: "Planner",
+        recorder: ChannelWriter | None = None,
+        *,
+        depth_backend: DepthBackend | None = None,
+        publish_frames: bool = False,
+        seed: int = 0,
+        log: Callable[[str], None] = print,
+    ):
         self.session, self.planner, self.recorder = session, planner, recorder
-        # Without a backend given, the checkpoint's own estimator (planner.json); a model trained on a dataset's own depth has none.
+        # Without a backend given, the checkpoint's own estimator (planner.json); a model trained on a dataset's own
+        # depth has none.
         self.depth_backend = depth_backend if depth_backend is not None else planner.depth_backend
         self.publish_frames, self.seed, self.log = publish_frames, seed, log
         self.streamed_depth = planner.model.config.use_depth and self.depth_backend is None
@@ -167,8 +198,12 @@ class LiveBridge:
         self._goal: Observation | None = None
         self._camera_depth, self._goal_depth = _DepthPairing(), _DepthPairing()
         self._stopping = False
-        self._plan_publisher = session.declare_publisher(channels.zenoh_key(channels.PLAN), encoding=channels.zenoh_encoding(channels.PLAN))
-        self._rgb_publisher = session.declare_publisher(channels.zenoh_key(channels.PLAN_RGB), encoding=channels.zenoh_encoding(channels.PLAN_RGB))
+        self._plan_publisher = session.declare_publisher(
+            channels.zenoh_key(channels.PLAN), encoding=channels.zenoh_encoding(channels.PLAN)
+        )
+        self._rgb_publisher = session.declare_publisher(
+            channels.zenoh_key(channels.PLAN_RGB), encoding=channels.zenoh_encoding(channels.PLAN_RGB)
+        )
         self._worker = threading.Thread(target=self._plan_loop, name="swam-live-planner", daemon=True)
         self._worker.start()
         self._subscribers = [session.declare_subscriber(channels.zenoh_key(c), self._callback(c)) for c in INPUTS]
@@ -186,6 +221,7 @@ class LiveBridge:
                 self._reject(channel, error.reason, str(error))
             except Exception as error:  # a bug or a hostile payload must not take the bridge down
                 self._reject(channel, "error", f"{type(error).__name__}: {error}")
+
         return on_sample
 
     def _reject(self, channel: channels.Channel, reason: str, text: str) -> None:
@@ -257,15 +293,30 @@ class LiveBridge:
                     self.stats.failed += 1
                     failed = self.stats.failed
                 if failed <= 10 or failed % 100 == 0:
-                    self.log(f"planning failed for the frame stamped {observation.stamp_ns} ns ({failed} so far): {type(error).__name__}: {error}")
+                    self.log(
+                        f"planning failed for the frame stamped {observation.stamp_ns} ns ({failed} so far): "
+                        f"{type(error).__name__}: {error}"
+                    )
 
     def _plan_and_publish(self, observation: Observation, goal: Observation) -> None:
-        plan = self.planner.plan(observation.rgb, goal.rgb, observation.depth, goal.depth, seed=self.seed, decode_frames=self.publish_frames)
+        plan = self.planner.plan(
+            observation.rgb, goal.rgb, observation.depth, goal.depth, seed=self.seed, decode_frames=self.publish_frames
+        )
         with self._lock:
             self.stats.planned += 1
             number, dropped = self.stats.planned, self.stats.dropped
-        message = plan_message(time.time_ns(), f"live/{number}", observation.stamp_ns, self.seed, plan.actions, plan.waypoints_units,
-                               plan.waypoints_m, self.planner.spacing, 0.0, frames_dropped=dropped)
+        message = plan_message(
+            time.time_ns(),
+            f"live/{number}",
+            observation.stamp_ns,
+            self.seed,
+            plan.actions,
+            plan.waypoints_units,
+            plan.waypoints_m,
+            self.planner.spacing,
+            0.0,
+            frames_dropped=dropped,
+        )
         message.planning_latency_s = time.perf_counter() - observation.arrived
         self._plan_publisher.put(message.SerializeToString())
         self._record(channels.PLAN, message)
@@ -295,6 +346,7 @@ class LiveBridge:
 
 # --- replay: a recorded camera channel published as a live peer ---
 
+
 @dataclass(frozen=True)
 class ReplayOptions:
     speed: float | None = 1.0  # 1.0: the recorded rate; None: as fast as possible
@@ -312,16 +364,28 @@ def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[t
     dataset gets the goal of frame k from frame k + goal_ahead of its episode, or the fixed goal image.
     """
     topics = reader.topics()
-    wanted = [c for c in INPUTS if c.topic in topics and (options.depth or c not in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH))]
+    wanted = [
+        c
+        for c in INPUTS
+        if c.topic in topics and (options.depth or c not in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH))
+    ]
     if channels.CAMERA_IMAGE not in wanted:
-        raise PayloadError(f"no {channels.CAMERA_IMAGE.topic} channel to replay (the file has {', '.join(sorted(topics)) or 'no channels'})")
+        raise PayloadError(
+            f"no {channels.CAMERA_IMAGE.topic} channel to replay (the file has "
+            f"{', '.join(sorted(topics)) or 'no channels'})"
+        )
     if options.goal_image is not None or channels.GOAL_IMAGE.topic in topics:
         if options.goal_image is not None:
             wanted = [c for c in wanted if c not in (channels.GOAL_IMAGE, channels.GOAL_DEPTH)]
         first = True
         for record in reader.messages([c.topic for c in wanted]):
             if first and options.goal_image is not None:
-                goal = compressed_image(from_timestamp(record.message.timestamp), channels.CAMERA_FRAME, options.goal_image, image_format(options.goal_image) or "jpeg")
+                goal = compressed_image(
+                    from_timestamp(record.message.timestamp),
+                    channels.CAMERA_FRAME,
+                    options.goal_image,
+                    image_format(options.goal_image) or "jpeg",
+                )
                 yield channels.GOAL_IMAGE, goal, record.log_time_ns
             first = False
             yield record.channel, record.message, record.log_time_ns
@@ -356,25 +420,41 @@ def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[t
                 yield channels.ROBOT_POSE, poses[image.log_time_ns], image.log_time_ns
 
 
-def replay(session: zenoh.Session, reader: ChannelReader, options: ReplayOptions,
-           stop: threading.Event | None = None, on_frame: Callable[[int, float], None] | None = None,
-           wait_for_subscriber_s: float = 10.0) -> int:
+def replay(
+    session: zenoh.Session,
+    reader: ChannelReader,
+    options: ReplayOptions,
+    stop: threading.Event | None = None,
+    on_frame: Callable[[int, float], None] | None = None,
+    wait_for_subscriber_s: float = 10.0,
+) -> int:
     """Publish the file's replay_messages at the recorded pace (or `hz`, or flat out); returns the camera frames sent.
 
     Waits up to `wait_for_subscriber_s` for a subscriber to the camera key, so the first frames
     are not published into the void. `on_frame(stamp_ns, perf_counter)` is called as each camera frame goes out.
     """
     stop = stop or threading.Event()
-    # BLOCK rather than zenoh's default DROP: a replay delivers every recorded message; the bridge itself lets the latest frame win
-    publishers = {c.topic: session.declare_publisher(channels.zenoh_key(c), encoding=channels.zenoh_encoding(c), congestion_control=zenoh.CongestionControl.BLOCK)
-                  for c in INPUTS}
+    # BLOCK rather than zenoh's default DROP: a replay delivers every recorded message; the bridge itself lets the
+    # latest frame win
+    publishers = {
+        c.topic: session.declare_publisher(
+            channels.zenoh_key(c),
+            encoding=channels.zenoh_encoding(c),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        for c in INPUTS
+    }
     camera = publishers[channels.CAMERA_IMAGE.topic]
     deadline = time.monotonic() + wait_for_subscriber_s
     while not camera.matching_status.matching and time.monotonic() < deadline and not stop.is_set():
         time.sleep(0.02)
     # the camera's subscriber is there; give its other subscriptions (goal, depth) a moment to arrive too
     deadline = min(deadline, time.monotonic() + OTHER_SUBSCRIBERS_GRACE_S)
-    while not all(p.matching_status.matching for p in publishers.values()) and time.monotonic() < deadline and not stop.is_set():
+    while (
+        not all(p.matching_status.matching for p in publishers.values())
+        and time.monotonic() < deadline
+        and not stop.is_set()
+    ):
         time.sleep(0.02)
     sent = 0
     try:

@@ -8,7 +8,8 @@ linear heads, spatial mean, summed over the 5 layers) and loads the same two fil
     <folder>/alexnet-owt-7be5be79.pth   torchvision's ImageNet AlexNet
                                         (https://download.pytorch.org/models/alexnet-owt-7be5be79.pth)
     <folder>/alex.pth                   lpips' linear heads, v0.1
-                                        (lpips/weights/v0.1/alex.pth in https://github.com/richzhang/PerceptualSimilarity)
+                                        (lpips/weights/v0.1/alex.pth in
+                                        https://github.com/richzhang/PerceptualSimilarity)
 
 Both are read with torch.load(weights_only=True): plain tensors only, nothing is unpickled.
 """
@@ -31,8 +32,10 @@ CONV_INDICES = (0, 3, 6, 8, 10)
 
 def missing_weights_message(folder: pathlib.Path | str | None) -> str:
     where = f"in {folder}" if folder else "in a folder given with --lpips-weights"
-    return (f"LPIPS needs {ALEXNET_FILE} (https://download.pytorch.org/models/{ALEXNET_FILE}) and {LINEAR_FILE} "
-            f"(lpips/weights/v0.1/alex.pth of the lpips package) {where}")
+    return (
+        f"LPIPS needs {ALEXNET_FILE} (https://download.pytorch.org/models/{ALEXNET_FILE}) and {LINEAR_FILE} "
+        f"(lpips/weights/v0.1/alex.pth of the lpips package) {where}"
+    )
 
 
 class LPIPS(nn.Module):
@@ -40,13 +43,15 @@ class LPIPS(nn.Module):
         super().__init__()
         self.register_buffer("shift", torch.tensor([-0.030, -0.088, -0.188]).view(1, 3, 1, 1))
         self.register_buffer("scale", torch.tensor([0.458, 0.448, 0.450]).view(1, 3, 1, 1))
-        self.slices = nn.ModuleList([
-            nn.Sequential(nn.Conv2d(3, 64, 11, 4, 2), nn.ReLU()),
-            nn.Sequential(nn.MaxPool2d(3, 2), nn.Conv2d(64, 192, 5, padding=2), nn.ReLU()),
-            nn.Sequential(nn.MaxPool2d(3, 2), nn.Conv2d(192, 384, 3, padding=1), nn.ReLU()),
-            nn.Sequential(nn.Conv2d(384, 256, 3, padding=1), nn.ReLU()),
-            nn.Sequential(nn.Conv2d(256, 256, 3, padding=1), nn.ReLU()),
-        ])
+        self.slices = nn.ModuleList(
+            [
+                nn.Sequential(nn.Conv2d(3, 64, 11, 4, 2), nn.ReLU()),
+                nn.Sequential(nn.MaxPool2d(3, 2), nn.Conv2d(64, 192, 5, padding=2), nn.ReLU()),
+                nn.Sequential(nn.MaxPool2d(3, 2), nn.Conv2d(192, 384, 3, padding=1), nn.ReLU()),
+                nn.Sequential(nn.Conv2d(384, 256, 3, padding=1), nn.ReLU()),
+                nn.Sequential(nn.Conv2d(256, 256, 3, padding=1), nn.ReLU()),
+            ]
+        )
         self.linear = nn.ModuleList([nn.Conv2d(c, 1, 1, bias=False) for c in CHANNELS])
 
     @classmethod
@@ -66,7 +71,9 @@ class LPIPS(nn.Module):
             for layer, linear in enumerate(model.linear):
                 linear.weight.data.copy_(heads[f"lin{layer}.model.1.weight"])
         except (KeyError, RuntimeError, OSError, ValueError) as error:
-            raise InputError(folder, f"not the LPIPS AlexNet weights ({type(error).__name__}: {str(error).splitlines()[0][:160]})") from None
+            raise InputError(
+                folder, f"not the LPIPS AlexNet weights ({type(error).__name__}: {str(error).splitlines()[0][:160]})"
+            ) from None
         return model.eval().requires_grad_(False)
 
     def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
@@ -88,7 +95,9 @@ class LPIPS(nn.Module):
     @torch.no_grad()
     def depth_distance(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
         """Normalised depth maps [B, H, W] in [-1, 1], repeated on 3 channels as the VAE sees them -> [B] distances."""
-        to_input = lambda x: torch.from_numpy(np.ascontiguousarray(x, np.float32))[:, None].clamp(-1, 1).expand(-1, 3, -1, -1)
+        to_input = lambda x: (
+            torch.from_numpy(np.ascontiguousarray(x, np.float32))[:, None].clamp(-1, 1).expand(-1, 3, -1, -1)
+        )
         return self(to_input(first), to_input(second)).numpy()
 
 
@@ -97,7 +106,8 @@ def _unit(features: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
 
 
 def load_lpips(folder: pathlib.Path | str | None) -> tuple[LPIPS | None, str]:
-    """(the metric, a note for the report): the metric is None, and the note says what is missing, without the files."""
+    """(the metric, a note for the report): the metric is None, and the note says what is missing, without the
+    files."""
     if folder is None:
         return None, "unavailable (null): " + missing_weights_message(None) + "; it is never reported as 0"
     model = LPIPS.from_folder(folder)

@@ -77,7 +77,13 @@ class ChannelWriter:
             self._file = open(self._temp_path, "wb")
         except OSError as error:
             raise InputError(self.path.parent, f"cannot write here ({error.strerror})") from None
-        self._writer = McapWriter(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
+        self._writer = McapWriter(
+            self._file,
+            chunk_size=self._chunk_size,
+            compression=CompressionType.ZSTD,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
         self._writer.start(profile="", library=f"swam-pipeline {__version__}")
         return self
 
@@ -87,8 +93,12 @@ class ChannelWriter:
         channel_id = self._channel_ids.get(channel.topic)
         if channel_id is None:
             schema_id = register_schema(self._writer, channel.message_type)
-            channel_id = self._channel_ids[channel.topic] = self._writer.register_channel(channel.topic, MessageEncoding.Protobuf, schema_id)
-        self._writer.add_message(channel_id, log_time=log_time_ns, data=message.SerializeToString(), publish_time=log_time_ns)
+            channel_id = self._channel_ids[channel.topic] = self._writer.register_channel(
+                channel.topic, MessageEncoding.Protobuf, schema_id
+            )
+        self._writer.add_message(
+            channel_id, log_time=log_time_ns, data=message.SerializeToString(), publish_time=log_time_ns
+        )
         self.counts[channel.topic] = self.counts.get(channel.topic, 0) + 1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
@@ -142,7 +152,12 @@ def part_files(path: str | os.PathLike) -> list[pathlib.Path]:
     num_shards = max(parts)
     missing = sorted(set(range(num_shards)) - parts[num_shards])
     if len(parts) > 1 or missing:
-        raise InputError(path, f"incomplete part files: shards {missing} of {num_shards} are missing" if missing else f"part files of different shard counts {sorted(parts)}")
+        raise InputError(
+            path,
+            f"incomplete part files: shards {missing} of {num_shards} are missing"
+            if missing
+            else f"part files of different shard counts {sorted(parts)}",
+        )
     return [part_path(path, k, num_shards) for k in range(num_shards)]
 
 
@@ -178,13 +193,17 @@ class ChannelReader:
         whole = start_ns is None and end_ns is None
         counts: dict[str, int] = {}
         with _as_input_error(path, "corrupt MCAP data"), open(path, "rb") as f:
-            for schema, mcap_channel, message in _seeking_reader(f, verified).iter_messages(topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True):
+            for schema, mcap_channel, message in _seeking_reader(f, verified).iter_messages(
+                topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True
+            ):
                 channel = channels.REGISTRY.get(mcap_channel.topic)
                 where = f"{path} {mcap_channel.topic} at {message.log_time} ns"
                 if channel is None:
                     raise InputError(where, "unknown channel (not in swam_pipeline.channels)")
                 if schema is None or schema.name != channel.schema_name:
-                    raise InputError(where, f"schema {schema.name if schema else None!r}, expected {channel.schema_name}")
+                    raise InputError(
+                        where, f"schema {schema.name if schema else None!r}, expected {channel.schema_name}"
+                    )
                 try:
                     decoded = channel.message_type.FromString(message.data)
                 except DecodeError as error:
@@ -195,9 +214,15 @@ class ChannelReader:
             expected = _message_counts(verified.summary)
             for topic in expected if topics is None else topics:
                 if counts.get(topic, 0) != expected.get(topic, 0):
-                    raise InputError(path, f"{topic}: read {counts.get(topic, 0)} messages, the file's summary counts {expected.get(topic, 0)} (corrupt file)")
+                    raise InputError(
+                        path,
+                        f"{topic}: read {counts.get(topic, 0)} messages, the file's summary counts "
+                        f"{expected.get(topic, 0)} (corrupt file)",
+                    )
 
-    def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[Record]:
+    def messages(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[Record]:
         """Messages of `topics` (all when None) with start_ns <= log time <= end_ns, in log-time order."""
         topic_list = None if topics is None else list(topics)
         streams = [self._iter_file(p, topic_list, start_ns, end_ns) for p in self.paths]
@@ -208,7 +233,9 @@ class ChannelReader:
     def episodes(self) -> list:
         return [record.message for record in self.messages([channels.EPISODE.topic])]
 
-    def iter_episodes(self, topics: Iterable[str], episodes: Iterable | None = None) -> Iterator[tuple[object, dict[str, list[Record]]]]:
+    def iter_episodes(
+        self, topics: Iterable[str], episodes: Iterable | None = None
+    ) -> Iterator[tuple[object, dict[str, list[Record]]]]:
         """(episode, {topic: records}) for every episode (or those given), streaming one episode at a time."""
         topic_list = list(topics)
         for episode in self.episodes() if episodes is None else episodes:
@@ -222,7 +249,9 @@ class ChannelReader:
 def _message_counts(summary) -> dict[str, int]:
     counts: dict[str, int] = {}
     for channel_id, channel in summary.channels.items():
-        counts[channel.topic] = counts.get(channel.topic, 0) + summary.statistics.channel_message_counts.get(channel_id, 0)
+        counts[channel.topic] = counts.get(channel.topic, 0) + summary.statistics.channel_message_counts.get(
+            channel_id, 0
+        )
     return counts
 
 
@@ -234,14 +263,16 @@ def _as_input_error(path: pathlib.Path, what: str):
     except InputError:
         raise
     except Exception as error:  # noqa: BLE001 - struct.error, zstd's, CRC and record errors: all mean a damaged file
-        detail = error.strerror if isinstance(error, OSError) and error.strerror else (str(error) or type(error).__name__)
+        detail = (
+            error.strerror if isinstance(error, OSError) and error.strerror else (str(error) or type(error).__name__)
+        )
         raise InputError(path, f"{what} ({detail})") from None
 
 
 @dataclass(frozen=True)
 class VerifiedFile:
-    """What verify_file found: the file's summary, and whether its whole data section was checked against its CRC (then a
-    read need not check each chunk's CRC again)."""
+    """What verify_file found: the file's summary, and whether its whole data section was checked against its CRC
+    (then a read need not check each chunk's CRC again)."""
 
     summary: object
     data_crc_checked: bool
@@ -284,7 +315,7 @@ def verify_file(path: str | os.PathLike) -> VerifiedFile:
         footer = f.read(_FOOTER.size + len(_MAGIC))
         if head != _MAGIC:
             raise InputError(path, "not a readable MCAP file (no MCAP magic at its start)")
-        if footer[-len(_MAGIC):] != _MAGIC:
+        if footer[-len(_MAGIC) :] != _MAGIC:
             raise InputError(path, "MCAP file is truncated (no magic at its end: was it written completely?)")
         _, _, summary_start, _, summary_crc = _FOOTER.unpack(footer[: _FOOTER.size])
         if summary_start == 0:

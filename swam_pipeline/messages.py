@@ -44,7 +44,7 @@ class ImageError(ValueError):
 
 
 def image_format(data: bytes) -> str | None:
-    """"jpeg" or "png" from the magic bytes, None for anything else."""
+    """ "jpeg" or "png" from the magic bytes, None for anything else."""
     if data[:3] == b"\xff\xd8\xff":
         return "jpeg"
     if data[:8] == b"\x89PNG\r\n\x1a\n":
@@ -53,7 +53,8 @@ def image_format(data: bytes) -> str | None:
 
 
 def image_dimensions(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a JPEG's (libjpeg-turbo's header reader) or PNG's (IHDR) header; None when it cannot be read."""
+    """(width, height) from a JPEG's (libjpeg-turbo's header reader) or PNG's (IHDR) header; None when it cannot be
+    read."""
     fmt = image_format(data)
     if fmt == "png":
         if len(data) < 33 or data[12:16] != b"IHDR" or zlib.crc32(data[12:29]) != int.from_bytes(data[29:33], "big"):
@@ -98,7 +99,9 @@ def read_image(data: bytes) -> np.ndarray:
     if rgb is None:
         raise ImageError(f"corrupt {fmt.upper()} (cannot be decoded)")
     if rgb.shape[:2] != (height, width):
-        raise ImageError(f"corrupt {fmt.upper()} (the header says {width}x{height}, the data {rgb.shape[1]}x{rgb.shape[0]})")
+        raise ImageError(
+            f"corrupt {fmt.upper()} (the header says {width}x{height}, the data {rgb.shape[1]}x{rgb.shape[0]})"
+        )
     return rgb
 
 
@@ -125,7 +128,15 @@ def depth_image(time_ns: int, frame_id: str, depth: np.ndarray) -> RawImage:
     """A float32 metric depth map as RawImage 32FC1 (little-endian, rows packed)."""
     depth = np.ascontiguousarray(depth, dtype="<f4")
     height, width = depth.shape
-    return RawImage(timestamp=to_timestamp(time_ns), frame_id=frame_id, width=width, height=height, encoding="32FC1", step=4 * width, data=depth.tobytes())
+    return RawImage(
+        timestamp=to_timestamp(time_ns),
+        frame_id=frame_id,
+        width=width,
+        height=height,
+        encoding="32FC1",
+        step=4 * width,
+        data=depth.tobytes(),
+    )
 
 
 def depth_array(image: RawImage) -> np.ndarray:
@@ -154,18 +165,32 @@ def pose_in_frame(time_ns: int, frame_id: str, x: float, y: float, yaw: float) -
     return PoseInFrame(timestamp=to_timestamp(time_ns), frame_id=frame_id, pose=planar_pose(x, y, yaw))
 
 
-def frame_transform(time_ns: int, parent: str, child: str, translation: tuple[float, float, float], rotation: Quaternion) -> FrameTransform:
+def frame_transform(
+    time_ns: int, parent: str, child: str, translation: tuple[float, float, float], rotation: Quaternion
+) -> FrameTransform:
     x, y, z = translation
     return FrameTransform(
-        timestamp=to_timestamp(time_ns), parent_frame_id=parent, child_frame_id=child,
-        translation=Vector3(x=float(x), y=float(y), z=float(z)), rotation=rotation,
+        timestamp=to_timestamp(time_ns),
+        parent_frame_id=parent,
+        child_frame_id=child,
+        translation=Vector3(x=float(x), y=float(y), z=float(z)),
+        rotation=rotation,
     )
 
 
-def camera_calibration(time_ns: int, frame_id: str, width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> CameraCalibration:
+def camera_calibration(
+    time_ns: int, frame_id: str, width: int, height: int, fx: float, fy: float, cx: float, cy: float
+) -> CameraCalibration:
     return CameraCalibration(
-        timestamp=to_timestamp(time_ns), frame_id=frame_id, width=width, height=height, distortion_model="plumb_bob",
-        D=[0.0] * 5, K=[fx, 0, cx, 0, fy, cy, 0, 0, 1], R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
+        timestamp=to_timestamp(time_ns),
+        frame_id=frame_id,
+        width=width,
+        height=height,
+        distortion_model="plumb_bob",
+        D=[0.0] * 5,
+        K=[fx, 0, cx, 0, fy, cy, 0, 0, 1],
+        R=[1, 0, 0, 0, 1, 0, 0, 0, 1],
+        P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
     )
 
 
@@ -174,19 +199,43 @@ def poses_in_frame(time_ns: int, frame_id: str, points: np.ndarray) -> PosesInFr
     points = np.asarray(points, np.float64)
     steps = np.diff(np.concatenate([np.zeros((1, 2)), points]), axis=0)
     headings = np.arctan2(steps[:, 1], steps[:, 0])
-    return PosesInFrame(timestamp=to_timestamp(time_ns), frame_id=frame_id, poses=[planar_pose(x, y, h) for (x, y), h in zip(points, headings)])
+    return PosesInFrame(
+        timestamp=to_timestamp(time_ns),
+        frame_id=frame_id,
+        poses=[planar_pose(x, y, h) for (x, y), h in zip(points, headings)],
+    )
 
 
-def path_lines(time_ns: int, frame_id: str, entity_id: str, paths: list[tuple[np.ndarray, tuple[float, float, float, float]]], lifetime_s: float = 2.0) -> SceneUpdate:
+def path_lines(
+    time_ns: int,
+    frame_id: str,
+    entity_id: str,
+    paths: list[tuple[np.ndarray, tuple[float, float, float, float]]],
+    lifetime_s: float = 2.0,
+) -> SceneUpdate:
     """A SceneUpdate with one line strip per (points [N, 2], rgba) path, starting from the frame's origin."""
     lines = []
     for points, (r, g, b, a) in paths:
         route = np.concatenate([np.zeros((1, 2)), np.asarray(points, np.float64)])
-        lines.append(LinePrimitive(type=LinePrimitive.LINE_STRIP, pose=planar_pose(0, 0, 0), thickness=0.04, scale_invariant=False,
-                                   points=[Point3(x=float(x), y=float(y), z=0.02) for x, y in route], color=Color(r=r, g=g, b=b, a=a)))
+        lines.append(
+            LinePrimitive(
+                type=LinePrimitive.LINE_STRIP,
+                pose=planar_pose(0, 0, 0),
+                thickness=0.04,
+                scale_invariant=False,
+                points=[Point3(x=float(x), y=float(y), z=0.02) for x, y in route],
+                color=Color(r=r, g=g, b=b, a=a),
+            )
+        )
     seconds = int(lifetime_s)
-    entity = SceneEntity(timestamp=to_timestamp(time_ns), frame_id=frame_id, id=entity_id, lifetime=Duration(seconds=seconds, nanos=int((lifetime_s - seconds) * 1e9)),
-                         frame_locked=True, lines=lines)
+    entity = SceneEntity(
+        timestamp=to_timestamp(time_ns),
+        frame_id=frame_id,
+        id=entity_id,
+        lifetime=Duration(seconds=seconds, nanos=int((lifetime_s - seconds) * 1e9)),
+        frame_locked=True,
+        lines=lines,
+    )
     return SceneUpdate(entities=[entity])
 
 
@@ -206,15 +255,41 @@ def require_finite(where: str, **arrays) -> None:
             raise InputError(where, f"non-finite {name} (NaN or inf): not written")
 
 
-def plan_message(time_ns: int, plan_id: str, source_stamp_ns: int, seed: int, actions: np.ndarray, waypoints_units: np.ndarray,
-                 waypoints_m: np.ndarray, spacing: float, latency_s: float, method: str = "swam", frames_dropped: int = 0,
-                 time_breakdown: dict[str, float] | None = None) -> Plan:
-    """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency (and its parts)."""
-    require_finite(f"plan {plan_id} (seed {seed})", actions=actions, waypoints=waypoints_units, metric_waypoints=waypoints_m)
+def plan_message(
+    time_ns: int,
+    plan_id: str,
+    source_stamp_ns: int,
+    seed: int,
+    actions: np.ndarray,
+    waypoints_units: np.ndarray,
+    waypoints_m: np.ndarray,
+    spacing: float,
+    latency_s: float,
+    method: str = "swam",
+    frames_dropped: int = 0,
+    time_breakdown: dict[str, float] | None = None,
+) -> Plan:
+    """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency (and its
+    parts)."""
+    require_finite(
+        f"plan {plan_id} (seed {seed})", actions=actions, waypoints=waypoints_units, metric_waypoints=waypoints_m
+    )
     return Plan(
-        timestamp=to_timestamp(time_ns), id=plan_id, source_stamp=to_timestamp(source_stamp_ns), method=method, seed=int(seed),
-        actions=ActionSequence(timestamp=to_timestamp(time_ns), id=plan_id, units=ActionSequence.NORMALIZED, deltas=vectors(actions),
-                               metric_waypoint_spacing=spacing),
-        waypoints_m=vectors(waypoints_m), waypoints_units=vectors(waypoints_units), planning_latency_s=latency_s, frames_dropped=frames_dropped,
+        timestamp=to_timestamp(time_ns),
+        id=plan_id,
+        source_stamp=to_timestamp(source_stamp_ns),
+        method=method,
+        seed=int(seed),
+        actions=ActionSequence(
+            timestamp=to_timestamp(time_ns),
+            id=plan_id,
+            units=ActionSequence.NORMALIZED,
+            deltas=vectors(actions),
+            metric_waypoint_spacing=spacing,
+        ),
+        waypoints_m=vectors(waypoints_m),
+        waypoints_units=vectors(waypoints_units),
+        planning_latency_s=latency_s,
+        frames_dropped=frames_dropped,
         time_breakdown=time_parts(time_breakdown or {}),
     )

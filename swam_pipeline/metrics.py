@@ -55,7 +55,9 @@ def ssim(predicted: np.ndarray, true: np.ndarray, data_range: float, window: int
     K1 0.01, K2 0.03), averaged over channels for [H, W, C] images."""
     predicted, true = np.asarray(predicted, np.float64), np.asarray(true, np.float64)
     if predicted.ndim == 3:
-        return float(np.mean([ssim(predicted[..., c], true[..., c], data_range, window) for c in range(predicted.shape[-1])]))
+        return float(
+            np.mean([ssim(predicted[..., c], true[..., c], data_range, window) for c in range(predicted.shape[-1])])
+        )
 
     def mean(image):  # the border is cropped below, so the filter's padding never matters
         return cv2.blur(image, (window, window), borderType=cv2.BORDER_REFLECT)

@@ -35,8 +35,10 @@ PLANNER_FILE = "planner.json"
 # each chosen on the val queries by bench/bench_samplers.py and bench/bench_temperature.py (README, "Planning").
 DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING = "ddim", 5, "trailing"
 DEFAULT_NOISE_SCALE = 0.25
-# Where a plan's actions come from: the diffusion's own denoised actions, or VGAR's refinement of the final-layer tokens
-# (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of three training
+# Where a plan's actions come from: the diffusion's own denoised actions, or VGAR's refinement of the final-layer
+# tokens
+# (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of three
+# training
 # runs at tiny (docs/results.md).
 ACTION_SOURCES = ("diffusion", "vgar")
 DEFAULT_ACTION_SOURCE = "diffusion"
@@ -51,7 +53,8 @@ class Plan:
     rgb: np.ndarray | None  # [F, H, W, 3] uint8 predicted frames after the start
     depth: np.ndarray | None  # [F, H, W] predicted normalised inverse depth
     seed: int
-    # seconds: depth (estimating the start and goal depth), encode, denoise, vgar; total (their sum: what a robot pays);
+    # seconds: depth (estimating the start and goal depth), encode, denoise, vgar; total (their sum: what a robot
+    # pays);
     # decode (the predicted frames, apart)
     timings: dict[str, float] = field(default_factory=dict)
     denoised: Denoised | None = None  # the reverse process's output: latents, tokens
@@ -95,20 +98,42 @@ class Planner:
         action_source (`str`, defaults to `"diffusion"`): the plan's actions: the diffusion's own, or `"vgar"`'s.
     """
 
-    def __init__(self, model: SWAMTransformer, vae, training_scheduler: DDPMScheduler, spacing: float, sampler: str = DEFAULT_SAMPLER,
-                 steps: int | None = DEFAULT_STEPS, device: str = "cpu", noise_scale: float = DEFAULT_NOISE_SCALE,
-                 timestep_spacing: str = DEFAULT_TIMESTEP_SPACING, depth_backend: DepthBackend | None = None,
-                 action_source: str = DEFAULT_ACTION_SOURCE):
+    def __init__(
+        self,
+        model: SWAMTransformer,
+        vae,
+        training_scheduler: DDPMScheduler,
+        spacing: float,
+        sampler: str = DEFAULT_SAMPLER,
+        steps: int | None = DEFAULT_STEPS,
+        device: str = "cpu",
+        noise_scale: float = DEFAULT_NOISE_SCALE,
+        timestep_spacing: str = DEFAULT_TIMESTEP_SPACING,
+        depth_backend: DepthBackend | None = None,
+        action_source: str = DEFAULT_ACTION_SOURCE,
+    ):
         if model.config.latent_channels != vae.config.latent_channels:
-            raise InputError("checkpoint", f"the model expects {model.config.latent_channels}-channel latents but the VAE makes {vae.config.latent_channels}-channel ones")
+            raise InputError(
+                "checkpoint",
+                f"the model expects {model.config.latent_channels}-channel latents but the VAE makes "
+                f"{vae.config.latent_channels}-channel ones",
+            )
         self.model, self.vae = model.to(device).eval(), vae.to(device).eval()
         self.training_scheduler, self.spacing = training_scheduler, spacing
-        self.sampler, self.steps, self.device, self.noise_scale, self.timestep_spacing = sampler, steps, device, noise_scale, timestep_spacing
+        self.sampler, self.steps, self.device, self.noise_scale, self.timestep_spacing = (
+            sampler,
+            steps,
+            device,
+            noise_scale,
+            timestep_spacing,
+        )
         if action_source not in ACTION_SOURCES:
             raise InputError(f"action source {action_source!r}", f"expected one of {', '.join(ACTION_SOURCES)}")
         self.action_source = action_source
         # Estimates start and goal depth from RGB; None, or a backend that reads shipped depth: depth must be given.
-        self.depth_backend = depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None
+        self.depth_backend = (
+            depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None
+        )
         self.image_size = (int(vae.config.sample_height), int(vae.config.sample_width))
         self.latent_frames = 8 // temporal_compression(vae)
         self.make_sampler()  # refuse an unknown sampler or spacing now
@@ -121,75 +146,147 @@ class Planner:
         return len(self.make_sampler().timesteps)
 
     @classmethod
-    def from_pretrained(cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, world_model: bool = False, **kwargs) -> "Planner":
-        """A planner from a `swam train` checkpoint folder; its planner.json names the VAE (unless `vae` is given) and the
-        depth estimator the model was trained with (unless `depth_backend` is given). `world_model`: the checkpoint must be
-        the action-conditioned world model of `swam train --world-model` (otherwise it must be a SWAM planner's)."""
+    def from_pretrained(
+        cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, world_model: bool = False, **kwargs
+    ) -> "Planner":
+        """A planner from a `swam train` checkpoint folder; its planner.json names the VAE (unless `vae` is given)
+        and the depth estimator the model was trained with (unless `depth_backend` is given). `world_model`: the
+        checkpoint must be the action-conditioned world model of `swam train --world-model` (otherwise it must be a
+        SWAM planner's)."""
         checkpoint = pathlib.Path(checkpoint)
         info_path = checkpoint / PLANNER_FILE
         if not (checkpoint / "model" / "config.json").is_file() or not info_path.is_file():
-            raise MissingResourceError(f"no SWAM checkpoint at {checkpoint}: expected model/, scheduler/ and {PLANNER_FILE} as `swam train` writes them")
+            raise MissingResourceError(
+                f"no SWAM checkpoint at {checkpoint}: expected model/, scheduler/ and {PLANNER_FILE} as `swam train` "
+                f"writes them"
+            )
         try:
-            trained_as_world_model = bool(json.loads((checkpoint / TRAIN_CONFIG_FILE).read_text()).get("world_model", False)) \
-                if (checkpoint / TRAIN_CONFIG_FILE).is_file() else False
+            trained_as_world_model = (
+                bool(json.loads((checkpoint / TRAIN_CONFIG_FILE).read_text()).get("world_model", False))
+                if (checkpoint / TRAIN_CONFIG_FILE).is_file()
+                else False
+            )
             if trained_as_world_model != world_model:
-                raise InputError(checkpoint, "a world model's checkpoint (`swam train --world-model`), not a SWAM planner's" if trained_as_world_model
-                                 else "a SWAM planner's checkpoint, not a world model's (`swam train --world-model`)")
+                raise InputError(
+                    checkpoint,
+                    "a world model's checkpoint (`swam train --world-model`), not a SWAM planner's"
+                    if trained_as_world_model
+                    else "a SWAM planner's checkpoint, not a world model's (`swam train --world-model`)",
+                )
             info = json.loads(info_path.read_text())
             model = SWAMTransformer.from_pretrained(checkpoint / "model")
             scheduler = DDPMScheduler.from_pretrained(checkpoint / "scheduler")
         except (OSError, ValueError, RuntimeError, KeyError) as error:
-            raise InputError(checkpoint, f"corrupt or incomplete checkpoint ({type(error).__name__}: {str(error).splitlines()[0][:200]})") from None
+            raise InputError(
+                checkpoint,
+                f"corrupt or incomplete checkpoint ({type(error).__name__}: {str(error).splitlines()[0][:200]})",
+            ) from None
         if "depth_backend" not in kwargs and info.get("depth_backend") not in (None, "dataset"):
-            kwargs["depth_backend"] = load_backend(info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu"))
+            kwargs["depth_backend"] = load_backend(
+                info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu")
+            )
         return cls(model, load_vae(vae or info["vae"]), scheduler, float(info["metric_waypoint_spacing"]), **kwargs)
 
     def estimate_depth(self, *rgb: np.ndarray) -> list[np.ndarray]:
-        """The normalised inverse depth of each RGB frame [H, W, 3], from the planner's depth estimator, in one batch."""
+        """The normalised inverse depth of each RGB frame [H, W, 3], from the planner's depth estimator, in one
+        batch."""
         if self.depth_backend is None:
-            raise InputError("plan", "this model was trained with depth and its checkpoint names no depth estimator (trained on a dataset's own "
-                                     "depth): give start_depth and goal_depth (normalised inverse depth, Planner.depth_from_metric for metric maps)")
+            raise InputError(
+                "plan",
+                "this model was trained with depth and its checkpoint names no depth estimator (trained on a "
+                "dataset's own "
+                "depth): give start_depth and goal_depth (normalised inverse depth, Planner.depth_from_metric for "
+                "metric maps)",
+            )
         if len({frame.shape for frame in rgb}) == 1:
             return list(self.depth_backend.estimate(np.stack(rgb)))
         return [self.depth_backend.estimate(frame[None])[0] for frame in rgb]
 
-    def encode_observation(self, rgb: np.ndarray, depth: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """One RGB frame [H, W, 3] uint8 (and its normalised inverse depth [H, W]) -> latents [1, C, h, w], each encoded alone."""
+    def encode_observation(
+        self, rgb: np.ndarray, depth: np.ndarray | None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """One RGB frame [H, W, 3] uint8 (and its normalised inverse depth [H, W]) -> latents [1, C, h, w], each
+        encoded alone."""
         rgb_latent = encode(self.vae, fit_to_size(np.asarray(rgb)[None], self.image_size)[None])[:, 0]
         depth_latent = None
         if depth is not None:
-            depth_latent = encode(self.vae, fit_to_size(np.asarray(depth, np.float32)[None], self.image_size)[None])[:, 0]
+            depth_latent = encode(self.vae, fit_to_size(np.asarray(depth, np.float32)[None], self.image_size)[None])[
+                :, 0
+            ]
         return rgb_latent.to(self.device), None if depth_latent is None else depth_latent.to(self.device)
 
     def denoise_latents(self, start_rgb, goal_rgb, start_depth, goal_depth, seed: int) -> Denoised:
         if self.model.config.use_depth and (start_depth is None or goal_depth is None):
-            raise InputError("plan", "this model was trained with depth: give start_depth and goal_depth (normalised inverse depth, "
-                                     "Planner.depth_from_metric for metric maps, or a depth backend's estimate)")
+            raise InputError(
+                "plan",
+                "this model was trained with depth: give start_depth and goal_depth (normalised inverse depth, "
+                "Planner.depth_from_metric for metric maps, or a depth backend's estimate)",
+            )
         scheduler = self.make_sampler()
         generator = torch.Generator().manual_seed(int(seed))
-        return denoise(self.model, scheduler, start_rgb, goal_rgb, start_depth, goal_depth, self.latent_frames, 8, generator, noise_scale=self.noise_scale)
+        return denoise(
+            self.model,
+            scheduler,
+            start_rgb,
+            goal_rgb,
+            start_depth,
+            goal_depth,
+            self.latent_frames,
+            8,
+            generator,
+            noise_scale=self.noise_scale,
+        )
 
     @torch.no_grad()
-    def refine(self, denoised_actions: torch.Tensor, action_tokens: torch.Tensor, visual_tokens: torch.Tensor, source: str | None = None) -> np.ndarray:
+    def refine(
+        self,
+        denoised_actions: torch.Tensor,
+        action_tokens: torch.Tensor,
+        visual_tokens: torch.Tensor,
+        source: str | None = None,
+    ) -> np.ndarray:
         """The plan's actions from `source` (default: the planner's action_source): VGAR and its action head on the
         final-layer tokens, or (also for a model without VGAR) the diffusion's own actions."""
         if self.model.vgar is None or (source or self.action_source) == "diffusion":
-            return denoised_actions[0].clamp(-1.0, 1.0).cpu().numpy()  # the normalised actions' range, as NoMaD clips its samples
-        return self.model.unstandardize_actions(self.model.refine_actions(action_tokens, visual_tokens))[0].cpu().numpy()
+            return (
+                denoised_actions[0].clamp(-1.0, 1.0).cpu().numpy()
+            )  # the normalised actions' range, as NoMaD clips its samples
+        return (
+            self.model.unstandardize_actions(self.model.refine_actions(action_tokens, visual_tokens))[0].cpu().numpy()
+        )
 
     @torch.no_grad()
-    def decode_frames(self, rgb_latents: torch.Tensor, depth_latents: torch.Tensor | None, start_rgb: torch.Tensor, start_depth: torch.Tensor | None):
+    def decode_frames(
+        self,
+        rgb_latents: torch.Tensor,
+        depth_latents: torch.Tensor | None,
+        start_rgb: torch.Tensor,
+        start_depth: torch.Tensor | None,
+    ):
         """Predicted latents [1, F, C, h, w] -> frames after the start: RGB [8, H, W, 3] uint8 and depth [8, H, W]."""
+
         def frames(latents, start):
             if temporal_compression(self.vae) == 1:
                 return decode(self.vae, latents[0][:, None])  # every latent frame alone, as it was encoded
-            return decode(self.vae, torch.cat([start[:, None], latents], dim=1))[:, :, 1:]  # causal VAE: the start opens the clip
+            return decode(self.vae, torch.cat([start[:, None], latents], dim=1))[
+                :, :, 1:
+            ]  # causal VAE: the start opens the clip
+
         rgb = tensor_to_rgb(frames(rgb_latents, start_rgb)).reshape(-1, *self.image_size, 3)
-        depth = None if depth_latents is None else tensor_to_depth(frames(depth_latents, start_depth)).reshape(-1, *self.image_size)
+        depth = (
+            None
+            if depth_latents is None
+            else tensor_to_depth(frames(depth_latents, start_depth)).reshape(-1, *self.image_size)
+        )
         return rgb, depth
 
-    def conditions(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_depth: np.ndarray | None = None,
-                   goal_depth: np.ndarray | None = None) -> tuple[Conditions, dict[str, float]]:
+    def conditions(
+        self,
+        start_rgb: np.ndarray,
+        goal_rgb: np.ndarray,
+        start_depth: np.ndarray | None = None,
+        goal_depth: np.ndarray | None = None,
+    ) -> tuple[Conditions, dict[str, float]]:
         """The model's conditions from two RGB frames [H, W, 3] uint8, the depth (normalised inverse, [H, W]) estimated
         when not given and the model uses it; and the seconds spent on depth and on encoding."""
         began = time.perf_counter()
@@ -200,15 +297,27 @@ class Planner:
         estimated = time.perf_counter()
         start_rgb_latent, start_depth_latent = self.encode_observation(start_rgb, start_depth)
         goal_rgb_latent, goal_depth_latent = self.encode_observation(goal_rgb, goal_depth)
-        return Conditions(start_rgb_latent, goal_rgb_latent, start_depth_latent, goal_depth_latent), \
-            {"depth": estimated - began, "encode": time.perf_counter() - estimated}
+        return Conditions(start_rgb_latent, goal_rgb_latent, start_depth_latent, goal_depth_latent), {
+            "depth": estimated - began,
+            "encode": time.perf_counter() - estimated,
+        }
 
-    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_depth: np.ndarray | None = None, goal_depth: np.ndarray | None = None,
-             seed: int = 0, decode_frames: bool = True) -> Plan:
-        """Plan from two RGB frames [H, W, 3] uint8; depth (normalised inverse, [H, W]) is estimated when not given and the model uses it."""
+    def plan(
+        self,
+        start_rgb: np.ndarray,
+        goal_rgb: np.ndarray,
+        start_depth: np.ndarray | None = None,
+        goal_depth: np.ndarray | None = None,
+        seed: int = 0,
+        decode_frames: bool = True,
+    ) -> Plan:
+        """Plan from two RGB frames [H, W, 3] uint8; depth (normalised inverse, [H, W]) is estimated when not given
+        and the model uses it."""
         conditions, timings = self.conditions(start_rgb, goal_rgb, start_depth, goal_depth)
         encoded = time.perf_counter()
-        denoised = self.denoise_latents(conditions.start_rgb, conditions.goal_rgb, conditions.start_depth, conditions.goal_depth, seed)
+        denoised = self.denoise_latents(
+            conditions.start_rgb, conditions.goal_rgb, conditions.start_depth, conditions.goal_depth, seed
+        )
         refined_at = time.perf_counter()
         actions = self.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens)
         refined = time.perf_counter()

@@ -36,14 +36,20 @@ def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None
     steps (DDPM: all of them by default)."""
     config = training_scheduler.config
     if spacing not in TIMESTEP_SPACINGS:
-        raise InputError(f"--timestep-spacing {spacing}", f"unknown spacing; choose one of {', '.join(TIMESTEP_SPACINGS)}")
+        raise InputError(
+            f"--timestep-spacing {spacing}", f"unknown spacing; choose one of {', '.join(TIMESTEP_SPACINGS)}"
+        )
     if name == "ddpm":
         scheduler = DDPMScheduler.from_config(config, timestep_spacing=spacing)
         steps = steps or config.num_train_timesteps
     elif name == "ddim":
-        scheduler = DDIMScheduler.from_config(config, clip_sample=False, set_alpha_to_one=True, timestep_spacing=spacing)
+        scheduler = DDIMScheduler.from_config(
+            config, clip_sample=False, set_alpha_to_one=True, timestep_spacing=spacing
+        )
     elif name == "dpm++":
-        scheduler = DPMSolverMultistepScheduler.from_config(config, algorithm_type="dpmsolver++", solver_order=2, timestep_spacing=spacing)
+        scheduler = DPMSolverMultistepScheduler.from_config(
+            config, algorithm_type="dpmsolver++", solver_order=2, timestep_spacing=spacing
+        )
     else:
         raise InputError(f"--sampler {name}", f"unknown sampler; choose one of {', '.join(SAMPLERS)}")
     scheduler.set_timesteps(steps or 10)
@@ -61,16 +67,27 @@ class Denoised:
 
 
 @torch.no_grad()
-def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb: torch.Tensor | None, start_depth: torch.Tensor | None, goal_depth: torch.Tensor | None,
-            num_frames: int, horizon: int, generator: torch.Generator, given_actions: torch.Tensor | None = None, noise_scale: float = 1.0,
-            trace: list | None = None) -> Denoised:
+def denoise(
+    model: SWAMTransformer,
+    scheduler,
+    start_rgb: torch.Tensor,
+    goal_rgb: torch.Tensor | None,
+    start_depth: torch.Tensor | None,
+    goal_depth: torch.Tensor | None,
+    num_frames: int,
+    horizon: int,
+    generator: torch.Generator,
+    given_actions: torch.Tensor | None = None,
+    noise_scale: float = 1.0,
+    trace: list | None = None,
+) -> Denoised:
     """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w].
 
-    given_actions [B, N, 2] (NWM-normalised): an action-conditioned world model's rollout; the actions are
-    held clean and only the frames are denoised (goal_rgb None: no goal in the condition).
-    noise_scale: the initial noise's scale (sampling temperature); 1 samples the model's distribution, 0 follows
-    the deterministic samplers' path from its centre.
-    trace: a list that receives, at every step, (timestep, the model's estimate of the clean NWM-normalised actions [B, N, 2]).
+    given_actions [B, N, 2] (NWM-normalised): an action-conditioned world model's rollout; the actions are held clean
+    and only the frames are denoised (goal_rgb None: no goal in the condition). noise_scale: the initial noise's scale
+    (sampling temperature); 1 samples the model's distribution, 0 follows the deterministic samplers' path from its
+    centre. trace: a list that receives, at every step, (timestep, the model's estimate of the clean NWM-normalised
+    actions [B, N, 2]).
     """
     began = time.perf_counter()
     batch, channels, height, width = start_rgb.shape
@@ -78,7 +95,11 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
     noise = lambda *shape: (torch.randn(shape, generator=generator) * noise_scale).to(device)
     priors = {"rgb": model.frame_prior(start_rgb, goal_rgb, num_frames)}
     goal_rgb = torch.zeros_like(start_rgb) if goal_rgb is None else goal_rgb
-    actions = noise(batch, horizon, model.config.action_dim) if given_actions is None else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
+    actions = (
+        noise(batch, horizon, model.config.action_dim)
+        if given_actions is None
+        else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
+    )
     states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": actions}
     conditions = {"rgb": model.conditions(start_rgb, goal_rgb, num_frames)}
     if model.config.use_depth:
@@ -90,7 +111,15 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
 
     def forward(timestep):
         t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
-        return model(states["rgb"], conditions["rgb"], states["actions"], t, states.get("depth"), conditions.get("depth"), image_rotary_emb=rotary)
+        return model(
+            states["rgb"],
+            conditions["rgb"],
+            states["actions"],
+            t,
+            states.get("depth"),
+            conditions.get("depth"),
+            image_rotary_emb=rotary,
+        )
 
     for timestep in scheduler.timesteps:
         out = forward(timestep)
@@ -99,13 +128,27 @@ def denoise(model: SWAMTransformer, scheduler, start_rgb: torch.Tensor, goal_rgb
             from swam_pipeline.model.training import clean_estimate
 
             t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
-            trace.append((int(timestep), model.unstandardize_actions(clean_estimate(scheduler, states["actions"], out.actions, t))))
+            trace.append(
+                (
+                    int(timestep),
+                    model.unstandardize_actions(clean_estimate(scheduler, states["actions"], out.actions, t)),
+                )
+            )
         for name in states:
             if name == "actions" and given_actions is not None:
                 continue
-            states[name] = schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
+            states[name] = (
+                schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
+            )
     # The final-layer tokens of the clean state, for VGAR; a world model's rollout (given actions) needs no VGAR.
     final = out if given_actions is not None else forward(0)
     actions = model.unstandardize_actions(states["actions"])
     latents = {name: states[name] if priors[name] is None else states[name] + priors[name] for name in priors}
-    return Denoised(latents["rgb"], latents.get("depth"), actions, final.visual_tokens, final.action_tokens, time.perf_counter() - began)
+    return Denoised(
+        latents["rgb"],
+        latents.get("depth"),
+        actions,
+        final.visual_tokens,
+        final.action_tokens,
+        time.perf_counter() - began,
+    )

@@ -11,10 +11,10 @@ scores.json:
                     frames or a metric is unavailable. Frame metrics are over the predicted frames 1-7; frame 8
                     is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
                     RGB images to the actions (time_breakdown: its parts; decoding predicted frames is not in it).
-    frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7
-    diagnostics.<joint model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}} (swam_pipeline.diagnostics)
-    per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units)
-    zero_shot (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
+    frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7 diagnostics.<joint
+    model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}} (swam_pipeline.diagnostics)
+    per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units) zero_shot
+    (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
                     models scored on an unseen scene style without retraining
     success_curves.<name>: {tau: [...], rate: [...]}
     run: what was scored: dataset, queries, splits (trajectories and queries per split), training.<method>
@@ -43,7 +43,8 @@ PAPER_TABLE2 = {
     "swam": {"ate": 0.93, "rpe": 0.43, "time_s": 16.91},
 }
 
-# The paper's Table 5 (RECON): method -> (depth, TSR, VGAR), and its ATE, RPE, PSNR. `make ablation` trains the variants
+# The paper's Table 5 (RECON): method -> (depth, TSR, VGAR), and its ATE, RPE, PSNR. `make ablation` trains the
+# variants
 # under these names; cogvideox_joint is also the paper's CogVideoX baseline of Table 2.
 ABLATION_ROWS = {
     "cogvideox_joint": ((False, False, False), (2.09, 0.70, 16.65)),
@@ -55,10 +56,14 @@ ABLATION_ROWS = {
 # Variants of our own beside the paper's (`make ablation`).
 EXTRA_ABLATIONS = {
     "swam_oracle_depth": "the full model on the dataset's true depth (an oracle: a robot has only its estimate)",
-    "swam_no_condition_encoder": "the full model without the ConditionEncoder: the action tokens read start and goal through the transformer alone",
-    "condition_encoder_only": "SWAM's ConditionEncoder trained alone as a regressor on the same latents: what the joint model adds to it",
-    "swam_vgar": "the full model planning with VGAR's refined actions (the paper's); swam plans with the diffusion's own, chosen on val",
-    "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the goal slot is then given)",
+    "swam_no_condition_encoder": "the full model without the ConditionEncoder: the action tokens read start and goal "
+    "through the transformer alone",
+    "condition_encoder_only": "SWAM's ConditionEncoder trained alone as a regressor on the same latents: what the "
+    "joint model adds to it",
+    "swam_vgar": "the full model planning with VGAR's refined actions (the paper's); swam plans with the diffusion's "
+    "own, chosen on val",
+    "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the "
+    "goal slot is then given)",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
@@ -80,7 +85,9 @@ class QueryScore:
     ate: float = 0.0
     rpe: float = 0.0
     final_distance: float = 0.0
-    image: dict[str, float] = field(default_factory=dict)  # IMAGE_METRICS of the predicted frames (LPIPS only with its weights)
+    image: dict[str, float] = field(
+        default_factory=dict
+    )  # IMAGE_METRICS of the predicted frames (LPIPS only with its weights)
     run: str = "0"  # the training run (seed) of the model that planned
     time_breakdown: dict[str, float] = field(default_factory=dict)
 
@@ -99,8 +106,8 @@ def _std(values: list[float], ddof: int) -> float:
 
 
 def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
-    """methods.<name> of scores.json: per training run and sampling seed the mean over queries, then the mean over seeds,
-    then over training runs."""
+    """methods.<name> of scores.json: per training run and sampling seed the mean over queries, then the mean over
+    seeds, then over training runs."""
     methods: dict[str, dict] = {}
     for method in dict.fromkeys(s.method for s in scores):
         by_run: dict[str, dict[int, list[QueryScore]]] = {}
@@ -112,9 +119,12 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
             per_seed = []
             for seed_scores in by_seed.values():
                 distances = [s.final_distance for s in seed_scores]
-                row = {"ate": _mean(s.ate for s in seed_scores), "rpe": _mean(s.rpe for s in seed_scores),
-                       **{f"success@{tau}": success_rate(distances, tau) for tau in SUCCESS_THRESHOLDS},
-                       "time_s": _mean(s.time_s for s in seed_scores)}
+                row = {
+                    "ate": _mean(s.ate for s in seed_scores),
+                    "rpe": _mean(s.rpe for s in seed_scores),
+                    **{f"success@{tau}": success_rate(distances, tau) for tau in SUCCESS_THRESHOLDS},
+                    "time_s": _mean(s.time_s for s in seed_scores),
+                }
                 for key in IMAGE_METRICS:
                     row[key] = _mean(s.image.get(key) for s in seed_scores)
                 per_seed.append(row)
@@ -123,7 +133,10 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
         summary = {key: _mean(row[key] for row in per_run) for key in per_run[0]}
         runs = len(per_run)
         if runs > 1 or method in DETERMINISTIC:
-            summary["ate_std"], summary["rpe_std"] = _std([r["ate"] for r in per_run], 1), _std([r["rpe"] for r in per_run], 1)
+            summary["ate_std"], summary["rpe_std"] = (
+                _std([r["ate"] for r in per_run], 1),
+                _std([r["rpe"] for r in per_run], 1),
+            )
             summary["spread"] = "training runs" if method not in DETERMINISTIC else "none (deterministic)"
         else:
             summary["ate_std"], summary["rpe_std"] = seed_stds[0]
@@ -170,8 +183,20 @@ def scores_document(scores: list[QueryScore], run_info: dict, frame_floors: dict
         "format": SCORES_FORMAT,
         "methods": aggregate(scores),
         "frame_floors": frame_floors or {},
-        "per_query": [{"id": s.id, "method": s.method, "run": s.run, "seed": s.seed, "pred_xy": np.round(s.pred_xy, 6).tolist(),
-                       "gt_xy": np.round(s.gt_xy, 6).tolist(), "ate": s.ate, "rpe": s.rpe, "time_s": s.time_s} for s in scores],
+        "per_query": [
+            {
+                "id": s.id,
+                "method": s.method,
+                "run": s.run,
+                "seed": s.seed,
+                "pred_xy": np.round(s.pred_xy, 6).tolist(),
+                "gt_xy": np.round(s.gt_xy, 6).tolist(),
+                "ate": s.ate,
+                "rpe": s.rpe,
+                "time_s": s.time_s,
+            }
+            for s in scores
+        ],
         "success_curves": curves,
         "run": run_info,
     }
@@ -180,7 +205,9 @@ def scores_document(scores: list[QueryScore], run_info: dict, frame_floors: dict
 def machine_description() -> str:
     import os
 
-    return f"{platform.machine()} CPU, {os.cpu_count()} cores, {platform.system()} (python {platform.python_version()})"
+    return (
+        f"{platform.machine()} CPU, {os.cpu_count()} cores, {platform.system()} (python {platform.python_version()})"
+    )
 
 
 def _fmt(value, digits: int = 2) -> str:
@@ -201,10 +228,19 @@ def _training_cell(training: dict | None) -> str:
     if not training:
         return "—"
     runs = [training, *training.get("other_runs", [])]
-    minutes, steps = [r["seconds"] / 60 for r in runs if r.get("seconds")], [r["steps"] for r in runs if r.get("steps")]
-    span = (lambda values, fmt: fmt(min(values)) if min(values) == max(values) else f"{fmt(min(values))}-{fmt(max(values))}")
+    minutes, steps = (
+        [r["seconds"] / 60 for r in runs if r.get("seconds")],
+        [r["steps"] for r in runs if r.get("steps")],
+    )
+    span = lambda values, fmt: (
+        fmt(min(values)) if min(values) == max(values) else f"{fmt(min(values))}-{fmt(max(values))}"
+    )
     cell = f"{span(minutes, lambda v: f'{v:.1f}')} min, {span(steps, str)} steps of {training['batch_size']}"
-    return cell + (f" ({len(runs)} runs)" if len(runs) > 1 else "") + (" (stopped early)" if training.get("stopped_early") else "")
+    return (
+        cell
+        + (f" ({len(runs)} runs)" if len(runs) > 1 else "")
+        + (" (stopped early)" if training.get("stopped_early") else "")
+    )
 
 
 def report_markdown(document: dict, figures: dict[str, str]) -> str:
@@ -214,52 +250,109 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines = [f"# SWAM planning report: {run.get('dataset', '?')}", ""]
     preset = f", preset `{run['preset']}`" if run.get("preset") else ""
     splits = run.get("splits")
-    split_text = (" Splits: " + ", ".join(f"{name} {v['trajectories']} trajectories" + (f" / {v['queries']} queries" if v.get("queries") else "")
-                                          for name, v in splits.items()) + "; every choice was made on val, test is read here alone.") if splits else ""
-    lines += [f"{run.get('queries', '?')} test queries{preset}, machine: {run.get('machine', '?')}.{split_text} "
-              "ATE and RPE are in waypoint units (evo, translation part, no alignment, no scale correction, as NWM); success@tau: final position "
-              "within tau of the goal. ± is the std over training runs where the method was trained several times (`make seeds`), otherwise over "
-              "sampling seeds of one trained model (which says nothing of how another training run would score). SWAM is: SWAM's standing against the method, better or worse only "
-              "where the ATE gap exceeds the two methods' combined training-run std, else a tie.", ""]
+    split_text = (
+        (
+            " Splits: "
+            + ", ".join(
+                f"{name} {v['trajectories']} trajectories" + (f" / {v['queries']} queries" if v.get("queries") else "")
+                for name, v in splits.items()
+            )
+            + "; every choice was made on val, test is read here alone."
+        )
+        if splits
+        else ""
+    )
+    lines += [
+        f"{run.get('queries', '?')} test queries{preset}, machine: {run.get('machine', '?')}.{split_text} "
+        "ATE and RPE are in waypoint units (evo, translation part, no alignment, no scale correction, as NWM); "
+        "success@tau: final position "
+        "within tau of the goal. ± is the std over training runs where the method was trained several times (`make "
+        "seeds`), otherwise over "
+        "sampling seeds of one trained model (which says nothing of how another training run would score). SWAM is: "
+        "SWAM's standing against the method, better or worse only "
+        "where the ATE gap exceeds the two methods' combined training-run std, else a tie.",
+        "",
+    ]
     if figures.get("ATE against training minutes"):
         lines += [f"![ATE against training minutes]({figures['ATE against training minutes']})", ""]
-    lines += ["## Planning (Table 2 analogue)", "",
-              "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | training | SWAM is | paper ATE / RPE (RECON) | paper time (s, GPU) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "## Planning (Table 2 analogue)",
+        "",
+        "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | training | SWAM is | "
+        "paper ATE / RPE (RECON) | paper time (s, GPU) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
         paper = PAPER_TABLE2.get(name)
         paper_cells = f"{paper['ate']:.2f} / {paper['rpe']:.2f} | {paper['time_s']:.2f}" if paper else "— | —"
-        lines.append(f"| {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
-                     f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {_training_cell(training.get(_trained_as(name)))} | {m.get('vs_swam') or '—'} | {paper_cells} |")
+        lines.append(
+            f"| {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
+            f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {_training_cell(training.get(_trained_as(name)))} "
+            f"| {m.get('vs_swam') or '—'} | {paper_cells} |"
+        )
     timed = {name: m for name, m in methods.items() if m.get("time_breakdown")}
     if timed:
-        lines += ["", "## Time per episode, in parts", "",
-                  "From the two RGB images to the action trajectory, as a robot pays it (decoding SWAM's predicted frames is not included). "
-                  f"World-model planners: {run.get('world_model_timing', 'rollouts as timed')}.", "",
-                  "| method | time / episode (s) | parts (s) |", "|---|---|---|"]
+        lines += [
+            "",
+            "## Time per episode, in parts",
+            "",
+            "From the two RGB images to the action trajectory, as a robot pays it (decoding SWAM's predicted frames "
+            "is not included). "
+            f"World-model planners: {run.get('world_model_timing', 'rollouts as timed')}.",
+            "",
+            "| method | time / episode (s) | parts (s) |",
+            "|---|---|---|",
+        ]
         for name, m in sorted(timed.items(), key=lambda item: item[1]["time_s"] or 0):
             parts = ", ".join(f"{part} {seconds:.4f}" for part, seconds in m["time_breakdown"].items())
             lines.append(f"| {name} | {_fmt(m['time_s'], 3)} | {parts} |")
-    lines += ["", "## Predicted frames (Table 1 analogue)", "",
-              "Over the predicted frames 1-7 after the start (frame 8 is the goal, given to SWAM: its PSNR is the last column). "
-              "The world-model rows are the frames nwm_nomad_x16 and nwm_cem's world model predicts for the path they chose.", "",
-              "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM | depth LPIPS | goal-slot PSNR (dB) |", "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Predicted frames (Table 1 analogue)",
+        "",
+        "Over the predicted frames 1-7 after the start (frame 8 is the goal, given to SWAM: its PSNR is the last "
+        "column). "
+        "The world-model rows are the frames nwm_nomad_x16 and nwm_cem's world model predicts for the path "
+        "they chose.",
+        "",
+        "| method | PSNR (dB) | SSIM | LPIPS | depth PSNR (dB) | depth SSIM | depth LPIPS | goal-slot PSNR (dB) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name, m in methods.items():
         if m.get("psnr") is not None:
-            lines.append(f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | {_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | "
-                         f"{_fmt(m['depth_lpips'], 3)} | {_fmt(m['goal_psnr'])} |")
+            lines.append(
+                f"| {name} | {_fmt(m['psnr'])} | {_fmt(m['ssim'], 3)} | {_fmt(m['lpips'], 3)} | "
+                f"{_fmt(m['depth_psnr'])} | {_fmt(m['depth_ssim'], 3)} | "
+                f"{_fmt(m['depth_lpips'], 3)} | {_fmt(m['goal_psnr'])} |"
+            )
     for name, floor in document.get("frame_floors", {}).items():
-        lines.append(f"| {name} (trivial floor) | {_fmt(floor['psnr'])} | {_fmt(floor['ssim'], 3)} | — | — | — | — | — |")
+        lines.append(
+            f"| {name} (trivial floor) | {_fmt(floor['psnr'])} | {_fmt(floor['ssim'], 3)} | — | — | — | — | — |"
+        )
     lines += ["", f"LPIPS: {run.get('lpips_note', 'not computed')}."]
     depth = run.get("depth")
     if depth:
-        lines += ["", "## Depth the planner sees", "", f"Backend `{depth.get('backend')}`" + (f" ({depth['weights']})" if depth.get("weights") else "") + ". "
-                  + depth.get("note", ""), ""]
+        lines += [
+            "",
+            "## Depth the planner sees",
+            "",
+            f"Backend `{depth.get('backend')}`"
+            + (f" ({depth['weights']})" if depth.get("weights") else "")
+            + ". "
+            + depth.get("note", ""),
+            "",
+        ]
         accuracy = {split: depth[split] for split in ("val", "test") if depth.get(split)}
         if accuracy:
-            lines += ["| split | frames | AbsRel (metric depth) | δ < 1.25 | MAE of the normalised inverse depth |", "|---|---|---|---|---|"]
+            lines += [
+                "| split | frames | AbsRel (metric depth) | δ < 1.25 | MAE of the normalised inverse depth |",
+                "|---|---|---|---|---|",
+            ]
             for split, a in accuracy.items():
-                lines.append(f"| {split} | {a['frames']} | {a['abs_rel']:.3f} | {a['delta1']:.3f} | {a['normalized_inverse_depth_mae']:.3f} |")
+                lines.append(
+                    f"| {split} | {a['frames']} | {a['abs_rel']:.3f} | {a['delta1']:.3f} | "
+                    f"{a['normalized_inverse_depth_mae']:.3f} |"
+                )
     lines += ablation_lines(methods)
     lines += diagnostics_lines(document.get("diagnostics"))
     lines += zero_shot_lines(document.get("zero_shot"))
@@ -283,35 +376,59 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
     """How much each joint model's actions follow the conditions (swam_pipeline.diagnostics)."""
     if not diagnostics:
         return []
-    lines = ["", "## Do the actions read the conditions?", "",
-             "Sensitivity: the planned path's change when the goal is replaced by another query's, or start and goal are swapped, as a fraction "
-             "of the true path's change (1: as much as the world says; near 0: the actions ignore the conditions). x0 ATE: the model's estimate "
-             "of the clean actions at the first sampling step (t = T, the posterior mean given start and goal), the middle step and the last, "
-             "before VGAR. One sampling seed.", "",
-             "| model | queries | goal replaced | start and goal swapped | x0 ATE at t = T | mid | last |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        "## Do the actions read the conditions?",
+        "",
+        "Sensitivity: the planned path's change when the goal is replaced by another query's, or start and goal are "
+        "swapped, as a fraction "
+        "of the true path's change (1: as much as the world says; near 0: the actions ignore the conditions). x0 ATE: "
+        "the model's estimate "
+        "of the clean actions at the first sampling step (t = T, the posterior mean given start and goal), the middle "
+        "step and the last, "
+        "before VGAR. One sampling seed.",
+        "",
+        "| model | queries | goal replaced | start and goal swapped | x0 ATE at t = T | mid | last |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, d in diagnostics.items():
         x0 = d["x0_ate"]
-        lines.append(f"| {name} | {d['queries']} | {d['goal_replaced']:.2f} | {_fmt(d.get('start_goal_swapped'))} | {x0['t=T']:.2f} | {x0['mid']:.2f} | {x0['end']:.2f} |")
+        lines.append(
+            f"| {name} | {d['queries']} | {d['goal_replaced']:.2f} | {_fmt(d.get('start_goal_swapped'))} | "
+            f"{x0['t=T']:.2f} | {x0['mid']:.2f} | {x0['end']:.2f} |"
+        )
     return lines
 
 
 def zero_shot_summary(document: dict) -> dict:
     """The zero-shot part of scores.json, from the scores.json of the unseen style's run."""
     keys = ("ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "seeds")
-    return {"dataset": document["run"].get("dataset"), "queries": document["run"].get("queries"),
-            "methods": {name: {key: m.get(key) for key in keys} for name, m in document["methods"].items()}}
+    return {
+        "dataset": document["run"].get("dataset"),
+        "queries": document["run"].get("queries"),
+        "methods": {name: {key: m.get(key) for key in keys} for name, m in document["methods"].items()},
+    }
 
 
 def zero_shot_lines(zero_shot: dict | None) -> list[str]:
     if not zero_shot:
         return []
-    lines = ["", "## Zero-shot: an unseen scene style (Table 4 analogue)", "",
-             f"The models trained above, without retraining, on {zero_shot['queries']} queries of an unseen scene style "
-             f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder). "
-             "Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.", "",
-             "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | seeds |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        "## Zero-shot: an unseen scene style (Table 4 analogue)",
+        "",
+        f"The models trained above, without retraining, on {zero_shot['queries']} queries of an unseen scene style "
+        f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder). "
+        "Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.",
+        "",
+        "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | seeds |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, m in sorted(zero_shot["methods"].items(), key=lambda item: item[1]["ate"]):
-        lines.append(f"| {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | {_fmt(m['success@0.25'])} | {len(m['seeds'])} |")
+        lines.append(
+            f"| {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
+            f"{_fmt(m['success@0.25'])} | {len(m['seeds'])} |"
+        )
     return lines
 
 
@@ -320,17 +437,30 @@ def ablation_lines(methods: dict) -> list[str]:
     if not any(name in methods for name in (*ABLATION_ROWS, *EXTRA_ABLATIONS) if name != "swam"):
         return []
     tick = lambda on: "✓" if on else ""  # noqa: E731
-    lines = ["", "## Ablation (Table 5 analogue)", "", "Each variant trained with the full model's budget on the same data, scored on the same queries.", "",
-             "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | SWAM is | paper ATE / RPE / PSNR (RECON) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        "## Ablation (Table 5 analogue)",
+        "",
+        "Each variant trained with the full model's budget on the same data, scored on the same queries.",
+        "",
+        "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | SWAM is | paper ATE / RPE / PSNR (RECON) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, (flags, paper) in ABLATION_ROWS.items():
         if name in methods:
             m = methods[name]
-            lines.append(f"| {' | '.join(tick(f) for f in flags)} | {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | {m.get('vs_swam') or '—'} | "
-                         f"{paper[0]:.2f} / {paper[1]:.2f} / {paper[2]:.2f} |")
+            lines.append(
+                f"| {' | '.join(tick(f) for f in flags)} | {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | "
+                f"{_fmt(m['psnr'])} | {m.get('vs_swam') or '—'} | "
+                f"{paper[0]:.2f} / {paper[1]:.2f} / {paper[2]:.2f} |"
+            )
     for name, description in EXTRA_ABLATIONS.items():
         if name in methods:
             m = methods[name]
-            lines.append(f"| | | | {name}: {description} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | {m.get('vs_swam') or '—'} | — |")
+            lines.append(
+                f"| | | | {name}: {description} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['psnr'])} | "
+                f"{m.get('vs_swam') or '—'} | — |"
+            )
     return lines
 
 
@@ -343,10 +473,16 @@ def targets_lines(methods: dict) -> list[str]:
     others = {name: m for name, m in methods.items() if name not in SWAM_VARIANTS}
     if others:
         best_name, best = min(others.items(), key=lambda item: item[1]["ate"])
-        lines.append(f"- SWAM against the best baseline, {best_name}: {best.get('vs_swam') or compare(swam, best)} "
-                     f"(SWAM {_ate_cell(swam)}, {best_name} {_ate_cell(best)}).")
-        wording = {"better": "SWAM better than", "tie": "SWAM tied with", "worse": "SWAM worse than",
-                   "not ranked (one training run)": "not ranked against SWAM (one training run)"}
+        lines.append(
+            f"- SWAM against the best baseline, {best_name}: {best.get('vs_swam') or compare(swam, best)} "
+            f"(SWAM {_ate_cell(swam)}, {best_name} {_ate_cell(best)})."
+        )
+        wording = {
+            "better": "SWAM better than",
+            "tie": "SWAM tied with",
+            "worse": "SWAM worse than",
+            "not ranked (one training run)": "not ranked against SWAM (one training run)",
+        }
         for verdict, text in wording.items():
             names = sorted(name for name, m in others.items() if m.get("vs_swam") == verdict)
             if names:
@@ -354,15 +490,20 @@ def targets_lines(methods: dict) -> list[str]:
     nwm = methods.get("nwm_nomad_x16")
     if nwm is not None and swam["time_s"]:
         ratio = nwm["time_s"] / swam["time_s"]
-        lines.append(f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} ({ratio:.1f}x: "
-                     f"{nwm['time_s']:.2f} s against SWAM's {swam['time_s']:.3f} s, each from the two RGB images to the actions).")
+        lines.append(
+            f"- SWAM at least 10x faster per episode than nwm_nomad_x16: {'met' if ratio >= 10 else 'MISSED'} "
+            f"({ratio:.1f}x: "
+            f"{nwm['time_s']:.2f} s against SWAM's {swam['time_s']:.3f} s, each from the two RGB images to the "
+            f"actions)."
+        )
     else:
         lines.append("- SWAM at least 10x faster than nwm_nomad_x16: not measured (nwm_nomad_x16 was not run).")
     return lines
 
 
 def plot_figures(document: dict, strip: dict | None, folder) -> dict[str, str]:
-    """PNG figures in `folder`: success curves, predicted against true paths, a strip of predicted against true frames."""
+    """PNG figures in `folder`: success curves, predicted against true paths, a strip of predicted against true
+    frames."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -413,7 +554,9 @@ def plot_figures(document: dict, strip: dict | None, folder) -> dict[str, str]:
             for method in dict.fromkeys(r["method"] for r in rows):
                 pred = next((r for r in rows if r["id"] == query and r["method"] == method), None)
                 if pred is not None:
-                    ax.plot([0] + [p[1] for p in pred["pred_xy"]], [0] + [p[0] for p in pred["pred_xy"]], "-", label=method)
+                    ax.plot(
+                        [0] + [p[1] for p in pred["pred_xy"]], [0] + [p[0] for p in pred["pred_xy"]], "-", label=method
+                    )
             ax.set_title(query, fontsize=8)
             ax.invert_xaxis()  # y is left: draw it to the left
             ax.set_aspect("equal", adjustable="datalim")
@@ -433,7 +576,12 @@ def plot_figures(document: dict, strip: dict | None, folder) -> dict[str, str]:
         for r, (label, images) in enumerate(rows_of):
             for c in range(count):
                 ax = axes[r, c]
-                ax.imshow(images[c], cmap="inferno" if images[c].ndim == 2 else None, vmin=-1 if images[c].ndim == 2 else None, vmax=1 if images[c].ndim == 2 else None)
+                ax.imshow(
+                    images[c],
+                    cmap="inferno" if images[c].ndim == 2 else None,
+                    vmin=-1 if images[c].ndim == 2 else None,
+                    vmax=1 if images[c].ndim == 2 else None,
+                )
                 ax.set_xticks([])
                 ax.set_yticks([])
                 if c == 0:

@@ -7,8 +7,13 @@ import numpy as np
 from swam_pipeline.proto.swam.tensor_pb2 import Tensor
 
 _TO_PROTO = {
-    np.dtype("float32"): Tensor.FLOAT32, np.dtype("float16"): Tensor.FLOAT16, np.dtype("float64"): Tensor.FLOAT64,
-    np.dtype("int64"): Tensor.INT64, np.dtype("int32"): Tensor.INT32, np.dtype("uint8"): Tensor.UINT8, np.dtype("bool"): Tensor.BOOL,
+    np.dtype("float32"): Tensor.FLOAT32,
+    np.dtype("float16"): Tensor.FLOAT16,
+    np.dtype("float64"): Tensor.FLOAT64,
+    np.dtype("int64"): Tensor.INT64,
+    np.dtype("int32"): Tensor.INT32,
+    np.dtype("uint8"): Tensor.UINT8,
+    np.dtype("bool"): Tensor.BOOL,
 }
 _TO_NUMPY = {code: dtype.newbyteorder("<") for dtype, code in _TO_PROTO.items()}
 
@@ -31,5 +36,8 @@ def from_tensor(tensor: Tensor) -> np.ndarray:
     dtype = _TO_NUMPY[tensor.dtype]
     expected = int(np.prod(tensor.shape)) * dtype.itemsize
     if len(tensor.data) != expected:
-        raise ValueError(f"tensor {tensor.name!r}: {len(tensor.data)} bytes for shape {list(tensor.shape)} of {dtype} ({expected} expected)")
+        raise ValueError(
+            f"tensor {tensor.name!r}: {len(tensor.data)} bytes for shape {list(tensor.shape)} of {dtype} ({expected} "
+            f"expected)"
+        )
     return np.frombuffer(tensor.data, dtype=dtype).reshape(tuple(tensor.shape))

@@ -52,10 +52,15 @@ class VAEConfig:
         levels = len(self.block_out_channels)
         torch.manual_seed(self.seed)
         return AutoencoderKLCogVideoX(
-            down_block_types=("CogVideoXDownBlock3D",) * levels, up_block_types=("CogVideoXUpBlock3D",) * levels,
-            block_out_channels=self.block_out_channels, layers_per_block=self.layers_per_block, latent_channels=self.latent_channels,
-            norm_num_groups=self.norm_num_groups, temporal_compression_ratio=self.temporal_compression_ratio,
-            sample_height=self.sample_size[0], sample_width=self.sample_size[1],
+            down_block_types=("CogVideoXDownBlock3D",) * levels,
+            up_block_types=("CogVideoXUpBlock3D",) * levels,
+            block_out_channels=self.block_out_channels,
+            layers_per_block=self.layers_per_block,
+            latent_channels=self.latent_channels,
+            norm_num_groups=self.norm_num_groups,
+            temporal_compression_ratio=self.temporal_compression_ratio,
+            sample_height=self.sample_size[0],
+            sample_width=self.sample_size[1],
         ).apply(single_frame_fast_path)
 
 
@@ -69,8 +74,19 @@ def _single_frame_forward(self: CogVideoXCausalConv3d, inputs: torch.Tensor, con
     conv = self.conv
     if inputs.shape[2] != 1 or conv_cache is not None or self.pad_mode == "replicate" or conv.stride[0] != 1:
         return CogVideoXCausalConv3d.forward(self, inputs, conv_cache)
-    output = F.conv2d(inputs[:, :, 0], conv.weight.sum(dim=2), conv.bias, stride=conv.stride[1:], padding=conv.padding[1:], dilation=conv.dilation[1:])
-    cache = inputs.expand(-1, -1, self.time_kernel_size - 1, -1, -1).clone() if self.time_kernel_size > 1 else inputs.clone()
+    output = F.conv2d(
+        inputs[:, :, 0],
+        conv.weight.sum(dim=2),
+        conv.bias,
+        stride=conv.stride[1:],
+        padding=conv.padding[1:],
+        dilation=conv.dilation[1:],
+    )
+    cache = (
+        inputs.expand(-1, -1, self.time_kernel_size - 1, -1, -1).clone()
+        if self.time_kernel_size > 1
+        else inputs.clone()
+    )
     return output[:, :, None], cache
 
 
@@ -82,10 +98,26 @@ def single_frame_fast_path(module: torch.nn.Module) -> None:
 
 VAE_PRESETS: dict[str, VAEConfig] = {
     # 32x32 frames -> 4 x 8 x 8 latents: seconds per step on 2 cores, for tests and smoke runs.
-    "micro": VAEConfig(block_out_channels=(8, 16, 16), latent_channels=4, norm_num_groups=4, sample_size=(32, 32), steps=30, batch_size=8, held_out_frames=32),
-    # 64x64 frames -> 8 x 16 x 16 latents (4x spatial compression): many small batches beat fewer large ones in equal time
+    "micro": VAEConfig(
+        block_out_channels=(8, 16, 16),
+        latent_channels=4,
+        norm_num_groups=4,
+        sample_size=(32, 32),
+        steps=30,
+        batch_size=8,
+        held_out_frames=32,
+    ),
+    # 64x64 frames -> 8 x 16 x 16 latents (4x spatial compression): many small batches beat fewer large ones in equal
+    # time
     # (the trials: docs/results.md, "The VAE preset"); 1,600 steps keep the default pipeline within its 45 minutes.
-    "tiny": VAEConfig(block_out_channels=(8, 16, 32), latent_channels=8, steps=1600, batch_size=8, learning_rate=6e-3, depth_fraction=0.15),
+    "tiny": VAEConfig(
+        block_out_channels=(8, 16, 32),
+        latent_channels=8,
+        steps=1600,
+        batch_size=8,
+        learning_rate=6e-3,
+        depth_fraction=0.15,
+    ),
 }
 
 
@@ -96,7 +128,8 @@ def load_vae(folder: str | pathlib.Path) -> AutoencoderKLCogVideoX:
         folder = folder / "vae"
     if not (folder / "config.json").is_file():
         raise MissingResourceError(
-            f"no VAE at {folder}: expected a diffusers AutoencoderKLCogVideoX folder (config.json + diffusion_pytorch_model.safetensors), "
+            f"no VAE at {folder}: expected a diffusers AutoencoderKLCogVideoX folder (config.json + "
+            f"diffusion_pytorch_model.safetensors), "
             "e.g. the vae/ folder of THUDM/CogVideoX-2b, or fit one with `swam fit-vae`"
         )
     try:
@@ -119,7 +152,10 @@ def check_frame_count(vae: AutoencoderKLCogVideoX, num_frames: int) -> int:
     if ratio == 1:
         return num_frames
     if num_frames < 1 or (num_frames - 1) % 8 != 0:
-        raise InputError(f"a clip of {num_frames} frames", f"a VAE with {ratio}x temporal compression needs 8k + 1 frames (1, 9, 17, 33, 65)")
+        raise InputError(
+            f"a clip of {num_frames} frames",
+            f"a VAE with {ratio}x temporal compression needs 8k + 1 frames (1, 9, 17, 33, 65)",
+        )
     return 1 + (num_frames - 1) // ratio
 
 
@@ -156,7 +192,9 @@ def encode(vae: AutoencoderKLCogVideoX, frames: np.ndarray) -> torch.Tensor:
 def decode(vae: AutoencoderKLCogVideoX, latents: torch.Tensor) -> torch.Tensor:
     """Scaled latents (B, F', C, h, w) -> (B, 3, F, H, W) in [-1, 1]."""
     param = next(vae.parameters())
-    return vae.decode((latents / vae.config.scaling_factor).permute(0, 2, 1, 3, 4).to(param.device, param.dtype)).sample.float()
+    return vae.decode(
+        (latents / vae.config.scaling_factor).permute(0, 2, 1, 3, 4).to(param.device, param.dtype)
+    ).sample.float()
 
 
 def psnr(prediction: np.ndarray, target: np.ndarray, data_range: float) -> float:
@@ -175,8 +213,14 @@ class FitReport:
     losses: list[float] = field(default_factory=list)
 
 
-def fit_vae(config: VAEConfig, rgb: list[np.ndarray], depth: list[np.ndarray], held_out_rgb: np.ndarray, held_out_depth: np.ndarray,
-            on_step: Callable[[int, float], None] | None = None) -> tuple[AutoencoderKLCogVideoX, FitReport]:
+def fit_vae(
+    config: VAEConfig,
+    rgb: list[np.ndarray],
+    depth: list[np.ndarray],
+    held_out_rgb: np.ndarray,
+    held_out_depth: np.ndarray,
+    on_step: Callable[[int, float], None] | None = None,
+) -> tuple[AutoencoderKLCogVideoX, FitReport]:
     """Train the preset's VAE on RGB episodes [T, H, W, 3] uint8 and depth episodes [T, H, W] in [-1, 1].
 
     Clips of `clip_frames` consecutive frames are drawn from random episodes; a `depth_fraction`
@@ -185,7 +229,9 @@ def fit_vae(config: VAEConfig, rgb: list[np.ndarray], depth: list[np.ndarray], h
     vae = config.build().train()
     rng = np.random.default_rng(config.seed)
     optimizer = torch.optim.Adam(vae.parameters(), lr=config.learning_rate)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=config.learning_rate, total_steps=config.steps, pct_start=0.05)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer, max_lr=config.learning_rate, total_steps=config.steps, pct_start=0.05
+    )
     usable = [i for i, episode in enumerate(rgb) if len(episode) >= config.clip_frames]
     if not usable:
         raise InputError("fit-vae", f"no training episode has {config.clip_frames} frames")
@@ -195,8 +241,16 @@ def fit_vae(config: VAEConfig, rgb: list[np.ndarray], depth: list[np.ndarray], h
     for step in range(config.steps):
         picks = rng.choice(usable, size=config.batch_size)
         starts = [rng.integers(0, len(rgb[i]) - config.clip_frames + 1) for i in picks]
-        rgb_batch = np.stack([rgb[i][s : s + config.clip_frames] for i, s in zip(picks[n_depth:], starts[n_depth:])]) if n_depth < config.batch_size else None
-        depth_batch = np.stack([depth[i][s : s + config.clip_frames] for i, s in zip(picks[:n_depth], starts[:n_depth])]) if n_depth else None
+        rgb_batch = (
+            np.stack([rgb[i][s : s + config.clip_frames] for i, s in zip(picks[n_depth:], starts[n_depth:])])
+            if n_depth < config.batch_size
+            else None
+        )
+        depth_batch = (
+            np.stack([depth[i][s : s + config.clip_frames] for i, s in zip(picks[:n_depth], starts[:n_depth])])
+            if n_depth
+            else None
+        )
         x = torch.cat([frames_to_tensor(b) for b in (rgb_batch, depth_batch) if b is not None])
         posterior = vae.encode(x).latent_dist
         reconstruction = vae.decode(posterior.sample()).sample
@@ -216,7 +270,9 @@ def fit_vae(config: VAEConfig, rgb: list[np.ndarray], depth: list[np.ndarray], h
 
 
 @torch.no_grad()
-def evaluate_vae(vae: AutoencoderKLCogVideoX, rgb: np.ndarray, depth: np.ndarray, batch: int = 64) -> tuple[float, float, float]:
+def evaluate_vae(
+    vae: AutoencoderKLCogVideoX, rgb: np.ndarray, depth: np.ndarray, batch: int = 64
+) -> tuple[float, float, float]:
     """(RGB PSNR, depth PSNR, unscaled latent std) over held-out frames, each encoded as a one-frame clip."""
     rgb_out, depth_out, stds = [], [], []
     for i in range(0, len(rgb), batch):

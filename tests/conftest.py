@@ -21,7 +21,16 @@ def write_jpeg(path: pathlib.Path, rng: np.random.Generator, size=(32, 24)) -> N
     path.write_bytes(buffer.tobytes())
 
 
-def make_gnm_dataset(root: pathlib.Path, name: str = "recon", lengths=None, test=("t0",), splits=True, depth=False, eval_queries=None, seed=0):
+def make_gnm_dataset(
+    root: pathlib.Path,
+    name: str = "recon",
+    lengths=None,
+    test=("t0",),
+    splits=True,
+    depth=False,
+    eval_queries=None,
+    seed=0,
+):
     """A small dataset in the NWM/GNM layout: trajectories of the given lengths, JPEGs, traj_data.pkl."""
     lengths = lengths or {"a0": 14, "a1": 12, "t0": 13}
     rng = np.random.default_rng(seed)
@@ -68,11 +77,16 @@ def mcapcheck():
     checker = _checker()
     if checker is None:
         if os.environ.get("CI"):
-            pytest.fail("mcapcheck is required in CI: `make mcapcheck` installs it (needs node/npm and ../shared/tools/mcapcheck)")
+            pytest.fail(
+                "mcapcheck is required in CI: `make mcapcheck` installs it (needs node/npm and "
+                "../shared/tools/mcapcheck)"
+            )
         pytest.skip("mcapcheck not installed (run `make mcapcheck`; needs node and npm)")
 
     def check(path: pathlib.Path) -> dict:
-        result = subprocess.run(["node", str(checker), str(path), "--json", "--strict"], capture_output=True, text=True, timeout=120)
+        result = subprocess.run(
+            ["node", str(checker), str(path), "--json", "--strict"], capture_output=True, text=True, timeout=120
+        )
         assert result.returncode == 0, f"mcapcheck failed on {path}:\n{result.stdout[-4000:]}\n{result.stderr[-2000:]}"
         report = json.loads(result.stdout)
         assert report["ok"] and report["totals"]["errors"] == 0 and report["totals"]["warnings"] == 0

@@ -47,27 +47,51 @@ def image_message(store, time_ns: int, i: int, compressed: bool):
         ok, data = cv2.imencode(".jpg", bgr)
         assert ok
         return "sensor_msgs/msg/CompressedImage", store.types["sensor_msgs/msg/CompressedImage"](
-            header=_header(store, time_ns, "camera"), format="jpeg", data=np.frombuffer(data.tobytes(), np.uint8))
+            header=_header(store, time_ns, "camera"), format="jpeg", data=np.frombuffer(data.tobytes(), np.uint8)
+        )
     height, width = bgr.shape[:2]
     return "sensor_msgs/msg/Image", store.types["sensor_msgs/msg/Image"](
-        header=_header(store, time_ns, "camera"), height=height, width=width, encoding="bgr8", is_bigendian=0,
-        step=width * 3, data=bgr.reshape(-1))
+        header=_header(store, time_ns, "camera"),
+        height=height,
+        width=width,
+        encoding="bgr8",
+        is_bigendian=0,
+        step=width * 3,
+        data=bgr.reshape(-1),
+    )
 
 
 def odometry_message(store, time_ns: int, x: float, y: float, yaw: float):
     t = store.types
     pose = t["geometry_msgs/msg/Pose"](
         position=t["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
-        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
-    twist = t["geometry_msgs/msg/Twist"](linear=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0), angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0))
+        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+    )
+    twist = t["geometry_msgs/msg/Twist"](
+        linear=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+        angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+    )
     return "nav_msgs/msg/Odometry", t["nav_msgs/msg/Odometry"](
-        header=_header(store, time_ns, "odom"), child_frame_id="base_link",
+        header=_header(store, time_ns, "odom"),
+        child_frame_id="base_link",
         pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-        twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+        twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+    )
 
 
-def robot_messages(store, image_topic: str, odom_topic: str, compressed: bool, duration_s=6.0, image_hz=10.0, odom_hz=20.0,
-                   reverse=(2.5, 3.5), odom_until_s=None, yaw_offset=0.0, start_ns=1_700_000_000 * 10**9):
+def robot_messages(
+    store,
+    image_topic: str,
+    odom_topic: str,
+    compressed: bool,
+    duration_s=6.0,
+    image_hz=10.0,
+    odom_hz=20.0,
+    reverse=(2.5, 3.5),
+    odom_until_s=None,
+    yaw_offset=0.0,
+    start_ns=1_700_000_000 * 10**9,
+):
     """(topic, time_ns, msgtype, message) in time order: images at image_hz, odometry at odom_hz."""
     messages = []
     for i, time_s in enumerate(np.arange(0.0, duration_s, 1.0 / image_hz)):
@@ -78,7 +102,9 @@ def robot_messages(store, image_topic: str, odom_topic: str, compressed: bool, d
         if odom_until_s is not None and time_s > odom_until_s:
             break
         time_ns = start_ns + int(round(time_s * 1e9)) + 1000
-        messages.append((odom_topic, time_ns, *odometry_message(store, time_ns, float(xi), float(yi), float(yawi - yaw_offset))))
+        messages.append(
+            (odom_topic, time_ns, *odometry_message(store, time_ns, float(xi), float(yi), float(yawi - yaw_offset)))
+        )
     return sorted(messages, key=lambda m: m[1])
 
 

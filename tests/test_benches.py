@@ -3,7 +3,6 @@
 import swam_pipeline  # noqa: F401
 
 import importlib.util
-import pathlib
 
 import numpy as np
 import pytest
@@ -14,7 +13,12 @@ from swam_pipeline.datasets.splits import HELD_OUT_ENV, HeldOutSplitError
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=3,
+)
 
 
 def _bench(name: str):
@@ -29,13 +33,21 @@ def run_dir(tmp_path_factory):
     return micro_run(tmp_path_factory.mktemp("benches"), SMALL, "train")
 
 
-@pytest.mark.parametrize("name, argv", [("bench_samplers", ["--settings", "ddim:2:leading", "ddim:2:trailing"]), ("bench_temperature", ["--scales", "0,1"])])
+@pytest.mark.parametrize(
+    "name, argv",
+    [
+        ("bench_samplers", ["--settings", "ddim:2:leading", "ddim:2:trailing"]),
+        ("bench_temperature", ["--scales", "0,1"]),
+    ],
+)
 def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, argv):
     bench = _bench(name)
     monkeypatch.setenv(HELD_OUT_ENV, "test")
     results = bench.main(["--run-dir", str(run_dir), *argv])
     # bench_samplers scores each setting's plans twice: VGAR's actions and the diffusion's own
-    assert len(results) == (4 if name == "bench_samplers" else 2) and all(value is not None for value in results.values())
+    assert len(results) == (4 if name == "bench_samplers" else 2) and all(
+        value is not None for value in results.values()
+    )
     monkeypatch.setenv(HELD_OUT_ENV, "val")  # the guard is live: the same bench with val held out fails
     with pytest.raises(HeldOutSplitError):
         bench.main(["--run-dir", str(run_dir), *argv])
@@ -43,19 +55,37 @@ def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, 
 
 def test_the_frames_bench_trains_and_measures_on_val_only(run_dir, monkeypatch):
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    summary = _bench("bench_frames").main(["--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--queries", "2",
-                                           "--set", "frame_prior='blend'"])
+    summary = _bench("bench_frames").main(
+        [
+            "--run-dir",
+            str(run_dir),
+            "--preset",
+            "micro",
+            "--steps",
+            "2",
+            "--queries",
+            "2",
+            "--set",
+            "frame_prior='blend'",
+        ]
+    )
     final = summary["history"][-1]
     assert final["step"] == 2 and summary["set"] == {"frame_prior": "blend"}
-    assert all(np.isfinite(final[key]) for key in ("goal_psnr@T", "x0_mse@999", "psnr[ddim5t]", "ate[diffusion]", "sensitivity[goal_replaced]"))
+    assert all(
+        np.isfinite(final[key])
+        for key in ("goal_psnr@T", "x0_mse@999", "psnr[ddim5t]", "ate[diffusion]", "sensitivity[goal_replaced]")
+    )
     assert summary["floors"]["blend"] > 0 and summary["vae_goal_psnr"] > 0
 
 
 def test_fitting_and_training_never_read_the_test_split(tmp_path, monkeypatch):
     run = micro_run(tmp_path, SMALL, "latents")
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    for argv in (["fit-depth", "--run-dir", str(run), "--preset", "micro", "--force"], ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2", "--force"],
-                 ["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1"]):
+    for argv in (
+        ["fit-depth", "--run-dir", str(run), "--preset", "micro", "--force"],
+        ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "2", "--force"],
+        ["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1"],
+    ):
         assert main(argv) == 0, argv
     with pytest.raises(HeldOutSplitError):  # and planning the test queries does read them
         main(["denoise", "--run-dir", str(run), "--steps", "2"])
@@ -65,9 +95,17 @@ def test_a_training_budget_sets_the_steps_and_a_resumed_run_keeps_them(tmp_path)
     import json
 
     run = micro_run(tmp_path, SMALL, "latents")
-    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0
+    assert (
+        main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0
+    )
     trained = json.loads((run / "ckpt" / "train_report.json").read_text())
-    assert trained["budget_s"] == pytest.approx(1.2) and trained["steps"] >= 23 and trained["samples_seen"] == trained["steps"] * 4
+    assert (
+        trained["budget_s"] == pytest.approx(1.2)
+        and trained["steps"] >= 23
+        and trained["samples_seen"] == trained["steps"] * 4
+    )
     assert json.loads((run / "ckpt" / "train_config.json").read_text())["steps"] == trained["steps"]
-    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0  # up to date
+    assert (
+        main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0
+    )  # up to date
     assert json.loads((run / "ckpt" / "train_report.json").read_text())["steps"] == trained["steps"]

@@ -9,7 +9,14 @@ from swam_pipeline.datasets.gnm import GnmDataset
 from swam_pipeline.datasets.specs import KNOWN_DATASETS, dataset_spec
 from swam_pipeline.errors import InputError, MissingResourceError
 
-SPACINGS = {"recon": 0.25, "scand": 0.38, "tartan_drive": 0.72, "sacson": 0.255, "go_stanford": 0.12, "synthetic": 0.25}
+SPACINGS = {
+    "recon": 0.25,
+    "scand": 0.38,
+    "tartan_drive": 0.72,
+    "sacson": 0.255,
+    "go_stanford": 0.12,
+    "synthetic": 0.25,
+}
 
 
 @pytest.mark.parametrize("name", sorted(SPACINGS))
@@ -47,7 +54,10 @@ def test_missing_splits_give_a_deterministic_split_and_say_so(tmp_path):
     assert [len(first.trajectory_names(split)) for split in ("train", "val", "test")] == [7, 1, 2]
     for split in ("train", "val", "test"):
         assert first.trajectory_names(split) == second.trajectory_names(split)
-    assert sum(map(first.trajectory_names, ("train", "val", "test")), []) and len(set(sum(map(first.trajectory_names, ("train", "val", "test")), []))) == 10
+    assert (
+        sum(map(first.trajectory_names, ("train", "val", "test")), [])
+        and len(set(sum(map(first.trajectory_names, ("train", "val", "test")), []))) == 10
+    )
     assert "deterministic 80%/20%" in first.split_note and "1 training trajectories out as val" in first.split_note
 
 
@@ -64,12 +74,15 @@ def test_nwm_predefined_queries(tmp_path):
     assert "navigation_eval.pkl" in source
 
 
-@pytest.mark.parametrize("entries, fault", [
-    ([("t0", 5, 8, 8)], "past the end"),
-    ([("zz", 0, 8, 8)], "not in the split of this file"),
-    ([("t0", 0, 4, 8)], "one fixed distance"),
-    ({"t0": 1}, "expected a list"),
-])
+@pytest.mark.parametrize(
+    "entries, fault",
+    [
+        ([("t0", 5, 8, 8)], "past the end"),
+        ([("zz", 0, 8, 8)], "not in the split of this file"),
+        ([("t0", 0, 4, 8)], "one fixed distance"),
+        ({"t0": 1}, "expected a list"),
+    ],
+)
 def test_bad_predefined_queries(tmp_path, entries, fault):
     root = make_gnm_dataset(tmp_path / "recon", eval_queries=entries)
     with pytest.raises(InputError, match=f"navigation_eval.pkl: .*{fault}"):
@@ -113,7 +126,9 @@ def test_non_finite_poses_and_yaw_column(gnm_dataset):
 
 def test_actions_follow_the_nwm_convention():
     # A robot at (1, 1) facing +y: a point 2 m further along +y is 2 m straight ahead.
-    np.testing.assert_allclose(actions.to_local(np.array([[1.0, 3.0]]), np.array([1.0, 1.0]), np.pi / 2), [[2.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(
+        actions.to_local(np.array([[1.0, 3.0]]), np.array([1.0, 1.0]), np.pi / 2), [[2.0, 0.0]], atol=1e-12
+    )
     position = np.stack([np.arange(10) * 0.5, np.zeros(10)], axis=1)
     waypoints = actions.segment_waypoints(position, np.zeros(10), 0, 8, 0.25)
     np.testing.assert_allclose(waypoints[:, 0], np.arange(1, 9) * 2.0)
@@ -137,7 +152,9 @@ def test_val_is_carved_from_train_deterministically_and_the_splits_are_disjoint(
     # Each query split draws its own queries from its own trajectories only, deterministically.
     val_queries, _ = first.eval_queries(lengths, 10, "val")
     test_queries, _ = first.eval_queries(lengths, 10, "test")
-    assert {q.trajectory for q in val_queries} <= set(splits["val"]) and {q.trajectory for q in test_queries} <= set(splits["test"])
+    assert {q.trajectory for q in val_queries} <= set(splits["val"]) and {q.trajectory for q in test_queries} <= set(
+        splits["test"]
+    )
     assert val_queries == second.eval_queries(lengths, 10, "val")[0]
 
 
@@ -149,7 +166,11 @@ def test_a_datasets_own_val_split_is_used_and_overlaps_are_refused(tmp_path):
     (base / "val").mkdir()
     (base / "val" / "traj_names.txt").write_text("v0\n")
     dataset = GnmDataset(dataset_spec("recon"), root)
-    assert dataset.trajectory_names("val") == ["v0"] and dataset.trajectory_names("train") == ["a0", "a1", "a2"] and not dataset.split_note
+    assert (
+        dataset.trajectory_names("val") == ["v0"]
+        and dataset.trajectory_names("train") == ["a0", "a1", "a2"]
+        and not dataset.split_note
+    )
     (base / "val" / "traj_names.txt").write_text("v0\na1\n")
     with pytest.raises(InputError, match="'a1' is in both the train and the val split"):
         GnmDataset(dataset_spec("recon"), root)

@@ -10,7 +10,12 @@ from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig, write_world
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=4)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=4,
+)
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +54,10 @@ def test_dataset_backend_end_to_end(decoded_run, mcapcheck):
 
 def test_shards_union_equals_a_single_run(decoded_run, tmp_path):
     assert main(["depth", "--run-dir", str(decoded_run), "--backend", "dataset", "--force"]) == 0
-    single = {r.log_time_ns: depth_array(r.message).copy() for r in ChannelReader(decoded_run / "02_depth.mcap").messages([channels.DEPTH_IMAGE.topic])}
+    single = {
+        r.log_time_ns: depth_array(r.message).copy()
+        for r in ChannelReader(decoded_run / "02_depth.mcap").messages([channels.DEPTH_IMAGE.topic])
+    }
     for k in range(2):
         assert main(["depth", "--run-dir", str(decoded_run), "--backend", "dataset", "--shard", f"{k}/2"]) == 0
     assert not (decoded_run / "02_depth.mcap").exists()  # superseded by the parts
@@ -68,12 +76,28 @@ def test_transformers_backend_loads_a_local_folder(decoded_run, tmp_path):
     torch = pytest.importorskip("torch")
     transformers = pytest.importorskip("transformers")
     torch.manual_seed(0)
-    backbone = transformers.Dinov2Config(hidden_size=32, num_hidden_layers=4, num_attention_heads=2, intermediate_size=64, image_size=28,
-                                         patch_size=14, out_features=["stage1", "stage2", "stage3", "stage4"], reshape_hidden_states=False)
-    config = transformers.DepthAnythingConfig(backbone_config=backbone, reassemble_hidden_size=32, neck_hidden_sizes=[8, 16, 32, 32], fusion_hidden_size=16, head_hidden_size=8)
+    backbone = transformers.Dinov2Config(
+        hidden_size=32,
+        num_hidden_layers=4,
+        num_attention_heads=2,
+        intermediate_size=64,
+        image_size=28,
+        patch_size=14,
+        out_features=["stage1", "stage2", "stage3", "stage4"],
+        reshape_hidden_states=False,
+    )
+    config = transformers.DepthAnythingConfig(
+        backbone_config=backbone,
+        reassemble_hidden_size=32,
+        neck_hidden_sizes=[8, 16, 32, 32],
+        fusion_hidden_size=16,
+        head_hidden_size=8,
+    )
     weights = tmp_path / "dav2"
     transformers.DepthAnythingForDepthEstimation(config).save_pretrained(weights)
-    transformers.DPTImageProcessor(size={"height": 28, "width": 28}, keep_aspect_ratio=False, ensure_multiple_of=14).save_pretrained(weights)
+    transformers.DPTImageProcessor(
+        size={"height": 28, "width": 28}, keep_aspect_ratio=False, ensure_multiple_of=14
+    ).save_pretrained(weights)
 
     backend = load_backend("depth-anything-v2", weights)
     rgb = np.random.default_rng(0).integers(0, 255, (3, 24, 32, 3), dtype=np.uint8)
@@ -81,7 +105,23 @@ def test_transformers_backend_loads_a_local_folder(decoded_run, tmp_path):
     assert raw.shape == (3, 24, 32) and np.isfinite(raw).all()
     estimated = backend.estimate(rgb)
     assert estimated.min() >= -1 and estimated.max() <= 1
-    assert main(["depth", "--run-dir", str(decoded_run), "--backend", "depth-anything-v2", "--weights", str(weights), "--force", "--batch-size", "7"]) == 0
+    assert (
+        main(
+            [
+                "depth",
+                "--run-dir",
+                str(decoded_run),
+                "--backend",
+                "depth-anything-v2",
+                "--weights",
+                str(weights),
+                "--force",
+                "--batch-size",
+                "7",
+            ]
+        )
+        == 0
+    )
     reader = ChannelReader(decoded_run / "02_depth.mcap")
     assert reader.metadata("swam.depth")["backend"] == "depth-anything-v2"
     assert reader.topics()["/depth/image"] == 5 * 12
@@ -132,7 +172,10 @@ def test_learned_depth_sees_rgb_only(tmp_path):
     weights = ["--backend", "learned", "--weights", str(with_depth / "depth_model")]
     for run in (with_depth, no_depth):
         assert main(["depth", "--run-dir", str(run), *weights]) == 0
-    labels = [[depth_array(r.message) for r in ChannelReader(run / "02_depth.mcap").messages([channels.DEPTH_IMAGE.topic])] for run in (with_depth, no_depth)]
+    labels = [
+        [depth_array(r.message) for r in ChannelReader(run / "02_depth.mcap").messages([channels.DEPTH_IMAGE.topic])]
+        for run in (with_depth, no_depth)
+    ]
     assert len(labels[0]) == len(labels[1]) > 0
     for first, second in zip(*labels):
         np.testing.assert_array_equal(first, second)

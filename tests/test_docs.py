@@ -15,7 +15,9 @@ def test_the_foxglove_page_lists_every_channel():
 def test_foxglove_layout_names_only_registered_topics():
     layout = json.loads((ROOT / "foxglove" / "swam_plan_layout.json").read_text())
     text = json.dumps(layout["configById"])
-    topics = set(re.findall(r'"(/[a-z_/]+)', text)) | {p.split(".")[0] for p in re.findall(r'"(/[a-z_/]+\.[a-z_]+)"', text)}
+    topics = set(re.findall(r'"(/[a-z_/]+)', text)) | {
+        p.split(".")[0] for p in re.findall(r'"(/[a-z_/]+\.[a-z_]+)"', text)
+    }
     assert topics and all(t.split(".")[0] in channels.REGISTRY for t in topics), topics
     leaves = []
 

@@ -15,7 +15,13 @@ from swam_pipeline.proto.swam.episode_pb2 import Episode
 def _write(path, frames=6, chunk_size=4 * 1024 * 1024):
     with ChannelWriter(path, chunk_size=chunk_size) as writer:
         writer.add_metadata("swam.stage", {"stage": "test", "fingerprint": "abc"})
-        writer.write(channels.EPISODE, Episode(timestamp=to_timestamp(0), name="e", start=to_timestamp(0), end=to_timestamp(frames), num_frames=frames), 0)
+        writer.write(
+            channels.EPISODE,
+            Episode(
+                timestamp=to_timestamp(0), name="e", start=to_timestamp(0), end=to_timestamp(frames), num_frames=frames
+            ),
+            0,
+        )
         for i in range(frames):
             writer.write(channels.ROBOT_POSE, pose_in_frame(i, "world", i, 0, 0), i)
             writer.write(channels.CAMERA_DEPTH, depth_image(i, "camera", np.full((2, 3), i, np.float32)), i)
@@ -34,7 +40,7 @@ def test_every_flipped_byte_is_refused(tmp_path):
     assert len(_read_everything(original)) == 13
     for offset in range(len(data)):
         damaged = tmp_path / f"flip-{offset}.mcap"
-        damaged.write_bytes(data[:offset] + bytes([data[offset] ^ 0x10]) + data[offset + 1:])
+        damaged.write_bytes(data[:offset] + bytes([data[offset] ^ 0x10]) + data[offset + 1 :])
         with pytest.raises(InputError, match=f"flip-{offset}.mcap"):
             _read_everything(damaged)
         damaged.unlink()
@@ -57,14 +63,16 @@ def test_a_damaged_chunk_of_a_file_without_a_data_crc_is_refused(tmp_path):
     with open(path, "wb") as f:
         writer = ProtobufWriter(f, chunk_size=64)
         for i in range(20):
-            writer.write_message(channels.ROBOT_POSE.topic, pose_in_frame(i, "world", i, 0, 0), log_time=i, publish_time=i)
+            writer.write_message(
+                channels.ROBOT_POSE.topic, pose_in_frame(i, "world", i, 0, 0), log_time=i, publish_time=i
+            )
         writer.finish()
     assert len(_read_everything(path)) == 20
     data = bytearray(path.read_bytes())
     refused = 0
     for offset in range(60, len(data) // 2, 7):
         damaged = tmp_path / f"old-{offset}.mcap"
-        damaged.write_bytes(bytes(data[:offset]) + bytes([data[offset] ^ 0x01]) + bytes(data[offset + 1:]))
+        damaged.write_bytes(bytes(data[:offset]) + bytes([data[offset] ^ 0x01]) + bytes(data[offset + 1 :]))
         try:
             messages = _read_everything(damaged)
         except InputError as error:
@@ -117,7 +125,9 @@ def test_a_kill_at_any_point_of_a_folder_swap_leaves_the_old_or_the_new_folder(t
     recover_folder(target)
     contents = {p.name: p.read_text() for p in target.iterdir()}
     # Killed before the new folder was complete: the old one; afterwards: the new one, whole.
-    assert contents == ({"weights": "old", "config": "old"} if kill_at in (0, 1) else {"weights": "new", "config": "new"})
+    assert contents == (
+        {"weights": "old", "config": "old"} if kill_at in (0, 1) else {"weights": "new", "config": "new"}
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt", "writer.py"]  # nothing stale left
 
 
@@ -127,8 +137,12 @@ def micro(tmp_path_factory):
     from swam_pipeline.world.config import CameraConfig, WorldConfig
     from swam_pipeline.world.layout import WorldDatasetConfig
 
-    small = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3,
-                               test_trajectories=1, queries=2)
+    small = WorldDatasetConfig(
+        world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
+        train_trajectories=3,
+        test_trajectories=1,
+        queries=2,
+    )
     return micro_run(tmp_path_factory.mktemp("integrity"), small, "latents")
 
 
@@ -179,7 +193,23 @@ def test_a_world_model_is_not_taken_for_a_planner(micro, tmp_path, capsys):
     from stages.cli import main
 
     world_model = tmp_path / "world_model"
-    assert main(["train", "--run-dir", str(micro), "--preset", "micro", "--world-model", "--steps", "2", "--ckpt", str(world_model)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--run-dir",
+                str(micro),
+                "--preset",
+                "micro",
+                "--world-model",
+                "--steps",
+                "2",
+                "--ckpt",
+                str(world_model),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     run = tmp_path / "run"
     run.mkdir()
@@ -195,11 +225,31 @@ def test_a_diverging_run_stops_at_the_first_non_finite_step_and_keeps_the_good_c
     from swam_pipeline.model import SWAMTransformer
 
     checkpoint = tmp_path / "ckpt"
-    assert main(["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "2", "--ckpt", str(checkpoint)]) == 0
+    assert (
+        main(["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "2", "--ckpt", str(checkpoint)]) == 0
+    )
     before = SWAMTransformer.from_pretrained(checkpoint / "model").state_dict()
     capsys.readouterr()
-    assert main(["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "6", "--learning-rate", "1e30", "--checkpoint-every", "1",
-                 "--ckpt", str(checkpoint)]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--run-dir",
+                str(micro),
+                "--preset",
+                "micro",
+                "--steps",
+                "6",
+                "--learning-rate",
+                "1e30",
+                "--checkpoint-every",
+                "1",
+                "--ckpt",
+                str(checkpoint),
+            ]
+        )
+        == 2
+    )
     line = _one_line_error(capsys, "step ")
     assert "not finite" in line or "loss term" in line or "gradient norm" in line
     after = SWAMTransformer.from_pretrained(checkpoint / "model").state_dict()
@@ -207,18 +257,21 @@ def test_a_diverging_run_stops_at_the_first_non_finite_step_and_keeps_the_good_c
     assert before.keys() == after.keys()
 
 
-@pytest.mark.parametrize("argv, argument", [
-    (["train", "--run-dir", "r", "--steps", "0"], "--steps"),
-    (["train", "--run-dir", "r", "--batch-size", "0"], "--batch-size"),
-    (["train", "--run-dir", "r", "--checkpoint-every", "0"], "--checkpoint-every"),
-    (["train", "--run-dir", "r", "--learning-rate", "nan"], "--learning-rate"),
-    (["denoise", "--run-dir", "r", "--steps", "0"], "--steps"),
-    (["denoise", "--run-dir", "r", "--noise-scale", "nan"], "--noise-scale"),
-    (["denoise", "--run-dir", "r", "--noise-scale", "-1"], "--noise-scale"),
-    (["baselines", "--run-dir", "r", "--budget-minutes", "inf"], "--budget-minutes"),
-    (["depth", "--run-dir", "r", "--batch-size", "-3"], "--batch-size"),
-    (["replay", "f.mcap", "--hz", "0"], "--hz"),
-])
+@pytest.mark.parametrize(
+    "argv, argument",
+    [
+        (["train", "--run-dir", "r", "--steps", "0"], "--steps"),
+        (["train", "--run-dir", "r", "--batch-size", "0"], "--batch-size"),
+        (["train", "--run-dir", "r", "--checkpoint-every", "0"], "--checkpoint-every"),
+        (["train", "--run-dir", "r", "--learning-rate", "nan"], "--learning-rate"),
+        (["denoise", "--run-dir", "r", "--steps", "0"], "--steps"),
+        (["denoise", "--run-dir", "r", "--noise-scale", "nan"], "--noise-scale"),
+        (["denoise", "--run-dir", "r", "--noise-scale", "-1"], "--noise-scale"),
+        (["baselines", "--run-dir", "r", "--budget-minutes", "inf"], "--budget-minutes"),
+        (["depth", "--run-dir", "r", "--batch-size", "-3"], "--batch-size"),
+        (["replay", "f.mcap", "--hz", "0"], "--hz"),
+    ],
+)
 def test_bad_arguments_are_refused_in_one_line_before_any_work(argv, argument, capsys):
     from stages.cli import main
 
@@ -240,7 +293,7 @@ def _jpeg(width=32, height=24, seed=0):
 def _with_size(jpeg: bytes, width: int, height: int) -> bytes:
     """The JPEG with its start-of-frame header rewritten to claim another size (the data left as it is)."""
     at = jpeg.index(b"\xff\xc0")
-    return jpeg[: at + 5] + height.to_bytes(2, "big") + width.to_bytes(2, "big") + jpeg[at + 9:]
+    return jpeg[: at + 5] + height.to_bytes(2, "big") + width.to_bytes(2, "big") + jpeg[at + 9 :]
 
 
 def test_images_are_checked_from_their_header_before_decoding():
@@ -293,9 +346,11 @@ def test_frames_of_another_size_or_damaged_are_skipped_with_a_counted_warning(tm
 
     root = make_gnm_dataset(tmp_path / "data", lengths={"a0": 14, "t0": 14})
     folder = root / "a0"
-    bad = {folder / "3.jpg": cv2.imencode(".jpg", np.zeros((48, 40, 3), np.uint8))[1].tobytes(),
-           folder / "5.jpg": _with_size(_jpeg(), 60000, 60000),
-           folder / "7.jpg": _jpeg()[:-60]}
+    bad = {
+        folder / "3.jpg": cv2.imencode(".jpg", np.zeros((48, 40, 3), np.uint8))[1].tobytes(),
+        folder / "5.jpg": _with_size(_jpeg(), 60000, 60000),
+        folder / "7.jpg": _jpeg()[:-60],
+    }
     for path, data in bad.items():
         path.write_bytes(data)
     run = tmp_path / "run"
@@ -322,8 +377,11 @@ def _mutations(base: bytes):
     return st.one_of(
         st.integers(0, len(base)).map(lambda n: base[:n]),
         st.lists(st.tuples(st.integers(0, len(base) - 1), st.integers(0, 255)), min_size=1, max_size=8).map(
-            lambda edits: bytes(b if i not in dict(edits) else dict(edits)[i] for i, b in enumerate(base))),
-        st.tuples(st.integers(0, len(base)), st.binary(max_size=64)).map(lambda cut: base[: cut[0]] + cut[1] + base[cut[0]:]),
+            lambda edits: bytes(b if i not in dict(edits) else dict(edits)[i] for i, b in enumerate(base))
+        ),
+        st.tuples(st.integers(0, len(base)), st.binary(max_size=64)).map(
+            lambda cut: base[: cut[0]] + cut[1] + base[cut[0] :]
+        ),
         st.binary(max_size=512),
     )
 
@@ -341,8 +399,20 @@ def test_image_reader_answers_any_bytes_with_an_image_error(data):
 
 
 @_SOME
-@given(payload=st.one_of(st.binary(max_size=2048), st.builds(lambda d, f: __import__("foxglove_schemas_protobuf.CompressedImage_pb2", fromlist=["x"])
-                                                             .CompressedImage(data=d, format=f).SerializeToString(), _mutations(_jpeg()), st.text(max_size=8))))
+@given(
+    payload=st.one_of(
+        st.binary(max_size=2048),
+        st.builds(
+            lambda d, f: (
+                __import__("foxglove_schemas_protobuf.CompressedImage_pb2", fromlist=["x"])
+                .CompressedImage(data=d, format=f)
+                .SerializeToString()
+            ),
+            _mutations(_jpeg()),
+            st.text(max_size=8),
+        ),
+    )
+)
 def test_live_payloads_are_parsed_or_refused_with_a_payload_error(payload):
     from swam_pipeline.live import PayloadError, image_of, parse_payload
 

@@ -21,12 +21,17 @@ from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.live import ReplayOptions, replay_messages, zenoh_config
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
-from swam_pipeline.messages import compressed_image, encode_jpeg
+from swam_pipeline.messages import compressed_image
 from swam_pipeline.proto.swam.plan_pb2 import Plan
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=3,
+)
 SWAM = [sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())"]
 
 
@@ -47,9 +52,27 @@ class Bridge:
     def __init__(self, run_dir, endpoint, record, *extra):
         self.lines: list[str] = []
         self.process = subprocess.Popen(
-            [*SWAM, "live", "--ckpt", str(run_dir / "ckpt"), "--listen", endpoint, "--record", str(record), "--threads", "1", *extra],
-            cwd=ROOT, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
-        self._reader = threading.Thread(target=lambda: self.lines.extend(iter(self.process.stderr.readline, "")), daemon=True)
+            [
+                *SWAM,
+                "live",
+                "--ckpt",
+                str(run_dir / "ckpt"),
+                "--listen",
+                endpoint,
+                "--record",
+                str(record),
+                "--threads",
+                "1",
+                *extra,
+            ],
+            cwd=ROOT,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
+        self._reader = threading.Thread(
+            target=lambda: self.lines.extend(iter(self.process.stderr.readline, "")), daemon=True
+        )
         self._reader.start()
         self.wait_for("ready:", 60)
 
@@ -73,8 +96,12 @@ class PlanListener:
         self.plans: list[Plan] = []
         self.frames = 0
         self._subscribers = [
-            self.session.declare_subscriber(channels.zenoh_key(channels.PLAN), lambda s: self.plans.append(Plan.FromString(s.payload.to_bytes()))),
-            self.session.declare_subscriber(channels.zenoh_key(channels.PLAN_RGB), lambda s: setattr(self, "frames", self.frames + 1)),
+            self.session.declare_subscriber(
+                channels.zenoh_key(channels.PLAN), lambda s: self.plans.append(Plan.FromString(s.payload.to_bytes()))
+            ),
+            self.session.declare_subscriber(
+                channels.zenoh_key(channels.PLAN_RGB), lambda s: setattr(self, "frames", self.frames + 1)
+            ),
         ]
         deadline = time.monotonic() + 10
         while not list(self.session.info.peers_zid()) and time.monotonic() < deadline:
@@ -91,12 +118,22 @@ class PlanListener:
 
 
 def replay(run_dir, endpoint, *extra) -> subprocess.CompletedProcess:
-    return subprocess.run([*SWAM, "replay", str(run_dir / "01_decoded.mcap"), "--connect", endpoint, *extra],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return subprocess.run(
+        [*SWAM, "replay", str(run_dir / "01_decoded.mcap"), "--connect", endpoint, *extra],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
 
 
 def camera_stamps(run_dir) -> set[int]:
-    return {from_timestamp(m.timestamp) for c, m, _ in replay_messages(ChannelReader(run_dir / "01_decoded.mcap"), ReplayOptions()) if c is channels.CAMERA_IMAGE}
+    return {
+        from_timestamp(m.timestamp)
+        for c, m, _ in replay_messages(ChannelReader(run_dir / "01_decoded.mcap"), ReplayOptions())
+        if c is channels.CAMERA_IMAGE
+    }
 
 
 def test_frames_in_plans_out_and_the_session_is_recorded(run_dir, tmp_path, mcapcheck):
@@ -117,14 +154,18 @@ def test_frames_in_plans_out_and_the_session_is_recorded(run_dir, tmp_path, mcap
     plans = listener.plans
     assert plans and all(from_timestamp(p.source_stamp) in stamps for p in plans)
     assert all(len(p.waypoints_units) == 8 and len(p.actions.deltas) == 8 and p.planning_latency_s > 0 for p in plans)
-    np.testing.assert_allclose([[w.x, w.y] for w in plans[0].waypoints_m], [[w.x * 0.25, w.y * 0.25] for w in plans[0].waypoints_units])
+    np.testing.assert_allclose(
+        [[w.x, w.y] for w in plans[0].waypoints_m], [[w.x * 0.25, w.y * 0.25] for w in plans[0].waypoints_units]
+    )
     assert listener.frames and listener.frames % 8 == 0
 
     reader = ChannelReader(record)  # finalised on SIGINT: summary and index present
     counts = reader.topics()
     assert counts["/camera/image"] == counts["/goal/image"] == counts["/camera/depth"] == counts["/goal/depth"] == 20
     stats = {k: int(v) for k, v in reader.metadata("swam.live").items()}
-    assert stats["frames"] == 20 and stats["plans"] + stats["dropped"] + stats["without_goal"] == 20  # planned, or replaced by a newer frame
+    assert (
+        stats["frames"] == 20 and stats["plans"] + stats["dropped"] + stats["without_goal"] == 20
+    )  # planned, or replaced by a newer frame
     assert counts["/plan"] == stats["plans"] >= len(plans) and counts["/plan/rgb"] == 8 * stats["plans"]
     assert plans[-1].frames_dropped == stats["dropped"]  # the last frame is never dropped
     recorded = {r.message.id for r in reader.messages([channels.PLAN.topic])}
@@ -134,8 +175,16 @@ def test_frames_in_plans_out_and_the_session_is_recorded(run_dir, tmp_path, mcap
     replayed = list(replay_messages(reader, ReplayOptions()))
     times = [t for _, _, t in replayed]
     assert counts["/robot/pose"] == 5 * 12  # every frame's pose, also after the last planned frame of each episode
-    assert times == sorted(times) and len(replayed) == 4 * 20 + 60  # camera, depth, goal, goal depth and poses: the plans are not replayed
-    assert {c for c, _, _ in replayed} == {channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE}
+    assert (
+        times == sorted(times) and len(replayed) == 4 * 20 + 60
+    )  # camera, depth, goal, goal depth and poses: the plans are not replayed
+    assert {c for c, _, _ in replayed} == {
+        channels.CAMERA_IMAGE,
+        channels.CAMERA_DEPTH,
+        channels.GOAL_IMAGE,
+        channels.GOAL_DEPTH,
+        channels.ROBOT_POSE,
+    }
     assert "stopped:" in "".join(bridge.lines)
     # the session scores offline: each plan against the path the robot drove after its frame
     assert main(["score", "--recording", str(record), "--out", str(tmp_path / "scores")]) == 0
@@ -155,8 +204,14 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
         bad = [
             (b"\xff\xfe not protobuf \x00\x01", None),
             (Plan(id="x").SerializeToString(), channels.zenoh_encoding(channels.PLAN)),
-            (compressed_image(1, "camera", huge_png, "png").SerializeToString(), channels.zenoh_encoding(channels.CAMERA_IMAGE)),
-            (compressed_image(1, "camera", b"\xff\xd8\xff garbage", "jpeg").SerializeToString(), channels.zenoh_encoding(channels.CAMERA_IMAGE)),
+            (
+                compressed_image(1, "camera", huge_png, "png").SerializeToString(),
+                channels.zenoh_encoding(channels.CAMERA_IMAGE),
+            ),
+            (
+                compressed_image(1, "camera", b"\xff\xd8\xff garbage", "jpeg").SerializeToString(),
+                channels.zenoh_encoding(channels.CAMERA_IMAGE),
+            ),
             (b"\x00" * (17 * 2**20), None),
         ]
         for payload, encoding in bad:  # BLOCK: a peer's put may otherwise drop a message the link cannot take at once
@@ -171,8 +226,13 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
     log = "".join(bridge.lines)
     assert code == 0 and listener.plans, log
     assert "5 payloads rejected" in log.splitlines()[-1]
-    for reason in ("not a serialized foxglove.CompressedImage", "a swam.Plan message; expected foxglove.CompressedImage",
-                   "100000x100000 image, over the", "truncated JPEG", "over the 16777216 byte limit"):
+    for reason in (
+        "not a serialized foxglove.CompressedImage",
+        "a swam.Plan message; expected foxglove.CompressedImage",
+        "100000x100000 image, over the",
+        "truncated JPEG",
+        "over the 16777216 byte limit",
+    ):
         assert reason in log
     counted = ChannelReader(tmp_path / "live.mcap").metadata("swam.live")
     for reason in ("not protobuf", "wrong schema", "bad image", "too large"):

@@ -14,7 +14,9 @@ import numpy as np
 
 
 def _episode(name, start, end):
-    return Episode(timestamp=to_timestamp(start), name=name, start=to_timestamp(start), end=to_timestamp(end), num_frames=3)
+    return Episode(
+        timestamp=to_timestamp(start), name=name, start=to_timestamp(start), end=to_timestamp(end), num_frames=3
+    )
 
 
 def _write_two_episodes(path):

@@ -12,13 +12,21 @@ from swam_pipeline.metrics import ate, final_distance, psnr, rpe, ssim, success_
 def evo_path(xy: np.ndarray) -> PoseTrajectory3D:
     positions = np.column_stack([xy, np.zeros(len(xy))])
     orientations = np.tile([1.0, 0.0, 0.0, 0.0], (len(xy), 1))
-    return PoseTrajectory3D(positions_xyz=positions, orientations_quat_wxyz=orientations, timestamps=np.arange(len(xy), dtype=float))
+    return PoseTrajectory3D(
+        positions_xyz=positions, orientations_quat_wxyz=orientations, timestamps=np.arange(len(xy), dtype=float)
+    )
 
 
 def evo_ate_rpe(predicted, true):
     ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
     ape.process_data((evo_path(true), evo_path(predicted)))
-    relative = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=1, delta_unit=evo_metrics.Unit.frames, rel_delta_tol=0.1, all_pairs=False)
+    relative = evo_metrics.RPE(
+        evo_metrics.PoseRelation.translation_part,
+        delta=1,
+        delta_unit=evo_metrics.Unit.frames,
+        rel_delta_tol=0.1,
+        all_pairs=False,
+    )
     relative.process_data((evo_path(true), evo_path(predicted)))
     return ape.get_statistic(evo_metrics.StatisticsType.rmse), relative.get_statistic(evo_metrics.StatisticsType.rmse)
 
@@ -53,6 +61,8 @@ def test_psnr_and_ssim_equal_scikit_image(shape, data_range):
         true = rng.uniform(-1, 1, shape)
         predicted = np.clip(true + rng.normal(0, 0.2, shape), -1, 1)
         channel_axis = None
-    assert psnr(predicted, true, data_range) == pytest.approx(peak_signal_noise_ratio(true, predicted, data_range=data_range), rel=1e-12)
+    assert psnr(predicted, true, data_range) == pytest.approx(
+        peak_signal_noise_ratio(true, predicted, data_range=data_range), rel=1e-12
+    )
     expected = structural_similarity(true, predicted, data_range=data_range, channel_axis=channel_axis)
     assert ssim(predicted, true, data_range) == pytest.approx(expected, rel=1e-9, abs=1e-12)

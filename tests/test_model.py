@@ -9,16 +9,29 @@ from swam_pipeline.model.vgar import VGAR
 
 def _random_cogvideox(rotary: bool, in_channels: int = 4) -> CogVideoXTransformer3DModel:
     torch.manual_seed(0)
-    model = CogVideoXTransformer3DModel(num_attention_heads=2, attention_head_dim=16, in_channels=in_channels, out_channels=4, time_embed_dim=32,
-                                        text_embed_dim=24, num_layers=2, sample_width=8, sample_height=8, sample_frames=9, temporal_compression_ratio=4,
-                                        use_rotary_positional_embeddings=rotary)
+    model = CogVideoXTransformer3DModel(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        in_channels=in_channels,
+        out_channels=4,
+        time_embed_dim=32,
+        text_embed_dim=24,
+        num_layers=2,
+        sample_width=8,
+        sample_height=8,
+        sample_frames=9,
+        temporal_compression_ratio=4,
+        use_rotary_positional_embeddings=rotary,
+    )
     with torch.no_grad():
         for parameter in model.parameters():
             parameter.normal_(0.0, 0.05)
     return model
 
 
-@pytest.mark.parametrize("rotary, in_channels", [(True, 4), (False, 4), (True, 8)], ids=["rotary-t2v", "sincos-t2v", "rotary-i2v"])
+@pytest.mark.parametrize(
+    "rotary, in_channels", [(True, 4), (False, 4), (True, 8)], ids=["rotary-t2v", "sincos-t2v", "rotary-i2v"]
+)
 def test_swam_starts_as_the_pretrained_cogvideox(rotary, in_channels):
     backbone = _random_cogvideox(rotary, in_channels)
     model = swam_from_cogvideox(backbone)
@@ -63,11 +76,22 @@ def test_gradients_reach_every_new_module_after_one_step():
     condition = model.conditions(torch.randn(2, 4, 8, 8), torch.randn(2, 4, 8, 8), 8)
     for _ in range(2):
         out = model(noisy, condition, torch.randn(2, 8, 2), torch.tensor([3, 900]), torch.randn_like(noisy), condition)
-        loss = out.rgb.square().mean() + (out.depth - 1).square().mean() + (out.actions - 1).square().mean() + (model.refine_actions(out.action_tokens, out.visual_tokens) - 1).square().mean()
+        loss = (
+            out.rgb.square().mean()
+            + (out.depth - 1).square().mean()
+            + (out.actions - 1).square().mean()
+            + (model.refine_actions(out.action_tokens, out.visual_tokens) - 1).square().mean()
+        )
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    for name in ("depth_proj_out.weight", "action_proj_out.weight", "action_embedding.2.weight", "vgar.projection.weight", "condition_encoder.head.6.weight"):
+    for name in (
+        "depth_proj_out.weight",
+        "action_proj_out.weight",
+        "action_embedding.2.weight",
+        "vgar.projection.weight",
+        "condition_encoder.head.6.weight",
+    ):
         assert torch.count_nonzero(dict(model.named_parameters())[name]) > 0, name
 
 
@@ -82,7 +106,9 @@ def test_condition_encoder_starts_silent_and_then_carries_start_and_goal_to_the_
     start, goal = torch.randn(2, 4, 8, 8), torch.randn(2, 4, 8, 8)
     condition, t = with_encoder.conditions(start, goal, 8), torch.tensor([3, 900])
     run = lambda model, cond: model(noisy, cond, actions, t, noisy, cond)  # noqa: E731
-    torch.testing.assert_close(run(with_encoder, condition).action_tokens, run(without, condition).action_tokens)  # zero-initialised output
+    torch.testing.assert_close(
+        run(with_encoder, condition).action_tokens, run(without, condition).action_tokens
+    )  # zero-initialised output
     torch.nn.init.normal_(with_encoder.condition_encoder.head[-1].weight, std=0.1)
     swapped = with_encoder.conditions(goal, start, 8)
     # Only the end slots of the condition feed the encoder: swapping start and goal moves the action tokens directly.
@@ -130,7 +156,9 @@ def test_noise_scale_zero_makes_deterministic_samplers_ignore_the_seed():
     model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro")).eval()
     scheduler = make_sampler("ddim", DDPMScheduler(num_train_timesteps=1000, prediction_type="v_prediction"), 3)
     start, goal = torch.randn(1, 4, 8, 8), torch.randn(1, 4, 8, 8)
-    sample = lambda seed, scale: denoise(model, scheduler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(seed), noise_scale=scale)  # noqa: E731
+    sample = lambda seed, scale: denoise(
+        model, scheduler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(seed), noise_scale=scale
+    )  # noqa: E731
     torch.testing.assert_close(sample(1, 0.0).rgb, sample(2, 0.0).rgb)
     assert not torch.allclose(sample(1, 1.0).rgb, sample(2, 1.0).rgb)
     assert query_seed(0, "a") != query_seed(0, "b") and query_seed(0, "a") == query_seed(0, "a") != query_seed(1, "a")
@@ -162,9 +190,18 @@ def test_blend_prior_makes_the_goal_slot_the_given_goal_and_sampling_adds_it_bac
     scheduler = DDPMScheduler(num_train_timesteps=1000, prediction_type="v_prediction")
     target = torch.randn(2, 8, 4, 8, 8)
     target[:, -1] = goal
-    batch = {"target_rgb": target, "target_depth": target, "start_rgb": start, "goal_rgb": goal, "start_depth": start, "goal_depth": goal,
-             "actions": torch.zeros(2, 8, 2)}
-    noised = noise_batch(model, scheduler, batch, torch.tensor([10, 900]), torch.Generator().manual_seed(0), use_depth=True)
+    batch = {
+        "target_rgb": target,
+        "target_depth": target,
+        "start_rgb": start,
+        "goal_rgb": goal,
+        "start_depth": start,
+        "goal_depth": goal,
+        "actions": torch.zeros(2, 8, 2),
+    }
+    noised = noise_batch(
+        model, scheduler, batch, torch.tensor([10, 900]), torch.Generator().manual_seed(0), use_depth=True
+    )
     assert noised.clean["rgb"][:, -1].abs().max() < 1e-6  # the goal slot's residual: nothing to learn
     torch.testing.assert_close(noised.latents("rgb", noised.clean["rgb"]), target)
     sampler = make_sampler("ddim", scheduler, 3)
@@ -172,7 +209,9 @@ def test_blend_prior_makes_the_goal_slot_the_given_goal_and_sampling_adds_it_bac
     plain.load_state_dict(model.state_dict())
     with_prior = denoise(model, sampler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(1))
     without = denoise(plain, sampler, start, goal, start, goal, 8, 8, torch.Generator().manual_seed(1))
-    torch.testing.assert_close(with_prior.rgb, without.rgb + prior)  # same weights, same draws: the samples differ by the prior only
+    torch.testing.assert_close(
+        with_prior.rgb, without.rgb + prior
+    )  # same weights, same draws: the samples differ by the prior only
     torch.testing.assert_close(with_prior.depth, without.depth + prior)
 
 
@@ -186,6 +225,15 @@ def test_pair_condition_puts_start_and_goal_in_every_slot_and_condition_to_frame
     config = SWAMTransformer.load_config_from_preset("micro")
     model = SWAMTransformer(**{**config, "pair_condition": True, "condition_to_frames": True})
     assert model.backbone.patch_embed.proj.in_channels == 2 * 4 * 4
-    torch.testing.assert_close(model.condition_frames_proj.weight, torch.zeros_like(model.condition_frames_proj.weight))
-    out = model(torch.randn(1, 8, 4, 8, 8), condition, torch.randn(1, 8, 2), torch.tensor([500]), torch.randn(1, 8, 4, 8, 8), condition)
+    torch.testing.assert_close(
+        model.condition_frames_proj.weight, torch.zeros_like(model.condition_frames_proj.weight)
+    )
+    out = model(
+        torch.randn(1, 8, 4, 8, 8),
+        condition,
+        torch.randn(1, 8, 2),
+        torch.tensor([500]),
+        torch.randn(1, 8, 4, 8, 8),
+        condition,
+    )
     assert out.rgb.shape == (1, 8, 4, 8, 8) and torch.isfinite(out.rgb).all()

@@ -1,4 +1,3 @@
-
 import numpy as np
 import pytest
 
@@ -13,7 +12,12 @@ from swam_pipeline.sampling import query_seed
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=3,
+)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +45,9 @@ def test_stages_write_plans_that_foxglove_reads(run_dir, mcapcheck):
 
 
 def test_denoising_is_deterministic_for_a_seed(run_dir, tmp_path):
-    first = [r.message.SerializeToString(deterministic=True) for r in ChannelReader(run_dir / "04_denoised.mcap").messages()]
+    first = [
+        r.message.SerializeToString(deterministic=True) for r in ChannelReader(run_dir / "04_denoised.mcap").messages()
+    ]
     assert main(["denoise", "--run-dir", str(run_dir), "--steps", "4", "--force"]) == 0
     again = ChannelReader(run_dir / "04_denoised.mcap").messages()
     for before, record in zip(first, again):
@@ -63,7 +69,9 @@ def test_planner_api_agrees_with_the_stages(run_dir):
     denoised = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
     for sample, stage_plan in zip(denoised, plans):
         start, goal = from_timestamp(sample.timestamp), from_timestamp(sample.frame_stamps[-1])
-        plan = planner.plan(images[start], images[goal], depths[start], depths[goal], seed=query_seed(sample.seed, sample.segment.id))
+        plan = planner.plan(
+            images[start], images[goal], depths[start], depths[goal], seed=query_seed(sample.seed, sample.segment.id)
+        )
         np.testing.assert_allclose(plan.actions, [[d.x, d.y] for d in stage_plan.actions.deltas], atol=1e-4)
         np.testing.assert_allclose(plan.waypoints_m, [[w.x, w.y] for w in stage_plan.waypoints_m], atol=1e-4)
         assert plan.rgb.shape == (8, 32, 32, 3) and plan.depth.shape == (8, 32, 32)

@@ -18,7 +18,11 @@ class _RunsCode:
 
 
 def test_plain_data_and_numpy_arrays_load(tmp_path):
-    data = {"position": np.arange(6.0).reshape(3, 2), "yaw": np.zeros(3, np.float32), "meta": [1, 2.5, "x", (True, None)]}
+    data = {
+        "position": np.arange(6.0).reshape(3, 2),
+        "yaw": np.zeros(3, np.float32),
+        "meta": [1, 2.5, "x", (True, None)],
+    }
     for protocol in (2, 4, 5):
         path = tmp_path / f"p{protocol}.pkl"
         path.write_bytes(pickle.dumps(data, protocol=protocol))

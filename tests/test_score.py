@@ -18,11 +18,35 @@ from swam_pipeline.sampling import query_seed
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=3)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=3,
+)
 NWM_METHODS = {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16", "nwm_cem"}
-METHOD_KEYS = {"ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "ssim", "lpips", "goal_psnr", "time_s", "time_breakdown", "queries",
-               "seeds", "training_runs", "ate_runs", "ate_std", "spread", "vs_swam"}
-# Plans of one micro run: swam x 2 sampling seeds, mean_path, gnm, nomad x 3, nwm_nomad_x2..x16 x 3, nwm_cem x 1, on 3 queries.
+METHOD_KEYS = {
+    "ate",
+    "rpe",
+    "success@1.0",
+    "success@0.5",
+    "success@0.25",
+    "psnr",
+    "ssim",
+    "lpips",
+    "goal_psnr",
+    "time_s",
+    "time_breakdown",
+    "queries",
+    "seeds",
+    "training_runs",
+    "ate_runs",
+    "ate_std",
+    "spread",
+    "vs_swam",
+}
+# Plans of one micro run: swam x 2 sampling seeds, mean_path, gnm, nomad x 3, nwm_nomad_x2..x16 x 3, nwm_cem x 1, on 3
+# queries.
 PLANS = 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3 + 3
 
 
@@ -43,10 +67,16 @@ def test_scores_json_keeps_its_contract(scored):
         assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
         assert method["training_runs"] == ["0"]
     methods = document["methods"]
-    assert methods["swam"]["seeds"] == [0, 1] and methods["gnm"]["seeds"] == [0] and methods["nomad"]["seeds"] == [0, 1, 2]
+    assert (
+        methods["swam"]["seeds"] == [0, 1]
+        and methods["gnm"]["seeds"] == [0]
+        and methods["nomad"]["seeds"] == [0, 1, 2]
+    )
     assert methods["swam"]["psnr"] > 0 and methods["gnm"]["psnr"] is None
     # One training run: no spread over training runs, so nothing is ranked against SWAM.
-    assert methods["swam"]["spread"] == "sampling seeds" and methods["gnm"]["vs_swam"] == "not ranked (one training run)"
+    assert (
+        methods["swam"]["spread"] == "sampling seeds" and methods["gnm"]["vs_swam"] == "not ranked (one training run)"
+    )
     rows = document["per_query"]
     assert len(rows) == PLANS
     for row in rows:
@@ -58,8 +88,10 @@ def test_scores_json_keeps_its_contract(scored):
     for seed in (0, 1):  # per seed the mean over queries, then the mean over seeds
         assert len([r for r in swam if r["seed"] == seed]) == 3
     assert methods["swam"]["ate"] == pytest.approx(np.mean([r["ate"] for r in swam]))
-    # Time per episode is what a robot pays, in parts: SWAM from the RGB images (depth estimation and encoding included);
-    # the world-model planners with their rollouts one after another (the paper's timing), measured on the first queries.
+    # Time per episode is what a robot pays, in parts: SWAM from the RGB images (depth estimation and encoding
+    # included);
+    # the world-model planners with their rollouts one after another (the paper's timing), measured on the first
+    # queries.
     assert set(methods["swam"]["time_breakdown"]) == {"depth", "encode", "denoise", "vgar"}
     assert methods["swam"]["time_s"] == pytest.approx(sum(methods["swam"]["time_breakdown"].values()), rel=1e-6)
     timing = ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")
@@ -67,23 +99,43 @@ def test_scores_json_keeps_its_contract(scored):
     assert per_rollout > 0 and timing["sequential_queries"] == "3"
     for n in (2, 4, 8, 16):
         breakdown = methods[f"nwm_nomad_x{n}"]["time_breakdown"]
-        assert set(breakdown) == {"sample", "encode", "rollouts", "rank"} and breakdown["rollouts"] == pytest.approx(n * per_rollout)
+        assert set(breakdown) == {"sample", "encode", "rollouts", "rank"} and breakdown["rollouts"] == pytest.approx(
+            n * per_rollout
+        )
     assert methods["nwm_cem"]["time_breakdown"]["rollouts"] == pytest.approx(32 * per_rollout)
-    # Frames 1-7 are scored; the goal slot apart. The world model's frames for the chosen path have their rows; the trivial floors too.
-    assert methods["nwm_nomad_x16"]["psnr"] > 0 and methods["nwm_cem"]["psnr"] > 0 and methods["nwm_nomad_x8"]["psnr"] is None
+    # Frames 1-7 are scored; the goal slot apart. The world model's frames for the chosen path have their rows; the
+    # trivial floors too.
+    assert (
+        methods["nwm_nomad_x16"]["psnr"] > 0
+        and methods["nwm_cem"]["psnr"] > 0
+        and methods["nwm_nomad_x8"]["psnr"] is None
+    )
     assert methods["swam"]["goal_psnr"] > 0 and set(document["frame_floors"]) == {"copy_start", "start_goal_blend"}
     # What was run: the splits, each method's training cost, the depth the planner saw.
     run = document["run"]
-    assert run["splits"]["test"]["queries"] == 3 and run["splits"]["val"]["trajectories"] == 1 and run["splits"]["train"]["trajectories"] == 2
+    assert (
+        run["splits"]["test"]["queries"] == 3
+        and run["splits"]["val"]["trajectories"] == 1
+        and run["splits"]["train"]["trajectories"] == 2
+    )
     for method in ("swam", "world_model", "gnm", "nomad"):
-        assert {"steps", "samples_seen", "seconds", "budget_s", "stopped_early"} <= set(run["training"][method]), method
-    assert run["depth"]["backend"] == "learned" and {"abs_rel", "delta1"} <= set(run["depth"]["test"]) and run["depth"]["val"]["frames"] > 0
+        assert {"steps", "samples_seen", "seconds", "budget_s", "stopped_early"} <= set(run["training"][method]), (
+            method
+        )
+    assert (
+        run["depth"]["backend"] == "learned"
+        and {"abs_rel", "delta1"} <= set(run["depth"]["test"])
+        and run["depth"]["val"]["frames"] > 0
+    )
 
 
 def test_baselines_are_real_models_on_the_same_split(scored):
     decoded = ChannelReader(scored / "01_decoded.mcap")
     training = load_planning_set(decoded, "train", (32, 32))
-    plans = {(r.message.method, r.message.id): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])}
+    plans = {
+        (r.message.method, r.message.id): r.message
+        for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
+    }
     mean = training.waypoints.mean(axis=0)
     for (method, _), plan in plans.items():
         if method == "mean_path":
@@ -91,18 +143,32 @@ def test_baselines_are_real_models_on_the_same_split(scored):
     model = GNMPolicy.from_pretrained(scored / "baselines" / "gnm")
     queries = load_planning_set(decoded, "test", tuple(model.config.image_size))
     first = (queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])
-    np.testing.assert_allclose([[w.x, w.y] for w in plans[("gnm", queries.ids[0])].waypoints_units], model.plan(*first)[0], atol=1e-5)
+    np.testing.assert_allclose(
+        [[w.x, w.y] for w in plans[("gnm", queries.ids[0])].waypoints_units], model.plan(*first)[0], atol=1e-5
+    )
     nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
-    seeded = {(r.message.id, r.message.seed): r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic]) if r.message.method == "nomad"}
+    seeded = {
+        (r.message.id, r.message.seed): r.message
+        for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
+        if r.message.method == "nomad"
+    }
     for seed in (0, 2):  # the stage's samples are the model's, seed for seed
-        np.testing.assert_allclose([[w.x, w.y] for w in seeded[(queries.ids[0], seed)].waypoints_units], nomad.plan(*first, seed=query_seed(seed, queries.ids[0]))[0], atol=1e-5)
+        np.testing.assert_allclose(
+            [[w.x, w.y] for w in seeded[(queries.ids[0], seed)].waypoints_units],
+            nomad.plan(*first, seed=query_seed(seed, queries.ids[0]))[0],
+            atol=1e-5,
+        )
     assert not np.allclose(nomad.plan(*first, seed=0, temperature=1.0), nomad.plan(*first, seed=2, temperature=1.0))
 
 
 def test_report_and_mcap_files(scored, mcapcheck):
     report = (scored / "report.md").read_text()
-    assert "Table 2 analogue" in report and "Table 1 analogue" in report and "| swam |" in report and "| gnm |" in report
-    assert "SWAM against the best baseline" in report and "paper ATE" in report and "Time per episode, in parts" in report
+    assert (
+        "Table 2 analogue" in report and "Table 1 analogue" in report and "| swam |" in report and "| gnm |" in report
+    )
+    assert (
+        "SWAM against the best baseline" in report and "paper ATE" in report and "Time per episode, in parts" in report
+    )
     assert "(trivial floor)" in report and "Depth the planner sees" in report
     for name in ("success_curves.png", "trajectories.png", "frames.png"):
         assert (scored / "report" / name).stat().st_size > 1000
@@ -112,7 +178,9 @@ def test_report_and_mcap_files(scored, mcapcheck):
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
     assert "ranked by 1 - SSIM" in ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")["planner"]
-    assert ChannelReader(scored / "05_baselines.mcap").topics()["/baselines/rollout"] == 3 * 3 + 3  # nwm_nomad_x16 x 3 seeds, nwm_cem
+    assert (
+        ChannelReader(scored / "05_baselines.mcap").topics()["/baselines/rollout"] == 3 * 3 + 3
+    )  # nwm_nomad_x16 x 3 seeds, nwm_cem
     assert main(["score", "--run-dir", str(scored)]) == 0  # up to date: nothing redone
 
 
@@ -129,7 +197,11 @@ def test_lpips_with_local_weights(scored, tmp_path, capsys):
     swam = document["methods"]["swam"]
     assert swam["lpips"] > 0 and swam["depth_lpips"] > 0 and document["methods"]["gnm"]["lpips"] is None
     assert str(tmp_path / "lpips") in document["run"]["lpips_note"]
-    metrics = [r.message for r in ChannelReader(run / "06_scores.mcap").messages([channels.QUERY_METRICS.topic]) if r.message.method == "swam"]
+    metrics = [
+        r.message
+        for r in ChannelReader(run / "06_scores.mcap").messages([channels.QUERY_METRICS.topic])
+        if r.message.method == "swam"
+    ]
     assert all(m.available and m.value > 0 for q in metrics for m in q.metrics if m.name == "lpips")
     assert main(["score", "--run-dir", str(run), "--force", "--lpips-weights", str(tmp_path / "absent")]) != 0
     assert "alexnet-owt-7be5be79.pth" in capsys.readouterr().err
@@ -144,7 +216,23 @@ def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
     variant.mkdir(parents=True)
     for shared in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae"):
         (variant / shared).symlink_to(f"../../{shared}")
-    assert main(["train", "--run-dir", str(variant), "--preset", "micro", "--threads", "1", "--no-depth", "--no-tsr", "--no-vgar"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--run-dir",
+                str(variant),
+                "--preset",
+                "micro",
+                "--threads",
+                "1",
+                "--no-depth",
+                "--no-tsr",
+                "--no-vgar",
+            ]
+        )
+        == 0
+    )
     assert main(["denoise", "--run-dir", str(variant), "--steps", "4", "--seeds", "2"]) == 0
     assert main(["refine", "--run-dir", str(variant), "--method", "cogvideox_joint", "--no-frames"]) == 0
     assert main(["score", "--run-dir", str(run)]) == 0
@@ -154,10 +242,16 @@ def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
     assert swam["depth_psnr"] > 0
     from swam_pipeline.mcap_io import ChannelReader
 
-    planned = {(r.message.id, r.message.seed): [[w.x, w.y] for w in r.message.waypoints_units]
-               for r in ChannelReader(variant / "05_plan.mcap").messages([channels.PLAN.topic])}
-    scored_plans = {(q["id"], q["seed"]): q["pred_xy"] for q in document["per_query"] if q["method"] == "cogvideox_joint"}
-    assert scored_plans.keys() == planned.keys() and all(np.allclose(scored_plans[k], planned[k]) for k in planned)  # the variant's own plans
+    planned = {
+        (r.message.id, r.message.seed): [[w.x, w.y] for w in r.message.waypoints_units]
+        for r in ChannelReader(variant / "05_plan.mcap").messages([channels.PLAN.topic])
+    }
+    scored_plans = {
+        (q["id"], q["seed"]): q["pred_xy"] for q in document["per_query"] if q["method"] == "cogvideox_joint"
+    }
+    assert scored_plans.keys() == planned.keys() and all(
+        np.allclose(scored_plans[k], planned[k]) for k in planned
+    )  # the variant's own plans
     report = (run / "report.md").read_text()
     assert "Table 5 analogue" in report and "| cogvideox_joint |" in report.split("Table 5 analogue")[1]
 
@@ -175,21 +269,51 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     unseen = run / "zero_shot"
     ckpt = ["--ckpt", str(run / "ckpt")]
     depth = ["--backend", "learned", "--weights", str(run / "depth_model")]
-    for command in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(unseen)], ["depth", "--run-dir", str(unseen), *depth],
-                    ["latents", "--run-dir", str(unseen), "--vae", str(run / "vae")], ["denoise", "--run-dir", str(unseen), "--steps", "4", *ckpt],
-                    ["refine", "--run-dir", str(unseen), "--no-frames", *ckpt], ["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(run)],
-                    ["score", "--run-dir", str(unseen), *ckpt], ["score", "--run-dir", str(run)]):
+    for command in (
+        ["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(unseen)],
+        ["depth", "--run-dir", str(unseen), *depth],
+        ["latents", "--run-dir", str(unseen), "--vae", str(run / "vae")],
+        ["denoise", "--run-dir", str(unseen), "--steps", "4", *ckpt],
+        ["refine", "--run-dir", str(unseen), "--no-frames", *ckpt],
+        ["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(run)],
+        ["score", "--run-dir", str(unseen), *ckpt],
+        ["score", "--run-dir", str(run)],
+    ):
         assert main(command) == 0, command
     assert not (unseen / "baselines").exists()  # nothing was trained on the unseen style
     zero_shot = json.loads((run / "scores.json").read_text())["zero_shot"]
-    assert set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS} and zero_shot["queries"] == 3
+    assert (
+        set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS} and zero_shot["queries"] == 3
+    )
     unseen_scores = json.loads((unseen / "scores.json").read_text())["methods"]
     assert zero_shot["methods"]["gnm"]["ate"] == unseen_scores["gnm"]["ate"]
-    plans = {r.message.method: r.message for r in ChannelReader(unseen / "05_baselines.mcap").messages([channels.PLAN.topic])}
-    np.testing.assert_allclose([[w.x, w.y] for w in plans["mean_path"].waypoints_units],
-                               json.loads((run / "baselines" / "mean_path" / "mean_path.json").read_text())["waypoints_units"], atol=1e-9)
+    plans = {
+        r.message.method: r.message
+        for r in ChannelReader(unseen / "05_baselines.mcap").messages([channels.PLAN.topic])
+    }
+    np.testing.assert_allclose(
+        [[w.x, w.y] for w in plans["mean_path"].waypoints_units],
+        json.loads((run / "baselines" / "mean_path" / "mean_path.json").read_text())["waypoints_units"],
+        atol=1e-9,
+    )
     assert "Table 4 analogue" in (run / "report.md").read_text()
-    assert main(["baselines", "--run-dir", str(unseen), "--preset", "micro", "--models-from", str(tmp_path), "--force", "--methods", "mean_path,gnm"]) != 0
+    assert (
+        main(
+            [
+                "baselines",
+                "--run-dir",
+                str(unseen),
+                "--preset",
+                "micro",
+                "--models-from",
+                str(tmp_path),
+                "--force",
+                "--methods",
+                "mean_path,gnm",
+            ]
+        )
+        != 0
+    )
     assert "run `swam baselines` on that run first" in capsys.readouterr().err
 
 
@@ -200,7 +324,9 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     from swam_pipeline.sampling import denoise, make_sampler
 
     world = Planner.from_pretrained(scored / "world_model", world_model=True)
-    assert world.model.condition_encoder is None and not world.model.config.use_vgar and not world.model.config.use_depth
+    assert (
+        world.model.condition_encoder is None and not world.model.config.use_vgar and not world.model.config.use_depth
+    )
     assert json.loads((scored / "world_model" / "train_config.json").read_text())["world_model"] is True
     nomad = NoMaDPolicy.from_pretrained(scored / "baselines" / "nomad")
     queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), "test", tuple(nomad.config.image_size))
@@ -209,16 +335,24 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     start_latent = latents.frame_rgb[latents.frames[row][0]][None].float()
     start, goal = queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]]
     result = NWMPlanner(nomad, world).plan(start, goal, start[0], goal[0], seed=query_seed(1, queries.ids[0]))
-    candidates = nomad.plan(np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=query_seed(1, queries.ids[0]), temperature=1.0)
+    candidates = nomad.plan(
+        np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=query_seed(1, queries.ids[0]), temperature=1.0
+    )
     # The world model conditions on the start frame it encodes itself: the cached latent of that frame.
     torch.testing.assert_close(WorldModelRollouts(world).encode(start[0]), start_latent, atol=1e-4, rtol=1e-4)
-    plans = {r.message.method: r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
-             if r.message.id == queries.ids[0] and r.message.seed == 1}
+    plans = {
+        r.message.method: r.message
+        for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
+        if r.message.id == queries.ids[0] and r.message.seed == 1
+    }
     for n in (2, 4, 8, 16):  # the best of the first n candidates, as the stage planned it
         np.testing.assert_allclose(result.waypoints[n], candidates[int(np.argmin(result.distances[:n]))])
-        np.testing.assert_allclose([[w.x, w.y] for w in plans[f"nwm_nomad_x{n}"].waypoints_units], result.waypoints[n], atol=1e-5)
+        np.testing.assert_allclose(
+            [[w.x, w.y] for w in plans[f"nwm_nomad_x{n}"].waypoints_units], result.waypoints[n], atol=1e-5
+        )
     assert plans["nwm_nomad_x16"].planning_latency_s > plans["nwm_nomad_x2"].planning_latency_s
-    # Rolled out one after another (the paper's timing) or in one batch: the same noise in the same order, the same frames.
+    # Rolled out one after another (the paper's timing) or in one batch: the same noise in the same order, the same
+    # frames.
     from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
 
     actions = torch.from_numpy(normalize_deltas(waypoints_to_deltas(candidates[:3]))).float()
@@ -230,10 +364,34 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     # A rollout holds the candidate actions clean: only the frames are denoised.
     given = torch.from_numpy(np.stack([nomad.plan(start, goal, seed=s)[0] for s in (0, 1)])).float()
     actions = torch.from_numpy(normalize_deltas(waypoints_to_deltas(given.double().numpy()))).float()
-    out = denoise(world.model, make_sampler("ddim", world.training_scheduler, 3), start_latent.expand(2, -1, -1, -1), None, None, None, 8, 8,
-                  torch.Generator().manual_seed(0), given_actions=actions)
+    out = denoise(
+        world.model,
+        make_sampler("ddim", world.training_scheduler, 3),
+        start_latent.expand(2, -1, -1, -1),
+        None,
+        None,
+        None,
+        8,
+        8,
+        torch.Generator().manual_seed(0),
+        given_actions=actions,
+    )
     torch.testing.assert_close(out.actions, actions)
-    assert main(["baselines", "--run-dir", str(scored), "--preset", "micro", "--world-model", str(scored / "ckpt"), "--force"]) != 0
+    assert (
+        main(
+            [
+                "baselines",
+                "--run-dir",
+                str(scored),
+                "--preset",
+                "micro",
+                "--world-model",
+                str(scored / "ckpt"),
+                "--force",
+            ]
+        )
+        != 0
+    )
     assert "not a world model" in capsys.readouterr().err
 
 
@@ -244,14 +402,36 @@ def test_baseline_weights_do_not_depend_on_earlier_random_draws(tmp_path):
     weights = []
     for draws in (3, 1000):  # what earlier stages in the same process (`swam chain`) took from torch's generator
         torch.rand(draws)
-        assert main(["baselines", "--run-dir", str(run), "--preset", "micro", "--methods", "mean_path,gnm", "--steps", "2", "--threads", "1", "--force"]) == 0
+        assert (
+            main(
+                [
+                    "baselines",
+                    "--run-dir",
+                    str(run),
+                    "--preset",
+                    "micro",
+                    "--methods",
+                    "mean_path,gnm",
+                    "--steps",
+                    "2",
+                    "--threads",
+                    "1",
+                    "--force",
+                ]
+            )
+            == 0
+        )
         weights.append(GNMPolicy.from_pretrained(run / "baselines" / "gnm").state_dict())
     for name, tensor in weights[0].items():
         torch.testing.assert_close(tensor, weights[1][name])
 
 
 def test_nwm_cem_plans_straight_lines_and_nomad_samples_at_a_temperature_chosen_on_val(scored):
-    plans = [r.message for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic]) if r.message.method == "nwm_cem"]
+    plans = [
+        r.message
+        for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
+        if r.message.method == "nwm_cem"
+    ]
     assert len(plans) == 3
     for plan in plans:  # NWM's CEM draws one normalised delta repeated over the horizon
         deltas = np.array([[d.x, d.y] for d in plan.actions.deltas])
@@ -269,7 +449,9 @@ def test_nwm_cem_plans_straight_lines_and_nomad_samples_at_a_temperature_chosen_
     # At temperature 0 the sampler is deterministic whatever the seed.
     queries = load_planning_set(ChannelReader(scored / "01_decoded.mcap"), "test", tuple(nomad.config.image_size))
     first = (queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]])
-    np.testing.assert_allclose(nomad.plan(*first, seed=0, temperature=0.0), nomad.plan(*first, seed=5, temperature=0.0))
+    np.testing.assert_allclose(
+        nomad.plan(*first, seed=0, temperature=0.0), nomad.plan(*first, seed=5, temperature=0.0)
+    )
 
 
 def test_condition_diagnostics_measure_what_the_actions_read(scored):
@@ -293,7 +475,9 @@ def test_condition_diagnostics_measure_what_the_actions_read(scored):
             parameter.zero_()  # and the backbone ignores everything: every plan is the same
     result = condition_diagnostics(planner, latents, list(range(len(latents))), truth, truth[:, ::-1].copy())
     planner.model.condition_encoder = deaf
-    assert result["goal_replaced"] == pytest.approx(0.0, abs=1e-6) and result["start_goal_swapped"] == pytest.approx(0.0, abs=1e-6)
+    assert result["goal_replaced"] == pytest.approx(0.0, abs=1e-6) and result["start_goal_swapped"] == pytest.approx(
+        0.0, abs=1e-6
+    )
 
 
 def test_condition_encoder_ablations(scored, tmp_path):
@@ -307,18 +491,39 @@ def test_condition_encoder_ablations(scored, tmp_path):
         for shared in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae"):
             (variant / shared).symlink_to(f"../../{shared}")
     without = run / "ablation" / "swam_no_condition_encoder"
-    assert main(["train", "--run-dir", str(without), "--preset", "micro", "--threads", "1", "--no-condition-encoder"]) == 0
+    assert (
+        main(["train", "--run-dir", str(without), "--preset", "micro", "--threads", "1", "--no-condition-encoder"])
+        == 0
+    )
     assert main(["denoise", "--run-dir", str(without), "--steps", "2"]) == 0
     assert main(["refine", "--run-dir", str(without), "--method", "swam_no_condition_encoder", "--no-frames"]) == 0
     from swam_pipeline.planner import Planner
 
     assert Planner.from_pretrained(without / "ckpt").model.condition_encoder is None
     alone = run / "ablation" / "condition_encoder_only"
-    assert main(["baselines", "--run-dir", str(alone), "--preset", "micro", "--methods", "condition_encoder_only", "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "baselines",
+                "--run-dir",
+                str(alone),
+                "--preset",
+                "micro",
+                "--methods",
+                "condition_encoder_only",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert main(["score", "--run-dir", str(run)]) == 0
     document = json.loads((run / "scores.json").read_text())
     assert {"swam_no_condition_encoder", "condition_encoder_only"} <= set(document["methods"])
     assert document["methods"]["condition_encoder_only"]["queries"] == 3
-    assert "swam_no_condition_encoder" in document["diagnostics"] and "condition_encoder_only" in document["run"]["training"]
+    assert (
+        "swam_no_condition_encoder" in document["diagnostics"]
+        and "condition_encoder_only" in document["run"]["training"]
+    )
     report = (run / "report.md").read_text().split("Table 5 analogue")[1]
     assert "condition_encoder_only" in report and "swam_no_condition_encoder" in report

@@ -19,7 +19,12 @@ from swam_pipeline.model.training import TRAIN_PRESETS, trajectory_scale_loss
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig, write_world
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12), train_trajectories=3, test_trajectories=1, queries=2)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=1,
+    queries=2,
+)
 
 
 @pytest.fixture(scope="module")
@@ -37,11 +42,21 @@ def test_micro_training_writes_a_loadable_checkpoint_and_log(run_dir, mcapcheck,
     model = SWAMTransformer.from_pretrained(checkpoint / "model")
     assert model.config.use_depth and model.vgar is not None
     # New heads have moved off zero: training really updated them.
-    assert torch.count_nonzero(model.action_proj_out.weight) > 0 and torch.count_nonzero(model.depth_proj_out.weight) > 0
+    assert (
+        torch.count_nonzero(model.action_proj_out.weight) > 0 and torch.count_nonzero(model.depth_proj_out.weight) > 0
+    )
     log = ChannelReader(checkpoint / "train_log.mcap")
     steps = [r.message for r in log.messages([channels.TRAINING_STEP.topic])]
     assert [s.step for s in steps] == list(range(TRAIN_PRESETS["micro"].steps))
-    assert all(s.loss > 0 and s.loss_rgb > 0 and s.loss_depth > 0 and s.loss_actions > 0 and s.loss_vgar > 0 and s.loss_tsr > 0 for s in steps)
+    assert all(
+        s.loss > 0
+        and s.loss_rgb > 0
+        and s.loss_depth > 0
+        and s.loss_actions > 0
+        and s.loss_vgar > 0
+        and s.loss_tsr > 0
+        for s in steps
+    )
     assert log.topics()["/train/preview"] >= 1
     mcapcheck(checkpoint / "train_log.mcap")
     capsys.readouterr()
@@ -50,10 +65,31 @@ def test_micro_training_writes_a_loadable_checkpoint_and_log(run_dir, mcapcheck,
 
 
 def test_ablation_switches(run_dir, tmp_path):
-    assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(tmp_path / "joint"), "--no-depth", "--no-tsr", "--no-vgar", "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--run-dir",
+                str(run_dir),
+                "--preset",
+                "micro",
+                "--ckpt",
+                str(tmp_path / "joint"),
+                "--no-depth",
+                "--no-tsr",
+                "--no-vgar",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     model = SWAMTransformer.from_pretrained(tmp_path / "joint" / "model")
     assert not model.config.use_depth and model.vgar is None and model.depth_proj_out is None
-    steps = [r.message for r in ChannelReader(tmp_path / "joint" / "train_log.mcap").messages([channels.TRAINING_STEP.topic])]
+    steps = [
+        r.message
+        for r in ChannelReader(tmp_path / "joint" / "train_log.mcap").messages([channels.TRAINING_STEP.topic])
+    ]
     assert all(s.loss_depth == 0 and s.loss_vgar == 0 and s.loss_tsr == 0 for s in steps)
     assert json.loads((tmp_path / "joint" / "train_config.json").read_text())["use_tsr"] is False
 
@@ -65,9 +101,16 @@ def test_tsr_is_the_endpoint_error_over_n():
 
 
 def _micro_batch():
-    return {"target_rgb": torch.randn(2, 8, 4, 8, 8), "target_depth": torch.randn(2, 8, 4, 8, 8), "start_rgb": torch.randn(2, 4, 8, 8),
-            "goal_rgb": torch.randn(2, 4, 8, 8), "start_depth": torch.randn(2, 4, 8, 8), "goal_depth": torch.randn(2, 4, 8, 8),
-            "actions": torch.rand(2, 8, 2) * 2 - 1, "goal_position": torch.tensor([[8.0, 1.0], [4.0, -2.0]])}
+    return {
+        "target_rgb": torch.randn(2, 8, 4, 8, 8),
+        "target_depth": torch.randn(2, 8, 4, 8, 8),
+        "start_rgb": torch.randn(2, 4, 8, 8),
+        "goal_rgb": torch.randn(2, 4, 8, 8),
+        "start_depth": torch.randn(2, 4, 8, 8),
+        "goal_depth": torch.randn(2, 4, 8, 8),
+        "actions": torch.rand(2, 8, 2) * 2 - 1,
+        "goal_position": torch.tensor([[8.0, 1.0], [4.0, -2.0]]),
+    }
 
 
 @pytest.mark.parametrize("stop_gradient", [True, False])
@@ -84,7 +127,11 @@ def test_vgar_loss_reaches_the_backbone_only_when_asked(stop_gradient):
     backbone = [p.grad for name, p in model.named_parameters() if name.startswith("backbone.transformer_blocks.")]
     assert backbone
     assert all(g is None for g in backbone) == stop_gradient
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for name, p in model.vgar.named_parameters() if "action_head" in name)
+    assert all(
+        p.grad is not None and p.grad.abs().sum() > 0
+        for name, p in model.vgar.named_parameters()
+        if "action_head" in name
+    )
 
 
 def test_condition_loss_and_its_learning_rate():
@@ -98,15 +145,26 @@ def test_condition_loss_and_its_learning_rate():
     batch = _micro_batch()
     losses = compute_losses(model, make_scheduler(config), batch, config, torch.Generator().manual_seed(0))
     # The head starts on a zero condition vector: its prediction is its bias, regressed onto the standardised actions.
-    expected = torch.nn.functional.mse_loss(model.condition_head.bias.view(1, 8, 2).expand(2, -1, -1), model.standardize_actions(batch["actions"]))
+    expected = torch.nn.functional.mse_loss(
+        model.condition_head.bias.view(1, 8, 2).expand(2, -1, -1), model.standardize_actions(batch["actions"])
+    )
     torch.testing.assert_close(losses["condition"], expected)
     parts = ("rgb", "depth", "actions", "vgar")
-    torch.testing.assert_close(losses["total"], sum(losses[k] for k in parts) + config.lambda_tsr * losses["tsr"] + 2.0 * losses["condition"])
+    torch.testing.assert_close(
+        losses["total"], sum(losses[k] for k in parts) + config.lambda_tsr * losses["tsr"] + 2.0 * losses["condition"]
+    )
     # Extra segments for the condition loss alone join the step's own.
-    extra = {k: torch.randn(3, 4, 8, 8) for k in ("start_rgb", "goal_rgb", "start_depth", "goal_depth")} | {"actions": torch.rand(3, 8, 2) * 2 - 1}
-    with_extra = compute_losses(model, make_scheduler(config), {**batch, "condition_batch": extra}, config, torch.Generator().manual_seed(0))
+    extra = {k: torch.randn(3, 4, 8, 8) for k in ("start_rgb", "goal_rgb", "start_depth", "goal_depth")} | {
+        "actions": torch.rand(3, 8, 2) * 2 - 1
+    }
+    with_extra = compute_losses(
+        model, make_scheduler(config), {**batch, "condition_batch": extra}, config, torch.Generator().manual_seed(0)
+    )
     targets = model.standardize_actions(torch.cat([batch["actions"], extra["actions"]]))
-    torch.testing.assert_close(with_extra["condition"], torch.nn.functional.mse_loss(model.condition_head.bias.view(1, 8, 2).expand(5, -1, -1), targets))
+    torch.testing.assert_close(
+        with_extra["condition"],
+        torch.nn.functional.mse_loss(model.condition_head.bias.view(1, 8, 2).expand(5, -1, -1), targets),
+    )
     groups = parameter_groups(model, config)
     scaled = {id(p) for p in [*model.condition_encoder.parameters(), *model.condition_head.parameters()]}
     assert [g["lr_scale"] for g in groups] == [1.0, 5.0] and {id(p) for p in groups[1]["params"]} == scaled
@@ -114,14 +172,35 @@ def test_condition_loss_and_its_learning_rate():
 
 
 def _train_command(run_dir, checkpoint, steps):
-    return [sys.executable, "-m", "stages.cli", "train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(checkpoint),
-            "--steps", str(steps), "--checkpoint-every", "10", "--threads", "1"]
+    return [
+        sys.executable,
+        "-m",
+        "stages.cli",
+        "train",
+        "--run-dir",
+        str(run_dir),
+        "--preset",
+        "micro",
+        "--ckpt",
+        str(checkpoint),
+        "--steps",
+        str(steps),
+        "--checkpoint-every",
+        "10",
+        "--threads",
+        "1",
+    ]
 
 
 def test_killed_training_resumes_to_the_same_weights(run_dir, tmp_path):
     steps = 40
     subprocess.run(_train_command(run_dir, tmp_path / "straight", steps), check=True, cwd=ROOT, capture_output=True)
-    process = subprocess.Popen(_train_command(run_dir, tmp_path / "killed", steps), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        _train_command(run_dir, tmp_path / "killed", steps),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     state = tmp_path / "killed" / "training_state.pt"
     deadline = time.time() + 120
     while not state.exists() and time.time() < deadline and process.poll() is None:
@@ -135,7 +214,10 @@ def test_killed_training_resumes_to_the_same_weights(run_dir, tmp_path):
     assert straight.keys() == resumed.keys()
     for name in straight:
         torch.testing.assert_close(resumed[name], straight[name], rtol=0, atol=0, msg=name)
-    log = [r.message.step for r in ChannelReader(tmp_path / "killed" / "train_log.mcap").messages([channels.TRAINING_STEP.topic])]
+    log = [
+        r.message.step
+        for r in ChannelReader(tmp_path / "killed" / "train_log.mcap").messages([channels.TRAINING_STEP.topic])
+    ]
     assert log == list(range(steps))
 
 
@@ -161,10 +243,30 @@ def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path):
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    result = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29533", str(script), str(run_dir), str(tmp_path)],
-                            cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc-per-node",
+            "2",
+            "--master-port",
+            "29533",
+            str(script),
+            str(run_dir),
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
-    first, second = torch.load(tmp_path / "rank0.pt", weights_only=True), torch.load(tmp_path / "rank1.pt", weights_only=True)
+    first, second = (
+        torch.load(tmp_path / "rank0.pt", weights_only=True),
+        torch.load(tmp_path / "rank1.pt", weights_only=True),
+    )
     initial = build_initial(run_dir)
     changed = 0
     for name in first:
@@ -185,15 +287,25 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import batch_rows
 
-    world = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=20), train_trajectories=3, test_trajectories=1, queries=2)
+    world = WorldDatasetConfig(
+        world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=20),
+        train_trajectories=3,
+        test_trajectories=1,
+        queries=2,
+    )
     root = write_world(tmp_path / "synthetic", world, workers=1)
     run = tmp_path / "run"
-    for argv in (["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)], ["depth", "--run-dir", str(run), "--backend", "dataset"],
-                 ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "1"], ["latents", "--run-dir", str(run), "--segment-lengths", "9,17"]):
+    for argv in (
+        ["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)],
+        ["depth", "--run-dir", str(run), "--backend", "dataset"],
+        ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "1"],
+        ["latents", "--run-dir", str(run), "--segment-lengths", "9,17"],
+    ):
         assert main(argv) == 0
     data = load_segments(ChannelReader(run / "03_latents.mcap"))
     lengths = data.lengths
-    # 20-frame trajectories, 17-frame segments at a stride of 8: only the one starting at 0 fits, per training trajectory
+    # 20-frame trajectories, 17-frame segments at a stride of 8: only the one starting at 0 fits, per training
+    # trajectory
     # (two: the third is held out as val).
     assert sorted(lengths) == [9, 17] and len(lengths[17]) == 2
     config = TRAIN_PRESETS["micro"]
@@ -201,7 +313,23 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
     assert drawn == {9, 17}
     batch = data.batch(lengths[17][:2])
     assert batch["target_rgb"].shape[1] == 16 and batch["actions"].shape == (2, 16, 2)
-    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--variable-length", "--steps", "8", "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--run-dir",
+                str(run),
+                "--preset",
+                "micro",
+                "--variable-length",
+                "--steps",
+                "8",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert SWAMTransformer.from_pretrained(run / "ckpt" / "model").config.rope_base_frames == 8
     assert main(["latents", "--run-dir", str(run), "--segment-lengths", "9,12"]) == 2
 
@@ -213,7 +341,9 @@ def test_the_clean_estimate_inverts_the_diffusion_target(prediction_type):
     scheduler = make_scheduler(TrainConfig(prediction_type=prediction_type))
     generator = torch.Generator().manual_seed(0)
     clean, noise = torch.randn(6, 8, 2, generator=generator), torch.randn(6, 8, 2, generator=generator)
-    timesteps = torch.tensor([0, 10, 200, 500, 900, 999 if prediction_type == "v_prediction" else 950])  # epsilon cannot be inverted at t=999 in fp32
+    timesteps = torch.tensor(
+        [0, 10, 200, 500, 900, 999 if prediction_type == "v_prediction" else 950]
+    )  # epsilon cannot be inverted at t=999 in fp32
     noisy = scheduler.add_noise(clean, noise, timesteps)
     target = diffusion_target(scheduler, clean, noise, timesteps)
     assert torch.allclose(clean_estimate(scheduler, noisy, target, timesteps), clean, atol=1e-3)

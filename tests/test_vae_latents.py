@@ -21,7 +21,12 @@ from swam_pipeline.vae import VAE_PRESETS, check_frame_count, decode, encode, fr
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=4)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=4,
+)
 MICRO = VAE_PRESETS["micro"]
 
 
@@ -46,7 +51,9 @@ def test_round_trip_shapes(ratio, frames, latent_frames):
 @pytest.mark.parametrize("frames", [5, 13, 2])
 def test_wrong_frame_count_is_refused_for_4x_temporal_compression(frames):
     vae = dataclasses.replace(MICRO, temporal_compression_ratio=4).build()
-    with pytest.raises(InputError, match=f"a clip of {frames} frames: a VAE with 4x temporal compression needs 8k \\+ 1 frames"):
+    with pytest.raises(
+        InputError, match=f"a clip of {frames} frames: a VAE with 4x temporal compression needs 8k \\+ 1 frames"
+    ):
         check_frame_count(vae, frames)
     with pytest.raises(InputError):
         encode(vae, np.zeros((1, frames, 32, 32, 3), np.uint8))
@@ -100,7 +107,9 @@ def test_latents_stage(run_dir, mcapcheck):
 
     first = frames[7]
     image = fit_to_size(decode_image(images[first.log_time_ns].data)[None], (32, 32))
-    np.testing.assert_allclose(from_tensor(first.message.rgb).astype(np.float32), encode(vae, image[None])[0, 0].numpy(), atol=2e-2, rtol=1e-2)
+    np.testing.assert_allclose(
+        from_tensor(first.message.rgb).astype(np.float32), encode(vae, image[None])[0, 0].numpy(), atol=2e-2, rtol=1e-2
+    )
 
     # Actions and goal positions from the dataset's own poses.
     dataset = GnmDataset(dataset_spec("synthetic"), run_dir.parent / "synthetic")
@@ -145,7 +154,9 @@ def test_one_frame_fast_path_equals_diffusers_own_forward():
     with torch.no_grad():
         for frames in (1, 3):
             clip = torch.randn(2, 3, frames, 32, 32)
-            torch.testing.assert_close(fast.encode(clip).latent_dist.mean, plain.encode(clip).latent_dist.mean, atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(
+                fast.encode(clip).latent_dist.mean, plain.encode(clip).latent_dist.mean, atol=1e-5, rtol=1e-5
+            )
             latents = plain.encode(clip).latent_dist.mean
             torch.testing.assert_close(fast.decode(latents).sample, plain.decode(latents).sample, atol=1e-5, rtol=1e-5)
     # Gradients agree too (fit-vae trains through the fast path).
@@ -153,4 +164,6 @@ def test_one_frame_fast_path_equals_diffusers_own_forward():
     for model in (fast, plain):
         model.zero_grad()
         model.decode(model.encode(clip).latent_dist.mode()).sample.square().mean().backward()
-    torch.testing.assert_close(fast.encoder.conv_in.conv.weight.grad, plain.encoder.conv_in.conv.weight.grad, atol=1e-6, rtol=1e-4)
+    torch.testing.assert_close(
+        fast.encoder.conv_in.conv.weight.grad, plain.encoder.conv_in.conv.weight.grad, atol=1e-6, rtol=1e-4
+    )

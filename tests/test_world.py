@@ -1,4 +1,5 @@
 """Tests of the synthetic world: determinism, exact geometry, robot safety and motion statistics."""
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -7,8 +8,17 @@ import numpy as np
 import pytest
 
 from swam_pipeline.world import (
-    CameraConfig, WorldConfig, build_scene, clearance, drive, focal_px, generate_trajectory, make_scene,
-    pixel_offsets, render, turn_statistics,
+    CameraConfig,
+    WorldConfig,
+    build_scene,
+    clearance,
+    drive,
+    focal_px,
+    generate_trajectory,
+    make_scene,
+    pixel_offsets,
+    render,
+    turn_statistics,
 )
 
 SMALL = WorldConfig(frames_per_trajectory=12)
@@ -117,8 +127,9 @@ def test_robot_never_collides(style):
 def test_robot_avoids_obstacles_on_its_route():
     """A hand-made scene without a guide route: obstacles are dodged by the safety layer."""
     cfg = WorldConfig()
-    circles = [(x, y, 0.4, 2.0) for x in np.arange(-10, 11, 2.5) for y in np.arange(-10, 11, 2.5)
-               if np.hypot(x, y) > 1.0]
+    circles = [
+        (x, y, 0.4, 2.0) for x in np.arange(-10, 11, 2.5) for y in np.arange(-10, 11, 2.5) if np.hypot(x, y) > 1.0
+    ]
     scene = build_scene(circles=circles)
     for seed in range(3):
         traj = drive(scene, seed, cfg)

@@ -11,7 +11,12 @@ from swam_pipeline.world import generate_trajectory
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig, is_current, trajectory_seed, write_world
 
-SMALL = WorldDatasetConfig(world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12), train_trajectories=3, test_trajectories=2, queries=5)
+SMALL = WorldDatasetConfig(
+    world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12),
+    train_trajectories=3,
+    test_trajectories=2,
+    queries=5,
+)
 
 
 def test_world_is_deterministic_on_disk(tmp_path):
@@ -29,8 +34,15 @@ def test_world_is_deterministic_on_disk(tmp_path):
 def test_world_reads_as_a_dataset_with_true_depth_and_poses(tmp_path):
     root = write_world(tmp_path / "synthetic", SMALL, workers=1)
     dataset = GnmDataset(dataset_spec("synthetic"), root)
-    assert sorted(dataset.trajectory_names("train") + dataset.trajectory_names("val")) == ["outdoor_00000", "outdoor_00001", "outdoor_00002"]
-    assert len(dataset.trajectory_names("val")) == 1 and "held 1 of the 3 training trajectories out as val" in dataset.split_note
+    assert sorted(dataset.trajectory_names("train") + dataset.trajectory_names("val")) == [
+        "outdoor_00000",
+        "outdoor_00001",
+        "outdoor_00002",
+    ]
+    assert (
+        len(dataset.trajectory_names("val")) == 1
+        and "held 1 of the 3 training trajectories out as val" in dataset.split_note
+    )
     trajectory = dataset.load("outdoor_00003")
     expected, _, depth = generate_trajectory(trajectory_seed(SMALL.seed, 3), SMALL.world)
     np.testing.assert_array_equal(trajectory.position, expected.position)
@@ -61,7 +73,21 @@ def test_interrupted_world_leaves_nothing_and_keeps_the_old_one(tmp_path):
 
 
 def test_world_stage_skips_when_current(tmp_path, capsys):
-    args = ["world", "--preset", "micro", "--out", str(tmp_path / "w"), "--train", "2", "--test", "1", "--frames", "10", "--size", "32x24"]
+    args = [
+        "world",
+        "--preset",
+        "micro",
+        "--out",
+        str(tmp_path / "w"),
+        "--train",
+        "2",
+        "--test",
+        "1",
+        "--frames",
+        "10",
+        "--size",
+        "32x24",
+    ]
     assert main(args) == 0
     stamp = (tmp_path / "w" / "world.json").stat().st_mtime_ns
     assert main(args) == 0

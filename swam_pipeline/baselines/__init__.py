@@ -6,4 +6,15 @@ from swam_pipeline.baselines.mean_path import mean_path
 from swam_pipeline.baselines.nomad import NOMAD_PRESETS, NoMaDPolicy, train_nomad
 from swam_pipeline.baselines.training import BaselineTrainConfig
 
-__all__ = ["PlanningSet", "load_planning_set", "GNMPolicy", "BaselineTrainConfig", "GNM_PRESETS", "train_gnm", "mean_path", "NOMAD_PRESETS", "NoMaDPolicy", "train_nomad"]
+__all__ = [
+    "PlanningSet",
+    "load_planning_set",
+    "GNMPolicy",
+    "BaselineTrainConfig",
+    "GNM_PRESETS",
+    "train_gnm",
+    "mean_path",
+    "NOMAD_PRESETS",
+    "NoMaDPolicy",
+    "train_nomad",
+]

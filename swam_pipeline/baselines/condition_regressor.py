@@ -43,8 +43,17 @@ class ConditionRegressor(ModelMixin, ConfigMixin):
     """
 
     @register_to_config
-    def __init__(self, latent_channels: int = 8, use_depth: bool = True, width: int = 32, out_dim: int = 128, horizon: int = 8, action_dim: int = 2,
-                 action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0)):
+    def __init__(
+        self,
+        latent_channels: int = 8,
+        use_depth: bool = True,
+        width: int = 32,
+        out_dim: int = 128,
+        horizon: int = 8,
+        action_dim: int = 2,
+        action_mean: tuple[float, ...] = (0.0, 0.0),
+        action_std: tuple[float, ...] = (1.0, 1.0),
+    ):
         super().__init__()
         self.encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), width, out_dim)
         self.head = nn.Linear(out_dim, horizon * action_dim)
@@ -53,8 +62,16 @@ class ConditionRegressor(ModelMixin, ConfigMixin):
     def from_preset(cls, preset: str, latent_channels: int, action_stats: dict) -> "ConditionRegressor":
         """The encoder and head of the preset's SWAM model."""
         shape = SWAMTransformer.load_config_from_preset(preset)
-        return cls(latent_channels, TRAIN_PRESETS[preset].use_depth, shape["condition_width"], shape["text_embed_dim"], shape["horizon"],
-                   shape["action_dim"], tuple(action_stats["action_mean"]), tuple(action_stats["action_std"]))
+        return cls(
+            latent_channels,
+            TRAIN_PRESETS[preset].use_depth,
+            shape["condition_width"],
+            shape["text_embed_dim"],
+            shape["horizon"],
+            shape["action_dim"],
+            tuple(action_stats["action_mean"]),
+            tuple(action_stats["action_std"]),
+        )
 
     def forward(self, start_rgb, goal_rgb, start_depth=None, goal_depth=None) -> torch.Tensor:
         """Start and goal latents [B, C, h, w] -> standardised actions [B, horizon, action_dim]."""
@@ -70,23 +87,36 @@ class ConditionRegressor(ModelMixin, ConfigMixin):
         """Waypoints [B, horizon, 2] (waypoint units) for a LatentSegments batch's start and goal latents."""
         self.eval()
         standardized = self(batch["start_rgb"], batch["goal_rgb"], batch.get("start_depth"), batch.get("goal_depth"))
-        return deltas_to_waypoints(unnormalize_deltas(self.unstandardize(standardized).clamp(-1.0, 1.0).double().numpy()))
+        return deltas_to_waypoints(
+            unnormalize_deltas(self.unstandardize(standardized).clamp(-1.0, 1.0).double().numpy())
+        )
 
 
-def train_condition_regressor(data: LatentSegments, val: LatentSegments, preset: str = "tiny", config: TrainConfig | None = None,
-                              on_step: Callable[[int, float], None] | None = None) -> tuple[ConditionRegressor, dict]:
-    """Train the regressor as SWAM trains its encoder: the condition loss alone on batch_size + condition_batch_size segments a
-    step, at condition_lr_scale times SWAM's learning rate, SWAM's warm-up and decay, for SWAM's budget; the weights of the best
-    val loss are kept."""
+def train_condition_regressor(
+    data: LatentSegments,
+    val: LatentSegments,
+    preset: str = "tiny",
+    config: TrainConfig | None = None,
+    on_step: Callable[[int, float], None] | None = None,
+) -> tuple[ConditionRegressor, dict]:
+    """Train the regressor as SWAM trains its encoder: the condition loss alone on batch_size + condition_batch_size
+    segments a step, at condition_lr_scale times SWAM's learning rate, SWAM's warm-up and decay, for SWAM's budget;
+    the weights of the best val loss are kept."""
     config = config or TRAIN_PRESETS[preset]
     torch.manual_seed(config.seed)
     model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data))
-    standardize = lambda actions: (actions - torch.tensor(model.config.action_mean)) / torch.tensor(model.config.action_std)  # noqa: E731
+    standardize = lambda actions: (
+        (actions - torch.tensor(model.config.action_mean)) / torch.tensor(model.config.action_std)
+    )  # noqa: E731
     rows = data.lengths[min(data.lengths)]
     val_rows = val.lengths[min(val.lengths)]
     val_batch = val.batch(val_rows)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate * config.condition_lr_scale, eps=config.adam_eps)
-    schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate * config.condition_lr_scale, 0.1)
+    optimizer = torch.optim.Adam(
+        model.parameters(), lr=config.learning_rate * config.condition_lr_scale, eps=config.adam_eps
+    )
+    schedule = BudgetedSchedule(
+        config.steps, config.budget_s, config.warmup_steps, config.learning_rate * config.condition_lr_scale, 0.1
+    )
     generator = torch.Generator().manual_seed(config.seed)
     per_step = config.batch_size + config.condition_batch_size
     best, best_state, step, began, loss_value = float("inf"), None, 0, time.perf_counter(), float("nan")
@@ -114,5 +144,14 @@ def train_condition_regressor(data: LatentSegments, val: LatentSegments, preset:
                 best, best_state, best_step = current, copy.deepcopy(model.state_dict()), step
     model.load_state_dict(best_state)
     model.eval()
-    return model, {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": step, "batch_size": per_step, "samples_seen": step * per_step,
-                   "budget_s": config.budget_s, "stopped_early": False, "kept_step": best_step, "best_val_loss": best}
+    return model, {
+        "final_loss": loss_value,
+        "seconds": time.perf_counter() - began,
+        "steps": step,
+        "batch_size": per_step,
+        "samples_seen": step * per_step,
+        "budget_s": config.budget_s,
+        "stopped_early": False,
+        "kept_step": best_step,
+        "best_val_loss": best,
+    }

@@ -33,8 +33,11 @@ class PlanningSet:
         return len(self.ids)
 
 
-def load_planning_set(decoded: ChannelReader, split: str, size: tuple[int, int], max_episodes: int | None = None) -> PlanningSet:
-    """Every segment of `split` ("train": training segments; "val", "test": queries) with its start and goal frames resized to `size`."""
+def load_planning_set(
+    decoded: ChannelReader, split: str, size: tuple[int, int], max_episodes: int | None = None
+) -> PlanningSet:
+    """Every segment of `split` ("train": training segments; "val", "test": queries) with its start and goal frames
+    resized to `size`."""
     check_readable(split)
     by_episode: dict[str, list] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
@@ -43,20 +46,40 @@ def load_planning_set(decoded: ChannelReader, split: str, size: tuple[int, int],
     episodes = [e for e in decoded.episodes() if e.name in by_episode]
     if max_episodes is not None and len(episodes) > max_episodes:
         episodes = [episodes[i] for i in np.linspace(0, len(episodes) - 1, max_episodes).round().astype(int)]
-    ids, start_ns, frames, start_rows, goal_rows, waypoints, spacing, segments, stamps = [], [], [], [], [], [], [], [], []
+    ids, start_ns, frames, start_rows, goal_rows, waypoints, spacing, segments, stamps = (
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+    )
     offset = 0
     for episode_frames in read_episode_frames(decoded, None, episodes):
         episode = episode_frames.episode
         frames.append(fit_to_size(episode_frames.rgb, size))
         for segment in by_episode[episode.name]:
             try:
-                actions, _ = segment_actions(episode_frames, segment.start_index, episode.metric_waypoint_spacing, segment.goal_index - segment.start_index)
+                actions, _ = segment_actions(
+                    episode_frames,
+                    segment.start_index,
+                    episode.metric_waypoint_spacing,
+                    segment.goal_index - segment.start_index,
+                )
                 start, goal = episode_frames.index_of(segment.start_index), episode_frames.index_of(segment.goal_index)
             except KeyError:
                 continue  # spans a skipped frame (decode already warned)
             ids.append(segment.id)
             segments.append(segment)
-            stamps.append([int(episode_frames.times_ns[episode_frames.index_of(i)]) for i in range(segment.start_index, segment.goal_index + 1)])
+            stamps.append(
+                [
+                    int(episode_frames.times_ns[episode_frames.index_of(i)])
+                    for i in range(segment.start_index, segment.goal_index + 1)
+                ]
+            )
             start_ns.append(int(episode_frames.times_ns[start]))
             start_rows.append(offset + start)
             goal_rows.append(offset + goal)
@@ -64,5 +87,14 @@ def load_planning_set(decoded: ChannelReader, split: str, size: tuple[int, int],
             spacing.append(episode.metric_waypoint_spacing)
         offset += len(episode_frames.rgb)
     empty = np.zeros((0, *size, 3), np.uint8)
-    return PlanningSet(ids, np.array(start_ns, np.int64), np.concatenate(frames) if frames else empty, np.array(start_rows, np.int64),
-                       np.array(goal_rows, np.int64), np.array(waypoints, np.float64).reshape(-1, 8, 2), np.array(spacing, np.float64), segments, stamps)
+    return PlanningSet(
+        ids,
+        np.array(start_ns, np.int64),
+        np.concatenate(frames) if frames else empty,
+        np.array(start_rows, np.int64),
+        np.array(goal_rows, np.int64),
+        np.array(waypoints, np.float64).reshape(-1, 8, 2),
+        np.array(spacing, np.float64),
+        segments,
+        stamps,
+    )

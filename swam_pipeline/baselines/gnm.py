@@ -21,7 +21,9 @@ from swam_pipeline.budget import PRESET_BUDGET_S
 
 
 def _block(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+    )
 
 
 class GNMPolicy(ModelMixin, ConfigMixin):
@@ -30,17 +32,23 @@ class GNMPolicy(ModelMixin, ConfigMixin):
     compared as [s, g, g - s, s * g] and a head regresses the waypoints.
 
     Parameters:
-        in_channels (`int`, defaults to 3): image channels.
-        widths (`tuple[int, ...]`): channels of the encoder's convolution blocks (all but the last halve the resolution).
-        head_width (`int`, defaults to 96): channels of the comparison head.
-        hidden (`int`, defaults to 256): width of the head's last hidden layer (NoMaD's context vector).
-        horizon (`int`, defaults to 8): waypoints per plan.
-        image_size (`tuple[int, int]`): (height, width) the frames are fitted to.
+        in_channels (`int`, defaults to 3): image channels. widths (`tuple[int, ...]`): channels of the encoder's
+        convolution blocks (all but the last halve the resolution). head_width (`int`, defaults to 96): channels of the
+        comparison head. hidden (`int`, defaults to 256): width of the head's last hidden layer (NoMaD's context
+        vector). horizon (`int`, defaults to 8): waypoints per plan. image_size (`tuple[int, int]`): (height, width)
+        the frames are fitted to.
     """
 
     @register_to_config
-    def __init__(self, in_channels: int = 3, widths: tuple[int, ...] = (24, 48, 64, 64), head_width: int = 96, hidden: int = 256,
-                 horizon: int = 8, image_size: tuple[int, int] = (64, 64)):
+    def __init__(
+        self,
+        in_channels: int = 3,
+        widths: tuple[int, ...] = (24, 48, 64, 64),
+        head_width: int = 96,
+        hidden: int = 256,
+        horizon: int = 8,
+        image_size: tuple[int, int] = (64, 64),
+    ):
         super().__init__()
         layers, cin = [], in_channels
         for i, width in enumerate(widths):
@@ -48,8 +56,13 @@ class GNMPolicy(ModelMixin, ConfigMixin):
             cin = width
         self.encoder = nn.Sequential(*layers)
         self.head = nn.Sequential(
-            _block(4 * cin, head_width, 1, 1), _block(head_width, head_width, 3, 2), nn.AdaptiveAvgPool2d(4), nn.Flatten(),
-            nn.Linear(head_width * 16, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 2 * horizon),
+            _block(4 * cin, head_width, 1, 1),
+            _block(head_width, head_width, 3, 2),
+            nn.AdaptiveAvgPool2d(4),
+            nn.Flatten(),
+            nn.Linear(head_width * 16, hidden),
+            nn.ReLU(inplace=True),
+            nn.Linear(hidden, 2 * horizon),
         )
 
     def forward(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
@@ -71,19 +84,39 @@ class GNMPolicy(ModelMixin, ConfigMixin):
 
 
 GNM_PRESETS = {
-    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)), BaselineTrainConfig(steps=20, batch_size=8, warmup_steps=5, val_every=10)),
+    "micro": (
+        dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)),
+        BaselineTrainConfig(steps=20, batch_size=8, warmup_steps=5, val_every=10),
+    ),
     "tiny": (dict(), BaselineTrainConfig(budget_s=PRESET_BUDGET_S["tiny"])),
 }
 
 
-def train_gnm(model: GNMPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None,
-              val: PlanningSet | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
+def train_gnm(
+    model: GNMPolicy,
+    data: PlanningSet,
+    config: BaselineTrainConfig,
+    on_step: Callable[[int, float], None] | None = None,
+    val: PlanningSet | None = None,
+    on_budget: Callable[[int], None] | None = None,
+) -> dict:
     """AdamW on the mean squared waypoint error; early stop on the val error. Returns what the training cost."""
     targets = torch.from_numpy(data.waypoints).float()
 
     def val_loss(queries: PlanningSet) -> float:
-        predicted = model(model.to_input(queries.frames[queries.start_rows]), model.to_input(queries.frames[queries.goal_rows]))
+        predicted = model(
+            model.to_input(queries.frames[queries.start_rows]), model.to_input(queries.frames[queries.goal_rows])
+        )
         return float(nn.functional.mse_loss(predicted, torch.from_numpy(queries.waypoints).float()))
 
-    return fit(model, data, config, model.to_input, lambda start, goal, rows, generator: nn.functional.mse_loss(model(start, goal), targets[rows]),
-               on_step, val, val_loss, on_budget)
+    return fit(
+        model,
+        data,
+        config,
+        model.to_input,
+        lambda start, goal, rows, generator: nn.functional.mse_loss(model(start, goal), targets[rows]),
+        on_step,
+        val,
+        val_loss,
+        on_budget,
+    )

@@ -34,7 +34,12 @@ from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.gnm import GNMPolicy
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 from swam_pipeline.budget import PRESET_BUDGET_S
-from swam_pipeline.datasets.actions import deltas_to_waypoints, normalize_deltas, unnormalize_deltas, waypoints_to_deltas
+from swam_pipeline.datasets.actions import (
+    deltas_to_waypoints,
+    normalize_deltas,
+    unnormalize_deltas,
+    waypoints_to_deltas,
+)
 
 NOMAD_DIFFUSION_STEPS = 10
 # Sampling temperatures `swam baselines` tries on the val queries.
@@ -73,10 +78,21 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
     """
 
     @register_to_config
-    def __init__(self, in_channels: int = 3, widths: tuple[int, ...] = (24, 48, 64, 64), head_width: int = 96, context_dim: int = 256,
-                 hidden: int = 128, num_blocks: int = 4, horizon: int = 8, image_size: tuple[int, int] = (64, 64),
-                 action_mean: tuple[float, ...] = (0.0, 0.0), action_std: tuple[float, ...] = (1.0, 1.0), temperature: float = 1.0,
-                 prediction_type: str = "v_prediction"):
+    def __init__(
+        self,
+        in_channels: int = 3,
+        widths: tuple[int, ...] = (24, 48, 64, 64),
+        head_width: int = 96,
+        context_dim: int = 256,
+        hidden: int = 128,
+        num_blocks: int = 4,
+        horizon: int = 8,
+        image_size: tuple[int, int] = (64, 64),
+        action_mean: tuple[float, ...] = (0.0, 0.0),
+        action_std: tuple[float, ...] = (1.0, 1.0),
+        temperature: float = 1.0,
+        prediction_type: str = "v_prediction",
+    ):
         super().__init__()
         self.observation = GNMPolicy(in_channels, widths, head_width, context_dim, horizon, image_size)
         self.observation.head[-1] = nn.Identity()  # the GNM trunk's last hidden layer is the context
@@ -95,7 +111,8 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
         return self.observation.head(torch.cat([s, g, g - s, s * g], dim=1))
 
     def forward(self, noisy_actions: torch.Tensor, timesteps: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        """The diffusion target (noise or velocity, config.prediction_type) [B, horizon, 2] for noisy standardised deltas [B, horizon, 2]."""
+        """The diffusion target (noise or velocity, config.prediction_type) [B, horizon, 2] for noisy standardised
+        deltas [B, horizon, 2]."""
         condition = torch.cat([context, self.time_embedding(self.time_proj(timesteps).to(context.dtype))], dim=1)
         h = self.input(noisy_actions.transpose(1, 2))
         for block in self.residual_blocks:
@@ -110,17 +127,25 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
 
     def scheduler(self) -> DDPMScheduler:
         """NoMaD's 10-step squaredcos schedule; v-prediction, and x0 clipped to the standardised actions' range."""
-        return DDPMScheduler(num_train_timesteps=NOMAD_DIFFUSION_STEPS, beta_schedule="squaredcos_cap_v2", prediction_type=self.config.prediction_type,
-                             clip_sample=True, clip_sample_range=self.clip_range)
+        return DDPMScheduler(
+            num_train_timesteps=NOMAD_DIFFUSION_STEPS,
+            beta_schedule="squaredcos_cap_v2",
+            prediction_type=self.config.prediction_type,
+            clip_sample=True,
+            clip_sample_range=self.clip_range,
+        )
 
     @property
     def clip_range(self) -> float:
-        """The largest standardised value a normalised action in [-1, 1] can take (NoMaD clips to [-1, 1] before standardising)."""
+        """The largest standardised value a normalised action in [-1, 1] can take (NoMaD clips to [-1, 1] before
+        standardising)."""
         mean, std = np.asarray(self.config.action_mean), np.asarray(self.config.action_std)
         return float(np.max(np.maximum(np.abs(1.0 - mean), np.abs(-1.0 - mean)) / std))
 
     @torch.no_grad()
-    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, seed: int = 0, temperature: float | None = None) -> np.ndarray:
+    def plan(
+        self, start_rgb: np.ndarray, goal_rgb: np.ndarray, seed: int = 0, temperature: float | None = None
+    ) -> np.ndarray:
         """Waypoints [B, horizon, 2] (waypoint units) sampled over the 10 steps from seeded noise at `temperature`
         (default: the configured one, which `swam baselines` chooses on val)."""
         self.eval()
@@ -140,24 +165,38 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
 
 
 NOMAD_PRESETS = {
-    "micro": (dict(widths=(8, 16, 16, 16), head_width=16, context_dim=32, hidden=16, num_blocks=2, image_size=(32, 32)),
-              BaselineTrainConfig(steps=20, batch_size=8, learning_rate=1e-3, warmup_steps=5, val_every=10)),
+    "micro": (
+        dict(widths=(8, 16, 16, 16), head_width=16, context_dim=32, hidden=16, num_blocks=2, image_size=(32, 32)),
+        BaselineTrainConfig(steps=20, batch_size=8, learning_rate=1e-3, warmup_steps=5, val_every=10),
+    ),
     "tiny": (dict(), BaselineTrainConfig(learning_rate=1e-3, budget_s=PRESET_BUDGET_S["tiny"])),
 }
 
 
-def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConfig, on_step: Callable[[int, float], None] | None = None,
-                val: PlanningSet | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
+def train_nomad(
+    model: NoMaDPolicy,
+    data: PlanningSet,
+    config: BaselineTrainConfig,
+    on_step: Callable[[int, float], None] | None = None,
+    val: PlanningSet | None = None,
+    on_budget: Callable[[int], None] | None = None,
+) -> dict:
     """AdamW on the epsilon objective over NoMaD's 10-step schedule, on standardised deltas (the training set's
     statistics go into the model's config); early stop on the val loss at every step of the schedule."""
     normalized = torch.from_numpy(normalize_deltas(waypoints_to_deltas(data.waypoints))).float()
     flat = normalized.reshape(-1, normalized.shape[-1])
-    model.register_to_config(action_mean=tuple(flat.mean(0).tolist()), action_std=tuple(flat.std(0).clamp_min(1e-3).tolist()))
+    model.register_to_config(
+        action_mean=tuple(flat.mean(0).tolist()), action_std=tuple(flat.std(0).clamp_min(1e-3).tolist())
+    )
     scheduler = model.scheduler()
     targets = model.standardize(normalized)
 
     def loss(clean, noise, timesteps, context):
-        target = scheduler.get_velocity(clean, noise, timesteps) if scheduler.config.prediction_type == "v_prediction" else noise
+        target = (
+            scheduler.get_velocity(clean, noise, timesteps)
+            if scheduler.config.prediction_type == "v_prediction"
+            else noise
+        )
         return nn.functional.mse_loss(model(scheduler.add_noise(clean, noise, timesteps), timesteps, context), target)
 
     def batch_loss(start, goal, rows, generator):
@@ -169,8 +208,15 @@ def train_nomad(model: NoMaDPolicy, data: PlanningSet, config: BaselineTrainConf
     def val_loss(queries: PlanningSet) -> float:
         """The diffusion loss at every step of the schedule, with the same noise at every evaluation."""
         clean = model.standardize(torch.from_numpy(normalize_deltas(waypoints_to_deltas(queries.waypoints))).float())
-        context = model.context(GNMPolicy.to_input(queries.frames[queries.start_rows]), GNMPolicy.to_input(queries.frames[queries.goal_rows]))
+        context = model.context(
+            GNMPolicy.to_input(queries.frames[queries.start_rows]),
+            GNMPolicy.to_input(queries.frames[queries.goal_rows]),
+        )
         noise = torch.randn((NOMAD_DIFFUSION_STEPS, *clean.shape), generator=torch.Generator().manual_seed(0))
-        return float(torch.stack([loss(clean, noise[t], torch.full((len(clean),), t), context) for t in range(NOMAD_DIFFUSION_STEPS)]).mean())
+        return float(
+            torch.stack(
+                [loss(clean, noise[t], torch.full((len(clean),), t), context) for t in range(NOMAD_DIFFUSION_STEPS)]
+            ).mean()
+        )
 
     return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget)

@@ -25,7 +25,13 @@ import numpy as np
 import torch
 
 from swam_pipeline.baselines.nomad import NoMaDPolicy
-from swam_pipeline.datasets.actions import HORIZON, deltas_to_waypoints, normalize_deltas, unnormalize_deltas, waypoints_to_deltas
+from swam_pipeline.datasets.actions import (
+    HORIZON,
+    deltas_to_waypoints,
+    normalize_deltas,
+    unnormalize_deltas,
+    waypoints_to_deltas,
+)
 from swam_pipeline.metrics import ssim
 from swam_pipeline.sampling import denoise, make_sampler
 from swam_pipeline.vae import decode, temporal_compression, tensor_to_rgb
@@ -72,7 +78,9 @@ class WorldModelRollouts:
 
     def __init__(self, world_model, rollout_batch: int | None = None):
         if temporal_compression(world_model.vae) != 1:
-            raise ValueError("the NWM planners decode the last latent frame alone: they need a VAE without temporal compression")
+            raise ValueError(
+                "the NWM planners decode the last latent frame alone: they need a VAE without temporal compression"
+            )
         self.world, self.rollout_batch = world_model, rollout_batch
 
     def encode(self, start_image: np.ndarray) -> torch.Tensor:
@@ -89,7 +97,18 @@ class WorldModelRollouts:
         frames, latents = [], []
         for chunk in torch.split(actions.float(), self.rollout_batch or len(actions)):
             start = start_latent.expand(len(chunk), -1, -1, -1).to(world.device)
-            out = denoise(world.model, scheduler, start, None, None, None, world.latent_frames, chunk.shape[1], generator, given_actions=chunk)
+            out = denoise(
+                world.model,
+                scheduler,
+                start,
+                None,
+                None,
+                None,
+                world.latent_frames,
+                chunk.shape[1],
+                generator,
+                given_actions=chunk,
+            )
             frames.append(tensor_to_rgb(decode(world.vae, out.rgb[:, -1:]))[:, 0])
             latents.append(out.rgb.cpu())
         return Rollouts(np.concatenate(frames), torch.cat(latents), time.perf_counter() - began)
@@ -102,18 +121,39 @@ def _actions(waypoints: np.ndarray) -> torch.Tensor:
 class NWMPlanner:
     """nwm_nomad_xN: nomad's candidates ranked by their rollouts' last frames."""
 
-    def __init__(self, policy: NoMaDPolicy, world_model, distance: Callable[[np.ndarray, np.ndarray], np.ndarray] = ssim_distance,
-                 counts: tuple[int, ...] = CANDIDATE_COUNTS, rollout_batch: int | None = None, temperature: float = 1.0):
-        """world_model: a Planner holding a `swam train --world-model` checkpoint. rollout_batch: candidates rolled out
-        together; None: all at once, 1: one after another, as the paper times them. temperature: nomad's, for the candidates."""
+    def __init__(
+        self,
+        policy: NoMaDPolicy,
+        world_model,
+        distance: Callable[[np.ndarray, np.ndarray], np.ndarray] = ssim_distance,
+        counts: tuple[int, ...] = CANDIDATE_COUNTS,
+        rollout_batch: int | None = None,
+        temperature: float = 1.0,
+    ):
+        """world_model: a Planner holding a `swam train --world-model` checkpoint. rollout_batch: candidates rolled
+        out together; None: all at once, 1: one after another, as the paper times them. temperature: nomad's, for
+        the candidates."""
         self.rollouts = WorldModelRollouts(world_model, rollout_batch)
-        self.policy, self.distance, self.counts, self.temperature = policy, distance, tuple(sorted(counts)), temperature
+        self.policy, self.distance, self.counts, self.temperature = (
+            policy,
+            distance,
+            tuple(sorted(counts)),
+            temperature,
+        )
 
-    def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_image: np.ndarray, goal_image: np.ndarray, seed: int) -> NWMResult:
-        """start_rgb, goal_rgb [1, H, W, 3] at the policy's size; start_image and goal_image [H, W, 3] at the world model's."""
+    def plan(
+        self, start_rgb: np.ndarray, goal_rgb: np.ndarray, start_image: np.ndarray, goal_image: np.ndarray, seed: int
+    ) -> NWMResult:
+        """start_rgb, goal_rgb [1, H, W, 3] at the policy's size; start_image and goal_image [H, W, 3] at the world
+        model's."""
         count = self.counts[-1]
         began = time.perf_counter()
-        candidates = self.policy.plan(np.repeat(start_rgb, count, axis=0), np.repeat(goal_rgb, count, axis=0), seed=seed, temperature=self.temperature)
+        candidates = self.policy.plan(
+            np.repeat(start_rgb, count, axis=0),
+            np.repeat(goal_rgb, count, axis=0),
+            seed=seed,
+            temperature=self.temperature,
+        )
         sampled = time.perf_counter()
         start_latent = self.rollouts.encode(start_image)
         encoded = time.perf_counter()
@@ -123,9 +163,22 @@ class NWMPlanner:
         rank_seconds = time.perf_counter() - ranked_at
         per_rollout = rolled.seconds / count
         choice = {n: int(np.argmin(distances[:n])) for n in self.counts}
-        breakdown = {n: {"sample": sampled - began, "encode": encoded - sampled, "rollouts": n * per_rollout, "rank": rank_seconds * n / count}
-                     for n in self.counts}
-        return NWMResult({n: candidates[i] for n, i in choice.items()}, {n: rolled.latents[i] for n, i in choice.items()}, breakdown, distances, per_rollout)
+        breakdown = {
+            n: {
+                "sample": sampled - began,
+                "encode": encoded - sampled,
+                "rollouts": n * per_rollout,
+                "rank": rank_seconds * n / count,
+            }
+            for n in self.counts
+        }
+        return NWMResult(
+            {n: candidates[i] for n, i in choice.items()},
+            {n: rolled.latents[i] for n, i in choice.items()},
+            breakdown,
+            distances,
+            per_rollout,
+        )
 
 
 def straight_line_prior(training_waypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -145,10 +198,21 @@ class CEMResult:
 class CEMPlanner:
     """nwm_cem: NWM's cross-entropy method over straight-line paths."""
 
-    def __init__(self, world_model, prior_mean: np.ndarray, prior_std: np.ndarray, distance: Callable[[np.ndarray, np.ndarray], np.ndarray] = ssim_distance,
-                 settings: CEMSettings = CEM_SETTINGS, rollout_batch: int | None = None, horizon: int = HORIZON):
+    def __init__(
+        self,
+        world_model,
+        prior_mean: np.ndarray,
+        prior_std: np.ndarray,
+        distance: Callable[[np.ndarray, np.ndarray], np.ndarray] = ssim_distance,
+        settings: CEMSettings = CEM_SETTINGS,
+        rollout_batch: int | None = None,
+        horizon: int = HORIZON,
+    ):
         self.rollouts = WorldModelRollouts(world_model, rollout_batch)
-        self.prior_mean, self.prior_std = np.asarray(prior_mean, np.float64), np.asarray(prior_std, np.float64) * settings.prior_scale
+        self.prior_mean, self.prior_std = (
+            np.asarray(prior_mean, np.float64),
+            np.asarray(prior_std, np.float64) * settings.prior_scale,
+        )
         self.distance, self.settings, self.horizon = distance, settings, horizon
 
     def lines(self, deltas: np.ndarray) -> np.ndarray:

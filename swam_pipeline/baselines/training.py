@@ -22,7 +22,8 @@ class BaselineTrainConfig:
     batch_size: int = 64
     learning_rate: float = 2e-3
     seed: int = 0
-    # Wall-clock seconds of training; when positive, `steps` follows from the time of the first steps (swam_pipeline.budget).
+    # Wall-clock seconds of training; when positive, `steps` follows from the time of the first steps
+    # (swam_pipeline.budget).
     budget_s: float = 0.0
     warmup_steps: int = 30
     # The val loss is measured every `val_every` steps and the weights of the best are kept (0: no val loss); training
@@ -32,13 +33,21 @@ class BaselineTrainConfig:
     patience: int = 0
 
 
-def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, to_input: Callable[[np.ndarray], torch.Tensor],
-        batch_loss: Callable[[torch.Tensor, torch.Tensor, np.ndarray, torch.Generator], torch.Tensor],
-        on_step: Callable[[int, float], None] | None = None, val: PlanningSet | None = None,
-        val_loss: Callable[[PlanningSet], float] | None = None, on_budget: Callable[[int], None] | None = None) -> dict:
-    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data`; with `val` and `val_loss`, keep the
-    weights of the best val loss (and stop early after `patience` evaluations without improvement, when it is set).
-    Returns what the training cost (steps, samples, seconds, the step whose weights were kept, whether it stopped early)."""
+def fit(
+    model: torch.nn.Module,
+    data: PlanningSet,
+    config: BaselineTrainConfig,
+    to_input: Callable[[np.ndarray], torch.Tensor],
+    batch_loss: Callable[[torch.Tensor, torch.Tensor, np.ndarray, torch.Generator], torch.Tensor],
+    on_step: Callable[[int, float], None] | None = None,
+    val: PlanningSet | None = None,
+    val_loss: Callable[[PlanningSet], float] | None = None,
+    on_budget: Callable[[int], None] | None = None,
+) -> dict:
+    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data`; with `val` and `val_loss`,
+    keep the weights of the best val loss (and stop early after `patience` evaluations without improvement, when it
+    is set). Returns what the training cost (steps, samples, seconds, the step whose weights were kept, whether it
+    stopped early)."""
     if not len(data):
         raise ValueError("no training segments")
     generator = torch.Generator().manual_seed(config.seed)
@@ -78,6 +87,15 @@ def fit(model: torch.nn.Module, data: PlanningSet, config: BaselineTrainConfig, 
         model.load_state_dict(best_state)
     model.eval()
     best_step = min(history, key=lambda item: item[1])[0] if history else step
-    return {"final_loss": loss_value, "seconds": time.perf_counter() - began, "steps": step, "batch_size": config.batch_size,
-            "samples_seen": step * config.batch_size, "budget_s": config.budget_s, "planned_steps": schedule.total, "stopped_early": stopped_early,
-            "kept_step": best_step, "best_val_loss": best if history else None}
+    return {
+        "final_loss": loss_value,
+        "seconds": time.perf_counter() - began,
+        "steps": step,
+        "batch_size": config.batch_size,
+        "samples_seen": step * config.batch_size,
+        "budget_s": config.budget_s,
+        "planned_steps": schedule.total,
+        "stopped_early": stopped_early,
+        "kept_step": best_step,
+        "best_val_loss": best if history else None,
+    }

@@ -84,13 +84,15 @@ class CameraIntrinsics:
 
 
 def draw_query_starts(lengths: dict[str, int], count: int, seed: int) -> list[tuple[str, int]]:
-    """`count` (trajectory, start) pairs drawn without replacement from every start with a goal HORIZON frames later."""
+    """`count` (trajectory, start) pairs drawn without replacement from every start with a goal HORIZON frames
+    later."""
     starts = [(name, k) for name in sorted(lengths) for k in range(lengths[name] - HORIZON)]
     return sorted(random.Random(seed).sample(starts, min(count, len(starts))))
 
 
 def carve_validation(train: list[str]) -> tuple[list[str], list[str]]:
-    """(train, val): a deterministic tenth of the training trajectories (at least one) held out for choosing; none of fewer than 3."""
+    """(train, val): a deterministic tenth of the training trajectories (at least one) held out for choosing; none
+    of fewer than 3."""
     names = sorted(train)
     count = max(1, round(VAL_FRACTION * len(names))) if len(names) >= 3 else 0
     random.Random(SPLIT_SEED + 1).shuffle(names)
@@ -106,7 +108,8 @@ def deterministic_split(names: list[str], dataset: str) -> tuple[dict[str, list[
     train, val = carve_validation(names[:cut])
     note = (
         f"no data_splits/{dataset} found: made a deterministic {TRAIN_FRACTION:.0%}/{1 - TRAIN_FRACTION:.0%} "
-        f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED}) and held {len(val)} training trajectories out as val"
+        f"train/test split of {len(names)} trajectories (seed {SPLIT_SEED}) and held {len(val)} training trajectories "
+        f"out as val"
     )
     return {"train": train, "val": val, "test": sorted(names[cut:])}, note
 
@@ -133,7 +136,9 @@ class SplitDataset:
     def camera_intrinsics(self) -> CameraIntrinsics | None:
         return None
 
-    def eval_queries(self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, split: str = "test") -> tuple[list[EvalQuery], str]:
+    def eval_queries(
+        self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, split: str = "test"
+    ) -> tuple[list[EvalQuery], str]:
         """The planning queries of `split` (val or test) and where they came from.
 
         NWM's predefined `<split>/navigation_eval.pkl` when present; otherwise `count` deterministic
@@ -143,16 +148,22 @@ class SplitDataset:
         path = self.splits_dir / split / "navigation_eval.pkl" if self.splits_dir else None
         members = set(self.trajectory_names(split))
         if path is not None and path.is_file():
-            return self._read_nwm_queries(path, {name: n for name, n in lengths.items() if name in members}), f"predefined {path}"
+            return self._read_nwm_queries(
+                path, {name: n for name, n in lengths.items() if name in members}
+            ), f"predefined {path}"
         split_lengths = {name: lengths[name] for name in sorted(members) if name in lengths}
         chosen = draw_query_starts(split_lengths, count, QUERY_SEEDS[split])
-        return [EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen], f"{len(chosen)} drawn with seed {QUERY_SEEDS[split]}"
+        return [
+            EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen
+        ], f"{len(chosen)} drawn with seed {QUERY_SEEDS[split]}"
 
     @staticmethod
     def _read_nwm_queries(path: pathlib.Path, lengths: dict[str, int]) -> list[EvalQuery]:
         entries = load_pickle(path)
         if not isinstance(entries, (list, tuple)):
-            raise InputError(path, f"expected a list of (trajectory, start, min_goal, max_goal), got {type(entries).__name__}")
+            raise InputError(
+                path, f"expected a list of (trajectory, start, min_goal, max_goal), got {type(entries).__name__}"
+            )
         queries = []
         for i, entry in enumerate(entries):
             if not (isinstance(entry, (list, tuple)) and len(entry) == 4):
@@ -160,11 +171,16 @@ class SplitDataset:
             name, start, min_goal, max_goal = entry
             start, min_goal, max_goal = int(start), int(min_goal), int(max_goal)
             if min_goal != max_goal:
-                raise InputError(path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance")
+                raise InputError(
+                    path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance"
+                )
             if name not in lengths:
                 raise InputError(path, f"entry {i}: trajectory {name!r} is not in the split of this file")
             if start + max_goal >= lengths[name]:
-                raise InputError(path, f"entry {i}: goal frame {start + max_goal} is past the end of {name} ({lengths[name]} frames)")
+                raise InputError(
+                    path,
+                    f"entry {i}: goal frame {start + max_goal} is past the end of {name} ({lengths[name]} frames)",
+                )
             queries.append(EvalQuery(f"{name}/{start}", str(name), start, start + max_goal))
         return queries
 
@@ -183,7 +199,11 @@ class GnmDataset(SplitDataset):
         self._splits = self._read_splits()
 
     def _find_splits(self, splits_root) -> pathlib.Path | None:
-        candidates = [pathlib.Path(splits_root)] if splits_root else [self.root / "data_splits", self.root.parent / "data_splits"]
+        candidates = (
+            [pathlib.Path(splits_root)]
+            if splits_root
+            else [self.root / "data_splits", self.root.parent / "data_splits"]
+        )
         for candidate in candidates:
             if (candidate / self.spec.name).is_dir():
                 return candidate / self.spec.name
@@ -203,8 +223,10 @@ class GnmDataset(SplitDataset):
                 path = self.splits_dir / split / "traj_names.txt"
                 if split == "val" and not path.is_file():
                     splits["train"], splits["val"] = carve_validation(splits["train"])
-                    self.split_note = (f"no {path}: held {len(splits['val'])} of the {len(splits['train']) + len(splits['val'])} "
-                                       f"training trajectories out as val (deterministic, seed {SPLIT_SEED + 1})")
+                    self.split_note = (
+                        f"no {path}: held {len(splits['val'])} of the {len(splits['train']) + len(splits['val'])} "
+                        f"training trajectories out as val (deterministic, seed {SPLIT_SEED + 1})"
+                    )
                     continue
                 if not path.is_file():
                     raise InputError(path, f"missing split file ({LAYOUT_HELP})")
@@ -216,7 +238,9 @@ class GnmDataset(SplitDataset):
             for first, second in (("train", "val"), ("train", "test"), ("val", "test")):
                 shared = sorted(set(splits[first]) & set(splits[second]))
                 if shared:
-                    raise InputError(self.splits_dir, f"trajectory {shared[0]!r} is in both the {first} and the {second} split")
+                    raise InputError(
+                        self.splits_dir, f"trajectory {shared[0]!r} is in both the {first} and the {second} split"
+                    )
             return splits
         names = self._all_trajectories()
         if not names:
@@ -254,7 +278,9 @@ class GnmDataset(SplitDataset):
             raise InputError(folder, "no images ({i}.jpg)")
         last = max(images)
         if last + 1 != len(position):
-            raise InputError(folder, f"images run to {last}.jpg ({last + 1} frames) but traj_data.pkl has {len(position)} poses")
+            raise InputError(
+                folder, f"images run to {last}.jpg ({last + 1} frames) but traj_data.pkl has {len(position)} poses"
+            )
         image_paths = [images.get(i) for i in range(len(position))]
         depth_paths = None
         if (folder / "depth").is_dir():
@@ -277,6 +303,13 @@ class GnmDataset(SplitDataset):
             return None
         try:
             data = json.loads(path.read_text())
-            return CameraIntrinsics(int(data["width"]), int(data["height"]), float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]))
+            return CameraIntrinsics(
+                int(data["width"]),
+                int(data["height"]),
+                float(data["fx"]),
+                float(data["fy"]),
+                float(data["cx"]),
+                float(data["cy"]),
+            )
         except (ValueError, KeyError, TypeError) as error:
             raise InputError(path, f"expected JSON with width, height, fx, fy, cx, cy ({error})") from None

@@ -16,8 +16,13 @@ from swam_pipeline.messages import decode_image, encode_jpeg
 _EXTENSIONS = {"jpeg": "jpg", "png": "png"}
 
 
-def write_trajectory(folder: pathlib.Path, images: Sequence[tuple[bytes, str] | None], position: np.ndarray, yaw: np.ndarray,
-                     depth: Sequence[np.ndarray | None] | None = None) -> None:
+def write_trajectory(
+    folder: pathlib.Path,
+    images: Sequence[tuple[bytes, str] | None],
+    position: np.ndarray,
+    yaw: np.ndarray,
+    depth: Sequence[np.ndarray | None] | None = None,
+) -> None:
     """`folder`/{i}.jpg, traj_data.pkl and depth/{i}.png; a frame that is None is left out (its pose should be NaN)."""
     folder.mkdir(parents=True)
     for i, image in enumerate(images):
@@ -36,7 +41,12 @@ def write_trajectory(folder: pathlib.Path, images: Sequence[tuple[bytes, str] | 
         pickle.dump({"position": np.asarray(position, np.float64), "yaw": np.asarray(yaw, np.float64)}, f, protocol=4)
 
 
-def write_splits(root: pathlib.Path, dataset: str, splits: dict[str, Sequence[str]], queries: Sequence[tuple[str, int, int]] | None = None) -> pathlib.Path:
+def write_splits(
+    root: pathlib.Path,
+    dataset: str,
+    splits: dict[str, Sequence[str]],
+    queries: Sequence[tuple[str, int, int]] | None = None,
+) -> pathlib.Path:
     """<root>/data_splits/<dataset>/{train,test}/traj_names.txt and, given queries (trajectory, start, goal distance),
     test/navigation_eval.pkl in NWM's (trajectory, start, min_goal, max_goal) format."""
     base = root / "data_splits" / dataset
@@ -45,7 +55,9 @@ def write_splits(root: pathlib.Path, dataset: str, splits: dict[str, Sequence[st
         (base / split / "traj_names.txt").write_text("".join(f"{name}\n" for name in splits.get(split, ())))
     if queries is not None:
         with open(base / "test" / "navigation_eval.pkl", "wb") as f:
-            pickle.dump([(name, int(start), int(distance), int(distance)) for name, start, distance in queries], f, protocol=4)
+            pickle.dump(
+                [(name, int(start), int(distance), int(distance)) for name, start, distance in queries], f, protocol=4
+            )
     return base
 
 

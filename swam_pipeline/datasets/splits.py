@@ -25,7 +25,9 @@ def check_readable(split: str) -> None:
         raise ValueError(f"unknown split {split!r}; choose one of {', '.join(SEGMENT_SPLITS)}")
     held_out = {s.strip() for s in os.environ.get(HELD_OUT_ENV, "").split(",") if s.strip()}
     if split in held_out:
-        raise HeldOutSplitError(f"the {split} split is held out in this process ({HELD_OUT_ENV}={os.environ[HELD_OUT_ENV]})")
+        raise HeldOutSplitError(
+            f"the {split} split is held out in this process ({HELD_OUT_ENV}={os.environ[HELD_OUT_ENV]})"
+        )
 
 
 def selects(segment: Segment, split: str) -> bool:

@@ -6,7 +6,14 @@ import numpy as np
 import cv2
 
 from swam_pipeline.depth import dataset, depth_anything_3, depth_anything_v2, learned  # noqa: F401  (they register themselves)
-from swam_pipeline.depth.base import BACKENDS, NORMALIZATION, DepthBackend, inverse_depth, normalize_inverse_depth, to_model_depth
+from swam_pipeline.depth.base import (
+    BACKENDS,
+    NORMALIZATION,
+    DepthBackend,
+    inverse_depth,
+    normalize_inverse_depth,
+    to_model_depth,
+)
 from swam_pipeline.errors import InputError
 
 
@@ -22,4 +29,13 @@ def colorize(normalized: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2RGB)
 
 
-__all__ = ["BACKENDS", "NORMALIZATION", "DepthBackend", "load_backend", "colorize", "inverse_depth", "normalize_inverse_depth", "to_model_depth"]
+__all__ = [
+    "BACKENDS",
+    "NORMALIZATION",
+    "DepthBackend",
+    "load_backend",
+    "colorize",
+    "inverse_depth",
+    "normalize_inverse_depth",
+    "to_model_depth",
+]

@@ -10,7 +10,8 @@ from swam_pipeline.depth.base import RELATIVE_INVERSE_DEPTH, DepthBackend, regis
 from swam_pipeline.errors import MissingResourceError
 
 WEIGHTS_HELP = (
-    "Depth Anything V2 in Hugging Face transformers layout (config.json, model.safetensors, preprocessor_config.json), "
+    "Depth Anything V2 in Hugging Face transformers layout (config.json, model.safetensors, "
+    "preprocessor_config.json), "
     "e.g. the files of depth-anything/Depth-Anything-V2-Small-hf (Apache-2.0)"
 )
 
@@ -23,7 +24,10 @@ class DepthAnythingV2(DepthBackend):
     def __init__(self, weights: str | pathlib.Path | None, device: str = "cpu"):
         folder = pathlib.Path(weights) if weights else None
         if folder is None or not (folder / "config.json").is_file():
-            raise MissingResourceError(f"{self.name}: no weights at {folder or '(none given)'}: download {WEIGHTS_HELP} and pass its folder with --weights DIR")
+            raise MissingResourceError(
+                f"{self.name}: no weights at {folder or '(none given)'}: download {WEIGHTS_HELP} and pass its folder "
+                f"with --weights DIR"
+            )
         from transformers import AutoImageProcessor, DepthAnythingForDepthEstimation
 
         self.processor = AutoImageProcessor.from_pretrained(folder)
@@ -36,5 +40,7 @@ class DepthAnythingV2(DepthBackend):
         inputs = self.processor(images=list(rgb), return_tensors="pt").to(self.device)
         with torch.no_grad():
             predicted = self.model(**inputs).predicted_depth  # [N, h, w] at the processor's resolution
-            resized = torch.nn.functional.interpolate(predicted[:, None], size=rgb.shape[1:3], mode="bicubic", align_corners=False)
+            resized = torch.nn.functional.interpolate(
+                predicted[:, None], size=rgb.shape[1:3], mode="bicubic", align_corners=False
+            )
         return resized[:, 0].float().cpu().numpy()

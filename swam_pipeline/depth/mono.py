@@ -57,7 +57,12 @@ class MonoDepthNet(ModelMixin, ConfigMixin):
             h = block(h)
             skips.append(h)
         for block, skip in zip(self.up, reversed(skips[:-1])):
-            h = block(torch.cat([nn.functional.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False), skip], dim=1))
+            h = block(
+                torch.cat(
+                    [nn.functional.interpolate(h, size=skip.shape[-2:], mode="bilinear", align_corners=False), skip],
+                    dim=1,
+                )
+            )
         # The first level already halves the resolution (the cost is in the full-size convolutions); upsampled back.
         h = nn.functional.interpolate(self.out(h), size=rgb.shape[-2:], mode="bilinear", align_corners=False)
         return MAX_INVERSE_DEPTH * torch.sigmoid(h[:, 0] - 3.0)
@@ -68,7 +73,8 @@ class MonoDepthNet(ModelMixin, ConfigMixin):
 
     @torch.no_grad()
     def predict_inverse_depth(self, rgb: np.ndarray, batch_size: int = 64) -> np.ndarray:
-        """Metric inverse depth [N, H, W] for uint8 frames [N, H, W, 3] of any size (resized to the network's and back)."""
+        """Metric inverse depth [N, H, W] for uint8 frames [N, H, W, 3] of any size (resized to the network's and
+        back)."""
         self.eval()
         device = next(self.parameters()).device
         size = tuple(self.config.image_size)
@@ -77,7 +83,9 @@ class MonoDepthNet(ModelMixin, ConfigMixin):
             chunk = rgb[i : i + batch_size]
             predicted = self(self.to_input(fit_to_size(chunk, size)).to(device))
             if predicted.shape[-2:] != chunk.shape[1:3]:
-                predicted = nn.functional.interpolate(predicted[:, None], size=chunk.shape[1:3], mode="bilinear", align_corners=False)[:, 0]
+                predicted = nn.functional.interpolate(
+                    predicted[:, None], size=chunk.shape[1:3], mode="bilinear", align_corners=False
+                )[:, 0]
             out.append(predicted.float().cpu().numpy())
         return np.concatenate(out)
 
@@ -97,14 +105,17 @@ class DepthFitConfig:
 
 
 DEPTH_FIT_PRESETS = {
-    "micro": DepthFitConfig(widths=(8, 16), image_size=(32, 32), budget_s=0.0, steps=10, batch_size=8, warmup_steps=2, val_every=5),
+    "micro": DepthFitConfig(
+        widths=(8, 16), image_size=(32, 32), budget_s=0.0, steps=10, batch_size=8, warmup_steps=2, val_every=5
+    ),
     "tiny": DepthFitConfig(),
 }
 
 
 @dataclass
 class DepthAccuracy:
-    """The field's usual terms on metric depth (pixels with a finite true depth), and the error on what the model sees."""
+    """The field's usual terms on metric depth (pixels with a finite true depth), and the error on what the model
+    sees."""
 
     abs_rel: float  # mean |d_hat - d| / d
     delta1: float  # share of pixels with max(d_hat / d, d / d_hat) < 1.25
@@ -112,8 +123,12 @@ class DepthAccuracy:
     frames: int
 
     def as_dict(self) -> dict:
-        return {"abs_rel": round(self.abs_rel, 4), "delta1": round(self.delta1, 4), "normalized_inverse_depth_mae": round(self.normalized_mae, 4),
-                "frames": self.frames}
+        return {
+            "abs_rel": round(self.abs_rel, 4),
+            "delta1": round(self.delta1, 4),
+            "normalized_inverse_depth_mae": round(self.normalized_mae, 4),
+            "frames": self.frames,
+        }
 
 
 def depth_accuracy(predicted_inverse: np.ndarray, true_depth: np.ndarray) -> DepthAccuracy:
@@ -124,16 +139,31 @@ def depth_accuracy(predicted_inverse: np.ndarray, true_depth: np.ndarray) -> Dep
     truth = true_depth[valid]
     estimate = 1.0 / np.maximum(predicted_inverse[valid], 1.0 / 1000.0)
     ratio = np.maximum(estimate / truth, truth / estimate)
-    normalized_error = np.abs(normalize_inverse_depth(predicted_inverse) - normalize_inverse_depth(inverse_depth(true_depth)))
-    return DepthAccuracy(float(np.mean(np.abs(estimate - truth) / truth)), float(np.mean(ratio < 1.25)), float(normalized_error.mean()), len(true_depth))
+    normalized_error = np.abs(
+        normalize_inverse_depth(predicted_inverse) - normalize_inverse_depth(inverse_depth(true_depth))
+    )
+    return DepthAccuracy(
+        float(np.mean(np.abs(estimate - truth) / truth)),
+        float(np.mean(ratio < 1.25)),
+        float(normalized_error.mean()),
+        len(true_depth),
+    )
 
 
-def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rgb: np.ndarray, val_depth: np.ndarray,
-              on_step: Callable[[int, float], None] | None = None) -> tuple[MonoDepthNet, dict]:
-    """Train a MonoDepthNet on frames [N, H, W, 3] uint8 and their true metric depth [N, H, W]; the weights with the best
-    val accuracy (AbsRel) are kept. Returns the model and what the fit cost and reached on val."""
+def fit_depth(
+    config: DepthFitConfig,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    val_rgb: np.ndarray,
+    val_depth: np.ndarray,
+    on_step: Callable[[int, float], None] | None = None,
+) -> tuple[MonoDepthNet, dict]:
+    """Train a MonoDepthNet on frames [N, H, W, 3] uint8 and their true metric depth [N, H, W]; the weights with the
+    best val accuracy (AbsRel) are kept. Returns the model and what the fit cost and reached on val."""
     if not len(rgb) or not len(val_rgb):
-        raise InputError("fit-depth", f"needs training and val frames with true depth ({len(rgb)} and {len(val_rgb)} found)")
+        raise InputError(
+            "fit-depth", f"needs training and val frames with true depth ({len(rgb)} and {len(val_rgb)} found)"
+        )
     torch.manual_seed(config.seed)
     model = MonoDepthNet(widths=config.widths, image_size=config.image_size)
     size = tuple(config.image_size)
@@ -141,7 +171,9 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
     targets = torch.from_numpy(np.clip(inverse_depth(fit_to_size(depth, size)), 0.0, MAX_INVERSE_DEPTH))
     val_small_rgb, val_small_depth = fit_to_size(val_rgb, size), fit_to_size(val_depth, size)
     # Choosing the weights on a spread subset keeps the evaluations cheap; the report's val figure uses every frame.
-    pick = np.unique(np.linspace(0, len(val_small_rgb) - 1, min(len(val_small_rgb), config.val_frames)).round().astype(int))
+    pick = np.unique(
+        np.linspace(0, len(val_small_rgb) - 1, min(len(val_small_rgb), config.val_frames)).round().astype(int)
+    )
     generator = torch.Generator().manual_seed(config.seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
     schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate, 0.01)
@@ -154,7 +186,10 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
         rows = torch.randint(len(inputs), (config.batch_size,), generator=generator)
         batch = inputs[rows]
         flip = torch.rand(len(rows), generator=generator) < 0.5  # a mirrored view is as likely a scene
-        batch, target = torch.where(flip[:, None, None, None], batch.flip(-1), batch), torch.where(flip[:, None, None], targets[rows].flip(-1), targets[rows])
+        batch, target = (
+            torch.where(flip[:, None, None, None], batch.flip(-1), batch),
+            torch.where(flip[:, None, None], targets[rows].flip(-1), targets[rows]),
+        )
         loss = nn.functional.l1_loss(model(batch), target)
         loss_value = take_step(optimizer, loss, step, "l1")
         if on_step is not None:
@@ -169,5 +204,12 @@ def fit_depth(config: DepthFitConfig, rgb: np.ndarray, depth: np.ndarray, val_rg
     model.load_state_dict(best_state)
     model.eval()
     best = depth_accuracy(model.predict_inverse_depth(val_small_rgb), val_small_depth)
-    return model, {"steps": step, "batch_size": config.batch_size, "seconds": round(time.perf_counter() - began, 1), "budget_s": config.budget_s,
-                   "final_loss": loss_value, "val": best.as_dict(), "parameters": sum(p.numel() for p in model.parameters())}
+    return model, {
+        "steps": step,
+        "batch_size": config.batch_size,
+        "seconds": round(time.perf_counter() - began, 1),
+        "budget_s": config.budget_s,
+        "final_loss": loss_value,
+        "val": best.as_dict(),
+        "parameters": sum(p.numel() for p in model.parameters()),
+    }

@@ -5,4 +5,13 @@ from swam_pipeline.model.presets import SWAM_PRESETS
 from swam_pipeline.model.transformer import BACKBONE_KEYS, SWAMOutput, SWAMTransformer
 from swam_pipeline.model.vgar import VGAR
 
-__all__ = ["SWAM_PRESETS", "SWAMTransformer", "SWAMOutput", "VGAR", "BACKBONE_KEYS", "swam_from_cogvideox", "load_cogvideox_transformer", "init_difference"]
+__all__ = [
+    "SWAM_PRESETS",
+    "SWAMTransformer",
+    "SWAMOutput",
+    "VGAR",
+    "BACKBONE_KEYS",
+    "swam_from_cogvideox",
+    "load_cogvideox_transformer",
+    "init_difference",
+]

@@ -1,4 +1,5 @@
-"""The configuration of one SWAM training run (LeRobot's way: one dataclass, each field documented where it is defined)."""
+"""The configuration of one SWAM training run (LeRobot's way: one dataclass, each field documented where it is
+defined)."""
 
 from __future__ import annotations
 
@@ -11,12 +12,14 @@ PREDICTION_TYPES = ("epsilon", "v_prediction")
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """How to train SWAM (or, with world_model, nwm_nomad's world model): the shape is the preset's (presets.SWAM_PRESETS),
-    what changes the model's build is passed on by model_kwargs(). Each field is documented beside it."""
+    """How to train SWAM (or, with world_model, nwm_nomad's world model): the shape is the preset's
+    (presets.SWAM_PRESETS), what changes the model's build is passed on by model_kwargs(). Each field is documented
+    beside it."""
 
     preset: str = "tiny"
     steps: int = 3000
-    # Wall-clock seconds of training; when positive, `steps` is set from the time of the first steps (swam_pipeline.budget)
+    # Wall-clock seconds of training; when positive, `steps` is set from the time of the first steps
+    # (swam_pipeline.budget)
     # so that every learned method gets the same budget on this machine. 0: train `steps` steps.
     budget_s: float = 0.0
     batch_size: int = 16
@@ -51,15 +54,18 @@ class TrainConfig:
     # GNM regresses its path: a direct signal at every noise level, where the diffusion loss needs the conditions only
     # at high noise. Segments longer than the model's horizon (variable-length training) skip it. 0: none.
     condition_loss_weight: float = 0.0
-    # The condition encoder's learning rate, as a multiple of learning_rate (a small CNN learns faster than the blocks).
+    # The condition encoder's learning rate, as a multiple of learning_rate (a small CNN learns faster than the
+    # blocks).
     condition_lr_scale: float = 1.0
     # Extra segments per step for the condition loss alone: the encoder is a small CNN on two latents, so it can see
     # many more segments per step than the transformer at little cost. 0: only the step's batch.
     condition_batch_size: int = 0
-    # The ConditionEncoder beside the transformer (the preset's condition_width); False: the action tokens read start and
+    # The ConditionEncoder beside the transformer (the preset's condition_width); False: the action tokens read start
+    # and
     # goal through the transformer alone (the swam_no_condition_encoder ablation).
     use_condition_encoder: bool = True
-    # SWAMTransformer.frame_prior: "none" diffuses the frame latents themselves, "blend" their residual from the blend of
+    # SWAMTransformer.frame_prior: "none" diffuses the frame latents themselves, "blend" their residual from the blend
+    # of
     # the start and goal latents (the goal slot's residual is zero, so the model need not learn to copy its condition).
     frame_prior: str = "none"
     # SWAMTransformer.condition_to_frames: the condition encoder's vector also modulates the frame tokens.
@@ -75,7 +81,12 @@ class TrainConfig:
             raise InputError("world model", "has no actions to regularise or refine: train it without TSR and VGAR")
 
     def model_kwargs(self) -> dict:
-        kwargs = {"use_depth": self.use_depth, "use_vgar": self.use_vgar, "rope_base_frames": self.rope_base_frames, "frame_prior": self.frame_prior,
-                  "pair_condition": self.pair_condition,
-                  "condition_to_frames": self.condition_to_frames and self.use_condition_encoder and not self.world_model}
+        kwargs = {
+            "use_depth": self.use_depth,
+            "use_vgar": self.use_vgar,
+            "rope_base_frames": self.rope_base_frames,
+            "frame_prior": self.frame_prior,
+            "pair_condition": self.pair_condition,
+            "condition_to_frames": self.condition_to_frames and self.use_condition_encoder and not self.world_model,
+        }
         return {**kwargs, "condition_width": 0} if self.world_model or not self.use_condition_encoder else kwargs

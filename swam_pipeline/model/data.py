@@ -57,20 +57,31 @@ class LatentSegments:
             target_rgb = torch.stack([self.rgb_clips[r][1:] for r in rows])
             target_depth = torch.stack([self.depth_clips[r][1:] for r in rows])
         return {
-            "target_rgb": target_rgb.float(), "target_depth": target_depth.float(),
-            "start_rgb": self.frame_rgb[start].float(), "goal_rgb": self.frame_rgb[goal].float(),
-            "start_depth": self.frame_depth[start].float(), "goal_depth": self.frame_depth[goal].float(),
-            "actions": torch.stack([self.actions[r] for r in rows]), "goal_position": self.goal_position[rows], "spacing": self.spacing[rows],
+            "target_rgb": target_rgb.float(),
+            "target_depth": target_depth.float(),
+            "start_rgb": self.frame_rgb[start].float(),
+            "goal_rgb": self.frame_rgb[goal].float(),
+            "start_depth": self.frame_depth[start].float(),
+            "goal_depth": self.frame_depth[goal].float(),
+            "actions": torch.stack([self.actions[r] for r in rows]),
+            "goal_position": self.goal_position[rows],
+            "spacing": self.spacing[rows],
         }
 
     def ends(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Start and goal latents and actions only (any lengths' actions cut to the shortest), for the condition loss."""
+        """Start and goal latents and actions only (any lengths' actions cut to the shortest), for the condition
+        loss."""
         rows = rows.tolist()
         start = torch.tensor([self.frames[r][0] for r in rows])
         goal = torch.tensor([self.frames[r][-1] for r in rows])
         steps = min(len(self.actions[r]) for r in rows)
-        return {"start_rgb": self.frame_rgb[start].float(), "goal_rgb": self.frame_rgb[goal].float(), "start_depth": self.frame_depth[start].float(),
-                "goal_depth": self.frame_depth[goal].float(), "actions": torch.stack([self.actions[r][:steps] for r in rows])}
+        return {
+            "start_rgb": self.frame_rgb[start].float(),
+            "goal_rgb": self.frame_rgb[goal].float(),
+            "start_depth": self.frame_depth[start].float(),
+            "goal_depth": self.frame_depth[goal].float(),
+            "actions": torch.stack([self.actions[r][:steps] for r in rows]),
+        }
 
 
 def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments:
@@ -87,7 +98,18 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
         if not (np.isfinite(r).all() and np.isfinite(d).all()):
             raise InputError(f"{reader.paths[0]} /latents/frame at {stamp} ns", "non-finite latents")
     row_of = {stamp: row for row, stamp in enumerate(stamps)}
-    ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = [], [], [], [], [], [], [], [], [], []
+    ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = (
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+    )
     for record in reader.messages([channels.LATENT_SEGMENT.topic]):
         message = record.message
         if not selects(message.segment, split):
@@ -95,7 +117,9 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
         try:
             frames.append([row_of[from_timestamp(s)] for s in message.frame_stamps])
         except KeyError as missing:
-            raise InputError(f"{reader.paths[0]} segment {message.segment.id}", f"frame at {missing} ns has no latent record") from None
+            raise InputError(
+                f"{reader.paths[0]} segment {message.segment.id}", f"frame at {missing} ns has no latent record"
+            ) from None
         ids.append(message.segment.id)
         segments.append(message.segment)
         stamps_of.append([from_timestamp(s) for s in message.frame_stamps])
@@ -110,9 +134,18 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
             depth_clips.append(from_tensor(message.depth_clip))
     if not ids:
         raise InputError(reader.paths[0], f"no {split} segments in the latent cache")
-    clips = (lambda arrays: [torch.from_numpy(np.array(a)) for a in arrays] if arrays else None)
+    clips = lambda arrays: [torch.from_numpy(np.array(a)) for a in arrays] if arrays else None
     return LatentSegments(
-        ids, torch.from_numpy(np.stack(rgb)), torch.from_numpy(np.stack(depth)), [torch.tensor(f) for f in frames],
-        [torch.tensor(a, dtype=torch.float32) for a in actions], torch.tensor(goals, dtype=torch.float32), torch.tensor(spacing, dtype=torch.float32),
-        clips(rgb_clips), clips(depth_clips), starts, segments, stamps_of,
+        ids,
+        torch.from_numpy(np.stack(rgb)),
+        torch.from_numpy(np.stack(depth)),
+        [torch.tensor(f) for f in frames],
+        [torch.tensor(a, dtype=torch.float32) for a in actions],
+        torch.tensor(goals, dtype=torch.float32),
+        torch.tensor(spacing, dtype=torch.float32),
+        clips(rgb_clips),
+        clips(depth_clips),
+        starts,
+        segments,
+        stamps_of,
     )

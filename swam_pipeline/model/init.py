@@ -27,17 +27,37 @@ def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransform
         raise InputError(folder, f"not a loadable CogVideoXTransformer3DModel ({error})") from None
 
 
-def swam_from_cogvideox(backbone: CogVideoXTransformer3DModel, use_depth: bool = True, use_vgar: bool = True, horizon: int = 8, condition_width: int = 128,
-                        **overrides) -> SWAMTransformer:
+def swam_from_cogvideox(
+    backbone: CogVideoXTransformer3DModel,
+    use_depth: bool = True,
+    use_vgar: bool = True,
+    horizon: int = 8,
+    condition_width: int = 128,
+    **overrides,
+) -> SWAMTransformer:
     """A SWAM model holding `backbone`'s weights; the input channels CogVideoX lacks start at zero."""
     config = backbone.config
     if config.patch_size_t is not None or config.use_learned_positional_embeddings or config.ofs_embed_dim:
-        raise InputError("--init-from", "CogVideoX 1.5 (temporal patches, ofs) and learned positional embeddings are not supported; use CogVideoX-2b or -5b")
+        raise InputError(
+            "--init-from",
+            "CogVideoX 1.5 (temporal patches, ofs) and learned positional embeddings are not supported; use "
+            "CogVideoX-2b or -5b",
+        )
     latent_channels = config.out_channels or config.in_channels
     if config.in_channels not in (latent_channels, 2 * latent_channels):
-        raise InputError("--init-from", f"in_channels {config.in_channels}: expected {latent_channels} (T2V) or {2 * latent_channels} (I2V)")
-    model = SWAMTransformer(latent_channels=latent_channels, horizon=horizon, use_depth=use_depth, use_vgar=use_vgar, condition_width=condition_width,
-                            **{key: config[key] for key in BACKBONE_KEYS}, **overrides)
+        raise InputError(
+            "--init-from",
+            f"in_channels {config.in_channels}: expected {latent_channels} (T2V) or {2 * latent_channels} (I2V)",
+        )
+    model = SWAMTransformer(
+        latent_channels=latent_channels,
+        horizon=horizon,
+        use_depth=use_depth,
+        use_vgar=use_vgar,
+        condition_width=condition_width,
+        **{key: config[key] for key in BACKBONE_KEYS},
+        **overrides,
+    )
     state = backbone.state_dict()
     target = model.backbone.state_dict()
     patch = state.pop("patch_embed.proj.weight")
@@ -51,7 +71,9 @@ def swam_from_cogvideox(backbone: CogVideoXTransformer3DModel, use_depth: bool =
 
 
 @torch.no_grad()
-def init_difference(backbone: CogVideoXTransformer3DModel, model: SWAMTransformer, seed: int = 0, num_frames: int | None = None) -> float:
+def init_difference(
+    backbone: CogVideoXTransformer3DModel, model: SWAMTransformer, seed: int = 0, num_frames: int | None = None
+) -> float:
     """Largest |RGB output of SWAM - output of CogVideoX| for one random input with SWAM's new inputs at zero.
 
     The new inputs are the depth streams, the goal slot of the condition and the actions; for an
@@ -66,7 +88,11 @@ def init_difference(backbone: CogVideoXTransformer3DModel, model: SWAMTransforme
         frames = (config.sample_frames - 1) // config.temporal_compression_ratio + 1
     height, width = config.sample_height, config.sample_width
     noisy = torch.randn(1, frames, channels, height, width, generator=generator)
-    start = torch.randn(1, channels, height, width, generator=generator) if config.in_channels == 2 * channels else torch.zeros(1, channels, height, width)
+    start = (
+        torch.randn(1, channels, height, width, generator=generator)
+        if config.in_channels == 2 * channels
+        else torch.zeros(1, channels, height, width)
+    )
     condition = torch.zeros_like(noisy)
     condition[:, 0] = start
     timestep = torch.tensor([int(torch.randint(0, 1000, (1,), generator=generator))])
@@ -79,9 +105,19 @@ def init_difference(backbone: CogVideoXTransformer3DModel, model: SWAMTransforme
         reference.load_state_dict(backbone.state_dict(), strict=False)
     reference_input = noisy if config.in_channels == channels else torch.cat([noisy, condition], dim=2)
     text = torch.zeros(1, model.config.horizon, config.text_embed_dim)
-    expected = reference.eval()(hidden_states=reference_input, encoder_hidden_states=text, timestep=timestep, image_rotary_emb=rotary).sample
+    expected = reference.eval()(
+        hidden_states=reference_input, encoder_hidden_states=text, timestep=timestep, image_rotary_emb=rotary
+    ).sample
 
     actions = torch.randn(1, model.config.horizon, model.config.action_dim, generator=generator)
     depth = torch.zeros_like(noisy) if model.config.use_depth else None
-    output = model.eval()(noisy, condition, actions, timestep, depth, torch.zeros_like(noisy) if depth is not None else None, image_rotary_emb=rotary)
+    output = model.eval()(
+        noisy,
+        condition,
+        actions,
+        timestep,
+        depth,
+        torch.zeros_like(noisy) if depth is not None else None,
+        image_rotary_emb=rotary,
+    )
     return float((output.rgb - expected).abs().max())

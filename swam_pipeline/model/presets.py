@@ -14,34 +14,105 @@ from swam_pipeline.model.config import TrainConfig
 
 SWAM_PRESETS: dict[str, dict] = {
     # Latents of the micro VAE: 4 channels, 8x8.
-    "micro": dict(latent_channels=4, num_attention_heads=2, attention_head_dim=16, time_embed_dim=32, text_embed_dim=32, num_layers=2,
-                  sample_width=8, sample_height=8, sample_frames=8, condition_width=8),
+    "micro": dict(
+        latent_channels=4,
+        num_attention_heads=2,
+        attention_head_dim=16,
+        time_embed_dim=32,
+        text_embed_dim=32,
+        num_layers=2,
+        sample_width=8,
+        sample_height=8,
+        sample_frames=8,
+        condition_width=8,
+    ),
     # Latents of the tiny VAE: 8 channels, 16x16 (64x64 frames); 4x4 patches keep 16 tokens per frame, each
     # carrying 4 streams x 8 channels x 16 pixels.
-    "tiny": dict(latent_channels=8, num_attention_heads=4, attention_head_dim=32, time_embed_dim=128, text_embed_dim=128, num_layers=4,
-                 sample_width=16, sample_height=16, sample_frames=8, patch_size=4, condition_width=32),
+    "tiny": dict(
+        latent_channels=8,
+        num_attention_heads=4,
+        attention_head_dim=32,
+        time_embed_dim=128,
+        text_embed_dim=128,
+        num_layers=4,
+        sample_width=16,
+        sample_height=16,
+        sample_frames=8,
+        patch_size=4,
+        condition_width=32,
+    ),
     # THUDM/CogVideoX-2b's transformer: sincos positions, 4x temporal VAE, 480x720 frames.
-    "cogvideox-2b": dict(latent_channels=16, num_attention_heads=30, attention_head_dim=64, time_embed_dim=512, text_embed_dim=4096, num_layers=30,
-                         sample_width=90, sample_height=60, sample_frames=49, temporal_compression_ratio=4, use_rotary_positional_embeddings=False,
-                         condition_width=128),
+    "cogvideox-2b": dict(
+        latent_channels=16,
+        num_attention_heads=30,
+        attention_head_dim=64,
+        time_embed_dim=512,
+        text_embed_dim=4096,
+        num_layers=30,
+        sample_width=90,
+        sample_height=60,
+        sample_frames=49,
+        temporal_compression_ratio=4,
+        use_rotary_positional_embeddings=False,
+        condition_width=128,
+    ),
     # THUDM/CogVideoX-5b's transformer: rotary positions.
-    "cogvideox-5b": dict(latent_channels=16, num_attention_heads=48, attention_head_dim=64, time_embed_dim=512, text_embed_dim=4096, num_layers=42,
-                         sample_width=90, sample_height=60, sample_frames=49, temporal_compression_ratio=4, use_rotary_positional_embeddings=True,
-                         condition_width=128),
+    "cogvideox-5b": dict(
+        latent_channels=16,
+        num_attention_heads=48,
+        attention_head_dim=64,
+        time_embed_dim=512,
+        text_embed_dim=4096,
+        num_layers=42,
+        sample_width=90,
+        sample_height=60,
+        sample_frames=49,
+        temporal_compression_ratio=4,
+        use_rotary_positional_embeddings=True,
+        condition_width=128,
+    ),
 }
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
-    "micro": TrainConfig(preset="micro", steps=6, batch_size=4, warmup_steps=2, checkpoint_every=3, learning_rate=1e-3,
-                         condition_loss_weight=1.0, condition_batch_size=8),
-    # v-prediction: an epsilon model's error at large t, divided by sqrt(alpha_bar), turned DDIM samples into noise. The
+    "micro": TrainConfig(
+        preset="micro",
+        steps=6,
+        batch_size=4,
+        warmup_steps=2,
+        checkpoint_every=3,
+        learning_rate=1e-3,
+        condition_loss_weight=1.0,
+        condition_batch_size=8,
+    ),
+    # v-prediction: an epsilon model's error at large t, divided by sqrt(alpha_bar), turned DDIM samples into noise.
+    # The
     # condition loss, its learning-rate scale and extra segments make the action tokens read start and goal. The
     # measurements behind both: docs/results.md.
-    "tiny": TrainConfig(preset="tiny", steps=1500, budget_s=PRESET_BUDGET_S["tiny"], batch_size=16, warmup_steps=100, checkpoint_every=250, learning_rate=3e-4,
-                        prediction_type="v_prediction", condition_loss_weight=1.0, condition_lr_scale=5.0, condition_batch_size=64),
+    "tiny": TrainConfig(
+        preset="tiny",
+        steps=1500,
+        budget_s=PRESET_BUDGET_S["tiny"],
+        batch_size=16,
+        warmup_steps=100,
+        checkpoint_every=250,
+        learning_rate=3e-4,
+        prediction_type="v_prediction",
+        condition_loss_weight=1.0,
+        condition_lr_scale=5.0,
+        condition_batch_size=64,
+    ),
 }
 
 # nwm_nomad's world model: SWAM's backbone and preset, RGB only, under SWAM's training budget.
 WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
-    name: dataclasses.replace(config, world_model=True, use_depth=False, use_tsr=False, use_vgar=False, condition_loss_weight=0.0, condition_batch_size=0)
+    name: dataclasses.replace(
+        config,
+        world_model=True,
+        use_depth=False,
+        use_tsr=False,
+        use_vgar=False,
+        condition_loss_weight=0.0,
+        condition_batch_size=0,
+    )
     for name, config in TRAIN_PRESETS.items()
 }

@@ -1,11 +1,11 @@
 """Training SWAM: the joint DDPM objective, TSR, checkpoints that resume exactly, data parallelism.
 
 Objective (the paper's Sec. 3.4): the DDPM objective, epsilon or v prediction, on everything
-diffused (RGB latents, depth latents, actions; each modality's mean squared error, summed, so that 16 action numbers weigh as
-much as thousands of latent numbers), plus lambda_TSR * ||p_hat_N - p_G|| / N, where p_hat_N sums
-the x0 estimates of the actions in waypoint units and p_G is the true goal position. With VGAR,
-its action head regresses the clean actions from the final-layer tokens (detached by default:
-`vgar_stop_gradient`), and its output is the x0 estimate TSR sees.
+diffused (RGB latents, depth latents, actions; each modality's mean squared error, summed, so that
+16 action numbers weigh as much as thousands of latent numbers), plus lambda_TSR * ||p_hat_N - p_G||
+/ N, where p_hat_N sums the x0 estimates of the actions in waypoint units and p_G is the true goal
+position. With VGAR, its action head regresses the clean actions from the final-layer tokens
+(detached by default: `vgar_stop_gradient`), and its output is the x0 estimate TSR sees.
 
 Exact resumption: the batch of step s and every random draw in it come from generators seeded
 by (seed, s), so a run killed after its last checkpoint and restarted repeats the same steps.
@@ -48,7 +48,12 @@ TRAINING_FORMAT = 5
 def make_scheduler(config: TrainConfig) -> DDPMScheduler:
     if config.prediction_type not in PREDICTION_TYPES:
         raise InputError(f"prediction type {config.prediction_type}", f"choose one of {', '.join(PREDICTION_TYPES)}")
-    return DDPMScheduler(num_train_timesteps=config.num_train_timesteps, beta_schedule=config.beta_schedule, prediction_type=config.prediction_type, clip_sample=False)
+    return DDPMScheduler(
+        num_train_timesteps=config.num_train_timesteps,
+        beta_schedule=config.beta_schedule,
+        prediction_type=config.prediction_type,
+        clip_sample=False,
+    )
 
 
 def unnormalize(actions: torch.Tensor) -> torch.Tensor:
@@ -57,7 +62,9 @@ def unnormalize(actions: torch.Tensor) -> torch.Tensor:
     return (actions + 1.0) / 2.0 * (high - low) + low
 
 
-def clean_estimate(scheduler: DDPMScheduler, noisy: torch.Tensor, prediction: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+def clean_estimate(
+    scheduler: DDPMScheduler, noisy: torch.Tensor, prediction: torch.Tensor, timesteps: torch.Tensor
+) -> torch.Tensor:
     """The clean sample the model's prediction implies, per batch element:
     epsilon: (x_t - sqrt(1 - a_t) eps) / sqrt(a_t); v: sqrt(a_t) x_t - sqrt(1 - a_t) v."""
     alpha_bar = scheduler.alphas_cumprod.to(noisy.device)[timesteps].reshape(-1, *([1] * (noisy.dim() - 1)))
@@ -66,7 +73,9 @@ def clean_estimate(scheduler: DDPMScheduler, noisy: torch.Tensor, prediction: to
     return (noisy - (1 - alpha_bar).sqrt() * prediction) / alpha_bar.sqrt()
 
 
-def diffusion_target(scheduler: DDPMScheduler, clean: torch.Tensor, noise: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+def diffusion_target(
+    scheduler: DDPMScheduler, clean: torch.Tensor, noise: torch.Tensor, timesteps: torch.Tensor
+) -> torch.Tensor:
     """What the model is trained to predict: the noise, or the velocity sqrt(a_t) eps - sqrt(1 - a_t) x_0."""
     if scheduler.config.prediction_type == "v_prediction":
         return scheduler.get_velocity(clean, noise, timesteps)
@@ -97,20 +106,42 @@ class Noised:
         return diffused if self.prior[name] is None else diffused + self.prior[name]
 
 
-def noise_batch(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, timesteps: torch.Tensor, generator: torch.Generator,
-                use_depth: bool, world_model: bool = False) -> Noised:
-    """Noise a batch of segments at `timesteps` as training does (the random draws in a fixed order, from `generator`)."""
+def noise_batch(
+    model: SWAMTransformer,
+    scheduler: DDPMScheduler,
+    batch: dict,
+    timesteps: torch.Tensor,
+    generator: torch.Generator,
+    use_depth: bool,
+    world_model: bool = False,
+) -> Noised:
+    """Noise a batch of segments at `timesteps` as training does (the random draws in a fixed order, from
+    `generator`)."""
     frames = batch["target_rgb"].shape[1]
     goal = None if world_model else batch["goal_rgb"]
     prior = {"rgb": model.frame_prior(batch["start_rgb"], goal, frames), "depth": None}
-    clean = {"rgb": batch["target_rgb"] if prior["rgb"] is None else batch["target_rgb"] - prior["rgb"], "depth": None,
-             "actions": model.standardize_actions(batch["actions"])}
-    noise = {"rgb": torch.randn(batch["target_rgb"].shape, generator=generator), "actions": torch.randn(batch["actions"].shape, generator=generator),
-             "depth": None}
-    inputs = {"noisy_rgb": scheduler.add_noise(clean["rgb"], noise["rgb"], timesteps),
-              "rgb_condition": model.conditions(batch["start_rgb"], torch.zeros_like(batch["goal_rgb"]) if world_model else batch["goal_rgb"], frames),
-              "noisy_actions": clean["actions"] if world_model else scheduler.add_noise(clean["actions"], noise["actions"], timesteps),
-              "timestep": timesteps, "noisy_depth": None, "depth_condition": None}
+    clean = {
+        "rgb": batch["target_rgb"] if prior["rgb"] is None else batch["target_rgb"] - prior["rgb"],
+        "depth": None,
+        "actions": model.standardize_actions(batch["actions"]),
+    }
+    noise = {
+        "rgb": torch.randn(batch["target_rgb"].shape, generator=generator),
+        "actions": torch.randn(batch["actions"].shape, generator=generator),
+        "depth": None,
+    }
+    inputs = {
+        "noisy_rgb": scheduler.add_noise(clean["rgb"], noise["rgb"], timesteps),
+        "rgb_condition": model.conditions(
+            batch["start_rgb"], torch.zeros_like(batch["goal_rgb"]) if world_model else batch["goal_rgb"], frames
+        ),
+        "noisy_actions": clean["actions"]
+        if world_model
+        else scheduler.add_noise(clean["actions"], noise["actions"], timesteps),
+        "timestep": timesteps,
+        "noisy_depth": None,
+        "depth_condition": None,
+    }
     if use_depth:
         noise["depth"] = torch.randn(batch["target_depth"].shape, generator=generator)
         prior["depth"] = model.frame_prior(batch["start_depth"], batch["goal_depth"], frames)
@@ -120,7 +151,9 @@ def noise_batch(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, t
     return Noised(timesteps, inputs, clean, noise, prior)
 
 
-def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, config: TrainConfig, generator: torch.Generator) -> dict[str, torch.Tensor]:
+def compute_losses(
+    model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, config: TrainConfig, generator: torch.Generator
+) -> dict[str, torch.Tensor]:
     size = batch["target_rgb"].shape[0]
     timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (size,), generator=generator)
     noised = noise_batch(model, scheduler, batch, timesteps, generator, config.use_depth, config.world_model)
@@ -136,15 +169,23 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
     mse = torch.nn.functional.mse_loss
     target = functools.partial(diffusion_target, scheduler, timesteps=timesteps)
     losses = {"rgb": mse(out.rgb.float(), target(noised.clean["rgb"], noised.noise["rgb"]))}
-    losses["actions"] = torch.zeros(()) if config.world_model else mse(out.actions.float(), target(actions, noised.noise["actions"]))
-    losses["depth"] = mse(out.depth.float(), target(noised.clean["depth"], noised.noise["depth"])) if config.use_depth else torch.zeros(())
+    losses["actions"] = (
+        torch.zeros(()) if config.world_model else mse(out.actions.float(), target(actions, noised.noise["actions"]))
+    )
+    losses["depth"] = (
+        mse(out.depth.float(), target(noised.clean["depth"], noised.noise["depth"]))
+        if config.use_depth
+        else torch.zeros(())
+    )
     losses["vgar"] = mse(refined.float(), actions) if refined is not None else torch.zeros(())
     if config.use_tsr:
         if refined is not None:
             clean = refined.float()
         else:
             clean = clean_estimate(scheduler, noisy_actions, out.actions.float(), timesteps)
-        losses["tsr"] = trajectory_scale_loss(model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"])
+        losses["tsr"] = trajectory_scale_loss(
+            model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"]
+        )
     else:
         losses["tsr"] = torch.zeros(())
     losses["condition"] = torch.zeros(())
@@ -152,13 +193,19 @@ def compute_losses(model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict
         vectors, targets = out.condition[:, 0].float(), actions
         extra = batch.get("condition_batch")
         if extra is not None and extra["actions"].shape[1] == model.config.horizon:
-            extra_vectors = model.encode_conditions(extra["start_rgb"], extra["goal_rgb"], extra["start_depth"], extra["goal_depth"])
+            extra_vectors = model.encode_conditions(
+                extra["start_rgb"], extra["goal_rgb"], extra["start_depth"], extra["goal_depth"]
+            )
             vectors = torch.cat([vectors, extra_vectors[:, 0].float()])
             targets = torch.cat([targets, model.standardize_actions(extra["actions"])])
         losses["condition"] = mse(model.condition_head(vectors).view(targets.shape), targets)
-    losses["total"] = (config.frame_loss_weight * (losses["rgb"] + losses["depth"]) + config.action_loss_weight * losses["actions"] + losses["vgar"]
-                       + config.lambda_tsr * losses["tsr"]
-                       + config.condition_loss_weight * losses["condition"])
+    losses["total"] = (
+        config.frame_loss_weight * (losses["rgb"] + losses["depth"])
+        + config.action_loss_weight * losses["actions"]
+        + losses["vgar"]
+        + config.lambda_tsr * losses["tsr"]
+        + config.condition_loss_weight * losses["condition"]
+    )
     return losses
 
 
@@ -166,7 +213,9 @@ def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, rank]).generate_state(1)[0]))
 
 
-def batch_rows(lengths: dict[int, torch.Tensor], config: TrainConfig, step: int, rank: int = 0, world: int = 1) -> torch.Tensor:
+def batch_rows(
+    lengths: dict[int, torch.Tensor], config: TrainConfig, step: int, rank: int = 0, world: int = 1
+) -> torch.Tensor:
     """This rank's rows of step `step`; the global batch is split by rank.
 
     One segment length: epochs are seeded permutations of all segments. Several (variable-length
@@ -196,7 +245,12 @@ def learning_rate(config: TrainConfig, step: int) -> float:
 
 def parameter_groups(model: SWAMTransformer, config: TrainConfig) -> list[dict]:
     """The condition encoder and its head at condition_lr_scale times the learning rate, the rest at 1."""
-    scaled = [p for module in (model.condition_encoder, model.condition_head) if module is not None for p in module.parameters()]
+    scaled = [
+        p
+        for module in (model.condition_encoder, model.condition_head)
+        if module is not None
+        for p in module.parameters()
+    ]
     ids = {id(p) for p in scaled}
     groups = [{"params": [p for p in model.parameters() if id(p) not in ids], "lr_scale": 1.0}]
     return groups + ([{"params": scaled, "lr_scale": config.condition_lr_scale}] if scaled else [])
@@ -208,33 +262,62 @@ def action_statistics(data: LatentSegments) -> dict[str, list[float]]:
     return {"action_mean": actions.mean(0).tolist(), "action_std": actions.std(0).clamp_min(1e-3).tolist()}
 
 
-def build_model(config: TrainConfig, latent_channels: int, init_from: SWAMTransformer | None = None, action_stats: dict | None = None) -> SWAMTransformer:
+def build_model(
+    config: TrainConfig,
+    latent_channels: int,
+    init_from: SWAMTransformer | None = None,
+    action_stats: dict | None = None,
+) -> SWAMTransformer:
     if init_from is not None:
         return init_from
     shape = SWAMTransformer.load_config_from_preset(config.preset)
     if shape["latent_channels"] != latent_channels:
-        raise InputError(f"preset {config.preset}", f"expects {shape['latent_channels']}-channel latents but the cache holds {latent_channels}-channel ones (use the matching VAE preset)")
+        raise InputError(
+            f"preset {config.preset}",
+            f"expects {shape['latent_channels']}-channel latents but the cache holds {latent_channels}-channel ones "
+            f"(use the matching VAE preset)",
+        )
     torch.manual_seed(config.seed)
     return SWAMTransformer(**{**shape, **config.model_kwargs(), **(action_stats or {})})
 
 
 def training_report(config: TrainConfig, steps: int, seconds: float) -> dict:
     """What a training run cost, in the terms every learned method's report uses."""
-    return {"steps": steps, "batch_size": config.batch_size, "samples_seen": steps * config.batch_size,
-            "condition_samples_seen": steps * config.condition_batch_size if config.condition_loss_weight else 0,
-            "seconds": round(seconds, 1), "budget_s": config.budget_s, "stopped_early": False}
+    return {
+        "steps": steps,
+        "batch_size": config.batch_size,
+        "samples_seen": steps * config.batch_size,
+        "condition_samples_seen": steps * config.condition_batch_size if config.condition_loss_weight else 0,
+        "seconds": round(seconds, 1),
+        "budget_s": config.budget_s,
+        "stopped_early": False,
+    }
 
 
-def save_checkpoint(folder: pathlib.Path, model: SWAMTransformer, scheduler: DDPMScheduler, optimizer, step: int, config: TrainConfig,
-                    write_extras: Callable[[pathlib.Path, int], None] | None = None, seconds: float = 0.0) -> None:
-    """Write the checkpoint atomically: the folder is replaced only once it is complete (and never by non-finite weights)."""
+def save_checkpoint(
+    folder: pathlib.Path,
+    model: SWAMTransformer,
+    scheduler: DDPMScheduler,
+    optimizer,
+    step: int,
+    config: TrainConfig,
+    write_extras: Callable[[pathlib.Path, int], None] | None = None,
+    seconds: float = 0.0,
+) -> None:
+    """Write the checkpoint atomically: the folder is replaced only once it is complete (and never by non-finite
+    weights)."""
     for name, parameter in model.named_parameters():
         if not torch.isfinite(parameter).all():
-            raise TrainingDiverged(f"step {step}: parameter {name} is not finite; the checkpoint at {folder} was left as it was")
+            raise TrainingDiverged(
+                f"step {step}: parameter {name} is not finite; the checkpoint at {folder} was left as it was"
+            )
     with atomic_folder(folder) as staging:
         model.save_pretrained(staging / MODEL_DIR)
         scheduler.save_pretrained(staging / SCHEDULER_DIR)
-        torch.save({"step": step, "total_steps": config.steps, "seconds": seconds, "optimizer": optimizer.state_dict()}, staging / STATE_FILE)
+        torch.save(
+            {"step": step, "total_steps": config.steps, "seconds": seconds, "optimizer": optimizer.state_dict()},
+            staging / STATE_FILE,
+        )
         (staging / CONFIG_FILE).write_text(json.dumps(asdict(config), indent=2))
         (staging / TRAIN_REPORT_FILE).write_text(json.dumps(training_report(config, step, seconds), indent=2))
         if write_extras:
@@ -272,9 +355,16 @@ class StepRecord:
     grad_norm: float
 
 
-def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, checkpoint: pathlib.Path, resume: bool = True,
-          on_step: Callable[[StepRecord], None] | None = None, write_extras: Callable[[pathlib.Path, int], None] | None = None,
-          on_budget: Callable[[int], None] | None = None) -> SWAMTransformer:
+def train(
+    model: SWAMTransformer,
+    data: LatentSegments,
+    config: TrainConfig,
+    checkpoint: pathlib.Path,
+    resume: bool = True,
+    on_step: Callable[[StepRecord], None] | None = None,
+    write_extras: Callable[[pathlib.Path, int], None] | None = None,
+    on_budget: Callable[[int], None] | None = None,
+) -> SWAMTransformer:
     """Train `model` for config.steps (or config.budget_s seconds: on_budget(steps) is told the count once measured),
     checkpointing to `checkpoint`; continues a matching checkpoint there."""
     distributed = dist.is_available() and dist.is_initialized()
@@ -287,7 +377,9 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
     optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.learning_rate, eps=config.adam_eps)
     start, seconds_before = 0, 0.0
     if rank == 0:
-        recover_folder(checkpoint)  # a checkpoint swap a kill interrupted: the complete checkpoint is put back before resuming
+        recover_folder(
+            checkpoint
+        )  # a checkpoint swap a kill interrupted: the complete checkpoint is put back before resuming
     if distributed:
         dist.barrier()
     state = load_training_state(checkpoint, config) if resume else None
@@ -296,7 +388,11 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         seconds_before = float(state["seconds"])
         if config.budget_s and on_budget is not None and rank == 0:
             on_budget(config.steps)
-    budget = StepBudget(config.budget_s, minimum_steps=config.warmup_steps + 1) if config.budget_s and state is None else None
+    budget = (
+        StepBudget(config.budget_s, minimum_steps=config.warmup_steps + 1)
+        if config.budget_s and state is None
+        else None
+    )
     if state is not None and state["step"] >= config.steps:
         model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
         return model.eval()
@@ -306,11 +402,16 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         start = int(state["step"])
     lengths = data.lengths
     if len(lengths) > 1 and not (model.config.use_rotary_positional_embeddings and model.config.rope_base_frames):
-        raise InputError("variable-length segments", "need rotary positions with interpolation (--variable-length sets rope_base_frames)")
+        raise InputError(
+            "variable-length segments",
+            "need rotary positions with interpolation (--variable-length sets rope_base_frames)",
+        )
     wrapped = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
     model.train()
     if budget is not None:
-        config = dataclasses.replace(config, steps=max(config.steps, budget.calibration_steps + 1, config.warmup_steps + 1))
+        config = dataclasses.replace(
+            config, steps=max(config.steps, budget.calibration_steps + 1, config.warmup_steps + 1)
+        )
     loop_began = time.perf_counter()
     step = start
     while step < config.steps:
@@ -319,7 +420,11 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
         batch = data.batch(batch_rows(lengths, config, step, rank, world))
         if config.condition_loss_weight and config.condition_batch_size:
-            extra_rows = torch.randint(len(data), (config.condition_batch_size // world,), generator=_step_generator(config.seed + 1, step, rank))
+            extra_rows = torch.randint(
+                len(data),
+                (config.condition_batch_size // world,),
+                generator=_step_generator(config.seed + 1, step, rank),
+            )
             batch["condition_batch"] = data.ends(extra_rows)
         forward = _Forward(wrapped, model) if distributed else model
         losses = compute_losses(forward, scheduler, batch, config, _step_generator(config.seed, step, rank))
@@ -330,7 +435,15 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
         optimizer.step()
         elapsed = time.perf_counter() - began
         if on_step and rank == 0:
-            on_step(StepRecord(step, {k: v.item() for k, v in losses.items()}, optimizer.param_groups[0]["lr"], config.batch_size / elapsed, grad_norm))
+            on_step(
+                StepRecord(
+                    step,
+                    {k: v.item() for k, v in losses.items()},
+                    optimizer.param_groups[0]["lr"],
+                    config.batch_size / elapsed,
+                    grad_norm,
+                )
+            )
         if budget is not None and (total := budget.record(step, elapsed)) is not None:
             if distributed:  # every rank takes rank 0's count
                 count = torch.tensor([total])
@@ -341,7 +454,16 @@ def train(model: SWAMTransformer, data: LatentSegments, config: TrainConfig, che
                 on_budget(total)
         done = step + 1
         if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
-            save_checkpoint(checkpoint, model, scheduler, optimizer, done, config, write_extras, seconds_before + time.perf_counter() - loop_began)
+            save_checkpoint(
+                checkpoint,
+                model,
+                scheduler,
+                optimizer,
+                done,
+                config,
+                write_extras,
+                seconds_before + time.perf_counter() - loop_began,
+            )
         if distributed:
             dist.barrier()
         step = done

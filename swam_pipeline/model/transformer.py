@@ -14,10 +14,11 @@ One token sequence holds both modalities (the paper's Sec. 3.2):
 
 The conditions also reach the action tokens directly: a small siamese convolutional encoder of the
 start and goal latents (RGB and depth of each, compared as [s, g, g - s, s * g], as GNM compares its
-two images) adds one vector to every action token (one for all, so any horizon works). The paper leaves open how its action tokens read
-the conditions; measured on the tiny world, a from-scratch 4-layer transformer never learned to
-(start/goal swapped: actions moved by < 1 %; the posterior mean at t = T stayed the mean path),
-while this encoder alone, trained as a regressor on the same latents, beats the pixel GNM.
+two images) adds one vector to every action token (one for all, so any horizon works). The paper
+leaves open how its action tokens read the conditions; measured on the tiny world, a from-scratch
+4-layer transformer never learned to (start/goal swapped: actions moved by < 1 %; the posterior mean
+at t = T stayed the mean path), while this encoder alone, trained as a regressor on the same
+latents, beats the pixel GNM.
 
 The frames may be diffused relative to a prior (`frame_prior="blend"`; the `swam_blend_prior` ablation): the
 target of frame k of F is its latent minus the blend (1 - k/F) start + (k/F) goal, so the goal slot's
@@ -49,16 +50,36 @@ from swam_pipeline.model.vgar import VGAR
 
 # CogVideoXTransformer3DModel arguments a SWAM config carries over unchanged.
 BACKBONE_KEYS = (
-    "num_attention_heads", "attention_head_dim", "time_embed_dim", "text_embed_dim", "num_layers", "dropout", "attention_bias",
-    "sample_width", "sample_height", "sample_frames", "patch_size", "temporal_compression_ratio", "activation_fn",
-    "timestep_activation_fn", "norm_elementwise_affine", "norm_eps", "spatial_interpolation_scale", "temporal_interpolation_scale",
-    "use_rotary_positional_embeddings", "flip_sin_to_cos", "freq_shift", "patch_bias",
+    "num_attention_heads",
+    "attention_head_dim",
+    "time_embed_dim",
+    "text_embed_dim",
+    "num_layers",
+    "dropout",
+    "attention_bias",
+    "sample_width",
+    "sample_height",
+    "sample_frames",
+    "patch_size",
+    "temporal_compression_ratio",
+    "activation_fn",
+    "timestep_activation_fn",
+    "norm_elementwise_affine",
+    "norm_eps",
+    "spatial_interpolation_scale",
+    "temporal_interpolation_scale",
+    "use_rotary_positional_embeddings",
+    "flip_sin_to_cos",
+    "freq_shift",
+    "patch_bias",
 )
 STEP_CODE_DIM = 16
 FRAME_PRIORS = ("none", "blend")
 
 
-def get_resize_crop_region_for_grid(src: tuple[int, int], tgt_width: int, tgt_height: int) -> tuple[tuple[int, int], tuple[int, int]]:
+def get_resize_crop_region_for_grid(
+    src: tuple[int, int], tgt_width: int, tgt_height: int
+) -> tuple[tuple[int, int], tuple[int, int]]:
     """The crop of CogVideoX's rotary grid for a latent grid `src` (height, width): ((top, left), (bottom, right)).
 
     Copied from diffusers 0.43.0, diffusers/pipelines/cogvideo/pipeline_cogvideox.py (Apache-2.0), so that the model
@@ -93,14 +114,24 @@ def step_code(num_steps: int, device=None) -> torch.Tensor:
 
 
 class ConditionEncoder(nn.Module):
-    """Start and goal latents [B, S, h, w] (S: RGB and depth channels of one frame) -> a vector for the action tokens [B, 1, D]."""
+    """Start and goal latents [B, S, h, w] (S: RGB and depth channels of one frame) -> a vector for the action
+    tokens [B, 1, D]."""
 
     def __init__(self, in_channels: int, width: int, out_dim: int, hidden: int = 256):
         super().__init__()
-        block = lambda cin, cout, stride: nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1), nn.GroupNorm(8, cout), nn.SiLU())  # noqa: E731
+        block = lambda cin, cout, stride: nn.Sequential(
+            nn.Conv2d(cin, cout, 3, stride, 1), nn.GroupNorm(8, cout), nn.SiLU()
+        )  # noqa: E731
         self.encoder = nn.Sequential(block(in_channels, width, 1), block(width, width, 2), block(width, width, 1))
-        self.head = nn.Sequential(block(4 * width, width, 1), block(width, width, 2), nn.AdaptiveAvgPool2d(4), nn.Flatten(),
-                                  nn.Linear(16 * width, hidden), nn.SiLU(), nn.Linear(hidden, out_dim))
+        self.head = nn.Sequential(
+            block(4 * width, width, 1),
+            block(width, width, 2),
+            nn.AdaptiveAvgPool2d(4),
+            nn.Flatten(),
+            nn.Linear(16 * width, hidden),
+            nn.SiLU(),
+            nn.Linear(hidden, out_dim),
+        )
 
     def forward(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         features = self.encoder(torch.cat([start, goal]))
@@ -110,21 +141,23 @@ class ConditionEncoder(nn.Module):
 
 class SWAMTransformer(ModelMixin, ConfigMixin):
     r"""
-    The joint world-action denoiser: CogVideoX's transformer over the frame latents (RGB and depth) and the action tokens.
+    The joint world-action denoiser: CogVideoX's transformer over the frame latents (RGB and depth) and the
+    action tokens.
 
     Parameters:
         latent_channels (`int`, defaults to 16): channels of the VAE's latents (each of RGB and depth).
         num_attention_heads, attention_head_dim, time_embed_dim, text_embed_dim, num_layers, dropout, attention_bias,
         sample_width, sample_height, sample_frames, patch_size, temporal_compression_ratio, activation_fn,
-        timestep_activation_fn, norm_elementwise_affine, norm_eps, spatial_interpolation_scale, temporal_interpolation_scale,
+        timestep_activation_fn, norm_elementwise_affine, norm_eps, spatial_interpolation_scale,
+        temporal_interpolation_scale,
         use_rotary_positional_embeddings, flip_sin_to_cos, freq_shift, patch_bias:
-            passed unchanged to `CogVideoXTransformer3DModel` (see its documentation); `text_embed_dim` is the width of the
-            action tokens before the patch embedding's projection.
-        horizon (`int`, defaults to 8): actions per plan (the action tokens).
-        action_dim (`int`, defaults to 2): numbers per action (planar x, y deltas).
-        use_depth (`bool`, defaults to `True`): diffuse depth latents beside RGB and take depth conditions.
-        use_vgar (`bool`, defaults to `True`): build the VGAR module that refines the actions from the final-layer tokens.
-        rope_base_frames (`int`, defaults to 0): temporal rotary positions of longer sequences are interpolated into this
+            passed unchanged to `CogVideoXTransformer3DModel` (see its documentation); `text_embed_dim` is the width of
+            the action tokens before the patch embedding's projection.
+        horizon (`int`, defaults to 8): actions per plan (the action tokens). action_dim (`int`, defaults to 2):
+        numbers per action (planar x, y deltas). use_depth (`bool`, defaults to `True`): diffuse depth latents beside
+        RGB and take depth conditions. use_vgar (`bool`, defaults to `True`): build the VGAR module that refines the
+        actions from the final-layer tokens. rope_base_frames (`int`, defaults to 0): temporal rotary positions of
+        longer sequences are interpolated into this
             many latent frames (variable-length training); 0 never interpolates.
         action_mean, action_std (`tuple[float, ...]`): per-dimension statistics of the NWM-normalised training actions;
             the model diffuses the actions standardised by them.
@@ -179,14 +212,18 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         action_std: tuple[float, ...] = (1.0, 1.0),
         # Width of the ConditionEncoder that feeds the start and goal latents to the action tokens; 0: none.
         condition_width: int = 0,
-        # The ConditionEncoder's vector also joins the timestep embedding that modulates every block (both streams), so the
-        # frames' loss trains the encoder too: predicting the frames between start and goal needs the motion between them.
+        # The ConditionEncoder's vector also joins the timestep embedding that modulates every block (both streams), so
+        # the
+        # frames' loss trains the encoder too: predicting the frames between start and goal needs the motion between
+        # them.
         condition_to_frames: bool = False,
-        # What the frames are diffused relative to: "none" (the latents themselves, the paper's) or "blend" (the residual
+        # What the frames are diffused relative to: "none" (the latents themselves, the paper's) or "blend" (the
+        # residual
         # from the linear blend of the start and goal latents, or from the start latent where no goal is given).
         frame_prior: str = "none",
         # Every frame slot also carries the start and goal latents side by side (extra input channels), so each visual
-        # token holds start and goal at its own place, as GNM stacks its two images, for the frame and action tokens to compare.
+        # token holds start and goal at its own place, as GNM stacks its two images, for the frame and action tokens to
+        # compare.
         pair_condition: bool = False,
     ):
         super().__init__()
@@ -194,22 +231,31 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             raise ValueError(f"frame_prior {frame_prior!r}: expected one of {', '.join(FRAME_PRIORS)}")
         streams = (4 if use_depth else 2) * (2 if pair_condition else 1)
         self.backbone = CogVideoXTransformer3DModel(
-            in_channels=streams * latent_channels, out_channels=latent_channels, max_text_seq_length=horizon,
+            in_channels=streams * latent_channels,
+            out_channels=latent_channels,
+            max_text_seq_length=horizon,
             **{key: value for key, value in self.config.items() if key in BACKBONE_KEYS},
         )
         inner = num_attention_heads * attention_head_dim
         output_dim = patch_size * patch_size * latent_channels
         self.depth_proj_out = nn.Linear(inner, output_dim) if use_depth else None
-        self.action_embedding = nn.Sequential(nn.Linear(action_dim + STEP_CODE_DIM, inner), nn.SiLU(), nn.Linear(inner, text_embed_dim))
+        self.action_embedding = nn.Sequential(
+            nn.Linear(action_dim + STEP_CODE_DIM, inner), nn.SiLU(), nn.Linear(inner, text_embed_dim)
+        )
         self.action_norm = nn.LayerNorm(inner, eps=norm_eps)
         self.action_proj_out = nn.Linear(inner, action_dim)
         self.vgar = VGAR(inner, num_attention_heads, action_dim, norm_eps) if use_vgar else None
         self.condition_encoder = self.condition_head = None
         if condition_width:
-            self.condition_encoder = ConditionEncoder(latent_channels * (2 if use_depth else 1), condition_width, text_embed_dim)
-            # Training only: regresses the clean standardised actions from the encoder's vector (TrainConfig.condition_loss_weight).
+            self.condition_encoder = ConditionEncoder(
+                latent_channels * (2 if use_depth else 1), condition_width, text_embed_dim
+            )
+            # Training only: regresses the clean standardised actions from the encoder's vector
+            # (TrainConfig.condition_loss_weight).
             self.condition_head = nn.Linear(text_embed_dim, horizon * action_dim)
-        self.condition_frames_proj = nn.Linear(text_embed_dim, time_embed_dim) if condition_width and condition_to_frames else None
+        self.condition_frames_proj = (
+            nn.Linear(text_embed_dim, time_embed_dim) if condition_width and condition_to_frames else None
+        )
         self.gradient_checkpointing = False
         self.zero_new_outputs()
 
@@ -218,13 +264,23 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         """The full configuration (defaults filled in) of a preset in SWAM_PRESETS."""
         from swam_pipeline.model.presets import SWAM_PRESETS
 
-        defaults = {name: parameter.default for name, parameter in inspect.signature(cls.__init__).parameters.items() if name != "self"}
+        defaults = {
+            name: parameter.default
+            for name, parameter in inspect.signature(cls.__init__).parameters.items()
+            if name != "self"
+        }
         return {**defaults, **SWAM_PRESETS[preset]}
 
     def zero_new_outputs(self) -> None:
         """Zero the layers through which the new inputs and outputs enter, as the paper initialises them."""
         encoder_out = self.condition_encoder.head[-1] if self.condition_encoder is not None else None
-        for layer in (self.depth_proj_out, self.action_embedding[-1], self.action_proj_out, encoder_out, self.condition_frames_proj):
+        for layer in (
+            self.depth_proj_out,
+            self.action_embedding[-1],
+            self.action_proj_out,
+            encoder_out,
+            self.condition_frames_proj,
+        ):
             if layer is not None:
                 nn.init.zeros_(layer.weight)
                 nn.init.zeros_(layer.bias)
@@ -236,7 +292,9 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
     def unstandardize_actions(self, standardized: torch.Tensor) -> torch.Tensor:
         """Standardised actions (what the model diffuses and VGAR outputs) -> NWM-normalised ones."""
         std = torch.as_tensor(self.config.action_std, dtype=standardized.dtype, device=standardized.device)
-        return standardized * std + torch.as_tensor(self.config.action_mean, dtype=standardized.dtype, device=standardized.device)
+        return standardized * std + torch.as_tensor(
+            self.config.action_mean, dtype=standardized.dtype, device=standardized.device
+        )
 
     @property
     def inner_dim(self) -> int:
@@ -248,12 +306,18 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             return None
         p = self.config.patch_size
         grid_h, grid_w = height // p, width // p
-        crops = get_resize_crop_region_for_grid((grid_h, grid_w), self.config.sample_width // p, self.config.sample_height // p)
+        crops = get_resize_crop_region_for_grid(
+            (grid_h, grid_w), self.config.sample_width // p, self.config.sample_height // p
+        )
         base = self.config.rope_base_frames
         if base and num_frames > base:
-            cos, sin = get_3d_rotary_pos_embed(self.config.attention_head_dim, crops, (grid_h, grid_w), num_frames, device=device)
+            cos, sin = get_3d_rotary_pos_embed(
+                self.config.attention_head_dim, crops, (grid_h, grid_w), num_frames, device=device
+            )
             return self._interpolate_time(cos, sin, num_frames, grid_h * grid_w, base, crops, (grid_h, grid_w), device)
-        return get_3d_rotary_pos_embed(self.config.attention_head_dim, crops, (grid_h, grid_w), num_frames, device=device)
+        return get_3d_rotary_pos_embed(
+            self.config.attention_head_dim, crops, (grid_h, grid_w), num_frames, device=device
+        )
 
     def _interpolate_time(self, cos, sin, num_frames, tokens_per_frame, base, crops, grid, device):
         """Replace the temporal part of the rotary code by positions squeezed into [0, base)."""
@@ -278,23 +342,35 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
 
     @staticmethod
     def pair(condition: torch.Tensor) -> torch.Tensor:
-        """[B, F, C, h, w] condition (start in slot 0, goal in the last) -> [B, F, 2C, h, w]: start and goal in every slot."""
+        """[B, F, C, h, w] condition (start in slot 0, goal in the last) -> [B, F, 2C, h, w]: start and goal in
+        every slot."""
         frames = condition.shape[1]
         return torch.cat([condition[:, :1], condition[:, -1:]], dim=2).expand(-1, frames, -1, -1, -1)
 
     def frame_prior(self, start: torch.Tensor, goal: torch.Tensor | None, num_frames: int) -> torch.Tensor | None:
-        """The latents [B, F, C, h, w] the frames after the start are diffused relative to (None: the latents themselves):
-        frame k of F is (1 - k/F) start + (k/F) goal, so the goal slot is the goal; with no goal, the start repeated."""
+        """The latents [B, F, C, h, w] the frames after the start are diffused relative to (None: the latents
+        themselves): frame k of F is (1 - k/F) start + (k/F) goal, so the goal slot is the goal; with no goal, the
+        start repeated."""
         if self.config.frame_prior == "none":
             return None
         if goal is None:
             return start[:, None].expand(-1, num_frames, *start.shape[1:])
-        weights = torch.arange(1, num_frames + 1, device=start.device, dtype=start.dtype).div_(num_frames).view(1, -1, 1, 1, 1)
+        weights = (
+            torch.arange(1, num_frames + 1, device=start.device, dtype=start.dtype)
+            .div_(num_frames)
+            .view(1, -1, 1, 1, 1)
+        )
         return (1 - weights) * start[:, None] + weights * goal[:, None]
 
-    def encode_conditions(self, start_rgb: torch.Tensor, goal_rgb: torch.Tensor, start_depth: torch.Tensor | None = None,
-                          goal_depth: torch.Tensor | None = None) -> torch.Tensor:
-        """The ConditionEncoder's vector [B, 1, D] for start and goal latents [B, C, h, w] (depth ones when the model has depth)."""
+    def encode_conditions(
+        self,
+        start_rgb: torch.Tensor,
+        goal_rgb: torch.Tensor,
+        start_depth: torch.Tensor | None = None,
+        goal_depth: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """The ConditionEncoder's vector [B, 1, D] for start and goal latents [B, C, h, w] (depth ones when the
+        model has depth)."""
         if self.config.use_depth:
             start_rgb, goal_rgb = torch.cat([start_rgb, start_depth], dim=1), torch.cat([goal_rgb, goal_depth], dim=1)
         return self.condition_encoder(start_rgb, goal_rgb)
@@ -338,13 +414,19 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
         for block in backbone.transformer_blocks:
             if torch.is_grad_enabled() and self.gradient_checkpointing:
-                visual_tokens, action_tokens = self._gradient_checkpointing_func(block, visual_tokens, action_tokens, emb, image_rotary_emb)
+                visual_tokens, action_tokens = self._gradient_checkpointing_func(
+                    block, visual_tokens, action_tokens, emb, image_rotary_emb
+                )
             else:
                 visual_tokens, action_tokens = block(visual_tokens, action_tokens, emb, image_rotary_emb)
         visual_tokens = backbone.norm_final(visual_tokens)
         modulated = backbone.norm_out(visual_tokens, temb=emb)
         rgb = self._unpatchify(backbone.proj_out(modulated), batch, frames, height, width)
-        depth = self._unpatchify(self.depth_proj_out(modulated), batch, frames, height, width) if self.config.use_depth else None
+        depth = (
+            self._unpatchify(self.depth_proj_out(modulated), batch, frames, height, width)
+            if self.config.use_depth
+            else None
+        )
         actions = self.action_proj_out(self.action_norm(action_tokens))
         return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens, condition)
 

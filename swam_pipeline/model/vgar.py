@@ -21,7 +21,9 @@ class VGAR(nn.Module):
         self.cross_attention = nn.MultiheadAttention(dim, num_heads, batch_first=True)
         self.gate = nn.Sequential(nn.Linear(2 * dim, dim), nn.SiLU(), nn.Linear(dim, dim))
         self.projection = nn.Linear(dim, dim)
-        self.action_head = nn.Sequential(nn.LayerNorm(dim, eps=norm_eps), nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, action_dim))
+        self.action_head = nn.Sequential(
+            nn.LayerNorm(dim, eps=norm_eps), nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, action_dim)
+        )
         # New modules start at zero (the paper's initialisation): W(C) = 0 leaves X_a unchanged.
         nn.init.zeros_(self.projection.weight)
         nn.init.zeros_(self.projection.bias)

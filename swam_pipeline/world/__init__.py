@@ -1,4 +1,5 @@
 """Embedded procedural navigation world: scenes, a unicycle robot and a numpy ray caster."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,7 +25,20 @@ def turn_statistics(yaw: np.ndarray, horizon: int = 8) -> np.ndarray:
 
 
 __all__ = [
-    "CameraConfig", "WorldConfig", "Scene", "Trajectory", "make_scene", "build_scene", "box_segments", "tex",
-    "make_route", "drive", "clearance", "render", "focal_px", "pixel_offsets", "generate_trajectory",
+    "CameraConfig",
+    "WorldConfig",
+    "Scene",
+    "Trajectory",
+    "make_scene",
+    "build_scene",
+    "box_segments",
+    "tex",
+    "make_route",
+    "drive",
+    "clearance",
+    "render",
+    "focal_px",
+    "pixel_offsets",
+    "generate_trajectory",
     "turn_statistics",
 ]

@@ -1,4 +1,5 @@
 """Configuration dataclasses for the synthetic navigation world."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

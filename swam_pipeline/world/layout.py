@@ -45,7 +45,9 @@ class WorldDatasetConfig:
 
 
 WORLD_PRESETS: dict[str, WorldDatasetConfig] = {
-    "micro": WorldDatasetConfig(world=WorldConfig(frames_per_trajectory=20), train_trajectories=8, test_trajectories=4, queries=8),
+    "micro": WorldDatasetConfig(
+        world=WorldConfig(frames_per_trajectory=20), train_trajectories=8, test_trajectories=4, queries=8
+    ),
     "tiny": WorldDatasetConfig(),
 }
 
@@ -79,17 +81,31 @@ def is_current(root: pathlib.Path, config: WorldDatasetConfig) -> bool:
 def _write_trajectory(job: tuple[pathlib.Path, str, int, WorldConfig, int]) -> int:
     folder, name, seed, world, quality = job
     trajectory, rgb, depth = generate_trajectory(seed, world)
-    write_trajectory(folder / name, [(encode_jpeg(frame, quality), "jpeg") for frame in rgb], trajectory.position, trajectory.yaw, list(depth))
+    write_trajectory(
+        folder / name,
+        [(encode_jpeg(frame, quality), "jpeg") for frame in rgb],
+        trajectory.position,
+        trajectory.yaw,
+        list(depth),
+    )
     return len(rgb)
 
 
-def write_world(root: str | os.PathLike, config: WorldDatasetConfig, workers: int | None = None, on_trajectory: Callable[[int], None] | None = None) -> pathlib.Path:
+def write_world(
+    root: str | os.PathLike,
+    config: WorldDatasetConfig,
+    workers: int | None = None,
+    on_trajectory: Callable[[int], None] | None = None,
+) -> pathlib.Path:
     """Render and write the world to `root`, replacing what is there. Returns `root`."""
     root = pathlib.Path(root)
     with atomic_folder(root) as staging:
         total = config.train_trajectories + config.test_trajectories
         names = [trajectory_name(config, i) for i in range(total)]
-        jobs = [(staging, names[i], trajectory_seed(config.seed, i), config.world, config.jpeg_quality) for i in range(total)]
+        jobs = [
+            (staging, names[i], trajectory_seed(config.seed, i), config.world, config.jpeg_quality)
+            for i in range(total)
+        ]
         workers = workers or min(len(jobs), os.cpu_count() or 1)
         if workers > 1:
             with ProcessPoolExecutor(workers) as pool:

@@ -6,6 +6,7 @@ the pinhole model.  Ray directions are scaled so that their forward component is
 parameter of a hit *is* its z-depth.  The K nearest hits per column are kept so that rows
 above a low obstacle show what stands behind it.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,12 +25,12 @@ def focal_px(camera: CameraConfig) -> float:
 
 def pixel_offsets(camera: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
     """Pixel-centre offsets from the principal point: u rightwards [W], v downwards [H]."""
-    return (np.arange(camera.width) + 0.5 - 0.5 * camera.width,
-            np.arange(camera.height) + 0.5 - 0.5 * camera.height)
+    return (np.arange(camera.width) + 0.5 - 0.5 * camera.width, np.arange(camera.height) + 0.5 - 0.5 * camera.height)
 
 
-def render(scene: Scene, position: np.ndarray, yaw: np.ndarray, camera: CameraConfig,
-           max_pixels: int = 1 << 19) -> tuple[np.ndarray, np.ndarray]:
+def render(
+    scene: Scene, position: np.ndarray, yaw: np.ndarray, camera: CameraConfig, max_pixels: int = 1 << 19
+) -> tuple[np.ndarray, np.ndarray]:
     """Render N views.  Returns rgb uint8 [N, H, W, 3] and z-depth float32 [N, H, W] (m, +inf = sky)."""
     position = np.asarray(position, float).reshape(-1, 2)
     yaw = np.asarray(yaw, float).reshape(-1)
@@ -38,7 +39,9 @@ def render(scene: Scene, position: np.ndarray, yaw: np.ndarray, camera: CameraCo
     depth = np.empty((n, H, W), np.float32)
     step = max(1, max_pixels // (H * W))  # bounds the [frames, H, W, K] temporaries
     for i in range(0, n, step):
-        rgb[i:i + step], depth[i:i + step] = _render_chunk(scene, position[i:i + step], yaw[i:i + step], camera)
+        rgb[i : i + step], depth[i : i + step] = _render_chunk(
+            scene, position[i : i + step], yaw[i : i + step], camera
+        )
     return rgb, depth
 
 
@@ -106,7 +109,7 @@ def _ray_hits(scene: Scene, pos, d):
         oc = pos[:, None, :] - scene.circ_c[None].astype(np.float32)  # [n, Mc, 2]
         B = dx * oc[:, None, :, 0] + dy * oc[:, None, :, 1]
         A = (d * d).sum(-1)[..., None]
-        C = (oc * oc).sum(-1)[:, None, :] - (scene.circ_r ** 2).astype(np.float32)
+        C = (oc * oc).sum(-1)[:, None, :] - (scene.circ_r**2).astype(np.float32)
         disc = B * B - A * C
         hit = disc > 0
         root = np.sqrt(np.where(hit, disc, 0.0))
@@ -200,7 +203,7 @@ def _render_chunk(scene: Scene, pos, yaw, cam: CameraConfig):
     sx, sy, amb, dif = scene.light
 
     def fogged(col, dist):
-        a = 1.0 - np.exp(-(dist / fog_m) ** 2)
+        a = 1.0 - np.exp(-((dist / fog_m) ** 2))
         return col + (scene.fog_col - col) * a[:, None]
 
     if is_obs.any():
@@ -245,12 +248,17 @@ def _render_chunk(scene: Scene, pos, yaw, cam: CameraConfig):
         # Side faces use (along-surface, height) coordinates, top faces the world plane.
         m = _pattern(np.where(top_p, px, s), np.where(top_p, py, Yp), z / f, tx, scene.seed * 131 + oid * 7)
         # Lambert shading plus darkening at the foot of each obstacle (a contact cue).
-        shade = np.where(top_p, amb + 0.8 * dif,
-                         (amb + dif * np.maximum(0.0, nx * sx + ny * sy)) * (1.0 - 0.35 * np.exp(-Yp / 0.12)))
+        shade = np.where(
+            top_p,
+            amb + 0.8 * dif,
+            (amb + dif * np.maximum(0.0, nx * sx + ny * sy)) * (1.0 - 0.35 * np.exp(-Yp / 0.12)),
+        )
         img[ni, hi, wi] = fogged(_mix(col, m) * shade[:, None], z * ray_len[wi])
 
-    for mask, plane_h, col, tx, salt in ((is_ground, hc, scene.ground_col, scene.ground_tex, 11),
-                                         (is_ceil, scene.ceiling_m - hc, scene.ceil_col, scene.ceil_tex, 23)):
+    for mask, plane_h, col, tx, salt in (
+        (is_ground, hc, scene.ground_col, scene.ground_tex, 11),
+        (is_ceil, scene.ceiling_m - hc, scene.ceil_col, scene.ceil_tex, 23),
+    ):
         if not mask.any():
             continue
         ni, hi, wi = np.nonzero(mask)

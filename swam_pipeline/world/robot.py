@@ -1,4 +1,5 @@
 """Guide routes and a unicycle robot that follows them while keeping clear of obstacles."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -117,7 +118,7 @@ def drive(scene: Scene, seed: int, config: WorldConfig = WorldConfig()) -> Traje
         pos[k], yaw[k] = (x, y), th
         v = speed[k]
         # Pure pursuit on a laterally shifted route point ahead.
-        win = route[idx: idx + 40]
+        win = route[idx : idx + 40]
         idx += int(np.argmin(((win - (x, y)) ** 2).sum(1)))
         look = 1.0 + 1.0 * v
         j = min(idx + int(look / ROUTE_STEP_M), len(route) - 1)

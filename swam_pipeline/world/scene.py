@@ -5,6 +5,7 @@ obstacle at once.  Boxes are stored as four one-sided segments (outward normals,
 walls as two-sided segments.  Surface appearance is a two-colour mix driven by a small
 parametric pattern (see ``tex``), evaluated by the renderer.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -19,8 +20,9 @@ from .config import WorldConfig
 TEX_FIELDS = ("period", "checker", "stripe_u", "stripe_v", "cell1", "noise1", "cell2", "noise2", "sharp")
 
 
-def tex(period=1.0, checker=0.0, stripe_u=0.0, stripe_v=0.0, cell1=0.5, noise1=0.0,
-        cell2=0.2, noise2=0.0, sharp=3.0) -> np.ndarray:
+def tex(
+    period=1.0, checker=0.0, stripe_u=0.0, stripe_v=0.0, cell1=0.5, noise1=0.0, cell2=0.2, noise2=0.0, sharp=3.0
+) -> np.ndarray:
     """Pattern parameters as a float64 vector in TEX_FIELDS order."""
     return np.array([period, checker, stripe_u, stripe_v, cell1, noise1, cell2, noise2, sharp])
 
@@ -68,8 +70,7 @@ def box_segments(center, half, angle) -> tuple[np.ndarray, np.ndarray]:
     return corners, np.roll(corners, -1, axis=0)
 
 
-def build_scene(circles=(), segments=(), boxes=(), style="outdoor", fog_m=30.0, ceiling_m=np.inf,
-                seed=0) -> Scene:
+def build_scene(circles=(), segments=(), boxes=(), style="outdoor", fog_m=30.0, ceiling_m=np.inf, seed=0) -> Scene:
     """A hand-made scene with plain materials.
 
     circles: (x, y, r, h); segments (two-sided walls): (x0, y0, x1, y1, h);
@@ -82,8 +83,14 @@ def build_scene(circles=(), segments=(), boxes=(), style="outdoor", fog_m=30.0, 
         b.wall((x0, y0), (x1, y1), h, np.array([[0.7, 0.7, 0.6], [0.3, 0.3, 0.3]]), tex(0.5, checker=1.0))
     for x, y, hx, hy, ang, h in boxes:
         b.box((x, y), (hx, hy), ang, h, np.array([[0.3, 0.5, 0.8], [0.1, 0.2, 0.4]]), tex(0.4, noise1=1.0))
-    return b.finish(style=style, ground_col=np.array([[0.45, 0.6, 0.3], [0.25, 0.35, 0.15]]),
-                    ground_tex=tex(1.0, cell1=0.6, noise1=1.0), fog_m=fog_m, ceiling_m=ceiling_m, seed=seed)
+    return b.finish(
+        style=style,
+        ground_col=np.array([[0.45, 0.6, 0.3], [0.25, 0.35, 0.15]]),
+        ground_tex=tex(1.0, cell1=0.6, noise1=1.0),
+        fog_m=fog_m,
+        ceiling_m=ceiling_m,
+        seed=seed,
+    )
 
 
 class _Builder:
@@ -112,16 +119,23 @@ class _Builder:
         kw.setdefault("sky_tex", tex(1.0, cell1=40.0, noise1=1.0, cell2=12.0, noise2=0.5, sharp=2.0))
         kw.setdefault("fog_col", kw["sky_col"][0].copy())
         return Scene(
-            circ_c=stack(c, 0, (-1, 2)), circ_r=stack(c, 1, (-1,)), circ_h=stack(c, 2, (-1,)),
-            circ_col=stack(c, 3, (-1, 2, 3)), circ_tex=stack(c, 4, (-1, 9)),
-            seg_a=stack(s, 0, (-1, 2)), seg_b=stack(s, 1, (-1, 2)), seg_h=stack(s, 2, (-1,)),
+            circ_c=stack(c, 0, (-1, 2)),
+            circ_r=stack(c, 1, (-1,)),
+            circ_h=stack(c, 2, (-1,)),
+            circ_col=stack(c, 3, (-1, 2, 3)),
+            circ_tex=stack(c, 4, (-1, 9)),
+            seg_a=stack(s, 0, (-1, 2)),
+            seg_b=stack(s, 1, (-1, 2)),
+            seg_h=stack(s, 2, (-1,)),
             seg_cull=np.array([it[3] for it in s], bool).reshape(-1),
-            seg_col=stack(s, 4, (-1, 2, 3)), seg_tex=stack(s, 5, (-1, 9)),
+            seg_col=stack(s, 4, (-1, 2, 3)),
+            seg_tex=stack(s, 5, (-1, 9)),
             **kw,
         )
 
 
 # ----------------------------------------------------------------------------- generation
+
 
 def _colour(rng, hue=None, sat=(0.3, 0.8), val=(0.35, 0.9)) -> np.ndarray:
     """Random RGB from HSV ranges."""
@@ -212,40 +226,67 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
     r = rng.uniform(0.12, 0.4, cfg.n_trees)
     for p, ri in zip(_place_near(rng, cfg.n_trees, lo, hi, route, cfg.corridor_m + r, 6.0, frac=0.35), r):
         base = _colour(rng, hue=0.08, sat=(0.3, 0.6), val=(0.25, 0.55)) if rng.uniform() < 0.8 else _colour(rng)
-        b.circle(p, ri, rng.uniform(2.5, 8.0), _pair(rng, base),
-                 tex(rng.uniform(0.1, 0.3), stripe_u=1.0, cell1=0.25, noise1=0.7, sharp=2.5))
+        b.circle(
+            p,
+            ri,
+            rng.uniform(2.5, 8.0),
+            _pair(rng, base),
+            tex(rng.uniform(0.1, 0.3), stripe_u=1.0, cell1=0.25, noise1=0.7, sharp=2.5),
+        )
     # Rocks: rotated boxes, some lower than the camera (the view passes over them).
     half = rng.uniform(0.2, 1.2, (cfg.n_rocks, 2))
-    for p, hf in zip(_place_near(rng, cfg.n_rocks, lo, hi, route, cfg.corridor_m + np.linalg.norm(half, axis=1), 6.0), half):
+    for p, hf in zip(
+        _place_near(rng, cfg.n_rocks, lo, hi, route, cfg.corridor_m + np.linalg.norm(half, axis=1), 6.0), half
+    ):
         base = _colour(rng, sat=(0.0, 0.35), val=(0.35, 0.8))
-        b.box(p, hf, rng.uniform(0, np.pi), rng.uniform(0.3, 1.8), _pair(rng, base),
-              tex(rng.uniform(0.3, 0.8), checker=rng.uniform(0, 0.5), cell1=rng.uniform(0.1, 0.3), noise1=1.0))
+        b.box(
+            p,
+            hf,
+            rng.uniform(0, np.pi),
+            rng.uniform(0.3, 1.8),
+            _pair(rng, base),
+            tex(rng.uniform(0.3, 0.8), checker=rng.uniform(0, 0.5), cell1=rng.uniform(0.1, 0.3), noise1=1.0),
+        )
     # Far posts and a few fences/walls for varied, high-contrast landmarks.
     for p in _place(rng, cfg.n_far_posts, lo, hi, route, cfg.corridor_m + 0.2):
-        b.circle(p, rng.uniform(0.05, 0.15), rng.uniform(1.0, 3.5),
-                 _pair(rng, _colour(rng, sat=(0.5, 1), val=(0.6, 1)), (0.1, 0.3)),
-                 tex(rng.uniform(0.2, 0.6), stripe_v=1.0, sharp=4.0))
+        b.circle(
+            p,
+            rng.uniform(0.05, 0.15),
+            rng.uniform(1.0, 3.5),
+            _pair(rng, _colour(rng, sat=(0.5, 1), val=(0.6, 1)), (0.1, 0.3)),
+            tex(rng.uniform(0.2, 0.6), stripe_v=1.0, sharp=4.0),
+        )
     for p in _place(rng, 6, lo, hi, route, cfg.corridor_m + 4.0):
         ang = rng.uniform(0, np.pi)
         d = rng.uniform(1.5, 4.0) * np.array([np.cos(ang), np.sin(ang)])
-        b.wall(p - d, p + d, rng.uniform(0.8, 2.5), _pair(rng, _colour(rng)),
-               tex(rng.uniform(0.3, 1.0), checker=rng.uniform(0, 1), stripe_u=rng.uniform(0, 1), noise1=0.3))
+        b.wall(
+            p - d,
+            p + d,
+            rng.uniform(0.8, 2.5),
+            _pair(rng, _colour(rng)),
+            tex(rng.uniform(0.3, 1.0), checker=rng.uniform(0, 1), stripe_u=rng.uniform(0, 1), noise1=0.3),
+        )
     _route_posts(rng, b, route, cfg)
 
     grass = _colour(rng, hue=rng.choice([0.25, 0.3, 0.17, 0.1]), sat=(0.35, 0.7), val=(0.45, 0.8))
     ground_col = np.stack([grass, grass * rng.uniform(0.25, 0.5)])
-    ground_tex = tex(1.0, cell1=rng.uniform(0.4, 0.9), noise1=1.0, cell2=rng.uniform(0.15, 0.3),
-                     noise2=0.7, sharp=5.0)
+    ground_tex = tex(1.0, cell1=rng.uniform(0.4, 0.9), noise1=1.0, cell2=rng.uniform(0.15, 0.3), noise2=0.7, sharp=5.0)
     horizon = _colour(rng, hue=0.58, sat=(0.05, 0.3), val=(0.75, 0.95))
     zenith = _colour(rng, hue=0.6, sat=(0.4, 0.8), val=(0.5, 0.9))
     sky_col = np.stack([horizon, zenith, np.full(3, rng.uniform(0.85, 1.0))])
     sun = rng.uniform(0, 2 * np.pi)
-    return b.finish(style="outdoor", ground_col=ground_col, ground_tex=ground_tex, sky_col=sky_col,
-                    sky_tex=tex(1.0, cell1=rng.uniform(20, 60), noise1=1.0, cell2=8.0, noise2=0.5,
-                                sharp=rng.uniform(1.0, 3.0)),
-                    fog_m=cfg.fog_m, fog_col=horizon.copy(),
-                    light=np.array([np.cos(sun), np.sin(sun), rng.uniform(0.45, 0.6), 0.45]),
-                    route=route, seed=int(seed))
+    return b.finish(
+        style="outdoor",
+        ground_col=ground_col,
+        ground_tex=ground_tex,
+        sky_col=sky_col,
+        sky_tex=tex(1.0, cell1=rng.uniform(20, 60), noise1=1.0, cell2=8.0, noise2=0.5, sharp=rng.uniform(1.0, 3.0)),
+        fog_m=cfg.fog_m,
+        fog_col=horizon.copy(),
+        light=np.array([np.cos(sun), np.sin(sun), rng.uniform(0.45, 0.6), 0.45]),
+        route=route,
+        seed=int(seed),
+    )
 
 
 def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
@@ -264,9 +305,20 @@ def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
     for i in range(4):
         # Wainscot band + vertical panels: strong horizontal and vertical structure.
         col = _pair(rng, wall_base * rng.uniform(0.8, 1.1), (0.3, 0.55))
-        b.wall(corners[i], corners[(i + 1) % 4], ceiling, col,
-               tex(rng.uniform(0.6, 1.5), stripe_u=rng.uniform(0.3, 1.0), stripe_v=rng.uniform(0.3, 1.0),
-                   cell1=0.3, noise1=0.2, sharp=3.0))
+        b.wall(
+            corners[i],
+            corners[(i + 1) % 4],
+            ceiling,
+            col,
+            tex(
+                rng.uniform(0.6, 1.5),
+                stripe_u=rng.uniform(0.3, 1.0),
+                stripe_v=rng.uniform(0.3, 1.0),
+                cell1=0.3,
+                noise1=0.2,
+                sharp=3.0,
+            ),
+        )
     # Partitions: axis-aligned wall pieces off the route (doorways and alcoves).
     for _ in range(cfg.n_partitions):
         for _try in range(30):
@@ -276,29 +328,60 @@ def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
             a, e = np.clip(c - d / 2, lo, hi), np.clip(c + d / 2, lo, hi)
             pts = a + np.linspace(0, 1, 12)[:, None] * (e - a)
             if _dist_to_polyline(pts, local).min() > cfg.corridor_m + 0.2:
-                b.wall(to_world(a), to_world(e), ceiling, _pair(rng, _colour(rng, val=(0.4, 0.9))),
-                       tex(rng.uniform(0.5, 1.2), checker=rng.uniform(0, 1), stripe_v=rng.uniform(0, 1), sharp=3.0))
+                b.wall(
+                    to_world(a),
+                    to_world(e),
+                    ceiling,
+                    _pair(rng, _colour(rng, val=(0.4, 0.9))),
+                    tex(rng.uniform(0.5, 1.2), checker=rng.uniform(0, 1), stripe_v=rng.uniform(0, 1), sharp=3.0),
+                )
                 break
     # Furniture: axis-aligned boxes (tables, cabinets, shelves).
     half = rng.uniform(0.2, 0.8, (cfg.n_furniture, 2))
     for p, hf in zip(_place(rng, cfg.n_furniture, lo, hi, local, cfg.corridor_m + np.linalg.norm(half, axis=1)), half):
-        b.box(to_world(p), hf, ang + rng.choice([0, np.pi / 2]) + rng.normal(0, 0.05),
-              rng.uniform(0.4, min(2.0, ceiling)), _pair(rng, _colour(rng, sat=(0.2, 0.9), val=(0.3, 0.9))),
-              tex(rng.uniform(0.2, 0.6), stripe_u=rng.uniform(0, 1), stripe_v=rng.uniform(0, 1),
-                  cell1=0.15, noise1=0.4, sharp=3.0))
+        b.box(
+            to_world(p),
+            hf,
+            ang + rng.choice([0, np.pi / 2]) + rng.normal(0, 0.05),
+            rng.uniform(0.4, min(2.0, ceiling)),
+            _pair(rng, _colour(rng, sat=(0.2, 0.9), val=(0.3, 0.9))),
+            tex(
+                rng.uniform(0.2, 0.6),
+                stripe_u=rng.uniform(0, 1),
+                stripe_v=rng.uniform(0, 1),
+                cell1=0.15,
+                noise1=0.4,
+                sharp=3.0,
+            ),
+        )
     # Square pillars away from the path.
     for p in _place(rng, 6, lo, hi, local, cfg.corridor_m + 0.5):
-        b.box(to_world(p), (0.2, 0.2), ang, ceiling, _pair(rng, _colour(rng, sat=(0, 0.3), val=(0.6, 0.9))),
-              tex(0.5, stripe_v=0.6, noise1=0.3, sharp=2.0))
+        b.box(
+            to_world(p),
+            (0.2, 0.2),
+            ang,
+            ceiling,
+            _pair(rng, _colour(rng, sat=(0, 0.3), val=(0.6, 0.9))),
+            tex(0.5, stripe_v=0.6, noise1=0.3, sharp=2.0),
+        )
     _route_posts(rng, b, route, cfg, ceiling)  # floor-to-ceiling poles beside the path
 
     tile = _colour(rng, sat=(0.0, 0.5), val=(0.55, 0.95))
-    ground_col = np.stack([tile, tile * rng.uniform(0.2, 0.45) if rng.uniform() < 0.7 else _colour(rng, val=(0.2, 0.5))])
+    ground_col = np.stack(
+        [tile, tile * rng.uniform(0.2, 0.45) if rng.uniform() < 0.7 else _colour(rng, val=(0.2, 0.5))]
+    )
     ground_tex = tex(2 * rng.uniform(0.4, 1.0), checker=1.0, cell1=0.3, noise1=0.15, sharp=6.0)
     ceil_base = _colour(rng, sat=(0.0, 0.15), val=(0.15, 0.3))  # dark: no sky-like bright upper half
-    return b.finish(style="indoor", ground_col=ground_col, ground_tex=ground_tex,
-                    ceiling_m=ceiling, ceil_col=np.stack([ceil_base, np.minimum(ceil_base * 1.8, 1.0)]),
-                    ceil_tex=tex(rng.uniform(1.5, 3.0), stripe_u=1.0, stripe_v=1.0, sharp=2.0),
-                    fog_m=cfg.fog_m * 1.3, fog_col=ceil_base * 0.6,
-                    light=np.array([np.cos(ang + 0.5), np.sin(ang + 0.5), 0.6, 0.35]),
-                    route=route, seed=int(seed))
+    return b.finish(
+        style="indoor",
+        ground_col=ground_col,
+        ground_tex=ground_tex,
+        ceiling_m=ceiling,
+        ceil_col=np.stack([ceil_base, np.minimum(ceil_base * 1.8, 1.0)]),
+        ceil_tex=tex(rng.uniform(1.5, 3.0), stripe_u=1.0, stripe_v=1.0, sharp=2.0),
+        fog_m=cfg.fog_m * 1.3,
+        fog_col=ceil_base * 0.6,
+        light=np.array([np.cos(ang + 0.5), np.sin(ang + 0.5), 0.6, 0.35]),
+        route=route,
+        seed=int(seed),
+    )

@@ -23,8 +23,10 @@ from swam_pipeline.datasets.logs.sampling import SampledLog, forward_runs
 from swam_pipeline.datasets.specs import DatasetSpec
 from swam_pipeline.errors import InputError, MissingResourceError
 
-LOG_HELP = ("expected raw RECON HDF5 files (*.h5, *.hdf5), ROS 1 bags (*.bag), ROS 2 bag folders (holding metadata.yaml) "
-            "or ROS 2 bags stored as single MCAP files (*.mcap)")
+LOG_HELP = (
+    "expected raw RECON HDF5 files (*.h5, *.hdf5), ROS 1 bags (*.bag), ROS 2 bag folders (holding metadata.yaml) "
+    "or ROS 2 bags stored as single MCAP files (*.mcap)"
+)
 HDF5_SUFFIXES = {".h5", ".hdf5"}
 ROS_SUFFIXES = {".bag", ".mcap", ".db3"}
 MIN_FRAMES = HORIZON + 1  # shorter trajectories hold no training segment and no planning query
@@ -52,8 +54,11 @@ class LogTally:
     short_pieces: int = 0
 
     def describe(self) -> str:
-        return (f"{self.logs} logs read ({self.skipped_logs} skipped), {self.samples} samples, "
-                f"{self.unsynchronised} unsynchronised slots dropped, {self.short_pieces} pieces under {MIN_FRAMES} frames dropped")
+        return (
+            f"{self.logs} logs read ({self.skipped_logs} skipped), {self.samples} samples, "
+            f"{self.unsynchronised} unsynchronised slots dropped, {self.short_pieces} pieces under {MIN_FRAMES} "
+            f"frames dropped"
+        )
 
 
 def find_logs(path: pathlib.Path) -> list[pathlib.Path]:
@@ -77,12 +82,22 @@ def find_logs(path: pathlib.Path) -> list[pathlib.Path]:
 
 def log_name(log: pathlib.Path, root: pathlib.Path) -> str:
     relative = log.relative_to(root) if log != root and log.is_relative_to(root) else pathlib.Path(log.name)
-    return "_".join(relative.with_suffix("").parts) if relative.suffix.lower() in HDF5_SUFFIXES | ROS_SUFFIXES else "_".join(relative.parts)
+    return (
+        "_".join(relative.with_suffix("").parts)
+        if relative.suffix.lower() in HDF5_SUFFIXES | ROS_SUFFIXES
+        else "_".join(relative.parts)
+    )
 
 
 class LogDataset(SplitDataset):
-    def __init__(self, spec: DatasetSpec, path: str | pathlib.Path, options: LogOptions = LogOptions(),
-                 warn: Callable[[str], None] = lambda text: None, progress: Callable[[Iterable], Iterable] = lambda items: items):
+    def __init__(
+        self,
+        spec: DatasetSpec,
+        path: str | pathlib.Path,
+        options: LogOptions = LogOptions(),
+        warn: Callable[[str], None] = lambda text: None,
+        progress: Callable[[Iterable], Iterable] = lambda items: items,
+    ):
         self.spec, self.options, self.root = spec, options, pathlib.Path(path)
         self.logs = find_logs(self.root)
         self.tally = LogTally()
@@ -100,7 +115,11 @@ class LogDataset(SplitDataset):
         if not self._trajectories:
             if first_error is not None and self.tally.skipped_logs == len(self.logs):
                 raise first_error
-            raise InputError(self.root, f"no trajectory of at least {MIN_FRAMES} frames of forward motion in {len(self.logs)} log(s) ({self.tally.describe()})")
+            raise InputError(
+                self.root,
+                f"no trajectory of at least {MIN_FRAMES} frames of forward motion in {len(self.logs)} log(s) "
+                f"({self.tally.describe()})",
+            )
         self._splits, self.split_note = deterministic_split(list(self._trajectories), spec.name)
 
     def _read(self, log: pathlib.Path) -> SampledLog:
@@ -111,9 +130,13 @@ class LogDataset(SplitDataset):
         image_topics = options.image_topics or (preset.images if preset else ())
         pose_topics = options.odometry_topics or (preset.odometry if preset else ())
         if not image_topics or not pose_topics:
-            raise InputError(log, f"no topic preset for dataset '{self.spec.name}': give --image-topic and --odom-topic")
+            raise InputError(
+                log, f"no topic preset for dataset '{self.spec.name}': give --image-topic and --odom-topic"
+            )
         yaw_offset = options.yaw_offset if options.yaw_offset is not None else (preset.yaw_offset if preset else 0.0)
-        return read_ros_log(log, image_topics, pose_topics, yaw_offset, options.rate_hz, options.max_skew_s, options.image_size)
+        return read_ros_log(
+            log, image_topics, pose_topics, yaw_offset, options.rate_hz, options.max_skew_s, options.image_size
+        )
 
     def _add(self, log: pathlib.Path, sampled: SampledLog) -> None:
         self.tally.logs += 1
@@ -134,8 +157,15 @@ class LogDataset(SplitDataset):
             piece_position, piece_yaw = position[start:stop], yaw[start:stop]
             bad = np.flatnonzero(~(np.isfinite(piece_position).all(axis=1) & np.isfinite(piece_yaw))).tolist()
             self._trajectories[name] = Trajectory(
-                name, log, piece_position, piece_yaw, None, None, bad,
-                jpeg_frames=sampled.jpeg_frames[start:stop], frame_size=self.options.image_size,
+                name,
+                log,
+                piece_position,
+                piece_yaw,
+                None,
+                None,
+                bad,
+                jpeg_frames=sampled.jpeg_frames[start:stop],
+                frame_size=self.options.image_size,
             )
 
     def load(self, name: str) -> Trajectory:

@@ -34,20 +34,27 @@ def read_recon_hdf5(path: pathlib.Path, image_size: tuple[int, int]) -> SampledL
         with h5py.File(path, "r") as file:
             missing = [key for key in RECON_KEYS if key not in file]
             if missing:
-                raise InputError(path, f"missing {', '.join(missing)} (a raw RECON file holds {', '.join(RECON_KEYS)})")
+                raise InputError(
+                    path, f"missing {', '.join(missing)} (a raw RECON file holds {', '.join(RECON_KEYS)})"
+                )
             position = np.asarray(file["jackal/position"][()], np.float64)
             yaw = np.asarray(file["jackal/yaw"][()], np.float64).reshape(-1)
             images = file["images/rgb_left"]
             if position.ndim != 2 or position.shape[1] < 2:
                 raise InputError(path, f"jackal/position has shape {position.shape}; expected [T, 2] or [T, 3]")
             if not len(position) == len(yaw) == len(images):
-                raise InputError(path, f"jackal/position has {len(position)} rows, jackal/yaw {len(yaw)}, images/rgb_left {len(images)}")
+                raise InputError(
+                    path,
+                    f"jackal/position has {len(position)} rows, jackal/yaw {len(yaw)}, images/rgb_left {len(images)}",
+                )
             if not len(images):
                 raise InputError(path, "empty file: no images")
             log = SampledLog()
             for i in range(len(images)):
                 rgb = _row_rgb(images[i])
-                log.append(i, None if rgb is None else prepare_frame(rgb, image_size), position[i, 0], position[i, 1], yaw[i])
+                log.append(
+                    i, None if rgb is None else prepare_frame(rgb, image_size), position[i, 0], position[i, 1], yaw[i]
+                )
             return log
     except OSError as error:  # h5py's error for a truncated or non-HDF5 file
         raise InputError(path, f"cannot read the HDF5 file ({error})") from None

@@ -15,8 +15,13 @@ IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped", "geometry_msgs/msg/PoseStamped")
 # Raw image encodings and the OpenCV conversion of each to RGB.
 RAW_ENCODINGS = {
-    "rgb8": None, "bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, "bgra8": cv2.COLOR_BGRA2RGB,
-    "mono8": cv2.COLOR_GRAY2RGB, "8UC1": cv2.COLOR_GRAY2RGB, "8UC3": cv2.COLOR_BGR2RGB,
+    "rgb8": None,
+    "bgr8": cv2.COLOR_BGR2RGB,
+    "rgba8": cv2.COLOR_RGBA2RGB,
+    "bgra8": cv2.COLOR_BGRA2RGB,
+    "mono8": cv2.COLOR_GRAY2RGB,
+    "8UC1": cv2.COLOR_GRAY2RGB,
+    "8UC3": cv2.COLOR_BGR2RGB,
 }
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8UC1": 1, "8UC3": 3}
 
@@ -26,7 +31,9 @@ def _rosbags():
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
     except ImportError:
-        raise MissingResourceError("reading ROS bags needs the rosbags package: pip install 'swam-pipeline[logs]'") from None
+        raise MissingResourceError(
+            "reading ROS bags needs the rosbags package: pip install 'swam-pipeline[logs]'"
+        ) from None
     return AnyReader, get_typestore(Stores.ROS2_HUMBLE)
 
 
@@ -57,14 +64,25 @@ def _pick_topic(path, connections, wanted: tuple[str, ...], types: tuple[str, ..
     for topic in wanted:
         if topic in available:
             if available[topic] not in types:
-                raise InputError(path, f"{what} topic {topic} has type {available[topic]}; expected one of {', '.join(types)}")
+                raise InputError(
+                    path, f"{what} topic {topic} has type {available[topic]}; expected one of {', '.join(types)}"
+                )
             return [c for c in connections if c.topic == topic]
     listing = ", ".join(f"{t} ({m})" for t, m in sorted(available.items())) or "none"
-    raise InputError(path, f"no {what} topic: looked for {', '.join(wanted)} ({flag} chooses another); the bag has: {listing}")
+    raise InputError(
+        path, f"no {what} topic: looked for {', '.join(wanted)} ({flag} chooses another); the bag has: {listing}"
+    )
 
 
-def read_ros_log(path: pathlib.Path, image_topics: tuple[str, ...], pose_topics: tuple[str, ...], yaw_offset: float,
-                 rate_hz: float, max_skew_s: float, image_size: tuple[int, int]) -> SampledLog:
+def read_ros_log(
+    path: pathlib.Path,
+    image_topics: tuple[str, ...],
+    pose_topics: tuple[str, ...],
+    yaw_offset: float,
+    rate_hz: float,
+    max_skew_s: float,
+    image_size: tuple[int, int],
+) -> SampledLog:
     """The log's (image, pose) pairs sampled at `rate_hz` on the bag's receive times, frames prepared."""
     any_reader, typestore = _rosbags()
     from rosbags.highlevel import AnyReaderError
@@ -92,16 +110,26 @@ def read_ros_log(path: pathlib.Path, image_topics: tuple[str, ...], pose_topics:
                 _, image_raw, pose_raw = pair
                 image = reader.deserialize(image_raw, image_type)
                 if image_type.endswith("/Image") and image.encoding not in RAW_ENCODINGS:
-                    raise InputError(path, f"image topic {image_connections[0].topic} has encoding {image.encoding}; expected one of {', '.join(RAW_ENCODINGS)}")
+                    raise InputError(
+                        path,
+                        f"image topic {image_connections[0].topic} has encoding {image.encoding}; expected one of "
+                        f"{', '.join(RAW_ENCODINGS)}",
+                    )
                 rgb = image_to_rgb(image, image_type)
                 x, y, yaw = planar_pose(reader.deserialize(pose_raw, pose_type), pose_type)
                 log.append(time_ns, None if rgb is None else prepare_frame(rgb, image_size), x, y, yaw + yaw_offset)
         except InputError:
             raise
         except Exception as error:  # rosbags raises many types for damaged data; the bag's name must reach the user
-            raise InputError(path, f"cannot read the bag past {len(log)} samples ({type(error).__name__}: {error})") from None
+            raise InputError(
+                path, f"cannot read the bag past {len(log)} samples ({type(error).__name__}: {error})"
+            ) from None
         if not len(log):
-            raise InputError(path, f"no image on {image_connections[0].topic} is within {max_skew_s} s of a pose on {pose_connections[0].topic}: the streams are not synchronised")
+            raise InputError(
+                path,
+                f"no image on {image_connections[0].topic} is within {max_skew_s} s of a pose on "
+                f"{pose_connections[0].topic}: the streams are not synchronised",
+            )
         log.unsynchronised = sampler.unsynchronised
         return log
     finally:
