@@ -1,7 +1,7 @@
 """Training budgets in wall-clock seconds, the same for every learned method, and the schedule they share.
 
 A budget is turned into a step count by timing the method's first steps on this machine: a few
-untimed steps pay for allocation and warm-up, then the mean of the timed ones divides the budget.
+untimed steps pay for allocation and warm-up, then the median of the timed ones divides the budget.
 The count is fixed from then on (and saved with the checkpoint, so a resumed run repeats it), so the
 learning-rate schedule is an ordinary step schedule and a run stays reproducible on one machine.
 """
@@ -9,6 +9,7 @@ learning-rate schedule is an ordinary step schedule and a run stays reproducible
 from __future__ import annotations
 
 import math
+import statistics
 
 # The default pipeline's budget per learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation),
 # chosen so that `make pipeline` at the tiny preset keeps within its 45 minutes on 2 cores.
@@ -39,8 +40,9 @@ class StepBudget:
             self._timed.append(seconds)
         if len(self._timed) < self.TIMED_STEPS:
             return None
-        mean = sum(self._timed) / len(self._timed)
-        self.steps = max(self.minimum_steps, step + 1, int(self.seconds / max(mean, 1e-9)))
+        # The median: one step slowed by another process (or a checkpoint write) must not shorten the whole run.
+        typical = statistics.median(self._timed)
+        self.steps = max(self.minimum_steps, step + 1, int(self.seconds / max(typical, 1e-9)))
         return self.steps
 
 

@@ -348,3 +348,17 @@ def test_the_clean_estimate_inverts_the_diffusion_target(prediction_type):
     target = diffusion_target(scheduler, clean, noise, timesteps)
     assert torch.allclose(clean_estimate(scheduler, noisy, target, timesteps), clean, atol=1e-3)
     assert (prediction_type == "epsilon") == torch.equal(target, noise)
+
+
+def test_a_budget_counts_steps_from_the_typical_step_not_one_slow_one():
+    from swam_pipeline.budget import StepBudget
+
+    budget = StepBudget(10.0)
+    durations = (
+        [5.0] * StepBudget.UNTIMED_STEPS + [0.1] * (StepBudget.TIMED_STEPS - 1) + [3.0]
+    )  # warm-up, then one stalled step
+    counts = [budget.record(step, seconds) for step, seconds in enumerate(durations)]
+    assert (
+        counts[:-1] == [None] * (len(durations) - 1) and counts[-1] == 100
+    )  # 10 s / 0.1 s; the mean would have given 40
+    assert budget.record(len(durations), 0.1) is None  # fixed once measured
