@@ -1,0 +1,299 @@
+"""Closed-loop navigation in the embedded world: a planner drives the robot to a goal image.
+
+Each episode is one scene of the world with a route driven as the dataset's robot drives it
+(`world.drive`): the robot starts at a pose on that drive and is given the image rendered at the pose
+`band` frames later. At the data's rate it observes its rendered camera frame, asks the policy for a
+plan (8 waypoints in the robot frame, waypoint units, as every planner of the project answers) and
+executes the plan's first waypoint(s) on the world's unicycle: the arc through the waypoint, its speed
+and turn rate clipped to the robot's limits. The episode succeeds once the robot is within the success
+radius of the goal position, before the step limit; touching an obstacle (the robot's radius against
+the scene's geometry) ends it as a failure unless contact is allowed.
+
+Metrics as ImageNav reports them (Anderson et al. 2018): success, SPL (success weighted by the route's
+length from start to goal over the length driven, the route standing in for the shortest path), the
+distance to the goal at the end, collisions, steps and planning time per step; per goal band and over
+all episodes, each mean with a bootstrap 95 % interval over episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from swam_pipeline.datasets.actions import to_local
+from swam_pipeline.world import WorldConfig, clearance, drive, make_scene, render
+from swam_pipeline.world.scene import Scene
+
+# A policy: (camera frame [H, W, 3] uint8, goal image [H, W, 3] uint8) -> 8 waypoints [8, 2], robot frame, waypoint
+# units.
+# A policy with `privileged = True` (the oracle alone) is also given the robot's pose (x, y, yaw) as `pose=`; one with
+# a
+# `reset(episode)` method is told each new episode.
+Policy = Callable[..., np.ndarray]
+SUBSTEPS = 8  # collision checks per control step: each sub-step is far shorter than the robot's radius
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    bands: tuple[int, ...] = (8, 16, 32)  # goal distances, in frames of the drive (steps of the data's spacing)
+    episodes_per_band: int = 34
+    success_radius_units: float = 1.0  # waypoint units (the data's spacing)
+    step_limit_factor: float = 3.0  # the step limit is this many times the band
+    execute_waypoints: int = 1  # plan waypoints driven before planning again
+    allow_contact: bool = False
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Episode:
+    id: str
+    scene_seed: int
+    band: int
+    start: tuple[float, float, float]  # x, y (m, world frame), yaw (rad)
+    goal: tuple[float, float, float]
+    route: np.ndarray = field(repr=False)  # [band + 1, 2] the drive's positions from start to goal (m)
+
+    @property
+    def route_length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.route, axis=0), axis=1).sum())
+
+
+@dataclass
+class Outcome:
+    episode: Episode
+    success: bool
+    collided: bool
+    steps: int
+    path: np.ndarray  # [S + 1, 3] the driven poses, start first
+    final_distance_m: float
+    driven_m: float
+    planning_seconds: list[float]
+    plans: list[np.ndarray]  # each step's plan [8, 2], robot frame, waypoint units
+
+    @property
+    def spl(self) -> float:
+        shortest = self.episode.route_length_m
+        return float(self.success) * shortest / max(shortest, self.driven_m, 1e-9)
+
+
+def episode_world(world: WorldConfig, config: NavigationConfig) -> WorldConfig:
+    """The world the episodes are drawn and driven in: the dataset's, with drives long enough for the longest band."""
+    frames = max(world.frames_per_trajectory, max(config.bands) + 1)
+    return world if frames == world.frames_per_trajectory else dataclasses.replace(world, frames_per_trajectory=frames)
+
+
+def make_episodes(scene_seeds: list[int], world: WorldConfig, config: NavigationConfig, split: str) -> list[Episode]:
+    """A fixed, seeded episode set: episodes_per_band episodes per band, each on a scene drawn from `scene_seeds`
+    with a start frame drawn on the scene's drive so that the goal frame lies `band` frames later."""
+    rng = np.random.default_rng([config.seed, 0x4E41])
+    drive_config = episode_world(world, config)
+    drives: dict[int, tuple[Scene, object]] = {}
+    episodes = []
+    for band in config.bands:
+        for index in range(config.episodes_per_band):
+            seed = int(scene_seeds[int(rng.integers(len(scene_seeds)))])
+            if seed not in drives:
+                scene = make_scene(seed, drive_config)
+                drives[seed] = (scene, drive(scene, seed, drive_config))
+            trajectory = drives[seed][1]
+            start = int(rng.integers(0, len(trajectory.yaw) - band))
+            pose = lambda k: (
+                float(trajectory.position[k, 0]),
+                float(trajectory.position[k, 1]),
+                float(trajectory.yaw[k]),
+            )  # noqa: E731
+            episodes.append(
+                Episode(
+                    f"{split}-b{band}-{index:03d}",
+                    seed,
+                    band,
+                    pose(start),
+                    pose(start + band),
+                    trajectory.position[start : start + band + 1].copy(),
+                )
+            )
+    return episodes
+
+
+def arc_command(target: np.ndarray, dt: float, speed_max: float, yaw_rate_max: float) -> tuple[float, float]:
+    """(forward speed, yaw rate) of the circular arc from the robot's pose through `target` (robot frame, m) in one
+    step of `dt` seconds, clipped to the robot's limits; a target behind the robot turns it on the spot."""
+    x, y = float(target[0]), float(target[1])
+    distance_sq = x * x + y * y
+    if distance_sq < 1e-12:
+        return 0.0, 0.0
+    angle = 2.0 * np.arctan2(y, x)  # the heading change along the arc
+    if x <= 0.0:
+        return 0.0, float(np.clip(np.sign(y or 1.0) * yaw_rate_max, -yaw_rate_max, yaw_rate_max))
+    length = np.sqrt(distance_sq) if abs(y) < 1e-9 else abs(angle) * distance_sq / (2.0 * abs(y))
+    speed, yaw_rate = length / dt, angle / dt
+    scale = min(1.0, speed_max / max(speed, 1e-9), yaw_rate_max / max(abs(yaw_rate), 1e-9))
+    return speed * scale, yaw_rate * scale
+
+
+def _drive_step(
+    scene: Scene, pose: np.ndarray, speed: float, yaw_rate: float, dt: float, radius: float
+) -> tuple[np.ndarray, bool, float]:
+    """The pose after one control step of the unicycle, whether it touched an obstacle, and the distance driven."""
+    x, y, yaw = pose
+    points, driven = [], 0.0
+    h = dt / SUBSTEPS
+    for _ in range(SUBSTEPS):
+        if abs(yaw_rate) < 1e-9:
+            x, y = x + speed * h * np.cos(yaw), y + speed * h * np.sin(yaw)
+        else:
+            x = x + speed / yaw_rate * (np.sin(yaw + yaw_rate * h) - np.sin(yaw))
+            y = y - speed / yaw_rate * (np.cos(yaw + yaw_rate * h) - np.cos(yaw))
+        yaw = yaw + yaw_rate * h
+        points.append((x, y))
+        driven += speed * h
+    touched = bool((clearance(np.array(points), scene) < radius).any())
+    return np.array([x, y, yaw]), touched, driven
+
+
+def run_episode(
+    episode: Episode,
+    policy: Policy,
+    world: WorldConfig,
+    config: NavigationConfig,
+    spacing: float,
+    scene: Scene | None = None,
+) -> Outcome:
+    """Drive one episode with `policy`; `spacing` is the data's metres per waypoint unit."""
+    world = episode_world(world, config)
+    scene = scene if scene is not None else make_scene(episode.scene_seed, world)
+    camera, dt = world.camera, 1.0 / world.rate_hz
+    goal_rgb = render(scene, np.array(episode.goal[:2]), np.array([episode.goal[2]]), camera)[0][0]
+    goal = np.array(episode.goal[:2])
+    radius_m = config.success_radius_units * spacing
+    pose = np.array(episode.start, dtype=np.float64)
+    if hasattr(policy, "reset"):
+        policy.reset(episode)
+    path, seconds, plans = [pose.copy()], [], []
+    success = collided = False
+    driven, steps = 0.0, 0
+    limit = int(np.ceil(config.step_limit_factor * episode.band))
+    while steps < limit:
+        if np.linalg.norm(pose[:2] - goal) <= radius_m:
+            success = True
+            break
+        frame = render(scene, pose[:2], np.array([pose[2]]), camera)[0][0]
+        began = time.perf_counter()
+        plan = (
+            policy(frame, goal_rgb, pose=pose.copy())
+            if getattr(policy, "privileged", False)
+            else policy(frame, goal_rgb)
+        )
+        seconds.append(time.perf_counter() - began)
+        plan = np.asarray(plan, dtype=np.float64).reshape(-1, 2)
+        if not np.isfinite(plan).all():
+            raise ValueError(f"episode {episode.id}: the policy returned a non-finite plan")
+        plans.append(plan)
+        # The plan in the world frame, so that each waypoint driven to is seen from the pose the robot has reached.
+        c, s_ = np.cos(pose[2]), np.sin(pose[2])
+        metres = plan[: config.execute_waypoints] * spacing
+        targets = pose[:2] + np.stack(
+            [c * metres[:, 0] - s_ * metres[:, 1], s_ * metres[:, 0] + c * metres[:, 1]], axis=1
+        )
+        for target in targets:
+            speed, yaw_rate = arc_command(
+                to_local(target, pose[:2], float(pose[2])), dt, world.speed_max, world.max_yaw_rate
+            )
+            pose, touched, length = _drive_step(scene, pose, speed, yaw_rate, dt, world.robot_radius)
+            driven += length
+            steps += 1
+            path.append(pose.copy())
+            if touched and not config.allow_contact:
+                collided = True
+                break
+            if steps >= limit:
+                break
+        if collided:
+            break
+    else:
+        success = bool(np.linalg.norm(pose[:2] - goal) <= radius_m)
+    return Outcome(
+        episode,
+        success and not collided,
+        collided,
+        steps,
+        np.array(path),
+        float(np.linalg.norm(pose[:2] - goal)),
+        driven,
+        seconds,
+        plans,
+    )
+
+
+class RouteOracle:
+    """The ceiling: knows the robot's pose and plans along the episode's route (the route points ahead of the
+    robot's nearest one, then the goal), in waypoint units. Privileged: a robot has no such knowledge; its row is
+    labelled oracle."""
+
+    privileged = True
+
+    def __init__(self, spacing: float, horizon: int = 8):
+        self.spacing, self.horizon, self.route = spacing, horizon, None
+
+    def reset(self, episode: Episode) -> None:
+        self.route = episode.route
+
+    def __call__(self, frame: np.ndarray, goal_rgb: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        nearest = int(np.argmin(np.linalg.norm(self.route - pose[:2], axis=1)))
+        ahead = np.concatenate([self.route[nearest + 1 :], np.repeat(self.route[-1:], self.horizon, axis=0)])[
+            : self.horizon
+        ]
+        return to_local(ahead, pose[:2], float(pose[2])) / self.spacing
+
+
+class ConstantPolicy:
+    """Plans the same waypoints whatever it sees (mean_path: the training set's mean path, the floor; zeros:
+    standing still)."""
+
+    def __init__(self, waypoints: np.ndarray):
+        self.waypoints = np.asarray(waypoints, dtype=np.float64)
+
+    def __call__(self, frame: np.ndarray, goal_rgb: np.ndarray) -> np.ndarray:
+        return self.waypoints
+
+
+def _bootstrap(values: np.ndarray, rng: np.random.Generator, draws: int = 1000) -> tuple[float, float]:
+    if len(values) < 2:
+        return float(values.mean()) if len(values) else float("nan"), float(values.mean()) if len(values) else float(
+            "nan"
+        )
+    means = values[rng.integers(0, len(values), (draws, len(values)))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def summarize(outcomes: list[Outcome], seed: int = 0) -> dict:
+    """Per band and over all: mean and bootstrap 95 % interval of success, SPL, final distance (m), collisions; mean
+    steps and planning seconds per step."""
+    rng = np.random.default_rng(seed)
+
+    def block(group: list[Outcome]) -> dict:
+        result = {"episodes": len(group)}
+        columns = {
+            "success": [o.success for o in group],
+            "spl": [o.spl for o in group],
+            "final_distance_m": [o.final_distance_m for o in group],
+            "collisions": [o.collided for o in group],
+        }
+        for name, values in columns.items():
+            values = np.asarray(values, dtype=np.float64)
+            low, high = _bootstrap(values, rng)
+            result[name] = {"mean": float(values.mean()), "ci95": [low, high]}
+        result["steps"] = float(np.mean([o.steps for o in group]))
+        planning = [s for o in group for s in o.planning_seconds]
+        result["planning_s_per_step"] = float(np.mean(planning)) if planning else 0.0
+        return result
+
+    bands = sorted({o.episode.band for o in outcomes})
+    return {
+        "all": block(outcomes),
+        "bands": {str(band): block([o for o in outcomes if o.episode.band == band]) for band in bands},
+    }

@@ -1,0 +1,85 @@
+"""Closed-loop navigation in the embedded world: the loop, its controller and its metrics."""
+
+import numpy as np
+import pytest
+
+from swam_pipeline.navigation import (
+    ConstantPolicy,
+    NavigationConfig,
+    RouteOracle,
+    arc_command,
+    make_episodes,
+    run_episode,
+    summarize,
+)
+from swam_pipeline.world import CameraConfig, WorldConfig
+
+WORLD = WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=20)
+CONFIG = NavigationConfig(bands=(4, 8), episodes_per_band=3, seed=0)
+SPACING = 0.25
+SCENES = [11, 12, 13]
+
+
+def test_the_arc_goes_through_its_target_within_the_robots_limits():
+    for target in ([0.2, 0.0], [0.2, 0.1], [0.15, -0.12], [0.05, 0.2]):
+        speed, yaw_rate = arc_command(np.array(target), 0.25, 100.0, 100.0)
+        # the unicycle's pose after one step of this arc is the target
+        t = 0.25
+        if abs(yaw_rate) < 1e-9:
+            end = np.array([speed * t, 0.0])
+        else:
+            end = np.array([speed / yaw_rate * np.sin(yaw_rate * t), speed / yaw_rate * (1 - np.cos(yaw_rate * t))])
+        np.testing.assert_allclose(end, target, atol=1e-9)
+    speed, yaw_rate = arc_command(np.array([3.0, 1.0]), 0.25, 1.2, 1.2)
+    assert speed <= 1.2 + 1e-9 and abs(yaw_rate) <= 1.2 + 1e-9
+    assert arc_command(np.array([-0.3, 0.1]), 0.25, 1.2, 1.2)[0] == 0.0  # behind: turn on the spot
+
+
+def test_episodes_are_fixed_by_their_seed_and_lie_on_the_drive():
+    first, again = make_episodes(SCENES, WORLD, CONFIG, "test"), make_episodes(SCENES, WORLD, CONFIG, "test")
+    assert [e.id for e in first] == [e.id for e in again] and all(a.start == b.start for a, b in zip(first, again))
+    assert len(first) == 6 and {e.band for e in first} == {4, 8}
+    for episode in first:
+        assert len(episode.route) == episode.band + 1
+        np.testing.assert_allclose(episode.route[0], episode.start[:2])
+        np.testing.assert_allclose(episode.route[-1], episode.goal[:2])
+
+
+def test_the_oracle_reaches_the_goal_and_standing_still_does_not():
+    episodes = make_episodes(SCENES, WORLD, CONFIG, "test")
+    oracle = [run_episode(e, RouteOracle(SPACING), WORLD, CONFIG, SPACING) for e in episodes]
+    still = [run_episode(e, ConstantPolicy(np.zeros((8, 2))), WORLD, CONFIG, SPACING) for e in episodes]
+    assert sum(o.success for o in oracle) >= 5 and not any(o.collided for o in oracle)
+    assert not any(o.success for o in still) and all(o.driven_m == 0.0 for o in still)
+    assert all(o.steps == int(np.ceil(CONFIG.step_limit_factor * o.episode.band)) for o in still)  # ran to the limit
+    summary = summarize(oracle + still)
+    assert summary["all"]["episodes"] == 12 and set(summary["bands"]) == {"4", "8"}
+    low, high = summary["all"]["success"]["ci95"]
+    assert low <= summary["all"]["success"]["mean"] <= high
+    for o in oracle:
+        if o.success:
+            assert 0.0 < o.spl <= 1.0 and o.final_distance_m <= CONFIG.success_radius_units * SPACING
+
+
+def test_driving_into_an_obstacle_ends_the_episode_unless_contact_is_allowed():
+    episodes = make_episodes(SCENES, WORLD, NavigationConfig(bands=(8,), episodes_per_band=3), "test")
+    # full speed to the left, forever: sooner or later a post, a tree or a rock
+    sideways = ConstantPolicy(np.tile([[0.0, 4.0]], (8, 1)))
+    config = NavigationConfig(bands=(8,), step_limit_factor=20.0)
+    outcomes = [run_episode(e, sideways, WORLD, config, SPACING) for e in episodes]
+    hit = [o for o in outcomes if o.collided]
+    assert hit and all(not o.success and o.steps < 160 for o in hit)
+    allowed = run_episode(
+        hit[0].episode,
+        sideways,
+        WORLD,
+        NavigationConfig(bands=(8,), step_limit_factor=20.0, allow_contact=True),
+        SPACING,
+    )
+    assert not allowed.collided and allowed.steps >= hit[0].steps
+
+
+def test_a_non_finite_plan_is_refused():
+    episode = make_episodes(SCENES, WORLD, CONFIG, "test")[0]
+    with pytest.raises(ValueError, match="non-finite"):
+        run_episode(episode, ConstantPolicy(np.full((8, 2), np.nan)), WORLD, CONFIG, SPACING)
