@@ -55,9 +55,9 @@ def _split_string(token: str, room: int) -> tuple[str, str] | None:
     return f"{prefix}{quote}{body[:point]}{quote}", f"{prefix}{quote}{body[point:]}{quote}"
 
 
-def _docstring_rows(tree: ast.AST) -> set[int]:
-    """0-based first rows of the docstrings of the module, classes and functions."""
-    rows = set()
+def _docstrings(tree: ast.AST) -> list[ast.Constant]:
+    """The docstring constants of the module, classes and functions."""
+    found = []
     for node in ast.walk(tree):
         if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
             first = node.body[0]
@@ -66,8 +66,8 @@ def _docstring_rows(tree: ast.AST) -> set[int]:
                 and isinstance(first.value, ast.Constant)
                 and isinstance(first.value.value, str)
             ):
-                rows.add(first.lineno - 1)
-    return rows
+                found.append(first.value)
+    return found
 
 
 def _reflow_docstring(lines: list[str], first: int, last: int, length: int) -> list[str]:
@@ -129,15 +129,9 @@ def _reflow_docstring(lines: list[str], first: int, last: int, length: int) -> l
 
 
 def _normalised(tree: ast.AST) -> str:
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
-            first = node.body[0]
-            if (
-                isinstance(first, ast.Expr)
-                and isinstance(first.value, ast.Constant)
-                and isinstance(first.value.value, str)
-            ):
-                first.value.value = " ".join(first.value.value.split())
+    """The tree's dump with each docstring's whitespace collapsed."""
+    for constant in _docstrings(tree):
+        constant.value = " ".join(constant.value.split())
     return ast.dump(tree)
 
 
@@ -146,7 +140,7 @@ def wrap_docstrings(source: str, length: int) -> str:
     tree = ast.parse(source)
     for node in sorted((n for n in ast.walk(tree) if isinstance(n, ast.Expr)), key=lambda n: -n.lineno):
         first, last = node.lineno - 1, node.end_lineno - 1
-        if first not in _docstring_rows(tree) or not any(
+        if first not in {c.lineno - 1 for c in _docstrings(tree)} or not any(
             len(line.rstrip("\n")) > length for line in lines[first : last + 1]
         ):
             continue
