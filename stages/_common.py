@@ -43,6 +43,7 @@ NWM_METADATA = "swam.nwm_nomad"
 SCORES = "06_scores.mcap"
 SCORES_JSON = "scores.json"
 REPORT = "report.md"
+NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
 
 STAGE_METADATA = "swam.stage"
 
@@ -54,6 +55,7 @@ FILE_KINDS = {
     DENOISED: ("denoise", (channels.DENOISED,)),
     PLAN: ("refine", (channels.PLAN,)),
     BASELINES: ("baselines", (channels.PLAN,)),
+    NAVIGATE: ("navigate", (channels.NAVIGATION_OUTCOME,)),
 }
 
 

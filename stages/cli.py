@@ -61,6 +61,10 @@ STAGES = {
         "score every method's plans on the test queries with the NWM protocol (ATE, RPE, success@tau, PSNR/SSIM): "
         "06_scores.mcap, scores.json, report.md",
     ),
+    "navigate": (
+        "navigate",
+        "drive the embedded world's robot to goal images, closed loop, per method: 07_navigate.mcap, navigate.json",
+    ),
     "live": (
         "live",
         "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)",

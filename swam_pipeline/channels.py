@@ -22,6 +22,7 @@ from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
 from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
 from swam_pipeline.proto.swam.metrics_pb2 import QueryMetrics
+from swam_pipeline.proto.swam.navigation_pb2 import NavigationOutcome
 from swam_pipeline.proto.swam.plan_pb2 import Plan
 from swam_pipeline.proto.swam.training_pb2 import TrainingStep
 
@@ -141,6 +142,19 @@ GOAL_DEPTH = register(
     "/goal/depth",
     RawImage,
     "live: metric depth of the goal observation (32FC1, metres), for depth models without an estimator",
+)
+
+# Closed-loop navigation (swam navigate, 07_navigate.mcap): each method's episodes one after another on the
+# timeline, with the robot's frames on /camera/image and its poses on /robot/pose.
+NAVIGATION_OUTCOME = register(
+    "/navigate/outcome", NavigationOutcome, "per method and episode, at its last step: success, SPL, collisions"
+)
+NAVIGATION_GOAL = register("/navigate/goal", CompressedImage, "the goal image of each episode, at its first step")
+NAVIGATION_PLAN = register("/navigate/plan", PosesInFrame, "each step's plan, in the world frame (m)")
+NAVIGATION_SCENE = register(
+    "/navigate/scene",
+    SceneUpdate,
+    "each episode's obstacles, route (green) and driven path (blue, at its last step), in the world frame",
 )
 
 # A channel's zenoh key: "swam" + its topic (/camera/image <-> swam/camera/image).

@@ -17,6 +17,7 @@ from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
@@ -235,6 +236,58 @@ def path_lines(
         lifetime=Duration(seconds=seconds, nanos=int((lifetime_s - seconds) * 1e9)),
         frame_locked=True,
         lines=lines,
+    )
+    return SceneUpdate(entities=[entity])
+
+
+def world_scene(
+    time_ns: int,
+    frame_id: str,
+    entity_id: str,
+    circles: tuple[np.ndarray, np.ndarray],
+    segments: tuple[np.ndarray, np.ndarray],
+    lines: list[tuple[np.ndarray, tuple[float, float, float, float]]],
+    height_m: float = 1.0,
+) -> SceneUpdate:
+    """A SceneUpdate of a world's obstacles in `frame_id`: cylinders (centres [C, 2], radii [C]), wall segments
+    (ends [S, 2] and [S, 2]) as lines, and world-frame polylines (points [N, 2], rgba) such as a route and a path."""
+    grey = Color(r=0.55, g=0.55, b=0.6, a=0.8)
+    cylinders = [
+        CylinderPrimitive(
+            pose=planar_pose(float(x), float(y), 0.0, z=height_m / 2),
+            size=Vector3(x=2 * float(r), y=2 * float(r), z=height_m),
+            bottom_scale=1.0,
+            top_scale=1.0,
+            color=grey,
+        )
+        for (x, y), r in zip(*circles)
+    ]
+    walls = LinePrimitive(
+        type=LinePrimitive.LINE_LIST,
+        pose=planar_pose(0, 0, 0),
+        thickness=0.05,
+        scale_invariant=False,
+        points=[Point3(x=float(x), y=float(y), z=0.05) for a, b in zip(*segments) for x, y in (a, b)],
+        color=grey,
+    )
+    strips = [
+        LinePrimitive(
+            type=LinePrimitive.LINE_STRIP,
+            pose=planar_pose(0, 0, 0),
+            thickness=0.04,
+            scale_invariant=False,
+            points=[Point3(x=float(x), y=float(y), z=0.03) for x, y in np.asarray(points, np.float64)],
+            color=Color(r=r, g=g, b=b, a=a),
+        )
+        for points, (r, g, b, a) in lines
+    ]
+    entity = SceneEntity(
+        timestamp=to_timestamp(time_ns),
+        frame_id=frame_id,
+        id=entity_id,
+        frame_locked=False,
+        cylinders=cylinders,
+        lines=([walls] if len(segments[0]) else []) + strips,
     )
     return SceneUpdate(entities=[entity])
 

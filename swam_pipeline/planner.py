@@ -54,8 +54,7 @@ class Plan:
     depth: np.ndarray | None  # [F, H, W] predicted normalised inverse depth
     seed: int
     # seconds: depth (estimating the start and goal depth), encode, denoise, vgar; total (their sum: what a robot
-    # pays);
-    # decode (the predicted frames, apart)
+    # pays); decode (the predicted frames, apart)
     timings: dict[str, float] = field(default_factory=dict)
     denoised: Denoised | None = None  # the reverse process's output: latents, tokens
 

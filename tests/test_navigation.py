@@ -83,3 +83,73 @@ def test_a_non_finite_plan_is_refused():
     episode = make_episodes(SCENES, WORLD, CONFIG, "test")[0]
     with pytest.raises(ValueError, match="non-finite"):
         run_episode(episode, ConstantPolicy(np.full((8, 2), np.nan)), WORLD, CONFIG, SPACING)
+
+
+def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_path, mcapcheck):
+    import json
+
+    from conftest import micro_run
+    from stages.cli import main
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.world.layout import WorldDatasetConfig
+
+    world = WorldDatasetConfig(world=WORLD, train_trajectories=4, test_trajectories=2, queries=3)
+    run = micro_run(tmp_path, world, "train")
+    assert (
+        main(
+            [
+                "baselines",
+                "--run-dir",
+                str(run),
+                "--preset",
+                "micro",
+                "--methods",
+                "mean_path,gnm,nomad",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
+    argv = [
+        "navigate",
+        "--run-dir",
+        str(run),
+        "--data-dir",
+        str(tmp_path / "synthetic"),
+        "--bands",
+        "4,8",
+        "--episodes-per-band",
+        "2",
+        "--threads",
+        "1",
+    ]
+    assert main(argv) == 0
+    document = json.loads((run / "navigate.json").read_text())
+    assert set(document["methods"]) == {"oracle", "mean_path", "gnm", "nomad", "swam"}
+    for summary in document["methods"].values():
+        assert summary["all"]["episodes"] == 4 and set(summary["bands"]) == {"4", "8"}
+        assert {"success", "spl", "final_distance_m", "collisions", "steps", "planning_s_per_step"} <= set(
+            summary["all"]
+        )
+    assert document["methods"]["oracle"]["all"]["success"]["mean"] >= 0.75
+    assert len(document["episodes"]) == 5 * 4
+    reader = ChannelReader(run / "07_navigate.mcap")
+    topics = reader.topics()
+    assert topics["/navigate/outcome"] == 20 and topics["/navigate/goal"] == 20 and topics["/navigate/scene"] == 20
+    assert topics["/camera/image"] == topics["/robot/pose"] > 20
+    mcapcheck(run / "07_navigate.mcap")
+    assert main(argv) == 0  # up to date: nothing is driven again
+    with pytest.raises(SystemExit):
+        main([*argv[:-2], "--bands", "0"])
+
+
+def test_a_world_without_its_manifest_is_refused_by_name(tmp_path):
+    from swam_pipeline.errors import InputError
+    from swam_pipeline.world.layout import read_manifest
+
+    with pytest.raises(InputError, match="world.json"):
+        read_manifest(tmp_path)
+    (tmp_path / "world.json").write_text('{"format": 1, "config": {"world": {"camera": {}, "no_such_field": 1}}}')
+    with pytest.raises(InputError, match="not a world manifest"):
+        read_manifest(tmp_path)

@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 
 from swam_pipeline.atomic import atomic_folder
+from swam_pipeline.errors import InputError
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.gnm import CameraIntrinsics, draw_query_starts
 from swam_pipeline.datasets.gnm_layout import write_camera_json, write_splits, write_trajectory
@@ -68,6 +69,35 @@ def camera_intrinsics(camera: CameraConfig) -> CameraIntrinsics:
 
 def manifest(config: WorldDatasetConfig) -> dict:
     return {"format": 1, "config": dataclasses.asdict(config)}
+
+
+def read_manifest(root: str | os.PathLike) -> WorldDatasetConfig:
+    """The configuration a world folder was written with (its world.json)."""
+    path = pathlib.Path(root) / MANIFEST
+    try:
+        saved = json.loads(path.read_text())["config"]
+        world = dict(saved["world"])
+        camera = CameraConfig(**world.pop("camera"))
+        tuples = {f.name for f in dataclasses.fields(WorldConfig) if "tuple" in str(f.type)}
+        world = WorldConfig(camera=camera, **{k: tuple(v) if k in tuples else v for k, v in world.items()})
+        return WorldDatasetConfig(**{**saved, "world": world})
+    except FileNotFoundError:
+        raise InputError(
+            path, "no world.json: closed-loop navigation needs the embedded world `swam world` wrote"
+        ) from None
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise InputError(path, f"not a world manifest of this version ({type(error).__name__}: {error})") from None
+
+
+def scene_seeds(config: WorldDatasetConfig, names: list[str]) -> list[int]:
+    """The scene (trajectory) seeds of the world's trajectories named `names`."""
+    seeds = []
+    for name in names:
+        prefix, _, index = name.rpartition("_")
+        if prefix != config.world.style or not index.isdigit():
+            raise InputError(f"episode {name}", f"not a trajectory of this {config.world.style} world")
+        seeds.append(trajectory_seed(config.seed, int(index)))
+    return seeds
 
 
 def is_current(root: pathlib.Path, config: WorldDatasetConfig) -> bool:

@@ -1,0 +1,335 @@
+"""swam navigate: closed-loop navigation in the embedded world -> 07_navigate.mcap, navigate.json.
+
+Each method drives the robot of a fixed, seeded episode set (swam_pipeline.navigation) drawn from the
+run's test scenes (`--split val` for choosing): at the data's rate the robot renders its camera
+frame, the method plans from it and the goal image, and the robot drives the plan's first waypoint.
+SWAM estimates depth from the frame with its checkpoint's own estimator, never the renderer's.
+Methods: swam (the run's checkpoint), gnm and nomad (the run's trained baselines), mean_path (the
+floor) and oracle (the ceiling: it knows the robot's pose and follows the route; labelled oracle).
+
+07_navigate.mcap: each method's episodes one after another on the timeline: the robot's frames on
+/camera/image and poses on /robot/pose, /navigate/goal at each episode's first step, each step's
+plan on /navigate/plan, the obstacles, route and driven path on /navigate/scene and the outcome on
+/navigate/outcome. navigate.json: the configuration, each method's summary (overall and per goal
+band: success, SPL, final distance, collisions with bootstrap 95 % intervals; steps, planning time
+per step) and every episode's outcome.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from stages._common import (
+    BASELINE_MODELS,
+    CHECKPOINT,
+    DECODED,
+    NAVIGATE,
+    NAVIGATE_JSON,
+    fingerprint,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    read_run_file,
+    record_provenance,
+    report,
+    up_to_date,
+)
+from swam_pipeline import channels
+from swam_pipeline.atomic import atomic_write_text
+from swam_pipeline.errors import InputError
+from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
+from swam_pipeline.messages import compressed_image, encode_jpeg, pose_in_frame, poses_in_frame, world_scene
+from swam_pipeline.navigation import (
+    ConstantPolicy,
+    NavigationConfig,
+    Outcome,
+    RouteOracle,
+    episode_world,
+    make_episodes,
+    run_episode,
+    summarize,
+)
+from swam_pipeline.proto.swam.navigation_pb2 import NavigationOutcome
+from swam_pipeline.world import make_scene
+from swam_pipeline.world.layout import read_manifest, scene_seeds
+
+NAME = "navigate"
+METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")
+EPISODE_GAP_NS = 1_000_000_000
+
+
+def band_list(text: str) -> tuple[int, ...]:
+    """--bands: comma-separated positive frame counts."""
+    try:
+        bands = tuple(int(b) for b in text.split(",") if b.strip())
+    except ValueError:
+        bands = ()
+    if not bands or min(bands) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated positive frame counts, e.g. 8,16,32")
+    return bands
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="a trained run (ckpt/, baselines/)")
+    parser.add_argument(
+        "--data-dir", type=pathlib.Path, required=True, help="the embedded world the run was decoded from (world.json)"
+    )
+    parser.add_argument("--split", choices=["test", "val"], default="test", help="scenes to draw episodes from")
+    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)}")
+    parser.add_argument(
+        "--bands", type=band_list, default=(8, 16, 32), help="goal distances, frames of the robot's drive (8,16,32)"
+    )
+    parser.add_argument("--episodes-per-band", type=positive_int, default=34)
+    parser.add_argument("--success-radius", type=positive_float, default=1.0, help="waypoint units")
+    parser.add_argument("--step-limit-factor", type=positive_float, default=3.0, help="x the band")
+    parser.add_argument("--execute-waypoints", type=positive_int, default=1, help="plan waypoints driven per plan")
+    parser.add_argument("--allow-contact", action="store_true", help="touching an obstacle does not end an episode")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="the episode set's seed")
+    parser.add_argument("--no-frames", action="store_true", help="leave the camera frames out of 07_navigate.mcap")
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--force", action="store_true")
+
+
+def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float) -> dict:
+    """Each method's policy: (camera frame, goal image) -> 8 waypoints in waypoint units (the oracle also gets the
+    pose)."""
+    policies = {}
+    for method in methods:
+        if method == "oracle":
+            policies[method] = RouteOracle(spacing)
+        elif method == "mean_path":
+            from stages.baselines import _load_mean_path
+
+            policies[method] = ConstantPolicy(_load_mean_path(run_dir / BASELINE_MODELS))
+        elif method in ("gnm", "nomad"):
+            policies[method] = _baseline_policy(method, run_dir / BASELINE_MODELS)
+        elif method == "swam":
+            policies[method] = _swam_policy(run_dir / CHECKPOINT)
+    return policies
+
+
+class _Counter:
+    """Seeds one plan after another, so that a stochastic policy's episodes are reproducible."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def next(self) -> int:
+        self.calls += 1
+        return self.calls
+
+
+def _baseline_policy(method: str, models: pathlib.Path):
+    from stages.baselines import _load_model
+    from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy
+
+    model = _load_model(GNMPolicy if method == "gnm" else NoMaDPolicy, models / method)
+    size = tuple(model.config.image_size) if method == "gnm" else tuple(model.observation.config.image_size)
+    counter = _Counter()
+
+    def plan(frame: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        start, target = fit_to_size(frame[None], size), fit_to_size(goal[None], size)
+        if method == "nomad":
+            return model.plan(start, target, seed=counter.next())[0]
+        return model.plan(start, target)[0]
+
+    return plan
+
+
+def _swam_policy(checkpoint: pathlib.Path):
+    from swam_pipeline.planner import Planner
+
+    planner = Planner.from_pretrained(checkpoint)
+    counter = _Counter()
+    return lambda frame, goal: planner.plan(frame, goal, seed=counter.next(), decode_frames=False).waypoints_units
+
+
+def _outcome_message(time_ns: int, method: str, split: str, outcome: Outcome) -> NavigationOutcome:
+    episode = outcome.episode
+    return NavigationOutcome(
+        timestamp=to_timestamp(time_ns),
+        method=method,
+        episode=episode.id,
+        split=split,
+        band=episode.band,
+        scene_seed=episode.scene_seed,
+        success=outcome.success,
+        collided=outcome.collided,
+        steps=outcome.steps,
+        spl=outcome.spl,
+        final_distance_m=outcome.final_distance_m,
+        driven_m=outcome.driven_m,
+        route_length_m=episode.route_length_m,
+        planning_s_per_step=float(np.mean(outcome.planning_seconds)) if outcome.planning_seconds else 0.0,
+    )
+
+
+def _record(
+    writer,
+    method: str,
+    split: str,
+    outcome: Outcome,
+    scene,
+    world,
+    spacing: float,
+    execute: int,
+    began_ns: int,
+    frames: bool,
+) -> int:
+    """Write one episode from `began_ns`; returns the time after its last step."""
+    from swam_pipeline.world import render
+
+    dt_ns = int(1e9 / world.rate_hz)
+    episode = outcome.episode
+    goal_rgb = render(scene, np.array(episode.goal[:2]), np.array([episode.goal[2]]), world.camera)[0][0]
+    writer.write(channels.NAVIGATION_GOAL, compressed_image(began_ns, method, encode_jpeg(goal_rgb), "jpeg"), began_ns)
+    for step, pose in enumerate(outcome.path):
+        time_ns = began_ns + step * dt_ns
+        writer.write(channels.ROBOT_POSE, pose_in_frame(time_ns, channels.WORLD_FRAME, *pose), time_ns)
+        if frames:
+            frame = render(scene, pose[:2], np.array([pose[2]]), world.camera)[0][0]
+            writer.write(channels.CAMERA_IMAGE, compressed_image(time_ns, method, encode_jpeg(frame), "jpeg"), time_ns)
+    for number, plan in enumerate(outcome.plans):
+        index = number * execute  # the step the plan was made at
+        pose = outcome.path[min(index, len(outcome.path) - 1)]
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        metres = plan * spacing
+        world_points = pose[:2] + np.stack(
+            [c * metres[:, 0] - s * metres[:, 1], s * metres[:, 0] + c * metres[:, 1]], 1
+        )
+        time_ns = began_ns + int(index) * dt_ns
+        writer.write(channels.NAVIGATION_PLAN, poses_in_frame(time_ns, channels.WORLD_FRAME, world_points), time_ns)
+    end_ns = began_ns + max(len(outcome.path) - 1, 0) * dt_ns
+    lines = [(episode.route, (0.2, 0.8, 0.3, 1.0)), (outcome.path[:, :2], (0.2, 0.4, 1.0, 1.0))]
+    update = world_scene(
+        end_ns,
+        channels.WORLD_FRAME,
+        f"{method}/{episode.id}",
+        (scene.circ_c, scene.circ_r),
+        (scene.seg_a, scene.seg_b),
+        lines,
+    )
+    writer.write(channels.NAVIGATION_SCENE, update, end_ns)
+    writer.write(channels.NAVIGATION_OUTCOME, _outcome_message(end_ns, method, split, outcome), end_ns)
+    return end_ns + EPISODE_GAP_NS
+
+
+def _split_scenes(decoded, split: str) -> list[str]:
+    """Names of the episodes (scenes) of `split`: the test episodes, or those holding the val queries."""
+    if split == "test":
+        names = [r.message.name for r in decoded.messages([channels.EPISODE.topic]) if r.message.split == "test"]
+    else:
+        names = sorted(
+            {r.message.episode for r in decoded.messages([channels.SEGMENT.topic]) if r.message.split == "val"}
+        )
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown or not methods:
+        raise InputError(
+            f"--methods {args.methods}",
+            f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(METHODS)}",
+        )
+    config = NavigationConfig(
+        bands=args.bands,
+        episodes_per_band=args.episodes_per_band,
+        success_radius_units=args.success_radius,
+        step_limit_factor=args.step_limit_factor,
+        execute_waypoints=args.execute_waypoints,
+        allow_contact=args.allow_contact,
+        seed=args.seed,
+    )
+    dataset = read_manifest(args.data_dir)
+    decoded_path = args.run_dir / DECODED
+    decoded = read_run_file(decoded_path)
+    names = _split_scenes(decoded, args.split)
+    if not names:
+        raise InputError(decoded_path, f"no {args.split} episodes to draw navigation scenes from")
+    spacing = float(next(iter(decoded.messages([channels.EPISODE.topic]))).message.metric_waypoint_spacing)
+    seeds = scene_seeds(dataset, names)
+    inputs = [decoded_path, args.data_dir / "world.json"]
+    inputs += [args.run_dir / CHECKPOINT / "model"] if "swam" in methods else []
+    inputs += [args.run_dir / BASELINE_MODELS / m for m in methods if m in ("gnm", "nomad", "mean_path")]
+    settings = {
+        "methods": methods,
+        "split": args.split,
+        "navigation": dataclasses.asdict(config),
+        "frames": not args.no_frames,
+    }
+    digest = fingerprint(NAME, settings, inputs)
+    output, summary_path = args.run_dir / NAVIGATE, args.run_dir / NAVIGATE_JSON
+    if not args.force and up_to_date(output, digest) and summary_path.is_file():
+        report(NAME, f"{output} is up to date")
+        return 0
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    policies = _policies(methods, args.run_dir, spacing)
+    world = episode_world(dataset.world, config)
+    episodes = make_episodes(seeds, dataset.world, config, args.split)
+    scenes = {seed: make_scene(seed, world) for seed in {e.scene_seed for e in episodes}}
+    results, records = {}, []
+    time_ns = EPISODE_GAP_NS  # the timeline starts one gap after zero (a zero stamp reads as unset)
+    with ChannelWriter(output) as writer:
+        record_provenance(writer, NAME, settings, digest)
+        for method, policy in policies.items():
+            outcomes = []
+            for episode in tqdm(episodes, desc=f"navigate: {method}", unit="episode", leave=False):
+                outcome = run_episode(episode, policy, dataset.world, config, spacing, scenes[episode.scene_seed])
+                outcomes.append(outcome)
+                time_ns = _record(
+                    writer,
+                    method,
+                    args.split,
+                    outcome,
+                    scenes[episode.scene_seed],
+                    world,
+                    spacing,
+                    config.execute_waypoints,
+                    time_ns,
+                    not args.no_frames,
+                )
+                records.append(
+                    {
+                        "method": method,
+                        "episode": episode.id,
+                        "band": episode.band,
+                        "scene_seed": episode.scene_seed,
+                        "success": outcome.success,
+                        "collided": outcome.collided,
+                        "steps": outcome.steps,
+                        "spl": outcome.spl,
+                        "final_distance_m": outcome.final_distance_m,
+                        "driven_m": outcome.driven_m,
+                        "route_length_m": episode.route_length_m,
+                    }
+                )
+            results[method] = summarize(outcomes, seed=args.seed)
+            overall = results[method]["all"]
+            report(
+                NAME,
+                f"{method}: success {overall['success']['mean']:.2f}, SPL {overall['spl']['mean']:.2f}, "
+                f"collisions {overall['collisions']['mean']:.2f} over {len(outcomes)} episodes",
+            )
+    document = {
+        "format": 1,
+        "split": args.split,
+        "metric_waypoint_spacing": spacing,
+        "config": settings,
+        "oracle_note": "oracle knows the robot's pose and follows the route: a ceiling, not a method",
+        "methods": results,
+        "episodes": records,
+    }
+    atomic_write_text(summary_path, json.dumps(document, indent=2))
+    report(NAME, f"wrote {output} and {summary_path}")
+    return 0
