@@ -40,7 +40,7 @@ ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds world decode test lint format proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds navigate world decode test lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -125,6 +125,14 @@ ablation-%: setup
 	mkdir -p "$(RUN_DIR)/ablation/$*"
 	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/$$shared"; done
 	$(SWAM) chain $(or $(ablation_chain_$*),$(call ablation_chain,$*))
+
+# Closed-loop navigation on a finished run: each method drives the embedded world's robot from a start pose to a goal
+# image on the seeded episode set of the test scenes (docs/navigation.md) -> $(RUN_DIR)/07_navigate.mcap, navigate.json.
+NAV_METHODS ?= oracle,mean_path,gnm,nomad,swam
+NAV_EPISODES ?= 34
+
+navigate: setup
+	$(SWAM) navigate --run-dir "$(RUN_DIR)" --data-dir "$(DATA_DIR)" --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
 
 # The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
 # itself) in <run>/seeds/<k>, on the run's data; score then reports mean ± std over the three training runs.
