@@ -194,8 +194,9 @@ def _record(
     for step, pose in enumerate(outcome.path):
         time_ns = began_ns + step * dt_ns
         writer.write(channels.ROBOT_POSE, pose_in_frame(time_ns, channels.WORLD_FRAME, *pose), time_ns)
-        if frames:
-            frame = render(scene, pose[:2], np.array([pose[2]]), world.camera)[0][0]
+    if frames:  # the frames the plans were made from, at the steps they were seen
+        for number, frame in enumerate(outcome.frames):
+            time_ns = began_ns + number * execute * dt_ns
             writer.write(channels.CAMERA_IMAGE, compressed_image(time_ns, method, encode_jpeg(frame), "jpeg"), time_ns)
     for number, plan in enumerate(outcome.plans):
         index = number * execute  # the step the plan was made at

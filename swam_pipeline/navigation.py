@@ -73,6 +73,7 @@ class Outcome:
     driven_m: float
     planning_seconds: list[float]
     plans: list[np.ndarray]  # each step's plan [8, 2], robot frame, waypoint units
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)  # the camera frame each plan was made from
 
     @property
     def spl(self) -> float:
@@ -173,7 +174,7 @@ def run_episode(
     pose = np.array(episode.start, dtype=np.float64)
     if hasattr(policy, "reset"):
         policy.reset(episode)
-    path, seconds, plans = [pose.copy()], [], []
+    path, seconds, plans, frames = [pose.copy()], [], [], []
     success = collided = False
     driven, steps = 0.0, 0
     limit = int(np.ceil(config.step_limit_factor * episode.band))
@@ -182,6 +183,7 @@ def run_episode(
             success = True
             break
         frame = render(scene, pose[:2], np.array([pose[2]]), camera)[0][0]
+        frames.append(frame)
         began = time.perf_counter()
         plan = (
             policy(frame, goal_rgb, pose=pose.copy())
@@ -226,6 +228,7 @@ def run_episode(
         driven,
         seconds,
         plans,
+        frames,
     )
 
 

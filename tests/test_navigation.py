@@ -137,7 +137,7 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     reader = ChannelReader(run / "07_navigate.mcap")
     topics = reader.topics()
     assert topics["/navigate/outcome"] == 20 and topics["/navigate/goal"] == 20 and topics["/navigate/scene"] == 20
-    assert topics["/camera/image"] == topics["/robot/pose"] > 20
+    assert 20 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
     mcapcheck(run / "07_navigate.mcap")
     assert main(argv) == 0  # up to date: nothing is driven again
     with pytest.raises(SystemExit):
