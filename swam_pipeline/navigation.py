@@ -29,10 +29,8 @@ from swam_pipeline.world import WorldConfig, clearance, drive, make_scene, rende
 from swam_pipeline.world.scene import Scene
 
 # A policy: (camera frame [H, W, 3] uint8, goal image [H, W, 3] uint8) -> 8 waypoints [8, 2], robot frame, waypoint
-# units.
-# A policy with `privileged = True` (the oracle alone) is also given the robot's pose (x, y, yaw) as `pose=`; one with
-# a
-# `reset(episode)` method is told each new episode.
+# units. A policy with `privileged = True` (the oracle alone) is also given the robot's pose (x, y, yaw) as `pose=`;
+# one with a `reset(episode)` method is told each new episode.
 Policy = Callable[..., np.ndarray]
 SUBSTEPS = 8  # collision checks per control step: each sub-step is far shorter than the robot's radius
 

@@ -36,10 +36,8 @@ PLANNER_FILE = "planner.json"
 DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING = "ddim", 5, "trailing"
 DEFAULT_NOISE_SCALE = 0.25
 # Where a plan's actions come from: the diffusion's own denoised actions, or VGAR's refinement of the final-layer
-# tokens
-# (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of three
-# training
-# runs at tiny (docs/results.md).
+# tokens (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of
+# three training runs at tiny (docs/results.md).
 ACTION_SOURCES = ("diffusion", "vgar")
 DEFAULT_ACTION_SOURCE = "diffusion"
 

@@ -44,8 +44,7 @@ PAPER_TABLE2 = {
 }
 
 # The paper's Table 5 (RECON): method -> (depth, TSR, VGAR), and its ATE, RPE, PSNR. `make ablation` trains the
-# variants
-# under these names; cogvideox_joint is also the paper's CogVideoX baseline of Table 2.
+# variants under these names; cogvideox_joint is also the paper's CogVideoX baseline of Table 2.
 ABLATION_ROWS = {
     "cogvideox_joint": ((False, False, False), (2.09, 0.70, 16.65)),
     "swam_depth": ((True, False, False), (1.70, 0.47, 17.54)),

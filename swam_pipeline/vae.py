@@ -108,8 +108,8 @@ VAE_PRESETS: dict[str, VAEConfig] = {
         held_out_frames=32,
     ),
     # 64x64 frames -> 8 x 16 x 16 latents (4x spatial compression): many small batches beat fewer large ones in equal
-    # time
-    # (the trials: docs/results.md, "The VAE preset"); 1,600 steps keep the default pipeline within its 45 minutes.
+    # time (the trials: docs/results.md, "The VAE preset"); 1,600 steps keep the default pipeline within its 45
+    # minutes.
     "tiny": VAEConfig(
         block_out_channels=(8, 16, 32),
         latent_channels=8,

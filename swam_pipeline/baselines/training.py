@@ -18,17 +18,30 @@ from swam_pipeline.optim import take_step
 
 @dataclass(frozen=True)
 class BaselineTrainConfig:
+    r"""
+    How a baseline (GNM, NoMaD, the condition regressor) trains: AdamW, warm-up and cosine decay.
+
+    Parameters:
+        steps (`int`, defaults to 600): training steps, unless `budget_s` sets them.
+        batch_size (`int`, defaults to 64): segments per step.
+        learning_rate (`float`, defaults to 2e-3): the peak learning rate.
+        seed (`int`, defaults to 0): batches, noise and initial weights.
+        budget_s (`float`, defaults to 0.0): wall-clock seconds of training; when positive, `steps` follows from the
+            time of the first steps (`swam_pipeline.budget`).
+        warmup_steps (`int`, defaults to 30): linear warm-up steps.
+        val_every (`int`, defaults to 50): steps between val losses; the weights of the best are kept (0: no val
+            loss).
+        patience (`int`, defaults to 0): stop once the val loss has not improved for this many measurements (0:
+            never, the whole budget is spent; stopping early left GNM's learning rate high at a quarter of its
+            budget, docs/results.md).
+    """
+
     steps: int = 600
     batch_size: int = 64
     learning_rate: float = 2e-3
     seed: int = 0
-    # Wall-clock seconds of training; when positive, `steps` follows from the time of the first steps
-    # (swam_pipeline.budget).
     budget_s: float = 0.0
     warmup_steps: int = 30
-    # The val loss is measured every `val_every` steps and the weights of the best are kept (0: no val loss); training
-    # stops once it has not improved for `patience` of those (0: never, the whole budget is spent; stopping early left
-    # GNM's learning rate high at a quarter of its budget, docs/results.md).
     val_every: int = 50
     patience: int = 0
 

@@ -1,5 +1,4 @@
-"""The configuration of one SWAM training run (LeRobot's way: one dataclass, each field documented where it is
-defined)."""
+"""The configuration of one SWAM training run: one dataclass, as LeRobot keeps one per thing."""
 
 from __future__ import annotations
 
@@ -12,27 +11,63 @@ PREDICTION_TYPES = ("epsilon", "v_prediction")
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """How to train SWAM (or, with world_model, nwm_nomad's world model): the shape is the preset's
-    (presets.SWAM_PRESETS), what changes the model's build is passed on by model_kwargs(). Each field is documented
-    beside it."""
+    r"""
+    How to train SWAM (or, with `world_model`, nwm_nomad's world model). The model's shape is the preset's
+    (`presets.SWAM_PRESETS`); what changes how the model is built is passed on by `model_kwargs()`.
+
+    Parameters:
+        preset (`str`, defaults to `"tiny"`): the shape preset.
+        steps (`int`, defaults to 3000): training steps, unless `budget_s` sets them.
+        budget_s (`float`, defaults to 0.0): wall-clock seconds of training; when positive, `steps` is set from the
+            time of the first steps (`swam_pipeline.budget`), so every learned method gets the same budget on a
+            machine.
+        batch_size (`int`, defaults to 16): segments per step (over all data-parallel processes).
+        learning_rate, adam_eps, grad_clip: Adam's and the gradient clipping's settings.
+        warmup_steps (`int`, defaults to 100): linear warm-up before the cosine decay (the paper's 1,000 on its 10x
+            longer runs).
+        use_depth, use_tsr, use_vgar (`bool`, default `True`): the paper's Table 5 switches.
+        vgar_stop_gradient (`bool`, defaults to `True`): VGAR's loss (and TSR's, which sees VGAR's output) trains the
+            VGAR module only: flowing into the shared final-layer tokens it pulled them away from what the denoiser
+            needs (docs/model.md). `False`: the paper's wording.
+        lambda_tsr (`float`, defaults to 0.1): weight of the trajectory-scale regulariser.
+        num_train_timesteps, beta_schedule: the DDPM schedule.
+        prediction_type (`str`, defaults to `"epsilon"`): the diffusion target, `"epsilon"` (the paper's) or
+            `"v_prediction"`: an epsilon model's small error at high noise is multiplied by 1/sqrt(alpha_bar) when the
+            clean sample is rebuilt; v-prediction keeps it bounded.
+        bf16, gradient_checkpointing (`bool`): GPU memory and speed switches.
+        checkpoint_every (`int`, defaults to 500): steps between atomic checkpoints.
+        seed (`int`, defaults to 0): batches, noise and initial weights.
+        rope_base_frames (`int`, defaults to 0): variable-length training: the temporal RoPE positions of longer
+            segments are interpolated into this many latent frames; 0 for fixed-length training.
+        world_model (`bool`, defaults to `False`): train the action-conditioned world model of the nwm_nomad
+            baselines instead (the same backbone denoising the frames given the start frame and the clean actions).
+        condition_loss_weight (`float`, defaults to 0.0): weight of the auxiliary regression of the clean
+            standardised actions from the `ConditionEncoder`'s vector, as GNM regresses its path (segments longer
+            than the horizon skip it).
+        condition_lr_scale (`float`, defaults to 1.0): the condition encoder's learning rate as a multiple of
+            `learning_rate`.
+        condition_batch_size (`int`, defaults to 0): extra segments per step for the condition loss alone.
+        use_condition_encoder (`bool`, defaults to `True`): the `ConditionEncoder` beside the transformer; `False` is
+            the `swam_no_condition_encoder` ablation.
+        frame_prior (`str`, defaults to `"none"`): `SWAMTransformer.frame_prior`: `"none"` diffuses the frame latents,
+            `"blend"` their residual from the blend of the start and goal latents.
+        condition_to_frames (`bool`, defaults to `False`): `SWAMTransformer.condition_to_frames`.
+        pair_condition (`bool`, defaults to `False`): `SWAMTransformer.pair_condition`.
+        frame_loss_weight, action_loss_weight (`float`, default 1.0): weights of the frames' (RGB and depth) and the
+            actions' diffusion losses in the total.
+    """
 
     preset: str = "tiny"
     steps: int = 3000
-    # Wall-clock seconds of training; when positive, `steps` is set from the time of the first steps
-    # (swam_pipeline.budget)
-    # so that every learned method gets the same budget on this machine. 0: train `steps` steps.
     budget_s: float = 0.0
     batch_size: int = 16
     learning_rate: float = 1e-4
     adam_eps: float = 1e-15
-    warmup_steps: int = 100  # the paper's 1,000 on its 10x longer runs
+    warmup_steps: int = 100
     grad_clip: float = 1.0
     use_depth: bool = True
     use_tsr: bool = True
     use_vgar: bool = True
-    # VGAR's loss (and TSR's, which sees VGAR's output) trains the VGAR module only, not the backbone under it: flowing
-    # into the shared final-layer tokens it pulled them away from what the denoiser needs (docs/model.md). False: the
-    # paper's wording.
     vgar_stop_gradient: bool = True
     lambda_tsr: float = 0.1
     num_train_timesteps: int = 1000
@@ -41,38 +76,16 @@ class TrainConfig:
     gradient_checkpointing: bool = False
     checkpoint_every: int = 500
     seed: int = 0
-    # Variable-length training: temporal RoPE positions of longer segments are interpolated into
-    # this many latent frames (the 9-frame segment's 8); 0 for fixed-length training.
     rope_base_frames: int = 0
-    # "epsilon" (the paper's objective) or "v_prediction": an epsilon model's small error at high noise levels is
-    # multiplied by 1/sqrt(alpha_bar) when the clean sample is rebuilt; v-prediction keeps it bounded.
     prediction_type: str = "epsilon"
-    # The action-conditioned world model of the nwm_nomad baselines (NWM's two-stage planner): the same backbone,
-    # trained to denoise the frames given the start frame and the clean actions; no goal, no action loss.
     world_model: bool = False
-    # Weight of the auxiliary regression of the clean (standardised) actions from the condition encoder's vector, as
-    # GNM regresses its path: a direct signal at every noise level, where the diffusion loss needs the conditions only
-    # at high noise. Segments longer than the model's horizon (variable-length training) skip it. 0: none.
     condition_loss_weight: float = 0.0
-    # The condition encoder's learning rate, as a multiple of learning_rate (a small CNN learns faster than the
-    # blocks).
     condition_lr_scale: float = 1.0
-    # Extra segments per step for the condition loss alone: the encoder is a small CNN on two latents, so it can see
-    # many more segments per step than the transformer at little cost. 0: only the step's batch.
     condition_batch_size: int = 0
-    # The ConditionEncoder beside the transformer (the preset's condition_width); False: the action tokens read start
-    # and
-    # goal through the transformer alone (the swam_no_condition_encoder ablation).
     use_condition_encoder: bool = True
-    # SWAMTransformer.frame_prior: "none" diffuses the frame latents themselves, "blend" their residual from the blend
-    # of
-    # the start and goal latents (the goal slot's residual is zero, so the model need not learn to copy its condition).
     frame_prior: str = "none"
-    # SWAMTransformer.condition_to_frames: the condition encoder's vector also modulates the frame tokens.
     condition_to_frames: bool = False
-    # SWAMTransformer.pair_condition: every frame slot also carries the start and goal latents.
     pair_condition: bool = False
-    # Weights of the frames' diffusion losses (RGB and depth) and of the actions' in the total.
     frame_loss_weight: float = 1.0
     action_loss_weight: float = 1.0
 

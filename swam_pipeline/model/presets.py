@@ -85,8 +85,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         condition_batch_size=8,
     ),
     # v-prediction: an epsilon model's error at large t, divided by sqrt(alpha_bar), turned DDIM samples into noise.
-    # The
-    # condition loss, its learning-rate scale and extra segments make the action tokens read start and goal. The
+    # The condition loss, its learning-rate scale and extra segments make the action tokens read start and goal. The
     # measurements behind both: docs/results.md.
     "tiny": TrainConfig(
         preset="tiny",

@@ -213,13 +213,12 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         # Width of the ConditionEncoder that feeds the start and goal latents to the action tokens; 0: none.
         condition_width: int = 0,
         # The ConditionEncoder's vector also joins the timestep embedding that modulates every block (both streams), so
-        # the
-        # frames' loss trains the encoder too: predicting the frames between start and goal needs the motion between
-        # them.
+        # the frames' loss trains the encoder too: predicting the frames between start and goal needs the motion
+        # between them.
         condition_to_frames: bool = False,
         # What the frames are diffused relative to: "none" (the latents themselves, the paper's) or "blend" (the
-        # residual
-        # from the linear blend of the start and goal latents, or from the start latent where no goal is given).
+        # residual from the linear blend of the start and goal latents, or from the start latent where no goal is
+        # given).
         frame_prior: str = "none",
         # Every frame slot also carries the start and goal latents side by side (extra input channels), so each visual
         # token holds start and goal at its own place, as GNM stacks its two images, for the frame and action tokens to
