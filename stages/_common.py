@@ -184,6 +184,17 @@ def step_progress(bar, every: int = 10):
     return on_step
 
 
+def method_list(text: str, known) -> list[str]:
+    """`--methods a,b,c`: the names, each one of `known` (InputError naming the unknown ones otherwise)."""
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = sorted(set(methods) - set(known))
+    if unknown or not methods:
+        raise InputError(
+            f"--methods {text}", f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(known)}"
+        )
+    return methods
+
+
 def report(stage: str, text: str) -> None:
     print(f"swam {stage}: {text}", file=sys.stderr)
 

@@ -32,6 +32,7 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    method_list,
     BASELINES,
     add_budget_argument,
     budget_seconds,
@@ -175,13 +176,7 @@ def _temperature(text: str) -> float | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = sorted(set(methods) - set(METHODS))
-    if unknown or not methods:
-        raise InputError(
-            f"--methods {args.methods}",
-            f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(METHODS)}",
-        )
+    methods = method_list(args.methods, METHODS)
     decoded_path, output = args.run_dir / DECODED, args.run_dir / BASELINES
     if NWM in methods and "nomad" not in methods:
         raise InputError(f"--methods {args.methods}", "nwm_nomad samples its candidates from nomad: list nomad too")

@@ -27,6 +27,7 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    method_list,
     BASELINE_MODELS,
     CHECKPOINT,
     DECODED,
@@ -235,13 +236,7 @@ def _split_scenes(decoded, split: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = sorted(set(methods) - set(METHODS))
-    if unknown or not methods:
-        raise InputError(
-            f"--methods {args.methods}",
-            f"unknown method(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(METHODS)}",
-        )
+    methods = method_list(args.methods, METHODS)
     config = NavigationConfig(
         bands=args.bands,
         episodes_per_band=args.episodes_per_band,

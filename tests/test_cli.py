@@ -33,3 +33,13 @@ def test_a_stage_help_shows_its_own_arguments(capsys):
         assert exit_.code == 0
     out = capsys.readouterr().out
     assert "--frame-prior" in out and "--run-dir" in out
+
+
+def test_an_unknown_method_is_one_line_naming_it(tmp_path, capsys):
+    from stages.cli import main
+
+    for stage in ("baselines", "navigate"):
+        extra = ["--data-dir", str(tmp_path)] if stage == "navigate" else []
+        assert main([stage, "--run-dir", str(tmp_path), "--methods", "gnm,teleport", *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "teleport" in err[0] and "choose from" in err[0], err
