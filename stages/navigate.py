@@ -57,6 +57,7 @@ from swam_pipeline.navigation import (
     make_episodes,
     run_episode,
     summarize,
+    to_world,
 )
 from swam_pipeline.proto.swam.navigation_pb2 import NavigationOutcome
 from swam_pipeline.world import make_scene
@@ -186,12 +187,10 @@ def _record(
     frames: bool,
 ) -> int:
     """Write one episode from `began_ns`; returns the time after its last step."""
-    from swam_pipeline.world import render
-
     dt_ns = int(1e9 / world.rate_hz)
     episode = outcome.episode
-    goal_rgb = render(scene, np.array(episode.goal[:2]), np.array([episode.goal[2]]), world.camera)[0][0]
-    writer.write(channels.NAVIGATION_GOAL, compressed_image(began_ns, method, encode_jpeg(goal_rgb), "jpeg"), began_ns)
+    goal = compressed_image(began_ns, method, encode_jpeg(outcome.goal_rgb), "jpeg")
+    writer.write(channels.NAVIGATION_GOAL, goal, began_ns)
     for step, pose in enumerate(outcome.path):
         time_ns = began_ns + step * dt_ns
         writer.write(channels.ROBOT_POSE, pose_in_frame(time_ns, channels.WORLD_FRAME, *pose), time_ns)
@@ -201,12 +200,7 @@ def _record(
             writer.write(channels.CAMERA_IMAGE, compressed_image(time_ns, method, encode_jpeg(frame), "jpeg"), time_ns)
     for number, plan in enumerate(outcome.plans):
         index = number * execute  # the step the plan was made at
-        pose = outcome.path[min(index, len(outcome.path) - 1)]
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        metres = plan * spacing
-        world_points = pose[:2] + np.stack(
-            [c * metres[:, 0] - s * metres[:, 1], s * metres[:, 0] + c * metres[:, 1]], 1
-        )
+        world_points = to_world(plan * spacing, outcome.path[min(index, len(outcome.path) - 1)])
         time_ns = began_ns + int(index) * dt_ns
         writer.write(channels.NAVIGATION_PLAN, poses_in_frame(time_ns, channels.WORLD_FRAME, world_points), time_ns)
     end_ns = began_ns + max(len(outcome.path) - 1, 0) * dt_ns

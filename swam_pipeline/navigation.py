@@ -72,6 +72,7 @@ class Outcome:
     planning_seconds: list[float]
     plans: list[np.ndarray]  # each step's plan [8, 2], robot frame, waypoint units
     frames: list[np.ndarray] = field(default_factory=list, repr=False)  # the camera frame each plan was made from
+    goal_rgb: np.ndarray | None = field(default=None, repr=False)  # the goal image the policy was given
 
     @property
     def spl(self) -> float:
@@ -116,6 +117,12 @@ def make_episodes(scene_seeds: list[int], world: WorldConfig, config: Navigation
                 )
             )
     return episodes
+
+
+def to_world(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Points [N, 2] in the frame of a robot at `pose` (x, y, yaw) -> world frame (the inverse of `to_local`)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return pose[:2] + np.stack([c * points[:, 0] - s * points[:, 1], s * points[:, 0] + c * points[:, 1]], axis=1)
 
 
 def arc_command(target: np.ndarray, dt: float, speed_max: float, yaw_rate_max: float) -> tuple[float, float]:
@@ -194,12 +201,7 @@ def run_episode(
             raise ValueError(f"episode {episode.id}: the policy returned a non-finite plan")
         plans.append(plan)
         # The plan in the world frame, so that each waypoint driven to is seen from the pose the robot has reached.
-        c, s_ = np.cos(pose[2]), np.sin(pose[2])
-        metres = plan[: config.execute_waypoints] * spacing
-        targets = pose[:2] + np.stack(
-            [c * metres[:, 0] - s_ * metres[:, 1], s_ * metres[:, 0] + c * metres[:, 1]], axis=1
-        )
-        for target in targets:
+        for target in to_world(plan[: config.execute_waypoints] * spacing, pose):
             speed, yaw_rate = arc_command(
                 to_local(target, pose[:2], float(pose[2])), dt, world.speed_max, world.max_yaw_rate
             )
@@ -227,6 +229,7 @@ def run_episode(
         seconds,
         plans,
         frames,
+        goal_rgb,
     )
 
 
