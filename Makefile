@@ -40,7 +40,7 @@ ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds navigate world decode test lint format proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds navigate sim world decode test lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -133,6 +133,15 @@ NAV_EPISODES ?= 34
 
 navigate: setup
 	$(SWAM) navigate --run-dir "$(RUN_DIR)" --data-dir "$(DATA_DIR)" --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
+
+# The same episodes across processes: `swam live` plans on loopback and `swam sim` drives the robot at the world's rate
+# with its plans (SIM_CLOCK=lockstep waits for each frame's plan) -> $(RUN_DIR)/07_sim.mcap, sim.json.
+SIM_CLOCK ?= realtime
+
+sim: setup
+	$(SWAM) live --ckpt "$(RUN_DIR)/ckpt" --no-record & live=$$!; \
+	$(SWAM) sim --run-dir "$(RUN_DIR)" --data-dir "$(DATA_DIR)" --episodes-per-band $(NAV_EPISODES) --clock $(SIM_CLOCK) \
+		--label swam_live; status=$$?; kill -INT $$live; wait $$live; exit $$status
 
 # The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
 # itself) in <run>/seeds/<k>, on the run's data; score then reports mean ± std over the three training runs.

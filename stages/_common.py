@@ -44,6 +44,7 @@ SCORES = "06_scores.mcap"
 SCORES_JSON = "scores.json"
 REPORT = "report.md"
 NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
+SIM, SIM_JSON = "07_sim.mcap", "sim.json"
 
 STAGE_METADATA = "swam.stage"
 
@@ -56,6 +57,7 @@ FILE_KINDS = {
     PLAN: ("refine", (channels.PLAN,)),
     BASELINES: ("baselines", (channels.PLAN,)),
     NAVIGATE: ("navigate", (channels.NAVIGATION_OUTCOME,)),
+    SIM: ("sim", (channels.NAVIGATION_OUTCOME,)),
 }
 
 

@@ -65,6 +65,11 @@ STAGES = {
         "navigate",
         "drive the embedded world's robot to goal images, closed loop, per method: 07_navigate.mcap, navigate.json",
     ),
+    "sim": (
+        "sim",
+        "the embedded world's robot over zenoh: frames out, plans from `swam live` in, episodes scored as navigate's: "
+        "07_sim.mcap, sim.json",
+    ),
     "live": (
         "live",
         "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)",

@@ -33,6 +33,7 @@ from stages._common import (
     DECODED,
     NAVIGATE,
     NAVIGATE_JSON,
+    WORLD_MODEL,
     fingerprint,
     non_negative_int,
     positive_float,
@@ -50,21 +51,24 @@ from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg, pose_in_frame, poses_in_frame, world_scene
 from swam_pipeline.navigation import (
     ConstantPolicy,
+    Episode,
     NavigationConfig,
     Outcome,
     RouteOracle,
     episode_world,
     make_episodes,
+    path_figure,
     run_episode,
     summarize,
     to_world,
 )
 from swam_pipeline.proto.swam.navigation_pb2 import NavigationOutcome
-from swam_pipeline.world import make_scene
+from swam_pipeline.world import WorldConfig, make_scene
 from swam_pipeline.world.layout import read_manifest, scene_seeds
 
 NAME = "navigate"
-METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")
+METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16")
+DEFAULT_METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")  # nwm_nomad_x16: 16 rollouts a step, an hour
 EPISODE_GAP_NS = 1_000_000_000
 
 
@@ -79,25 +83,110 @@ def band_list(text: str) -> tuple[int, ...]:
     return bands
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_episode_arguments(parser: argparse.ArgumentParser, recording: str) -> None:
+    """The episode set and the loop's rules, which `swam navigate` and `swam sim` share."""
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="a trained run (ckpt/, baselines/)")
     parser.add_argument(
         "--data-dir", type=pathlib.Path, required=True, help="the embedded world the run was decoded from (world.json)"
     )
     parser.add_argument("--split", choices=["test", "val"], default="test", help="scenes to draw episodes from")
-    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)}")
     parser.add_argument(
         "--bands", type=band_list, default=(8, 16, 32), help="goal distances, frames of the robot's drive (8,16,32)"
     )
     parser.add_argument("--episodes-per-band", type=positive_int, default=34)
     parser.add_argument("--success-radius", type=positive_float, default=1.0, help="waypoint units")
     parser.add_argument("--step-limit-factor", type=positive_float, default=3.0, help="x the band")
-    parser.add_argument("--execute-waypoints", type=positive_int, default=1, help="plan waypoints driven per plan")
     parser.add_argument("--allow-contact", action="store_true", help="touching an obstacle does not end an episode")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="the episode set's seed")
-    parser.add_argument("--no-frames", action="store_true", help="leave the camera frames out of 07_navigate.mcap")
+    parser.add_argument("--no-frames", action="store_true", help=f"leave the camera frames out of {recording}")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_episode_arguments(parser, NAVIGATE)
+    parser.add_argument(
+        "--methods", default=",".join(DEFAULT_METHODS), help=f"comma-separated, of {', '.join(METHODS)}"
+    )
+    parser.add_argument("--execute-waypoints", type=positive_int, default=1, help="plan waypoints driven per plan")
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
+
+
+def navigation_config(args: argparse.Namespace) -> NavigationConfig:
+    return NavigationConfig(
+        bands=args.bands,
+        episodes_per_band=args.episodes_per_band,
+        success_radius_units=args.success_radius,
+        step_limit_factor=args.step_limit_factor,
+        execute_waypoints=getattr(args, "execute_waypoints", 1),
+        allow_contact=args.allow_contact,
+        seed=args.seed,
+    )
+
+
+@dataclasses.dataclass
+class EpisodeSet:
+    """The episodes of a run's split, their scenes and the world they are driven in."""
+
+    episodes: list[Episode]
+    scenes: dict
+    world: WorldConfig  # the dataset's world (episode_world lengthens its drives where the bands need it)
+    spacing: float
+    inputs: list[pathlib.Path]  # the files the set follows from (for fingerprints)
+
+
+def load_episode_set(
+    run_dir: pathlib.Path, data_dir: pathlib.Path, split: str, config: NavigationConfig
+) -> EpisodeSet:
+    dataset = read_manifest(data_dir)
+    decoded_path = run_dir / DECODED
+    decoded = read_run_file(decoded_path)
+    names = _split_scenes(decoded, split)
+    if not names:
+        raise InputError(decoded_path, f"no {split} episodes to draw navigation scenes from")
+    spacing = float(next(iter(decoded.messages([channels.EPISODE.topic]))).message.metric_waypoint_spacing)
+    episodes = make_episodes(scene_seeds(dataset, names), dataset.world, config, split)
+    world = episode_world(dataset.world, config)
+    scenes = {seed: make_scene(seed, world) for seed in sorted({e.scene_seed for e in episodes})}
+    return EpisodeSet(episodes, scenes, dataset.world, spacing, [decoded_path, data_dir / "world.json"])
+
+
+def episode_record(method: str, outcome: Outcome) -> dict:
+    """One episode's line of navigate.json (and sim.json)."""
+    episode = outcome.episode
+    return {
+        "method": method,
+        "episode": episode.id,
+        "band": episode.band,
+        "scene_seed": episode.scene_seed,
+        "success": outcome.success,
+        "collided": outcome.collided,
+        "steps": outcome.steps,
+        "spl": outcome.spl,
+        "final_distance_m": outcome.final_distance_m,
+        "driven_m": outcome.driven_m,
+        "route_length_m": episode.route_length_m,
+    }
+
+
+def report_summary(stage: str, method: str, summary: dict, episodes: int) -> None:
+    overall = summary["all"]
+    report(
+        stage,
+        f"{method}: success {overall['success']['mean']:.2f}, SPL {overall['spl']['mean']:.2f}, "
+        f"collisions {overall['collisions']['mean']:.2f} over {episodes} episodes",
+    )
+
+
+def navigation_document(split: str, spacing: float, settings: dict, results: dict, records: list[dict]) -> dict:
+    return {
+        "format": 1,
+        "split": split,
+        "metric_waypoint_spacing": spacing,
+        "config": settings,
+        "oracle_note": "oracle knows the robot's pose and follows the route: a ceiling, not a method",
+        "methods": results,
+        "episodes": records,
+    }
 
 
 def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float) -> dict:
@@ -115,6 +204,8 @@ def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float) -> dict
             policies[method] = _baseline_policy(method, run_dir / BASELINE_MODELS)
         elif method == "swam":
             policies[method] = _swam_policy(run_dir / CHECKPOINT)
+        elif method == "nwm_nomad_x16":
+            policies[method] = _nwm_policy(run_dir)
     return policies
 
 
@@ -142,6 +233,32 @@ def _baseline_policy(method: str, models: pathlib.Path):
         if method == "nomad":
             return model.plan(start, target, seed=counter.next())[0]
         return model.plan(start, target)[0]
+
+    return plan
+
+
+def _nwm_policy(run_dir: pathlib.Path):
+    """nomad's 16 candidates (NoMaD's own temperature, as `swam baselines` ranks them) ranked by the run's world
+    model: each candidate rolled out from the frame, the one whose last frame is nearest the goal (1 - SSIM)."""
+    from stages.baselines import _load_model, _load_world_model
+    from swam_pipeline.baselines import NoMaDPolicy
+    from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
+
+    nomad = _load_model(NoMaDPolicy, run_dir / BASELINE_MODELS / "nomad")
+    world = _load_world_model(run_dir / WORLD_MODEL)
+    planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=1.0)
+    size = tuple(nomad.observation.config.image_size)
+    counter = _Counter()
+
+    def plan(frame: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        result = planner.plan(
+            fit_to_size(frame[None], size),
+            fit_to_size(goal[None], size),
+            fit_to_size(frame[None], world.image_size)[0],
+            fit_to_size(goal[None], world.image_size)[0],
+            counter.next(),
+        )
+        return result.waypoints[16]
 
     return plan
 
@@ -174,17 +291,8 @@ def _outcome_message(time_ns: int, method: str, split: str, outcome: Outcome) ->
     )
 
 
-def _record(
-    writer,
-    method: str,
-    split: str,
-    outcome: Outcome,
-    scene,
-    world,
-    spacing: float,
-    execute: int,
-    began_ns: int,
-    frames: bool,
+def record_episode(
+    writer, method: str, split: str, outcome: Outcome, scene, world, spacing: float, began_ns: int, frames: bool
 ) -> int:
     """Write one episode from `began_ns`; returns the time after its last step."""
     dt_ns = int(1e9 / world.rate_hz)
@@ -194,14 +302,13 @@ def _record(
     for step, pose in enumerate(outcome.path):
         time_ns = began_ns + step * dt_ns
         writer.write(channels.ROBOT_POSE, pose_in_frame(time_ns, channels.WORLD_FRAME, *pose), time_ns)
-    if frames:  # the frames the plans were made from, at the steps they were seen
-        for number, frame in enumerate(outcome.frames):
-            time_ns = began_ns + number * execute * dt_ns
+    if frames:  # the frames the robot saw, at the steps it saw them
+        for step, frame in zip(outcome.frame_steps, outcome.frames):
+            time_ns = began_ns + step * dt_ns
             writer.write(channels.CAMERA_IMAGE, compressed_image(time_ns, method, encode_jpeg(frame), "jpeg"), time_ns)
-    for number, plan in enumerate(outcome.plans):
-        index = number * execute  # the step the plan was made at
-        world_points = to_world(plan * spacing, outcome.path[min(index, len(outcome.path) - 1)])
-        time_ns = began_ns + int(index) * dt_ns
+    for step, plan in zip(outcome.plan_steps, outcome.plans):  # each plan from the pose of the frame it was made from
+        world_points = to_world(plan * spacing, outcome.path[min(step, len(outcome.path) - 1)])
+        time_ns = began_ns + int(step) * dt_ns
         writer.write(channels.NAVIGATION_PLAN, poses_in_frame(time_ns, channels.WORLD_FRAME, world_points), time_ns)
     end_ns = began_ns + max(len(outcome.path) - 1, 0) * dt_ns
     lines = [(episode.route, (0.2, 0.8, 0.3, 1.0)), (outcome.path[:, :2], (0.2, 0.4, 1.0, 1.0))]
@@ -231,26 +338,16 @@ def _split_scenes(decoded, split: str) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     methods = method_list(args.methods, METHODS)
-    config = NavigationConfig(
-        bands=args.bands,
-        episodes_per_band=args.episodes_per_band,
-        success_radius_units=args.success_radius,
-        step_limit_factor=args.step_limit_factor,
-        execute_waypoints=args.execute_waypoints,
-        allow_contact=args.allow_contact,
-        seed=args.seed,
-    )
-    dataset = read_manifest(args.data_dir)
-    decoded_path = args.run_dir / DECODED
-    decoded = read_run_file(decoded_path)
-    names = _split_scenes(decoded, args.split)
-    if not names:
-        raise InputError(decoded_path, f"no {args.split} episodes to draw navigation scenes from")
-    spacing = float(next(iter(decoded.messages([channels.EPISODE.topic]))).message.metric_waypoint_spacing)
-    seeds = scene_seeds(dataset, names)
-    inputs = [decoded_path, args.data_dir / "world.json"]
+    config = navigation_config(args)
+    episode_set = load_episode_set(args.run_dir, args.data_dir, args.split, config)
+    inputs = list(episode_set.inputs)
     inputs += [args.run_dir / CHECKPOINT / "model"] if "swam" in methods else []
     inputs += [args.run_dir / BASELINE_MODELS / m for m in methods if m in ("gnm", "nomad", "mean_path")]
+    inputs += (
+        [args.run_dir / BASELINE_MODELS / "nomad", args.run_dir / WORLD_MODEL / "model"]
+        if "nwm_nomad_x16" in methods
+        else []
+    )
     settings = {
         "methods": methods,
         "split": args.split,
@@ -264,20 +361,19 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
+    spacing, scenes = episode_set.spacing, episode_set.scenes
     policies = _policies(methods, args.run_dir, spacing)
-    world = episode_world(dataset.world, config)
-    episodes = make_episodes(seeds, dataset.world, config, args.split)
-    scenes = {seed: make_scene(seed, world) for seed in {e.scene_seed for e in episodes}}
-    results, records = {}, []
+    world = episode_world(episode_set.world, config)
+    results, records, driven = {}, [], {}
     time_ns = EPISODE_GAP_NS  # the timeline starts one gap after zero (a zero stamp reads as unset)
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, settings, digest)
         for method, policy in policies.items():
-            outcomes = []
-            for episode in tqdm(episodes, desc=f"navigate: {method}", unit="episode", leave=False):
-                outcome = run_episode(episode, policy, dataset.world, config, spacing, scenes[episode.scene_seed])
+            outcomes = driven[method] = []
+            for episode in tqdm(episode_set.episodes, desc=f"navigate: {method}", unit="episode", leave=False):
+                outcome = run_episode(episode, policy, world, config, spacing, scenes[episode.scene_seed])
                 outcomes.append(outcome)
-                time_ns = _record(
+                time_ns = record_episode(
                     writer,
                     method,
                     args.split,
@@ -285,41 +381,14 @@ def run(args: argparse.Namespace) -> int:
                     scenes[episode.scene_seed],
                     world,
                     spacing,
-                    config.execute_waypoints,
                     time_ns,
                     not args.no_frames,
                 )
-                records.append(
-                    {
-                        "method": method,
-                        "episode": episode.id,
-                        "band": episode.band,
-                        "scene_seed": episode.scene_seed,
-                        "success": outcome.success,
-                        "collided": outcome.collided,
-                        "steps": outcome.steps,
-                        "spl": outcome.spl,
-                        "final_distance_m": outcome.final_distance_m,
-                        "driven_m": outcome.driven_m,
-                        "route_length_m": episode.route_length_m,
-                    }
-                )
+                records.append(episode_record(method, outcome))
             results[method] = summarize(outcomes, seed=args.seed)
-            overall = results[method]["all"]
-            report(
-                NAME,
-                f"{method}: success {overall['success']['mean']:.2f}, SPL {overall['spl']['mean']:.2f}, "
-                f"collisions {overall['collisions']['mean']:.2f} over {len(outcomes)} episodes",
-            )
-    document = {
-        "format": 1,
-        "split": args.split,
-        "metric_waypoint_spacing": spacing,
-        "config": settings,
-        "oracle_note": "oracle knows the robot's pose and follows the route: a ceiling, not a method",
-        "methods": results,
-        "episodes": records,
-    }
+            report_summary(NAME, method, results[method], len(outcomes))
+    document = navigation_document(args.split, spacing, settings, results, records)
+    document["figure"] = path_figure(driven, scenes, config.success_radius_units * spacing)
     atomic_write_text(summary_path, json.dumps(document, indent=2))
     report(NAME, f"wrote {output} and {summary_path}")
     return 0

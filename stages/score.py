@@ -29,12 +29,14 @@ from stages._common import (
     DENOISED,
     DEPTH,
     LATENTS,
+    NAVIGATE_JSON,
     NWM_METADATA,
     PLAN,
     REPORT,
     SCORES,
     SCORES_JSON,
     SEEDS,
+    SIM_JSON,
     STAGE_METADATA,
     WORLD_MODEL,
     ZERO_SHOT,
@@ -105,6 +107,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true")
 
 
+def _closed_loop(run_dir: pathlib.Path) -> dict | None:
+    """navigate.json's summaries (in process) and sim.json's (across processes), for the report's closed-loop table;
+    the episode lists stay in their files."""
+    runs, figure = {}, None
+    for path, loop in ((run_dir / NAVIGATE_JSON, "in process"), (run_dir / SIM_JSON, "zenoh")):
+        if not path.is_file():
+            continue
+        try:
+            document = json.loads(path.read_text())
+            summary = {key: document[key] for key in ("split", "config", "methods")}
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            raise InputError(path, f"not a closed-loop summary ({type(error).__name__}: {error})") from None
+        if loop == "zenoh":
+            loop = f"zenoh, {document['config'].get('clock', '?')}" + (
+                "" if document.get("complete", True) else ", incomplete"
+            )
+        runs[loop] = summary
+        figure = figure or document.get("figure")
+    return {"runs": runs, "figure": figure} if runs else None
+
+
 def run(args: argparse.Namespace) -> int:
     if args.recording:
         return _score_recording(args.recording, args.out or args.recording.with_name(f"{args.recording.stem}_scores"))
@@ -148,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
             *[path for _, path in plan_files],
             zero_shot,
             run_dir / BUDGET_JSON,
+            run_dir / NAVIGATE_JSON,
+            run_dir / SIM_JSON,
         ],
     )
     output = run_dir / SCORES
@@ -251,6 +276,9 @@ def run(args: argparse.Namespace) -> int:
         document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
     if (run_dir / BUDGET_JSON).is_file():
         document["budget"] = json.loads((run_dir / BUDGET_JSON).read_text())
+    closed_loop = _closed_loop(run_dir)
+    if closed_loop:
+        document["closed_loop"] = closed_loop
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for s in scores:

@@ -316,6 +316,7 @@ class LiveBridge:
             self.planner.spacing,
             0.0,
             frames_dropped=dropped,
+            goal_stamp_ns=goal.stamp_ns,
         )
         message.planning_latency_s = time.perf_counter() - observation.arrived
         self._plan_publisher.put(message.SerializeToString())

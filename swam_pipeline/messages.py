@@ -111,9 +111,15 @@ def compressed_image(time_ns: int, frame_id: str, data: bytes, fmt: str) -> Comp
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 95) -> bytes:
-    ok, buffer = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return encode_image(rgb, "jpeg", quality)
+
+
+def encode_image(rgb: np.ndarray, fmt: str, quality: int = 95) -> bytes:
+    """RGB uint8 [H, W, 3] as JPEG (at `quality`) or PNG (lossless) bytes."""
+    extension, options = {"jpeg": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, quality]), "png": (".png", [])}[fmt]
+    ok, buffer = cv2.imencode(extension, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), options)
     if not ok:
-        raise ValueError("JPEG encoding failed")
+        raise ValueError(f"{fmt} encoding failed")
     return buffer.tobytes()
 
 
@@ -321,6 +327,7 @@ def plan_message(
     method: str = "swam",
     frames_dropped: int = 0,
     time_breakdown: dict[str, float] | None = None,
+    goal_stamp_ns: int | None = None,
 ) -> Plan:
     """A swam.Plan: normalised actions, the waypoints in waypoint units and metres, the planning latency (and its
     parts)."""
@@ -345,4 +352,5 @@ def plan_message(
         planning_latency_s=latency_s,
         frames_dropped=frames_dropped,
         time_breakdown=time_parts(time_breakdown or {}),
+        goal_stamp=None if goal_stamp_ns is None else to_timestamp(goal_stamp_ns),
     )

@@ -73,6 +73,8 @@ class Outcome:
     plans: list[np.ndarray]  # each step's plan [8, 2], robot frame, waypoint units
     frames: list[np.ndarray] = field(default_factory=list, repr=False)  # the camera frame each plan was made from
     goal_rgb: np.ndarray | None = field(default=None, repr=False)  # the goal image the policy was given
+    plan_steps: list[int] = field(default_factory=list)  # the step each plan was made at (its frame's)
+    frame_steps: list[int] = field(default_factory=list)  # the step each kept frame was seen at
 
     @property
     def spl(self) -> float:
@@ -161,6 +163,99 @@ def _drive_step(
     return np.array([x, y, yaw]), touched, driven
 
 
+class EpisodeDrive:
+    """One episode's robot: its pose, the path it drove and how the episode stands. The loop in process
+    (`run_episode`) and the one over zenoh (`swam_pipeline.sim`) both drive it, so their episodes are scored alike.
+    """
+
+    def __init__(
+        self,
+        episode: Episode,
+        world: WorldConfig,
+        config: NavigationConfig,
+        spacing: float,
+        scene: Scene | None = None,
+    ):
+        self.episode, self.config, self.spacing = episode, config, spacing
+        self.world = episode_world(world, config)
+        self.scene = scene if scene is not None else make_scene(episode.scene_seed, self.world)
+        self.dt = 1.0 / self.world.rate_hz
+        self.goal_rgb = self.render(np.array(episode.goal, dtype=np.float64))
+        self.goal = np.array(episode.goal[:2])
+        self.radius_m = config.success_radius_units * spacing
+        self.limit = int(np.ceil(config.step_limit_factor * episode.band))
+        self.pose = np.array(episode.start, dtype=np.float64)
+        self.path, self.driven_m, self.steps, self.collided = [self.pose.copy()], 0.0, 0, False
+        self.frames, self.frame_steps, self.plans, self.plan_steps, self.planning_seconds = [], [], [], [], []
+
+    def render(self, pose: np.ndarray) -> np.ndarray:
+        return render(self.scene, pose[:2], np.array([pose[2]]), self.world.camera)[0][0]
+
+    @property
+    def arrived(self) -> bool:
+        return bool(np.linalg.norm(self.pose[:2] - self.goal) <= self.radius_m)
+
+    @property
+    def finished(self) -> bool:
+        return self.collided or self.arrived or self.steps >= self.limit
+
+    def observe(self, keep: bool = True) -> np.ndarray:
+        """The camera frame at the robot's pose (kept for the recording, at the step it was seen)."""
+        frame = self.render(self.pose)
+        if keep:
+            self.frames.append(frame)
+            self.frame_steps.append(self.steps)
+        return frame
+
+    def add_plan(self, plan: np.ndarray, step: int, seconds: float) -> np.ndarray:
+        """Record a plan (8 waypoints, robot frame at `step`'s pose, waypoint units); refuses a non-finite one."""
+        plan = np.asarray(plan, dtype=np.float64).reshape(-1, 2)
+        if not np.isfinite(plan).all():
+            raise ValueError(f"episode {self.episode.id}: the policy returned a non-finite plan")
+        self.plans.append(plan)
+        self.plan_steps.append(step)
+        self.planning_seconds.append(seconds)
+        return plan
+
+    def drive_towards(self, target: np.ndarray | None) -> None:
+        """One control step: the unicycle arc towards `target` (world frame, m), or standing still (None)."""
+        speed, yaw_rate = (
+            (0.0, 0.0)
+            if target is None
+            else arc_command(
+                to_local(target, self.pose[:2], float(self.pose[2])),
+                self.dt,
+                self.world.speed_max,
+                self.world.max_yaw_rate,
+            )
+        )
+        self.pose, touched, length = _drive_step(
+            self.scene, self.pose, speed, yaw_rate, self.dt, self.world.robot_radius
+        )
+        self.driven_m += length
+        self.steps += 1
+        self.path.append(self.pose.copy())
+        if touched and not self.config.allow_contact:
+            self.collided = True
+
+    def outcome(self) -> Outcome:
+        return Outcome(
+            self.episode,
+            self.arrived and not self.collided,
+            self.collided,
+            self.steps,
+            np.array(self.path),
+            float(np.linalg.norm(self.pose[:2] - self.goal)),
+            self.driven_m,
+            self.planning_seconds,
+            self.plans,
+            self.frames,
+            self.goal_rgb,
+            self.plan_steps,
+            self.frame_steps,
+        )
+
+
 def run_episode(
     episode: Episode,
     policy: Policy,
@@ -169,68 +264,26 @@ def run_episode(
     spacing: float,
     scene: Scene | None = None,
 ) -> Outcome:
-    """Drive one episode with `policy`; `spacing` is the data's metres per waypoint unit."""
-    world = episode_world(world, config)
-    scene = scene if scene is not None else make_scene(episode.scene_seed, world)
-    camera, dt = world.camera, 1.0 / world.rate_hz
-    goal_rgb = render(scene, np.array(episode.goal[:2]), np.array([episode.goal[2]]), camera)[0][0]
-    goal = np.array(episode.goal[:2])
-    radius_m = config.success_radius_units * spacing
-    pose = np.array(episode.start, dtype=np.float64)
+    """Drive one episode with `policy`, planning again after every `execute_waypoints` steps; `spacing` is the
+    data's metres per waypoint unit."""
+    drive = EpisodeDrive(episode, world, config, spacing, scene)
     if hasattr(policy, "reset"):
         policy.reset(episode)
-    path, seconds, plans, frames = [pose.copy()], [], [], []
-    success = collided = False
-    driven, steps = 0.0, 0
-    limit = int(np.ceil(config.step_limit_factor * episode.band))
-    while steps < limit:
-        if np.linalg.norm(pose[:2] - goal) <= radius_m:
-            success = True
-            break
-        frame = render(scene, pose[:2], np.array([pose[2]]), camera)[0][0]
-        frames.append(frame)
+    while not drive.finished:
+        frame = drive.observe()
         began = time.perf_counter()
         plan = (
-            policy(frame, goal_rgb, pose=pose.copy())
+            policy(frame, drive.goal_rgb, pose=drive.pose.copy())
             if getattr(policy, "privileged", False)
-            else policy(frame, goal_rgb)
+            else policy(frame, drive.goal_rgb)
         )
-        seconds.append(time.perf_counter() - began)
-        plan = np.asarray(plan, dtype=np.float64).reshape(-1, 2)
-        if not np.isfinite(plan).all():
-            raise ValueError(f"episode {episode.id}: the policy returned a non-finite plan")
-        plans.append(plan)
+        plan = drive.add_plan(plan, drive.steps, time.perf_counter() - began)
         # The plan in the world frame, so that each waypoint driven to is seen from the pose the robot has reached.
-        for target in to_world(plan[: config.execute_waypoints] * spacing, pose):
-            speed, yaw_rate = arc_command(
-                to_local(target, pose[:2], float(pose[2])), dt, world.speed_max, world.max_yaw_rate
-            )
-            pose, touched, length = _drive_step(scene, pose, speed, yaw_rate, dt, world.robot_radius)
-            driven += length
-            steps += 1
-            path.append(pose.copy())
-            if touched and not config.allow_contact:
-                collided = True
+        for target in to_world(plan[: config.execute_waypoints] * spacing, drive.pose):
+            drive.drive_towards(target)
+            if drive.finished:
                 break
-            if steps >= limit:
-                break
-        if collided:
-            break
-    else:
-        success = bool(np.linalg.norm(pose[:2] - goal) <= radius_m)
-    return Outcome(
-        episode,
-        success and not collided,
-        collided,
-        steps,
-        np.array(path),
-        float(np.linalg.norm(pose[:2] - goal)),
-        driven,
-        seconds,
-        plans,
-        frames,
-        goal_rgb,
-    )
+    return drive.outcome()
 
 
 class RouteOracle:
@@ -301,3 +354,45 @@ def summarize(outcomes: list[Outcome], seed: int = 0) -> dict:
         "all": block(outcomes),
         "bands": {str(band): block([o for o in outcomes if o.episode.band == band]) for band in bands},
     }
+
+
+def path_figure(
+    outcomes: dict[str, list[Outcome]], scenes: dict[int, Scene], goal_radius_m: float, margin_m: float = 1.5
+) -> list[dict]:
+    """The data of the report's driven-path figure: the first episode of each band, its route, the obstacles near
+    it and every method's driven path (m, world frame), rounded for JSON."""
+    first = next(iter(outcomes.values()), [])
+    shown = {}
+    for outcome in first:
+        shown.setdefault(outcome.episode.band, outcome.episode.id)
+    items = []
+    for band, episode_id in sorted(shown.items()):
+        runs = {m: next(o for o in group if o.episode.id == episode_id) for m, group in outcomes.items()}
+        episode = next(iter(runs.values())).episode
+        points = np.concatenate([episode.route, *[o.path[:, :2] for o in runs.values()]])
+        low, high = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m
+        scene = scenes[episode.scene_seed]
+        near = lambda p: bool(np.all((p >= low) & (p <= high)))  # noqa: E731
+        circles = [
+            [*np.round(c, 3).tolist(), round(float(r), 3)]
+            for c, r in zip(scene.circ_c, scene.circ_r)
+            if np.linalg.norm(np.clip(c, low, high) - c) < r  # the circle reaches into the window
+        ]
+        segments = [
+            [*np.round(a, 3).tolist(), *np.round(b, 3).tolist()]
+            for a, b in zip(scene.seg_a, scene.seg_b)
+            if near(a) or near(b) or near((a + b) / 2)
+        ]
+        items.append(
+            {
+                "episode": episode_id,
+                "band": band,
+                "goal_radius_m": goal_radius_m,
+                "window": [[float(low[0]), float(high[0])], [float(low[1]), float(high[1])]],
+                "route": np.round(episode.route, 3).tolist(),
+                "circles": circles,
+                "segments": segments,
+                "paths": {m: np.round(o.path[:, :2], 3).tolist() for m, o in runs.items()},
+            }
+        )
+    return items

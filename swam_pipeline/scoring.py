@@ -355,12 +355,17 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += ablation_lines(methods)
     lines += diagnostics_lines(document.get("diagnostics"))
     lines += zero_shot_lines(document.get("zero_shot"))
+    lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
     for key, value in run.items():
         if key not in ("lpips_note", "splits", "depth"):
             lines.append(f"- {key}: {json.dumps(value) if isinstance(value, dict) else value}")
-    others = {caption: path for caption, path in figures.items() if caption != "ATE against training minutes"}
+    others = {
+        caption: path
+        for caption, path in figures.items()
+        if caption not in ("ATE against training minutes", CLOSED_LOOP_FIGURE)
+    }
     if others:
         lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in others.items()]
     return "\n".join(lines) + "\n"
@@ -428,6 +433,58 @@ def zero_shot_lines(zero_shot: dict | None) -> list[str]:
             f"| {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
             f"{_fmt(m['success@0.25'])} | {len(m['seeds'])} |"
         )
+    return lines
+
+
+CLOSED_LOOP_FIGURE = "driven paths over the scene map"
+
+
+def closed_loop_lines(closed_loop: dict | None, figure: str | None) -> list[str]:
+    """The closed-loop table: every method of navigate.json (and sim.json's, across processes), overall and per
+    goal band."""
+    if not closed_loop:
+        return []
+    runs = closed_loop["runs"]
+    first = next(iter(runs.values()))
+    bands = sorted({band for run in runs.values() for m in run["methods"].values() for band in m["bands"]}, key=int)
+    navigation = first["config"]["navigation"]
+    lines = [
+        "",
+        "## Closed loop: driving to the goal image",
+        "",
+        f"Each method drives the embedded world's robot from a start pose to the pose its goal image was rendered at "
+        f"({first['split']} scenes; goal bands {', '.join(bands)} frames of the drive; success within "
+        f"{navigation['success_radius_units']:g} waypoint unit of the goal before "
+        f"{navigation['step_limit_factor']:g}x the band's steps; touching an obstacle ends an episode). Means over "
+        "episodes with bootstrap 95 % intervals; "
+        "SPL is success weighted by the route's length over the length driven. `oracle` knows the robot's pose: a "
+        "ceiling, not a method. Rows from `swam sim` drove the same episodes across processes over zenoh, the "
+        "planner's latency in the loop (clock as stated).",
+        "",
+        "| method | loop | episodes | success | SPL | final distance (m) | collisions | "
+        + " | ".join(f"success, band {b}" for b in bands)
+        + " | planning s / step |",
+        "|---|---|---|---|---|---|---|" + "---|" * len(bands) + "---|",
+    ]
+
+    def cell(value: dict, digits: int = 2) -> str:
+        low, high = value["ci95"]
+        return f"{value['mean']:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+    for loop, run in runs.items():
+        ranked = sorted(run["methods"].items(), key=lambda item: -item[1]["all"]["success"]["mean"])
+        for name, m in ranked:
+            a = m["all"]
+            band_cells = " | ".join(
+                f"{m['bands'][b]['success']['mean']:.2f}" if b in m["bands"] else "—" for b in bands
+            )
+            lines.append(
+                f"| {name} | {loop} | {a['episodes']} | {cell(a['success'])} | {cell(a['spl'])} | "
+                f"{cell(a['final_distance_m'])} | {cell(a['collisions'])} | {band_cells} | "
+                f"{a['planning_s_per_step']:.3f} |"
+            )
+    if figure:
+        lines += ["", f"![{CLOSED_LOOP_FIGURE}]({figure})"]
     return lines
 
 
@@ -500,6 +557,40 @@ def targets_lines(methods: dict) -> list[str]:
     return lines
 
 
+def plot_closed_loop(shown: list[dict], folder) -> str:
+    """The driven-path figure (navigation.path_figure's data) as closed_loop.png in `folder`; returns its name."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.6 * len(shown), 3.8), squeeze=False)
+    for ax, item in zip(axes[0], shown):
+        for x, y, r in item["circles"]:
+            ax.add_patch(plt.Circle((x, y), r, color="0.6"))
+        for x0, y0, x1, y1 in item["segments"]:
+            ax.plot([x0, x1], [y0, y1], color="0.4", lw=2)
+        route = np.asarray(item["route"])
+        ax.plot(route[:, 0], route[:, 1], "--", color="black", lw=1.2, label="route")
+        ax.add_patch(plt.Circle(route[-1], item["goal_radius_m"], fill=False, ls=":", color="black"))
+        for method, path in item["paths"].items():
+            path = np.asarray(path)
+            ax.plot(path[:, 0], path[:, 1], "-", lw=1.2, label=method)
+        ax.plot(*route[0], "ko", ms=4)
+        ax.plot(*route[-1], "k*", ms=9)
+        ax.set_xlim(*item["window"][0])
+        ax.set_ylim(*item["window"][1])
+        ax.set_aspect("equal")
+        ax.set_title(f"{item['episode']} (goal {item['band']} frames on)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=6, loc="best")
+    fig.suptitle("driven paths (m, world frame): start ●, goal ★ and its success radius, obstacles grey", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(folder / "closed_loop.png", dpi=120)
+    plt.close(fig)
+    return "closed_loop.png"
+
+
 def plot_figures(document: dict, strip: dict | None, folder) -> dict[str, str]:
     """PNG figures in `folder`: success curves, predicted against true paths, a strip of predicted against true
     frames."""
@@ -530,6 +621,9 @@ def plot_figures(document: dict, strip: dict | None, folder) -> dict[str, str]:
         fig.savefig(folder / "budget.png", dpi=120)
         plt.close(fig)
         figures["ATE against training minutes"] = "budget.png"
+    shown = (document.get("closed_loop") or {}).get("figure")
+    if shown:
+        figures[CLOSED_LOOP_FIGURE] = plot_closed_loop(shown, folder)
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for name, curve in document["success_curves"].items():
         ax.plot(curve["tau"], curve["rate"], label=name)

@@ -4,7 +4,12 @@ import os
 import pathlib
 import pickle
 import shutil
+import signal
+import socket
 import subprocess
+import sys
+import threading
+import time
 
 import cv2
 import numpy as np
@@ -120,3 +125,58 @@ def micro_run(tmp: pathlib.Path, world, through: str, extra: dict | None = None)
         if name == through:
             return run
     raise ValueError(f"no stage {through!r}")
+
+
+# --- live processes on loopback (test_live, test_sim) ---
+
+SWAM = [sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())"]
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class Bridge:
+    """`swam live` in its own process; its stderr is collected line by line."""
+
+    def __init__(self, run_dir, endpoint, record, *extra):
+        self.lines: list[str] = []
+        self.process = subprocess.Popen(
+            [
+                *SWAM,
+                "live",
+                "--ckpt",
+                str(run_dir / "ckpt"),
+                "--listen",
+                endpoint,
+                "--record",
+                str(record),
+                "--threads",
+                "1",
+                *extra,
+            ],
+            cwd=ROOT,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
+        self._reader = threading.Thread(
+            target=lambda: self.lines.extend(iter(self.process.stderr.readline, "")), daemon=True
+        )
+        self._reader.start()
+        self.wait_for("ready:", 60)
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            assert self.process.poll() is None or any(text in line for line in self.lines), "".join(self.lines)
+            assert time.monotonic() < deadline, f"no {text!r} from swam live:\n{''.join(self.lines)}"
+            time.sleep(0.05)
+
+    def stop(self, sig=signal.SIGINT) -> int:
+        self.process.send_signal(sig)
+        code = self.process.wait(30)
+        self._reader.join(5)
+        return code

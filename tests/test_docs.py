@@ -1,6 +1,8 @@
 import json
 import re
 
+import pytest
+
 from conftest import ROOT
 from swam_pipeline import channels
 
@@ -12,8 +14,9 @@ def test_the_foxglove_page_lists_every_channel():
         assert channel.schema_name in page
 
 
-def test_foxglove_layout_names_only_registered_topics():
-    layout = json.loads((ROOT / "foxglove" / "swam_plan_layout.json").read_text())
+@pytest.mark.parametrize("name", ["swam_plan_layout.json", "swam_navigate_layout.json"])
+def test_foxglove_layout_names_only_registered_topics(name):
+    layout = json.loads((ROOT / "foxglove" / name).read_text())
     text = json.dumps(layout["configById"])
     topics = set(re.findall(r'"(/[a-z_/]+)', text)) | {
         p.split(".")[0] for p in re.findall(r'"(/[a-z_/]+\.[a-z_]+)"', text)

@@ -5,10 +5,7 @@ import swam_pipeline  # noqa: F401
 import json
 import os
 import signal
-import socket
 import subprocess
-import sys
-import threading
 import time
 import zlib
 
@@ -16,7 +13,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from conftest import ROOT, micro_run
+from conftest import ROOT, SWAM, Bridge, free_endpoint, micro_run
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.live import ReplayOptions, replay_messages, zenoh_config
@@ -32,62 +29,11 @@ SMALL = WorldDatasetConfig(
     test_trajectories=2,
     queries=3,
 )
-SWAM = [sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())"]
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     return micro_run(tmp_path_factory.mktemp("live"), SMALL, "train")
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-class Bridge:
-    """`swam live` in its own process; its stderr is collected line by line."""
-
-    def __init__(self, run_dir, endpoint, record, *extra):
-        self.lines: list[str] = []
-        self.process = subprocess.Popen(
-            [
-                *SWAM,
-                "live",
-                "--ckpt",
-                str(run_dir / "ckpt"),
-                "--listen",
-                endpoint,
-                "--record",
-                str(record),
-                "--threads",
-                "1",
-                *extra,
-            ],
-            cwd=ROOT,
-            stderr=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
-        )
-        self._reader = threading.Thread(
-            target=lambda: self.lines.extend(iter(self.process.stderr.readline, "")), daemon=True
-        )
-        self._reader.start()
-        self.wait_for("ready:", 60)
-
-    def wait_for(self, text: str, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while not any(text in line for line in self.lines):
-            assert self.process.poll() is None or any(text in line for line in self.lines), "".join(self.lines)
-            assert time.monotonic() < deadline, f"no {text!r} from swam live:\n{''.join(self.lines)}"
-            time.sleep(0.05)
-
-    def stop(self, sig=signal.SIGINT) -> int:
-        self.process.send_signal(sig)
-        code = self.process.wait(30)
-        self._reader.join(5)
-        return code
 
 
 class PlanListener:

@@ -111,12 +111,15 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
         )
         == 0
     )
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
     argv = [
         "navigate",
         "--run-dir",
         str(run),
         "--data-dir",
         str(tmp_path / "synthetic"),
+        "--methods",
+        "oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16",
         "--bands",
         "4,8",
         "--episodes-per-band",
@@ -126,19 +129,28 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     ]
     assert main(argv) == 0
     document = json.loads((run / "navigate.json").read_text())
-    assert set(document["methods"]) == {"oracle", "mean_path", "gnm", "nomad", "swam"}
+    assert set(document["methods"]) == {"oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16"}
     for summary in document["methods"].values():
         assert summary["all"]["episodes"] == 4 and set(summary["bands"]) == {"4", "8"}
         assert {"success", "spl", "final_distance_m", "collisions", "steps", "planning_s_per_step"} <= set(
             summary["all"]
         )
     assert document["methods"]["oracle"]["all"]["success"]["mean"] >= 0.75
-    assert len(document["episodes"]) == 5 * 4
+    assert len(document["episodes"]) == 6 * 4
     reader = ChannelReader(run / "07_navigate.mcap")
     topics = reader.topics()
-    assert topics["/navigate/outcome"] == 20 and topics["/navigate/goal"] == 20 and topics["/navigate/scene"] == 20
-    assert 20 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
+    assert topics["/navigate/outcome"] == 24 and topics["/navigate/goal"] == 24 and topics["/navigate/scene"] == 24
+    assert 24 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
     mcapcheck(run / "07_navigate.mcap")
+    # the report's closed-loop table and driven-path figure, from navigate.json alone
+    from swam_pipeline.scoring import closed_loop_lines, plot_closed_loop
+
+    figure = document["figure"]
+    assert [item["band"] for item in figure] == [4, 8] and set(figure[0]["paths"]) == set(document["methods"])
+    assert (tmp_path / plot_closed_loop(figure, tmp_path)).stat().st_size > 10_000
+    lines = closed_loop_lines({"runs": {"in process": document}, "figure": figure}, "report/closed_loop.png")
+    assert any(line.startswith("| oracle | in process | 4 | ") for line in lines)
+    assert lines[-1] == "![driven paths over the scene map](report/closed_loop.png)"
     assert main(argv) == 0  # up to date: nothing is driven again
     with pytest.raises(SystemExit):
         main([*argv[:-2], "--bands", "0"])
@@ -153,3 +165,19 @@ def test_a_world_without_its_manifest_is_refused_by_name(tmp_path):
     (tmp_path / "world.json").write_text('{"format": 1, "config": {"world": {"camera": {}, "no_such_field": 1}}}')
     with pytest.raises(InputError, match="not a world manifest"):
         read_manifest(tmp_path)
+
+
+def test_the_report_takes_navigate_and_sim_summaries_and_refuses_a_damaged_one(tmp_path):
+    import json
+
+    from stages.score import _closed_loop
+    from swam_pipeline.errors import InputError
+
+    assert _closed_loop(tmp_path) is None
+    summary = {"split": "test", "config": {"navigation": {}}, "methods": {"oracle": {}}}
+    (tmp_path / "navigate.json").write_text(json.dumps(summary))
+    (tmp_path / "sim.json").write_text(json.dumps({**summary, "config": {"clock": "realtime"}, "complete": False}))
+    assert set(_closed_loop(tmp_path)["runs"]) == {"in process", "zenoh, realtime, incomplete"}
+    (tmp_path / "sim.json").write_text('{"split": "test"')
+    with pytest.raises(InputError, match="sim.json: not a closed-loop summary"):
+        _closed_loop(tmp_path)

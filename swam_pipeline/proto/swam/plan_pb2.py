@@ -26,7 +26,7 @@ from google.protobuf import timestamp_pb2 as google_dot_protobuf_dot_timestamp__
 from swam_pipeline.proto.swam import action_pb2 as swam_dot_action__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x0fswam/plan.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\x1a\x11swam/action.proto\")\n\x08TimePart\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0f\n\x07seconds\x18\x02 \x01(\x01\"\xe0\x02\n\x04Plan\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\n\n\x02id\x18\x02 \x01(\t\x12\x30\n\x0csource_stamp\x18\x03 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x0e\n\x06method\x18\x04 \x01(\t\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12%\n\x07\x61\x63tions\x18\x06 \x01(\x0b\x32\x14.swam.ActionSequence\x12\"\n\x0bwaypoints_m\x18\x07 \x03(\x0b\x32\r.swam.Vector2\x12&\n\x0fwaypoints_units\x18\x08 \x03(\x0b\x32\r.swam.Vector2\x12\x1a\n\x12planning_latency_s\x18\t \x01(\x01\x12\x16\n\x0e\x66rames_dropped\x18\n \x01(\x04\x12&\n\x0etime_breakdown\x18\x0b \x03(\x0b\x32\x0e.swam.TimePartb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x0fswam/plan.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\x1a\x11swam/action.proto\")\n\x08TimePart\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0f\n\x07seconds\x18\x02 \x01(\x01\"\x90\x03\n\x04Plan\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\n\n\x02id\x18\x02 \x01(\t\x12\x30\n\x0csource_stamp\x18\x03 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x0e\n\x06method\x18\x04 \x01(\t\x12\x0c\n\x04seed\x18\x05 \x01(\x04\x12%\n\x07\x61\x63tions\x18\x06 \x01(\x0b\x32\x14.swam.ActionSequence\x12\"\n\x0bwaypoints_m\x18\x07 \x03(\x0b\x32\r.swam.Vector2\x12&\n\x0fwaypoints_units\x18\x08 \x03(\x0b\x32\r.swam.Vector2\x12\x1a\n\x12planning_latency_s\x18\t \x01(\x01\x12\x16\n\x0e\x66rames_dropped\x18\n \x01(\x04\x12&\n\x0etime_breakdown\x18\x0b \x03(\x0b\x32\x0e.swam.TimePart\x12.\n\ngoal_stamp\x18\x0c \x01(\x0b\x32\x1a.google.protobuf.Timestampb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -36,5 +36,5 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_TIMEPART']._serialized_start=77
   _globals['_TIMEPART']._serialized_end=118
   _globals['_PLAN']._serialized_start=121
-  _globals['_PLAN']._serialized_end=473
+  _globals['_PLAN']._serialized_end=521
 # @@protoc_insertion_point(module_scope)

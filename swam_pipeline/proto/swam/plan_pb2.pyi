@@ -19,7 +19,7 @@ class TimePart(_message.Message):
     def __init__(self, name: _Optional[str] = ..., seconds: _Optional[float] = ...) -> None: ...
 
 class Plan(_message.Message):
-    __slots__ = ("timestamp", "id", "source_stamp", "method", "seed", "actions", "waypoints_m", "waypoints_units", "planning_latency_s", "frames_dropped", "time_breakdown")
+    __slots__ = ("timestamp", "id", "source_stamp", "method", "seed", "actions", "waypoints_m", "waypoints_units", "planning_latency_s", "frames_dropped", "time_breakdown", "goal_stamp")
     TIMESTAMP_FIELD_NUMBER: _ClassVar[int]
     ID_FIELD_NUMBER: _ClassVar[int]
     SOURCE_STAMP_FIELD_NUMBER: _ClassVar[int]
@@ -31,6 +31,7 @@ class Plan(_message.Message):
     PLANNING_LATENCY_S_FIELD_NUMBER: _ClassVar[int]
     FRAMES_DROPPED_FIELD_NUMBER: _ClassVar[int]
     TIME_BREAKDOWN_FIELD_NUMBER: _ClassVar[int]
+    GOAL_STAMP_FIELD_NUMBER: _ClassVar[int]
     timestamp: _timestamp_pb2.Timestamp
     id: str
     source_stamp: _timestamp_pb2.Timestamp
@@ -42,4 +43,5 @@ class Plan(_message.Message):
     planning_latency_s: float
     frames_dropped: int
     time_breakdown: _containers.RepeatedCompositeFieldContainer[TimePart]
-    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., id: _Optional[str] = ..., source_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., method: _Optional[str] = ..., seed: _Optional[int] = ..., actions: _Optional[_Union[_action_pb2.ActionSequence, _Mapping]] = ..., waypoints_m: _Optional[_Iterable[_Union[_action_pb2.Vector2, _Mapping]]] = ..., waypoints_units: _Optional[_Iterable[_Union[_action_pb2.Vector2, _Mapping]]] = ..., planning_latency_s: _Optional[float] = ..., frames_dropped: _Optional[int] = ..., time_breakdown: _Optional[_Iterable[_Union[TimePart, _Mapping]]] = ...) -> None: ...
+    goal_stamp: _timestamp_pb2.Timestamp
+    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., id: _Optional[str] = ..., source_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., method: _Optional[str] = ..., seed: _Optional[int] = ..., actions: _Optional[_Union[_action_pb2.ActionSequence, _Mapping]] = ..., waypoints_m: _Optional[_Iterable[_Union[_action_pb2.Vector2, _Mapping]]] = ..., waypoints_units: _Optional[_Iterable[_Union[_action_pb2.Vector2, _Mapping]]] = ..., planning_latency_s: _Optional[float] = ..., frames_dropped: _Optional[int] = ..., time_breakdown: _Optional[_Iterable[_Union[TimePart, _Mapping]]] = ..., goal_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ...) -> None: ...
