@@ -46,6 +46,16 @@ REPORT = "report.md"
 NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
 SIM, SIM_JSON = "07_sim.mcap", "sim.json"
 
+
+def tagged(name: str, tag: str | None) -> str:
+    """A closed-loop output's name for `--tag`: 07_navigate.mcap -> 07_navigate_<tag>.mcap, sim.json ->
+    sim_<tag>.json."""
+    if not tag:
+        return name
+    stem, dot, suffix = name.partition(".")
+    return f"{stem}_{tag}{dot}{suffix}"
+
+
 STAGE_METADATA = "swam.stage"
 
 # What each run file must be before a stage reads it: the stage that writes it and the channels its readers need.

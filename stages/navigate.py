@@ -21,6 +21,7 @@ import argparse
 import dataclasses
 import json
 import pathlib
+import re
 
 import numpy as np
 import torch
@@ -41,6 +42,7 @@ from stages._common import (
     read_run_file,
     record_provenance,
     report,
+    tagged,
     up_to_date,
 )
 from swam_pipeline import channels
@@ -83,6 +85,13 @@ def band_list(text: str) -> tuple[int, ...]:
     return bands
 
 
+def output_tag(text: str) -> str:
+    """--tag: lower-case letters, digits and underscores."""
+    if not re.fullmatch(r"[a-z0-9_]{1,40}", text):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected up to 40 lower-case letters, digits or underscores")
+    return text
+
+
 def add_episode_arguments(parser: argparse.ArgumentParser, recording: str) -> None:
     """The episode set and the loop's rules, which `swam navigate` and `swam sim` share."""
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="a trained run (ckpt/, baselines/)")
@@ -99,6 +108,12 @@ def add_episode_arguments(parser: argparse.ArgumentParser, recording: str) -> No
     parser.add_argument("--allow-contact", action="store_true", help="touching an obstacle does not end an episode")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="the episode set's seed")
     parser.add_argument("--no-frames", action="store_true", help=f"leave the camera frames out of {recording}")
+    parser.add_argument(
+        "--tag",
+        type=output_tag,
+        help=f"write {tagged(recording, 'TAG')} and its JSON beside the untagged ones (a second episode set or "
+        "method list; the report shows each)",
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -355,7 +370,7 @@ def run(args: argparse.Namespace) -> int:
         "frames": not args.no_frames,
     }
     digest = fingerprint(NAME, settings, inputs)
-    output, summary_path = args.run_dir / NAVIGATE, args.run_dir / NAVIGATE_JSON
+    output, summary_path = args.run_dir / tagged(NAVIGATE, args.tag), args.run_dir / tagged(NAVIGATE_JSON, args.tag)
     if not args.force and up_to_date(output, digest) and summary_path.is_file():
         report(NAME, f"{output} is up to date")
         return 0

@@ -44,6 +44,7 @@ from stages._common import (
     read_run_file,
     record_provenance,
     report,
+    tagged,
     up_to_date,
 )
 from swam_pipeline import channels
@@ -107,13 +108,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true")
 
 
+def closed_loop_files(run_dir: pathlib.Path) -> list[pathlib.Path]:
+    """navigate.json, sim.json and their tagged siblings (--tag)."""
+    return [
+        path
+        for name in (NAVIGATE_JSON, SIM_JSON)
+        for path in ([run_dir / name] if (run_dir / name).is_file() else []) + sorted(run_dir.glob(tagged(name, "*")))
+    ]
+
+
 def _closed_loop(run_dir: pathlib.Path) -> dict | None:
     """navigate.json's summaries (in process) and sim.json's (across processes), for the report's closed-loop table;
     the episode lists stay in their files."""
     runs, figure = {}, None
-    for path, loop in ((run_dir / NAVIGATE_JSON, "in process"), (run_dir / SIM_JSON, "zenoh")):
-        if not path.is_file():
-            continue
+    for path in closed_loop_files(run_dir):
+        loop = "in process" if path.name.startswith(NAVIGATE_JSON.partition(".")[0]) else "zenoh"
         try:
             document = json.loads(path.read_text())
             summary = {key: document[key] for key in ("split", "config", "methods")}
@@ -123,7 +132,8 @@ def _closed_loop(run_dir: pathlib.Path) -> dict | None:
             loop = f"zenoh, {document['config'].get('clock', '?')}" + (
                 "" if document.get("complete", True) else ", incomplete"
             )
-        runs[loop] = summary
+        tag = path.stem.partition("_")[2]
+        runs[loop + (f" ({tag})" if tag else "")] = summary
         figure = figure or document.get("figure")
     return {"runs": runs, "figure": figure} if runs else None
 
@@ -171,8 +181,7 @@ def run(args: argparse.Namespace) -> int:
             *[path for _, path in plan_files],
             zero_shot,
             run_dir / BUDGET_JSON,
-            run_dir / NAVIGATE_JSON,
-            run_dir / SIM_JSON,
+            *closed_loop_files(run_dir),
         ],
     )
     output = run_dir / SCORES

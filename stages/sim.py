@@ -22,7 +22,7 @@ import threading
 
 from tqdm import tqdm
 
-from stages._common import SIM, SIM_JSON, fingerprint, positive_float, record_provenance, report
+from stages._common import SIM, SIM_JSON, fingerprint, positive_float, record_provenance, report, tagged
 from stages._zenoh import add_zenoh_arguments, open_session
 from stages.navigate import (
     EPISODE_GAP_NS,
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         "image_format": options.image_format,
     }
     digest = fingerprint(NAME, settings, episode_set.inputs)
-    output, summary_path = args.run_dir / SIM, args.run_dir / SIM_JSON
+    output, summary_path = args.run_dir / tagged(SIM, args.tag), args.run_dir / tagged(SIM_JSON, args.tag)
     world, spacing = episode_world(episode_set.world, config), episode_set.spacing
 
     stop = threading.Event()

@@ -90,12 +90,13 @@ def episode_world(world: WorldConfig, config: NavigationConfig) -> WorldConfig:
 
 def make_episodes(scene_seeds: list[int], world: WorldConfig, config: NavigationConfig, split: str) -> list[Episode]:
     """A fixed, seeded episode set: episodes_per_band episodes per band, each on a scene drawn from `scene_seeds`
-    with a start frame drawn on the scene's drive so that the goal frame lies `band` frames later."""
-    rng = np.random.default_rng([config.seed, 0x4E41])
+    with a start frame drawn on the scene's drive so that the goal frame lies `band` frames later. Each band draws
+    from its own stream, so that a smaller set is the first episodes of each band of a larger one."""
     drive_config = episode_world(world, config)
     drives: dict[int, tuple[Scene, object]] = {}
     episodes = []
     for band in config.bands:
+        rng = np.random.default_rng([config.seed, 0x4E41, band])
         for index in range(config.episodes_per_band):
             seed = int(scene_seeds[int(rng.integers(len(scene_seeds)))])
             if seed not in drives:

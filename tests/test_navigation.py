@@ -1,5 +1,7 @@
 """Closed-loop navigation in the embedded world: the loop, its controller and its metrics."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -43,6 +45,9 @@ def test_episodes_are_fixed_by_their_seed_and_lie_on_the_drive():
         assert len(episode.route) == episode.band + 1
         np.testing.assert_allclose(episode.route[0], episode.start[:2])
         np.testing.assert_allclose(episode.route[-1], episode.goal[:2])
+    # a smaller set is the first episodes of each band of a larger one, so a slow method can drive a subset
+    fewer = make_episodes(SCENES, WORLD, dataclasses.replace(CONFIG, episodes_per_band=2), "test")
+    assert [(e.id, e.start) for e in fewer] == [(e.id, e.start) for e in first if int(e.id[-3:]) < 2]
 
 
 def test_the_oracle_reaches_the_goal_and_standing_still_does_not():
@@ -176,8 +181,9 @@ def test_the_report_takes_navigate_and_sim_summaries_and_refuses_a_damaged_one(t
     assert _closed_loop(tmp_path) is None
     summary = {"split": "test", "config": {"navigation": {}}, "methods": {"oracle": {}}}
     (tmp_path / "navigate.json").write_text(json.dumps(summary))
+    (tmp_path / "navigate_subset.json").write_text(json.dumps(summary))
     (tmp_path / "sim.json").write_text(json.dumps({**summary, "config": {"clock": "realtime"}, "complete": False}))
-    assert set(_closed_loop(tmp_path)["runs"]) == {"in process", "zenoh, realtime, incomplete"}
+    assert list(_closed_loop(tmp_path)["runs"]) == ["in process", "in process (subset)", "zenoh, realtime, incomplete"]
     (tmp_path / "sim.json").write_text('{"split": "test"')
     with pytest.raises(InputError, match="sim.json: not a closed-loop summary"):
         _closed_loop(tmp_path)
