@@ -40,7 +40,7 @@ ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds navigate sim world decode test lint format proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds navigate sim world decode test docs-check lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -159,8 +159,13 @@ seed-%: setup
 		'train --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
 		'baselines --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
 
-test: setup mcapcheck lint
+test: setup mcapcheck lint docs-check
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q
+
+# Every make and swam command in README.md and docs/ names what exists, every link resolves, and the README's
+# headline figures equal docs/results/ (after a new measured run: python scripts/docs_check.py --snapshot RUN_DIR).
+docs-check: setup
+	$(PY) scripts/docs_check.py
 
 # ruff's formatter and linter (pyproject's [tool.ruff]); `make format` rewrites, `make lint` only checks.
 lint: setup

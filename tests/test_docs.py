@@ -41,3 +41,44 @@ def test_the_readme_is_a_front_door_and_every_link_resolves():
     for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
         for target in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", page.read_text()):
             assert (page.parent / target).exists(), f"{page.name} links to {target}, which does not exist"
+
+
+def _docs_check():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("docs_check", ROOT / "scripts" / "docs_check.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_docs_check_finds_wrong_commands_and_figures():
+    check = _docs_check()
+    assert check.check_swam("swam navigate --run-dir RUN --bands 4,8") == []
+    assert "has no option --nope" in check.check_swam("swam navigate --run-dir RUN --nope 3")[0]
+    assert "--bands '0' is refused" in check.check_swam("swam navigate --bands 0")[0]
+    assert "is not one of" in check.check_swam("swam sim --clock fast")[0]
+    assert "no stage 'nosuch'" in check.check_swam("swam nosuch --x")[0]
+    assert check.check_make("make pipeline DATA=recon") == [] and check.check_make("make ablation-swam_depth") == []
+    assert "no target 'nosuch'" in check.check_make("make nosuch")[0]
+    assert "no variable NOPE" in check.check_make("make pipeline NOPE=1")[0]
+    lines = check.command_lines(
+        "```sh\nmake setup && swam live --ckpt X \\\n  --seed 3   # comment\n```\nsee `swam sim`"
+    )
+    assert lines == ["make setup", "swam live --ckpt X  --seed 3   # comment", "swam sim"]
+    readme = "| **SWAM** | **1.19 ± 0.06** | 0.24 | 0.20 s | — |\n| GNM | 1.22 ± 0.05 | 0.25 | 0.005 s | tie |"
+    scores = {
+        "methods": {
+            "swam": {"ate": 1.1921, "ate_std": 0.0623, "success@1.0": 0.2389, "time_s": 0.1972},
+            "gnm": {"ate": 1.2161, "ate_std": 0.0544, "success@1.0": 0.2533, "time_s": 0.0048, "vs_swam": "tie"},
+        }
+    }
+    assert check.check_headline(readme, scores) == []
+    scores["methods"]["gnm"]["ate"] = 1.23
+    assert check.check_headline(readme, scores) == [
+        "README headline: GNM ATE 1.22, docs/results/scores.json has 1.2300"
+    ]
+
+
+def test_the_docs_agree_with_the_code_and_the_committed_results():
+    assert _docs_check().check() == []
