@@ -471,7 +471,18 @@ def closed_loop_lines(closed_loop: dict | None, figure: str | None) -> list[str]
         low, high = value["ci95"]
         return f"{value['mean']:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
+    spread_lines = []
     for loop, run in runs.items():
+        for name, per_run in (run.get("training_runs") or {}).items():
+            if len(per_run) > 1:
+                success = np.array([r["success"] for r in per_run.values()])
+                spl = np.array([r["spl"] for r in per_run.values()])
+                spread_lines.append(
+                    f"| {name} | {len(per_run)} | {success.mean():.2f} ± {success.std(ddof=1):.2f} | "
+                    f"{spl.mean():.2f} ± {spl.std(ddof=1):.2f} | "
+                    + ", ".join(f"{r['success']:.2f}" for r in per_run.values())
+                    + " |"
+                )
         ranked = sorted(run["methods"].items(), key=lambda item: -item[1]["all"]["success"]["mean"])
         for name, m in ranked:
             a = m["all"]
@@ -483,6 +494,16 @@ def closed_loop_lines(closed_loop: dict | None, figure: str | None) -> list[str]
                 f"{cell(a['final_distance_m'])} | {cell(a['collisions'])} | {band_cells} | "
                 f"{a['planning_s_per_step']:.3f} |"
             )
+    if spread_lines:
+        lines += [
+            "",
+            "Over training runs (the run and `make seeds`' models, each driving the same episodes; ± the std over "
+            "training runs):",
+            "",
+            "| method | training runs | success | SPL | success per run |",
+            "|---|---|---|---|---|",
+            *spread_lines,
+        ]
     if figure:
         lines += ["", f"![{CLOSED_LOOP_FIGURE}]({figure})"]
     return lines

@@ -177,13 +177,33 @@ def test_the_report_takes_navigate_and_sim_summaries_and_refuses_a_damaged_one(t
 
     from stages.score import _closed_loop
     from swam_pipeline.errors import InputError
+    from swam_pipeline.scoring import closed_loop_lines
+
+    def result(success):
+        value = lambda mean: {"mean": mean, "ci95": [mean, mean]}  # noqa: E731
+        overall = {"episodes": 10, "success": value(success), "spl": value(success / 2), "final_distance_m": value(1)}
+        return {"all": {**overall, "collisions": value(0.1), "planning_s_per_step": 0.2}, "bands": {}}
 
     assert _closed_loop(tmp_path) is None
-    summary = {"split": "test", "config": {"navigation": {}}, "methods": {"oracle": {}}}
+    navigation = {"success_radius_units": 1.0, "step_limit_factor": 3.0}
+    summary = {"split": "test", "config": {"navigation": navigation}, "methods": {"swam": result(0.4)}}
     (tmp_path / "navigate.json").write_text(json.dumps(summary))
     (tmp_path / "navigate_subset.json").write_text(json.dumps(summary))
-    (tmp_path / "sim.json").write_text(json.dumps({**summary, "config": {"clock": "realtime"}, "complete": False}))
+    sim = {**summary, "config": {"navigation": navigation, "clock": "realtime"}, "complete": False}
+    (tmp_path / "sim.json").write_text(json.dumps(sim))
     assert list(_closed_loop(tmp_path)["runs"]) == ["in process", "in process (subset)", "zenoh, realtime, incomplete"]
+    # make seeds' models on the same episodes give the spread over training runs
+    for k, value in (("1", 0.3), ("2", 0.5)):
+        (tmp_path / "seeds" / k).mkdir(parents=True)
+        (tmp_path / "seeds" / k / "navigate.json").write_text(
+            json.dumps({**summary, "methods": {"swam": result(value)}})
+        )
+    closed_loop = _closed_loop(tmp_path)
+    runs = closed_loop["runs"]["in process"]["training_runs"]
+    assert {k: v["success"] for k, v in runs["swam"].items()} == {"0": 0.4, "1": 0.3, "2": 0.5}
+    lines = closed_loop_lines(closed_loop, None)
+    assert "| swam | 3 | 0.40 ± 0.10 | 0.20 ± 0.05 | 0.40, 0.30, 0.50 |" in lines
+    assert sum(line.startswith("| swam | ") for line in lines) == 4  # three loops' rows and the spread's
     (tmp_path / "sim.json").write_text('{"split": "test"')
     with pytest.raises(InputError, match="sim.json: not a closed-loop summary"):
         _closed_loop(tmp_path)
