@@ -120,8 +120,20 @@ def _size(text: str) -> tuple[int, int]:
     raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}")
 
 
+def _world_spacing(args: argparse.Namespace) -> float | None:
+    """The embedded world's own metres per waypoint unit (its style's, in world.json), unless --spacing says."""
+    if args.spacing is not None or args.data != "synthetic" or args.logs:
+        return args.spacing
+    data_dir = args.data_dir or pathlib.Path("data") / args.data
+    if not (data_dir / "world.json").is_file():
+        return None
+    from swam_pipeline.world.layout import read_manifest
+
+    return read_manifest(data_dir).world.waypoint_spacing_m
+
+
 def run(args: argparse.Namespace) -> int:
-    spec = dataset_spec(args.data, args.spacing)
+    spec = dataset_spec(args.data, _world_spacing(args))
     run_dir = args.run_dir or pathlib.Path("runs") / args.data
     output = run_dir / DECODED
     warnings = Warnings(NAME)

@@ -12,6 +12,7 @@ from tqdm import tqdm
 from stages._common import report, non_negative_int, positive_int
 from swam_pipeline.errors import InputError
 from swam_pipeline.world.layout import WORLD_PRESETS, is_current, write_world
+from swam_pipeline.world.style import load_style, named_styles
 
 NAME = "world"
 
@@ -29,7 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--test", type=positive_int, help="test trajectories")
     parser.add_argument("--frames", type=positive_int, help="frames per trajectory (4 Hz)")
     parser.add_argument("--queries", type=positive_int, help="evaluation queries in navigation_eval.pkl")
-    parser.add_argument("--style", choices=["outdoor", "indoor"], help="scene style")
+    parser.add_argument(
+        "--style",
+        default="outdoor",
+        help=f"a named style ({', '.join(named_styles())}), random:SEED (drawn from documented ranges) or a style "
+        "file (docs/datasets.md)",
+    )
     parser.add_argument("--size", help="camera image size WxH, e.g. 64x64 or 160x120")
     parser.add_argument("--workers", type=positive_int, help="rendering processes (default: one per core)")
     parser.add_argument(
@@ -39,7 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace):
     config = WORLD_PRESETS[args.preset]
-    world, camera = config.world, config.world.camera
+    style = load_style(args.style)
+    # the preset sets the dataset's size, the style everything the world looks and drives like
+    world = dataclasses.replace(style.world, frames_per_trajectory=config.world.frames_per_trajectory)
+    config = dataclasses.replace(config, jpeg_quality=style.jpeg_quality)
+    camera = world.camera
     if args.size:
         match = re.fullmatch(r"(\d+)x(\d+)", args.size)
         if not match:
@@ -48,7 +58,7 @@ def config_from_args(args: argparse.Namespace):
     world = dataclasses.replace(
         world,
         camera=camera,
-        **{k: v for k, v in {"style": args.style, "frames_per_trajectory": args.frames}.items() if v is not None},
+        **{k: v for k, v in {"frames_per_trajectory": args.frames}.items() if v is not None},
     )
     overrides = {
         "seed": args.seed,
@@ -79,6 +89,6 @@ def run(args: argparse.Namespace) -> int:
         NAME,
         f"wrote {args.out}: {config.train_trajectories} train + {config.test_trajectories} test trajectories of "
         f"{config.world.frames_per_trajectory} frames at {camera.width}x{camera.height}, {config.queries} queries "
-        f"(seed {config.seed})",
+        f"(style {config.world.style}, {config.world.waypoint_spacing_m:g} m per waypoint unit; seed {config.seed})",
     )
     return 0

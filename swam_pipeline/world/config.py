@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .effects import CameraEffects
+
+FAMILIES = ("open", "hall")  # the scene generators: open ground with trees, rocks and walls; a walled hall
+
 
 @dataclass(frozen=True)
 class CameraConfig:
@@ -25,9 +29,15 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """Scene generation and robot-motion settings (one scene per trajectory)."""
+    """Scene generation and robot-motion settings (one scene per trajectory).
 
-    style: str = "outdoor"  # "outdoor" | "indoor"
+    A style (swam_pipeline/world/styles) is a set of these values: its name, the scene family that
+    builds its scenes, and what it changes of the rest. Fields added after a world was written keep
+    defaults that reproduce it.
+    """
+
+    style: str = "outdoor"  # the style's name, also the prefix of its trajectories' names
+    family: str = ""  # "open" | "hall"; empty: the family of the two first styles ("indoor" is a hall)
     camera: CameraConfig = field(default_factory=CameraConfig)
     frames_per_trajectory: int = 40
     rate_hz: float = 4.0
@@ -53,3 +63,21 @@ class WorldConfig:
     n_partitions: int = 8
     area_margin_m: float = 22.0  # outdoor obstacles extend this far around the route
     fog_m: float = 30.0  # distance at which fog reaches 1 - 1/e
+    n_walls: int = 6  # open family: free-standing walls and fences
+    tree_height_m: tuple[float, float] = (2.5, 8.0)
+    ground_hues: tuple[float, ...] = (0.25, 0.3, 0.17, 0.1)  # open family: the ground's hue is one of these
+    ground_sat: tuple[float, float] = (0.35, 0.7)
+    ground_val: tuple[float, float] = (0.45, 0.8)
+    horizon_hue: float = 0.58
+    ceiling_m: tuple[float, float] = (2.4, 3.2)  # hall family
+    # Metres per waypoint unit: NWM normalises the actions of each dataset by its own (README "Datasets").
+    waypoint_spacing_m: float = 0.25
+    effects: CameraEffects = field(default_factory=CameraEffects)
+
+    def __post_init__(self):
+        if self.family and self.family not in FAMILIES:
+            raise ValueError(f"scene family {self.family!r}: expected one of {', '.join(FAMILIES)}")
+
+    @property
+    def scene_family(self) -> str:
+        return self.family or ("hall" if self.style == "indoor" else "open")

@@ -29,6 +29,7 @@ from swam_pipeline.datasets.gnm_layout import write_camera_json, write_splits, w
 from swam_pipeline.messages import encode_jpeg
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world import focal_px, generate_trajectory
+from swam_pipeline.world.style import world_from_dict
 
 DATASET_NAME = "synthetic"
 MANIFEST = "world.json"
@@ -76,11 +77,8 @@ def read_manifest(root: str | os.PathLike) -> WorldDatasetConfig:
     path = pathlib.Path(root) / MANIFEST
     try:
         saved = json.loads(path.read_text())["config"]
-        world = dict(saved["world"])
-        camera = CameraConfig(**world.pop("camera"))
-        tuples = {f.name for f in dataclasses.fields(WorldConfig) if "tuple" in str(f.type)}
-        world = WorldConfig(camera=camera, **{k: tuple(v) if k in tuples else v for k, v in world.items()})
-        return WorldDatasetConfig(**{**saved, "world": world})
+        # settings added since the world was written keep their defaults, which reproduce it
+        return WorldDatasetConfig(**{**saved, "world": world_from_dict(saved["world"])})
     except FileNotFoundError:
         raise InputError(
             path, "no world.json: closed-loop navigation needs the embedded world `swam world` wrote"
@@ -101,10 +99,11 @@ def scene_seeds(config: WorldDatasetConfig, names: list[str]) -> list[int]:
 
 
 def is_current(root: pathlib.Path, config: WorldDatasetConfig) -> bool:
-    path = pathlib.Path(root) / MANIFEST
+    """Whether the folder was written with this configuration (a manifest from before a setting existed counts
+    as written with its default)."""
     try:
-        return json.loads(path.read_text()) == json.loads(json.dumps(manifest(config)))
-    except (OSError, ValueError):
+        return read_manifest(root) == config
+    except InputError:
         return False
 
 

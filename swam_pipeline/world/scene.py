@@ -212,14 +212,12 @@ def make_scene(seed: int, config: WorldConfig = WorldConfig()) -> Scene:
 
     rng = np.random.default_rng([int(seed), 0x5CE7E])
     route = make_route(rng, config)
-    if config.style == "outdoor":
-        return _outdoor(rng, route, config, seed)
-    if config.style == "indoor":
-        return _indoor(rng, route, config, seed)
-    raise ValueError(f"unknown style {config.style!r}")
+    if config.scene_family == "open":
+        return _open_scene(rng, route, config, seed)
+    return _hall_scene(rng, route, config, seed)
 
 
-def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
+def _open_scene(rng, route, cfg: WorldConfig, seed) -> Scene:
     b = _Builder()
     lo, hi = route.min(0) - cfg.area_margin_m, route.max(0) + cfg.area_margin_m
     # Trees: tall cylinders with bark (vertical stripes + noise); a few painted ones.
@@ -229,7 +227,7 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
         b.circle(
             p,
             ri,
-            rng.uniform(2.5, 8.0),
+            rng.uniform(*cfg.tree_height_m),
             _pair(rng, base),
             tex(rng.uniform(0.1, 0.3), stripe_u=1.0, cell1=0.25, noise1=0.7, sharp=2.5),
         )
@@ -256,7 +254,7 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
             _pair(rng, _colour(rng, sat=(0.5, 1), val=(0.6, 1)), (0.1, 0.3)),
             tex(rng.uniform(0.2, 0.6), stripe_v=1.0, sharp=4.0),
         )
-    for p in _place(rng, 6, lo, hi, route, cfg.corridor_m + 4.0):
+    for p in _place(rng, cfg.n_walls, lo, hi, route, cfg.corridor_m + 4.0):
         ang = rng.uniform(0, np.pi)
         d = rng.uniform(1.5, 4.0) * np.array([np.cos(ang), np.sin(ang)])
         b.wall(
@@ -268,15 +266,15 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
         )
     _route_posts(rng, b, route, cfg)
 
-    grass = _colour(rng, hue=rng.choice([0.25, 0.3, 0.17, 0.1]), sat=(0.35, 0.7), val=(0.45, 0.8))
+    grass = _colour(rng, hue=rng.choice(list(cfg.ground_hues)), sat=cfg.ground_sat, val=cfg.ground_val)
     ground_col = np.stack([grass, grass * rng.uniform(0.25, 0.5)])
     ground_tex = tex(1.0, cell1=rng.uniform(0.4, 0.9), noise1=1.0, cell2=rng.uniform(0.15, 0.3), noise2=0.7, sharp=5.0)
-    horizon = _colour(rng, hue=0.58, sat=(0.05, 0.3), val=(0.75, 0.95))
+    horizon = _colour(rng, hue=cfg.horizon_hue, sat=(0.05, 0.3), val=(0.75, 0.95))
     zenith = _colour(rng, hue=0.6, sat=(0.4, 0.8), val=(0.5, 0.9))
     sky_col = np.stack([horizon, zenith, np.full(3, rng.uniform(0.85, 1.0))])
     sun = rng.uniform(0, 2 * np.pi)
     return b.finish(
-        style="outdoor",
+        style=cfg.style,
         ground_col=ground_col,
         ground_tex=ground_tex,
         sky_col=sky_col,
@@ -289,7 +287,7 @@ def _outdoor(rng, route, cfg: WorldConfig, seed) -> Scene:
     )
 
 
-def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
+def _hall_scene(rng, route, cfg: WorldConfig, seed) -> Scene:
     """A rotated rectangular hall enclosing the route, with partitions, furniture and pillars."""
     b = _Builder()
     ang = rng.uniform(0, np.pi)
@@ -297,7 +295,7 @@ def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
     local = route @ rot  # route in hall coordinates
     lo = local.min(0) - rng.uniform(1.5, 3.5, 2)
     hi = local.max(0) + rng.uniform(1.5, 3.5, 2)
-    ceiling = rng.uniform(2.4, 3.2)
+    ceiling = rng.uniform(*cfg.ceiling_m)
     to_world = lambda p: np.asarray(p) @ rot.T  # noqa: E731
 
     corners = to_world(np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]]))
@@ -373,7 +371,7 @@ def _indoor(rng, route, cfg: WorldConfig, seed) -> Scene:
     ground_tex = tex(2 * rng.uniform(0.4, 1.0), checker=1.0, cell1=0.3, noise1=0.15, sharp=6.0)
     ceil_base = _colour(rng, sat=(0.0, 0.15), val=(0.15, 0.3))  # dark: no sky-like bright upper half
     return b.finish(
-        style="indoor",
+        style=cfg.style,
         ground_col=ground_col,
         ground_tex=ground_tex,
         ceiling_m=ceiling,

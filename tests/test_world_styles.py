@@ -1,0 +1,125 @@
+"""World styles as data: the named style files, styles drawn from a seed, camera effects, spacing per style."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from swam_pipeline.datasets.specs import KNOWN_DATASETS
+from swam_pipeline.errors import InputError
+from swam_pipeline.world import CameraConfig, CameraEffects, WorldConfig, generate_trajectory
+from swam_pipeline.world.effects import apply_effects
+from swam_pipeline.world.style import STYLES_DIR, load_style, named_styles, style_document
+
+SMALL_CAMERA = {"width": 32, "height": 24}
+# The dataset each named style stands in for (README "Datasets"), whose waypoint spacing it takes.
+ANALOGUES = {
+    "outdoor": "recon",
+    "sidewalk": "scand",
+    "offroad": "tartan_drive",
+    "indoor": "sacson",
+    "corridor": "go_stanford",
+}
+
+
+def small(world: WorldConfig) -> WorldConfig:
+    return dataclasses.replace(
+        world, frames_per_trajectory=10, camera=dataclasses.replace(world.camera, **SMALL_CAMERA)
+    )
+
+
+def test_five_named_styles_each_with_its_datasets_spacing():
+    assert set(named_styles()) == set(ANALOGUES)
+    for name, dataset in ANALOGUES.items():
+        style = load_style(name)
+        assert style.name == name == style.world.style and style.analogue and style.description
+        assert style.world.waypoint_spacing_m == pytest.approx(KNOWN_DATASETS[dataset].metric_waypoint_spacing)
+        # the file holds only what differs from the defaults, and reads back to the same style
+        document = json.loads((STYLES_DIR / f"{name}.json").read_text())
+        assert load_style(str(STYLES_DIR / f"{name}.json")) == style
+        assert style_document(style)["world"] == {k: v for k, v in document["world"].items() if k != "family"} | (
+            {"family": document["world"]["family"]} if "family" in document["world"] else {}
+        )
+    # the first two styles are the worlds written before styles were data
+    assert load_style("outdoor").world == WorldConfig()
+    assert dataclasses.replace(load_style("indoor").world, waypoint_spacing_m=0.25) == WorldConfig(style="indoor")
+
+
+@pytest.mark.parametrize("name", ["sidewalk", "offroad", "corridor"])
+def test_every_new_style_renders_deterministically_and_looks_unlike_the_default(name):
+    world = small(load_style(name).world)
+    trajectory, rgb, depth = generate_trajectory(5, world)
+    again = generate_trajectory(5, world)
+    np.testing.assert_array_equal(rgb, again[1])
+    np.testing.assert_array_equal(depth, again[2])
+    assert rgb.shape == (10, 24, 32, 3) and np.isfinite(trajectory.position).all()
+    # the robot drives about the style's spacing per step (NWM normalises by it)
+    step = np.linalg.norm(np.diff(trajectory.position, axis=0), axis=1).mean()
+    assert 0.4 < step / world.waypoint_spacing_m < 1.3
+    _, default_rgb, _ = generate_trajectory(5, small(WorldConfig()))
+    assert np.abs(rgb.astype(int) - default_rgb.astype(int)).mean() > 10
+
+
+def test_a_drawn_style_is_the_same_for_its_seed_and_another_for_another_seed():
+    first, again, other = load_style("random:7"), load_style("random:7"), load_style("random:8")
+    assert first == again and first.world != other.world and first.name == "random7"
+    a = generate_trajectory(2, small(first.world))
+    b = generate_trajectory(2, small(again.world))
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_array_equal(a[2], b[2])
+
+
+def test_camera_effects_change_colours_and_move_depth_with_the_image():
+    world = small(WorldConfig())
+    trajectory, rgb, depth = generate_trajectory(4, world)
+    focal = 0.5 * 32 / np.tan(np.deg2rad(55))
+    same = apply_effects(rgb, depth, trajectory.yaw, CameraEffects(), focal, 4.0, 4)
+    assert same[0] is rgb and same[1] is depth
+    colours = CameraEffects(exposure_stops=0.5, white_balance=0.1, noise=3.0, exposure_time_s=0.02)
+    noisy_rgb, noisy_depth = apply_effects(rgb, depth, trajectory.yaw, colours, focal, 4.0, 4)
+    np.testing.assert_array_equal(noisy_depth, depth)  # colour effects leave the geometry alone
+    assert noisy_rgb.dtype == np.uint8 and np.abs(noisy_rgb.astype(int) - rgb.astype(int)).mean() > 2
+    tilted_rgb, tilted_depth = apply_effects(rgb, depth, trajectory.yaw, CameraEffects(pitch_deg=4.0), focal, 4.0, 4)
+    # the horizon (first ground row of the centre column) moves by the same rows in the image and the depth
+    for k in range(len(rgb)):
+        before = int(np.argmax(np.isfinite(depth[k, :, 16])))
+        after = int(np.argmax(np.isfinite(tilted_depth[k, :, 16])))
+        assert abs(after - before) <= 4
+    assert not np.array_equal(tilted_depth, depth)
+
+
+def test_a_style_file_with_an_unknown_setting_or_a_missing_style_is_refused_by_name(tmp_path):
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"name": "mine", "world": {"camera": {"height_m": 0.8}, "trees": 3}}))
+    with pytest.raises(InputError, match="mine.json: unknown world settings trees"):
+        load_style(str(path))
+    with pytest.raises(InputError, match="no such style: one of corridor, indoor, offroad, outdoor, sidewalk"):
+        load_style("moon")
+    with pytest.raises(InputError, match="random:SEED"):
+        load_style("random:x")
+    path.write_text(json.dumps({"name": "mine", "world": {"camera": {"height_m": 0.8}}}))
+    assert load_style(str(path)).world.camera == CameraConfig(height_m=0.8)
+
+
+def test_world_stage_writes_the_style_and_decode_takes_its_spacing(tmp_path):
+    from stages.cli import main
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.world.layout import read_manifest
+
+    out, run = tmp_path / "sidewalk", tmp_path / "run"
+    argv = ["world", "--preset", "micro", "--style", "sidewalk", "--size", "32x24", "--out", str(out)]
+    assert main([*argv, "--workers", "1"]) == 0
+    manifest = read_manifest(out)
+    assert manifest.world.style == "sidewalk" and manifest.jpeg_quality == 90 and (out / "sidewalk_00000").is_dir()
+    assert main(["decode", "--data", "synthetic", "--data-dir", str(out), "--run-dir", str(run)]) == 0
+    episode = next(iter(ChannelReader(run / "01_decoded.mcap").messages(["/episode"]))).message
+    assert episode.metric_waypoint_spacing == pytest.approx(0.38)
+    # a manifest written before a setting existed still counts as written with its default
+    saved = json.loads((out / "world.json").read_text())
+    for added in ("tree_height_m", "ceiling_m", "horizon_hue"):  # settings the style leaves at their defaults
+        del saved["config"]["world"][added]
+    (out / "world.json").write_text(json.dumps(saved))
+    assert read_manifest(out) == manifest
