@@ -67,16 +67,16 @@ def test_the_oracle_reaches_the_goal_and_standing_still_does_not():
 
 
 def test_driving_into_an_obstacle_ends_the_episode_unless_contact_is_allowed():
-    episodes = make_episodes(SCENES, WORLD, NavigationConfig(bands=(8,), episodes_per_band=3), "test")
-    # full speed to the left, forever: sooner or later a post, a tree or a rock
-    sideways = ConstantPolicy(np.tile([[0.0, 4.0]], (8, 1)))
+    episodes = make_episodes(SCENES, WORLD, NavigationConfig(bands=(8,), episodes_per_band=6), "test")
+    # full speed straight ahead, forever: where the route bends, sooner or later a post, a tree or a rock
+    straight_on = ConstantPolicy(np.tile([[4.0, 0.0]], (8, 1)))
     config = NavigationConfig(bands=(8,), step_limit_factor=20.0)
-    outcomes = [run_episode(e, sideways, WORLD, config, SPACING) for e in episodes]
+    outcomes = [run_episode(e, straight_on, WORLD, config, SPACING) for e in episodes]
     hit = [o for o in outcomes if o.collided]
     assert hit and all(not o.success and o.steps < 160 for o in hit)
     allowed = run_episode(
         hit[0].episode,
-        sideways,
+        straight_on,
         WORLD,
         NavigationConfig(bands=(8,), step_limit_factor=20.0, allow_contact=True),
         SPACING,
