@@ -29,6 +29,7 @@ from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS
 from swam_pipeline.datasets.logs import LogDataset, LogOptions
 from swam_pipeline.datasets.specs import dataset_spec
 from swam_pipeline.decode import Frame, Timeline, read_frames, valid_starts
+from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import (
     OPTICAL_ROTATION,
@@ -51,7 +52,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="synthetic",
         help="dataset name (recon, scand, tartan_drive, sacson, go_stanford, synthetic, or your own)",
     )
-    parser.add_argument("--data-dir", type=pathlib.Path, help="dataset folder (default: data/<data>)")
+    parser.add_argument(
+        "--data-dir",
+        action="append",
+        type=_source,
+        metavar="[NAME=]DIR",
+        help="dataset folder (default: data/<data>); repeat to decode several datasets into one run, as NWM trains "
+        "on several: NAME= gives a folder its dataset name (default --data), and each keeps its own waypoint spacing",
+    )
     parser.add_argument(
         "--splits",
         type=pathlib.Path,
@@ -120,24 +128,40 @@ def _size(text: str) -> tuple[int, int]:
     raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}")
 
 
-def _world_spacing(args: argparse.Namespace) -> float | None:
-    """The embedded world's own metres per waypoint unit (its style's, in world.json), unless --spacing says."""
-    if args.spacing is not None or args.data != "synthetic" or args.logs:
-        return args.spacing
-    data_dir = args.data_dir or pathlib.Path("data") / args.data
-    if not (data_dir / "world.json").is_file():
-        return None
+def _source(text: str) -> tuple[str | None, pathlib.Path]:
+    """--data-dir [NAME=]DIR."""
+    name, equals, folder = text.partition("=")
+    if equals and name.isidentifier():
+        return name, pathlib.Path(folder)
+    return None, pathlib.Path(text)
+
+
+def _spacing(name: str, data_dir: pathlib.Path, given: float | None) -> float | None:
+    """--spacing, else the embedded world's own metres per waypoint unit (its style's, in world.json)."""
+    if given is not None or name != "synthetic" or not (data_dir / "world.json").is_file():
+        return given
     from swam_pipeline.world.layout import read_manifest
 
     return read_manifest(data_dir).world.waypoint_spacing_m
 
 
+def _folder_sources(args: argparse.Namespace) -> list[tuple]:
+    """(spec, data_dir, dataset) of each --data-dir (one: data/<data> when none is given)."""
+    entries = args.data_dir or [(None, pathlib.Path("data") / args.data)]
+    sources = []
+    for name, data_dir in entries:
+        name = name or args.data
+        spec = dataset_spec(name, _spacing(name, data_dir, args.spacing))
+        sources.append((spec, data_dir, GnmDataset(spec, data_dir, args.splits)))
+    return sources
+
+
 def run(args: argparse.Namespace) -> int:
-    spec = dataset_spec(args.data, _world_spacing(args))
     run_dir = args.run_dir or pathlib.Path("runs") / args.data
     output = run_dir / DECODED
     warnings = Warnings(NAME)
     if args.logs:
+        spec = dataset_spec(args.data, args.spacing)
         options = LogOptions(
             tuple(args.image_topic or ()),
             tuple(args.odom_topic or ()),
@@ -157,18 +181,22 @@ def run(args: argparse.Namespace) -> int:
         }
         inputs = [args.logs]
     else:
-        data_dir = args.data_dir or pathlib.Path("data") / args.data
-        dataset = GnmDataset(spec, data_dir, args.splits)
-        config = {
-            "dataset": spec.name,
-            "spacing": spec.metric_waypoint_spacing,
-            "queries": args.queries,
-            "splits": SPLITS,
-            "data_dir": str(data_dir.resolve()),
-        }
-        inputs = [data_dir] + (
-            [dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else []
+        sources = _folder_sources(args)
+        described = [
+            {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "data_dir": str(data_dir.resolve())}
+            for spec, data_dir, _ in sources
+        ]
+        config = (
+            {**{k: described[0][k] for k in ("dataset", "spacing")}, "queries": args.queries, "splits": SPLITS}
+            | {"data_dir": described[0]["data_dir"]}
+            if len(sources) == 1
+            else {"sources": described, "queries": args.queries, "splits": SPLITS}
         )
+        inputs = []
+        for _, data_dir, dataset in sources:
+            inputs += [data_dir] + (
+                [dataset.splits_dir] if dataset.splits_dir and not dataset.splits_dir.is_relative_to(data_dir) else []
+            )
     digest = fingerprint(NAME, config, inputs)
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -182,34 +210,49 @@ def run(args: argparse.Namespace) -> int:
             progress=lambda logs: tqdm(logs, desc="decode: logs", unit="log"),
         )
         report(NAME, f"{args.logs}: {dataset.tally.describe()}")
-    if dataset.split_note:
-        report(NAME, dataset.split_note)
-    for name in dataset.unreadable_names:
-        warnings.warn(
-            f"skipped trajectory {name.encode('utf-8', 'surrogateescape')!r} in {data_dir}: its folder name is not "
-            f"valid UTF-8"
-        )
+        sources = [(spec, args.logs, dataset)]
 
-    split_of = dataset.split_of()
-    names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
-    with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:
-        trajectories = {name: dataset.load(name) for name in bar}
-    lengths = {name: t.num_frames for name, t in trajectories.items()}
+    split_of, trajectories, source_of = {}, {}, {}
     queries_by_trajectory: dict[str, list] = {}
-    query_sources = []
-    for split in QUERY_SPLITS:
-        queries, source = dataset.eval_queries(lengths, args.queries, split)
-        query_sources.append(f"{split}: {source}")
-        for query in queries:
-            queries_by_trajectory.setdefault(query.trajectory, []).append(query)
-    intrinsics = dataset.camera_intrinsics()
+    query_sources, split_counts = [], {split: 0 for split in SPLITS}
+    for spec, data_dir, dataset in sources:
+        if dataset.split_note:
+            report(NAME, dataset.split_note)
+        for name in dataset.unreadable_names:
+            warnings.warn(
+                f"skipped trajectory {name.encode('utf-8', 'surrogateescape')!r} in {data_dir}: its folder name is "
+                f"not valid UTF-8"
+            )
+        names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
+        for split in SPLITS:
+            split_counts[split] += len(dataset.trajectory_names(split))
+        clash = sorted(set(names) & set(trajectories))
+        if clash:
+            raise InputError(
+                data_dir,
+                f"trajectory {clash[0]} is also in {source_of[clash[0]][1]}: datasets decoded into one run need "
+                f"distinct trajectory names",
+            )
+        split_of |= dataset.split_of()
+        with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:
+            loaded = {name: dataset.load(name) for name in bar}
+        trajectories |= loaded
+        intrinsics = dataset.camera_intrinsics()
+        source_of |= {name: (spec, data_dir, intrinsics) for name in loaded}
+        lengths = {name: t.num_frames for name, t in loaded.items()}
+        for split in QUERY_SPLITS:
+            queries, source = dataset.eval_queries(lengths, args.queries, split)
+            query_sources.append(f"{split}: {source}" if len(sources) == 1 else f"{spec.name} {split}: {source}")
+            for query in queries:
+                queries_by_trajectory.setdefault(query.trajectory, []).append(query)
 
-    timeline = Timeline(spec.rate_hz)
+    timeline = Timeline(sources[0][0].rate_hz)
     totals = {"episodes": 0, "frames": 0, "segments": 0, **{f"{split} queries": 0 for split in QUERY_SPLITS}}
     total_frames = sum(t.num_frames for t in trajectories.values())
     with tqdm(total=total_frames, desc="decode", unit="frame") as progress, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for name, trajectory in trajectories.items():
+            spec, _, intrinsics = source_of[name]
             start_ns, end_ns = timeline.place(trajectory.num_frames)
             frames: list[Frame] = []
             for item in read_frames(trajectory, start_ns, timeline):
@@ -308,7 +351,7 @@ def run(args: argparse.Namespace) -> int:
                 )
             totals["episodes"] += 1
             totals["frames"] += len(frames)
-    splits = ", ".join(f"{len(dataset.trajectory_names(split))} {split}" for split in SPLITS)
+    splits = ", ".join(f"{split_counts[split]} {split}" for split in SPLITS)
     queries_text = ", ".join(f"{totals[f'{split} queries']} {split} queries" for split in QUERY_SPLITS)
     report(
         NAME,

@@ -123,3 +123,27 @@ def test_world_stage_writes_the_style_and_decode_takes_its_spacing(tmp_path):
         del saved["config"]["world"][added]
     (out / "world.json").write_text(json.dumps(saved))
     assert read_manifest(out) == manifest
+
+
+def test_several_styles_decode_into_one_run_each_with_its_spacing(tmp_path, capsys):
+    from stages.cli import main
+    from swam_pipeline.mcap_io import ChannelReader
+
+    folders = {}
+    for name in ("outdoor", "offroad"):
+        folders[name] = tmp_path / name
+        argv = ["world", "--preset", "micro", "--style", name, "--size", "32x24", "--out", str(folders[name])]
+        assert main([*argv, "--train", "3", "--test", "2", "--queries", "2", "--workers", "1"]) == 0
+    run = tmp_path / "run"
+    sources = [f"--data-dir={folder}" for folder in folders.values()]
+    assert main(["decode", "--data", "synthetic", *sources, "--run-dir", str(run)]) == 0
+    reader = ChannelReader(run / "01_decoded.mcap")
+    episodes = [r.message for r in reader.messages(["/episode"])]
+    spacing = {e.name.partition("_")[0]: e.metric_waypoint_spacing for e in episodes}
+    assert spacing == pytest.approx({"outdoor": 0.25, "offroad": 0.72}) and len(episodes) == 10
+    queries = {(r.message.split, r.message.episode.partition("_")[0]) for r in reader.messages(["/segments"])}
+    assert {("test", "outdoor"), ("test", "offroad"), ("train", "offroad")} <= queries
+    # the same trajectory names twice cannot be told apart in one run
+    assert main(["decode", "--data", "synthetic", sources[0], sources[0], "--run-dir", str(tmp_path / "twice")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "trajectory outdoor_00000 is also in" in error and "distinct trajectory names" in error
