@@ -131,11 +131,11 @@ ablation-%: setup
 NAV_METHODS ?= oracle,mean_path,gnm,nomad,swam
 NAV_EPISODES ?= 34
 
+# Then `make seeds`' models (where they exist) drive the same episodes: the report's spread over training runs.
 NAV_SEED_METHODS ?= gnm,nomad,swam
 
 navigate: setup
 	$(SWAM) navigate --run-dir "$(RUN_DIR)" --data-dir "$(DATA_DIR)" --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
-	# `make seeds`' models drive the same episodes: the report's spread over training runs
 	for k in $(TRAINING_SEEDS); do if [ -d "$(RUN_DIR)/seeds/$$k/ckpt" ]; then \
 		$(SWAM) navigate --run-dir "$(RUN_DIR)/seeds/$$k" --data-dir "$(DATA_DIR)" --methods $(NAV_SEED_METHODS) \
 			--episodes-per-band $(NAV_EPISODES) || exit 1; fi; done
