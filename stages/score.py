@@ -552,6 +552,21 @@ def _read_json(path: pathlib.Path) -> dict | None:
         return None
 
 
+def dataset_mix(episodes: list) -> list[dict] | None:
+    """A run decoded from several datasets (or worlds of several spacings): each one's spacing and trajectories per
+    split; None for one dataset."""
+    groups: dict[tuple, dict] = {}
+    for e in episodes:
+        group = groups.setdefault((e.dataset, round(e.metric_waypoint_spacing, 4)), {"train": 0, "val": 0, "test": 0})
+        group[e.split] = group.get(e.split, 0) + 1
+    if len(groups) < 2:
+        return None
+    return [
+        {"dataset": name, "metric_waypoint_spacing": spacing, "trajectories": counts}
+        for (name, spacing), counts in groups.items()
+    ]
+
+
 def _run_info(
     run_dir: pathlib.Path,
     checkpoint: pathlib.Path,
@@ -573,6 +588,9 @@ def _run_info(
         }
         for split in ("train", "val", "test")
     }
+    mix = dataset_mix(episodes)
+    if mix:
+        info["mix"] = mix
     train_config = _read_json(checkpoint / "train_config.json")
     if train_config:
         info["preset"] = train_config.get("preset")
