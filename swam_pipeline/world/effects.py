@@ -34,15 +34,16 @@ class CameraEffects:
                                    self.pitch_deg, self.roll_deg))  # fmt: skip
 
 
-def _smooth(rng: np.random.Generator, n: int, std: float, steps: float) -> np.ndarray:
-    """A stationary AR(1) sequence of `n` values with this std and correlation length (in frames)."""
-    a = np.exp(-1.0 / max(steps, 1e-9))
-    out = np.empty(n)
-    out[0] = rng.normal(0, std)
-    noise = rng.normal(0, std * np.sqrt(1 - a * a), n)
-    for k in range(1, n):
-        out[k] = a * out[k - 1] + noise[k]
-    return out
+def ou_process(rng: np.random.Generator, n: int, dt: float, tau: float, std: float) -> np.ndarray:
+    """Stationary Ornstein-Uhlenbeck samples at steps `dt` with correlation time `tau`: smooth random variation in
+    time (the robot's speed and wander, the camera's exposure and tilt)."""
+    a = np.exp(-dt / tau)
+    x = np.empty(n)
+    x[0] = rng.normal(0, std)
+    w = rng.normal(0, std * np.sqrt(1 - a * a), n)
+    for i in range(1, n):
+        x[i] = a * x[i - 1] + w[i]
+    return x
 
 
 def apply_effects(
@@ -59,11 +60,13 @@ def apply_effects(
         return rgb, depth
     rng = np.random.default_rng([int(seed), 0xCA3E])
     n, height, width = rgb.shape[:3]
-    gain = 2.0 ** (rng.normal(0, effects.exposure_stops) + _smooth(rng, n, effects.exposure_stops / 4, rate_hz * 2))
+    gain = 2.0 ** (
+        rng.normal(0, effects.exposure_stops) + ou_process(rng, n, 1.0, rate_hz * 2, effects.exposure_stops / 4)
+    )
     balance = np.exp(rng.normal(0, effects.white_balance, 3))
     balance /= balance.mean()
-    pitch = np.deg2rad(_smooth(rng, n, effects.pitch_deg, rate_hz))
-    roll = _smooth(rng, n, effects.roll_deg, rate_hz)
+    pitch = np.deg2rad(ou_process(rng, n, 1.0, rate_hz, effects.pitch_deg))
+    roll = ou_process(rng, n, 1.0, rate_hz, effects.roll_deg)
     yaw_rate = np.gradient(np.unwrap(np.asarray(yaw, np.float64))) * rate_hz if n > 1 else np.zeros(n)
     out_rgb, out_depth = np.empty_like(rgb), np.empty_like(depth)
     for k in range(n):

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import WorldConfig
+from .effects import ou_process
 from .scene import Scene
 
 ROUTE_STEP_M = 0.1
@@ -70,17 +71,6 @@ def _near_obstacles(scene: Scene, p, radius) -> tuple:
     return scene.circ_c[keep_c], scene.circ_r[keep_c], scene.seg_a[keep_s], scene.seg_b[keep_s]
 
 
-def _ou(rng, n, dt, tau, std):
-    """Stationary Ornstein-Uhlenbeck samples: smooth random variation in time."""
-    a = np.exp(-dt / tau)
-    x = np.empty(n)
-    x[0] = rng.normal(0, std)
-    w = rng.normal(0, std * np.sqrt(1 - a * a), n)
-    for i in range(1, n):
-        x[i] = a * x[i - 1] + w[i]
-    return x
-
-
 def _rollout(x, y, th, v, w, dt, n):
     """Unicycle poses after k*dt, k = 1..n, for arrays of constant (v, w) commands."""
     t = dt * np.arange(1, n + 1)[:, None]
@@ -104,8 +94,8 @@ def drive(scene: Scene, seed: int, config: WorldConfig = WorldConfig()) -> Traje
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1) / (np.linalg.norm(tangent, axis=1, keepdims=True) + 1e-12)
 
     v0 = rng.uniform(cfg.speed_min, cfg.speed_max)
-    speed = np.clip(v0 + _ou(rng, T, dt, 3.0, cfg.speed_drift), cfg.speed_min, cfg.speed_max)
-    wander = _ou(rng, T, dt, 4.0, cfg.lateral_wander_m)
+    speed = np.clip(v0 + ou_process(rng, T, dt, 3.0, cfg.speed_drift), cfg.speed_min, cfg.speed_max)
+    wander = ou_process(rng, T, dt, 4.0, cfg.lateral_wander_m)
     margin = cfg.robot_radius + 0.03
     sub = 6  # collision sub-steps per frame step; each is far shorter than the margin
 
