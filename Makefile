@@ -27,7 +27,17 @@ SEEDS ?= 3
 DEPTH_WEIGHTS ?=
 # A folder with alexnet-owt-7be5be79.pth and alex.pth (LPIPS AlexNet v0.1); without it LPIPS is reported as null.
 LPIPS_WEIGHTS ?=
-RUN_DIR := $(RUNS)/$(DATA)
+# Train on a mix of world styles (synthetic data), as the paper trains on four datasets: MIX=outdoor,sidewalk,offroad,indoor
+# renders each style's world (MIX_TRAIN + MIX_TEST trajectories, MIX_QUERIES queries each) into $(DATA_DIR)_<style>
+# and decodes them into one run, $(RUNS)/$(DATA)_mix, each with its own waypoint spacing; pair it with the fifth
+# style as the zero-shot row (ZERO_SHOT=corridor). Empty: the one default style.
+MIX ?=
+comma := ,
+MIX_STYLES := $(subst $(comma), ,$(MIX))
+MIX_TRAIN ?= $(if $(filter micro,$(PRESET)),2,150)
+MIX_TEST ?= $(if $(filter micro,$(PRESET)),1,15)
+MIX_QUERIES ?= $(if $(filter micro,$(PRESET)),2,25)
+RUN_DIR := $(RUNS)/$(DATA)$(if $(MIX),_mix)
 # The zero-shot row (synthetic data): the run's models, not retrained, on an unseen scene style; ZERO_SHOT= skips it.
 ZERO_SHOT ?= indoor
 # Queries of the zero-shot row and the unseen test trajectories they are drawn from (fewer than the main row's, to keep
@@ -61,10 +71,16 @@ LPIPS := $(if $(LPIPS_WEIGHTS),--lpips-weights "$(LPIPS_WEIGHTS)")
 # The pipeline's stage command lines; `swam chain` runs them in one process, so torch and diffusers are imported once
 # (about 8 s a stage on 2 cores), and ends with each stage's wall time.
 PIPELINE_STEPS :=
-ifeq ($(DATA),synthetic)
+ifeq ($(DATA)$(MIX),synthetic)
 PIPELINE_STEPS += 'world --preset $(PRESET) --out "$(DATA_DIR)"'
 endif
-PIPELINE_STEPS += 'decode --data $(DATA) $(if $(LOGS),--logs "$(LOGS)",--data-dir "$(DATA_DIR)") --run-dir "$(RUN_DIR)" $(if $(SPACING),--spacing $(SPACING))'
+ifneq ($(and $(filter synthetic,$(DATA)),$(MIX)),)
+PIPELINE_STEPS += $(foreach style,$(MIX_STYLES),'world --preset $(PRESET) --style $(style) --train $(MIX_TRAIN) --test $(MIX_TEST) --queries $(MIX_QUERIES) --out "$(DATA_DIR)_$(style)"')
+SOURCES := $(foreach style,$(MIX_STYLES),--data-dir "$(DATA_DIR)_$(style)") --queries $(MIX_QUERIES)
+else
+SOURCES := $(if $(LOGS),--logs "$(LOGS)",--data-dir "$(DATA_DIR)")
+endif
+PIPELINE_STEPS += 'decode --data $(DATA) $(SOURCES) --run-dir "$(RUN_DIR)" $(if $(SPACING),--spacing $(SPACING))'
 ifeq ($(DEPTH_BACKEND)$(DEPTH_WEIGHTS),learned)
 PIPELINE_STEPS += 'fit-depth --run-dir "$(RUN_DIR)" --preset $(PRESET)'
 endif
