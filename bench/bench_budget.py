@@ -231,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             key=lambda p: p["minutes"],
         )
         atomic_write_text(output, json.dumps(document, indent=1))
-        print(json.dumps({"method": method, **document["methods"][method][-1]}), flush=True)
+        recorded = next(p for p in document["methods"][method] if p["minutes"] == minutes)
+        print(json.dumps({"method": method, **recorded}), flush=True)
 
     for minutes in [float(m) for m in args.minutes.split(",")]:
         seconds = 60.0 * minutes
