@@ -552,6 +552,20 @@ def _read_json(path: pathlib.Path) -> dict | None:
         return None
 
 
+def world_styles(decoded: ChannelReader) -> list[str]:
+    """The embedded-world styles the run was decoded from (each folder's world.json, as decode's provenance names
+    the folders); empty for other datasets."""
+    from swam_pipeline.world.layout import read_manifest
+
+    config = json.loads((decoded.metadata(STAGE_METADATA) or {}).get("config", "{}"))
+    folders = [source["data_dir"] for source in config.get("sources", [])] or [config.get("data_dir")]
+    styles = []
+    for folder in folders:
+        if folder and (pathlib.Path(folder) / "world.json").is_file():
+            styles.append(read_manifest(folder).world.style)
+    return styles
+
+
 def dataset_mix(episodes: list) -> list[dict] | None:
     """A run decoded from several datasets (or worlds of several spacings): each one's spacing and trajectories per
     split; None for one dataset."""
@@ -591,6 +605,9 @@ def _run_info(
     mix = dataset_mix(episodes)
     if mix:
         info["mix"] = mix
+    styles = world_styles(decoded)
+    if styles:
+        info["styles"] = styles
     train_config = _read_json(checkpoint / "train_config.json")
     if train_config:
         info["preset"] = train_config.get("preset")

@@ -407,8 +407,9 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
 def zero_shot_summary(document: dict) -> dict:
     """The zero-shot part of scores.json, from the scores.json of the unseen style's run."""
     keys = ("ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "seeds")
+    styles = document["run"].get("styles")
     return {
-        "dataset": document["run"].get("dataset"),
+        "dataset": "+".join(styles) if styles else document["run"].get("dataset"),
         "queries": document["run"].get("queries"),
         "methods": {name: {key: m.get(key) for key in keys} for name, m in document["methods"].items()},
     }
