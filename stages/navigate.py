@@ -69,7 +69,7 @@ from swam_pipeline.world import WorldConfig, make_scene
 from swam_pipeline.world.layout import read_manifest, scene_seeds
 
 NAME = "navigate"
-METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16")
+METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16", "nwm_cem")
 DEFAULT_METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")  # nwm_nomad_x16: 16 rollouts a step, an hour
 EPISODE_GAP_NS = 1_000_000_000
 
@@ -221,6 +221,8 @@ def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float) -> dict
             policies[method] = _swam_policy(run_dir / CHECKPOINT)
         elif method == "nwm_nomad_x16":
             policies[method] = _nwm_policy(run_dir)
+        elif method == "nwm_cem":
+            policies[method] = _cem_policy(run_dir)
     return policies
 
 
@@ -276,6 +278,27 @@ def _nwm_policy(run_dir: pathlib.Path):
         return result.waypoints[16]
 
     return plan
+
+
+def _cem_policy(run_dir: pathlib.Path):
+    """NWM's cross-entropy method over straight lines around the training paths' prior (the prior `swam baselines`
+    fitted), rolled out by the run's world model from the frame and scored against the goal (1 - SSIM)."""
+    from stages.baselines import CEM, PRIOR_FILE, _load_world_model
+    from swam_pipeline.baselines.nwm import CEMPlanner, ssim_distance
+
+    path = run_dir / BASELINE_MODELS / CEM / PRIOR_FILE
+    try:
+        prior = json.loads(path.read_text())
+        mean, std = np.array(prior["mean"], np.float64), np.array(prior["std"], np.float64)
+    except (OSError, ValueError, KeyError) as error:
+        raise InputError(path, f"no nwm_cem prior ({type(error).__name__}): run `swam baselines` first") from None
+    world = _load_world_model(run_dir / WORLD_MODEL)
+    planner = CEMPlanner(world, mean, std, ssim_distance)
+    counter = _Counter()
+    size = world.image_size
+    return lambda frame, goal: (
+        planner.plan(fit_to_size(frame[None], size)[0], fit_to_size(goal[None], size)[0], counter.next()).waypoints
+    )
 
 
 def _swam_policy(checkpoint: pathlib.Path):

@@ -100,6 +100,7 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
 
     world = WorldDatasetConfig(world=WORLD, train_trajectories=4, test_trajectories=2, queries=3)
     run = micro_run(tmp_path, world, "train")
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
     assert (
         main(
             [
@@ -109,14 +110,13 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
                 "--preset",
                 "micro",
                 "--methods",
-                "mean_path,gnm,nomad",
+                "mean_path,gnm,nomad,nwm_cem",
                 "--threads",
                 "1",
             ]
         )
         == 0
     )
-    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
     argv = [
         "navigate",
         "--run-dir",
@@ -124,7 +124,7 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
         "--data-dir",
         str(tmp_path / "synthetic"),
         "--methods",
-        "oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16",
+        "oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16,nwm_cem",
         "--bands",
         "4,8",
         "--episodes-per-band",
@@ -134,18 +134,18 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     ]
     assert main(argv) == 0
     document = json.loads((run / "navigate.json").read_text())
-    assert set(document["methods"]) == {"oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16"}
+    assert set(document["methods"]) == {"oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16", "nwm_cem"}
     for summary in document["methods"].values():
         assert summary["all"]["episodes"] == 4 and set(summary["bands"]) == {"4", "8"}
         assert {"success", "spl", "final_distance_m", "collisions", "steps", "planning_s_per_step"} <= set(
             summary["all"]
         )
     assert document["methods"]["oracle"]["all"]["success"]["mean"] >= 0.75
-    assert len(document["episodes"]) == 6 * 4
+    assert len(document["episodes"]) == 7 * 4
     reader = ChannelReader(run / "07_navigate.mcap")
     topics = reader.topics()
-    assert topics["/navigate/outcome"] == 24 and topics["/navigate/goal"] == 24 and topics["/navigate/scene"] == 24
-    assert 24 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
+    assert topics["/navigate/outcome"] == 28 and topics["/navigate/goal"] == 28 and topics["/navigate/scene"] == 28
+    assert 28 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
     mcapcheck(run / "07_navigate.mcap")
     # the report's closed-loop table and driven-path figure, from navigate.json alone
     from swam_pipeline.scoring import closed_loop_lines, plot_closed_loop
