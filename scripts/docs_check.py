@@ -16,6 +16,7 @@ Exits 1 with one line per problem.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 import re
@@ -76,8 +77,18 @@ def _tokens(line: str) -> list[str]:
     return shlex.split(line, comments=True)
 
 
+@functools.cache
+def stage_options(stage: str) -> dict:
+    """--flag -> argparse action of one stage (each stage's parser is built once)."""
+    from stages.cli import build_parser
+
+    parser = build_parser(stage)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[stage]
+    return sub._option_string_actions
+
+
 def check_swam(line: str) -> list[str]:
-    from stages.cli import STAGES, build_parser
+    from stages.cli import STAGES
 
     tokens = _tokens(line)[1:]
     if not tokens or tokens[0] in ("-h", "--help"):
@@ -87,9 +98,7 @@ def check_swam(line: str) -> list[str]:
         return []
     if stage not in STAGES:
         return [f"`{line}`: no stage {stage!r}"]
-    parser = build_parser(stage)
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[stage]
-    options = sub._option_string_actions
+    options = stage_options(stage)
     problems, index = [], 1
     while index < len(tokens):
         token = tokens[index]
@@ -118,6 +127,7 @@ def check_swam(line: str) -> list[str]:
     return problems
 
 
+@functools.cache
 def makefile_names() -> tuple[set[str], list[str], set[str]]:
     """(targets, pattern targets, variables) of the Makefile."""
     text = (ROOT / "Makefile").read_text()

@@ -564,20 +564,25 @@ def _world_model_planners(
     return planners, rollouts, note
 
 
+def load_cem_prior(models: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
+    """The nwm_cem prior (mean and std of the straight lines' normalised delta) `swam baselines` saved in `models`."""
+    path = models / CEM / PRIOR_FILE
+    try:
+        saved = json.loads(path.read_text())
+        return np.array(saved["mean"], np.float64), np.array(saved["std"], np.float64)
+    except (OSError, ValueError, KeyError) as error:
+        raise InputError(
+            path,
+            f"no nwm_cem prior of a trained run ({type(error).__name__}); run `swam baselines` on that run first",
+        ) from None
+
+
 def _cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
     """nwm_cem's prior: fitted on the training paths and saved, or a trained run's (--models-from)."""
     from swam_pipeline.baselines.nwm import CEM_SETTINGS, straight_line_prior
 
     if trained_models is not None:
-        path = trained_models / CEM / PRIOR_FILE
-        try:
-            saved = json.loads(path.read_text())
-            return np.array(saved["mean"], np.float64), np.array(saved["std"], np.float64)
-        except (OSError, ValueError, KeyError) as error:
-            raise InputError(
-                path,
-                f"no nwm_cem prior of a trained run ({type(error).__name__}); run `swam baselines` on that run first",
-            ) from None
+        return load_cem_prior(trained_models)
     prior = straight_line_prior(training.waypoints)
     with atomic_folder(args.run_dir / BASELINE_MODELS / CEM) as folder:
         (folder / PRIOR_FILE).write_text(

@@ -186,12 +186,12 @@ def run(args: argparse.Namespace) -> int:
             {"dataset": spec.name, "spacing": spec.metric_waypoint_spacing, "data_dir": str(data_dir.resolve())}
             for spec, data_dir, _ in sources
         ]
-        config = (
-            {**{k: described[0][k] for k in ("dataset", "spacing")}, "queries": args.queries, "splits": SPLITS}
-            | {"data_dir": described[0]["data_dir"]}
-            if len(sources) == 1
-            else {"sources": described, "queries": args.queries, "splits": SPLITS}
-        )
+        # one folder keeps the configuration (and so the fingerprint) decode had before it took several
+        config = {
+            **(described[0] if len(sources) == 1 else {"sources": described}),
+            "queries": args.queries,
+            "splits": SPLITS,
+        }
         inputs = []
         for _, data_dir, dataset in sources:
             inputs += [data_dir] + (

@@ -283,17 +283,11 @@ def _nwm_policy(run_dir: pathlib.Path):
 def _cem_policy(run_dir: pathlib.Path):
     """NWM's cross-entropy method over straight lines around the training paths' prior (the prior `swam baselines`
     fitted), rolled out by the run's world model from the frame and scored against the goal (1 - SSIM)."""
-    from stages.baselines import CEM, PRIOR_FILE, _load_world_model
+    from stages.baselines import _load_world_model, load_cem_prior
     from swam_pipeline.baselines.nwm import CEMPlanner, ssim_distance
 
-    path = run_dir / BASELINE_MODELS / CEM / PRIOR_FILE
-    try:
-        prior = json.loads(path.read_text())
-        mean, std = np.array(prior["mean"], np.float64), np.array(prior["std"], np.float64)
-    except (OSError, ValueError, KeyError) as error:
-        raise InputError(path, f"no nwm_cem prior ({type(error).__name__}): run `swam baselines` first") from None
     world = _load_world_model(run_dir / WORLD_MODEL)
-    planner = CEMPlanner(world, mean, std, ssim_distance)
+    planner = CEMPlanner(world, *load_cem_prior(run_dir / BASELINE_MODELS), ssim_distance)
     counter = _Counter()
     size = world.image_size
     return lambda frame, goal: (

@@ -177,7 +177,7 @@ class EpisodeDrive:
         spacing: float,
         scene: Scene | None = None,
     ):
-        self.episode, self.config, self.spacing = episode, config, spacing
+        self.episode, self.config = episode, config
         self.world = episode_world(world, config)
         self.scene = scene if scene is not None else make_scene(episode.scene_seed, self.world)
         self.dt = 1.0 / self.world.rate_hz

@@ -158,7 +158,7 @@ class SimulatedRobot:
         with self._lock:
             self._plans.clear()
             self._wanted.clear()
-        following: tuple[int, int] | None = None  # (source stamp, its step) of the plan being followed
+        following: int | None = None  # the source stamp of the plan being followed
         began = time.perf_counter()
         while not drive.finished:
             stamp = self._tick(drive.dt)
@@ -190,11 +190,11 @@ class SimulatedRobot:
             following = self._follow(drive, sent, goal_stamp, following)
             target = None
             if following is not None:
-                source, step = following
-                waypoints = self._plans[source].waypoints
+                step, pose, _ = sent[following]
+                waypoints = self._plans[following].waypoints
                 index = drive.steps - step
                 if index < len(waypoints):
-                    target = to_world(waypoints[index : index + 1] * spacing, sent[source][1])[0]
+                    target = to_world(waypoints[index : index + 1] * spacing, pose)[0]
             if target is None:
                 self.stats.steps_without_plan += 1
             drive.drive_towards(target)
@@ -219,20 +219,15 @@ class SimulatedRobot:
                 return False
         return True
 
-    def _follow(
-        self, drive: EpisodeDrive, sent: dict, goal_stamp: int, following: tuple[int, int] | None
-    ) -> tuple[int, int] | None:
-        """The plan to follow now: the one of the newest frame that has come back towards this goal."""
+    def _follow(self, drive: EpisodeDrive, sent: dict, goal_stamp: int, following: int | None) -> int | None:
+        """The source stamp of the plan to follow now: the newest frame's that has come back towards this goal."""
         with self._lock:
-            fresh = [s for s, plan in self._plans.items() if plan.goal_stamp_ns == goal_stamp]
-            stale = len(self._plans) - len(fresh)
-            for source in [s for s in self._plans if s not in fresh]:
+            stale = [s for s, plan in self._plans.items() if plan.goal_stamp_ns != goal_stamp]
+            for source in stale:
                 del self._plans[source]
-            self.stats.ignored += stale
-        if not fresh:
-            return following
-        newest = max(fresh)
-        if following is not None and newest <= following[0]:
+            self.stats.ignored += len(stale)
+            newest = max(self._plans, default=None)
+        if newest is None or (following is not None and newest <= following):
             return following
         step, _, published = sent[newest]
         received = self._plans[newest]
@@ -241,7 +236,7 @@ class SimulatedRobot:
         with self._lock:  # plans of older frames can no longer be chosen
             for source in [s for s in self._plans if s < newest]:
                 del self._plans[source]
-        return newest, step
+        return newest
 
     def close(self) -> None:
         self._subscriber.undeclare()

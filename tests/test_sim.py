@@ -35,7 +35,7 @@ def run_dir(tmp_path_factory):
     return micro_run(tmp_path_factory.mktemp("sim"), WORLD, "train")
 
 
-def sim(run_dir, endpoint, *extra, timeout=180) -> subprocess.Popen:
+def sim(run_dir, endpoint, *extra) -> subprocess.Popen:
     return subprocess.Popen(
         [
             *SWAM,

@@ -12,7 +12,7 @@ from swam_pipeline.datasets.specs import KNOWN_DATASETS
 from swam_pipeline.errors import InputError
 from swam_pipeline.world import CameraConfig, CameraEffects, WorldConfig, generate_trajectory
 from swam_pipeline.world.effects import apply_effects
-from swam_pipeline.world.style import STYLES_DIR, load_style, named_styles, style_document
+from swam_pipeline.world.style import STYLES_DIR, Style, load_style, named_styles
 
 SMALL_CAMERA = {"width": 32, "height": 24}
 # The dataset each named style stands in for (README "Datasets"), whose waypoint spacing it takes.
@@ -23,6 +23,28 @@ ANALOGUES = {
     "indoor": "sacson",
     "corridor": "go_stanford",
 }
+
+
+def style_document(style: Style) -> dict:
+    """A style as its file would hold it: only what differs from the defaults."""
+    defaults = dataclasses.asdict(WorldConfig())
+    world = {}
+    for key, value in dataclasses.asdict(style.world).items():
+        if key == "style":
+            continue
+        if isinstance(value, dict):
+            changed = {k: v for k, v in value.items() if defaults[key][k] != v}
+            if changed:
+                world[key] = changed
+        elif defaults[key] != value:
+            world[key] = list(value) if isinstance(value, tuple) else value
+    return {
+        "name": style.name,
+        "analogue": style.analogue,
+        "description": style.description,
+        "jpeg_quality": style.jpeg_quality,
+        "world": world,
+    }
 
 
 def small(world: WorldConfig) -> WorldConfig:

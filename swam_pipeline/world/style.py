@@ -152,25 +152,3 @@ def load_style(spec: str) -> Style:
     if not isinstance(document, dict):
         raise InputError(path, "not a style file (expected a JSON object)")
     return style_from_dict(document, str(path))
-
-
-def style_document(style: Style) -> dict:
-    """A style as its file would hold it (only what differs from the defaults)."""
-    defaults = dataclasses.asdict(WorldConfig())
-    world = {}
-    for key, value in dataclasses.asdict(style.world).items():
-        if key == "style":
-            continue
-        if isinstance(value, dict):
-            changed = {k: v for k, v in value.items() if defaults[key][k] != v}
-            if changed:
-                world[key] = changed
-        elif defaults[key] != value:
-            world[key] = list(value) if isinstance(value, tuple) else value
-    return {
-        "name": style.name,
-        "analogue": style.analogue,
-        "description": style.description,
-        "jpeg_quality": style.jpeg_quality,
-        "world": world,
-    }
