@@ -117,7 +117,7 @@ pipeline: setup
 # condition_encoder_only that encoder trained alone as a regressor (what joint modelling adds to it), swam_blend_prior
 # the full model diffusing the frames' residual from the blend of start and goal latents instead of the latents.
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_blend_prior
+	swam_blend_prior swam_distilled
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
@@ -131,6 +131,9 @@ ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(
 # swam_vgar: the run's own model and samples, planned with VGAR's actions instead of the diffusion's.
 ablation_shared_swam_vgar := 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae 04_denoised.mcap ckpt
 ablation_chain_swam_vgar := 'refine --run-dir "$(RUN_DIR)/ablation/swam_vgar" --method swam_vgar --actions vgar --no-frames'
+# swam_distilled: the run's model distilled into one sampling step (`swam distill`), planning the same queries.
+ablation_chain_swam_distilled := 'distill --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --out "$(RUN_DIR)/ablation/swam_distilled/ckpt"' \
+	'denoise --run-dir "$(RUN_DIR)/ablation/swam_distilled" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/swam_distilled" --method swam_distilled --no-frames'
 ablation_chain_condition_encoder_only := 'baselines --run-dir "$(RUN_DIR)/ablation/condition_encoder_only" --preset $(PRESET) $(BUDGET) --methods condition_encoder_only'
 
 ablation: pipeline $(addprefix ablation-,$(ABLATIONS))

@@ -1,12 +1,14 @@
 """Live planning over zenoh: end-to-end latency, sustained plans per second, frames dropped.
 
     python bench/bench_live.py [--ckpt runs/synthetic/ckpt] [--decoded runs/synthetic/01_decoded.mcap] [--seconds 20]
+    python bench/bench_live.py --ckpt runs/synthetic/ckpt_distilled      # a `swam distill` student
 
 Starts `swam live` in its own process on loopback, replays camera frames (with their goal and
-depth) at 4 Hz and at 15 Hz from this process, and times each plan from the moment its camera
+depth) at 4, 10 and 30 Hz from this process, and times each plan from the moment its camera
 frame was published to the moment the plan arrived back. Without a trained checkpoint it builds
 the tiny preset untrained (planning time does not depend on the weights) and renders the micro
-world. Target (tiny, 2 cores): at least 2 plans/s sustained.
+world; `--steps N` samples in N steps (what a distilled student costs). Targets (tiny, 2 cores): at
+least 2 plans/s sustained; a student: at least 10 plans/s with p90 latency under 0.15 s at 10 Hz.
 """
 
 from __future__ import annotations
@@ -102,7 +104,8 @@ def main() -> None:
     parser.add_argument("--ckpt", type=pathlib.Path, default=ROOT / "runs/synthetic/ckpt")
     parser.add_argument("--decoded", type=pathlib.Path, default=ROOT / "runs/synthetic/01_decoded.mcap")
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds of input at each rate")
-    parser.add_argument("--rates", type=float, nargs="+", default=[4.0, 15.0])
+    parser.add_argument("--rates", type=float, nargs="+", default=[4.0, 10.0, 30.0])
+    parser.add_argument("--steps", type=int, help="sampling steps of swam live (default: the checkpoint's)")
     args = parser.parse_args()
     scratch = tempfile.TemporaryDirectory()
     ckpt = (
@@ -125,6 +128,7 @@ def main() -> None:
             "--listen",
             endpoint,
             "--no-record",
+            *(["--steps", str(args.steps)] if args.steps else []),
         ],
         cwd=ROOT,
         stderr=subprocess.PIPE,

@@ -6,7 +6,8 @@ two-stage planner (nwm_nomad_xN) timed the same way (sampling, encoding, rollout
 
 Latency does not depend on the weights, so the preset's models, VAE and depth network are built
 untrained. Targets (tiny, 2 cores): at most 0.5 s per episode with the default sampler; SWAM at least
-10x faster per episode than nwm_nomad_x16. nwm_nomad is timed both ways: its N rollouts one after
+10x faster per episode than nwm_nomad_x16, and a distilled student (1 or 2 steps, timed here as the same network
+sampled in that many steps) at least 30x. nwm_nomad is timed both ways: its N rollouts one after
 another (as the paper times it, and `swam baselines` charges them) and all N in one batch.
 """
 
@@ -41,7 +42,7 @@ SETTINGS = [
 ]
 
 
-def _untrained_depth(preset: str) -> LearnedDepth:
+def _untrained_depth(preset: str, device: str = "cpu") -> LearnedDepth:
     """The learned depth backend with an untrained network of the preset's shape (latency does not depend on
     weights)."""
     import tempfile
@@ -49,13 +50,14 @@ def _untrained_depth(preset: str) -> LearnedDepth:
     config = DEPTH_FIT_PRESETS[preset]
     with tempfile.TemporaryDirectory() as folder:
         MonoDepthNet(widths=config.widths, image_size=config.image_size).save_pretrained(folder)
-        return LearnedDepth(folder)
+        return LearnedDepth(folder, device)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", default="tiny", choices=["micro", "tiny"])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
     model = SWAMTransformer(**SWAMTransformer.load_config_from_preset(args.preset))
     vae = VAE_PRESETS[args.preset].build()
@@ -63,7 +65,7 @@ def main() -> None:
     size = VAE_PRESETS[args.preset].sample_size
     rng = np.random.default_rng(0)
     start, goal = (rng.integers(0, 255, (*size, 3), dtype=np.uint8) for _ in range(2))
-    depth = _untrained_depth(args.preset)
+    depth = _untrained_depth(args.preset, args.device)
     print(
         f"planning latency, {args.preset} preset ({sum(p.numel() for p in model.parameters()) / 1e6:.2f}M-parameter "
         f"model, {size[1]}x{size[0]} frames), "
@@ -71,7 +73,15 @@ def main() -> None:
     )
     for sampler, steps, spacing in SETTINGS:
         planner = Planner(
-            model, vae, scheduler, 0.25, sampler=sampler, steps=steps, timestep_spacing=spacing, depth_backend=depth
+            model,
+            vae,
+            scheduler,
+            0.25,
+            sampler=sampler,
+            steps=steps,
+            timestep_spacing=spacing,
+            depth_backend=depth,
+            device=args.device,
         )
         planner.plan(start, goal)
         runs = [planner.plan(start, goal, seed=i).timings for i in range(args.repeats if steps < 500 else 1)]
@@ -89,20 +99,23 @@ def main() -> None:
 def _compare_with_nwm(args, model, vae, scheduler, start, goal, depth) -> None:
     """SWAM's episode against nwm_nomad_xN's (N nomad candidates, the start frame encoded, N rollouts, the last
     frames decoded and ranked), each from the two RGB images, as the stages time them."""
-    swam = Planner(model, vae, scheduler, 0.25, depth_backend=depth)
-    runs = [swam.plan(start, goal, seed=i, decode_frames=False).timings for i in range(args.repeats + 1)][1:]
-    swam_seconds = statistics.median(r["total"] for r in runs)
+    swam_seconds = {}
+    for steps in (5, 2, 1):  # the planner's default, and a distilled student's (`swam distill`: the same network)
+        swam = Planner(model, vae, scheduler, 0.25, depth_backend=depth, steps=steps, device=args.device)
+        runs = [swam.plan(start, goal, seed=i, decode_frames=False).timings for i in range(args.repeats + 1)][1:]
+        swam_seconds[steps] = statistics.median(r["total"] for r in runs)
     world_config = WORLD_MODEL_PRESETS[args.preset]
     world_model = SWAMTransformer(
         **{**SWAMTransformer.load_config_from_preset(args.preset), **world_config.model_kwargs()}
     )
-    world = Planner(world_model, vae, make_scheduler(world_config), 0.25)
-    policy = NoMaDPolicy(image_size=start.shape[:2]).eval()
+    world = Planner(world_model, vae, make_scheduler(world_config), 0.25, device=args.device)
+    policy = NoMaDPolicy(image_size=start.shape[:2]).eval().to(args.device)
     print(
         f"SWAM against nwm_nomad (nomad candidates + world-model rollouts, {world.sampler} {world.num_steps} steps), "
         f"median of {args.repeats}:"
     )
-    print(f"  swam: {swam_seconds:.3f} s per episode (depth, encode, denoise, VGAR)")
+    for steps, seconds in swam_seconds.items():
+        print(f"  swam, DDIM {steps} step(s): {seconds:.3f} s per episode (depth, encode, denoise, VGAR)")
     for label, rollout_batch in (("one after another (the paper's timing)", 1), ("in one batch", None)):
         times = {}
         for n in CANDIDATE_COUNTS:
@@ -115,7 +128,10 @@ def _compare_with_nwm(args, model, vae, scheduler, start, goal, depth) -> None:
         print(
             f"  nwm_nomad, rollouts {label}: "
             + ", ".join(f"x{n} {t:.3f} s" for n, t in times.items())
-            + f"; swam {times[most] / swam_seconds:.1f}x faster than x{most}"
+            + f"; swam against x{most}: "
+            + ", ".join(
+                f"{steps} step(s) {times[most] / seconds:.1f}x faster" for steps, seconds in swam_seconds.items()
+            )
         )
 
 

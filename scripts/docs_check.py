@@ -118,7 +118,9 @@ def check_swam(line: str) -> list[str]:
         if value is None or PLACEHOLDER.match(value):
             continue
         try:
-            converted = action.type(value) if callable(action.type) else value
+            # A value that depends on the machine (a CUDA device) is held to its form only.
+            check = getattr(action.type, "documented", action.type)
+            converted = check(value) if callable(check) else value
         except (argparse.ArgumentTypeError, ValueError, TypeError) as error:
             problems.append(f"`{line}`: {flag} {value!r} is refused ({error})")
             continue

@@ -196,6 +196,19 @@ def step_progress(bar, every: int = 10):
     return on_step
 
 
+def budget_progress(bar, stage: str | None = None, budget_s: float = 0.0):
+    """on_budget(steps) for a training loop under a wall-clock budget: the bar's total becomes the steps the budget
+    buys (and, given the stage, it says so)."""
+
+    def on_budget(steps: int) -> None:
+        bar.total = steps
+        bar.refresh()
+        if stage:
+            report(stage, f"a {budget_s:.0f} s budget buys {steps} steps on this machine")
+
+    return on_budget
+
+
 def method_list(text: str, known) -> list[str]:
     """`--methods a,b,c`: the names, each one of `known` (InputError naming the unknown ones otherwise)."""
     methods = [m.strip() for m in text.split(",") if m.strip()]
@@ -280,6 +293,81 @@ def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
         return json.loads((folder / FOLDER_STAMP).read_text()).get("fingerprint") == digest
     except (OSError, ValueError):
         return False
+
+
+def device_syntax(text: str):
+    """A --device value's form: cpu, cuda or cuda:N (whatever this machine has)."""
+    import torch
+
+    try:
+        device = torch.device(text)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a device: use cpu, cuda or cuda:N") from None
+    if device.type not in ("cpu", "cuda"):
+        raise argparse.ArgumentTypeError(f"{text}: the stages run on cpu or cuda[:N]")
+    return device
+
+
+def device_name(text: str) -> str:
+    """--device: cpu, cuda or cuda:N, refused up front when this torch cannot reach it."""
+    import torch
+
+    device = device_syntax(text)
+    if device.type == "cpu":
+        return text
+    if not torch.cuda.is_available():
+        build = "a CPU-only build" if torch.version.cuda is None else f"built for CUDA {torch.version.cuda}"
+        raise argparse.ArgumentTypeError(f"{text}: torch {torch.__version__} ({build}) sees no CUDA device")
+    if device.index is not None and device.index >= torch.cuda.device_count():
+        raise argparse.ArgumentTypeError(f"{text}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return text
+
+
+# What the docs check holds a documented value to: its form, not this machine's devices.
+device_name.documented = device_syntax
+
+
+def add_device_argument(parser) -> None:
+    parser.add_argument(
+        "--device", type=device_name, default="cpu", help="where the models run: cpu (default), cuda or cuda:N"
+    )
+
+
+def add_sampling_arguments(parser) -> None:
+    """The sampler's settings; each defaults to the checkpoint's (a distilled student plans in its own steps)."""
+    from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
+    from swam_pipeline.sampling import SAMPLERS, TIMESTEP_SPACINGS
+
+    default = "default: the checkpoint's, {} unless it was distilled"
+    parser.add_argument("--sampler", choices=SAMPLERS, help=default.format(DEFAULT_SAMPLER))
+    parser.add_argument(
+        "--steps", type=positive_int, help="sampling steps (" + default.format(DEFAULT_STEPS) + "; ddpm: all of them)"
+    )
+    parser.add_argument(
+        "--timestep-spacing",
+        choices=TIMESTEP_SPACINGS,
+        help="where the sampler's steps fall in the training schedule ("
+        + default.format(DEFAULT_TIMESTEP_SPACING)
+        + ", chosen on val)",
+    )
+    parser.add_argument(
+        "--noise-scale",
+        type=non_negative_float,
+        help="scale of the initial noise, the sampling temperature ("
+        + default.format(DEFAULT_NOISE_SCALE)
+        + ", chosen on val; 1 samples the model as the paper does)",
+    )
+
+
+def sampling_settings(args, checkpoint: pathlib.Path, ddpm_every_step: bool = True) -> dict:
+    """The sampler settings a planning stage uses: what it was given over the checkpoint's own (`--sampler ddpm`
+    without `--steps`: every training step, where `ddpm_every_step`)."""
+    from swam_pipeline.planner import SAMPLING_KEYS, sampling_defaults
+
+    given = {key: getattr(args, key) for key in SAMPLING_KEYS if getattr(args, key) is not None}
+    if ddpm_every_step and given.get("sampler") == "ddpm" and "steps" not in given:
+        given["steps"] = None
+    return {**sampling_defaults(checkpoint), **given}
 
 
 def add_budget_argument(parser, default: str) -> None:

@@ -32,6 +32,8 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    budget_progress,
+    add_device_argument,
     method_list,
     BASELINES,
     add_budget_argument,
@@ -151,6 +153,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=pathlib.Path,
         help="plan with the models another run trained (zero-shot: its mean path too); train nothing",
     )
+    add_device_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -225,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     world = (
-        _load_world_model(world_model) if uses_world else None
+        _load_world_model(world_model, args.device) if uses_world else None
     )  # a missing or wrong one is refused before anything is trained
 
     decoded = read_run_file(decoded_path)
@@ -257,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
     for name, (kwargs, train_config) in presets.items():
         _, model_class, train_function = TRAINED[name]
         models[name] = model = (
-            _load_model(model_class, trained_models / name)
+            _load_model(model_class, trained_models / name, args.device)
             if trained_models
             else _train(args, name, model_class, kwargs, train_config, train_function, training, val)
         )
@@ -341,7 +344,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
 
     reader = read_run_file(args.run_dir / LATENTS)
     if trained_models:
-        model = _load_model(ConditionRegressor, trained_models / REGRESSOR)
+        model = _load_model(ConditionRegressor, trained_models / REGRESSOR, args.device)
     else:
         config = _training_config(TRAIN_PRESETS[presets_name], args)
         with tqdm(desc=f"baselines: {REGRESSOR}", unit="step") as bar:
@@ -351,6 +354,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
                 presets_name,
                 config,
                 on_step=step_progress(bar, 1),
+                device=args.device,
             )
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
             model.save_pretrained(folder)
@@ -363,7 +367,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
     latents = load_segments(reader, "test")
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
     return [0], lambda row, seed: _timed(
-        lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]])))[0]
+        lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]]), model.device))[0]
     )
 
 
@@ -377,15 +381,10 @@ def _train(args, name: str, model_class, kwargs: dict, train_config, train_funct
     # Seeded here, not only in the training loop: the initial weights would otherwise depend on whatever drew
     # from torch's generator before (the earlier stages, under `swam chain`).
     torch.manual_seed(train_config.seed)
-    model = model_class(**kwargs)
+    model = model_class(**kwargs).to(args.device)
     with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
-
-        def on_budget(steps: int) -> None:
-            bar.total = steps
-            bar.refresh()
-
         result = train_function(
-            model, training, train_config, on_step=step_progress(bar, 1), val=val, on_budget=on_budget
+            model, training, train_config, on_step=step_progress(bar, 1), val=val, on_budget=budget_progress(bar)
         )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
         model.save_pretrained(folder)
@@ -593,7 +592,7 @@ def _cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
     return prior
 
 
-def _load_world_model(folder: pathlib.Path):
+def _load_world_model(folder: pathlib.Path, device: str = "cpu"):
     from swam_pipeline.planner import Planner
 
     if not (folder / "model" / "config.json").is_file():
@@ -602,7 +601,7 @@ def _load_world_model(folder: pathlib.Path):
             "no world model for nwm_nomad and nwm_cem: train it with `swam train --run-dir RUN --world-model` (or "
             "leave them out of --methods)",
         )
-    world = Planner.from_pretrained(folder, world_model=True)
+    world = Planner.from_pretrained(folder, world_model=True, device=device)
     if world.model.condition_encoder is not None or world.model.config.use_vgar:
         raise InputError(
             folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)"
@@ -620,7 +619,7 @@ def _load_mean_path(models: pathlib.Path):
         ) from None
 
 
-def _load_model(model_class, folder: pathlib.Path):
+def _load_model(model_class, folder: pathlib.Path, device: str = "cpu"):
     if not (folder / "config.json").is_file():
         raise InputError(folder, f"no trained {folder.name} model here; run `swam baselines` on that run first")
-    return model_class.from_pretrained(folder)
+    return model_class.from_pretrained(folder).to(device)

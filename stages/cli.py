@@ -43,6 +43,10 @@ STAGES = {
         "encode every frame, training segment and evaluation query with the frozen VAE into 03_latents.mcap",
     ),
     "train": ("train", "train the SWAM joint world-action model on the latent cache"),
+    "distill": (
+        "distill",
+        "distil a trained SWAM checkpoint into a student that plans in 1, 2 or 4 steps: <run>/ckpt_distilled/",
+    ),
     "denoise": (
         "denoise",
         "run SWAM's reverse process once per evaluation query: RGB-D latents and actions in one pass",

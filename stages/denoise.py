@@ -19,6 +19,9 @@ import pathlib
 from tqdm import tqdm
 
 from stages._common import (
+    add_sampling_arguments,
+    sampling_settings,
+    add_device_argument,
     CHECKPOINT,
     DECODED,
     DENOISED,
@@ -29,7 +32,6 @@ from stages._common import (
     report,
     up_to_date,
     read_run_file,
-    non_negative_float,
     non_negative_int,
     positive_int,
 )
@@ -40,14 +42,11 @@ from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import require_finite, time_parts
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import (
-    DEFAULT_NOISE_SCALE,
-    DEFAULT_SAMPLER,
-    DEFAULT_STEPS,
-    DEFAULT_TIMESTEP_SPACING,
+    VGAR_TOKENS,
     Planner,
 )
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
-from swam_pipeline.sampling import SAMPLERS, TIMESTEP_SPACINGS, query_seed
+from swam_pipeline.sampling import query_seed
 from swam_pipeline.tensors import to_tensor
 
 NAME = "denoise"
@@ -56,17 +55,7 @@ NAME = "denoise"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True)
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
-    parser.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER)
-    parser.add_argument(
-        "--steps", type=positive_int, help=f"sampling steps (default: {DEFAULT_STEPS}; ddpm: all training steps)"
-    )
-    parser.add_argument(
-        "--timestep-spacing",
-        choices=TIMESTEP_SPACINGS,
-        default=DEFAULT_TIMESTEP_SPACING,
-        help=f"where the sampler's steps fall in the training schedule (default: {DEFAULT_TIMESTEP_SPACING}, chosen "
-        f"on val)",
-    )
+    add_sampling_arguments(parser)
     parser.add_argument("--seed", type=non_negative_int, default=0, help="first sampling seed")
     parser.add_argument(
         "--seeds",
@@ -74,15 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1,
         help="sampling seeds per query, from --seed on (the report averages over them; the paper uses 3)",
     )
-    parser.add_argument(
-        "--noise-scale",
-        type=non_negative_float,
-        default=DEFAULT_NOISE_SCALE,
-        help=f"scale of the initial noise (sampling temperature; default {DEFAULT_NOISE_SCALE}, chosen on val): "
-        "1 samples the model (the paper); below 1 trades diversity for accuracy",
-    )
     parser.add_argument("--limit", type=positive_int, help="only the first N queries")
-    parser.add_argument("--device", default="cpu")
+    add_device_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
@@ -90,18 +72,18 @@ def run(args: argparse.Namespace) -> int:
     latents_path, decoded_path, depth_path = args.run_dir / LATENTS, args.run_dir / DECODED, args.run_dir / DEPTH
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
     output = args.run_dir / DENOISED
-    steps = args.steps if args.steps is not None else (None if args.sampler == "ddpm" else DEFAULT_STEPS)
+    sampling = sampling_settings(args, checkpoint)
     if args.seeds < 1:
         raise InputError(f"--seeds {args.seeds}", "needs at least one seed")
     seeds = list(range(args.seed, args.seed + args.seeds))
     config = {
-        "sampler": args.sampler,
-        "steps": steps,
-        "timestep_spacing": args.timestep_spacing,
+        "sampler": sampling["sampler"],
+        "steps": sampling["steps"],
+        "timestep_spacing": sampling["timestep_spacing"],
         "seeds": seeds,
         "limit": args.limit,
         "ckpt": str(checkpoint.resolve()),
-        "noise_scale": args.noise_scale,
+        "noise_scale": sampling["noise_scale"],
         "noise": "per query",
         "conditions": "from the RGB images",
     }
@@ -111,14 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
-    planner = Planner.from_pretrained(
-        checkpoint,
-        sampler=args.sampler,
-        steps=steps,
-        device=args.device,
-        noise_scale=args.noise_scale,
-        timestep_spacing=args.timestep_spacing,
-    )
+    planner = Planner.from_pretrained(checkpoint, device=args.device, **sampling)
     queries = load_segments(read_run_file(latents_path), "test")
     decoded = read_run_file(decoded_path)
     # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in
@@ -129,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     rows = list(range(len(queries)))[: args.limit]
     totals: dict[str, float] = {}
     with (
-        tqdm(total=len(rows) * len(seeds), desc=f"denoise ({args.sampler})", unit="sample") as bar,
+        tqdm(total=len(rows) * len(seeds), desc=f"denoise ({planner.sampler})", unit="sample") as bar,
         ChannelWriter(output) as writer,
     ):
         record_provenance(writer, NAME, config, digest)
@@ -149,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
                     query_seed(seed, queries.ids[row]),
                 )
                 timings["denoise"] = denoised.seconds
+                timings[VGAR_TOKENS] = denoised.token_seconds
                 for part, seconds in timings.items():
                     totals[part] = totals.get(part, 0.0) + seconds
                 time_ns = queries.start_stamps[row]
@@ -161,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
                 sample = DenoisedSample(
                     timestamp=to_timestamp(time_ns),
                     segment=queries.segments[row],
-                    sampler=args.sampler,
+                    sampler=planner.sampler,
                     steps=planner.num_steps,
                     seed=seed,
                     rgb=to_tensor(denoised.rgb[0], "rgb"),
@@ -172,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
                     metric_waypoint_spacing=float(queries.spacing[row]),
                     frame_stamps=[to_timestamp(t) for t in stamps[1:]],
                     time_breakdown=time_parts(timings),
-                    timestep_spacing=args.timestep_spacing,
+                    timestep_spacing=planner.timestep_spacing,
                 )
                 if denoised.depth is not None:
                     sample.depth.CopyFrom(to_tensor(denoised.depth[0], "depth"))
@@ -185,9 +161,8 @@ def run(args: argparse.Namespace) -> int:
     )
     report(
         NAME,
-        f"wrote {output}: {len(rows)} test queries x {len(seeds)} seeds with {args.sampler} ({planner.num_steps} "
-        f"steps, "
-        f"{args.timestep_spacing} spacing), {depth_source}; per sample "
+        f"wrote {output}: {len(rows)} test queries x {len(seeds)} seeds with {planner.sampler} ({planner.num_steps} "
+        f"steps, {planner.timestep_spacing} spacing), {depth_source}; per sample "
         + ", ".join(f"{k} {v / count:.3f} s" for k, v in totals.items()),
     )
     return 0

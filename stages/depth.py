@@ -13,6 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stages._common import (
+    add_device_argument,
     DECODED,
     DEPTH,
     DEPTH_MODEL,
@@ -51,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="local model folder (default: <run-dir>/depth_model for learned, models/<backend> otherwise)",
     )
     parser.add_argument("--batch-size", type=positive_int, default=16)
-    parser.add_argument("--device", default="cpu")
+    add_device_argument(parser)
     add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
 

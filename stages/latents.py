@@ -13,6 +13,7 @@ import pathlib
 from tqdm import tqdm
 
 from stages._common import (
+    add_device_argument,
     DECODED,
     DEPTH,
     LATENTS,
@@ -68,7 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="float32",
         help="storage type of the latents (float16 halves the file; the Planner then differs by its rounding)",
     )
-    parser.add_argument("--device", default="cpu")
+    add_device_argument(parser)
     add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
 

@@ -18,7 +18,14 @@ import time
 
 import torch
 
-from stages._common import report, non_negative_float, non_negative_int, positive_float, positive_int
+from stages._common import (
+    add_device_argument,
+    add_sampling_arguments,
+    sampling_settings,
+    report,
+    non_negative_int,
+    positive_float,
+)
 from stages._zenoh import add_zenoh_arguments, open_session
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
@@ -27,13 +34,8 @@ from swam_pipeline.mcap_io import ChannelWriter
 from swam_pipeline.planner import (
     ACTION_SOURCES,
     DEFAULT_ACTION_SOURCE,
-    DEFAULT_NOISE_SCALE,
-    DEFAULT_SAMPLER,
-    DEFAULT_STEPS,
-    DEFAULT_TIMESTEP_SPACING,
     Planner,
 )
-from swam_pipeline.sampling import TIMESTEP_SPACINGS
 
 NAME = "live"
 STATUS_EVERY_S = 10.0
@@ -64,15 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "own depth has none and takes swam/camera/depth)",
     )
     parser.add_argument("--depth-weights", type=pathlib.Path, help="the depth backend's local model folder")
-    parser.add_argument("--sampler", default=DEFAULT_SAMPLER, choices=["ddpm", "ddim", "dpm++"])
-    parser.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS)
-    parser.add_argument("--timestep-spacing", choices=TIMESTEP_SPACINGS, default=DEFAULT_TIMESTEP_SPACING)
-    parser.add_argument(
-        "--noise-scale",
-        type=non_negative_float,
-        default=DEFAULT_NOISE_SCALE,
-        help="sampling temperature (1: the paper's)",
-    )
+    add_sampling_arguments(parser)
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument(
         "--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)"
@@ -84,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_ACTION_SOURCE,
         help="VGAR's actions or the diffusion's own",
     )
-    parser.add_argument("--device", default="cpu")
+    add_device_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -93,12 +87,9 @@ def run(args: argparse.Namespace) -> int:
     planner = Planner.from_pretrained(
         args.ckpt,
         vae=args.vae,
-        sampler=args.sampler,
-        steps=args.steps,
         device=args.device,
-        noise_scale=args.noise_scale,
-        timestep_spacing=args.timestep_spacing,
         action_source=args.actions,
+        **sampling_settings(args, args.ckpt, ddpm_every_step=False),  # live: a plan per frame, never 1,000 steps
     )
     depth_backend = (
         load_backend(args.depth_backend, args.depth_weights, device=args.device) if args.depth_backend else None

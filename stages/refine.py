@@ -17,6 +17,7 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    add_device_argument,
     CHECKPOINT,
     DECODED,
     DENOISED,
@@ -42,7 +43,7 @@ from swam_pipeline.messages import (
     yaw_quaternion,
 )
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, Planner, actions_to_plan_arrays
+from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, VGAR_TOKENS, Planner, actions_to_plan_arrays
 from swam_pipeline.tensors import from_tensor
 
 NAME = "refine"
@@ -65,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_ACTION_SOURCE,
         help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)",
     )
-    parser.add_argument("--device", default="cpu")
+    add_device_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
@@ -109,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
                 "denoise": sample.denoise_seconds
             }
             breakdown["vgar"] = vgar_seconds
+            if not planner.uses_vgar:
+                breakdown.pop(VGAR_TOKENS, None)  # the diffusion's actions: no forward pass for VGAR's tokens
             plan = plan_message(
                 time_ns,
                 segment.id,

@@ -21,6 +21,7 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    add_device_argument,
     ABLATION,
     BASELINE_MODELS,
     BASELINES,
@@ -105,6 +106,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=pathlib.Path,
         help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null",
     )
+    add_device_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
@@ -260,7 +262,11 @@ def run(args: argparse.Namespace) -> int:
             if samples_path not in scored:
                 samples = [r.message for r in read_run_file(samples_path).messages([channels.DENOISED.topic])]
                 scored[samples_path] = frames.score(
-                    samples, Planner.from_pretrained(checkpoint if folder == run_dir else folder / CHECKPOINT), method
+                    samples,
+                    Planner.from_pretrained(
+                        checkpoint if folder == run_dir else folder / CHECKPOINT, device=args.device
+                    ),
+                    method,
                 )
             metrics, folder_strip = scored[samples_path]
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
@@ -274,12 +280,14 @@ def run(args: argparse.Namespace) -> int:
         for method in dict.fromkeys(sample.method for sample in rollouts):
             metrics, _ = frames.score(
                 [s for s in rollouts if s.method == method],
-                Planner.from_pretrained(world_model, world_model=True),
+                Planner.from_pretrained(world_model, world_model=True, device=args.device),
                 method,
             )
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
     diagnostics = (
-        {} if args.no_diagnostics else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth)
+        {}
+        if args.no_diagnostics
+        else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth, args.device)
     )
     scores = [
         QueryScore(
@@ -343,7 +351,12 @@ def _plan_method(folder: pathlib.Path) -> str:
 
 
 def _condition_diagnostics(
-    run_dir: pathlib.Path, checkpoint: pathlib.Path, methods_of: dict, truth: dict, reverse_truth: dict
+    run_dir: pathlib.Path,
+    checkpoint: pathlib.Path,
+    methods_of: dict,
+    truth: dict,
+    reverse_truth: dict,
+    device: str = "cpu",
 ) -> dict:
     """Per joint model (the run's and each ablation variant's, each checkpoint once): its actions' sensitivity to
     the conditions and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test
@@ -364,7 +377,7 @@ def _condition_diagnostics(
         if len(rows) < 2:
             continue
         ids = [latents.ids[row] for row in rows]
-        planner = Planner.from_pretrained(model)
+        planner = Planner.from_pretrained(model, device=device)
         results[method] = condition_diagnostics(
             planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids])
         )

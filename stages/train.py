@@ -1,10 +1,11 @@
 """swam train: 03_latents.mcap -> <run>/ckpt/, the SWAM checkpoint planning uses.
 
-The checkpoint folder holds model/ (SWAMTransformer.from_pretrained), scheduler/ (DDPMScheduler),
-the optimizer state and train_log.mcap (/train/step: every step's loss terms, learning rate and
-throughput; /train/preview: decoded predictions beside the true frames). It is rewritten
-atomically every --checkpoint-every steps; a killed run started again continues from it with the
-same data order and random draws. Under torchrun the processes train data-parallel.
+The checkpoint folder holds model/ (SWAMTransformer.from_pretrained), scheduler/ (DDPMScheduler, or
+the noise schedule of the pretrained CogVideoX it started from), the optimizer state and
+train_log.mcap (/train/step: every step's loss terms, learning rate and throughput;
+/train/preview: decoded predictions beside the true frames). It is rewritten atomically every
+--checkpoint-every steps; a killed run started again continues from it with the same data order
+and random draws. Under torchrun the processes train data-parallel.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from stages._common import (
+    budget_progress,
+    add_device_argument,
     CHECKPOINT,
     add_budget_argument,
     budget_seconds,
@@ -42,8 +45,11 @@ from swam_pipeline import channels
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp
 from swam_pipeline.messages import compressed_image, encode_jpeg
 from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
+from swam_pipeline.errors import InputError
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.model.transformer import FRAME_PRIORS
+from swam_pipeline.model.schedules import pretrained_noise_schedule
+from swam_pipeline.model.init import cogvideox_config
+from swam_pipeline.model.transformer import FRAME_PRIORS, learned_position_frames
 from swam_pipeline.planner import PLANNER_FILE
 from swam_pipeline.model.training import (
     TRAIN_PRESETS,
@@ -136,7 +142,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)"
     )
-    parser.add_argument("--device", default="cpu")
+    add_device_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument(
         "--fresh", action="store_true", help="start from scratch even when a checkpoint of this configuration exists"
@@ -170,6 +176,19 @@ def config_from_args(args: argparse.Namespace):
         if args.frame_prior:
             flags["frame_prior"] = args.frame_prior
         flags.update({name: True for name in ("pair_condition", "condition_to_frames") if getattr(args, name)})
+    if args.init_from and (schedule := pretrained_noise_schedule(args.init_from)) is not None:
+        if args.prediction_type and args.prediction_type != schedule.get("prediction_type", "epsilon"):
+            raise InputError(
+                f"--prediction-type {args.prediction_type}",
+                f"{args.init_from} was trained with {schedule.get('prediction_type', 'epsilon')}: its noise schedule "
+                "is kept",
+            )
+        flags.update(
+            noise_schedule=schedule,
+            prediction_type=schedule.get("prediction_type", "epsilon"),
+            num_train_timesteps=schedule.get("num_train_timesteps", 1000),
+        )
+        overrides["prediction_type"] = None
     return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
 
 
@@ -177,8 +196,13 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    device = torch.device(args.device)
+    if distributed and device.type == "cuda":
+        # One GPU per process: torchrun's LOCAL_RANK picks it (every rank on cuda:0 otherwise).
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(device)
     if distributed and not dist.is_initialized():
-        dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     rank = dist.get_rank() if distributed else 0
     config = config_from_args(args)
     latents_path = args.run_dir / LATENTS
@@ -189,6 +213,9 @@ def run(args: argparse.Namespace) -> int:
         "variable_length": args.variable_length,
         "format": TRAINING_FORMAT,
     }
+    if args.variable_length:
+        # The condition loss pairs a horizon's actions with the goal they reach (before: with a longer segment's goal).
+        settings["condition_goal"] = "horizon"
     for switch in (
         "use_condition_encoder",
         "frame_prior",
@@ -196,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
         "pair_condition",
         "frame_loss_weight",
         "action_loss_weight",
+        "noise_schedule",
     ):
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
@@ -213,12 +241,21 @@ def run(args: argparse.Namespace) -> int:
         shortest = data.batch(lengths[min(lengths)][:1])["target_rgb"].shape[1]
         config = dataclasses.replace(config, rope_base_frames=shortest)
     stats = action_statistics(data)
+    if args.init_from and (positions := learned_position_frames(cogvideox_config(args.init_from))) is not None:
+        frames = {data.batch(rows[:1])["target_rgb"].shape[1] for rows in data.lengths.values()}
+        if frames != {positions}:  # refused before gigabytes of weights are loaded
+            raise InputError(
+                args.init_from,
+                f"its learned positional embeddings (CogVideoX-5b-I2V) cover {positions} latent frames, and the "
+                f"latent cache's segments have {', '.join(map(str, sorted(frames)))}: use CogVideoX-5b or -2b, whose "
+                "positions fit any frame count",
+            )
     initial = (
         swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs(), **stats)
         if args.init_from
         else None
     )
-    model = build_model(config, data.latent_shape[0], initial, stats).to(args.device)
+    model = build_model(config, data.latent_shape[0], initial, stats).to(device)
     resume = not args.fresh and folder_up_to_date(checkpoint, digest)
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
@@ -251,11 +288,6 @@ def run(args: argparse.Namespace) -> int:
             bar.update(1)
             bar.set_postfix(loss=f"{record.losses['total']:.4f}", lr=f"{record.learning_rate:.1e}")
 
-        def on_budget(steps: int) -> None:
-            bar.total = steps
-            bar.refresh()
-            report(NAME, f"a {config.budget_s:.0f} s budget buys {steps} steps on this machine")
-
         train(
             model,
             data,
@@ -264,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
             resume=resume,
             on_step=on_step,
             write_extras=write_extras,
-            on_budget=on_budget,
+            on_budget=budget_progress(bar, NAME, config.budget_s),
         )
     if rank == 0:
         trained = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())
@@ -303,7 +335,7 @@ def _finished(checkpoint: pathlib.Path, config) -> bool:
     from swam_pipeline.model.training import STATE_FILE
 
     try:
-        state = torch.load(checkpoint / STATE_FILE, weights_only=True)
+        state = torch.load(checkpoint / STATE_FILE, weights_only=True, map_location="cpu")
         return int(state["step"]) >= int(state.get("total_steps", config.steps))
     except (OSError, KeyError, RuntimeError):
         return False
@@ -378,7 +410,7 @@ class _Previews:
         from swam_pipeline.vae import decode, tensor_to_rgb
 
         rows = self.data.lengths[min(self.data.lengths)]
-        batch = self.data.batch(rows[torch.tensor([0, len(rows) // 2])])
+        batch = self.data.batch(rows[torch.tensor([0, len(rows) // 2])], model.device)
         t = torch.full((2,), self.scheduler.config.num_train_timesteps // 2)
         noised = noise_batch(
             model,

@@ -66,7 +66,7 @@ def condition_diagnostics(
     sensitivity)."""
     if len(rows) < 2:
         raise ValueError("condition diagnostics need at least two queries")
-    batches = [{k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()} for row in rows]
+    batches = [segments.batch(torch.tensor([row]), planner.device) for row in rows]
     planned, replaced, swapped, x0 = [], [], [], {"t=T": [], "mid": [], "end": []}
     with torch.no_grad():
         for i, (row, batch) in enumerate(zip(rows, batches)):

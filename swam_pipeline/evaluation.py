@@ -47,13 +47,14 @@ def plan_cached_sources(
     use_depth = planner.model.config.use_depth
     planned = {source: [] for source in sources}
     for row in rows:
-        batch = {k: v.to(planner.device) for k, v in segments.batch(torch.tensor([row])).items()}
+        batch = segments.batch(torch.tensor([row]), planner.device)
         denoised = planner.denoise_latents(
             batch["start_rgb"],
             batch["goal_rgb"],
             batch["start_depth"] if use_depth else None,
             batch["goal_depth"] if use_depth else None,
             query_seed(seed, segments.ids[row]),
+            final_tokens="vgar" in sources,
         )
         for source in sources:
             planned[source].append(

@@ -25,6 +25,7 @@ from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_delt
 from swam_pipeline.depth import DepthBackend, load_backend, to_model_depth
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.imaging import fit_to_size
+from swam_pipeline.model.schedules import load_scheduler
 from swam_pipeline.model.training import CONFIG_FILE as TRAIN_CONFIG_FILE
 from swam_pipeline.model.transformer import SWAMTransformer
 from swam_pipeline.sampling import Denoised, denoise, make_sampler
@@ -40,6 +41,23 @@ DEFAULT_NOISE_SCALE = 0.25
 # three training runs at tiny (docs/results.md).
 ACTION_SOURCES = ("diffusion", "vgar")
 DEFAULT_ACTION_SOURCE = "diffusion"
+SAMPLING_KEYS = ("sampler", "steps", "timestep_spacing", "noise_scale")
+# The part of a stored sample's time spent on the forward pass for VGAR's tokens: a plan pays it only with VGAR's
+# actions.
+VGAR_TOKENS = "vgar_tokens"
+
+
+def sampling_defaults(checkpoint: str | pathlib.Path) -> dict:
+    """The sampler a checkpoint plans with unless told otherwise: its planner.json's "sampling" (a distilled
+    student's steps), else the planner's defaults."""
+    defaults = dict(
+        zip(SAMPLING_KEYS, (DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, DEFAULT_NOISE_SCALE))
+    )
+    try:
+        own = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text()).get("sampling") or {}
+    except (OSError, ValueError, AttributeError):
+        own = {}
+    return {**defaults, **{key: value for key, value in own.items() if key in defaults}}
 
 
 @dataclass
@@ -82,7 +100,8 @@ class Planner:
     Parameters:
         model (`SWAMTransformer`): the trained model (`Planner.from_pretrained` loads a `swam train` checkpoint).
         vae (`AutoencoderKLCogVideoX`): the VAE whose latents the model was trained on.
-        training_scheduler (`DDPMScheduler`): the model's training schedule; the sampler takes its betas and target.
+        training_scheduler (`DDPMScheduler` or a CogVideoX scheduler): the model's training schedule; the sampler
+            takes its noise levels and target.
         spacing (`float`): metres per waypoint unit of the training data (the plan's metric scale).
         sampler (`str`, defaults to `"ddim"`): `"ddim"`, `"dpm++"` or `"ddpm"`.
         steps (`int`, defaults to 5): sampling steps (DDPM: None for all of them).
@@ -133,6 +152,12 @@ class Planner:
         )
         self.image_size = (int(vae.config.sample_height), int(vae.config.sample_width))
         self.latent_frames = 8 // temporal_compression(vae)
+        if model.learned_position_frames not in (None, self.latent_frames):
+            raise InputError(
+                "checkpoint",
+                f"the model's learned positional embeddings cover {model.learned_position_frames} latent frames; an "
+                f"8-step plan has {self.latent_frames}",
+            )
         self.make_sampler()  # refuse an unknown sampler or spacing now
 
     def make_sampler(self):
@@ -172,7 +197,7 @@ class Planner:
                 )
             info = json.loads(info_path.read_text())
             model = SWAMTransformer.from_pretrained(checkpoint / "model")
-            scheduler = DDPMScheduler.from_pretrained(checkpoint / "scheduler")
+            scheduler = load_scheduler(checkpoint / "scheduler")
         except (OSError, ValueError, RuntimeError, KeyError) as error:
             raise InputError(
                 checkpoint,
@@ -182,6 +207,7 @@ class Planner:
             kwargs["depth_backend"] = load_backend(
                 info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu")
             )
+        kwargs = {**sampling_defaults(checkpoint), **kwargs}
         return cls(model, load_vae(vae or info["vae"]), scheduler, float(info["metric_waypoint_spacing"]), **kwargs)
 
     def estimate_depth(self, *rgb: np.ndarray) -> list[np.ndarray]:
@@ -199,20 +225,33 @@ class Planner:
             return list(self.depth_backend.estimate(np.stack(rgb)))
         return [self.depth_backend.estimate(frame[None])[0] for frame in rgb]
 
+    def encode_observations(
+        self, rgb: list[np.ndarray], depth: list[np.ndarray] | None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """RGB frames [H, W, 3] uint8 (and their normalised inverse depth [H, W]) -> latents [N, C, h, w], encoded in
+        one batch (one VAE pass for start and goal)."""
+
+        def latents(frames: list[np.ndarray]) -> torch.Tensor:
+            resized = np.concatenate([fit_to_size(np.asarray(frame)[None], self.image_size) for frame in frames])
+            return encode(self.vae, resized[:, None])[:, 0].to(self.device)
+
+        depths = None if depth is None else latents([np.asarray(d, np.float32) for d in depth])
+        return latents(rgb), depths
+
     def encode_observation(
         self, rgb: np.ndarray, depth: np.ndarray | None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """One RGB frame [H, W, 3] uint8 (and its normalised inverse depth [H, W]) -> latents [1, C, h, w], each
-        encoded alone."""
-        rgb_latent = encode(self.vae, fit_to_size(np.asarray(rgb)[None], self.image_size)[None])[:, 0]
-        depth_latent = None
-        if depth is not None:
-            depth_latent = encode(self.vae, fit_to_size(np.asarray(depth, np.float32)[None], self.image_size)[None])[
-                :, 0
-            ]
-        return rgb_latent.to(self.device), None if depth_latent is None else depth_latent.to(self.device)
+        """One RGB frame [H, W, 3] uint8 (and its normalised inverse depth [H, W]) -> latents [1, C, h, w]."""
+        return self.encode_observations([rgb], None if depth is None else [depth])
 
-    def denoise_latents(self, start_rgb, goal_rgb, start_depth, goal_depth, seed: int) -> Denoised:
+    @property
+    def uses_vgar(self) -> bool:
+        """Whether plans take VGAR's actions, which read the final-layer tokens of one more forward pass."""
+        return self.model.vgar is not None and self.action_source == "vgar"
+
+    def denoise_latents(
+        self, start_rgb, goal_rgb, start_depth, goal_depth, seed: int, final_tokens: bool = True
+    ) -> Denoised:
         if self.model.config.use_depth and (start_depth is None or goal_depth is None):
             raise InputError(
                 "plan",
@@ -232,6 +271,7 @@ class Planner:
             8,
             generator,
             noise_scale=self.noise_scale,
+            final_tokens=final_tokens,
         )
 
     @torch.no_grad()
@@ -292,9 +332,11 @@ class Planner:
         if not self.model.config.use_depth:
             start_depth = goal_depth = None
         estimated = time.perf_counter()
-        start_rgb_latent, start_depth_latent = self.encode_observation(start_rgb, start_depth)
-        goal_rgb_latent, goal_depth_latent = self.encode_observation(goal_rgb, goal_depth)
-        return Conditions(start_rgb_latent, goal_rgb_latent, start_depth_latent, goal_depth_latent), {
+        rgb, depth = self.encode_observations(
+            [start_rgb, goal_rgb], None if start_depth is None else [start_depth, goal_depth]
+        )
+        start_depth_latent, goal_depth_latent = (None, None) if depth is None else (depth[:1], depth[1:])
+        return Conditions(rgb[:1], rgb[1:], start_depth_latent, goal_depth_latent), {
             "depth": estimated - began,
             "encode": time.perf_counter() - estimated,
         }
@@ -313,7 +355,12 @@ class Planner:
         conditions, timings = self.conditions(start_rgb, goal_rgb, start_depth, goal_depth)
         encoded = time.perf_counter()
         denoised = self.denoise_latents(
-            conditions.start_rgb, conditions.goal_rgb, conditions.start_depth, conditions.goal_depth, seed
+            conditions.start_rgb,
+            conditions.goal_rgb,
+            conditions.start_depth,
+            conditions.goal_depth,
+            seed,
+            final_tokens=self.uses_vgar,
         )
         refined_at = time.perf_counter()
         actions = self.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens)

@@ -14,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
+from diffusers import CogVideoXDDIMScheduler, DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
 
 from swam_pipeline.errors import InputError
+from swam_pipeline.model.schedules import COGVIDEOX_SCHEDULERS
 from swam_pipeline.model.transformer import SWAMTransformer
 
 SAMPLERS = ("ddpm", "ddim", "dpm++")
@@ -39,7 +40,15 @@ def make_sampler(name: str, training_scheduler: DDPMScheduler, steps: int | None
         raise InputError(
             f"--timestep-spacing {spacing}", f"unknown spacing; choose one of {', '.join(TIMESTEP_SPACINGS)}"
         )
-    if name == "ddpm":
+    if isinstance(training_scheduler, COGVIDEOX_SCHEDULERS):
+        # The SNR-shifted schedule of a pretrained CogVideoX exists in diffusers' CogVideoX schedulers only; of those,
+        # CogVideoXDDIMScheduler steps as every sampler here does (CogVideoXDPMScheduler's step carries its own state).
+        if name != "ddim":
+            raise InputError(
+                f"--sampler {name}", "a model trained under CogVideoX's noise schedule samples with ddim here"
+            )
+        scheduler = CogVideoXDDIMScheduler.from_config(config, timestep_spacing=spacing)
+    elif name == "ddpm":
         scheduler = DDPMScheduler.from_config(config, timestep_spacing=spacing)
         steps = steps or config.num_train_timesteps
     elif name == "ddim":
@@ -63,10 +72,10 @@ class Denoised:
     actions: torch.Tensor  # [B, N, 2] clean NWM-normalised actions, as the diffusion leaves them
     visual_tokens: torch.Tensor  # X_v [B, L, D] of a final forward pass on the clean state (t = 0)
     action_tokens: torch.Tensor  # X_a [B, N, D]
-    seconds: float
+    seconds: float  # the reverse process
+    token_seconds: float = 0.0  # the forward pass for VGAR's tokens, after it
 
 
-@torch.no_grad()
 def denoise(
     model: SWAMTransformer,
     scheduler,
@@ -80,6 +89,8 @@ def denoise(
     given_actions: torch.Tensor | None = None,
     noise_scale: float = 1.0,
     trace: list | None = None,
+    final_tokens: bool = True,
+    grad: bool = False,
 ) -> Denoised:
     """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w].
 
@@ -87,68 +98,72 @@ def denoise(
     and only the frames are denoised (goal_rgb None: no goal in the condition). noise_scale: the initial noise's scale
     (sampling temperature); 1 samples the model's distribution, 0 follows the deterministic samplers' path from its
     centre. trace: a list that receives, at every step, (timestep, the model's estimate of the clean NWM-normalised
-    actions [B, N, 2]).
+    actions [B, N, 2]). final_tokens: run the last forward pass on the clean state for VGAR's tokens (without it they
+    are None: one network evaluation fewer). grad: keep the graph (distillation trains through the sampler).
     """
-    began = time.perf_counter()
-    batch, channels, height, width = start_rgb.shape
-    device = start_rgb.device
-    noise = lambda *shape: (torch.randn(shape, generator=generator) * noise_scale).to(device)
-    priors = {"rgb": model.frame_prior(start_rgb, goal_rgb, num_frames)}
-    goal_rgb = torch.zeros_like(start_rgb) if goal_rgb is None else goal_rgb
-    actions = (
-        noise(batch, horizon, model.config.action_dim)
-        if given_actions is None
-        else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
-    )
-    states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": actions}
-    conditions = {"rgb": model.conditions(start_rgb, goal_rgb, num_frames)}
-    if model.config.use_depth:
-        states["depth"] = noise(batch, num_frames, channels, height, width)
-        conditions["depth"] = model.conditions(start_depth, goal_depth, num_frames)
-        priors["depth"] = model.frame_prior(start_depth, goal_depth, num_frames)
-    schedulers = {name: copy.deepcopy(scheduler) for name in states}
-    rotary = model.rotary_embedding(num_frames, height, width, device)
-
-    def forward(timestep):
-        t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
-        return model(
-            states["rgb"],
-            conditions["rgb"],
-            states["actions"],
-            t,
-            states.get("depth"),
-            conditions.get("depth"),
-            image_rotary_emb=rotary,
+    with torch.set_grad_enabled(grad):
+        began = time.perf_counter()
+        batch, channels, height, width = start_rgb.shape
+        device = start_rgb.device
+        noise = lambda *shape: (torch.randn(shape, generator=generator) * noise_scale).to(device)
+        priors = {"rgb": model.frame_prior(start_rgb, goal_rgb, num_frames)}
+        goal_rgb = torch.zeros_like(start_rgb) if goal_rgb is None else goal_rgb
+        actions = (
+            noise(batch, horizon, model.config.action_dim)
+            if given_actions is None
+            else model.standardize_actions(given_actions.to(device, start_rgb.dtype))
         )
+        states = {"rgb": noise(batch, num_frames, channels, height, width), "actions": actions}
+        conditions = {"rgb": model.conditions(start_rgb, goal_rgb, num_frames)}
+        if model.config.use_depth:
+            states["depth"] = noise(batch, num_frames, channels, height, width)
+            conditions["depth"] = model.conditions(start_depth, goal_depth, num_frames)
+            priors["depth"] = model.frame_prior(start_depth, goal_depth, num_frames)
+        schedulers = {name: copy.deepcopy(scheduler) for name in states}
+        rotary = model.rotary_embedding(num_frames, height, width, device)
 
-    for timestep in scheduler.timesteps:
-        out = forward(timestep)
-        predictions = {"rgb": out.rgb, "actions": out.actions, "depth": out.depth}
-        if trace is not None:
-            from swam_pipeline.model.training import clean_estimate
-
+        def forward(timestep):
             t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
-            trace.append(
-                (
-                    int(timestep),
-                    model.unstandardize_actions(clean_estimate(scheduler, states["actions"], out.actions, t)),
+            return model(
+                states["rgb"],
+                conditions["rgb"],
+                states["actions"],
+                t,
+                states.get("depth"),
+                conditions.get("depth"),
+                image_rotary_emb=rotary,
+            )
+
+        for timestep in scheduler.timesteps:
+            out = forward(timestep)
+            predictions = {"rgb": out.rgb, "actions": out.actions, "depth": out.depth}
+            if trace is not None:
+                from swam_pipeline.model.training import clean_estimate
+
+                t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
+                trace.append(
+                    (
+                        int(timestep),
+                        model.unstandardize_actions(clean_estimate(scheduler, states["actions"], out.actions, t)),
+                    )
                 )
-            )
-        for name in states:
-            if name == "actions" and given_actions is not None:
-                continue
-            states[name] = (
-                schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
-            )
-    # The final-layer tokens of the clean state, for VGAR; a world model's rollout (given actions) needs no VGAR.
-    final = out if given_actions is not None else forward(0)
-    actions = model.unstandardize_actions(states["actions"])
-    latents = {name: states[name] if priors[name] is None else states[name] + priors[name] for name in priors}
-    return Denoised(
-        latents["rgb"],
-        latents.get("depth"),
-        actions,
-        final.visual_tokens,
-        final.action_tokens,
-        time.perf_counter() - began,
-    )
+            for name in states:
+                if name == "actions" and given_actions is not None:
+                    continue
+                states[name] = (
+                    schedulers[name].step(predictions[name], timestep, states[name], generator=generator).prev_sample
+                )
+        sampled = time.perf_counter()
+        # The final-layer tokens of the clean state, for VGAR; a world model's rollout (given actions) needs no VGAR.
+        final = forward(0) if final_tokens and given_actions is None else None
+        actions = model.unstandardize_actions(states["actions"])
+        latents = {name: states[name] if priors[name] is None else states[name] + priors[name] for name in priors}
+        return Denoised(
+            latents["rgb"],
+            latents.get("depth"),
+            actions,
+            None if final is None else final.visual_tokens,
+            None if final is None else final.action_tokens,
+            sampled - began,
+            time.perf_counter() - sampled,
+        )

@@ -63,6 +63,7 @@ EXTRA_ABLATIONS = {
     "own, chosen on val",
     "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the "
     "goal slot is then given)",
+    "swam_distilled": "the full model distilled into one sampling step (`swam distill`): what the speed costs",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
@@ -141,8 +142,9 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
             summary["ate_std"], summary["rpe_std"] = seed_stds[0]
             summary["spread"] = "sampling seeds"
         summary["ate_seed_std"] = float(np.mean([std for std, _ in seed_stds]))
-        summary["ate_runs"] = [r["ate"] for r in per_run]
+        ate_of_run = {label: run["ate"] for label, run in zip(by_run, per_run)}
         summary["training_runs"] = sorted(by_run)
+        summary["ate_runs"] = [ate_of_run[label] for label in summary["training_runs"]]
         first = next(iter(by_run.values()))
         summary["queries"] = len(next(iter(first.values())))
         summary["seeds"] = sorted(first)
@@ -354,7 +356,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
                 )
     lines += ablation_lines(methods)
     lines += diagnostics_lines(document.get("diagnostics"))
-    lines += zero_shot_lines(document.get("zero_shot"))
+    lines += zero_shot_lines(document.get("zero_shot"), methods)
     lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
@@ -415,25 +417,51 @@ def zero_shot_summary(document: dict) -> dict:
     }
 
 
-def zero_shot_lines(zero_shot: dict | None) -> list[str]:
+def first_run_ate(method: dict | None) -> float | None:
+    """A method's ATE from the run's own models (training run "0"): the models the zero-shot row plans with."""
+    if not method:
+        return None
+    runs = dict(zip(method.get("training_runs", []), method.get("ate_runs", [])))
+    return runs.get("0", method.get("ate"))
+
+
+def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list[str]:
+    """Table 4's layout: each method zero-shot on the unseen style, beside its ATE in distribution (the same models:
+    the run's own, not the mean over `make seeds`' runs) and the mean path's zero-shot ATE."""
     if not zero_shot:
         return []
+    methods = methods or {}
+    unseen = zero_shot["methods"]
+    floor = (unseen.get("mean_path") or {}).get("ate")
     lines = [
         "",
         "## Zero-shot: an unseen scene style (Table 4 analogue)",
         "",
         f"The models trained above, without retraining, on {zero_shot['queries']} queries of an unseen scene style "
-        f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder). "
-        "Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.",
+        f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder); the mean path is the training "
+        "set's. Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.",
         "",
-        "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | seeds |",
+        "| method | ATE in distribution (these models) | ATE zero-shot | RPE zero-shot | success@1.0 zero-shot | "
+        "zero-shot ATE - mean path's | seeds |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name, m in sorted(zero_shot["methods"].items(), key=lambda item: item[1]["ate"]):
+    for name, m in sorted(unseen.items(), key=lambda item: item[1]["ate"]):
+        gap = "—" if name == "mean_path" or floor is None else f"{m['ate'] - floor:+.2f}"
         lines.append(
-            f"| {name} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
-            f"{_fmt(m['success@0.25'])} | {len(m['seeds'])} |"
+            f"| {name} | {_fmt(first_run_ate(methods.get(name)))} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | "
+            f"{_fmt(m['success@1.0'])} | {gap} | {len(m['seeds'])} |"
         )
+    if floor is not None:
+        below = [name for name, m in unseen.items() if name != "mean_path" and m["ate"] < floor]
+        lines += [
+            "",
+            (
+                f"Below the mean path's zero-shot ATE ({floor:.2f}): {', '.join(sorted(below))}."
+                if below
+                else f"No learned method is below the mean path's zero-shot ATE ({floor:.2f}): none transfers."
+            )
+            + " One training run and one unseen style: differences under a training seed's spread are ties.",
+        ]
     return lines
 
 

@@ -112,6 +112,42 @@ MICRO_STAGES = {
 }
 
 
+def small_world(test_trajectories: int = 1, queries: int = 2, height: int = 32):
+    """The tests' synthetic world: three 12-frame training trajectories of 32-pixel-wide frames."""
+    from swam_pipeline.world.config import CameraConfig, WorldConfig
+    from swam_pipeline.world.layout import WorldDatasetConfig
+
+    return WorldDatasetConfig(
+        world=WorldConfig(camera=CameraConfig(width=32, height=height), frames_per_trajectory=12),
+        train_trajectories=3,
+        test_trajectories=test_trajectories,
+        queries=queries,
+    )
+
+
+def random_latent_segments(lengths=(9,) * 6):
+    """A latent cache in memory: one segment of each length (frames), micro-preset latents [4, 8, 8]."""
+    import torch
+
+    from swam_pipeline.model.data import LatentSegments
+
+    generator = torch.Generator().manual_seed(0)
+    offsets = [sum(lengths[:i]) for i in range(len(lengths))]
+    count = len(lengths)
+    return LatentSegments(
+        ids=[f"s{i}" for i in range(count)],
+        frame_rgb=torch.randn(sum(lengths), 4, 8, 8, generator=generator).half(),
+        frame_depth=torch.randn(sum(lengths), 4, 8, 8, generator=generator).half(),
+        frames=[torch.arange(o, o + n) for o, n in zip(offsets, lengths)],
+        actions=[torch.rand(n - 1, 2, generator=generator) * 2 - 1 for n in lengths],
+        goal_position=torch.randn(count, 2, generator=generator),
+        spacing=torch.full((count,), 0.25),
+        rgb_clips=None,
+        depth_clips=None,
+        start_stamps=list(range(count)),
+    )
+
+
 def micro_run(tmp: pathlib.Path, world, through: str, extra: dict | None = None) -> pathlib.Path:
     """A small synthetic world and the micro pipeline's stages through `through`; returns the run folder."""
     from stages.cli import main

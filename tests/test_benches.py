@@ -7,18 +7,11 @@ import importlib.util
 import numpy as np
 import pytest
 
-from conftest import ROOT, micro_run
+from conftest import ROOT, micro_run, small_world
 from stages.cli import main
 from swam_pipeline.datasets.splits import HELD_OUT_ENV, HeldOutSplitError
-from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(
-    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
-    train_trajectories=3,
-    test_trajectories=2,
-    queries=3,
-)
+SMALL = small_world(test_trajectories=2, queries=3)
 
 
 def _bench(name: str):

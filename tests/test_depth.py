@@ -7,15 +7,11 @@ from swam_pipeline.depth import inverse_depth, load_backend, normalize_inverse_d
 from swam_pipeline.errors import MissingResourceError
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.messages import decode_image, depth_array
-from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig, write_world
+from swam_pipeline.world.layout import write_world
 
-SMALL = WorldDatasetConfig(
-    world=WorldConfig(camera=CameraConfig(width=32, height=24), frames_per_trajectory=12),
-    train_trajectories=3,
-    test_trajectories=2,
-    queries=4,
-)
+from conftest import small_world
+
+SMALL = small_world(test_trajectories=2, queries=4, height=24)
 
 
 @pytest.fixture(scope="module")

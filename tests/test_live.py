@@ -13,22 +13,15 @@ import numpy as np
 import pytest
 import zenoh
 
-from conftest import ROOT, SWAM, Bridge, free_endpoint, micro_run
+from conftest import ROOT, SWAM, Bridge, free_endpoint, micro_run, small_world
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.live import ReplayOptions, replay_messages, zenoh_config
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import compressed_image
 from swam_pipeline.proto.swam.plan_pb2 import Plan
-from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(
-    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
-    train_trajectories=3,
-    test_trajectories=2,
-    queries=3,
-)
+SMALL = small_world(test_trajectories=2, queries=3)
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,10 @@
+import json
+
 import pytest
 import torch
 from diffusers import CogVideoXTransformer3DModel
 
+from conftest import ROOT
 from stages.cli import main
 from swam_pipeline.model import SWAMTransformer, init_difference, swam_from_cogvideox
 from swam_pipeline.model.vgar import VGAR
@@ -44,6 +47,46 @@ def test_swam_starts_as_the_pretrained_cogvideox(rotary, in_channels):
     with torch.no_grad():
         model.backbone.proj_out.bias.add_(1e-3)
     assert init_difference(backbone, model) > 1e-5
+
+
+PUBLISHED = sorted((ROOT / "tests" / "data" / "cogvideox").glob("*.json"))
+# What the CPUs can run: the published configuration with every structural setting kept (positions, patch, text
+# length, frame count, interpolation scales, channels) and the widths, depth and latent size cut down.
+SMALLER = dict(
+    num_layers=1, num_attention_heads=2, text_embed_dim=32, time_embed_dim=32, sample_height=8, sample_width=12
+)
+
+
+def _published_cogvideox(path) -> CogVideoXTransformer3DModel:
+    config = {k: v for k, v in json.loads(path.read_text()).items() if not k.startswith("_")}
+    torch.manual_seed(0)
+    model = CogVideoXTransformer3DModel(**{**config, **SMALLER})
+    with torch.no_grad():
+        for tensor in [*model.parameters(), *model.buffers()]:
+            tensor.normal_(0.0, 0.05)  # learned positions (5b-I2V) too: the check must see that they are carried over
+    return model
+
+
+@pytest.mark.parametrize("path", PUBLISHED, ids=[p.stem for p in PUBLISHED])
+def test_swam_starts_as_each_published_cogvideox(path):
+    backbone = _published_cogvideox(path)
+    model = swam_from_cogvideox(backbone)
+    assert init_difference(backbone, model) < 1e-5
+    if backbone.config.use_learned_positional_embeddings:
+        # SWAM keeps the first `horizon` text positions (its action tokens) and every video position.
+        horizon, text = model.config.horizon, backbone.config.max_text_seq_length
+        ours, theirs = model.backbone.patch_embed.pos_embedding, backbone.patch_embed.pos_embedding
+        assert ours.shape[1] == theirs.shape[1] - text + horizon
+        torch.testing.assert_close(ours[:, :horizon], theirs[:, :horizon], rtol=0, atol=0)
+        torch.testing.assert_close(ours[:, horizon:], theirs[:, text:], rtol=0, atol=0)
+        with torch.no_grad():
+            video_positions = model.backbone.patch_embed.pos_embedding[:, model.config.horizon :]
+            video_positions.add_(1e-2 * torch.randn_like(video_positions))  # not a constant: layer norm removes that
+        assert init_difference(backbone, model) > 1e-5
+        frames = (backbone.config.sample_frames - 1) // backbone.config.temporal_compression_ratio + 1
+        noisy = torch.zeros(1, frames - 1, 16, 8, 12)
+        with pytest.raises(ValueError, match="learned positional embeddings"):
+            model(noisy, noisy, torch.zeros(1, 8, 2), torch.tensor([1]), noisy, noisy)
 
 
 def test_check_init_command(tmp_path, capsys):

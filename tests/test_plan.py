@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from conftest import micro_run
+from conftest import micro_run, small_world
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError, MissingResourceError
@@ -9,15 +9,8 @@ from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.planner import Planner
 from swam_pipeline.sampling import query_seed
-from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(
-    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
-    train_trajectories=3,
-    test_trajectories=2,
-    queries=3,
-)
+SMALL = small_world(test_trajectories=2, queries=3)
 
 
 @pytest.fixture(scope="module")

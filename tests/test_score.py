@@ -8,22 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import micro_run
+from conftest import micro_run, small_world
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy, load_planning_set
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate, rpe
 from swam_pipeline.sampling import query_seed
-from swam_pipeline.world.config import CameraConfig, WorldConfig
-from swam_pipeline.world.layout import WorldDatasetConfig
 
-SMALL = WorldDatasetConfig(
-    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
-    train_trajectories=3,
-    test_trajectories=2,
-    queries=3,
-)
+SMALL = small_world(test_trajectories=2, queries=3)
 NWM_METHODS = {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16", "nwm_cem"}
 METHOD_KEYS = {
     "ate",
@@ -296,7 +289,11 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
         json.loads((run / "baselines" / "mean_path" / "mean_path.json").read_text())["waypoints_units"],
         atol=1e-9,
     )
-    assert "Table 4 analogue" in (run / "report.md").read_text()
+    table4 = (run / "report.md").read_text().split("Table 4 analogue")[1]
+    assert "| method | ATE in distribution (these models) | ATE zero-shot |" in table4
+    in_distribution = json.loads((run / "scores.json").read_text())["methods"]["gnm"]["ate"]
+    gnm_row = next(line for line in table4.splitlines() if line.startswith("| gnm |"))
+    assert gnm_row.split(" | ")[1] == f"{in_distribution:.2f}"
     assert (
         main(
             [

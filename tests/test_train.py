@@ -6,10 +6,11 @@ import sys
 import textwrap
 import time
 
+import numpy as np
 import pytest
 import torch
 
-from conftest import ROOT
+from conftest import ROOT, small_world
 from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
@@ -19,12 +20,7 @@ from swam_pipeline.model.training import TRAIN_PRESETS, trajectory_scale_loss
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig, write_world
 
-SMALL = WorldDatasetConfig(
-    world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=12),
-    train_trajectories=3,
-    test_trajectories=1,
-    queries=2,
-)
+SMALL = small_world()
 
 
 @pytest.fixture(scope="module")
@@ -171,6 +167,20 @@ def test_condition_loss_and_its_learning_rate():
     assert sum(len(g["params"]) for g in groups) == len(list(model.parameters()))
 
 
+def test_the_condition_loss_pairs_a_horizon_of_actions_with_the_goal_they_reach():
+    from conftest import random_latent_segments
+
+    data = random_latent_segments((9, 17, 33))
+    ends = data.ends(torch.tensor([0, 1, 2]), steps=8)
+    frame_rows = lambda index: torch.stack([data.frames[r][index] for r in range(3)])  # noqa: E731
+    torch.testing.assert_close(ends["goal_rgb"], data.frame_rgb[frame_rows(8)].float())
+    torch.testing.assert_close(ends["actions"], torch.stack([data.actions[r][:8] for r in range(3)]))
+    torch.testing.assert_close(ends["start_rgb"], data.frame_rgb[frame_rows(0)].float())
+    assert data.ends(torch.tensor([1, 2]))["actions"].shape[1] == 16  # by default the shortest segment's horizon
+    with pytest.raises(ValueError, match="fewer than 16 actions"):
+        data.ends(torch.tensor([0, 1]), steps=16)
+
+
 def _train_command(run_dir, checkpoint, steps):
     return [
         sys.executable,
@@ -273,6 +283,57 @@ def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path):
         torch.testing.assert_close(first[name], second[name], rtol=0, atol=0, msg=name)
         changed += not torch.equal(first[name], initial[name])
     assert changed > 0
+
+
+def test_a_pretrained_cogvideox_trains_and_plans_under_its_own_noise_schedule(run_dir, tmp_path, capsys):
+    import shutil
+
+    from diffusers import CogVideoXDDIMScheduler, CogVideoXTransformer3DModel
+
+    from swam_pipeline.model import BACKBONE_KEYS
+    from swam_pipeline.model.training import make_scheduler
+    from swam_pipeline.planner import Planner
+
+    shape = SWAMTransformer.load_config_from_preset("micro")
+    torch.manual_seed(0)
+    pretrained = tmp_path / "CogVideoX-micro"
+    CogVideoXTransformer3DModel(
+        in_channels=shape["latent_channels"],
+        out_channels=shape["latent_channels"],
+        **{k: v for k, v in shape.items() if k in BACKBONE_KEYS},
+    ).save_pretrained(pretrained / "transformer")
+    published = ROOT / "tests" / "data" / "cogvideox" / "schedulers" / "CogVideoX-2b.json"
+    (pretrained / "scheduler").mkdir()
+    shutil.copy(published, pretrained / "scheduler" / "scheduler_config.json")
+    checkpoint = tmp_path / "ckpt"
+    train = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--steps", "3", "--threads", "1"]
+    assert main([*train, "--init-from", str(pretrained / "transformer"), "--ckpt", str(checkpoint)]) == 0
+
+    saved = json.loads((checkpoint / "scheduler" / "scheduler_config.json").read_text())
+    assert saved["_class_name"] == "CogVideoXDDIMScheduler" and saved["snr_shift_scale"] == 3.0
+    config = json.loads((checkpoint / "train_config.json").read_text())
+    assert config["prediction_type"] == "v_prediction" and config["noise_schedule"]["rescale_betas_zero_snr"]
+    reference = CogVideoXDDIMScheduler.from_config(json.loads(published.read_text()))
+    from swam_pipeline.model.config import TrainConfig
+
+    trained_under = make_scheduler(TrainConfig(**{**config, "noise_schedule": config["noise_schedule"]}))
+    torch.testing.assert_close(trained_under.alphas_cumprod, reference.alphas_cumprod, rtol=0, atol=0)
+    assert float(reference.alphas_cumprod[-1]) == 0.0  # zero terminal SNR: x_T is pure noise
+
+    planner = Planner.from_pretrained(checkpoint)
+    sampler = planner.make_sampler()
+    assert isinstance(sampler, CogVideoXDDIMScheduler) and int(sampler.timesteps[0]) == 999  # trailing
+    frame = np.full((*planner.image_size, 3), 128, np.uint8)
+    plan = planner.plan(frame, frame, seed=0, decode_frames=False)
+    assert np.isfinite(plan.waypoints_units).all()
+
+    assert (
+        main(
+            [*train, "--init-from", str(pretrained), "--ckpt", str(tmp_path / "other"), "--prediction-type", "epsilon"]
+        )
+        == 2
+    )
+    assert "was trained with v_prediction" in capsys.readouterr().err
 
 
 def build_initial(run_dir):

@@ -21,7 +21,12 @@ from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.budget import BudgetedSchedule
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.datasets.actions import (
+    deltas_to_waypoints,
+    standardize_actions,
+    unnormalize_deltas,
+    unstandardize_actions,
+)
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, action_statistics
 from swam_pipeline.model.transformer import ConditionEncoder, SWAMTransformer
@@ -79,8 +84,11 @@ class ConditionRegressor(ModelMixin, ConfigMixin):
             start_rgb, goal_rgb = torch.cat([start_rgb, start_depth], dim=1), torch.cat([goal_rgb, goal_depth], dim=1)
         return self.head(self.encoder(start_rgb, goal_rgb)[:, 0]).view(-1, self.config.horizon, self.config.action_dim)
 
+    def standardize(self, actions: torch.Tensor) -> torch.Tensor:
+        return standardize_actions(actions, self.config.action_mean, self.config.action_std)
+
     def unstandardize(self, standardized: torch.Tensor) -> torch.Tensor:
-        return standardized * torch.tensor(self.config.action_std) + torch.tensor(self.config.action_mean)
+        return unstandardize_actions(standardized, self.config.action_mean, self.config.action_std)
 
     @torch.no_grad()
     def plan(self, batch: dict) -> np.ndarray:
@@ -88,7 +96,7 @@ class ConditionRegressor(ModelMixin, ConfigMixin):
         self.eval()
         standardized = self(batch["start_rgb"], batch["goal_rgb"], batch.get("start_depth"), batch.get("goal_depth"))
         return deltas_to_waypoints(
-            unnormalize_deltas(self.unstandardize(standardized).clamp(-1.0, 1.0).double().numpy())
+            unnormalize_deltas(self.unstandardize(standardized).clamp(-1.0, 1.0).double().cpu().numpy())
         )
 
 
@@ -98,19 +106,17 @@ def train_condition_regressor(
     preset: str = "tiny",
     config: TrainConfig | None = None,
     on_step: Callable[[int, float], None] | None = None,
+    device: torch.device | str = "cpu",
 ) -> tuple[ConditionRegressor, dict]:
     """Train the regressor as SWAM trains its encoder: the condition loss alone on batch_size + condition_batch_size
     segments a step, at condition_lr_scale times SWAM's learning rate, SWAM's warm-up and decay, for SWAM's budget;
     the weights of the best val loss are kept."""
     config = config or TRAIN_PRESETS[preset]
     torch.manual_seed(config.seed)
-    model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data))
-    standardize = lambda actions: (
-        (actions - torch.tensor(model.config.action_mean)) / torch.tensor(model.config.action_std)
-    )  # noqa: E731
+    model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data)).to(device)
     rows = data.lengths[min(data.lengths)]
     val_rows = val.lengths[min(val.lengths)]
-    val_batch = val.batch(val_rows)
+    val_batch = val.batch(val_rows, device)
     optimizer = torch.optim.Adam(
         model.parameters(), lr=config.learning_rate * config.condition_lr_scale, eps=config.adam_eps
     )
@@ -123,13 +129,13 @@ def train_condition_regressor(
 
     def loss_of(batch: dict) -> torch.Tensor:
         predicted = model(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"], batch["goal_depth"])
-        return nn.functional.mse_loss(predicted, standardize(batch["actions"]))
+        return nn.functional.mse_loss(predicted, model.standardize(batch["actions"]))
 
     model.train()
     while step < schedule.total:
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
-        loss = loss_of(data.ends(rows[torch.randint(len(rows), (per_step,), generator=generator)]))
+        loss = loss_of(data.ends(rows[torch.randint(len(rows), (per_step,), generator=generator)], device))
         loss_value = take_step(optimizer, loss, step, "regression", model.parameters(), config.grad_clip)
         if on_step is not None:
             on_step(step, loss_value)

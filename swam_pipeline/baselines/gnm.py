@@ -73,14 +73,16 @@ class GNMPolicy(ModelMixin, ConfigMixin):
         return self.head(torch.cat([s, g, g - s, s * g], dim=1)).view(batch, self.config.horizon, 2)
 
     @staticmethod
-    def to_input(rgb: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float().div_(127.5).sub_(1.0)
+    def to_input(rgb: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
+        """uint8 frames [B, H, W, 3] -> images [B, 3, H, W] in [-1, 1] on `device`."""
+        images = torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2)
+        return images.float().div_(127.5).sub_(1.0)
 
     @torch.no_grad()
     def plan(self, start_rgb: np.ndarray, goal_rgb: np.ndarray) -> np.ndarray:
         """Waypoints [B, horizon, 2] for uint8 frames [B, H, W, 3] already at the configured size."""
         self.eval()
-        return self(self.to_input(start_rgb), self.to_input(goal_rgb)).double().numpy()
+        return self(self.to_input(start_rgb, self.device), self.to_input(goal_rgb, self.device)).double().cpu().numpy()
 
 
 GNM_PRESETS = {
@@ -101,13 +103,15 @@ def train_gnm(
     on_budget: Callable[[int], None] | None = None,
 ) -> dict:
     """AdamW on the mean squared waypoint error; early stop on the val error. Returns what the training cost."""
-    targets = torch.from_numpy(data.waypoints).float()
+    device = model.device
+    targets = torch.from_numpy(data.waypoints).float().to(device)
 
     def val_loss(queries: PlanningSet) -> float:
         predicted = model(
-            model.to_input(queries.frames[queries.start_rows]), model.to_input(queries.frames[queries.goal_rows])
+            model.to_input(queries.frames[queries.start_rows], device),
+            model.to_input(queries.frames[queries.goal_rows], device),
         )
-        return float(nn.functional.mse_loss(predicted, torch.from_numpy(queries.waypoints).float()))
+        return float(nn.functional.mse_loss(predicted, torch.from_numpy(queries.waypoints).float().to(device)))
 
     return fit(
         model,

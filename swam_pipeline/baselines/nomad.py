@@ -37,7 +37,9 @@ from swam_pipeline.budget import PRESET_BUDGET_S
 from swam_pipeline.datasets.actions import (
     deltas_to_waypoints,
     normalize_deltas,
+    standardize_actions,
     unnormalize_deltas,
+    unstandardize_actions,
     waypoints_to_deltas,
 )
 
@@ -120,10 +122,10 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
         return self.output(h).transpose(1, 2)
 
     def standardize(self, actions: torch.Tensor) -> torch.Tensor:
-        return (actions - torch.tensor(self.config.action_mean)) / torch.tensor(self.config.action_std)
+        return standardize_actions(actions, self.config.action_mean, self.config.action_std)
 
     def unstandardize(self, standardized: torch.Tensor) -> torch.Tensor:
-        return standardized * torch.tensor(self.config.action_std) + torch.tensor(self.config.action_mean)
+        return unstandardize_actions(standardized, self.config.action_mean, self.config.action_std)
 
     def scheduler(self) -> DDPMScheduler:
         """NoMaD's 10-step squaredcos schedule; v-prediction, and x0 clipped to the standardised actions' range."""
@@ -150,18 +152,19 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
         (default: the configured one, which `swam baselines` chooses on val)."""
         self.eval()
         temperature = self.config.temperature if temperature is None else float(temperature)
-        context = self.context(GNMPolicy.to_input(start_rgb), GNMPolicy.to_input(goal_rgb))
+        device = self.device
+        context = self.context(GNMPolicy.to_input(start_rgb, device), GNMPolicy.to_input(goal_rgb, device))
         scheduler = DDIMScheduler.from_config(self.scheduler().config, set_alpha_to_one=True)
         scheduler.set_timesteps(NOMAD_DIFFUSION_STEPS)
-        generator = torch.Generator().manual_seed(int(seed))
+        generator = torch.Generator().manual_seed(int(seed))  # on the CPU: the same samples on every device
         shape = (len(context), self.config.horizon, 2)
-        actions = torch.randn(shape, generator=generator) * temperature
+        draw = lambda: (torch.randn(shape, generator=generator) * temperature).to(device)  # noqa: E731
+        actions = draw()
         for t in scheduler.timesteps:
-            noise = self(actions, t.expand(len(context)), context)
-            variance_noise = torch.randn(shape, generator=generator) * temperature
-            actions = scheduler.step(noise, t, actions, eta=1.0, variance_noise=variance_noise).prev_sample
+            noise = self(actions, t.expand(len(context)).to(device), context)
+            actions = scheduler.step(noise, t, actions, eta=1.0, variance_noise=draw()).prev_sample
         normalized = self.unstandardize(actions).clamp(-1.0, 1.0)
-        return deltas_to_waypoints(unnormalize_deltas(normalized.double().numpy()))
+        return deltas_to_waypoints(unnormalize_deltas(normalized.double().cpu().numpy()))
 
 
 NOMAD_PRESETS = {
@@ -189,7 +192,8 @@ def train_nomad(
         action_mean=tuple(flat.mean(0).tolist()), action_std=tuple(flat.std(0).clamp_min(1e-3).tolist())
     )
     scheduler = model.scheduler()
-    targets = model.standardize(normalized)
+    device = model.device
+    targets = model.standardize(normalized.to(device))
 
     def loss(clean, noise, timesteps, context):
         target = (
@@ -201,22 +205,23 @@ def train_nomad(
 
     def batch_loss(start, goal, rows, generator):
         clean = targets[rows]
-        noise = torch.randn(clean.shape, generator=generator)
-        timesteps = torch.randint(0, NOMAD_DIFFUSION_STEPS, (len(rows),), generator=generator)
+        noise = torch.randn(clean.shape, generator=generator).to(device)
+        timesteps = torch.randint(0, NOMAD_DIFFUSION_STEPS, (len(rows),), generator=generator).to(device)
         return loss(clean, noise, timesteps, model.context(start, goal))
 
     def val_loss(queries: PlanningSet) -> float:
         """The diffusion loss at every step of the schedule, with the same noise at every evaluation."""
-        clean = model.standardize(torch.from_numpy(normalize_deltas(waypoints_to_deltas(queries.waypoints))).float())
+        normalized = torch.from_numpy(normalize_deltas(waypoints_to_deltas(queries.waypoints))).float()
+        clean = model.standardize(normalized.to(device))
         context = model.context(
-            GNMPolicy.to_input(queries.frames[queries.start_rows]),
-            GNMPolicy.to_input(queries.frames[queries.goal_rows]),
+            GNMPolicy.to_input(queries.frames[queries.start_rows], device),
+            GNMPolicy.to_input(queries.frames[queries.goal_rows], device),
         )
         noise = torch.randn((NOMAD_DIFFUSION_STEPS, *clean.shape), generator=torch.Generator().manual_seed(0))
+        noise = noise.to(device)
+        steps = [torch.full((len(clean),), t, device=device) for t in range(NOMAD_DIFFUSION_STEPS)]
         return float(
-            torch.stack(
-                [loss(clean, noise[t], torch.full((len(clean),), t), context) for t in range(NOMAD_DIFFUSION_STEPS)]
-            ).mean()
+            torch.stack([loss(clean, noise[t], steps[t], context) for t in range(NOMAD_DIFFUSION_STEPS)]).mean()
         )
 
     return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget)

@@ -57,13 +57,15 @@ def fit(
     val_loss: Callable[[PlanningSet], float] | None = None,
     on_budget: Callable[[int], None] | None = None,
 ) -> dict:
-    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data`; with `val` and `val_loss`,
+    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
+    device); with `val` and `val_loss`,
     keep the weights of the best val loss (and stop early after `patience` evaluations without improvement, when it
     is set). Returns what the training cost (steps, samples, seconds, the step whose weights were kept, whether it
     stopped early)."""
     if not len(data):
         raise ValueError("no training segments")
-    generator = torch.Generator().manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)  # on the CPU: the same batches and noise on every device
+    device = next(model.parameters()).device
     torch.manual_seed(config.seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
     schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate, 0.01)
@@ -75,7 +77,8 @@ def fit(
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
-        start, goal = to_input(data.frames[data.start_rows[rows]]), to_input(data.frames[data.goal_rows[rows]])
+        start = to_input(data.frames[data.start_rows[rows]]).to(device)
+        goal = to_input(data.frames[data.goal_rows[rows]]).to(device)
         loss = batch_loss(start, goal, rows, generator)
         loss_value = take_step(optimizer, loss, step)
         if on_step is not None:

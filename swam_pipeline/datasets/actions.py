@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 # NoMaD's action_stats (waypoint units, x forward, y left), used to map deltas to [-1, 1].
 ACTION_MIN = np.array([-2.5, -4.0])
@@ -40,3 +41,15 @@ def normalize_deltas(deltas: np.ndarray) -> np.ndarray:
 
 def unnormalize_deltas(normalized: np.ndarray) -> np.ndarray:
     return (np.asarray(normalized) + 1.0) / 2.0 * (ACTION_MAX - ACTION_MIN) + ACTION_MIN
+
+
+def standardize_actions(actions: torch.Tensor, mean, std) -> torch.Tensor:
+    """Normalised actions -> standardised by the training set's per-dimension `mean` and `std` (what the diffusion
+    models diffuse), on the actions' device."""
+    like = dict(dtype=actions.dtype, device=actions.device)
+    return (actions - torch.as_tensor(mean, **like)) / torch.as_tensor(std, **like)
+
+
+def unstandardize_actions(standardized: torch.Tensor, mean, std) -> torch.Tensor:
+    like = dict(dtype=standardized.dtype, device=standardized.device)
+    return standardized * torch.as_tensor(std, **like) + torch.as_tensor(mean, **like)

@@ -31,6 +31,8 @@ class TrainConfig:
             needs (docs/model.md). `False`: the paper's wording.
         lambda_tsr (`float`, defaults to 0.1): weight of the trajectory-scale regulariser.
         num_train_timesteps, beta_schedule: the DDPM schedule.
+        noise_schedule (`dict`, *optional*): a pretrained model's scheduler config (`swam train --init-from DIR` reads
+            DIR's `scheduler/`); training noises with it, and its prediction type, instead of the DDPM schedule.
         prediction_type (`str`, defaults to `"epsilon"`): the diffusion target, `"epsilon"` (the paper's) or
             `"v_prediction"`: an epsilon model's small error at high noise is multiplied by 1/sqrt(alpha_bar) when the
             clean sample is rebuilt; v-prediction keeps it bounded.
@@ -88,6 +90,7 @@ class TrainConfig:
     pair_condition: bool = False
     frame_loss_weight: float = 1.0
     action_loss_weight: float = 1.0
+    noise_schedule: dict | None = None
 
     def __post_init__(self):
         if self.world_model and (self.use_tsr or self.use_vgar):

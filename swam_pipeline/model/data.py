@@ -46,8 +46,9 @@ class LatentSegments:
     def latent_shape(self) -> tuple[int, int, int]:
         return tuple(self.frame_rgb.shape[1:])
 
-    def batch(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Float32 tensors for the segments at `rows` (all of one length): targets are the frames after the start."""
+    def batch(self, rows: torch.Tensor, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+        """Float32 tensors on `device` for the segments at `rows` (all of one length): targets are the frames after
+        the start."""
         rows = rows.tolist()
         frames = torch.stack([self.frames[r] for r in rows])
         start, goal = frames[:, 0], frames[:, -1]
@@ -56,32 +57,39 @@ class LatentSegments:
         else:
             target_rgb = torch.stack([self.rgb_clips[r][1:] for r in rows])
             target_depth = torch.stack([self.depth_clips[r][1:] for r in rows])
-        return {
-            "target_rgb": target_rgb.float(),
-            "target_depth": target_depth.float(),
-            "start_rgb": self.frame_rgb[start].float(),
-            "goal_rgb": self.frame_rgb[goal].float(),
-            "start_depth": self.frame_depth[start].float(),
-            "goal_depth": self.frame_depth[goal].float(),
+        batch = {
+            "target_rgb": target_rgb,
+            "target_depth": target_depth,
+            "start_rgb": self.frame_rgb[start],
+            "goal_rgb": self.frame_rgb[goal],
+            "start_depth": self.frame_depth[start],
+            "goal_depth": self.frame_depth[goal],
             "actions": torch.stack([self.actions[r] for r in rows]),
             "goal_position": self.goal_position[rows],
             "spacing": self.spacing[rows],
         }
+        return {name: tensor.to(device, torch.float32) for name, tensor in batch.items()}
 
-    def ends(self, rows: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Start and goal latents and actions only (any lengths' actions cut to the shortest), for the condition
-        loss."""
+    def ends(
+        self, rows: torch.Tensor, device: torch.device | str = "cpu", steps: int | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Start latents, the first `steps` actions (default: as many as the shortest segment has) and the goal those
+        actions reach, the frame `steps` after the start, on `device`: for the condition loss, which pairs a
+        horizon's actions with that horizon's goal whatever the segments' lengths."""
         rows = rows.tolist()
+        steps = min(len(self.actions[r]) for r in rows) if steps is None else steps
+        if any(len(self.actions[r]) < steps for r in rows):
+            raise ValueError(f"ends: a segment has fewer than {steps} actions")
         start = torch.tensor([self.frames[r][0] for r in rows])
-        goal = torch.tensor([self.frames[r][-1] for r in rows])
-        steps = min(len(self.actions[r]) for r in rows)
-        return {
-            "start_rgb": self.frame_rgb[start].float(),
-            "goal_rgb": self.frame_rgb[goal].float(),
-            "start_depth": self.frame_depth[start].float(),
-            "goal_depth": self.frame_depth[goal].float(),
+        goal = torch.tensor([self.frames[r][steps] for r in rows])
+        ends = {
+            "start_rgb": self.frame_rgb[start],
+            "goal_rgb": self.frame_rgb[goal],
+            "start_depth": self.frame_depth[start],
+            "goal_depth": self.frame_depth[goal],
             "actions": torch.stack([self.actions[r][:steps] for r in rows]),
         }
+        return {name: tensor.to(device, torch.float32) for name, tensor in ends.items()}
 
 
 def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments:

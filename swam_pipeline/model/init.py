@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 import torch
@@ -11,8 +12,7 @@ from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.model.transformer import BACKBONE_KEYS, SWAMTransformer
 
 
-def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransformer3DModel:
-    """A CogVideoXTransformer3DModel from a local diffusers folder (the model folder or its transformer/)."""
+def _transformer_folder(folder: str | pathlib.Path) -> pathlib.Path:
     folder = pathlib.Path(folder)
     if (folder / "transformer" / "config.json").is_file():
         folder = folder / "transformer"
@@ -21,6 +21,21 @@ def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransform
             f"no CogVideoX transformer at {folder}: expected a diffusers folder with config.json and the weights "
             "(e.g. the transformer/ folder of THUDM/CogVideoX-2b or CogVideoX-5b)"
         )
+    return folder
+
+
+def cogvideox_config(folder: str | pathlib.Path) -> dict:
+    """The config of a local CogVideoX transformer folder, read without its weights."""
+    path = _transformer_folder(folder) / "config.json"
+    try:
+        return json.loads(path.read_text())
+    except ValueError as error:
+        raise InputError(path, f"not a JSON config ({error})") from None
+
+
+def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransformer3DModel:
+    """A CogVideoXTransformer3DModel from a local diffusers folder (the model folder or its transformer/)."""
+    folder = _transformer_folder(folder)
     try:
         return CogVideoXTransformer3DModel.from_pretrained(folder)
     except (OSError, ValueError, RuntimeError) as error:
@@ -37,11 +52,10 @@ def swam_from_cogvideox(
 ) -> SWAMTransformer:
     """A SWAM model holding `backbone`'s weights; the input channels CogVideoX lacks start at zero."""
     config = backbone.config
-    if config.patch_size_t is not None or config.use_learned_positional_embeddings or config.ofs_embed_dim:
+    if config.patch_size_t is not None or config.ofs_embed_dim:
         raise InputError(
             "--init-from",
-            "CogVideoX 1.5 (temporal patches, ofs) and learned positional embeddings are not supported; use "
-            "CogVideoX-2b or -5b",
+            "CogVideoX 1.5 (temporal patches, ofs) is not supported; use CogVideoX-2b, -5b or -5b-I2V",
         )
     latent_channels = config.out_channels or config.in_channels
     if config.in_channels not in (latent_channels, 2 * latent_channels):
@@ -58,7 +72,7 @@ def swam_from_cogvideox(
         **{key: config[key] for key in BACKBONE_KEYS},
         **overrides,
     )
-    state = backbone.state_dict()
+    state = fit_text_positions(backbone.state_dict(), config.max_text_seq_length, horizon)
     target = model.backbone.state_dict()
     patch = state.pop("patch_embed.proj.weight")
     expanded = torch.zeros_like(target["patch_embed.proj.weight"])
@@ -68,6 +82,18 @@ def swam_from_cogvideox(
     if unexpected or any(not name.endswith("pos_embedding") for name in missing):
         raise InputError("--init-from", f"weights do not fit: missing {missing}, unexpected {unexpected}")
     return model
+
+
+LEARNED_POSITIONS = "patch_embed.pos_embedding"
+
+
+def fit_text_positions(state: dict, text_length: int, horizon: int) -> dict:
+    """A CogVideoX state dict for `horizon` text tokens instead of `text_length`: learned positions (5b-I2V) keep the
+    first `horizon` text positions, where SWAM's action tokens sit, and every video position."""
+    positions = state.get(LEARNED_POSITIONS)
+    if positions is None or text_length == horizon:
+        return state
+    return {**state, LEARNED_POSITIONS: torch.cat([positions[:, :horizon], positions[:, text_length:]], dim=1)}
 
 
 @torch.no_grad()
@@ -83,8 +109,10 @@ def init_difference(
     generator = torch.Generator().manual_seed(seed)
     channels = model.config.latent_channels
     frames = num_frames or max(2, (config.sample_frames - 1) // config.temporal_compression_ratio + 1)
-    if not config.use_rotary_positional_embeddings:
-        # sincos positions are tied to the sample size and to the text length, which SWAM sets to the horizon.
+    positions_hold_text = config.use_learned_positional_embeddings or not config.use_rotary_positional_embeddings
+    if positions_hold_text:
+        # sincos and learned positions are tied to the sample size and to the text length, which SWAM sets to the
+        # horizon.
         frames = (config.sample_frames - 1) // config.temporal_compression_ratio + 1
     height, width = config.sample_height, config.sample_width
     noisy = torch.randn(1, frames, channels, height, width, generator=generator)
@@ -99,10 +127,12 @@ def init_difference(
     rotary = model.rotary_embedding(frames, height, width)
 
     reference = backbone
-    if config.max_text_seq_length != model.config.horizon and not config.use_rotary_positional_embeddings:
+    if config.max_text_seq_length != model.config.horizon and positions_hold_text:
+        # The same model with SWAM's text length: its positions are laid out over text and video tokens together.
         settings = {key: value for key, value in config.items() if not key.startswith("_")}
         reference = CogVideoXTransformer3DModel.from_config({**settings, "max_text_seq_length": model.config.horizon})
-        reference.load_state_dict(backbone.state_dict(), strict=False)
+        state = fit_text_positions(backbone.state_dict(), config.max_text_seq_length, model.config.horizon)
+        reference.load_state_dict(state, strict=False)
     reference_input = noisy if config.in_channels == channels else torch.cat([noisy, condition], dim=2)
     text = torch.zeros(1, model.config.horizon, config.text_embed_dim)
     expected = reference.eval()(

@@ -13,6 +13,7 @@ by (seed, s), so a run killed after its last checkpoint and restarted repeats th
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -32,6 +33,7 @@ from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
 from swam_pipeline.model.config import PREDICTION_TYPES, TrainConfig
 from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.model.schedules import scheduler_from_config
 from swam_pipeline.model.presets import TRAIN_PRESETS, WORLD_MODEL_PRESETS  # noqa: F401  (re-exported beside train())
 from swam_pipeline.model.transformer import SWAMTransformer
 
@@ -45,7 +47,10 @@ TRAIN_REPORT_FILE = "train_report.json"
 TRAINING_FORMAT = 5
 
 
-def make_scheduler(config: TrainConfig) -> DDPMScheduler:
+def make_scheduler(config: TrainConfig):
+    """The training scheduler: the pretrained model's (config.noise_schedule) or the DDPM schedule of the config."""
+    if config.noise_schedule:
+        return scheduler_from_config(config.noise_schedule)
     if config.prediction_type not in PREDICTION_TYPES:
         raise InputError(f"prediction type {config.prediction_type}", f"choose one of {', '.join(PREDICTION_TYPES)}")
     return DDPMScheduler(
@@ -116,8 +121,10 @@ def noise_batch(
     world_model: bool = False,
 ) -> Noised:
     """Noise a batch of segments at `timesteps` as training does (the random draws in a fixed order, from
-    `generator`)."""
-    frames = batch["target_rgb"].shape[1]
+    `generator`, a CPU generator: the same draws on every device, moved to the batch's)."""
+    frames, device = batch["target_rgb"].shape[1], batch["target_rgb"].device
+    timesteps = timesteps.to(device)
+    draw = lambda shape: torch.randn(shape, generator=generator).to(device)
     goal = None if world_model else batch["goal_rgb"]
     prior = {"rgb": model.frame_prior(batch["start_rgb"], goal, frames), "depth": None}
     clean = {
@@ -126,8 +133,8 @@ def noise_batch(
         "actions": model.standardize_actions(batch["actions"]),
     }
     noise = {
-        "rgb": torch.randn(batch["target_rgb"].shape, generator=generator),
-        "actions": torch.randn(batch["actions"].shape, generator=generator),
+        "rgb": draw(batch["target_rgb"].shape),
+        "actions": draw(batch["actions"].shape),
         "depth": None,
     }
     inputs = {
@@ -143,7 +150,7 @@ def noise_batch(
         "depth_condition": None,
     }
     if use_depth:
-        noise["depth"] = torch.randn(batch["target_depth"].shape, generator=generator)
+        noise["depth"] = draw(batch["target_depth"].shape)
         prior["depth"] = model.frame_prior(batch["start_depth"], batch["goal_depth"], frames)
         clean["depth"] = batch["target_depth"] if prior["depth"] is None else batch["target_depth"] - prior["depth"]
         inputs["noisy_depth"] = scheduler.add_noise(clean["depth"], noise["depth"], timesteps)
@@ -154,11 +161,12 @@ def noise_batch(
 def compute_losses(
     model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, config: TrainConfig, generator: torch.Generator
 ) -> dict[str, torch.Tensor]:
-    size = batch["target_rgb"].shape[0]
-    timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (size,), generator=generator)
+    size, device = batch["target_rgb"].shape[0], batch["target_rgb"].device
+    timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (size,), generator=generator).to(device)
     noised = noise_batch(model, scheduler, batch, timesteps, generator, config.use_depth, config.world_model)
     actions, noisy_actions = noised.clean["actions"], noised.inputs["noisy_actions"]
-    with torch.autocast(device_type="cuda" if actions.is_cuda else "cpu", dtype=torch.bfloat16, enabled=config.bf16):
+    zero = torch.zeros((), device=device)
+    with bf16_autocast(device, config.bf16):
         out = model(**noised.inputs)
         refined = None
         if config.use_vgar:
@@ -170,14 +178,12 @@ def compute_losses(
     target = functools.partial(diffusion_target, scheduler, timesteps=timesteps)
     losses = {"rgb": mse(out.rgb.float(), target(noised.clean["rgb"], noised.noise["rgb"]))}
     losses["actions"] = (
-        torch.zeros(()) if config.world_model else mse(out.actions.float(), target(actions, noised.noise["actions"]))
+        zero if config.world_model else mse(out.actions.float(), target(actions, noised.noise["actions"]))
     )
     losses["depth"] = (
-        mse(out.depth.float(), target(noised.clean["depth"], noised.noise["depth"]))
-        if config.use_depth
-        else torch.zeros(())
+        mse(out.depth.float(), target(noised.clean["depth"], noised.noise["depth"])) if config.use_depth else zero
     )
-    losses["vgar"] = mse(refined.float(), actions) if refined is not None else torch.zeros(())
+    losses["vgar"] = mse(refined.float(), actions) if refined is not None else zero
     if config.use_tsr:
         if refined is not None:
             clean = refined.float()
@@ -187,18 +193,23 @@ def compute_losses(
             model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"]
         )
     else:
-        losses["tsr"] = torch.zeros(())
-    losses["condition"] = torch.zeros(())
-    if config.condition_loss_weight and out.condition is not None and actions.shape[1] == model.config.horizon:
-        vectors, targets = out.condition[:, 0].float(), actions
+        losses["tsr"] = zero
+    losses["condition"] = zero
+    if config.condition_loss_weight and out.condition is not None:
+        # A horizon's actions with the goal they reach: a longer segment's goal lies beyond them.
+        vectors, targets = [], []
+        if actions.shape[1] == model.config.horizon:
+            vectors, targets = [out.condition[:, 0].float()], [actions]
         extra = batch.get("condition_batch")
         if extra is not None and extra["actions"].shape[1] == model.config.horizon:
-            extra_vectors = model.encode_conditions(
+            encoded = model.encode_conditions(
                 extra["start_rgb"], extra["goal_rgb"], extra["start_depth"], extra["goal_depth"]
             )
-            vectors = torch.cat([vectors, extra_vectors[:, 0].float()])
-            targets = torch.cat([targets, model.standardize_actions(extra["actions"])])
-        losses["condition"] = mse(model.condition_head(vectors).view(targets.shape), targets)
+            vectors.append(encoded[:, 0].float())
+            targets.append(model.standardize_actions(extra["actions"]))
+        if vectors:
+            targets = torch.cat(targets)
+            losses["condition"] = mse(model.condition_head(torch.cat(vectors)).view(targets.shape), targets)
     losses["total"] = (
         config.frame_loss_weight * (losses["rgb"] + losses["depth"])
         + config.action_loss_weight * losses["actions"]
@@ -209,7 +220,12 @@ def compute_losses(
     return losses
 
 
-def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
+def bf16_autocast(device: torch.device, enabled: bool):
+    """bf16 autocast on `device` when enabled (GPUs: much slower on CPUs without bf16 units), else nothing."""
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16) if enabled else contextlib.nullcontext()
+
+
+def step_generator(seed: int, step: int, rank: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, rank]).generate_state(1)[0]))
 
 
@@ -340,7 +356,8 @@ def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | Non
     if _comparable(saved) != _comparable(json.loads(json.dumps(asdict(config)))):
         return None
     # weights_only: the state holds tensors and numbers only, and nothing else may be unpickled.
-    state = torch.load(folder / STATE_FILE, weights_only=True)
+    # map_location: a checkpoint trained on a GPU resumes (or is found finished) on a machine without one.
+    state = torch.load(folder / STATE_FILE, weights_only=True, map_location="cpu")
     state.setdefault("total_steps", saved["steps"])
     state.setdefault("seconds", 0.0)
     return state
@@ -406,7 +423,12 @@ def train(
             "variable-length segments",
             "need rotary positions with interpolation (--variable-length sets rope_base_frames)",
         )
-    wrapped = torch.nn.parallel.DistributedDataParallel(model) if distributed else model
+    device = next(model.parameters()).device
+    wrapped = (
+        torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None)
+        if distributed
+        else model
+    )
     model.train()
     if budget is not None:
         config = dataclasses.replace(
@@ -418,16 +440,16 @@ def train(
         began = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
-        batch = data.batch(batch_rows(lengths, config, step, rank, world))
+        batch = data.batch(batch_rows(lengths, config, step, rank, world), device)
         if config.condition_loss_weight and config.condition_batch_size:
             extra_rows = torch.randint(
                 len(data),
                 (config.condition_batch_size // world,),
-                generator=_step_generator(config.seed + 1, step, rank),
+                generator=step_generator(config.seed + 1, step, rank),
             )
-            batch["condition_batch"] = data.ends(extra_rows)
+            batch["condition_batch"] = data.ends(extra_rows, device, steps=model.config.horizon)
         forward = _Forward(wrapped, model) if distributed else model
-        losses = compute_losses(forward, scheduler, batch, config, _step_generator(config.seed, step, rank))
+        losses = compute_losses(forward, scheduler, batch, config, step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
@@ -446,7 +468,7 @@ def train(
             )
         if budget is not None and (total := budget.record(step, elapsed)) is not None:
             if distributed:  # every rank takes rank 0's count
-                count = torch.tensor([total])
+                count = torch.tensor([total], device=device)  # NCCL broadcasts device tensors only
                 dist.broadcast(count, 0)
                 total = int(count)
             config = dataclasses.replace(config, steps=total)

@@ -46,6 +46,7 @@ from diffusers.models.embeddings import get_3d_rotary_pos_embed
 from diffusers.models.modeling_utils import ModelMixin
 from torch import nn
 
+from swam_pipeline.datasets.actions import standardize_actions, unstandardize_actions
 from swam_pipeline.model.vgar import VGAR
 
 # CogVideoXTransformer3DModel arguments a SWAM config carries over unchanged.
@@ -72,6 +73,7 @@ BACKBONE_KEYS = (
     "flip_sin_to_cos",
     "freq_shift",
     "patch_bias",
+    "use_learned_positional_embeddings",
 )
 STEP_CODE_DIM = 16
 FRAME_PRIORS = ("none", "blend")
@@ -139,6 +141,13 @@ class ConditionEncoder(nn.Module):
         return self.head(torch.cat([s, g, g - s, s * g], dim=1))[:, None]
 
 
+def learned_position_frames(config) -> int | None:
+    """The latent frames a CogVideoX config's learned positions (5b-I2V) exist for; None without them (any count)."""
+    if not config.get("use_learned_positional_embeddings"):
+        return None
+    return (config["sample_frames"] - 1) // config.get("temporal_compression_ratio", 4) + 1
+
+
 class SWAMTransformer(ModelMixin, ConfigMixin):
     r"""
     The joint world-action denoiser: CogVideoX's transformer over the frame latents (RGB and depth) and the
@@ -150,9 +159,10 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         sample_width, sample_height, sample_frames, patch_size, temporal_compression_ratio, activation_fn,
         timestep_activation_fn, norm_elementwise_affine, norm_eps, spatial_interpolation_scale,
         temporal_interpolation_scale,
-        use_rotary_positional_embeddings, flip_sin_to_cos, freq_shift, patch_bias:
+        use_rotary_positional_embeddings, flip_sin_to_cos, freq_shift, patch_bias, use_learned_positional_embeddings:
             passed unchanged to `CogVideoXTransformer3DModel` (see its documentation); `text_embed_dim` is the width of
-            the action tokens before the patch embedding's projection.
+            the action tokens before the patch embedding's projection. Learned positions (CogVideoX-5b-I2V) cover
+            exactly the sample's latent frames and size.
         horizon (`int`, defaults to 8): actions per plan (the action tokens). action_dim (`int`, defaults to 2):
         numbers per action (planar x, y deltas). use_depth (`bool`, defaults to `True`): diffuse depth latents beside
         RGB and take depth conditions. use_vgar (`bool`, defaults to `True`): build the VGAR module that refines the
@@ -198,6 +208,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         flip_sin_to_cos: bool = True,
         freq_shift: int = 0,
         patch_bias: bool = True,
+        use_learned_positional_embeddings: bool = False,
         horizon: int = 8,
         action_dim: int = 2,
         use_depth: bool = True,
@@ -285,15 +296,11 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
                 nn.init.zeros_(layer.bias)
 
     def standardize_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        mean = torch.as_tensor(self.config.action_mean, dtype=actions.dtype, device=actions.device)
-        return (actions - mean) / torch.as_tensor(self.config.action_std, dtype=actions.dtype, device=actions.device)
+        return standardize_actions(actions, self.config.action_mean, self.config.action_std)
 
     def unstandardize_actions(self, standardized: torch.Tensor) -> torch.Tensor:
         """Standardised actions (what the model diffuses and VGAR outputs) -> NWM-normalised ones."""
-        std = torch.as_tensor(self.config.action_std, dtype=standardized.dtype, device=standardized.device)
-        return standardized * std + torch.as_tensor(
-            self.config.action_mean, dtype=standardized.dtype, device=standardized.device
-        )
+        return unstandardize_actions(standardized, self.config.action_mean, self.config.action_std)
 
     @property
     def inner_dim(self) -> int:
@@ -408,6 +415,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             action_embeds = action_embeds + condition
             if self.condition_frames_proj is not None:
                 emb = emb + self.condition_frames_proj(condition[:, 0])
+        if self.config.use_learned_positional_embeddings:
+            self._check_learned_positions(frames, height, width)
         tokens = backbone.embedding_dropout(backbone.patch_embed(action_embeds, torch.cat(parts, dim=2)))
         horizon = noisy_actions.shape[1]
         action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
@@ -428,6 +437,22 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         )
         actions = self.action_proj_out(self.action_norm(action_tokens))
         return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens, condition)
+
+    @property
+    def learned_position_frames(self) -> int | None:
+        return learned_position_frames(self.config)
+
+    def _check_learned_positions(self, frames: int, height: int, width: int) -> None:
+        """Learned positions exist for the sample's grid only: diffusers would silently put sincos ones in their place
+        for another frame count, and refuses another size."""
+        config = self.config
+        expected = self.learned_position_frames
+        if (frames, height, width) != (expected, config.sample_height, config.sample_width):
+            raise ValueError(
+                f"this backbone's learned positional embeddings (CogVideoX-5b-I2V) cover {expected} latent frames "
+                f"({config.sample_frames} video frames) of {config.sample_height}x{config.sample_width} latents; got "
+                f"{frames} frames of {height}x{width}"
+            )
 
     def refine_actions(self, action_tokens: torch.Tensor, visual_tokens: torch.Tensor) -> torch.Tensor:
         """VGAR and the action head: clean standardised actions [B, N, 2] from the final-layer tokens."""

@@ -1,0 +1,71 @@
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import micro_run, random_latent_segments, small_world
+from stages.cli import main
+from swam_pipeline import channels
+from swam_pipeline.distill import DistillConfig, _run, distill, distillation_loss
+from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.model import SWAMTransformer
+from swam_pipeline.model.training import TRAIN_PRESETS, make_scheduler
+from swam_pipeline.planner import Planner
+from swam_pipeline.sampling import make_sampler
+
+SMALL = small_world()
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return micro_run(tmp_path_factory.mktemp("distill"), SMALL, "train")
+
+
+def test_the_student_learns_the_teachers_sampler():
+    """Trained through its one step, the student lands nearer the teacher's five-step result than the teacher's own
+    one step does."""
+    torch.manual_seed(0)
+    teacher = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    with torch.no_grad():
+        for parameter in teacher.parameters():
+            parameter.add_(0.05 * torch.randn_like(parameter))  # the zero-initialised heads too: a teacher that moves
+    scheduler = make_scheduler(dataclasses.replace(TRAIN_PRESETS["micro"], prediction_type="v_prediction"))
+    data = random_latent_segments()
+    config = DistillConfig(steps=40, batch_size=4, warmup_steps=2, learning_rate=1e-3, noise_scale=1.0)
+    batch = data.batch(torch.arange(4))
+    five, one = (make_sampler("ddim", scheduler, steps, "trailing") for steps in (5, 1))
+    target = _run(teacher, five, batch, config, seed=7, grad=False)
+    before = float(distillation_loss(teacher, _run(teacher, one, batch, config, seed=7, grad=False), target))
+    student, cost = distill(teacher, scheduler, data, config)
+    after = float(distillation_loss(student, _run(student, one, batch, config, seed=7, grad=False), target))
+    assert cost["steps"] == 40 and np.isfinite(cost["final_loss"])
+    assert after < 0.7 * before, (before, after)
+
+
+def test_swam_distill_writes_a_checkpoint_every_planner_loads(run_dir, capsys):
+    assert main(["distill", "--run-dir", str(run_dir), "--preset", "micro", "--threads", "1"]) == 0
+    student = run_dir / "ckpt_distilled"
+    info = json.loads((student / "planner.json").read_text())
+    assert info["sampling"]["steps"] == 1 and info["sampling"]["sampler"] == "ddim"
+    summary = json.loads((student / "distill_report.json").read_text())
+    assert len(summary["val_ate"]) == 3 and all(np.isfinite(v) for v in summary["val_ate"].values())
+
+    planner = Planner.from_pretrained(student)
+    assert planner.num_steps == 1
+    frame = np.full((*planner.image_size, 3), 90, np.uint8)
+    goal = np.roll(frame, 3, axis=1)
+    first, again = (planner.plan(frame, goal, seed=4, decode_frames=False) for _ in range(2))
+    np.testing.assert_array_equal(first.waypoints_units, again.waypoints_units)  # deterministic for a seed
+    assert not np.array_equal(first.waypoints_units, planner.plan(frame, goal, seed=5).waypoints_units)
+    capsys.readouterr()
+    assert main(["distill", "--run-dir", str(run_dir), "--preset", "micro"]) == 0
+    assert "ckpt_distilled is up to date" in capsys.readouterr().err
+
+    assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(student), "--force"]) == 0
+    samples = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
+    assert samples and all(s.steps == 1 for s in samples)
+    assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(student), "--steps", "2", "--force"]) == 0
+    samples = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
+    assert all(s.steps == 2 for s in samples)
