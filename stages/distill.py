@@ -36,7 +36,7 @@ from stages._common import (
 )
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.budget import PRESET_BUDGET_S
-from swam_pipeline.distill import DistillConfig, distill
+from swam_pipeline.distill import DistillConfig, distance_to_teacher, distill
 from swam_pipeline.errors import InputError
 from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
 from swam_pipeline.model.data import load_segments
@@ -103,15 +103,16 @@ def run(args: argparse.Namespace) -> int:
     with_steps = lambda model, steps: Planner(  # noqa: E731
         model, teacher.vae, teacher.training_scheduler, teacher.spacing, device=args.device, steps=steps, **sampling
     )
+    steps = f"{config.student_steps} step{'s' if config.student_steps > 1 else ''}"
     val_ate = {
         f"teacher, {config.teacher_steps} steps": mean_ate(plan_cached(teacher, val, rows), truth),
-        f"teacher, {config.student_steps} steps": mean_ate(
-            plan_cached(with_steps(teacher.model, config.student_steps), val, rows), truth
-        ),
-        f"student, {config.student_steps} steps": mean_ate(
-            plan_cached(with_steps(student, config.student_steps), val, rows), truth
-        ),
+        f"teacher, {steps}": mean_ate(plan_cached(with_steps(teacher.model, config.student_steps), val, rows), truth),
+        f"student, {steps}": mean_ate(plan_cached(with_steps(student, config.student_steps), val, rows), truth),
     }
+    # The whole result (frames, depth and actions), against the teacher's own from the same noise.
+    distance = distance_to_teacher(
+        teacher.model, student, teacher.training_scheduler, val.batch(torch.tensor(rows), args.device), config, 0
+    )
     info = json.loads((teacher_folder / PLANNER_FILE).read_text())
     info["sampling"] = {**sampling, "steps": config.student_steps}
     info["distilled_from"] = str(teacher_folder.resolve())
@@ -122,13 +123,23 @@ def run(args: argparse.Namespace) -> int:
         (staging / PLANNER_FILE).write_text(json.dumps(info, indent=2))
         (staging / DISTILL_REPORT).write_text(
             json.dumps(
-                {**cost, "config": dataclasses.asdict(config), "val_queries": len(rows), "val_ate": val_ate}, indent=2
+                {
+                    **cost,
+                    "config": dataclasses.asdict(config),
+                    "val_queries": len(rows),
+                    "val_ate": val_ate,
+                    f"val_distance_to_teacher_{config.teacher_steps}_steps": distance,
+                },
+                indent=2,
             )
         )
         stamp_folder(staging, NAME, settings, digest)
     report(
         NAME,
         f"wrote {output}: {cost['steps']} steps of {config.batch_size} in {cost['seconds']:.0f} s; val ATE on "
-        f"{len(rows)} queries: " + ", ".join(f"{name} {value:.3f}" for name, value in val_ate.items()),
+        f"{len(rows)} queries: "
+        + ", ".join(f"{name} {value:.3f}" for name, value in val_ate.items())
+        + f"; distance to the teacher's {config.teacher_steps}-step result in {steps}: teacher "
+        f"{distance['teacher']:.4f}, student {distance['student']:.4f}",
     )
     return 0

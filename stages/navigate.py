@@ -28,6 +28,7 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    add_device_argument,
     method_list,
     BASELINE_MODELS,
     CHECKPOINT,
@@ -122,6 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--methods", default=",".join(DEFAULT_METHODS), help=f"comma-separated, of {', '.join(METHODS)}"
     )
     parser.add_argument("--execute-waypoints", type=positive_int, default=1, help="plan waypoints driven per plan")
+    add_device_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -204,7 +206,7 @@ def navigation_document(split: str, spacing: float, settings: dict, results: dic
     }
 
 
-def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float) -> dict:
+def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float, device: str = "cpu") -> dict:
     """Each method's policy: (camera frame, goal image) -> 8 waypoints in waypoint units (the oracle also gets the
     pose)."""
     policies = {}
@@ -216,13 +218,13 @@ def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float) -> dict
 
             policies[method] = ConstantPolicy(_load_mean_path(run_dir / BASELINE_MODELS))
         elif method in ("gnm", "nomad"):
-            policies[method] = _baseline_policy(method, run_dir / BASELINE_MODELS)
+            policies[method] = _baseline_policy(method, run_dir / BASELINE_MODELS, device)
         elif method == "swam":
-            policies[method] = _swam_policy(run_dir / CHECKPOINT)
+            policies[method] = _swam_policy(run_dir / CHECKPOINT, device)
         elif method == "nwm_nomad_x16":
-            policies[method] = _nwm_policy(run_dir)
+            policies[method] = _nwm_policy(run_dir, device)
         elif method == "nwm_cem":
-            policies[method] = _cem_policy(run_dir)
+            policies[method] = _cem_policy(run_dir, device)
     return policies
 
 
@@ -237,11 +239,11 @@ class _Counter:
         return self.calls
 
 
-def _baseline_policy(method: str, models: pathlib.Path):
+def _baseline_policy(method: str, models: pathlib.Path, device: str = "cpu"):
     from stages.baselines import _load_model
     from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy
 
-    model = _load_model(GNMPolicy if method == "gnm" else NoMaDPolicy, models / method)
+    model = _load_model(GNMPolicy if method == "gnm" else NoMaDPolicy, models / method, device)
     size = tuple(model.config.image_size) if method == "gnm" else tuple(model.observation.config.image_size)
     counter = _Counter()
 
@@ -254,15 +256,15 @@ def _baseline_policy(method: str, models: pathlib.Path):
     return plan
 
 
-def _nwm_policy(run_dir: pathlib.Path):
+def _nwm_policy(run_dir: pathlib.Path, device: str = "cpu"):
     """nomad's 16 candidates (NoMaD's own temperature, as `swam baselines` ranks them) ranked by the run's world
     model: each candidate rolled out from the frame, the one whose last frame is nearest the goal (1 - SSIM)."""
     from stages.baselines import _load_model, _load_world_model
     from swam_pipeline.baselines import NoMaDPolicy
     from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
 
-    nomad = _load_model(NoMaDPolicy, run_dir / BASELINE_MODELS / "nomad")
-    world = _load_world_model(run_dir / WORLD_MODEL)
+    nomad = _load_model(NoMaDPolicy, run_dir / BASELINE_MODELS / "nomad", device)
+    world = _load_world_model(run_dir / WORLD_MODEL, device)
     planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=1.0)
     size = tuple(nomad.observation.config.image_size)
     counter = _Counter()
@@ -280,13 +282,13 @@ def _nwm_policy(run_dir: pathlib.Path):
     return plan
 
 
-def _cem_policy(run_dir: pathlib.Path):
+def _cem_policy(run_dir: pathlib.Path, device: str = "cpu"):
     """NWM's cross-entropy method over straight lines around the training paths' prior (the prior `swam baselines`
     fitted), rolled out by the run's world model from the frame and scored against the goal (1 - SSIM)."""
     from stages.baselines import _load_world_model, load_cem_prior
     from swam_pipeline.baselines.nwm import CEMPlanner, ssim_distance
 
-    world = _load_world_model(run_dir / WORLD_MODEL)
+    world = _load_world_model(run_dir / WORLD_MODEL, device)
     planner = CEMPlanner(world, *load_cem_prior(run_dir / BASELINE_MODELS), ssim_distance)
     counter = _Counter()
     size = world.image_size
@@ -295,10 +297,10 @@ def _cem_policy(run_dir: pathlib.Path):
     )
 
 
-def _swam_policy(checkpoint: pathlib.Path):
+def _swam_policy(checkpoint: pathlib.Path, device: str = "cpu"):
     from swam_pipeline.planner import Planner
 
-    planner = Planner.from_pretrained(checkpoint)
+    planner = Planner.from_pretrained(checkpoint, device=device)
     counter = _Counter()
     return lambda frame, goal: planner.plan(frame, goal, seed=counter.next(), decode_frames=False).waypoints_units
 
@@ -394,7 +396,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     spacing, scenes = episode_set.spacing, episode_set.scenes
-    policies = _policies(methods, args.run_dir, spacing)
+    policies = _policies(methods, args.run_dir, spacing, args.device)
     world = episode_world(episode_set.world, config)
     results, records, driven = {}, [], {}
     time_ns = EPISODE_GAP_NS  # the timeline starts one gap after zero (a zero stamp reads as unset)

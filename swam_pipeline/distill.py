@@ -58,7 +58,7 @@ class DistillConfig:
     seed: int = 0
 
 
-def _run(model, scheduler, batch: dict, config: DistillConfig, seed: int, grad: bool) -> Denoised:
+def run_sampler(model, scheduler, batch: dict, config: DistillConfig, seed: int, grad: bool = False) -> Denoised:
     use_depth = model.config.use_depth
     return denoise(
         model,
@@ -74,6 +74,27 @@ def _run(model, scheduler, batch: dict, config: DistillConfig, seed: int, grad: 
         final_tokens=False,
         grad=grad,
     )
+
+
+def distance_to_teacher(
+    teacher: SWAMTransformer,
+    student: SWAMTransformer,
+    training_scheduler,
+    batch: dict,
+    config: DistillConfig,
+    seed: int,
+) -> dict[str, float]:
+    """How far from the teacher's own result (its teacher_steps from the same noise) the teacher sampled in the
+    student's steps lands, and the student: the distillation loss of each, on `batch`."""
+    steps = {"teacher": config.teacher_steps, "student": config.student_steps}
+    samplers = {
+        name: make_sampler("ddim", training_scheduler, n, config.timestep_spacing) for name, n in steps.items()
+    }
+    target = run_sampler(teacher, samplers["teacher"], batch, config, seed)
+    return {
+        name: float(distillation_loss(teacher, run_sampler(model, samplers["student"], batch, config, seed), target))
+        for name, model in (("teacher", teacher), ("student", student))
+    }
 
 
 def distillation_loss(student: SWAMTransformer, student_out: Denoised, teacher_out: Denoised) -> torch.Tensor:
@@ -114,8 +135,8 @@ def distill(
         picks = torch.randint(len(rows), (config.batch_size,), generator=generator)
         batch = data.batch(rows[picks], device)
         noise_seed = int(torch.randint(2**31 - 1, (1,), generator=generator))
-        teacher_out = _run(teacher, teacher_sampler, batch, config, noise_seed, grad=False)
-        student_out = _run(student, student_sampler, batch, config, noise_seed, grad=True)
+        teacher_out = run_sampler(teacher, teacher_sampler, batch, config, noise_seed, grad=False)
+        student_out = run_sampler(student, student_sampler, batch, config, noise_seed, grad=True)
         loss = distillation_loss(student, student_out, teacher_out)
         loss_value = take_step(optimizer, loss, step, "distillation", student.parameters(), config.grad_clip)
         if on_step is not None:

@@ -8,7 +8,7 @@ import torch
 from conftest import micro_run, random_latent_segments, small_world
 from stages.cli import main
 from swam_pipeline import channels
-from swam_pipeline.distill import DistillConfig, _run, distill, distillation_loss
+from swam_pipeline.distill import DistillConfig, distill, distillation_loss, run_sampler
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model import SWAMTransformer
 from swam_pipeline.model.training import TRAIN_PRESETS, make_scheduler
@@ -36,10 +36,10 @@ def test_the_student_learns_the_teachers_sampler():
     config = DistillConfig(steps=40, batch_size=4, warmup_steps=2, learning_rate=1e-3, noise_scale=1.0)
     batch = data.batch(torch.arange(4))
     five, one = (make_sampler("ddim", scheduler, steps, "trailing") for steps in (5, 1))
-    target = _run(teacher, five, batch, config, seed=7, grad=False)
-    before = float(distillation_loss(teacher, _run(teacher, one, batch, config, seed=7, grad=False), target))
+    target = run_sampler(teacher, five, batch, config, seed=7, grad=False)
+    before = float(distillation_loss(teacher, run_sampler(teacher, one, batch, config, seed=7, grad=False), target))
     student, cost = distill(teacher, scheduler, data, config)
-    after = float(distillation_loss(student, _run(student, one, batch, config, seed=7, grad=False), target))
+    after = float(distillation_loss(student, run_sampler(student, one, batch, config, seed=7, grad=False), target))
     assert cost["steps"] == 40 and np.isfinite(cost["final_loss"])
     assert after < 0.7 * before, (before, after)
 
@@ -51,6 +51,7 @@ def test_swam_distill_writes_a_checkpoint_every_planner_loads(run_dir, capsys):
     assert info["sampling"]["steps"] == 1 and info["sampling"]["sampler"] == "ddim"
     summary = json.loads((student / "distill_report.json").read_text())
     assert len(summary["val_ate"]) == 3 and all(np.isfinite(v) for v in summary["val_ate"].values())
+    assert set(summary["val_distance_to_teacher_5_steps"]) == {"teacher", "student"}
 
     planner = Planner.from_pretrained(student)
     assert planner.num_steps == 1
