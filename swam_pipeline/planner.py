@@ -50,13 +50,19 @@ VGAR_TOKENS = "vgar_tokens"
 def sampling_defaults(checkpoint: str | pathlib.Path) -> dict:
     """The sampler a checkpoint plans with unless told otherwise: its planner.json's "sampling" (a distilled
     student's steps), else the planner's defaults."""
+    try:
+        info = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text())
+    except (OSError, ValueError):
+        info = {}
+    return _sampling_of(info)
+
+
+def _sampling_of(info) -> dict:
+    """planner.json's "sampling" over the planner's defaults."""
     defaults = dict(
         zip(SAMPLING_KEYS, (DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, DEFAULT_NOISE_SCALE))
     )
-    try:
-        own = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text()).get("sampling") or {}
-    except (OSError, ValueError, AttributeError):
-        own = {}
+    own = (info.get("sampling") if isinstance(info, dict) else None) or {}
     return {**defaults, **{key: value for key, value in own.items() if key in defaults}}
 
 
@@ -207,7 +213,7 @@ class Planner:
             kwargs["depth_backend"] = load_backend(
                 info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu")
             )
-        kwargs = {**sampling_defaults(checkpoint), **kwargs}
+        kwargs = {**_sampling_of(info), **kwargs}  # planner.json, read once above
         return cls(model, load_vae(vae or info["vae"]), scheduler, float(info["metric_waypoint_spacing"]), **kwargs)
 
     def estimate_depth(self, *rgb: np.ndarray) -> list[np.ndarray]:
