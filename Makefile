@@ -115,15 +115,18 @@ pipeline: setup
 # swam_oracle_depth is the full model on the dataset's true depth (its own depth labels and latents);
 # swam_no_condition_encoder the full model without the ConditionEncoder beside the transformer, and
 # condition_encoder_only that encoder trained alone as a regressor (what joint modelling adds to it), swam_blend_prior
-# the full model diffusing the frames' residual from the blend of start and goal latents instead of the latents.
+# the full model diffusing the frames' residual from the blend of start and goal latents instead of the latents,
+# swam_condition_tokens the full model whose action tokens read the ConditionEncoder's feature map through attention
+# instead of having its vector added.
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_blend_prior swam_distilled
+	swam_blend_prior swam_distilled swam_condition_tokens
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
 ablation_flags_swam_depth_tsr := --no-vgar
 ablation_flags_swam_no_condition_encoder := --no-condition-encoder
 ablation_flags_swam_blend_prior := --frame-prior blend
+ablation_flags_swam_condition_tokens := --condition-tokens encoder
 ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
 ablation_steps_swam_oracle_depth := 'depth --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth" --backend dataset' 'latents --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth"'
 ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(1)" --preset $(PRESET) $(BUDGET) $(ablation_flags_$(1))' \

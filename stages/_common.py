@@ -335,8 +335,15 @@ def add_device_argument(parser) -> None:
 
 def add_sampling_arguments(parser) -> None:
     """The sampler's settings; each defaults to the checkpoint's (a distilled student plans in its own steps)."""
-    from swam_pipeline.planner import DEFAULT_NOISE_SCALE, DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
-    from swam_pipeline.sampling import SAMPLERS, TIMESTEP_SPACINGS
+    from swam_pipeline.planner import (
+        DEFAULT_NOISE_SCALE,
+        DEFAULT_RANKING,
+        DEFAULT_SAMPLER,
+        DEFAULT_SAMPLES,
+        DEFAULT_STEPS,
+        DEFAULT_TIMESTEP_SPACING,
+    )
+    from swam_pipeline.sampling import RANKINGS, SAMPLERS, TIMESTEP_SPACINGS
 
     default = "default: the checkpoint's, {} unless it was distilled"
     parser.add_argument("--sampler", choices=SAMPLERS, help=default.format(DEFAULT_SAMPLER))
@@ -356,6 +363,19 @@ def add_sampling_arguments(parser) -> None:
         help="scale of the initial noise, the sampling temperature ("
         + default.format(DEFAULT_NOISE_SCALE)
         + ", chosen on val; 1 samples the model as the paper does)",
+    )
+    parser.add_argument(
+        "--samples",
+        type=positive_int,
+        help="samples drawn per query in one batch, the plan picked by --ranking ("
+        + default.format(DEFAULT_SAMPLES)
+        + ")",
+    )
+    parser.add_argument(
+        "--ranking",
+        choices=RANKINGS,
+        help="how the plan is picked among --samples: goal (predicted last frame nearest the goal) or medoid (path "
+        "nearest the others') (" + default.format(DEFAULT_RANKING) + ")",
     )
 
 

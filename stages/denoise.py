@@ -87,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
         "noise": "per query",
         "conditions": "from the RGB images",
     }
+    if sampling["samples"] > 1:  # one sample: the fingerprint of runs from before the option stays as it was
+        config |= {"samples": sampling["samples"], "ranking": sampling["ranking"]}
     digest = fingerprint(
         NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
     )

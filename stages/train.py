@@ -49,7 +49,8 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.model.schedules import pretrained_noise_schedule
 from swam_pipeline.model.init import cogvideox_config
-from swam_pipeline.model.transformer import FRAME_PRIORS, learned_position_frames
+from swam_pipeline.model.config import ACTION_TIMESTEP_SAMPLINGS
+from swam_pipeline.model.transformer import CONDITION_TOKENS, FRAME_PRIORS, learned_position_frames
 from swam_pipeline.planner import PLANNER_FILE
 from swam_pipeline.model.training import (
     TRAIN_PRESETS,
@@ -109,6 +110,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--pair-condition", action="store_true", help="every frame slot also carries the start and goal latents"
+    )
+    parser.add_argument(
+        "--condition-tokens",
+        choices=CONDITION_TOKENS,
+        help="start and goal also enter the action stream as clean tokens the action tokens attend to: patches (of "
+        "both latents) or encoder (the condition encoder's feature map, its vector no longer added; default: the "
+        "preset's)",
+    )
+    parser.add_argument(
+        "--action-timesteps",
+        choices=ACTION_TIMESTEP_SAMPLINGS,
+        help="the actions' noise level in training: shared (the frames'), uniform or high (drawn apart from the "
+        "frames', half of them in the top 30%% of the schedule; default: the preset's)",
     )
     parser.add_argument(
         "--condition-to-frames",
@@ -175,6 +189,10 @@ def config_from_args(args: argparse.Namespace):
             flags["vgar_stop_gradient"] = False
         if args.frame_prior:
             flags["frame_prior"] = args.frame_prior
+        if args.condition_tokens:
+            flags["condition_tokens"] = args.condition_tokens
+        if args.action_timesteps:
+            flags["action_timestep_sampling"] = args.action_timesteps
         flags.update({name: True for name in ("pair_condition", "condition_to_frames") if getattr(args, name)})
     if args.init_from and (schedule := pretrained_noise_schedule(args.init_from)) is not None:
         if args.prediction_type and args.prediction_type != schedule.get("prediction_type", "epsilon"):
@@ -224,6 +242,8 @@ def run(args: argparse.Namespace) -> int:
         "frame_loss_weight",
         "action_loss_weight",
         "noise_schedule",
+        "condition_tokens",
+        "action_timestep_sampling",
     ):
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed

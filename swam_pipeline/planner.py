@@ -28,7 +28,7 @@ from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.model.schedules import load_scheduler
 from swam_pipeline.model.training import CONFIG_FILE as TRAIN_CONFIG_FILE
 from swam_pipeline.model.transformer import SWAMTransformer
-from swam_pipeline.sampling import Denoised, denoise, make_sampler
+from swam_pipeline.sampling import RANKINGS, Denoised, denoise, make_sampler, sample_scores
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression
 
 PLANNER_FILE = "planner.json"
@@ -36,12 +36,14 @@ PLANNER_FILE = "planner.json"
 # each chosen on the val queries by bench/bench_samplers.py and bench/bench_temperature.py (README, "Planning").
 DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING = "ddim", 5, "trailing"
 DEFAULT_NOISE_SCALE = 0.25
+# Samples drawn per query, and how the plan is picked among them (sampling.RANKINGS); one sample needs no ranking.
+DEFAULT_SAMPLES, DEFAULT_RANKING = 1, "goal"
 # Where a plan's actions come from: the diffusion's own denoised actions, or VGAR's refinement of the final-layer
 # tokens (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of
 # three training runs at tiny (docs/results.md).
 ACTION_SOURCES = ("diffusion", "vgar")
 DEFAULT_ACTION_SOURCE = "diffusion"
-SAMPLING_KEYS = ("sampler", "steps", "timestep_spacing", "noise_scale")
+SAMPLING_KEYS = ("sampler", "steps", "timestep_spacing", "noise_scale", "samples", "ranking")
 # The part of a stored sample's time spent on the forward pass for VGAR's tokens: a plan pays it only with VGAR's
 # actions.
 VGAR_TOKENS = "vgar_tokens"
@@ -60,7 +62,17 @@ def sampling_defaults(checkpoint: str | pathlib.Path) -> dict:
 def _sampling_of(info) -> dict:
     """planner.json's "sampling" over the planner's defaults."""
     defaults = dict(
-        zip(SAMPLING_KEYS, (DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING, DEFAULT_NOISE_SCALE))
+        zip(
+            SAMPLING_KEYS,
+            (
+                DEFAULT_SAMPLER,
+                DEFAULT_STEPS,
+                DEFAULT_TIMESTEP_SPACING,
+                DEFAULT_NOISE_SCALE,
+                DEFAULT_SAMPLES,
+                DEFAULT_RANKING,
+            ),
+        )
     )
     own = (info.get("sampling") if isinstance(info, dict) else None) or {}
     return {**defaults, **{key: value for key, value in own.items() if key in defaults}}
@@ -118,6 +130,9 @@ class Planner:
         depth_backend (`DepthBackend`, *optional*): estimates start and goal depth from RGB; without one, a model
             that uses depth must be given it.
         action_source (`str`, defaults to `"diffusion"`): the plan's actions: the diffusion's own, or `"vgar"`'s.
+        samples (`int`, defaults to 1): samples drawn per plan, in one batch; the plan is the best under `ranking`.
+        ranking (`str`, defaults to `"goal"`): `"goal"` (the predicted last frame nearest the goal's latent) or
+            `"medoid"` (the path nearest the other samples' paths).
     """
 
     def __init__(
@@ -133,6 +148,8 @@ class Planner:
         timestep_spacing: str = DEFAULT_TIMESTEP_SPACING,
         depth_backend: DepthBackend | None = None,
         action_source: str = DEFAULT_ACTION_SOURCE,
+        samples: int = DEFAULT_SAMPLES,
+        ranking: str = DEFAULT_RANKING,
     ):
         if model.config.latent_channels != vae.config.latent_channels:
             raise InputError(
@@ -152,6 +169,11 @@ class Planner:
         if action_source not in ACTION_SOURCES:
             raise InputError(f"action source {action_source!r}", f"expected one of {', '.join(ACTION_SOURCES)}")
         self.action_source = action_source
+        if int(samples) < 1:
+            raise InputError(f"samples {samples}", "expected at least 1")
+        if ranking not in RANKINGS:
+            raise InputError(f"ranking {ranking!r}", f"expected one of {', '.join(RANKINGS)}")
+        self.samples, self.ranking = int(samples), ranking
         # Estimates start and goal depth from RGB; None, or a backend that reads shipped depth: depth must be given.
         self.depth_backend = (
             depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None
@@ -266,19 +288,26 @@ class Planner:
             )
         scheduler = self.make_sampler()
         generator = torch.Generator().manual_seed(int(seed))
-        return denoise(
+        conditions = [start_rgb, goal_rgb, start_depth, goal_depth]
+        if self.samples > 1:
+            conditions = [None if c is None else c.expand(self.samples, *c.shape[1:]) for c in conditions]
+        denoised = denoise(
             self.model,
             scheduler,
-            start_rgb,
-            goal_rgb,
-            start_depth,
-            goal_depth,
+            *conditions,
             self.latent_frames,
             8,
             generator,
             noise_scale=self.noise_scale,
             final_tokens=final_tokens,
         )
+        if self.samples == 1:
+            return denoised
+        began = time.perf_counter()
+        best = int(sample_scores(denoised, goal_rgb, self.ranking).argmin())
+        chosen = denoised.select(best)
+        chosen.seconds += time.perf_counter() - began
+        return chosen
 
     @torch.no_grad()
     def refine(

@@ -21,6 +21,10 @@ from swam_pipeline.model.schedules import COGVIDEOX_SCHEDULERS
 from swam_pipeline.model.transformer import SWAMTransformer
 
 SAMPLERS = ("ddpm", "ddim", "dpm++")
+# How a planner drawing several samples of one query picks the one it plans with: "goal", the sample whose predicted
+# last frame lies nearest the goal's latent (NWM ranks its candidates by the goal image, with a separate world model);
+# "medoid", the sample whose path lies nearest the others' (uses no frames: what ranking by frames must beat).
+RANKINGS = ("goal", "medoid")
 # diffusers' timestep spacings: with "leading", 5 DDIM steps of 1,000 start at t = 800, short of pure noise;
 # "trailing" starts at t = 999 (Lin et al. 2024, "Common diffusion noise schedules and sample steps are flawed").
 TIMESTEP_SPACINGS = ("leading", "trailing", "linspace")
@@ -74,6 +78,32 @@ class Denoised:
     action_tokens: torch.Tensor  # X_a [B, N, D]
     seconds: float  # the reverse process
     token_seconds: float = 0.0  # the forward pass for VGAR's tokens, after it
+
+    def select(self, index: int | slice) -> "Denoised":
+        """Sample `index` of the batch alone (a batch of 1), or the samples of a slice."""
+        rows = index if isinstance(index, slice) else slice(index, index + 1)
+        pick = lambda tensor: None if tensor is None else tensor[rows]
+        return Denoised(
+            pick(self.rgb),
+            pick(self.depth),
+            pick(self.actions),
+            pick(self.visual_tokens),
+            pick(self.action_tokens),
+            self.seconds,
+            self.token_seconds,
+        )
+
+
+def sample_scores(denoised: Denoised, goal_rgb: torch.Tensor, ranking: str) -> torch.Tensor:
+    """One score per sample of a query [K] (lower is better) under `ranking` (RANKINGS); goal_rgb [1, C, h, w]."""
+    if ranking == "goal":
+        return (denoised.rgb[:, -1] - goal_rgb).pow(2).flatten(1).mean(dim=1)
+    if ranking == "medoid":
+        from swam_pipeline.model.training import unnormalize
+
+        paths = unnormalize(denoised.actions.clamp(-1.0, 1.0)).cumsum(dim=1)
+        return (paths[:, None] - paths[None]).norm(dim=-1).mean(dim=-1).sum(dim=1)
+    raise InputError(f"ranking {ranking!r}", f"expected one of {', '.join(RANKINGS)}")
 
 
 def denoise(

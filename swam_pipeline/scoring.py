@@ -64,6 +64,8 @@ EXTRA_ABLATIONS = {
     "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the "
     "goal slot is then given)",
     "swam_distilled": "the full model distilled into one sampling step (`swam distill`): what the speed costs",
+    "swam_condition_tokens": "the full model whose action tokens read the ConditionEncoder's feature map as tokens "
+    "through attention instead of having its vector added",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}

@@ -31,13 +31,15 @@ def run_dir(tmp_path_factory):
     [
         ("bench_samplers", ["--settings", "ddim:2:leading", "ddim:2:trailing"]),
         ("bench_temperature", ["--scales", "0,1"]),
+        ("bench_ranking", ["--samples", "2", "--scales", "1", "--time-queries", "1"]),
     ],
 )
 def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, argv):
     bench = _bench(name)
     monkeypatch.setenv(HELD_OUT_ENV, "test")
     results = bench.main(["--run-dir", str(run_dir), *argv])
-    # bench_samplers scores each setting's plans twice: VGAR's actions and the diffusion's own
+    # bench_samplers scores each setting's plans twice: VGAR's actions and the diffusion's own; bench_ranking reports
+    # the ATEs and the timings
     assert len(results) == (4 if name == "bench_samplers" else 2) and all(
         value is not None for value in results.values()
     )

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -6,7 +7,9 @@ from diffusers import CogVideoXTransformer3DModel
 
 from conftest import ROOT
 from stages.cli import main
+from swam_pipeline.errors import InputError
 from swam_pipeline.model import SWAMTransformer, init_difference, swam_from_cogvideox
+from swam_pipeline.model.training import TRAIN_PRESETS, draw_action_timesteps
 from swam_pipeline.model.vgar import VGAR
 
 
@@ -280,3 +283,58 @@ def test_pair_condition_puts_start_and_goal_in_every_slot_and_condition_to_frame
         condition,
     )
     assert out.rgb.shape == (1, 8, 4, 8, 8) and torch.isfinite(out.rgb).all()
+
+
+@pytest.mark.parametrize("mode", ["patches", "encoder"])
+def test_condition_tokens_reach_the_actions_through_attention(mode):
+    torch.manual_seed(0)
+    config = {**SWAMTransformer.load_config_from_preset("micro"), "condition_tokens": mode, "use_vgar": False}
+    model = SWAMTransformer(**config).eval()
+    assert model.condition_positions.shape == (1, 16 if mode == "patches" else 4, 32)
+    for layer in (model.action_proj_out, model.condition_token_proj, model.condition_encoder.head[-1]):
+        assert not layer.weight.any()  # new modules start silent
+        torch.nn.init.normal_(layer.weight, std=0.2)
+    condition = SWAMTransformer.conditions(torch.randn(1, 4, 8, 8), torch.randn(1, 4, 8, 8), 8)
+    inputs = (torch.randn(1, 8, 4, 8, 8), condition, torch.randn(1, 8, 2), torch.tensor([999]))
+    with torch.no_grad():
+        out = model(*inputs, inputs[0], condition)
+        head = model.condition_encoder.head[-1]
+        head.weight.mul_(2.0)
+        doubled = model(*inputs, inputs[0], condition)
+        model.condition_token_proj.weight.zero_()
+        silent = model(*inputs, inputs[0], condition)
+    assert out.action_tokens.shape == (1, 8, 32)  # the condition tokens do not leave the backbone
+    assert not torch.allclose(out.actions, silent.actions, atol=1e-4)  # the tokens are read
+    if mode == "encoder":  # its pooled vector is computed for the encoder's own loss, never added to the actions
+        torch.testing.assert_close(out.actions, doubled.actions)
+        assert not torch.allclose(out.condition, doubled.condition)
+    else:
+        assert not torch.allclose(out.actions, doubled.actions, atol=1e-4)  # the vector is added as before
+
+
+def test_actions_noised_apart_from_the_frames_carry_their_own_timestep():
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], action_timestep_sampling="high")
+    draws = draw_action_timesteps(config, 1000, 4000, torch.Generator().manual_seed(0))
+    assert 0.6 < (draws >= 700).float().mean() < 0.7 and draws.min() < 700  # half high, half uniform
+    assert draw_action_timesteps(TRAIN_PRESETS["micro"], 1000, 4, torch.Generator()) is None
+    torch.manual_seed(0)
+    model = SWAMTransformer(
+        **{**SWAMTransformer.load_config_from_preset("micro"), **config.model_kwargs(), "use_vgar": False}
+    ).eval()
+    assert model.action_time_embed is not None and not model.action_time_embed[-1].weight.any()
+    torch.nn.init.normal_(model.action_time_embed[-1].weight, std=0.2)
+    torch.nn.init.normal_(model.action_proj_out.weight, std=0.2)
+    condition = SWAMTransformer.conditions(torch.randn(1, 4, 8, 8), torch.randn(1, 4, 8, 8), 8)
+    frames, actions = torch.randn(1, 8, 4, 8, 8), torch.randn(1, 8, 2)
+    with torch.no_grad():
+        shared = model(frames, condition, actions, torch.tensor([500]), frames, condition)
+        same = model(
+            frames, condition, actions, torch.tensor([500]), frames, condition, action_timestep=torch.tensor([500])
+        )
+        apart = model(
+            frames, condition, actions, torch.tensor([500]), frames, condition, action_timestep=torch.tensor([950])
+        )
+    torch.testing.assert_close(shared.actions, same.actions)  # sampling: one timestep for both
+    assert not torch.allclose(shared.actions, apart.actions, atol=1e-4)
+    with pytest.raises(InputError, match="action timestep sampling"):
+        dataclasses.replace(config, action_timestep_sampling="late")

@@ -1,14 +1,20 @@
+import json
+import shutil
+
 import numpy as np
 import pytest
+import torch
 
 from conftest import micro_run, small_world
+from stages._common import STAGE_METADATA
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.planner import Planner
-from swam_pipeline.sampling import query_seed
+from swam_pipeline.model.data import load_segments
+from swam_pipeline.sampling import RANKINGS, denoise, query_seed, sample_scores
 
 SMALL = small_world(test_trajectories=2, queries=3)
 
@@ -78,9 +84,45 @@ def test_planner_api_agrees_with_the_stages(run_dir):
         without_estimator.plan(images[start], images[goal])
 
 
-def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, capsys):
-    import shutil
+@pytest.mark.parametrize("ranking", RANKINGS)
+def test_a_planner_with_several_samples_plans_with_the_one_its_ranking_picks(run_dir, ranking):
+    segments = load_segments(ChannelReader(run_dir / "03_latents.mcap"), "test")
+    batch = segments.batch(torch.tensor([0]))
+    ends = [batch[key] for key in ("start_rgb", "goal_rgb", "start_depth", "goal_depth")]
+    planner = Planner.from_pretrained(run_dir / "ckpt", steps=4, noise_scale=1.0, samples=3, ranking=ranking)
+    chosen = planner.denoise_latents(*ends, seed=7)
+    planner.samples = 1
+    assert torch.equal(planner.denoise_latents(*ends, seed=7).actions, planner.denoise_latents(*ends, seed=7).actions)
+    # The three samples as one batch from the same seed: the plan is the one the ranking scores lowest.
+    every = denoise(
+        planner.model,
+        planner.make_sampler(),
+        *[e.expand(3, *e.shape[1:]) for e in ends],
+        planner.latent_frames,
+        8,
+        torch.Generator().manual_seed(7),
+        noise_scale=1.0,
+    )
+    scores = sample_scores(every, batch["goal_rgb"], ranking)
+    assert len(set(scores.tolist())) == 3, "distinct samples"
+    torch.testing.assert_close(chosen.actions, every.actions[int(scores.argmin())][None])
+    torch.testing.assert_close(chosen.rgb, every.rgb[int(scores.argmin())][None])
+    with pytest.raises(InputError, match="ranking"):
+        Planner.from_pretrained(run_dir / "ckpt", ranking="best")
 
+
+def test_denoise_plans_with_several_samples_when_asked(run_dir, tmp_path):
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    before = [r.message.actions for r in ChannelReader(copy / "04_denoised.mcap").messages([channels.DENOISED.topic])]
+    assert main(["denoise", "--run-dir", str(copy), "--steps", "4", "--samples", "3", "--noise-scale", "1"]) == 0
+    after = [r.message for r in ChannelReader(copy / "04_denoised.mcap").messages([channels.DENOISED.topic])]
+    assert len(after) == len(before) and [a.actions for a in after] != before
+    config = json.loads(ChannelReader(copy / "04_denoised.mcap").metadata(STAGE_METADATA)["config"])
+    assert (config["samples"], config["ranking"]) == (3, "goal")
+
+
+def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, capsys):
     broken = tmp_path / "ckpt"
     shutil.copytree(run_dir / "ckpt", broken)
     (broken / "model" / "diffusion_pytorch_model.safetensors").write_bytes(b"not safetensors")

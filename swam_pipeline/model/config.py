@@ -7,6 +7,10 @@ from dataclasses import dataclass
 from swam_pipeline.errors import InputError
 
 PREDICTION_TYPES = ("epsilon", "v_prediction")
+# The actions' noise level in training: the frames' own ("shared", the paper's single timestep), drawn on its own
+# uniformly ("uniform"), or on its own with half the draws in the top 30 % of the schedule ("high"), where the
+# actions are decided from start and goal alone. Sampling always runs both at one timestep.
+ACTION_TIMESTEP_SAMPLINGS = ("shared", "uniform", "high")
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,10 @@ class TrainConfig:
             `"blend"` their residual from the blend of the start and goal latents.
         condition_to_frames (`bool`, defaults to `False`): `SWAMTransformer.condition_to_frames`.
         pair_condition (`bool`, defaults to `False`): `SWAMTransformer.pair_condition`.
+        condition_tokens (`str`, defaults to `"none"`): `SWAMTransformer.condition_tokens`.
+        action_timestep_sampling (`str`, defaults to `"shared"`): the actions' noise level in training
+            (`ACTION_TIMESTEP_SAMPLINGS`); other than "shared", the model gets an embedding of the actions' own
+            timestep (`SWAMTransformer.action_time_embedding`).
         frame_loss_weight, action_loss_weight (`float`, default 1.0): weights of the frames' (RGB and depth) and the
             actions' diffusion losses in the total.
     """
@@ -88,6 +96,8 @@ class TrainConfig:
     frame_prior: str = "none"
     condition_to_frames: bool = False
     pair_condition: bool = False
+    condition_tokens: str = "none"
+    action_timestep_sampling: str = "shared"
     frame_loss_weight: float = 1.0
     action_loss_weight: float = 1.0
     noise_schedule: dict | None = None
@@ -95,6 +105,11 @@ class TrainConfig:
     def __post_init__(self):
         if self.world_model and (self.use_tsr or self.use_vgar):
             raise InputError("world model", "has no actions to regularise or refine: train it without TSR and VGAR")
+        if self.action_timestep_sampling not in ACTION_TIMESTEP_SAMPLINGS:
+            raise InputError(
+                f"action timestep sampling {self.action_timestep_sampling!r}",
+                f"choose one of {', '.join(ACTION_TIMESTEP_SAMPLINGS)}",
+            )
 
     def model_kwargs(self) -> dict:
         kwargs = {
@@ -103,6 +118,8 @@ class TrainConfig:
             "rope_base_frames": self.rope_base_frames,
             "frame_prior": self.frame_prior,
             "pair_condition": self.pair_condition,
+            "condition_tokens": "none" if self.world_model else self.condition_tokens,
+            "action_time_embedding": self.action_timestep_sampling != "shared" and not self.world_model,
             "condition_to_frames": self.condition_to_frames and self.use_condition_encoder and not self.world_model,
         }
         return {**kwargs, "condition_width": 0} if self.world_model or not self.use_condition_encoder else kwargs

@@ -105,6 +105,7 @@ class Noised:
     clean: dict[str, torch.Tensor | None]  # rgb, depth, actions
     noise: dict[str, torch.Tensor | None]
     prior: dict[str, torch.Tensor | None]
+    action_timesteps: torch.Tensor | None = None  # the actions' own, where they are noised apart from the frames
 
     def latents(self, name: str, diffused: torch.Tensor) -> torch.Tensor:
         """A clean estimate of the diffused `name` ("rgb", "depth") as latents, the prior added back."""
@@ -119,11 +120,15 @@ def noise_batch(
     generator: torch.Generator,
     use_depth: bool,
     world_model: bool = False,
+    action_timesteps: torch.Tensor | None = None,
 ) -> Noised:
-    """Noise a batch of segments at `timesteps` as training does (the random draws in a fixed order, from
-    `generator`, a CPU generator: the same draws on every device, moved to the batch's)."""
+    """Noise a batch of segments at `timesteps` (the actions at `action_timesteps` where given) as training does (the
+    random draws in a fixed order, from `generator`, a CPU generator: the same draws on every device, moved to the
+    batch's)."""
     frames, device = batch["target_rgb"].shape[1], batch["target_rgb"].device
     timesteps = timesteps.to(device)
+    own_timesteps = action_timesteps is not None
+    action_timesteps = action_timesteps.to(device) if own_timesteps else timesteps
     draw = lambda shape: torch.randn(shape, generator=generator).to(device)
     goal = None if world_model else batch["goal_rgb"]
     prior = {"rgb": model.frame_prior(batch["start_rgb"], goal, frames), "depth": None}
@@ -144,8 +149,9 @@ def noise_batch(
         ),
         "noisy_actions": clean["actions"]
         if world_model
-        else scheduler.add_noise(clean["actions"], noise["actions"], timesteps),
+        else scheduler.add_noise(clean["actions"], noise["actions"], action_timesteps),
         "timestep": timesteps,
+        **({"action_timestep": action_timesteps} if own_timesteps else {}),
         "noisy_depth": None,
         "depth_condition": None,
     }
@@ -155,7 +161,7 @@ def noise_batch(
         clean["depth"] = batch["target_depth"] if prior["depth"] is None else batch["target_depth"] - prior["depth"]
         inputs["noisy_depth"] = scheduler.add_noise(clean["depth"], noise["depth"], timesteps)
         inputs["depth_condition"] = model.conditions(batch["start_depth"], batch["goal_depth"], frames)
-    return Noised(timesteps, inputs, clean, noise, prior)
+    return Noised(timesteps, inputs, clean, noise, prior, action_timesteps)
 
 
 def compute_losses(
@@ -163,7 +169,11 @@ def compute_losses(
 ) -> dict[str, torch.Tensor]:
     size, device = batch["target_rgb"].shape[0], batch["target_rgb"].device
     timesteps = torch.randint(0, scheduler.config.num_train_timesteps, (size,), generator=generator).to(device)
-    noised = noise_batch(model, scheduler, batch, timesteps, generator, config.use_depth, config.world_model)
+    action_timesteps = draw_action_timesteps(config, scheduler.config.num_train_timesteps, size, generator)
+    noised = noise_batch(
+        model, scheduler, batch, timesteps, generator, config.use_depth, config.world_model, action_timesteps
+    )
+    action_t = noised.action_timesteps
     actions, noisy_actions = noised.clean["actions"], noised.inputs["noisy_actions"]
     zero = torch.zeros((), device=device)
     with bf16_autocast(device, config.bf16):
@@ -178,7 +188,9 @@ def compute_losses(
     target = functools.partial(diffusion_target, scheduler, timesteps=timesteps)
     losses = {"rgb": mse(out.rgb.float(), target(noised.clean["rgb"], noised.noise["rgb"]))}
     losses["actions"] = (
-        zero if config.world_model else mse(out.actions.float(), target(actions, noised.noise["actions"]))
+        zero
+        if config.world_model
+        else mse(out.actions.float(), diffusion_target(scheduler, actions, noised.noise["actions"], action_t))
     )
     losses["depth"] = (
         mse(out.depth.float(), target(noised.clean["depth"], noised.noise["depth"])) if config.use_depth else zero
@@ -188,7 +200,7 @@ def compute_losses(
         if refined is not None:
             clean = refined.float()
         else:
-            clean = clean_estimate(scheduler, noisy_actions, out.actions.float(), timesteps)
+            clean = clean_estimate(scheduler, noisy_actions, out.actions.float(), action_t)
         losses["tsr"] = trajectory_scale_loss(
             model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"]
         )
@@ -218,6 +230,19 @@ def compute_losses(
         + config.condition_loss_weight * losses["condition"]
     )
     return losses
+
+
+def draw_action_timesteps(
+    config: TrainConfig, num_timesteps: int, size: int, generator: torch.Generator
+) -> torch.Tensor | None:
+    """The actions' own timesteps [size] under `config.action_timestep_sampling`; None: they share the frames'."""
+    if config.action_timestep_sampling == "shared" or config.world_model:
+        return None
+    uniform = torch.randint(0, num_timesteps, (size,), generator=generator)
+    if config.action_timestep_sampling == "uniform":
+        return uniform
+    high = torch.randint(int(0.7 * num_timesteps), num_timesteps, (size,), generator=generator)
+    return torch.where(torch.rand(size, generator=generator) < 0.5, high, uniform)
 
 
 def bf16_autocast(device: torch.device, enabled: bool):

@@ -18,7 +18,8 @@ two images) adds one vector to every action token (one for all, so any horizon w
 leaves open how its action tokens read the conditions; measured on the tiny world, a from-scratch
 4-layer transformer never learned to (start/goal swapped: actions moved by < 1 %; the posterior mean
 at t = T stayed the mean path), while this encoder alone, trained as a regressor on the same
-latents, beats the pixel GNM.
+latents, beats the pixel GNM. With `condition_tokens="encoder"` the encoder's feature map before pooling enters the
+action stream as clean tokens instead, and the action tokens read it through attention (docs/model.md).
 
 The frames may be diffused relative to a prior (`frame_prior="blend"`; the `swam_blend_prior` ablation): the
 target of frame k of F is its latent minus the blend (1 - k/F) start + (k/F) goal, so the goal slot's
@@ -77,6 +78,8 @@ BACKBONE_KEYS = (
 )
 STEP_CODE_DIM = 16
 FRAME_PRIORS = ("none", "blend")
+# How the start and goal latents enter the action stream as clean tokens (SWAMTransformer.condition_tokens).
+CONDITION_TOKENS = ("none", "patches", "encoder")
 
 
 def get_resize_crop_region_for_grid(
@@ -135,10 +138,14 @@ class ConditionEncoder(nn.Module):
             nn.Linear(hidden, out_dim),
         )
 
-    def forward(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    def feature_map(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The compared start and goal features before pooling [B, width, h/4, w/4]."""
         features = self.encoder(torch.cat([start, goal]))
         s, g = features.chunk(2)
-        return self.head(torch.cat([s, g, g - s, s * g], dim=1))[:, None]
+        return self.head[:2](torch.cat([s, g, g - s, s * g], dim=1))
+
+    def forward(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.head[2:](self.feature_map(start, goal))[:, None]
 
 
 def learned_position_frames(config) -> int | None:
@@ -178,6 +185,15 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         frame_prior (`str`, defaults to `"none"`): what the frames are diffused relative to: `"none"` (the latents) or
             `"blend"` (their residual from the linear blend of start and goal latents; see `frame_prior()`).
         pair_condition (`bool`, defaults to `False`): every frame slot also carries the start and goal latents.
+        condition_tokens (`str`, defaults to `"none"`): the start and goal also enter the action stream as clean
+            tokens with learned positions, which the action tokens attend to (the paper's "one unified token sequence
+            that contains conditions"): `"patches"`, one token per patch position holding that patch of both latents
+            (RGB and depth); `"encoder"`, one per position of the `ConditionEncoder`'s compared feature map before
+            pooling, whose pooled vector then is not added to the action tokens (the transformer reads the map; the
+            vector is still returned for the encoder's own regression loss, `TrainConfig.condition_loss_weight`).
+        action_time_embedding (`bool`, defaults to `False`): the action tokens also get an embedding of their own
+            noise level (`forward(action_timestep=...)`), so that training can noise the actions apart from the
+            frames (`TrainConfig.action_timestep_sampling`).
     """
 
     _supports_gradient_checkpointing = True
@@ -235,10 +251,16 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         # token holds start and goal at its own place, as GNM stacks its two images, for the frame and action tokens to
         # compare.
         pair_condition: bool = False,
+        condition_tokens: str = "none",
+        action_time_embedding: bool = False,
     ):
         super().__init__()
         if frame_prior not in FRAME_PRIORS:
             raise ValueError(f"frame_prior {frame_prior!r}: expected one of {', '.join(FRAME_PRIORS)}")
+        if condition_tokens not in CONDITION_TOKENS:
+            raise ValueError(f"condition_tokens {condition_tokens!r}: expected one of {', '.join(CONDITION_TOKENS)}")
+        if condition_tokens == "encoder" and not condition_width:
+            raise ValueError("condition_tokens 'encoder' needs a ConditionEncoder (condition_width > 0)")
         streams = (4 if use_depth else 2) * (2 if pair_condition else 1)
         self.backbone = CogVideoXTransformer3DModel(
             in_channels=streams * latent_channels,
@@ -266,6 +288,19 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         self.condition_frames_proj = (
             nn.Linear(text_embed_dim, time_embed_dim) if condition_width and condition_to_frames else None
         )
+        self.condition_token_proj = self.condition_positions = None
+        if condition_tokens != "none":
+            ends = 2 * latent_channels * (2 if use_depth else 1)
+            reduction = patch_size if condition_tokens == "patches" else 4
+            features = ends * patch_size * patch_size if condition_tokens == "patches" else condition_width
+            self.condition_token_proj = nn.Linear(features, inner)
+            grid = (sample_height // reduction) * (sample_width // reduction)
+            self.condition_positions = nn.Parameter(torch.randn(1, grid, inner) * 0.02)
+        self.action_time_embed = (
+            nn.Sequential(nn.Linear(inner, inner), nn.SiLU(), nn.Linear(inner, text_embed_dim))
+            if action_time_embedding
+            else None
+        )
         self.gradient_checkpointing = False
         self.zero_new_outputs()
 
@@ -290,6 +325,8 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             self.action_proj_out,
             encoder_out,
             self.condition_frames_proj,
+            self.condition_token_proj,
+            None if self.action_time_embed is None else self.action_time_embed[-1],
         ):
             if layer is not None:
                 nn.init.zeros_(layer.weight)
@@ -381,6 +418,25 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             start_rgb, goal_rgb = torch.cat([start_rgb, start_depth], dim=1), torch.cat([goal_rgb, goal_depth], dim=1)
         return self.condition_encoder(start_rgb, goal_rgb)
 
+    def condition_patches(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Start and goal latents [B, S, h, w] -> [B, 2S p p, h/p, w/p]: each patch of both, as one feature vector."""
+        p = self.config.patch_size
+        ends = torch.cat([start, goal], dim=1)
+        batch, channels, height, width = ends.shape
+        patches = ends.reshape(batch, channels, height // p, p, width // p, p).permute(0, 1, 3, 5, 2, 4)
+        return patches.reshape(batch, channels * p * p, height // p, width // p)
+
+    def condition_sequence(self, features: torch.Tensor) -> torch.Tensor:
+        """A feature map of the conditions [B, E, H, W] -> clean condition tokens [B, H W, D] with learned
+        positions."""
+        tokens = self.condition_token_proj(features.flatten(2).transpose(1, 2))
+        if tokens.shape[1] != self.condition_positions.shape[1]:
+            raise ValueError(
+                f"condition tokens have learned positions for {self.condition_positions.shape[1]} positions (the "
+                f"{self.config.sample_height}x{self.config.sample_width} latents); got {tokens.shape[1]}"
+            )
+        return tokens + self.condition_positions.to(tokens.dtype)
+
     def embed_actions(self, noisy_actions: torch.Tensor) -> torch.Tensor:
         code = step_code(noisy_actions.shape[1], noisy_actions.device).to(noisy_actions.dtype)
         return self.action_embedding(torch.cat([noisy_actions, code.expand(noisy_actions.shape[0], -1, -1)], dim=-1))
@@ -394,6 +450,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         noisy_depth: torch.Tensor | None = None,
         depth_condition: torch.Tensor | None = None,
         image_rotary_emb=None,
+        action_timestep: torch.Tensor | None = None,
     ) -> SWAMOutput:
         backbone = self.backbone
         batch, frames, _, height, width = noisy_rgb.shape
@@ -409,17 +466,37 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
 
         emb = backbone.time_embedding(backbone.time_proj(timestep).to(noisy_rgb.dtype), None)
         action_embeds, condition = self.embed_actions(noisy_actions), None
-        if self.condition_encoder is not None:
-            depth_ends = (depth_condition[:, 0], depth_condition[:, -1]) if self.config.use_depth else (None, None)
-            condition = self.encode_conditions(rgb_condition[:, 0], rgb_condition[:, -1], *depth_ends)
+        if self.action_time_embed is not None:
+            own = timestep if action_timestep is None else action_timestep
+            action_embeds = (
+                action_embeds + self.action_time_embed(backbone.time_proj(own).to(noisy_rgb.dtype))[:, None]
+            )
+        start, goal = rgb_condition[:, 0], rgb_condition[:, -1]
+        if self.config.use_depth:
+            start, goal = (
+                torch.cat([start, depth_condition[:, 0]], dim=1),
+                torch.cat([goal, depth_condition[:, -1]], dim=1),
+            )
+        condition_tokens = None
+        if self.config.condition_tokens == "encoder":
+            # The pooled vector is returned for the encoder's own regression loss only: the action tokens read the map.
+            features = self.condition_encoder.feature_map(start, goal)
+            condition = self.condition_encoder.head[2:](features)[:, None]
+            condition_tokens = self.condition_sequence(features)
+        elif self.condition_encoder is not None:
+            condition = self.condition_encoder(start, goal)
             action_embeds = action_embeds + condition
             if self.condition_frames_proj is not None:
                 emb = emb + self.condition_frames_proj(condition[:, 0])
+        if self.config.condition_tokens == "patches":
+            condition_tokens = self.condition_sequence(self.condition_patches(start, goal))
         if self.config.use_learned_positional_embeddings:
             self._check_learned_positions(frames, height, width)
         tokens = backbone.embedding_dropout(backbone.patch_embed(action_embeds, torch.cat(parts, dim=2)))
         horizon = noisy_actions.shape[1]
         action_tokens, visual_tokens = tokens[:, :horizon], tokens[:, horizon:]
+        if condition_tokens is not None:
+            action_tokens = torch.cat([action_tokens, condition_tokens], dim=1)
         for block in backbone.transformer_blocks:
             if torch.is_grad_enabled() and self.gradient_checkpointing:
                 visual_tokens, action_tokens = self._gradient_checkpointing_func(
@@ -435,6 +512,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             if self.config.use_depth
             else None
         )
+        action_tokens = action_tokens[:, :horizon]
         actions = self.action_proj_out(self.action_norm(action_tokens))
         return SWAMOutput(rgb, depth, actions, visual_tokens, action_tokens, condition)
 
