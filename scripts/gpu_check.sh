@@ -21,4 +21,6 @@ $PY -m pytest -m gpu -q -rs -p no:cacheprovider tests/test_devices.py 2>&1 | tai
 $PY bench/bench_train.py --presets micro tiny --steps 20 --device cuda 2>&1 | tail -5 > "$OUT/bench_train_cuda.txt"
 $PY bench/bench_train.py --presets tiny --steps 20 --device cuda --bf16 2>&1 | tail -5 > "$OUT/bench_train_cuda_bf16.txt"
 $PY bench/bench_plan.py --preset tiny --repeats 5 --device cuda 2>&1 | tail -20 > "$OUT/bench_plan_cuda.txt"
+# Last, as it may take minutes: one training step of each memory-table row, measured (README's table is computed).
+timeout 240 $PY bench/bench_memory.py --measure 2>&1 | tail -20 > "$OUT/bench_memory_cuda.txt"
 tail -n +1 "$OUT"/*.txt

@@ -50,6 +50,7 @@ from swam_pipeline.model.data import load_segments
 from swam_pipeline.model.schedules import pretrained_noise_schedule
 from swam_pipeline.model.init import cogvideox_config
 from swam_pipeline.model.config import ACTION_TIMESTEP_SAMPLINGS
+from swam_pipeline.model.lora import FROZEN_DTYPES
 from swam_pipeline.model.transformer import CONDITION_TOKENS, FRAME_PRIORS, learned_position_frames
 from swam_pipeline.planner import PLANNER_FILE
 from swam_pipeline.model.training import (
@@ -152,6 +153,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)"
     )
     parser.add_argument("--gradient-checkpointing", action="store_true")
+    parser.add_argument(
+        "--lora-rank",
+        type=positive_int,
+        help="with --init-from: train LoRA adapters of this rank on the pretrained blocks (peft), the rest of the "
+        "backbone frozen, SWAM's own modules in full (docs/training.md)",
+    )
+    parser.add_argument(
+        "--lora-alpha", type=positive_float, help="the adapters' scale is alpha / rank (default: rank)"
+    )
+    parser.add_argument(
+        "--frozen-dtype",
+        choices=FROZEN_DTYPES,
+        help="dtype of the frozen pretrained weights under --lora-rank (bfloat16 halves them on a GPU; default: "
+        "float32)",
+    )
     parser.add_argument("--checkpoint-every", type=positive_int)
     parser.add_argument(
         "--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)"
@@ -178,6 +194,11 @@ def config_from_args(args: argparse.Namespace):
     elif args.steps is not None:
         overrides["budget_s"] = 0.0
     flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
+    for name in ("lora_rank", "lora_alpha", "frozen_dtype"):
+        if getattr(args, name) is not None:
+            flags[name] = getattr(args, name)
+    if (args.lora_alpha or args.frozen_dtype) and not args.lora_rank:
+        raise InputError("--lora-alpha/--frozen-dtype", "apply to LoRA fine-tuning: give --lora-rank")
     if not args.world_model:
         flags.update(
             use_depth=not args.no_depth,
@@ -244,6 +265,9 @@ def run(args: argparse.Namespace) -> int:
         "noise_schedule",
         "condition_tokens",
         "action_timestep_sampling",
+        "lora_rank",
+        "lora_alpha",
+        "frozen_dtype",
     ):
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
@@ -270,6 +294,7 @@ def run(args: argparse.Namespace) -> int:
                 f"latent cache's segments have {', '.join(map(str, sorted(frames)))}: use CogVideoX-5b or -2b, whose "
                 "positions fit any frame count",
             )
+    torch.manual_seed(config.seed)  # the modules CogVideoX lacks are drawn from the seed, whatever ran before
     initial = (
         swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs(), **stats)
         if args.init_from

@@ -104,3 +104,13 @@ def test_a_training_budget_sets_the_steps_and_a_resumed_run_keeps_them(tmp_path)
         main(["train", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--budget-minutes", "0.02"]) == 0
     )  # up to date
     assert json.loads((run / "ckpt" / "train_report.json").read_text())["steps"] == trained["steps"]
+
+
+def test_the_memory_bench_computes_the_table_from_the_published_configs():
+    rows = _bench("bench_memory").main(["--lora-rank", "8"])
+    assert [row["model"] for row in rows] == ["CogVideoX-2b"] * 3 + ["CogVideoX-5b"] * 3
+    full, checkpointed, lora = rows[3:]
+    assert 5_000 < full["parameters_m"] < 6_000  # CogVideoX-5b and SWAM's modules
+    assert full["states_gib"] == checkpointed["states_gib"] > 80  # fp32 weights, gradients and Adam: 16 bytes each
+    assert lora["states_gib"] < full["states_gib"] / 5 and lora["trained_m"] < full["parameters_m"] / 10
+    assert checkpointed["activations_gib"] < full["activations_gib"]

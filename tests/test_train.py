@@ -1,3 +1,5 @@
+import copy
+import dataclasses
 import json
 import os
 import signal
@@ -14,6 +16,7 @@ from conftest import ROOT, small_world
 from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
+from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model import SWAMTransformer
 from swam_pipeline.model.training import TRAIN_PRESETS, trajectory_scale_loss
@@ -423,3 +426,74 @@ def test_a_budget_counts_steps_from_the_typical_step_not_one_slow_one():
         counts[:-1] == [None] * (len(durations) - 1) and counts[-1] == 100
     )  # 10 s / 0.1 s; the mean would have given 40
     assert budget.record(len(durations), 0.1) is None  # fixed once measured
+
+
+def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_path):
+    from diffusers import CogVideoXTransformer3DModel
+
+    from swam_pipeline.model import BACKBONE_KEYS, swam_from_cogvideox
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.lora import LORA_STATE_FILE
+    from swam_pipeline.model.training import action_statistics, build_model, train
+    from swam_pipeline.planner import Planner
+
+    shape = SWAMTransformer.load_config_from_preset("micro")
+    torch.manual_seed(0)
+    pretrained = CogVideoXTransformer3DModel(
+        in_channels=shape["latent_channels"],
+        out_channels=shape["latent_channels"],
+        **{k: v for k, v in shape.items() if k in BACKBONE_KEYS},
+    )
+    data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], steps=4, checkpoint_every=2, lora_rank=2)
+
+    def fresh():
+        torch.manual_seed(0)  # as the stage seeds the modules CogVideoX lacks
+        initial = swam_from_cogvideox(copy.deepcopy(pretrained), **config.model_kwargs(), **action_statistics(data))
+        return build_model(config, data.latent_shape[0], initial)
+
+    model = fresh()
+    trainable = {name for name, p in model.named_parameters() if p.requires_grad}
+    assert any("lora_A" in name for name in trainable) and "backbone.time_embedding.linear_1.weight" not in trainable
+    assert {"action_proj_out.weight", "backbone.patch_embed.proj.weight"} <= trainable
+    train(model, data, config, tmp_path / "straight", resume=False)
+
+    # The checkpoint holds the merged plain model, which every stage loads as it is.
+    merged = SWAMTransformer.from_pretrained(tmp_path / "straight" / "model").state_dict()
+    before = pretrained.state_dict()
+    torch.testing.assert_close(
+        merged["backbone.time_embedding.linear_1.weight"], before["time_embedding.linear_1.weight"]
+    )  # frozen
+    delta = (
+        merged["backbone.transformer_blocks.0.attn1.to_q.weight"] - before["transformer_blocks.0.attn1.to_q.weight"]
+    )
+    assert delta.abs().max() > 0 and torch.linalg.matrix_rank(delta, atol=1e-6) <= 2  # a rank-2 update
+    assert merged["action_proj_out.weight"].abs().max() > 0  # SWAM's own modules train in full
+    assert (tmp_path / "straight" / LORA_STATE_FILE).is_file()
+
+    # The stage: `swam train --init-from DIR --lora-rank R`, planned from by the Planner as any checkpoint.
+    pretrained.save_pretrained(tmp_path / "CogVideoX-micro" / "transformer")
+    stage = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--threads", "1"]
+    lora = ["--init-from", str(tmp_path / "CogVideoX-micro"), "--lora-rank", "2", "--ckpt", str(tmp_path / "stage")]
+    assert main([*stage, *lora]) == 0
+    planner = Planner.from_pretrained(tmp_path / "stage", steps=2)
+    frame = np.full((*planner.image_size, 3), 128, np.uint8)
+    assert np.isfinite(planner.plan(frame, frame, seed=0, decode_frames=False).actions).all()
+    assert main([*stage, "--lora-rank", "2", "--ckpt", str(tmp_path / "scratch")]) == 2  # LoRA needs --init-from
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(record):
+        if record.step == 3:  # after the step-2 checkpoint, before the last one
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(fresh(), data, config, tmp_path / "killed", resume=False, on_step=interrupt)
+    train(fresh(), data, config, tmp_path / "killed", resume=True)
+    resumed = SWAMTransformer.from_pretrained(tmp_path / "killed" / "model").state_dict()
+    for name in merged:
+        torch.testing.assert_close(resumed[name], merged[name], rtol=0, atol=0, msg=name)
+
+    with pytest.raises(InputError, match="--init-from"):
+        build_model(config, data.latent_shape[0])

@@ -60,6 +60,12 @@ class TrainConfig:
         condition_to_frames (`bool`, defaults to `False`): `SWAMTransformer.condition_to_frames`.
         pair_condition (`bool`, defaults to `False`): `SWAMTransformer.pair_condition`.
         condition_tokens (`str`, defaults to `"none"`): `SWAMTransformer.condition_tokens`.
+        lora_rank (`int`, defaults to 0): fine-tune a pretrained backbone (`--init-from`) through LoRA adapters of this
+            rank on its blocks' projections (`swam_pipeline.model.lora`), the rest of it frozen; SWAM's own modules
+            train in full. 0: every weight trains.
+        lora_alpha (`float`, defaults to 0.0): the adapters' scale is lora_alpha / lora_rank; 0 takes the rank.
+        frozen_dtype (`str`, defaults to `"float32"`): the dtype the frozen pretrained weights are kept in under LoRA
+            (`"bfloat16"` halves their memory on a GPU).
         action_timestep_sampling (`str`, defaults to `"shared"`): the actions' noise level in training
             (`ACTION_TIMESTEP_SAMPLINGS`); other than "shared", the model gets an embedding of the actions' own
             timestep (`SWAMTransformer.action_time_embedding`).
@@ -98,6 +104,9 @@ class TrainConfig:
     pair_condition: bool = False
     condition_tokens: str = "none"
     action_timestep_sampling: str = "shared"
+    lora_rank: int = 0
+    lora_alpha: float = 0.0
+    frozen_dtype: str = "float32"
     frame_loss_weight: float = 1.0
     action_loss_weight: float = 1.0
     noise_schedule: dict | None = None

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from diffusers import DDPMScheduler
+from safetensors.torch import load_file, save_file
 
 from swam_pipeline.atomic import atomic_folder, recover_folder
 from swam_pipeline.budget import StepBudget, warmup_cosine
@@ -33,6 +34,14 @@ from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
 from swam_pipeline.model.config import PREDICTION_TYPES, TrainConfig
 from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.model.lora import (
+    LORA_STATE_FILE,
+    add_lora,
+    has_lora,
+    load_trainable_state,
+    save_merged,
+    trainable_state,
+)
 from swam_pipeline.model.schedules import scheduler_from_config
 from swam_pipeline.model.presets import TRAIN_PRESETS, WORLD_MODEL_PRESETS  # noqa: F401  (re-exported beside train())
 from swam_pipeline.model.transformer import SWAMTransformer
@@ -293,7 +302,7 @@ def parameter_groups(model: SWAMTransformer, config: TrainConfig) -> list[dict]:
         for p in module.parameters()
     ]
     ids = {id(p) for p in scaled}
-    groups = [{"params": [p for p in model.parameters() if id(p) not in ids], "lr_scale": 1.0}]
+    groups = [{"params": [p for p in model.parameters() if id(p) not in ids and p.requires_grad], "lr_scale": 1.0}]
     return groups + ([{"params": scaled, "lr_scale": config.condition_lr_scale}] if scaled else [])
 
 
@@ -309,6 +318,13 @@ def build_model(
     init_from: SWAMTransformer | None = None,
     action_stats: dict | None = None,
 ) -> SWAMTransformer:
+    if config.lora_rank:
+        if init_from is None:
+            raise InputError(
+                f"--lora-rank {config.lora_rank}",
+                "LoRA adapts pretrained weights: give --init-from (a model trained from scratch trains in full)",
+            )
+        return add_lora(init_from, config.lora_rank, config.lora_alpha or None, config.frozen_dtype)
     if init_from is not None:
         return init_from
     shape = SWAMTransformer.load_config_from_preset(config.preset)
@@ -353,7 +369,11 @@ def save_checkpoint(
                 f"step {step}: parameter {name} is not finite; the checkpoint at {folder} was left as it was"
             )
     with atomic_folder(folder) as staging:
-        model.save_pretrained(staging / MODEL_DIR)
+        if has_lora(model):  # the plain model for every stage, and what training resumes from
+            save_merged(model, staging / MODEL_DIR)
+            save_file(trainable_state(model), staging / LORA_STATE_FILE)
+        else:
+            model.save_pretrained(staging / MODEL_DIR)
         scheduler.save_pretrained(staging / SCHEDULER_DIR)
         torch.save(
             {"step": step, "total_steps": config.steps, "seconds": seconds, "optimizer": optimizer.state_dict()},
@@ -386,6 +406,14 @@ def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | Non
     state.setdefault("total_steps", saved["steps"])
     state.setdefault("seconds", 0.0)
     return state
+
+
+def load_weights(model: SWAMTransformer, checkpoint: pathlib.Path) -> None:
+    """The checkpoint's weights into `model`: with LoRA its trainable weights, on the same pretrained ones."""
+    if has_lora(model):
+        load_trainable_state(model, load_file(checkpoint / LORA_STATE_FILE), checkpoint / LORA_STATE_FILE)
+    else:
+        model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
 
 
 @dataclass
@@ -436,10 +464,10 @@ def train(
         else None
     )
     if state is not None and state["step"] >= config.steps:
-        model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
+        load_weights(model, checkpoint)
         return model.eval()
     if state is not None:
-        model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
+        load_weights(model, checkpoint)
         optimizer.load_state_dict(state["optimizer"])
         start = int(state["step"])
     lengths = data.lengths
