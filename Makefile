@@ -50,7 +50,7 @@ ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds navigate sim world decode test docs-check lint format proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -147,6 +147,31 @@ ablation-%: setup
 	mkdir -p "$(RUN_DIR)/ablation/$*"
 	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/$$shared"; done
 	$(SWAM) chain $(or $(ablation_chain_$*),$(call ablation_chain,$*))
+
+# Long horizons (the paper's M9): a world of longer trajectories (synthetic data), a model trained on segments of 9, 17,
+# 33 and 65 frames with its rotary positions interpolated in time, and plans of 8 and HORIZONS steps on the test
+# queries with the goal that far ahead -> $(LONG_DIR)/report.md, "Long horizons" (docs/model.md, "Long horizons").
+HORIZONS ?= 16,32,64
+LONG_FRAMES ?= $(if $(filter micro,$(PRESET)),20,96)
+LONG_TRAIN ?= $(if $(filter micro,$(PRESET)),3,150)
+LONG_TEST ?= $(if $(filter micro,$(PRESET)),1,15)
+LONG_QUERIES ?= $(if $(filter micro,$(PRESET)),2,25)
+space := $(subst ,, )
+LONG_LENGTHS ?= $(subst $(space),$(comma),$(strip 9 $(foreach h,$(subst $(comma), ,$(HORIZONS)),$(shell echo $$(($(h) + 1))))))
+LONG_DIR := $(RUNS)/$(DATA)_long
+LONG_DEPTH := --backend $(DEPTH_BACKEND) $(if $(filter learned,$(DEPTH_BACKEND)),--weights "$(if $(DEPTH_WEIGHTS),$(DEPTH_WEIGHTS),$(LONG_DIR)/depth_model)",$(if $(DEPTH_WEIGHTS),--weights "$(DEPTH_WEIGHTS)"))
+
+horizons: setup
+	$(SWAM) chain 'world --preset $(PRESET) --frames $(LONG_FRAMES) --train $(LONG_TRAIN) --test $(LONG_TEST) --queries $(LONG_QUERIES) --out "$(DATA_DIR)_long"' \
+		'decode --data $(DATA) --data-dir "$(DATA_DIR)_long" --run-dir "$(LONG_DIR)" --queries $(LONG_QUERIES) --horizons $(HORIZONS)' \
+		$(if $(and $(filter learned,$(DEPTH_BACKEND)),$(if $(DEPTH_WEIGHTS),,1)),'fit-depth --run-dir "$(LONG_DIR)" --preset $(PRESET)') \
+		'depth --run-dir "$(LONG_DIR)" $(LONG_DEPTH)' \
+		$(if $(VAE),,'fit-vae --run-dir "$(LONG_DIR)" --preset $(PRESET)') \
+		'latents --run-dir "$(LONG_DIR)" --segment-lengths $(LONG_LENGTHS) $(if $(VAE),--vae "$(VAE)")' \
+		'train --run-dir "$(LONG_DIR)" --preset $(PRESET) $(BUDGET) --variable-length' \
+		$(foreach h,8 $(subst $(comma), ,$(HORIZONS)),'denoise --run-dir "$(LONG_DIR)" --seeds $(SEEDS) --horizon $(h)' 'refine --run-dir "$(LONG_DIR)" --horizon $(h)') \
+		'score --run-dir "$(LONG_DIR)" --no-frames $(LPIPS)'
+	@echo "horizons done: $(LONG_DIR)/report.md has the per-horizon table; 05_plan_h<H>.mcap the H-step rollouts"
 
 # Closed-loop navigation on a finished run: each method drives the embedded world's robot from a start pose to a goal
 # image on the seeded episode set of the test scenes (docs/navigation.md) -> $(RUN_DIR)/07_navigate.mcap, navigate.json.

@@ -8,10 +8,12 @@ import json
 import math
 import os
 import pathlib
+import re
 import sys
 from typing import Iterable
 
 from swam_pipeline import __version__, channels
+from swam_pipeline.datasets.actions import HORIZON, HORIZONS
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files, part_path
 
@@ -56,6 +58,40 @@ def tagged(name: str, tag: str | None) -> str:
     return f"{stem}_{tag}{dot}{suffix}"
 
 
+def horizon_file(name: str, horizon: int) -> str:
+    """A planning output's name for plans of `horizon` steps: the protocol's 8 keep the name (04_denoised.mcap),
+    longer ones are 04_denoised_h64.mcap."""
+    if horizon == HORIZON:
+        return name
+    stem, dot, suffix = name.partition(".")
+    return f"{stem}_h{horizon}{dot}{suffix}"
+
+
+def horizon_of(path: pathlib.Path) -> int:
+    """The plan horizon of a file named by horizon_file."""
+    match = re.fullmatch(r".*_h(\d+)\.mcap", path.name)
+    return int(match.group(1)) if match else HORIZON
+
+
+def longer_horizon_files(folder: pathlib.Path, name: str) -> list[pathlib.Path]:
+    """The files horizon_file names for `name` at the horizons past the protocol's that exist in `folder`."""
+    return [
+        folder / horizon_file(name, h) for h in HORIZONS if h != HORIZON and (folder / horizon_file(name, h)).is_file()
+    ]
+
+
+def add_horizon_argument(parser) -> None:
+    parser.add_argument(
+        "--horizon",
+        type=int,
+        choices=HORIZONS,
+        default=HORIZON,
+        help="steps per plan: the test queries with the goal that far ahead (decode --horizons draws them); more than "
+        f"{HORIZON} needs a model trained with --variable-length; outputs carry the horizon in their name "
+        "(04_denoised_h64.mcap)",
+    )
+
+
 STAGE_METADATA = "swam.stage"
 
 # What each run file must be before a stage reads it: the stage that writes it and the channels its readers need.
@@ -75,7 +111,7 @@ def read_run_file(path: str | os.PathLike) -> ChannelReader:
     """A reader of one of the run's files, once it is known to be the kind its name says (FILE_KINDS)."""
     path = pathlib.Path(path)
     reader = ChannelReader(path)
-    kind = FILE_KINDS.get(path.name)
+    kind = FILE_KINDS.get(re.sub(r"_h\d+(?=\.mcap$)", "", path.name))
     if kind is None:
         return reader
     stage, needed = kind

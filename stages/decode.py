@@ -24,7 +24,7 @@ from stages._common import (
     positive_float,
 )
 from swam_pipeline import channels
-from swam_pipeline.datasets.actions import HORIZON
+from swam_pipeline.datasets.actions import HORIZON, HORIZONS
 from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS, GnmDataset
 from swam_pipeline.datasets.logs import LogDataset, LogOptions
 from swam_pipeline.datasets.specs import dataset_spec
@@ -76,6 +76,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=non_negative_int,
         default=DEFAULT_QUERY_COUNT,
         help="planning queries to draw for val and for test when the dataset has no navigation_eval.pkl",
+    )
+    parser.add_argument(
+        "--horizons",
+        type=_horizons,
+        default=(),
+        metavar="H[,H...]",
+        help="also draw --queries val and test queries with the goal H steps ahead, e.g. 16,32,64 (the long-horizon "
+        "queries of `swam denoise --horizon H`, from the same trajectories; ids <trajectory>/<start>+<H>)",
     )
     logs = parser.add_argument_group(
         "raw logs", "read raw RECON HDF5 files, ROS 1 bags or ROS 2 bags (SQLite or MCAP) instead of the folder layout"
@@ -145,6 +153,17 @@ def _spacing(name: str, data_dir: pathlib.Path, given: float | None) -> float | 
     return read_manifest(data_dir).world.waypoint_spacing_m
 
 
+def _horizons(text: str) -> tuple[int, ...]:
+    try:
+        horizons = sorted({int(v) for v in text.split(",")})
+    except ValueError:
+        horizons = []
+    longer = [h for h in HORIZONS if h != HORIZON]
+    if not horizons or any(h not in longer for h in horizons):
+        raise argparse.ArgumentTypeError(f"expected horizons among {','.join(map(str, longer))}, not {text!r}")
+    return tuple(horizons)
+
+
 def _folder_sources(args: argparse.Namespace) -> list[tuple]:
     """(spec, data_dir, dataset) of each --data-dir (one: data/<data> when none is given)."""
     entries = args.data_dir or [(None, pathlib.Path("data") / args.data)]
@@ -175,6 +194,7 @@ def run(args: argparse.Namespace) -> int:
             "dataset": spec.name,
             "spacing": spec.metric_waypoint_spacing,
             "queries": args.queries,
+            **({"horizons": list(args.horizons)} if args.horizons else {}),
             "splits": SPLITS,
             "logs": str(args.logs.resolve()),
             "log_options": dataclasses.asdict(options),
@@ -190,6 +210,7 @@ def run(args: argparse.Namespace) -> int:
         config = {
             **(described[0] if len(sources) == 1 else {"sources": described}),
             "queries": args.queries,
+            **({"horizons": list(args.horizons)} if args.horizons else {}),
             "splits": SPLITS,
         }
         inputs = []
@@ -243,6 +264,17 @@ def run(args: argparse.Namespace) -> int:
         for split in QUERY_SPLITS:
             queries, source = dataset.eval_queries(lengths, args.queries, split)
             query_sources.append(f"{split}: {source}" if len(sources) == 1 else f"{spec.name} {split}: {source}")
+            for horizon in args.horizons:
+                longer, _ = dataset.eval_queries(lengths, args.queries, split, horizon)
+                if not longer:
+                    longest = max((lengths.get(n, 0) for n in dataset.trajectory_names(split)), default=0)
+                    raise InputError(
+                        data_dir,
+                        f"no {split} trajectory has the {horizon + 1} frames a query of horizon {horizon} needs "
+                        f"(the longest has {longest}: `swam world --frames` renders longer ones)",
+                    )
+                queries += longer
+                query_sources.append(f"{len(longer)} {split} queries of horizon {horizon}")
             for query in queries:
                 queries_by_trajectory.setdefault(query.trajectory, []).append(query)
 

@@ -9,6 +9,9 @@ actions; each part is timed (time_breakdown). 03_latents.mcap gives the queries'
 sampler, step count and seed: the sampling run's seed S; the query's noise comes from a generator
 seeded with sampling.query_seed(S, query id), so Planner.plan(..., seed=query_seed(S, id)) gives
 the same numbers, and every query draws its own noise.
+
+--horizon 16, 32 or 64 plans the long-horizon test queries (`swam decode --horizons`) with a model trained on several
+segment lengths, and writes 04_denoised_h<H>.mcap.
 """
 
 from __future__ import annotations
@@ -19,7 +22,9 @@ import pathlib
 from tqdm import tqdm
 
 from stages._common import (
+    add_horizon_argument,
     add_sampling_arguments,
+    horizon_file,
     sampling_settings,
     add_device_argument,
     CHECKPOINT,
@@ -36,6 +41,7 @@ from stages._common import (
     positive_int,
 )
 from swam_pipeline import channels
+from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import frames_at
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
@@ -56,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True)
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     add_sampling_arguments(parser)
+    add_horizon_argument(parser)
     parser.add_argument("--seed", type=non_negative_int, default=0, help="first sampling seed")
     parser.add_argument(
         "--seeds",
@@ -71,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     latents_path, decoded_path, depth_path = args.run_dir / LATENTS, args.run_dir / DECODED, args.run_dir / DEPTH
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
-    output = args.run_dir / DENOISED
+    output = args.run_dir / horizon_file(DENOISED, args.horizon)
     sampling = sampling_settings(args, checkpoint)
     if args.seeds < 1:
         raise InputError(f"--seeds {args.seeds}", "needs at least one seed")
@@ -89,14 +96,16 @@ def run(args: argparse.Namespace) -> int:
     }
     if sampling["samples"] > 1:  # one sample: the fingerprint of runs from before the option stays as it was
         config |= {"samples": sampling["samples"], "ranking": sampling["ranking"]}
+    if args.horizon != HORIZON:
+        config["horizon"] = args.horizon
     digest = fingerprint(
         NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
     )
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
-    planner = Planner.from_pretrained(checkpoint, device=args.device, **sampling)
-    queries = load_segments(read_run_file(latents_path), "test")
+    planner = Planner.from_pretrained(checkpoint, device=args.device, horizon=args.horizon, **sampling)
+    queries = load_segments(read_run_file(latents_path), "test", args.horizon)
     decoded = read_run_file(decoded_path)
     # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in
     # training.
@@ -163,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
     )
     report(
         NAME,
-        f"wrote {output}: {len(rows)} test queries x {len(seeds)} seeds with {planner.sampler} ({planner.num_steps} "
+        f"wrote {output}: {len(rows)} test queries{'' if args.horizon == HORIZON else f' of horizon {args.horizon}'} "
+        f"x {len(seeds)} seeds with {planner.sampler} ({planner.num_steps} "
         f"steps, {planner.timestep_spacing} spacing), {depth_source}; per sample "
         + ", ".join(f"{k} {v / count:.3f} s" for k, v in totals.items()),
     )

@@ -3,7 +3,7 @@
 Per query: /plan (swam.Plan: actions, trajectory in metres and waypoint units, planning time),
 /plan/poses and /plan/true_poses (foxglove.PosesInFrame in the query's start frame), /plan/scene
 (the two paths as lines), /plan/tf (world -> the start frame), and at the stamp of each frame they
-predict: /plan/rgb, /plan/depth and /plan/depth_preview.
+predict: /plan/rgb, /plan/depth and /plan/depth_preview. --horizon H: 04_denoised_h<H>.mcap -> 05_plan_h<H>.mcap.
 """
 
 from __future__ import annotations
@@ -18,10 +18,13 @@ from tqdm import tqdm
 
 from stages._common import (
     add_device_argument,
+    add_horizon_argument,
+    horizon_file,
     CHECKPOINT,
     DECODED,
     DENOISED,
     LATENTS,
+    PLAN,
     fingerprint,
     record_provenance,
     report,
@@ -29,6 +32,7 @@ from stages._common import (
     read_run_file,
 )
 from swam_pipeline import channels
+from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.depth import colorize
 from swam_pipeline.frames import segment_poses, true_path
 from swam_pipeline.mcap_io import ChannelWriter, from_timestamp
@@ -66,30 +70,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_ACTION_SOURCE,
         help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)",
     )
+    add_horizon_argument(parser)
     add_device_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:
-    denoised_path, decoded_path, latents_path = args.run_dir / DENOISED, args.run_dir / DECODED, args.run_dir / LATENTS
+    denoised_path = args.run_dir / horizon_file(DENOISED, args.horizon)
+    decoded_path, latents_path = args.run_dir / DECODED, args.run_dir / LATENTS
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
-    output = args.run_dir / "05_plan.mcap"
+    output = args.run_dir / horizon_file(PLAN, args.horizon)
     config = {
         "ckpt": str(checkpoint.resolve()),
         "frames": not args.no_frames,
         "method": args.method,
         "actions": args.actions,
     }
+    if args.horizon != HORIZON:
+        config["horizon"] = args.horizon
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
     samples = [r.message for r in read_run_file(denoised_path).messages([channels.DENOISED.topic])]
-    queries = load_segments(read_run_file(latents_path), "test")
+    queries = load_segments(read_run_file(latents_path), "test", args.horizon)
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = read_run_file(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    planner = Planner.from_pretrained(checkpoint, device=args.device, action_source=args.actions)
+    planner = Planner.from_pretrained(checkpoint, device=args.device, action_source=args.actions, horizon=args.horizon)
     to_model = functools.partial(_to_model, device=args.device)
     first_seed = min((s.seed for s in samples), default=0)
     with tqdm(samples, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:

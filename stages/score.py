@@ -42,6 +42,8 @@ from stages._common import (
     WORLD_MODEL,
     ZERO_SHOT,
     fingerprint,
+    horizon_of,
+    longer_horizon_files,
     read_run_file,
     record_provenance,
     report,
@@ -54,18 +56,20 @@ from swam_pipeline.datasets.splits import selects
 from swam_pipeline.depth import to_model_depth
 from swam_pipeline.depth.base import METRIC_DEPTH
 from swam_pipeline.errors import InputError
-from swam_pipeline.datasets.actions import segment_waypoints
-from swam_pipeline.frames import frames_at, read_true_depth_frames, segment_poses, true_path
+from swam_pipeline.datasets.actions import HORIZON, segment_waypoints
+from swam_pipeline.frames import frames_at, mean_training_path, read_true_depth_frames, segment_poses, true_path
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS as LIVE_PERIOD_NS
 from swam_pipeline.lpips import ALEXNET_FILE, LINEAR_FILE, load_lpips
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
-from swam_pipeline.metrics import psnr, ssim
+from swam_pipeline.metrics import SUCCESS_THRESHOLDS, psnr, ssim
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
 from swam_pipeline.scoring import (
     QueryScore,
+    aggregate,
+    horizon_lines,
     machine_description,
     plot_figures,
     report_markdown,
@@ -196,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
         "training_runs": [label for label, _ in training_runs],
     }
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
+    horizon_plans = longer_horizon_files(run_dir, PLAN)
     digest = fingerprint(
         NAME,
         config,
@@ -203,6 +208,7 @@ def run(args: argparse.Namespace) -> int:
             run_dir / DECODED,
             *[folder / DENOISED for folder in frame_runs],
             *[path for _, path in plan_files],
+            *horizon_plans,
             zero_shot,
             run_dir / BUDGET_JSON,
             *closed_loop_files(run_dir),
@@ -220,21 +226,7 @@ def run(args: argparse.Namespace) -> int:
 
     decoded = read_run_file(run_dir / DECODED)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    truth, reverse_truth = (
-        {},
-        {},
-    )  # test query id -> (true waypoints, log time of its start frame); the path from its goal back
-    for record in decoded.messages([channels.SEGMENT.topic]):
-        query = record.message
-        if selects(query, "test"):
-            episode = episodes[query.episode]
-            position, yaw, waypoints = true_path(
-                segment_poses(decoded, episode, query), episode.metric_waypoint_spacing
-            )
-            truth[query.id] = (waypoints, record.log_time_ns)
-            reverse_truth[query.id] = segment_waypoints(
-                position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing
-            )
+    truth, reverse_truth = _test_truth(decoded, episodes)
     plans = []  # (training run, swam.Plan)
     for label, path in plan_files:
         for record in read_run_file(path).messages([channels.PLAN.topic]):
@@ -311,6 +303,9 @@ def run(args: argparse.Namespace) -> int:
     }
     document = scores_document(scores, run_info, frames.floors())
     document["diagnostics"] = diagnostics
+    if horizon_plans:
+        own = [run_dir / PLAN] if (run_dir / PLAN).is_file() else []
+        document["horizons"] = _horizon_scores(decoded, episodes, own + horizon_plans)
     if zero_shot.is_file():
         document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
     if (run_dir / BUDGET_JSON).is_file():
@@ -343,6 +338,54 @@ def run(args: argparse.Namespace) -> int:
         _write_report(run_dir, document, strip)
     report(NAME, f"wrote {output}, {run_dir / SCORES_JSON} and {run_dir / REPORT}: {_ate_table(document)}")
     return 0
+
+
+def _test_truth(decoded: ChannelReader, episodes: dict, horizon: int = HORIZON) -> tuple[dict, dict]:
+    """Test query id -> (true waypoints, log time of its start frame), and -> the path from its goal back, for the
+    queries with the goal `horizon` steps ahead."""
+    truth, reverse_truth = {}, {}
+    for record in decoded.messages([channels.SEGMENT.topic]):
+        query = record.message
+        if selects(query, "test", horizon):
+            episode = episodes[query.episode]
+            position, yaw, waypoints = true_path(
+                segment_poses(decoded, episode, query), episode.metric_waypoint_spacing
+            )
+            truth[query.id] = (waypoints, record.log_time_ns)
+            reverse_truth[query.id] = segment_waypoints(
+                position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing
+            )
+    return truth, reverse_truth
+
+
+def _horizon_scores(decoded: ChannelReader, episodes: dict, paths: list[pathlib.Path]) -> dict:
+    """horizons of scores.json: per plan horizon, the scores of the plans of `paths` (05_plan.mcap, 05_plan_h<H>.mcap)
+    on the test queries with the goal that far ahead, beside the mean path of the training episodes at that horizon."""
+    keys = ("ate", "rpe", *(f"success@{tau}" for tau in SUCCESS_THRESHOLDS), "time_s", "queries", "seeds")
+    summary = {}
+    for path in paths:
+        horizon = horizon_of(path)
+        truth, _ = _test_truth(decoded, episodes, horizon)
+        plans = [r.message for r in read_run_file(path).messages([channels.PLAN.topic])]
+        stray = sorted({p.id for p in plans} - set(truth))
+        if stray:
+            raise InputError(path, f"plans for queries that are not test queries of horizon {horizon}: {stray[0]}")
+        scores = [
+            QueryScore(
+                p.id,
+                p.method or "swam",
+                int(p.seed),
+                np.array([[w.x, w.y] for w in p.waypoints_units]),
+                truth[p.id][0],
+                float(p.planning_latency_s),
+            )
+            for p in plans
+        ]
+        floor = mean_training_path(decoded, horizon)
+        if floor is not None:
+            scores += [QueryScore(i, "mean_path", 0, floor, truth[i][0], 0.0) for i in sorted({p.id for p in plans})]
+        summary[str(horizon)] = {name: {k: m.get(k) for k in keys} for name, m in aggregate(scores).items()}
+    return summary
 
 
 def _plan_method(folder: pathlib.Path) -> str:
@@ -394,10 +437,14 @@ def _write_report(folder: pathlib.Path, document: dict, strip: dict | None) -> N
 
 
 def _ate_table(document: dict) -> str:
-    return ", ".join(
+    table = ", ".join(
         f"{name} ATE {m['ate']:.2f}"
         for name, m in sorted(document["methods"].items(), key=lambda item: item[1]["ate"])
     )
+    horizons = document.get("horizons")
+    if horizons:
+        table += "\n" + "\n".join(horizon_lines(horizons)).strip()
+    return table
 
 
 def _score_recording(recording: pathlib.Path, out: pathlib.Path) -> int:

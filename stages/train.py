@@ -137,6 +137,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "tiny)",
     )
     parser.add_argument(
+        "--tsr-on-diffusion",
+        action="store_true",
+        help="TSR also on the diffusion's x0 estimate of the actions, so it trains the backbone (the paper's loss), "
+        "not only on VGAR's output",
+    )
+    parser.add_argument(
         "--world-model",
         action="store_true",
         help="train the nwm_nomad baselines' action-conditioned world model instead (RGB frames from the start frame "
@@ -208,6 +214,8 @@ def config_from_args(args: argparse.Namespace):
         )
         if args.vgar_into_backbone:
             flags["vgar_stop_gradient"] = False
+        if args.tsr_on_diffusion:
+            flags["tsr_on_diffusion"] = True
         if args.frame_prior:
             flags["frame_prior"] = args.frame_prior
         if args.condition_tokens:
@@ -265,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
         "noise_schedule",
         "condition_tokens",
         "action_timestep_sampling",
+        "tsr_on_diffusion",
         "lora_rank",
         "lora_alpha",
         "frozen_dtype",

@@ -83,6 +83,25 @@ def segment_poses(decoded: ChannelReader, episode, segment) -> list:
     return [r.message.pose for r in decoded.messages([channels.ROBOT_POSE.topic], start_ns, end_ns)]
 
 
+def mean_training_path(decoded: ChannelReader, horizon: int) -> np.ndarray | None:
+    """[horizon, 2] the mean over every start of every training episode of its true `horizon` waypoints (waypoint
+    units, start frame): the mean path at a longer horizon, from the decoded poses (None: no training episode is that
+    long)."""
+    check_readable("train")
+    total, count = np.zeros((horizon, 2)), 0
+    episodes = [
+        e for e in decoded.episodes() if e.split == "train" and e.num_frames > horizon and not e.skipped_frames
+    ]
+    for episode, records in decoded.iter_episodes([channels.ROBOT_POSE.topic], episodes):
+        poses = [r.message.pose for r in records[channels.ROBOT_POSE.topic]]
+        position, yaw = planar_position_yaw(poses)
+        spacing = episode.metric_waypoint_spacing
+        for start in range(len(poses) - horizon):
+            total += segment_waypoints(position, yaw, start, horizon, spacing)
+            count += 1
+    return total / count if count else None
+
+
 def true_path(poses: list, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions [N, 2] and yaws [N] in the world, the N - 1 waypoints after the first pose in its frame, in
     waypoint units)."""

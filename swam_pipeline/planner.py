@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from diffusers import DDPMScheduler
 
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.datasets.actions import HORIZON, HORIZONS, deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.depth import DepthBackend, load_backend, to_model_depth
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.imaging import fit_to_size
@@ -110,6 +110,31 @@ def actions_to_plan_arrays(actions: np.ndarray, spacing: float) -> tuple[np.ndar
     return deltas, waypoints, waypoints * spacing
 
 
+def check_horizon(model: SWAMTransformer, horizon: int) -> None:
+    """Refuse a plan horizon the model cannot produce: the protocol's 8 steps always; 16, 32 or 64 (the paper's long
+    rollouts) only from a model with rotary positions interpolated in time (`swam train --variable-length`, which
+    trains on the segment lengths of `swam latents --segment-lengths 9,17,33,65`)."""
+    if horizon not in HORIZONS:
+        raise InputError(f"horizon {horizon}", f"expected one of {', '.join(map(str, HORIZONS))} steps")
+    if horizon == HORIZON:
+        return
+    config = model.config
+    if not config.use_rotary_positional_embeddings:
+        raise InputError(
+            f"horizon {horizon}",
+            "this model has sincos positional embeddings (as CogVideoX-2b), fixed per frame index and never "
+            "interpolated: frames past the 8 it was trained on would sit at positions it never saw; plan 8 steps, or "
+            "train a rotary model with --variable-length",
+        )
+    if not config.rope_base_frames:
+        raise InputError(
+            f"horizon {horizon}",
+            "this model was trained on 8-step segments only: train it with --variable-length on a cache of several "
+            "segment lengths (swam latents --segment-lengths 9,17,33,65), whose rotary positions are interpolated to "
+            "the longer rollouts",
+        )
+
+
 class Planner:
     r"""
     Plans from two RGB frames with a trained SWAM model: depth estimated, start and goal encoded, one reverse pass over
@@ -133,6 +158,8 @@ class Planner:
         samples (`int`, defaults to 1): samples drawn per plan, in one batch; the plan is the best under `ranking`.
         ranking (`str`, defaults to `"goal"`): `"goal"` (the predicted last frame nearest the goal's latent) or
             `"medoid"` (the path nearest the other samples' paths).
+        horizon (`int`, defaults to 8): actions per plan, and frames predicted (the goal `horizon` steps ahead): 8, 16,
+            32 or 64, more than 8 only from a model trained on several segment lengths (`check_horizon`).
     """
 
     def __init__(
@@ -150,6 +177,7 @@ class Planner:
         action_source: str = DEFAULT_ACTION_SOURCE,
         samples: int = DEFAULT_SAMPLES,
         ranking: str = DEFAULT_RANKING,
+        horizon: int = HORIZON,
     ):
         if model.config.latent_channels != vae.config.latent_channels:
             raise InputError(
@@ -179,12 +207,14 @@ class Planner:
             depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None
         )
         self.image_size = (int(vae.config.sample_height), int(vae.config.sample_width))
-        self.latent_frames = 8 // temporal_compression(vae)
+        check_horizon(model, horizon)
+        self.horizon = int(horizon)
+        self.latent_frames = self.horizon // temporal_compression(vae)
         if model.learned_position_frames not in (None, self.latent_frames):
             raise InputError(
                 "checkpoint",
-                f"the model's learned positional embeddings cover {model.learned_position_frames} latent frames; an "
-                f"8-step plan has {self.latent_frames}",
+                f"the model's learned positional embeddings cover {model.learned_position_frames} latent frames; a "
+                f"{self.horizon}-step plan has {self.latent_frames}",
             )
         self.make_sampler()  # refuse an unknown sampler or spacing now
 
@@ -296,7 +326,7 @@ class Planner:
             scheduler,
             *conditions,
             self.latent_frames,
-            8,
+            self.horizon,
             generator,
             noise_scale=self.noise_scale,
             final_tokens=final_tokens,
@@ -335,7 +365,8 @@ class Planner:
         start_rgb: torch.Tensor,
         start_depth: torch.Tensor | None,
     ):
-        """Predicted latents [1, F, C, h, w] -> frames after the start: RGB [8, H, W, 3] uint8 and depth [8, H, W]."""
+        """Predicted latents [1, F, C, h, w] -> frames after the start: RGB [horizon, H, W, 3] uint8 and depth
+        [horizon, H, W]."""
 
         def frames(latents, start):
             if temporal_compression(self.vae) == 1:

@@ -359,6 +359,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += ablation_lines(methods)
     lines += diagnostics_lines(document.get("diagnostics"))
     lines += zero_shot_lines(document.get("zero_shot"), methods)
+    lines += horizon_lines(document.get("horizons"))
     lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
@@ -464,6 +465,31 @@ def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list
             )
             + " One training run and one unseen style: differences under a training seed's spread are ties.",
         ]
+    return lines
+
+
+def horizon_lines(horizons: dict | None) -> list[str]:
+    """The long-horizon table (the paper's M9): per plan horizon, SWAM's scores on the test queries with the goal that
+    far ahead, beside the training episodes' mean path at that horizon."""
+    if not horizons:
+        return []
+    lines = [
+        "",
+        "## Long horizons",
+        "",
+        "Plans of H steps (`swam denoise --horizon H`, a model trained on several segment lengths) on the test "
+        "queries with the goal H steps ahead (`swam decode --horizons`); the mean path is the training episodes' at "
+        "that horizon. Success thresholds are in waypoint units at every horizon.",
+        "",
+        "| horizon | queries | SWAM ATE | SWAM RPE | SWAM success@1.0 | mean path ATE | SWAM time (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for horizon, methods in sorted(horizons.items(), key=lambda item: int(item[0])):
+        swam, floor = methods.get("swam") or {}, methods.get("mean_path") or {}
+        lines.append(
+            f"| {horizon} | {swam.get('queries', '—')} | {_fmt(swam.get('ate'))} | {_fmt(swam.get('rpe'))} | "
+            f"{_fmt(swam.get('success@1.0'))} | {_fmt(floor.get('ate'))} | {_fmt(swam.get('time_s'), 3)} |"
+        )
     return lines
 
 

@@ -80,6 +80,7 @@ def test_nwm_predefined_queries(tmp_path):
         ([("t0", 5, 8, 8)], "past the end"),
         ([("zz", 0, 8, 8)], "not in the split of this file"),
         ([("t0", 0, 4, 8)], "one fixed distance"),
+        ([("t0", 0, 4, 4)], "goal distance 4; the protocol's queries have the goal 8 steps ahead"),
         ({"t0": 1}, "expected a list"),
     ],
 )
@@ -94,6 +95,15 @@ def test_drawn_queries_are_deterministic_and_valid(gnm_dataset):
     queries, _ = dataset.eval_queries({"t0": 13}, count=3)
     assert queries == dataset.eval_queries({"t0": 13}, count=3)[0]
     assert len(queries) == 3 and all(q.goal_index == q.start_index + 8 <= 12 for q in queries)
+
+
+def test_long_horizon_queries_are_drawn_apart_from_the_protocols(tmp_path):
+    root = make_gnm_dataset(tmp_path / "recon", eval_queries=[("t0", 0, 8, 8)])
+    dataset = GnmDataset(dataset_spec("recon"), root)
+    queries, _ = dataset.eval_queries({"t0": 13}, count=3, horizon=12)
+    # Drawn even where navigation_eval.pkl holds the 8-step queries; ids name the horizon.
+    assert [(q.id, q.start_index, q.goal_index) for q in queries] == [("t0/0+12", 0, 12)]
+    assert dataset.eval_queries({"t0": 13}, count=3, horizon=16)[0] == []
 
 
 def _rewrite_pickle(folder, **data):

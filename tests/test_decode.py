@@ -146,3 +146,14 @@ def test_chain_runs_stages_in_one_process_and_stops_at_the_first_failure(tmp_pat
     )
     assert main(["chain", "decode --no-such-flag", decode_line]) == 2  # argparse's own exit is a failed step
     assert "[2/2]" not in capsys.readouterr().out
+
+
+def test_long_horizon_queries_need_trajectories_that_long(tmp_path, capsys):
+    root = make_gnm_dataset(tmp_path / "recon")
+    run = tmp_path / "run"
+    assert main(["decode", "--data", "recon", "--data-dir", str(root), "--run-dir", str(run), "--horizons", "64"]) == 2
+    assert "no val trajectory has the 65 frames a query of horizon 64 needs" in capsys.readouterr().err
+    assert not (run / "01_decoded.mcap").exists()
+    with pytest.raises(SystemExit):
+        main(["decode", "--data", "recon", "--data-dir", str(root), "--horizons", "12"])
+    assert "expected horizons among 16,32,64" in capsys.readouterr().err

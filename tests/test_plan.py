@@ -13,6 +13,7 @@ from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
 from swam_pipeline.messages import decode_image, depth_array
 from swam_pipeline.planner import Planner
+from swam_pipeline.model import SWAMTransformer
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.sampling import RANKINGS, denoise, query_seed, sample_scores
 
@@ -140,3 +141,19 @@ def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, 
         Planner.from_pretrained(run_dir / "ckpt", vae=tmp_path / "vae8")
     assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(broken), "--force"]) == 2
     assert "corrupt or incomplete checkpoint" in capsys.readouterr().err
+
+
+def test_long_horizons_need_a_model_trained_on_several_lengths(run_dir, capsys):
+    from swam_pipeline.planner import check_horizon
+
+    # The run's model trained on 8-step segments only: refused with what to do, before any query is read.
+    assert main(["denoise", "--run-dir", str(run_dir), "--horizon", "16"]) == 2
+    assert "trained on 8-step segments only" in capsys.readouterr().err
+    shape = SWAMTransformer.load_config_from_preset("micro")
+    sincos = SWAMTransformer(**{**shape, "use_rotary_positional_embeddings": False})
+    with pytest.raises(InputError, match="sincos positional embeddings"):
+        check_horizon(sincos, 64)
+    with pytest.raises(InputError, match="expected one of 8, 16, 32, 64"):
+        check_horizon(sincos, 12)
+    check_horizon(SWAMTransformer(**{**shape, "rope_base_frames": 8}), 64)
+    check_horizon(sincos, 8)

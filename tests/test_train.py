@@ -133,6 +133,23 @@ def test_vgar_loss_reaches_the_backbone_only_when_asked(stop_gradient):
     )
 
 
+@pytest.mark.parametrize("on_diffusion", [False, True])
+def test_tsr_trains_the_backbone_only_on_the_diffusions_own_estimate(on_diffusion):
+    import dataclasses
+
+    from swam_pipeline.model.training import compute_losses, make_scheduler
+
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], tsr_on_diffusion=on_diffusion)
+    torch.manual_seed(0)
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    losses = compute_losses(model, make_scheduler(config), _micro_batch(), config, torch.Generator().manual_seed(0))
+    losses["tsr"].backward()
+    # VGAR's output (its inputs detached) always carries TSR; the diffusion's action head only when asked.
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.vgar.parameters())
+    head = model.action_proj_out.weight.grad
+    assert (head is not None and head.abs().sum() > 0) == on_diffusion
+
+
 def test_condition_loss_and_its_learning_rate():
     import dataclasses
 
@@ -347,7 +364,7 @@ def build_initial(run_dir):
     return build_model(TRAIN_PRESETS["micro"], data.latent_shape[0]).state_dict()
 
 
-def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
+def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapcheck):
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import batch_rows
 
@@ -360,12 +377,13 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
     root = write_world(tmp_path / "synthetic", world, workers=1)
     run = tmp_path / "run"
     for argv in (
-        ["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)],
+        ["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run), "--horizons", "16"],
         ["depth", "--run-dir", str(run), "--backend", "dataset"],
         ["fit-vae", "--run-dir", str(run), "--preset", "micro", "--steps", "1"],
         ["latents", "--run-dir", str(run), "--segment-lengths", "9,17"],
     ):
         assert main(argv) == 0
+    assert len(load_segments(ChannelReader(run / "03_latents.mcap"), "test", horizon=16)) == 4
     data = load_segments(ChannelReader(run / "03_latents.mcap"))
     lengths = data.lengths
     # 20-frame trajectories, 17-frame segments at a stride of 8: only the one starting at 0 fits, per training
@@ -395,6 +413,24 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path):
         == 0
     )
     assert SWAMTransformer.from_pretrained(run / "ckpt" / "model").config.rope_base_frames == 8
+
+    # The long-horizon queries planned and scored apart from the protocol's 8-step ones.
+    for horizon in ("8", "16"):
+        assert main(["denoise", "--run-dir", str(run), "--steps", "2", "--horizon", horizon]) == 0
+        assert main(["refine", "--run-dir", str(run), "--horizon", horizon]) == 0
+    plans = ChannelReader(run / "05_plan_h16.mcap")
+    waypoints = [len(r.message.waypoints_units) for r in plans.messages([channels.PLAN.topic])]
+    assert waypoints == [16] * 4 and plans.topics()[channels.PLAN_RGB.topic] == 4 * 16
+    assert {
+        r.message.segment.id.rsplit("+", 1)[1]
+        for r in ChannelReader(run / "04_denoised_h16.mcap").messages([channels.DENOISED.topic])
+    } == {"16"}
+    for name in ("04_denoised_h16.mcap", "05_plan_h16.mcap"):
+        mcapcheck(run / name)
+    assert main(["score", "--run-dir", str(run), "--no-frames", "--no-diagnostics"]) == 0
+    horizons = json.loads((run / "scores.json").read_text())["horizons"]
+    assert sorted(horizons, key=int) == ["8", "16"] and horizons["16"]["swam"]["queries"] == 4
+    assert horizons["16"]["mean_path"]["ate"] > 0 and "## Long horizons" in (run / "report.md").read_text()
     assert main(["latents", "--run-dir", str(run), "--segment-lengths", "9,12"]) == 2
 
 

@@ -9,6 +9,8 @@ import torch
 ACTION_MIN = np.array([-2.5, -4.0])
 ACTION_MAX = np.array([5.0, 4.0])
 HORIZON = 8
+# Plan horizons (steps): the protocol's 8 and the paper's long rollouts (a model trained with --variable-length).
+HORIZONS = (8, 16, 32, 64)
 
 
 def to_local(points: np.ndarray, origin: np.ndarray, yaw: float) -> np.ndarray:

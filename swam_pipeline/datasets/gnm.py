@@ -83,10 +83,10 @@ class CameraIntrinsics:
     cy: float
 
 
-def draw_query_starts(lengths: dict[str, int], count: int, seed: int) -> list[tuple[str, int]]:
-    """`count` (trajectory, start) pairs drawn without replacement from every start with a goal HORIZON frames
+def draw_query_starts(lengths: dict[str, int], count: int, seed: int, horizon: int = HORIZON) -> list[tuple[str, int]]:
+    """`count` (trajectory, start) pairs drawn without replacement from every start with a goal `horizon` frames
     later."""
-    starts = [(name, k) for name in sorted(lengths) for k in range(lengths[name] - HORIZON)]
+    starts = [(name, k) for name in sorted(lengths) for k in range(lengths[name] - horizon)]
     return sorted(random.Random(seed).sample(starts, min(count, len(starts))))
 
 
@@ -137,24 +137,26 @@ class SplitDataset:
         return None
 
     def eval_queries(
-        self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, split: str = "test"
+        self, lengths: dict[str, int], count: int = DEFAULT_QUERY_COUNT, split: str = "test", horizon: int = HORIZON
     ) -> tuple[list[EvalQuery], str]:
         """The planning queries of `split` (val or test) and where they came from.
 
         NWM's predefined `<split>/navigation_eval.pkl` when present; otherwise `count` deterministic
         queries drawn from every valid start of the split's trajectories. `lengths` gives each
-        trajectory's frame count.
+        trajectory's frame count. A `horizon` other than the protocol's 8 steps (the long-horizon queries) is
+        always drawn, its query ids `<trajectory>/<start>+<horizon>`.
         """
         path = self.splits_dir / split / "navigation_eval.pkl" if self.splits_dir else None
         members = set(self.trajectory_names(split))
-        if path is not None and path.is_file():
+        if horizon == HORIZON and path is not None and path.is_file():
             return self._read_nwm_queries(
                 path, {name: n for name, n in lengths.items() if name in members}
             ), f"predefined {path}"
         split_lengths = {name: lengths[name] for name in sorted(members) if name in lengths}
-        chosen = draw_query_starts(split_lengths, count, QUERY_SEEDS[split])
+        chosen = draw_query_starts(split_lengths, count, QUERY_SEEDS[split], horizon)
+        suffix = "" if horizon == HORIZON else f"+{horizon}"
         return [
-            EvalQuery(f"{name}/{k}", name, k, k + HORIZON) for name, k in chosen
+            EvalQuery(f"{name}/{k}{suffix}", name, k, k + horizon) for name, k in chosen
         ], f"{len(chosen)} drawn with seed {QUERY_SEEDS[split]}"
 
     @staticmethod
@@ -173,6 +175,12 @@ class SplitDataset:
             if min_goal != max_goal:
                 raise InputError(
                     path, f"entry {i}: goal distance {min_goal}..{max_goal}; planning queries need one fixed distance"
+                )
+            if max_goal != HORIZON:
+                raise InputError(
+                    path,
+                    f"entry {i}: goal distance {max_goal}; the protocol's queries have the goal {HORIZON} steps ahead "
+                    f"(longer horizons are drawn by `swam decode --horizons`)",
                 )
             if name not in lengths:
                 raise InputError(path, f"entry {i}: trajectory {name!r} is not in the split of this file")

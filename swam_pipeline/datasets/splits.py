@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 
 SEGMENT_SPLITS = ("train", "val", "test")
@@ -30,8 +31,13 @@ def check_readable(split: str) -> None:
         )
 
 
-def selects(segment: Segment, split: str) -> bool:
-    """Whether swam.Segment `segment` belongs to `split` (training segments, or the queries of val or test)."""
+def selects(segment: Segment, split: str, horizon: int = HORIZON) -> bool:
+    """Whether swam.Segment `segment` belongs to `split` (training segments, or the queries of val or test with the
+    goal `horizon` steps ahead: the long-horizon queries are scored apart from the protocol's 8-step ones)."""
     if split == "train":
         return segment.kind == Segment.TRAIN
-    return segment.kind == Segment.QUERY and (segment.split or "test") == split
+    return (
+        segment.kind == Segment.QUERY
+        and (segment.split or "test") == split
+        and segment.goal_index - segment.start_index == horizon
+    )

@@ -86,6 +86,9 @@ class TrainConfig:
     use_vgar: bool = True
     vgar_stop_gradient: bool = True
     lambda_tsr: float = 0.1
+    # TSR on the diffusion's own x0 estimate of the actions too, not only on VGAR's detached output: the paper's loss
+    # trains the backbone with it (without VGAR it always acts on the x0 estimate).
+    tsr_on_diffusion: bool = False
     num_train_timesteps: int = 1000
     beta_schedule: str = "squaredcos_cap_v2"
     bf16: bool = False

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from swam_pipeline import channels
+from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.datasets.splits import check_readable, selects
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
@@ -92,8 +93,9 @@ class LatentSegments:
         return {name: tensor.to(device, torch.float32) for name, tensor in ends.items()}
 
 
-def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments:
-    """The segments of `split` from a latent cache: "train" (training segments), "val" or "test" (planning queries)."""
+def load_segments(reader: ChannelReader, split: str = "train", horizon: int = HORIZON) -> LatentSegments:
+    """The segments of `split` from a latent cache: "train" (training segments), "val" or "test" (planning queries,
+    those with the goal `horizon` steps ahead)."""
     check_readable(split)
     stamps, rgb, depth = [], [], []
     for record in reader.messages([channels.LATENT_FRAME.topic]):
@@ -120,7 +122,7 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
     )
     for record in reader.messages([channels.LATENT_SEGMENT.topic]):
         message = record.message
-        if not selects(message.segment, split):
+        if not selects(message.segment, split, horizon):
             continue
         try:
             frames.append([row_of[from_timestamp(s)] for s in message.frame_stamps])
@@ -141,7 +143,10 @@ def load_segments(reader: ChannelReader, split: str = "train") -> LatentSegments
             rgb_clips.append(from_tensor(message.rgb_clip))
             depth_clips.append(from_tensor(message.depth_clip))
     if not ids:
-        raise InputError(reader.paths[0], f"no {split} segments in the latent cache")
+        what = (
+            f"{split} segments" if split == "train" or horizon == HORIZON else f"{split} queries of horizon {horizon}"
+        )
+        raise InputError(reader.paths[0], f"no {what} in the latent cache")
     clips = lambda arrays: [torch.from_numpy(np.array(a)) for a in arrays] if arrays else None
     return LatentSegments(
         ids,

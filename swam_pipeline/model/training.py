@@ -206,12 +206,12 @@ def compute_losses(
     )
     losses["vgar"] = mse(refined.float(), actions) if refined is not None else zero
     if config.use_tsr:
-        if refined is not None:
-            clean = refined.float()
-        else:
-            clean = clean_estimate(scheduler, noisy_actions, out.actions.float(), action_t)
-        losses["tsr"] = trajectory_scale_loss(
-            model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"]
+        estimates = [] if refined is None else [refined.float()]
+        if refined is None or config.tsr_on_diffusion:
+            estimates.append(clean_estimate(scheduler, noisy_actions, out.actions.float(), action_t))
+        losses["tsr"] = sum(
+            trajectory_scale_loss(model.unstandardize_actions(clean).clamp(-1.0, 1.0), batch["goal_position"])
+            for clean in estimates
         )
     else:
         losses["tsr"] = zero
