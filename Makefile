@@ -176,15 +176,17 @@ horizons: setup
 # Closed-loop navigation on a finished run: each method drives the embedded world's robot from a start pose to a goal
 # image on the seeded episode set of the test scenes (docs/navigation.md) -> $(RUN_DIR)/07_navigate.mcap, navigate.json.
 NAV_METHODS ?= oracle,mean_path,gnm,nomad,swam
-NAV_EPISODES ?= 34
+# Episodes per goal band (of each world of a MIX run, each driven with its own spacing: about as many in all).
+NAV_EPISODES ?= $(if $(MIX),9,34)
+NAV_DATA := $(if $(MIX),$(foreach style,$(MIX_STYLES),--data-dir "$(DATA_DIR)_$(style)"),--data-dir "$(DATA_DIR)")
 
 # Then `make seeds`' models (where they exist) drive the same episodes: the report's spread over training runs.
 NAV_SEED_METHODS ?= gnm,nomad,swam
 
 navigate: setup
-	$(SWAM) navigate --run-dir "$(RUN_DIR)" --data-dir "$(DATA_DIR)" --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
+	$(SWAM) navigate --run-dir "$(RUN_DIR)" $(NAV_DATA) --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
 	for k in $(TRAINING_SEEDS); do if [ -d "$(RUN_DIR)/seeds/$$k/ckpt" ]; then \
-		$(SWAM) navigate --run-dir "$(RUN_DIR)/seeds/$$k" --data-dir "$(DATA_DIR)" --methods $(NAV_SEED_METHODS) \
+		$(SWAM) navigate --run-dir "$(RUN_DIR)/seeds/$$k" $(NAV_DATA) --methods $(NAV_SEED_METHODS) \
 			--episodes-per-band $(NAV_EPISODES) || exit 1; fi; done
 
 # The same episodes across processes: `swam live` plans on loopback and `swam sim` drives the robot at the world's rate
@@ -204,6 +206,18 @@ seeds: pipeline $(addprefix seed-,$(TRAINING_SEEDS))
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 	@echo "seeds done: $(RUN_DIR)/report.md shows the spread over training runs"
 
+# The zero-shot row over training runs: each seed's models on the unseen style, in <run>/seeds/<k>/zero_shot (sharing
+# the run's zero_shot/ 01-03 files).
+ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
+seed_zero_shot = mkdir -p "$(RUN_DIR)/seeds/$(1)/zero_shot" && \
+	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap; do \
+		ln -sfn ../../../zero_shot/$$shared "$(RUN_DIR)/seeds/$(1)/zero_shot/$$shared"; done && \
+	$(SWAM) chain 'denoise --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --ckpt "$(RUN_DIR)/seeds/$(1)/ckpt" --seeds $(SEEDS)' \
+		'refine --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --ckpt "$(RUN_DIR)/seeds/$(1)/ckpt" --no-frames' \
+		'baselines --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(RUN_DIR)/seeds/$(1)" --sequential-timing 0 $(LPIPS)' \
+		'score --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --ckpt "$(RUN_DIR)/seeds/$(1)/ckpt" --no-frames $(LPIPS)'
+endif
+
 seed-%: setup
 	mkdir -p "$(RUN_DIR)/seeds/$*"
 	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do ln -sfn ../../$$shared "$(RUN_DIR)/seeds/$*/$$shared"; done
@@ -211,6 +225,7 @@ seed-%: setup
 		'denoise --run-dir "$(RUN_DIR)/seeds/$*" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/seeds/$*" --no-frames' \
 		'train --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
 		'baselines --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
+	$(call seed_zero_shot,$*)
 
 test: setup mcapcheck lint docs-check
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q

@@ -18,10 +18,11 @@ from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.datasets.gnm import CameraIntrinsics
 from swam_pipeline.datasets.gnm_layout import write_camera_json, write_splits, write_trajectory
+from swam_pipeline.datasets.splits import selects
 from swam_pipeline.errors import InputError
 from swam_pipeline.frames import frame_index
 from swam_pipeline.messages import depth_array, planar_position_yaw
-from swam_pipeline.proto.swam.episode_pb2 import Segment
+
 
 NAME = "export-gnm"
 
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     queries = [
         (r.message.episode, r.message.start_index, r.message.goal_index - r.message.start_index)
         for r in decoded.messages([channels.SEGMENT.topic])
-        if r.message.kind == Segment.QUERY
+        if selects(r.message, "test")  # navigation_eval.pkl: the test split's 8-step queries (decode draws the rest)
     ]
     calibration = next((r.message for r in decoded.messages([channels.CAMERA_CALIBRATION.topic])), None)
     topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic, channels.CAMERA_DEPTH.topic]

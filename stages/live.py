@@ -31,10 +31,12 @@ from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
 from swam_pipeline.live import INPUTS, LiveBridge
 from swam_pipeline.mcap_io import ChannelWriter
+from swam_pipeline.errors import InputError
 from swam_pipeline.planner import (
     ACTION_SOURCES,
     DEFAULT_ACTION_SOURCE,
     Planner,
+    trained_spacings,
 )
 
 NAME = "live"
@@ -69,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_sampling_arguments(parser)
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument(
+        "--spacing",
+        type=positive_float,
+        help="metres per waypoint unit of the robot streaming (default: the training data's; required for a model "
+        "trained on a mix of datasets)",
+    )
+    parser.add_argument(
         "--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)"
     )
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
@@ -84,9 +92,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
+    spacings = trained_spacings(args.ckpt)
+    if len(spacings) > 1 and args.spacing is None:
+        raise InputError(
+            args.ckpt,
+            f"trained on a mix of waypoint spacings ({', '.join(f'{s:g}' for s in spacings)} m): give --spacing, the "
+            "metres per waypoint unit of the robot streaming",
+        )
     planner = Planner.from_pretrained(
         args.ckpt,
         vae=args.vae,
+        spacing=args.spacing,
         device=args.device,
         action_source=args.actions,
         **sampling_settings(args, args.ckpt, ddpm_every_step=False),  # live: a plan per frame, never 1,000 steps

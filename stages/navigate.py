@@ -97,7 +97,12 @@ def add_episode_arguments(parser: argparse.ArgumentParser, recording: str) -> No
     """The episode set and the loop's rules, which `swam navigate` and `swam sim` share."""
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="a trained run (ckpt/, baselines/)")
     parser.add_argument(
-        "--data-dir", type=pathlib.Path, required=True, help="the embedded world the run was decoded from (world.json)"
+        "--data-dir",
+        type=pathlib.Path,
+        action="append",
+        required=True,
+        help="the embedded world the run was decoded from (world.json); repeat it for a run decoded from several "
+        "(make pipeline MIX=...): each world's test scenes are driven with its own spacing",
     )
     parser.add_argument("--split", choices=["test", "val"], default="test", help="scenes to draw episodes from")
     parser.add_argument(
@@ -152,16 +157,23 @@ class EpisodeSet:
 
 
 def load_episode_set(
-    run_dir: pathlib.Path, data_dir: pathlib.Path, split: str, config: NavigationConfig
+    run_dir: pathlib.Path, data_dir: pathlib.Path, split: str, config: NavigationConfig, mixed: bool = False
 ) -> EpisodeSet:
+    """The episodes of one world; `mixed`: the run was decoded from several worlds, and this one's are its scenes
+    (trajectories named after its style), with ids prefixed by the style."""
     dataset = read_manifest(data_dir)
     decoded_path = run_dir / DECODED
     decoded = read_run_file(decoded_path)
     names = _split_scenes(decoded, split)
+    if mixed:
+        names = [name for name in names if name.rpartition("_")[0] == dataset.world.style]
     if not names:
-        raise InputError(decoded_path, f"no {split} episodes to draw navigation scenes from")
-    spacing = float(next(iter(decoded.messages([channels.EPISODE.topic]))).message.metric_waypoint_spacing)
-    episodes = make_episodes(scene_seeds(dataset, names), dataset.world, config, split)
+        raise InputError(
+            decoded_path, f"no {split} episodes of the {dataset.world.style} world to draw navigation scenes from"
+        )
+    spacing = next(float(e.metric_waypoint_spacing) for e in decoded.episodes() if not mixed or e.name in set(names))
+    label = f"{dataset.world.style}-{split}" if mixed else split
+    episodes = make_episodes(scene_seeds(dataset, names), dataset.world, config, label)
     world = episode_world(dataset.world, config)
     scenes = {seed: make_scene(seed, world) for seed in sorted({e.scene_seed for e in episodes})}
     return EpisodeSet(episodes, scenes, dataset.world, spacing, [decoded_path, data_dir / "world.json"])
@@ -194,7 +206,9 @@ def report_summary(stage: str, method: str, summary: dict, episodes: int) -> Non
     )
 
 
-def navigation_document(split: str, spacing: float, settings: dict, results: dict, records: list[dict]) -> dict:
+def navigation_document(
+    split: str, spacing: float | list[float], settings: dict, results: dict, records: list[dict]
+) -> dict:
     return {
         "format": 1,
         "split": split,
@@ -373,8 +387,9 @@ def _split_scenes(decoded, split: str) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     methods = method_list(args.methods, METHODS)
     config = navigation_config(args)
-    episode_set = load_episode_set(args.run_dir, args.data_dir, args.split, config)
-    inputs = list(episode_set.inputs)
+    mixed = len(args.data_dir) > 1
+    episode_sets = [load_episode_set(args.run_dir, d, args.split, config, mixed) for d in args.data_dir]
+    inputs = list(dict.fromkeys(path for episode_set in episode_sets for path in episode_set.inputs))
     inputs += [args.run_dir / CHECKPOINT / "model"] if "swam" in methods else []
     inputs += [args.run_dir / BASELINE_MODELS / m for m in methods if m in ("gnm", "nomad", "mean_path")]
     inputs += (
@@ -395,34 +410,41 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
-    spacing, scenes = episode_set.spacing, episode_set.scenes
-    policies = _policies(methods, args.run_dir, spacing, args.device)
-    world = episode_world(episode_set.world, config)
+    first = episode_sets[0]
+    policies = _policies(methods, args.run_dir, first.spacing, args.device)
     results, records, driven = {}, [], {}
     time_ns = EPISODE_GAP_NS  # the timeline starts one gap after zero (a zero stamp reads as unset)
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, settings, digest)
         for method, policy in policies.items():
             outcomes = driven[method] = []
-            for episode in tqdm(episode_set.episodes, desc=f"navigate: {method}", unit="episode", leave=False):
-                outcome = run_episode(episode, policy, world, config, spacing, scenes[episode.scene_seed])
-                outcomes.append(outcome)
-                time_ns = record_episode(
-                    writer,
-                    method,
-                    args.split,
-                    outcome,
-                    scenes[episode.scene_seed],
-                    world,
-                    spacing,
-                    time_ns,
-                    not args.no_frames,
-                )
-                records.append(episode_record(method, outcome))
+            for episode_set in episode_sets:
+                spacing, scenes = episode_set.spacing, episode_set.scenes
+                world = episode_world(episode_set.world, config)
+                drive = RouteOracle(spacing) if method == "oracle" else policy  # the oracle drives in metres
+                for episode in tqdm(episode_set.episodes, desc=f"navigate: {method}", unit="episode", leave=False):
+                    outcome = run_episode(episode, drive, world, config, spacing, scenes[episode.scene_seed])
+                    outcomes.append(outcome)
+                    time_ns = record_episode(
+                        writer,
+                        method,
+                        args.split,
+                        outcome,
+                        scenes[episode.scene_seed],
+                        world,
+                        spacing,
+                        time_ns,
+                        not args.no_frames,
+                    )
+                    records.append(episode_record(method, outcome))
             results[method] = summarize(outcomes, seed=args.seed)
             report_summary(NAME, method, results[method], len(outcomes))
-    document = navigation_document(args.split, spacing, settings, results, records)
-    document["figure"] = path_figure(driven, scenes, config.success_radius_units * spacing)
+    spacings = [episode_set.spacing for episode_set in episode_sets]
+    document = navigation_document(args.split, spacings[0] if not mixed else spacings, settings, results, records)
+    # The figure draws the first world's episodes over its scene map.
+    first_ids = {episode.id for episode in first.episodes}
+    shown = {method: [o for o in outcomes if o.episode.id in first_ids] for method, outcomes in driven.items()}
+    document["figure"] = path_figure(shown, first.scenes, config.success_radius_units * first.spacing)
     atomic_write_text(summary_path, json.dumps(document, indent=2))
     report(NAME, f"wrote {output} and {summary_path}")
     return 0

@@ -200,6 +200,12 @@ def run(args: argparse.Namespace) -> int:
         "training_runs": [label for label, _ in training_runs],
     }
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
+    # `make seeds`' models scored on the unseen style too: the zero-shot row's spread over training runs.
+    zero_shot_runs = {
+        label: folder / ZERO_SHOT / SCORES_JSON
+        for label, folder in training_runs[1:]
+        if (folder / ZERO_SHOT / SCORES_JSON).is_file()
+    }
     horizon_plans = longer_horizon_files(run_dir, PLAN)
     digest = fingerprint(
         NAME,
@@ -210,6 +216,7 @@ def run(args: argparse.Namespace) -> int:
             *[path for _, path in plan_files],
             *horizon_plans,
             zero_shot,
+            *zero_shot_runs.values(),
             run_dir / BUDGET_JSON,
             *closed_loop_files(run_dir),
         ],
@@ -307,7 +314,10 @@ def run(args: argparse.Namespace) -> int:
         own = [run_dir / PLAN] if (run_dir / PLAN).is_file() else []
         document["horizons"] = _horizon_scores(decoded, episodes, own + horizon_plans)
     if zero_shot.is_file():
-        document["zero_shot"] = zero_shot_summary(json.loads(zero_shot.read_text()))
+        document["zero_shot"] = zero_shot_summary(
+            json.loads(zero_shot.read_text()),
+            {label: json.loads(path.read_text()) for label, path in zero_shot_runs.items()},
+        )
     if (run_dir / BUDGET_JSON).is_file():
         document["budget"] = json.loads((run_dir / BUDGET_JSON).read_text())
     closed_loop = _closed_loop(run_dir)
@@ -361,7 +371,7 @@ def _test_truth(decoded: ChannelReader, episodes: dict, horizon: int = HORIZON) 
 def _horizon_scores(decoded: ChannelReader, episodes: dict, paths: list[pathlib.Path]) -> dict:
     """horizons of scores.json: per plan horizon, the scores of the plans of `paths` (05_plan.mcap, 05_plan_h<H>.mcap)
     on the test queries with the goal that far ahead, beside the mean path of the training episodes at that horizon."""
-    keys = ("ate", "rpe", *(f"success@{tau}" for tau in SUCCESS_THRESHOLDS), "time_s", "queries", "seeds")
+    keys = ("ate", "ate_std", "rpe", *(f"success@{tau}" for tau in SUCCESS_THRESHOLDS), "time_s", "queries", "seeds")
     summary = {}
     for path in paths:
         horizon = horizon_of(path)

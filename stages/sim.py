@@ -36,7 +36,7 @@ from stages.navigate import (
 )
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_write_text
-from swam_pipeline.errors import MissingResourceError
+from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.mcap_io import ChannelWriter
 from swam_pipeline.navigation import episode_world, summarize
 from swam_pipeline.sim import CLOCKS, IMAGE_FORMATS, SimError, SimOptions, SimulatedRobot
@@ -69,7 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     config = navigation_config(args)
     options = SimOptions(clock=args.clock, image_format=args.image_format, plan_timeout_s=args.plan_timeout)
-    episode_set = load_episode_set(args.run_dir, args.data_dir, args.split, config)
+    if len(args.data_dir) > 1:
+        raise InputError("--data-dir", "swam sim drives one world: give one (swam navigate drives several)")
+    episode_set = load_episode_set(args.run_dir, args.data_dir[0], args.split, config)
     settings = {
         "methods": [args.label],
         "split": args.split,

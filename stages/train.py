@@ -320,6 +320,10 @@ def run(args: argparse.Namespace) -> int:
         "metric_waypoint_spacing": float(data.spacing[0]),
         "latents": str(latents_path.resolve()),
     }
+    spacings = sorted({round(float(s), 6) for s in data.spacing.tolist()})
+    if len(spacings) > 1:
+        # A mix of datasets: each plan's metric scale is its robot's (swam live --spacing), not the first dataset's.
+        planner_info["metric_waypoint_spacings"] = spacings
     if config.use_depth and not config.world_model:
         # The depth the model learns to read; the Planner estimates it from RGB with the same backend.
         planner_info |= {

@@ -59,6 +59,15 @@ def sampling_defaults(checkpoint: str | pathlib.Path) -> dict:
     return _sampling_of(info)
 
 
+def trained_spacings(checkpoint: str | pathlib.Path) -> list[float]:
+    """The waypoint spacings (metres per unit) a checkpoint was trained on: several for a mix of datasets."""
+    try:
+        info = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text())
+    except (OSError, ValueError):
+        return []
+    return [float(s) for s in info.get("metric_waypoint_spacings") or [info.get("metric_waypoint_spacing", 0.0)]]
+
+
 def _sampling_of(info) -> dict:
     """planner.json's "sampling" over the planner's defaults."""
     defaults = dict(
@@ -227,12 +236,19 @@ class Planner:
 
     @classmethod
     def from_pretrained(
-        cls, checkpoint: str | pathlib.Path, vae: str | pathlib.Path | None = None, world_model: bool = False, **kwargs
+        cls,
+        checkpoint: str | pathlib.Path,
+        vae: str | pathlib.Path | None = None,
+        world_model: bool = False,
+        spacing: float | None = None,
+        **kwargs,
     ) -> "Planner":
         """A planner from a `swam train` checkpoint folder; its planner.json names the VAE (unless `vae` is given)
         and the depth estimator the model was trained with (unless `depth_backend` is given). `world_model`: the
         checkpoint must be the action-conditioned world model of `swam train --world-model` (otherwise it must be a
-        SWAM planner's)."""
+        SWAM planner's). `spacing`: metres per waypoint unit of the robot planned for (default: the training data's;
+        a model trained on a mix of datasets records each one's in planner.json's "metric_waypoint_spacings", and
+        plans in metres only for the robot whose spacing is given)."""
         checkpoint = pathlib.Path(checkpoint)
         info_path = checkpoint / PLANNER_FILE
         if not (checkpoint / "model" / "config.json").is_file() or not info_path.is_file():
@@ -266,7 +282,8 @@ class Planner:
                 info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu")
             )
         kwargs = {**_sampling_of(info), **kwargs}  # planner.json, read once above
-        return cls(model, load_vae(vae or info["vae"]), scheduler, float(info["metric_waypoint_spacing"]), **kwargs)
+        spacing = float(info["metric_waypoint_spacing"]) if spacing is None else float(spacing)
+        return cls(model, load_vae(vae or info["vae"]), scheduler, spacing, **kwargs)
 
     def estimate_depth(self, *rgb: np.ndarray) -> list[np.ndarray]:
         """The normalised inverse depth of each RGB frame [H, W, 3], from the planner's depth estimator, in one

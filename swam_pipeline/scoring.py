@@ -409,14 +409,27 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
     return lines
 
 
-def zero_shot_summary(document: dict) -> dict:
-    """The zero-shot part of scores.json, from the scores.json of the unseen style's run."""
+def zero_shot_summary(document: dict, training_runs: dict[str, dict] | None = None) -> dict:
+    """The zero-shot part of scores.json, from the scores.json of the unseen style's run and, from `make seeds`, of
+    the other training runs' models on it ({label: scores.json}): then each method's figures are the mean over the
+    training runs, with ate_runs and ate_std (over the runs) beside them."""
     keys = ("ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "seeds")
     styles = document["run"].get("styles")
+    runs = {"0": document, **(training_runs or {})}
+    methods = {}
+    for name in document["methods"]:
+        scored = {label: run["methods"][name] for label, run in runs.items() if name in run["methods"]}
+        summary = {key: document["methods"][name].get(key) for key in keys}
+        if len(scored) > 1:
+            for key in keys[:-1]:
+                summary[key] = _mean(m.get(key) for m in scored.values())
+            ates = [m["ate"] for m in scored.values()]
+            summary |= {"training_runs": list(scored), "ate_runs": ates, "ate_std": _std(ates, 1)}
+        methods[name] = summary
     return {
         "dataset": "+".join(styles) if styles else document["run"].get("dataset"),
         "queries": document["run"].get("queries"),
-        "methods": {name: {key: m.get(key) for key in keys} for name, m in document["methods"].items()},
+        "methods": methods,
     }
 
 
@@ -430,28 +443,39 @@ def first_run_ate(method: dict | None) -> float | None:
 
 def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list[str]:
     """Table 4's layout: each method zero-shot on the unseen style, beside its ATE in distribution (the same models:
-    the run's own, not the mean over `make seeds`' runs) and the mean path's zero-shot ATE."""
+    the run's own, or the mean over the training runs where `make seeds`' models were scored there too) and the mean
+    path's zero-shot ATE."""
     if not zero_shot:
         return []
     methods = methods or {}
     unseen = zero_shot["methods"]
     floor = (unseen.get("mean_path") or {}).get("ate")
+    runs = max((len(m.get("training_runs", ["0"])) for m in unseen.values()), default=1)
     lines = [
         "",
         "## Zero-shot: an unseen scene style (Table 4 analogue)",
         "",
         f"The models trained above, without retraining, on {zero_shot['queries']} queries of an unseen scene style "
         f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder); the mean path is the training "
-        "set's. Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.",
+        "set's. Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95."
+        + (f" ± is the std over {runs} training runs, each scored on the unseen style." if runs > 1 else ""),
         "",
         "| method | ATE in distribution (these models) | ATE zero-shot | RPE zero-shot | success@1.0 zero-shot | "
         "zero-shot ATE - mean path's | seeds |",
         "|---|---|---|---|---|---|---|",
     ]
+
+    def with_spread(ate, m: dict | None) -> str:
+        several = len((m or {}).get("training_runs", [])) > 1 and (m or {}).get("ate_std") is not None
+        return _fmt(ate) + (f" ± {m['ate_std']:.2f}" if several else "")
+
     for name, m in sorted(unseen.items(), key=lambda item: item[1]["ate"]):
         gap = "—" if name == "mean_path" or floor is None else f"{m['ate'] - floor:+.2f}"
+        seen = methods.get(name)
+        several = len(m.get("training_runs", [])) > 1
+        in_distribution = with_spread((seen or {}).get("ate"), seen) if several else _fmt(first_run_ate(seen))
         lines.append(
-            f"| {name} | {_fmt(first_run_ate(methods.get(name)))} | {_fmt(m['ate'])} | {_fmt(m['rpe'])} | "
+            f"| {name} | {in_distribution} | {with_spread(m['ate'], m)} | {_fmt(m['rpe'])} | "
             f"{_fmt(m['success@1.0'])} | {gap} | {len(m['seeds'])} |"
         )
     if floor is not None:
@@ -463,7 +487,11 @@ def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list
                 if below
                 else f"No learned method is below the mean path's zero-shot ATE ({floor:.2f}): none transfers."
             )
-            + " One training run and one unseen style: differences under a training seed's spread are ties.",
+            + (
+                " One unseen style: a gap within a method's spread over training runs is a tie."
+                if runs > 1
+                else " One training run and one unseen style: differences under a training seed's spread are ties."
+            ),
         ]
     return lines
 
@@ -484,11 +512,13 @@ def horizon_lines(horizons: dict | None) -> list[str]:
         "| horizon | queries | SWAM ATE | SWAM RPE | SWAM success@1.0 | mean path ATE | SWAM time (s) |",
         "|---|---|---|---|---|---|---|",
     ]
+    spread = lambda m: f" ± {m['ate_std']:.2f} (seeds)" if len(m.get("seeds", [])) > 1 and "ate_std" in m else ""  # noqa: E731
     for horizon, methods in sorted(horizons.items(), key=lambda item: int(item[0])):
         swam, floor = methods.get("swam") or {}, methods.get("mean_path") or {}
         lines.append(
-            f"| {horizon} | {swam.get('queries', '—')} | {_fmt(swam.get('ate'))} | {_fmt(swam.get('rpe'))} | "
-            f"{_fmt(swam.get('success@1.0'))} | {_fmt(floor.get('ate'))} | {_fmt(swam.get('time_s'), 3)} |"
+            f"| {horizon} | {swam.get('queries', '—')} | {_fmt(swam.get('ate'))}{spread(swam)} | "
+            f"{_fmt(swam.get('rpe'))} | {_fmt(swam.get('success@1.0'))} | {_fmt(floor.get('ate'))} | "
+            f"{_fmt(swam.get('time_s'), 3)} |"
         )
     return lines
 

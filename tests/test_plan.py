@@ -157,3 +157,14 @@ def test_long_horizons_need_a_model_trained_on_several_lengths(run_dir, capsys):
         check_horizon(sincos, 12)
     check_horizon(SWAMTransformer(**{**shape, "rope_base_frames": 8}), 64)
     check_horizon(sincos, 8)
+
+
+def test_a_model_trained_on_several_spacings_plans_in_the_robots(run_dir, tmp_path, capsys):
+    mixed = tmp_path / "ckpt"
+    shutil.copytree(run_dir / "ckpt", mixed)
+    info = json.loads((mixed / "planner.json").read_text())
+    (mixed / "planner.json").write_text(json.dumps({**info, "metric_waypoint_spacings": [0.12, 0.25, 0.72]}))
+    assert main(["live", "--ckpt", str(mixed), "--no-record", "--duration", "1"]) == 2
+    assert "give --spacing" in capsys.readouterr().err
+    assert Planner.from_pretrained(mixed, spacing=0.12).spacing == 0.12
+    assert Planner.from_pretrained(run_dir / "ckpt").spacing == info["metric_waypoint_spacing"]

@@ -294,6 +294,17 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     in_distribution = json.loads((run / "scores.json").read_text())["methods"]["gnm"]["ate"]
     gnm_row = next(line for line in table4.splitlines() if line.startswith("| gnm |"))
     assert gnm_row.split(" | ")[1] == f"{in_distribution:.2f}"
+    # Another training run's models scored on the unseen style (make seeds): the row is their mean, with the spread.
+    other = json.loads((unseen / "scores.json").read_text())
+    other["methods"]["gnm"]["ate"] += 0.2
+    (run / "seeds" / "1" / "zero_shot").mkdir(parents=True)
+    (run / "seeds" / "1" / "zero_shot" / "scores.json").write_text(json.dumps(other))
+    assert main(["score", "--run-dir", str(run), "--no-frames"]) == 0
+    gnm = json.loads((run / "scores.json").read_text())["zero_shot"]["methods"]["gnm"]
+    assert gnm["training_runs"] == ["0", "1"] and gnm["ate"] == pytest.approx(unseen_scores["gnm"]["ate"] + 0.1)
+    assert gnm["ate_std"] == pytest.approx(0.2 / 2**0.5)
+    table4 = (run / "report.md").read_text().split("Table 4 analogue")[1]
+    assert f"| {gnm['ate']:.2f} ± {gnm['ate_std']:.2f} |" in table4 and "std over 2 training runs" in table4
     assert (
         main(
             [

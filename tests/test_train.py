@@ -112,16 +112,22 @@ def _micro_batch():
     }
 
 
-@pytest.mark.parametrize("stop_gradient", [True, False])
-def test_vgar_loss_reaches_the_backbone_only_when_asked(stop_gradient):
+def _micro_losses(**overrides):
+    """A micro model, the micro preset with `overrides`, and its losses on _micro_batch."""
     import dataclasses
 
     from swam_pipeline.model.training import compute_losses, make_scheduler
 
-    config = dataclasses.replace(TRAIN_PRESETS["micro"], vgar_stop_gradient=stop_gradient)
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], **overrides)
     torch.manual_seed(0)
     model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
     losses = compute_losses(model, make_scheduler(config), _micro_batch(), config, torch.Generator().manual_seed(0))
+    return model, config, losses
+
+
+@pytest.mark.parametrize("stop_gradient", [True, False])
+def test_vgar_loss_reaches_the_backbone_only_when_asked(stop_gradient):
+    model, config, losses = _micro_losses(vgar_stop_gradient=stop_gradient)
     (losses["vgar"] + config.lambda_tsr * losses["tsr"]).backward()
     backbone = [p.grad for name, p in model.named_parameters() if name.startswith("backbone.transformer_blocks.")]
     assert backbone
@@ -135,14 +141,7 @@ def test_vgar_loss_reaches_the_backbone_only_when_asked(stop_gradient):
 
 @pytest.mark.parametrize("on_diffusion", [False, True])
 def test_tsr_trains_the_backbone_only_on_the_diffusions_own_estimate(on_diffusion):
-    import dataclasses
-
-    from swam_pipeline.model.training import compute_losses, make_scheduler
-
-    config = dataclasses.replace(TRAIN_PRESETS["micro"], tsr_on_diffusion=on_diffusion)
-    torch.manual_seed(0)
-    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
-    losses = compute_losses(model, make_scheduler(config), _micro_batch(), config, torch.Generator().manual_seed(0))
+    model, _, losses = _micro_losses(tsr_on_diffusion=on_diffusion)
     losses["tsr"].backward()
     # VGAR's output (its inputs detached) always carries TSR; the diffusion's action head only when asked.
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.vgar.parameters())

@@ -172,6 +172,15 @@ def test_several_styles_decode_into_one_run_each_with_its_spacing(tmp_path, caps
     mix = {m["metric_waypoint_spacing"]: m["trajectories"] for m in dataset_mix(episodes)}
     assert set(mix) == {0.25, 0.72} and sum(mix[0.72].values()) == 5
     assert dataset_mix([e for e in episodes if e.name.startswith("outdoor")]) is None
+    # Closed loop on the mixed run: each world's test scenes, driven with its own spacing.
+    import json
+
+    navigate = ["navigate", "--run-dir", str(run), *sources, "--methods", "oracle", "--bands", "4"]
+    assert main([*navigate, "--episodes-per-band", "2", "--no-frames"]) == 0
+    document = json.loads((run / "navigate.json").read_text())
+    assert sorted({e["episode"].rpartition("-b")[0] for e in document["episodes"]}) == ["offroad-test", "outdoor-test"]
+    assert document["metric_waypoint_spacing"] == pytest.approx([0.25, 0.72])
+    assert document["methods"]["oracle"]["all"]["success"]["mean"] >= 0.75
     # the same trajectory names twice cannot be told apart in one run
     assert main(["decode", "--data", "synthetic", sources[0], sources[0], "--run-dir", str(tmp_path / "twice")]) == 2
     error = capsys.readouterr().err.strip().splitlines()[-1]
