@@ -27,24 +27,26 @@ SEEDS ?= 3
 DEPTH_WEIGHTS ?=
 # A folder with alexnet-owt-7be5be79.pth and alex.pth (LPIPS AlexNet v0.1); without it LPIPS is reported as null.
 LPIPS_WEIGHTS ?=
-# Train on a mix of world styles (synthetic data), as the paper trains on four datasets: MIX=outdoor,sidewalk,offroad,indoor
-# renders each style's world (MIX_TRAIN + MIX_TEST trajectories, MIX_QUERIES queries each) into $(DATA_DIR)_<style>
-# and decodes them into one run, $(RUNS)/$(DATA)_mix, each with its own waypoint spacing; pair it with the fifth
-# style as the zero-shot row (ZERO_SHOT=corridor). Empty: the one default style.
-MIX ?=
+# Synthetic data trains on a mix of world styles, as the paper trains on four datasets: MIX renders each style's world
+# (MIX_TRAIN + MIX_TEST trajectories, MIX_QUERIES queries each) into $(DATA_DIR)_<style> and decodes them into one
+# run, $(RUNS)/$(DATA)_mix, each with its own waypoint spacing; the fifth style is the zero-shot row. MIX= trains on
+# the one default style (outdoor) in $(DATA_DIR) and $(RUNS)/$(DATA), with indoor as the zero-shot row.
 comma := ,
+MIX ?= $(if $(filter synthetic,$(DATA)),outdoor$(comma)sidewalk$(comma)offroad$(comma)indoor)
 MIX_STYLES := $(subst $(comma), ,$(MIX))
 MIX_TRAIN ?= $(if $(filter micro,$(PRESET)),4,150)
 MIX_TEST ?= $(if $(filter micro,$(PRESET)),1,15)
 MIX_QUERIES ?= $(if $(filter micro,$(PRESET)),2,25)
 RUN_DIR := $(RUNS)/$(DATA)$(if $(MIX),_mix)
 # The zero-shot row (synthetic data): the run's models, not retrained, on an unseen scene style; ZERO_SHOT= skips it.
-ZERO_SHOT ?= indoor
+ZERO_SHOT ?= $(if $(MIX),corridor,indoor)
 # Queries of the zero-shot row and the unseen test trajectories they are drawn from (fewer than the main row's, to keep
 # the pipeline in its budget; the micro smoke run's are smaller still).
 ZERO_SHOT_QUERIES ?= $(if $(filter micro,$(PRESET)),8,30)
 ZERO_SHOT_TRAJECTORIES ?= $(if $(filter micro,$(PRESET)),4,30)
 ZERO_SHOT_DIR := $(RUN_DIR)/zero_shot
+# Its world, apart from a MIX style's of the same name (which has training trajectories).
+ZERO_SHOT_DATA := $(DATA_DIR)_unseen_$(ZERO_SHOT)
 
 # Foxglove's own TypeScript MCAP reader, used by the tests as an independent check.
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
@@ -95,8 +97,8 @@ PIPELINE_STEPS += 'refine --run-dir "$(RUN_DIR)"'
 PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --world-model'
 PIPELINE_STEPS += 'baselines --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --seeds $(SEEDS) $(LPIPS)'
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out "$(DATA_DIR)_$(ZERO_SHOT)"'
-PIPELINE_STEPS += 'decode --data $(DATA) --data-dir "$(DATA_DIR)_$(ZERO_SHOT)" --run-dir "$(ZERO_SHOT_DIR)" --queries $(ZERO_SHOT_QUERIES)'
+PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out "$(ZERO_SHOT_DATA)"'
+PIPELINE_STEPS += 'decode --data $(DATA) --data-dir "$(ZERO_SHOT_DATA)" --run-dir "$(ZERO_SHOT_DIR)" --queries $(ZERO_SHOT_QUERIES)'
 PIPELINE_STEPS += 'depth --run-dir "$(ZERO_SHOT_DIR)" $(DEPTH_ARGS)'
 PIPELINE_STEPS += 'latents --run-dir "$(ZERO_SHOT_DIR)" --vae "$(if $(VAE),$(VAE),$(RUN_DIR)/vae)"'
 PIPELINE_STEPS += 'denoise --run-dir "$(ZERO_SHOT_DIR)" --ckpt "$(RUN_DIR)/ckpt" --seeds $(SEEDS)'
@@ -117,9 +119,10 @@ pipeline: setup
 # condition_encoder_only that encoder trained alone as a regressor (what joint modelling adds to it), swam_blend_prior
 # the full model diffusing the frames' residual from the blend of start and goal latents instead of the latents,
 # swam_condition_tokens the full model whose action tokens read the ConditionEncoder's feature map through attention
-# instead of having its vector added.
+# instead of having its vector added, swam_no_depth the full model without depth (its one switch), swam_long the full
+# model trained twice as long.
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_blend_prior swam_distilled swam_condition_tokens
+	swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
@@ -127,9 +130,14 @@ ablation_flags_swam_depth_tsr := --no-vgar
 ablation_flags_swam_no_condition_encoder := --no-condition-encoder
 ablation_flags_swam_blend_prior := --frame-prior blend
 ablation_flags_swam_condition_tokens := --condition-tokens encoder
+ablation_flags_swam_no_depth := --no-depth
+# Twice the budget of every other method: BUDGET_MINUTES or the preset's (its steps where it has no budget, as micro).
+ablation_budget_swam_long = $(shell $(PY) -c "from swam_pipeline.model.presets import TRAIN_PRESETS; \
+	c = TRAIN_PRESETS['$(PRESET)']; m = $(or $(BUDGET_MINUTES),c.budget_s / 60); \
+	print(f'--budget-minutes {2 * m:g}' if m else f'--steps {2 * c.steps}')")
 ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
 ablation_steps_swam_oracle_depth := 'depth --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth" --backend dataset' 'latents --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth"'
-ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(1)" --preset $(PRESET) $(BUDGET) $(ablation_flags_$(1))' \
+ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(1)" --preset $(PRESET) $(or $(ablation_budget_$(1)),$(BUDGET)) $(ablation_flags_$(1))' \
 	'denoise --run-dir "$(RUN_DIR)/ablation/$(1)" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/$(1)" --method $(1) --no-frames'
 # swam_vgar: the run's own model and samples, planned with VGAR's actions instead of the diffusion's.
 ablation_shared_swam_vgar := 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae 04_denoised.mcap ckpt
@@ -147,6 +155,7 @@ ablation-%: setup
 	mkdir -p "$(RUN_DIR)/ablation/$*"
 	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/$$shared"; done
 	$(SWAM) chain $(or $(ablation_chain_$*),$(call ablation_chain,$*))
+	$(call ablation_zero_shot,$*)
 
 # Long horizons (the paper's M9): a world of longer trajectories (synthetic data), a model trained on segments of 9, 17,
 # 33 and 65 frames with its rotary positions interpolated in time, and plans of 8 and HORIZONS steps on the test
@@ -193,9 +202,15 @@ navigate: setup
 # with its plans (SIM_CLOCK=lockstep waits for each frame's plan) -> $(RUN_DIR)/07_sim.mcap, sim.json.
 SIM_CLOCK ?= realtime
 
+# A MIX run's robot is the first style's, planned at its waypoint spacing.
+SIM_STYLE := $(firstword $(MIX_STYLES))
+SIM_DATA := $(if $(MIX),$(DATA_DIR)_$(SIM_STYLE),$(DATA_DIR))
+SIM_SPACING = $(if $(MIX),--spacing $(shell $(PY) -c "from swam_pipeline.world.style import load_style; \
+	print(load_style('$(SIM_STYLE)').world.waypoint_spacing_m)"))
+
 sim: setup
-	$(SWAM) live --ckpt "$(RUN_DIR)/ckpt" --no-record & live=$$!; \
-	$(SWAM) sim --run-dir "$(RUN_DIR)" --data-dir "$(DATA_DIR)" --episodes-per-band $(NAV_EPISODES) --clock $(SIM_CLOCK) \
+	$(SWAM) live --ckpt "$(RUN_DIR)/ckpt" --no-record $(SIM_SPACING) & live=$$!; \
+	$(SWAM) sim --run-dir "$(RUN_DIR)" --data-dir "$(SIM_DATA)" --episodes-per-band $(NAV_EPISODES) --clock $(SIM_CLOCK) \
 		--label swam_live; status=$$?; kill -INT $$live; wait $$live; exit $$status
 
 # The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
@@ -206,16 +221,24 @@ seeds: pipeline $(addprefix seed-,$(TRAINING_SEEDS))
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 	@echo "seeds done: $(RUN_DIR)/report.md shows the spread over training runs"
 
-# The zero-shot row over training runs: each seed's models on the unseen style, in <run>/seeds/<k>/zero_shot (sharing
-# the run's zero_shot/ 01-03 files).
+# The zero-shot row over training runs and per ablation: models trained on the run's data in $(1) plan the unseen
+# style's queries in $(1)/zero_shot (sharing the run's zero_shot/ 01-03 files) with the chain steps $(2).
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-seed_zero_shot = mkdir -p "$(RUN_DIR)/seeds/$(1)/zero_shot" && \
+zero_shot_of = mkdir -p "$(1)/zero_shot" && \
 	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap; do \
-		ln -sfn ../../../zero_shot/$$shared "$(RUN_DIR)/seeds/$(1)/zero_shot/$$shared"; done && \
-	$(SWAM) chain 'denoise --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --ckpt "$(RUN_DIR)/seeds/$(1)/ckpt" --seeds $(SEEDS)' \
-		'refine --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --ckpt "$(RUN_DIR)/seeds/$(1)/ckpt" --no-frames' \
-		'baselines --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(RUN_DIR)/seeds/$(1)" --sequential-timing 0 $(LPIPS)' \
-		'score --run-dir "$(RUN_DIR)/seeds/$(1)/zero_shot" --ckpt "$(RUN_DIR)/seeds/$(1)/ckpt" --no-frames $(LPIPS)'
+		ln -sfn ../../../zero_shot/$$shared "$(1)/zero_shot/$$shared"; done && \
+	$(SWAM) chain $(2) 'score --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --no-frames $(3) $(LPIPS)'
+# $(1): the folder of a SWAM checkpoint; $(2): refine's options.
+zero_shot_swam = 'denoise --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --seeds $(SEEDS)' \
+	'refine --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --no-frames $(2)'
+zero_shot_baselines = 'baselines --run-dir "$(1)/zero_shot" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" --sequential-timing 0 $(2) $(LPIPS)'
+seed_zero_shot = $(call zero_shot_of,$(RUN_DIR)/seeds/$(1),$(call zero_shot_swam,$(RUN_DIR)/seeds/$(1)) $(call zero_shot_baselines,$(RUN_DIR)/seeds/$(1)))
+# Every variant with models of its own trained on the run's depth (not swam_oracle_depth, nor swam_vgar: the run's model).
+ZERO_SHOT_ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_no_condition_encoder swam_blend_prior swam_distilled \
+	swam_condition_tokens swam_no_depth swam_long condition_encoder_only
+ablation_zero_shot = $(if $(filter $(ZERO_SHOT_ABLATIONS),$(1)),$(call zero_shot_of,$(RUN_DIR)/ablation/$(1),$(if \
+	$(filter condition_encoder_only,$(1)),$(call zero_shot_baselines,$(RUN_DIR)/ablation/$(1),--methods $(1)),$(call \
+	zero_shot_swam,$(RUN_DIR)/ablation/$(1),--method $(1))),--no-diagnostics))
 endif
 
 seed-%: setup

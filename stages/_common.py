@@ -234,13 +234,17 @@ def step_progress(bar, every: int = 10):
 
 def budget_progress(bar, stage: str | None = None, budget_s: float = 0.0):
     """on_budget(steps) for a training loop under a wall-clock budget: the bar's total becomes the steps the budget
-    buys (and, given the stage, it says so)."""
+    buys (and, given the stage, it says so, and says when a revision changes them)."""
+    counts = []
 
     def on_budget(steps: int) -> None:
         bar.total = steps
         bar.refresh()
-        if stage:
-            report(stage, f"a {budget_s:.0f} s budget buys {steps} steps on this machine")
+        if stage and not counts:
+            report(stage, f"a {budget_s:.0f} s budget buys {steps} steps on this machine (revised as it trains)")
+        elif stage and steps != counts[-1]:
+            report(stage, f"the budget's time left buys {steps} steps in all")
+        counts.append(steps)
 
     return on_budget
 

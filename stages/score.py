@@ -206,6 +206,12 @@ def run(args: argparse.Namespace) -> int:
         for label, folder in training_runs[1:]
         if (folder / ZERO_SHOT / SCORES_JSON).is_file()
     }
+    # `make ablation`'s variants scored there as well: what moves the zero-shot ATE.
+    zero_shot_variants = {
+        folder.name: folder / ZERO_SHOT / SCORES_JSON
+        for folder in ablations
+        if (folder / ZERO_SHOT / SCORES_JSON).is_file()
+    }
     horizon_plans = longer_horizon_files(run_dir, PLAN)
     digest = fingerprint(
         NAME,
@@ -217,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
             *horizon_plans,
             zero_shot,
             *zero_shot_runs.values(),
+            *zero_shot_variants.values(),
             run_dir / BUDGET_JSON,
             *closed_loop_files(run_dir),
         ],
@@ -317,6 +324,7 @@ def run(args: argparse.Namespace) -> int:
         document["zero_shot"] = zero_shot_summary(
             json.loads(zero_shot.read_text()),
             {label: json.loads(path.read_text()) for label, path in zero_shot_runs.items()},
+            {name: json.loads(path.read_text()) for name, path in zero_shot_variants.items()},
         )
     if (run_dir / BUDGET_JSON).is_file():
         document["budget"] = json.loads((run_dir / BUDGET_JSON).read_text())

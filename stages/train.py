@@ -277,6 +277,7 @@ def run(args: argparse.Namespace) -> int:
         "lora_rank",
         "lora_alpha",
         "frozen_dtype",
+        "longest_horizon",
     ):
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
@@ -292,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
         data = _only_rows(data, lengths[min(lengths)])
     if args.variable_length:
         shortest = data.batch(lengths[min(lengths)][:1])["target_rgb"].shape[1]
-        config = dataclasses.replace(config, rope_base_frames=shortest)
+        config = dataclasses.replace(config, rope_base_frames=shortest, longest_horizon=max(lengths) - 1)
     stats = action_statistics(data)
     if args.init_from and (positions := learned_position_frames(cogvideox_config(args.init_from))) is not None:
         frames = {data.batch(rows[:1])["target_rgb"].shape[1] for rows in data.lengths.values()}

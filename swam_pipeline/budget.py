@@ -2,8 +2,11 @@
 
 A budget is turned into a step count by timing the method's first steps on this machine: a few
 untimed steps pay for allocation and warm-up, then the median of the timed ones divides the budget.
-The count is fixed from then on (and saved with the checkpoint, so a resumed run repeats it), so the
-learning-rate schedule is an ordinary step schedule and a run stays reproducible on one machine.
+The count is revised three times, at a quarter, half and three quarters of that first count, from
+the budget's time left and the typical step since the last revision: a shared machine's speed
+drifts by up to 2x within minutes, and a count fixed from 20 steps made runs of one method under one
+budget differ by as much. After the last revision the count is fixed (and saved with the
+checkpoint, so a resumed run repeats it); the learning-rate schedule follows the count.
 """
 
 from __future__ import annotations
@@ -17,33 +20,58 @@ PRESET_BUDGET_S = {"micro": 0.0, "tiny": 240.0}
 
 
 class StepBudget:
-    """Counts the steps a wall-clock budget buys, from the measured time of the first ones."""
+    """Counts the steps a wall-clock budget buys, from the measured time of the steps so far."""
 
     UNTIMED_STEPS = 3
     TIMED_STEPS = 20
+    REVISIONS = (0.25, 0.5, 0.75)
 
     def __init__(self, seconds: float, first_step: int = 0, minimum_steps: int = 1):
         if not (seconds > 0 and math.isfinite(seconds)):
             raise ValueError(f"a training budget must be a positive number of seconds, got {seconds}")
         self.seconds, self.minimum_steps = float(seconds), minimum_steps
         self._first, self._timed, self.steps = first_step, [], None
+        self._spent = 0.0  # the first steps at the typical step's rate (warm-up and stalls forgiven), then as timed
+        self._revisions: list[int] | None = None  # the steps at which the count is revised
+        self._step = first_step
 
     @property
     def calibration_steps(self) -> int:
         return self.UNTIMED_STEPS + self.TIMED_STEPS
 
     def record(self, step: int, seconds: float) -> int | None:
-        """Report one step's duration; returns the total step count the step after it becomes known, else None."""
-        if self.steps is not None:
+        """Report one step's duration; returns the total step count when it becomes known or is revised, else
+        None."""
+        if step - self._first < self.UNTIMED_STEPS:
             return None
-        if step - self._first >= self.UNTIMED_STEPS:
-            self._timed.append(seconds)
-        if len(self._timed) < self.TIMED_STEPS:
+        self._step = step
+        self._timed.append(seconds)
+        self._spent += seconds
+        if self.steps is None:
+            if len(self._timed) < self.TIMED_STEPS:
+                return None
+            # The median: one step slowed by another process (or a checkpoint write) must not shorten the whole run.
+            typical = statistics.median(self._timed)
+            self._spent = (step + 1 - self._first) * typical
+            return self.agree(self._count(step, typical))
+        if not self._revisions or step < self._revisions[0]:
             return None
-        # The median: one step slowed by another process (or a checkpoint write) must not shorten the whole run.
-        typical = statistics.median(self._timed)
-        self.steps = max(self.minimum_steps, step + 1, int(self.seconds / max(typical, 1e-9)))
+        self._revisions.pop(0)
+        self.steps, self._timed = self._count(step, statistics.median(self._timed)), []
         return self.steps
+
+    def agree(self, steps: int) -> int:
+        """Take `steps` as the count (every rank takes rank 0's); the first count sets the revision steps."""
+        self.steps, self._timed = int(steps), []
+        if self._revisions is None:
+            self._revisions = sorted(
+                {round(f * self.steps) for f in self.REVISIONS if round(f * self.steps) > self._step}
+            )
+        return self.steps
+
+    def _count(self, step: int, typical: float) -> int:
+        left = max(0.0, self.seconds - self._spent)
+        return max(self.minimum_steps, step + 1, step + 1 + int(left / max(typical, 1e-9) + 1e-6))
 
 
 def warmup_cosine(step: int, total_steps: int, warmup_steps: int, peak: float, final_fraction: float) -> float:
@@ -70,7 +98,7 @@ class BudgetedSchedule:
             ) * group.get("lr_scale", 1.0)
 
     def record(self, step: int, seconds: float) -> int | None:
-        """Report a step's duration; returns the step count the budget buys once it is measured (once), else None."""
+        """Report a step's duration; returns the step count the budget buys when measured or revised, else None."""
         steps = self.budget.record(step, seconds) if self.budget is not None else None
         if steps is not None:
             self.total = steps

@@ -142,6 +142,12 @@ def check_horizon(model: SWAMTransformer, horizon: int) -> None:
             "segment lengths (swam latents --segment-lengths 9,17,33,65), whose rotary positions are interpolated to "
             "the longer rollouts",
         )
+    if config.longest_horizon and horizon > config.longest_horizon:
+        raise InputError(
+            f"horizon {horizon}",
+            f"this model was trained on segments of up to {config.longest_horizon} steps: plan at most that far, or "
+            f"cache and train on longer segments (swam latents --segment-lengths ...,{horizon + 1})",
+        )
 
 
 class Planner:

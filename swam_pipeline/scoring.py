@@ -66,6 +66,10 @@ EXTRA_ABLATIONS = {
     "swam_distilled": "the full model distilled into one sampling step (`swam distill`): what the speed costs",
     "swam_condition_tokens": "the full model whose action tokens read the ConditionEncoder's feature map as tokens "
     "through attention instead of having its vector added",
+    "swam_no_depth": "the full model without depth (no depth latents, no depth conditions): what depth adds, in "
+    "distribution and zero-shot",
+    "swam_long": "the full model trained twice as long as every other method (not a fair row: what training length "
+    "buys)",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
@@ -409,10 +413,13 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
     return lines
 
 
-def zero_shot_summary(document: dict, training_runs: dict[str, dict] | None = None) -> dict:
+def zero_shot_summary(
+    document: dict, training_runs: dict[str, dict] | None = None, variants: dict[str, dict] | None = None
+) -> dict:
     """The zero-shot part of scores.json, from the scores.json of the unseen style's run and, from `make seeds`, of
     the other training runs' models on it ({label: scores.json}): then each method's figures are the mean over the
-    training runs, with ate_runs and ate_std (over the runs) beside them."""
+    training runs, with ate_runs and ate_std (over the runs) beside them. `variants` ({name: scores.json}, from `make
+    ablation`): each ablation variant's own row on the unseen style, one training run."""
     keys = ("ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "seeds")
     styles = document["run"].get("styles")
     runs = {"0": document, **(training_runs or {})}
@@ -426,6 +433,9 @@ def zero_shot_summary(document: dict, training_runs: dict[str, dict] | None = No
             ates = [m["ate"] for m in scored.values()]
             summary |= {"training_runs": list(scored), "ate_runs": ates, "ate_std": _std(ates, 1)}
         methods[name] = summary
+    for name, variant in (variants or {}).items():
+        if name in variant["methods"] and name not in methods:
+            methods[name] = {key: variant["methods"][name].get(key) for key in keys}
     return {
         "dataset": "+".join(styles) if styles else document["run"].get("dataset"),
         "queries": document["run"].get("queries"),

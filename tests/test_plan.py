@@ -156,6 +156,10 @@ def test_long_horizons_need_a_model_trained_on_several_lengths(run_dir, capsys):
     with pytest.raises(InputError, match="expected one of 8, 16, 32, 64"):
         check_horizon(sincos, 12)
     check_horizon(SWAMTransformer(**{**shape, "rope_base_frames": 8}), 64)
+    up_to_16 = SWAMTransformer(**{**shape, "rope_base_frames": 8, "longest_horizon": 16})
+    check_horizon(up_to_16, 16)
+    with pytest.raises(InputError, match="segments of up to 16 steps"):
+        check_horizon(up_to_16, 32)
     check_horizon(sincos, 8)
 
 

@@ -305,6 +305,25 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     assert gnm["ate_std"] == pytest.approx(0.2 / 2**0.5)
     table4 = (run / "report.md").read_text().split("Table 4 analogue")[1]
     assert f"| {gnm['ate']:.2f} ± {gnm['ate_std']:.2f} |" in table4 and "std over 2 training runs" in table4
+    # An ablation variant scored on the unseen style too (make ablation): its own row, beside its ATE in distribution.
+    variant = run / "ablation" / "swam_vgar"
+    (variant / "zero_shot").mkdir(parents=True)
+    for name in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae", "04_denoised.mcap", "ckpt"):
+        (variant / name).symlink_to(run / name)
+        if name.endswith(".mcap"):
+            (variant / "zero_shot" / name).symlink_to(unseen / name)
+    for folder in (variant, variant / "zero_shot"):
+        refine = ["refine", "--run-dir", str(folder), "--method", "swam_vgar", "--actions", "vgar", "--no-frames"]
+        assert main([*refine, *ckpt]) == 0
+    assert main(["score", "--run-dir", str(variant / "zero_shot"), *ckpt, "--no-frames", "--no-diagnostics"]) == 0
+    assert main(["score", "--run-dir", str(run), "--no-frames"]) == 0
+    document = json.loads((run / "scores.json").read_text())
+    unseen_vgar = json.loads((variant / "zero_shot" / "scores.json").read_text())["methods"]["swam_vgar"]
+    assert document["zero_shot"]["methods"]["swam_vgar"]["ate"] == unseen_vgar["ate"]
+    assert document["zero_shot"]["methods"]["gnm"]["training_runs"] == ["0", "1"]  # the run's rows are kept
+    table4 = (run / "report.md").read_text().split("Table 4 analogue")[1]
+    vgar_row = next(line for line in table4.splitlines() if line.startswith("| swam_vgar |"))
+    assert f"| {document['methods']['swam_vgar']['ate']:.2f} | {unseen_vgar['ate']:.2f} |" in vgar_row
     assert (
         main(
             [

@@ -363,7 +363,7 @@ def build_initial(run_dir):
     return build_model(TRAIN_PRESETS["micro"], data.latent_shape[0]).state_dict()
 
 
-def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapcheck):
+def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapcheck, capsys):
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import batch_rows
 
@@ -411,9 +411,12 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapch
         )
         == 0
     )
-    assert SWAMTransformer.from_pretrained(run / "ckpt" / "model").config.rope_base_frames == 8
+    trained = SWAMTransformer.from_pretrained(run / "ckpt" / "model").config
+    assert (trained.rope_base_frames, trained.longest_horizon) == (8, 16)
 
     # The long-horizon queries planned and scored apart from the protocol's 8-step ones.
+    assert main(["denoise", "--run-dir", str(run), "--steps", "2", "--horizon", "32"]) == 2
+    assert "segments of up to 16 steps" in capsys.readouterr().err
     for horizon in ("8", "16"):
         assert main(["denoise", "--run-dir", str(run), "--steps", "2", "--horizon", horizon]) == 0
         assert main(["refine", "--run-dir", str(run), "--horizon", horizon]) == 0
@@ -460,7 +463,27 @@ def test_a_budget_counts_steps_from_the_typical_step_not_one_slow_one():
     assert (
         counts[:-1] == [None] * (len(durations) - 1) and counts[-1] == 100
     )  # 10 s / 0.1 s; the mean would have given 40
-    assert budget.record(len(durations), 0.1) is None  # fixed once measured
+    assert budget.record(len(durations), 0.1) is None  # until the first revision
+
+
+def test_a_budget_is_revised_when_the_machine_slows_down():
+    from swam_pipeline.budget import StepBudget
+
+    def run(slow_from: int) -> tuple[int, float, list[int]]:
+        budget, total, spent, step, counts = StepBudget(10.0), 10**9, 0.0, 0, []
+        while step < total:
+            seconds = 0.1 if step < slow_from else 0.2
+            if (count := budget.record(step, seconds)) is not None:
+                total = count
+                counts.append(count)
+            spent += seconds
+            step += 1
+        return step, spent, counts
+
+    steps, spent, counts = run(slow_from=10**9)
+    assert steps == 100 and counts == [100] * 4  # a steady machine: the first count stands
+    steps, spent, counts = run(slow_from=23)  # half as fast once calibrated
+    assert counts[0] == 100 and 60 <= steps <= 64 and abs(spent - 10.0) < 0.5  # not 100 steps in 17.7 s
 
 
 def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_path):

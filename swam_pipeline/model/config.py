@@ -45,6 +45,8 @@ class TrainConfig:
         seed (`int`, defaults to 0): batches, noise and initial weights.
         rope_base_frames (`int`, defaults to 0): variable-length training: the temporal RoPE positions of longer
             segments are interpolated into this many latent frames; 0 for fixed-length training.
+        longest_horizon (`int`, defaults to 0): variable-length training: the steps of the longest segments trained on,
+            the longest plan the model is asked for; 0 when not recorded.
         world_model (`bool`, defaults to `False`): train the action-conditioned world model of the nwm_nomad
             baselines instead (the same backbone denoising the frames given the start frame and the clean actions).
         condition_loss_weight (`float`, defaults to 0.0): weight of the auxiliary regression of the clean
@@ -96,6 +98,7 @@ class TrainConfig:
     checkpoint_every: int = 500
     seed: int = 0
     rope_base_frames: int = 0
+    longest_horizon: int = 0
     prediction_type: str = "epsilon"
     world_model: bool = False
     condition_loss_weight: float = 0.0
@@ -128,6 +131,7 @@ class TrainConfig:
             "use_depth": self.use_depth,
             "use_vgar": self.use_vgar,
             "rope_base_frames": self.rope_base_frames,
+            "longest_horizon": self.longest_horizon,
             "frame_prior": self.frame_prior,
             "pair_condition": self.pair_condition,
             "condition_tokens": "none" if self.world_model else self.condition_tokens,

@@ -523,7 +523,7 @@ def train(
             if distributed:  # every rank takes rank 0's count
                 count = torch.tensor([total], device=device)  # NCCL broadcasts device tensors only
                 dist.broadcast(count, 0)
-                total = int(count)
+                total = budget.agree(int(count))
             config = dataclasses.replace(config, steps=total)
             if on_budget is not None and rank == 0:
                 on_budget(total)

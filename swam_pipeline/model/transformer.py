@@ -232,6 +232,9 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         # Temporal positions of a sequence longer than this are interpolated into it (RoPE
         # position interpolation, the supplement's variable-length training); 0: never.
         rope_base_frames: int = 0,
+        # The steps of the longest segments a variable-length model was trained on (0: not recorded); positions are
+        # interpolated, so a longer plan would run, but on segment lengths the model never saw.
+        longest_horizon: int = 0,
         # Per-dimension mean and std of the normalised training actions. NWM's normalisation leaves
         # the 8 deltas with a std near 0.06, so with unit noise the diffusion loss barely rewards
         # reading the start and goal; the model diffuses standardised actions instead.
