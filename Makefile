@@ -234,8 +234,7 @@ zero_shot_swam = 'denoise --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --seeds 
 zero_shot_baselines = 'baselines --run-dir "$(1)/zero_shot" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" --sequential-timing 0 $(2) $(LPIPS)'
 seed_zero_shot = $(call zero_shot_of,$(RUN_DIR)/seeds/$(1),$(call zero_shot_swam,$(RUN_DIR)/seeds/$(1)) $(call zero_shot_baselines,$(RUN_DIR)/seeds/$(1)))
 # Every variant with models of its own trained on the run's depth (not swam_oracle_depth, nor swam_vgar: the run's model).
-ZERO_SHOT_ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_no_condition_encoder swam_blend_prior swam_distilled \
-	swam_condition_tokens swam_no_depth swam_long condition_encoder_only
+ZERO_SHOT_ABLATIONS := $(filter-out swam_oracle_depth swam_vgar,$(ABLATIONS))
 ablation_zero_shot = $(if $(filter $(ZERO_SHOT_ABLATIONS),$(1)),$(call zero_shot_of,$(RUN_DIR)/ablation/$(1),$(if \
 	$(filter condition_encoder_only,$(1)),$(call zero_shot_baselines,$(RUN_DIR)/ablation/$(1),--methods $(1)),$(call \
 	zero_shot_swam,$(RUN_DIR)/ablation/$(1),--method $(1))),--no-diagnostics))

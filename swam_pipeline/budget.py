@@ -32,8 +32,8 @@ class StepBudget:
         self.seconds, self.minimum_steps = float(seconds), minimum_steps
         self._first, self._timed, self.steps = first_step, [], None
         self._spent = 0.0  # the first steps at the typical step's rate (warm-up and stalls forgiven), then as timed
-        self._revisions: list[int] | None = None  # the steps at which the count is revised
-        self._step = first_step
+        self._revisions: list[int] = []  # the steps at which the count is revised
+        self._step, self._planned_at = first_step, None
 
     @property
     def calibration_steps(self) -> int:
@@ -46,7 +46,6 @@ class StepBudget:
             return None
         self._step = step
         self._timed.append(seconds)
-        self._spent += seconds
         if self.steps is None:
             if len(self._timed) < self.TIMED_STEPS:
                 return None
@@ -54,6 +53,7 @@ class StepBudget:
             typical = statistics.median(self._timed)
             self._spent = (step + 1 - self._first) * typical
             return self.agree(self._count(step, typical))
+        self._spent += seconds
         if not self._revisions or step < self._revisions[0]:
             return None
         self._revisions.pop(0)
@@ -61,9 +61,11 @@ class StepBudget:
         return self.steps
 
     def agree(self, steps: int) -> int:
-        """Take `steps` as the count (every rank takes rank 0's); the first count sets the revision steps."""
+        """Take `steps` as the count (every rank takes rank 0's); the first count, agreed at the step it was measured,
+        sets the revision steps, so that every rank revises at the same ones."""
         self.steps, self._timed = int(steps), []
-        if self._revisions is None:
+        if self._planned_at in (None, self._step):
+            self._planned_at = self._step
             self._revisions = sorted(
                 {round(f * self.steps) for f in self.REVISIONS if round(f * self.steps) > self._step}
             )

@@ -484,6 +484,12 @@ def test_a_budget_is_revised_when_the_machine_slows_down():
     assert steps == 100 and counts == [100] * 4  # a steady machine: the first count stands
     steps, spent, counts = run(slow_from=23)  # half as fast once calibrated
     assert counts[0] == 100 and 60 <= steps <= 64 and abs(spent - 10.0) < 0.5  # not 100 steps in 17.7 s
+    # A rank that measured its own count takes rank 0's at the same step, and revises where rank 0 does.
+    rank0, rank1 = StepBudget(10.0), StepBudget(10.0)
+    for step in range(23):
+        first = rank0.record(step, 0.1)
+        rank1.record(step, 0.2)
+    assert rank1.agree(first) == 100 and rank1._revisions == rank0._revisions == [25, 50, 75]
 
 
 def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_path):
