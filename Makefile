@@ -120,9 +120,10 @@ pipeline: setup
 # the full model diffusing the frames' residual from the blend of start and goal latents instead of the latents,
 # swam_condition_tokens the full model whose action tokens read the ConditionEncoder's feature map through attention
 # instead of having its vector added, swam_no_depth the full model without depth (its one switch), swam_long the full
-# model trained twice as long.
+# model trained twice as long, swam_tsr_on_diffusion the full model whose TSR also acts on the diffusion's own x0
+# estimate of the actions (the paper's loss) besides VGAR's output.
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long
+	swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
@@ -131,6 +132,7 @@ ablation_flags_swam_no_condition_encoder := --no-condition-encoder
 ablation_flags_swam_blend_prior := --frame-prior blend
 ablation_flags_swam_condition_tokens := --condition-tokens encoder
 ablation_flags_swam_no_depth := --no-depth
+ablation_flags_swam_tsr_on_diffusion := --tsr-on-diffusion
 # Twice the budget of every other method: BUDGET_MINUTES or the preset's (its steps where it has no budget, as micro).
 ablation_budget_swam_long = $(shell $(PY) -c "from swam_pipeline.model.presets import TRAIN_PRESETS; \
 	c = TRAIN_PRESETS['$(PRESET)']; m = $(or $(BUDGET_MINUTES),c.budget_s / 60); \

@@ -70,6 +70,8 @@ EXTRA_ABLATIONS = {
     "distribution and zero-shot",
     "swam_long": "the full model trained twice as long as every other method (not a fair row: what training length "
     "buys)",
+    "swam_tsr_on_diffusion": "the full model whose TSR also trains the backbone through the diffusion's own x0 estimate "
+    "of the actions (the paper's loss), besides VGAR's output",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
