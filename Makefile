@@ -52,7 +52,7 @@ ZERO_SHOT_DATA := $(DATA_DIR)_unseen_$(ZERO_SHOT)
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
+.PHONY: setup pipeline ablation seeds val horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -121,9 +121,12 @@ pipeline: setup
 # swam_condition_tokens the full model whose action tokens read the ConditionEncoder's feature map through attention
 # instead of having its vector added, swam_no_depth the full model without depth (its one switch), swam_long the full
 # model trained twice as long, swam_tsr_on_diffusion the full model whose TSR also acts on the diffusion's own x0
-# estimate of the actions (the paper's loss) besides VGAR's output.
+# estimate of the actions (the paper's loss) besides VGAR's output. On a mix of three or more styles, the mix's
+# breadth: swam_two_styles and swam_one_style train the full model, with the same budget, on the segments of the mix's
+# first two styles or its first style only (scored on every style's test queries and zero-shot as the others).
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion
+	swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion \
+	$(if $(word 3,$(MIX_STYLES)),swam_two_styles swam_one_style)
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
@@ -133,21 +136,24 @@ ablation_flags_swam_blend_prior := --frame-prior blend
 ablation_flags_swam_condition_tokens := --condition-tokens encoder
 ablation_flags_swam_no_depth := --no-depth
 ablation_flags_swam_tsr_on_diffusion := --tsr-on-diffusion
+ablation_flags_swam_two_styles := --episodes $(word 1,$(MIX_STYLES))_*,$(word 2,$(MIX_STYLES))_*
+ablation_flags_swam_one_style := --episodes $(word 1,$(MIX_STYLES))_*
 # Twice the budget of every other method: BUDGET_MINUTES or the preset's (its steps where it has no budget, as micro).
 ablation_budget_swam_long = $(shell $(PY) -c "from swam_pipeline.model.presets import TRAIN_PRESETS; \
 	c = TRAIN_PRESETS['$(PRESET)']; m = $(or $(BUDGET_MINUTES),c.budget_s / 60); \
 	print(f'--budget-minutes {2 * m:g}' if m else f'--steps {2 * c.steps}')")
 ablation_shared_swam_oracle_depth := 01_decoded.mcap vae
-ablation_steps_swam_oracle_depth := 'depth --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth" --backend dataset' 'latents --run-dir "$(RUN_DIR)/ablation/swam_oracle_depth"'
-ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(RUN_DIR)/ablation/$(1)" --preset $(PRESET) $(or $(ablation_budget_$(1)),$(BUDGET)) $(ablation_flags_$(1))' \
-	'denoise --run-dir "$(RUN_DIR)/ablation/$(1)" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/$(1)" --method $(1) --no-frames'
+ablation_steps_swam_oracle_depth = 'depth --run-dir "$(2)" --backend dataset' 'latents --run-dir "$(2)"'
+# $(1): the variant, $(2): its run folder, $(3): more training options (a training seed).
+ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(2)" --preset $(PRESET) $(or $(ablation_budget_$(1)),$(BUDGET)) $(ablation_flags_$(1)) $(3)' \
+	'denoise --run-dir "$(2)" --seeds $(SEEDS)' 'refine --run-dir "$(2)" --method $(1) --no-frames'
 # swam_vgar: the run's own model and samples, planned with VGAR's actions instead of the diffusion's.
 ablation_shared_swam_vgar := 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae 04_denoised.mcap ckpt
 ablation_chain_swam_vgar := 'refine --run-dir "$(RUN_DIR)/ablation/swam_vgar" --method swam_vgar --actions vgar --no-frames'
 # swam_distilled: the run's model distilled into one sampling step (`swam distill`), planning the same queries.
 ablation_chain_swam_distilled := 'distill --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --out "$(RUN_DIR)/ablation/swam_distilled/ckpt"' \
 	'denoise --run-dir "$(RUN_DIR)/ablation/swam_distilled" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/swam_distilled" --method swam_distilled --no-frames'
-ablation_chain_condition_encoder_only := 'baselines --run-dir "$(RUN_DIR)/ablation/condition_encoder_only" --preset $(PRESET) $(BUDGET) --methods condition_encoder_only'
+ablation_chain_condition_encoder_only = 'baselines --run-dir "$(2)" --preset $(PRESET) $(BUDGET) --methods condition_encoder_only $(3)'
 
 ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
@@ -156,8 +162,19 @@ ablation: pipeline $(addprefix ablation-,$(ABLATIONS))
 ablation-%: setup
 	mkdir -p "$(RUN_DIR)/ablation/$*"
 	for shared in $(or $(ablation_shared_$*),01_decoded.mcap 02_depth.mcap 03_latents.mcap vae); do ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/$$shared"; done
-	$(SWAM) chain $(or $(ablation_chain_$*),$(call ablation_chain,$*))
+	$(SWAM) chain $(call $(if $(ablation_chain_$*),ablation_chain_$*,ablation_chain),$*,$(RUN_DIR)/ablation/$*)
 	$(call ablation_zero_shot,$*)
+
+# A variant's spread over training runs: trained again with training seeds 1 and 2 in <run>/ablation/<name>/seeds/<k>
+# (sharing the variant's 01-03 files and VAE), as `make seeds` does for the run's methods; `swam score` then gives its row the
+# mean and std over the three training runs. Not swam_vgar nor swam_distilled, which plan with the run's own model.
+ablation-seeds-%: ablation-%
+	$(if $(filter swam_vgar swam_distilled,$*),$(error $* plans with the run's own model: it has no training runs of its own))
+	$(foreach k,$(TRAINING_SEEDS),mkdir -p "$(RUN_DIR)/ablation/$*/seeds/$(k)" && \
+		for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
+		ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/seeds/$(k)/$$shared"; done && $(SWAM) chain $(call $(if \
+		$(ablation_chain_$*),ablation_chain_$*,ablation_chain),$*,$(RUN_DIR)/ablation/$*/seeds/$(k),--seed $(k)) && ) true
+	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 
 # Long horizons (the paper's M9): a world of longer trajectories (synthetic data), a model trained on segments of 9, 17,
 # 33 and 65 frames with its rotary positions interpolated in time, and plans of 8 and HORIZONS steps on the test
@@ -250,6 +267,22 @@ seed-%: setup
 		'train --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --world-model --seed $*' \
 		'baselines --run-dir "$(RUN_DIR)/seeds/$*" --preset $(PRESET) $(BUDGET) --seed $* --seeds $(SEEDS) $(LPIPS)'
 	$(call seed_zero_shot,$*)
+
+# The run's models (and `make seeds`' where they exist) on the run's val queries, each in <folder>/val: every method's
+# val ATE beside its test ATE and the mean path's in the report, where "better than the mean path" is judged without
+# reading test (the chain runs with the test split held out).
+val_of = mkdir -p "$(1)/val" && for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
+		ln -sfn ../$$shared "$(1)/val/$$shared"; done && SWAM_HELD_OUT=test $(SWAM) chain \
+	'denoise --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --seeds $(SEEDS)' \
+	'refine --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --no-frames' \
+	'baselines --run-dir "$(1)/val" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" --split val --sequential-timing 0' \
+	'score --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --no-frames --no-diagnostics'
+
+val: pipeline
+	$(call val_of,$(RUN_DIR))
+	$(foreach k,$(TRAINING_SEEDS),$(if $(wildcard $(RUN_DIR)/seeds/$(k)/ckpt),$(call val_of,$(RUN_DIR)/seeds/$(k)) && )) true
+	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
+	@echo "val done: $(RUN_DIR)/report.md compares every method with the mean path on val"
 
 test: setup mcapcheck lint docs-check
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q

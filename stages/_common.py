@@ -14,6 +14,7 @@ from typing import Iterable
 
 from swam_pipeline import __version__, channels
 from swam_pipeline.datasets.actions import HORIZON, HORIZONS
+from swam_pipeline.datasets.splits import QUERY_SPLITS
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files, part_path
 
@@ -38,6 +39,8 @@ SEEDS = "seeds"
 # The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run
 # folder.
 ZERO_SHOT = "zero_shot"
+# The run's models planning its val queries (`make val`): <run>/val, sharing the run's 01-03 files.
+VAL = "val"
 # The action-conditioned world model of the nwm_nomad baselines (`swam train --world-model`).
 WORLD_MODEL = "world_model"
 # 05_baselines.mcap metadata: how nwm_nomad planned (world model, sampler, ranking), for the report.
@@ -89,6 +92,16 @@ def add_horizon_argument(parser) -> None:
         help="steps per plan: the test queries with the goal that far ahead (decode --horizons draws them); more than "
         f"{HORIZON} needs a model trained with --variable-length; outputs carry the horizon in their name "
         "(04_denoised_h64.mcap)",
+    )
+
+
+def add_split_argument(parser) -> None:
+    parser.add_argument(
+        "--split",
+        choices=QUERY_SPLITS,
+        default="test",
+        help="the queries to plan: test (what the report scores) or val (where choices are made; make val plans them "
+        "in <run>/val)",
     )
 
 

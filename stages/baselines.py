@@ -16,7 +16,8 @@ world-model planners, with the rollouts one after another as the paper times the
 path nwm_nomad_x16 and nwm_cem chose, which `swam score` decodes into Table 1's world-model rows.
 The trained models go to <run>/baselines/<method> (from_pretrained folders, train_report.json).
 With --models-from RUN nothing is trained: RUN's models (and its mean path) plan this run's queries,
-which is how the report scores models on an unseen scene style (zero-shot).
+which is how the report scores models on an unseen scene style (zero-shot), and with --split val on the run's val
+queries (make val).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from tqdm import tqdm
 from stages._common import (
     budget_progress,
     add_device_argument,
+    add_split_argument,
     method_list,
     BASELINES,
     add_budget_argument,
@@ -154,6 +156,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="plan with the models another run trained (zero-shot: its mean path too); train nothing",
     )
     add_device_argument(parser)
+    add_split_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -197,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
         "seeds": args.seeds,
         "noise": "per query",
         "nomad_temperature": args.nomad_temperature,
-        "queries": "test",
+        "queries": args.split,
         "early_stop": "val loss",
         **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()},
     }
@@ -233,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
 
     decoded = read_run_file(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
-    queries = load_planning_set(decoded, "test", size)
+    queries = load_planning_set(decoded, args.split, size)
     training = None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes)
     val = None if trained_models else load_planning_set(decoded, "val", size)
     if not len(queries) or (training is not None and not len(training)):
@@ -331,7 +334,7 @@ def run(args: argparse.Namespace) -> int:
                         time_ns,
                     )
     trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
-    report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} test queries ({trained_on})")
+    report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} {args.split} queries ({trained_on})")
     return 0
 
 
@@ -364,7 +367,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
             f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of "
             f"step {result['kept_step']}",
         )
-    latents = load_segments(reader, "test")
+    latents = load_segments(reader, args.split)
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
     return [0], lambda row, seed: _timed(
         lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]]), model.device))[0]

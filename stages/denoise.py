@@ -11,7 +11,8 @@ seeded with sampling.query_seed(S, query id), so Planner.plan(..., seed=query_se
 the same numbers, and every query draws its own noise.
 
 --horizon 16, 32 or 64 plans the long-horizon test queries (`swam decode --horizons`) with a model trained on several
-segment lengths, and writes 04_denoised_h<H>.mcap.
+segment lengths, and writes 04_denoised_h<H>.mcap. --split val plans the val queries instead (make val, in a run folder
+of their own).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from tqdm import tqdm
 
 from stages._common import (
     add_horizon_argument,
+    add_split_argument,
     add_sampling_arguments,
     horizon_file,
     sampling_settings,
@@ -63,6 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     add_sampling_arguments(parser)
     add_horizon_argument(parser)
+    add_split_argument(parser)
     parser.add_argument("--seed", type=non_negative_int, default=0, help="first sampling seed")
     parser.add_argument(
         "--seeds",
@@ -98,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
         config |= {"samples": sampling["samples"], "ranking": sampling["ranking"]}
     if args.horizon != HORIZON:
         config["horizon"] = args.horizon
+    if args.split != "test":
+        config["split"] = args.split
     digest = fingerprint(
         NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
     )
@@ -105,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, f"{output} is up to date")
         return 0
     planner = Planner.from_pretrained(checkpoint, device=args.device, horizon=args.horizon, **sampling)
-    queries = load_segments(read_run_file(latents_path), "test", args.horizon)
+    queries = load_segments(read_run_file(latents_path), args.split, args.horizon)
     decoded = read_run_file(decoded_path)
     # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in
     # training.
@@ -172,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
     )
     report(
         NAME,
-        f"wrote {output}: {len(rows)} test queries{'' if args.horizon == HORIZON else f' of horizon {args.horizon}'} "
+        f"wrote {output}: {len(rows)} {args.split} queries"
+        f"{'' if args.horizon == HORIZON else f' of horizon {args.horizon}'} "
         f"x {len(seeds)} seeds with {planner.sampler} ({planner.num_steps} "
         f"steps, {planner.timestep_spacing} spacing), {depth_source}; per sample "
         + ", ".join(f"{k} {v / count:.3f} s" for k, v in totals.items()),

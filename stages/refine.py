@@ -19,6 +19,7 @@ from tqdm import tqdm
 from stages._common import (
     add_device_argument,
     add_horizon_argument,
+    add_split_argument,
     horizon_file,
     CHECKPOINT,
     DECODED,
@@ -71,6 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)",
     )
     add_horizon_argument(parser)
+    add_split_argument(parser)
     add_device_argument(parser)
     parser.add_argument("--force", action="store_true")
 
@@ -88,12 +90,14 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.horizon != HORIZON:
         config["horizon"] = args.horizon
+    if args.split != "test":
+        config["split"] = args.split
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
     samples = [r.message for r in read_run_file(denoised_path).messages([channels.DENOISED.topic])]
-    queries = load_segments(read_run_file(latents_path), "test", args.horizon)
+    queries = load_segments(read_run_file(latents_path), args.split, args.horizon)
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = read_run_file(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from stages._common import (
     add_device_argument,
+    add_split_argument,
     ABLATION,
     BASELINE_MODELS,
     BASELINES,
@@ -40,6 +41,7 @@ from stages._common import (
     SIM_JSON,
     STAGE_METADATA,
     WORLD_MODEL,
+    VAL,
     ZERO_SHOT,
     fingerprint,
     horizon_of,
@@ -74,7 +76,7 @@ from swam_pipeline.scoring import (
     plot_figures,
     report_markdown,
     scores_document,
-    zero_shot_summary,
+    summary_over_runs,
 )
 from swam_pipeline.tensors import from_tensor
 
@@ -110,6 +112,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=pathlib.Path,
         help=f"folder with {ALEXNET_FILE} and {LINEAR_FILE} (LPIPS AlexNet v0.1); without it LPIPS is null",
     )
+    add_split_argument(parser)
     add_device_argument(parser)
     parser.add_argument("--force", action="store_true")
 
@@ -180,9 +183,13 @@ def run(args: argparse.Namespace) -> int:
         for folder in sorted((run_dir / ABLATION).glob("*"))
         if (folder / PLAN).is_file() or (folder / BASELINES).is_file()
     ]
+    # A variant's other training runs (make ablation-seeds-<name>): <variant>/seeds/<k>.
+    ablation_runs = [
+        (seed.name, seed) for folder in ablations for seed in sorted((folder / SEEDS).glob("*")) if seed.is_dir()
+    ]
     plan_files = [
         (label, folder / name)
-        for label, folder in [*training_runs, *(("0", folder) for folder in ablations)]
+        for label, folder in [*training_runs, *(("0", folder) for folder in ablations), *ablation_runs]
         for name in (PLAN, BASELINES)
         if (folder / name).is_file()
     ]
@@ -199,6 +206,8 @@ def run(args: argparse.Namespace) -> int:
         "scored_frames": SCORED_FRAMES,
         "training_runs": [label for label, _ in training_runs],
     }
+    if args.split != "test":
+        config["split"] = args.split
     zero_shot = run_dir / ZERO_SHOT / SCORES_JSON
     # `make seeds`' models scored on the unseen style too: the zero-shot row's spread over training runs.
     zero_shot_runs = {
@@ -212,6 +221,10 @@ def run(args: argparse.Namespace) -> int:
         for folder in ablations
         if (folder / ZERO_SHOT / SCORES_JSON).is_file()
     }
+    # The same models on the run's val queries (make val), the run's and `make seeds`' models.
+    val_scores = {
+        label: folder / VAL / SCORES_JSON for label, folder in training_runs if (folder / VAL / SCORES_JSON).is_file()
+    }
     horizon_plans = longer_horizon_files(run_dir, PLAN)
     digest = fingerprint(
         NAME,
@@ -224,6 +237,7 @@ def run(args: argparse.Namespace) -> int:
             zero_shot,
             *zero_shot_runs.values(),
             *zero_shot_variants.values(),
+            *val_scores.values(),
             run_dir / BUDGET_JSON,
             *closed_loop_files(run_dir),
         ],
@@ -240,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
 
     decoded = read_run_file(run_dir / DECODED)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    truth, reverse_truth = _test_truth(decoded, episodes)
+    truth, reverse_truth = _query_truth(decoded, episodes, split=args.split)
     plans = []  # (training run, swam.Plan)
     for label, path in plan_files:
         for record in read_run_file(path).messages([channels.PLAN.topic]):
@@ -250,14 +264,14 @@ def run(args: argparse.Namespace) -> int:
     if missing:
         raise InputError(
             plan_files[0][1],
-            f"plans for queries that are not test queries of the decoded run: {', '.join(missing[:3])}",
+            f"plans for queries that are not {args.split} queries of the decoded run: {', '.join(missing[:3])}",
         )
 
     nwm = (
         read_run_file(run_dir / BASELINES).metadata(NWM_METADATA) if (run_dir / BASELINES).is_file() else None
     ) or {}
     lpips, lpips_note = load_lpips(args.lpips_weights)
-    frames = _FrameScorer(run_dir, decoded, lpips)
+    frames = _FrameScorer(run_dir, decoded, lpips, args.split)
     methods_of = {folder: _plan_method(folder) for folder in (run_dir, *ablations) if (folder / PLAN).is_file()}
     image_metrics, strip = {}, None  # (method, query id, seed) -> frame metrics
     if not args.no_frames:
@@ -293,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
     diagnostics = (
         {}
         if args.no_diagnostics
-        else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth, args.device)
+        else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth, args.device, args.split)
     )
     scores = [
         QueryScore(
@@ -312,7 +326,8 @@ def run(args: argparse.Namespace) -> int:
     frame_methods = {method for method, _, _ in image_metrics}
 
     run_info = {
-        **_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations),
+        **_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations, args.split),
+        **({"query_split": args.split} if args.split != "test" else {}),
         "lpips_note": lpips_note,
     }
     document = scores_document(scores, run_info, frames.floors())
@@ -321,11 +336,14 @@ def run(args: argparse.Namespace) -> int:
         own = [run_dir / PLAN] if (run_dir / PLAN).is_file() else []
         document["horizons"] = _horizon_scores(decoded, episodes, own + horizon_plans)
     if zero_shot.is_file():
-        document["zero_shot"] = zero_shot_summary(
+        document["zero_shot"] = summary_over_runs(
             json.loads(zero_shot.read_text()),
             {label: json.loads(path.read_text()) for label, path in zero_shot_runs.items()},
             {name: json.loads(path.read_text()) for name, path in zero_shot_variants.items()},
         )
+    if "0" in val_scores:
+        val = {label: json.loads(path.read_text()) for label, path in val_scores.items()}
+        document["val"] = summary_over_runs(val.pop("0"), val)
     if (run_dir / BUDGET_JSON).is_file():
         document["budget"] = json.loads((run_dir / BUDGET_JSON).read_text())
     closed_loop = _closed_loop(run_dir)
@@ -358,13 +376,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _test_truth(decoded: ChannelReader, episodes: dict, horizon: int = HORIZON) -> tuple[dict, dict]:
-    """Test query id -> (true waypoints, log time of its start frame), and -> the path from its goal back, for the
-    queries with the goal `horizon` steps ahead."""
+def _query_truth(
+    decoded: ChannelReader, episodes: dict, horizon: int = HORIZON, split: str = "test"
+) -> tuple[dict, dict]:
+    """Query id -> (true waypoints, log time of its start frame), and -> the path from its goal back, for the queries
+    of `split` with the goal `horizon` steps ahead."""
     truth, reverse_truth = {}, {}
     for record in decoded.messages([channels.SEGMENT.topic]):
         query = record.message
-        if selects(query, "test", horizon):
+        if selects(query, split, horizon):
             episode = episodes[query.episode]
             position, yaw, waypoints = true_path(
                 segment_poses(decoded, episode, query), episode.metric_waypoint_spacing
@@ -383,7 +403,7 @@ def _horizon_scores(decoded: ChannelReader, episodes: dict, paths: list[pathlib.
     summary = {}
     for path in paths:
         horizon = horizon_of(path)
-        truth, _ = _test_truth(decoded, episodes, horizon)
+        truth, _ = _query_truth(decoded, episodes, horizon)
         plans = [r.message for r in read_run_file(path).messages([channels.PLAN.topic])]
         stray = sorted({p.id for p in plans} - set(truth))
         if stray:
@@ -418,9 +438,10 @@ def _condition_diagnostics(
     truth: dict,
     reverse_truth: dict,
     device: str = "cpu",
+    split: str = "test",
 ) -> dict:
     """Per joint model (the run's and each ablation variant's, each checkpoint once): its actions' sensitivity to
-    the conditions and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES test
+    the conditions and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES `split`
     queries (one sampling seed), from each model's own latent cache (an oracle variant's holds the true depth)."""
     from swam_pipeline.diagnostics import condition_diagnostics
 
@@ -432,7 +453,7 @@ def _condition_diagnostics(
         diagnosed.add(model)
         cache = (folder / LATENTS).resolve()
         if cache not in caches:
-            caches[cache] = load_segments(read_run_file(cache), "test")
+            caches[cache] = load_segments(read_run_file(cache), split)
         latents = caches[cache]
         rows = [row for row, segment_id in enumerate(latents.ids) if segment_id in truth][:DIAGNOSTIC_QUERIES]
         if len(rows) < 2:
@@ -521,8 +542,8 @@ class _FrameScorer:
     slot apart; and the trivial predictors' floor on the same queries. The true depth is the dataset's own where it
     ships one (normalised as the model sees depth), else the run's depth labels."""
 
-    def __init__(self, run_dir: pathlib.Path, decoded: ChannelReader, lpips):
-        self.run_dir, self.decoded, self.lpips = run_dir, decoded, lpips
+    def __init__(self, run_dir: pathlib.Path, decoded: ChannelReader, lpips, split: str = "test"):
+        self.run_dir, self.decoded, self.lpips, self.split = run_dir, decoded, lpips, split
         self.shipped_depth = bool(decoded.episodes()) and all(e.has_depth for e in decoded.episodes())
         self.depth_labels = read_run_file(run_dir / DEPTH) if (run_dir / DEPTH).is_file() else None
         # (query id, what, size) -> frames, shared by the seeds of a query and by the methods
@@ -561,7 +582,7 @@ class _FrameScorer:
     def score(self, samples, planner: Planner, method: str) -> tuple[dict, dict | None]:
         """(query id, seed) -> metrics of each sample's decoded frames; and a strip of the first for the report."""
         if self._latents is None:
-            self._latents = load_segments(read_run_file(self.run_dir / LATENTS), "test")
+            self._latents = load_segments(read_run_file(self.run_dir / LATENTS), self.split)
             self._row_of = {segment_id: row for row, segment_id in enumerate(self._latents.ids)}
         results, strip = {}, None
         tensor = lambda t: torch.from_numpy(from_tensor(t).copy())[None]  # noqa: E731
@@ -667,6 +688,7 @@ def _run_info(
     queries: int,
     nwm: dict,
     ablations: list,
+    query_split: str = "test",
 ) -> dict:
     info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description()}
     query_counts: dict[str, int] = {}
@@ -733,7 +755,7 @@ def _run_info(
         if seeds_runs
         else "one training run (seed 0): `make seeds` adds two"
     )
-    info["depth"] = _depth_info(run_dir, decoded, episodes)
+    info["depth"] = _depth_info(run_dir, decoded, episodes, query_split)
     if "planner" in nwm:
         info["world_model_planners"] = nwm["planner"]
         info |= {key: nwm[key] for key in ("nwm_nomad", "nwm_cem") if key in nwm}
@@ -761,9 +783,9 @@ def _run_info(
     return info
 
 
-def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list) -> dict | None:
-    """The depth backend the run's depth stage used, and a learned one's accuracy on val (its fit) and on the test
-    frames."""
+def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list, split: str = "test") -> dict | None:
+    """The depth backend the run's depth stage used, and a learned one's accuracy on val (its fit) and, when the test
+    queries are scored, on the test frames."""
     if not (run_dir / DEPTH).is_file():
         return None
     meta = read_run_file(run_dir / DEPTH).metadata("swam.depth") or {}
@@ -784,7 +806,7 @@ def _depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list) -
     )
     info["val"] = fit.get("val")
     test = [e for e in episodes if e.split == "test" and e.has_depth]
-    if test:
+    if test and split == "test":
         from swam_pipeline.depth.learned import LearnedDepth
         from swam_pipeline.depth.mono import depth_accuracy
 

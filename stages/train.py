@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fnmatch
 import json
 import os
 import pathlib
@@ -181,6 +182,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_device_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument(
+        "--episodes",
+        type=_episode_patterns,
+        help="train only on the episodes whose names match one of these comma-separated shell patterns "
+        "(e.g. 'outdoor_*,sidewalk_*': a part of a mix)",
+    )
+    parser.add_argument(
         "--fresh", action="store_true", help="start from scratch even when a checkpoint of this configuration exists"
     )
 
@@ -260,6 +267,8 @@ def run(args: argparse.Namespace) -> int:
         "variable_length": args.variable_length,
         "format": TRAINING_FORMAT,
     }
+    if args.episodes:
+        settings["episodes"] = args.episodes
     if args.variable_length:
         # The condition loss pairs a horizon's actions with the goal they reach (before: with a longer segment's goal).
         settings["condition_goal"] = "horizon"
@@ -287,6 +296,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     data = load_segments(read_run_file(latents_path))
+    if args.episodes:
+        data = _only_episodes(data, args.episodes, latents_path)
     lengths = data.lengths
     if len(lengths) > 1 and not args.variable_length:
         lengths = {min(lengths): lengths[min(lengths)]}
@@ -325,6 +336,8 @@ def run(args: argparse.Namespace) -> int:
     if len(spacings) > 1:
         # A mix of datasets: each plan's metric scale is its robot's (swam live --spacing), not the first dataset's.
         planner_info["metric_waypoint_spacings"] = spacings
+    if args.episodes:
+        planner_info["training_episodes"] = args.episodes
     if config.use_depth and not config.world_model:
         # The depth the model learns to read; the Planner estimates it from RGB with the same backend.
         planner_info |= {
@@ -370,8 +383,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _episode_patterns(text: str) -> list[str]:
+    patterns = [p.strip() for p in text.split(",") if p.strip()]
+    if not patterns:
+        raise argparse.ArgumentTypeError("give at least one episode name pattern")
+    return patterns
+
+
+def _only_episodes(data, patterns: list[str], latents_path: pathlib.Path):
+    """The segments of the episodes matching `patterns`; refused when none match."""
+    rows = [
+        i for i, segment in enumerate(data.segments) if any(fnmatch.fnmatchcase(segment.episode, p) for p in patterns)
+    ]
+    if not rows:
+        names = sorted({segment.episode for segment in data.segments})
+        raise InputError(
+            latents_path,
+            f"no training episode matches --episodes {','.join(patterns)} (its episodes: {', '.join(names[:3])}"
+            f"{', ...' if len(names) > 3 else ''})",
+        )
+    return _only_rows(data, torch.tensor(rows))
+
+
 def _only_rows(data, rows):
-    """The segments at `rows` (the fixed-length part of a variable-length cache)."""
+    """The segments at `rows` (the fixed-length part of a variable-length cache, some episodes)."""
     keep = rows.tolist()
     pick = lambda items: [items[r] for r in keep] if items is not None else None
     return dataclasses.replace(

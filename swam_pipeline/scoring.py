@@ -70,8 +70,12 @@ EXTRA_ABLATIONS = {
     "distribution and zero-shot",
     "swam_long": "the full model trained twice as long as every other method (not a fair row: what training length "
     "buys)",
-    "swam_tsr_on_diffusion": "the full model whose TSR also trains the backbone through the diffusion's own x0 estimate "
-    "of the actions (the paper's loss), besides VGAR's output",
+    "swam_tsr_on_diffusion": "the full model whose TSR also trains the backbone through the diffusion's own x0 "
+    "estimate of the actions (the paper's loss), besides VGAR's output",
+    "swam_two_styles": "the full model trained on the mix's first two styles only, same budget (the mix's breadth; "
+    "its test queries include the two styles it never saw)",
+    "swam_one_style": "the full model trained on the mix's first style only, same budget (its test queries include "
+    "the styles it never saw)",
 }
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
@@ -272,7 +276,8 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         else ""
     )
     lines += [
-        f"{run.get('queries', '?')} test queries{preset}, machine: {run.get('machine', '?')}.{split_text} "
+        f"{run.get('queries', '?')} {run.get('query_split', 'test')} queries{preset}, machine: "
+        f"{run.get('machine', '?')}.{split_text} "
         "ATE and RPE are in waypoint units (evo, translation part, no alignment, no scale correction, as NWM); "
         "success@tau: final position "
         "within tau of the goal. ± is the std over training runs where the method was trained several times (`make "
@@ -364,6 +369,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
                 )
     lines += ablation_lines(methods)
     lines += diagnostics_lines(document.get("diagnostics"))
+    lines += val_lines(document.get("val"), methods)
     lines += zero_shot_lines(document.get("zero_shot"), methods)
     lines += horizon_lines(document.get("horizons"))
     lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
@@ -415,13 +421,13 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
     return lines
 
 
-def zero_shot_summary(
+def summary_over_runs(
     document: dict, training_runs: dict[str, dict] | None = None, variants: dict[str, dict] | None = None
 ) -> dict:
-    """The zero-shot part of scores.json, from the scores.json of the unseen style's run and, from `make seeds`, of
-    the other training runs' models on it ({label: scores.json}): then each method's figures are the mean over the
-    training runs, with ate_runs and ate_std (over the runs) beside them. `variants` ({name: scores.json}, from `make
-    ablation`): each ablation variant's own row on the unseen style, one training run."""
+    """The zero-shot (or val) part of scores.json, from the scores.json of the run that planned those queries with
+    the trained models and, from `make seeds`, of the other training runs' models on them ({label: scores.json}):
+    then each method's figures are the mean over the training runs, with ate_runs and ate_std (over the runs) beside
+    them. `variants` ({name: scores.json}, from `make ablation`): each ablation variant's own row, one training run."""
     keys = ("ate", "rpe", "success@1.0", "success@0.5", "success@0.25", "psnr", "seeds")
     styles = document["run"].get("styles")
     runs = {"0": document, **(training_runs or {})}
@@ -459,21 +465,52 @@ def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list
     path's zero-shot ATE."""
     if not zero_shot:
         return []
-    methods = methods or {}
-    unseen = zero_shot["methods"]
-    floor = (unseen.get("mean_path") or {}).get("ate")
-    runs = max((len(m.get("training_runs", ["0"])) for m in unseen.values()), default=1)
-    lines = [
-        "",
+    return _beside_test_lines(
+        zero_shot,
+        methods,
         "## Zero-shot: an unseen scene style (Table 4 analogue)",
-        "",
         f"The models trained above, without retraining, on {zero_shot['queries']} queries of an unseen scene style "
         f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder); the mean path is the training "
-        "set's. Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95."
-        + (f" ± is the std over {runs} training runs, each scored on the unseen style." if runs > 1 else ""),
+        "set's. Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.",
+        ("ATE in distribution (these models)", "zero-shot"),
+        "One unseen style",
+    )
+
+
+def val_lines(val: dict | None, methods: dict | None = None) -> list[str]:
+    """Each method on the run's val queries (in distribution, where choices are made), beside its test ATE and the
+    mean path's val ATE: whether it does better than the mean path, judged without reading test."""
+    if not val:
+        return []
+    return _beside_test_lines(
+        val,
+        methods,
+        "## Val: in distribution, where choices are made",
+        f"The same models on the run's {val['queries']} val queries (`make val`, its run in the val/ folder): whether "
+        "each method beats the mean path is judged here, not on test.",
+        ("ATE test (these models)", "val"),
+        "One val split",
+    )
+
+
+def _beside_test_lines(
+    summary: dict, methods: dict | None, heading: str, intro: str, labels: tuple[str, str], scope: str
+) -> list[str]:
+    """A table of each method's figures on other queries than test (an unseen style's, val's) beside its test ATE
+    and the mean path's ATE there; `labels`: the test column's heading and the other queries' name."""
+    methods = methods or {}
+    other = summary["methods"]
+    floor = (other.get("mean_path") or {}).get("ate")
+    runs = max((len(m.get("training_runs", ["0"])) for m in other.values()), default=1)
+    seen_label, where = labels
+    lines = [
         "",
-        "| method | ATE in distribution (these models) | ATE zero-shot | RPE zero-shot | success@1.0 zero-shot | "
-        "zero-shot ATE - mean path's | seeds |",
+        heading,
+        "",
+        intro + (f" ± is the std over {runs} training runs, each scored there." if runs > 1 else ""),
+        "",
+        f"| method | {seen_label} | ATE {where} | RPE {where} | success@1.0 {where} | {where} ATE - mean path's | "
+        "seeds |",
         "|---|---|---|---|---|---|---|",
     ]
 
@@ -481,7 +518,7 @@ def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list
         several = len((m or {}).get("training_runs", [])) > 1 and (m or {}).get("ate_std") is not None
         return _fmt(ate) + (f" ± {m['ate_std']:.2f}" if several else "")
 
-    for name, m in sorted(unseen.items(), key=lambda item: item[1]["ate"]):
+    for name, m in sorted(other.items(), key=lambda item: item[1]["ate"]):
         gap = "—" if name == "mean_path" or floor is None else f"{m['ate'] - floor:+.2f}"
         seen = methods.get(name)
         several = len(m.get("training_runs", [])) > 1
@@ -491,18 +528,29 @@ def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list
             f"{_fmt(m['success@1.0'])} | {gap} | {len(m['seeds'])} |"
         )
     if floor is not None:
-        below = [name for name, m in unseen.items() if name != "mean_path" and m["ate"] < floor]
+        below = sorted(name for name, m in other.items() if name != "mean_path" and m["ate"] < floor)
+        beyond = [
+            name
+            for name in below
+            if other[name].get("ate_std") and floor - other[name]["ate"] > other[name]["ate_std"]
+        ]
         lines += [
             "",
             (
-                f"Below the mean path's zero-shot ATE ({floor:.2f}): {', '.join(sorted(below))}."
+                f"Below the mean path's {where} ATE ({floor:.2f}): {', '.join(below)}"
+                + (
+                    f"; by more than their spread over training runs: {', '.join(beyond) or 'none'}."
+                    if runs > 1
+                    else "."
+                )
                 if below
-                else f"No learned method is below the mean path's zero-shot ATE ({floor:.2f}): none transfers."
+                else f"No learned method is below the mean path's {where} ATE ({floor:.2f})."
             )
             + (
-                " One unseen style: a gap within a method's spread over training runs is a tie."
+                f" {scope}: a gap within a method's spread over training runs is a tie."
                 if runs > 1
-                else " One training run and one unseen style: differences under a training seed's spread are ties."
+                else f" One training run and {scope[0].lower()}{scope[1:]}: differences under a training seed's "
+                "spread are ties."
             ),
         ]
     return lines
@@ -617,7 +665,9 @@ def ablation_lines(methods: dict) -> list[str]:
         "",
         "## Ablation (Table 5 analogue)",
         "",
-        "Each variant trained with the full model's budget on the same data, scored on the same queries.",
+        "Each variant trained with the full model's budget on the same data, scored on the same queries; ± is the "
+        "std over training runs where the variant was trained several times (`make ablation-seeds-<name>`), else "
+        "over sampling seeds of one model.",
         "",
         "| depth | TSR | VGAR | method | ATE | RPE | PSNR (dB) | SWAM is | paper ATE / RPE / PSNR (RECON) |",
         "|---|---|---|---|---|---|---|---|---|",

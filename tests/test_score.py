@@ -344,6 +344,48 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     assert "run `swam baselines` on that run first" in capsys.readouterr().err
 
 
+def test_val_scores_every_method_on_the_val_queries_without_reading_test(scored, tmp_path, monkeypatch):
+    import shutil
+
+    from swam_pipeline.datasets.splits import selects
+
+    run = tmp_path / "run"
+    shutil.copytree(scored, run)
+    val = run / "val"
+    val.mkdir()
+    for name in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae"):
+        (val / name).symlink_to(run / name)
+    ckpt = ["--ckpt", str(run / "ckpt")]
+    monkeypatch.setenv("SWAM_HELD_OUT", "test")  # what make val runs under: reading a test query fails
+    for command in (
+        ["denoise", "--run-dir", str(val), "--steps", "4", "--split", "val", *ckpt],
+        ["refine", "--run-dir", str(val), "--no-frames", "--split", "val", *ckpt],
+        ["baselines", "--run-dir", str(val), "--preset", "micro", "--models-from", str(run), "--split", "val"],
+        ["score", "--run-dir", str(val), "--no-frames", "--no-diagnostics", "--split", "val", *ckpt],
+    ):
+        assert main(command) == 0, command
+    monkeypatch.delenv("SWAM_HELD_OUT")
+    val_queries = {
+        r.message.id
+        for r in ChannelReader(run / "01_decoded.mcap").messages([channels.SEGMENT.topic])
+        if selects(r.message, "val")
+    }
+    planned = {r.message.id for r in ChannelReader(val / "05_baselines.mcap").messages([channels.PLAN.topic])}
+    assert val_queries and planned == val_queries
+    val_scores = json.loads((val / "scores.json").read_text())
+    assert val_scores["run"]["query_split"] == "val" and val_scores["run"]["queries"] == len(val_queries)
+    assert main(["score", "--run-dir", str(run), "--no-frames"]) == 0
+    document = json.loads((run / "scores.json").read_text())
+    assert set(document["val"]["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS}
+    assert document["val"]["methods"]["gnm"]["ate"] == val_scores["methods"]["gnm"]["ate"]
+    section = (run / "report.md").read_text().split("## Val: in distribution, where choices are made")[1]
+    gnm_row = next(line for line in section.splitlines() if line.startswith("| gnm |"))
+    assert gnm_row.split(" | ")[1:3] == [
+        f"{document['methods']['gnm']['ate']:.2f}",
+        f"{val_scores['methods']['gnm']['ate']:.2f}",
+    ]
+
+
 def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored, capsys):
     from swam_pipeline.baselines.nwm import NWMPlanner, WorldModelRollouts
     from swam_pipeline.model.data import load_segments
@@ -554,3 +596,17 @@ def test_condition_encoder_ablations(scored, tmp_path):
     )
     report = (run / "report.md").read_text().split("Table 5 analogue")[1]
     assert "condition_encoder_only" in report and "swam_no_condition_encoder" in report
+    # The regressor trained again with another training seed (make ablation-seeds-condition_encoder_only): its row
+    # becomes the mean over the two runs, with their std.
+    again = alone / "seeds" / "1"
+    again.mkdir(parents=True)
+    for shared in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae"):
+        (again / shared).symlink_to(f"../../{shared}")
+    train_again = ["baselines", "--run-dir", str(again), "--preset", "micro", "--methods", "condition_encoder_only"]
+    assert main([*train_again, "--seed", "1", "--threads", "1"]) == 0
+    assert main(["score", "--run-dir", str(run), "--no-frames"]) == 0
+    regressor = json.loads((run / "scores.json").read_text())["methods"]["condition_encoder_only"]
+    alone_ate = document["methods"]["condition_encoder_only"]["ate"]
+    assert regressor["training_runs"] == ["0", "1"] and regressor["spread"] == "training runs"
+    assert regressor["ate_runs"][0] == pytest.approx(alone_ate)
+    assert regressor["ate_std"] == pytest.approx(abs(regressor["ate_runs"][1] - alone_ate) / 2**0.5)

@@ -93,6 +93,25 @@ def test_ablation_switches(run_dir, tmp_path):
     assert json.loads((tmp_path / "joint" / "train_config.json").read_text())["use_tsr"] is False
 
 
+def test_episodes_train_on_part_of_a_run(run_dir, tmp_path, capsys):
+    from swam_pipeline.model.data import load_segments
+
+    segments = load_segments(ChannelReader(run_dir / "03_latents.mcap")).segments
+    first = segments[0].episode
+    kept = sum(segment.episode == first for segment in segments)
+    assert 0 < kept < len(segments)
+    train = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--threads", "1"]
+    capsys.readouterr()
+    assert main([*train, "--ckpt", str(tmp_path / "part"), "--episodes", f"{first},no_such_*"]) == 0
+    assert f"on {kept} training segments" in capsys.readouterr().err
+    planner = json.loads((tmp_path / "part" / "planner.json").read_text())
+    assert planner["training_episodes"] == [first, "no_such_*"]
+    assert main([*train, "--ckpt", str(tmp_path / "none"), "--episodes", "no_such_*"]) != 0
+    error = capsys.readouterr().err
+    assert "03_latents.mcap" in error and "no training episode matches --episodes no_such_*" in error
+    assert not (tmp_path / "none").exists()
+
+
 def test_tsr_is_the_endpoint_error_over_n():
     actions = torch.zeros(1, 8, 2)  # normalised 0 = (1.25, 0) waypoint units per step
     goal = torch.tensor([[10.0, 3.0]])

@@ -14,6 +14,7 @@ from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 
 SEGMENT_SPLITS = ("train", "val", "test")
+QUERY_SPLITS = ("val", "test")  # the splits with planning queries
 HELD_OUT_ENV = "SWAM_HELD_OUT"
 
 
