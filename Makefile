@@ -166,15 +166,14 @@ ablation-%: setup
 	$(call ablation_zero_shot,$*)
 
 # A variant's spread over training runs: trained again with training seeds 1 and 2 in <run>/ablation/<name>/seeds/<k>
-# (sharing the variant's 01-03 files and VAE), as `make seeds` does for the run's methods; `swam score` then gives its row the
-# mean and std over the three training runs. Not swam_vgar nor swam_distilled, which plan with the run's own model.
+# (sharing the variant's 01-03 files and VAE), as `make seeds` does for the run's methods; `swam score` (or `make
+# ablation`) then gives its row the mean and std over the three training runs. Not swam_vgar nor swam_distilled, which plan with the run's own model.
 ablation-seeds-%: ablation-%
 	$(if $(filter swam_vgar swam_distilled,$*),$(error $* plans with the run's own model: it has no training runs of its own))
 	$(foreach k,$(TRAINING_SEEDS),mkdir -p "$(RUN_DIR)/ablation/$*/seeds/$(k)" && \
 		for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
 		ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/seeds/$(k)/$$shared"; done && $(SWAM) chain $(call $(if \
 		$(ablation_chain_$*),ablation_chain_$*,ablation_chain),$*,$(RUN_DIR)/ablation/$*/seeds/$(k),--seed $(k)) && ) true
-	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 
 # Long horizons (the paper's M9): a world of longer trajectories (synthetic data), a model trained on segments of 9, 17,
 # 33 and 65 frames with its rotary positions interpolated in time, and plans of 8 and HORIZONS steps on the test
@@ -278,7 +277,7 @@ val_of = mkdir -p "$(1)/val" && for shared in 01_decoded.mcap 02_depth.mcap 03_l
 	'baselines --run-dir "$(1)/val" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" --split val --sequential-timing 0' \
 	'score --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --no-frames --no-diagnostics'
 
-val: pipeline
+val: setup
 	$(call val_of,$(RUN_DIR))
 	$(foreach k,$(TRAINING_SEEDS),$(if $(wildcard $(RUN_DIR)/seeds/$(k)/ckpt),$(call val_of,$(RUN_DIR)/seeds/$(k)) && )) true
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
