@@ -167,7 +167,8 @@ ablation-%: setup
 
 # A variant's spread over training runs: trained again with training seeds 1 and 2 in <run>/ablation/<name>/seeds/<k>
 # (sharing the variant's 01-03 files and VAE), as `make seeds` does for the run's methods; `swam score` (or `make
-# ablation`) then gives its row the mean and std over the three training runs. Not swam_vgar nor swam_distilled, which plan with the run's own model.
+# ablation`) then gives its row the mean and std over the three training runs. Not swam_vgar nor swam_distilled,
+# which plan with the run's own model.
 ablation-seeds-%: ablation-%
 	$(if $(filter swam_vgar swam_distilled,$*),$(error $* plans with the run's own model: it has no training runs of its own))
 	$(foreach k,$(TRAINING_SEEDS),mkdir -p "$(RUN_DIR)/ablation/$*/seeds/$(k)" && \
