@@ -226,7 +226,11 @@ def snapshot(run_dir: pathlib.Path) -> None:
     """The run's summaries, without the per-query and per-episode lists, as docs/results/{scores,navigate}.json."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     scores = json.loads((run_dir / "scores.json").read_text())
-    kept = {key: scores[key] for key in ("format", "methods", "frame_floors", "run", "diagnostics", "val", "zero_shot") if key in scores}
+    kept = {
+        key: scores[key]
+        for key in ("format", "methods", "frame_floors", "run", "diagnostics", "val", "zero_shot")
+        if key in scores
+    }
     (RESULTS / "scores.json").write_text(json.dumps(kept, indent=1) + "\n")
     if (run_dir / "navigate.json").is_file():
         navigate = json.loads((run_dir / "navigate.json").read_text())
