@@ -240,17 +240,24 @@ seeds: pipeline $(addprefix seed-,$(TRAINING_SEEDS))
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 	@echo "seeds done: $(RUN_DIR)/report.md shows the spread over training runs"
 
+# Queries of another run folder, $(1)/$(2) (zero_shot, val), planned and scored with the models trained in $(1):
+# $(3) goes to every step, $(4) to refine alone.
+planned_by_swam = 'denoise --run-dir "$(1)/$(2)" --ckpt "$(1)/ckpt" --seeds $(SEEDS) $(3)' \
+	'refine --run-dir "$(1)/$(2)" --ckpt "$(1)/ckpt" --no-frames $(3) $(4)'
+planned_by_baselines = 'baselines --run-dir "$(1)/$(2)" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" \
+	--sequential-timing 0 $(3) $(LPIPS)'
+scored_with = 'score --run-dir "$(1)/$(2)" --ckpt "$(1)/ckpt" --no-frames $(3) $(LPIPS)'
+
 # The zero-shot row over training runs and per ablation: models trained on the run's data in $(1) plan the unseen
 # style's queries in $(1)/zero_shot (sharing the run's zero_shot/ 01-03 files) with the chain steps $(2).
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
 zero_shot_of = mkdir -p "$(1)/zero_shot" && \
 	for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap; do \
 		ln -sfn ../../../zero_shot/$$shared "$(1)/zero_shot/$$shared"; done && \
-	$(SWAM) chain $(2) 'score --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --no-frames $(3) $(LPIPS)'
+	$(SWAM) chain $(2) $(call scored_with,$(1),zero_shot,$(3))
 # $(1): the folder of a SWAM checkpoint; $(2): refine's options.
-zero_shot_swam = 'denoise --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --seeds $(SEEDS)' \
-	'refine --run-dir "$(1)/zero_shot" --ckpt "$(1)/ckpt" --no-frames $(2)'
-zero_shot_baselines = 'baselines --run-dir "$(1)/zero_shot" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" --sequential-timing 0 $(2) $(LPIPS)'
+zero_shot_swam = $(call planned_by_swam,$(1),zero_shot,,$(2))
+zero_shot_baselines = $(call planned_by_baselines,$(1),zero_shot,$(2))
 seed_zero_shot = $(call zero_shot_of,$(RUN_DIR)/seeds/$(1),$(call zero_shot_swam,$(RUN_DIR)/seeds/$(1)) $(call zero_shot_baselines,$(RUN_DIR)/seeds/$(1)))
 # Every variant with models of its own trained on the run's depth (not swam_oracle_depth, nor swam_vgar: the run's model).
 ZERO_SHOT_ABLATIONS := $(filter-out swam_oracle_depth swam_vgar,$(ABLATIONS))
@@ -273,10 +280,8 @@ seed-%: setup
 # reading test (the chain runs with the test split held out).
 val_of = mkdir -p "$(1)/val" && for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
 		ln -sfn ../$$shared "$(1)/val/$$shared"; done && SWAM_HELD_OUT=test $(SWAM) chain \
-	'denoise --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --seeds $(SEEDS)' \
-	'refine --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --no-frames' \
-	'baselines --run-dir "$(1)/val" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(1)" --split val --sequential-timing 0' \
-	'score --run-dir "$(1)/val" --ckpt "$(1)/ckpt" --split val --no-frames --no-diagnostics'
+	$(call planned_by_swam,$(1),val,--split val) $(call planned_by_baselines,$(1),val,--split val) \
+	$(call scored_with,$(1),val,--split val --no-diagnostics)
 
 val: setup
 	$(call val_of,$(RUN_DIR))

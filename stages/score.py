@@ -327,7 +327,6 @@ def run(args: argparse.Namespace) -> int:
 
     run_info = {
         **_run_info(run_dir, checkpoint, decoded, list(episodes.values()), len(truth), nwm, ablations, args.split),
-        **({"query_split": args.split} if args.split != "test" else {}),
         "lpips_note": lpips_note,
     }
     document = scores_document(scores, run_info, frames.floors())
@@ -691,6 +690,8 @@ def _run_info(
     query_split: str = "test",
 ) -> dict:
     info = {"dataset": episodes[0].dataset if episodes else "?", "queries": queries, "machine": machine_description()}
+    if query_split != "test":
+        info["query_split"] = query_split
     query_counts: dict[str, int] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
         for split in ("val", "test"):

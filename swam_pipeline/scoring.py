@@ -473,7 +473,7 @@ def zero_shot_lines(zero_shot: dict | None, methods: dict | None = None) -> list
         f"(dataset `{zero_shot['dataset']}`, its run in the zero_shot/ folder); the mean path is the training "
         "set's. Paper (HuRoN): SWAM zero-shot ATE 2.94 / RPE 0.85 against NWM+NoMaD (x16) trained there 3.73 / 0.95.",
         ("ATE in distribution (these models)", "zero-shot"),
-        "One unseen style",
+        "one unseen style",
     )
 
 
@@ -489,7 +489,7 @@ def val_lines(val: dict | None, methods: dict | None = None) -> list[str]:
         f"The same models on the run's {val['queries']} val queries (`make val`, its run in the val/ folder): whether "
         "each method beats the mean path is judged here, not on test.",
         ("ATE test (these models)", "val"),
-        "One val split",
+        "one val split",
     )
 
 
@@ -534,25 +534,21 @@ def _beside_test_lines(
             for name in below
             if other[name].get("ate_std") and floor - other[name]["ate"] > other[name]["ate_std"]
         ]
-        lines += [
-            "",
-            (
-                f"Below the mean path's {where} ATE ({floor:.2f}): {', '.join(below)}"
-                + (
-                    f"; by more than their spread over training runs: {', '.join(beyond) or 'none'}."
-                    if runs > 1
-                    else "."
-                )
-                if below
-                else f"No learned method is below the mean path's {where} ATE ({floor:.2f})."
+        if not below:
+            verdict = f"No learned method is below the mean path's {where} ATE ({floor:.2f})."
+        elif runs > 1:
+            verdict = (
+                f"Below the mean path's {where} ATE ({floor:.2f}): {', '.join(below)}; by more than their spread "
+                f"over training runs: {', '.join(beyond) or 'none'}."
             )
-            + (
-                f" {scope}: a gap within a method's spread over training runs is a tie."
-                if runs > 1
-                else f" One training run and {scope[0].lower()}{scope[1:]}: differences under a training seed's "
-                "spread are ties."
-            ),
-        ]
+        else:
+            verdict = f"Below the mean path's {where} ATE ({floor:.2f}): {', '.join(below)}."
+        caveat = (
+            f"{scope.capitalize()}: a gap within a method's spread over training runs is a tie."
+            if runs > 1
+            else f"One training run and {scope}: differences under a training seed's spread are ties."
+        )
+        lines += ["", f"{verdict} {caveat}"]
     return lines
 
 
