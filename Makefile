@@ -125,7 +125,7 @@ pipeline: setup
 # breadth: swam_two_styles and swam_one_style train the full model, with the same budget, on the segments of the mix's
 # first two styles or its first style only (scored on every style's test queries and zero-shot as the others).
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion \
+	swam_diffusion_actions swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion \
 	$(if $(word 3,$(MIX_STYLES)),swam_two_styles swam_one_style)
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
@@ -147,9 +147,13 @@ ablation_steps_swam_oracle_depth = 'depth --run-dir "$(2)" --backend dataset' 'l
 # $(1): the variant, $(2): its run folder, $(3): more training options (a training seed).
 ablation_chain = $(ablation_steps_$(1)) 'train --run-dir "$(2)" --preset $(PRESET) $(or $(ablation_budget_$(1)),$(BUDGET)) $(ablation_flags_$(1)) $(3)' \
 	'denoise --run-dir "$(2)" --seeds $(SEEDS)' 'refine --run-dir "$(2)" --method $(1) --no-frames'
-# swam_vgar: the run's own model and samples, planned with VGAR's actions instead of the diffusion's.
+# swam_vgar and swam_diffusion_actions: the run's own model and samples, planned with VGAR's actions or with the
+# diffusion's own, whichever the checkpoint's val chose for swam.
 ablation_shared_swam_vgar := 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae 04_denoised.mcap ckpt
-ablation_chain_swam_vgar := 'refine --run-dir "$(RUN_DIR)/ablation/swam_vgar" --method swam_vgar --actions vgar --no-frames'
+ablation_shared_swam_diffusion_actions := $(ablation_shared_swam_vgar)
+planned_with_actions = 'refine --run-dir "$(RUN_DIR)/ablation/$(1)" --method $(1) --actions $(2) --no-frames'
+ablation_chain_swam_vgar := $(call planned_with_actions,swam_vgar,vgar)
+ablation_chain_swam_diffusion_actions := $(call planned_with_actions,swam_diffusion_actions,diffusion)
 # swam_distilled: the run's model distilled into one sampling step (`swam distill`), planning the same queries.
 ablation_chain_swam_distilled := 'distill --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --out "$(RUN_DIR)/ablation/swam_distilled/ckpt"' \
 	'denoise --run-dir "$(RUN_DIR)/ablation/swam_distilled" --seeds $(SEEDS)' 'refine --run-dir "$(RUN_DIR)/ablation/swam_distilled" --method swam_distilled --no-frames'
@@ -167,10 +171,10 @@ ablation-%: setup
 
 # A variant's spread over training runs: trained again with training seeds 1 and 2 in <run>/ablation/<name>/seeds/<k>
 # (sharing the variant's 01-03 files and VAE), as `make seeds` does for the run's methods; `swam score` (or `make
-# ablation`) then gives its row the mean and std over the three training runs. Not swam_vgar nor swam_distilled,
-# which plan with the run's own model.
+# ablation`) then gives its row the mean and std over the three training runs. Not swam_vgar, swam_diffusion_actions
+# nor swam_distilled, which plan with the run's own model.
 ablation-seeds-%: ablation-%
-	$(if $(filter swam_vgar swam_distilled,$*),$(error $* plans with the run's own model: it has no training runs of its own))
+	$(if $(filter swam_vgar swam_diffusion_actions swam_distilled,$*),$(error $* plans with the run's own model: it has no training runs of its own))
 	$(foreach k,$(TRAINING_SEEDS),mkdir -p "$(RUN_DIR)/ablation/$*/seeds/$(k)" && \
 		for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
 		ln -sfn ../../$$shared "$(RUN_DIR)/ablation/$*/seeds/$(k)/$$shared"; done && $(SWAM) chain $(call $(if \
@@ -260,7 +264,7 @@ zero_shot_swam = $(call planned_by_swam,$(1),zero_shot,,$(2))
 zero_shot_baselines = $(call planned_by_baselines,$(1),zero_shot,$(2))
 seed_zero_shot = $(call zero_shot_of,$(RUN_DIR)/seeds/$(1),$(call zero_shot_swam,$(RUN_DIR)/seeds/$(1)) $(call zero_shot_baselines,$(RUN_DIR)/seeds/$(1)))
 # Every variant with models of its own trained on the run's depth (not swam_oracle_depth, nor swam_vgar: the run's model).
-ZERO_SHOT_ABLATIONS := $(filter-out swam_oracle_depth swam_vgar,$(ABLATIONS))
+ZERO_SHOT_ABLATIONS := $(filter-out swam_oracle_depth swam_vgar swam_diffusion_actions,$(ABLATIONS))
 ablation_zero_shot = $(if $(filter $(ZERO_SHOT_ABLATIONS),$(1)),$(call zero_shot_of,$(RUN_DIR)/ablation/$(1),$(if \
 	$(filter condition_encoder_only,$(1)),$(call zero_shot_baselines,$(RUN_DIR)/ablation/$(1),--methods $(1)),$(call \
 	zero_shot_swam,$(RUN_DIR)/ablation/$(1),--method $(1))),--no-diagnostics))

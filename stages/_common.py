@@ -432,12 +432,24 @@ def add_sampling_arguments(parser) -> None:
     )
 
 
+def add_action_source_argument(parser) -> None:
+    from swam_pipeline.planner import ACTION_SOURCES
+
+    parser.add_argument(
+        "--actions",
+        dest="action_source",
+        choices=ACTION_SOURCES,
+        help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (default: the "
+        "checkpoint's, chosen on val after training; the diffusion's for a checkpoint without the choice)",
+    )
+
+
 def sampling_settings(args, checkpoint: pathlib.Path, ddpm_every_step: bool = True) -> dict:
     """The sampler settings a planning stage uses: what it was given over the checkpoint's own (`--sampler ddpm`
     without `--steps`: every training step, where `ddpm_every_step`)."""
     from swam_pipeline.planner import SAMPLING_KEYS, sampling_defaults
 
-    given = {key: getattr(args, key) for key in SAMPLING_KEYS if getattr(args, key) is not None}
+    given = {key: getattr(args, key, None) for key in SAMPLING_KEYS if getattr(args, key, None) is not None}
     if ddpm_every_step and given.get("sampler") == "ddpm" and "steps" not in given:
         given["steps"] = None
     return {**sampling_defaults(checkpoint), **given}

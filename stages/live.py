@@ -19,6 +19,7 @@ import time
 import torch
 
 from stages._common import (
+    add_action_source_argument,
     add_device_argument,
     add_sampling_arguments,
     sampling_settings,
@@ -33,8 +34,6 @@ from swam_pipeline.live import INPUTS, LiveBridge
 from swam_pipeline.mcap_io import ChannelWriter
 from swam_pipeline.errors import InputError
 from swam_pipeline.planner import (
-    ACTION_SOURCES,
-    DEFAULT_ACTION_SOURCE,
     Planner,
     trained_spacings,
 )
@@ -80,12 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)"
     )
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
-    parser.add_argument(
-        "--actions",
-        choices=ACTION_SOURCES,
-        default=DEFAULT_ACTION_SOURCE,
-        help="VGAR's actions or the diffusion's own",
-    )
+    add_action_source_argument(parser)
     add_device_argument(parser)
 
 
@@ -104,7 +98,6 @@ def run(args: argparse.Namespace) -> int:
         vae=args.vae,
         spacing=args.spacing,
         device=args.device,
-        action_source=args.actions,
         **sampling_settings(args, args.ckpt, ddpm_every_step=False),  # live: a plan per frame, never 1,000 steps
     )
     depth_backend = (

@@ -17,6 +17,7 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    add_action_source_argument,
     add_device_argument,
     add_horizon_argument,
     add_split_argument,
@@ -48,7 +49,7 @@ from swam_pipeline.messages import (
     yaw_quaternion,
 )
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import ACTION_SOURCES, DEFAULT_ACTION_SOURCE, VGAR_TOKENS, Planner, actions_to_plan_arrays
+from swam_pipeline.planner import VGAR_TOKENS, Planner, actions_to_plan_arrays, sampling_defaults
 from swam_pipeline.tensors import from_tensor
 
 NAME = "refine"
@@ -65,12 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="swam",
         help="the name the plans are scored under (an ablation variant's, under <run>/ablation/<name>)",
     )
-    parser.add_argument(
-        "--actions",
-        choices=ACTION_SOURCES,
-        default=DEFAULT_ACTION_SOURCE,
-        help="the plan's actions: VGAR's refinement of the final-layer tokens, or the diffusion's own (chosen on val)",
-    )
+    add_action_source_argument(parser)
     add_horizon_argument(parser)
     add_split_argument(parser)
     add_device_argument(parser)
@@ -86,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         "ckpt": str(checkpoint.resolve()),
         "frames": not args.no_frames,
         "method": args.method,
-        "actions": args.actions,
+        "actions": args.action_source or sampling_defaults(checkpoint)["action_source"],
     }
     if args.horizon != HORIZON:
         config["horizon"] = args.horizon
@@ -101,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
     query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = read_run_file(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
-    planner = Planner.from_pretrained(checkpoint, device=args.device, action_source=args.actions, horizon=args.horizon)
+    planner = Planner.from_pretrained(
+        checkpoint, device=args.device, action_source=config["actions"], horizon=args.horizon
+    )
     to_model = functools.partial(_to_model, device=args.device)
     first_seed = min((s.seed for s in samples), default=0)
     with tqdm(samples, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:

@@ -53,7 +53,10 @@ from swam_pipeline.model.init import cogvideox_config
 from swam_pipeline.model.config import ACTION_TIMESTEP_SAMPLINGS
 from swam_pipeline.model.lora import FROZEN_DTYPES
 from swam_pipeline.model.transformer import CONDITION_TOKENS, FRAME_PRIORS, learned_position_frames
-from swam_pipeline.planner import PLANNER_FILE
+from swam_pipeline.planner import PLANNER_FILE, Planner
+from swam_pipeline.atomic import atomic_write_text
+from swam_pipeline.datasets.splits import HeldOutSplitError
+from swam_pipeline.evaluation import choose_action_source
 from swam_pipeline.model.training import (
     TRAIN_PRESETS,
     TrainConfig,
@@ -293,6 +296,8 @@ def run(args: argparse.Namespace) -> int:
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
     if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
         report(NAME, f"{checkpoint} is up to date")
+        if rank == 0 and config.use_vgar:
+            _choose_action_source(checkpoint, latents_path, args.episodes, device)  # trained before the choice existed
         return 0
 
     data = load_segments(read_run_file(latents_path))
@@ -378,9 +383,46 @@ def run(args: argparse.Namespace) -> int:
             f"{trained['seconds']:.0f} s; "
             f"final loss {log.final_loss():.4f}",
         )
+        if config.use_vgar:
+            _choose_action_source(checkpoint, latents_path, args.episodes, device)
     if distributed:
         dist.destroy_process_group()
     return 0
+
+
+def _choose_action_source(
+    checkpoint: pathlib.Path, latents_path: pathlib.Path, episodes: list[str] | None, device: torch.device
+) -> None:
+    """Records in planner.json's "sampling" which actions the checkpoint plans with, VGAR's or the diffusion's own,
+    chosen on the val queries of the episodes it was trained on (the stages that plan default to it)."""
+    info_path = checkpoint / PLANNER_FILE
+    info = json.loads(info_path.read_text())
+    if "action_source" in (info.get("sampling") or {}):
+        return
+    try:
+        val = load_segments(read_run_file(latents_path), "val")
+    except HeldOutSplitError:
+        return
+    if episodes:
+        try:
+            val = _only_episodes(val, episodes, latents_path)
+        except InputError:
+            val = None
+    if val is None or not len(val):
+        report(NAME, f"no val queries of its episodes in {latents_path}: {checkpoint} plans with the diffusion's")
+        return
+    planner = Planner.from_pretrained(checkpoint, device=str(device))
+    with torch.no_grad():
+        choice = choose_action_source(planner, val)
+    info["sampling"] = {**(info.get("sampling") or {}), "action_source": choice["action_source"]}
+    info["action_source_choice"] = {"val_ate": choice["val_ate"], "val_queries": choice["val_queries"]}
+    atomic_write_text(info_path, json.dumps(info, indent=2))
+    report(
+        NAME,
+        f"plans with {choice['action_source']}'s actions (val ATE on {choice['val_queries']} queries: "
+        + ", ".join(f"{source} {value:.3f}" for source, value in choice["val_ate"].items())
+        + ")",
+    )
 
 
 def _episode_patterns(text: str) -> list[str]:

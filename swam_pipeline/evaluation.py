@@ -16,6 +16,9 @@ from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.planner import ACTION_SOURCES, Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import query_seed
 
+# Val queries each checkpoint's action source is chosen on (all of the default run's 100).
+CHOICE_QUERIES = 100
+
 
 def planning_rows(segments: LatentSegments, limit: int | None = None) -> list[int]:
     """Rows of the planning horizon's segments (9 frames), evenly spread when there are more than `limit`."""
@@ -67,3 +70,14 @@ def plan_cached_sources(
 
 def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:
     return float(np.mean([ate(p, t) for p, t in zip(planned, truth)]))
+
+
+def choose_action_source(planner: Planner, val: LatentSegments, limit: int = CHOICE_QUERIES, seed: int = 0) -> dict:
+    """The action source whose plans have the lower ATE on the val queries of `val`, with both ATEs. VGAR is a head
+    learned with the run, so whether its actions beat the diffusion's own depends on the run: each checkpoint's source
+    is chosen on its own val (on one style the diffusion's won in each of three runs, on the mix of four VGAR's)."""
+    rows = planning_rows(val, limit)
+    truth = true_waypoints(val, rows)
+    planned = plan_cached_sources(planner, val, rows, seed)
+    ates = {source: mean_ate(waypoints, truth) for source, waypoints in planned.items()}
+    return {"action_source": min(ates, key=ates.get), "val_ate": ates, "val_queries": len(rows)}

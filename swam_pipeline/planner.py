@@ -39,11 +39,11 @@ DEFAULT_NOISE_SCALE = 0.25
 # Samples drawn per query, and how the plan is picked among them (sampling.RANKINGS); one sample needs no ranking.
 DEFAULT_SAMPLES, DEFAULT_RANKING = 1, "goal"
 # Where a plan's actions come from: the diffusion's own denoised actions, or VGAR's refinement of the final-layer
-# tokens (the paper's). Chosen on val (bench/bench_samplers.py prints both): the diffusion's were better in each of
-# three training runs at tiny (docs/results.md).
+# tokens (the paper's). Each checkpoint's is chosen on its val queries after training (planner.json's "sampling":
+# evaluation.choose_action_source); the diffusion's where none was chosen (no VGAR, no val queries).
 ACTION_SOURCES = ("diffusion", "vgar")
 DEFAULT_ACTION_SOURCE = "diffusion"
-SAMPLING_KEYS = ("sampler", "steps", "timestep_spacing", "noise_scale", "samples", "ranking")
+SAMPLING_KEYS = ("sampler", "steps", "timestep_spacing", "noise_scale", "samples", "ranking", "action_source")
 # The part of a stored sample's time spent on the forward pass for VGAR's tokens: a plan pays it only with VGAR's
 # actions.
 VGAR_TOKENS = "vgar_tokens"
@@ -51,7 +51,7 @@ VGAR_TOKENS = "vgar_tokens"
 
 def sampling_defaults(checkpoint: str | pathlib.Path) -> dict:
     """The sampler a checkpoint plans with unless told otherwise: its planner.json's "sampling" (a distilled
-    student's steps), else the planner's defaults."""
+    student's steps, the action source chosen on val), else the planner's defaults."""
     try:
         info = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text())
     except (OSError, ValueError):
@@ -80,6 +80,7 @@ def _sampling_of(info) -> dict:
                 DEFAULT_NOISE_SCALE,
                 DEFAULT_SAMPLES,
                 DEFAULT_RANKING,
+                DEFAULT_ACTION_SOURCE,
             ),
         )
     )
@@ -169,7 +170,8 @@ class Planner:
             `"linspace"`.
         depth_backend (`DepthBackend`, *optional*): estimates start and goal depth from RGB; without one, a model
             that uses depth must be given it.
-        action_source (`str`, defaults to `"diffusion"`): the plan's actions: the diffusion's own, or `"vgar"`'s.
+        action_source (`str`, defaults to `"diffusion"`): the plan's actions: the diffusion's own, or `"vgar"`'s
+            (`from_pretrained`: the checkpoint's, chosen on val after training).
         samples (`int`, defaults to 1): samples drawn per plan, in one batch; the plan is the best under `ranking`.
         ranking (`str`, defaults to `"goal"`): `"goal"` (the predicted last frame nearest the goal's latent) or
             `"medoid"` (the path nearest the other samples' paths).

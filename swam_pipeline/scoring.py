@@ -59,8 +59,8 @@ EXTRA_ABLATIONS = {
     "through the transformer alone",
     "condition_encoder_only": "SWAM's ConditionEncoder trained alone as a regressor on the same latents: what the "
     "joint model adds to it",
-    "swam_vgar": "the full model planning with VGAR's refined actions (the paper's); swam plans with the diffusion's "
-    "own, chosen on val",
+    "swam_vgar": "the full model planning with VGAR's refined actions (the paper's), whichever its val chose",
+    "swam_diffusion_actions": "the full model planning with the diffusion's own actions, whichever its val chose",
     "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the "
     "goal slot is then given)",
     "swam_distilled": "the full model distilled into one sampling step (`swam distill`): what the speed costs",

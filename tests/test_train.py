@@ -17,9 +17,12 @@ from conftest import micro_run
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError
+from swam_pipeline.evaluation import CHOICE_QUERIES, mean_ate, plan_cached_sources, planning_rows, true_waypoints
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model import SWAMTransformer
+from swam_pipeline.model.data import load_segments
 from swam_pipeline.model.training import TRAIN_PRESETS, trajectory_scale_loss
+from swam_pipeline.planner import ACTION_SOURCES, Planner
 from swam_pipeline.world.config import CameraConfig, WorldConfig
 from swam_pipeline.world.layout import WorldDatasetConfig, write_world
 
@@ -61,6 +64,34 @@ def test_micro_training_writes_a_loadable_checkpoint_and_log(run_dir, mcapcheck,
     capsys.readouterr()
     assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--threads", "1"]) == 0
     assert "up to date" in capsys.readouterr().err
+
+
+def test_the_checkpoint_plans_with_the_actions_chosen_on_val(run_dir, tmp_path, capsys):
+    checkpoint = tmp_path / "ckpt"
+    train = ["train", "--run-dir", str(run_dir), "--ckpt", str(checkpoint), "--preset", "micro", "--threads", "1"]
+    assert main(train) == 0
+    info = json.loads((checkpoint / "planner.json").read_text())
+    ates = info["action_source_choice"]["val_ate"]
+    assert set(ates) == set(ACTION_SOURCES) and ates["vgar"] != ates["diffusion"]
+    assert info["sampling"]["action_source"] == min(ates, key=ates.get)
+    planner = Planner.from_pretrained(checkpoint)
+    assert planner.action_source == info["sampling"]["action_source"]
+    val = load_segments(ChannelReader(run_dir / "03_latents.mcap"), "val")
+    rows = planning_rows(val, CHOICE_QUERIES)
+    assert info["action_source_choice"]["val_queries"] == len(rows) >= 2
+    for source in ACTION_SOURCES:  # each source on its own: the other's forward pass changes nothing
+        planned = plan_cached_sources(planner, val, rows, 0, (source,))[source]
+        assert mean_ate(planned, true_waypoints(val, rows)) == pytest.approx(ates[source], abs=1e-6)
+    other = next(source for source in ACTION_SOURCES if source != planner.action_source)
+    assert Planner.from_pretrained(checkpoint, action_source=other).action_source == other
+    # A checkpoint trained before the choice existed gets it when training finds it up to date.
+    del info["sampling"], info["action_source_choice"]
+    (checkpoint / "planner.json").write_text(json.dumps(info))
+    capsys.readouterr()
+    assert main(train) == 0
+    assert "up to date" in capsys.readouterr().err
+    again = json.loads((checkpoint / "planner.json").read_text())
+    assert again["action_source_choice"]["val_ate"] == pytest.approx(ates)
 
 
 def test_ablation_switches(run_dir, tmp_path):
