@@ -6,6 +6,10 @@
   should; a model whose actions ignore the conditions scores near 0.
 - The ATE of the model's estimate of the clean actions at the first sampling step (t = T: the
   posterior mean given start and goal only), at the middle step and at the last, before VGAR.
+- Whether VGAR's actions read the frames the model predicts: VGAR's plan when the final-layer pass
+  it reads sees the predicted frames (what it plans with), the blend of start and goal latents in
+  their place (frames that hold nothing beyond the conditions) or the true frames (an oracle: what
+  better world modelling could give the actions).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import torch
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import LatentSegments
+from swam_pipeline.model.transformer import blend_latents
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import denoise, query_seed
 
@@ -24,11 +29,13 @@ def _waypoints(normalized_actions: torch.Tensor) -> np.ndarray:
     return deltas_to_waypoints(unnormalize_deltas(normalized_actions[0].double().cpu().numpy()))
 
 
-def _plan(planner: Planner, start: dict, goal: dict, seed: int, trace: list | None = None) -> np.ndarray:
-    """Waypoints planned (after VGAR) from the start latents of `start` and the goal latents of `goal` (segment
-    batches)."""
+# The frames VGAR's final-layer pass is given (vgar_frames_ate).
+VGAR_FRAMES = ("predicted", "blend", "true")
+
+
+def _denoise(planner: Planner, start: dict, goal: dict, seed: int, trace: list | None = None):
     use_depth = planner.model.config.use_depth
-    out = denoise(
+    return denoise(
         planner.model,
         planner.make_sampler(),
         start["start_rgb"],
@@ -41,7 +48,54 @@ def _plan(planner: Planner, start: dict, goal: dict, seed: int, trace: list | No
         noise_scale=planner.noise_scale,
         trace=trace,
     )
+
+
+def _plan(planner: Planner, start: dict, goal: dict, seed: int, trace: list | None = None) -> np.ndarray:
+    """Waypoints planned (after VGAR) from the start latents of `start` and the goal latents of `goal` (segment
+    batches)."""
+    out = _denoise(planner, start, goal, seed, trace)
     return actions_to_plan_arrays(planner.refine(out.actions, out.action_tokens, out.visual_tokens), 1.0)[1]
+
+
+def _vgar_on_frames(planner: Planner, batch: dict, seed: int) -> dict[str, np.ndarray]:
+    """{frames: VGAR's waypoints} for one query: its own sample's actions, with the final-layer pass (t = 0) given
+    the predicted, blended or true frames (RGB and depth latents of the slots after the start)."""
+    model = planner.model
+    out = _denoise(planner, batch, batch, seed)
+    use_depth = model.config.use_depth
+    frames = out.rgb.shape[1]
+    given = {
+        "predicted": (out.rgb, out.depth),
+        "blend": (
+            blend_latents(batch["start_rgb"], batch["goal_rgb"], frames),
+            blend_latents(batch["start_depth"], batch["goal_depth"], frames) if use_depth else None,
+        ),
+        "true": (batch["target_rgb"][:, :frames], batch["target_depth"][:, :frames] if use_depth else None),
+    }
+    rotary = model.rotary_embedding(frames, *out.rgb.shape[-2:], out.rgb.device)
+    t = torch.zeros(out.rgb.shape[0], dtype=torch.long, device=out.rgb.device)
+    waypoints = {}
+    # What the model is given in the frames' slots: the latents, or their residual from its frame prior.
+    state = lambda latents, kind: (  # noqa: E731
+        latents
+        if (prior := model.frame_prior(batch[f"start_{kind}"], batch[f"goal_{kind}"], frames)) is None
+        else latents - prior
+    )
+    for name in VGAR_FRAMES:
+        rgb, depth = given[name]
+        final = model(
+            state(rgb, "rgb"),
+            model.conditions(batch["start_rgb"], batch["goal_rgb"], frames),
+            model.standardize_actions(out.actions),
+            t,
+            state(depth, "depth") if use_depth else None,
+            model.conditions(batch["start_depth"], batch["goal_depth"], frames) if use_depth else None,
+            image_rotary_emb=rotary,
+        )
+        waypoints[name] = actions_to_plan_arrays(
+            planner.refine(out.actions, final.action_tokens, final.visual_tokens, "vgar"), 1.0
+        )[1]
+    return waypoints
 
 
 def _swapped(batch: dict) -> dict:
@@ -61,7 +115,8 @@ def condition_diagnostics(
     reverse_truth: np.ndarray | None = None,
     seed: int = 0,
 ) -> dict:
-    """Sensitivity and x0 ATEs over the segments at `rows` (at least 2); truth [R, 8, 2] their true waypoints,
+    """Sensitivity, x0 ATEs and (a model with VGAR) VGAR's ATE given each of VGAR_FRAMES over the segments at `rows`
+    (at least 2); truth [R, 8, 2] their true waypoints,
     reverse_truth the true waypoints from each goal back to its start in the goal's frame (None: no swap
     sensitivity)."""
     if len(rows) < 2:
@@ -87,6 +142,16 @@ def condition_diagnostics(
         ),
         "x0_ate": {key: float(np.mean(values)) for key, values in x0.items()},
     }
+    if planner.model.vgar is not None:
+        with torch.no_grad():
+            on_frames = [
+                _vgar_on_frames(planner, batch, query_seed(seed, segments.ids[row]))
+                for row, batch in zip(rows, batches)
+            ]
+        result["vgar_frames_ate"] = {
+            name: float(np.mean([ate(waypoints[name], truth[i]) for i, waypoints in enumerate(on_frames)]))
+            for name in VGAR_FRAMES
+        }
     if reverse_truth is not None:
         result["start_goal_swapped"] = float(
             np.mean([ate(swapped[i], planned[i]) for i in range(len(rows))])

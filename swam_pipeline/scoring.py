@@ -12,7 +12,8 @@ scores.json:
                     is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
                     RGB images to the actions (time_breakdown: its parts; decoding predicted frames is not in it).
     frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7 diagnostics.<joint
-    model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}} (swam_pipeline.diagnostics)
+    model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}, vgar_frames_ate: {predicted, blend,
+    true}} (swam_pipeline.diagnostics)
     per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units) zero_shot
     (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
                     models scored on an unseen scene style without retraining
@@ -407,16 +408,21 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
         "the model's estimate "
         "of the clean actions at the first sampling step (t = T, the posterior mean given start and goal), the middle "
         "step and the last, "
-        "before VGAR. One sampling seed.",
+        "before VGAR. VGAR given: the ATE of VGAR's actions for the same sample when the final-layer pass it reads "
+        "sees the predicted frames, the blend of start and goal latents instead (nothing beyond the conditions) or the "
+        "true frames (an oracle): whether its actions use the frames the model predicts. One sampling seed.",
         "",
-        "| model | queries | goal replaced | start and goal swapped | x0 ATE at t = T | mid | last |",
-        "|---|---|---|---|---|---|---|",
+        "| model | queries | goal replaced | start and goal swapped | x0 ATE at t = T | mid | last "
+        "| VGAR given predicted frames | blend | true frames (oracle) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, d in diagnostics.items():
-        x0 = d["x0_ate"]
+        x0, vgar = d["x0_ate"], d.get("vgar_frames_ate") or {}
         lines.append(
             f"| {name} | {d['queries']} | {d['goal_replaced']:.2f} | {_fmt(d.get('start_goal_swapped'))} | "
-            f"{x0['t=T']:.2f} | {x0['mid']:.2f} | {x0['end']:.2f} |"
+            f"{x0['t=T']:.2f} | {x0['mid']:.2f} | {x0['end']:.2f} | "
+            + " | ".join(_fmt(vgar.get(frames)) for frames in ("predicted", "blend", "true"))
+            + " |"
         )
     return lines
 

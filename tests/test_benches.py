@@ -114,3 +114,17 @@ def test_the_memory_bench_computes_the_table_from_the_published_configs():
     assert full["states_gib"] == checkpointed["states_gib"] > 80  # fp32 weights, gradients and Adam: 16 bytes each
     assert lora["states_gib"] < full["states_gib"] / 5 and lora["trained_m"] < full["parameters_m"] / 10
     assert checkpointed["activations_gib"] < full["activations_gib"]
+
+
+def test_the_frame_ceiling_bench_scores_the_runs_models_on_val_and_training_segments(run_dir, monkeypatch):
+    assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    results = _bench("bench_frame_ceiling").main(["--run-dir", str(run_dir), "--queries", "2"])
+    for split in ("val", "train"):
+        rows = results[split]["rows"]
+        assert results[split]["queries"] == 2 and len(rows) == 8
+        assert all(np.isfinite(scores["psnr"]) for scores in rows.values())
+        # Decoding the true latents is the ceiling of the models' frames, decoded by the same VAE.
+        ceiling = rows["VAE reconstruction of the true frames (ceiling)"]["psnr"]
+        models = [scores["psnr"] for name, scores in rows.items() if name.startswith(("SWAM", "world model"))]
+        assert len(models) == 4 and all(ceiling > psnr for psnr in models)

@@ -549,6 +549,27 @@ def test_condition_diagnostics_measure_what_the_actions_read(scored):
     )
 
 
+def test_vgar_given_the_predicted_frames_is_the_plan_itself(scored):
+    from swam_pipeline.diagnostics import condition_diagnostics
+    from swam_pipeline.evaluation import mean_ate, plan_cached, true_waypoints
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.planner import Planner
+
+    document = json.loads((scored / "scores.json").read_text())
+    assert set(document["diagnostics"]["swam"]["vgar_frames_ate"]) == {"predicted", "blend", "true"}
+    planner = Planner.from_pretrained(scored / "ckpt", action_source="vgar")
+    latents = load_segments(ChannelReader(scored / "03_latents.mcap"), "test")
+    rows = list(range(len(latents)))
+    truth = true_waypoints(latents, rows)
+    with torch.no_grad():
+        result = condition_diagnostics(planner, latents, rows, truth)["vgar_frames_ate"]
+        planned = plan_cached(planner, latents, rows)
+    assert result["predicted"] == pytest.approx(mean_ate(planned, truth), abs=1e-4)
+    # Other frames in the same slots give VGAR other tokens, hence other actions.
+    assert result["true"] != pytest.approx(result["predicted"], abs=1e-6)
+    assert result["blend"] != pytest.approx(result["predicted"], abs=1e-6)
+
+
 def test_condition_encoder_ablations(scored, tmp_path):
     import shutil
 

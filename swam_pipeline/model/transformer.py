@@ -155,6 +155,14 @@ def learned_position_frames(config) -> int | None:
     return (config["sample_frames"] - 1) // config.get("temporal_compression_ratio", 4) + 1
 
 
+def blend_latents(start: torch.Tensor, goal: torch.Tensor, num_frames: int) -> torch.Tensor:
+    """[B, C, h, w] start and goal latents -> [B, F, C, h, w]: frame k of F is (1 - k/F) start + (k/F) goal."""
+    weights = (
+        torch.arange(1, num_frames + 1, device=start.device, dtype=start.dtype).div_(num_frames).view(1, -1, 1, 1, 1)
+    )
+    return (1 - weights) * start[:, None] + weights * goal[:, None]
+
+
 class SWAMTransformer(ModelMixin, ConfigMixin):
     r"""
     The joint world-action denoiser: CogVideoX's transformer over the frame latents (RGB and depth) and the
@@ -401,12 +409,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
             return None
         if goal is None:
             return start[:, None].expand(-1, num_frames, *start.shape[1:])
-        weights = (
-            torch.arange(1, num_frames + 1, device=start.device, dtype=start.dtype)
-            .div_(num_frames)
-            .view(1, -1, 1, 1, 1)
-        )
-        return (1 - weights) * start[:, None] + weights * goal[:, None]
+        return blend_latents(start, goal, num_frames)
 
     def encode_conditions(
         self,
