@@ -84,8 +84,11 @@ def test_scores_json_keeps_its_contract(scored):
     # Time per episode is what a robot pays, in parts: SWAM from the RGB images (depth estimation and encoding
     # included);
     # the world-model planners with their rollouts one after another (the paper's timing), measured on the first
-    # queries.
-    assert set(methods["swam"]["time_breakdown"]) == {"depth", "encode", "denoise", "vgar"}
+    # queries. VGAR's actions also pay the forward pass for its tokens.
+    chosen = json.loads((scored / "ckpt" / "planner.json").read_text())["sampling"]["action_source"]
+    assert set(methods["swam"]["time_breakdown"]) == {"depth", "encode", "denoise", "vgar"} | (
+        {"vgar_tokens"} if chosen == "vgar" else set()
+    )
     assert methods["swam"]["time_s"] == pytest.approx(sum(methods["swam"]["time_breakdown"].values()), rel=1e-6)
     timing = ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")
     per_rollout = float(timing["sequential_seconds_per_rollout"])
