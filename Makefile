@@ -121,17 +121,20 @@ pipeline: setup
 # swam_condition_tokens the full model whose action tokens read the ConditionEncoder's feature map through attention
 # instead of having its vector added, swam_no_depth the full model without depth (its one switch), swam_long the full
 # model trained twice as long, swam_tsr_on_diffusion the full model whose TSR also acts on the diffusion's own x0
-# estimate of the actions (the paper's loss) besides VGAR's output. On a mix of three or more styles, the mix's
-# breadth: swam_two_styles and swam_one_style train the full model, with the same budget, on the segments of the mix's
-# first two styles or its first style only (scored on every style's test queries and zero-shot as the others).
+# estimate of the actions (the paper's loss) besides VGAR's output, swam_no_frame_loss the full model trained without
+# the frames' losses (no world modelling: what predicting the frames adds to the actions). On a mix of three or more
+# styles, the mix's breadth: swam_two_styles and swam_one_style train the full model, with the same budget, on the
+# segments of the mix's first two styles or its first style only (scored on every style's test queries and zero-shot
+# as the others).
 ABLATIONS := cogvideox_joint swam_depth swam_tsr swam_depth_tsr swam_oracle_depth swam_no_condition_encoder condition_encoder_only swam_vgar \
-	swam_diffusion_actions swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion \
+	swam_diffusion_actions swam_no_frame_loss swam_blend_prior swam_distilled swam_condition_tokens swam_no_depth swam_long swam_tsr_on_diffusion \
 	$(if $(word 3,$(MIX_STYLES)),swam_two_styles swam_one_style)
 ablation_flags_cogvideox_joint := --no-depth --no-tsr --no-vgar
 ablation_flags_swam_depth := --no-tsr --no-vgar
 ablation_flags_swam_tsr := --no-depth --no-vgar
 ablation_flags_swam_depth_tsr := --no-vgar
 ablation_flags_swam_no_condition_encoder := --no-condition-encoder
+ablation_flags_swam_no_frame_loss := --no-frame-loss
 ablation_flags_swam_blend_prior := --frame-prior blend
 ablation_flags_swam_condition_tokens := --condition-tokens encoder
 ablation_flags_swam_no_depth := --no-depth

@@ -107,6 +107,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "transformer alone)",
     )
     parser.add_argument(
+        "--no-frame-loss",
+        action="store_true",
+        help="ablation: the frames' (RGB and depth) losses off, the same model and inputs: no world modelling",
+    )
+    parser.add_argument(
         "--frame-prior",
         choices=FRAME_PRIORS,
         help="what the frames are diffused relative to: none (the latents) or blend (their residual from the blend of "
@@ -226,6 +231,8 @@ def config_from_args(args: argparse.Namespace):
             flags["vgar_stop_gradient"] = False
         if args.tsr_on_diffusion:
             flags["tsr_on_diffusion"] = True
+        if args.no_frame_loss:
+            flags["frame_loss_weight"] = 0.0
         if args.frame_prior:
             flags["frame_prior"] = args.frame_prior
         if args.condition_tokens:

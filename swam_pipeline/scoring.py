@@ -62,6 +62,8 @@ EXTRA_ABLATIONS = {
     "joint model adds to it",
     "swam_vgar": "the full model planning with VGAR's refined actions (the paper's), whichever its val chose",
     "swam_diffusion_actions": "the full model planning with the diffusion's own actions, whichever its val chose",
+    "swam_no_frame_loss": "the full model trained without the frames' losses (the same model and inputs, no world "
+    "modelling): what predicting the frames adds to the actions",
     "swam_blend_prior": "the full model diffusing the frames' residual from the blend of start and goal latents (the "
     "goal slot is then given)",
     "swam_distilled": "the full model distilled into one sampling step (`swam distill`): what the speed costs",
@@ -409,8 +411,8 @@ def diagnostics_lines(diagnostics: dict | None) -> list[str]:
         "of the clean actions at the first sampling step (t = T, the posterior mean given start and goal), the middle "
         "step and the last, "
         "before VGAR. VGAR given: the ATE of VGAR's actions for the same sample when the final-layer pass it reads "
-        "sees the predicted frames, the blend of start and goal latents instead (nothing beyond the conditions) or the "
-        "true frames (an oracle): whether its actions use the frames the model predicts. One sampling seed.",
+        "sees the predicted frames, the blend of start and goal latents instead (nothing beyond the conditions) or "
+        "the true frames (an oracle): whether its actions use the frames the model predicts. One sampling seed.",
         "",
         "| model | queries | goal replaced | start and goal swapped | x0 ATE at t = T | mid | last "
         "| VGAR given predicted frames | blend | true frames (oracle) |",
