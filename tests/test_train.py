@@ -122,6 +122,13 @@ def test_ablation_switches(run_dir, tmp_path):
     ]
     assert all(s.loss_depth == 0 and s.loss_vgar == 0 and s.loss_tsr == 0 for s in steps)
     assert json.loads((tmp_path / "joint" / "train_config.json").read_text())["use_tsr"] is False
+    # Without the frames' losses the model is trained on its actions alone: the frame heads never move.
+    command = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(tmp_path / "actions_only")]
+    assert main([*command, "--no-frame-loss", "--threads", "1"]) == 0
+    assert json.loads((tmp_path / "actions_only" / "train_config.json").read_text())["frame_loss_weight"] == 0.0
+    model = SWAMTransformer.from_pretrained(tmp_path / "actions_only" / "model")
+    assert torch.count_nonzero(model.depth_proj_out.weight) == 0
+    assert torch.count_nonzero(model.action_proj_out.weight) > 0
 
 
 def test_episodes_train_on_part_of_a_run(run_dir, tmp_path, capsys):
