@@ -50,7 +50,7 @@ from swam_pipeline.model.training import (
     noise_batch,
     train,
 )
-from swam_pipeline.model.transformer import SWAMTransformer
+from swam_pipeline.model.transformer import SWAMTransformer, blend_latents
 from swam_pipeline.planner import DEFAULT_NOISE_SCALE, Planner
 from swam_pipeline.sampling import denoise, make_sampler, query_seed
 from swam_pipeline.vae import decode, load_vae, tensor_to_rgb
@@ -92,9 +92,8 @@ class ValFrames:
                 np.mean([psnr(np.round((1 - k / steps) * start + k / steps * goal), f[k], 255.0) for k in range(1, 8)])
             )
         self.floors = {"copy_start": float(np.mean(copy)), "blend": float(np.mean(blend))}
-        weights = torch.arange(1, 9, dtype=torch.float32).div_(8).view(1, -1, 1, 1, 1)
         self.floors["latent_blend"] = self.frame_scores(
-            (1 - weights) * batch["start_rgb"][:, None] + weights * batch["goal_rgb"][:, None]
+            blend_latents(batch["start_rgb"], batch["goal_rgb"], batch["target_rgb"].shape[1])
         )["psnr"]
 
     def decoded(self, latents: torch.Tensor) -> np.ndarray:

@@ -50,18 +50,20 @@ def _denoise(planner: Planner, start: dict, goal: dict, seed: int, trace: list |
     )
 
 
-def _plan(planner: Planner, start: dict, goal: dict, seed: int, trace: list | None = None) -> np.ndarray:
-    """Waypoints planned (after VGAR) from the start latents of `start` and the goal latents of `goal` (segment
-    batches)."""
-    out = _denoise(planner, start, goal, seed, trace)
+def _planned(planner: Planner, out) -> np.ndarray:
+    """Waypoints of a denoised sample's plan (after VGAR where the planner takes its actions)."""
     return actions_to_plan_arrays(planner.refine(out.actions, out.action_tokens, out.visual_tokens), 1.0)[1]
 
 
-def _vgar_on_frames(planner: Planner, batch: dict, seed: int) -> dict[str, np.ndarray]:
-    """{frames: VGAR's waypoints} for one query: its own sample's actions, with the final-layer pass (t = 0) given
+def _plan(planner: Planner, start: dict, goal: dict, seed: int) -> np.ndarray:
+    """Waypoints planned from the start latents of `start` and the goal latents of `goal` (segment batches)."""
+    return _planned(planner, _denoise(planner, start, goal, seed))
+
+
+def _vgar_on_frames(planner: Planner, batch: dict, out) -> dict[str, np.ndarray]:
+    """{frames: VGAR's waypoints} for one query's sample `out`: its actions, with the final-layer pass (t = 0) given
     the predicted, blended or true frames (RGB and depth latents of the slots after the start)."""
     model = planner.model
-    out = _denoise(planner, batch, batch, seed)
     use_depth = model.config.use_depth
     frames = out.rgb.shape[1]
     given = {
@@ -123,11 +125,15 @@ def condition_diagnostics(
         raise ValueError("condition diagnostics need at least two queries")
     batches = [segments.batch(torch.tensor([row]), planner.device) for row in rows]
     planned, replaced, swapped, x0 = [], [], [], {"t=T": [], "mid": [], "end": []}
+    on_frames = []
     with torch.no_grad():
         for i, (row, batch) in enumerate(zip(rows, batches)):
             seed_i = query_seed(seed, segments.ids[row])
             trace: list = []
-            planned.append(_plan(planner, batch, batch, seed_i, trace))
+            out = _denoise(planner, batch, batch, seed_i, trace)
+            planned.append(_planned(planner, out))
+            if planner.model.vgar is not None:
+                on_frames.append(_vgar_on_frames(planner, batch, out))
             for key, position in (("t=T", 0), ("mid", len(trace) // 2), ("end", -1)):
                 x0[key].append(ate(_waypoints(trace[position][1]), truth[i]))
             replaced.append(_plan(planner, batch, batches[(i + 1) % len(rows)], seed_i))
@@ -142,12 +148,7 @@ def condition_diagnostics(
         ),
         "x0_ate": {key: float(np.mean(values)) for key, values in x0.items()},
     }
-    if planner.model.vgar is not None:
-        with torch.no_grad():
-            on_frames = [
-                _vgar_on_frames(planner, batch, query_seed(seed, segments.ids[row]))
-                for row, batch in zip(rows, batches)
-            ]
+    if on_frames:
         result["vgar_frames_ate"] = {
             name: float(np.mean([ate(waypoints[name], truth[i]) for i, waypoints in enumerate(on_frames)]))
             for name in VGAR_FRAMES
