@@ -59,6 +59,13 @@ SCORED = slice(0, 7)  # frames 1-7: frame 8 is the goal, an input
 ONE_STEP_T = (999, 750, 500, 250, 50)
 
 
+def append_json_line(path: pathlib.Path | None, summary: dict) -> None:
+    """Append a bench's summary to `path` as one JSON line (nothing when no path is given)."""
+    if path is not None:
+        with path.open("a") as handle:
+            handle.write(json.dumps(summary) + "\n")
+
+
 def _overrides(pairs: list[str]) -> dict:
     values = {}
     for pair in pairs or []:
@@ -267,9 +274,7 @@ def main(argv: list[str] | None = None) -> dict:
         "vae_goal_psnr": val.vae_goal_psnr,
         "history": history,
     }
-    if args.json:
-        with args.json.open("a") as handle:
-            handle.write(json.dumps(summary) + "\n")
+    append_json_line(args.json, summary)
     return summary
 
 

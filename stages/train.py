@@ -289,6 +289,7 @@ def run(args: argparse.Namespace) -> int:
         "pair_condition",
         "frame_loss_weight",
         "action_loss_weight",
+        "action_regression_weight",
         "noise_schedule",
         "condition_tokens",
         "action_timestep_sampling",

@@ -100,6 +100,14 @@ def _vgar_on_frames(planner: Planner, batch: dict, out) -> dict[str, np.ndarray]
     return waypoints
 
 
+def goal_replaced_sensitivity(planned, replaced, truth: np.ndarray) -> float:
+    """The plans' mean change when each query's goal is replaced by the next query's (`replaced`), as a fraction of
+    the mean change of the true paths (query i's against query i + 1's, the last against the first)."""
+    other = np.roll(np.arange(len(truth)), -1)
+    moved = np.mean([ate(replaced[i], planned[i]) for i in range(len(truth))])
+    return float(moved / np.mean([ate(truth[other[i]], truth[i]) for i in range(len(truth))]))
+
+
 def _swapped(batch: dict) -> dict:
     return {
         "start_rgb": batch["goal_rgb"],
@@ -139,13 +147,9 @@ def condition_diagnostics(
             replaced.append(_plan(planner, batch, batches[(i + 1) % len(rows)], seed_i))
             if reverse_truth is not None:
                 swapped.append(_plan(planner, _swapped(batch), _swapped(batch), seed_i))
-    other = np.roll(np.arange(len(rows)), -1)
     result = {
         "queries": len(rows),
-        "goal_replaced": float(
-            np.mean([ate(replaced[i], planned[i]) for i in range(len(rows))])
-            / np.mean([ate(truth[other[i]], truth[i]) for i in range(len(rows))])
-        ),
+        "goal_replaced": goal_replaced_sensitivity(planned, replaced, truth),
         "x0_ate": {key: float(np.mean(values)) for key, values in x0.items()},
     }
     if on_frames:

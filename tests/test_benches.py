@@ -128,3 +128,22 @@ def test_the_frame_ceiling_bench_scores_the_runs_models_on_val_and_training_segm
         ceiling = rows["VAE reconstruction of the true frames (ceiling)"]["psnr"]
         models = [scores["psnr"] for name, scores in rows.items() if name.startswith(("SWAM", "world model"))]
         assert len(models) == 4 and all(ceiling > psnr for psnr in models)
+
+
+@pytest.mark.parametrize("method", ["encoder", "transformer"])
+def test_the_action_pathway_bench_regresses_from_start_and_goal_on_val_only(run_dir, monkeypatch, method):
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    argv = ["--run-dir", str(run_dir), "--preset", "micro", "--method", method, "--queries", "2", "--eval-every", "1"]
+    summary = _bench("bench_action_pathway").main([*argv, "--set", "budget_s=0", "steps=2"])
+    final = summary["history"][-1]
+    assert final["step"] == 2 and np.isfinite(final["val_ate"]) and final["goal_replaced"] >= 0
+    assert len(summary["history"]) == (1 if method == "encoder" else 2) and summary["mean_path_ate"] > 0
+
+
+def test_the_action_pathway_bench_scores_a_runs_own_models_on_val_and_training_segments(run_dir, monkeypatch, capsys):
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    summary = _bench("bench_action_pathway").main(["--run-dir", str(run_dir), "--method", "run", "--queries", "2"])
+    scored = summary["history"][0]
+    # The micro run has SWAM's checkpoint and no ablations: those are named as skipped, not scored.
+    assert set(scored) == {"swam"} and all(np.isfinite(v) for v in scored["swam"].values())
+    assert "swam_no_condition_encoder: no checkpoint at" in capsys.readouterr().out

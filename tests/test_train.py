@@ -618,3 +618,42 @@ def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_
 
     with pytest.raises(InputError, match="--init-from"):
         build_model(config, data.latent_shape[0])
+
+
+def test_the_action_regression_trains_the_transformers_own_action_pathway():
+    import dataclasses
+
+    from swam_pipeline.errors import InputError
+    from swam_pipeline.model.training import compute_losses, make_scheduler
+
+    config = dataclasses.replace(
+        TRAIN_PRESETS["micro"],
+        prediction_type="v_prediction",
+        use_condition_encoder=False,
+        action_regression_weight=2.0,
+    )
+    torch.manual_seed(0)
+    model = SWAMTransformer(**{**SWAMTransformer.load_config_from_preset("micro"), **config.model_kwargs()})
+    assert model.condition_encoder is None
+    batch, scheduler = _micro_batch(), make_scheduler(config)
+    extra = {k: torch.randn(3, 4, 8, 8) for k in ("start_rgb", "goal_rgb", "start_depth", "goal_depth")} | {
+        "actions": torch.rand(3, 8, 2) * 2 - 1
+    }
+    without = compute_losses(model, scheduler, batch, config, torch.Generator().manual_seed(0))
+    assert float(without["regression"]) == 0.0
+    losses = compute_losses(
+        model, scheduler, {**batch, "condition_batch": extra}, config, torch.Generator().manual_seed(0)
+    )
+    # The zero-initialised action head predicts v = 0, so the clean estimate at t = T is sqrt(alpha_bar_T) x_T: ~0.
+    alpha_bar = float(scheduler.alphas_cumprod[-1])
+    assert alpha_bar < 1e-4
+    expected = torch.nn.functional.mse_loss(torch.zeros(3, 8, 2), model.standardize_actions(extra["actions"]))
+    torch.testing.assert_close(losses["regression"], expected, atol=1e-3, rtol=1e-3)
+    parts = ("rgb", "depth", "actions", "vgar")
+    torch.testing.assert_close(
+        losses["total"], sum(losses[k] for k in parts) + config.lambda_tsr * losses["tsr"] + 2.0 * losses["regression"]
+    )
+    losses["regression"].backward()
+    assert model.action_proj_out.weight.grad.abs().sum() > 0  # the transformer's own action head, no encoder
+    with pytest.raises(InputError, match="v_prediction"):
+        dataclasses.replace(config, prediction_type="epsilon")

@@ -73,6 +73,10 @@ class TrainConfig:
             timestep (`SWAMTransformer.action_time_embedding`).
         frame_loss_weight, action_loss_weight (`float`, default 1.0): weights of the frames' (RGB and depth) and the
             actions' diffusion losses in the total.
+        action_regression_weight (`float`, defaults to 0.0): weight of the regression of the clean actions by the
+            transformer's own action pathway at t = T from start and goal alone (`training.regress_from_conditions`),
+            on the `condition_batch_size` extra segments: the regression loss that teaches the ConditionEncoder, sent
+            through the transformer's action tokens instead (docs/results.md, "the backbone as a plain regressor").
     """
 
     preset: str = "tiny"
@@ -115,6 +119,7 @@ class TrainConfig:
     frozen_dtype: str = "float32"
     frame_loss_weight: float = 1.0
     action_loss_weight: float = 1.0
+    action_regression_weight: float = 0.0
     noise_schedule: dict | None = None
 
     def __post_init__(self):
@@ -124,6 +129,14 @@ class TrainConfig:
             raise InputError(
                 f"action timestep sampling {self.action_timestep_sampling!r}",
                 f"choose one of {', '.join(ACTION_TIMESTEP_SAMPLINGS)}",
+            )
+
+        prediction = (self.noise_schedule or {}).get("prediction_type", self.prediction_type)
+        if self.action_regression_weight and prediction == "epsilon":
+            raise InputError(
+                f"action regression weight {self.action_regression_weight}",
+                "regresses the clean actions at t = T, which an epsilon model divides by sqrt(alpha_bar_T) (near 0): "
+                "train with prediction_type v_prediction",
             )
 
     def model_kwargs(self) -> dict:

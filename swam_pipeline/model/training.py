@@ -173,6 +173,38 @@ def noise_batch(
     return Noised(timesteps, inputs, clean, noise, prior, action_timesteps)
 
 
+def regress_from_conditions(
+    model: SWAMTransformer,
+    scheduler: DDPMScheduler,
+    ends: dict,
+    generator: torch.Generator,
+    slots: int = 2,
+    noisy_frames: bool = True,
+) -> torch.Tensor:
+    """The transformer's own estimate [B, N, 2] of the clean standardised actions at t = T from start and goal
+    latents alone (`LatentSegments.ends`): every frame slot and every action pure noise, start and goal in the first
+    and last of `slots` condition slots. It is the planner's first denoising step on fewer frames: two slots cost a
+    quarter of the planner's visual tokens. `noisy_frames=False`: zeros in the noisy frames' channels instead (a
+    probe without that distraction; bench/bench_action_pathway.py)."""
+    size, device = ends["start_rgb"].shape[0], ends["start_rgb"].device
+    use_depth = model.config.use_depth
+    rgb_condition = model.conditions(ends["start_rgb"], ends["goal_rgb"], slots)
+    depth_condition = model.conditions(ends["start_depth"], ends["goal_depth"], slots) if use_depth else None
+    draw = lambda like: torch.randn(like.shape, generator=generator).to(device)  # noqa: E731
+    noisy_actions = draw(torch.empty(size, ends["actions"].shape[1], model.config.action_dim))
+    frames = draw if noisy_frames else torch.zeros_like
+    timesteps = torch.full((size,), scheduler.config.num_train_timesteps - 1, dtype=torch.long, device=device)
+    out = model(
+        noisy_rgb=frames(rgb_condition),
+        rgb_condition=rgb_condition,
+        noisy_actions=noisy_actions,
+        timestep=timesteps,
+        noisy_depth=frames(depth_condition) if use_depth else None,
+        depth_condition=depth_condition,
+    )
+    return clean_estimate(scheduler, noisy_actions, out.actions.float(), timesteps)
+
+
 def compute_losses(
     model: SWAMTransformer, scheduler: DDPMScheduler, batch: dict, config: TrainConfig, generator: torch.Generator
 ) -> dict[str, torch.Tensor]:
@@ -216,12 +248,12 @@ def compute_losses(
     else:
         losses["tsr"] = zero
     losses["condition"] = zero
+    extra = batch.get("condition_batch")
     if config.condition_loss_weight and out.condition is not None:
         # A horizon's actions with the goal they reach: a longer segment's goal lies beyond them.
         vectors, targets = [], []
         if actions.shape[1] == model.config.horizon:
             vectors, targets = [out.condition[:, 0].float()], [actions]
-        extra = batch.get("condition_batch")
         if extra is not None and extra["actions"].shape[1] == model.config.horizon:
             encoded = model.encode_conditions(
                 extra["start_rgb"], extra["goal_rgb"], extra["start_depth"], extra["goal_depth"]
@@ -231,12 +263,18 @@ def compute_losses(
         if vectors:
             targets = torch.cat(targets)
             losses["condition"] = mse(model.condition_head(torch.cat(vectors)).view(targets.shape), targets)
+    losses["regression"] = zero
+    if config.action_regression_weight and extra is not None and extra["actions"].shape[1] == model.config.horizon:
+        with bf16_autocast(device, config.bf16):
+            regressed = regress_from_conditions(model, scheduler, extra, generator)
+        losses["regression"] = mse(regressed.float(), model.standardize_actions(extra["actions"]))
     losses["total"] = (
         config.frame_loss_weight * (losses["rgb"] + losses["depth"])
         + config.action_loss_weight * losses["actions"]
         + losses["vgar"]
         + config.lambda_tsr * losses["tsr"]
         + config.condition_loss_weight * losses["condition"]
+        + config.action_regression_weight * losses["regression"]
     )
     return losses
 
@@ -494,7 +532,7 @@ def train(
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
         batch = data.batch(batch_rows(lengths, config, step, rank, world), device)
-        if config.condition_loss_weight and config.condition_batch_size:
+        if (config.condition_loss_weight or config.action_regression_weight) and config.condition_batch_size:
             extra_rows = torch.randint(
                 len(data),
                 (config.condition_batch_size // world,),
