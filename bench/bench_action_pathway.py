@@ -24,7 +24,8 @@ as a fraction of the true paths' change; swam_pipeline.diagnostics' definition).
 
 `--method run` trains nothing: it scores the run's own trained action pathways the same way (SWAM,
 the swam_no_condition_encoder and swam_no_frame_loss ablations, each with its val-chosen actions,
-and condition_encoder_only), on val and on training segments.
+the ConditionEncoder inside each read by its own regression head, and condition_encoder_only), on
+val and on training segments.
 """
 
 from __future__ import annotations
@@ -87,6 +88,15 @@ def mirrored(ends: dict, which: torch.Tensor) -> dict:
     return {**ends, **flipped, "actions": torch.where(which.view(-1, 1, 1), ends["actions"] * sign, ends["actions"])}
 
 
+@torch.no_grad()
+def encoder_head_plan(model: SWAMTransformer, segments, rows: list[int]) -> np.ndarray:
+    """Waypoints from a joint model's ConditionEncoder read by the head its auxiliary loss trains (no transformer)."""
+    ends = segments.ends(torch.tensor(rows))
+    vector = model.encode_conditions(ends["start_rgb"], ends["goal_rgb"], ends["start_depth"], ends["goal_depth"])
+    standardized = model.condition_head(vector[:, 0]).view(len(rows), model.config.horizon, model.config.action_dim)
+    return _waypoints(standardized, model.unstandardize_actions)
+
+
 def run_models(run_dir: pathlib.Path):
     """(name, plan(segments, rows) -> waypoints) for each of the run's trained action pathways that exists."""
     planners = {
@@ -97,6 +107,8 @@ def run_models(run_dir: pathlib.Path):
         if (folder / "planner.json").exists():
             planner = Planner.from_pretrained(folder)
             yield name, lambda segments, rows, planner=planner: plan_cached(planner, segments, rows)
+            if planner.model.condition_head is not None:
+                yield f"{name}: its encoder's own head", functools.partial(encoder_head_plan, planner.model)
         else:
             print(f"{name}: no checkpoint at {folder}, skipped", flush=True)
     folder = run_dir / "ablation" / "condition_encoder_only" / "baselines" / "condition_encoder_only"

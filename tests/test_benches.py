@@ -145,5 +145,6 @@ def test_the_action_pathway_bench_scores_a_runs_own_models_on_val_and_training_s
     summary = _bench("bench_action_pathway").main(["--run-dir", str(run_dir), "--method", "run", "--queries", "2"])
     scored = summary["history"][0]
     # The micro run has SWAM's checkpoint and no ablations: those are named as skipped, not scored.
-    assert set(scored) == {"swam"} and all(np.isfinite(v) for v in scored["swam"].values())
+    assert set(scored) == {"swam", "swam: its encoder's own head"}
+    assert all(np.isfinite(value) for scores in scored.values() for value in scores.values())
     assert "swam_no_condition_encoder: no checkpoint at" in capsys.readouterr().out
