@@ -47,6 +47,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from bench_frames import _overrides, append_json_line  # noqa: E402
 from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor  # noqa: E402
+from swam_pipeline.baselines.mean_path import mean_path  # noqa: E402
 from swam_pipeline.budget import BudgetedSchedule  # noqa: E402
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas  # noqa: E402
 from swam_pipeline.diagnostics import goal_replaced_sensitivity  # noqa: E402
@@ -156,24 +157,24 @@ def main(argv: list[str] | None = None) -> dict:
     fit_rows = planning_rows(data)
     fit_rows = [fit_rows[i] for i in np.linspace(0, len(fit_rows) - 1, len(rows)).astype(int)]
     train_truth, train_ends = true_waypoints(data, fit_rows), data.ends(torch.tensor(fit_rows))
-    mean_waypoints = true_waypoints(data, planning_rows(data)).mean(0)[None]
-    mean_path = mean_ate(np.repeat(mean_waypoints, len(rows), 0), truth)
+    mean_waypoints = mean_path(true_waypoints(data, planning_rows(data)))[None]
+    val_mean_path = mean_ate(np.repeat(mean_waypoints, len(rows), 0), truth)
     train_mean_path = mean_ate(np.repeat(mean_waypoints, len(rows), 0), train_truth)
     config = dataclasses.replace(
         TRAIN_PRESETS[args.preset], **{"budget_s": args.minutes * 60.0, **_overrides(args.set)}
     )
     label = args.label or args.method
     print(
-        f"{label}: {len(data)} train segments, {len(rows)} VAL queries; mean path ATE {mean_path:.3f} (on as many "
+        f"{label}: {len(data)} train segments, {len(rows)} VAL queries; mean path ATE {val_mean_path:.3f} (on as many "
         f"training segments {train_mean_path:.3f})",
         flush=True,
     )
     history, began = [], time.perf_counter()
 
-    def report(step: int, regress) -> dict:
+    def report(step: int, regress, unstandardize) -> dict:
         with torch.no_grad():
             planned, replaced, fitted = (
-                _waypoints(regress(ends, torch.Generator().manual_seed(0)), stats_unstandardize)
+                _waypoints(regress(ends, torch.Generator().manual_seed(0)), unstandardize)
                 for ends in (val_ends, _replaced(val_ends), train_ends)
             )
         result = {
@@ -188,29 +189,27 @@ def main(argv: list[str] | None = None) -> dict:
         return result
 
     if args.method == "run":
-        fitted = {}
+        scores = {}
         for name, plan in run_models(args.run_dir):
-            fitted[name] = {
+            scores[name] = {
                 "train_ate": round(mean_ate(plan(data, fit_rows), train_truth), 4),
                 "val_ate": round(mean_ate(plan(val, rows), truth), 4),
             }
-            print(json.dumps({"model": name, **fitted[name]}), flush=True)
-        history.append(fitted)
+            print(json.dumps({"model": name, **scores[name]}), flush=True)
+        history.append(scores)
         parameters = None
     elif args.method == "encoder":
         model, report_ = train_condition_regressor(data, val, args.preset, config)
-        stats_unstandardize = model.unstandardize
         regress = lambda ends, generator: model(  # noqa: E731
             ends["start_rgb"], ends["goal_rgb"], ends["start_depth"], ends["goal_depth"]
         )
-        report(report_["steps"], regress)
+        report(report_["steps"], regress, model.unstandardize)
         parameters = sum(p.numel() for p in model.parameters())
     else:
         shape = SWAMTransformer.load_config_from_preset(config.preset)
         kwargs = {**config.model_kwargs(), "condition_width": 0, "use_vgar": False}
         torch.manual_seed(config.seed)
         model = SWAMTransformer(**{**shape, **kwargs, **action_statistics(data), **_overrides(args.model)})
-        stats_unstandardize = model.unstandardize_actions
         scheduler = make_scheduler(config)
         regressor = functools.partial(
             regress_from_conditions, model, scheduler, slots=args.slots, noisy_frames=not args.zero_frames
@@ -237,10 +236,10 @@ def main(argv: list[str] | None = None) -> dict:
             step += 1
             if step % args.eval_every == 0 and step < schedule.total:
                 model.eval()
-                report(step, regressor)
+                report(step, regressor, model.unstandardize_actions)
                 model.train()
         model.eval()
-        report(step, regressor)
+        report(step, regressor, model.unstandardize_actions)
     summary = {
         "label": label,
         "method": args.method,
@@ -252,7 +251,7 @@ def main(argv: list[str] | None = None) -> dict:
         "weight_decay": args.weight_decay,
         "batch": args.batch,
         "parameters": parameters,
-        "mean_path_ate": mean_path,
+        "mean_path_ate": val_mean_path,
         "train_mean_path_ate": train_mean_path,
         "history": history,
     }

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from swam_pipeline import channels
+from swam_pipeline.baselines.mean_path import mean_path
 from swam_pipeline.diagnostics import condition_diagnostics
 from swam_pipeline.evaluation import mean_ate, plan_cached_sources, planning_rows, true_waypoints
 from swam_pipeline.frames import frames_at
@@ -218,7 +219,7 @@ def main(argv: list[str] | None = None) -> dict:
     vae = load_vae(args.run_dir / "vae").eval()
     rows = planning_rows(val_segments, args.queries)
     val = ValFrames(args.run_dir, val_segments, rows, vae)
-    val.mean_path = true_waypoints(data, planning_rows(data)).mean(axis=0)
+    val.mean_path = mean_path(true_waypoints(data, planning_rows(data)))
     spacing = float(val_segments.spacing[0])
     overrides = _overrides(args.set)
     budget = {"budget_s": 0.0, "steps": args.steps} if args.steps else {"budget_s": args.minutes * 60.0}

@@ -190,9 +190,9 @@ def regress_from_conditions(
     use_depth = model.config.use_depth
     rgb_condition = model.conditions(ends["start_rgb"], ends["goal_rgb"], slots)
     depth_condition = model.conditions(ends["start_depth"], ends["goal_depth"], slots) if use_depth else None
-    draw = lambda like: torch.randn(like.shape, generator=generator).to(device)  # noqa: E731
-    noisy_actions = draw(torch.empty(size, ends["actions"].shape[1], model.config.action_dim))
-    frames = draw if noisy_frames else torch.zeros_like
+    draw = lambda shape: torch.randn(shape, generator=generator).to(device)  # noqa: E731
+    noisy_actions = draw((size, ends["actions"].shape[1], model.config.action_dim))
+    frames = (lambda like: draw(like.shape)) if noisy_frames else torch.zeros_like
     timesteps = torch.full((size,), scheduler.config.num_train_timesteps - 1, dtype=torch.long, device=device)
     out = model(
         noisy_rgb=frames(rgb_condition),
