@@ -49,7 +49,7 @@ from bench_frames import _overrides, append_json_line  # noqa: E402
 from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor  # noqa: E402
 from swam_pipeline.baselines.mean_path import mean_path  # noqa: E402
 from swam_pipeline.budget import BudgetedSchedule  # noqa: E402
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas  # noqa: E402
+from swam_pipeline.datasets.actions import normalized_to_waypoints  # noqa: E402
 from swam_pipeline.diagnostics import goal_replaced_sensitivity  # noqa: E402
 from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints  # noqa: E402
 from swam_pipeline.mcap_io import ChannelReader  # noqa: E402
@@ -63,10 +63,6 @@ from swam_pipeline.model.training import (  # noqa: E402
 from swam_pipeline.model.transformer import SWAMTransformer  # noqa: E402
 from swam_pipeline.optim import take_step  # noqa: E402
 from swam_pipeline.planner import Planner  # noqa: E402
-
-
-def _waypoints(standardized: torch.Tensor, unstandardize) -> np.ndarray:
-    return deltas_to_waypoints(unnormalize_deltas(unstandardize(standardized).clamp(-1.0, 1.0).double().numpy()))
 
 
 def _replaced(ends: dict) -> dict:
@@ -95,7 +91,7 @@ def encoder_head_plan(model: SWAMTransformer, segments, rows: list[int]) -> np.n
     ends = segments.ends(torch.tensor(rows))
     vector = model.encode_conditions(ends["start_rgb"], ends["goal_rgb"], ends["start_depth"], ends["goal_depth"])
     standardized = model.condition_head(vector[:, 0]).view(len(rows), model.config.horizon, model.config.action_dim)
-    return _waypoints(standardized, model.unstandardize_actions)
+    return normalized_to_waypoints(model.unstandardize_actions(standardized))
 
 
 def run_models(run_dir: pathlib.Path):
@@ -174,7 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
     def report(step: int, regress, unstandardize) -> dict:
         with torch.no_grad():
             planned, replaced, fitted = (
-                _waypoints(regress(ends, torch.Generator().manual_seed(0)), unstandardize)
+                normalized_to_waypoints(unstandardize(regress(ends, torch.Generator().manual_seed(0))))
                 for ends in (val_ends, _replaced(val_ends), train_ends)
             )
         result = {

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from swam_pipeline.baselines.mean_path import mean_path
 from swam_pipeline.evaluation import mean_ate, plan_cached_sources, planning_rows, true_waypoints
 from swam_pipeline.planner import ACTION_SOURCES
 from swam_pipeline.mcap_io import ChannelReader
@@ -59,10 +60,10 @@ def main(argv: list[str] | None = None) -> dict:
     val, train = load_segments(latents, "val"), load_segments(latents, "train")
     rows = planning_rows(val, args.limit)
     truth = true_waypoints(val, rows)
-    mean_path = true_waypoints(train, planning_rows(train)).mean(axis=0)
+    mean_waypoints = mean_path(true_waypoints(train, planning_rows(train)))
     print(
         f"{len(rows)} VAL queries of {args.run_dir} (the test split is not read), {args.seeds} sampling seed(s); "
-        f"mean-path ATE {mean_ate(np.repeat(mean_path[None], len(rows), 0), truth):.3f} waypoint units",
+        f"mean-path ATE {mean_ate(np.repeat(mean_waypoints[None], len(rows), 0), truth):.3f} waypoint units",
         flush=True,
     )
     results = {}

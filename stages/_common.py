@@ -47,6 +47,9 @@ WORLD_MODEL = "world_model"
 NWM_METADATA = "swam.nwm_nomad"
 SCORES = "06_scores.mcap"
 SCORES_JSON = "scores.json"
+# What `swam score` computed from a folder's own models (frame metrics, condition diagnostics), kept with the
+# fingerprint of its inputs so that scoring again after one new variant or seed recomputes only that one.
+SCORE_MEMO = "06_score_memo.json"
 REPORT = "report.md"
 NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
 SIM, SIM_JSON = "07_sim.mcap", "sim.json"

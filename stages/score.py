@@ -37,6 +37,7 @@ from stages._common import (
     REPORT,
     SCORES,
     SCORES_JSON,
+    SCORE_MEMO,
     SEEDS,
     SIM_JSON,
     STAGE_METADATA,
@@ -280,14 +281,22 @@ def run(args: argparse.Namespace) -> int:
         for folder in frame_runs:
             method, samples_path = methods_of[folder], (folder / DENOISED).resolve()
             if samples_path not in scored:
-                samples = [r.message for r in read_run_file(samples_path).messages([channels.DENOISED.topic])]
-                scored[samples_path] = frames.score(
-                    samples,
-                    Planner.from_pretrained(
-                        checkpoint if folder == run_dir else folder / CHECKPOINT, device=args.device
-                    ),
+                model = checkpoint if folder == run_dir else folder / CHECKPOINT
+                score_samples = lambda: frames.score(  # noqa: E731
+                    [r.message for r in read_run_file(samples_path).messages([channels.DENOISED.topic])],
+                    Planner.from_pretrained(model, device=args.device),
                     method,
                 )
+                if folder == run_dir:  # scored every time: the report's strip comes from the run's own frames
+                    scored[samples_path] = score_samples()
+                else:
+                    digest = fingerprint(
+                        f"{NAME} frames",
+                        {"lpips": config["lpips"], "scored_frames": SCORED_FRAMES, "split": args.split},
+                        [samples_path, model, run_dir / DECODED, run_dir / DEPTH, run_dir / LATENTS],
+                    )
+                    memo = _memoized(folder, "frames", digest, lambda: frames.to_memo(score_samples()[0]), args.force)
+                    scored[samples_path] = frames.from_memo(memo), None
             metrics, folder_strip = scored[samples_path]
             image_metrics.update({(method, *key): value for key, value in metrics.items()})
             strip = folder_strip if folder == run_dir else strip
@@ -307,7 +316,9 @@ def run(args: argparse.Namespace) -> int:
     diagnostics = (
         {}
         if args.no_diagnostics
-        else _condition_diagnostics(run_dir, checkpoint, methods_of, truth, reverse_truth, args.device, args.split)
+        else _condition_diagnostics(
+            run_dir, checkpoint, methods_of, truth, reverse_truth, args.device, args.split, args.force
+        )
     )
     scores = [
         QueryScore(
@@ -438,10 +449,12 @@ def _condition_diagnostics(
     reverse_truth: dict,
     device: str = "cpu",
     split: str = "test",
+    force: bool = False,
 ) -> dict:
     """Per joint model (the run's and each ablation variant's, each checkpoint once): its actions' sensitivity to
     the conditions and the ATE of its clean-action estimate along sampling, on the first DIAGNOSTIC_QUERIES `split`
-    queries (one sampling seed), from each model's own latent cache (an oracle variant's holds the true depth)."""
+    queries (one sampling seed), from each model's own latent cache (an oracle variant's holds the true depth); kept
+    in the folder's SCORE_MEMO for the same model, cache and queries."""
     from swam_pipeline.diagnostics import condition_diagnostics
 
     results, caches, diagnosed = {}, {}, set()
@@ -458,11 +471,36 @@ def _condition_diagnostics(
         if len(rows) < 2:
             continue
         ids = [latents.ids[row] for row in rows]
-        planner = Planner.from_pretrained(model, device=device)
-        results[method] = condition_diagnostics(
-            planner, latents, rows, np.stack([truth[i][0] for i in ids]), np.stack([reverse_truth[i] for i in ids])
+        results[method] = _memoized(
+            folder,
+            "diagnostics",
+            fingerprint(f"{NAME} diagnostics", {"split": split, "queries": ids}, [model, cache, run_dir / DECODED]),
+            lambda: condition_diagnostics(
+                Planner.from_pretrained(model, device=device),
+                latents,
+                rows,
+                np.stack([truth[i][0] for i in ids]),
+                np.stack([reverse_truth[i] for i in ids]),
+            ),
+            force,
         )
     return results
+
+
+def _memoized(folder: pathlib.Path, part: str, digest: str, compute, force: bool = False):
+    """compute()'s JSON value, or the value kept under `part` in folder/SCORE_MEMO for the same input digest (a memo
+    that does not parse or was made from other inputs is computed again)."""
+    path = folder / SCORE_MEMO
+    memo = _read_json(path)
+    memo = memo if isinstance(memo, dict) else {}
+    entry = memo.get(part)
+    if not force and isinstance(entry, dict) and entry.get("fingerprint") == digest and "value" in entry:
+        report(NAME, f"{part} of {folder} from {path.name}")
+        return entry["value"]
+    value = compute()
+    memo[part] = {"fingerprint": digest, "value": value}
+    atomic_write_text(path, json.dumps(memo))
+    return value
 
 
 def _write_report(folder: pathlib.Path, document: dict, strip: dict | None) -> None:
@@ -613,6 +651,24 @@ class _FrameScorer:
                     "pred_depth": pred_depth,
                 }
         return results, strip
+
+    def to_memo(self, results: dict) -> dict:
+        """score()'s metrics, with the trivial predictors' floors on the same queries, as JSON."""
+        queries = {query_id for query_id, _ in results}
+        return {
+            "metrics": [[query_id, seed, metrics] for (query_id, seed), metrics in results.items()],
+            "floors": {
+                name: {query_id: by_query[query_id] for query_id in queries if query_id in by_query}
+                for name, by_query in self.floor_scores.items()
+            },
+        }
+
+    def from_memo(self, memo: dict) -> dict:
+        """to_memo()'s metrics back; its floors join those of the queries scored so far."""
+        for name, by_query in memo["floors"].items():
+            for query_id, value in by_query.items():
+                self.floor_scores.setdefault(name, {}).setdefault(query_id, tuple(value))
+        return {(query_id, int(seed)): metrics for query_id, seed, metrics in memo["metrics"]}
 
     def _floors(self, query_id: str, frames: np.ndarray) -> None:
         """Copying the start frame, and a linear blend of start and goal, scored on frames 1-7 (once a query)."""

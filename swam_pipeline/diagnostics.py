@@ -17,16 +17,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.datasets.actions import normalized_to_waypoints
 from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.transformer import blend_latents
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import denoise, query_seed
-
-
-def _waypoints(normalized_actions: torch.Tensor) -> np.ndarray:
-    return deltas_to_waypoints(unnormalize_deltas(normalized_actions[0].double().cpu().numpy()))
 
 
 # The frames VGAR's final-layer pass is given (vgar_frames_ate).
@@ -143,7 +139,7 @@ def condition_diagnostics(
             if planner.model.vgar is not None:
                 on_frames.append(_vgar_on_frames(planner, batch, out))
             for key, position in (("t=T", 0), ("mid", len(trace) // 2), ("end", -1)):
-                x0[key].append(ate(_waypoints(trace[position][1]), truth[i]))
+                x0[key].append(ate(normalized_to_waypoints(trace[position][1][0]), truth[i]))
             replaced.append(_plan(planner, batch, batches[(i + 1) % len(rows)], seed_i))
             if reverse_truth is not None:
                 swapped.append(_plan(planner, _swapped(batch), _swapped(batch), seed_i))

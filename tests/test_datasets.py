@@ -2,6 +2,7 @@ import pickle
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import make_gnm_dataset
 from swam_pipeline.datasets import actions
@@ -148,6 +149,16 @@ def test_actions_follow_the_nwm_convention():
     np.testing.assert_allclose(normalized[0], [2 * (2.0 + 2.5) / 7.5 - 1, 0.0])
     np.testing.assert_allclose(actions.unnormalize_deltas(normalized), deltas)
     assert set(KNOWN_DATASETS) >= set(SPACINGS)
+    # A model's output beyond [-1, 1] is clipped as the planner clips it before it becomes waypoints.
+    beyond = torch.from_numpy(normalized).float()
+    beyond[0, 0] = 3.0
+    clipped = normalized.copy()
+    clipped[0, 0] = 1.0
+    np.testing.assert_allclose(
+        actions.normalized_to_waypoints(beyond),
+        actions.deltas_to_waypoints(actions.unnormalize_deltas(clipped)),
+        atol=1e-6,
+    )
 
 
 def test_val_is_carved_from_train_deterministically_and_the_splits_are_disjoint(tmp_path):

@@ -203,7 +203,7 @@ def test_lpips_with_local_weights(scored, tmp_path, capsys):
     assert "alexnet-owt-7be5be79.pth" in capsys.readouterr().err
 
 
-def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
+def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path, capsys):
     import shutil
 
     run = tmp_path / "run"
@@ -250,6 +250,25 @@ def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path):
     )  # the variant's own plans
     report = (run / "report.md").read_text()
     assert "Table 5 analogue" in report and "| cogvideox_joint |" in report.split("Table 5 analogue")[1]
+
+    # Scoring again (here: the run's scores gone) takes the variant's frame metrics from its memo.
+    memo = variant / "06_score_memo.json"
+    assert set(json.loads(memo.read_text())) == {"frames", "diagnostics"}
+    (run / "06_scores.mcap").unlink()
+    capsys.readouterr()
+    assert main(["score", "--run-dir", str(run)]) == 0
+    out = capsys.readouterr().err
+    assert f"frames of {variant} from 06_score_memo.json" in out and f"diagnostics of {variant} from" in out
+    again = json.loads((run / "scores.json").read_text())
+    assert again["methods"]["cogvideox_joint"] == joint and again["frame_floors"] == document["frame_floors"]
+    assert again["diagnostics"] == document["diagnostics"]
+    # A memo cut short is not read as whole: the frames are scored again, to the same figures.
+    memo.write_text(memo.read_text()[:40])
+    (run / "06_scores.mcap").unlink()
+    assert main(["score", "--run-dir", str(run)]) == 0
+    assert f"of {variant} from" not in capsys.readouterr().err
+    assert json.loads((run / "scores.json").read_text())["methods"]["cogvideox_joint"] == joint
+    assert json.loads(memo.read_text())["frames"]["fingerprint"]
 
 
 def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_path, capsys):

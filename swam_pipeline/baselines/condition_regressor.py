@@ -22,9 +22,8 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.budget import BudgetedSchedule
 from swam_pipeline.datasets.actions import (
-    deltas_to_waypoints,
+    normalized_to_waypoints,
     standardize_actions,
-    unnormalize_deltas,
     unstandardize_actions,
 )
 from swam_pipeline.model.data import LatentSegments
@@ -95,9 +94,7 @@ class ConditionRegressor(ModelMixin, ConfigMixin):
         """Waypoints [B, horizon, 2] (waypoint units) for a LatentSegments batch's start and goal latents."""
         self.eval()
         standardized = self(batch["start_rgb"], batch["goal_rgb"], batch.get("start_depth"), batch.get("goal_depth"))
-        return deltas_to_waypoints(
-            unnormalize_deltas(self.unstandardize(standardized).clamp(-1.0, 1.0).double().cpu().numpy())
-        )
+        return normalized_to_waypoints(self.unstandardize(standardized))
 
 
 def train_condition_regressor(

@@ -45,6 +45,12 @@ def unnormalize_deltas(normalized: np.ndarray) -> np.ndarray:
     return (np.asarray(normalized) + 1.0) / 2.0 * (ACTION_MAX - ACTION_MIN) + ACTION_MIN
 
 
+def normalized_to_waypoints(normalized: torch.Tensor) -> np.ndarray:
+    """Normalised deltas [..., N, 2] (a model's output) -> waypoints in waypoint units, clipped to [-1, 1] first as the
+    planner clips its plans."""
+    return deltas_to_waypoints(unnormalize_deltas(normalized.clamp(-1.0, 1.0).double().cpu().numpy()))
+
+
 def standardize_actions(actions: torch.Tensor, mean, std) -> torch.Tensor:
     """Normalised actions -> standardised by the training set's per-dimension `mean` and `std` (what the diffusion
     models diffuse), on the actions' device."""
