@@ -153,9 +153,8 @@ def main(argv: list[str] | None = None) -> dict:
     fit_rows = planning_rows(data)
     fit_rows = [fit_rows[i] for i in np.linspace(0, len(fit_rows) - 1, len(rows)).astype(int)]
     train_truth, train_ends = true_waypoints(data, fit_rows), data.ends(torch.tensor(fit_rows))
-    mean_waypoints = mean_path(true_waypoints(data, planning_rows(data)))[None]
-    val_mean_path = mean_ate(np.repeat(mean_waypoints, len(rows), 0), truth)
-    train_mean_path = mean_ate(np.repeat(mean_waypoints, len(rows), 0), train_truth)
+    mean_waypoints = mean_path(true_waypoints(data, planning_rows(data)))
+    val_mean_path, train_mean_path = mean_ate(mean_waypoints, truth), mean_ate(mean_waypoints, train_truth)
     config = dataclasses.replace(
         TRAIN_PRESETS[args.preset], **{"budget_s": args.minutes * 60.0, **_overrides(args.set)}
     )

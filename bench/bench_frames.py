@@ -186,7 +186,7 @@ def evaluate(model, scheduler, val: ValFrames, vae, spacing: float, settings) ->
     planned = plan_cached_sources(planner, val.segments, val.rows, 0)
     truth = true_waypoints(val.segments, val.rows)
     result |= {f"ate[{source}]": mean_ate(p, truth) for source, p in planned.items()}
-    result["ate[mean_path]"] = mean_ate(np.repeat(val.mean_path[None], len(val.rows), 0), truth)
+    result["ate[mean_path]"] = mean_ate(val.mean_path, truth)
     planner.action_source = "diffusion"
     diagnostics = condition_diagnostics(planner, val.segments, val.rows, truth)
     result["sensitivity[goal_replaced]"] = diagnostics["goal_replaced"]

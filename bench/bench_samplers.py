@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> dict:
     mean_waypoints = mean_path(true_waypoints(train, planning_rows(train)))
     print(
         f"{len(rows)} VAL queries of {args.run_dir} (the test split is not read), {args.seeds} sampling seed(s); "
-        f"mean-path ATE {mean_ate(np.repeat(mean_waypoints[None], len(rows), 0), truth):.3f} waypoint units",
+        f"mean-path ATE {mean_ate(mean_waypoints, truth):.3f} waypoint units",
         flush=True,
     )
     results = {}

@@ -69,7 +69,8 @@ def plan_cached_sources(
 
 
 def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:
-    return float(np.mean([ate(p, t) for p, t in zip(planned, truth)]))
+    """Mean ATE of plans [R, N, 2] against truth [R, N, 2]; one path [N, 2] stands for every query (the mean path)."""
+    return float(np.mean([ate(p, t) for p, t in zip(np.broadcast_to(planned, np.shape(truth)), truth)]))
 
 
 def choose_action_source(planner: Planner, val: LatentSegments, limit: int = CHOICE_QUERIES, seed: int = 0) -> dict:
