@@ -24,7 +24,7 @@ from swam_pipeline.depth import inverse_depth, normalize_inverse_depth
 from swam_pipeline.latents import encode_frames
 from swam_pipeline.vae import VAE_PRESETS, fit_vae
 from swam_pipeline.world import WorldConfig, generate_trajectory
-from swam_pipeline.world.layout import trajectory_seed
+from swam_pipeline.world.layout import WorldDatasetConfig, trajectory_seed
 
 
 def _episode(seed: int):
@@ -54,8 +54,9 @@ def main() -> None:
     }
     config = dataclasses.replace(VAE_PRESETS[args.preset], **{k: v for k, v in overrides.items() if v is not None})
     with ProcessPoolExecutor(2) as pool:
-        train = list(pool.map(_episode, [trajectory_seed(0, i) for i in range(args.train)]))
-        test = list(pool.map(_episode, [trajectory_seed(1, i) for i in range(args.test)]))
+        world = WorldDatasetConfig(train_trajectories=args.train, test_trajectories=args.test)
+        train = list(pool.map(_episode, [trajectory_seed(world, i) for i in range(args.train)]))
+        test = list(pool.map(_episode, [trajectory_seed(world, args.train + i) for i in range(args.test)]))
     held = np.linspace(0, args.test * 40 - 1, config.held_out_frames).astype(int)
     held_rgb = np.concatenate([t[0] for t in test])[held]
     held_depth = np.concatenate([t[1] for t in test])[held]

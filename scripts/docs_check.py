@@ -33,6 +33,8 @@ HEADLINE_NAMES = {
     "NWM+NoMaD x16": "nwm_nomad_x16",
     "NWM's CEM planner": "nwm_cem",
     "mean path": "mean_path",
+    "oracle: true goal pose": "oracle_goal_pose",
+    "oracle: true distance": "oracle_distance",
 }
 CLOSED_LOOP_NAMES = {
     "NoMaD": "nomad",
@@ -176,17 +178,19 @@ def _close(printed: str, value: float) -> bool:
 
 
 def check_headline(readme: str, scores: dict) -> list[str]:
-    """README's headline rows (method | ATE ± std | success@1.0 | time | SWAM is) against scores.json."""
+    """README's headline rows (method | ATE ± std | share of the headroom | success@1.0 | time | SWAM is) against
+    scores.json."""
     problems, seen = [], 0
     row = re.compile(
-        r"^\| \**([^|*]+?)\** \| \**([\d.]+)(?: ± ([\d.]+))?\** \| ([\d.]+) \| (?:([\d.]+) s|—) \| ([^|]+) \|$"
+        r"^\| \**([^|*]+?)\** \| \**([\d.]+)(?: ± ([\d.]+))?\** \| (—|-?\d+ %) \| ([\d.]+) \| (?:([\d.]+) s|—) \| "
+        r"([^|]+) \|$"
     )
     for line in readme.splitlines():
         match = row.match(line.strip())
         if not match or match.group(1) not in HEADLINE_NAMES:
             continue
         seen += 1
-        name, ate, std, success, time_s, verdict = match.groups()
+        name, ate, std, share, success, time_s, verdict = match.groups()
         method = scores["methods"].get(HEADLINE_NAMES[name])
         if method is None:
             problems.append(f"README headline: {name} is not in docs/results/scores.json")
@@ -197,6 +201,11 @@ def check_headline(readme: str, scores: dict) -> list[str]:
         for what, printed, value in checks:
             if not _close(printed, value):
                 problems.append(f"README headline: {name} {what} {printed}, docs/results/scores.json has {value:.4f}")
+        recorded = method.get("headroom_share")
+        if (share == "—") != (recorded is None) or (recorded is not None and not _close(share[:-2], 100 * recorded)):
+            problems.append(
+                f"README headline: {name} share of the headroom {share}, docs/results/scores.json has {recorded}"
+            )
         expected = method.get("vs_swam") or "—"
         if verdict.strip() != expected:
             problems.append(f"README headline: {name} 'SWAM is' {verdict.strip()!r}, scores.json says {expected!r}")

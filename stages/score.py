@@ -55,6 +55,7 @@ from stages._common import (
 )
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder, atomic_write_text
+from swam_pipeline.baselines.oracle import oracle_plans
 from swam_pipeline.datasets.splits import selects
 from swam_pipeline.depth import to_model_depth
 from swam_pipeline.depth.base import METRIC_DEPTH
@@ -334,6 +335,11 @@ def run(args: argparse.Namespace) -> int:
         )
         for label, p in plans
     ]
+    mean_path = next((s.pred_xy for s in scores if s.method == "mean_path"), None)
+    if mean_path is None:
+        mean_path = mean_training_path(decoded, HORIZON)
+    if mean_path is not None:
+        scores += _oracle_scores(truth, sorted({p.id for _, p in plans}), mean_path)
     frame_methods = {method for method, _, _ in image_metrics}
 
     run_info = {
@@ -389,8 +395,8 @@ def run(args: argparse.Namespace) -> int:
 def _query_truth(
     decoded: ChannelReader, episodes: dict, horizon: int = HORIZON, split: str = "test"
 ) -> tuple[dict, dict]:
-    """Query id -> (true waypoints, log time of its start frame), and -> the path from its goal back, for the queries
-    of `split` with the goal `horizon` steps ahead."""
+    """Query id -> (true waypoints, log time of its start frame, heading change at its goal), and -> the path from its
+    goal back, for the queries of `split` with the goal `horizon` steps ahead."""
     truth, reverse_truth = {}, {}
     for record in decoded.messages([channels.SEGMENT.topic]):
         query = record.message
@@ -399,7 +405,8 @@ def _query_truth(
             position, yaw, waypoints = true_path(
                 segment_poses(decoded, episode, query), episode.metric_waypoint_spacing
             )
-            truth[query.id] = (waypoints, record.log_time_ns)
+            heading = float(np.angle(np.exp(1j * (yaw[-1] - yaw[0]))))
+            truth[query.id] = (waypoints, record.log_time_ns, heading)
             reverse_truth[query.id] = segment_waypoints(
                 position[::-1], yaw[::-1], 0, len(position) - 1, episode.metric_waypoint_spacing
             )
@@ -409,7 +416,16 @@ def _query_truth(
 def _horizon_scores(decoded: ChannelReader, episodes: dict, paths: list[pathlib.Path]) -> dict:
     """horizons of scores.json: per plan horizon, the scores of the plans of `paths` (05_plan.mcap, 05_plan_h<H>.mcap)
     on the test queries with the goal that far ahead, beside the mean path of the training episodes at that horizon."""
-    keys = ("ate", "ate_std", "rpe", *(f"success@{tau}" for tau in SUCCESS_THRESHOLDS), "time_s", "queries", "seeds")
+    keys = (
+        "ate",
+        "ate_std",
+        "rpe",
+        *(f"success@{tau}" for tau in SUCCESS_THRESHOLDS),
+        "time_s",
+        "queries",
+        "seeds",
+        "headroom_share",
+    )
     summary = {}
     for path in paths:
         horizon = horizon_of(path)
@@ -431,9 +447,20 @@ def _horizon_scores(decoded: ChannelReader, episodes: dict, paths: list[pathlib.
         ]
         floor = mean_training_path(decoded, horizon)
         if floor is not None:
-            scores += [QueryScore(i, "mean_path", 0, floor, truth[i][0], 0.0) for i in sorted({p.id for p in plans})]
+            ids = sorted({p.id for p in plans})
+            scores += [QueryScore(i, "mean_path", 0, floor, truth[i][0], 0.0) for i in ids]
+            scores += _oracle_scores(truth, ids, floor)
         summary[str(horizon)] = {name: {k: m.get(k) for k in keys} for name, m in aggregate(scores).items()}
     return summary
+
+
+def _oracle_scores(truth: dict, ids: list[str], mean_path: np.ndarray) -> list[QueryScore]:
+    """The oracles' scores on the queries `ids` (swam_pipeline.baselines.oracle: from the true goal pose)."""
+    return [
+        QueryScore(i, name, 0, path, truth[i][0], 0.0)
+        for i in ids
+        for name, path in oracle_plans(truth[i][0], truth[i][2], mean_path).items()
+    ]
 
 
 def _plan_method(folder: pathlib.Path) -> str:

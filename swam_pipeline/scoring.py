@@ -6,7 +6,9 @@ scores.json:
                     ate_runs (the ATE of each training run), ate_std and rpe_std (over training runs when there
                     are several, else over sampling seeds; `spread` says which), ate_seed_std, and vs_swam
                     (better / worse / tie: a gap beyond the two methods' combined training-run std, or
-                    "not ranked" without training-run spread). Each metric is the mean over training runs of
+                    "not ranked" without training-run spread; null for the oracles), headroom_share ((mean path
+                    - method) / (mean path - oracle_goal_pose) in ATE). The oracle_* methods plan from the true
+                    goal pose or distance (swam_pipeline.baselines.oracle): a robot has neither. Each metric is the mean over training runs of
                     the mean over sampling seeds of the mean over queries; null where a method does not predict
                     frames or a metric is unavailable. Frame metrics are over the predicted frames 1-7; frame 8
                     is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
@@ -32,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swam_pipeline.baselines.oracle import HEADROOM_ORACLE, ORACLES, headroom_share
 from swam_pipeline.metrics import SUCCESS_THRESHOLDS, ate, final_distance, rpe, success_curve, success_rate
 
 SCORES_FORMAT = 2
@@ -83,7 +86,7 @@ EXTRA_ABLATIONS = {
 # Ablation variants, which are not baselines SWAM must beat.
 SWAM_VARIANTS = {*ABLATION_ROWS, *EXTRA_ABLATIONS} - {"swam"}
 # Methods without training randomness: their spread over training runs is zero.
-DETERMINISTIC = {"mean_path"}
+DETERMINISTIC = {"mean_path", *ORACLES}
 
 # Frame metrics; an absent one (LPIPS without its weights, every metric for methods without frames) aggregates to null.
 IMAGE_METRICS = ("psnr", "ssim", "lpips", "depth_psnr", "depth_ssim", "depth_lpips", "goal_psnr")
@@ -172,8 +175,26 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
         methods[method] = summary
     if "swam" in methods:
         for name, m in methods.items():
-            m["vs_swam"] = None if name == "swam" else compare(methods["swam"], m)
+            m["vs_swam"] = None if name == "swam" or name in ORACLES else compare(methods["swam"], m)
+    return add_headroom(methods)
+
+
+def add_headroom(methods: dict[str, dict]) -> dict[str, dict]:
+    """Each method's headroom_share: (mean path's ATE - its ATE) / (mean path's - the goal-pose oracle's), where both
+    rows are there."""
+    floor, oracle = (methods.get(name, {}).get("ate") for name in ("mean_path", HEADROOM_ORACLE))
+    for m in methods.values():
+        m["headroom_share"] = headroom_share(m.get("ate"), floor, oracle)
     return methods
+
+
+def _share_cell(m: dict) -> str:
+    share = m.get("headroom_share")
+    return "—" if share is None else f"{100 * share:.0f} %"
+
+
+def _name_cell(name: str) -> str:
+    return f"{name} (oracle)" if name in ORACLES else name
 
 
 def has_training_spread(m: dict) -> bool:
@@ -287,7 +308,11 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         "seeds`), otherwise over "
         "sampling seeds of one trained model (which says nothing of how another training run would score). SWAM is: "
         "SWAM's standing against the method, better or worse only "
-        "where the ATE gap exceeds the two methods' combined training-run std, else a tie.",
+        "where the ATE gap exceeds the two methods' combined training-run std, else a tie. Rows marked oracle "
+        "plan from the query's true goal pose (oracle_goal_pose: "
+        f"{ORACLES['oracle_goal_pose']}) or distance travelled (oracle_distance: {ORACLES['oracle_distance']}), "
+        "which no robot has: they show the headroom. Share of the headroom: (mean path's ATE - the method's) / (mean "
+        "path's - oracle_goal_pose's); 0 % is the mean path, 100 % the oracle.",
         "",
     ]
     if figures.get("ATE against training minutes"):
@@ -295,15 +320,16 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += [
         "## Planning (Table 2 analogue)",
         "",
-        "| method | ATE | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) | training | SWAM is | "
-        "paper ATE / RPE (RECON) | paper time (s, GPU) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| method | ATE | share of the headroom | RPE | success@1.0 | success@0.5 | success@0.25 | time / episode (s) "
+        "| training | SWAM is | paper ATE / RPE (RECON) | paper time (s, GPU) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
         paper = PAPER_TABLE2.get(name)
         paper_cells = f"{paper['ate']:.2f} / {paper['rpe']:.2f} | {paper['time_s']:.2f}" if paper else "— | —"
         lines.append(
-            f"| {name} | {_ate_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {_fmt(m['success@0.5'])} | "
+            f"| {_name_cell(name)} | {_ate_cell(m)} | {_share_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | "
+            f"{_fmt(m['success@0.5'])} | "
             f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {_training_cell(training.get(_trained_as(name)))} "
             f"| {m.get('vs_swam') or '—'} | {paper_cells} |"
         )
@@ -452,6 +478,7 @@ def summary_over_runs(
     for name, variant in (variants or {}).items():
         if name in variant["methods"] and name not in methods:
             methods[name] = {key: variant["methods"][name].get(key) for key in keys}
+    add_headroom(methods)
     return {
         "dataset": "+".join(styles) if styles else document["run"].get("dataset"),
         "queries": document["run"].get("queries"),
@@ -517,9 +544,9 @@ def _beside_test_lines(
         "",
         intro + (f" ± is the std over {runs} training runs, each scored there." if runs > 1 else ""),
         "",
-        f"| method | {seen_label} | ATE {where} | RPE {where} | success@1.0 {where} | {where} ATE - mean path's | "
-        "seeds |",
-        "|---|---|---|---|---|---|---|",
+        f"| method | {seen_label} | ATE {where} | share of the headroom {where} | RPE {where} | success@1.0 {where} | "
+        f"{where} ATE - mean path's | seeds |",
+        "|---|---|---|---|---|---|---|---|",
     ]
 
     def with_spread(ate, m: dict | None) -> str:
@@ -532,11 +559,13 @@ def _beside_test_lines(
         several = len(m.get("training_runs", [])) > 1
         in_distribution = with_spread((seen or {}).get("ate"), seen) if several else _fmt(first_run_ate(seen))
         lines.append(
-            f"| {name} | {in_distribution} | {with_spread(m['ate'], m)} | {_fmt(m['rpe'])} | "
-            f"{_fmt(m['success@1.0'])} | {gap} | {len(m['seeds'])} |"
+            f"| {_name_cell(name)} | {in_distribution} | {with_spread(m['ate'], m)} | {_share_cell(m)} | "
+            f"{_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {gap} | {len(m['seeds'])} |"
         )
     if floor is not None:
-        below = sorted(name for name, m in other.items() if name != "mean_path" and m["ate"] < floor)
+        below = sorted(
+            name for name, m in other.items() if name != "mean_path" and name not in ORACLES and m["ate"] < floor
+        )
         beyond = [
             name
             for name in below
@@ -573,16 +602,18 @@ def horizon_lines(horizons: dict | None) -> list[str]:
         "queries with the goal H steps ahead (`swam decode --horizons`); the mean path is the training episodes' at "
         "that horizon. Success thresholds are in waypoint units at every horizon.",
         "",
-        "| horizon | queries | SWAM ATE | SWAM RPE | SWAM success@1.0 | mean path ATE | SWAM time (s) |",
-        "|---|---|---|---|---|---|---|",
+        "| horizon | queries | SWAM ATE | SWAM RPE | SWAM success@1.0 | mean path ATE | oracle_goal_pose ATE (oracle) | "
+        "SWAM's share of the headroom | SWAM time (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     spread = lambda m: f" ± {m['ate_std']:.2f} (seeds)" if len(m.get("seeds", [])) > 1 and "ate_std" in m else ""  # noqa: E731
     for horizon, methods in sorted(horizons.items(), key=lambda item: int(item[0])):
         swam, floor = methods.get("swam") or {}, methods.get("mean_path") or {}
+        oracle = methods.get(HEADROOM_ORACLE) or {}
         lines.append(
             f"| {horizon} | {swam.get('queries', '—')} | {_fmt(swam.get('ate'))}{spread(swam)} | "
             f"{_fmt(swam.get('rpe'))} | {_fmt(swam.get('success@1.0'))} | {_fmt(floor.get('ate'))} | "
-            f"{_fmt(swam.get('time_s'), 3)} |"
+            f"{_fmt(oracle.get('ate'))} | {_share_cell(swam)} | {_fmt(swam.get('time_s'), 3)} |"
         )
     return lines
 

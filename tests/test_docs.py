@@ -66,17 +66,36 @@ def test_the_docs_check_finds_wrong_commands_and_figures():
         "```sh\nmake setup && swam live --ckpt X \\\n  --seed 3   # comment\n```\nsee `swam sim`"
     )
     assert lines == ["make setup", "swam live --ckpt X  --seed 3   # comment", "swam sim"]
-    readme = "| **SWAM** | **1.19 ± 0.06** | 0.24 | 0.20 s | — |\n| GNM | 1.22 ± 0.05 | 0.25 | 0.005 s | tie |"
+    readme = (
+        "| **SWAM** | **1.19 ± 0.06** | 8 % | 0.24 | 0.20 s | — |\n| GNM | 1.22 ± 0.05 | -3 % | 0.25 | 0.005 s | tie |\n"
+        "| oracle: true goal pose | 0.10 | 100 % | 0.98 | — | — |"
+    )
     scores = {
         "methods": {
-            "swam": {"ate": 1.1921, "ate_std": 0.0623, "success@1.0": 0.2389, "time_s": 0.1972},
-            "gnm": {"ate": 1.2161, "ate_std": 0.0544, "success@1.0": 0.2533, "time_s": 0.0048, "vs_swam": "tie"},
+            "swam": {
+                "ate": 1.1921,
+                "ate_std": 0.0623,
+                "success@1.0": 0.2389,
+                "time_s": 0.1972,
+                "headroom_share": 0.08,
+            },
+            "gnm": {
+                "ate": 1.2161,
+                "ate_std": 0.0544,
+                "success@1.0": 0.2533,
+                "time_s": 0.0048,
+                "vs_swam": "tie",
+                "headroom_share": -0.031,
+            },
+            "oracle_goal_pose": {"ate": 0.1, "success@1.0": 0.98, "time_s": 0.0, "headroom_share": 1.0},
         }
     }
     assert check.check_headline(readme, scores) == []
     scores["methods"]["gnm"]["ate"] = 1.23
+    scores["methods"]["swam"]["headroom_share"] = 0.2
     assert check.check_headline(readme, scores) == [
-        "README headline: GNM ATE 1.22, docs/results/scores.json has 1.2300"
+        "README headline: SWAM share of the headroom 8 %, docs/results/scores.json has 0.2",
+        "README headline: GNM ATE 1.22, docs/results/scores.json has 1.2300",
     ]
 
 

@@ -66,3 +66,26 @@ def test_psnr_and_ssim_equal_scikit_image(shape, data_range):
     )
     expected = structural_similarity(true, predicted, data_range=data_range, channel_axis=channel_axis)
     assert ssim(predicted, true, data_range) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_the_goal_pose_oracle_is_exact_on_a_straight_drive_and_keeps_both_headings():
+    from swam_pipeline.baselines.oracle import goal_pose_curve
+
+    straight = np.stack([np.arange(1, 9) * 0.7, np.zeros(8)], 1)
+    np.testing.assert_allclose(goal_pose_curve(straight[-1], 0.0, 8), straight, atol=1e-12)
+    curve = goal_pose_curve(np.array([3.0, 2.0]), 1.1, 400)
+    points = np.concatenate([np.zeros((1, 2)), curve])
+    first, last = points[1] - points[0], points[-1] - points[-2]
+    assert abs(np.arctan2(first[1], first[0])) < 1e-2 and abs(np.arctan2(last[1], last[0]) - 1.1) < 1e-2
+    np.testing.assert_allclose(curve[-1], [3.0, 2.0])
+
+
+def test_the_distance_oracle_keeps_the_mean_paths_shape_at_the_true_length():
+    from swam_pipeline.baselines.oracle import distance_scaled_path, headroom_share, path_length
+
+    mean = np.stack([np.arange(1, 9) * 0.5, np.linspace(0, 0.4, 8)], 1)
+    truth = np.stack([np.arange(1, 9) * 1.2, -np.linspace(0, 1.0, 8)], 1)
+    scaled = distance_scaled_path(mean, truth)
+    assert path_length(scaled) == pytest.approx(path_length(truth))
+    np.testing.assert_allclose(scaled / np.linalg.norm(scaled[-1]), mean / np.linalg.norm(mean[-1]))
+    assert headroom_share(0.6, 1.2, 0.2) == pytest.approx(0.6) and headroom_share(1.0, 0.2, 0.2) is None

@@ -12,6 +12,7 @@ from conftest import micro_run, small_world
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy, load_planning_set
+from swam_pipeline.baselines.oracle import ORACLES, path_length
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate, rpe
 from swam_pipeline.sampling import query_seed
@@ -37,6 +38,7 @@ METHOD_KEYS = {
     "ate_std",
     "spread",
     "vs_swam",
+    "headroom_share",
 }
 # Plans of one micro run: swam x 2 sampling seeds, mean_path, gnm, nomad x 3, nwm_nomad_x2..x16 x 3, nwm_cem x 1, on 3
 # queries.
@@ -54,7 +56,7 @@ def scored(tmp_path_factory):
 
 def test_scores_json_keeps_its_contract(scored):
     document = json.loads((scored / "scores.json").read_text())
-    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS}
+    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS, *ORACLES}
     for name, method in document["methods"].items():
         assert METHOD_KEYS <= set(method), name
         assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
@@ -71,7 +73,7 @@ def test_scores_json_keeps_its_contract(scored):
         methods["swam"]["spread"] == "sampling seeds" and methods["gnm"]["vs_swam"] == "not ranked (one training run)"
     )
     rows = document["per_query"]
-    assert len(rows) == PLANS
+    assert len(rows) == PLANS + len(ORACLES) * 3
     for row in rows:
         assert {"id", "method", "run", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
         assert np.shape(row["pred_xy"]) == (8, 2) == np.shape(row["gt_xy"])
@@ -123,6 +125,30 @@ def test_scores_json_keeps_its_contract(scored):
         and {"abs_rel", "delta1"} <= set(run["depth"]["test"])
         and run["depth"]["val"]["frames"] > 0
     )
+
+
+def test_oracle_rows_plan_from_the_true_goal_pose_and_measure_the_headroom(scored):
+    document = json.loads((scored / "scores.json").read_text())
+    methods, rows = document["methods"], document["per_query"]
+    mean_path = np.array(next(r["pred_xy"] for r in rows if r["method"] == "mean_path"))
+    for row in (r for r in rows if r["method"] in ORACLES):
+        truth = np.array(row["gt_xy"])
+        if row["method"] == "oracle_distance":
+            expected = mean_path * path_length(truth) / path_length(mean_path)
+            np.testing.assert_allclose(row["pred_xy"], expected, atol=1e-5)
+        else:  # the curve ends on the true goal; its heading there is the true one (checked in test_metrics)
+            np.testing.assert_allclose(row["pred_xy"][-1], truth[-1], atol=1e-5)
+        assert row["run"] == "0" and row["seed"] == 0
+    for name in ORACLES:
+        assert methods[name]["vs_swam"] is None and methods[name]["spread"] == "none (deterministic)"
+    floor, oracle = methods["mean_path"]["ate"], methods["oracle_goal_pose"]["ate"]
+    assert oracle < floor
+    assert methods["mean_path"]["headroom_share"] == 0 and methods["oracle_goal_pose"]["headroom_share"] == 1
+    for m in methods.values():
+        assert m["headroom_share"] == pytest.approx((floor - m["ate"]) / (floor - oracle))
+    report = (scored / "report.md").read_text()
+    assert "| oracle_goal_pose (oracle) |" in report and "| oracle_distance (oracle) |" in report
+    assert "share of the headroom" in report
 
 
 def test_baselines_are_real_models_on_the_same_split(scored):
@@ -298,8 +324,10 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     assert not (unseen / "baselines").exists()  # nothing was trained on the unseen style
     zero_shot = json.loads((run / "scores.json").read_text())["zero_shot"]
     assert (
-        set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS} and zero_shot["queries"] == 3
+        set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS, *ORACLES}
+        and zero_shot["queries"] == 3
     )
+    assert zero_shot["methods"]["oracle_goal_pose"]["headroom_share"] == 1
     unseen_scores = json.loads((unseen / "scores.json").read_text())["methods"]
     assert zero_shot["methods"]["gnm"]["ate"] == unseen_scores["gnm"]["ate"]
     plans = {
@@ -398,7 +426,7 @@ def test_val_scores_every_method_on_the_val_queries_without_reading_test(scored,
     assert val_scores["run"]["query_split"] == "val" and val_scores["run"]["queries"] == len(val_queries)
     assert main(["score", "--run-dir", str(run), "--no-frames"]) == 0
     document = json.loads((run / "scores.json").read_text())
-    assert set(document["val"]["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS}
+    assert set(document["val"]["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS, *ORACLES}
     assert document["val"]["methods"]["gnm"]["ate"] == val_scores["methods"]["gnm"]["ate"]
     section = (run / "report.md").read_text().split("## Val: in distribution, where choices are made")[1]
     gnm_row = next(line for line in section.splitlines() if line.startswith("| gnm |"))

@@ -15,6 +15,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
@@ -33,6 +34,13 @@ from swam_pipeline.world.style import world_from_dict
 
 DATASET_NAME = "synthetic"
 MANIFEST = "world.json"
+# How a trajectory's seed is drawn. 1: from the world seed and the trajectory's index alone, so trajectory i drove the
+# same route at the same speeds in every style (a mix of four styles trained on a quarter of its routes, and a
+# zero-shot world's test routes were training routes); 2: the style's name and the split enter the seed as well.
+# Worlds written before the setting existed read as 1, which reproduces them.
+SEED_STREAM = 2
+SEED_STREAMS = (1, 2)
+_SPLIT_KEYS = {"train": 0, "test": 1}
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,11 @@ class WorldDatasetConfig:
     seed: int = 0
     jpeg_quality: int = 95
     name: str = DATASET_NAME
+    seed_stream: int = SEED_STREAM
+
+    def __post_init__(self):
+        if self.seed_stream not in SEED_STREAMS:
+            raise InputError("world seed_stream", f"{self.seed_stream!r} is not one of {SEED_STREAMS}")
 
 
 WORLD_PRESETS: dict[str, WorldDatasetConfig] = {
@@ -54,8 +67,16 @@ WORLD_PRESETS: dict[str, WorldDatasetConfig] = {
 }
 
 
-def trajectory_seed(base_seed: int, index: int) -> int:
-    return int(np.random.SeedSequence([base_seed, index]).generate_state(1)[0])
+def trajectory_seed(config: WorldDatasetConfig, index: int) -> int:
+    """The scene and drive seed of the world's trajectory `index` (training trajectories first, then test)."""
+    if config.seed_stream == 1:
+        keys = [config.seed, index]
+    else:
+        split, position = (
+            ("train", index) if index < config.train_trajectories else ("test", index - config.train_trajectories)
+        )
+        keys = [config.seed, zlib.crc32(config.world.style.encode()), _SPLIT_KEYS[split], position]
+    return int(np.random.SeedSequence(keys).generate_state(1)[0])
 
 
 def trajectory_name(config: WorldDatasetConfig, index: int) -> str:
@@ -77,12 +98,16 @@ def read_manifest(root: str | os.PathLike) -> WorldDatasetConfig:
     path = pathlib.Path(root) / MANIFEST
     try:
         saved = json.loads(path.read_text())["config"]
-        # settings added since the world was written keep their defaults, which reproduce it
+        # settings added since the world was written keep their defaults, which reproduce it (the seed stream's
+        # default does not: a world without one was drawn with the first)
+        saved = {"seed_stream": 1, **saved}
         return WorldDatasetConfig(**{**saved, "world": world_from_dict(saved["world"])})
     except FileNotFoundError:
         raise InputError(
             path, "no world.json: closed-loop navigation needs the embedded world `swam world` wrote"
         ) from None
+    except InputError as error:
+        raise InputError(path, error.fault) from None
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise InputError(path, f"not a world manifest of this version ({type(error).__name__}: {error})") from None
 
@@ -94,7 +119,7 @@ def scene_seeds(config: WorldDatasetConfig, names: list[str]) -> list[int]:
         prefix, _, index = name.rpartition("_")
         if prefix != config.world.style or not index.isdigit():
             raise InputError(f"episode {name}", f"not a trajectory of this {config.world.style} world")
-        seeds.append(trajectory_seed(config.seed, int(index)))
+        seeds.append(trajectory_seed(config, int(index)))
     return seeds
 
 
@@ -132,8 +157,7 @@ def write_world(
         total = config.train_trajectories + config.test_trajectories
         names = [trajectory_name(config, i) for i in range(total)]
         jobs = [
-            (staging, names[i], trajectory_seed(config.seed, i), config.world, config.jpeg_quality)
-            for i in range(total)
+            (staging, names[i], trajectory_seed(config, i), config.world, config.jpeg_quality) for i in range(total)
         ]
         workers = workers or min(len(jobs), os.cpu_count() or 1)
         if workers > 1:
