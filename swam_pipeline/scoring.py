@@ -8,8 +8,8 @@ scores.json:
                     (better / worse / tie: a gap beyond the two methods' combined training-run std, or
                     "not ranked" without training-run spread; null for the oracles), headroom_share ((mean path
                     - method) / (mean path - oracle_goal_pose) in ATE). The oracle_* methods plan from the true
-                    goal pose or distance (swam_pipeline.baselines.oracle): a robot has neither. Each metric is the mean over training runs of
-                    the mean over sampling seeds of the mean over queries; null where a method does not predict
+                    goal pose or distance (swam_pipeline.baselines.oracle): a robot has neither. Each metric is
+                    the mean over training runs of the mean over sampling seeds of the mean over queries; null where a method does not predict
                     frames or a metric is unavailable. Frame metrics are over the predicted frames 1-7; frame 8
                     is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
                     RGB images to the actions (time_breakdown: its parts; decoding predicted frames is not in it).

@@ -26,7 +26,7 @@ def path_length(waypoints: np.ndarray) -> float:
 
 def goal_pose_curve(goal_xy: np.ndarray, goal_heading: float, steps: int) -> np.ndarray:
     """[steps, 2] a cubic Hermite curve from the origin heading along +x to `goal_xy` heading `goal_heading` (radians,
-    start frame), both tangents as long as the chord, at `steps` equal steps of its parameter (the last is the goal)."""
+    start frame), both tangents as long as the chord, at `steps` equal steps of its parameter (the last: the goal)."""
     goal = np.asarray(goal_xy, np.float64)
     chord = float(np.linalg.norm(goal))
     m0 = np.array([chord, 0.0])
