@@ -3,16 +3,16 @@
 scores.json:
     methods.<name>: ate, rpe, success@1.0, success@0.5, success@0.25, psnr, ssim, lpips, depth_psnr, depth_ssim,
                     depth_lpips, goal_psnr, time_s, time_breakdown {part: seconds}, queries, seeds, training_runs,
-                    ate_runs (the ATE of each training run), ate_std and rpe_std (over training runs when there
-                    are several, else over sampling seeds; `spread` says which), ate_seed_std, and vs_swam
-                    (better / worse / tie: a gap beyond the two methods' combined training-run std, or
-                    "not ranked" without training-run spread; null for the oracles), headroom_share ((mean path
-                    - method) / (mean path - oracle_goal_pose) in ATE). The oracle_* methods plan from the true
-                    goal pose or distance (swam_pipeline.baselines.oracle): a robot has neither. Each metric is
-                    the mean over training runs of the mean over sampling seeds of the mean over queries; null where a method does not predict
-                    frames or a metric is unavailable. Frame metrics are over the predicted frames 1-7; frame 8
-                    is the goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two
-                    RGB images to the actions (time_breakdown: its parts; decoding predicted frames is not in it).
+                    ate_runs (the ATE of each training run), ate_std and rpe_std (over training runs when there are
+                    several, else over sampling seeds; `spread` says which), ate_seed_std, and vs_swam (better / worse
+                    / tie: a gap beyond the two methods' combined training-run std, or "not ranked" without training-
+                    run spread; null for the oracles), headroom_share ((mean path - method) / (mean path -
+                    oracle_goal_pose) in ATE). The oracle_* methods plan from the true goal pose or distance
+                    (swam_pipeline.baselines.oracle): a robot has neither. Each metric is the mean over training runs
+                    of the mean over sampling seeds of the mean over queries; null where a method does not predict
+                    frames or a metric is unavailable. Frame metrics are over the predicted frames 1-7; frame 8 is the
+                    goal, an input, reported apart as goal_psnr. time_s is what a robot pays, from the two RGB images
+                    to the actions (time_breakdown: its parts; decoding predicted frames is not in it).
     frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7 diagnostics.<joint
     model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}, vgar_frames_ate: {predicted, blend,
     true}} (swam_pipeline.diagnostics)
@@ -328,7 +328,8 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         paper = PAPER_TABLE2.get(name)
         paper_cells = f"{paper['ate']:.2f} / {paper['rpe']:.2f} | {paper['time_s']:.2f}" if paper else "— | —"
         lines.append(
-            f"| {_name_cell(name)} | {_ate_cell(m)} | {_share_cell(m)} | {_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | "
+            f"| {_name_cell(name)} | {_ate_cell(m)} | {_share_cell(m)} | {_fmt(m['rpe'])} | "
+            f"{_fmt(m['success@1.0'])} | "
             f"{_fmt(m['success@0.5'])} | "
             f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {_training_cell(training.get(_trained_as(name)))} "
             f"| {m.get('vs_swam') or '—'} | {paper_cells} |"
@@ -602,8 +603,8 @@ def horizon_lines(horizons: dict | None) -> list[str]:
         "queries with the goal H steps ahead (`swam decode --horizons`); the mean path is the training episodes' at "
         "that horizon. Success thresholds are in waypoint units at every horizon.",
         "",
-        "| horizon | queries | SWAM ATE | SWAM RPE | SWAM success@1.0 | mean path ATE | oracle_goal_pose ATE (oracle) | "
-        "SWAM's share of the headroom | SWAM time (s) |",
+        "| horizon | queries | SWAM ATE | SWAM RPE | SWAM success@1.0 | mean path ATE | "
+        "oracle_goal_pose ATE (oracle) | SWAM's share of the headroom | SWAM time (s) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     spread = lambda m: f" ± {m['ate_std']:.2f} (seeds)" if len(m.get("seeds", [])) > 1 and "ate_std" in m else ""  # noqa: E731

@@ -67,7 +67,8 @@ def test_the_docs_check_finds_wrong_commands_and_figures():
     )
     assert lines == ["make setup", "swam live --ckpt X  --seed 3   # comment", "swam sim"]
     readme = (
-        "| **SWAM** | **1.19 ± 0.06** | 8 % | 0.24 | 0.20 s | — |\n| GNM | 1.22 ± 0.05 | -3 % | 0.25 | 0.005 s | tie |\n"
+        "| **SWAM** | **1.19 ± 0.06** | 8 % | 0.24 | 0.20 s | — |\n"
+        "| GNM | 1.22 ± 0.05 | -3 % | 0.25 | 0.005 s | tie |\n"
         "| oracle: true goal pose | 0.10 | 100 % | 0.98 | — | — |"
     )
     scores = {
