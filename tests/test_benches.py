@@ -148,3 +148,40 @@ def test_the_action_pathway_bench_scores_a_runs_own_models_on_val_and_training_s
     assert set(scored) == {"swam", "swam: its encoder's own head"}
     assert all(np.isfinite(value) for scores in scored.values() for value in scores.values())
     assert "swam_no_condition_encoder: no checkpoint at" in capsys.readouterr().out
+
+
+def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_dir, monkeypatch, tmp_path):
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    argv = ["--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--goal-steps", "6,10"]
+    rows = _bench("bench_goal_reading").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+    assert [row["variant"] for row in rows] == ["plain", "rescaled", "mirror", "rescaled+mirror"]
+    plain, rescaled, mirror, both = rows
+    assert rescaled["segments"] > plain["segments"] and mirror["segments"] == 2 * plain["segments"]
+    assert both["segments"] == 2 * rescaled["segments"]
+    for row in rows:
+        assert all(np.isfinite(row[key]) for key in ("val_ate", "val_ate_goal_replaced", "training_ate"))
+        assert row["mean_path_val_ate"] > 0 and row["probe_r2_distance"] <= 1
+    assert len((tmp_path / "rows.jsonl").read_text().splitlines()) == 4
+
+
+def test_training_segments_with_goals_further_ahead_and_mirrored(run_dir):
+    from swam_pipeline.baselines.data import load_planning_set, mirrored
+    from swam_pipeline.mcap_io import ChannelReader
+
+    decoded = ChannelReader(run_dir / "01_decoded.mcap")
+    plain = load_planning_set(decoded, "train", (32, 32))
+    both = load_planning_set(decoded, "train", (32, 32), goal_steps=(4, 16))  # 12-frame trajectories: no 16
+    assert set(plain.ids) < set(both.ids) and not any(name.endswith("@16") for name in both.ids)
+    for row, name in enumerate(both.ids):
+        if name.endswith("@4"):
+            assert both.goal_rows[row] - both.start_rows[row] == 4
+            # 4 frames in 8 steps: step 2j is where the 8-step segment from the same start is at frame j
+            same_start = plain.ids.index(name.removesuffix("@4"))
+            np.testing.assert_allclose(both.waypoints[row][1::2], plain.waypoints[same_start][:4], atol=1e-9)
+    assert sum(name.endswith("@4") for name in both.ids) == len(plain)
+    flipped = mirrored(plain)
+    assert len(flipped) == 2 * len(plain)
+    np.testing.assert_array_equal(
+        flipped.frames[flipped.start_rows[len(plain)]], plain.frames[plain.start_rows[0]][:, ::-1]
+    )
+    np.testing.assert_allclose(flipped.waypoints[len(plain)], plain.waypoints[0] * [1, -1])

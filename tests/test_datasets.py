@@ -195,3 +195,17 @@ def test_a_datasets_own_val_split_is_used_and_overlaps_are_refused(tmp_path):
     (base / "val" / "traj_names.txt").write_text("v0\na1\n")
     with pytest.raises(InputError, match="'a1' is in both the train and the val split"):
         GnmDataset(dataset_spec("recon"), root)
+
+
+def test_a_rescaled_path_covers_the_same_ground_in_eight_steps():
+    position = np.stack([np.arange(17) * 0.3, np.zeros(17)], 1)
+    yaw = np.zeros(17)
+    np.testing.assert_allclose(
+        actions.rescaled_waypoints(position[:9], yaw[:9], 0.25), actions.segment_waypoints(position, yaw, 0, 8, 0.25)
+    )
+    doubled = actions.rescaled_waypoints(position, yaw, 0.25)  # 16 frames in 8 steps: twice as fast
+    np.testing.assert_allclose(doubled[:, 0], np.arange(1, 9) * 0.6 / 0.25)
+    half = actions.rescaled_waypoints(position[:5], yaw[:5], 0.25)  # 4 frames in 8 steps: between the frames
+    np.testing.assert_allclose(half[:, 0], np.arange(1, 9) * 0.15 / 0.25)
+    turned = actions.rescaled_waypoints(position[:9], np.full(9, np.pi / 2), 0.3)  # in the start's frame
+    np.testing.assert_allclose(turned, np.stack([np.zeros(8), -np.arange(1, 9)], 1), atol=1e-12)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swam_pipeline import channels
-from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+from swam_pipeline.datasets.actions import HORIZON, deltas_to_waypoints, rescaled_waypoints, unnormalize_deltas
 from swam_pipeline.datasets.splits import check_readable, selects
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
@@ -34,10 +34,16 @@ class PlanningSet:
 
 
 def load_planning_set(
-    decoded: ChannelReader, split: str, size: tuple[int, int], max_episodes: int | None = None
+    decoded: ChannelReader,
+    split: str,
+    size: tuple[int, int],
+    max_episodes: int | None = None,
+    goal_steps: tuple[int, ...] = (),
 ) -> PlanningSet:
     """Every segment of `split` ("train": training segments; "val", "test": queries) with its start and goal frames
-    resized to `size`."""
+    resized to `size`. `goal_steps`: besides each segment, one from its start to a goal that many frames ahead, its
+    path at the segment's 8 steps (rescaled_waypoints: the same ground at another speed), so that the goal, not the
+    start, tells how far the robot goes; their ids end in @<steps>."""
     check_readable(split)
     by_episode: dict[str, list] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
@@ -85,6 +91,24 @@ def load_planning_set(
             goal_rows.append(offset + goal)
             waypoints.append(deltas_to_waypoints(unnormalize_deltas(actions)))
             spacing.append(episode.metric_waypoint_spacing)
+            for steps in goal_steps:
+                try:
+                    rows = [episode_frames.index_of(segment.start_index + i) for i in range(steps + 1)]
+                except KeyError:
+                    continue  # past the episode's end or across a skipped frame
+                if steps == segment.goal_index - segment.start_index:
+                    continue
+                ids.append(f"{segment.id}@{steps}")
+                segments.append(segment)
+                stamps.append([int(episode_frames.times_ns[row]) for row in rows])
+                start_ns.append(int(episode_frames.times_ns[start]))
+                start_rows.append(offset + start)
+                goal_rows.append(offset + rows[-1])
+                path = rescaled_waypoints(
+                    episode_frames.position[rows], episode_frames.yaw[rows], episode.metric_waypoint_spacing, HORIZON
+                )
+                waypoints.append(path)
+                spacing.append(episode.metric_waypoint_spacing)
         offset += len(episode_frames.rgb)
     empty = np.zeros((0, *size, 3), np.uint8)
     return PlanningSet(
@@ -97,4 +121,32 @@ def load_planning_set(
         np.array(spacing, np.float64),
         segments,
         stamps,
+    )
+
+
+def mirrored(data: PlanningSet) -> PlanningSet:
+    """`data` and its mirror image: every frame flipped left to right and every path's y negated (a left turn seen as
+    a right one), the mirrored segments after the originals with ids ending in ~mirror."""
+    count = len(data.frames)
+    flipped = PlanningSet(
+        [f"{i}~mirror" for i in data.ids],
+        data.start_ns,
+        data.frames[:, :, ::-1],
+        data.start_rows + count,
+        data.goal_rows + count,
+        data.waypoints * np.array([1.0, -1.0]),
+        data.spacing,
+        data.segments,
+        data.frame_stamps,
+    )
+    return PlanningSet(
+        data.ids + flipped.ids,
+        np.concatenate([data.start_ns, flipped.start_ns]),
+        np.concatenate([data.frames, flipped.frames]),
+        np.concatenate([data.start_rows, flipped.start_rows]),
+        np.concatenate([data.goal_rows, flipped.goal_rows]),
+        np.concatenate([data.waypoints, flipped.waypoints]),
+        np.concatenate([data.spacing, flipped.spacing]),
+        (data.segments or []) + (flipped.segments or []),
+        (data.frame_stamps or []) + (flipped.frame_stamps or []),
     )

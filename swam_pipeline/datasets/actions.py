@@ -26,6 +26,17 @@ def segment_waypoints(position: np.ndarray, yaw: np.ndarray, start: int, horizon
     return local / spacing
 
 
+def rescaled_waypoints(position: np.ndarray, yaw: np.ndarray, spacing: float, horizon: int = HORIZON) -> np.ndarray:
+    """The path through the poses of consecutive frames 0..K ([K + 1, 2], [K + 1]) at `horizon` equal steps of time,
+    in frame 0's frame, waypoint units [horizon, 2]: the waypoints of a robot that covered the same ground in `horizon`
+    steps (K / horizon times as fast), linear between frames. K = horizon gives segment_waypoints'."""
+    steps = len(position) - 1
+    times = steps * np.arange(1, horizon + 1) / horizon
+    frames = np.arange(steps + 1)
+    points = np.stack([np.interp(times, frames, position[:, 0]), np.interp(times, frames, position[:, 1])], axis=-1)
+    return to_local(points, position[0], float(yaw[0])) / spacing
+
+
 def waypoints_to_deltas(waypoints: np.ndarray) -> np.ndarray:
     """Per-step displacements [..., N, 2] of cumulative waypoints (the origin is the implicit first point)."""
     padded = np.concatenate([np.zeros_like(waypoints[..., :1, :]), waypoints], axis=-2)

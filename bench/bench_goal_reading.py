@@ -1,0 +1,184 @@
+"""Does a direct planner read the goal image? GNM under the levers of issue 35, on val only.
+
+    python bench/bench_goal_reading.py --run-dir runs/synthetic_mix \
+        [--variants plain,rescaled,mirror,rescaled+mirror] [--goal-steps 5,6,7,9,10,11,12] [--minutes 4] [--seed 0]
+
+With one goal exactly 8 steps after every training start, the start image alone identifies a training segment and
+its answer, so nothing makes a planner compare start and goal. Each variant trains the baselines stage's GNM (its
+preset, its early stopping on the val loss) under the same wall-clock budget on the run's training segments, changed:
+
+- `plain`: as the baselines stage trains it;
+- `rescaled`: each start also paired with goals --goal-steps frames ahead, the path to it at 8 equal steps of time
+  (the same ground covered at another speed: `load_planning_set(goal_steps=...)`), so how far the robot goes is
+  told by the goal, not the start;
+- `mirror`: every training segment also mirrored left to right (frames flipped, the path's y negated);
+- `rescaled+mirror`: both.
+
+and prints per variant, on the run's val queries (the test split is never read): steps and segments, the ATE of
+its plans, the ATE on as many training segments (fitting against generalising), the mean path's on each, the ATE
+with every goal image replaced by the next query's (the start-only control: a planner that reads the goal must get
+clearly worse) and the goal-replaced sensitivity (swam_pipeline.diagnostics' definition), and the R² on val of a
+ridge probe from the head's last hidden layer to the true distance travelled and the goal's bearing (fitted on the
+training segments). One JSON line per variant is appended to --out.
+"""
+
+from __future__ import annotations
+
+import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import time
+
+import numpy as np
+import torch
+
+from swam_pipeline.baselines import GNM_PRESETS, GNMPolicy, load_planning_set, mean_path, train_gnm
+from swam_pipeline.baselines.data import PlanningSet, mirrored
+from swam_pipeline.baselines.oracle import path_length
+from swam_pipeline.diagnostics import goal_replaced_sensitivity
+from swam_pipeline.evaluation import mean_ate
+from swam_pipeline.mcap_io import ChannelReader
+
+VARIANTS = ("plain", "rescaled", "mirror", "rescaled+mirror")
+# Training segments the fit and the probe are measured on (a fixed, evenly spread subset).
+MEASURED_TRAINING_SEGMENTS = 2000
+
+
+def _subset(data: PlanningSet, count: int) -> PlanningSet:
+    rows = np.linspace(0, len(data) - 1, min(count, len(data))).round().astype(int)
+    return dataclasses.replace(
+        data,
+        ids=[data.ids[r] for r in rows],
+        start_ns=data.start_ns[rows],
+        start_rows=data.start_rows[rows],
+        goal_rows=data.goal_rows[rows],
+        waypoints=data.waypoints[rows],
+        spacing=data.spacing[rows],
+        segments=None,
+        frame_stamps=None,
+    )
+
+
+def _plans_and_features(model: GNMPolicy, data: PlanningSet, goal_rows: np.ndarray | None = None, batch: int = 256):
+    """GNM's plans [S, 8, 2] and the head's last hidden features [S, hidden] for `data` (goals from `goal_rows`)."""
+    goal_rows = data.goal_rows if goal_rows is None else goal_rows
+    captured = []
+    hook = model.head[-2].register_forward_hook(lambda _, __, output: captured.append(output.detach().double()))
+    try:
+        plans = [
+            model.plan(data.frames[data.start_rows[i : i + batch]], data.frames[goal_rows[i : i + batch]])
+            for i in range(0, len(data), batch)
+        ]
+    finally:
+        hook.remove()
+    return np.concatenate(plans), torch.cat(captured).numpy()
+
+
+def _probe_targets(waypoints: np.ndarray) -> np.ndarray:
+    """[S, 2]: each path's length (the distance travelled) and its goal's bearing from the start."""
+    return np.stack(
+        [[path_length(w) for w in waypoints], np.arctan2(waypoints[:, -1, 1], waypoints[:, -1, 0])], axis=1
+    )
+
+
+def ridge_r2(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> list[float]:
+    """R² on (test_x, test_y) of a ridge regression fitted on (train_x, train_y), per target column."""
+    mean_x, scale_x = train_x.mean(0), train_x.std(0) + 1e-8
+    a, b = (train_x - mean_x) / scale_x, (test_x - mean_x) / scale_x
+    a, b = np.hstack([a, np.ones((len(a), 1))]), np.hstack([b, np.ones((len(b), 1))])
+    weights = np.linalg.solve(a.T @ a + alpha * np.eye(a.shape[1]), a.T @ train_y)
+    residual = ((b @ weights - test_y) ** 2).sum(0)
+    return [float(v) for v in 1.0 - residual / ((test_y - test_y.mean(0)) ** 2).sum(0)]
+
+
+def measure(model: GNMPolicy, training: PlanningSet, val: PlanningSet, floor: np.ndarray) -> dict:
+    measured = _subset(training, MEASURED_TRAINING_SEGMENTS)
+    planned, features = _plans_and_features(model, val)
+    replaced_rows = np.roll(val.goal_rows, -1)
+    replaced, _ = _plans_and_features(model, val, replaced_rows)
+    fitted, training_features = _plans_and_features(model, measured)
+    r2 = ridge_r2(training_features, _probe_targets(measured.waypoints), features, _probe_targets(val.waypoints))
+    return {
+        "val_ate": mean_ate(planned, val.waypoints),
+        "val_ate_goal_replaced": mean_ate(replaced, val.waypoints),
+        "goal_replaced_sensitivity": goal_replaced_sensitivity(planned, replaced, val.waypoints),
+        "training_ate": mean_ate(fitted, measured.waypoints),
+        "mean_path_val_ate": mean_ate(floor, val.waypoints),
+        "mean_path_training_ate": mean_ate(floor, measured.waypoints),
+        "probe_r2_distance": r2[0],
+        "probe_r2_bearing": r2[1],
+    }
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic_mix"))
+    parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--goal-steps", default="5,6,7,9,10,11,12", help="the rescaled variants' other goal distances")
+    parser.add_argument("--minutes", type=float, help="training budget (default: the tiny preset's)")
+    parser.add_argument("--steps", type=int, help="train this many steps instead of a wall-clock budget")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("bench_goal_reading.jsonl"))
+    args = parser.parse_args(argv)
+    variants = args.variants.split(",")
+    unknown = sorted(set(variants) - set(VARIANTS))
+    if unknown:
+        parser.error(f"--variants: unknown {unknown[0]!r} (expected some of {', '.join(VARIANTS)})")
+    goal_steps = tuple(int(v) for v in args.goal_steps.split(","))
+
+    kwargs, config = GNM_PRESETS[args.preset]
+    if args.steps is not None:
+        config = dataclasses.replace(config, steps=args.steps, budget_s=0.0)
+    elif args.minutes is not None:
+        config = dataclasses.replace(config, budget_s=60.0 * args.minutes)
+    config = dataclasses.replace(config, seed=args.seed)
+    size = tuple(kwargs.get("image_size", GNMPolicy().config.image_size))
+    decoded = ChannelReader(args.run_dir / "01_decoded.mcap")
+    plain = load_planning_set(decoded, "train", size)
+    rescaled = (
+        load_planning_set(decoded, "train", size, goal_steps=goal_steps) if "rescaled" in args.variants else None
+    )
+    val = load_planning_set(decoded, "val", size)
+    floor = mean_path(plain.waypoints)
+    print(
+        f"{len(plain)} training segments, {len(val)} val queries; mean path val ATE "
+        f"{mean_ate(floor, val.waypoints):.3f}"
+    )
+    rows = []
+    for variant in variants:
+        data = rescaled if variant.startswith("rescaled") else plain
+        data = mirrored(data) if variant.endswith("mirror") else data
+        torch.manual_seed(config.seed)
+        model = GNMPolicy(**kwargs)
+        began = time.perf_counter()
+        result = train_gnm(model, data, config, val=val)
+        row = {
+            "variant": variant,
+            "goal_steps": list(goal_steps) if variant.startswith("rescaled") else [8],
+            "seed": config.seed,
+            "segments": len(data),
+            "steps": result["steps"],
+            "kept_step": result["kept_step"],
+            "seconds": round(time.perf_counter() - began, 1),
+            **measure(model, plain, val, floor),
+        }
+        print(
+            f"{variant}: {row['steps']} steps (kept {row['kept_step']}) on {row['segments']} segments; val ATE "
+            f"{row['val_ate']:.3f} (goal replaced {row['val_ate_goal_replaced']:.3f}, sensitivity "
+            f"{row['goal_replaced_sensitivity']:.2f}), training {row['training_ate']:.3f}; mean path "
+            f"{row['mean_path_val_ate']:.3f} / {row['mean_path_training_ate']:.3f}; probe R² distance "
+            f"{row['probe_r2_distance']:.2f}, bearing {row['probe_r2_bearing']:.2f}",
+            flush=True,
+        )
+        with args.out.open("a") as out:
+            out.write(json.dumps(row) + "\n")
+        rows.append(row)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
