@@ -190,7 +190,7 @@ def add_headroom(methods: dict[str, dict]) -> dict[str, dict]:
 
 def _share_cell(m: dict) -> str:
     share = m.get("headroom_share")
-    return "—" if share is None else f"{100 * share:.0f} %"
+    return "—" if share is None else f"{round(100 * share) + 0:d} %"  # + 0: no "-0 %"
 
 
 def _name_cell(name: str) -> str:
@@ -732,7 +732,7 @@ def targets_lines(methods: dict) -> list[str]:
     if swam is None:
         return ["- SWAM was not scored."]
     lines = []
-    others = {name: m for name, m in methods.items() if name not in SWAM_VARIANTS}
+    others = {name: m for name, m in methods.items() if name not in SWAM_VARIANTS and name not in ORACLES}
     if others:
         best_name, best = min(others.items(), key=lambda item: item[1]["ate"])
         lines.append(

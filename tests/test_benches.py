@@ -185,3 +185,14 @@ def test_training_segments_with_goals_further_ahead_and_mirrored(run_dir):
         flipped.frames[flipped.start_rows[len(plain)]], plain.frames[plain.start_rows[0]][:, ::-1]
     )
     np.testing.assert_allclose(flipped.waypoints[len(plain)], plain.waypoints[0] * [1, -1])
+
+
+def test_the_goal_reading_probe_finds_a_linear_target_and_nothing_in_noise():
+    ridge_r2 = _bench("bench_goal_reading").ridge_r2
+    rng = np.random.default_rng(0)
+    features, held_out = rng.normal(size=(500, 20)), rng.normal(size=(200, 20))
+    features[:, 3] = 0.0  # a dead unit, live on the held-out rows
+    targets = np.stack([2 * features[:, 0] + 0.1 * rng.normal(size=500), rng.normal(size=500)], 1)
+    held_out_targets = np.stack([2 * held_out[:, 0], rng.normal(size=200)], 1)
+    linear, noise = ridge_r2(features, targets, held_out, held_out_targets)
+    assert linear > 0.99 and -0.1 < noise < 0.05

@@ -196,7 +196,8 @@ def test_report_and_mcap_files(scored, mcapcheck):
         assert (scored / "report" / name).stat().st_size > 1000
         assert f"report/{name}" in report
     counts = ChannelReader(scored / "06_scores.mcap").topics()
-    assert counts["/scores/query"] == PLANS
+    assert counts["/scores/query"] == PLANS + len(ORACLES) * 3
+    assert "SWAM against the best baseline, oracle" not in report  # the oracles are no baselines
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
     assert "ranked by 1 - SSIM" in ChannelReader(scored / "05_baselines.mcap").metadata("swam.nwm_nomad")["planner"]
