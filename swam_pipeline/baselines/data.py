@@ -67,48 +67,35 @@ def load_planning_set(
     for episode_frames in read_episode_frames(decoded, None, episodes):
         episode = episode_frames.episode
         frames.append(fit_to_size(episode_frames.rgb, size))
+        spacing_m = episode.metric_waypoint_spacing
+
+        def add(segment, name: str, rows: list[int], path: np.ndarray) -> None:
+            ids.append(name)
+            segments.append(segment)
+            stamps.append([int(episode_frames.times_ns[row]) for row in rows])
+            start_ns.append(int(episode_frames.times_ns[rows[0]]))
+            start_rows.append(offset + rows[0])
+            goal_rows.append(offset + rows[-1])
+            waypoints.append(path)
+            spacing.append(spacing_m)
+
         for segment in by_episode[episode.name]:
+            horizon = segment.goal_index - segment.start_index
             try:
-                actions, _ = segment_actions(
-                    episode_frames,
-                    segment.start_index,
-                    episode.metric_waypoint_spacing,
-                    segment.goal_index - segment.start_index,
-                )
-                start, goal = episode_frames.index_of(segment.start_index), episode_frames.index_of(segment.goal_index)
+                actions, _ = segment_actions(episode_frames, segment.start_index, spacing_m, horizon)
             except KeyError:
                 continue  # spans a skipped frame (decode already warned)
-            ids.append(segment.id)
-            segments.append(segment)
-            stamps.append(
-                [
-                    int(episode_frames.times_ns[episode_frames.index_of(i)])
-                    for i in range(segment.start_index, segment.goal_index + 1)
-                ]
-            )
-            start_ns.append(int(episode_frames.times_ns[start]))
-            start_rows.append(offset + start)
-            goal_rows.append(offset + goal)
-            waypoints.append(deltas_to_waypoints(unnormalize_deltas(actions)))
-            spacing.append(episode.metric_waypoint_spacing)
+            rows = [episode_frames.index_of(segment.start_index + i) for i in range(horizon + 1)]
+            add(segment, segment.id, rows, deltas_to_waypoints(unnormalize_deltas(actions)))
             for steps in goal_steps:
+                if steps == horizon:
+                    continue
                 try:
                     rows = [episode_frames.index_of(segment.start_index + i) for i in range(steps + 1)]
                 except KeyError:
                     continue  # past the episode's end or across a skipped frame
-                if steps == segment.goal_index - segment.start_index:
-                    continue
-                ids.append(f"{segment.id}@{steps}")
-                segments.append(segment)
-                stamps.append([int(episode_frames.times_ns[row]) for row in rows])
-                start_ns.append(int(episode_frames.times_ns[start]))
-                start_rows.append(offset + start)
-                goal_rows.append(offset + rows[-1])
-                path = rescaled_waypoints(
-                    episode_frames.position[rows], episode_frames.yaw[rows], episode.metric_waypoint_spacing, HORIZON
-                )
-                waypoints.append(path)
-                spacing.append(episode.metric_waypoint_spacing)
+                path = rescaled_waypoints(episode_frames.position[rows], episode_frames.yaw[rows], spacing_m, HORIZON)
+                add(segment, f"{segment.id}@{steps}", rows, path)
         offset += len(episode_frames.rgb)
     empty = np.zeros((0, *size, 3), np.uint8)
     return PlanningSet(
@@ -128,25 +115,14 @@ def mirrored(data: PlanningSet) -> PlanningSet:
     """`data` and its mirror image: every frame flipped left to right and every path's y negated (a left turn seen as
     a right one), the mirrored segments after the originals with ids ending in ~mirror."""
     count = len(data.frames)
-    flipped = PlanningSet(
-        [f"{i}~mirror" for i in data.ids],
-        data.start_ns,
-        data.frames[:, :, ::-1],
-        data.start_rows + count,
-        data.goal_rows + count,
-        data.waypoints * np.array([1.0, -1.0]),
-        data.spacing,
-        data.segments,
-        data.frame_stamps,
-    )
     return PlanningSet(
-        data.ids + flipped.ids,
-        np.concatenate([data.start_ns, flipped.start_ns]),
-        np.concatenate([data.frames, flipped.frames]),
-        np.concatenate([data.start_rows, flipped.start_rows]),
-        np.concatenate([data.goal_rows, flipped.goal_rows]),
-        np.concatenate([data.waypoints, flipped.waypoints]),
-        np.concatenate([data.spacing, flipped.spacing]),
-        (data.segments or []) + (flipped.segments or []),
-        (data.frame_stamps or []) + (flipped.frame_stamps or []),
+        data.ids + [f"{i}~mirror" for i in data.ids],
+        np.concatenate([data.start_ns, data.start_ns]),
+        np.concatenate([data.frames, data.frames[:, :, ::-1]]),
+        np.concatenate([data.start_rows, data.start_rows + count]),
+        np.concatenate([data.goal_rows, data.goal_rows + count]),
+        np.concatenate([data.waypoints, data.waypoints * np.array([1.0, -1.0])]),
+        np.concatenate([data.spacing, data.spacing]),
+        (data.segments or []) * 2,
+        (data.frame_stamps or []) * 2,
     )
