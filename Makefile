@@ -19,8 +19,8 @@ INIT_FROM ?=
 # Depth from RGB: `learned` (the run's own monocular network, trained by fit-depth on the dataset's true depth: the
 # synthetic world ships it), depth-anything-3 or depth-anything-v2 (DEPTH_WEIGHTS=DIR); `dataset` is the oracle.
 DEPTH_BACKEND ?= $(if $(filter synthetic,$(DATA)),learned,depth-anything-3)
-# Wall-clock training minutes of every learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation);
-# empty: the preset's (4 minutes at tiny).
+# Wall-clock training minutes of every learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation)
+# instead of the preset's step counts (swam_pipeline.budget.PRESET_STEPS: what 4 minutes bought each on 2 cores).
 BUDGET_MINUTES ?=
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
 SEEDS ?= 3

@@ -1,11 +1,13 @@
-"""Does a direct planner read the goal image? GNM under the levers of issue 35, on val only.
+"""Does a direct planner read the goal image? GNM or NoMaD under the levers of issue 35, on val only.
 
     python bench/bench_goal_reading.py --run-dir runs/synthetic_mix \
-        [--variants plain,rescaled,mirror,rescaled+mirror] [--goal-steps 5,6,7,9,10,11,12] [--minutes 4] [--seed 0]
+        [--method gnm|nomad] [--variants plain,rescaled,mirror,rescaled+mirror] [--goal-steps 5,6,7,9,10,11,12]
+        [--steps N | --minutes M] [--seed 0]
 
 With one goal exactly 8 steps after every training start, the start image alone identifies a training segment and
-its answer, so nothing makes a planner compare start and goal. Each variant trains the baselines stage's GNM (its
-preset, its early stopping on the val loss) under the same wall-clock budget on the run's training segments, changed:
+its answer, so nothing makes a planner compare start and goal. Each variant trains the baselines stage's GNM or NoMaD
+(its preset, its step count, its early stopping on the val loss; NoMaD plans at temperature 0, the value the stage
+chose on val in every measured run) on the run's training segments, changed:
 
 - `plain`: as the baselines stage trains it;
 - `rescaled`: each start also paired with goals --goal-steps frames ahead, the path to it at 8 equal steps of time
@@ -35,7 +37,16 @@ import time
 import numpy as np
 import torch
 
-from swam_pipeline.baselines import GNM_PRESETS, GNMPolicy, load_planning_set, mean_path, train_gnm
+from swam_pipeline.baselines import (
+    GNM_PRESETS,
+    NOMAD_PRESETS,
+    GNMPolicy,
+    NoMaDPolicy,
+    load_planning_set,
+    mean_path,
+    train_gnm,
+    train_nomad,
+)
 from swam_pipeline.baselines.data import PlanningSet, mirrored
 from swam_pipeline.baselines.oracle import path_length
 from swam_pipeline.diagnostics import goal_replaced_sensitivity
@@ -43,33 +54,24 @@ from swam_pipeline.evaluation import mean_ate
 from swam_pipeline.mcap_io import ChannelReader
 
 VARIANTS = ("plain", "rescaled", "mirror", "rescaled+mirror")
+# method -> (presets, model class, training function)
+METHODS = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
 # Training segments the fit and the probe are measured on (a fixed, evenly spread subset).
 MEASURED_TRAINING_SEGMENTS = 2000
 
 
-def _subset(data: PlanningSet, count: int) -> PlanningSet:
-    rows = np.linspace(0, len(data) - 1, min(count, len(data))).round().astype(int)
-    return dataclasses.replace(
-        data,
-        ids=[data.ids[r] for r in rows],
-        start_ns=data.start_ns[rows],
-        start_rows=data.start_rows[rows],
-        goal_rows=data.goal_rows[rows],
-        waypoints=data.waypoints[rows],
-        spacing=data.spacing[rows],
-        segments=None,
-        frame_stamps=None,
-    )
-
-
-def _plans_and_features(model: GNMPolicy, data: PlanningSet, goal_rows: np.ndarray | None = None, batch: int = 256):
-    """GNM's plans [S, 8, 2] and the head's last hidden features [S, hidden] for `data` (goals from `goal_rows`)."""
+def _plans_and_features(model, data: PlanningSet, goal_rows: np.ndarray | None = None, batch: int = 256):
+    """The plans [S, 8, 2] and the last hidden features of GNM's head (NoMaD's context) [S, hidden] for `data`
+    (goals from `goal_rows`)."""
     goal_rows = data.goal_rows if goal_rows is None else goal_rows
     captured = []
-    hook = model.head[-2].register_forward_hook(lambda _, __, output: captured.append(output.detach().double()))
+    is_nomad = isinstance(model, NoMaDPolicy)
+    head = model.observation.head if is_nomad else model.head
+    hook = head[-2].register_forward_hook(lambda _, __, output: captured.append(output.detach().double()))
+    plan = (lambda s, g: model.plan(s, g, seed=0, temperature=0.0)) if is_nomad else model.plan
     try:
         plans = [
-            model.plan(data.frames[data.start_rows[i : i + batch]], data.frames[goal_rows[i : i + batch]])
+            plan(data.frames[data.start_rows[i : i + batch]], data.frames[goal_rows[i : i + batch]])
             for i in range(0, len(data), batch)
         ]
     finally:
@@ -96,8 +98,10 @@ def ridge_r2(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> list[float
     return [float(v) for v in 1.0 - residual / ((test_y - test_y.mean(0)) ** 2).sum(0)]
 
 
-def measure(model: GNMPolicy, training: PlanningSet, val: PlanningSet, floor: np.ndarray) -> dict:
-    measured = _subset(training, MEASURED_TRAINING_SEGMENTS)
+def measure(model, training: PlanningSet, val: PlanningSet, floor: np.ndarray) -> dict:
+    measured = training.subset(
+        np.linspace(0, len(training) - 1, min(MEASURED_TRAINING_SEGMENTS, len(training))).round()
+    )
     planned, features = _plans_and_features(model, val)
     replaced_rows = np.roll(val.goal_rows, -1)
     replaced, _ = _plans_and_features(model, val, replaced_rows)
@@ -118,10 +122,11 @@ def measure(model: GNMPolicy, training: PlanningSet, val: PlanningSet, floor: np
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic_mix"))
+    parser.add_argument("--method", choices=sorted(METHODS), default="gnm")
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--goal-steps", default="5,6,7,9,10,11,12", help="the rescaled variants' other goal distances")
-    parser.add_argument("--minutes", type=float, help="training budget (default: the tiny preset's)")
-    parser.add_argument("--steps", type=int, help="train this many steps instead of a wall-clock budget")
+    parser.add_argument("--steps", type=int, help="training steps (default: the preset's)")
+    parser.add_argument("--minutes", type=float, help="a wall-clock training budget instead of a step count")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("bench_goal_reading.jsonl"))
@@ -132,13 +137,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
         parser.error(f"--variants: unknown {unknown[0]!r} (expected some of {', '.join(VARIANTS)})")
     goal_steps = tuple(int(v) for v in args.goal_steps.split(","))
 
-    kwargs, config = GNM_PRESETS[args.preset]
+    presets, model_class, train_function = METHODS[args.method]
+    kwargs, config = presets[args.preset]
     if args.steps is not None:
         config = dataclasses.replace(config, steps=args.steps, budget_s=0.0)
     elif args.minutes is not None:
         config = dataclasses.replace(config, budget_s=60.0 * args.minutes)
     config = dataclasses.replace(config, seed=args.seed)
-    size = tuple(kwargs.get("image_size", GNMPolicy().config.image_size))
+    size = tuple(kwargs.get("image_size", model_class().config.image_size))
     decoded = ChannelReader(args.run_dir / "01_decoded.mcap")
     plain = load_planning_set(decoded, "train", size)
     rescaled = (
@@ -155,10 +161,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
         data = rescaled if variant.startswith("rescaled") else plain
         data = mirrored(data) if variant.endswith("mirror") else data
         torch.manual_seed(config.seed)
-        model = GNMPolicy(**kwargs)
+        model = model_class(**kwargs)
         began = time.perf_counter()
-        result = train_gnm(model, data, config, val=val)
+        result = train_function(model, data, config, val=val)
         row = {
+            "method": args.method,
             "variant": variant,
             "goal_steps": list(goal_steps) if variant.startswith("rescaled") else [8],
             "seed": config.seed,
@@ -169,7 +176,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             **measure(model, plain, val, floor),
         }
         print(
-            f"{variant}: {row['steps']} steps (kept {row['kept_step']}) on {row['segments']} segments; val ATE "
+            f"{args.method} {variant}: {row['steps']} steps (kept {row['kept_step']}) on {row['segments']} segments; "
+            "val ATE "
             f"{row['val_ate']:.3f} (goal replaced {row['val_ate_goal_replaced']:.3f}, sensitivity "
             f"{row['goal_replaced_sensitivity']:.2f}), training {row['training_ate']:.3f}; mean path "
             f"{row['mean_path_val_ate']:.3f} / {row['mean_path_training_ate']:.3f}; probe R² distance "

@@ -462,7 +462,7 @@ def add_budget_argument(parser, default: str) -> None:
     parser.add_argument(
         "--budget-minutes",
         type=positive_float,
-        help="wall-clock training budget; the step count follows from the time of the first steps "
+        help="wall-clock training budget instead of a step count; the count follows from the time of the first steps "
         f"(default: {default})",
     )
 
@@ -492,3 +492,19 @@ non_negative_int = _number(int, lambda v: v >= 0, "an integer >= 0")
 finite_float = _number(float, math.isfinite, "a finite number")
 positive_float = _number(float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
 non_negative_float = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
+
+
+def goal_steps_argument(text: str) -> tuple[int, ...]:
+    """--goal-steps: extra training goals, comma-separated frames ahead (2 to 64), or `none`."""
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        steps = tuple(sorted({int(v) for v in text.split(",")}))
+    except ValueError:
+        steps = ()
+    if not steps or any(not 2 <= s <= 64 for s in steps):
+        raise argparse.ArgumentTypeError(f"expected comma-separated frame counts from 2 to 64, or none, not {text!r}")
+    return steps
+
+
+goal_steps_argument.__name__ = "frames ahead"

@@ -6,8 +6,9 @@ deltas, sampled with --seeds seeds at a temperature chosen on the val queries), 
 paper's NWM+NoMaD: nomad's candidates rolled out by the action-conditioned world model of `swam
 train --world-model`, ranked against the goal; scored as nwm_nomad_x2, _x4, _x8 and _x16) and
 nwm_cem (NWM's own planner: the cross-entropy method over straight-line paths with the same world
-model and ranking). gnm and nomad train under the same wall-clock budget as SWAM and keep the weights
-of their best val loss; the world model trains under SWAM's too (`swam train --world-model`).
+model and ranking). gnm and nomad train for their preset's step counts (what SWAM's wall-clock budget bought
+each, swam_pipeline.budget) and keep the weights of their best val loss; so does the world model
+(`swam train --world-model`).
 
 Each query's /plan (swam.Plan) carries the method's name, the seed of the sampling run (each query's
 noise is seeded by sampling.query_seed(seed, query id)) and its planning time in parts; for the
@@ -36,6 +37,7 @@ from stages._common import (
     budget_progress,
     add_device_argument,
     add_split_argument,
+    goal_steps_argument,
     method_list,
     BASELINES,
     add_budget_argument,
@@ -104,9 +106,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--steps",
         type=positive_int,
-        help="training steps of each trained baseline (instead of the preset's wall-clock budget)",
+        help="training steps of each trained baseline (default: the preset's, one count per method)",
     )
-    add_budget_argument(parser, "the preset's, SWAM's")
+    add_budget_argument(parser, "none: the preset's step counts, swam_pipeline.budget.PRESET_STEPS")
     parser.add_argument(
         "--seed",
         type=non_negative_int,
@@ -130,6 +132,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--cem-seeds", type=positive_int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)"
+    )
+    parser.add_argument(
+        "--goal-steps",
+        type=goal_steps_argument,
+        help="gnm's and nomad's extra training goals, comma-separated frames ahead (the path to each at 8 steps), or "
+        "none (default: each preset's)",
     )
     parser.add_argument("--max-episodes", type=positive_int, default=1000, help="training episodes held in memory")
     parser.add_argument(
@@ -166,6 +174,8 @@ def _training_config(train, args):
         train = dataclasses.replace(train, budget_s=budget)
     elif args.steps is not None:
         train = dataclasses.replace(train, steps=args.steps, budget_s=0.0)
+    if getattr(args, "goal_steps", None) is not None and hasattr(train, "goal_steps"):
+        train = dataclasses.replace(train, goal_steps=args.goal_steps)
     return dataclasses.replace(train, seed=args.seed)
 
 
@@ -237,7 +247,11 @@ def run(args: argparse.Namespace) -> int:
     decoded = read_run_file(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
     queries = load_planning_set(decoded, args.split, size)
-    training = None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes)
+    goal_steps = tuple(sorted({steps for _, train in presets.values() for steps in train.goal_steps}))
+    training_goals = (
+        None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes, goal_steps)
+    )
+    training = None if trained_models else training_goals.with_goal_steps()
     val = None if trained_models else load_planning_set(decoded, "val", size)
     if not len(queries) or (training is not None and not len(training)):
         raise InputError(
@@ -265,7 +279,16 @@ def run(args: argparse.Namespace) -> int:
         models[name] = model = (
             _load_model(model_class, trained_models / name, args.device)
             if trained_models
-            else _train(args, name, model_class, kwargs, train_config, train_function, training, val)
+            else _train(
+                args,
+                name,
+                model_class,
+                kwargs,
+                train_config,
+                train_function,
+                training_goals.with_goal_steps(train_config.goal_steps),
+                val,
+            )
         )
         if name == "nomad":
             if trained_models is None:
@@ -343,13 +366,17 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
     latents."""
     from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor
     from swam_pipeline.model.data import load_segments
+    from swam_pipeline.budget import preset_steps
     from swam_pipeline.model.training import TRAIN_PRESETS
 
     reader = read_run_file(args.run_dir / LATENTS)
     if trained_models:
         model = _load_model(ConditionRegressor, trained_models / REGRESSOR, args.device)
     else:
-        config = _training_config(TRAIN_PRESETS[presets_name], args)
+        preset = TRAIN_PRESETS[presets_name]
+        config = _training_config(
+            dataclasses.replace(preset, steps=preset_steps(presets_name, REGRESSOR, preset.steps)), args
+        )
         with tqdm(desc=f"baselines: {REGRESSOR}", unit="step") as bar:
             model, result = train_condition_regressor(
                 load_segments(reader),
@@ -392,7 +419,15 @@ def _train(args, name: str, model_class, kwargs: dict, train_config, train_funct
     with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
         model.save_pretrained(folder)
         (folder / TRAIN_REPORT).write_text(
-            json.dumps({**result, "segments": len(training), "seed": train_config.seed}, indent=2)
+            json.dumps(
+                {
+                    **result,
+                    "segments": len(training),
+                    "goal_steps": list(train_config.goal_steps),
+                    "seed": train_config.seed,
+                },
+                indent=2,
+            )
         )
     stop = (
         f", stopped early on the val loss (weights of step {result['kept_step']})"

@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run folder holding 01_decoded.mcap (with the dataset's depth)",
     )
     parser.add_argument("--preset", choices=sorted(DEPTH_FIT_PRESETS), default="tiny")
-    add_budget_argument(parser, "the preset's, 1.5 minutes at tiny")
+    add_budget_argument(parser, "none: the preset's step count, swam_pipeline.budget.PRESET_STEPS")
     parser.add_argument("--max-episodes", type=positive_int, default=300, help="training episodes held in memory")
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")

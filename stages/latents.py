@@ -26,19 +26,20 @@ from stages._common import (
     report,
     up_to_date,
     read_run_file,
+    goal_steps_argument,
     positive_int,
 )
 from swam_pipeline import channels
-from swam_pipeline.datasets.actions import HORIZON
+from swam_pipeline.datasets.actions import GOAL_STEPS, HORIZON
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
-from swam_pipeline.latents import encode_frames, segment_actions
+from swam_pipeline.latents import encode_frames, rescaled_goal_actions, segment_actions
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import vectors
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.errors import InputError
 from swam_pipeline.proto.swam.episode_pb2 import Segment
-from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment
+from swam_pipeline.proto.swam.latents_pb2 import LatentFrame, LatentSegment, RescaledGoal
 from swam_pipeline.tensors import to_tensor
 from swam_pipeline.vae import encode, load_vae, temporal_compression
 
@@ -64,6 +65,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "a stride of half their length)",
     )
     parser.add_argument(
+        "--goal-steps",
+        type=goal_steps_argument,
+        default=GOAL_STEPS,
+        help="each training segment's extra goals for the condition loss, comma-separated frames ahead (the path to "
+        f"each at 8 steps), or none (default: {','.join(map(str, GOAL_STEPS))})",
+    )
+    parser.add_argument(
         "--dtype",
         choices=["float16", "float32"],
         default="float32",
@@ -80,7 +88,13 @@ def run(args: argparse.Namespace) -> int:
     shard = Shard.parse(args.shard)
     output = shard.output(args.run_dir / LATENTS)
     lengths = _segment_lengths(args.segment_lengths)
-    config = {"vae": str(vae_dir.resolve()), "dtype": args.dtype, "segment_lengths": lengths, **shard.config()}
+    config = {
+        "vae": str(vae_dir.resolve()),
+        "dtype": args.dtype,
+        "segment_lengths": lengths,
+        "goal_steps": list(args.goal_steps),
+        **shard.config(),
+    }
     digest = fingerprint(NAME, config, [decoded_path, depth_path, vae_dir])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -159,6 +173,9 @@ def run(args: argparse.Namespace) -> int:
                         metric_waypoint_spacing=episode.metric_waypoint_spacing,
                     ),
                     frame_stamps=[to_timestamp(int(frames.times_ns[r])) for r in rows],
+                    rescaled_goals=_rescaled_goals(frames, segment, args.goal_steps, horizon)
+                    if segment.kind == Segment.TRAIN and horizon == HORIZON
+                    else [],
                 )
                 if ratio != 1:
                     message.rgb_clip.CopyFrom(to_tensor(encode(vae, rgb[rows][None])[0], "rgb_clip", args.dtype))
@@ -175,6 +192,32 @@ def run(args: argparse.Namespace) -> int:
         f"(latents {'x'.join(map(str, latent_shape or ()))} per frame, {ratio}x temporal VAE); {warnings.summary()}",
     )
     return 0
+
+
+def _rescaled_goals(frames, segment, goal_steps: tuple[int, ...], horizon: int) -> list[RescaledGoal]:
+    goals, spacing = [], frames.episode.metric_waypoint_spacing
+    for steps in goal_steps:
+        if steps == horizon:
+            continue
+        try:
+            actions = rescaled_goal_actions(frames, segment.start_index, spacing, steps)
+        except KeyError:
+            continue  # past the episode's end or across a skipped frame
+        stamp = to_timestamp(int(frames.times_ns[frames.index_of(segment.start_index + steps)]))
+        goals.append(
+            RescaledGoal(
+                steps=steps,
+                goal_stamp=stamp,
+                actions=ActionSequence(
+                    timestamp=to_timestamp(int(frames.times_ns[frames.index_of(segment.start_index)])),
+                    id=f"{segment.id}@{steps}",
+                    units=ActionSequence.NORMALIZED,
+                    deltas=vectors(actions),
+                    metric_waypoint_spacing=spacing,
+                ),
+            )
+        )
+    return goals
 
 
 def _segment_lengths(text: str) -> list[int]:

@@ -831,7 +831,7 @@ def _run_info(
         if len(budgets) == 1
         else f"budgets differ: {budgets} s"
         if budgets
-        else "fixed step counts"
+        else "a fixed step count per method (the training column; swam_pipeline.budget.PRESET_STEPS)"
     )
     seeds_runs = sorted(p.name for p in (run_dir / SEEDS).glob("*") if p.is_dir())
     info["training_runs"] = (

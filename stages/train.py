@@ -28,6 +28,7 @@ from stages._common import (
     add_device_argument,
     CHECKPOINT,
     add_budget_argument,
+    goal_steps_argument,
     budget_seconds,
     WORLD_MODEL,
     LATENTS,
@@ -80,10 +81,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 03_latents.mcap")
     parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
+    parser.add_argument("--steps", type=positive_int, help="training steps (default: the preset's)")
+    add_budget_argument(parser, "none: the preset's step count, swam_pipeline.budget.PRESET_STEPS")
     parser.add_argument(
-        "--steps", type=positive_int, help="training steps (instead of the preset's wall-clock budget)"
+        "--goal-steps",
+        type=goal_steps_argument,
+        help="the condition loss's extra goals besides the segments' own, comma-separated frames ahead (the latent "
+        "cache's rescaled goals), or none (default: the preset's)",
     )
-    add_budget_argument(parser, "the preset's, the same for every learned method")
     parser.add_argument(
         "--seed",
         type=non_negative_int,
@@ -237,6 +242,8 @@ def config_from_args(args: argparse.Namespace):
             flags["frame_prior"] = args.frame_prior
         if args.condition_tokens:
             flags["condition_tokens"] = args.condition_tokens
+        if args.goal_steps is not None:
+            flags["condition_goal_steps"] = args.goal_steps
         if args.action_timesteps:
             flags["action_timestep_sampling"] = args.action_timesteps
         flags.update({name: True for name in ("pair_condition", "condition_to_frames") if getattr(args, name)})

@@ -1,12 +1,17 @@
-"""Training budgets in wall-clock seconds, the same for every learned method, and the schedule they share.
+"""Training budgets: step counts per preset and method (the default), or wall-clock seconds, and the schedule they
+share.
 
-A budget is turned into a step count by timing the method's first steps on this machine: a few
-untimed steps pay for allocation and warm-up, then the median of the timed ones divides the budget.
-The count is revised three times, at a quarter, half and three quarters of that first count, from
-the budget's time left and the typical step since the last revision: a shared machine's speed
-drifts by up to 2x within minutes, and a count fixed from 20 steps made runs of one method under one
-budget differ by as much. After the last revision the count is fixed (and saved with the
-checkpoint, so a resumed run repeats it); the learning-rate schedule follows the count.
+The presets train for a fixed number of steps, so that two hosts train the same models from one commit: a shared
+machine's speed drifts by up to 2x, and a wall-clock budget then buys as many more or fewer steps. The counts are
+what an equal wall-clock budget bought each method on a quiet host (PRESET_CALIBRATION).
+
+A wall-clock budget (`--budget-minutes`) is turned into a step count by timing the method's first steps on this
+machine: a few untimed steps pay for allocation and warm-up, then the median of the timed ones divides the budget.
+The count is revised three times, at a quarter, half and three quarters of that first count, from the budget's time
+left and the typical step since the last revision: a shared machine's speed drifts by up to 2x within minutes, and a
+count fixed from 20 steps made runs of one method under one budget differ by as much. After the last revision the
+count is fixed (and saved with the checkpoint, so a resumed run repeats it); the learning-rate schedule follows the
+count.
 """
 
 from __future__ import annotations
@@ -14,9 +19,41 @@ from __future__ import annotations
 import math
 import statistics
 
-# The default pipeline's budget per learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation),
-# chosen so that `make pipeline` at the tiny preset keeps within its 45 minutes on 2 cores.
+# The wall-clock budget the step counts were calibrated under (per learned method), chosen so that `make pipeline` at
+# the tiny preset keeps within its 45 minutes on 2 cores; the distillation ablation still trains by it.
 PRESET_BUDGET_S = {"micro": 0.0, "tiny": 240.0}
+
+# Steps per learned method at each preset: SWAM (and each of its ablations, which train as many steps as the full
+# model), the world model of the NWM planners, GNM, NoMaD, the condition encoder trained alone, the depth network.
+PRESET_STEPS: dict[str, dict[str, int]] = {
+    "tiny": {
+        "swam": 550,
+        "world_model": 670,
+        "gnm": 1880,
+        "nomad": 1010,
+        "condition_encoder_only": 2350,
+        "depth": 410,
+    },
+}
+
+# Where the counts come from: method -> (steps, seconds, samples seen) under PRESET_BUDGET_S (90 s for the depth
+# network), on an otherwise idle x86_64 host with 2 cores: the default run of commit e82f59b (the condition encoder's,
+# not in that run, from the mix's run of commit db1e433).
+PRESET_CALIBRATION: dict[str, dict[str, tuple[int, float, int]]] = {
+    "tiny": {
+        "swam": (551, 251.0, 8816),
+        "world_model": (669, 241.7, 10704),
+        "gnm": (1880, 242.2, 120320),
+        "nomad": (1009, 243.1, 64576),
+        "condition_encoder_only": (2349, 232.7, 187920),
+        "depth": (410, 109.0, 13120),
+    },
+}
+
+
+def preset_steps(preset: str, method: str, default: int) -> int:
+    """The step count `method` trains for at `preset` (PRESET_STEPS), else `default` (the preset's own)."""
+    return PRESET_STEPS.get(preset, {}).get(method, default)
 
 
 class StepBudget:

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from swam_pipeline.datasets.actions import HORIZON, normalize_deltas, segment_waypoints, waypoints_to_deltas
+from swam_pipeline.datasets.actions import (
+    HORIZON,
+    normalize_deltas,
+    rescaled_waypoints,
+    segment_waypoints,
+    waypoints_to_deltas,
+)
 from swam_pipeline.frames import EpisodeFrames
 from swam_pipeline.vae import encode
 
@@ -23,3 +29,11 @@ def segment_actions(
     rows = [frames.index_of(start_index + i) for i in range(horizon + 1)]
     waypoints = segment_waypoints(frames.position[rows], frames.yaw[rows], 0, horizon, spacing)
     return normalize_deltas(waypoints_to_deltas(waypoints)), waypoints[-1]
+
+
+def rescaled_goal_actions(frames: EpisodeFrames, start_index: int, spacing: float, steps: int) -> np.ndarray:
+    """The normalised deltas [HORIZON, 2] of the path from frame `start_index` to the frame `steps` later at HORIZON
+    equal steps of time (rescaled_waypoints); KeyError when a frame between is missing or past the episode's end."""
+    rows = [frames.index_of(start_index + i) for i in range(steps + 1)]
+    waypoints = rescaled_waypoints(frames.position[rows], frames.yaw[rows], spacing, HORIZON)
+    return normalize_deltas(waypoints_to_deltas(waypoints))

@@ -150,11 +150,13 @@ def test_the_action_pathway_bench_scores_a_runs_own_models_on_val_and_training_s
     assert "swam_no_condition_encoder: no checkpoint at" in capsys.readouterr().out
 
 
-def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_dir, monkeypatch, tmp_path):
+@pytest.mark.parametrize("method", ["gnm", "nomad"])
+def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_dir, monkeypatch, tmp_path, method):
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    argv = ["--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--goal-steps", "6,10"]
+    argv = ["--run-dir", str(run_dir), "--method", method, "--preset", "micro", "--steps", "2", "--goal-steps", "6,10"]
     rows = _bench("bench_goal_reading").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
     assert [row["variant"] for row in rows] == ["plain", "rescaled", "mirror", "rescaled+mirror"]
+    assert {row["method"] for row in rows} == {method}
     plain, rescaled, mirror, both = rows
     assert rescaled["segments"] > plain["segments"] and mirror["segments"] == 2 * plain["segments"]
     assert both["segments"] == 2 * rescaled["segments"]
@@ -179,6 +181,10 @@ def test_training_segments_with_goals_further_ahead_and_mirrored(run_dir):
             same_start = plain.ids.index(name.removesuffix("@4"))
             np.testing.assert_allclose(both.waypoints[row][1::2], plain.waypoints[same_start][:4], atol=1e-9)
     assert sum(name.endswith("@4") for name in both.ids) == len(plain)
+    assert both.with_goal_steps().ids == plain.ids
+    nearer = both.with_goal_steps((4,))
+    assert nearer.ids == both.ids and nearer.frames is both.frames
+    np.testing.assert_array_equal(both.with_goal_steps().waypoints, plain.waypoints)
     flipped = mirrored(plain)
     assert len(flipped) == 2 * len(plain)
     np.testing.assert_array_equal(

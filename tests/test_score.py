@@ -49,7 +49,9 @@ PLANS = 3 * 2 + 3 + 3 + 3 * 3 + 4 * 3 * 3 + 3
 def scored(tmp_path_factory):
     run = micro_run(tmp_path_factory.mktemp("score"), SMALL, "refine", {"denoise": ["--seeds", "2"]})
     assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
-    assert main(["baselines", "--run-dir", str(run), "--preset", "micro", "--threads", "1"]) == 0
+    assert (
+        main(["baselines", "--run-dir", str(run), "--preset", "micro", "--threads", "1", "--goal-steps", "6,10"]) == 0
+    )
     assert main(["score", "--run-dir", str(run)]) == 0
     return run
 
@@ -158,7 +160,10 @@ def test_baselines_are_real_models_on_the_same_split(scored):
         (r.message.method, r.message.id): r.message
         for r in ChannelReader(scored / "05_baselines.mcap").messages([channels.PLAN.topic])
     }
-    mean = training.waypoints.mean(axis=0)
+    mean = training.waypoints.mean(axis=0)  # the mean path of the segments' own goals, not of the extra ones
+    for name in ("gnm", "nomad"):
+        trained = json.loads((scored / "baselines" / name / "train_report.json").read_text())
+        assert trained["goal_steps"] == [6, 10] and trained["segments"] > len(training)
     for (method, _), plan in plans.items():
         if method == "mean_path":
             np.testing.assert_allclose([[w.x, w.y] for w in plan.waypoints_units], mean, atol=1e-9)

@@ -257,6 +257,45 @@ def test_the_condition_loss_pairs_a_horizon_of_actions_with_the_goal_they_reach(
         data.ends(torch.tensor([0, 1]), steps=16)
 
 
+def test_the_condition_loss_draws_goals_nearer_and_further_with_the_path_the_baselines_train_on(run_dir):
+    """The latent cache's rescaled goals: each a training segment's start, the frame `steps` ahead and the path to it
+    in 8 steps, the very targets of the baselines' `load_planning_set(goal_steps=...)`; condition_rows draws on the
+    asked distances only, and a distance the cache lacks is refused."""
+    from swam_pipeline.baselines.data import load_planning_set
+    from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
+    from swam_pipeline.model.training import condition_rows
+
+    data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
+    assert sorted(set(data.rescaled_steps.tolist())) == [5, 6, 7, 9, 10, 11]  # 12-frame trajectories: no 12
+    planning = load_planning_set(ChannelReader(run_dir / "01_decoded.mcap"), "train", (32, 32), goal_steps=(6, 10))
+    own = condition_rows(data, (), 8)
+    assert own.tolist() == list(range(len(data)))
+    pool = condition_rows(data, (6, 10), 8)
+    extra = pool[len(data) :] - len(data)
+    assert set(data.rescaled_steps[extra].tolist()) == {6, 10} and len(pool) == len(planning)
+    ends = data.condition_ends(pool, horizon=8)
+    torch.testing.assert_close(ends["actions"][: len(data)], data.ends(own, steps=8)["actions"])
+    stamp_row = {stamp: row for row, stamps in enumerate(data.frame_stamps) for stamp in stamps[:1]}
+    for pair in extra.tolist():
+        start, steps = int(data.rescaled_start[pair]), int(data.rescaled_steps[pair])
+        segment = next(r for r, rows in enumerate(data.frames) if int(rows[0]) == start)
+        name = f"{data.ids[segment]}@{steps}"
+        waypoints = deltas_to_waypoints(unnormalize_deltas(data.rescaled_actions[pair].double().numpy()))
+        np.testing.assert_allclose(waypoints, planning.waypoints[planning.ids.index(name)], atol=1e-5)
+    assert stamp_row  # every segment's start stamp is a frame of the cache
+    with pytest.raises(InputError, match="no goals 40 frames ahead"):
+        condition_rows(data, (6, 40), 8)
+
+
+def test_training_with_rescaled_goals_and_a_cache_without_them(run_dir, tmp_path, capsys):
+    checkpoint = tmp_path / "ckpt"
+    argv = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--ckpt", str(checkpoint), "--threads", "1"]
+    assert main([*argv, "--steps", "3", "--goal-steps", "5,9"]) == 0
+    assert json.loads((checkpoint / "train_config.json").read_text())["condition_goal_steps"] == [5, 9]
+    assert main([*argv, "--steps", "3", "--goal-steps", "40"]) == 2
+    assert "no goals 40 frames ahead" in capsys.readouterr().err
+
+
 def _train_command(run_dir, checkpoint, steps):
     return [
         sys.executable,
@@ -547,6 +586,27 @@ def test_a_budget_is_revised_when_the_machine_slows_down():
         first = rank0.record(step, 0.1)
         rank1.record(step, 0.2)
     assert rank1.agree(first) == 100 and rank1._revisions == rank0._revisions == [25, 50, 75]
+
+
+def test_the_tiny_preset_trains_every_method_for_its_calibrated_step_count_not_the_clock():
+    """Two hosts train the same models from one commit: no default budget is wall clock, and every count is the
+    calibration's (what the same seconds bought each method) rounded to ten steps."""
+    from swam_pipeline.baselines import GNM_PRESETS, NOMAD_PRESETS
+    from swam_pipeline.budget import PRESET_CALIBRATION, PRESET_STEPS
+    from swam_pipeline.depth.mono import DEPTH_FIT_PRESETS
+    from swam_pipeline.model.presets import WORLD_MODEL_PRESETS
+
+    configs = {
+        "swam": TRAIN_PRESETS["tiny"],
+        "world_model": WORLD_MODEL_PRESETS["tiny"],
+        "gnm": GNM_PRESETS["tiny"][1],
+        "nomad": NOMAD_PRESETS["tiny"][1],
+        "depth": DEPTH_FIT_PRESETS["tiny"],
+    }
+    for method, config in configs.items():
+        assert config.budget_s == 0.0 and config.steps == PRESET_STEPS["tiny"][method], method
+    for method, steps in PRESET_STEPS["tiny"].items():
+        assert abs(steps - PRESET_CALIBRATION["tiny"][method][0]) <= 5, method
 
 
 def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_path):

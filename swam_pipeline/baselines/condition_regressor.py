@@ -1,11 +1,10 @@
 """SWAM's condition encoder alone: the `condition_encoder_only` ablation.
 
-The ConditionEncoder SWAM adds beside its transformer (a siamese CNN on the start and goal latents,
-RGB and depth) and the head its auxiliary loss trains, regressing the clean standardised actions,
-trained by that loss alone on the same latent cache, at the same learning rate and with the same
-segments a step (SWAM's batch and its extra condition segments), under the same wall-clock budget.
-What it scores is what SWAM's joint modelling adds to, or takes from, a direct regressor on its own
-inputs.
+The ConditionEncoder SWAM adds beside its transformer (a siamese CNN on the start and goal latents, RGB and depth)
+and the head its auxiliary loss trains, regressing the clean standardised actions, trained by that loss alone on the
+same latent cache, at the same learning rate and with the same segments a step (SWAM's batch and its extra condition
+segments), for its own step count (what the same wall-clock budget bought it, swam_pipeline.budget). What it scores
+is what SWAM's joint modelling adds to, or takes from, a direct regressor on its own inputs.
 """
 
 from __future__ import annotations
@@ -22,12 +21,13 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.budget import BudgetedSchedule
 from swam_pipeline.datasets.actions import (
+    HORIZON,
     normalized_to_waypoints,
     standardize_actions,
     unstandardize_actions,
 )
 from swam_pipeline.model.data import LatentSegments
-from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, action_statistics
+from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, action_statistics, condition_rows
 from swam_pipeline.model.transformer import ConditionEncoder, SWAMTransformer
 from swam_pipeline.optim import take_step
 
@@ -111,7 +111,7 @@ def train_condition_regressor(
     config = config or TRAIN_PRESETS[preset]
     torch.manual_seed(config.seed)
     model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data)).to(device)
-    rows = data.lengths[min(data.lengths)]
+    rows = condition_rows(data, config.condition_goal_steps, HORIZON)
     val_rows = val.lengths[min(val.lengths)]
     val_batch = val.batch(val_rows, device)
     optimizer = torch.optim.Adam(
@@ -132,7 +132,7 @@ def train_condition_regressor(
     while step < schedule.total:
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
-        loss = loss_of(data.ends(rows[torch.randint(len(rows), (per_step,), generator=generator)], device))
+        loss = loss_of(data.condition_ends(rows[torch.randint(len(rows), (per_step,), generator=generator)], device))
         loss_value = take_step(optimizer, loss, step, "regression", model.parameters(), config.grad_clip)
         if on_step is not None:
             on_step(step, loss_value)

@@ -32,6 +32,28 @@ class PlanningSet:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def subset(self, rows) -> PlanningSet:
+        """The segments at `rows`, sharing this set's frames."""
+        rows = np.asarray(rows, dtype=np.int64)
+        pick = lambda items: None if items is None else [items[r] for r in rows]  # noqa: E731
+        return PlanningSet(
+            [self.ids[r] for r in rows],
+            self.start_ns[rows],
+            self.frames,
+            self.start_rows[rows],
+            self.goal_rows[rows],
+            self.waypoints[rows],
+            self.spacing[rows],
+            pick(self.segments),
+            pick(self.frame_stamps),
+        )
+
+    def with_goal_steps(self, goal_steps: tuple[int, ...] = ()) -> PlanningSet:
+        """The segments with their own goal and those whose goal lies `goal_steps` frames ahead (ids <id>@<steps>,
+        `load_planning_set`); () keeps the segments as the dataset draws them."""
+        kept = {str(steps) for steps in goal_steps}
+        return self.subset([r for r, i in enumerate(self.ids) if "@" not in i or i.rsplit("@", 1)[1] in kept])
+
 
 def load_planning_set(
     decoded: ChannelReader,

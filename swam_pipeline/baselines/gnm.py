@@ -17,7 +17,8 @@ from diffusers.models.modeling_utils import ModelMixin
 
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
-from swam_pipeline.budget import PRESET_BUDGET_S
+from swam_pipeline.budget import preset_steps
+from swam_pipeline.datasets.actions import GOAL_STEPS
 
 
 def _block(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
@@ -90,7 +91,7 @@ GNM_PRESETS = {
         dict(widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32)),
         BaselineTrainConfig(steps=20, batch_size=8, warmup_steps=5, val_every=10),
     ),
-    "tiny": (dict(), BaselineTrainConfig(budget_s=PRESET_BUDGET_S["tiny"])),
+    "tiny": (dict(), BaselineTrainConfig(steps=preset_steps("tiny", "gnm", 600), goal_steps=GOAL_STEPS)),
 }
 
 

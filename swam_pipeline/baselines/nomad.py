@@ -33,7 +33,7 @@ from diffusers.models.modeling_utils import ModelMixin
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.gnm import GNMPolicy
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
-from swam_pipeline.budget import PRESET_BUDGET_S
+from swam_pipeline.budget import preset_steps
 from swam_pipeline.datasets.actions import (
     deltas_to_waypoints,
     normalize_deltas,
@@ -172,7 +172,7 @@ NOMAD_PRESETS = {
         dict(widths=(8, 16, 16, 16), head_width=16, context_dim=32, hidden=16, num_blocks=2, image_size=(32, 32)),
         BaselineTrainConfig(steps=20, batch_size=8, learning_rate=1e-3, warmup_steps=5, val_every=10),
     ),
-    "tiny": (dict(), BaselineTrainConfig(learning_rate=1e-3, budget_s=PRESET_BUDGET_S["tiny"])),
+    "tiny": (dict(), BaselineTrainConfig(learning_rate=1e-3, steps=preset_steps("tiny", "nomad", 600))),
 }
 
 

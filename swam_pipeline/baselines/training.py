@@ -1,5 +1,5 @@
 """The training loop the trained baselines share: seeded batches of segments, AdamW, warm-up and cosine decay,
-a wall-clock budget (the same as every learned method's) and early stopping on the val loss."""
+a step count or a wall-clock budget (swam_pipeline.budget) and early stopping on the val loss."""
 
 from __future__ import annotations
 
@@ -34,6 +34,9 @@ class BaselineTrainConfig:
         patience (`int`, defaults to 0): stop once the val loss has not improved for this many measurements (0:
             never, the whole budget is spent; stopping early left GNM's learning rate high at a quarter of its
             budget, docs/results.md).
+        goal_steps (`tuple[int, ...]`, defaults to ()): besides each training segment's own goal, 8 frames ahead, goals
+            this many frames ahead, each with the path to it at 8 equal steps (`load_planning_set`): with one goal
+            distance the start image alone tells how far the robot goes, and a planner need not read the goal.
     """
 
     steps: int = 600
@@ -44,6 +47,7 @@ class BaselineTrainConfig:
     warmup_steps: int = 30
     val_every: int = 50
     patience: int = 0
+    goal_steps: tuple[int, ...] = ()
 
 
 def fit(

@@ -11,6 +11,9 @@ ACTION_MAX = np.array([5.0, 4.0])
 HORIZON = 8
 # Plan horizons (steps): the protocol's 8 and the paper's long rollouts (a model trained with --variable-length).
 HORIZONS = (8, 16, 32, 64)
+# The training goals' other distances, frames ahead, besides HORIZON: with every goal HORIZON frames after its start,
+# the start image alone tells how far the robot goes (rescaled_waypoints; chosen on val, docs/results.md).
+GOAL_STEPS = (5, 6, 7, 9, 10, 11, 12)
 
 
 def to_local(points: np.ndarray, origin: np.ndarray, yaw: float) -> np.ndarray:

@@ -22,7 +22,7 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from swam_pipeline.budget import BudgetedSchedule
+from swam_pipeline.budget import BudgetedSchedule, preset_steps
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
@@ -94,7 +94,7 @@ class MonoDepthNet(ModelMixin, ConfigMixin):
 class DepthFitConfig:
     widths: tuple[int, ...] = (16, 32, 64, 96)
     image_size: tuple[int, int] = (64, 64)
-    budget_s: float = 90.0  # wall-clock seconds (swam_pipeline.budget); 0: `steps` steps
+    budget_s: float = 0.0  # wall-clock seconds (swam_pipeline.budget); 0: `steps` steps
     steps: int = 2000
     batch_size: int = 32
     learning_rate: float = 2e-3
@@ -108,7 +108,7 @@ DEPTH_FIT_PRESETS = {
     "micro": DepthFitConfig(
         widths=(8, 16), image_size=(32, 32), budget_s=0.0, steps=10, batch_size=8, warmup_steps=2, val_every=5
     ),
-    "tiny": DepthFitConfig(),
+    "tiny": DepthFitConfig(steps=preset_steps("tiny", "depth", 2000)),
 }
 
 

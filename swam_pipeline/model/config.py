@@ -55,6 +55,10 @@ class TrainConfig:
         condition_lr_scale (`float`, defaults to 1.0): the condition encoder's learning rate as a multiple of
             `learning_rate`.
         condition_batch_size (`int`, defaults to 0): extra segments per step for the condition loss alone.
+        condition_goal_steps (`tuple[int, ...]`, defaults to ()): the extra segments' goals may also lie this many
+            frames ahead, each with the path to it at the horizon's steps (the latent cache's rescaled goals, `swam
+            latents --goal-steps`): with every goal 8 frames after its start, the start alone tells how far the robot
+            goes, and the encoder need not read the goal.
         use_condition_encoder (`bool`, defaults to `True`): the `ConditionEncoder` beside the transformer; `False` is
             the `swam_no_condition_encoder` ablation.
         frame_prior (`str`, defaults to `"none"`): `SWAMTransformer.frame_prior`: `"none"` diffuses the frame latents,
@@ -108,6 +112,7 @@ class TrainConfig:
     condition_loss_weight: float = 0.0
     condition_lr_scale: float = 1.0
     condition_batch_size: int = 0
+    condition_goal_steps: tuple[int, ...] = ()
     use_condition_encoder: bool = True
     frame_prior: str = "none"
     condition_to_frames: bool = False

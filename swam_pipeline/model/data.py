@@ -31,6 +31,12 @@ class LatentSegments:
     start_stamps: list[int]
     segments: list = None  # swam.Segment of each
     frame_stamps: list[list[int]] = None  # stamps of each segment's frames, start to goal
+    # The training segments' rescaled goals (LatentSegment.rescaled_goals): rows in frame_rgb of each one's start and
+    # goal [P], its steps [P] and its normalised deltas [P, HORIZON, 2].
+    rescaled_start: torch.Tensor | None = None
+    rescaled_goal: torch.Tensor | None = None
+    rescaled_steps: torch.Tensor | None = None
+    rescaled_actions: torch.Tensor | None = None
 
     @property
     def lengths(self) -> dict[int, torch.Tensor]:
@@ -71,6 +77,50 @@ class LatentSegments:
         }
         return {name: tensor.to(device, torch.float32) for name, tensor in batch.items()}
 
+    def condition_rows(self, goal_steps: tuple[int, ...] = (), horizon: int = HORIZON) -> torch.Tensor:
+        """The condition pairs the condition loss draws from: every segment's own, its first `horizon` actions with
+        the frame they reach (rows 0 to S - 1), and the rescaled goals `goal_steps` frames ahead (rows S + p, at
+        HORIZON only); ValueError when the cache holds none of some asked distance."""
+        rows = torch.arange(len(self))
+        if not goal_steps:
+            return rows
+        if horizon != HORIZON:
+            raise ValueError(f"rescaled goals are paths of {HORIZON} steps, not {horizon}")
+        steps = self.rescaled_steps if self.rescaled_steps is not None else torch.zeros(0, dtype=torch.long)
+        missing = sorted(set(goal_steps) - set(steps.tolist()) - {HORIZON})
+        if missing:
+            raise ValueError(
+                f"no goals {missing[0]} frames ahead in the latent cache (`swam latents --goal-steps` writes them)"
+            )
+        kept = torch.isin(steps, torch.tensor(list(goal_steps))).nonzero().flatten()
+        return torch.cat([rows, len(self) + kept])
+
+    def condition_ends(
+        self, rows: torch.Tensor, device: torch.device | str = "cpu", horizon: int = HORIZON
+    ) -> dict[str, torch.Tensor]:
+        """The latents and actions of the condition pairs at `rows` (condition_rows), as `ends` gives them."""
+        rows = rows.tolist()
+        count = len(self)
+        start, goal, actions = [], [], []
+        for r in rows:
+            if r < count:
+                start.append(int(self.frames[r][0]))
+                goal.append(int(self.frames[r][horizon]))
+                actions.append(self.actions[r][:horizon])
+            else:
+                start.append(int(self.rescaled_start[r - count]))
+                goal.append(int(self.rescaled_goal[r - count]))
+                actions.append(self.rescaled_actions[r - count])
+        start, goal = torch.tensor(start), torch.tensor(goal)
+        ends = {
+            "start_rgb": self.frame_rgb[start],
+            "goal_rgb": self.frame_rgb[goal],
+            "start_depth": self.frame_depth[start],
+            "goal_depth": self.frame_depth[goal],
+            "actions": torch.stack(actions),
+        }
+        return {name: tensor.to(device, torch.float32) for name, tensor in ends.items()}
+
     def ends(
         self, rows: torch.Tensor, device: torch.device | str = "cpu", steps: int | None = None
     ) -> dict[str, torch.Tensor]:
@@ -108,6 +158,7 @@ def load_segments(reader: ChannelReader, split: str = "train", horizon: int = HO
         if not (np.isfinite(r).all() and np.isfinite(d).all()):
             raise InputError(f"{reader.paths[0]} /latents/frame at {stamp} ns", "non-finite latents")
     row_of = {stamp: row for row, stamp in enumerate(stamps)}
+    rescaled = {"start": [], "goal": [], "steps": [], "actions": []}
     ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = (
         [],
         [],
@@ -139,6 +190,18 @@ def load_segments(reader: ChannelReader, split: str = "train", horizon: int = HO
         goals.append([message.goal_position.x, message.goal_position.y])
         spacing.append(message.actions.metric_waypoint_spacing)
         starts.append(record.log_time_ns)
+        for extra in message.rescaled_goals:
+            goal_stamp = from_timestamp(extra.goal_stamp)
+            deltas = [[d.x, d.y] for d in extra.actions.deltas]
+            if goal_stamp not in row_of or len(deltas) != HORIZON or not np.isfinite(deltas).all():
+                raise InputError(
+                    f"{reader.paths[0]} segment {message.segment.id}",
+                    f"its goal {extra.steps} frames ahead has no latent record or not {HORIZON} finite actions",
+                )
+            rescaled["start"].append(frames[-1][0])
+            rescaled["goal"].append(row_of[goal_stamp])
+            rescaled["steps"].append(extra.steps)
+            rescaled["actions"].append(deltas)
         if message.rgb_clip.data:
             rgb_clips.append(from_tensor(message.rgb_clip))
             depth_clips.append(from_tensor(message.depth_clip))
@@ -161,4 +224,8 @@ def load_segments(reader: ChannelReader, split: str = "train", horizon: int = HO
         starts,
         segments,
         stamps_of,
+        torch.tensor(rescaled["start"], dtype=torch.long),
+        torch.tensor(rescaled["goal"], dtype=torch.long),
+        torch.tensor(rescaled["steps"], dtype=torch.long),
+        torch.tensor(rescaled["actions"], dtype=torch.float32).reshape(-1, HORIZON, 2),
     )

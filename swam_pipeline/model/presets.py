@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from swam_pipeline.budget import PRESET_BUDGET_S
+from swam_pipeline.budget import preset_steps
+from swam_pipeline.datasets.actions import GOAL_STEPS
 from swam_pipeline.model.config import TrainConfig
 
 SWAM_PRESETS: dict[str, dict] = {
@@ -89,8 +90,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     # measurements behind both: docs/results.md.
     "tiny": TrainConfig(
         preset="tiny",
-        steps=1500,
-        budget_s=PRESET_BUDGET_S["tiny"],
+        steps=preset_steps("tiny", "swam", 1500),
         batch_size=16,
         warmup_steps=100,
         checkpoint_every=250,
@@ -99,19 +99,22 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         condition_loss_weight=1.0,
         condition_lr_scale=5.0,
         condition_batch_size=64,
+        condition_goal_steps=GOAL_STEPS,
     ),
 }
 
-# nwm_nomad's world model: SWAM's backbone and preset, RGB only, under SWAM's training budget.
+# nwm_nomad's world model: SWAM's backbone and preset, RGB only, for the steps SWAM's wall-clock budget bought it.
 WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {
     name: dataclasses.replace(
         config,
+        steps=preset_steps(name, "world_model", config.steps),
         world_model=True,
         use_depth=False,
         use_tsr=False,
         use_vgar=False,
         condition_loss_weight=0.0,
         condition_batch_size=0,
+        condition_goal_steps=(),
     )
     for name, config in TRAIN_PRESETS.items()
 }

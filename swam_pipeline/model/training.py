@@ -279,6 +279,15 @@ def compute_losses(
     return losses
 
 
+def condition_rows(data: LatentSegments, goal_steps: tuple[int, ...], horizon: int) -> torch.Tensor:
+    """The condition pairs the extra segments are drawn from (LatentSegments.condition_rows); a cache without the
+    rescaled goals the config asks for is refused with what to run."""
+    try:
+        return data.condition_rows(tuple(goal_steps), horizon)
+    except ValueError as error:
+        raise InputError(f"condition_goal_steps {list(goal_steps)}", str(error)) from None
+
+
 def draw_action_timesteps(
     config: TrainConfig, num_timesteps: int, size: int, generator: torch.Generator
 ) -> torch.Tensor | None:
@@ -435,7 +444,8 @@ def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | Non
         saved = json.loads((folder / CONFIG_FILE).read_text())
     except (OSError, ValueError):
         return None
-    saved = {**asdict(TrainConfig()), **saved}  # switches added since it was saved were at their defaults
+    # switches added since it was saved were at their defaults (through JSON, as saved: tuples become lists)
+    saved = {**json.loads(json.dumps(asdict(TrainConfig()))), **saved}
     if _comparable(saved) != _comparable(json.loads(json.dumps(asdict(config)))):
         return None
     # weights_only: the state holds tensors and numbers only, and nothing else may be unpickled.
@@ -525,6 +535,11 @@ def train(
         config = dataclasses.replace(
             config, steps=max(config.steps, budget.calibration_steps + 1, config.warmup_steps + 1)
         )
+    condition_pool = (
+        condition_rows(data, config.condition_goal_steps, model.config.horizon)
+        if (config.condition_loss_weight or config.action_regression_weight) and config.condition_batch_size
+        else None
+    )
     loop_began = time.perf_counter()
     step = start
     while step < config.steps:
@@ -532,13 +547,15 @@ def train(
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
         batch = data.batch(batch_rows(lengths, config, step, rank, world), device)
-        if (config.condition_loss_weight or config.action_regression_weight) and config.condition_batch_size:
-            extra_rows = torch.randint(
-                len(data),
-                (config.condition_batch_size // world,),
-                generator=step_generator(config.seed + 1, step, rank),
-            )
-            batch["condition_batch"] = data.ends(extra_rows, device, steps=model.config.horizon)
+        if condition_pool is not None:
+            extra_rows = condition_pool[
+                torch.randint(
+                    len(condition_pool),
+                    (config.condition_batch_size // world,),
+                    generator=step_generator(config.seed + 1, step, rank),
+                )
+            ]
+            batch["condition_batch"] = data.condition_ends(extra_rows, device, model.config.horizon)
         forward = _Forward(wrapped, model) if distributed else model
         losses = compute_losses(forward, scheduler, batch, config, step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)

@@ -28,7 +28,7 @@ from swam_pipeline.proto.swam import episode_pb2 as swam_dot_episode__pb2
 from swam_pipeline.proto.swam import tensor_pb2 as swam_dot_tensor__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x12swam/latents.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\x1a\x11swam/action.proto\x1a\x12swam/episode.proto\x1a\x11swam/tensor.proto\"\x94\x01\n\x0bLatentFrame\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x0f\n\x07\x65pisode\x18\x02 \x01(\t\x12\r\n\x05index\x18\x03 \x01(\r\x12\x19\n\x03rgb\x18\x04 \x01(\x0b\x32\x0c.swam.Tensor\x12\x1b\n\x05\x64\x65pth\x18\x05 \x01(\x0b\x32\x0c.swam.Tensor\"\x9f\x02\n\rLatentSegment\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x1e\n\x07segment\x18\x02 \x01(\x0b\x32\r.swam.Segment\x12%\n\x07\x61\x63tions\x18\x03 \x01(\x0b\x32\x14.swam.ActionSequence\x12$\n\rgoal_position\x18\x04 \x01(\x0b\x32\r.swam.Vector2\x12\x1e\n\x08rgb_clip\x18\x05 \x01(\x0b\x32\x0c.swam.Tensor\x12 \n\ndepth_clip\x18\x06 \x01(\x0b\x32\x0c.swam.Tensor\x12\x30\n\x0c\x66rame_stamps\x18\x07 \x03(\x0b\x32\x1a.google.protobuf.Timestampb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x12swam/latents.proto\x12\x04swam\x1a\x1fgoogle/protobuf/timestamp.proto\x1a\x11swam/action.proto\x1a\x12swam/episode.proto\x1a\x11swam/tensor.proto\"\x94\x01\n\x0bLatentFrame\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x0f\n\x07\x65pisode\x18\x02 \x01(\t\x12\r\n\x05index\x18\x03 \x01(\r\x12\x19\n\x03rgb\x18\x04 \x01(\x0b\x32\x0c.swam.Tensor\x12\x1b\n\x05\x64\x65pth\x18\x05 \x01(\x0b\x32\x0c.swam.Tensor\"\xcb\x02\n\rLatentSegment\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x1e\n\x07segment\x18\x02 \x01(\x0b\x32\r.swam.Segment\x12%\n\x07\x61\x63tions\x18\x03 \x01(\x0b\x32\x14.swam.ActionSequence\x12$\n\rgoal_position\x18\x04 \x01(\x0b\x32\r.swam.Vector2\x12\x1e\n\x08rgb_clip\x18\x05 \x01(\x0b\x32\x0c.swam.Tensor\x12 \n\ndepth_clip\x18\x06 \x01(\x0b\x32\x0c.swam.Tensor\x12\x30\n\x0c\x66rame_stamps\x18\x07 \x03(\x0b\x32\x1a.google.protobuf.Timestamp\x12*\n\x0erescaled_goals\x18\x08 \x03(\x0b\x32\x12.swam.RescaledGoal\"t\n\x0cRescaledGoal\x12\r\n\x05steps\x18\x01 \x01(\r\x12.\n\ngoal_stamp\x18\x02 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12%\n\x07\x61\x63tions\x18\x03 \x01(\x0b\x32\x14.swam.ActionSequenceb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -38,5 +38,7 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_LATENTFRAME']._serialized_start=120
   _globals['_LATENTFRAME']._serialized_end=268
   _globals['_LATENTSEGMENT']._serialized_start=271
-  _globals['_LATENTSEGMENT']._serialized_end=558
+  _globals['_LATENTSEGMENT']._serialized_end=602
+  _globals['_RESCALEDGOAL']._serialized_start=604
+  _globals['_RESCALEDGOAL']._serialized_end=720
 # @@protoc_insertion_point(module_scope)

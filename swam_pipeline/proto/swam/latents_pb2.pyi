@@ -27,7 +27,7 @@ class LatentFrame(_message.Message):
     def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., episode: _Optional[str] = ..., index: _Optional[int] = ..., rgb: _Optional[_Union[_tensor_pb2.Tensor, _Mapping]] = ..., depth: _Optional[_Union[_tensor_pb2.Tensor, _Mapping]] = ...) -> None: ...
 
 class LatentSegment(_message.Message):
-    __slots__ = ("timestamp", "segment", "actions", "goal_position", "rgb_clip", "depth_clip", "frame_stamps")
+    __slots__ = ("timestamp", "segment", "actions", "goal_position", "rgb_clip", "depth_clip", "frame_stamps", "rescaled_goals")
     TIMESTAMP_FIELD_NUMBER: _ClassVar[int]
     SEGMENT_FIELD_NUMBER: _ClassVar[int]
     ACTIONS_FIELD_NUMBER: _ClassVar[int]
@@ -35,6 +35,7 @@ class LatentSegment(_message.Message):
     RGB_CLIP_FIELD_NUMBER: _ClassVar[int]
     DEPTH_CLIP_FIELD_NUMBER: _ClassVar[int]
     FRAME_STAMPS_FIELD_NUMBER: _ClassVar[int]
+    RESCALED_GOALS_FIELD_NUMBER: _ClassVar[int]
     timestamp: _timestamp_pb2.Timestamp
     segment: _episode_pb2.Segment
     actions: _action_pb2.ActionSequence
@@ -42,4 +43,15 @@ class LatentSegment(_message.Message):
     rgb_clip: _tensor_pb2.Tensor
     depth_clip: _tensor_pb2.Tensor
     frame_stamps: _containers.RepeatedCompositeFieldContainer[_timestamp_pb2.Timestamp]
-    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., segment: _Optional[_Union[_episode_pb2.Segment, _Mapping]] = ..., actions: _Optional[_Union[_action_pb2.ActionSequence, _Mapping]] = ..., goal_position: _Optional[_Union[_action_pb2.Vector2, _Mapping]] = ..., rgb_clip: _Optional[_Union[_tensor_pb2.Tensor, _Mapping]] = ..., depth_clip: _Optional[_Union[_tensor_pb2.Tensor, _Mapping]] = ..., frame_stamps: _Optional[_Iterable[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]]] = ...) -> None: ...
+    rescaled_goals: _containers.RepeatedCompositeFieldContainer[RescaledGoal]
+    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., segment: _Optional[_Union[_episode_pb2.Segment, _Mapping]] = ..., actions: _Optional[_Union[_action_pb2.ActionSequence, _Mapping]] = ..., goal_position: _Optional[_Union[_action_pb2.Vector2, _Mapping]] = ..., rgb_clip: _Optional[_Union[_tensor_pb2.Tensor, _Mapping]] = ..., depth_clip: _Optional[_Union[_tensor_pb2.Tensor, _Mapping]] = ..., frame_stamps: _Optional[_Iterable[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]]] = ..., rescaled_goals: _Optional[_Iterable[_Union[RescaledGoal, _Mapping]]] = ...) -> None: ...
+
+class RescaledGoal(_message.Message):
+    __slots__ = ("steps", "goal_stamp", "actions")
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    GOAL_STAMP_FIELD_NUMBER: _ClassVar[int]
+    ACTIONS_FIELD_NUMBER: _ClassVar[int]
+    steps: int
+    goal_stamp: _timestamp_pb2.Timestamp
+    actions: _action_pb2.ActionSequence
+    def __init__(self, steps: _Optional[int] = ..., goal_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., actions: _Optional[_Union[_action_pb2.ActionSequence, _Mapping]] = ...) -> None: ...
