@@ -209,9 +209,33 @@ def check_headline(readme: str, scores: dict) -> list[str]:
         expected = method.get("vs_swam") or "—"
         if verdict.strip() != expected:
             problems.append(f"README headline: {name} 'SWAM is' {verdict.strip()!r}, scores.json says {expected!r}")
+        problems += _unbacked_verdict(name, verdict.strip(), method.get("vs_swam_interval"))
     if seen == 0:
         problems.append("README: no headline table rows found")
     return problems
+
+
+def _unbacked_verdict(name: str, verdict: str, interval: dict | None) -> list[str]:
+    """A better or worse with no paired interval that excludes zero on its side (other's ATE - SWAM's)."""
+    if verdict not in ("better", "worse"):
+        return []
+    low, high = (interval or {}).get("interval") or (0.0, 0.0)
+    if (verdict == "better" and low > 0) or (verdict == "worse" and high < 0):
+        return []
+    return [f"README headline: {name} 'SWAM is {verdict}' without a paired 95 % interval on that side of zero"]
+
+
+# Comparative claims in prose; a line that makes one must carry its paired interval.
+CLAIM = re.compile(r"\b(beats?|better than|worse than|outperforms?)\b", re.IGNORECASE)
+
+
+def check_claims(readme: str) -> list[str]:
+    """README lines claiming one method beats another without a paired 95 % interval on the line."""
+    return [
+        f"README: a claim without its paired 95 % interval: {line.strip()[:100]!r}"
+        for line in readme.splitlines()
+        if CLAIM.search(line) and "95 %" not in line and not line.lstrip().startswith("|")
+    ]
 
 
 def check_closed_loop(readme: str, navigate: dict) -> list[str]:
@@ -232,7 +256,9 @@ def check_closed_loop(readme: str, navigate: dict) -> list[str]:
 
 
 def snapshot(run_dir: pathlib.Path) -> None:
-    """The run's summaries, without the per-query and per-episode lists, as docs/results/{scores,navigate}.json."""
+    """The run's summaries as docs/results/{scores,navigate}.json: the per-query results compact (every method,
+    training run and sampling seed: ATE, RPE, final distance; swam_pipeline.comparison.compact_per_query), without
+    the predicted paths and the per-episode lists."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     scores = json.loads((run_dir / "scores.json").read_text())
     kept = {
@@ -240,6 +266,9 @@ def snapshot(run_dir: pathlib.Path) -> None:
         for key in ("format", "methods", "frame_floors", "run", "diagnostics", "val", "zero_shot")
         if key in scores
     }
+    from swam_pipeline.comparison import compact_per_query
+
+    kept["per_query"] = compact_per_query(scores["per_query"])
     (RESULTS / "scores.json").write_text(json.dumps(kept, indent=1) + "\n")
     if (run_dir / "navigate.json").is_file():
         navigate = json.loads((run_dir / "navigate.json").read_text())
@@ -258,6 +287,7 @@ def check() -> list[str]:
     readme = (ROOT / "README.md").read_text()
     if "docs/results/scores.json" not in readme:
         problems.append("README: the headline table does not cite docs/results/scores.json")
+    problems += check_claims(readme)
     if (RESULTS / "scores.json").is_file():
         problems += check_headline(readme, json.loads((RESULTS / "scores.json").read_text()))
     else:

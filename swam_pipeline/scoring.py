@@ -4,9 +4,11 @@ scores.json:
     methods.<name>: ate, rpe, success@1.0, success@0.5, success@0.25, psnr, ssim, lpips, depth_psnr, depth_ssim,
                     depth_lpips, goal_psnr, time_s, time_breakdown {part: seconds}, queries, seeds, training_runs,
                     ate_runs (the ATE of each training run), ate_std and rpe_std (over training runs when there are
-                    several, else over sampling seeds; `spread` says which), ate_seed_std, and vs_swam (better / worse
-                    / tie: a gap beyond the two methods' combined training-run std, or "not ranked" without training-
-                    run spread; null for the oracles), headroom_share ((mean path - method) / (mean path -
+                    several, else over sampling seeds; `spread` says which), ate_seed_std, vs_swam_interval (the
+                    method's ATE minus SWAM's with its paired 95 % bootstrap interval over trajectories and training
+                    runs, swam_pipeline.comparison) and vs_swam (better / worse where that interval excludes zero,
+                    else tie; "not ranked" without training-run spread; null for the oracles), headroom_share
+                    ((mean path - method) / (mean path -
                     oracle_goal_pose) in ATE). The oracle_* methods plan from the true goal pose or distance
                     (swam_pipeline.baselines.oracle): a robot has neither. Each metric is the mean over training runs
                     of the mean over sampling seeds of the mean over queries; null where a method does not predict
@@ -16,7 +18,8 @@ scores.json:
     frame_floors: {copy_start, start_goal_blend}: the trivial predictors' PSNR/SSIM on frames 1-7 diagnostics.<joint
     model>: {queries, goal_replaced, start_goal_swapped, x0_ate: {t=T, mid, end}, vgar_frames_ate: {predicted, blend,
     true}} (swam_pipeline.diagnostics)
-    per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, time_s}] (8 waypoints, waypoint units) zero_shot
+    per_query: [{id, method, run, seed, pred_xy, gt_xy, ate, rpe, final_distance, time_s}] (8 waypoints, waypoint
+                    units); every method covers every query of the table in every training run and seed. zero_shot
     (when the run has one): {dataset, queries, methods.<name>: {ate, rpe, success@..., seeds}}, the run's
                     models scored on an unseen scene style without retraining
     success_curves.<name>: {tau: [...], rate: [...]}
@@ -35,6 +38,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swam_pipeline.baselines.oracle import HEADROOM_ORACLE, ORACLES, headroom_share
+from swam_pipeline.comparison import ate_table, compact_per_query, paired_interval
+from swam_pipeline.comparison import verdict as paired_verdict
+from swam_pipeline.errors import InputError
 from swam_pipeline.metrics import SUCCESS_THRESHOLDS, ate, final_distance, rpe, success_curve, success_rate
 
 SCORES_FORMAT = 2
@@ -173,10 +179,39 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
                     parts.setdefault(part, []).append(seconds)
         summary["time_breakdown"] = {part: float(np.mean(values)) for part, values in parts.items()}
         methods[method] = summary
-    if "swam" in methods:
-        for name, m in methods.items():
-            m["vs_swam"] = None if name == "swam" or name in ORACLES else compare(methods["swam"], m)
+    add_comparisons(methods, scores)
     return add_headroom(methods)
+
+
+def check_coverage(rows) -> None:
+    """Every method plans every query of the table in each of its training runs and sampling seeds (rows: QueryScore
+    or per-query dicts); InputError naming the first gap."""
+    get = lambda row, key: row[key] if isinstance(row, dict) else getattr(row, key)  # noqa: E731
+    ids = {get(row, "id") for row in rows}
+    planned: dict[tuple, set] = {}
+    for row in rows:
+        planned.setdefault((get(row, "method"), str(get(row, "run")), get(row, "seed")), set()).add(get(row, "id"))
+    for (method, run, seed), covered in planned.items():
+        if covered != ids:
+            missing = sorted(ids - covered)
+            raise InputError(
+                f"the plans of {method} (training run {run}, sampling seed {seed})",
+                f"no plan for {len(missing)} of the table's {len(ids)} queries, {missing[0]} first",
+            )
+
+
+def add_comparisons(methods: dict[str, dict], rows) -> dict[str, dict]:
+    """Each method's vs_swam_interval (paired_interval of its per-query ATE against SWAM's) and vs_swam verdict."""
+    if "swam" not in methods:
+        return methods
+    reference = ate_table(rows, "swam")
+    for name, m in methods.items():
+        if name == "swam" or name in ORACLES:
+            m["vs_swam"], m["vs_swam_interval"] = None, None
+            continue
+        m["vs_swam_interval"] = interval = paired_interval(reference, ate_table(rows, name))
+        m["vs_swam"] = paired_verdict(interval, has_training_spread(methods["swam"]) and has_training_spread(m))
+    return methods
 
 
 def add_headroom(methods: dict[str, dict]) -> dict[str, dict]:
@@ -186,6 +221,22 @@ def add_headroom(methods: dict[str, dict]) -> dict[str, dict]:
     for m in methods.values():
         m["headroom_share"] = headroom_share(m.get("ate"), floor, oracle)
     return methods
+
+
+def _verdict_cell(m: dict) -> str:
+    interval = m.get("vs_swam_interval")
+    if not m.get("vs_swam") or not interval:
+        return m.get("vs_swam") or "—"
+    low, high = interval["interval"]
+    return f"{m['vs_swam']} ({interval['difference']:+.2f} [{low:+.2f}, {high:+.2f}])"
+
+
+def _interval_text(m: dict) -> str:
+    interval = m.get("vs_swam_interval")
+    if not interval:
+        return ""
+    low, high = interval["interval"]
+    return f"; its ATE minus SWAM's {interval['difference']:+.3f}, 95 % interval [{low:+.3f}, {high:+.3f}]"
 
 
 def _share_cell(m: dict) -> str:
@@ -201,17 +252,8 @@ def has_training_spread(m: dict) -> bool:
     return m["spread"] != "sampling seeds"
 
 
-def compare(swam: dict, other: dict) -> str:
-    """SWAM against another method: better / worse where the ATE gap exceeds the two methods' combined training-run std
-    (sqrt(s1^2 + s2^2)), tie within it; not ranked where either lacks training runs to measure a spread."""
-    if not (has_training_spread(swam) and has_training_spread(other)):
-        return "not ranked (one training run)"
-    combined = math.hypot(swam["ate_std"], other["ate_std"])
-    gap = other["ate"] - swam["ate"]
-    return "better" if gap > combined else "worse" if -gap > combined else "tie"
-
-
 def scores_document(scores: list[QueryScore], run_info: dict, frame_floors: dict | None = None) -> dict:
+    check_coverage(scores)
     curves = {}
     for method in dict.fromkeys(s.method for s in scores):
         taus, rates = success_curve([s.final_distance for s in scores if s.method == method])
@@ -230,6 +272,7 @@ def scores_document(scores: list[QueryScore], run_info: dict, frame_floors: dict
                 "gt_xy": np.round(s.gt_xy, 6).tolist(),
                 "ate": s.ate,
                 "rpe": s.rpe,
+                "final_distance": s.final_distance,
                 "time_s": s.time_s,
             }
             for s in scores
@@ -307,9 +350,11 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         "within tau of the goal. ± is the std over training runs where the method was trained several times (`make "
         "seeds`), otherwise over "
         "sampling seeds of one trained model (which says nothing of how another training run would score). SWAM is: "
-        "SWAM's standing against the method, better or worse only "
-        "where the ATE gap exceeds the two methods' combined training-run std, else a tie. Rows marked oracle "
-        "plan from the query's true goal pose (oracle_goal_pose: "
+        "SWAM's standing against the method, better or worse only where the 95 % interval of the paired difference "
+        "in ATE excludes zero (a bootstrap that resamples the test trajectories, each with all its queries, and each "
+        "method's training runs: swam_pipeline.comparison), else a tie; not ranked without several training runs. "
+        "Beside it the method's ATE minus SWAM's and that interval. Rows marked oracle plan from the query's true "
+        "goal pose (oracle_goal_pose: "
         f"{ORACLES['oracle_goal_pose']}) or distance travelled (oracle_distance: {ORACLES['oracle_distance']}), "
         "which no robot has: they show the headroom. Share of the headroom: (mean path's ATE - the method's) / (mean "
         "path's - oracle_goal_pose's); 0 % is the mean path, 100 % the oracle.",
@@ -332,7 +377,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
             f"{_fmt(m['success@1.0'])} | "
             f"{_fmt(m['success@0.5'])} | "
             f"{_fmt(m['success@0.25'])} | {_fmt(m['time_s'], 3)} | {_training_cell(training.get(_trained_as(name)))} "
-            f"| {m.get('vs_swam') or '—'} | {paper_cells} |"
+            f"| {_verdict_cell(m)} | {paper_cells} |"
         )
     timed = {name: m for name, m in methods.items() if m.get("time_breakdown")}
     if timed:
@@ -476,14 +521,30 @@ def summary_over_runs(
             ates = [m["ate"] for m in scored.values()]
             summary |= {"training_runs": list(scored), "ate_runs": ates, "ate_std": _std(ates, 1)}
         methods[name] = summary
+    rows = [{**row, "run": label} for label, run in runs.items() for row in run.get("per_query", [])]
     for name, variant in (variants or {}).items():
         if name in variant["methods"] and name not in methods:
             methods[name] = {key: variant["methods"][name].get(key) for key in keys}
+            rows += [{**row, "run": "0"} for row in variant.get("per_query", []) if row["method"] == name]
+    for name, summary in methods.items():
+        summary["spread"] = (
+            "training runs"
+            if len(summary.get("training_runs", [])) > 1
+            else "none (deterministic)"
+            if name in DETERMINISTIC
+            else "sampling seeds"
+        )
+    add_comparisons(methods, rows)
+    floor = ate_table(rows, "mean_path")
+    for name, summary in methods.items():
+        learned = name != "mean_path" and name not in ORACLES
+        summary["vs_mean_path_interval"] = paired_interval(floor, ate_table(rows, name)) if learned and floor else None
     add_headroom(methods)
     return {
         "dataset": "+".join(styles) if styles else document["run"].get("dataset"),
         "queries": document["run"].get("queries"),
         "methods": methods,
+        "per_query": compact_per_query(rows),
     }
 
 
@@ -546,7 +607,7 @@ def _beside_test_lines(
         intro + (f" ± is the std over {runs} training runs, each scored there." if runs > 1 else ""),
         "",
         f"| method | {seen_label} | ATE {where} | share of the headroom {where} | RPE {where} | success@1.0 {where} | "
-        f"{where} ATE - mean path's | seeds |",
+        f"{where} ATE - mean path's [paired 95 % interval] | seeds |",
         "|---|---|---|---|---|---|---|---|",
     ]
 
@@ -556,6 +617,9 @@ def _beside_test_lines(
 
     for name, m in sorted(other.items(), key=lambda item: item[1]["ate"]):
         gap = "—" if name == "mean_path" or floor is None else f"{m['ate'] - floor:+.2f}"
+        if m.get("vs_mean_path_interval"):
+            low, high = m["vs_mean_path_interval"]["interval"]
+            gap += f" [{low:+.2f}, {high:+.2f}]"
         seen = methods.get(name)
         several = len(m.get("training_runs", [])) > 1
         in_distribution = with_spread((seen or {}).get("ate"), seen) if several else _fmt(first_run_ate(seen))
@@ -564,28 +628,26 @@ def _beside_test_lines(
             f"{_fmt(m['rpe'])} | {_fmt(m['success@1.0'])} | {gap} | {len(m['seeds'])} |"
         )
     if floor is not None:
-        below = sorted(
-            name for name, m in other.items() if name != "mean_path" and name not in ORACLES and m["ate"] < floor
+        intervals = {
+            name: m["vs_mean_path_interval"]
+            for name, m in other.items()
+            if name != "mean_path" and name not in ORACLES and m.get("vs_mean_path_interval")
+        }
+        below = sorted(name for name, v in intervals.items() if v["interval"][1] < 0)
+        above = sorted(name for name, v in intervals.items() if v["interval"][0] > 0)
+        standing = (
+            f"below the mean path's {where} ATE ({floor:.2f}): {', '.join(below) or 'none'}; above it: "
+            f"{', '.join(above) or 'none'}; every other learned method ties with it"
         )
-        beyond = [
-            name
-            for name in below
-            if other[name].get("ate_std") and floor - other[name]["ate"] > other[name]["ate_std"]
-        ]
-        if not below:
-            verdict = f"No learned method is below the mean path's {where} ATE ({floor:.2f})."
-        elif runs > 1:
-            verdict = (
-                f"Below the mean path's {where} ATE ({floor:.2f}): {', '.join(below)}; by more than their spread "
-                f"over training runs: {', '.join(beyond) or 'none'}."
-            )
+        if runs > 1:
+            verdict = f"By a paired 95 % interval over {where} trajectories and {runs} training runs, {standing}."
+            caveat = f"{scope.capitalize()}."
         else:
-            verdict = f"Below the mean path's {where} ATE ({floor:.2f}): {', '.join(below)}."
-        caveat = (
-            f"{scope.capitalize()}: a gap within a method's spread over training runs is a tie."
-            if runs > 1
-            else f"One training run and {scope}: differences under a training seed's spread are ties."
-        )
+            verdict = (
+                f"One training run: no method is ranked against the mean path. By a paired 95 % interval over "
+                f"{where} trajectories alone (blind to how another training run would score), {standing}."
+            )
+            caveat = f"{scope.capitalize()}."
         lines += ["", f"{verdict} {caveat}"]
     return lines
 
@@ -736,8 +798,8 @@ def targets_lines(methods: dict) -> list[str]:
     if others:
         best_name, best = min(others.items(), key=lambda item: item[1]["ate"])
         lines.append(
-            f"- SWAM against the best baseline, {best_name}: {best.get('vs_swam') or compare(swam, best)} "
-            f"(SWAM {_ate_cell(swam)}, {best_name} {_ate_cell(best)})."
+            f"- SWAM against the best baseline, {best_name}: {best.get('vs_swam')} "
+            f"(SWAM {_ate_cell(swam)}, {best_name} {_ate_cell(best)}{_interval_text(best)})."
         )
         wording = {
             "better": "SWAM better than",

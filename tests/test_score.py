@@ -13,6 +13,7 @@ from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy, load_planning_set
 from swam_pipeline.baselines.oracle import ORACLES, path_length
+from swam_pipeline.comparison import ate_table, compact_per_query, expand_per_query, paired_interval
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.metrics import ate, rpe
 from swam_pipeline.sampling import query_seed
@@ -38,6 +39,7 @@ METHOD_KEYS = {
     "ate_std",
     "spread",
     "vs_swam",
+    "vs_swam_interval",
     "headroom_share",
 }
 # Plans of one micro run: swam x 2 sampling seeds, mean_path, gnm, nomad x 3, nwm_nomad_x2..x16 x 3, nwm_cem x 1, on 3
@@ -72,10 +74,21 @@ def test_scores_json_keeps_its_contract(scored):
     assert (
         methods["swam"]["spread"] == "sampling seeds" and methods["gnm"]["vs_swam"] == "not ranked (one training run)"
     )
+    # ... but the paired interval over the queries is there, and it is the one the per-query rows give
+    interval = methods["gnm"]["vs_swam_interval"]
     rows = document["per_query"]
+    again = paired_interval(ate_table(rows, "swam"), ate_table(rows, "gnm"))
+    assert interval == again and interval["queries"] == 3 and interval["training_runs"] == [1, 1]
+    compact = compact_per_query(rows)
+    assert len(expand_per_query(compact)) == len(rows)
+    assert paired_interval(ate_table(expand_per_query(compact), "swam"), ate_table(expand_per_query(compact), "gnm"))[
+        "difference"
+    ] == pytest.approx(interval["difference"], abs=1e-3)
     assert len(rows) == PLANS + len(ORACLES) * 3
     for row in rows:
-        assert {"id", "method", "run", "seed", "pred_xy", "gt_xy", "ate", "rpe", "time_s"} <= set(row)
+        assert {"id", "method", "run", "seed", "pred_xy", "gt_xy", "ate", "rpe", "final_distance", "time_s"} <= set(
+            row
+        )
         assert np.shape(row["pred_xy"]) == (8, 2) == np.shape(row["gt_xy"])
         assert row["ate"] == pytest.approx(ate(np.array(row["pred_xy"]), np.array(row["gt_xy"])), abs=1e-5)
         assert row["rpe"] == pytest.approx(rpe(np.array(row["pred_xy"]), np.array(row["gt_xy"])), abs=1e-5)
