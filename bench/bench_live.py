@@ -1,13 +1,16 @@
 """Live planning over zenoh: end-to-end latency, sustained plans per second, frames dropped.
 
-    python bench/bench_live.py [--ckpt runs/synthetic/ckpt] [--decoded runs/synthetic/01_decoded.mcap] [--seconds 20]
-    python bench/bench_live.py --ckpt runs/synthetic/ckpt_distilled      # a `swam distill` student
+    python bench/bench_live.py [--ckpt runs/synthetic_mix/ckpt] [--decoded runs/synthetic_mix/01_decoded.mcap]
+        [--spacing M] [--seconds 20]
+    python bench/bench_live.py --ckpt runs/synthetic_mix/ckpt_distilled      # a `swam distill` student
 
 Starts `swam live` in its own process on loopback, replays camera frames (with their goal and
 depth) at 4, 10 and 30 Hz from this process, and times each plan from the moment its camera
 frame was published to the moment the plan arrived back. Without a trained checkpoint it builds
 the tiny preset untrained (planning time does not depend on the weights) and renders the micro
-world; `--steps N` samples in N steps (what a distilled student costs). Targets (tiny, 2 cores): at
+world. A checkpoint trained on a mix of waypoint spacings (the default run's) plans at `--spacing`, by
+default the first it was trained on (the outdoor style's, whose frames the replay starts with); `--steps N` samples
+in N steps (what a distilled student costs). Targets (tiny, 2 cores): at
 least 2 plans/s sustained; a student: at least 10 plans/s with p90 latency under 0.15 s at 10 Hz.
 """
 
@@ -99,14 +102,36 @@ def measure(session, reader, hz: float, seconds: float, received: list, sent_at:
     }
 
 
-def main() -> None:
+# The default run of `make pipeline` (DATA=synthetic, its mix of styles).
+DEFAULT_RUN = ROOT / "runs" / "synthetic_mix"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--ckpt", type=pathlib.Path, default=ROOT / "runs/synthetic/ckpt")
-    parser.add_argument("--decoded", type=pathlib.Path, default=ROOT / "runs/synthetic/01_decoded.mcap")
+    parser.add_argument("--ckpt", type=pathlib.Path, default=DEFAULT_RUN / "ckpt")
+    parser.add_argument("--decoded", type=pathlib.Path, default=DEFAULT_RUN / "01_decoded.mcap")
+    parser.add_argument("--spacing", type=float, help="metres per waypoint unit (default: the checkpoint's first)")
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds of input at each rate")
     parser.add_argument("--rates", type=float, nargs="+", default=[4.0, 10.0, 30.0])
     parser.add_argument("--steps", type=int, help="sampling steps of swam live (default: the checkpoint's)")
-    args = parser.parse_args()
+    return parser.parse_args(argv)
+
+
+def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
+    """`swam live`'s options beyond --ckpt and --listen: a mix's checkpoint needs the spacing it plans at."""
+    from swam_pipeline.planner import trained_spacings
+
+    spacings = trained_spacings(ckpt)
+    spacing = args.spacing if args.spacing is not None else (spacings[0] if len(spacings) > 1 else None)
+    return [
+        "--no-record",
+        *(["--spacing", f"{spacing:g}"] if spacing is not None else []),
+        *(["--steps", str(args.steps)] if args.steps else []),
+    ]
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     scratch = tempfile.TemporaryDirectory()
     ckpt = (
         args.ckpt
@@ -114,7 +139,8 @@ def main() -> None:
         else untrained_checkpoint(pathlib.Path(scratch.name) / "ckpt")
     )
     decoded = args.decoded if args.decoded.is_file() else micro_world_decoded(pathlib.Path(scratch.name))
-    print(f"checkpoint {ckpt}{' (untrained tiny preset)' if ckpt != args.ckpt else ''}; frames from {decoded}")
+    untrained = " (untrained tiny preset)" if ckpt != args.ckpt else ""
+    print(f"checkpoint {ckpt}{untrained}; frames from {decoded}; swam live {' '.join(live_arguments(args, ckpt))}")
 
     endpoint = free_endpoint()
     bridge = subprocess.Popen(
@@ -127,8 +153,7 @@ def main() -> None:
             str(ckpt),
             "--listen",
             endpoint,
-            "--no-record",
-            *(["--steps", str(args.steps)] if args.steps else []),
+            *live_arguments(args, ckpt),
         ],
         cwd=ROOT,
         stderr=subprocess.PIPE,

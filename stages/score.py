@@ -68,7 +68,7 @@ from swam_pipeline.lpips import ALEXNET_FILE, LINEAR_FILE, load_lpips
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
 from swam_pipeline.metrics import SUCCESS_THRESHOLDS, psnr, ssim
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import Planner
+from swam_pipeline.planner import PLANNER_FILE, Planner
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
 from swam_pipeline.scoring import (
     QueryScore,
@@ -79,6 +79,7 @@ from swam_pipeline.scoring import (
     report_markdown,
     scores_document,
     summary_over_runs,
+    val_choices,
 )
 from swam_pipeline.tensors import from_tensor
 
@@ -839,6 +840,11 @@ def _run_info(
         if seeds_runs
         else "one training run (seed 0): `make seeds` adds two"
     )
+    planners = {"0": _read_json(checkpoint / PLANNER_FILE)} | {
+        folder.name: _read_json(folder / CHECKPOINT / PLANNER_FILE)
+        for folder in sorted(p for p in (run_dir / SEEDS).glob("*") if p.is_dir())
+    }
+    info["choices"] = val_choices(planners, training, train_config)
     info["depth"] = _depth_info(run_dir, decoded, episodes, query_split)
     if "planner" in nwm:
         info["world_model_planners"] = nwm["planner"]

@@ -448,10 +448,11 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += zero_shot_lines(document.get("zero_shot"), methods)
     lines += horizon_lines(document.get("horizons"))
     lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
+    lines += choices_lines(run.get("choices"))
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
     for key, value in run.items():
-        if key not in ("lpips_note", "splits", "depth"):
+        if key not in ("lpips_note", "splits", "depth", "choices"):
             lines.append(f"- {key}: {json.dumps(value) if isinstance(value, dict) else value}")
     others = {
         caption: path
@@ -461,6 +462,93 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     if others:
         lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in others.items()]
     return "\n".join(lines) + "\n"
+
+
+def val_choices(
+    planners: dict[str, dict | None], training: dict[str, dict], swam_config: dict | None = None
+) -> list[dict]:
+    """run.choices of scores.json: every setting a rule chose on the val queries, for each training run, with the
+    val figures it chose by, and the settings that are fixed (chosen earlier on val by a bench, or not chosen).
+    `planners`: training run -> its SWAM checkpoint's planner.json; `training`: run.training; `swam_config`: the
+    checkpoint's train_config.json."""
+    choices = []
+    for run, planner in planners.items():
+        choice = (planner or {}).get("action_source_choice")
+        if choice:
+            choices.append(
+                {
+                    "what": "SWAM's action source",
+                    "run": run,
+                    "rule": "the lower val ATE, `swam train` after training",
+                    "chosen": planner.get("sampling", {}).get("action_source"),
+                    "val": {"ate": choice["val_ate"], "queries": choice["val_queries"]},
+                }
+            )
+    nomad = training.get("nomad") or {}
+    if nomad.get("temperature_val_ate"):
+        choices.append(
+            {
+                "what": "NoMaD's sampling temperature",
+                "run": "0",
+                "rule": "the lowest val ATE, `swam baselines`",
+                "chosen": nomad.get("temperature"),
+                "val": {"ate": nomad["temperature_val_ate"]},
+            }
+        )
+    for name in ("gnm", "nomad", "condition_encoder_only"):
+        trained = training.get(name) or {}
+        if trained.get("kept_step") is not None:
+            choices.append(
+                {
+                    "what": f"{name}'s weights",
+                    "run": "0",
+                    "rule": "those of the lowest val loss, measured along training",
+                    "chosen": f"step {trained['kept_step']} of {trained.get('steps')}",
+                    "val": {"loss": trained.get("best_val_loss")},
+                }
+            )
+    choices += [
+        {
+            "what": "training goals at several distances (GOAL_STEPS)",
+            "run": "0",
+            "rule": "the lower val ATE without and with them, one training run each (bench/bench_goal_reading.py, "
+            "`swam train --goal-steps`; the figures: docs/results.md)",
+            "chosen": {
+                "gnm": (training.get("gnm") or {}).get("goal_steps"),
+                "nomad": (training.get("nomad") or {}).get("goal_steps"),
+                "swam": (swam_config or {}).get("condition_goal_steps"),
+            },
+            "val": None,
+        },
+        {
+            "what": "NWM+NoMaD's candidate temperature",
+            "run": "0",
+            "rule": "not chosen: 1.0, NoMaD's own sampling (at NoMaD's val-chosen 0 its 16 candidates coincide)",
+            "chosen": 1.0,
+            "val": None,
+        },
+    ]
+    return choices
+
+
+def choices_lines(choices: list[dict] | None) -> list[str]:
+    if not choices:
+        return []
+    lines = [
+        "",
+        "## Choices made on val",
+        "",
+        "Every setting below was chosen by a rule that reads the val queries only, before test was scored; the "
+        "figures are the val ones it chose by (`run.choices`).",
+        "",
+        "| what | training run | rule | chosen | val |",
+        "|---|---|---|---|---|",
+    ]
+    for c in choices:
+        val = json.dumps(c["val"]) if c["val"] is not None else "—"
+        chosen = json.dumps(c["chosen"]) if isinstance(c["chosen"], dict) else c["chosen"]
+        lines.append(f"| {c['what']} | {c['run']} | {c['rule']} | {chosen} | {val} |")
+    return lines
 
 
 def _trained_as(method: str) -> str:

@@ -202,3 +202,27 @@ def test_the_goal_reading_probe_finds_a_linear_target_and_nothing_in_noise():
     held_out_targets = np.stack([2 * held_out[:, 0], rng.normal(size=200)], 1)
     linear, noise = ridge_r2(features, targets, held_out, held_out_targets)
     assert linear > 0.99 and -0.1 < noise < 0.05
+
+
+def test_the_live_bench_starts_on_the_default_run_and_passes_a_mix_checkpoint_its_spacing(tmp_path):
+    import json
+    import subprocess
+
+    from stages.cli import build_parser
+
+    bench = _bench("bench_live")
+    run_dir = subprocess.run(
+        ["make", "-s", "-f", str(ROOT / "Makefile"), "--eval", "print-run:\n\t@echo $(RUN_DIR)", "print-run"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    args = bench.parse_args([])
+    assert args.ckpt == ROOT / run_dir / "ckpt" and args.decoded == ROOT / run_dir / "01_decoded.mcap"
+    (tmp_path / "planner.json").write_text(json.dumps({"metric_waypoint_spacings": [0.25, 0.38]}))
+    passed = bench.live_arguments(args, tmp_path)
+    assert passed[passed.index("--spacing") + 1] == "0.25"
+    assert "--spacing" not in bench.live_arguments(args, tmp_path / "single")  # one spacing: the checkpoint's own
+    live = build_parser("live").parse_args(["live", "--ckpt", str(tmp_path), "--listen", "tcp/127.0.0.1:1", *passed])
+    assert live.spacing == 0.25 and live.no_record

@@ -700,3 +700,18 @@ def test_condition_encoder_ablations(scored, tmp_path):
     assert regressor["training_runs"] == ["0", "1"] and regressor["spread"] == "training runs"
     assert regressor["ate_runs"][0] == pytest.approx(alone_ate)
     assert regressor["ate_std"] == pytest.approx(abs(regressor["ate_runs"][1] - alone_ate) / 2**0.5)
+
+
+def test_every_choice_made_on_val_is_listed_with_the_val_figures_it_chose_by(scored):
+    document = json.loads((scored / "scores.json").read_text())
+    choices = {c["what"]: c for c in document["run"]["choices"]}
+    planner = json.loads((scored / "ckpt" / "planner.json").read_text())
+    source = choices["SWAM's action source"]
+    assert source["chosen"] == planner["sampling"]["action_source"]
+    assert source["val"]["ate"] == planner["action_source_choice"]["val_ate"]
+    assert source["chosen"] == min(source["val"]["ate"], key=source["val"]["ate"].get)
+    nomad = choices["NoMaD's sampling temperature"]
+    assert str(nomad["chosen"]) == min(nomad["val"]["ate"], key=nomad["val"]["ate"].get)
+    assert choices["training goals at several distances (GOAL_STEPS)"]["chosen"]["gnm"] == [6, 10]
+    report = (scored / "report.md").read_text()
+    assert "## Choices made on val" in report and "| SWAM's action source | 0 |" in report
