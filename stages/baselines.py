@@ -52,7 +52,6 @@ from stages._common import (
     report,
     up_to_date,
     read_run_file,
-    non_negative_float,
     non_negative_int,
     positive_int,
     step_progress,
@@ -126,9 +125,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--candidate-temperature",
-        type=non_negative_float,
-        default=1.0,
-        help="nomad's temperature for nwm_nomad's candidates (1: NoMaD's own sampling)",
+        default="auto",
+        help="nomad's temperature for nwm_nomad's candidates, or auto: the best of the x16 planner on "
+        "the first val queries (swam_pipeline.baselines.nwm.CANDIDATE_TEMPERATURES)",
     )
     parser.add_argument(
         "--cem-seeds", type=positive_int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)"
@@ -179,7 +178,7 @@ def _training_config(train, args):
     return dataclasses.replace(train, seed=args.seed)
 
 
-def _temperature(text: str) -> float | None:
+def _temperature(text: str, option: str = "--nomad-temperature") -> float | None:
     if text == "auto":
         return None
     try:
@@ -187,7 +186,7 @@ def _temperature(text: str) -> float | None:
     except ValueError:
         value = float("nan")
     if not 0.0 <= value <= 10.0:
-        raise InputError(f"--nomad-temperature {text}", "expected auto or a temperature between 0 and 10")
+        raise InputError(f"{option} {text}", "expected auto or a temperature between 0 and 10")
     return value
 
 
@@ -203,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
     presets = {name: TRAINED[name][0][args.preset] for name in methods if name in TRAINED}
     presets = {name: (kwargs, _training_config(train, args)) for name, (kwargs, train) in presets.items()}
     nomad_temperature = _temperature(args.nomad_temperature)
+    candidate_temperature = _temperature(args.candidate_temperature, "--candidate-temperature")
     config = {
         "methods": methods,
         "preset": args.preset,
@@ -305,7 +305,17 @@ def run(args: argparse.Namespace) -> int:
         planners[REGRESSOR] = _condition_regressor(args, trained_models, queries, presets_name=args.preset)
     if uses_world:
         world_planners, rollouts, world_note = _world_model_planners(
-            args, methods, models.get("nomad"), world, world_model, queries, frames, training, trained_models
+            args,
+            methods,
+            models.get("nomad"),
+            world,
+            world_model,
+            queries,
+            frames,
+            training,
+            trained_models,
+            val,
+            candidate_temperature,
         )
         planners.update(world_planners)
 
@@ -475,8 +485,65 @@ def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> N
         (staging / TRAIN_REPORT).write_text(json.dumps({**trained, "temperature": float(fixed), **choice}, indent=2))
 
 
+def _candidate_temperature(
+    args, nwm, val, trained_models, fixed: float | None, world_size: tuple[int, int]
+) -> tuple[float, str]:
+    """nwm_nomad's candidate temperature and how it was set: given, chosen now on the val queries (and saved with
+    nomad's training report), or the trained run's (--models-from)."""
+    from swam_pipeline.baselines.nwm import CANDIDATE_CHOICE_QUERIES, choose_candidate_temperature
+    from swam_pipeline.imaging import fit_to_size
+
+    if fixed is not None:
+        return fixed, " (given)"
+    if trained_models is not None:
+        trained = json.loads((trained_models / "nomad" / TRAIN_REPORT).read_text())
+        if "candidate_temperature" not in trained:
+            raise InputError(
+                trained_models / "nomad" / TRAIN_REPORT,
+                "no candidate_temperature chosen on val: re-run that run's `swam baselines`, or give "
+                "--candidate-temperature",
+            )
+        return trained["candidate_temperature"], f" (chosen on the val queries of {trained_models.parent})"
+    if val is None or not len(val):
+        raise InputError(
+            args.run_dir / DECODED, "choosing nwm_nomad's candidate temperature needs val queries: give one"
+        )
+
+    def inputs(row):
+        start, goal = val.frames[val.start_rows[row : row + 1]], val.frames[val.goal_rows[row : row + 1]]
+        return start, goal, fit_to_size(start, world_size)[0], fit_to_size(goal, world_size)[0]
+
+    with tqdm(desc="baselines: nwm_nomad's candidate temperature on val", total=1, leave=False) as bar:
+        chosen, scores = choose_candidate_temperature(nwm, inputs, val.waypoints)
+        bar.update()
+    text = ", ".join(f"{t:g}: {v:.3f}" for t, v in scores.items())
+    queries = min(len(val), CANDIDATE_CHOICE_QUERIES)
+    report(NAME, f"nwm_nomad: candidate temperature {chosen:g} chosen on {queries} val queries (x16 ATE {text})")
+    folder = args.run_dir / BASELINE_MODELS / "nomad"
+    trained = json.loads((folder / TRAIN_REPORT).read_text())
+    trained |= {
+        "candidate_temperature": chosen,
+        "candidate_temperature_val_ate": {f"{t:g}": round(v, 4) for t, v in scores.items()},
+        "candidate_temperature_val_queries": queries,
+    }
+    with atomic_folder(folder) as staging:
+        nwm.policy.save_pretrained(staging)
+        (staging / TRAIN_REPORT).write_text(json.dumps(trained, indent=2))
+    return chosen, f" (chosen on {queries} val queries: x16 ATE {text})"
+
+
 def _world_model_planners(
-    args, methods, nomad, world, world_model: pathlib.Path, queries, frames, training, trained_models
+    args,
+    methods,
+    nomad,
+    world,
+    world_model: pathlib.Path,
+    queries,
+    frames,
+    training,
+    trained_models,
+    val,
+    candidate_temperature: float | None,
 ) -> tuple[dict, dict, dict]:
     """nwm_nomad_x2..x16 (one set of 16 rollouts per query and seed serves all four) and nwm_cem; the chosen
     rollouts' latents; and the metadata saying how they plan, for the report."""
@@ -506,7 +573,11 @@ def _world_model_planners(
         "of the last predicted frame to the goal",
     }
     planners, rollouts, seeds = {}, {}, list(range(args.seeds))
-    nwm = NWMPlanner(nomad, world, distance, temperature=args.candidate_temperature) if NWM in methods else None
+    nwm = NWMPlanner(nomad, world, distance) if NWM in methods else None
+    if nwm is not None:
+        nwm.temperature, choice_note = _candidate_temperature(
+            args, nwm, val, trained_models, candidate_temperature, world.image_size
+        )
     cem = prior = None
     if CEM in methods:
         prior = _cem_prior(args, training, trained_models)
@@ -520,7 +591,7 @@ def _world_model_planners(
             f"{np.round(prior[1], 3).tolist()})"
         )
     if nwm is not None:
-        note["nwm_nomad"] = f"candidates from nomad at temperature {args.candidate_temperature}"
+        note["nwm_nomad"] = f"candidates from nomad at temperature {nwm.temperature:g}{choice_note}"
     cache = {}
 
     def nwm_result(row, seed):
@@ -539,7 +610,7 @@ def _world_model_planners(
     if args.sequential_timing > 0:
         # The paper's timing: its x2..x16 times grow in proportion to N, so its rollouts run one after another.
         one_by_one = (
-            NWMPlanner(nomad, world, distance, rollout_batch=1, temperature=args.candidate_temperature)
+            NWMPlanner(nomad, world, distance, rollout_batch=1, temperature=nwm.temperature)
             if nwm is not None
             else CEMPlanner(world, *prior, distance, rollout_batch=1)
         )

@@ -520,14 +520,20 @@ def val_choices(
             },
             "val": None,
         },
-        {
-            "what": "NWM+NoMaD's candidate temperature",
-            "run": "0",
-            "rule": "not chosen: 1.0, NoMaD's own sampling (at NoMaD's val-chosen 0 its 16 candidates coincide)",
-            "chosen": 1.0,
-            "val": None,
-        },
     ]
+    if nomad.get("candidate_temperature_val_ate"):
+        choices.append(
+            {
+                "what": "NWM+NoMaD's candidate temperature",
+                "run": "0",
+                "rule": "the lowest val ATE of nwm_nomad_x16, on the first val queries (`swam baselines`)",
+                "chosen": nomad["candidate_temperature"],
+                "val": {
+                    "ate": nomad["candidate_temperature_val_ate"],
+                    "queries": nomad.get("candidate_temperature_val_queries"),
+                },
+            }
+        )
     return choices
 
 

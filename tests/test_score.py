@@ -472,9 +472,18 @@ def test_nwm_nomad_ranks_nested_candidates_rolled_out_by_the_world_model(scored,
     row = latents.ids.index(queries.ids[0])
     start_latent = latents.frame_rgb[latents.frames[row][0]][None].float()
     start, goal = queries.frames[queries.start_rows[:1]], queries.frames[queries.goal_rows[:1]]
-    result = NWMPlanner(nomad, world).plan(start, goal, start[0], goal[0], seed=query_seed(1, queries.ids[0]))
+    # the candidates' temperature the stage chose on val
+    temperature = json.loads((scored / "baselines" / "nomad" / "train_report.json").read_text())[
+        "candidate_temperature"
+    ]
+    result = NWMPlanner(nomad, world, temperature=temperature).plan(
+        start, goal, start[0], goal[0], seed=query_seed(1, queries.ids[0])
+    )
     candidates = nomad.plan(
-        np.repeat(start, 16, axis=0), np.repeat(goal, 16, axis=0), seed=query_seed(1, queries.ids[0]), temperature=1.0
+        np.repeat(start, 16, axis=0),
+        np.repeat(goal, 16, axis=0),
+        seed=query_seed(1, queries.ids[0]),
+        temperature=temperature,
     )
     # The world model conditions on the start frame it encodes itself: the cached latent of that frame.
     torch.testing.assert_close(WorldModelRollouts(world).encode(start[0]), start_latent, atol=1e-4, rtol=1e-4)
@@ -713,5 +722,8 @@ def test_every_choice_made_on_val_is_listed_with_the_val_figures_it_chose_by(sco
     nomad = choices["NoMaD's sampling temperature"]
     assert str(nomad["chosen"]) == min(nomad["val"]["ate"], key=nomad["val"]["ate"].get)
     assert choices["training goals at several distances (GOAL_STEPS)"]["chosen"]["gnm"] == [6, 10]
+    candidates = choices["NWM+NoMaD's candidate temperature"]
+    assert f"{candidates['chosen']:g}" == min(candidates["val"]["ate"], key=candidates["val"]["ate"].get)
+    assert f"at temperature {candidates['chosen']:g} (chosen on" in document["run"]["nwm_nomad"]
     report = (scored / "report.md").read_text()
     assert "## Choices made on val" in report and "| SWAM's action source | 0 |" in report

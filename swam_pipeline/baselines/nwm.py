@@ -32,11 +32,15 @@ from swam_pipeline.datasets.actions import (
     unnormalize_deltas,
     waypoints_to_deltas,
 )
-from swam_pipeline.metrics import ssim
+from swam_pipeline.metrics import ate, ssim
 from swam_pipeline.sampling import denoise, make_sampler
 from swam_pipeline.vae import decode, temporal_compression, tensor_to_rgb
 
 CANDIDATE_COUNTS = (2, 4, 8, 16)
+# NoMaD's temperatures for the candidates the val queries choose among (at 0 the candidates would coincide), and how
+# many val queries choose.
+CANDIDATE_TEMPERATURES = (0.25, 0.5, 1.0)
+CANDIDATE_CHOICE_QUERIES = 30
 METHOD_PREFIX = "nwm_nomad_x"
 CEM_METHOD = "nwm_cem"
 
@@ -179,6 +183,27 @@ class NWMPlanner:
             distances,
             per_rollout,
         )
+
+
+def choose_candidate_temperature(
+    planner: NWMPlanner,
+    inputs: Callable[[int], tuple],
+    truths: np.ndarray,
+    queries: int = CANDIDATE_CHOICE_QUERIES,
+    temperatures: tuple[float, ...] = CANDIDATE_TEMPERATURES,
+) -> tuple[float, dict[float, float]]:
+    """NWM+NoMaD's candidate temperature, set on `planner`: the lowest mean ATE of its plans with the most candidates
+    on the first `queries` val queries (inputs(row): NWMPlanner.plan's four images; truths [Q, horizon, 2]), sampling
+    seed 0; and the ATE of each temperature."""
+    rows, most = range(min(queries, len(truths))), planner.counts[-1]
+    scores = {}
+    for temperature in temperatures:
+        planner.temperature = temperature
+        scores[temperature] = float(
+            np.mean([ate(planner.plan(*inputs(row), 0).waypoints[most], truths[row]) for row in rows])
+        )
+    planner.temperature = min(scores, key=scores.get)
+    return planner.temperature, scores
 
 
 def straight_line_prior(training_waypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
