@@ -73,6 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     teacher_folder = args.ckpt or args.run_dir / CHECKPOINT
     output = args.out or args.run_dir / DISTILLED
+    teacher, student = teacher_folder.resolve(), output.resolve()
+    if student == teacher or teacher.is_relative_to(student):
+        raise InputError(output, f"would replace the teacher {teacher_folder}: a student never overwrites its teacher")
     latents_path = args.run_dir / LATENTS
     config = dataclasses.replace(PRESETS[args.preset], student_steps=args.student_steps, seed=args.seed)
     if (budget := budget_seconds(args)) is not None:

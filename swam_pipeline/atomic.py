@@ -5,6 +5,9 @@ swapped in for `<name>` (the old one renamed `.<name>.old-<pid>` and removed). A
 leaves a complete folder that `recover_folder` (run before every write and by readers that resume)
 puts back where it belongs: `<name>` itself, or the complete `.new-` folder when `<name>` is gone or
 older. Folders left by dead processes are removed.
+
+Only a folder this project wrote is ever replaced: every folder written here carries OUTPUT_MARK (older ones a stage's
+stamp or report), and a file, or a folder without a mark, in the way is refused, never deleted.
 """
 
 from __future__ import annotations
@@ -19,6 +22,20 @@ import shutil
 from swam_pipeline.errors import InputError
 
 STAGING, COMPLETE, RETIRED = ".tmp-", ".new-", ".old-"
+# Written into every folder atomic_folder makes: the folder is an output of this project, which a later write may
+# replace.
+OUTPUT_MARK = ".swam_output"
+# What marks the outputs written before OUTPUT_MARK: a stage's stamp, a training or fit report, a world's manifest, a
+# baseline's fitted file, the report's figures.
+LEGACY_MARKS = (
+    "swam_stage.json",
+    "train_report.json",
+    "fit_report.json",
+    "world.json",
+    "mean_path.json",
+    "prior.json",
+    "success_curves.png",
+)
 # OS errors that mean the output cannot be written where it was asked for (full, read-only, not allowed).
 OUTPUT_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG}
 
@@ -78,15 +95,34 @@ def _swap(complete: pathlib.Path, path: pathlib.Path) -> None:
     _remove(retired)
 
 
+def check_replaceable(path: str | os.PathLike) -> None:
+    """InputError unless `path` is absent, an empty folder or a folder this project wrote (OUTPUT_MARK or a legacy
+    mark): a user's file or folder in the way of an output is never replaced."""
+    path = pathlib.Path(path)
+    if not (path.exists() or path.is_symlink()):
+        return
+    if not path.is_dir() or path.is_symlink():
+        raise InputError(path, "is a file, not an output folder of swam: refusing to replace it (choose another path)")
+    if next(path.iterdir(), None) is None or any((path / mark).exists() for mark in (OUTPUT_MARK, *LEGACY_MARKS)):
+        return
+    raise InputError(
+        path, "exists and was not written by swam (no .swam_output mark): refusing to replace it (move it or choose "
+        "another folder)"
+    )
+
+
 @contextlib.contextmanager
 def atomic_folder(path: pathlib.Path):
-    """Yields a temporary folder that replaces `path` only if the block completes."""
+    """Yields a temporary folder that replaces `path` only if the block completes; `path`, when it exists, must be
+    a folder this project wrote (check_replaceable)."""
     path = pathlib.Path(path)
     try:
         recover_folder(path)
+        check_replaceable(path)
         staging = path.with_name(f".{path.name}{STAGING}{os.getpid()}")
         _remove(staging)
         staging.mkdir(parents=True)
+        (staging / OUTPUT_MARK).write_text("")
     except OSError as error:
         raise InputError(path.parent, f"cannot write here ({error.strerror})") from None
     try:

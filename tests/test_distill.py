@@ -70,3 +70,13 @@ def test_swam_distill_writes_a_checkpoint_every_planner_loads(run_dir, capsys):
     assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(student), "--steps", "2", "--force"]) == 0
     samples = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
     assert all(s.steps == 2 for s in samples)
+
+
+def test_a_student_never_overwrites_its_teacher(run_dir, capsys):
+    teacher = run_dir / "ckpt"
+    before = sorted(p.name for p in teacher.iterdir())
+    for out in (teacher, run_dir):  # the teacher itself, or a folder holding it
+        argv = ["distill", "--run-dir", str(run_dir), "--preset", "micro", "--out", str(out)]
+        assert main(argv) == 2
+        assert "a student never overwrites its teacher" in capsys.readouterr().err
+    assert sorted(p.name for p in teacher.iterdir()) == before

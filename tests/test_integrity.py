@@ -123,7 +123,8 @@ def test_a_kill_at_any_point_of_a_folder_swap_leaves_the_old_or_the_new_folder(t
     result = subprocess.run([sys.executable, str(script), str(target), str(kill_at)])
     assert result.returncode == -9
     recover_folder(target)
-    contents = {p.name: p.read_text() for p in target.iterdir()}
+    contents = {p.name: p.read_text() for p in target.iterdir() if p.name != ".swam_output"}
+    assert (target / ".swam_output").is_file()
     # Killed before the new folder was complete: the old one; afterwards: the new one, whole.
     assert contents == (
         {"weights": "old", "config": "old"} if kill_at in (0, 1) else {"weights": "new", "config": "new"}
@@ -187,6 +188,26 @@ def test_a_file_of_another_kind_is_refused_by_name(micro, tmp_path, capsys):
     (other / "01_decoded.mcap").symlink_to(micro / "03_latents.mcap")
     assert main(["depth", "--run-dir", str(other), "--backend", "dataset"]) == 2
     _one_line_error(capsys, "01_decoded.mcap", "not the output of `swam decode`")
+
+
+def test_an_output_path_holding_the_users_file_or_folder_is_refused_and_left_as_it_was(micro, tmp_path, capsys):
+    from stages.cli import main
+
+    notes = tmp_path / "README.md"
+    notes.write_text("mine")
+    argv = ["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "2", "--ckpt", str(notes)]
+    assert main(argv) == 2
+    assert "is a file, not an output folder of swam" in capsys.readouterr().err and notes.read_text() == "mine"
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    (folder / "holiday.jpg").write_bytes(b"\xff\xd8")
+    assert main(["world", "--preset", "micro", "--out", str(folder)]) == 2
+    assert "was not written by swam" in capsys.readouterr().err
+    assert [p.name for p in folder.iterdir()] == ["holiday.jpg"]
+    # its own outputs are replaced as before, and marked
+    assert main(["world", "--preset", "micro", "--out", str(tmp_path / "world")]) == 0
+    assert main(["world", "--preset", "micro", "--out", str(tmp_path / "world"), "--force"]) == 0
+    assert (tmp_path / "world" / ".swam_output").is_file()
 
 
 def test_a_world_model_is_not_taken_for_a_planner(micro, tmp_path, capsys):
