@@ -55,7 +55,7 @@ from swam_pipeline.model.config import ACTION_TIMESTEP_SAMPLINGS
 from swam_pipeline.model.lora import FROZEN_DTYPES
 from swam_pipeline.model.transformer import CONDITION_TOKENS, FRAME_PRIORS, learned_position_frames
 from swam_pipeline.planner import PLANNER_FILE, Planner
-from swam_pipeline.atomic import atomic_write_text
+from swam_pipeline.atomic import atomic_write_text, output_lock
 from swam_pipeline.datasets.splits import HeldOutSplitError
 from swam_pipeline.evaluation import choose_action_source
 from swam_pipeline.model.training import (
@@ -264,6 +264,14 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
+    if int(os.environ.get("RANK", "0")) != 0:
+        return _run(args)
+    with output_lock(checkpoint):  # a second `swam train` on this checkpoint would silently replace the first's
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1

@@ -18,6 +18,7 @@ import glob
 import os
 import pathlib
 import shutil
+import time
 
 from swam_pipeline.errors import InputError
 
@@ -106,8 +107,9 @@ def check_replaceable(path: str | os.PathLike) -> None:
     if next(path.iterdir(), None) is None or any((path / mark).exists() for mark in (OUTPUT_MARK, *LEGACY_MARKS)):
         return
     raise InputError(
-        path, "exists and was not written by swam (no .swam_output mark): refusing to replace it (move it or choose "
-        "another folder)"
+        path,
+        "exists and was not written by swam (no .swam_output mark): refusing to replace it (move it or choose "
+        "another folder)",
     )
 
 
@@ -158,3 +160,43 @@ def atomic_write_text(path: pathlib.Path, text: str) -> None:
         raise InputError(path, f"cannot write ({error.strerror})") from None
     finally:
         staging.unlink(missing_ok=True)
+
+
+# A lock this young without its holder's pid yet is being taken, not stale.
+LOCK_GRACE_S = 5.0
+
+
+@contextlib.contextmanager
+def output_lock(path: str | os.PathLike):
+    """Holds `.<name>.lock` beside `path` (the holder's pid) while one process writes `path`: a second writer is
+    refused in one line, a dead holder's lock taken over."""
+    path = pathlib.Path(path)
+    lock = path.with_name(f".{path.name}.lock")
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InputError(path.parent, f"cannot write here ({error.strerror})") from None
+    while True:
+        try:
+            descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                holder, age = lock.read_text().strip(), time.time() - lock.stat().st_mtime
+            except OSError:
+                continue  # released meanwhile
+            busy = _alive(int(holder)) if holder.isdigit() else age < LOCK_GRACE_S
+            if busy:
+                raise InputError(
+                    path, f"is being written by process {holder or '?'} ({lock.name}): wait for it or stop it"
+                ) from None
+            lock.unlink(missing_ok=True)
+            continue
+        except OSError as error:
+            raise InputError(path.parent, f"cannot write here ({error.strerror})") from None
+        with os.fdopen(descriptor, "w") as handle:
+            handle.write(str(os.getpid()))
+        break
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)

@@ -492,3 +492,29 @@ def test_an_output_that_cannot_be_written_is_one_line_and_leaves_nothing(micro, 
     assert main(["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(blocker / "run")]) == 2
     _one_line_error(capsys, "not-a-folder")
     assert blocker.read_text() == "a file where the run folder should be"
+
+
+def test_a_second_writer_of_one_checkpoint_is_refused_and_a_dead_writers_lock_taken_over(micro, tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from stages.cli import main
+    from swam_pipeline.atomic import output_lock
+
+    checkpoint = tmp_path / "ckpt"
+    lock = tmp_path / ".ckpt.lock"
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        lock.write_text(str(holder.pid))
+        argv = ["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "2", "--ckpt", str(checkpoint)]
+        assert main(argv) == 2
+        assert f"is being written by process {holder.pid}" in capsys.readouterr().err
+        assert not checkpoint.exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(argv) == 0  # its holder is gone: the lock is taken over, and released
+    assert checkpoint.is_dir() and not lock.exists()
+    with output_lock(checkpoint):
+        assert lock.read_text() == str(__import__("os").getpid())
+    assert not lock.exists()
