@@ -194,6 +194,7 @@ def episode_record(method: str, outcome: Outcome) -> dict:
         "final_distance_m": outcome.final_distance_m,
         "driven_m": outcome.driven_m,
         "route_length_m": episode.route_length_m,
+        "rejected_plans": outcome.rejected_plans,
     }
 
 

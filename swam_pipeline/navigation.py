@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from swam_pipeline.datasets.actions import to_local
+from swam_pipeline.datasets.actions import plan_problem, to_local
 from swam_pipeline.world import WorldConfig, clearance, drive, make_scene, render
 from swam_pipeline.world.scene import Scene
 
@@ -75,6 +75,7 @@ class Outcome:
     goal_rgb: np.ndarray | None = field(default=None, repr=False)  # the goal image the policy was given
     plan_steps: list[int] = field(default_factory=list)  # the step each plan was made at (its frame's)
     frame_steps: list[int] = field(default_factory=list)  # the step each kept frame was seen at
+    rejected_plans: int = 0  # plans refused (non-finite or out of reach): the robot stood still instead
 
     @property
     def spl(self) -> float:
@@ -188,6 +189,7 @@ class EpisodeDrive:
         self.pose = np.array(episode.start, dtype=np.float64)
         self.path, self.driven_m, self.steps, self.collided = [self.pose.copy()], 0.0, 0, False
         self.frames, self.frame_steps, self.plans, self.plan_steps, self.planning_seconds = [], [], [], [], []
+        self.rejected_plans = 0
 
     def render(self, pose: np.ndarray) -> np.ndarray:
         return render(self.scene, pose[:2], np.array([pose[2]]), self.world.camera)[0][0]
@@ -208,11 +210,13 @@ class EpisodeDrive:
             self.frame_steps.append(self.steps)
         return frame
 
-    def add_plan(self, plan: np.ndarray, step: int, seconds: float) -> np.ndarray:
-        """Record a plan (8 waypoints, robot frame at `step`'s pose, waypoint units); refuses a non-finite one."""
+    def add_plan(self, plan: np.ndarray, step: int, seconds: float) -> np.ndarray | None:
+        """Record a plan (8 waypoints, robot frame at `step`'s pose, waypoint units); None, counted in
+        rejected_plans, for one that may not be driven (plan_problem)."""
         plan = np.asarray(plan, dtype=np.float64).reshape(-1, 2)
-        if not np.isfinite(plan).all():
-            raise ValueError(f"episode {self.episode.id}: the policy returned a non-finite plan")
+        if plan_problem(plan) is not None:
+            self.rejected_plans += 1
+            return None
         self.plans.append(plan)
         self.plan_steps.append(step)
         self.planning_seconds.append(seconds)
@@ -254,6 +258,7 @@ class EpisodeDrive:
             self.goal_rgb,
             self.plan_steps,
             self.frame_steps,
+            self.rejected_plans,
         )
 
 
@@ -279,8 +284,10 @@ def run_episode(
             else policy(frame, drive.goal_rgb)
         )
         plan = drive.add_plan(plan, drive.steps, time.perf_counter() - began)
-        # The plan in the world frame, so that each waypoint driven to is seen from the pose the robot has reached.
-        for target in to_world(plan[: config.execute_waypoints] * spacing, drive.pose):
+        # The plan in the world frame, so that each waypoint driven to is seen from the pose the robot has reached;
+        # a refused plan: standing still.
+        targets = [None] * config.execute_waypoints if plan is None else None
+        for target in targets or to_world(plan[: config.execute_waypoints] * spacing, drive.pose):
             drive.drive_towards(target)
             if drive.finished:
                 break

@@ -28,6 +28,7 @@ import numpy as np
 import zenoh
 
 from swam_pipeline import channels
+from swam_pipeline.datasets.actions import plan_problem
 from swam_pipeline.live import PayloadError, parse_payload
 from swam_pipeline.mcap_io import from_timestamp
 from swam_pipeline.messages import compressed_image, encode_image, pose_in_frame
@@ -105,8 +106,8 @@ class SimulatedRobot:
         try:
             plan = parse_payload(sample.payload.to_bytes(), str(sample.encoding), channels.PLAN)
             waypoints = np.array([(v.x, v.y) for v in plan.waypoints_units], dtype=np.float64)
-            if waypoints.shape[0] == 0 or not np.isfinite(waypoints).all():
-                raise PayloadError("a plan without finite waypoints")
+            if (problem := plan_problem(waypoints)) is not None:
+                raise PayloadError(problem)
         except PayloadError as error:
             with self._lock:
                 self.stats.rejected += 1

@@ -84,10 +84,15 @@ def test_driving_into_an_obstacle_ends_the_episode_unless_contact_is_allowed():
     assert not allowed.collided and allowed.steps >= hit[0].steps
 
 
-def test_a_non_finite_plan_is_refused():
+@pytest.mark.parametrize("value", [np.nan, np.inf, 1e300, -100.0])
+def test_a_plan_that_may_not_be_driven_is_refused_and_counted_and_the_robot_stands_still(value):
+    from swam_pipeline.datasets.actions import plan_problem
+
     episode = make_episodes(SCENES, WORLD, CONFIG, "test")[0]
-    with pytest.raises(ValueError, match="non-finite"):
-        run_episode(episode, ConstantPolicy(np.full((8, 2), np.nan)), WORLD, CONFIG, SPACING)
+    outcome = run_episode(episode, ConstantPolicy(np.full((8, 2), value)), WORLD, CONFIG, SPACING)
+    assert outcome.rejected_plans == outcome.steps > 0 and not outcome.plans
+    assert np.isfinite(outcome.path).all() and np.allclose(outcome.path, outcome.path[0])
+    assert plan_problem(np.full((8, 2), value)) is not None and plan_problem(np.ones((8, 2))) is None
 
 
 def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_path, mcapcheck):

@@ -40,6 +40,23 @@ def rescaled_waypoints(position: np.ndarray, yaw: np.ndarray, spacing: float, ho
     return to_local(points, position[0], float(yaw[0])) / spacing
 
 
+# No plan of HORIZON steps reaches further from the robot, in waypoint units: a normalised step is at most 5 units.
+PLAN_REACH_UNITS = 64.0
+
+
+def plan_problem(waypoints: np.ndarray) -> str | None:
+    """Why a plan (waypoints [N, 2], robot frame, waypoint units) may not be driven, or None: empty, non-finite, or
+    reaching beyond PLAN_REACH_UNITS (whatever a planner answers, a pose never integrates it)."""
+    waypoints = np.asarray(waypoints, dtype=np.float64)
+    if waypoints.size == 0:
+        return "a plan without waypoints"
+    if not np.isfinite(waypoints).all():
+        return "a plan with non-finite waypoints"
+    if np.abs(waypoints).max() > PLAN_REACH_UNITS:
+        return f"a plan reaching {np.abs(waypoints).max():.3g} waypoint units away (at most {PLAN_REACH_UNITS:g})"
+    return None
+
+
 def waypoints_to_deltas(waypoints: np.ndarray) -> np.ndarray:
     """Per-step displacements [..., N, 2] of cumulative waypoints (the origin is the implicit first point)."""
     padded = np.concatenate([np.zeros_like(waypoints[..., :1, :]), waypoints], axis=-2)
