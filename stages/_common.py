@@ -334,21 +334,54 @@ def add_shard_argument(parser) -> None:
 
 
 FOLDER_STAMP = "swam_stage.json"
+# The files a stamp vouches for by size and hash: weights and training state, which a cut or a flipped byte makes
+# unreadable or wrong. The JSON beside them is rewritten in place by later steps (the action-source choice) and is
+# checked where it is read.
+STAMPED_SUFFIXES = (".safetensors", ".pt", ".pth", ".bin")
+
+
+def _file_digests(folder: pathlib.Path) -> dict[str, dict]:
+    digests = {}
+    for path in sorted(folder.rglob("*")):
+        if path.is_file() and path.suffix in STAMPED_SUFFIXES:
+            digest = hashlib.sha256()
+            with path.open("rb") as handle:
+                for block in iter(lambda: handle.read(1 << 20), b""):
+                    digest.update(block)
+            digests[path.relative_to(folder).as_posix()] = {"size": path.stat().st_size, "sha256": digest.hexdigest()}
+    return digests
 
 
 def stamp_folder(folder: pathlib.Path, stage: str, config: dict, digest: str) -> None:
-    (folder / FOLDER_STAMP).write_text(
-        json.dumps(
-            {"stage": stage, "fingerprint": digest, "version": __version__, "config": config}, indent=2, default=str
-        )
-    )
+    """The stage's stamp in the output folder `folder` (complete but for it): fingerprint, config, and the size and
+    hash of each weight file."""
+    stamp = {"stage": stage, "fingerprint": digest, "version": __version__, "config": config}
+    stamp["files"] = _file_digests(folder)
+    (folder / FOLDER_STAMP).write_text(json.dumps(stamp, indent=2, default=str))
 
 
 def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
+    """Whether `folder` holds the output of `digest`, whole: every weight file as its stamp recorded it (a damaged
+    one is named, and the folder is then written again)."""
     try:
-        return json.loads((folder / FOLDER_STAMP).read_text()).get("fingerprint") == digest
+        stamp = json.loads((folder / FOLDER_STAMP).read_text())
     except (OSError, ValueError):
         return False
+    if not isinstance(stamp, dict) or stamp.get("fingerprint") != digest:
+        return False
+    recorded = stamp.get("files")
+    if recorded is None:
+        return True  # stamped before files were recorded
+    found = _file_digests(folder)
+    for name in sorted(set(recorded) | set(found)):
+        if recorded.get(name) != found.get(name):
+            what = "is missing" if name not in found else "was not stamped" if name not in recorded else "has changed"
+            report(
+                str(stamp.get("stage", "swam")),
+                f"{folder / name} {what} since {folder} was written (size or hash): writing it again",
+            )
+            return False
+    return True
 
 
 def device_syntax(text: str):

@@ -317,7 +317,8 @@ def _run(args: argparse.Namespace) -> int:
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
-    if not args.fresh and folder_up_to_date(checkpoint, digest) and _finished(checkpoint, config):
+    current = not args.fresh and folder_up_to_date(checkpoint, digest)
+    if current and _finished(checkpoint, config):
         report(NAME, f"{checkpoint} is up to date")
         if rank == 0 and config.use_vgar:
             _choose_action_source(checkpoint, latents_path, args.episodes, device)  # trained before the choice existed
@@ -350,7 +351,7 @@ def _run(args: argparse.Namespace) -> int:
         else None
     )
     model = build_model(config, data.latent_shape[0], initial, stats).to(device)
-    resume = not args.fresh and folder_up_to_date(checkpoint, digest)
+    resume = current
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
 

@@ -518,3 +518,26 @@ def test_a_second_writer_of_one_checkpoint_is_refused_and_a_dead_writers_lock_ta
     with output_lock(checkpoint):
         assert lock.read_text() == str(__import__("os").getpid())
     assert not lock.exists()
+
+
+def test_a_checkpoint_with_a_damaged_weight_file_is_not_up_to_date_and_is_trained_again(micro, tmp_path, capsys):
+    import json
+
+    from stages.cli import main
+    from swam_pipeline.planner import Planner
+
+    checkpoint = tmp_path / "ckpt"
+    argv = ["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "2", "--ckpt", str(checkpoint)]
+    assert main(argv) == 0
+    stamp = json.loads((checkpoint / "swam_stage.json").read_text())
+    assert {"model/diffusion_pytorch_model.safetensors", "training_state.pt"} <= set(stamp["files"])
+    capsys.readouterr()
+    assert main(argv) == 0 and "is up to date" in capsys.readouterr().err
+    weights = checkpoint / "model" / "diffusion_pytorch_model.safetensors"
+    weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])  # cut in half
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "diffusion_pytorch_model.safetensors has changed since" in err and "is up to date" not in err
+    Planner.from_pretrained(checkpoint)  # whole again
+    capsys.readouterr()
+    assert main(argv) == 0 and "is up to date" in capsys.readouterr().err
