@@ -483,11 +483,12 @@ def add_action_source_argument(parser) -> None:
 def sampling_settings(args, checkpoint: pathlib.Path, ddpm_every_step: bool = True) -> dict:
     """The sampler settings a planning stage uses: what it was given over the checkpoint's own (`--sampler ddpm`
     without `--steps`: every training step, where `ddpm_every_step`)."""
-    from swam_pipeline.planner import SAMPLING_KEYS, sampling_defaults
+    from swam_pipeline.planner import SAMPLING_KEYS, check_sampling, sampling_defaults
 
     given = {key: getattr(args, key, None) for key in SAMPLING_KEYS if getattr(args, key, None) is not None}
     if ddpm_every_step and given.get("sampler") == "ddpm" and "steps" not in given:
         given["steps"] = None
+    check_sampling(given, "the sampling options")
     return {**sampling_defaults(checkpoint), **given}
 
 

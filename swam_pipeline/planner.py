@@ -28,7 +28,15 @@ from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.model.schedules import load_scheduler
 from swam_pipeline.model.training import CONFIG_FILE as TRAIN_CONFIG_FILE
 from swam_pipeline.model.transformer import SWAMTransformer
-from swam_pipeline.sampling import RANKINGS, Denoised, denoise, make_sampler, sample_scores
+from swam_pipeline.sampling import (
+    RANKINGS,
+    SAMPLERS,
+    TIMESTEP_SPACINGS,
+    Denoised,
+    denoise,
+    make_sampler,
+    sample_scores,
+)
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression
 
 PLANNER_FILE = "planner.json"
@@ -49,21 +57,78 @@ SAMPLING_KEYS = ("sampler", "steps", "timestep_spacing", "noise_scale", "samples
 VGAR_TOKENS = "vgar_tokens"
 
 
+# The ranges planner.json's numbers must lie in (beyond them a setting is a typo or an attack, not a choice).
+MAX_SAMPLING_STEPS, MAX_SAMPLES, MAX_NOISE_SCALE, MAX_SPACING_M = 1000, 256, 10.0, 100.0
+
+
+def check_spacing(value, where: str) -> float:
+    """A waypoint spacing (metres per unit): a finite number in (0, MAX_SPACING_M], else InputError naming `where`."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_SPACING_M:
+        raise InputError(where, f"expected metres per waypoint unit in (0, {MAX_SPACING_M:g}], not {value!r}")
+    return float(value)
+
+
+def check_sampling(sampling, where: str) -> dict:
+    """A "sampling" document (planner.json's, or the options given): each key known, each value of its type and in
+    its range, else InputError naming `where` and the key."""
+    if not isinstance(sampling, dict):
+        raise InputError(where, f"expected an object of sampling settings, not {type(sampling).__name__}")
+    choices = {
+        "sampler": SAMPLERS,
+        "timestep_spacing": TIMESTEP_SPACINGS,
+        "ranking": RANKINGS,
+        "action_source": ACTION_SOURCES,
+    }
+    counts = {"steps": MAX_SAMPLING_STEPS, "samples": MAX_SAMPLES}
+    for key, value in sampling.items():
+        if key in choices and value not in choices[key]:
+            raise InputError(f"{where} {key}", f"expected one of {', '.join(choices[key])}, not {value!r}")
+        if key in counts and value is not None:
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= counts[key]:
+                raise InputError(f"{where} {key}", f"expected an integer from 1 to {counts[key]}, not {value!r}")
+        if key == "noise_scale" and (
+            isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= MAX_NOISE_SCALE
+        ):
+            raise InputError(f"{where} {key}", f"expected a number from 0 to {MAX_NOISE_SCALE:g}, not {value!r}")
+    return sampling
+
+
+def read_planner_info(checkpoint: str | pathlib.Path, missing_ok: bool = False) -> dict:
+    """A checkpoint's planner.json, validated where it is read (every number finite and in range, each setting
+    known): InputError naming the file and the field; {} for a missing file when `missing_ok`."""
+    path = pathlib.Path(checkpoint) / PLANNER_FILE
+    try:
+        info = json.loads(path.read_text())
+    except FileNotFoundError:
+        if missing_ok:
+            return {}
+        raise InputError(path, "missing") from None
+    except (OSError, ValueError) as error:
+        raise InputError(path, f"unreadable ({type(error).__name__})") from None
+    if not isinstance(info, dict):
+        raise InputError(path, "expected a JSON object")
+    if "metric_waypoint_spacing" in info:
+        check_spacing(info["metric_waypoint_spacing"], f"{path} metric_waypoint_spacing")
+    spacings = info.get("metric_waypoint_spacings")
+    if spacings is not None:
+        if not isinstance(spacings, list) or not spacings:
+            raise InputError(f"{path} metric_waypoint_spacings", "expected a list of spacings")
+        for value in spacings:
+            check_spacing(value, f"{path} metric_waypoint_spacings")
+    check_sampling(info.get("sampling") or {}, f"{path} sampling")
+    return info
+
+
 def sampling_defaults(checkpoint: str | pathlib.Path) -> dict:
     """The sampler a checkpoint plans with unless told otherwise: its planner.json's "sampling" (a distilled
     student's steps, the action source chosen on val), else the planner's defaults."""
-    try:
-        info = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text())
-    except (OSError, ValueError):
-        info = {}
-    return _sampling_of(info)
+    return _sampling_of(read_planner_info(checkpoint, missing_ok=True))
 
 
 def trained_spacings(checkpoint: str | pathlib.Path) -> list[float]:
     """The waypoint spacings (metres per unit) a checkpoint was trained on: several for a mix of datasets."""
-    try:
-        info = json.loads((pathlib.Path(checkpoint) / PLANNER_FILE).read_text())
-    except (OSError, ValueError):
+    info = read_planner_info(checkpoint, missing_ok=True)
+    if not info:
         return []
     return [float(s) for s in info.get("metric_waypoint_spacings") or [info.get("metric_waypoint_spacing", 0.0)]]
 
@@ -277,7 +342,7 @@ class Planner:
                     if trained_as_world_model
                     else "a SWAM planner's checkpoint, not a world model's (`swam train --world-model`)",
                 )
-            info = json.loads(info_path.read_text())
+            info = read_planner_info(checkpoint)
             model = SWAMTransformer.from_pretrained(checkpoint / "model")
             scheduler = load_scheduler(checkpoint / "scheduler")
         except (OSError, ValueError, RuntimeError, KeyError) as error:
@@ -290,7 +355,7 @@ class Planner:
                 info["depth_backend"], info.get("depth_weights"), kwargs.get("device", "cpu")
             )
         kwargs = {**_sampling_of(info), **kwargs}  # planner.json, read once above
-        spacing = float(info["metric_waypoint_spacing"]) if spacing is None else float(spacing)
+        spacing = float(info["metric_waypoint_spacing"]) if spacing is None else check_spacing(spacing, "spacing")
         return cls(model, load_vae(vae or info["vae"]), scheduler, spacing, **kwargs)
 
     def estimate_depth(self, *rgb: np.ndarray) -> list[np.ndarray]:

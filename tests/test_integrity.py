@@ -541,3 +541,57 @@ def test_a_checkpoint_with_a_damaged_weight_file_is_not_up_to_date_and_is_traine
     Planner.from_pretrained(checkpoint)  # whole again
     capsys.readouterr()
     assert main(argv) == 0 and "is up to date" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def trained(micro, tmp_path_factory):
+    from stages.cli import main
+
+    checkpoint = tmp_path_factory.mktemp("trained") / "ckpt"
+    argv = ["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "2", "--ckpt", str(checkpoint)]
+    assert main([*argv, "--threads", "1"]) == 0
+    return checkpoint
+
+
+@pytest.mark.parametrize(
+    "field, value, named",
+    [
+        ("metric_waypoint_spacing", -1.0, "metric_waypoint_spacing"),
+        ("metric_waypoint_spacing", float("inf"), "metric_waypoint_spacing"),
+        ("sampling", {"steps": 0}, "sampling steps"),
+        ("sampling", {"samples": 10_000_000}, "sampling samples"),
+        ("sampling", {"noise_scale": float("nan")}, "sampling noise_scale"),
+        ("sampling", {"sampler": "magic"}, "sampling sampler"),
+        ("metric_waypoint_spacings", [0.25, "x"], "metric_waypoint_spacings"),
+    ],
+)
+def test_a_planner_json_with_a_setting_out_of_range_is_refused_naming_the_field(
+    trained, tmp_path, field, value, named
+):
+    import json
+    import shutil
+
+    from swam_pipeline.errors import InputError
+    from swam_pipeline.planner import Planner, read_planner_info
+
+    checkpoint = tmp_path / "ckpt"
+    shutil.copytree(trained, checkpoint)
+    info = json.loads((checkpoint / "planner.json").read_text())
+    info[field] = value
+    (checkpoint / "planner.json").write_text(json.dumps(info))
+    with pytest.raises(InputError, match=f"planner.json {named}"):
+        read_planner_info(checkpoint)
+    with pytest.raises(InputError, match=named):
+        Planner.from_pretrained(checkpoint)
+
+
+def test_sampling_options_and_a_live_spacing_out_of_range_are_refused_in_one_line(micro, trained, capsys):
+    from stages.cli import main
+
+    assert main(["denoise", "--run-dir", str(micro), "--ckpt", str(trained), "--steps", "100000"]) == 2
+    assert "the sampling options steps: expected an integer from 1 to 1000" in capsys.readouterr().err
+    from swam_pipeline.errors import InputError
+    from swam_pipeline.planner import Planner
+
+    with pytest.raises(InputError, match="spacing: expected metres per waypoint unit"):
+        Planner.from_pretrained(trained, spacing=-1.0)
