@@ -126,6 +126,48 @@ def test_a_style_file_with_an_unknown_setting_or_a_missing_style_is_refused_by_n
     assert load_style(str(path)).world.camera == CameraConfig(height_m=0.8)
 
 
+@pytest.mark.parametrize(
+    "world, named",
+    [
+        ({"camera": {"fov_deg": 0}}, "camera.fov_deg 0: expected a number in \\[1.0, 179.0\\]"),
+        ({"waypoint_spacing_m": float("inf")}, "waypoint_spacing_m inf"),
+        ({"n_trees": 1e9}, "n_trees 1000000000.0: expected an integer"),
+        ({"rate_hz": 0}, "rate_hz 0"),
+        ({"effects": {"noise": -1}}, "effects.noise -1"),
+        ({"ground_hues": [0.2, float("nan")]}, "ground_hues"),
+        ({"speed_min": 2.0, "speed_max": 1.0}, "speed_min 2.0 above speed_max 1.0"),
+    ],
+)
+def test_a_style_setting_out_of_its_range_is_refused_naming_the_file_and_the_setting(tmp_path, world, named):
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"name": "mine", "world": world}))
+    with pytest.raises(InputError, match=f"mine.json: {named}"):
+        load_style(str(path))
+
+
+def test_a_drawn_style_with_a_seed_that_is_no_ascii_number_is_refused():
+    with pytest.raises(InputError, match="random:SEED"):
+        load_style("random:\u00b2")
+
+
+def test_a_world_manifest_or_camera_file_with_a_setting_out_of_range_is_refused(tmp_path):
+    from stages.cli import main
+    from swam_pipeline.datasets.gnm import GnmDataset
+    from swam_pipeline.datasets.specs import dataset_spec
+    from swam_pipeline.world.layout import read_manifest
+
+    assert main(["world", "--preset", "micro", "--out", str(tmp_path / "world")]) == 0
+    manifest = json.loads((tmp_path / "world" / "world.json").read_text())
+    manifest["config"]["world"]["camera"]["fov_deg"] = 0
+    (tmp_path / "world" / "world.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match="world.json: a setting out of its range: camera.fov_deg 0"):
+        read_manifest(tmp_path / "world")
+    camera = json.loads((tmp_path / "world" / "camera.json").read_text())
+    (tmp_path / "world" / "camera.json").write_text(json.dumps({**camera, "fx": float("nan")}))
+    with pytest.raises(InputError, match="camera.json fx: expected a finite positive number"):
+        GnmDataset(dataset_spec("synthetic"), tmp_path / "world").camera_intrinsics()
+
+
 def test_world_stage_writes_the_style_and_decode_takes_its_spacing(tmp_path):
     from stages.cli import main
     from swam_pipeline.mcap_io import ChannelReader

@@ -15,6 +15,7 @@ the synthetic world and any robot's logs processed the same way.
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 import random
 import re
@@ -311,7 +312,7 @@ class GnmDataset(SplitDataset):
             return None
         try:
             data = json.loads(path.read_text())
-            return CameraIntrinsics(
+            intrinsics = CameraIntrinsics(
                 int(data["width"]),
                 int(data["height"]),
                 float(data["fx"]),
@@ -321,3 +322,11 @@ class GnmDataset(SplitDataset):
             )
         except (ValueError, KeyError, TypeError) as error:
             raise InputError(path, f"expected JSON with width, height, fx, fy, cx, cy ({error})") from None
+        for name in ("width", "height", "fx", "fy"):
+            value = getattr(intrinsics, name)
+            if not (math.isfinite(value) and 0 < value <= 1e6):
+                raise InputError(f"{path} {name}", f"expected a finite positive number, not {value!r}")
+        for name in ("cx", "cy"):
+            if not math.isfinite(getattr(intrinsics, name)):
+                raise InputError(f"{path} {name}", f"expected a finite number, not {getattr(intrinsics, name)!r}")
+        return intrinsics

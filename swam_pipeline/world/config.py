@@ -2,11 +2,82 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields
 
 from .effects import CameraEffects
 
 FAMILIES = ("open", "hall")  # the scene generators: open ground with trees, rocks and walls; a walled hall
+
+# The range of every number of a world's settings (a style file, world.json): (lowest, highest, lowest excluded).
+# Beyond them a setting is a typo or an attack: fov 0 makes an infinite focal length, 1e9 trees 7 GB.
+CAMERA_RANGES = {
+    "width": (8, 4096, False),
+    "height": (8, 4096, False),
+    "fov_deg": (1.0, 179.0, False),
+    "height_m": (0.0, 10.0, True),
+}
+EFFECT_RANGES = {
+    "exposure_stops": (0.0, 4.0, False),
+    "white_balance": (0.0, 1.0, False),
+    "noise": (0.0, 64.0, False),
+    "exposure_time_s": (0.0, 1.0, False),
+    "pitch_deg": (0.0, 45.0, False),
+    "roll_deg": (0.0, 45.0, False),
+}
+COUNT = (0, 2000, False)
+WORLD_RANGES = {
+    "frames_per_trajectory": (2, 100_000, False),
+    "rate_hz": (0.0, 1000.0, True),
+    "speed_min": (0.0, 20.0, False),
+    "speed_max": (0.0, 20.0, True),
+    "speed_drift": (0.0, 10.0, False),
+    "max_yaw_rate": (0.0, 20.0, True),
+    "robot_radius": (0.0, 5.0, True),
+    "curvature_std": (0.0, 10.0, False),
+    "curvature_corr_m": (0.0, 1000.0, True),
+    "lateral_wander_m": (0.0, 10.0, False),
+    "corridor_m": (0.0, 50.0, False),
+    "post_spacing_m": (0.0, 100.0, True),
+    "post_lateral_m": (0.0, 100.0, False),
+    "n_trees": COUNT,
+    "n_rocks": COUNT,
+    "n_far_posts": COUNT,
+    "n_furniture": COUNT,
+    "n_partitions": COUNT,
+    "n_walls": COUNT,
+    "area_margin_m": (0.0, 500.0, False),
+    "fog_m": (0.0, 10_000.0, True),
+    "tree_height_m": (0.0, 100.0, True),
+    "ground_hues": (0.0, 1.0, False),
+    "ground_sat": (0.0, 1.0, False),
+    "ground_val": (0.0, 1.0, False),
+    "horizon_hue": (0.0, 1.0, False),
+    "ceiling_m": (0.0, 50.0, True),
+    "waypoint_spacing_m": (0.0, 100.0, True),
+}
+
+
+def check_ranges(settings, ranges: dict, prefix: str = "") -> None:
+    """ValueError naming the first setting of the dataclass `settings` (a number, or a tuple of numbers) that is not
+    a finite number in its range; whole-number settings must be integers."""
+    for item in fields(settings):
+        if item.name not in ranges:
+            continue
+        low, high, open_low = ranges[item.name]
+        value = getattr(settings, item.name)
+        values = value if isinstance(value, tuple) else (value,)
+        integer = isinstance(low, int) and isinstance(high, int)
+        for v in values:
+            kind_ok = isinstance(v, int) if integer else isinstance(v, (int, float))
+            if isinstance(v, bool) or not kind_ok or not math.isfinite(v) or not (low < v if open_low else low <= v):
+                good = False
+            else:
+                good = v <= high
+            if not good:
+                bound = f"({low}, {high}]" if open_low else f"[{low}, {high}]"
+                kind = "an integer" if integer else "a number"
+                raise ValueError(f"{prefix}{item.name} {value!r}: expected {kind} in {bound}")
 
 
 @dataclass(frozen=True)
@@ -25,6 +96,9 @@ class CameraConfig:
     height: int = 64
     fov_deg: float = 110.0
     height_m: float = 0.5
+
+    def __post_init__(self):
+        check_ranges(self, CAMERA_RANGES, "camera.")
 
 
 @dataclass(frozen=True)
@@ -75,6 +149,10 @@ class WorldConfig:
     effects: CameraEffects = field(default_factory=CameraEffects)
 
     def __post_init__(self):
+        check_ranges(self, WORLD_RANGES)
+        check_ranges(self.effects, EFFECT_RANGES, "effects.")
+        if self.speed_min > self.speed_max:
+            raise ValueError(f"speed_min {self.speed_min} above speed_max {self.speed_max}")
         if self.family and self.family not in FAMILIES:
             raise ValueError(f"scene family {self.family!r}: expected one of {', '.join(FAMILIES)}")
 

@@ -108,7 +108,9 @@ def read_manifest(root: str | os.PathLike) -> WorldDatasetConfig:
         ) from None
     except InputError as error:
         raise InputError(path, error.fault) from None
-    except (OSError, ValueError, KeyError, TypeError) as error:
+    except ValueError as error:
+        raise InputError(path, f"a setting out of its range: {error}") from None
+    except (OSError, KeyError, TypeError) as error:
         raise InputError(path, f"not a world manifest of this version ({type(error).__name__}: {error})") from None
 
 

@@ -137,7 +137,7 @@ def load_style(spec: str) -> Style:
     """A named style, `random:SEED` or the path of a style file."""
     if spec.startswith("random:"):
         seed = spec.partition(":")[2]
-        if not seed.isdigit():
+        if not (seed.isascii() and seed.isdigit()):
             raise InputError(f"--style {spec}", "expected random:SEED with a non-negative integer seed")
         return style_from_dict(random_style(int(seed)), spec)
     path = STYLES_DIR / f"{spec}.json" if spec in named_styles() else pathlib.Path(spec)
