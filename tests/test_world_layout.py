@@ -25,7 +25,7 @@ def test_world_is_deterministic_on_disk(tmp_path):
     second = write_world(tmp_path / "b", SMALL, workers=2)
     comparison = filecmp.dircmp(first, second)
     files = [p.relative_to(first) for p in first.rglob("*") if p.is_file()]
-    assert len(files) == 5 * (12 * 2 + 1) + 2 + 1 + 2
+    assert len(files) == 5 * (12 * 2 + 1) + 2 + 1 + 2 + 1  # ... and the .swam_output mark
     _, mismatch, errors = filecmp.cmpfiles(first, second, files, shallow=False)
     assert not mismatch and not errors and not comparison.left_only and not comparison.right_only
     other = write_world(tmp_path / "c", WorldDatasetConfig(**{**SMALL.__dict__, "seed": 1}), workers=1)
