@@ -75,14 +75,20 @@ DEFAULT_METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")  # nwm_nomad_x
 EPISODE_GAP_NS = 1_000_000_000
 
 
+# The farthest goal a band may set, in frames of the drive: beyond it an episode's world is too long to render.
+MAX_BAND = 256
+
+
 def band_list(text: str) -> tuple[int, ...]:
-    """--bands: comma-separated positive frame counts."""
+    """--bands: comma-separated frame counts from 1 to MAX_BAND."""
     try:
         bands = tuple(int(b) for b in text.split(",") if b.strip())
     except ValueError:
         bands = ()
-    if not bands or min(bands) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated positive frame counts, e.g. 8,16,32")
+    if not bands or min(bands) < 1 or max(bands) > MAX_BAND:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated frame counts from 1 to {MAX_BAND} (e.g. 8,16,32), not {text!r}"
+        )
     return bands
 
 

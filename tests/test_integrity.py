@@ -290,6 +290,7 @@ def test_a_diverging_run_stops_at_the_first_non_finite_step_and_keeps_the_good_c
         (["denoise", "--run-dir", "r", "--noise-scale", "-1"], "--noise-scale"),
         (["baselines", "--run-dir", "r", "--budget-minutes", "inf"], "--budget-minutes"),
         (["baselines", "--run-dir", "r", "--goal-steps", "1,9"], "--goal-steps"),
+        (["navigate", "--run-dir", "r", "--bands", "8,100000"], "--bands"),
         (["baselines", "--run-dir", "r", "--goal-steps", "9,x"], "--goal-steps"),
         (["depth", "--run-dir", "r", "--batch-size", "-3"], "--batch-size"),
         (["replay", "f.mcap", "--hz", "0"], "--hz"),
