@@ -13,7 +13,9 @@ scores.json and report.md with PNG figures in <run>/report/.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import math
 import pathlib
 
 import numpy as np
@@ -515,18 +517,35 @@ def _condition_diagnostics(
     return results
 
 
+def _memo_checksum(value) -> str:
+    return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()
+
+
+def _finite(value) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return all(_finite(v) for v in value)
+    return True
+
+
 def _memoized(folder: pathlib.Path, part: str, digest: str, compute, force: bool = False):
     """compute()'s JSON value, or the value kept under `part` in folder/SCORE_MEMO for the same input digest (a memo
-    that does not parse or was made from other inputs is computed again)."""
+    that does not parse, was made from other inputs, or whose value no longer matches its checksum, edited or
+    damaged, is computed again before anything is written)."""
     path = folder / SCORE_MEMO
     memo = _read_json(path)
     memo = memo if isinstance(memo, dict) else {}
     entry = memo.get(part)
     if not force and isinstance(entry, dict) and entry.get("fingerprint") == digest and "value" in entry:
-        report(NAME, f"{part} of {folder} from {path.name}")
-        return entry["value"]
+        if entry.get("checksum") == _memo_checksum(entry["value"]) and _finite(entry["value"]):
+            report(NAME, f"{part} of {folder} from {path.name}")
+            return entry["value"]
+        report(NAME, f"{path}: {part} does not match its checksum (edited or damaged): computed again")
     value = compute()
-    memo[part] = {"fingerprint": digest, "value": value}
+    memo[part] = {"fingerprint": digest, "value": value, "checksum": _memo_checksum(value)}
     atomic_write_text(path, json.dumps(memo))
     return value
 

@@ -314,6 +314,17 @@ def test_ablation_variants_are_scored_with_their_frames(scored, tmp_path, capsys
     assert f"of {variant} from" not in capsys.readouterr().err
     assert json.loads((run / "scores.json").read_text())["methods"]["cogvideox_joint"] == joint
     assert json.loads(memo.read_text())["frames"]["fingerprint"]
+    # An edited value (its fingerprint kept), or one of the wrong type, is not trusted either: computed again.
+    for edit in (lambda value: {**value, "floors": {"copy_start": 999}}, lambda value: "garbage"):
+        kept = json.loads(memo.read_text())
+        kept["diagnostics"]["value"] = edit(kept["diagnostics"]["value"])
+        kept["frames"]["value"] = edit(kept["frames"]["value"])
+        memo.write_text(json.dumps(kept))
+        (run / "06_scores.mcap").unlink()
+        assert main(["score", "--run-dir", str(run)]) == 0
+        assert "does not match its checksum (edited or damaged): computed again" in capsys.readouterr().err
+        rescored = json.loads((run / "scores.json").read_text())
+        assert rescored["methods"]["cogvideox_joint"] == joint and rescored["diagnostics"] == document["diagnostics"]
 
 
 def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_path, capsys):
