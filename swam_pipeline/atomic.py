@@ -132,7 +132,14 @@ def atomic_folder(path: pathlib.Path):
     except OSError as error:
         _remove(staging)
         if error.errno in OUTPUT_ERRNOS:
-            raise InputError(path, f"cannot write ({error.strerror})") from None
+            raise InputError(path, f"cannot write ({error.strerror}); what was there is left as it was") from None
+        raise
+    except Exception as error:
+        _remove(staging)
+        # writers that wrap the OS error in their own (safetensors' SafetensorError): the same one line
+        reason = next((os.strerror(code) for code in OUTPUT_ERRNOS if os.strerror(code) in str(error)), None)
+        if reason is not None:
+            raise InputError(path, f"cannot write ({reason}); what was there is left as it was") from None
         raise
     except BaseException:
         _remove(staging)

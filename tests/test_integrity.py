@@ -596,3 +596,28 @@ def test_sampling_options_and_a_live_spacing_out_of_range_are_refused_in_one_lin
 
     with pytest.raises(InputError, match="spacing: expected metres per waypoint unit"):
         Planner.from_pretrained(trained, spacing=-1.0)
+
+
+def test_a_full_disk_during_a_checkpoint_write_leaves_the_previous_checkpoint_and_says_so(
+    micro, trained, tmp_path, monkeypatch, capsys
+):
+    import shutil
+
+    from safetensors import SafetensorError
+
+    import swam_pipeline.model.training as training
+    from stages.cli import main
+
+    checkpoint = tmp_path / "ckpt"
+    shutil.copytree(trained, checkpoint)
+    before = {p.relative_to(checkpoint): p.read_bytes() for p in checkpoint.rglob("*") if p.is_file()}
+
+    def full(*args, **kwargs):
+        raise SafetensorError('Error while serializing: IoError(Os { code: 28, message: "No space left on device" })')
+
+    monkeypatch.setattr(training.SWAMTransformer, "save_pretrained", full)
+    argv = ["train", "--run-dir", str(micro), "--preset", "micro", "--steps", "4", "--ckpt", str(checkpoint)]
+    assert main([*argv, "--fresh", "--threads", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "cannot write (No space left on device); what was there is left as it was" in err
+    assert {p.relative_to(checkpoint): p.read_bytes() for p in checkpoint.rglob("*") if p.is_file()} == before
