@@ -131,6 +131,13 @@ def read_run_file(path: str | os.PathLike) -> ChannelReader:
     if kind is None:
         return reader
     stage, needed = kind
+    unchecked = reader.files_without_crcs()
+    if unchecked:
+        raise InputError(
+            unchecked[0],
+            "has no CRCs, so damage to it cannot be told from data: every run file swam writes has them (write it "
+            "again with its stage)",
+        )
     written_by = (reader.metadata(STAGE_METADATA) or {}).get("stage")
     if written_by != stage:
         raise InputError(

@@ -171,6 +171,11 @@ class ChannelReader:
             self.paths = [pathlib.Path(p) for p in path]
         self._verified = {p: verify_file(p) for p in self.paths}
 
+    def files_without_crcs(self) -> list[pathlib.Path]:
+        """The files whose writer stored no data-section or summary CRC (valid MCAP, but never this project's own:
+        damage to them cannot be told from data)."""
+        return [p for p, v in self._verified.items() if not (v.data_crc_checked and v.summary_crc_checked)]
+
     def topics(self) -> dict[str, int]:
         """Message count per topic, over all files."""
         counts: dict[str, int] = {}
@@ -276,6 +281,7 @@ class VerifiedFile:
 
     summary: object
     data_crc_checked: bool
+    summary_crc_checked: bool = False
 
 
 def _seeking_reader(stream, verified: VerifiedFile) -> SeekingReader:
@@ -343,6 +349,6 @@ def verify_file(path: str | os.PathLike) -> VerifiedFile:
             if crc != data_crc:
                 raise InputError(path, "corrupt MCAP data section (CRC mismatch)")
         f.seek(0)
-        verified = VerifiedFile(SeekingReader(f).get_summary(), bool(data_crc))
+        verified = VerifiedFile(SeekingReader(f).get_summary(), bool(data_crc), bool(summary_crc))
     _verified[key] = verified
     return verified

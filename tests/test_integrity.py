@@ -621,3 +621,18 @@ def test_a_full_disk_during_a_checkpoint_write_leaves_the_previous_checkpoint_an
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "cannot write (No space left on device); what was there is left as it was" in err
     assert {p.relative_to(checkpoint): p.read_bytes() for p in checkpoint.rglob("*") if p.is_file()} == before
+
+
+def test_a_run_file_without_crcs_is_refused_by_name(tmp_path):
+    from stages._common import read_run_file
+
+    run = tmp_path / "run"
+    run.mkdir()
+    path = run / "01_decoded.mcap"
+    with open(path, "wb") as f:
+        writer = ProtobufWriter(f, enable_crcs=False)
+        writer.write_message(channels.ROBOT_POSE.topic, pose_in_frame(0, "world", 0, 0, 0), log_time=0, publish_time=0)
+        writer.finish()
+    assert ChannelReader(path).files_without_crcs() == [path]  # valid MCAP all the same, readable as an input
+    with pytest.raises(InputError, match="01_decoded.mcap: has no CRCs"):
+        read_run_file(path)
