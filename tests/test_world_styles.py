@@ -160,7 +160,7 @@ def test_a_world_manifest_or_camera_file_with_a_setting_out_of_range_is_refused(
     manifest = json.loads((tmp_path / "world" / "world.json").read_text())
     manifest["config"]["world"]["camera"]["fov_deg"] = 0
     (tmp_path / "world" / "world.json").write_text(json.dumps(manifest))
-    with pytest.raises(InputError, match="world.json: a setting out of its range: camera.fov_deg 0"):
+    with pytest.raises(InputError, match="world.json: .*a setting out of its range: camera.fov_deg 0"):
         read_manifest(tmp_path / "world")
     camera = json.loads((tmp_path / "world" / "camera.json").read_text())
     (tmp_path / "world" / "camera.json").write_text(json.dumps({**camera, "fx": float("nan")}))

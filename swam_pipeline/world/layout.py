@@ -109,7 +109,9 @@ def read_manifest(root: str | os.PathLike) -> WorldDatasetConfig:
     except InputError as error:
         raise InputError(path, error.fault) from None
     except ValueError as error:
-        raise InputError(path, f"a setting out of its range: {error}") from None
+        raise InputError(
+            path, f"not a world manifest of this version, or a setting out of its range: {error}"
+        ) from None
     except (OSError, KeyError, TypeError) as error:
         raise InputError(path, f"not a world manifest of this version ({type(error).__name__}: {error})") from None
 
