@@ -143,27 +143,40 @@ class BridgeStats:
         )
 
 
-class _DepthPairing:
-    """Images waiting for the depth map with their stamp, and depth maps waiting for their image."""
+# The depth maps kept waiting for their image, in bytes per stream (camera, goal): the oldest go first.
+DEPTH_BUFFER_BYTES = 32 * 2**20
 
-    def __init__(self, keep: int = 64):
+
+class _DepthPairing:
+    """Images waiting for the depth map with their stamp, and depth maps waiting for their image (at most
+    `keep_bytes` of them, the oldest dropped first)."""
+
+    def __init__(self, keep_bytes: int = DEPTH_BUFFER_BYTES):
         self.depth_by_stamp: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
         self.waiting: Observation | None = None
-        self.keep = keep
+        self.keep_bytes, self.bytes = keep_bytes, 0
 
     def add_depth(self, stamp_ns: int, depth: np.ndarray) -> Observation | None:
         if self.waiting is not None and self.waiting.stamp_ns == stamp_ns:
             observation, self.waiting = self.waiting, None
             observation.depth = depth
             return observation
+        self._pop(stamp_ns)
         self.depth_by_stamp[stamp_ns] = depth
-        while len(self.depth_by_stamp) > self.keep:
-            self.depth_by_stamp.popitem(last=False)
+        self.bytes += depth.nbytes
+        while self.bytes > self.keep_bytes and self.depth_by_stamp:
+            self._pop(next(iter(self.depth_by_stamp)))
         return None
+
+    def _pop(self, stamp_ns: int) -> np.ndarray | None:
+        depth = self.depth_by_stamp.pop(stamp_ns, None)
+        if depth is not None:
+            self.bytes -= depth.nbytes
+        return depth
 
     def add_image(self, observation: Observation) -> tuple[Observation | None, Observation | None]:
         """(complete observation or None, the earlier waiting image this one replaces or None)."""
-        depth = self.depth_by_stamp.pop(observation.stamp_ns, None)
+        depth = self._pop(observation.stamp_ns)
         if depth is not None:
             observation.depth = depth
             return observation, None
@@ -237,6 +250,8 @@ class LiveBridge:
             return
         stamp = from_timestamp(message.timestamp)
         if channel in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH):
+            if not self.streamed_depth:  # recorded as it came, never held waiting for an image it is not needed for
+                return
             depth = to_model_depth(depth_of(message)[None], METRIC_DEPTH)[0]
             pairing = self._camera_depth if channel is channels.CAMERA_DEPTH else self._goal_depth
             with self._lock:

@@ -197,3 +197,17 @@ def test_a_publisher_that_comes_back_is_served_again(run_dir, tmp_path):
     finally:
         listener.close()
         assert bridge.stop(signal.SIGTERM) == 0
+
+
+def test_depth_maps_waiting_for_their_image_are_bounded_in_bytes():
+    from swam_pipeline.live import Observation, _DepthPairing
+
+    pairing = _DepthPairing(keep_bytes=10 * 2**20)
+    big = np.zeros((1024, 1024), np.float32)  # 4 MiB
+    for stamp in range(100):
+        assert pairing.add_depth(stamp, big) is None
+    assert pairing.bytes <= 10 * 2**20 and list(pairing.depth_by_stamp) == [98, 99]
+    complete, _ = pairing.add_image(Observation(99, 0.0, np.zeros((4, 4, 3), np.uint8)))
+    assert complete is not None and complete.depth is big and pairing.bytes == big.nbytes
+    pairing.add_depth(98, big)  # the same stamp again replaces, never counts twice
+    assert pairing.bytes == big.nbytes
