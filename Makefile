@@ -241,7 +241,9 @@ sim: setup
 
 # The spread over training runs: every learned method trained again with training seeds 1 and 2 (seed 0 is the run
 # itself) in <run>/seeds/<k>, on the run's data; score then reports mean ± std over the three training runs.
-TRAINING_SEEDS := 1 2
+# Training runs behind the headline rows: the run itself (seed 0) and TRAINING_RUNS - 1 more from `make seeds`.
+TRAINING_RUNS ?= 3
+TRAINING_SEEDS := $(shell seq 1 $$(( $(TRAINING_RUNS) - 1 )))
 
 seeds: pipeline $(addprefix seed-,$(TRAINING_SEEDS))
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
