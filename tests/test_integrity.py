@@ -636,3 +636,74 @@ def test_a_run_file_without_crcs_is_refused_by_name(tmp_path):
     assert ChannelReader(path).files_without_crcs() == [path]  # valid MCAP all the same, readable as an input
     with pytest.raises(InputError, match="01_decoded.mcap: has no CRCs"):
         read_run_file(path)
+
+
+# Each configuration document's validator, against any value: a setting is accepted exactly when it is a finite
+# number of the right kind in its range, and anything else is one InputError or ValueError naming the setting.
+_ANY_VALUE = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(10**12), max_value=10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=5),
+    st.lists(st.floats(allow_nan=True), max_size=3),
+)
+
+
+@_SOME
+@given(
+    key=st.sampled_from(["steps", "samples", "noise_scale", "sampler", "ranking", "action_source"]), value=_ANY_VALUE
+)
+def test_sampling_settings_are_accepted_exactly_in_their_range(key, value):
+    import math
+
+    from swam_pipeline.planner import ACTION_SOURCES, MAX_NOISE_SCALE, MAX_SAMPLES, MAX_SAMPLING_STEPS, check_sampling
+    from swam_pipeline.sampling import RANKINGS, SAMPLERS
+
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    valid = {
+        "steps": value is None or (isinstance(value, int) and number and 1 <= value <= MAX_SAMPLING_STEPS),
+        "samples": value is None or (isinstance(value, int) and number and 1 <= value <= MAX_SAMPLES),
+        "noise_scale": number and math.isfinite(value) and 0 <= value <= MAX_NOISE_SCALE,
+        "sampler": isinstance(value, str) and value in SAMPLERS,
+        "ranking": isinstance(value, str) and value in RANKINGS,
+        "action_source": isinstance(value, str) and value in ACTION_SOURCES,
+    }[key]
+    try:
+        check_sampling({key: value}, "planner.json sampling")
+    except InputError as error:
+        assert not valid and f"planner.json sampling {key}" in str(error) and "\n" not in str(error)
+    else:
+        assert valid
+
+
+@_SOME
+@given(
+    field=st.sampled_from(["fov_deg", "width", "n_trees", "rate_hz", "waypoint_spacing_m", "noise", "ground_hues"]),
+    value=_ANY_VALUE,
+)
+def test_world_settings_are_accepted_exactly_in_their_range(field, value):
+    import math
+
+    from swam_pipeline.world.config import CAMERA_RANGES, EFFECT_RANGES, WORLD_RANGES
+    from swam_pipeline.world.style import world_from_dict
+
+    group = "camera" if field in CAMERA_RANGES else "effects" if field in EFFECT_RANGES else None
+    low, high, open_low = {**CAMERA_RANGES, **EFFECT_RANGES, **WORLD_RANGES}[field]
+    integer = isinstance(low, int) and isinstance(high, int)
+
+    def fits(v) -> bool:
+        if isinstance(v, bool) or not (isinstance(v, int) if integer else isinstance(v, (int, float))):
+            return False
+        return math.isfinite(v) and (low < v if open_low else low <= v) and v <= high
+
+    values = value if isinstance(value, list) else [value]
+    shape = bool(value) if field == "ground_hues" else True  # a list of one or more hues; the others one number
+    valid = (isinstance(value, list) == (field == "ground_hues")) and shape and all(fits(v) for v in values)
+    settings = {group: {field: value}} if group else {field: value}
+    try:
+        world_from_dict(settings)
+    except (ValueError, TypeError) as error:
+        assert not valid and "\n" not in str(error)
+    else:
+        assert valid

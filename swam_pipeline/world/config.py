@@ -58,14 +58,26 @@ WORLD_RANGES = {
 }
 
 
+# Tuple settings of any length (one or more); the others have their default's length.
+ANY_LENGTH = {"ground_hues"}
+
+
 def check_ranges(settings, ranges: dict, prefix: str = "") -> None:
-    """ValueError naming the first setting of the dataclass `settings` (a number, or a tuple of numbers) that is not
-    a finite number in its range; whole-number settings must be integers."""
+    """ValueError naming the first setting of the dataclass `settings` (a number, or a tuple of numbers where its
+    default is one, of the same length) that is not a finite number in its range; whole-number settings must be
+    integers."""
     for item in fields(settings):
         if item.name not in ranges:
             continue
         low, high, open_low = ranges[item.name]
         value = getattr(settings, item.name)
+        if isinstance(item.default, tuple):
+            length = len(item.default)
+            if not isinstance(value, tuple) or not value or (item.name not in ANY_LENGTH and len(value) != length):
+                count = "one or more numbers" if item.name in ANY_LENGTH else f"{length} numbers"
+                raise ValueError(f"{prefix}{item.name} {value!r}: expected a list of {count}")
+        elif isinstance(value, tuple):
+            raise ValueError(f"{prefix}{item.name} {value!r}: expected one number, not a list")
         values = value if isinstance(value, tuple) else (value,)
         integer = isinstance(low, int) and isinstance(high, int)
         for v in values:
