@@ -852,6 +852,9 @@ def _run_info(
         else f"budgets differ: {budgets} s"
         if budgets
         else "a fixed step count per method (the training column; swam_pipeline.budget.PRESET_STEPS)"
+    ) + (
+        "; the VAE (fit-vae) and the depth network (fit-depth), fitted on the training frames, serve SWAM and the "
+        "world model only and are counted in no method's budget"
     )
     seeds_runs = sorted(p.name for p in (run_dir / SEEDS).glob("*") if p.is_dir())
     info["training_runs"] = (
