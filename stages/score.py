@@ -23,6 +23,8 @@ import torch
 from tqdm import tqdm
 
 from stages._common import (
+    DEPTH_MODEL,
+    VAE,
     add_device_argument,
     add_split_argument,
     ABLATION,
@@ -852,10 +854,17 @@ def _run_info(
         else f"budgets differ: {budgets} s"
         if budgets
         else "a fixed step count per method (the training column; swam_pipeline.budget.PRESET_STEPS)"
-    ) + (
-        "; the VAE (fit-vae) and the depth network (fit-depth), fitted on the training frames, serve SWAM and the "
-        "world model only and are counted in no method's budget"
     )
+    fitted = [
+        name
+        for name, folder in (("the VAE (fit-vae)", VAE), ("the depth network (fit-depth)", DEPTH_MODEL))
+        if (run_dir / folder / "fit_report.json").is_file()
+    ]
+    if fitted:
+        info["training_budget"] += (
+            f"; {' and '.join(fitted)}, fitted on the training frames, serve SWAM and the world model only and are "
+            "counted in no method's budget"
+        )
     seeds_runs = sorted(p.name for p in (run_dir / SEEDS).glob("*") if p.is_dir())
     info["training_runs"] = (
         f"seed 0 (this run) and {', '.join(seeds_runs)} (seeds/)"
