@@ -33,15 +33,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import (
-    budget_progress,
+from stages.arguments import (
     add_device_argument,
     add_split_argument,
     goal_steps_argument,
     method_list,
-    BASELINES,
     add_budget_argument,
     budget_seconds,
+    non_negative_int,
+    positive_int,
+)
+from stages.progress import budget_progress, report, step_progress
+from stages.run_folder import (
+    BASELINES,
     BASELINE_MODELS,
     DECODED,
     LATENTS,
@@ -49,12 +53,8 @@ from stages._common import (
     WORLD_MODEL,
     fingerprint,
     record_provenance,
-    report,
     up_to_date,
     read_run_file,
-    non_negative_int,
-    positive_int,
-    step_progress,
 )
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder

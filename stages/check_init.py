@@ -13,7 +13,8 @@ import pathlib
 import torch
 from diffusers import CogVideoXTransformer3DModel
 
-from stages._common import report, non_negative_int, positive_float
+from stages.arguments import non_negative_int, positive_float
+from stages.progress import report
 from swam_pipeline.model import (
     BACKBONE_KEYS,
     SWAM_PRESETS,

@@ -12,17 +12,9 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import (
-    DECODED,
-    Warnings,
-    fingerprint,
-    record_provenance,
-    report,
-    up_to_date,
-    finite_float,
-    non_negative_int,
-    positive_float,
-)
+from stages.arguments import finite_float, non_negative_int, positive_float
+from stages.progress import Warnings, report
+from stages.run_folder import DECODED, fingerprint, record_provenance, up_to_date
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON, HORIZONS
 from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS, GnmDataset

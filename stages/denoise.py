@@ -22,13 +22,18 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import (
+from stages.arguments import (
     add_horizon_argument,
     add_split_argument,
     add_sampling_arguments,
-    horizon_file,
     sampling_settings,
     add_device_argument,
+    non_negative_int,
+    positive_int,
+)
+from stages.progress import report
+from stages.run_folder import (
+    horizon_file,
     CHECKPOINT,
     DECODED,
     DENOISED,
@@ -36,11 +41,8 @@ from stages._common import (
     LATENTS,
     fingerprint,
     record_provenance,
-    report,
     up_to_date,
     read_run_file,
-    non_negative_int,
-    positive_int,
 )
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON

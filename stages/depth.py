@@ -12,21 +12,10 @@ import pathlib
 import numpy as np
 from tqdm import tqdm
 
-from stages._common import (
-    add_device_argument,
-    DECODED,
-    DEPTH,
-    DEPTH_MODEL,
-    Shard,
-    Warnings,
-    add_shard_argument,
-    fingerprint,
-    record_provenance,
-    report,
-    up_to_date,
-    read_run_file,
-    positive_int,
-)
+from stages.arguments import add_device_argument, positive_int
+from stages.progress import Warnings, report
+from stages.run_folder import DECODED, DEPTH, DEPTH_MODEL, fingerprint, record_provenance, up_to_date, read_run_file
+from stages.shards import Shard, add_shard_argument
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, NORMALIZATION, colorize, load_backend
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH

@@ -18,22 +18,9 @@ import shutil
 import torch
 from tqdm import tqdm
 
-from stages._common import (
-    CHECKPOINT,
-    LATENTS,
-    add_budget_argument,
-    budget_progress,
-    add_device_argument,
-    budget_seconds,
-    fingerprint,
-    folder_up_to_date,
-    non_negative_int,
-    positive_int,
-    read_run_file,
-    report,
-    stamp_folder,
-    step_progress,
-)
+from stages.arguments import add_budget_argument, add_device_argument, budget_seconds, non_negative_int, positive_int
+from stages.progress import budget_progress, report, step_progress
+from stages.run_folder import CHECKPOINT, LATENTS, fingerprint, folder_up_to_date, read_run_file, stamp_folder
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.budget import PRESET_BUDGET_S
 from swam_pipeline.distill import DistillConfig, distance_to_teacher, distill

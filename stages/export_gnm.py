@@ -13,7 +13,8 @@ import pathlib
 import numpy as np
 from tqdm import tqdm
 
-from stages._common import DECODED, report, read_run_file
+from stages.progress import report
+from stages.run_folder import DECODED, read_run_file
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.datasets.gnm import CameraIntrinsics

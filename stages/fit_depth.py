@@ -18,20 +18,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import (
-    DECODED,
-    add_budget_argument,
-    budget_seconds,
-    DEPTH_MODEL,
-    fingerprint,
-    folder_up_to_date,
-    report,
-    stamp_folder,
-    read_run_file,
-    non_negative_int,
-    positive_int,
-    step_progress,
-)
+from stages.arguments import add_budget_argument, budget_seconds, non_negative_int, positive_int
+from stages.progress import report, step_progress
+from stages.run_folder import DECODED, DEPTH_MODEL, fingerprint, folder_up_to_date, stamp_folder, read_run_file
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
 from swam_pipeline.depth.mono import DEPTH_FIT_PRESETS, fit_depth

@@ -16,19 +16,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import (
-    DECODED,
-    DEPTH,
-    VAE,
-    fingerprint,
-    folder_up_to_date,
-    report,
-    stamp_folder,
-    read_run_file,
-    non_negative_int,
-    positive_int,
-    step_progress,
-)
+from stages.arguments import non_negative_int, positive_int
+from stages.progress import report, step_progress
+from stages.run_folder import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, stamp_folder, read_run_file
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader

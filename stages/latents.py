@@ -12,23 +12,10 @@ import pathlib
 
 from tqdm import tqdm
 
-from stages._common import (
-    add_device_argument,
-    DECODED,
-    DEPTH,
-    LATENTS,
-    VAE,
-    Shard,
-    Warnings,
-    add_shard_argument,
-    fingerprint,
-    record_provenance,
-    report,
-    up_to_date,
-    read_run_file,
-    goal_steps_argument,
-    positive_int,
-)
+from stages.arguments import add_device_argument, goal_steps_argument, positive_int
+from stages.progress import Warnings, report
+from stages.run_folder import DECODED, DEPTH, LATENTS, VAE, fingerprint, record_provenance, up_to_date, read_run_file
+from stages.shards import Shard, add_shard_argument
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import GOAL_STEPS, HORIZON
 from swam_pipeline.frames import read_episode_frames

@@ -18,15 +18,15 @@ import time
 
 import torch
 
-from stages._common import (
+from stages.arguments import (
     add_action_source_argument,
     add_device_argument,
     add_sampling_arguments,
     sampling_settings,
-    report,
     non_negative_int,
     positive_float,
 )
+from stages.progress import report
 from stages._zenoh import add_zenoh_arguments, open_session
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend

@@ -27,9 +27,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import (
-    add_device_argument,
-    method_list,
+from stages.arguments import add_device_argument, method_list, non_negative_int, positive_float, positive_int
+from stages.progress import report
+from stages.run_folder import (
     BASELINE_MODELS,
     CHECKPOINT,
     DECODED,
@@ -37,12 +37,8 @@ from stages._common import (
     NAVIGATE_JSON,
     WORLD_MODEL,
     fingerprint,
-    non_negative_int,
-    positive_float,
-    positive_int,
     read_run_file,
     record_provenance,
-    report,
     tagged,
     up_to_date,
 )

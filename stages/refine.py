@@ -16,11 +16,9 @@ import time
 import torch
 from tqdm import tqdm
 
-from stages._common import (
-    add_action_source_argument,
-    add_device_argument,
-    add_horizon_argument,
-    add_split_argument,
+from stages.arguments import add_action_source_argument, add_device_argument, add_horizon_argument, add_split_argument
+from stages.progress import report
+from stages.run_folder import (
     horizon_file,
     CHECKPOINT,
     DECODED,
@@ -29,7 +27,6 @@ from stages._common import (
     PLAN,
     fingerprint,
     record_provenance,
-    report,
     up_to_date,
     read_run_file,
 )

@@ -13,7 +13,8 @@ import signal
 import threading
 import time
 
-from stages._common import report, non_negative_float, positive_float, positive_int
+from stages.arguments import non_negative_float, positive_float, positive_int
+from stages.progress import report
 from stages._zenoh import add_zenoh_arguments, open_session
 from swam_pipeline.errors import InputError
 from swam_pipeline.live import PayloadError, ReplayOptions, replay

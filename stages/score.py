@@ -22,11 +22,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages._common import (
+from stages.arguments import add_device_argument, add_split_argument
+from stages.progress import report
+from stages.run_folder import (
     DEPTH_MODEL,
     VAE,
-    add_device_argument,
-    add_split_argument,
     ABLATION,
     BASELINE_MODELS,
     BASELINES,
@@ -53,7 +53,6 @@ from stages._common import (
     longer_horizon_files,
     read_run_file,
     record_provenance,
-    report,
     tagged,
     up_to_date,
 )

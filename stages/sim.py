@@ -22,7 +22,9 @@ import threading
 
 from tqdm import tqdm
 
-from stages._common import SIM, SIM_JSON, fingerprint, positive_float, record_provenance, report, tagged
+from stages.arguments import positive_float
+from stages.progress import report
+from stages.run_folder import SIM, SIM_JSON, fingerprint, record_provenance, tagged
 from stages._zenoh import add_zenoh_arguments, open_session
 from stages.navigate import (
     EPISODE_GAP_NS,

@@ -23,25 +23,26 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from stages._common import (
-    budget_progress,
+from stages.arguments import (
     add_device_argument,
-    CHECKPOINT,
     add_budget_argument,
     goal_steps_argument,
     budget_seconds,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
+from stages.progress import budget_progress, report
+from stages.run_folder import (
+    CHECKPOINT,
     WORLD_MODEL,
     LATENTS,
     TRAINING_LOG,
     VAE,
     fingerprint,
     folder_up_to_date,
-    report,
     stamp_folder,
     read_run_file,
-    non_negative_int,
-    positive_float,
-    positive_int,
 )
 from swam_pipeline import channels
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, to_timestamp

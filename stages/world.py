@@ -9,7 +9,8 @@ import re
 
 from tqdm import tqdm
 
-from stages._common import report, non_negative_int, positive_int
+from stages.arguments import non_negative_int, positive_int
+from stages.progress import report
 from swam_pipeline.errors import InputError
 from swam_pipeline.world.layout import WORLD_PRESETS, is_current, write_world
 from swam_pipeline.world.style import load_style, named_styles

@@ -624,7 +624,7 @@ def test_a_full_disk_during_a_checkpoint_write_leaves_the_previous_checkpoint_an
 
 
 def test_a_run_file_without_crcs_is_refused_by_name(tmp_path):
-    from stages._common import read_run_file
+    from stages.run_folder import read_run_file
 
     run = tmp_path / "run"
     run.mkdir()

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from conftest import micro_run, small_world
-from stages._common import STAGE_METADATA
+from stages.run_folder import STAGE_METADATA
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.errors import InputError, MissingResourceError

@@ -1,0 +1,251 @@
+"""The run folder's conventions: its file names, what kind each file is, the fingerprints that say whether a stage's
+output is up to date, and the provenance and stamps a stage writes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+import re
+from typing import Iterable
+
+from swam_pipeline import __version__, channels
+from swam_pipeline.datasets.actions import HORIZON, HORIZONS
+from swam_pipeline.errors import InputError
+from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files
+from stages.progress import report
+
+# The run folder's files, in pipeline order.
+DECODED = "01_decoded.mcap"
+# `swam fit-depth`: the learned monocular depth network that `swam depth --backend learned` labels frames with.
+DEPTH_MODEL = "depth_model"
+DEPTH = "02_depth.mcap"
+VAE = "vae"
+LATENTS = "03_latents.mcap"
+CHECKPOINT = "ckpt"
+TRAINING_LOG = "train_log.mcap"
+DENOISED = "04_denoised.mcap"
+PLAN = "05_plan.mcap"
+BASELINES = "05_baselines.mcap"
+BASELINE_MODELS = "baselines"
+# `make ablation`: each Table 5 variant is a run folder <run>/ablation/<method> sharing the run's 01-03 files.
+ABLATION = "ablation"
+# `make seeds`: the run's learned methods trained again with training seed k, in <run>/seeds/<k> (sharing 01-03); the
+# report's spread over training runs.
+SEEDS = "seeds"
+# The run's models scored on an unseen scene style (the paper's zero-shot Table 4): <run>/zero_shot is that world's run
+# folder.
+ZERO_SHOT = "zero_shot"
+# The run's models planning its val queries (`make val`): <run>/val, sharing the run's 01-03 files.
+VAL = "val"
+# The action-conditioned world model of the nwm_nomad baselines (`swam train --world-model`).
+WORLD_MODEL = "world_model"
+# 05_baselines.mcap metadata: how nwm_nomad planned (world model, sampler, ranking), for the report.
+NWM_METADATA = "swam.nwm_nomad"
+SCORES = "06_scores.mcap"
+SCORES_JSON = "scores.json"
+# What `swam score` computed from a folder's own models (frame metrics, condition diagnostics), kept with the
+# fingerprint of its inputs so that scoring again after one new variant or seed recomputes only that one.
+SCORE_MEMO = "06_score_memo.json"
+REPORT = "report.md"
+NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
+SIM, SIM_JSON = "07_sim.mcap", "sim.json"
+
+
+def tagged(name: str, tag: str | None) -> str:
+    """A closed-loop output's name for `--tag`: 07_navigate.mcap -> 07_navigate_<tag>.mcap, sim.json ->
+    sim_<tag>.json."""
+    if not tag:
+        return name
+    stem, dot, suffix = name.partition(".")
+    return f"{stem}_{tag}{dot}{suffix}"
+
+
+def horizon_file(name: str, horizon: int) -> str:
+    """A planning output's name for plans of `horizon` steps: the protocol's 8 keep the name (04_denoised.mcap),
+    longer ones are 04_denoised_h64.mcap."""
+    if horizon == HORIZON:
+        return name
+    stem, dot, suffix = name.partition(".")
+    return f"{stem}_h{horizon}{dot}{suffix}"
+
+
+def horizon_of(path: pathlib.Path) -> int:
+    """The plan horizon of a file named by horizon_file."""
+    match = re.fullmatch(r".*_h(\d+)\.mcap", path.name)
+    return int(match.group(1)) if match else HORIZON
+
+
+def longer_horizon_files(folder: pathlib.Path, name: str) -> list[pathlib.Path]:
+    """The files horizon_file names for `name` at the horizons past the protocol's that exist in `folder`."""
+    return [
+        folder / horizon_file(name, h) for h in HORIZONS if h != HORIZON and (folder / horizon_file(name, h)).is_file()
+    ]
+
+
+STAGE_METADATA = "swam.stage"
+# What each run file must be before a stage reads it: the stage that writes it and the channels its readers need.
+FILE_KINDS = {
+    DECODED: ("decode", (channels.EPISODE, channels.CAMERA_IMAGE)),
+    DEPTH: ("depth", (channels.DEPTH_IMAGE,)),
+    LATENTS: ("latents", (channels.LATENT_SEGMENT,)),
+    DENOISED: ("denoise", (channels.DENOISED,)),
+    PLAN: ("refine", (channels.PLAN,)),
+    BASELINES: ("baselines", (channels.PLAN,)),
+    NAVIGATE: ("navigate", (channels.NAVIGATION_OUTCOME,)),
+    SIM: ("sim", (channels.NAVIGATION_OUTCOME,)),
+}
+
+
+def read_run_file(path: str | os.PathLike) -> ChannelReader:
+    """A reader of one of the run's files, once it is known to be the kind its name says (FILE_KINDS)."""
+    path = pathlib.Path(path)
+    reader = ChannelReader(path)
+    kind = FILE_KINDS.get(re.sub(r"_h\d+(?=\.mcap$)", "", path.name))
+    if kind is None:
+        return reader
+    stage, needed = kind
+    unchecked = reader.files_without_crcs()
+    if unchecked:
+        raise InputError(
+            unchecked[0],
+            "has no CRCs, so damage to it cannot be told from data: every run file swam writes has them (write it "
+            "again with its stage)",
+        )
+    written_by = (reader.metadata(STAGE_METADATA) or {}).get("stage")
+    if written_by != stage:
+        raise InputError(
+            path,
+            f"not the output of `swam {stage}` (written by "
+            f"{f'`swam {written_by}`' if written_by else 'something else: no swam.stage metadata'})",
+        )
+    counts = reader.topics()
+    for channel in needed:
+        if not counts.get(channel.topic):
+            raise InputError(
+                path, f"has no {channel.topic} messages ({channel.schema_name}), which `swam {stage}` writes"
+            )
+    return reader
+
+
+def _tree_signature(path: pathlib.Path, digest) -> None:
+    """Names, sizes and modification times of every file under `path` (what make would look at)."""
+    if path.is_file():
+        stat = path.stat()
+        digest.update(f"{path.name}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode("utf-8", "surrogateescape"))
+        return
+    for root, dirs, files in os.walk(path):
+        dirs.sort()
+        for name in sorted(files):
+            full = pathlib.Path(root, name)
+            stat = full.stat()
+            digest.update(
+                f"{full.relative_to(path)}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode("utf-8", "surrogateescape")
+            )
+
+
+def fingerprint(stage: str, config: dict, inputs: Iterable[pathlib.Path]) -> str:
+    """A digest of the stage, its configuration and its inputs.
+
+    An MCAP input written by a stage contributes its own fingerprint, so an unchanged upstream
+    stage that was re-run without effect does not invalidate what follows.
+    """
+    digest = hashlib.sha256(
+        json.dumps({"stage": stage, "version": __version__, "config": config}, sort_keys=True, default=str).encode()
+    )
+    for path in inputs:
+        path = pathlib.Path(path)
+        stored = _stored_fingerprints(path) if path.suffix == ".mcap" else None
+        if stored:
+            digest.update(stored.encode())
+        elif path.exists():
+            _tree_signature(path, digest)
+        else:
+            digest.update(f"missing {path.resolve()}".encode("utf-8", "surrogateescape"))
+    return digest.hexdigest()
+
+
+def stored_fingerprint(path: pathlib.Path) -> str | None:
+    if not path.is_file():
+        return None
+    try:
+        return (ChannelReader(path).metadata(STAGE_METADATA) or {}).get("fingerprint")
+    except InputError:
+        return None
+
+
+def _stored_fingerprints(path: pathlib.Path) -> str | None:
+    try:
+        parts = part_files(path)
+    except InputError:
+        return None
+    stored = [stored_fingerprint(part) for part in parts]
+    return None if None in stored else "+".join(stored)
+
+
+def up_to_date(output: pathlib.Path, digest: str) -> bool:
+    return stored_fingerprint(output) == digest
+
+
+def record_provenance(writer: ChannelWriter, stage: str, config: dict, digest: str) -> None:
+    writer.add_metadata(
+        STAGE_METADATA,
+        {
+            "stage": stage,
+            "fingerprint": digest,
+            "version": __version__,
+            "config": json.dumps(config, sort_keys=True, default=str),
+        },
+    )
+
+
+FOLDER_STAMP = "swam_stage.json"
+# The files a stamp vouches for by size and hash: weights and training state, which a cut or a flipped byte makes
+# unreadable or wrong. The JSON beside them is rewritten in place by later steps (the action-source choice) and is
+# checked where it is read.
+STAMPED_SUFFIXES = (".safetensors", ".pt", ".pth", ".bin")
+
+
+def _file_digests(folder: pathlib.Path) -> dict[str, dict]:
+    digests = {}
+    for path in sorted(folder.rglob("*")):
+        if path.is_file() and path.suffix in STAMPED_SUFFIXES:
+            digest = hashlib.sha256()
+            with path.open("rb") as handle:
+                for block in iter(lambda: handle.read(1 << 20), b""):
+                    digest.update(block)
+            digests[path.relative_to(folder).as_posix()] = {"size": path.stat().st_size, "sha256": digest.hexdigest()}
+    return digests
+
+
+def stamp_folder(folder: pathlib.Path, stage: str, config: dict, digest: str) -> None:
+    """The stage's stamp in the output folder `folder` (complete but for it): fingerprint, config, and the size and
+    hash of each weight file."""
+    stamp = {"stage": stage, "fingerprint": digest, "version": __version__, "config": config}
+    stamp["files"] = _file_digests(folder)
+    (folder / FOLDER_STAMP).write_text(json.dumps(stamp, indent=2, default=str))
+
+
+def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
+    """Whether `folder` holds the output of `digest`, whole: every weight file as its stamp recorded it (a damaged
+    one is named, and the folder is then written again)."""
+    try:
+        stamp = json.loads((folder / FOLDER_STAMP).read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(stamp, dict) or stamp.get("fingerprint") != digest:
+        return False
+    recorded = stamp.get("files")
+    if recorded is None:
+        return True  # stamped before files were recorded
+    found = _file_digests(folder)
+    for name in sorted(set(recorded) | set(found)):
+        if recorded.get(name) != found.get(name):
+            what = "is missing" if name not in found else "was not stamped" if name not in recorded else "has changed"
+            report(
+                str(stamp.get("stage", "swam")),
+                f"{folder / name} {what} since {folder} was written (size or hash): writing it again",
+            )
+            return False
+    return True
