@@ -550,8 +550,15 @@ def choices_lines(choices: list[dict] | None) -> list[str]:
         "| what | training run | rule | chosen | val |",
         "|---|---|---|---|---|",
     ]
+    def rounded(value):
+        if isinstance(value, float):
+            return round(value, 3)
+        if isinstance(value, dict):
+            return {k: rounded(v) for k, v in value.items()}
+        return value
+
     for c in choices:
-        val = json.dumps(c["val"]) if c["val"] is not None else "—"
+        val = json.dumps(rounded(c["val"])) if c["val"] is not None else "—"
         chosen = json.dumps(c["chosen"]) if isinstance(c["chosen"], dict) else c["chosen"]
         lines.append(f"| {c['what']} | {c['run']} | {c['rule']} | {chosen} | {val} |")
     return lines
