@@ -37,16 +37,7 @@ import time
 import numpy as np
 import torch
 
-from swam_pipeline.baselines import (
-    GNM_PRESETS,
-    NOMAD_PRESETS,
-    GNMPolicy,
-    NoMaDPolicy,
-    load_planning_set,
-    mean_path,
-    train_gnm,
-    train_nomad,
-)
+from swam_pipeline.baselines import GNM_PRESETS, TRAINED_BASELINES, NoMaDPolicy, load_planning_set, mean_path
 from swam_pipeline.baselines.data import PlanningSet, mirrored
 from swam_pipeline.baselines.oracle import path_length
 from swam_pipeline.diagnostics import goal_replaced_sensitivity
@@ -54,8 +45,7 @@ from swam_pipeline.evaluation import mean_ate
 from swam_pipeline.mcap_io import ChannelReader
 
 VARIANTS = ("plain", "rescaled", "mirror", "rescaled+mirror")
-# method -> (presets, model class, training function)
-METHODS = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
+METHODS = TRAINED_BASELINES
 # Training segments the fit and the probe are measured on (a fixed, evenly spread subset).
 MEASURED_TRAINING_SEGMENTS = 2000
 

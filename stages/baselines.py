@@ -60,13 +60,11 @@ from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import (
     GNM_PRESETS,
-    NOMAD_PRESETS,
+    TRAINED_BASELINES,
     GNMPolicy,
     NoMaDPolicy,
     load_planning_set,
     mean_path,
-    train_gnm,
-    train_nomad,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
@@ -80,7 +78,7 @@ from swam_pipeline.tensors import to_tensor
 
 NAME = "baselines"
 # Trained methods: presets (model kwargs, training config), model class, training function.
-TRAINED = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
+TRAINED = TRAINED_BASELINES
 NWM, CEM = "nwm_nomad", "nwm_cem"
 # SWAM's condition encoder trained alone on the latent cache: an ablation (`make ablation`), not one of the default
 # methods.

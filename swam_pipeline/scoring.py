@@ -550,6 +550,7 @@ def choices_lines(choices: list[dict] | None) -> list[str]:
         "| what | training run | rule | chosen | val |",
         "|---|---|---|---|---|",
     ]
+
     def rounded(value):
         if isinstance(value, float):
             return round(value, 3)

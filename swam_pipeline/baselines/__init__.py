@@ -6,6 +6,9 @@ from swam_pipeline.baselines.mean_path import mean_path
 from swam_pipeline.baselines.nomad import NOMAD_PRESETS, NoMaDPolicy, train_nomad
 from swam_pipeline.baselines.training import BaselineTrainConfig
 
+# The trained direct baselines: name -> (presets, model class, training function).
+TRAINED_BASELINES = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
+
 __all__ = [
     "PlanningSet",
     "load_planning_set",
@@ -17,4 +20,5 @@ __all__ = [
     "NOMAD_PRESETS",
     "NoMaDPolicy",
     "train_nomad",
+    "TRAINED_BASELINES",
 ]
