@@ -476,11 +476,16 @@ def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> N
     else:
         choice = {}
     nomad.register_to_config(temperature=float(fixed))
+    _save_nomad(args, nomad, {"temperature": float(fixed), **choice})
+
+
+def _save_nomad(args, nomad: NoMaDPolicy, chosen: dict) -> None:
+    """nomad's folder written again with its training report extended by what was chosen on val."""
     folder = args.run_dir / BASELINE_MODELS / "nomad"
+    trained = json.loads((folder / TRAIN_REPORT).read_text())
     with atomic_folder(folder) as staging:
         nomad.save_pretrained(staging)
-        trained = json.loads((folder / TRAIN_REPORT).read_text())
-        (staging / TRAIN_REPORT).write_text(json.dumps({**trained, "temperature": float(fixed), **choice}, indent=2))
+        (staging / TRAIN_REPORT).write_text(json.dumps({**trained, **chosen}, indent=2))
 
 
 def _candidate_temperature(
@@ -517,16 +522,15 @@ def _candidate_temperature(
     text = ", ".join(f"{t:g}: {v:.3f}" for t, v in scores.items())
     queries = min(len(val), CANDIDATE_CHOICE_QUERIES)
     report(NAME, f"nwm_nomad: candidate temperature {chosen:g} chosen on {queries} val queries (x16 ATE {text})")
-    folder = args.run_dir / BASELINE_MODELS / "nomad"
-    trained = json.loads((folder / TRAIN_REPORT).read_text())
-    trained |= {
-        "candidate_temperature": chosen,
-        "candidate_temperature_val_ate": {f"{t:g}": round(v, 4) for t, v in scores.items()},
-        "candidate_temperature_val_queries": queries,
-    }
-    with atomic_folder(folder) as staging:
-        nwm.policy.save_pretrained(staging)
-        (staging / TRAIN_REPORT).write_text(json.dumps(trained, indent=2))
+    _save_nomad(
+        args,
+        nwm.policy,
+        {
+            "candidate_temperature": chosen,
+            "candidate_temperature_val_ate": {f"{t:g}": round(v, 4) for t, v in scores.items()},
+            "candidate_temperature_val_queries": queries,
+        },
+    )
     return chosen, f" (chosen on {queries} val queries: x16 ATE {text})"
 
 

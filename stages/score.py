@@ -71,7 +71,7 @@ from swam_pipeline.lpips import ALEXNET_FILE, LINEAR_FILE, load_lpips
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp, to_timestamp
 from swam_pipeline.metrics import SUCCESS_THRESHOLDS, psnr, ssim
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.planner import PLANNER_FILE, Planner
+from swam_pipeline.planner import Planner, read_planner_info
 from swam_pipeline.proto.swam.metrics_pb2 import Metric, QueryMetrics
 from swam_pipeline.scoring import (
     QueryScore,
@@ -870,8 +870,8 @@ def _run_info(
         if seeds_runs
         else "one training run (seed 0): `make seeds` adds two"
     )
-    planners = {"0": _read_json(checkpoint / PLANNER_FILE)} | {
-        folder.name: _read_json(folder / CHECKPOINT / PLANNER_FILE)
+    planners = {"0": read_planner_info(checkpoint, missing_ok=True)} | {
+        folder.name: read_planner_info(folder / CHECKPOINT, missing_ok=True)
         for folder in sorted(p for p in (run_dir / SEEDS).glob("*") if p.is_dir())
     }
     info["choices"] = val_choices(planners, training, train_config)

@@ -267,12 +267,12 @@ def config_from_args(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
     if int(os.environ.get("RANK", "0")) != 0:
-        return _run(args)
+        return _run(args, checkpoint)
     with output_lock(checkpoint):  # a second `swam train` on this checkpoint would silently replace the first's
-        return _run(args)
+        return _run(args, checkpoint)
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
@@ -286,7 +286,6 @@ def _run(args: argparse.Namespace) -> int:
     rank = dist.get_rank() if distributed else 0
     config = config_from_args(args)
     latents_path = args.run_dir / LATENTS
-    checkpoint = args.ckpt or args.run_dir / (WORLD_MODEL if args.world_model else CHECKPOINT)
     settings = {
         **dataclasses.asdict(config),
         "init_from": str(args.init_from) if args.init_from else None,

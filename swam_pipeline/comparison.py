@@ -24,14 +24,19 @@ def trajectory_of(query_id: str) -> str:
     return query_id.rsplit("/", 1)[0]
 
 
+def field_of(row, key: str):
+    """A per-query row's field: rows are scores.json's dicts or scoring.QueryScore objects."""
+    return row[key] if isinstance(row, dict) else getattr(row, key)
+
+
 def ate_table(rows, method: str) -> dict[str, dict[str, float]]:
     """training run -> query id -> the method's ATE on it, the mean over sampling seeds, from per-query rows (dicts
     or objects with id, method, run, seed and ate)."""
     values: dict[str, dict[str, list[float]]] = {}
     for row in rows:
-        get = row.get if isinstance(row, dict) else lambda key, row=row: getattr(row, key)
-        if get("method") == method:
-            values.setdefault(str(get("run")), {}).setdefault(get("id"), []).append(float(get("ate")))
+        if field_of(row, "method") == method:
+            by_id = values.setdefault(str(field_of(row, "run")), {})
+            by_id.setdefault(field_of(row, "id"), []).append(float(field_of(row, "ate")))
     return {run: {i: float(np.mean(v)) for i, v in by_id.items()} for run, by_id in values.items()}
 
 
@@ -73,6 +78,12 @@ def paired_interval(
         "training_runs": [len(a), len(b)],
         "resamples": resamples,
     }
+
+
+def interval_text(interval: dict, digits: int = 2) -> str:
+    """ "difference [low, high]", signed."""
+    low, high = interval["interval"]
+    return f"{interval['difference']:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]"
 
 
 def verdict(interval: dict | None, ranked: bool) -> str:

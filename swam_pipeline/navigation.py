@@ -286,8 +286,12 @@ def run_episode(
         plan = drive.add_plan(plan, drive.steps, time.perf_counter() - began)
         # The plan in the world frame, so that each waypoint driven to is seen from the pose the robot has reached;
         # a refused plan: standing still.
-        targets = [None] * config.execute_waypoints if plan is None else None
-        for target in targets or to_world(plan[: config.execute_waypoints] * spacing, drive.pose):
+        targets = (
+            [None] * config.execute_waypoints
+            if plan is None
+            else to_world(plan[: config.execute_waypoints] * spacing, drive.pose)
+        )
+        for target in targets:
             drive.drive_towards(target)
             if drive.finished:
                 break

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swam_pipeline.baselines.oracle import HEADROOM_ORACLE, ORACLES, headroom_share
-from swam_pipeline.comparison import ate_table, compact_per_query, paired_interval
+from swam_pipeline.comparison import ate_table, compact_per_query, field_of, interval_text, paired_interval
 from swam_pipeline.comparison import verdict as paired_verdict
 from swam_pipeline.errors import InputError
 from swam_pipeline.metrics import SUCCESS_THRESHOLDS, ate, final_distance, rpe, success_curve, success_rate
@@ -186,11 +186,11 @@ def aggregate(scores: list[QueryScore]) -> dict[str, dict]:
 def check_coverage(rows) -> None:
     """Every method plans every query of the table in each of its training runs and sampling seeds (rows: QueryScore
     or per-query dicts); InputError naming the first gap."""
-    get = lambda row, key: row[key] if isinstance(row, dict) else getattr(row, key)  # noqa: E731
-    ids = {get(row, "id") for row in rows}
+    ids = {field_of(row, "id") for row in rows}
     planned: dict[tuple, set] = {}
     for row in rows:
-        planned.setdefault((get(row, "method"), str(get(row, "run")), get(row, "seed")), set()).add(get(row, "id"))
+        key = (field_of(row, "method"), str(field_of(row, "run")), field_of(row, "seed"))
+        planned.setdefault(key, set()).add(field_of(row, "id"))
     for (method, run, seed), covered in planned.items():
         if covered != ids:
             missing = sorted(ids - covered)
@@ -227,16 +227,12 @@ def _verdict_cell(m: dict) -> str:
     interval = m.get("vs_swam_interval")
     if not m.get("vs_swam") or not interval:
         return m.get("vs_swam") or "—"
-    low, high = interval["interval"]
-    return f"{m['vs_swam']} ({interval['difference']:+.2f} [{low:+.2f}, {high:+.2f}])"
+    return f"{m['vs_swam']} ({interval_text(interval)})"
 
 
 def _interval_text(m: dict) -> str:
     interval = m.get("vs_swam_interval")
-    if not interval:
-        return ""
-    low, high = interval["interval"]
-    return f"; its ATE minus SWAM's {interval['difference']:+.3f}, 95 % interval [{low:+.3f}, {high:+.3f}]"
+    return f"; its ATE minus SWAM's and the 95 % interval {interval_text(interval, 3)}" if interval else ""
 
 
 def _share_cell(m: dict) -> str:
@@ -720,8 +716,7 @@ def _beside_test_lines(
     for name, m in sorted(other.items(), key=lambda item: item[1]["ate"]):
         gap = "—" if name == "mean_path" or floor is None else f"{m['ate'] - floor:+.2f}"
         if m.get("vs_mean_path_interval"):
-            low, high = m["vs_mean_path_interval"]["interval"]
-            gap += f" [{low:+.2f}, {high:+.2f}]"
+            gap += " [{:+.2f}, {:+.2f}]".format(*m["vs_mean_path_interval"]["interval"])
         seen = methods.get(name)
         several = len(m.get("training_runs", [])) > 1
         in_distribution = with_spread((seen or {}).get("ate"), seen) if several else _fmt(first_run_ate(seen))

@@ -99,10 +99,9 @@ class LatentSegments:
         self, rows: torch.Tensor, device: torch.device | str = "cpu", horizon: int = HORIZON
     ) -> dict[str, torch.Tensor]:
         """The latents and actions of the condition pairs at `rows` (condition_rows), as `ends` gives them."""
-        rows = rows.tolist()
         count = len(self)
         start, goal, actions = [], [], []
-        for r in rows:
+        for r in rows.tolist():
             if r < count:
                 start.append(int(self.frames[r][0]))
                 goal.append(int(self.frames[r][horizon]))
@@ -111,6 +110,11 @@ class LatentSegments:
                 start.append(int(self.rescaled_start[r - count]))
                 goal.append(int(self.rescaled_goal[r - count]))
                 actions.append(self.rescaled_actions[r - count])
+        return self._pair(start, goal, actions, device)
+
+    def _pair(self, start: list[int], goal: list[int], actions: list, device) -> dict[str, torch.Tensor]:
+        """Start and goal latents at those rows of frame_rgb / frame_depth and the actions between, float32 on
+        `device`."""
         start, goal = torch.tensor(start), torch.tensor(goal)
         ends = {
             "start_rgb": self.frame_rgb[start],
@@ -131,16 +135,12 @@ class LatentSegments:
         steps = min(len(self.actions[r]) for r in rows) if steps is None else steps
         if any(len(self.actions[r]) < steps for r in rows):
             raise ValueError(f"ends: a segment has fewer than {steps} actions")
-        start = torch.tensor([self.frames[r][0] for r in rows])
-        goal = torch.tensor([self.frames[r][steps] for r in rows])
-        ends = {
-            "start_rgb": self.frame_rgb[start],
-            "goal_rgb": self.frame_rgb[goal],
-            "start_depth": self.frame_depth[start],
-            "goal_depth": self.frame_depth[goal],
-            "actions": torch.stack([self.actions[r][:steps] for r in rows]),
-        }
-        return {name: tensor.to(device, torch.float32) for name, tensor in ends.items()}
+        return self._pair(
+            [int(self.frames[r][0]) for r in rows],
+            [int(self.frames[r][steps]) for r in rows],
+            [self.actions[r][:steps] for r in rows],
+            device,
+        )
 
 
 def load_segments(reader: ChannelReader, split: str = "train", horizon: int = HORIZON) -> LatentSegments:

@@ -81,12 +81,8 @@ def check_ranges(settings, ranges: dict, prefix: str = "") -> None:
         values = value if isinstance(value, tuple) else (value,)
         integer = isinstance(low, int) and isinstance(high, int)
         for v in values:
-            kind_ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-            if isinstance(v, bool) or not kind_ok or not math.isfinite(v) or not (low < v if open_low else low <= v):
-                good = False
-            else:
-                good = v <= high
-            if not good:
+            kind_ok = not isinstance(v, bool) and isinstance(v, int if integer else (int, float))
+            if not (kind_ok and math.isfinite(v) and (low < v if open_low else low <= v) and v <= high):
                 bound = f"({low}, {high}]" if open_low else f"[{low}, {high}]"
                 kind = "an integer" if integer else "a number"
                 raise ValueError(f"{prefix}{item.name} {value!r}: expected {kind} in {bound}")
