@@ -2,7 +2,7 @@
 
     python bench/bench_goal_reading.py --run-dir runs/synthetic_mix \
         [--method gnm|nomad] [--variants plain,rescaled,mirror,rescaled+mirror] [--goal-steps 5,6,7,9,10,11,12]
-        [--steps N | --minutes M] [--seed 0]
+        [--steps N | --minutes M] [--seed 0] [--train-run RUN_DIR --train-trajectories 540,2000,8000]
 
 With one goal exactly 8 steps after every training start, the start image alone identifies a training segment and
 its answer, so nothing makes a planner compare start and goal. Each variant trains the baselines stage's GNM or NoMaD
@@ -22,6 +22,11 @@ with every goal image replaced by the next query's (the start-only control: a pl
 clearly worse) and the goal-replaced sensitivity (swam_pipeline.diagnostics' definition), and the R² on val of a
 ridge probe from the head's last hidden layer to the true distance travelled and the goal's bearing (fitted on the
 training segments). One JSON line per variant is appended to --out.
+
+How many distinct routes a planner needs: `--train-run` trains on another decoded run's training trajectories (a
+world rendered with more of them: `swam world --train N` draws the same first trajectories and then new routes),
+less those that are --run-dir's val trajectories, and `--train-trajectories` repeats every variant on that many of
+them, evenly spread; val stays --run-dir's.
 """
 
 from __future__ import annotations
@@ -120,6 +125,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("bench_goal_reading.jsonl"))
+    parser.add_argument("--train-run", type=pathlib.Path, help="the decoded run to train on (default: --run-dir)")
+    parser.add_argument(
+        "--train-trajectories", help="train on this many training trajectories, evenly spread, e.g. 540,2000,8000"
+    )
     args = parser.parse_args(argv)
     variants = args.variants.split(",")
     unknown = sorted(set(variants) - set(VARIANTS))
@@ -135,48 +144,60 @@ def main(argv: list[str] | None = None) -> list[dict]:
         config = dataclasses.replace(config, budget_s=60.0 * args.minutes)
     config = dataclasses.replace(config, seed=args.seed)
     size = tuple(kwargs.get("image_size", model_class().config.image_size))
-    decoded = ChannelReader(args.run_dir / "01_decoded.mcap")
-    plain = load_planning_set(decoded, "train", size)
-    rescaled = (
-        load_planning_set(decoded, "train", size, goal_steps=goal_steps) if "rescaled" in args.variants else None
+    val = load_planning_set(ChannelReader(args.run_dir / "01_decoded.mcap"), "val", size)
+    decoded = ChannelReader((args.train_run or args.run_dir) / "01_decoded.mcap")
+    # another rendering of the world repeats the val trajectories under their names: never trained on
+    held_out = frozenset(segment.episode for segment in val.segments)
+    everything = load_planning_set(
+        decoded, "train", size, goal_steps=goal_steps if "rescaled" in args.variants else (), exclude_episodes=held_out
     )
-    val = load_planning_set(decoded, "val", size)
-    floor = mean_path(plain.waypoints)
-    print(
-        f"{len(plain)} training segments, {len(val)} val queries; mean path val ATE "
-        f"{mean_ate(floor, val.waypoints):.3f}"
-    )
+    names = sorted({segment.episode for segment in everything.segments})
+    counts = [int(v) for v in args.train_trajectories.split(",")] if args.train_trajectories else [len(names)]
+    if max(counts) > len(names):
+        parser.error(f"--train-trajectories: {max(counts)} asked, the training run has {len(names)}")
     rows = []
-    for variant in variants:
-        data = rescaled if variant.startswith("rescaled") else plain
-        data = mirrored(data) if variant.endswith("mirror") else data
-        torch.manual_seed(config.seed)
-        model = model_class(**kwargs)
-        began = time.perf_counter()
-        result = train_function(model, data, config, val=val)
-        row = {
-            "method": args.method,
-            "variant": variant,
-            "goal_steps": list(goal_steps) if variant.startswith("rescaled") else [8],
-            "seed": config.seed,
-            "segments": len(data),
-            "steps": result["steps"],
-            "kept_step": result["kept_step"],
-            "seconds": round(time.perf_counter() - began, 1),
-            **measure(model, plain, val, floor),
-        }
+    for count in counts:
+        picked = {names[i] for i in np.linspace(0, len(names) - 1, count).round().astype(int)}
+        rescaled = everything.subset([r for r, s in enumerate(everything.segments) if s.episode in picked])
+        plain = rescaled.with_goal_steps()
+        floor = mean_path(plain.waypoints)
         print(
-            f"{args.method} {variant}: {row['steps']} steps (kept {row['kept_step']}) on {row['segments']} segments; "
-            "val ATE "
-            f"{row['val_ate']:.3f} (goal replaced {row['val_ate_goal_replaced']:.3f}, sensitivity "
-            f"{row['goal_replaced_sensitivity']:.2f}), training {row['training_ate']:.3f}; mean path "
-            f"{row['mean_path_val_ate']:.3f} / {row['mean_path_training_ate']:.3f}; probe R² distance "
-            f"{row['probe_r2_distance']:.2f}, bearing {row['probe_r2_bearing']:.2f}",
+            f"{count} training trajectories, {len(plain)} training segments, {len(val)} val queries; mean path val "
+            f"ATE {mean_ate(floor, val.waypoints):.3f}",
             flush=True,
         )
-        with args.out.open("a") as out:
-            out.write(json.dumps(row) + "\n")
-        rows.append(row)
+        for variant in variants:
+            data = rescaled if variant.startswith("rescaled") else plain
+            data = mirrored(data) if variant.endswith("mirror") else data
+            torch.manual_seed(config.seed)
+            model = model_class(**kwargs)
+            began = time.perf_counter()
+            result = train_function(model, data, config, val=val)
+            row = {
+                "method": args.method,
+                "variant": variant,
+                "goal_steps": list(goal_steps) if variant.startswith("rescaled") else [8],
+                "seed": config.seed,
+                "segments": len(data),
+                "training_trajectories": count,
+                "training_run": str(args.train_run or args.run_dir),
+                "steps": result["steps"],
+                "kept_step": result["kept_step"],
+                "seconds": round(time.perf_counter() - began, 1),
+                **measure(model, plain, val, floor),
+            }
+            print(
+                f"{args.method} {variant}, {count} trajectories: {row['steps']} steps (kept {row['kept_step']}) on "
+                f"{row['segments']} segments; val ATE "
+                f"{row['val_ate']:.3f} (goal replaced {row['val_ate_goal_replaced']:.3f}, sensitivity "
+                f"{row['goal_replaced_sensitivity']:.2f}), training {row['training_ate']:.3f}; mean path "
+                f"{row['mean_path_val_ate']:.3f} / {row['mean_path_training_ate']:.3f}; probe R² distance "
+                f"{row['probe_r2_distance']:.2f}, bearing {row['probe_r2_bearing']:.2f}",
+                flush=True,
+            )
+            with args.out.open("a") as out:
+                out.write(json.dumps(row) + "\n")
+            rows.append(row)
     return rows
 
 

@@ -166,6 +166,31 @@ def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_d
     assert len((tmp_path / "rows.jsonl").read_text().splitlines()) == 4
 
 
+def test_the_goal_reading_bench_trains_on_fewer_trajectories_of_another_run_never_on_val(
+    run_dir, monkeypatch, tmp_path
+):
+    from swam_pipeline.baselines.data import load_planning_set
+    from swam_pipeline.mcap_io import ChannelReader
+
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    decoded = ChannelReader(run_dir / "01_decoded.mcap")
+    val_episodes = {s.episode for s in load_planning_set(decoded, "val", (32, 32)).segments}
+    training = load_planning_set(decoded, "train", (32, 32))
+    episodes = sorted({s.episode for s in training.segments})
+    # the val trajectories are not training ones here: another run sharing them by name is what the guard is for
+    assert val_episodes and not val_episodes & set(episodes)
+    held_out = frozenset(episodes[:1])
+    kept = load_planning_set(decoded, "train", (32, 32), exclude_episodes=held_out)
+    assert {s.episode for s in kept.segments} == set(episodes) - held_out
+    argv = ["--run-dir", str(run_dir), "--train-run", str(run_dir), "--preset", "micro", "--steps", "2"]
+    argv += ["--variants", "plain", "--train-trajectories", f"1,{len(episodes)}", "--out", str(tmp_path / "r.jsonl")]
+    fewer, every = _bench("bench_goal_reading").main(argv)
+    assert (fewer["training_trajectories"], every["training_trajectories"]) == (1, len(episodes))
+    assert fewer["segments"] < every["segments"] == len(training)
+    with pytest.raises(SystemExit):
+        _bench("bench_goal_reading").main([*argv[:-4], "--train-trajectories", str(len(episodes) + 1)])
+
+
 def test_training_segments_with_goals_further_ahead_and_mirrored(run_dir):
     from swam_pipeline.baselines.data import load_planning_set, mirrored
     from swam_pipeline.mcap_io import ChannelReader

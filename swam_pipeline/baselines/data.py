@@ -61,15 +61,17 @@ def load_planning_set(
     size: tuple[int, int],
     max_episodes: int | None = None,
     goal_steps: tuple[int, ...] = (),
+    exclude_episodes: frozenset[str] = frozenset(),
 ) -> PlanningSet:
     """Every segment of `split` ("train": training segments; "val", "test": queries) with its start and goal frames
     resized to `size`. `goal_steps`: besides each segment, one from its start to a goal that many frames ahead, its
     path at the segment's 8 steps (rescaled_waypoints: the same ground at another speed), so that the goal, not the
-    start, tells how far the robot goes; their ids end in @<steps>."""
+    start, tells how far the robot goes; their ids end in @<steps>. `exclude_episodes`: episodes left out (before
+    `max_episodes` spreads its pick), e.g. another run's held-out trajectories."""
     check_readable(split)
     by_episode: dict[str, list] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
-        if selects(record.message, split):
+        if selects(record.message, split) and record.message.episode not in exclude_episodes:
             by_episode.setdefault(record.message.episode, []).append(record.message)
     episodes = [e for e in decoded.episodes() if e.name in by_episode]
     if max_episodes is not None and len(episodes) > max_episodes:
