@@ -350,13 +350,14 @@ DDP_SCRIPT = textwrap.dedent("""
     import sys, pathlib, torch, torch.distributed as dist
     from swam_pipeline.mcap_io import ChannelReader
     from swam_pipeline.model.data import load_segments
-    from swam_pipeline.model.training import TRAIN_PRESETS, build_model, train
+    from swam_pipeline.model.training import TRAIN_PRESETS, WORLD_MODEL_PRESETS, build_model, train
     import dataclasses
     torch.set_num_threads(1)
     dist.init_process_group("gloo")
-    run, out = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+    run, out, kind = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
     data = load_segments(ChannelReader(run / "03_latents.mcap"))
-    config = dataclasses.replace(TRAIN_PRESETS["micro"], steps=4, batch_size=4)
+    presets = {"swam": TRAIN_PRESETS, "world_model": WORLD_MODEL_PRESETS}[kind]
+    config = dataclasses.replace(presets["micro"], steps=4, batch_size=4)
     model = build_model(config, data.latent_shape[0])
     train(model, data, config, out / "ckpt", resume=False)
     torch.save(model.state_dict(), out / f"rank{dist.get_rank()}.pt")
@@ -364,7 +365,9 @@ DDP_SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path):
+# The world model's action loss is zero: its action head gets no gradient, which DDP must be told to expect.
+@pytest.mark.parametrize("kind", ["swam", "world_model"])
+def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path, kind):
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -376,10 +379,11 @@ def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path):
             "--nproc-per-node",
             "2",
             "--master-port",
-            "29533",
+            str(29533 + (kind == "world_model")),
             str(script),
             str(run_dir),
             str(tmp_path),
+            kind,
         ],
         cwd=ROOT,
         env=env,
@@ -392,7 +396,9 @@ def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path):
         torch.load(tmp_path / "rank0.pt", weights_only=True),
         torch.load(tmp_path / "rank1.pt", weights_only=True),
     )
-    initial = build_initial(run_dir)
+    from swam_pipeline.model.training import TRAIN_PRESETS, WORLD_MODEL_PRESETS
+
+    initial = build_initial(run_dir, {"swam": TRAIN_PRESETS, "world_model": WORLD_MODEL_PRESETS}[kind])
     changed = 0
     for name in first:
         torch.testing.assert_close(first[name], second[name], rtol=0, atol=0, msg=name)
@@ -451,12 +457,12 @@ def test_a_pretrained_cogvideox_trains_and_plans_under_its_own_noise_schedule(ru
     assert "was trained with v_prediction" in capsys.readouterr().err
 
 
-def build_initial(run_dir):
+def build_initial(run_dir, presets=TRAIN_PRESETS):
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.training import build_model
 
     data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
-    return build_model(TRAIN_PRESETS["micro"], data.latent_shape[0]).state_dict()
+    return build_model(presets["micro"], data.latent_shape[0]).state_dict()
 
 
 def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapcheck, capsys):

@@ -525,10 +525,15 @@ def train(
             "need rotary positions with interpolation (--variable-length sets rope_base_frames)",
         )
     device = next(model.parameters()).device
+    losses_of = _Losses(model, scheduler)
+    # Some configurations leave parameters without a gradient (the world model's action head, a condition encoder
+    # without its loss): DDP looks for them, a graph walk that costs little beside a step.
     wrapped = (
-        torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None)
+        torch.nn.parallel.DistributedDataParallel(
+            losses_of, device_ids=[device] if device.type == "cuda" else None, find_unused_parameters=True
+        )
         if distributed
-        else model
+        else losses_of
     )
     model.train()
     if budget is not None:
@@ -556,8 +561,7 @@ def train(
                 )
             ]
             batch["condition_batch"] = data.condition_ends(extra_rows, device, model.config.horizon)
-        forward = _Forward(wrapped, model) if distributed else model
-        losses = compute_losses(forward, scheduler, batch, config, step_generator(config.seed, step, rank))
+        losses = wrapped(batch, config, step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
@@ -601,14 +605,13 @@ def train(
     return model
 
 
-class _Forward:
-    """Lets compute_losses call the DDP wrapper for the forward pass while reading the model's helpers."""
+class _Losses(torch.nn.Module):
+    """compute_losses as a module's forward: the condition encoder, its head and VGAR are used outside the
+    transformer's forward, and DDP synchronises the gradients of the parameters its own forward uses."""
 
-    def __init__(self, wrapped, model: SWAMTransformer):
-        self._wrapped, self._model = wrapped, model
+    def __init__(self, model: SWAMTransformer, scheduler):
+        super().__init__()
+        self.model, self.scheduler = model, scheduler
 
-    def __call__(self, *args, **kwargs):
-        return self._wrapped(*args, **kwargs)
-
-    def __getattr__(self, name):
-        return getattr(self._model, name)
+    def forward(self, batch: dict, config: TrainConfig, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        return compute_losses(self.model, self.scheduler, batch, config, generator)
