@@ -91,7 +91,7 @@ ifeq ($(VAE),)
 PIPELINE_STEPS += 'fit-vae --run-dir "$(RUN_DIR)" --preset $(PRESET)'
 endif
 PIPELINE_STEPS += 'latents --run-dir "$(RUN_DIR)" $(if $(VAE),--vae "$(VAE)")'
-PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) $(if $(INIT_FROM),--init-from "$(INIT_FROM)")'
+PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" $(if $(INIT_FROM),--init-from "$(INIT_FROM)",--preset $(PRESET)) $(BUDGET)'
 PIPELINE_STEPS += 'denoise --run-dir "$(RUN_DIR)" --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir "$(RUN_DIR)"'
 PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --world-model'

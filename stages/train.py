@@ -60,6 +60,7 @@ from swam_pipeline.atomic import atomic_write_text, output_lock
 from swam_pipeline.datasets.splits import HeldOutSplitError
 from swam_pipeline.evaluation import choose_action_source
 from swam_pipeline.model.training import (
+    PRETRAINED_PRESETS,
     TRAIN_PRESETS,
     TrainConfig,
     TRAIN_REPORT_FILE,
@@ -80,7 +81,12 @@ NAME = "train"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 03_latents.mcap")
-    parser.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="tiny")
+    parser.add_argument(
+        "--preset",
+        choices=sorted(TRAIN_PRESETS),
+        help="how to train: micro (tests), tiny (the default pipeline) or cogvideox (the paper's fine-tuning recipe; "
+        "the default with --init-from)",
+    )
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--steps", type=positive_int, help="training steps (default: the preset's)")
     add_budget_argument(parser, "none: the preset's step count, swam_pipeline.budget.PRESET_STEPS")
@@ -171,9 +177,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "position interpolation",
     )
     parser.add_argument(
-        "--bf16", action="store_true", help="bf16 autocast (GPUs; much slower on CPUs without bf16 units)"
+        "--token-budget",
+        type=positive_int,
+        help="with --variable-length: visual and action tokens per step, each length's batch as many segments as fit "
+        "(default: the tokens of --batch-size segments of the shortest length)",
     )
-    parser.add_argument("--gradient-checkpointing", action="store_true")
+    parser.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        help="bf16 autocast (GPUs; much slower on CPUs without bf16 units; default: the preset's, on for cogvideox)",
+    )
+    parser.add_argument(
+        "--gradient-checkpointing",
+        action=argparse.BooleanOptionalAction,
+        help="recompute each block in the backward pass (default: the preset's, on for cogvideox)",
+    )
     parser.add_argument(
         "--lora-rank",
         type=positive_int,
@@ -206,11 +224,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def preset_name(args: argparse.Namespace) -> str:
+    """--preset, else cogvideox with --init-from and tiny without."""
+    name = args.preset or ("cogvideox" if args.init_from else "tiny")
+    if name in PRETRAINED_PRESETS and not args.init_from:
+        raise InputError(f"--preset {name}", "fine-tunes a pretrained CogVideoX: give --init-from DIR")
+    return name
+
+
 def config_from_args(args: argparse.Namespace):
-    config = (WORLD_MODEL_PRESETS if args.world_model else TRAIN_PRESETS)[args.preset]
+    name = preset_name(args)
+    config = (WORLD_MODEL_PRESETS if args.world_model else TRAIN_PRESETS)[name]
+    # the paper's batch of 1 is one segment per process under torchrun
+    world = int(os.environ.get("WORLD_SIZE", "1"))
     overrides = {
         "steps": args.steps,
-        "batch_size": args.batch_size,
+        "batch_size": args.batch_size or (world if name in PRETRAINED_PRESETS else None),
+        "token_budget": args.token_budget,
         "learning_rate": args.learning_rate,
         "checkpoint_every": args.checkpoint_every,
         "prediction_type": args.prediction_type,
@@ -220,8 +250,8 @@ def config_from_args(args: argparse.Namespace):
         overrides["budget_s"] = budget
     elif args.steps is not None:
         overrides["budget_s"] = 0.0
-    flags = {"bf16": args.bf16, "gradient_checkpointing": args.gradient_checkpointing}
-    for name in ("lora_rank", "lora_alpha", "frozen_dtype"):
+    flags = {}
+    for name in ("bf16", "gradient_checkpointing", "lora_rank", "lora_alpha", "frozen_dtype"):
         if getattr(args, name) is not None:
             flags[name] = getattr(args, name)
     if (args.lora_alpha or args.frozen_dtype) and not args.lora_rank:
@@ -309,6 +339,7 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
         "condition_tokens",
         "action_timestep_sampling",
         "tsr_on_diffusion",
+        "token_budget",
         "lora_rank",
         "lora_alpha",
         "frozen_dtype",

@@ -465,9 +465,52 @@ def build_initial(run_dir, presets=TRAIN_PRESETS):
     return build_model(presets["micro"], data.latent_shape[0]).state_dict()
 
 
+def test_variable_length_batches_keep_to_a_token_budget_at_cogvideox_scale():
+    from swam_pipeline.model.training import segment_batch_sizes
+
+    # CogVideoX-5b at 480x720: 60x90 latents in 2x2 patches, 1,350 a latent frame; 9 to 65 frames in 4x latents
+    tokens = {frames: (frames - 1) // 4 * 1350 + frames - 1 for frames in (9, 17, 33, 65)}
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], batch_size=16)
+    sizes = segment_batch_sizes(tokens, config)
+    assert sizes == {9: 16, 17: 8, 33: 4, 65: 2}
+    assert max(sizes[f] * tokens[f] for f in tokens) <= 16 * tokens[9]
+    assert segment_batch_sizes(tokens, config, world=4) == {9: 16, 17: 8, 33: 4, 65: 4}  # one a process at least
+    assert segment_batch_sizes(tokens, dataclasses.replace(config, token_budget=30_000)) == {
+        9: 11,
+        17: 5,
+        33: 2,
+        65: 1,
+    }
+    assert segment_batch_sizes({9: tokens[9]}, config) == {9: 16}
+
+
+def test_init_from_trains_with_the_papers_fine_tuning_recipe_unless_told_otherwise(tmp_path):
+    from stages.cli import build_parser
+    from stages.train import config_from_args
+
+    def config(*extra):
+        return config_from_args(build_parser("train").parse_args(["train", "--run-dir", str(tmp_path), *extra]))
+
+    pretrained = str(tmp_path / "CogVideoX-5b")
+    recipe = config("--init-from", pretrained)
+    assert (recipe.preset, recipe.learning_rate, recipe.adam_eps, recipe.warmup_steps) == (
+        "cogvideox",
+        1e-4,
+        1e-15,
+        1000,
+    )
+    assert (recipe.grad_clip, recipe.batch_size, recipe.budget_s) == (1.0, 1, 0.0)
+    assert recipe.bf16 and recipe.gradient_checkpointing
+    assert not config("--init-from", pretrained, "--no-bf16").bf16
+    assert config("--init-from", pretrained, "--preset", "tiny").learning_rate == 3e-4  # asked for
+    assert config().preset == "tiny" and not config().bf16
+    with pytest.raises(InputError, match="give --init-from"):
+        config("--preset", "cogvideox")
+
+
 def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapcheck, capsys):
     from swam_pipeline.model.data import load_segments
-    from swam_pipeline.model.training import batch_rows
+    from swam_pipeline.model.training import batch_rows, segment_batch_sizes, segment_tokens
 
     world = WorldDatasetConfig(
         world=WorldConfig(camera=CameraConfig(width=32, height=32), frames_per_trajectory=20),
@@ -494,6 +537,12 @@ def test_variable_length_segments_train_with_rope_interpolation(tmp_path, mcapch
     config = TRAIN_PRESETS["micro"]
     drawn = {len(data.frames[int(batch_rows(lengths, config, step)[0])]) for step in range(20)}
     assert drawn == {9, 17}
+    # 8 and 16 target latents of 4 patches of 2x2 (8x8 latents) with 8 and 16 actions: a budget of 4 short segments
+    tokens = segment_tokens(data, SWAMTransformer.load_config_from_preset("micro").get("patch_size", 2))
+    assert tokens == {9: 8 * 16 + 8, 17: 16 * 16 + 16}
+    sizes = segment_batch_sizes(tokens, config)
+    assert sizes == {9: 4, 17: 2}
+    assert {len(batch_rows(lengths, config, step, batch_sizes=sizes)) for step in range(20)} == {4, 2}
     batch = data.batch(lengths[17][:2])
     assert batch["target_rgb"].shape[1] == 16 and batch["actions"].shape == (2, 16, 2)
     assert (

@@ -45,6 +45,9 @@ class TrainConfig:
         seed (`int`, defaults to 0): batches, noise and initial weights.
         rope_base_frames (`int`, defaults to 0): variable-length training: the temporal RoPE positions of longer
             segments are interpolated into this many latent frames; 0 for fixed-length training.
+        token_budget (`int`, defaults to 0): variable-length training: each step's batch holds as many segments of
+            its length as fit in this many visual and action tokens (`training.segment_batch_sizes`); 0: the tokens
+            of `batch_size` segments of the shortest length.
         longest_horizon (`int`, defaults to 0): variable-length training: the steps of the longest segments trained on,
             the longest plan the model is asked for; 0 when not recorded.
         world_model (`bool`, defaults to `False`): train the action-conditioned world model of the nwm_nomad
@@ -106,6 +109,7 @@ class TrainConfig:
     checkpoint_every: int = 500
     seed: int = 0
     rope_base_frames: int = 0
+    token_budget: int = 0
     longest_horizon: int = 0
     prediction_type: str = "epsilon"
     world_model: bool = False

@@ -101,7 +101,30 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         condition_batch_size=64,
         condition_goal_steps=GOAL_STEPS,
     ),
+    # Fine-tuning a pretrained CogVideoX (`swam train --init-from DIR` defaults to it), the paper's recipe: Adam at
+    # 1e-4 with eps 1e-15, 1,000 warm-up steps, clipping at 1.0, bf16 autocast, gradient checkpointing, batch 1 (one
+    # segment per process under torchrun), no wall-clock budget. The paper gives no step count: 20,000 is ours. The
+    # noise schedule and prediction type are the pretrained model's; SWAM's condition loss is tiny's, chosen on the
+    # synthetic world's val and not measured at this scale.
+    "cogvideox": TrainConfig(
+        preset="cogvideox",
+        steps=20_000,
+        batch_size=1,
+        warmup_steps=1000,
+        checkpoint_every=500,
+        learning_rate=1e-4,
+        adam_eps=1e-15,
+        grad_clip=1.0,
+        bf16=True,
+        gradient_checkpointing=True,
+        condition_loss_weight=1.0,
+        condition_lr_scale=5.0,
+        condition_batch_size=16,
+        condition_goal_steps=GOAL_STEPS,
+    ),
 }
+# The training presets that fine-tune a pretrained backbone and have no shape of their own.
+PRETRAINED_PRESETS = ("cogvideox",)
 
 # nwm_nomad's world model: SWAM's backbone and preset, RGB only, for the steps SWAM's wall-clock budget bought it.
 WORLD_MODEL_PRESETS: dict[str, TrainConfig] = {

@@ -43,7 +43,7 @@ from swam_pipeline.model.lora import (
     trainable_state,
 )
 from swam_pipeline.model.schedules import scheduler_from_config
-from swam_pipeline.model.presets import TRAIN_PRESETS, WORLD_MODEL_PRESETS  # noqa: F401  (re-exported beside train())
+from swam_pipeline.model.presets import PRETRAINED_PRESETS, TRAIN_PRESETS, WORLD_MODEL_PRESETS  # noqa: F401  (re-exported beside train())
 from swam_pipeline.model.transformer import SWAMTransformer
 
 MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
@@ -310,19 +310,52 @@ def step_generator(seed: int, step: int, rank: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, step, rank]).generate_state(1)[0]))
 
 
+def segment_tokens(data: LatentSegments, patch_size: int) -> dict[int, int]:
+    """The visual (target latent frames x patches) and action tokens of a segment of each length of `data`."""
+    _, height, width = data.latent_shape
+    patches = (height // patch_size) * (width // patch_size)
+    tokens = {}
+    for length, rows in data.lengths.items():
+        one = data.batch(rows[:1])
+        tokens[length] = one["target_rgb"].shape[1] * patches + one["actions"].shape[1]
+    return tokens
+
+
+def segment_batch_sizes(tokens: dict[int, int], config: TrainConfig, world: int = 1) -> dict[int, int]:
+    """The global batch of each segment length (`tokens`: segment_tokens). One length: config.batch_size. Several
+    (variable-length training): as many segments as fit in config.token_budget tokens (0: the tokens of
+    config.batch_size segments of the shortest length), at most config.batch_size and at least one per process, a
+    multiple of the processes: at batch 16, 65-frame CogVideoX segments of 21,664 tokens each would not fit a GPU."""
+    if len(tokens) == 1:
+        return {length: config.batch_size for length in tokens}
+    budget = config.token_budget or config.batch_size * tokens[min(tokens)]
+    return {
+        length: max(world, min(config.batch_size, budget // count) // world * world)
+        for length, count in tokens.items()
+    }
+
+
 def batch_rows(
-    lengths: dict[int, torch.Tensor], config: TrainConfig, step: int, rank: int = 0, world: int = 1
+    lengths: dict[int, torch.Tensor],
+    config: TrainConfig,
+    step: int,
+    rank: int = 0,
+    world: int = 1,
+    batch_sizes: dict[int, int] | None = None,
 ) -> torch.Tensor:
     """This rank's rows of step `step`; the global batch is split by rank.
 
     One segment length: epochs are seeded permutations of all segments. Several (variable-length
     training, the supplement's N in {9, 17, 33, 65}): each step draws a length uniformly, then a
-    batch of that length, from a generator seeded by the step.
+    batch of that length (`batch_sizes`' for it: segment_batch_sizes; else config.batch_size), from a generator
+    seeded by the step.
     """
     if len(lengths) > 1:
         generator = torch.Generator().manual_seed(config.seed * 100_003 + step)
-        rows = list(lengths.values())[int(torch.randint(len(lengths), (1,), generator=generator))]
-        picks = torch.randint(len(rows), (config.batch_size,), generator=generator)
+        length = list(lengths)[int(torch.randint(len(lengths), (1,), generator=generator))]
+        rows = lengths[length]
+        size = batch_sizes[length] if batch_sizes else config.batch_size
+        picks = torch.randint(len(rows), (size,), generator=generator)
         return rows[picks][rank::world]
     everything = next(iter(lengths.values()))
     num_segments = len(everything)
@@ -374,6 +407,12 @@ def build_model(
         return add_lora(init_from, config.lora_rank, config.lora_alpha or None, config.frozen_dtype)
     if init_from is not None:
         return init_from
+    if config.preset in PRETRAINED_PRESETS:
+        raise InputError(
+            f"preset {config.preset}",
+            "fine-tunes a pretrained CogVideoX: give --init-from DIR (a diffusers CogVideoX folder, or its "
+            "transformer/ subfolder)",
+        )
     shape = SWAMTransformer.load_config_from_preset(config.preset)
     if shape["latent_channels"] != latent_channels:
         raise InputError(
@@ -524,6 +563,7 @@ def train(
             "variable-length segments",
             "need rotary positions with interpolation (--variable-length sets rope_base_frames)",
         )
+    batch_sizes = segment_batch_sizes(segment_tokens(data, model.config.patch_size), config, world)
     device = next(model.parameters()).device
     losses_of = _Losses(model, scheduler)
     # Some configurations leave parameters without a gradient (the world model's action head, a condition encoder
@@ -551,7 +591,8 @@ def train(
         began = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
-        batch = data.batch(batch_rows(lengths, config, step, rank, world), device)
+        rows = batch_rows(lengths, config, step, rank, world, batch_sizes)
+        batch = data.batch(rows, device)
         if condition_pool is not None:
             extra_rows = condition_pool[
                 torch.randint(
@@ -574,7 +615,7 @@ def train(
                     step,
                     {k: v.item() for k, v in losses.items()},
                     optimizer.param_groups[0]["lr"],
-                    config.batch_size / elapsed,
+                    len(rows) * world / elapsed,
                     grad_norm,
                 )
             )
