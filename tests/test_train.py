@@ -664,6 +664,36 @@ def test_the_tiny_preset_trains_every_method_for_its_calibrated_step_count_not_t
         assert abs(steps - PRESET_CALIBRATION["tiny"][method][0]) <= 5, method
 
 
+def test_lora_on_bf16_frozen_weights_plans_and_trains_outside_autocast(run_dir, tmp_path):
+    from diffusers import CogVideoXTransformer3DModel
+
+    from swam_pipeline.model import BACKBONE_KEYS, swam_from_cogvideox
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import action_statistics, build_model, make_scheduler, regress_from_conditions
+
+    shape = SWAMTransformer.load_config_from_preset("micro")
+    torch.manual_seed(0)
+    pretrained = CogVideoXTransformer3DModel(
+        in_channels=shape["latent_channels"],
+        out_channels=shape["latent_channels"],
+        **{k: v for k, v in shape.items() if k in BACKBONE_KEYS},
+    )
+    data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], lora_rank=2, frozen_dtype="bfloat16", bf16=False)
+    initial = swam_from_cogvideox(pretrained, **config.model_kwargs(), **action_statistics(data))
+    model = build_model(config, data.latent_shape[0], initial)
+    assert model.backbone.time_embedding.linear_1.weight.dtype == torch.bfloat16
+    ends = data.condition_ends(torch.arange(2), "cpu", model.config.horizon)
+    # a forward without autocast (a preview, a plan), and a training step's
+    with torch.no_grad():
+        planned = regress_from_conditions(model, make_scheduler(config), ends, torch.Generator().manual_seed(0))
+    assert torch.isfinite(planned).all()
+    stage = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--steps", "2", "--threads", "1"]
+    pretrained.save_pretrained(tmp_path / "CogVideoX-micro" / "transformer")
+    lora = ["--init-from", str(tmp_path / "CogVideoX-micro"), "--lora-rank", "2", "--frozen-dtype", "bfloat16"]
+    assert main([*stage, *lora, "--ckpt", str(tmp_path / "ckpt")]) == 0
+
+
 def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_path):
     from diffusers import CogVideoXTransformer3DModel
 

@@ -53,6 +53,7 @@ def add_lora(model: nn.Module, rank: int, alpha: float | None = None, frozen_dty
         parameter.requires_grad_(trainable)
         if not trainable:
             parameter.data = parameter.data.to(FROZEN_DTYPES[frozen_dtype])
+    model.frozen_dtype = FROZEN_DTYPES[frozen_dtype]  # its forward then runs under bf16 autocast
     return model
 
 

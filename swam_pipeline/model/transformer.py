@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -205,6 +206,9 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
     """
 
     _supports_gradient_checkpointing = True
+    # The dtype of the frozen pretrained weights (swam_pipeline.model.lora.add_lora); every weight of a model built or
+    # loaded here is float32.
+    frozen_dtype = torch.float32
 
     @register_to_config
     def __init__(
@@ -457,6 +461,37 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         depth_condition: torch.Tensor | None = None,
         image_rotary_emb=None,
         action_timestep: torch.Tensor | None = None,
+    ) -> SWAMOutput:
+        arguments = (
+            noisy_rgb,
+            rgb_condition,
+            noisy_actions,
+            timestep,
+            noisy_depth,
+            depth_condition,
+            image_rotary_emb,
+            action_timestep,
+        )
+        if self.frozen_dtype != torch.bfloat16 or torch.is_autocast_enabled(noisy_rgb.device.type):
+            return self._forward(*arguments)
+        # Frozen bf16 weights (LoRA with frozen_dtype bfloat16) take fp32 inputs only under bf16 autocast: without it
+        # their first projection fails on mismatched dtypes (a preview or a plan outside the training step); what
+        # comes out is float32, as for the caller's fp32 modules (VGAR, the losses).
+        with torch.autocast(noisy_rgb.device.type, torch.bfloat16):
+            out = self._forward(*arguments)
+        values = (getattr(out, field.name) for field in dataclasses.fields(out))  # astuple would deep-copy them
+        return SWAMOutput(*(None if value is None else value.float() for value in values))
+
+    def _forward(
+        self,
+        noisy_rgb,
+        rgb_condition,
+        noisy_actions,
+        timestep,
+        noisy_depth,
+        depth_condition,
+        image_rotary_emb,
+        action_timestep,
     ) -> SWAMOutput:
         backbone = self.backbone
         batch, frames, _, height, width = noisy_rgb.shape
