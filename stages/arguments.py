@@ -83,6 +83,18 @@ def add_device_argument(parser) -> None:
     )
 
 
+def add_precision_argument(parser) -> None:
+    from swam_pipeline.precision import PRECISIONS
+
+    parser.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default="auto",
+        help="the denoiser's arithmetic: fp32, tf32 (TF32 matrix products on CUDA) or bf16 autocast (default auto: "
+        "bf16 on CUDA, fp32 on the CPU)",
+    )
+
+
 def add_sampling_arguments(parser) -> None:
     """The sampler's settings; each defaults to the checkpoint's (a distilled student plans in its own steps)."""
     from swam_pipeline.planner import (

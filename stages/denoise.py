@@ -25,6 +25,7 @@ from tqdm import tqdm
 from stages.arguments import (
     add_horizon_argument,
     add_split_argument,
+    add_precision_argument,
     add_sampling_arguments,
     sampling_settings,
     add_device_argument,
@@ -51,6 +52,7 @@ from swam_pipeline.frames import frames_at
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import require_finite, time_parts
 from swam_pipeline.model.data import load_segments
+from swam_pipeline.precision import resolve_precision
 from swam_pipeline.planner import (
     VGAR_TOKENS,
     Planner,
@@ -77,6 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--limit", type=positive_int, help="only the first N queries")
     add_device_argument(parser)
+    add_precision_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
@@ -105,13 +108,17 @@ def run(args: argparse.Namespace) -> int:
         config["horizon"] = args.horizon
     if args.split != "test":
         config["split"] = args.split
+    if (precision := resolve_precision(args.precision, args.device)) != "fp32":
+        config["precision"] = precision
     digest = fingerprint(
         NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
     )
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
         return 0
-    planner = Planner.from_pretrained(checkpoint, device=args.device, horizon=args.horizon, **sampling)
+    planner = Planner.from_pretrained(
+        checkpoint, device=args.device, horizon=args.horizon, precision=precision, **sampling
+    )
     queries = load_segments(read_run_file(latents_path), args.split, args.horizon)
     decoded = read_run_file(decoded_path)
     # A model trained on the dataset's own depth (the oracle) has no estimator: its depth is read, as it was in

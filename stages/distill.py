@@ -18,9 +18,17 @@ import shutil
 import torch
 from tqdm import tqdm
 
-from stages.arguments import add_budget_argument, add_device_argument, budget_seconds, non_negative_int, positive_int
+from stages.arguments import (
+    add_budget_argument,
+    add_device_argument,
+    add_precision_argument,
+    budget_seconds,
+    non_negative_int,
+    positive_int,
+)
 from stages.progress import budget_progress, report, step_progress
 from stages.run_folder import CHECKPOINT, LATENTS, fingerprint, folder_up_to_date, read_run_file, stamp_folder
+from swam_pipeline.precision import resolve_precision
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.budget import PRESET_BUDGET_S
 from swam_pipeline.distill import DistillConfig, distance_to_teacher, distill
@@ -53,6 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0, help="batches and noise")
     parser.add_argument("--val-queries", type=positive_int, default=50, help="val queries the report plans")
     add_device_argument(parser)
+    add_precision_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -64,7 +73,12 @@ def run(args: argparse.Namespace) -> int:
     if student == teacher or teacher.is_relative_to(student):
         raise InputError(output, f"would replace the teacher {teacher_folder}: a student never overwrites its teacher")
     latents_path = args.run_dir / LATENTS
-    config = dataclasses.replace(PRESETS[args.preset], student_steps=args.student_steps, seed=args.seed)
+    config = dataclasses.replace(
+        PRESETS[args.preset],
+        student_steps=args.student_steps,
+        seed=args.seed,
+        precision=resolve_precision(args.precision, args.device),
+    )
     if (budget := budget_seconds(args)) is not None:
         config = dataclasses.replace(config, budget_s=budget)
     elif args.steps is not None:
@@ -72,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
     if config.student_steps >= config.teacher_steps:
         raise InputError(f"--student-steps {config.student_steps}", f"the teacher takes {config.teacher_steps}")
     settings = {"config": dataclasses.asdict(config), "val_queries": args.val_queries}
+    if config.precision == "fp32":
+        del settings["config"]["precision"]  # the fingerprint of students from before the option
     inputs = [latents_path, teacher_folder / MODEL_DIR, teacher_folder / PLANNER_FILE]
     digest = fingerprint(NAME, settings, inputs)
     if not args.force and folder_up_to_date(output, digest):
@@ -80,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     sampling = dict(sampler="ddim", timestep_spacing=config.timestep_spacing, noise_scale=config.noise_scale)
+    sampling["precision"] = config.precision
     teacher = Planner.from_pretrained(teacher_folder, device=args.device, steps=config.teacher_steps, **sampling)
     reader = read_run_file(latents_path)
     training, val = load_segments(reader), load_segments(reader, "val")

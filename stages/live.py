@@ -21,6 +21,7 @@ import torch
 from stages.arguments import (
     add_action_source_argument,
     add_device_argument,
+    add_precision_argument,
     add_sampling_arguments,
     sampling_settings,
     non_negative_int,
@@ -68,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--depth-weights", type=pathlib.Path, help="the depth backend's local model folder")
     add_sampling_arguments(parser)
+    add_precision_argument(parser)
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument(
         "--spacing",
@@ -98,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         vae=args.vae,
         spacing=args.spacing,
         device=args.device,
+        precision=args.precision,
         **sampling_settings(args, args.ckpt, ddpm_every_step=False),  # live: a plan per frame, never 1,000 steps
     )
     depth_backend = (

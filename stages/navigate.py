@@ -27,7 +27,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages.arguments import add_device_argument, method_list, non_negative_int, positive_float, positive_int
+from stages.arguments import (
+    add_device_argument,
+    add_precision_argument,
+    method_list,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from stages.progress import report
 from stages.run_folder import (
     BASELINE_MODELS,
@@ -43,6 +50,7 @@ from stages.run_folder import (
     up_to_date,
 )
 from swam_pipeline import channels
+from swam_pipeline.precision import resolve_precision
 from swam_pipeline.atomic import atomic_write_text
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
@@ -131,6 +139,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--execute-waypoints", type=positive_int, default=1, help="plan waypoints driven per plan")
     add_device_argument(parser)
+    add_precision_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -223,7 +232,9 @@ def navigation_document(
     }
 
 
-def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float, device: str = "cpu") -> dict:
+def _policies(
+    methods: list[str], run_dir: pathlib.Path, spacing: float, device: str = "cpu", precision: str = "auto"
+) -> dict:
     """Each method's policy: (camera frame, goal image) -> 8 waypoints in waypoint units (the oracle also gets the
     pose)."""
     policies = {}
@@ -237,7 +248,7 @@ def _policies(methods: list[str], run_dir: pathlib.Path, spacing: float, device:
         elif method in ("gnm", "nomad"):
             policies[method] = _baseline_policy(method, run_dir / BASELINE_MODELS, device)
         elif method == "swam":
-            policies[method] = _swam_policy(run_dir / CHECKPOINT, device)
+            policies[method] = _swam_policy(run_dir / CHECKPOINT, device, precision)
         elif method == "nwm_nomad_x16":
             policies[method] = _nwm_policy(run_dir, device)
         elif method == "nwm_cem":
@@ -314,10 +325,10 @@ def _cem_policy(run_dir: pathlib.Path, device: str = "cpu"):
     )
 
 
-def _swam_policy(checkpoint: pathlib.Path, device: str = "cpu"):
+def _swam_policy(checkpoint: pathlib.Path, device: str = "cpu", precision: str = "auto"):
     from swam_pipeline.planner import Planner
 
-    planner = Planner.from_pretrained(checkpoint, device=device)
+    planner = Planner.from_pretrained(checkpoint, device=device, precision=precision)
     counter = _Counter()
     return lambda frame, goal: planner.plan(frame, goal, seed=counter.next(), decode_frames=False).waypoints_units
 
@@ -406,6 +417,8 @@ def run(args: argparse.Namespace) -> int:
         "navigation": dataclasses.asdict(config),
         "frames": not args.no_frames,
     }
+    if (precision := resolve_precision(args.precision, args.device)) != "fp32":
+        settings["precision"] = precision
     digest = fingerprint(NAME, settings, inputs)
     output, summary_path = args.run_dir / tagged(NAVIGATE, args.tag), args.run_dir / tagged(NAVIGATE_JSON, args.tag)
     if not args.force and up_to_date(output, digest) and summary_path.is_file():
@@ -414,7 +427,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     first = episode_sets[0]
-    policies = _policies(methods, args.run_dir, first.spacing, args.device)
+    policies = _policies(methods, args.run_dir, first.spacing, args.device, precision)
     results, records, driven = {}, [], {}
     time_ns = EPISODE_GAP_NS  # the timeline starts one gap after zero (a zero stamp reads as unset)
     with ChannelWriter(output) as writer:

@@ -51,7 +51,7 @@ from swam_pipeline.model import load_cogvideox_transformer, swam_from_cogvideox
 from swam_pipeline.errors import InputError
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.model.schedules import pretrained_noise_schedule
-from swam_pipeline.model.init import cogvideox_config
+from swam_pipeline.model.init import check_latents_vae, cogvideox_config
 from swam_pipeline.model.config import ACTION_TIMESTEP_SAMPLINGS
 from swam_pipeline.model.lora import FROZEN_DTYPES
 from swam_pipeline.model.transformer import CONDITION_TOKENS, FRAME_PRIORS, learned_position_frames
@@ -355,7 +355,9 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
             _choose_action_source(checkpoint, latents_path, args.episodes, device)  # trained before the choice existed
         return 0
 
-    data = load_segments(read_run_file(latents_path))
+    latents_file = read_run_file(latents_path)
+    latents_info = latents_file.metadata("swam.latents") or {}
+    data = load_segments(latents_file)
     if args.episodes:
         data = _only_episodes(data, args.episodes, latents_path)
     lengths = data.lengths
@@ -375,6 +377,8 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
                 f"latent cache's segments have {', '.join(map(str, sorted(frames)))}: use CogVideoX-5b or -2b, whose "
                 "positions fit any frame count",
             )
+    if args.init_from and (note := check_latents_vae(args.init_from, latents_info, latents_path)) and rank == 0:
+        report(NAME, f"warning: {note}")
     torch.manual_seed(config.seed)  # the modules CogVideoX lacks are drawn from the seed, whatever ran before
     initial = (
         swam_from_cogvideox(load_cogvideox_transformer(args.init_from), **config.model_kwargs(), **stats)
@@ -386,7 +390,6 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
     previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
 
-    latents_info = read_run_file(latents_path).metadata("swam.latents") or {}
     planner_info = {
         "vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()),
         "metric_waypoint_spacing": float(data.spacing[0]),

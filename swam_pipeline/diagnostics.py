@@ -43,6 +43,7 @@ def _denoise(planner: Planner, start: dict, goal: dict, seed: int, trace: list |
         torch.Generator().manual_seed(int(seed)),
         noise_scale=planner.noise_scale,
         trace=trace,
+        precision=planner.precision,
     )
 
 

@@ -43,6 +43,8 @@ class DistillConfig:
         warmup_steps (`int`, defaults to 20).
         grad_clip (`float`, defaults to 1.0).
         seed (`int`, defaults to 0): batches and noise.
+        precision (`str`, defaults to `"fp32"`): the student's and teacher's arithmetic in the sampler
+            (`swam_pipeline.precision`: "bf16" autocasts each network evaluation; the weights stay float32).
     """
 
     student_steps: int = 1
@@ -56,6 +58,7 @@ class DistillConfig:
     warmup_steps: int = 20
     grad_clip: float = 1.0
     seed: int = 0
+    precision: str = "fp32"
 
 
 def run_sampler(model, scheduler, batch: dict, config: DistillConfig, seed: int, grad: bool = False) -> Denoised:
@@ -73,6 +76,7 @@ def run_sampler(model, scheduler, batch: dict, config: DistillConfig, seed: int,
         noise_scale=config.noise_scale,
         final_tokens=False,
         grad=grad,
+        precision=config.precision,
     )
 
 

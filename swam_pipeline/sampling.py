@@ -19,6 +19,7 @@ from diffusers import CogVideoXDDIMScheduler, DDIMScheduler, DDPMScheduler, DPMS
 from swam_pipeline.errors import InputError
 from swam_pipeline.model.schedules import COGVIDEOX_SCHEDULERS
 from swam_pipeline.model.transformer import SWAMTransformer
+from swam_pipeline.precision import autocast
 
 SAMPLERS = ("ddpm", "ddim", "dpm++")
 # How a planner drawing several samples of one query picks the one it plans with: "goal", the sample whose predicted
@@ -121,6 +122,7 @@ def denoise(
     trace: list | None = None,
     final_tokens: bool = True,
     grad: bool = False,
+    precision: str = "fp32",
 ) -> Denoised:
     """Run the reverse process once from Gaussian noise, conditioned on start and goal latents [B, C, h, w].
 
@@ -130,6 +132,8 @@ def denoise(
     centre. trace: a list that receives, at every step, (timestep, the model's estimate of the clean NWM-normalised
     actions [B, N, 2]). final_tokens: run the last forward pass on the clean state for VGAR's tokens (without it they
     are None: one network evaluation fewer). grad: keep the graph (distillation trains through the sampler).
+    precision: the network's arithmetic (swam_pipeline.precision; bf16 autocasts each evaluation, the sampler's state
+    stays float32).
     """
     with torch.set_grad_enabled(grad):
         began = time.perf_counter()
@@ -154,15 +158,17 @@ def denoise(
 
         def forward(timestep):
             t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
-            return model(
-                states["rgb"],
-                conditions["rgb"],
-                states["actions"],
-                t,
-                states.get("depth"),
-                conditions.get("depth"),
-                image_rotary_emb=rotary,
-            )
+            with autocast(precision, device):
+                out = model(
+                    states["rgb"],
+                    conditions["rgb"],
+                    states["actions"],
+                    t,
+                    states.get("depth"),
+                    conditions.get("depth"),
+                    image_rotary_emb=rotary,
+                )
+            return out.float() if precision == "bf16" else out
 
         for timestep in scheduler.timesteps:
             out = forward(timestep)

@@ -172,3 +172,50 @@ def test_a_model_trained_on_several_spacings_plans_in_the_robots(run_dir, tmp_pa
     assert "give --spacing" in capsys.readouterr().err
     assert Planner.from_pretrained(mixed, spacing=0.12).spacing == 0.12
     assert Planner.from_pretrained(run_dir / "ckpt").spacing == info["metric_waypoint_spacing"]
+
+
+def test_precision_is_fp32_on_the_cpu_and_bf16_on_cuda_unless_told():
+    from swam_pipeline.precision import resolve_precision
+
+    assert resolve_precision("auto", "cpu") == "fp32" and resolve_precision("auto", "cuda:1") == "bf16"
+    assert resolve_precision("tf32", "cpu") == "fp32" and resolve_precision("tf32", "cuda") == "tf32"
+    assert resolve_precision("bf16", "cpu") == "bf16"
+    with pytest.raises(InputError, match="precision 'fp16'"):
+        resolve_precision("fp16", "cpu")
+
+
+def _bf16_against_fp32(run_dir, device: str) -> float:
+    """The largest difference of a bf16 plan's actions from the fp32 plan's, for the first test query."""
+    segments = load_segments(ChannelReader(run_dir / "03_latents.mcap"), "test")
+    batch = segments.batch(torch.tensor([0]), device)
+    plans = {}
+    for precision in ("fp32", "bf16"):
+        planner = Planner.from_pretrained(run_dir / "ckpt", steps=4, device=device, precision=precision)
+        assert planner.precision == precision
+        denoised = planner.denoise_latents(
+            batch["start_rgb"], batch["goal_rgb"], batch["start_depth"], batch["goal_depth"], seed=0
+        )
+        assert denoised.actions.dtype == torch.float32 and torch.isfinite(denoised.actions).all()
+        plans[precision] = planner.refine(denoised.actions, denoised.action_tokens, denoised.visual_tokens)
+    return float(np.abs(plans["bf16"] - plans["fp32"]).max())
+
+
+def test_a_bf16_plan_stays_near_the_fp32_plan_on_the_cpu(run_dir):
+    assert _bf16_against_fp32(run_dir, "cpu") < 0.1  # normalised actions in [-1, 1]
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_a_bf16_plan_stays_near_the_fp32_plan_on_cuda(run_dir):
+    assert _bf16_against_fp32(run_dir, "cuda") < 0.1
+
+
+def test_denoise_takes_a_precision_into_its_fingerprint(run_dir, tmp_path):
+    from stages.run_folder import read_run_file
+
+    assert main(["denoise", "--run-dir", str(run_dir), "--steps", "4", "--precision", "fp32"]) == 0  # up to date
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    assert main(["denoise", "--run-dir", str(copy), "--steps", "4", "--precision", "bf16"]) == 0
+    provenance = read_run_file(copy / "04_denoised.mcap").metadata(STAGE_METADATA)
+    assert json.loads(provenance["config"])["precision"] == "bf16"

@@ -603,6 +603,20 @@ def test_the_clean_estimate_inverts_the_diffusion_target(prediction_type):
     assert (prediction_type == "epsilon") == torch.equal(target, noise)
 
 
+def test_the_clean_estimate_stays_float32_under_cogvideox_float64_schedule():
+    from swam_pipeline.model.schedules import scheduler_from_config
+    from swam_pipeline.model.training import clean_estimate
+
+    published = json.loads((ROOT / "tests" / "data" / "cogvideox" / "schedulers" / "CogVideoX-5b.json").read_text())
+    scheduler = scheduler_from_config(published)
+    assert scheduler.alphas_cumprod.dtype == torch.float64  # what would promote a batch
+    noisy, prediction, timesteps = torch.randn(3, 8, 2), torch.randn(3, 8, 2), torch.tensor([0, 500, 999])
+    estimate = clean_estimate(scheduler, noisy, prediction, timesteps)
+    assert estimate.dtype == torch.float32
+    exact = clean_estimate(scheduler, noisy.double(), prediction.double(), timesteps)
+    assert exact.dtype == torch.float64 and torch.allclose(estimate.double(), exact, atol=1e-5)
+
+
 def test_a_budget_counts_steps_from_the_typical_step_not_one_slow_one():
     from swam_pipeline.budget import StepBudget
 
@@ -802,3 +816,18 @@ def test_the_action_regression_trains_the_transformers_own_action_pathway():
     assert model.action_proj_out.weight.grad.abs().sum() > 0  # the transformer's own action head, no encoder
     with pytest.raises(InputError, match="v_prediction"):
         dataclasses.replace(config, prediction_type="epsilon")
+
+
+def test_latents_of_another_vae_than_the_pretrained_models_are_refused(tmp_path):
+    from swam_pipeline.model.init import check_latents_vae
+
+    pretrained = tmp_path / "CogVideoX-5b"
+    (pretrained / "transformer").mkdir(parents=True)
+    (pretrained / "transformer" / "config.json").write_text("{}")
+    cached = {"vae": "models/CogVideoX-2b/vae", "scaling_factor": "1.15258426", "latent_channels": "16"}
+    assert "could not be checked" in check_latents_vae(pretrained, cached, "03_latents.mcap")
+    (pretrained / "vae").mkdir()
+    (pretrained / "vae" / "config.json").write_text(json.dumps({"scaling_factor": 0.7, "latent_channels": 16}))
+    with pytest.raises(InputError, match=r"03_latents.mcap.*scaling_factor 1.15258.*--vae .*CogVideoX-5b/vae"):
+        check_latents_vae(pretrained / "transformer", cached, "03_latents.mcap")
+    assert check_latents_vae(pretrained, {**cached, "scaling_factor": "0.7"}, "03_latents.mcap") is None

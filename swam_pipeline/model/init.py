@@ -33,6 +33,31 @@ def cogvideox_config(folder: str | pathlib.Path) -> dict:
         raise InputError(path, f"not a JSON config ({error})") from None
 
 
+def check_latents_vae(folder: str | pathlib.Path, latents_vae: dict, latents: str | pathlib.Path) -> str | None:
+    """Refuses a latent cache (`latents`, its swam.latents metadata `latents_vae`) made with another VAE than the one
+    the pretrained CogVideoX at `folder` was trained on: CogVideoX-2b's and -5b's VAEs scale their latents by 1.15258
+    and 0.7. Returns a note when the pretrained folder has no vae/ to compare with."""
+    vae_config = _transformer_folder(folder).parent / "vae" / "config.json"
+    if not vae_config.is_file():
+        return f"{folder} has no vae/config.json beside its transformer: the latents' VAE could not be checked"
+    try:
+        expected = json.loads(vae_config.read_text())
+    except ValueError as error:
+        raise InputError(vae_config, f"not a JSON config ({error})") from None
+    for key in ("scaling_factor", "latent_channels"):
+        ours, theirs = latents_vae.get(key), expected.get(key)
+        if ours is None or theirs is None:
+            continue
+        if abs(float(ours) - float(theirs)) > 1e-6 * max(1.0, abs(float(theirs))):
+            raise InputError(
+                latents,
+                f"its latents come from a VAE with {key} {float(ours):g} ({latents_vae.get('vae', 'unknown')}) and "
+                f"{folder} was trained on its own VAE's ({key} {float(theirs):g}): cache them with `swam latents "
+                f"--vae {vae_config.parent}`",
+            )
+    return None
+
+
 def load_cogvideox_transformer(folder: str | pathlib.Path) -> CogVideoXTransformer3DModel:
     """A CogVideoXTransformer3DModel from a local diffusers folder (the model folder or its transformer/)."""
     folder = _transformer_folder(folder)

@@ -80,8 +80,10 @@ def clean_estimate(
     scheduler: DDPMScheduler, noisy: torch.Tensor, prediction: torch.Tensor, timesteps: torch.Tensor
 ) -> torch.Tensor:
     """The clean sample the model's prediction implies, per batch element:
-    epsilon: (x_t - sqrt(1 - a_t) eps) / sqrt(a_t); v: sqrt(a_t) x_t - sqrt(1 - a_t) v."""
-    alpha_bar = scheduler.alphas_cumprod.to(noisy.device)[timesteps].reshape(-1, *([1] * (noisy.dim() - 1)))
+    epsilon: (x_t - sqrt(1 - a_t) eps) / sqrt(a_t); v: sqrt(a_t) x_t - sqrt(1 - a_t) v. In float32 (float64 for
+    float64 inputs): CogVideoX's schedulers keep alphas_cumprod in float64, which would promote a GPU batch to it."""
+    dtype = torch.float64 if noisy.dtype == torch.float64 else torch.float32
+    alpha_bar = scheduler.alphas_cumprod.to(noisy.device, dtype)[timesteps].reshape(-1, *([1] * (noisy.dim() - 1)))
     if scheduler.config.prediction_type == "v_prediction":
         return alpha_bar.sqrt() * noisy - (1 - alpha_bar).sqrt() * prediction
     return (noisy - (1 - alpha_bar).sqrt() * prediction) / alpha_bar.sqrt()

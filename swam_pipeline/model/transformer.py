@@ -111,6 +111,11 @@ class SWAMOutput:
     action_tokens: torch.Tensor  # X_a [B, N, D]
     condition: torch.Tensor | None = None  # the ConditionEncoder's vector [B, 1, D]
 
+    def float(self) -> SWAMOutput:
+        """Every tensor in float32 (what came out of bf16 autocast, for float32 schedulers and modules)."""
+        values = (getattr(self, field.name) for field in dataclasses.fields(self))  # astuple would deep-copy them
+        return SWAMOutput(*(None if value is None else value.float() for value in values))
+
 
 def step_code(num_steps: int, device=None) -> torch.Tensor:
     """Sinusoidal code [N, STEP_CODE_DIM] of each action's step, so action tokens know their order."""
@@ -478,9 +483,7 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         # their first projection fails on mismatched dtypes (a preview or a plan outside the training step); what
         # comes out is float32, as for the caller's fp32 modules (VGAR, the losses).
         with torch.autocast(noisy_rgb.device.type, torch.bfloat16):
-            out = self._forward(*arguments)
-        values = (getattr(out, field.name) for field in dataclasses.fields(out))  # astuple would deep-copy them
-        return SWAMOutput(*(None if value is None else value.float() for value in values))
+            return self._forward(*arguments).float()
 
     def _forward(
         self,
