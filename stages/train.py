@@ -59,6 +59,7 @@ from swam_pipeline.planner import PLANNER_FILE, Planner
 from swam_pipeline.atomic import atomic_write_text, output_lock
 from swam_pipeline.datasets.splits import HeldOutSplitError
 from swam_pipeline.evaluation import choose_action_source
+from swam_pipeline.precision import make_deterministic
 from swam_pipeline.model.training import (
     PRETRAINED_PRESETS,
     TRAIN_PRESETS,
@@ -207,6 +208,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="dtype of the frozen pretrained weights under --lora-rank (bfloat16 halves them on a GPU; default: "
         "float32)",
     )
+    parser.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="deterministic GPU kernels where PyTorch has them, a warning for each op without (slower; for bitwise "
+        "resumption on CUDA: docs/training.md)",
+    )
     parser.add_argument("--checkpoint-every", type=positive_int)
     parser.add_argument(
         "--vae", type=pathlib.Path, help="VAE for the preview images (default: <run-dir>/vae when present)"
@@ -305,6 +312,8 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.deterministic:
+        make_deterministic()
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     device = torch.device(args.device)
     if distributed and device.type == "cuda":

@@ -8,6 +8,7 @@ model under autocast are made float32 again by their caller, so that schedulers 
 from __future__ import annotations
 
 import contextlib
+import os
 
 import torch
 
@@ -38,3 +39,14 @@ def autocast(precision: str, device: torch.device | str):
     if precision == "bf16":
         return torch.autocast(torch.device(device).type, torch.bfloat16)
     return contextlib.nullcontext()
+
+
+def make_deterministic() -> None:
+    """The deterministic kernels where PyTorch has them (cuDNN without autotuning, cuBLAS with a fixed workspace),
+    with a warning naming each op that has none on CUDA (adaptive average pooling's backward, fused attention's):
+    process-wide, for bitwise resumption on a GPU at some cost in speed. The CPU kernels used here are deterministic
+    already."""
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # read when cuBLAS starts
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    torch.backends.cudnn.deterministic = True
+    torch.backends.cudnn.benchmark = False

@@ -831,3 +831,27 @@ def test_latents_of_another_vae_than_the_pretrained_models_are_refused(tmp_path)
     with pytest.raises(InputError, match=r"03_latents.mcap.*scaling_factor 1.15258.*--vae .*CogVideoX-5b/vae"):
         check_latents_vae(pretrained / "transformer", cached, "03_latents.mcap")
     assert check_latents_vae(pretrained, {**cached, "scaling_factor": "0.7"}, "03_latents.mcap") is None
+
+
+def test_deterministic_training_asks_for_deterministic_kernels(run_dir, tmp_path, monkeypatch):
+    import stages.train
+
+    asked = []
+    monkeypatch.setattr(stages.train, "make_deterministic", lambda: asked.append(True))
+    argv = ["train", "--run-dir", str(run_dir), "--preset", "micro", "--steps", "1", "--ckpt", str(tmp_path / "c")]
+    assert main([*argv, "--deterministic"]) == 0 and asked == [True]
+
+
+def test_making_torch_deterministic_sets_its_switches(monkeypatch):
+    from swam_pipeline.precision import make_deterministic
+
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG", raising=False)
+    was = torch.are_deterministic_algorithms_enabled(), torch.backends.cudnn.deterministic
+    try:
+        make_deterministic()
+        assert torch.are_deterministic_algorithms_enabled() and torch.is_deterministic_algorithms_warn_only_enabled()
+        assert torch.backends.cudnn.deterministic and not torch.backends.cudnn.benchmark
+        assert os.environ["CUBLAS_WORKSPACE_CONFIG"] == ":4096:8"
+    finally:
+        torch.use_deterministic_algorithms(was[0])
+        torch.backends.cudnn.deterministic = was[1]
