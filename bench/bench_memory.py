@@ -31,14 +31,35 @@ CONFIGS = {name: ROOT / "tests" / "data" / "cogvideox" / f"{name}.json" for name
 GIB = 1024**3
 
 
-def build(name: str, device: str = "meta"):
+def build(name: str | dict, device: str = "meta"):
+    """SWAM on the published `name` backbone (or a CogVideoX config): on the meta device (shapes only), or with random weights on `device`,
+    built on meta and then allocated there once (building on a GPU would hold the CogVideoX model and SWAM's copy of
+    it at the same time: about 45 GB for 5b)."""
     from diffusers import CogVideoXTransformer3DModel
 
     from swam_pipeline.model import swam_from_cogvideox
 
-    config = {k: v for k, v in json.loads(CONFIGS[name].read_text()).items() if not k.startswith("_")}
-    with torch.device(device):
-        return swam_from_cogvideox(CogVideoXTransformer3DModel(**config))
+    config = json.loads(CONFIGS[name].read_text()) if isinstance(name, str) else name
+    config = {k: v for k, v in config.items() if not k.startswith("_")}
+    with torch.device("meta"):
+        model = swam_from_cogvideox(CogVideoXTransformer3DModel(**config))
+    if device == "meta":
+        return model
+    model.to_empty(device=device)
+    with torch.no_grad():
+        for module in model.modules():
+            for reset in ("reset_parameters", "_reset_parameters"):
+                if hasattr(module, reset) and list(module.parameters(recurse=False)):
+                    getattr(module, reset)()
+                    break
+        patch = model.backbone.patch_embed
+        if getattr(patch, "pos_embedding", None) is not None:  # sincos positions (2b): a buffer to_empty left unset
+            patch.pos_embedding.copy_(
+                patch._get_positional_embeddings(
+                    config["sample_height"], config["sample_width"], config["sample_frames"]
+                )
+            )
+    return model
 
 
 def lora_parameters(model, rank: int) -> int:
@@ -59,7 +80,7 @@ def computed_rows(name: str, rank: int, latent_frames: int) -> list[dict]:
     p = config.patch_size
     tokens = latent_frames * (config.sample_height // p) * (config.sample_width // p) + config.horizon
     width, layers = model.inner_dim, config.num_layers
-    saved = tokens * width * 4 * layers  # one fp32 block input per layer (gradient checkpointing)
+    saved = tokens * width * 2 * layers  # one block input per layer (gradient checkpointing), bf16 under autocast
     working = tokens * width * (4 * 2 + 4 * 2 * 2)  # q, k, v, out in bf16 + the 4x feed-forward in and out
     no_checkpointing = tokens * width * 40 * layers  # every block's intermediates kept
     lora = lora_parameters(model, rank)
@@ -87,18 +108,20 @@ def computed_rows(name: str, rank: int, latent_frames: int) -> list[dict]:
 
 
 def measure(name: str, rank: int, latent_frames: int, lora: bool, checkpointing: bool) -> float:
-    """Peak GiB of one bf16-autocast training step on CUDA."""
+    """Peak GiB of one bf16-autocast training step on CUDA, counted from the model as it trains (after building it
+    and casting LoRA's frozen weights)."""
     import dataclasses
 
     from swam_pipeline.model.lora import add_lora
     from swam_pipeline.model.training import TRAIN_PRESETS, compute_losses, make_scheduler, step_generator
 
-    torch.cuda.reset_peak_memory_stats()
     model = build(name, "cuda")
     if lora:
         add_lora(model, rank, frozen_dtype="bfloat16")
     if checkpointing:
         model.enable_gradient_checkpointing()
+    torch.cuda.empty_cache()
+    torch.cuda.reset_peak_memory_stats()
     config = dataclasses.replace(TRAIN_PRESETS["tiny"], bf16=True, condition_batch_size=0, lora_rank=rank * lora)
     optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-5)
     c, h, w = model.config.latent_channels, model.config.sample_height, model.config.sample_width

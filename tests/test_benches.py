@@ -114,6 +114,26 @@ def test_the_memory_bench_computes_the_table_from_the_published_configs():
     assert full["states_gib"] == checkpointed["states_gib"] > 80  # fp32 weights, gradients and Adam: 16 bytes each
     assert lora["states_gib"] < full["states_gib"] / 5 and lora["trained_m"] < full["parameters_m"] / 10
     assert checkpointed["activations_gib"] < full["activations_gib"]
+    # 5b at 13 latent frames: 17,558 tokens of 3,072 channels, one bf16 block input kept by each of 42 layers
+    bf16_block_inputs = (13 * 30 * 45 + 8) * 3072 * 2 * 42 / 1024**3
+    assert bf16_block_inputs < checkpointed["activations_gib"] < bf16_block_inputs + 3
+
+
+def test_the_memory_bench_allocates_random_weights_once_on_the_device():
+    from diffusers import CogVideoXTransformer3DModel
+
+    import torch
+
+    from swam_pipeline.model import BACKBONE_KEYS, SWAMTransformer, swam_from_cogvideox
+
+    shape = SWAMTransformer.load_config_from_preset("micro")
+    config = {k: v for k, v in shape.items() if k in BACKBONE_KEYS}
+    config |= dict(in_channels=4, out_channels=4, use_rotary_positional_embeddings=False)
+    model = _bench("bench_memory").build(config, "cpu")
+    assert all(p.device.type == "cpu" and torch.isfinite(p).all() for p in model.parameters())
+    assert any(p.abs().max() > 0 for p in model.backbone.transformer_blocks.parameters())
+    eager = swam_from_cogvideox(CogVideoXTransformer3DModel(**config))
+    torch.testing.assert_close(model.backbone.patch_embed.pos_embedding, eager.backbone.patch_embed.pos_embedding)
 
 
 def test_the_frame_ceiling_bench_scores_the_runs_models_on_val_and_training_segments(run_dir, monkeypatch):
