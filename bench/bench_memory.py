@@ -32,9 +32,9 @@ GIB = 1024**3
 
 
 def build(name: str | dict, device: str = "meta"):
-    """SWAM on the published `name` backbone (or a CogVideoX config): on the meta device (shapes only), or with random weights on `device`,
-    built on meta and then allocated there once (building on a GPU would hold the CogVideoX model and SWAM's copy of
-    it at the same time: about 45 GB for 5b)."""
+    """SWAM on the published `name` backbone (or a CogVideoX config): on the meta device (shapes only), or with
+    random weights on `device`, built on meta and then allocated there once (building on a GPU would hold the
+    CogVideoX model and SWAM's copy of it at the same time: about 45 GB for 5b)."""
     from diffusers import CogVideoXTransformer3DModel
 
     from swam_pipeline.model import swam_from_cogvideox
