@@ -127,7 +127,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("bench_goal_reading.jsonl"))
     parser.add_argument("--train-run", type=pathlib.Path, help="the decoded run to train on (default: --run-dir)")
     parser.add_argument(
-        "--train-trajectories", help="train on this many training trajectories, evenly spread, e.g. 540,2000,8000"
+        "--train-trajectories",
+        help="train on this many training trajectories, evenly spread, e.g. 540,2000,all",
     )
     args = parser.parse_args(argv)
     variants = args.variants.split(",")
@@ -152,7 +153,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         decoded, "train", size, goal_steps=goal_steps if "rescaled" in args.variants else (), exclude_episodes=held_out
     )
     names = sorted({segment.episode for segment in everything.segments})
-    counts = [int(v) for v in args.train_trajectories.split(",")] if args.train_trajectories else [len(names)]
+    given = args.train_trajectories.split(",") if args.train_trajectories else ["all"]
+    counts = [len(names) if value == "all" else int(value) for value in given]
     if max(counts) > len(names):
         parser.error(f"--train-trajectories: {max(counts)} asked, the training run has {len(names)}")
     rows = []

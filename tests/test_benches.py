@@ -203,7 +203,7 @@ def test_the_goal_reading_bench_trains_on_fewer_trajectories_of_another_run_neve
     kept = load_planning_set(decoded, "train", (32, 32), exclude_episodes=held_out)
     assert {s.episode for s in kept.segments} == set(episodes) - held_out
     argv = ["--run-dir", str(run_dir), "--train-run", str(run_dir), "--preset", "micro", "--steps", "2"]
-    argv += ["--variants", "plain", "--train-trajectories", f"1,{len(episodes)}", "--out", str(tmp_path / "r.jsonl")]
+    argv += ["--variants", "plain", "--train-trajectories", "1,all", "--out", str(tmp_path / "r.jsonl")]
     fewer, every = _bench("bench_goal_reading").main(argv)
     assert (fewer["training_trajectories"], every["training_trajectories"]) == (1, len(episodes))
     assert fewer["segments"] < every["segments"] == len(training)
