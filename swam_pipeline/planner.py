@@ -28,7 +28,7 @@ from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.model.schedules import load_scheduler
 from swam_pipeline.model.training import CONFIG_FILE as TRAIN_CONFIG_FILE
 from swam_pipeline.model.transformer import SWAMTransformer
-from swam_pipeline.precision import enable_tf32, resolve_precision
+from swam_pipeline.precision import resolve_precision
 from swam_pipeline.sampling import (
     RANKINGS,
     SAMPLERS,
@@ -288,7 +288,6 @@ class Planner:
         self.samples, self.ranking = int(samples), ranking
         # the denoiser's arithmetic (swam_pipeline.precision): bf16 autocast on CUDA unless told, float32 elsewhere
         self.precision = resolve_precision(precision, device)
-        enable_tf32(self.precision, device)
         # Estimates start and goal depth from RGB; None, or a backend that reads shipped depth: depth must be given.
         self.depth_backend = (
             depth_backend if depth_backend is not None and not depth_backend.uses_shipped_depth else None

@@ -1,7 +1,7 @@
 """The arithmetic a model runs in: float32, float32 with TF32 matrix products, or bf16 autocast.
 
-"auto" is bf16 on CUDA (5B planning is several times faster in bf16 than in float32) and float32 elsewhere (these CPUs
-have no bf16 units). bf16 also turns TF32 on for whatever autocast leaves in float32. Tensors that come out of a
+"auto" is bf16 on CUDA (tensor cores; scripts/gpu_check.sh measures its time and its plans' difference from float32)
+and float32 elsewhere (these CPUs have no bf16 units). bf16 also turns TF32 on for whatever autocast leaves in float32. Tensors that come out of a
 model under autocast are made float32 again by their caller, so that schedulers and losses stay in float32.
 """
 
@@ -27,18 +27,23 @@ def resolve_precision(precision: str, device: torch.device | str) -> str:
     return "fp32" if precision == "tf32" and not cuda else precision
 
 
-def enable_tf32(precision: str, device: torch.device | str) -> None:
-    """TF32 matrix products and convolutions on CUDA for the tf32 and bf16 precisions (process-wide settings)."""
-    if torch.device(device).type == "cuda" and precision in ("tf32", "bf16"):
-        torch.backends.cuda.matmul.allow_tf32 = True
-        torch.backends.cudnn.allow_tf32 = True
-
-
-def autocast(precision: str, device: torch.device | str):
-    """bf16 autocast on `device` for the bf16 precision, else nothing."""
-    if precision == "bf16":
-        return torch.autocast(torch.device(device).type, torch.bfloat16)
-    return contextlib.nullcontext()
+@contextlib.contextmanager
+def compute(precision: str, device: torch.device | str):
+    """The arithmetic of `precision` on `device` for what runs inside: TF32 matrix products and convolutions on CUDA
+    for tf32 and bf16 (restored after: they are process-wide), bf16 autocast for bf16."""
+    device = torch.device(device)
+    if device.type != "cuda":
+        with torch.autocast(device.type, torch.bfloat16) if precision == "bf16" else contextlib.nullcontext():
+            yield
+        return
+    matmul, cudnn = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
+    tf32 = precision in ("tf32", "bf16")
+    torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = tf32
+    try:
+        with torch.autocast("cuda", torch.bfloat16) if precision == "bf16" else contextlib.nullcontext():
+            yield
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = matmul, cudnn
 
 
 def make_deterministic() -> None:

@@ -19,7 +19,7 @@ from diffusers import CogVideoXDDIMScheduler, DDIMScheduler, DDPMScheduler, DPMS
 from swam_pipeline.errors import InputError
 from swam_pipeline.model.schedules import COGVIDEOX_SCHEDULERS
 from swam_pipeline.model.transformer import SWAMTransformer
-from swam_pipeline.precision import autocast
+from swam_pipeline.precision import compute
 
 SAMPLERS = ("ddpm", "ddim", "dpm++")
 # How a planner drawing several samples of one query picks the one it plans with: "goal", the sample whose predicted
@@ -158,7 +158,7 @@ def denoise(
 
         def forward(timestep):
             t = torch.full((batch,), int(timestep), device=device, dtype=torch.long)
-            with autocast(precision, device):
+            with compute(precision, device):
                 out = model(
                     states["rgb"],
                     conditions["rgb"],
