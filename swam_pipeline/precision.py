@@ -1,8 +1,9 @@
 """The arithmetic a model runs in: float32, float32 with TF32 matrix products, or bf16 autocast.
 
-"auto" is bf16 on CUDA (tensor cores; scripts/gpu_check.sh measures its time and its plans' difference from float32)
-and float32 elsewhere (these CPUs have no bf16 units). bf16 also turns TF32 on for whatever autocast leaves in float32. Tensors that come out of a
-model under autocast are made float32 again by their caller, so that schedulers and losses stay in float32.
+"auto" is bf16 on CUDA (tensor cores; scripts/gpu_check.sh measures its time and its plans' difference from
+float32) and float32 elsewhere (these CPUs have no bf16 units). bf16 also turns TF32 on for whatever autocast leaves
+in float32. Tensors that come out of a model under autocast are made float32 again by their caller, so that
+schedulers and losses stay in float32.
 """
 
 from __future__ import annotations
