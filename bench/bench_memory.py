@@ -32,34 +32,10 @@ GIB = 1024**3
 
 
 def build(name: str | dict, device: str = "meta"):
-    """SWAM on the published `name` backbone (or a CogVideoX config): on the meta device (shapes only), or with
-    random weights on `device`, built on meta and then allocated there once (building on a GPU would hold the
-    CogVideoX model and SWAM's copy of it at the same time: about 45 GB for 5b)."""
-    from diffusers import CogVideoXTransformer3DModel
+    """SWAM on the published `name` backbone (or a CogVideoX config) with random weights (shapes only on meta)."""
+    from swam_pipeline.model.init import random_swam
 
-    from swam_pipeline.model import swam_from_cogvideox
-
-    config = json.loads(CONFIGS[name].read_text()) if isinstance(name, str) else name
-    config = {k: v for k, v in config.items() if not k.startswith("_")}
-    with torch.device("meta"):
-        model = swam_from_cogvideox(CogVideoXTransformer3DModel(**config))
-    if device == "meta":
-        return model
-    model.to_empty(device=device)
-    with torch.no_grad():
-        for module in model.modules():
-            for reset in ("reset_parameters", "_reset_parameters"):
-                if hasattr(module, reset) and list(module.parameters(recurse=False)):
-                    getattr(module, reset)()
-                    break
-        patch = model.backbone.patch_embed
-        if getattr(patch, "pos_embedding", None) is not None:  # sincos positions (2b): a buffer to_empty left unset
-            patch.pos_embedding.copy_(
-                patch._get_positional_embeddings(
-                    config["sample_height"], config["sample_width"], config["sample_frames"]
-                )
-            )
-    return model
+    return random_swam(json.loads(CONFIGS[name].read_text()) if isinstance(name, str) else name, device)
 
 
 def lora_parameters(model, rank: int) -> int:

@@ -168,3 +168,40 @@ def test_the_micro_pipeline_runs_on_cuda(tmp_path):
     assert main(["baselines", "--run-dir", str(run), *micro, "--seeds", "1", "--sequential-timing", "1", *cuda]) == 0
     assert main(["score", "--run-dir", str(run), *cuda]) == 0
     assert (run / "scores.json").is_file()
+
+
+def test_the_paper_scale_check_runs_its_steps_on_a_micro_backbone(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    command = [sys.executable, "scripts/gpu_paper_scale.py", "--device", "cpu", "--backbone", "micro"]
+    result = subprocess.run(
+        [*command, "--out", str(tmp_path), "--repeats", "1"], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    checks = [line for line in result.stdout.splitlines() if line.startswith("CHECK ")]
+    trained = [line for line in checks if line.startswith("CHECK train ")]
+    assert len(trained) == 3 and all("loss=" in line and "grad_norm=" in line for line in trained)
+    planned = [line for line in checks if line.startswith("CHECK plan ")]
+    assert len(planned) == 6 and all("sampler=CogVideoXDDIMScheduler" in line for line in planned)
+    assert "horizon=64 precision=bf16" in planned[-1]
+    assert (tmp_path / "paper_scale_ckpt" / "model" / "config.json").is_file()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
+def test_the_gpu_check_stops_at_its_first_failing_step(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    environment = {**os.environ, "OUT": str(tmp_path), "PY": sys.executable}
+    result = subprocess.run(
+        ["bash", "scripts/gpu_check.sh"], cwd=ROOT, env=environment, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode != 0
+    assert "FAILED at settings" in result.stdout and "== pytest_gpu" not in result.stdout
+    assert (tmp_path / "settings.txt").is_file()

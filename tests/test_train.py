@@ -353,14 +353,15 @@ DDP_SCRIPT = textwrap.dedent("""
     from swam_pipeline.model.training import TRAIN_PRESETS, WORLD_MODEL_PRESETS, build_model, train
     import dataclasses
     torch.set_num_threads(1)
-    dist.init_process_group("gloo")
     run, out, kind = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
+    device = sys.argv[4] if len(sys.argv) > 4 else "cpu"
+    dist.init_process_group("nccl" if device == "cuda" else "gloo")
     data = load_segments(ChannelReader(run / "03_latents.mcap"))
     presets = {"swam": TRAIN_PRESETS, "world_model": WORLD_MODEL_PRESETS}[kind]
     config = dataclasses.replace(presets["micro"], steps=4, batch_size=4)
-    model = build_model(config, data.latent_shape[0])
+    model = build_model(config, data.latent_shape[0]).to(device)
     train(model, data, config, out / "ckpt", resume=False)
-    torch.save(model.state_dict(), out / f"rank{dist.get_rank()}.pt")
+    torch.save({k: v.cpu() for k, v in model.state_dict().items()}, out / f"rank{dist.get_rank()}.pt")
     dist.destroy_process_group()
 """)
 
@@ -404,6 +405,59 @@ def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path, k
         torch.testing.assert_close(first[name], second[name], rtol=0, atol=0, msg=name)
         changed += not torch.equal(first[name], initial[name])
     assert changed > 0
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+@pytest.mark.parametrize("kind", ["swam", "world_model"])
+def test_nccl_data_parallel_at_world_size_one(run_dir, tmp_path, kind):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT)
+    port = str(29543 + (kind == "world_model"))
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "1", "--master-port", port]
+    result = subprocess.run(
+        [*command, str(script), str(run_dir), str(tmp_path), kind, "cuda"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (tmp_path / "rank0.pt").is_file()
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_a_resumed_run_on_cuda_matches_a_straight_one(run_dir, tmp_path):
+    from swam_pipeline.model.training import build_model, train
+    from swam_pipeline.precision import make_deterministic
+
+    was = torch.are_deterministic_algorithms_enabled()
+    make_deterministic()
+    try:
+        data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
+        config = dataclasses.replace(TRAIN_PRESETS["micro"], steps=4, checkpoint_every=2)
+
+        class Stop(Exception):
+            pass
+
+        def interrupt(record):
+            if record.step == 3:  # after the step-2 checkpoint
+                raise Stop
+
+        train(build_model(config, data.latent_shape[0]).to("cuda"), data, config, tmp_path / "straight", resume=False)
+        with pytest.raises(Stop):
+            model = build_model(config, data.latent_shape[0]).to("cuda")
+            train(model, data, config, tmp_path / "resumed", resume=False, on_step=interrupt)
+        train(build_model(config, data.latent_shape[0]).to("cuda"), data, config, tmp_path / "resumed", resume=True)
+    finally:
+        torch.use_deterministic_algorithms(was)
+    straight, resumed = (
+        SWAMTransformer.from_pretrained(tmp_path / name / "model").state_dict() for name in ("straight", "resumed")
+    )
+    difference = max(float((straight[k] - resumed[k]).abs().max()) for k in straight)
+    print(f"CHECK resume device=cuda steps=4 resumed_at=2 deterministic=1 max_weight_difference={difference:.3g}")
+    assert difference <= 1e-4
 
 
 def test_a_pretrained_cogvideox_trains_and_plans_under_its_own_noise_schedule(run_dir, tmp_path, capsys):

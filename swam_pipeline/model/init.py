@@ -176,3 +176,29 @@ def init_difference(
         image_rotary_emb=rotary,
     )
     return float((output.rgb - expected).abs().max())
+
+
+def random_swam(cogvideox: dict, device: str | torch.device = "meta", **swam_kwargs) -> SWAMTransformer:
+    """SWAM on a CogVideoX transformer config with random weights, for measuring memory and speed without the real
+    ones: built on the meta device and then allocated on `device` once (building on a GPU would hold the CogVideoX
+    model and SWAM's copy of it at once: about 45 GB for 5b). On "meta" the model has shapes only."""
+    config = {k: v for k, v in cogvideox.items() if not k.startswith("_")}
+    with torch.device("meta"):
+        model = swam_from_cogvideox(CogVideoXTransformer3DModel(**config), **swam_kwargs)
+    if torch.device(device).type == "meta":
+        return model
+    model.to_empty(device=device)
+    with torch.no_grad():
+        for module in model.modules():
+            for reset in ("reset_parameters", "_reset_parameters"):
+                if hasattr(module, reset) and list(module.parameters(recurse=False)):
+                    getattr(module, reset)()
+                    break
+        patch = model.backbone.patch_embed
+        if getattr(patch, "pos_embedding", None) is not None:  # sincos positions (2b): a buffer to_empty left unset
+            patch.pos_embedding.copy_(
+                patch._get_positional_embeddings(
+                    config["sample_height"], config["sample_width"], config["sample_frames"]
+                )
+            )
+    return model
