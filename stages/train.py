@@ -209,6 +209,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "float32)",
     )
     parser.add_argument(
+        "--fsdp",
+        action="store_true",
+        help="under torchrun: shard weights, gradients and Adam state over the processes (FSDP2, bf16 parameters) "
+        "for full fine-tuning of a model that does not fit one GPU",
+    )
+    parser.add_argument(
         "--deterministic",
         action="store_true",
         help="deterministic GPU kernels where PyTorch has them, a warning for each op without (slower; for bitwise "
@@ -258,7 +264,7 @@ def config_from_args(args: argparse.Namespace):
     elif args.steps is not None:
         overrides["budget_s"] = 0.0
     flags = {}
-    for name in ("bf16", "gradient_checkpointing", "lora_rank", "lora_alpha", "frozen_dtype"):
+    for name in ("bf16", "gradient_checkpointing", "fsdp", "lora_rank", "lora_alpha", "frozen_dtype"):
         if getattr(args, name) is not None:
             flags[name] = getattr(args, name)
     if (args.lora_alpha or args.frozen_dtype) and not args.lora_rank:
@@ -349,6 +355,7 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
         "action_timestep_sampling",
         "tsr_on_diffusion",
         "token_budget",
+        "fsdp",
         "lora_rank",
         "lora_alpha",
         "frozen_dtype",
@@ -397,7 +404,8 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
     model = build_model(config, data.latent_shape[0], initial, stats).to(device)
     resume = current
     log = _TrainingLog(checkpoint / TRAINING_LOG if resume else None)
-    previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 else None
+    # a sharded model (FSDP) runs only inside its root's forward: no previews
+    previews = _Previews(args.vae or (args.run_dir / VAE), data, config) if rank == 0 and not config.fsdp else None
 
     planner_info = {
         "vae": str(pathlib.Path(latents_info.get("vae", args.run_dir / VAE)).resolve()),

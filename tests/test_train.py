@@ -366,6 +366,71 @@ DDP_SCRIPT = textwrap.dedent("""
 """)
 
 
+SHARDED_SCRIPT = textwrap.dedent("""
+    import json, sys, pathlib, torch, torch.distributed as dist
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import TRAIN_PRESETS, build_model, train
+    import dataclasses
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo")
+    run, out, mode = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
+    data = load_segments(ChannelReader(run / "03_latents.mcap"))
+    config = dataclasses.replace(
+        TRAIN_PRESETS["micro"], steps=4, batch_size=4, checkpoint_every=2, bf16=True, fsdp=mode == "fsdp"
+    )
+    model = build_model(config, data.latent_shape[0])
+    losses = []
+    train(model, data, config, out / mode, resume=False, on_step=lambda r: losses.append(r.losses["total"]))
+    local = [float(l) for l in losses] if dist.get_rank() == 0 else []
+    weight = model.backbone.transformer_blocks[0].attn1.to_q.weight
+    shard = list(weight.to_local().shape) if hasattr(weight, "to_local") else list(weight.shape)
+    (out / f"{mode}_rank{dist.get_rank()}.json").write_text(json.dumps({"shard": shard, "losses": local}))
+    dist.destroy_process_group()
+""")
+
+
+def test_sharded_training_splits_the_weights_and_trains_as_data_parallel_does(run_dir, tmp_path):
+    script = tmp_path / "sharded.py"
+    script.write_text(SHARDED_SCRIPT)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    for port, mode in ((29553, "ddp"), (29554, "fsdp")):
+        command = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port)]
+        result = subprocess.run(
+            [*command, str(script), str(run_dir), str(tmp_path), mode],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert result.returncode == 0, result.stderr[-3000:]
+    read = lambda name: json.loads((tmp_path / name).read_text())  # noqa: E731
+    full = read("ddp_rank0.json")["shard"]
+    assert read("fsdp_rank0.json")["shard"] == read("fsdp_rank1.json")["shard"] == [full[0] // 2, full[1]]
+    ddp_losses, fsdp_losses = read("ddp_rank0.json")["losses"], read("fsdp_rank0.json")["losses"]
+    assert len(fsdp_losses) == 4 and all(np.isfinite(fsdp_losses))
+    np.testing.assert_allclose(fsdp_losses, ddp_losses, rtol=2e-2)  # bf16 parameters against bf16 autocast
+    # the checkpoint holds the whole model, gathered from the shards
+    gathered = SWAMTransformer.from_pretrained(tmp_path / "fsdp" / "model").state_dict()
+    replicated = SWAMTransformer.from_pretrained(tmp_path / "ddp" / "model").state_dict()
+    assert gathered.keys() == replicated.keys()
+    for name in gathered:
+        torch.testing.assert_close(gathered[name], replicated[name], rtol=0, atol=2e-2, msg=name)
+    state = torch.load(tmp_path / "fsdp" / "training_state.pt", weights_only=True)
+    assert state["step"] == 4 and state["optimizer"]["state"]
+
+
+def test_sharding_needs_several_processes():
+    from swam_pipeline.model.training import check_fsdp
+
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], fsdp=True)
+    model = SWAMTransformer(**SWAMTransformer.load_config_from_preset("micro"))
+    with pytest.raises(InputError, match="torchrun with 2 or more"):
+        check_fsdp(config, model, distributed=False, world=1)
+    assert not check_fsdp(TRAIN_PRESETS["micro"], model, distributed=True, world=2)
+
+
 # The world model's action loss is zero: its action head gets no gradient, which DDP must be told to expect.
 @pytest.mark.parametrize("kind", ["swam", "world_model"])
 def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path, kind):

@@ -41,6 +41,9 @@ class TrainConfig:
             `"v_prediction"`: an epsilon model's small error at high noise is multiplied by 1/sqrt(alpha_bar) when the
             clean sample is rebuilt; v-prediction keeps it bounded.
         bf16, gradient_checkpointing (`bool`): GPU memory and speed switches.
+        fsdp (`bool`, defaults to `False`): under torchrun, shard the weights, gradients and Adam state over the
+            processes (FSDP2, parameters gathered in bf16) instead of replicating them (DDP): full fine-tuning of
+            CogVideoX-5b needs 84 GiB for its fp32 weights, gradients and Adam state alone.
         checkpoint_every (`int`, defaults to 500): steps between atomic checkpoints.
         seed (`int`, defaults to 0): batches, noise and initial weights.
         rope_base_frames (`int`, defaults to 0): variable-length training: the temporal RoPE positions of longer
@@ -106,6 +109,7 @@ class TrainConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     bf16: bool = False
     gradient_checkpointing: bool = False
+    fsdp: bool = False
     checkpoint_every: int = 500
     seed: int = 0
     rope_base_frames: int = 0

@@ -448,9 +448,10 @@ def save_checkpoint(
     config: TrainConfig,
     write_extras: Callable[[pathlib.Path, int], None] | None = None,
     seconds: float = 0.0,
+    optimizer_state: dict | None = None,
 ) -> None:
     """Write the checkpoint atomically: the folder is replaced only once it is complete (and never by non-finite
-    weights)."""
+    weights). `optimizer_state`: the optimizer's whole state, when `optimizer` holds a shard of it (FSDP)."""
     for name, parameter in model.named_parameters():
         if not torch.isfinite(parameter).all():
             raise TrainingDiverged(
@@ -464,7 +465,12 @@ def save_checkpoint(
             model.save_pretrained(staging / MODEL_DIR)
         scheduler.save_pretrained(staging / SCHEDULER_DIR)
         torch.save(
-            {"step": step, "total_steps": config.steps, "seconds": seconds, "optimizer": optimizer.state_dict()},
+            {
+                "step": step,
+                "total_steps": config.steps,
+                "seconds": seconds,
+                "optimizer": optimizer.state_dict() if optimizer_state is None else optimizer_state,
+            },
             staging / STATE_FILE,
         )
         (staging / CONFIG_FILE).write_text(json.dumps(asdict(config), indent=2))
@@ -505,6 +511,51 @@ def load_weights(model: SWAMTransformer, checkpoint: pathlib.Path) -> None:
         model.load_state_dict(SWAMTransformer.from_pretrained(checkpoint / MODEL_DIR).state_dict())
 
 
+def _full_state():
+    """Whole (not sharded) state dicts, gathered onto the CPU: what a checkpoint holds, whatever trained it."""
+    from torch.distributed.checkpoint.state_dict import StateDictOptions
+
+    return StateDictOptions(full_state_dict=True, cpu_offload=True)
+
+
+def check_fsdp(config: TrainConfig, model: SWAMTransformer, distributed: bool, world: int) -> bool:
+    """Whether this run shards the model (config.fsdp), refused where it cannot."""
+    if not config.fsdp:
+        return False
+    if not distributed or world < 2:
+        raise InputError("--fsdp", "shards the model over torchrun's processes: run under torchrun with 2 or more")
+    if has_lora(model):
+        raise InputError("--fsdp", "is for full fine-tuning; LoRA (--lora-rank) trains on one GPU")
+    return True
+
+
+def shard(losses_of: torch.nn.Module, model: SWAMTransformer) -> None:
+    """FSDP2: each transformer block and then the rest (the losses' module, whose forward uses every parameter)
+    sharded over the processes; parameters gathered in bf16 for the compute, gradients reduced in float32, the
+    optimizer's weights and state float32 shards."""
+    from torch.distributed.fsdp import MixedPrecisionPolicy, fully_shard
+
+    policy = MixedPrecisionPolicy(param_dtype=torch.bfloat16, reduce_dtype=torch.float32)
+    for block in model.backbone.transformer_blocks:
+        fully_shard(block, mp_policy=policy)
+    fully_shard(losses_of, mp_policy=policy)
+
+
+def gathered(model: SWAMTransformer, optimizer) -> tuple[SWAMTransformer | None, dict]:
+    """A sharded model's whole weights in a CPU copy (on rank 0; None elsewhere) and the optimizer's whole state: a
+    collective, every rank calls it."""
+    from torch.distributed.checkpoint.state_dict import get_model_state_dict, get_optimizer_state_dict
+
+    weights = get_model_state_dict(model, options=_full_state())
+    optimizer_state = get_optimizer_state_dict(model, optimizer, options=_full_state())
+    if dist.get_rank() != 0:
+        return None, optimizer_state
+    with torch.device("meta"):
+        copy = SWAMTransformer.from_config(model.config)
+    copy.load_state_dict(weights, assign=True)
+    return copy, optimizer_state
+
+
 @dataclass
 class StepRecord:
     step: int
@@ -530,10 +581,10 @@ def train(
     rank, world = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
     if config.batch_size % world:
         raise InputError(f"--batch-size {config.batch_size}", f"must be a multiple of the {world} processes")
+    sharded = check_fsdp(config, model, distributed, world)
     scheduler = make_scheduler(config)
     if config.gradient_checkpointing:
         model.enable_gradient_checkpointing()
-    optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.learning_rate, eps=config.adam_eps)
     start, seconds_before = 0, 0.0
     if rank == 0:
         recover_folder(
@@ -557,8 +608,18 @@ def train(
         return model.eval()
     if state is not None:
         load_weights(model, checkpoint)
-        optimizer.load_state_dict(state["optimizer"])
         start = int(state["step"])
+    losses_of = _Losses(model, scheduler)
+    if sharded:
+        shard(losses_of, model)
+    optimizer = torch.optim.Adam(parameter_groups(model, config), lr=config.learning_rate, eps=config.adam_eps)
+    if state is not None:
+        if sharded:
+            from torch.distributed.checkpoint.state_dict import set_optimizer_state_dict
+
+            set_optimizer_state_dict(model, optimizer, state["optimizer"], options=_full_state())
+        else:
+            optimizer.load_state_dict(state["optimizer"])
     lengths = data.lengths
     if len(lengths) > 1 and not (model.config.use_rotary_positional_embeddings and model.config.rope_base_frames):
         raise InputError(
@@ -567,14 +628,13 @@ def train(
         )
     batch_sizes = segment_batch_sizes(segment_tokens(data, model.config.patch_size), config, world)
     device = next(model.parameters()).device
-    losses_of = _Losses(model, scheduler)
     # Some configurations leave parameters without a gradient (the world model's action head, a condition encoder
     # without its loss): DDP looks for them, a graph walk that costs little beside a step.
     wrapped = (
         torch.nn.parallel.DistributedDataParallel(
             losses_of, device_ids=[device] if device.type == "cuda" else None, find_unused_parameters=True
         )
-        if distributed
+        if distributed and not sharded
         else losses_of
     )
     model.train()
@@ -607,7 +667,8 @@ def train(
         losses = wrapped(batch, config, step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
-        grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip))
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        grad_norm = float(grad_norm.full_tensor() if hasattr(grad_norm, "full_tensor") else grad_norm)  # a DTensor
         check_finite_step(step, losses, grad_norm)
         optimizer.step()
         elapsed = time.perf_counter() - began
@@ -630,17 +691,21 @@ def train(
             if on_budget is not None and rank == 0:
                 on_budget(total)
         done = step + 1
-        if rank == 0 and (done % config.checkpoint_every == 0 or done == config.steps):
-            save_checkpoint(
-                checkpoint,
-                model,
-                scheduler,
-                optimizer,
-                done,
-                config,
-                write_extras,
-                seconds_before + time.perf_counter() - loop_began,
-            )
+        if done % config.checkpoint_every == 0 or done == config.steps:
+            # sharded: every rank takes part in gathering the whole model and optimizer state, rank 0 writes them
+            saved, optimizer_state = gathered(model, optimizer) if sharded else (model, None)
+            if rank == 0:
+                save_checkpoint(
+                    checkpoint,
+                    saved,
+                    scheduler,
+                    optimizer,
+                    done,
+                    config,
+                    write_extras,
+                    seconds_before + time.perf_counter() - loop_began,
+                    optimizer_state,
+                )
         if distributed:
             dist.barrier()
         step = done
@@ -657,4 +722,6 @@ class _Losses(torch.nn.Module):
         self.model, self.scheduler = model, scheduler
 
     def forward(self, batch: dict, config: TrainConfig, generator: torch.Generator) -> dict[str, torch.Tensor]:
-        return compute_losses(self.model, self.scheduler, batch, config, generator)
+        # sharded, the parameters are bf16 everywhere, also where the losses reach them outside the model's forward
+        with bf16_autocast(batch["target_rgb"].device, config.fsdp):
+            return compute_losses(self.model, self.scheduler, batch, config, generator)
