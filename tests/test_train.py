@@ -366,6 +366,20 @@ DDP_SCRIPT = textwrap.dedent("""
 """)
 
 
+def _torchrun(script, processes: int, port: int, *arguments) -> None:
+    """Runs `script` under torchrun with `processes` processes on one thread each; fails with its stderr."""
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", str(processes), "--master-port"]
+    result = subprocess.run(
+        [*command, str(port), str(script), *map(str, arguments)],
+        cwd=ROOT,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
 SHARDED_SCRIPT = textwrap.dedent("""
     import json, sys, pathlib, torch, torch.distributed as dist
     from swam_pipeline.mcap_io import ChannelReader
@@ -393,18 +407,8 @@ SHARDED_SCRIPT = textwrap.dedent("""
 def test_sharded_training_splits_the_weights_and_trains_as_data_parallel_does(run_dir, tmp_path):
     script = tmp_path / "sharded.py"
     script.write_text(SHARDED_SCRIPT)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     for port, mode in ((29553, "ddp"), (29554, "fsdp")):
-        command = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", str(port)]
-        result = subprocess.run(
-            [*command, str(script), str(run_dir), str(tmp_path), mode],
-            cwd=ROOT,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert result.returncode == 0, result.stderr[-3000:]
+        _torchrun(script, 2, port, run_dir, tmp_path, mode)
     read = lambda name: json.loads((tmp_path / name).read_text())  # noqa: E731
     full = read("ddp_rank0.json")["shard"]
     assert read("fsdp_rank0.json")["shard"] == read("fsdp_rank1.json")["shard"] == [full[0] // 2, full[1]]
@@ -436,28 +440,7 @@ def test_sharding_needs_several_processes():
 def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path, kind):
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torch.distributed.run",
-            "--nproc-per-node",
-            "2",
-            "--master-port",
-            str(29533 + (kind == "world_model")),
-            str(script),
-            str(run_dir),
-            str(tmp_path),
-            kind,
-        ],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    _torchrun(script, 2, 29533 + (kind == "world_model"), run_dir, tmp_path, kind)
     first, second = (
         torch.load(tmp_path / "rank0.pt", weights_only=True),
         torch.load(tmp_path / "rank1.pt", weights_only=True),
@@ -478,16 +461,7 @@ def test_two_process_data_parallel_keeps_replicas_identical(run_dir, tmp_path, k
 def test_nccl_data_parallel_at_world_size_one(run_dir, tmp_path, kind):
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
-    port = str(29543 + (kind == "world_model"))
-    command = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "1", "--master-port", port]
-    result = subprocess.run(
-        [*command, str(script), str(run_dir), str(tmp_path), kind, "cuda"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
+    _torchrun(script, 1, 29543 + (kind == "world_model"), run_dir, tmp_path, kind, "cuda")
     assert (tmp_path / "rank0.pt").is_file()
 
 
@@ -797,20 +771,28 @@ def test_the_tiny_preset_trains_every_method_for_its_calibrated_step_count_not_t
         assert abs(steps - PRESET_CALIBRATION["tiny"][method][0]) <= 5, method
 
 
-def test_lora_on_bf16_frozen_weights_plans_and_trains_outside_autocast(run_dir, tmp_path):
+def _micro_cogvideox():
+    """A random CogVideoX transformer of the micro preset's shape, as a pretrained backbone."""
     from diffusers import CogVideoXTransformer3DModel
 
-    from swam_pipeline.model import BACKBONE_KEYS, swam_from_cogvideox
-    from swam_pipeline.model.data import load_segments
-    from swam_pipeline.model.training import action_statistics, build_model, make_scheduler, regress_from_conditions
+    from swam_pipeline.model import BACKBONE_KEYS
 
     shape = SWAMTransformer.load_config_from_preset("micro")
     torch.manual_seed(0)
-    pretrained = CogVideoXTransformer3DModel(
+    return CogVideoXTransformer3DModel(
         in_channels=shape["latent_channels"],
         out_channels=shape["latent_channels"],
         **{k: v for k, v in shape.items() if k in BACKBONE_KEYS},
     )
+
+
+def test_lora_on_bf16_frozen_weights_plans_and_trains_outside_autocast(run_dir, tmp_path):
+
+    from swam_pipeline.model import swam_from_cogvideox
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import action_statistics, build_model, make_scheduler, regress_from_conditions
+
+    pretrained = _micro_cogvideox()
     data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
     config = dataclasses.replace(TRAIN_PRESETS["micro"], lora_rank=2, frozen_dtype="bfloat16", bf16=False)
     initial = swam_from_cogvideox(pretrained, **config.model_kwargs(), **action_statistics(data))
@@ -828,21 +810,14 @@ def test_lora_on_bf16_frozen_weights_plans_and_trains_outside_autocast(run_dir, 
 
 
 def test_lora_fine_tunes_a_pretrained_backbone_and_resumes_exactly(run_dir, tmp_path):
-    from diffusers import CogVideoXTransformer3DModel
 
-    from swam_pipeline.model import BACKBONE_KEYS, swam_from_cogvideox
+    from swam_pipeline.model import swam_from_cogvideox
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.model.lora import LORA_STATE_FILE
     from swam_pipeline.model.training import action_statistics, build_model, train
     from swam_pipeline.planner import Planner
 
-    shape = SWAMTransformer.load_config_from_preset("micro")
-    torch.manual_seed(0)
-    pretrained = CogVideoXTransformer3DModel(
-        in_channels=shape["latent_channels"],
-        out_channels=shape["latent_channels"],
-        **{k: v for k, v in shape.items() if k in BACKBONE_KEYS},
-    )
+    pretrained = _micro_cogvideox()
     data = load_segments(ChannelReader(run_dir / "03_latents.mcap"))
     config = dataclasses.replace(TRAIN_PRESETS["micro"], steps=4, checkpoint_every=2, lora_rank=2)
 

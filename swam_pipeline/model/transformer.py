@@ -467,35 +467,21 @@ class SWAMTransformer(ModelMixin, ConfigMixin):
         image_rotary_emb=None,
         action_timestep: torch.Tensor | None = None,
     ) -> SWAMOutput:
-        arguments = (
-            noisy_rgb,
-            rgb_condition,
-            noisy_actions,
-            timestep,
-            noisy_depth,
-            depth_condition,
-            image_rotary_emb,
-            action_timestep,
-        )
-        if self.frozen_dtype != torch.bfloat16 or torch.is_autocast_enabled(noisy_rgb.device.type):
-            return self._forward(*arguments)
-        # Frozen bf16 weights (LoRA with frozen_dtype bfloat16) take fp32 inputs only under bf16 autocast: without it
-        # their first projection fails on mismatched dtypes (a preview or a plan outside the training step); what
-        # comes out is float32, as for the caller's fp32 modules (VGAR, the losses).
-        with torch.autocast(noisy_rgb.device.type, torch.bfloat16):
-            return self._forward(*arguments).float()
-
-    def _forward(
-        self,
-        noisy_rgb,
-        rgb_condition,
-        noisy_actions,
-        timestep,
-        noisy_depth,
-        depth_condition,
-        image_rotary_emb,
-        action_timestep,
-    ) -> SWAMOutput:
+        if self.frozen_dtype == torch.bfloat16 and not torch.is_autocast_enabled(noisy_rgb.device.type):
+            # Frozen bf16 weights (LoRA with frozen_dtype bfloat16) take fp32 inputs only under bf16 autocast: without
+            # it their first projection fails on mismatched dtypes (a preview or a plan outside the training step);
+            # what comes out is float32, as for the caller's fp32 modules (VGAR, the losses).
+            with torch.autocast(noisy_rgb.device.type, torch.bfloat16):
+                return self.forward(
+                    noisy_rgb,
+                    rgb_condition,
+                    noisy_actions,
+                    timestep,
+                    noisy_depth,
+                    depth_condition,
+                    image_rotary_emb,
+                    action_timestep,
+                ).float()
         backbone = self.backbone
         batch, frames, _, height, width = noisy_rgb.shape
         parts = [noisy_rgb, rgb_condition]
