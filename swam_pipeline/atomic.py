@@ -118,6 +118,11 @@ def atomic_folder(path: pathlib.Path):
     """Yields a temporary folder that replaces `path` only if the block completes; `path`, when it exists, must be
     a folder this project wrote (check_replaceable)."""
     path = pathlib.Path(path)
+    with output_lock(path):
+        yield from _atomic_folder(path)
+
+
+def _atomic_folder(path: pathlib.Path):
     try:
         recover_folder(path)
         check_replaceable(path)
@@ -176,7 +181,8 @@ LOCK_GRACE_S = 5.0
 @contextlib.contextmanager
 def output_lock(path: str | os.PathLike):
     """Holds `.<name>.lock` beside `path` (the holder's pid) while one process writes `path`: a second writer is
-    refused in one line, a dead holder's lock taken over."""
+    refused in one line, a dead holder's lock taken over; the holder may take it again inside (a no-op). Every
+    ChannelWriter and atomic_folder holds it, so two stages never write one output at once."""
     path = pathlib.Path(path)
     lock = path.with_name(f".{path.name}.lock")
     try:
@@ -191,6 +197,9 @@ def output_lock(path: str | os.PathLike):
                 holder, age = lock.read_text().strip(), time.time() - lock.stat().st_mtime
             except OSError:
                 continue  # released meanwhile
+            if holder == str(os.getpid()):  # held by this process already (a stage's folder inside its own lock)
+                yield
+                return
             busy = _alive(int(holder)) if holder.isdigit() else age < LOCK_GRACE_S
             if busy:
                 raise InputError(

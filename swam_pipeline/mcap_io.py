@@ -33,7 +33,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
 
 from swam_pipeline import __version__, channels
-from swam_pipeline.atomic import OUTPUT_ERRNOS, STAGING
+from swam_pipeline.atomic import OUTPUT_ERRNOS, STAGING, output_lock
 from swam_pipeline.channels import Channel
 from swam_pipeline.errors import InputError
 
@@ -70,12 +70,15 @@ class ChannelWriter:
         self.counts: dict[str, int] = {}
 
     def __enter__(self) -> "ChannelWriter":
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        for stale in self.path.parent.glob(f".{glob.escape(self.path.name)}{TEMP_MARK}*"):
-            stale.unlink(missing_ok=True)
+        # a second writer of this path would remove this one's temporary file as stale: refused while it writes
+        self._lock = output_lock(self.path)
+        self._lock.__enter__()
         try:
+            for stale in self.path.parent.glob(f".{glob.escape(self.path.name)}{TEMP_MARK}*"):
+                stale.unlink(missing_ok=True)
             self._file = open(self._temp_path, "wb")
         except OSError as error:
+            self._lock.__exit__(None, None, None)
             raise InputError(self.path.parent, f"cannot write here ({error.strerror})") from None
         self._writer = McapWriter(
             self._file,
@@ -117,6 +120,7 @@ class ChannelWriter:
         finally:
             self._file.close()
             self._temp_path.unlink(missing_ok=True)  # gone already once renamed into place
+            self._lock.__exit__(None, None, None)
         if isinstance(exc, OSError) and exc.errno in OUTPUT_ERRNOS:
             raise InputError(self.path, f"cannot write ({exc.strerror})") from None
 

@@ -129,7 +129,11 @@ def test_a_kill_at_any_point_of_a_folder_swap_leaves_the_old_or_the_new_folder(t
     assert contents == (
         {"weights": "old", "config": "old"} if kill_at in (0, 1) else {"weights": "new", "config": "new"}
     )
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt", "writer.py"]  # nothing stale left
+    # nothing stale left but the dead writer's lock, which the next writer takes over and releases
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".ckpt.lock", "ckpt", "writer.py"]
+    with atomic_folder(target) as staging:
+        (staging / "weights").write_text("newer")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt", "writer.py"]
 
 
 @pytest.fixture(scope="module")
@@ -519,6 +523,41 @@ def test_a_second_writer_of_one_checkpoint_is_refused_and_a_dead_writers_lock_ta
     with output_lock(checkpoint):
         assert lock.read_text() == str(__import__("os").getpid())
     assert not lock.exists()
+
+
+def test_no_two_stages_write_one_output_at_once(micro, tmp_path, capsys):
+    import shutil
+    import subprocess
+    import sys
+
+    from stages.cli import main
+    from swam_pipeline import channels
+    from swam_pipeline.atomic import atomic_folder, output_lock
+    from swam_pipeline.mcap_io import ChannelReader, ChannelWriter
+    from swam_pipeline.proto.swam.training_pb2 import TrainingStep
+
+    run = tmp_path / "run"
+    shutil.copytree(micro, run)
+    before = (run / "02_depth.mcap").read_bytes()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (run / ".02_depth.mcap.lock").write_text(str(holder.pid))
+        assert main(["depth", "--run-dir", str(run), "--backend", "dataset", "--force"]) == 2
+        assert f"02_depth.mcap: is being written by process {holder.pid}" in capsys.readouterr().err
+        assert (run / "02_depth.mcap").read_bytes() == before
+        (tmp_path / ".folder.lock").write_text(str(holder.pid))
+        with pytest.raises(InputError, match="being written"):
+            with atomic_folder(tmp_path / "folder"):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder may write inside its own lock, and leaves none behind
+    output = tmp_path / "out.mcap"
+    with output_lock(output), ChannelWriter(output) as writer:
+        writer.write(channels.TRAINING_STEP, TrainingStep(step=1), 1)
+    assert len(list(ChannelReader(output).messages())) == 1
+    assert not (tmp_path / ".out.mcap.lock").exists()
 
 
 def test_a_checkpoint_with_a_damaged_weight_file_is_not_up_to_date_and_is_trained_again(micro, tmp_path, capsys):
