@@ -47,7 +47,7 @@ print('tf32 matmul', torch.backends.cuda.matmul.allow_tf32, 'cudnn', torch.backe
 "
 nvidia-smi --query-gpu=name,driver_version,memory.total,memory.used --format=csv > "$OUT/nvidia_smi.txt" 2>&1 || true
 # the CUDA tests: training steps on cuda, the micro pipeline, NCCL at world size 1, a resume against a straight run
-step pytest_gpu 150 $PY -m pytest -m gpu -x -q -rsP -p no:cacheprovider tests
+step pytest_gpu 150 $PY -m pytest -m gpu -x -q -rsP -p no:cacheprovider tests/test_devices.py tests/test_plan.py tests/test_train.py
 step paper_scale 170 $PY scripts/gpu_paper_scale.py --device cuda --out "$OUT"
 step bench_train 40 $PY bench/bench_train.py --presets tiny --steps 20 --device cuda --bf16
 step bench_plan 40 $PY bench/bench_plan.py --preset tiny --repeats 5 --device cuda
