@@ -93,7 +93,13 @@ def parse_payload(payload: bytes, encoding: str, channel: channels.Channel) -> M
 
 def image_of(message) -> np.ndarray:
     """RGB of a foxglove.CompressedImage, refusing oversized and undecodable images before they cost memory
-    (read_image)."""
+    (read_image), and one whose format does not name its data (a payload cut inside its format field would be
+    recorded as an image Foxglove's readers refuse)."""
+    actual = image_format(message.data)
+    if message.format != actual:
+        raise PayloadError(
+            f"format {message.format!r} does not name its data ({actual or 'not jpeg or png'})", "bad image"
+        )
     try:
         return read_image(message.data)
     except ImageError as error:

@@ -444,10 +444,26 @@ def test_image_reader_answers_any_bytes_with_an_image_error(data):
 def test_live_payloads_are_parsed_or_refused_with_a_payload_error(payload):
     from swam_pipeline.live import PayloadError, image_of, parse_payload
 
+    from swam_pipeline.messages import image_format
+
     try:
-        image_of(parse_payload(payload, "application/protobuf;foxglove.CompressedImage", channels.CAMERA_IMAGE))
+        message = parse_payload(payload, "application/protobuf;foxglove.CompressedImage", channels.CAMERA_IMAGE)
+        image_of(message)
     except PayloadError:
-        pass
+        return
+    assert message.format in ("jpeg", "png") and message.format == image_format(message.data)  # what mcapcheck reads
+
+
+def test_a_live_image_whose_format_was_cut_is_refused():
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    from swam_pipeline.live import PayloadError, image_of, parse_payload
+
+    whole = CompressedImage(data=_jpeg(), format="jpeg").SerializeToString()
+    assert image_of(parse_payload(whole, "", channels.CAMERA_IMAGE)).shape[2] == 3
+    cut = CompressedImage(data=_jpeg(), format="jp").SerializeToString()
+    with pytest.raises(PayloadError, match="format 'jp' does not name its data"):
+        image_of(parse_payload(cut, "", channels.CAMERA_IMAGE))
 
 
 @pytest.fixture(scope="module")
