@@ -330,6 +330,8 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     rank = dist.get_rank() if distributed else 0
     config = config_from_args(args)
+    if config.bf16 and device.type == "cpu" and rank == 0:
+        report(NAME, "warning: bf16 autocast on the CPU is much slower than float32 here (--no-bf16 turns it off)")
     latents_path = args.run_dir / LATENTS
     settings = {
         **dataclasses.asdict(config),
