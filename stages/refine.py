@@ -16,7 +16,13 @@ import time
 import torch
 from tqdm import tqdm
 
-from stages.arguments import add_action_source_argument, add_device_argument, add_horizon_argument, add_split_argument
+from stages.arguments import (
+    add_action_source_argument,
+    add_device_argument,
+    add_horizon_argument,
+    add_precision_argument,
+    add_split_argument,
+)
 from stages.progress import report
 from stages.run_folder import (
     horizon_file,
@@ -46,6 +52,7 @@ from swam_pipeline.messages import (
     yaw_quaternion,
 )
 from swam_pipeline.model.data import load_segments
+from swam_pipeline.precision import resolve_precision
 from swam_pipeline.planner import VGAR_TOKENS, Planner, actions_to_plan_arrays, sampling_defaults
 from swam_pipeline.tensors import from_tensor
 
@@ -67,6 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_horizon_argument(parser)
     add_split_argument(parser)
     add_device_argument(parser)
+    add_precision_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
@@ -85,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         config["horizon"] = args.horizon
     if args.split != "test":
         config["split"] = args.split
+    if (precision := resolve_precision(args.precision, args.device)) != "fp32":
+        config["precision"] = precision
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -95,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     decoded = read_run_file(decoded_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
     planner = Planner.from_pretrained(
-        checkpoint, device=args.device, action_source=config["actions"], horizon=args.horizon
+        checkpoint, device=args.device, action_source=config["actions"], horizon=args.horizon, precision=precision
     )
     to_model = functools.partial(_to_model, device=args.device)
     first_seed = min((s.seed for s in samples), default=0)

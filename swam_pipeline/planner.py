@@ -28,7 +28,7 @@ from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.model.schedules import load_scheduler
 from swam_pipeline.model.training import CONFIG_FILE as TRAIN_CONFIG_FILE
 from swam_pipeline.model.transformer import SWAMTransformer
-from swam_pipeline.precision import resolve_precision
+from swam_pipeline.precision import compute, resolve_precision
 from swam_pipeline.sampling import (
     RANKINGS,
     SAMPLERS,
@@ -448,9 +448,9 @@ class Planner:
             return (
                 denoised_actions[0].clamp(-1.0, 1.0).cpu().numpy()
             )  # the normalised actions' range, as NoMaD clips its samples
-        return (
-            self.model.unstandardize_actions(self.model.refine_actions(action_tokens, visual_tokens))[0].cpu().numpy()
-        )
+        with compute(self.precision, action_tokens.device):
+            refined = self.model.refine_actions(action_tokens, visual_tokens).float()
+        return self.model.unstandardize_actions(refined)[0].cpu().numpy()
 
     @torch.no_grad()
     def decode_frames(
