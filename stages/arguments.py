@@ -95,6 +95,17 @@ def add_precision_argument(parser) -> None:
     )
 
 
+def precision_setting(args, settings: dict) -> str:
+    """--precision made concrete for --device, recorded in the stage's `settings` (its fingerprint) unless it is
+    fp32, so that outputs from before the option stay up to date."""
+    from swam_pipeline.precision import resolve_precision
+
+    precision = resolve_precision(args.precision, args.device)
+    if precision != "fp32":
+        settings["precision"] = precision
+    return precision
+
+
 def add_sampling_arguments(parser) -> None:
     """The sampler's settings; each defaults to the checkpoint's (a distilled student plans in its own steps)."""
     from swam_pipeline.planner import (

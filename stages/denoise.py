@@ -26,6 +26,7 @@ from stages.arguments import (
     add_horizon_argument,
     add_split_argument,
     add_precision_argument,
+    precision_setting,
     add_sampling_arguments,
     sampling_settings,
     add_device_argument,
@@ -52,7 +53,6 @@ from swam_pipeline.frames import frames_at
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import require_finite, time_parts
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.precision import resolve_precision
 from swam_pipeline.planner import (
     VGAR_TOKENS,
     Planner,
@@ -108,8 +108,7 @@ def run(args: argparse.Namespace) -> int:
         config["horizon"] = args.horizon
     if args.split != "test":
         config["split"] = args.split
-    if (precision := resolve_precision(args.precision, args.device)) != "fp32":
-        config["precision"] = precision
+    precision = precision_setting(args, config)
     digest = fingerprint(
         NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
     )

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from stages.arguments import (
     add_device_argument,
     add_precision_argument,
+    precision_setting,
     method_list,
     non_negative_int,
     positive_float,
@@ -50,7 +51,6 @@ from stages.run_folder import (
     up_to_date,
 )
 from swam_pipeline import channels
-from swam_pipeline.precision import resolve_precision
 from swam_pipeline.atomic import atomic_write_text
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
@@ -417,8 +417,7 @@ def run(args: argparse.Namespace) -> int:
         "navigation": dataclasses.asdict(config),
         "frames": not args.no_frames,
     }
-    if (precision := resolve_precision(args.precision, args.device)) != "fp32":
-        settings["precision"] = precision
+    precision = precision_setting(args, settings)
     digest = fingerprint(NAME, settings, inputs)
     output, summary_path = args.run_dir / tagged(NAVIGATE, args.tag), args.run_dir / tagged(NAVIGATE_JSON, args.tag)
     if not args.force and up_to_date(output, digest) and summary_path.is_file():

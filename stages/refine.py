@@ -21,6 +21,7 @@ from stages.arguments import (
     add_device_argument,
     add_horizon_argument,
     add_precision_argument,
+    precision_setting,
     add_split_argument,
 )
 from stages.progress import report
@@ -52,7 +53,6 @@ from swam_pipeline.messages import (
     yaw_quaternion,
 )
 from swam_pipeline.model.data import load_segments
-from swam_pipeline.precision import resolve_precision
 from swam_pipeline.planner import VGAR_TOKENS, Planner, actions_to_plan_arrays, sampling_defaults
 from swam_pipeline.tensors import from_tensor
 
@@ -93,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
         config["horizon"] = args.horizon
     if args.split != "test":
         config["split"] = args.split
-    if (precision := resolve_precision(args.precision, args.device)) != "fp32":
-        config["precision"] = precision
+    precision = precision_setting(args, config)
     digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
     if not args.force and up_to_date(output, digest):
         report(NAME, f"{output} is up to date")

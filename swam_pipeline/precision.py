@@ -33,15 +33,15 @@ def compute(precision: str, device: torch.device | str):
     """The arithmetic of `precision` on `device` for what runs inside: TF32 matrix products and convolutions on CUDA
     for tf32 and bf16 (restored after: they are process-wide), bf16 autocast for bf16."""
     device = torch.device(device)
+    autocasting = torch.autocast(device.type, torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
     if device.type != "cuda":
-        with torch.autocast(device.type, torch.bfloat16) if precision == "bf16" else contextlib.nullcontext():
+        with autocasting:
             yield
         return
     matmul, cudnn = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
-    tf32 = precision in ("tf32", "bf16")
-    torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = tf32
+    torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = precision in ("tf32", "bf16")
     try:
-        with torch.autocast("cuda", torch.bfloat16) if precision == "bf16" else contextlib.nullcontext():
+        with autocasting:
             yield
     finally:
         torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = matmul, cudnn
