@@ -117,15 +117,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
-    """`swam live`'s options beyond --ckpt and --listen: a mix's checkpoint needs the spacing it plans at."""
+def spacing_arguments(spacing: float | None, ckpt: pathlib.Path) -> list[str]:
+    """`swam live --spacing`: a mix's checkpoint needs the spacing it plans at (default: the checkpoint's first)."""
     from swam_pipeline.planner import trained_spacings
 
     spacings = trained_spacings(ckpt)
-    spacing = args.spacing if args.spacing is not None else (spacings[0] if len(spacings) > 1 else None)
+    spacing = spacing if spacing is not None else (spacings[0] if len(spacings) > 1 else None)
+    return ["--spacing", f"{spacing:g}"] if spacing is not None else []
+
+
+def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
+    """`swam live`'s options beyond --ckpt and --listen."""
     return [
         "--no-record",
-        *(["--spacing", f"{spacing:g}"] if spacing is not None else []),
+        *spacing_arguments(args.spacing, ckpt),
         *(["--steps", str(args.steps)] if args.steps else []),
     ]
 

@@ -1,15 +1,20 @@
 """The live bridge under hostile traffic: resident memory before and after, still planning, a valid recording.
 
-    python bench/bench_live_soak.py [--ckpt runs/synthetic/ckpt] [--payloads 100000]
+    python bench/bench_live_soak.py [--ckpt runs/synthetic_mix/ckpt | --streamed-depth] [--payloads 100000]
+        [--unpaired-depth 140 --depth-mb 8]
 
 Starts `swam live` (recording) on loopback, warms it up with real frames, then publishes the
 hostile payloads in turn on the camera, goal and depth keys: random bytes, another message type,
 images whose header claims a huge size (JPEG, a JPEG with a fill byte before its frame header,
 PNG), formats the bridge does not take (WebP, TIFF), damaged JPEGs, depth maps of the wrong
-encoding or size, and a few payloads over the size limit. It prints the bridge's resident memory
-(VmRSS) after the warm-up and after the flood, checks that real frames are still planned, and
-runs mcapcheck --strict on the recording when MCAPCHECK names the checker. Target: within 50 MB of
-the warmed-up memory after 100,000 payloads, still planning, the recording valid.
+encoding or size, and a few payloads over the size limit. Then it sends large valid depth maps
+whose image never comes (--unpaired-depth on each depth key, camera and goal): a checkpoint with its
+own depth estimator records them and holds none; one that takes streamed depth (--streamed-depth:
+an untrained tiny checkpoint without an estimator) holds at most its byte budget per key. It prints
+the bridge's resident memory (VmRSS) after the warm-up, after each flood and at the end, checks
+that real frames are still planned, and runs mcapcheck --strict on the recording when MCAPCHECK
+names the checker. Target: within 50 MB of the warmed-up memory after 100,000 payloads and the
+unpaired depth maps, still planning, the recording valid.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_live import free_endpoint, micro_world_decoded, untrained_checkpoint  # noqa: E402
+from bench_live import free_endpoint, micro_world_decoded, spacing_arguments, untrained_checkpoint  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live import ReplayOptions, replay, zenoh_config  # noqa: E402
 from swam_pipeline.mcap_io import ChannelReader  # noqa: E402
@@ -77,18 +82,56 @@ def hostile_payloads(rng: np.random.Generator):
         yield channels.CAMERA_DEPTH, huge_depth.SerializeToString(), depth_encoding
 
 
-def main() -> None:
+def send_unpaired_depth(session: zenoh.Session, count: int, megabytes: float) -> float:
+    """Valid metric depth maps on the camera and goal depth keys whose stamps no image carries; seconds taken."""
+    width = 2048
+    height = max(1, round(megabytes * 1e6 / 4 / width))
+    depth = np.full((height, width), 3.0, np.float32)
+    publishers = [
+        session.declare_publisher(
+            channels.zenoh_key(channel),
+            encoding=channels.zenoh_encoding(channel),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        for channel in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH)
+    ]
+    began = time.perf_counter()
+    for i in range(count):
+        for publisher in publishers:
+            # stamps far after the replayed frames' (seconds since the epoch) and never repeated
+            publisher.put(depth_image(4_000_000_000 * 10**9 + i, "camera", depth).SerializeToString())
+    for publisher in publishers:
+        publisher.undeclare()
+    return time.perf_counter() - began
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--ckpt", type=pathlib.Path, default=ROOT / "runs/synthetic/ckpt")
-    parser.add_argument("--decoded", type=pathlib.Path, default=ROOT / "runs/synthetic/01_decoded.mcap")
+    parser.add_argument("--ckpt", type=pathlib.Path, default=ROOT / "runs/synthetic_mix/ckpt")
+    parser.add_argument("--decoded", type=pathlib.Path, default=ROOT / "runs/synthetic_mix/01_decoded.mcap")
+    parser.add_argument(
+        "--streamed-depth",
+        action="store_true",
+        help="plan with an untrained tiny checkpoint that takes streamed depth (no estimator) instead of --ckpt",
+    )
+    parser.add_argument(
+        "--unpaired-depth", type=int, default=140, help="depth maps without an image, on each depth key"
+    )
+    parser.add_argument("--depth-mb", type=float, default=8.0, help="size of each unpaired depth map (float32)")
+    parser.add_argument("--spacing", type=float, help="metres per waypoint unit (default: the checkpoint's first)")
     parser.add_argument("--payloads", type=int, default=100_000)
     parser.add_argument(
         "--oversized", type=int, default=5, help="payloads over the size limit (17 MiB each) among them"
     )
-    args = parser.parse_args()
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     scratch = tempfile.TemporaryDirectory()
     folder = pathlib.Path(scratch.name)
-    ckpt = args.ckpt if (args.ckpt / "planner.json").is_file() else untrained_checkpoint(folder / "ckpt")
+    use_given = not args.streamed_depth and (args.ckpt / "planner.json").is_file()
+    ckpt = args.ckpt if use_given else untrained_checkpoint(folder / "ckpt")
     decoded = args.decoded if args.decoded.is_file() else micro_world_decoded(folder)
     record = folder / "live.mcap"
     endpoint = free_endpoint()
@@ -104,6 +147,7 @@ def main() -> None:
             endpoint,
             "--record",
             str(record),
+            *spacing_arguments(args.spacing, ckpt),
         ],
         cwd=ROOT,
         stderr=subprocess.PIPE,
@@ -163,6 +207,19 @@ def main() -> None:
         sent_s = time.perf_counter() - began
         time.sleep(3.0)
         flooded = rss_mb(bridge.pid)
+        peak, sampling = [0.0], threading.Event()
+
+        def sample_peak() -> None:
+            while not sampling.wait(0.1):
+                peak[0] = max(peak[0], rss_mb(bridge.pid))
+
+        sampler = threading.Thread(target=sample_peak, daemon=True)
+        sampler.start()
+        depth_s = send_unpaired_depth(session, args.unpaired_depth, args.depth_mb)
+        time.sleep(3.0)
+        sampling.set()
+        sampler.join()
+        depth_flooded = rss_mb(bridge.pid)
         after_plans = real_frames(8.0)
         time.sleep(1.0)
         final = rss_mb(bridge.pid)
@@ -173,11 +230,19 @@ def main() -> None:
         bridge.wait(60)
     time.sleep(0.5)
     stopped = next((line for line in reversed(log) if "stopped:" in line), "").strip()
+    print(f"checkpoint: {ckpt if use_given else 'untrained tiny, streamed depth (no estimator)'}")
     print(f"warm-up: {warm_plans} plans from real frames; resident memory {warm:.0f} MB")
     print(
         f"{args.payloads} hostile payloads ({args.oversized} of 17 MiB) sent in {sent_s:.1f} s; resident memory after "
         f"them {flooded:.0f} MB "
         f"({flooded - warm:+.0f} MB)"
+    )
+    print(
+        f"{2 * args.unpaired_depth} unpaired depth maps of {args.depth_mb:g} MB "
+        f"({args.unpaired_depth} on each depth key) "
+        f"sent in {depth_s:.1f} s; resident memory at most {peak[0]:.0f} MB ({peak[0] - warm:+.0f} MB) "
+        "while they came, "
+        f"{depth_flooded:.0f} MB ({depth_flooded - warm:+.0f} MB) 3 s after"
     )
     print(f"afterwards: {after_plans} plans from real frames; resident memory {final:.0f} MB ({final - warm:+.0f} MB)")
     print(f"bridge: {stopped}")

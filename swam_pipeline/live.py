@@ -16,6 +16,8 @@ bridge keeps running.
 from __future__ import annotations
 
 import collections
+import ctypes
+import ctypes.util
 import json
 import threading
 import time
@@ -48,6 +50,21 @@ MAX_PAYLOAD_BYTES = 16 * 2**20
 PREDICTED_FRAME_PERIOD_NS = 250_000_000  # the plan's frames are 4 Hz steps after the source frame
 OTHER_SUBSCRIBERS_GRACE_S = 2.0
 INPUTS = (channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE)
+# Samples waiting per input key while the bridge handles one.
+INPUT_QUEUE = 4
+# Payloads are handled on several threads, each allocating from its own glibc arena, and the blocks freed after a
+# payload of a few MB stay in those arenas: without handing them back, 280 depth maps of 8 MB left the bridge 1.5 GB
+# larger.
+RELEASE_AFTER_BYTES = 2**20
+
+
+def _allocator_trim() -> Callable[[], None]:
+    library = ctypes.util.find_library("c")
+    trim = getattr(ctypes.CDLL(library), "malloc_trim", None) if library else None
+    return (lambda: trim(0)) if trim is not None else (lambda: None)
+
+
+release_freed_memory = _allocator_trim()
 
 
 def zenoh_config(
@@ -149,39 +166,51 @@ class BridgeStats:
         )
 
 
-# The depth maps kept waiting for their image, in bytes per stream (camera, goal): the oldest go first.
-DEPTH_BUFFER_BYTES = 32 * 2**20
+# The depth maps kept waiting for their image, per stream (camera, goal): at most this many bytes, none older than
+# this many seconds (zenoh orders nothing across keys, but a frame's image comes within a frame period or two).
+DEPTH_BUFFER_BYTES = 16 * 2**20
+DEPTH_WAIT_S = 2.0
 
 
 class _DepthPairing:
     """Images waiting for the depth map with their stamp, and depth maps waiting for their image (at most
-    `keep_bytes` of them, the oldest dropped first)."""
+    `keep_bytes` of them and none older than `keep_s`, the oldest dropped first)."""
 
-    def __init__(self, keep_bytes: int = DEPTH_BUFFER_BYTES):
-        self.depth_by_stamp: collections.OrderedDict[int, np.ndarray] = collections.OrderedDict()
+    def __init__(self, keep_bytes: int = DEPTH_BUFFER_BYTES, keep_s: float = DEPTH_WAIT_S):
+        # stamp -> (arrival on the monotonic clock, depth), in order of arrival
+        self.depth_by_stamp: collections.OrderedDict[int, tuple[float, np.ndarray]] = collections.OrderedDict()
         self.waiting: Observation | None = None
-        self.keep_bytes, self.bytes = keep_bytes, 0
+        self.keep_bytes, self.keep_s, self.bytes = keep_bytes, keep_s, 0
 
-    def add_depth(self, stamp_ns: int, depth: np.ndarray) -> Observation | None:
+    def add_depth(self, stamp_ns: int, depth: np.ndarray, now: float | None = None) -> Observation | None:
+        now = time.monotonic() if now is None else now
+        self._forget_stale(now)
         if self.waiting is not None and self.waiting.stamp_ns == stamp_ns:
             observation, self.waiting = self.waiting, None
             observation.depth = depth
             return observation
         self._pop(stamp_ns)
-        self.depth_by_stamp[stamp_ns] = depth
+        self.depth_by_stamp[stamp_ns] = now, depth
         self.bytes += depth.nbytes
         while self.bytes > self.keep_bytes and self.depth_by_stamp:
             self._pop(next(iter(self.depth_by_stamp)))
         return None
 
+    def _forget_stale(self, now: float) -> None:
+        while self.depth_by_stamp and next(iter(self.depth_by_stamp.values()))[0] < now - self.keep_s:
+            self._pop(next(iter(self.depth_by_stamp)))
+
     def _pop(self, stamp_ns: int) -> np.ndarray | None:
-        depth = self.depth_by_stamp.pop(stamp_ns, None)
+        _, depth = self.depth_by_stamp.pop(stamp_ns, (None, None))
         if depth is not None:
             self.bytes -= depth.nbytes
         return depth
 
-    def add_image(self, observation: Observation) -> tuple[Observation | None, Observation | None]:
+    def add_image(
+        self, observation: Observation, now: float | None = None
+    ) -> tuple[Observation | None, Observation | None]:
         """(complete observation or None, the earlier waiting image this one replaces or None)."""
+        self._forget_stale(time.monotonic() if now is None else now)
         depth = self._pop(observation.stamp_ns)
         if depth is not None:
             observation.depth = depth
@@ -225,23 +254,40 @@ class LiveBridge:
         )
         self._worker = threading.Thread(target=self._plan_loop, name="swam-live-planner", daemon=True)
         self._worker.start()
-        self._subscribers = [session.declare_subscriber(channels.zenoh_key(c), self._callback(c)) for c in INPUTS]
+        # A bounded queue per key, read by a thread of ours: a callback's queue (zenoh runs Python callbacks on a
+        # thread of its own) is unbounded, and a publisher faster than the bridge grew it by 1.8 GB. A full queue holds
+        # zenoh's reception back, so the publisher's congestion control decides what is dropped, never this end.
+        self._subscribers = [
+            session.declare_subscriber(channels.zenoh_key(c), zenoh.handlers.FifoChannel(INPUT_QUEUE)) for c in INPUTS
+        ]
+        self._readers = [
+            threading.Thread(target=self._read, args=(c, s), name=f"swam-live-{c.topic}", daemon=True)
+            for c, s in zip(INPUTS, self._subscribers)
+        ]
+        for reader in self._readers:
+            reader.start()
 
-    # --- inputs (zenoh threads: keep them light) ---
+    # --- inputs (a thread per key: keep them light) ---
 
-    def _callback(self, channel: channels.Channel):
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                message = parse_payload(sample.payload.to_bytes(), str(sample.encoding), channel)
-                self._accept(channel, message)
-                # Only what was accepted is recorded: the recording's typed channels hold valid messages only.
-                self._record(channel, message)
-            except PayloadError as error:
-                self._reject(channel, error.reason, str(error))
-            except Exception as error:  # a bug or a hostile payload must not take the bridge down
-                self._reject(channel, "error", f"{type(error).__name__}: {error}")
+    def _read(self, channel: channels.Channel, subscriber) -> None:
+        for sample in subscriber:  # ends when the subscriber is undeclared
+            payload = sample.payload.to_bytes()
+            size = len(payload)
+            self._handle(channel, payload, str(sample.encoding))
+            del payload, sample
+            if size >= RELEASE_AFTER_BYTES:
+                release_freed_memory()
 
-        return on_sample
+    def _handle(self, channel: channels.Channel, payload: bytes, encoding: str) -> None:
+        try:
+            message = parse_payload(payload, encoding, channel)
+            self._accept(channel, message)
+            # Only what was accepted is recorded: the recording's typed channels hold valid messages only.
+            self._record(channel, message)
+        except PayloadError as error:
+            self._reject(channel, error.reason, str(error))
+        except Exception as error:  # a bug or a hostile payload must not take the bridge down
+            self._reject(channel, "error", f"{type(error).__name__}: {error}")
 
     def _reject(self, channel: channels.Channel, reason: str, text: str) -> None:
         key = channels.zenoh_key(channel)
@@ -256,9 +302,10 @@ class LiveBridge:
             return
         stamp = from_timestamp(message.timestamp)
         if channel in (channels.CAMERA_DEPTH, channels.GOAL_DEPTH):
-            if not self.streamed_depth:  # recorded as it came, never held waiting for an image it is not needed for
+            metric = depth_of(message)  # checked even when not needed: only valid depth maps are recorded
+            if not self.streamed_depth:  # recorded, never held waiting for an image it is not needed for
                 return
-            depth = to_model_depth(depth_of(message)[None], METRIC_DEPTH)[0]
+            depth = to_model_depth(metric[None], METRIC_DEPTH)[0]
             pairing = self._camera_depth if channel is channels.CAMERA_DEPTH else self._goal_depth
             with self._lock:
                 complete = pairing.add_depth(stamp, depth)
@@ -358,6 +405,8 @@ class LiveBridge:
         """Stop taking messages, let a plan in progress finish, and stop the worker."""
         for subscriber in self._subscribers:
             subscriber.undeclare()
+        for reader in self._readers:
+            reader.join()
         with self._lock:
             self._stopping = True
             self._lock.notify_all()

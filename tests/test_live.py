@@ -18,7 +18,7 @@ from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.live import ReplayOptions, replay_messages, zenoh_config
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
-from swam_pipeline.messages import compressed_image
+from swam_pipeline.messages import compressed_image, depth_image
 from swam_pipeline.proto.swam.plan_pb2 import Plan
 
 SMALL = small_world(test_trajectories=2, queries=3)
@@ -136,7 +136,7 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
     endpoint = free_endpoint()
     bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap")
     listener = PlanListener(endpoint)
-    key = channels.zenoh_key(channels.CAMERA_IMAGE)
+    key, depth_key = channels.zenoh_key(channels.CAMERA_IMAGE), channels.zenoh_key(channels.CAMERA_DEPTH)
     try:
         header = b"IHDR" + (100000).to_bytes(4, "big") * 2 + b"\x08\x02\x00\x00\x00"
         huge_png = b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\x0d" + header + zlib.crc32(header).to_bytes(4, "big")
@@ -155,7 +155,19 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
         ]
         for payload, encoding in bad:  # BLOCK: a peer's put may otherwise drop a message the link cannot take at once
             listener.session.put(key, payload, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
+        # depth maps the checkpoint does not need (it estimates its own) are checked all the same: they are recorded
+        mislabelled, oversized = (depth_image(1, "camera", np.ones((4, 4), np.float32)) for _ in range(2))
+        mislabelled.encoding = "16UC1"
+        oversized.width = oversized.height = 50000
+        for message in (mislabelled, oversized):
+            listener.session.put(
+                depth_key,
+                message.SerializeToString(),
+                encoding=channels.zenoh_encoding(channels.CAMERA_DEPTH),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
         bridge.wait_for("(5 so far)", 20)
+        bridge.wait_for(f"{depth_key}: a 50000x50000 depth map", 20)
         result = replay(run_dir, endpoint, "--hz", "8")
         assert result.returncode == 0, result.stderr
         listener.wait_for_plans(1)
@@ -164,7 +176,7 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
         code = bridge.stop(signal.SIGTERM)
     log = "".join(bridge.lines)
     assert code == 0 and listener.plans, log
-    assert "5 payloads rejected" in log.splitlines()[-1]
+    assert "7 payloads rejected" in log.splitlines()[-1]
     for reason in (
         "not a serialized foxglove.CompressedImage",
         "a swam.Plan message; expected foxglove.CompressedImage",
@@ -176,7 +188,7 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
     counted = ChannelReader(tmp_path / "live.mcap").metadata("swam.live")
     for reason in ("not protobuf", "wrong schema", "bad image", "too large"):
         assert int(counted[f"rejected {key} {reason}"]) >= 1, counted
-    assert int(counted["rejected"]) == 5
+    assert int(counted["rejected"]) == 7 and int(counted[f"rejected {depth_key} bad depth"]) == 2
     mcapcheck(tmp_path / "live.mcap")  # the rejected payloads were not recorded on typed channels
 
 
@@ -211,3 +223,17 @@ def test_depth_maps_waiting_for_their_image_are_bounded_in_bytes():
     assert complete is not None and complete.depth is big and pairing.bytes == big.nbytes
     pairing.add_depth(98, big)  # the same stamp again replaces, never counts twice
     assert pairing.bytes == big.nbytes
+
+
+def test_depth_maps_whose_image_never_comes_are_forgotten_after_their_wait():
+    from swam_pipeline.live import Observation, _DepthPairing
+
+    pairing = _DepthPairing(keep_s=2.0)
+    depth = np.zeros((64, 64), np.float32)
+    for stamp in range(3):
+        pairing.add_depth(stamp, depth, now=10.0 + stamp)
+    assert list(pairing.depth_by_stamp) == [0, 1, 2]
+    complete, _ = pairing.add_image(Observation(0, 0.0, np.zeros((4, 4, 3), np.uint8)), now=12.5)
+    assert complete is None and list(pairing.depth_by_stamp) == [1, 2]  # 2.5 s old: its image will not come
+    pairing.add_depth(9, depth, now=20.0)
+    assert list(pairing.depth_by_stamp) == [9] and pairing.bytes == depth.nbytes
