@@ -263,9 +263,10 @@ def test_the_live_bench_starts_on_the_default_run_and_passes_a_mix_checkpoint_it
         text=True,
         check=True,
     ).stdout.strip()
-    for name in ("bench_live", "bench_live_soak"):
-        args = _bench(name).parse_args([])
-        assert args.ckpt == ROOT / run_dir / "ckpt" and args.decoded == ROOT / run_dir / "01_decoded.mcap"
+    for name in ("bench_live_soak", "bench_live"):
+        defaults = _bench(name).parse_args([])
+        assert defaults.ckpt == ROOT / run_dir / "ckpt" and defaults.decoded == ROOT / run_dir / "01_decoded.mcap"
+    args = bench.parse_args([])
     (tmp_path / "planner.json").write_text(json.dumps({"metric_waypoint_spacings": [0.25, 0.38]}))
     passed = bench.live_arguments(args, tmp_path)
     assert passed[passed.index("--spacing") + 1] == "0.25"
