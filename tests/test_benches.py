@@ -273,3 +273,9 @@ def test_the_live_bench_starts_on_the_default_run_and_passes_a_mix_checkpoint_it
     assert "--spacing" not in bench.live_arguments(args, tmp_path / "single")  # one spacing: the checkpoint's own
     live = build_parser("live").parse_args(["live", "--ckpt", str(tmp_path), "--listen", "tcp/127.0.0.1:1", *passed])
     assert live.spacing == 0.25 and live.no_record
+
+
+def test_the_stamp_bench_hashes_a_real_file_and_prints_its_rate(capsys):
+    _bench("bench_stamp").main(["--gb", "0.01"])
+    printed = capsys.readouterr().out
+    assert "stamp (checkpoint write): 0.0 GB" in printed and "GB/s" in printed and "float32 (22.7 GB)" in printed
