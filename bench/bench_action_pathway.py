@@ -20,7 +20,7 @@ split is never read), it trains
 and prints, every --eval-every steps and at the end, the ATE of the regressed path on the val
 queries and on as many training segments (fitting against generalising), the mean path's on each,
 and the goal-replaced sensitivity (the plan's change when the goal is replaced by the next query's,
-as a fraction of the true paths' change; swam_pipeline.diagnostics' definition).
+as a fraction of the true paths' change; swam_pipeline.evaluation.diagnostics' definition).
 
 `--method run` trains nothing: it scores the run's own trained action pathways the same way (SWAM,
 the swam_no_condition_encoder and swam_no_frame_loss ablations, each with its val-chosen actions,
@@ -50,7 +50,7 @@ from swam_pipeline.baselines.condition_regressor import ConditionRegressor, trai
 from swam_pipeline.baselines.mean_path import mean_path  # noqa: E402
 from swam_pipeline.budget import BudgetedSchedule  # noqa: E402
 from swam_pipeline.datasets.actions import normalized_to_waypoints  # noqa: E402
-from swam_pipeline.diagnostics import goal_replaced_sensitivity  # noqa: E402
+from swam_pipeline.evaluation.diagnostics import goal_replaced_sensitivity  # noqa: E402
 from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints  # noqa: E402
 from swam_pipeline.mcap_io import ChannelReader  # noqa: E402
 from swam_pipeline.model.data import load_segments  # noqa: E402

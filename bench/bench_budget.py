@@ -57,7 +57,7 @@ from swam_pipeline.model.training import (
 )
 from swam_pipeline.planner import Planner
 from swam_pipeline.sampling import query_seed
-from swam_pipeline.scoring import machine_description
+from swam_pipeline.evaluation.scores import machine_description
 from swam_pipeline.vae import load_vae
 
 METHODS = ("swam", "gnm", "nomad", "nwm_nomad_x16")

@@ -14,7 +14,8 @@ under a wall-clock budget and, every --eval-every steps and at the end, prints f
   against the true frames, with the trivial predictors (copying the start frame, blending start and
   goal) beside them;
 - the val ATE of the diffusion's own actions and of VGAR's, the mean path's, and the condition diagnostics
-  (swam_pipeline.diagnostics: the plan's change when the goal is replaced, as a fraction of the true change).
+  (swam_pipeline.evaluation.diagnostics: the plan's change when the goal is replaced, as a fraction of the true
+  change).
 
 At the end it also samples with leading and trailing spacing at 5, 25 and 100 steps.
 """
@@ -36,7 +37,7 @@ import torch
 
 from swam_pipeline import channels
 from swam_pipeline.baselines.mean_path import mean_path
-from swam_pipeline.diagnostics import condition_diagnostics
+from swam_pipeline.evaluation.diagnostics import condition_diagnostics
 from swam_pipeline.evaluation import mean_ate, plan_cached_sources, planning_rows, true_waypoints
 from swam_pipeline.frames import frames_at
 from swam_pipeline.mcap_io import ChannelReader

@@ -19,9 +19,9 @@ chose on val in every measured run) on the run's training segments, changed:
 and prints per variant, on the run's val queries (the test split is never read): steps and segments, the ATE of
 its plans, the ATE on as many training segments (fitting against generalising), the mean path's on each, the ATE
 with every goal image replaced by the next query's (the start-only control: a planner that reads the goal must get
-clearly worse) and the goal-replaced sensitivity (swam_pipeline.diagnostics' definition), and the R² on val of a
-ridge probe from the head's last hidden layer to the true distance travelled and the goal's bearing (fitted on the
-training segments). One JSON line per variant is appended to --out.
+clearly worse) and the goal-replaced sensitivity (swam_pipeline.evaluation.diagnostics' definition), and the R²
+on val of a ridge probe from the head's last hidden layer to the true distance travelled and the goal's bearing
+(fitted on the training segments). One JSON line per variant is appended to --out.
 
 How many distinct routes a planner needs: `--train-run` trains on another decoded run's training trajectories (a
 world rendered with more of them: `swam world --train N` draws the same first trajectories and then new routes),
@@ -45,7 +45,7 @@ import torch
 from swam_pipeline.baselines import GNM_PRESETS, TRAINED_BASELINES, NoMaDPolicy, load_planning_set, mean_path
 from swam_pipeline.baselines.data import PlanningSet, mirrored
 from swam_pipeline.baselines.oracle import path_length
-from swam_pipeline.diagnostics import goal_replaced_sensitivity
+from swam_pipeline.evaluation.diagnostics import goal_replaced_sensitivity
 from swam_pipeline.evaluation import mean_ate
 from swam_pipeline.mcap_io import ChannelReader
 

@@ -3,7 +3,7 @@ import pytest
 
 from swam_pipeline.comparison import ONE_RUN, ate_table, paired_interval, trajectory_of, verdict
 from swam_pipeline.errors import InputError
-from swam_pipeline.scoring import check_coverage
+from swam_pipeline.evaluation.scores import check_coverage
 
 
 def _table(ates: np.ndarray, ids: list[str]) -> dict[str, dict[str, float]]:

@@ -102,3 +102,20 @@ def test_the_docs_check_finds_wrong_commands_and_figures():
 
 def test_the_docs_agree_with_the_code_and_the_committed_results():
     assert _docs_check().check() == []
+
+
+def test_the_library_never_imports_the_stage_layer():
+    import ast
+
+    for path in sorted((ROOT / "swam_pipeline").rglob("*.py")):
+        if "proto" in path.parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = (
+                [alias.name for alias in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            assert not any(name == "stages" or name.startswith("stages.") for name in names), path

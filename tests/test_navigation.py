@@ -153,7 +153,8 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     assert 28 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
     mcapcheck(run / "07_navigate.mcap")
     # the report's closed-loop table and driven-path figure, from navigate.json alone
-    from swam_pipeline.scoring import closed_loop_lines, plot_closed_loop
+    from swam_pipeline.evaluation.figures import plot_closed_loop
+    from swam_pipeline.evaluation.report import closed_loop_lines
 
     figure = document["figure"]
     assert [item["band"] for item in figure] == [4, 8] and set(figure[0]["paths"]) == set(document["methods"])
@@ -180,30 +181,34 @@ def test_a_world_without_its_manifest_is_refused_by_name(tmp_path):
 def test_the_report_takes_navigate_and_sim_summaries_and_refuses_a_damaged_one(tmp_path):
     import json
 
-    from stages.score import _closed_loop
+    from stages.run_description import closed_loop_summary
     from swam_pipeline.errors import InputError
-    from swam_pipeline.scoring import closed_loop_lines
+    from swam_pipeline.evaluation.report import closed_loop_lines
 
     def result(success):
         value = lambda mean: {"mean": mean, "ci95": [mean, mean]}  # noqa: E731
         overall = {"episodes": 10, "success": value(success), "spl": value(success / 2), "final_distance_m": value(1)}
         return {"all": {**overall, "collisions": value(0.1), "planning_s_per_step": 0.2}, "bands": {}}
 
-    assert _closed_loop(tmp_path) is None
+    assert closed_loop_summary(tmp_path) is None
     navigation = {"success_radius_units": 1.0, "step_limit_factor": 3.0}
     summary = {"split": "test", "config": {"navigation": navigation}, "methods": {"swam": result(0.4)}}
     (tmp_path / "navigate.json").write_text(json.dumps(summary))
     (tmp_path / "navigate_subset.json").write_text(json.dumps(summary))
     sim = {**summary, "config": {"navigation": navigation, "clock": "realtime"}, "complete": False}
     (tmp_path / "sim.json").write_text(json.dumps(sim))
-    assert list(_closed_loop(tmp_path)["runs"]) == ["in process", "in process (subset)", "zenoh, realtime, incomplete"]
+    assert list(closed_loop_summary(tmp_path)["runs"]) == [
+        "in process",
+        "in process (subset)",
+        "zenoh, realtime, incomplete",
+    ]
     # make seeds' models on the same episodes give the spread over training runs
     for k, value in (("1", 0.3), ("2", 0.5)):
         (tmp_path / "seeds" / k).mkdir(parents=True)
         (tmp_path / "seeds" / k / "navigate.json").write_text(
             json.dumps({**summary, "methods": {"swam": result(value)}})
         )
-    closed_loop = _closed_loop(tmp_path)
+    closed_loop = closed_loop_summary(tmp_path)
     runs = closed_loop["runs"]["in process"]["training_runs"]
     assert {k: v["success"] for k, v in runs["swam"].items()} == {"0": 0.4, "1": 0.3, "2": 0.5}
     lines = closed_loop_lines(closed_loop, None)
@@ -211,4 +216,4 @@ def test_the_report_takes_navigate_and_sim_summaries_and_refuses_a_damaged_one(t
     assert sum(line.startswith("| swam | ") for line in lines) == 4  # three loops' rows and the spread's
     (tmp_path / "sim.json").write_text('{"split": "test"')
     with pytest.raises(InputError, match="sim.json: not a closed-loop summary"):
-        _closed_loop(tmp_path)
+        closed_loop_summary(tmp_path)

@@ -619,7 +619,7 @@ def test_condition_diagnostics_measure_what_the_actions_read(scored):
     assert swam["goal_replaced"] >= 0 and swam["start_goal_swapped"] >= 0
     assert "Do the actions read the conditions?" in (scored / "report.md").read_text()
     # The sensitivity is a ratio of plan changes to true changes: a planner that ignores its conditions scores 0.
-    from swam_pipeline.diagnostics import condition_diagnostics
+    from swam_pipeline.evaluation.diagnostics import condition_diagnostics
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.planner import Planner
 
@@ -639,7 +639,7 @@ def test_condition_diagnostics_measure_what_the_actions_read(scored):
 
 
 def test_vgar_given_the_predicted_frames_is_the_plan_itself(scored):
-    from swam_pipeline.diagnostics import condition_diagnostics
+    from swam_pipeline.evaluation.diagnostics import condition_diagnostics
     from swam_pipeline.evaluation import mean_ate, plan_cached, true_waypoints
     from swam_pipeline.model.data import load_segments
     from swam_pipeline.planner import Planner
@@ -738,3 +738,23 @@ def test_every_choice_made_on_val_is_listed_with_the_val_figures_it_chose_by(sco
     assert f"at temperature {candidates['chosen']:g} (chosen on" in document["run"]["nwm_nomad"]
     report = (scored / "report.md").read_text()
     assert "## Choices made on val" in report and "| SWAM's action source | 0 |" in report
+
+
+def test_the_python_api_scores_a_folder_of_plans_as_the_stage_does(scored):
+    # docs/evaluation.md, "From Python"
+    from swam_pipeline.evaluation import PlanSet, score_plans, scores_document
+
+    decoded = ChannelReader(scored / "01_decoded.mcap")
+    plan_sets = [
+        PlanSet(name, [r.message for r in ChannelReader(scored / name).messages(["/plan"])])
+        for name in ("05_plan.mcap", "05_baselines.mcap")
+    ]
+    document = scores_document(score_plans(decoded, plan_sets), {"dataset": "synthetic"})
+
+    stage = json.loads((scored / "scores.json").read_text())
+    assert set(document["methods"]) == set(stage["methods"])
+    for name, method in stage["methods"].items():
+        assert document["methods"][name]["ate"] == pytest.approx(method["ate"]), name
+        assert document["methods"][name]["vs_swam"] == method["vs_swam"], name
+    key = lambda row: (row["id"], row["method"], row["seed"], round(row["ate"], 9))  # noqa: E731
+    assert sorted(map(key, document["per_query"])) == sorted(map(key, stage["per_query"]))

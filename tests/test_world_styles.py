@@ -207,7 +207,7 @@ def test_several_styles_decode_into_one_run_each_with_its_spacing(tmp_path, caps
     assert spacing == pytest.approx({"outdoor": 0.25, "offroad": 0.72}) and len(episodes) == 10
     queries = {(r.message.split, r.message.episode.partition("_")[0]) for r in reader.messages(["/segments"])}
     assert {("test", "outdoor"), ("test", "offroad"), ("train", "offroad")} <= queries
-    from stages.score import dataset_mix, world_styles  # the report states the mix
+    from stages.run_description import dataset_mix, world_styles  # the report states the mix
 
     assert world_styles(reader) == ["outdoor", "offroad"]
 
