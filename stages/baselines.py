@@ -27,7 +27,6 @@ import argparse
 import dataclasses
 import json
 import pathlib
-import time
 
 import numpy as np
 import torch
@@ -67,11 +66,26 @@ from swam_pipeline.baselines import (
     mean_path,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
+from swam_pipeline.baselines.world_planners import world_model_planners
+from swam_pipeline.lpips import load_lpips
+from swam_pipeline.baselines.pretrained import (
+    choose_nomad_temperature,
+    load_baseline,
+    load_cem_prior,
+    load_mean_path,
+    load_world_model,
+    read_train_report,
+    save_baseline,
+    save_cem_prior,
+    save_mean_path,
+    timed,
+    train_baseline,
+)
+from swam_pipeline.model.training import TRAIN_REPORT_FILE
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
 from swam_pipeline.messages import plan_message
-from swam_pipeline.metrics import ate
 from swam_pipeline.proto.swam.denoised_pb2 import DenoisedSample
 from swam_pipeline.sampling import query_seed
 from swam_pipeline.tensors import to_tensor
@@ -85,11 +99,6 @@ NWM, CEM = "nwm_nomad", "nwm_cem"
 REGRESSOR = "condition_encoder_only"
 DEFAULT_METHODS = ("mean_path", *TRAINED, NWM, CEM)
 METHODS = (*DEFAULT_METHODS, REGRESSOR)
-MEAN_PATH_FILE = "mean_path.json"
-PRIOR_FILE = "prior.json"
-TRAIN_REPORT = "train_report.json"
-# The world-model planners whose chosen rollout is kept for Table 1.
-ROLLOUT_METHODS = ("nwm_nomad_x16", CEM)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -239,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     world = (
-        _load_world_model(world_model, args.device) if uses_world else None
+        load_world_model(world_model, args.device) if uses_world else None
     )  # a missing or wrong one is refused before anything is trained
 
     decoded = read_run_file(decoded_path)
@@ -260,60 +269,47 @@ def run(args: argparse.Namespace) -> int:
     # latents
     planners, rollouts, world_note = {}, {}, {}
     if "mean_path" in methods:
-        path = _load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
+        path = load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
             with atomic_folder(args.run_dir / BASELINE_MODELS / "mean_path") as folder:
-                (folder / MEAN_PATH_FILE).write_text(
-                    json.dumps({"waypoints_units": path.tolist(), "segments": len(training)})
-                )
+                save_mean_path(folder, path, len(training))
         planners["mean_path"] = ([0], lambda row, seed: (path, {}))
-    frames = lambda row: (
-        queries.frames[queries.start_rows[row : row + 1]],
-        queries.frames[queries.goal_rows[row : row + 1]],
-    )  # noqa: E731
     models = {}
-    for name, (kwargs, train_config) in presets.items():
-        _, model_class, train_function = TRAINED[name]
+    for name, (_, train_config) in presets.items():
         models[name] = model = (
-            _load_model(model_class, trained_models / name, args.device)
+            load_baseline(name, trained_models / name, args.device)
             if trained_models
-            else _train(
-                args,
-                name,
-                model_class,
-                kwargs,
-                train_config,
-                train_function,
-                training_goals.with_goal_steps(train_config.goal_steps),
-                val,
-            )
+            else _train(args, name, train_config, training_goals.with_goal_steps(train_config.goal_steps), val)
         )
         if name == "nomad":
             if trained_models is None:
                 _choose_temperature(args, model, val, nomad_temperature)
             planners[name] = (
                 list(range(args.seeds)),
-                lambda row, seed, model=model: _timed(
-                    lambda: model.plan(*frames(row), seed=query_seed(seed, queries.ids[row]))[0]
+                lambda row, seed, model=model: timed(
+                    lambda: model.plan(*queries.images(row), seed=query_seed(seed, queries.ids[row]))[0]
                 ),
             )
         else:
-            planners[name] = ([0], lambda row, seed, model=model: _timed(lambda: model.plan(*frames(row))[0]))
+            planners[name] = ([0], lambda row, seed, model=model: timed(lambda: model.plan(*queries.images(row))[0]))
     if REGRESSOR in methods:
         planners[REGRESSOR] = _condition_regressor(args, trained_models, queries, presets_name=args.preset)
     if uses_world:
-        world_planners, rollouts, world_note = _world_model_planners(
-            args,
-            methods,
-            models.get("nomad"),
+        lpips, _ = load_lpips(args.lpips_weights)
+        world_planners, rollouts, world_note = world_model_planners(
             world,
-            world_model,
             queries,
-            frames,
-            training,
-            trained_models,
-            val,
-            candidate_temperature,
+            world_model,
+            models.get("nomad") if NWM in methods else None,
+            _cem_prior(args, training, trained_models) if CEM in methods else None,
+            lambda nwm: _candidate_temperature(
+                args, nwm, val, trained_models, candidate_temperature, world.image_size
+            ),
+            args.seeds,
+            args.cem_seeds,
+            args.sequential_timing,
+            lpips,
+            lambda text: report(NAME, text),
         )
         planners.update(world_planners)
 
@@ -379,7 +375,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
 
     reader = read_run_file(args.run_dir / LATENTS)
     if trained_models:
-        model = _load_model(ConditionRegressor, trained_models / REGRESSOR, args.device)
+        model = load_baseline(ConditionRegressor, trained_models / REGRESSOR, args.device)
     else:
         preset = TRAIN_PRESETS[presets_name]
         config = _training_config(
@@ -396,7 +392,7 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
             )
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
             model.save_pretrained(folder)
-            (folder / TRAIN_REPORT).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
+            (folder / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
         report(
             NAME,
             f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of "
@@ -404,39 +400,25 @@ def _condition_regressor(args, trained_models, queries, presets_name: str):
         )
     latents = load_segments(reader, args.split)
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
-    return [0], lambda row, seed: _timed(
+    return [0], lambda row, seed: timed(
         lambda: model.plan(latents.batch(torch.tensor([row_of[queries.ids[row]]]), model.device))[0]
     )
 
 
-def _timed(plan):
-    began = time.perf_counter()
-    waypoints = plan()
-    return waypoints, {"policy": time.perf_counter() - began}
-
-
-def _train(args, name: str, model_class, kwargs: dict, train_config, train_function, training, val):
-    # Seeded here, not only in the training loop: the initial weights would otherwise depend on whatever drew
-    # from torch's generator before (the earlier stages, under `swam chain`).
-    torch.manual_seed(train_config.seed)
-    model = model_class(**kwargs).to(args.device)
+def _train(args, name: str, train_config, training, val):
     with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
-        result = train_function(
-            model, training, train_config, on_step=step_progress(bar, 1), val=val, on_budget=budget_progress(bar)
+        model, result = train_baseline(
+            name,
+            args.preset,
+            training,
+            val,
+            train_config,
+            args.device,
+            on_step=step_progress(bar, 1),
+            on_budget=budget_progress(bar),
         )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
-        model.save_pretrained(folder)
-        (folder / TRAIN_REPORT).write_text(
-            json.dumps(
-                {
-                    **result,
-                    "segments": len(training),
-                    "goal_steps": list(train_config.goal_steps),
-                    "seed": train_config.seed,
-                },
-                indent=2,
-            )
-        )
+        save_baseline(folder, model, result)
     stop = (
         f", stopped early on the val loss (weights of step {result['kept_step']})"
         if result["stopped_early"]
@@ -458,14 +440,7 @@ def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> N
             raise InputError(
                 args.run_dir / DECODED, "choosing nomad's temperature needs val queries: give --nomad-temperature T"
             )
-        start, goal = val.frames[val.start_rows], val.frames[val.goal_rows]
-        scores = {
-            t: float(
-                np.mean([ate(p, g) for p, g in zip(nomad.plan(start, goal, seed=0, temperature=t), val.waypoints)])
-            )
-            for t in TEMPERATURES
-        }
-        fixed = min(scores, key=scores.get)
+        fixed, scores = choose_nomad_temperature(nomad, val)
         report(
             NAME,
             f"nomad: temperature {fixed} chosen on {len(val)} val queries (ATE "
@@ -482,10 +457,9 @@ def _choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> N
 def _save_nomad(args, nomad: NoMaDPolicy, chosen: dict) -> None:
     """nomad's folder written again with its training report extended by what was chosen on val."""
     folder = args.run_dir / BASELINE_MODELS / "nomad"
-    trained = json.loads((folder / TRAIN_REPORT).read_text())
+    trained = read_train_report(folder)
     with atomic_folder(folder) as staging:
-        nomad.save_pretrained(staging)
-        (staging / TRAIN_REPORT).write_text(json.dumps({**trained, **chosen}, indent=2))
+        save_baseline(staging, nomad, {**trained, **chosen})
 
 
 def _candidate_temperature(
@@ -499,10 +473,10 @@ def _candidate_temperature(
     if fixed is not None:
         return fixed, " (given)"
     if trained_models is not None:
-        trained = json.loads((trained_models / "nomad" / TRAIN_REPORT).read_text())
+        trained = read_train_report(trained_models / "nomad")
         if "candidate_temperature" not in trained:
             raise InputError(
-                trained_models / "nomad" / TRAIN_REPORT,
+                trained_models / "nomad" / TRAIN_REPORT_FILE,
                 "no candidate_temperature chosen on val: re-run that run's `swam baselines`, or give "
                 "--candidate-temperature",
             )
@@ -534,159 +508,6 @@ def _candidate_temperature(
     return chosen, f" (chosen on {queries} val queries: x16 ATE {text})"
 
 
-def _world_model_planners(
-    args,
-    methods,
-    nomad,
-    world,
-    world_model: pathlib.Path,
-    queries,
-    frames,
-    training,
-    trained_models,
-    val,
-    candidate_temperature: float | None,
-) -> tuple[dict, dict, dict]:
-    """nwm_nomad_x2..x16 (one set of 16 rollouts per query and seed serves all four) and nwm_cem; the chosen
-    rollouts' latents; and the metadata saying how they plan, for the report."""
-    from swam_pipeline.baselines.nwm import (
-        CANDIDATE_COUNTS,
-        CEM_SETTINGS,
-        METHOD_PREFIX,
-        CEMPlanner,
-        NWMPlanner,
-        ssim_distance,
-    )
-    from swam_pipeline.imaging import fit_to_size
-    from swam_pipeline.lpips import load_lpips
-
-    lpips, _ = load_lpips(args.lpips_weights)
-    distance = (
-        ssim_distance
-        if lpips is None
-        else (lambda frames, goal: lpips.rgb_distance(frames, np.repeat(goal[None], len(frames), axis=0)))
-    )
-    world_frame = lambda frame_row: fit_to_size(queries.frames[[frame_row]], world.image_size)[0]  # noqa: E731  one [H, W, 3] frame
-    ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
-    note = {
-        "world_model": str(world_model.resolve()),
-        "planner": f"rollouts by {world_model} ({world.sampler}, {world.num_steps} steps, {world.timestep_spacing} "
-        f"spacing), ranked by {ranking} "
-        "of the last predicted frame to the goal",
-    }
-    planners, rollouts, seeds = {}, {}, list(range(args.seeds))
-    nwm = NWMPlanner(nomad, world, distance) if NWM in methods else None
-    if nwm is not None:
-        nwm.temperature, choice_note = _candidate_temperature(
-            args, nwm, val, trained_models, candidate_temperature, world.image_size
-        )
-    cem = prior = None
-    if CEM in methods:
-        prior = _cem_prior(args, training, trained_models)
-        cem = CEMPlanner(world, *prior, distance)
-        note["nwm_cem"] = (
-            f"cross-entropy method over straight lines: {CEM_SETTINGS.samples} samples a round, top "
-            f"{CEM_SETTINGS.top_k} refit, "
-            f"{CEM_SETTINGS.iterations} rounds ({CEM_SETTINGS.samples * CEM_SETTINGS.iterations} rollouts a query; "
-            f"NWM: 120 samples, top 5, "
-            f"1 round), prior from the training paths (mean {np.round(prior[0], 3).tolist()}, std "
-            f"{np.round(prior[1], 3).tolist()})"
-        )
-    if nwm is not None:
-        note["nwm_nomad"] = f"candidates from nomad at temperature {nwm.temperature:g}{choice_note}"
-    cache = {}
-
-    def nwm_result(row, seed):
-        """One set of 16 rollouts per query and seed serves x2..x16 (planned one method after another: kept for
-        all)."""
-        if (row, seed) not in cache:
-            cache[row, seed] = nwm.plan(
-                *frames(row),
-                world_frame(queries.start_rows[row]),
-                world_frame(queries.goal_rows[row]),
-                query_seed(seed, queries.ids[row]),
-            )
-        return cache[row, seed]
-
-    per_rollout = None
-    if args.sequential_timing > 0:
-        # The paper's timing: its x2..x16 times grow in proportion to N, so its rollouts run one after another.
-        one_by_one = (
-            NWMPlanner(nomad, world, distance, rollout_batch=1, temperature=nwm.temperature)
-            if nwm is not None
-            else CEMPlanner(world, *prior, distance, rollout_batch=1)
-        )
-        timed = []
-        for row in tqdm(
-            range(min(args.sequential_timing, len(queries))),
-            desc="baselines: world-model rollouts one after another",
-            unit="query",
-            leave=False,
-        ):
-            if nwm is not None:
-                timed.append(
-                    one_by_one.plan(
-                        *frames(row), world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0
-                    ).seconds_per_rollout
-                )
-            else:
-                result = one_by_one.plan(world_frame(queries.start_rows[row]), world_frame(queries.goal_rows[row]), 0)
-                timed.append(result.time_breakdown["rollouts"] / result.rollouts)
-        per_rollout = float(np.mean(timed))
-        note |= {"sequential_seconds_per_rollout": f"{per_rollout:.9f}", "sequential_queries": str(len(timed))}
-        report(NAME, f"world model: a rollout takes {per_rollout:.3f} s one after another ({len(timed)} queries)")
-    note["timing"] = (
-        "rollouts one after another, as the paper times them"
-        if per_rollout is not None
-        else "rollouts batched, each charged its share (--sequential-timing 0)"
-    )
-
-    if nwm is not None:
-
-        def plan_nwm(row, seed, n):
-            result = nwm_result(row, seed)
-            breakdown = dict(result.time_breakdown[n])
-            if per_rollout is not None:
-                breakdown["rollouts"] = n * per_rollout
-            if f"{METHOD_PREFIX}{n}" in ROLLOUT_METHODS:
-                rollouts[f"{METHOD_PREFIX}{n}", row, seed] = result.latents[n]
-            return result.waypoints[n], breakdown
-
-        planners |= {
-            f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: plan_nwm(row, seed, n)) for n in CANDIDATE_COUNTS
-        }
-    if cem is not None:
-
-        def plan_cem(row, seed):
-            result = cem.plan(
-                world_frame(queries.start_rows[row]),
-                world_frame(queries.goal_rows[row]),
-                query_seed(seed, queries.ids[row]),
-            )
-            breakdown = dict(result.time_breakdown)
-            if per_rollout is not None:
-                breakdown["rollouts"] = result.rollouts * per_rollout
-            rollouts[CEM, row, seed] = result.latents
-            return result.waypoints, breakdown
-
-        planners[CEM] = (list(range(args.cem_seeds)), plan_cem)
-    report(NAME, f"world-model planners: {note['planner']}")
-    return planners, rollouts, note
-
-
-def load_cem_prior(models: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
-    """The nwm_cem prior (mean and std of the straight lines' normalised delta) `swam baselines` saved in `models`."""
-    path = models / CEM / PRIOR_FILE
-    try:
-        saved = json.loads(path.read_text())
-        return np.array(saved["mean"], np.float64), np.array(saved["std"], np.float64)
-    except (OSError, ValueError, KeyError) as error:
-        raise InputError(
-            path,
-            f"no nwm_cem prior of a trained run ({type(error).__name__}); run `swam baselines` on that run first",
-        ) from None
-
-
 def _cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
     """nwm_cem's prior: fitted on the training paths and saved, or a trained run's (--models-from)."""
     from swam_pipeline.baselines.nwm import CEM_SETTINGS, straight_line_prior
@@ -695,42 +516,5 @@ def _cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
         return load_cem_prior(trained_models)
     prior = straight_line_prior(training.waypoints)
     with atomic_folder(args.run_dir / BASELINE_MODELS / CEM) as folder:
-        (folder / PRIOR_FILE).write_text(
-            json.dumps(
-                {"mean": prior[0].tolist(), "std": prior[1].tolist(), "settings": dataclasses.asdict(CEM_SETTINGS)}
-            )
-        )
+        save_cem_prior(folder, prior, CEM_SETTINGS)
     return prior
-
-
-def _load_world_model(folder: pathlib.Path, device: str = "cpu"):
-    from swam_pipeline.planner import Planner
-
-    if not (folder / "model" / "config.json").is_file():
-        raise InputError(
-            folder,
-            "no world model for nwm_nomad and nwm_cem: train it with `swam train --run-dir RUN --world-model` (or "
-            "leave them out of --methods)",
-        )
-    world = Planner.from_pretrained(folder, world_model=True, device=device)
-    if world.model.condition_encoder is not None or world.model.config.use_vgar:
-        raise InputError(
-            folder, "this is a SWAM checkpoint, not a world model (`swam train --world-model` writes one)"
-        )
-    return world
-
-
-def _load_mean_path(models: pathlib.Path):
-    path = models / "mean_path" / MEAN_PATH_FILE
-    try:
-        return np.array(json.loads(path.read_text())["waypoints_units"], np.float64)
-    except (OSError, ValueError, KeyError) as error:
-        raise InputError(
-            path, f"no mean path of a trained run ({type(error).__name__}); run `swam baselines` on that run first"
-        ) from None
-
-
-def _load_model(model_class, folder: pathlib.Path, device: str = "cpu"):
-    if not (folder / "config.json").is_file():
-        raise InputError(folder, f"no trained {folder.name} model here; run `swam baselines` on that run first")
-    return model_class.from_pretrained(folder).to(device)

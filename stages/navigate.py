@@ -242,9 +242,9 @@ def _policies(
         if method == "oracle":
             policies[method] = RouteOracle(spacing)
         elif method == "mean_path":
-            from stages.baselines import _load_mean_path
+            from swam_pipeline.baselines.pretrained import load_mean_path
 
-            policies[method] = ConstantPolicy(_load_mean_path(run_dir / BASELINE_MODELS))
+            policies[method] = ConstantPolicy(load_mean_path(run_dir / BASELINE_MODELS))
         elif method in ("gnm", "nomad"):
             policies[method] = _baseline_policy(method, run_dir / BASELINE_MODELS, device)
         elif method == "swam":
@@ -268,10 +268,10 @@ class _Counter:
 
 
 def _baseline_policy(method: str, models: pathlib.Path, device: str = "cpu"):
-    from stages.baselines import _load_model
+    from swam_pipeline.baselines.pretrained import load_baseline
     from swam_pipeline.baselines import GNMPolicy, NoMaDPolicy
 
-    model = _load_model(GNMPolicy if method == "gnm" else NoMaDPolicy, models / method, device)
+    model = load_baseline(GNMPolicy if method == "gnm" else NoMaDPolicy, models / method, device)
     size = tuple(model.config.image_size) if method == "gnm" else tuple(model.observation.config.image_size)
     counter = _Counter()
 
@@ -287,12 +287,12 @@ def _baseline_policy(method: str, models: pathlib.Path, device: str = "cpu"):
 def _nwm_policy(run_dir: pathlib.Path, device: str = "cpu"):
     """nomad's 16 candidates (NoMaD's own temperature, as `swam baselines` ranks them) ranked by the run's world
     model: each candidate rolled out from the frame, the one whose last frame is nearest the goal (1 - SSIM)."""
-    from stages.baselines import _load_model, _load_world_model
+    from swam_pipeline.baselines.pretrained import load_baseline, load_world_model
     from swam_pipeline.baselines import NoMaDPolicy
     from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
 
-    nomad = _load_model(NoMaDPolicy, run_dir / BASELINE_MODELS / "nomad", device)
-    world = _load_world_model(run_dir / WORLD_MODEL, device)
+    nomad = load_baseline(NoMaDPolicy, run_dir / BASELINE_MODELS / "nomad", device)
+    world = load_world_model(run_dir / WORLD_MODEL, device)
     planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=1.0)
     size = tuple(nomad.observation.config.image_size)
     counter = _Counter()
@@ -313,10 +313,10 @@ def _nwm_policy(run_dir: pathlib.Path, device: str = "cpu"):
 def _cem_policy(run_dir: pathlib.Path, device: str = "cpu"):
     """NWM's cross-entropy method over straight lines around the training paths' prior (the prior `swam baselines`
     fitted), rolled out by the run's world model from the frame and scored against the goal (1 - SSIM)."""
-    from stages.baselines import _load_world_model, load_cem_prior
+    from swam_pipeline.baselines.pretrained import load_cem_prior, load_world_model
     from swam_pipeline.baselines.nwm import CEMPlanner, ssim_distance
 
-    world = _load_world_model(run_dir / WORLD_MODEL, device)
+    world = load_world_model(run_dir / WORLD_MODEL, device)
     planner = CEMPlanner(world, *load_cem_prior(run_dir / BASELINE_MODELS), ssim_distance)
     counter = _Counter()
     size = world.image_size

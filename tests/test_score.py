@@ -758,3 +758,21 @@ def test_the_python_api_scores_a_folder_of_plans_as_the_stage_does(scored):
         assert document["methods"][name]["vs_swam"] == method["vs_swam"], name
     key = lambda row: (row["id"], row["method"], row["seed"], round(row["ate"], 9))  # noqa: E731
     assert sorted(map(key, document["per_query"])) == sorted(map(key, stage["per_query"]))
+
+
+def test_the_python_api_trains_saves_loads_and_plans_with_a_baseline(scored, tmp_path):
+    # docs/evaluation.md, "From Python"
+    from swam_pipeline.baselines import load_baseline, load_planning_set, save_baseline, train_baseline
+    from swam_pipeline.metrics import ate
+
+    decoded = ChannelReader(scored / "01_decoded.mcap")
+    training = load_planning_set(decoded, "train", (32, 32))  # the micro preset's image size
+    val, test = load_planning_set(decoded, "val", (32, 32)), load_planning_set(decoded, "test", (32, 32))
+    gnm, report = train_baseline("gnm", "micro", training, val)
+    save_baseline(tmp_path / "gnm", gnm, report)
+    planned = load_baseline("gnm", tmp_path / "gnm").plan(*test.images(0))
+    print(f"gnm: {report['steps']} steps, test query 0 ATE {ate(planned[0], test.waypoints[0]):.3f}")
+
+    assert planned.shape == (1, 8, 2) and np.isfinite(planned).all()
+    assert report["steps"] == 20 and report["segments"] == len(training)
+    np.testing.assert_allclose(planned, gnm.plan(*test.images(0)), atol=1e-6)  # the saved model is the trained one

@@ -32,6 +32,10 @@ class PlanningSet:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def images(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """([1, H, W, 3] start, [1, H, W, 3] goal) of the segment at `row`, as a policy's plan takes them."""
+        return self.frames[self.start_rows[row : row + 1]], self.frames[self.goal_rows[row : row + 1]]
+
     def subset(self, rows) -> PlanningSet:
         """The segments at `rows`, sharing this set's frames."""
         rows = np.asarray(rows, dtype=np.int64)
