@@ -7,13 +7,19 @@ and depth backend) and only score, which is what a choice needs.
 
 from __future__ import annotations
 
+import json
+import pathlib
+from typing import Callable
+
 import numpy as np
 import torch
+
+from swam_pipeline.atomic import atomic_write_text
 
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
 from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import LatentSegments
-from swam_pipeline.planner import ACTION_SOURCES, Planner, actions_to_plan_arrays
+from swam_pipeline.planner import ACTION_SOURCES, PLANNER_FILE, Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import query_seed
 
 # Val queries each checkpoint's action source is chosen on (all of the default run's 100).
@@ -82,3 +88,25 @@ def choose_action_source(planner: Planner, val: LatentSegments, limit: int = CHO
     planned = plan_cached_sources(planner, val, rows, seed)
     ates = {source: mean_ate(waypoints, truth) for source, waypoints in planned.items()}
     return {"action_source": min(ates, key=ates.get), "val_ate": ates, "val_queries": len(rows)}
+
+
+def record_action_source(
+    checkpoint: pathlib.Path, load_val: Callable[[], LatentSegments | None], device: str = "cpu"
+) -> dict | None:
+    """Chooses on the val queries `load_val` gives which actions the checkpoint plans with, VGAR's or the diffusion's
+    own, and records it in its planner.json ("sampling"; the stages that plan default to it). None, and nothing
+    written, when the choice is already recorded or there are no val queries."""
+    info_path = checkpoint / PLANNER_FILE
+    info = json.loads(info_path.read_text())
+    if "action_source" in (info.get("sampling") or {}):
+        return None
+    val = load_val()
+    if val is None or not len(val):
+        return None
+    planner = Planner.from_pretrained(checkpoint, device=str(device))
+    with torch.no_grad():
+        choice = choose_action_source(planner, val)
+    info["sampling"] = {**(info.get("sampling") or {}), "action_source": choice["action_source"]}
+    info["action_source_choice"] = {"val_ate": choice["val_ate"], "val_queries": choice["val_queries"]}
+    atomic_write_text(info_path, json.dumps(info, indent=2))
+    return choice

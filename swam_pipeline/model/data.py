@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import fnmatch
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +50,37 @@ class LatentSegments:
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    def subset(self, rows: torch.Tensor) -> LatentSegments:
+        """The segments at `rows` (the fixed-length part of a variable-length cache, some episodes), sharing the frame
+        latents and the rescaled goals."""
+        keep = rows.tolist()
+        pick = lambda items: [items[r] for r in keep] if items is not None else None  # noqa: E731
+        return dataclasses.replace(
+            self,
+            ids=pick(self.ids),
+            frames=pick(self.frames),
+            actions=pick(self.actions),
+            goal_position=self.goal_position[rows],
+            spacing=self.spacing[rows],
+            rgb_clips=pick(self.rgb_clips),
+            depth_clips=pick(self.depth_clips),
+            start_stamps=pick(self.start_stamps),
+            segments=pick(self.segments),
+            frame_stamps=pick(self.frame_stamps),
+        )
+
+    def only_episodes(self, patterns: list[str]) -> LatentSegments:
+        """The segments of the episodes whose names match one of the shell-style `patterns`; ValueError when none
+        match."""
+        rows = [i for i, s in enumerate(self.segments) if any(fnmatch.fnmatchcase(s.episode, p) for p in patterns)]
+        if not rows:
+            names = sorted({segment.episode for segment in self.segments})
+            raise ValueError(
+                f"no training episode matches --episodes {','.join(patterns)} (its episodes: {', '.join(names[:3])}"
+                f"{', ...' if len(names) > 3 else ''})"
+            )
+        return self.subset(torch.tensor(rows))
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:

@@ -725,3 +725,12 @@ class _Losses(torch.nn.Module):
         # sharded, the parameters are bf16 everywhere, also where the losses reach them outside the model's forward
         with bf16_autocast(batch["target_rgb"].device, config.fsdp):
             return compute_losses(self.model, self.scheduler, batch, config, generator)
+
+
+def checkpoint_finished(checkpoint: pathlib.Path, steps: int) -> bool:
+    """Whether the checkpoint's training state has all its steps (its own total, else `steps`)."""
+    try:
+        state = torch.load(checkpoint / STATE_FILE, weights_only=True, map_location="cpu")
+        return int(state["step"]) >= int(state.get("total_steps", steps))
+    except (OSError, KeyError, RuntimeError):
+        return False
