@@ -24,23 +24,22 @@ from tqdm import tqdm
 
 from stages.arguments import positive_float
 from stages.progress import report
-from stages.run_folder import SIM, SIM_JSON, fingerprint, record_provenance, tagged
+from stages.run_folder import DECODED, SIM, SIM_JSON, fingerprint, record_provenance, tagged
 from stages._zenoh import add_zenoh_arguments, open_session
-from stages.navigate import (
-    EPISODE_GAP_NS,
-    add_episode_arguments,
-    episode_record,
-    load_episode_set,
-    navigation_config,
-    navigation_document,
-    record_episode,
-    report_summary,
-)
+from stages.navigate import add_episode_arguments, navigation_config, report_summary
 from swam_pipeline import channels
 from swam_pipeline.atomic import atomic_write_text
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.mcap_io import ChannelWriter
-from swam_pipeline.navigation import episode_world, summarize
+from swam_pipeline.navigation import (
+    EPISODE_GAP_NS,
+    episode_record,
+    episode_world,
+    load_episode_set,
+    navigation_document,
+    record_episode,
+    summarize,
+)
 from swam_pipeline.sim import CLOCKS, IMAGE_FORMATS, SimError, SimOptions, SimulatedRobot
 
 NAME = "sim"
@@ -73,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     options = SimOptions(clock=args.clock, image_format=args.image_format, plan_timeout_s=args.plan_timeout)
     if len(args.data_dir) > 1:
         raise InputError("--data-dir", "swam sim drives one world: give one (swam navigate drives several)")
-    episode_set = load_episode_set(args.run_dir, args.data_dir[0], args.split, config)
+    episode_set = load_episode_set(args.run_dir / DECODED, args.data_dir[0], args.split, config)
     settings = {
         "methods": [args.label],
         "split": args.split,

@@ -13,10 +13,9 @@ import pytest
 import zenoh
 
 from conftest import ROOT, SWAM, Bridge, free_endpoint, micro_run
-from stages.navigate import load_episode_set
 from swam_pipeline.live import LiveBridge, zenoh_config
 from swam_pipeline.mcap_io import ChannelReader
-from swam_pipeline.navigation import NavigationConfig, run_episode
+from swam_pipeline.navigation import NavigationConfig, load_episode_set, run_episode
 from swam_pipeline.planner import Planner
 from swam_pipeline.sim import SimOptions, SimulatedRobot
 from swam_pipeline.world import CameraConfig, WorldConfig
@@ -57,7 +56,7 @@ def sim(run_dir, endpoint, *extra) -> subprocess.Popen:
 
 def test_lockstep_over_zenoh_drives_exactly_the_in_process_episodes(run_dir):
     config = NavigationConfig(bands=(4, 8), episodes_per_band=2, seed=3)
-    episodes = load_episode_set(run_dir, run_dir.parent / "synthetic", "test", config)
+    episodes = load_episode_set(run_dir / "01_decoded.mcap", run_dir.parent / "synthetic", "test", config)
     planner = Planner.from_pretrained(run_dir / "ckpt")
     endpoint = free_endpoint()
     planner_side = zenoh.open(zenoh_config(listen=[endpoint]))
