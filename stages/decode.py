@@ -15,27 +15,14 @@ from tqdm import tqdm
 from stages.arguments import finite_float, non_negative_int, positive_float
 from stages.progress import Warnings, report
 from stages.run_folder import DECODED, fingerprint, record_provenance, up_to_date
-from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON, HORIZONS
 from swam_pipeline.datasets.gnm import DEFAULT_QUERY_COUNT, QUERY_SPLITS, SPLITS, GnmDataset
 from swam_pipeline.datasets.logs import LogDataset, LogOptions
 from swam_pipeline.datasets.specs import dataset_spec
-from swam_pipeline.decode import Frame, Timeline, read_frames, valid_starts
-from swam_pipeline.errors import InputError
-from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
-from swam_pipeline.messages import (
-    OPTICAL_ROTATION,
-    camera_calibration,
-    compressed_image,
-    depth_image,
-    frame_transform,
-    pose_in_frame,
-    yaw_quaternion,
-)
-from swam_pipeline.proto.swam.episode_pb2 import Episode, Segment
+from swam_pipeline.decode import Timeline, decode_trajectory, gather_sources
+from swam_pipeline.mcap_io import ChannelWriter
 
 NAME = "decode"
-CAMERA_HEIGHT_M = 0.5  # where the camera frame is drawn in the 3D panel; the layout does not record it
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -225,156 +212,36 @@ def run(args: argparse.Namespace) -> int:
         report(NAME, f"{args.logs}: {dataset.tally.describe()}")
         sources = [(spec, args.logs, dataset)]
 
-    split_of, trajectories, source_of = {}, {}, {}
-    queries_by_trajectory: dict[str, list] = {}
-    query_sources, split_counts = [], {split: 0 for split in SPLITS}
-    for spec, data_dir, dataset in sources:
-        if dataset.split_note:
-            report(NAME, dataset.split_note)
-        for name in dataset.unreadable_names:
-            warnings.warn(
-                f"skipped trajectory {name.encode('utf-8', 'surrogateescape')!r} in {data_dir}: its folder name is "
-                f"not valid UTF-8"
-            )
-        names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
-        for split in SPLITS:
-            split_counts[split] += len(dataset.trajectory_names(split))
-        clash = sorted(set(names) & set(trajectories))
-        if clash:
-            raise InputError(
-                data_dir,
-                f"trajectory {clash[0]} is also in {source_of[clash[0]][1]}: datasets decoded into one run need "
-                f"distinct trajectory names",
-            )
-        split_of |= dataset.split_of()
-        with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:
-            loaded = {name: dataset.load(name) for name in bar}
-        trajectories |= loaded
-        intrinsics = dataset.camera_intrinsics()
-        source_of |= {name: (spec, data_dir, intrinsics) for name in loaded}
-        lengths = {name: t.num_frames for name, t in loaded.items()}
-        for split in QUERY_SPLITS:
-            queries, source = dataset.eval_queries(lengths, args.queries, split)
-            query_sources.append(f"{split}: {source}" if len(sources) == 1 else f"{spec.name} {split}: {source}")
-            for horizon in args.horizons:
-                longer, _ = dataset.eval_queries(lengths, args.queries, split, horizon)
-                if not longer:
-                    longest = max((lengths.get(n, 0) for n in dataset.trajectory_names(split)), default=0)
-                    raise InputError(
-                        data_dir,
-                        f"no {split} trajectory has the {horizon + 1} frames a query of horizon {horizon} needs "
-                        f"(the longest has {longest}: `swam world --frames` renders longer ones)",
-                    )
-                queries += longer
-                query_sources.append(f"{len(longer)} {split} queries of horizon {horizon}")
-            for query in queries:
-                queries_by_trajectory.setdefault(query.trajectory, []).append(query)
-
+    gathered = gather_sources(sources, args.queries, args.horizons, warnings.warn, lambda text: report(NAME, text))
     timeline = Timeline(sources[0][0].rate_hz)
     totals = {"episodes": 0, "frames": 0, "segments": 0, **{f"{split} queries": 0 for split in QUERY_SPLITS}}
-    total_frames = sum(t.num_frames for t in trajectories.values())
+    total_frames = sum(t.num_frames for t in gathered.trajectories.values())
     with tqdm(total=total_frames, desc="decode", unit="frame") as progress, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        for name, trajectory in trajectories.items():
-            spec, _, intrinsics = source_of[name]
-            start_ns, end_ns = timeline.place(trajectory.num_frames)
-            frames: list[Frame] = []
-            for item in read_frames(trajectory, start_ns, timeline):
-                if (
-                    isinstance(item, Frame)
-                    and frames
-                    and (item.width, item.height) != (frames[0].width, frames[0].height)
-                ):
-                    warnings.warn(
-                        f"skipped frame {item.index} of {trajectory.folder}: {item.width}x{item.height}, the "
-                        f"episode's frames are "
-                        f"{frames[0].width}x{frames[0].height}"
-                    )
-                elif isinstance(item, Frame):
-                    frames.append(item)
-                else:
-                    warnings.warn(f"skipped frame: {item}")
-                progress.update(1)
-            if not frames:
-                warnings.warn(f"skipped trajectory {trajectory.folder}: no usable frame")
-                continue
-            skipped = sorted(set(range(trajectory.num_frames)) - {f.index for f in frames})
-            episode = Episode(
-                timestamp=to_timestamp(start_ns),
-                dataset=spec.name,
-                name=name,
-                split=split_of[name],
-                num_frames=trajectory.num_frames,
-                rate_hz=spec.rate_hz,
-                metric_waypoint_spacing=spec.metric_waypoint_spacing,
-                start=to_timestamp(start_ns),
-                end=to_timestamp(end_ns),
-                image_width=frames[0].width,
-                image_height=frames[0].height,
-                has_depth=trajectory.depth_paths is not None,
-                skipped_frames=skipped,
-                index=totals["episodes"],
-            )
-            writer.write(channels.EPISODE, episode, start_ns)
-            writer.write(
-                channels.TF,
-                frame_transform(
-                    start_ns, channels.BASE_FRAME, channels.CAMERA_FRAME, (0.0, 0.0, CAMERA_HEIGHT_M), OPTICAL_ROTATION
-                ),
-                start_ns,
-            )
-            if intrinsics is not None:
-                writer.write(
-                    channels.CAMERA_CALIBRATION,
-                    camera_calibration(
-                        start_ns,
-                        channels.CAMERA_FRAME,
-                        intrinsics.width,
-                        intrinsics.height,
-                        intrinsics.fx,
-                        intrinsics.fy,
-                        intrinsics.cx,
-                        intrinsics.cy,
-                    ),
-                    start_ns,
-                )
-            _write_segments(
-                writer,
-                episode,
+        for name, trajectory in gathered.trajectories.items():
+            spec, _, intrinsics = gathered.source_of[name]
+            decoded = decode_trajectory(
+                name,
                 trajectory,
-                skipped,
-                queries_by_trajectory.get(name, []),
+                spec,
+                intrinsics,
+                gathered.split_of[name],
+                gathered.queries_by_trajectory.get(name, []),
                 timeline,
-                start_ns,
-                warnings,
-                totals,
+                totals["episodes"],
+                warnings.warn,
+                lambda: progress.update(1),
             )
-            for frame in frames:
-                x, y = trajectory.position[frame.index]
-                yaw = float(trajectory.yaw[frame.index])
-                writer.write(
-                    channels.CAMERA_IMAGE,
-                    compressed_image(frame.time_ns, channels.CAMERA_FRAME, frame.image, frame.format),
-                    frame.time_ns,
-                )
-                if frame.depth is not None:
-                    writer.write(
-                        channels.CAMERA_DEPTH,
-                        depth_image(frame.time_ns, channels.CAMERA_FRAME, frame.depth),
-                        frame.time_ns,
-                    )
-                writer.write(
-                    channels.ROBOT_POSE, pose_in_frame(frame.time_ns, channels.WORLD_FRAME, x, y, yaw), frame.time_ns
-                )
-                writer.write(
-                    channels.TF,
-                    frame_transform(
-                        frame.time_ns, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw)
-                    ),
-                    frame.time_ns,
-                )
+            if decoded is None:
+                continue
+            for channel, message, time_ns in decoded.messages:
+                writer.write(channel, message, time_ns)
             totals["episodes"] += 1
-            totals["frames"] += len(frames)
+            totals["frames"] += decoded.frames
+            totals["segments"] += decoded.segments
+            for split, count in decoded.queries.items():
+                totals[f"{split} queries"] += count
+    split_counts, query_sources = gathered.split_counts, gathered.query_sources
     splits = ", ".join(f"{split_counts[split]} {split}" for split in SPLITS)
     queries_text = ", ".join(f"{totals[f'{split} queries']} {split} queries" for split in QUERY_SPLITS)
     report(
@@ -384,43 +251,3 @@ def run(args: argparse.Namespace) -> int:
         f"{queries_text} ({'; '.join(query_sources)}); {warnings.summary()}",
     )
     return 0
-
-
-def _write_segments(writer, episode, trajectory, skipped, queries, timeline, start_ns, warnings, totals) -> None:
-    skipped_set = set(skipped)
-    if episode.split == "train":
-        for k in valid_starts(trajectory.num_frames, skipped_set, HORIZON):
-            time_ns = timeline.frame_time(start_ns, k)
-            writer.write(
-                channels.SEGMENT,
-                Segment(
-                    timestamp=to_timestamp(time_ns),
-                    id=f"{episode.name}/{k}",
-                    kind=Segment.TRAIN,
-                    episode=episode.name,
-                    start_index=k,
-                    goal_index=k + HORIZON,
-                    split="train",
-                ),
-                time_ns,
-            )
-            totals["segments"] += 1
-    for query in queries:
-        if any(i in skipped_set for i in range(query.start_index, query.goal_index + 1)):
-            warnings.warn(f"dropped evaluation query {query.id}: it spans a skipped frame")
-            continue
-        time_ns = timeline.frame_time(start_ns, query.start_index)
-        writer.write(
-            channels.SEGMENT,
-            Segment(
-                timestamp=to_timestamp(time_ns),
-                id=query.id,
-                kind=Segment.QUERY,
-                episode=episode.name,
-                start_index=query.start_index,
-                goal_index=query.goal_index,
-                split=episode.split,
-            ),
-            time_ns,
-        )
-        totals[f"{episode.split} queries"] += 1
