@@ -1,0 +1,130 @@
+"""`swam baselines`' methods and options, and the training configuration and temperatures they set."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+
+
+from stages.arguments import (
+    add_device_argument,
+    add_split_argument,
+    goal_steps_argument,
+    add_budget_argument,
+    budget_seconds,
+    non_negative_int,
+    positive_int,
+)
+from swam_pipeline.baselines import (
+    GNM_PRESETS,
+    TRAINED_BASELINES,
+)
+from swam_pipeline.baselines.nomad import TEMPERATURES
+from swam_pipeline.errors import InputError
+
+NAME = "baselines"
+# Trained methods: presets (model kwargs, training config), model class, training function.
+TRAINED = TRAINED_BASELINES
+NWM, CEM = "nwm_nomad", "nwm_cem"
+# SWAM's condition encoder trained alone on the latent cache: an ablation (`make ablation`), not one of the default
+# methods.
+REGRESSOR = "condition_encoder_only"
+DEFAULT_METHODS = ("mean_path", *TRAINED, NWM, CEM)
+METHODS = (*DEFAULT_METHODS, REGRESSOR)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True, help="run folder holding 01_decoded.mcap")
+    parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
+    parser.add_argument(
+        "--methods",
+        default=",".join(DEFAULT_METHODS),
+        help=f"comma-separated, from {', '.join(METHODS)} (default: all but {REGRESSOR})",
+    )
+    parser.add_argument(
+        "--steps",
+        type=positive_int,
+        help="training steps of each trained baseline (default: the preset's, one count per method)",
+    )
+    add_budget_argument(parser, "none: the preset's step counts, swam_pipeline.budget.PRESET_STEPS")
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="training seed of gnm and nomad (batches, noise, initial weights)",
+    )
+    parser.add_argument(
+        "--seeds", type=positive_int, default=3, help="sampling seeds of the stochastic baselines (nomad, nwm_nomad)"
+    )
+    parser.add_argument(
+        "--nomad-temperature",
+        default="auto",
+        help=f"nomad's sampling temperature, or auto: the best of {', '.join(map(str, TEMPERATURES))} on the val "
+        f"queries",
+    )
+    parser.add_argument(
+        "--candidate-temperature",
+        default="auto",
+        help="nomad's temperature for nwm_nomad's candidates, or auto: the best of the x16 planner on "
+        "the first val queries (swam_pipeline.baselines.nwm.CANDIDATE_TEMPERATURES)",
+    )
+    parser.add_argument(
+        "--cem-seeds", type=positive_int, default=1, help="sampling seeds of nwm_cem (each query costs 32 rollouts)"
+    )
+    parser.add_argument(
+        "--goal-steps",
+        type=goal_steps_argument,
+        help="gnm's and nomad's extra training goals, comma-separated frames ahead (the path to each at 8 steps), or "
+        "none (default: each preset's)",
+    )
+    parser.add_argument("--max-episodes", type=positive_int, default=1000, help="training episodes held in memory")
+    parser.add_argument(
+        "--world-model",
+        type=pathlib.Path,
+        help="the world model of nwm_nomad and nwm_cem (default: <run-dir>/world_model, or that of --models-from)",
+    )
+    parser.add_argument(
+        "--lpips-weights",
+        type=pathlib.Path,
+        help="rank world-model rollouts by LPIPS (NWM's choice) with these weights; without them by 1 - SSIM",
+    )
+    parser.add_argument(
+        "--sequential-timing",
+        type=non_negative_int,
+        default=10,
+        metavar="Q",
+        help="time the world model's rollouts one after another, as the paper does, on the first Q queries (0: charge "
+        "the batched time)",
+    )
+    parser.add_argument(
+        "--models-from",
+        type=pathlib.Path,
+        help="plan with the models another run trained (zero-shot: its mean path too); train nothing",
+    )
+    add_device_argument(parser)
+    add_split_argument(parser)
+    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument("--force", action="store_true")
+
+
+def training_config(train, args):
+    if (budget := budget_seconds(args)) is not None:
+        train = dataclasses.replace(train, budget_s=budget)
+    elif args.steps is not None:
+        train = dataclasses.replace(train, steps=args.steps, budget_s=0.0)
+    if getattr(args, "goal_steps", None) is not None and hasattr(train, "goal_steps"):
+        train = dataclasses.replace(train, goal_steps=args.goal_steps)
+    return dataclasses.replace(train, seed=args.seed)
+
+
+def temperature_option(text: str, option: str = "--nomad-temperature") -> float | None:
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 <= value <= 10.0:
+        raise InputError(f"{option} {text}", "expected auto or a temperature between 0 and 10")
+    return value
