@@ -18,7 +18,8 @@ import pathlib
 
 from stages.arguments import add_device_argument, add_split_argument
 from stages.progress import report
-from stages.run_description import closed_loop_files, closed_loop_summary, run_info
+from stages.closed_loop import closed_loop_files, closed_loop_summary
+from stages.run_description import run_info
 from stages.run_folder import (
     BASELINES,
     CHECKPOINT,

@@ -166,6 +166,26 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     with pytest.raises(SystemExit):
         main([*argv[:-2], "--bands", "0"])
 
+    # docs/navigation.md, "From Python": the stage's first swam episode, driven again
+    from swam_pipeline.navigation import (
+        TrainedFolders,
+        episode_world,
+        load_episode_set,
+        run_episode,
+        trained_policies,
+    )
+
+    config = NavigationConfig(bands=(4, 8), episodes_per_band=2)
+    episodes = load_episode_set(run / "01_decoded.mcap", tmp_path / "synthetic", "test", config)
+    folders = TrainedFolders(run / "ckpt", run / "baselines", run / "world_model")
+    policy = trained_policies(["swam"], folders, episodes.spacing)["swam"]
+    episode = episodes.episodes[0]
+    world = episode_world(episodes.world, config)
+    outcome = run_episode(episode, policy, world, config, episodes.spacing, episodes.scenes[episode.scene_seed])
+    first = next(e for e in document["episodes"] if e["method"] == "swam")
+    assert (episode.id, outcome.success, outcome.steps) == (first["episode"], first["success"], first["steps"])
+    assert outcome.final_distance_m == pytest.approx(first["final_distance_m"])
+
 
 def test_a_world_without_its_manifest_is_refused_by_name(tmp_path):
     from swam_pipeline.errors import InputError
@@ -181,7 +201,7 @@ def test_a_world_without_its_manifest_is_refused_by_name(tmp_path):
 def test_the_report_takes_navigate_and_sim_summaries_and_refuses_a_damaged_one(tmp_path):
     import json
 
-    from stages.run_description import closed_loop_summary
+    from stages.closed_loop import closed_loop_summary
     from swam_pipeline.errors import InputError
     from swam_pipeline.evaluation.report import closed_loop_lines
 
