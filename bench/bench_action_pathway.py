@@ -63,6 +63,7 @@ from swam_pipeline.model.training import (  # noqa: E402
 from swam_pipeline.model.transformer import SWAMTransformer  # noqa: E402
 from swam_pipeline.optim import take_step  # noqa: E402
 from swam_pipeline.planner import Planner  # noqa: E402
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 
 def _replaced(ends: dict) -> dict:
@@ -118,7 +119,7 @@ def run_models(run_dir: pathlib.Path):
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--preset", default="tiny")
     parser.add_argument("--method", choices=("encoder", "transformer", "run"), default="transformer")
     parser.add_argument("--minutes", type=float, default=4.0, help="training budget")

@@ -1,6 +1,6 @@
 """ATE against training minutes for every learned method, on a pipeline run's data: the report's main figure.
 
-    python bench/bench_budget.py --run-dir runs/synthetic [--minutes 2,5,10,20] [--queries 50] [--methods
+    python bench/bench_budget.py --run-dir runs/synthetic_mix [--minutes 2,5,10,20] [--queries 50] [--methods
     swam,gnm,nomad,nwm_nomad_x16]
 
 Each method is trained from scratch once per budget, with the same wall-clock budget on this machine
@@ -59,6 +59,7 @@ from swam_pipeline.planner import Planner
 from swam_pipeline.sampling import query_seed
 from swam_pipeline.evaluation.scores import machine_description
 from swam_pipeline.vae import load_vae
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 METHODS = ("swam", "gnm", "nomad", "nwm_nomad_x16")
 
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--run-dir",
         type=pathlib.Path,
-        default=pathlib.Path("runs/synthetic"),
+        default=DEFAULT_RUN_DIR,
         help="a `make pipeline` run (01_decoded, 03_latents, ckpt)",
     )
     parser.add_argument("--minutes", default="2,5,10,20", help="training budgets, minutes of wall clock")

@@ -37,6 +37,7 @@ from swam_pipeline.model.data import load_segments  # noqa: E402
 from swam_pipeline.model.training import clean_estimate, noise_batch  # noqa: E402
 from swam_pipeline.planner import DEFAULT_NOISE_SCALE, Planner  # noqa: E402
 from swam_pipeline.sampling import denoise, query_seed  # noqa: E402
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 
 @torch.no_grad()
@@ -96,7 +97,7 @@ def measure(run_dir: pathlib.Path, split: str, queries: int, planner: Planner, w
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic_mix"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--queries", type=int, default=100, help="val queries, and as many training segments")
     parser.add_argument("--json", type=pathlib.Path, help="write the results to this file")
     args = parser.parse_args(argv)

@@ -1,6 +1,7 @@
 """Do SWAM's predicted frames show the scene? Measured on the val queries as training goes.
 
-    python bench/bench_frames.py --run-dir runs/synthetic --minutes 4 [--set learning_rate=1e-3] [--model patch_size=2]
+    python bench/bench_frames.py --run-dir runs/synthetic_mix --minutes 4 [--set learning_rate=1e-3]
+        [--model patch_size=2]
 
 Trains SWAM (the preset's configuration with --set / --model overrides) on the run's latent cache
 under a wall-clock budget and, every --eval-every steps and at the end, prints for the val queries
@@ -56,6 +57,7 @@ from swam_pipeline.model.transformer import SWAMTransformer, blend_latents
 from swam_pipeline.planner import DEFAULT_NOISE_SCALE, Planner
 from swam_pipeline.sampling import denoise, make_sampler, query_seed
 from swam_pipeline.vae import decode, load_vae, tensor_to_rgb
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 SCORED = slice(0, 7)  # frames 1-7: frame 8 is the goal, an input
 ONE_STEP_T = (999, 750, 500, 250, 50)
@@ -198,7 +200,7 @@ def evaluate(model, scheduler, val: ValFrames, vae, spacing: float, settings) ->
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--preset", default="tiny")
     parser.add_argument("--minutes", type=float, default=4.0, help="training budget")
     parser.add_argument("--steps", type=int, help="train this many steps instead of a budget")

@@ -48,6 +48,7 @@ from swam_pipeline.baselines.oracle import path_length
 from swam_pipeline.evaluation.diagnostics import goal_replaced_sensitivity
 from swam_pipeline.evaluation import mean_ate
 from swam_pipeline.mcap_io import ChannelReader
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 VARIANTS = ("plain", "rescaled", "mirror", "rescaled+mirror")
 METHODS = TRAINED_BASELINES
@@ -116,7 +117,7 @@ def measure(model, training: PlanningSet, val: PlanningSet, floor: np.ndarray) -
 
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic_mix"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--method", choices=sorted(METHODS), default="gnm")
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--goal-steps", default="5,6,7,9,10,11,12", help="the rescaled variants' other goal distances")

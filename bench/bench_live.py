@@ -35,6 +35,7 @@ import zenoh
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live import ReplayOptions, replay, zenoh_config  # noqa: E402
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp  # noqa: E402
@@ -103,7 +104,7 @@ def measure(session, reader, hz: float, seconds: float, received: list, sent_at:
 
 
 # The default run of `make pipeline` (DATA=synthetic, its mix of styles).
-DEFAULT_RUN = ROOT / "runs" / "synthetic_mix"
+DEFAULT_RUN = DEFAULT_RUN_DIR
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_live import free_endpoint, micro_world_decoded, spacing_arguments, untrained_checkpoint  # noqa: E402
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live import ReplayOptions, replay, zenoh_config  # noqa: E402
 from swam_pipeline.mcap_io import ChannelReader  # noqa: E402
@@ -107,8 +108,8 @@ def send_unpaired_depth(session: zenoh.Session, count: int, megabytes: float) ->
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--ckpt", type=pathlib.Path, default=ROOT / "runs/synthetic_mix/ckpt")
-    parser.add_argument("--decoded", type=pathlib.Path, default=ROOT / "runs/synthetic_mix/01_decoded.mcap")
+    parser.add_argument("--ckpt", type=pathlib.Path, default=DEFAULT_RUN_DIR / "ckpt")
+    parser.add_argument("--decoded", type=pathlib.Path, default=DEFAULT_RUN_DIR / "01_decoded.mcap")
     parser.add_argument(
         "--streamed-depth",
         action="store_true",

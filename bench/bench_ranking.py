@@ -1,6 +1,7 @@
 """Several samples per query, the plan picked by the model's own predicted frames: what it buys on the val queries.
 
-    python bench/bench_ranking.py --run-dir runs/synthetic [--ckpt DIR] [--limit 50] [--samples 8] [--scales 0.25,1]
+    python bench/bench_ranking.py --run-dir runs/synthetic_mix [--ckpt DIR] [--limit 50] [--samples 8]
+        [--scales 0.25,1]
 
 For each temperature (the initial noise's scale) it draws --samples samples of every val query in one batch with
 the checkpoint's sampler and prints the val ATE (waypoint units) of
@@ -33,6 +34,7 @@ from swam_pipeline.metrics import ate
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import RANKINGS, denoise, query_seed, sample_scores
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 
 def _rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
@@ -67,7 +69,7 @@ def draw_samples(planner: Planner, batch: dict, samples: int, seed: int):
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--ckpt", type=pathlib.Path, help="default: <run-dir>/ckpt")
     parser.add_argument("--limit", type=int, default=50, help="val queries")
     parser.add_argument("--samples", type=int, default=8)

@@ -1,6 +1,6 @@
 """Which sampler, step count and timestep spacing should `swam denoise` use? Chosen on the val queries.
 
-    python bench/bench_samplers.py --run-dir runs/synthetic [--limit 100] [--seeds 2]
+    python bench/bench_samplers.py --run-dir runs/synthetic_mix [--limit 100] [--seeds 2]
 
 For each setting, plans the run's val queries with its checkpoint from the latent cache (as `swam
 denoise` + `swam refine` do, each query its own noise, no frames decoded) and prints the ATE against
@@ -25,6 +25,7 @@ from swam_pipeline.planner import ACTION_SOURCES
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 SETTINGS = [
     ("ddim", 5, "leading"),
@@ -46,7 +47,7 @@ def parse_setting(text: str) -> tuple[str, int, str]:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--ckpt", type=pathlib.Path, help="default: <run-dir>/ckpt")
     parser.add_argument("--limit", type=int, default=100, help="val queries")
     parser.add_argument("--seeds", type=int, default=1, help="sampling seeds per query")

@@ -2,7 +2,8 @@
 
 The temperature is the initial noise's scale, `swam denoise --noise-scale`.
 
-    python bench/bench_temperature.py --run-dir runs/synthetic [--limit 100] [--seeds 2] [--scales 0,0.25,0.5,0.75,1]
+    python bench/bench_temperature.py --run-dir runs/synthetic_mix [--limit 100] [--seeds 2]
+        [--scales 0,0.25,0.5,0.75,1]
 
 Plans the run's val queries with its checkpoint from the latent cache (each query its own noise,
 VGAR applied) at each temperature and prints the ATE (waypoint units, the NWM protocol's) and the
@@ -23,11 +24,12 @@ from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.planner import Planner
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, default=pathlib.Path("runs/synthetic"))
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--ckpt", type=pathlib.Path, help="default: <run-dir>/ckpt")
     parser.add_argument("--limit", type=int, default=100, help="val queries")
     parser.add_argument("--seeds", type=int, default=1)

@@ -16,6 +16,9 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files
 from stages.progress import report
 
+# The default run, `make pipeline`'s RUN_DIR (the synthetic mix), from the project root: what the benches run on unless
+# told otherwise (a test checks that the two agree).
+DEFAULT_RUN_DIR = pathlib.Path(__file__).resolve().parents[1] / "runs" / "synthetic_mix"
 # The run folder's files, in pipeline order.
 DECODED = "01_decoded.mcap"
 # `swam fit-depth`: the learned monocular depth network that `swam depth --backend learned` labels frames with.

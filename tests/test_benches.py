@@ -266,6 +266,22 @@ def test_the_live_bench_starts_on_the_default_run_and_passes_a_mix_checkpoint_it
     for name in ("bench_live_soak", "bench_live"):
         defaults = _bench(name).parse_args([])
         assert defaults.ckpt == ROOT / run_dir / "ckpt" and defaults.decoded == ROOT / run_dir / "01_decoded.mcap"
+    from stages.run_folder import DEFAULT_RUN_DIR
+
+    assert DEFAULT_RUN_DIR == ROOT / run_dir
+    # every bench that takes a run folder defaults to that one
+    import ast
+
+    for path in sorted((ROOT / "bench").glob("bench_*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.Call)
+                and getattr(node.func, "attr", None) == "add_argument"
+                and node.args
+                and getattr(node.args[0], "value", None) == "--run-dir"
+            ):
+                default = next((k.value for k in node.keywords if k.arg == "default"), None)
+                assert isinstance(default, ast.Name) and default.id == "DEFAULT_RUN_DIR", path.name
     args = bench.parse_args([])
     (tmp_path / "planner.json").write_text(json.dumps({"metric_waypoint_spacings": [0.25, 0.38]}))
     passed = bench.live_arguments(args, tmp_path)
