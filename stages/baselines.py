@@ -200,12 +200,12 @@ def run(args: argparse.Namespace) -> int:
 
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        if world_note:
-            writer.add_metadata(NWM_METADATA, world_note)
         for method, row, seed, waypoints, breakdown in plan_queries(planners, queries):
             writer.write(*plan_record(queries, row, seed, method, waypoints, breakdown))
             if (method, row, seed) in rollouts:
                 writer.write(*rollout_record(queries, row, seed, method, rollouts[method, row, seed], world))
+        if world_note:  # after planning: it holds the batched times the plans took
+            writer.add_metadata(NWM_METADATA, world_note)
     trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
     report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} {args.split} queries ({trained_on})")
     return 0

@@ -161,6 +161,8 @@ def run_info(
         info["world_model_planners"] = nwm["planner"]
         info |= {key: nwm[key] for key in ("nwm_nomad", "nwm_cem") if key in nwm}
         info["world_model_timing"] = nwm.get("timing", "")
+        if "batched_seconds" in nwm:
+            info["world_model_batched_seconds"] = json.loads(nwm["batched_seconds"])
     nomad = training.get("nomad") or {}
     if "temperature" in nomad:
         info["nomad_temperature"] = f"{nomad['temperature']}" + (

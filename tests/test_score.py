@@ -116,6 +116,11 @@ def test_scores_json_keeps_its_contract(scored):
             n * per_rollout
         )
     assert methods["nwm_cem"]["time_breakdown"]["rollouts"] == pytest.approx(32 * per_rollout)
+    # beside the sequential time charged, each world-model planner's time with its rollouts batched
+    batched = document["run"]["world_model_batched_seconds"]
+    assert set(batched) == {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16", "nwm_cem"}
+    assert all(0 < seconds for seconds in batched.values())
+    assert f"nwm_nomad_x16 {batched['nwm_nomad_x16']:.3f} s" in (scored / "report.md").read_text()
     # Frames 1-7 are scored; the goal slot apart. The world model's frames for the chosen path have their rows; the
     # trivial floors too.
     assert (

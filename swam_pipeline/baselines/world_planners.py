@@ -3,6 +3,7 @@ query's plan with its time in parts, and the chosen rollouts kept for the report
 
 from __future__ import annotations
 
+import json
 import pathlib
 from typing import Callable
 
@@ -44,7 +45,8 @@ def world_model_planners(
     per query and seed serves all four; `candidate_temperature` sets their temperature from the planner and says how
     it was chosen) and nwm_cem with `prior` (each left out when its part is None). Returns {method: (seeds,
     plan(row, seed) -> (waypoints, time breakdown))}, the chosen rollouts' latents by (method, row, seed) (filled as
-    they plan) and the metadata saying how they plan, for the report. With `sequential_timing` > 0, the rollouts of
+    they plan) and the metadata saying how they plan, for the report (its "batched_seconds", each method's mean time
+    a query with the rollouts batched, fills as they plan). With `sequential_timing` > 0, the rollouts of
     that many queries are timed one after another, as the paper times them, and each plan is charged at that rate;
     ranking by LPIPS with its model `lpips`, else by 1 - SSIM."""
     distance = (
@@ -131,11 +133,19 @@ def world_model_planners(
         else "rollouts batched, each charged its share (--sequential-timing 0)"
     )
 
+    batched: dict[str, list[float]] = {}
+
+    def charge(method: str, breakdown: dict) -> None:
+        """Keeps each plan's batched time beside the sequential one it is charged (note["batched_seconds"])."""
+        batched.setdefault(method, []).append(sum(breakdown.values()))
+        note["batched_seconds"] = json.dumps({m: round(float(np.mean(v)), 4) for m, v in batched.items()})
+
     if nwm is not None:
 
         def plan_nwm(row, seed, n):
             result = nwm_result(row, seed)
             breakdown = dict(result.time_breakdown[n])
+            charge(f"{METHOD_PREFIX}{n}", breakdown)
             if per_rollout is not None:
                 breakdown["rollouts"] = n * per_rollout
             if f"{METHOD_PREFIX}{n}" in ROLLOUT_METHODS:
@@ -154,6 +164,7 @@ def world_model_planners(
                 query_seed(seed, queries.ids[row]),
             )
             breakdown = dict(result.time_breakdown)
+            charge(CEM_METHOD, breakdown)
             if per_rollout is not None:
                 breakdown["rollouts"] = result.rollouts * per_rollout
             rollouts[CEM_METHOD, row, seed] = result.latents

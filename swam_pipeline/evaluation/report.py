@@ -30,6 +30,17 @@ def _name_cell(name: str) -> str:
     return f"{name} (oracle)" if name in ORACLES else name
 
 
+def _batched_text(batched: dict | None) -> str:
+    """The world-model planners' time a query with their rollouts batched, beside the sequential time charged."""
+    if not batched:
+        return ""
+    return (
+        " With the rollouts batched instead, a query took "
+        + ", ".join(f"{method} {seconds:.3f} s" for method, seconds in batched.items())
+        + " (test queries, training run 0)."
+    )
+
+
 def _fmt(value, digits: int = 2) -> str:
     if value is None:
         return "n/a"
@@ -127,7 +138,8 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
             "",
             "From the two RGB images to the action trajectory, as a robot pays it (decoding SWAM's predicted frames "
             "is not included). "
-            f"World-model planners: {run.get('world_model_timing', 'rollouts as timed')}.",
+            f"World-model planners: {run.get('world_model_timing', 'rollouts as timed')}."
+            + _batched_text(run.get("world_model_batched_seconds")),
             "",
             "| method | time / episode (s) | parts (s) |",
             "|---|---|---|",
