@@ -3,6 +3,7 @@
 import swam_pipeline  # noqa: F401
 
 import importlib.util
+import json
 
 import numpy as np
 import pytest
@@ -295,3 +296,42 @@ def test_the_stamp_bench_hashes_a_real_file_and_prints_its_rate(capsys):
     _bench("bench_stamp").main(["--gb", "0.01"])
     printed = capsys.readouterr().out
     assert "stamp (checkpoint write): 0.0 GB" in printed and "GB/s" in printed and "float32 (22.7 GB)" in printed
+
+
+def test_the_swam_routes_bench_trains_on_a_subset_of_the_routes_and_scores_val(run_dir, tmp_path):
+    argv = ["--world-dir", str(run_dir.parent / "synthetic"), "--per-style", "1", "--run-dir", str(run_dir)]
+    argv += ["--preset", "micro", "--steps", "2", "--queries", "2", "--work", str(tmp_path / "work")]
+    rows = _bench("bench_swam_routes").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+    (row,) = rows
+    assert row["training_trajectories"] == 1 and row["steps"] == 2 and row["queries"] >= 2
+    for key in ("val_ate_diffusion", "val_ate_vgar", "val_ate_diffusion_goal_replaced", "val_ate_vgar_goal_replaced"):
+        assert np.isfinite(row[key]) and row[key] > 0, key
+    assert json.loads((tmp_path / "rows.jsonl").read_text()) == row
+    trained = tmp_path / "work" / "per_style_1" / "worlds" / "synthetic" / "data_splits/synthetic/train"
+    assert len((trained / "traj_names.txt").read_text().split()) == 1
+    with pytest.raises(SystemExit, match="exists"):  # nothing of an earlier run is replaced
+        _bench("bench_swam_routes").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+
+
+def test_goals_replaced_gives_each_query_the_next_ones_goal():
+    import torch
+
+    from swam_pipeline.evaluation.cached import goals_replaced
+    from swam_pipeline.model.data import LatentSegments
+
+    frames = [torch.tensor([3 * i, 3 * i + 1, 3 * i + 2]) for i in range(3)]
+    segments = LatentSegments(
+        ["a", "b", "c"],
+        torch.zeros(9, 1, 1, 1),
+        torch.zeros(9, 1, 1, 1),
+        frames,
+        [],
+        torch.zeros(3, 2),
+        torch.ones(3),
+        None,
+        None,
+        [0, 0, 0],
+    )
+    replaced = goals_replaced(segments, [0, 2])
+    assert [f.tolist() for f in replaced.frames] == [[0, 1, 8], [3, 4, 5], [6, 7, 2]]
+    assert [f.tolist() for f in segments.frames] == [[0, 1, 2], [3, 4, 5], [6, 7, 8]]  # the original untouched

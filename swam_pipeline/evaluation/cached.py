@@ -7,6 +7,7 @@ and depth backend) and only score, which is what a choice needs.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 from typing import Callable
@@ -110,3 +111,14 @@ def record_action_source(
     info["action_source_choice"] = {"val_ate": choice["val_ate"], "val_queries": choice["val_queries"]}
     atomic_write_text(info_path, json.dumps(info, indent=2))
     return choice
+
+
+def goals_replaced(segments: LatentSegments, rows: list[int]) -> LatentSegments:
+    """The segments with the goal of each of `rows` replaced by the next row's (the last by the first's): the
+    start-only control, whose plans a planner that reads the goal gets clearly worse."""
+    frames = list(segments.frames)
+    for i, row in enumerate(rows):
+        replaced = segments.frames[row].clone()
+        replaced[-1] = segments.frames[rows[(i + 1) % len(rows)]][-1]
+        frames[row] = replaced
+    return dataclasses.replace(segments, frames=frames)
