@@ -5,6 +5,7 @@ channel and the report files."""
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 from dataclasses import dataclass, field
@@ -106,8 +107,9 @@ class ScoredRun:
     def model_of(self, folder: pathlib.Path) -> pathlib.Path:
         return self.checkpoint if folder == self.run_dir else folder / CHECKPOINT
 
+    @functools.cached_property
     def methods_of(self) -> dict[pathlib.Path, str]:
-        """Each folder with its own 05_plan.mcap, and the method it plans under (its first plan's)."""
+        """Each folder with its own 05_plan.mcap, and the method it plans under (its first plan's; read once)."""
         return {
             folder: next(read_run_file(folder / PLAN).messages([channels.PLAN.topic])).message.method or "swam"
             for folder in (self.run_dir, *self.ablations)
@@ -128,7 +130,7 @@ def frame_metrics(scored: ScoredRun, decoded: ChannelReader, lpips, args: argpar
     frames = FrameScorer(
         decoded, lambda: load_segments(read_run_file(run_dir / LATENTS), args.split), depth_labels, lpips
     )
-    methods_of = scored.methods_of()
+    methods_of = scored.methods_of
     image_metrics, strip, by_samples = {}, None, {}
     for folder in scored.frame_runs:
         method, samples_path = methods_of[folder], (folder / DENOISED).resolve()
@@ -182,7 +184,7 @@ def condition_diagnostics(scored: ScoredRun, truth: dict[str, QueryTruth], args:
     import numpy as np
 
     results, caches, diagnosed = {}, {}, set()
-    for folder, method in scored.methods_of().items():
+    for folder, method in scored.methods_of.items():
         model = scored.model_of(folder).resolve()
         if model in diagnosed:
             continue

@@ -133,12 +133,13 @@ def world_model_planners(
         else "rollouts batched, each charged its share (--sequential-timing 0)"
     )
 
-    batched: dict[str, list[float]] = {}
+    batched: dict[str, tuple[float, int]] = {}  # method -> (seconds, plans) with the rollouts batched
 
     def charge(method: str, breakdown: dict) -> None:
         """Keeps each plan's batched time beside the sequential one it is charged (note["batched_seconds"])."""
-        batched.setdefault(method, []).append(sum(breakdown.values()))
-        note["batched_seconds"] = json.dumps({m: round(float(np.mean(v)), 4) for m, v in batched.items()})
+        seconds, plans = batched.get(method, (0.0, 0))
+        batched[method] = seconds + sum(breakdown.values()), plans + 1
+        note["batched_seconds"] = json.dumps({m: round(t / n, 4) for m, (t, n) in batched.items()})
 
     if nwm is not None:
 
