@@ -45,7 +45,8 @@ import torch
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from bench_frames import _overrides, append_json_line  # noqa: E402
+from bench_frames import append_json_line  # noqa: E402
+from stages.arguments import key_value_overrides  # noqa: E402
 from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor  # noqa: E402
 from swam_pipeline.baselines.mean_path import mean_path  # noqa: E402
 from swam_pipeline.budget import BudgetedSchedule  # noqa: E402
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> dict:
     mean_waypoints = mean_path(true_waypoints(data, planning_rows(data)))
     val_mean_path, train_mean_path = mean_ate(mean_waypoints, truth), mean_ate(mean_waypoints, train_truth)
     config = dataclasses.replace(
-        TRAIN_PRESETS[args.preset], **{"budget_s": args.minutes * 60.0, **_overrides(args.set)}
+        TRAIN_PRESETS[args.preset], **{"budget_s": args.minutes * 60.0, **key_value_overrides(args.set)}
     )
     label = args.label or args.method
     print(
@@ -205,7 +206,7 @@ def main(argv: list[str] | None = None) -> dict:
         shape = SWAMTransformer.load_config_from_preset(config.preset)
         kwargs = {**config.model_kwargs(), "condition_width": 0, "use_vgar": False}
         torch.manual_seed(config.seed)
-        model = SWAMTransformer(**{**shape, **kwargs, **action_statistics(data), **_overrides(args.model)})
+        model = SWAMTransformer(**{**shape, **kwargs, **action_statistics(data), **key_value_overrides(args.model)})
         scheduler = make_scheduler(config)
         regressor = functools.partial(
             regress_from_conditions, model, scheduler, slots=args.slots, noisy_frames=not args.zero_frames

@@ -4,15 +4,15 @@
     swam,gnm,nomad,nwm_nomad_x16]
 
 Each method is trained from scratch once per budget, with the same wall-clock budget on this machine
-(swam_pipeline.budget: the step count follows from the time of the first steps), as the pipeline
-trains it (the presets of `tiny`; gnm and nomad keep the weights of their best val loss; nomad's
-temperature is chosen on val). nwm_nomad_x16 plans with the world model and the nomad of the same budget: its
-budget is one world model and one nomad. Every trained model plans --queries val queries and as many
-test queries (1 sampling seed, each query its own noise); the points go to <run-dir>/budget.json,
-which `swam score` draws as the report's first figure (val and test ATE against minutes, one line a
-method). The curves choose nothing: the val line is there to be read beside the test line. Runs for
-hours at the default budgets (about 40 minutes of training a method); nothing else should run on
-the machine meanwhile, since the budgets are wall-clock.
+(swam_pipeline.budget: the step count follows from the time of the first steps), as the pipeline trains it (the
+presets of --preset, `tiny`; gnm and nomad keep the weights of their best val loss; SWAM's action source, nomad's
+temperature and nwm_nomad's candidate temperature are chosen on val). nwm_nomad_x16 plans with the world model and
+the nomad of the same budget: its budget is one world model and one nomad. Every trained model plans --queries val
+queries and as many test queries (1 sampling seed, each query its own noise); the points go to
+<run-dir>/budget.json, which `swam score` draws as the report's first figure (val and test ATE against minutes, one
+line a method). The curves choose nothing: the val line is there to be read beside the test line. Runs for hours at the
+default budgets (about 40 minutes of training a method); nothing else should run on the machine meanwhile, since
+the budgets are wall-clock.
 """
 
 from __future__ import annotations
@@ -41,8 +41,9 @@ from swam_pipeline.baselines import (
     train_nomad,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
-from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
-from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
+from swam_pipeline.baselines.nwm import NWMPlanner, choose_candidate_temperature, ssim_distance
+from swam_pipeline.evaluation import mean_ate, planning_rows, true_waypoints
+from swam_pipeline.evaluation.cached import plan_cached_sources
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.model.data import load_segments
@@ -67,13 +68,14 @@ METHODS = ("swam", "gnm", "nomad", "nwm_nomad_x16")
 class Run:
     """The run's data, loaded once: the latent cache (SWAM, the world model) and the frames (the pixel baselines)."""
 
-    def __init__(self, run_dir: pathlib.Path, queries: int):
+    def __init__(self, run_dir: pathlib.Path, queries: int, preset: str = "tiny"):
+        self.preset = preset
         latents = ChannelReader(run_dir / "03_latents.mcap")
         self.train_latents = load_segments(latents)
         self.query_latents = {split: load_segments(latents, split) for split in ("val", "test")}
         self.latent_rows = {split: planning_rows(s, queries) for split, s in self.query_latents.items()}
         decoded = ChannelReader(run_dir / "01_decoded.mcap")
-        size = tuple(GNMPolicy(**GNM_PRESETS["tiny"][0]).config.image_size)
+        size = tuple(GNMPolicy(**GNM_PRESETS[preset][0]).config.image_size)
         self.training = load_planning_set(decoded, "train", size, 1000)
         self.queries = {}
         for split in ("val", "test"):
@@ -91,7 +93,7 @@ def _pixel_ate(plan, split_queries) -> float:
 
 
 def swam_point(run: Run, seconds: float) -> dict:
-    config = dataclasses.replace(TRAIN_PRESETS["tiny"], budget_s=seconds)
+    config = dataclasses.replace(TRAIN_PRESETS[run.preset], budget_s=seconds)
     model = build_model(config, run.train_latents.latent_shape[0], action_stats=action_statistics(run.train_latents))
     with tempfile.TemporaryDirectory() as folder:
         train(model, run.train_latents, config, pathlib.Path(folder) / "ckpt", resume=False)
@@ -108,15 +110,25 @@ def swam_point(run: Run, seconds: float) -> dict:
         if depth not in (None, "dataset")
         else None,
     )
+    # both action sources from one pass; the one with the lower val ATE plans, as `swam train` chooses it
     scores = {
-        split: mean_ate(plan_cached(planner, s, run.latent_rows[split]), true_waypoints(s, run.latent_rows[split]))
+        split: {
+            source: mean_ate(planned, true_waypoints(s, run.latent_rows[split]))
+            for source, planned in plan_cached_sources(planner, s, run.latent_rows[split]).items()
+        }
         for split, s in run.query_latents.items()
     }
-    return {**scores, "steps": trained["steps"], "seconds": trained["seconds"]}
+    source = min(scores["val"], key=scores["val"].get)
+    return {
+        **{split: by_source[source] for split, by_source in scores.items()},
+        "action_source": source,
+        "steps": trained["steps"],
+        "seconds": trained["seconds"],
+    }
 
 
 def gnm_point(run: Run, seconds: float) -> tuple[dict, GNMPolicy]:
-    kwargs, config = GNM_PRESETS["tiny"]
+    kwargs, config = GNM_PRESETS[run.preset]
     torch.manual_seed(config.seed)
     model = GNMPolicy(**kwargs)
     result = train_gnm(model, run.training, dataclasses.replace(config, budget_s=seconds), val=run.queries["val"][0])
@@ -133,7 +145,7 @@ def gnm_point(run: Run, seconds: float) -> tuple[dict, GNMPolicy]:
 
 
 def nomad_point(run: Run, seconds: float) -> tuple[dict, NoMaDPolicy]:
-    kwargs, config = NOMAD_PRESETS["tiny"]
+    kwargs, config = NOMAD_PRESETS[run.preset]
     torch.manual_seed(config.seed)
     model = NoMaDPolicy(**kwargs)
     val_frames = run.queries["val"][0]
@@ -160,23 +172,23 @@ def nomad_point(run: Run, seconds: float) -> tuple[dict, NoMaDPolicy]:
 
 
 def nwm_point(run: Run, seconds: float, nomad: NoMaDPolicy, nomad_seconds: float) -> dict:
-    config = dataclasses.replace(WORLD_MODEL_PRESETS["tiny"], budget_s=seconds)
+    config = dataclasses.replace(WORLD_MODEL_PRESETS[run.preset], budget_s=seconds)
     model = build_model(config, run.train_latents.latent_shape[0], action_stats=action_statistics(run.train_latents))
     with tempfile.TemporaryDirectory() as folder:
         train(model, run.train_latents, config, pathlib.Path(folder) / "ckpt", resume=False)
         trained = json.loads((pathlib.Path(folder) / "ckpt" / TRAIN_REPORT_FILE).read_text())
     world = Planner(model, run.vae, make_scheduler(config), float(run.planner_info["metric_waypoint_spacing"]))
-    planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=1.0)
+    planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,))
+
+    def inputs(frames, rows):
+        start, goal = frames.frames[frames.start_rows[rows]], frames.frames[frames.goal_rows[rows]]
+        return start, goal, fit_to_size(start, world.image_size)[0], fit_to_size(goal, world.image_size)[0]
+
+    val_frames, _ = run.queries["val"]  # the candidates' temperature is chosen on val, as `swam baselines` does
+    temperature, _ = choose_candidate_temperature(planner, lambda row: inputs(val_frames, [row]), val_frames.waypoints)
 
     def plan(frames, rows):
-        start, goal = frames.frames[frames.start_rows[rows]], frames.frames[frames.goal_rows[rows]]
-        result = planner.plan(
-            start,
-            goal,
-            fit_to_size(start, world.image_size)[0],
-            fit_to_size(goal, world.image_size)[0],
-            query_seed(0, frames.ids[rows[0]]),
-        )
+        result = planner.plan(*inputs(frames, rows), query_seed(0, frames.ids[rows[0]]))
         return result.waypoints[16][None]
 
     scores = {split: _pixel_ate(plan, q) for split, q in run.queries.items()}
@@ -185,6 +197,7 @@ def nwm_point(run: Run, seconds: float, nomad: NoMaDPolicy, nomad_seconds: float
         "steps": trained["steps"],
         "seconds": trained["seconds"] + nomad_seconds,
         "world_model_seconds": trained["seconds"],
+        "candidate_temperature": temperature,
     }
 
 
@@ -198,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--minutes", default="2,5,10,20", help="training budgets, minutes of wall clock")
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--preset", default="tiny", help="every method's preset, as the run was made with")
     parser.add_argument(
         "--queries", type=int, default=50, help="val queries, and as many test queries, each point is scored on"
     )
@@ -207,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench_budget: {args.run_dir / name} is missing: run `make pipeline` first", file=sys.stderr)
             return 2
     methods = [m for m in args.methods.split(",") if m]
-    run = Run(args.run_dir, args.queries)
+    run = Run(args.run_dir, args.queries, args.preset)
     output = args.run_dir / "budget.json"
     document = json.loads(output.read_text()) if output.is_file() else {"methods": {}}
     document |= {

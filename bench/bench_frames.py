@@ -26,7 +26,6 @@ from __future__ import annotations
 import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
 
 import argparse
-import ast
 import dataclasses
 import json
 import pathlib
@@ -57,6 +56,7 @@ from swam_pipeline.model.transformer import SWAMTransformer, blend_latents
 from swam_pipeline.planner import DEFAULT_NOISE_SCALE, Planner
 from swam_pipeline.sampling import denoise, make_sampler, query_seed
 from swam_pipeline.vae import decode, load_vae, tensor_to_rgb
+from stages.arguments import key_value_overrides  # noqa: E402
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 SCORED = slice(0, 7)  # frames 1-7: frame 8 is the goal, an input
@@ -68,17 +68,6 @@ def append_json_line(path: pathlib.Path | None, summary: dict) -> None:
     if path is not None:
         with path.open("a") as handle:
             handle.write(json.dumps(summary) + "\n")
-
-
-def _overrides(pairs: list[str]) -> dict:
-    values = {}
-    for pair in pairs or []:
-        key, _, text = pair.partition("=")
-        try:
-            values[key] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            values[key] = text
-    return values
 
 
 class ValFrames:
@@ -224,10 +213,10 @@ def main(argv: list[str] | None = None) -> dict:
     val = ValFrames(args.run_dir, val_segments, rows, vae)
     val.mean_path = mean_path(true_waypoints(data, planning_rows(data)))
     spacing = float(val_segments.spacing[0])
-    overrides = _overrides(args.set)
+    overrides = key_value_overrides(args.set)
     budget = {"budget_s": 0.0, "steps": args.steps} if args.steps else {"budget_s": args.minutes * 60.0}
     config = dataclasses.replace(TRAIN_PRESETS[args.preset], checkpoint_every=10**9, **budget, **overrides)
-    model_overrides = _overrides(args.model)
+    model_overrides = key_value_overrides(args.model)
     shape = SWAMTransformer.load_config_from_preset(config.preset)
     torch.manual_seed(config.seed)
     model = (

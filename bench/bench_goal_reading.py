@@ -49,6 +49,7 @@ from swam_pipeline.evaluation.diagnostics import goal_replaced_sensitivity
 from swam_pipeline.evaluation import mean_ate
 from swam_pipeline.mcap_io import ChannelReader
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
+from stages.arguments import key_value_overrides  # noqa: E402
 
 VARIANTS = ("plain", "rescaled", "mirror", "rescaled+mirror")
 METHODS = TRAINED_BASELINES
@@ -125,6 +126,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--minutes", type=float, help="a wall-clock training budget instead of a step count")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--preset", choices=sorted(GNM_PRESETS), default="tiny")
+    parser.add_argument(
+        "--model", nargs="*", default=[], help="the model's config overrides, key=value (e.g. fusion=early)"
+    )
+    parser.add_argument("--set", nargs="*", default=[], help="BaselineTrainConfig overrides, key=value")
+    parser.add_argument(
+        "--depth",
+        action="store_true",
+        help="each frame's estimated depth (the runs' 02_depth.mcap) as a 4th input channel",
+    )
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("bench_goal_reading.jsonl"))
     parser.add_argument("--train-run", type=pathlib.Path, help="the decoded run to train on (default: --run-dir)")
     parser.add_argument(
@@ -140,18 +150,27 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     presets, model_class, train_function = METHODS[args.method]
     kwargs, config = presets[args.preset]
+    kwargs = {**kwargs, **({"in_channels": 4} if args.depth else {}), **key_value_overrides(args.model)}
+    config = dataclasses.replace(config, **key_value_overrides(args.set))
     if args.steps is not None:
         config = dataclasses.replace(config, steps=args.steps, budget_s=0.0)
     elif args.minutes is not None:
         config = dataclasses.replace(config, budget_s=60.0 * args.minutes)
     config = dataclasses.replace(config, seed=args.seed)
     size = tuple(kwargs.get("image_size", model_class().config.image_size))
-    val = load_planning_set(ChannelReader(args.run_dir / "01_decoded.mcap"), "val", size)
-    decoded = ChannelReader((args.train_run or args.run_dir) / "01_decoded.mcap")
+    depth_of = lambda run: ChannelReader(run / "02_depth.mcap") if args.depth else None  # noqa: E731
+    val = load_planning_set(ChannelReader(args.run_dir / "01_decoded.mcap"), "val", size, depth=depth_of(args.run_dir))
+    training_run = args.train_run or args.run_dir
+    decoded = ChannelReader(training_run / "01_decoded.mcap")
     # another rendering of the world repeats the val trajectories under their names: never trained on
     held_out = frozenset(segment.episode for segment in val.segments)
     everything = load_planning_set(
-        decoded, "train", size, goal_steps=goal_steps if "rescaled" in args.variants else (), exclude_episodes=held_out
+        decoded,
+        "train",
+        size,
+        goal_steps=goal_steps if "rescaled" in args.variants else (),
+        exclude_episodes=held_out,
+        depth=depth_of(training_run),
     )
     names = sorted({segment.episode for segment in everything.segments})
     given = args.train_trajectories.split(",") if args.train_trajectories else ["all"]
@@ -181,6 +200,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 "variant": variant,
                 "goal_steps": list(goal_steps) if variant.startswith("rescaled") else [8],
                 "seed": config.seed,
+                "model": key_value_overrides(args.model),
+                "set": key_value_overrides(args.set),
+                "depth": args.depth,
                 "segments": len(data),
                 "training_trajectories": count,
                 "training_run": str(args.train_run or args.run_dir),

@@ -226,3 +226,17 @@ def goal_steps_argument(text: str) -> tuple[int, ...]:
 
 
 goal_steps_argument.__name__ = "frames ahead"
+
+
+def key_value_overrides(pairs: list[str] | None) -> dict:
+    """A config's overrides from `key=value` words (--set, --model): each value a Python literal, else the text."""
+    import ast
+
+    values = {}
+    for pair in pairs or []:
+        key, _, text = pair.partition("=")
+        try:
+            values[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            values[key] = text
+    return values

@@ -159,7 +159,7 @@ def run_info(
     info["depth"] = depth_info(run_dir, decoded, episodes, query_split)
     if "planner" in nwm:
         info["world_model_planners"] = nwm["planner"]
-        info |= {key: nwm[key] for key in ("nwm_nomad", "nwm_cem") if key in nwm}
+        info |= {key: nwm[key] for key in ("nwm_nomad", "nwm_nomad_previous_rule", "nwm_cem") if key in nwm}
         info["world_model_timing"] = nwm.get("timing", "")
         if "batched_seconds" in nwm:
             info["world_model_batched_seconds"] = json.loads(nwm["batched_seconds"])

@@ -158,6 +158,35 @@ MICRO_STAGES = {
 }
 
 
+def micro_mix_run(tmp: pathlib.Path, through: str, styles=("outdoor", "indoor"), extra: dict | None = None):
+    """The default run's shape at micro size: small worlds of two styles (each its own waypoint spacing) decoded into
+    one run, as `make pipeline` decodes the mix, and the micro stages after decode through `through`."""
+    import dataclasses
+
+    from stages.cli import main
+    from swam_pipeline.world.layout import write_world
+    from swam_pipeline.world.style import load_style
+
+    sources = []
+    for style in styles:
+        world = small_world(test_trajectories=2, queries=3)
+        world = dataclasses.replace(
+            world,
+            world=dataclasses.replace(load_style(style).world, camera=world.world.camera, frames_per_trajectory=12),
+        )
+        sources += ["--data-dir", str(write_world(tmp / f"synthetic_{style}", world, workers=1))]
+    run = tmp / "run"
+    assert main(["decode", "--data", "synthetic", *sources, "--queries", "3", "--run-dir", str(run)]) == 0
+    if through == "decode":
+        return run
+    for name, argv in list(MICRO_STAGES.items())[1:]:
+        command = argv(run, None) + (extra or {}).get(name, [])
+        assert main(command) == 0, command
+        if name == through:
+            return run
+    raise ValueError(f"no stage {through!r}")
+
+
 def small_world(test_trajectories: int = 1, queries: int = 2, height: int = 32):
     """The tests' synthetic world: three 12-frame training trajectories of 32-pixel-wide frames."""
     from swam_pipeline.world.config import CameraConfig, WorldConfig

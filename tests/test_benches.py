@@ -1,4 +1,5 @@
-"""The benches that choose settings read the val queries only; the one stage that reads test is score."""
+"""Every bench starts on the default run, here a micro run of the mix's shape (two styles, two waypoint spacings) in
+its place; the benches that choose settings read the val queries only; the one stage that reads test is score."""
 
 import swam_pipeline  # noqa: F401
 
@@ -8,23 +9,32 @@ import json
 import numpy as np
 import pytest
 
-from conftest import ROOT, micro_run, small_world
+from conftest import ROOT, micro_mix_run, micro_run, small_world
 from stages.cli import main
 from swam_pipeline.datasets.splits import HELD_OUT_ENV, HeldOutSplitError
 
 SMALL = small_world(test_trajectories=2, queries=3)
 
 
-def _bench(name: str):
+def _bench(name: str, default_run=None):
+    """The bench's module; with `default_run`, loaded as if that folder were the default run (`make pipeline`'s)."""
+    import stages.run_folder
+
     spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    default = stages.run_folder.DEFAULT_RUN_DIR
+    stages.run_folder.DEFAULT_RUN_DIR = default_run or default
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        stages.run_folder.DEFAULT_RUN_DIR = default
     return module
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    return micro_run(tmp_path_factory.mktemp("benches"), SMALL, "train")
+    """The default run's shape at micro size, trained: every bench below starts on it without --run-dir."""
+    return micro_mix_run(tmp_path_factory.mktemp("benches"), "train")
 
 
 @pytest.mark.parametrize(
@@ -36,9 +46,9 @@ def run_dir(tmp_path_factory):
     ],
 )
 def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, argv):
-    bench = _bench(name)
+    bench = _bench(name, run_dir)
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    results = bench.main(["--run-dir", str(run_dir), *argv])
+    results = bench.main(argv)
     # bench_samplers scores each setting's plans twice: VGAR's actions and the diffusion's own; bench_ranking reports
     # the ATEs and the timings
     assert len(results) == (4 if name == "bench_samplers" else 2) and all(
@@ -46,25 +56,13 @@ def test_choosing_benches_never_open_the_test_split(run_dir, monkeypatch, name, 
     )
     monkeypatch.setenv(HELD_OUT_ENV, "val")  # the guard is live: the same bench with val held out fails
     with pytest.raises(HeldOutSplitError):
-        bench.main(["--run-dir", str(run_dir), *argv])
+        bench.main(argv)
 
 
 def test_the_frames_bench_trains_and_measures_on_val_only(run_dir, monkeypatch):
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    summary = _bench("bench_frames").main(
-        [
-            "--run-dir",
-            str(run_dir),
-            "--preset",
-            "micro",
-            "--steps",
-            "2",
-            "--queries",
-            "2",
-            "--set",
-            "frame_prior='blend'",
-        ]
-    )
+    argv = ["--preset", "micro", "--steps", "2", "--queries", "2", "--set", "frame_prior='blend'"]
+    summary = _bench("bench_frames", run_dir).main(argv)
     final = summary["history"][-1]
     assert final["step"] == 2 and summary["set"] == {"frame_prior": "blend"}
     assert all(
@@ -140,7 +138,7 @@ def test_the_memory_bench_allocates_random_weights_once_on_the_device():
 def test_the_frame_ceiling_bench_scores_the_runs_models_on_val_and_training_segments(run_dir, monkeypatch):
     assert main(["train", "--run-dir", str(run_dir), "--preset", "micro", "--world-model", "--threads", "1"]) == 0
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    results = _bench("bench_frame_ceiling").main(["--run-dir", str(run_dir), "--queries", "2"])
+    results = _bench("bench_frame_ceiling", run_dir).main(["--queries", "2"])
     for split in ("val", "train"):
         rows = results[split]["rows"]
         assert results[split]["queries"] == 2 and len(rows) == 8
@@ -154,8 +152,8 @@ def test_the_frame_ceiling_bench_scores_the_runs_models_on_val_and_training_segm
 @pytest.mark.parametrize("method", ["encoder", "transformer"])
 def test_the_action_pathway_bench_regresses_from_start_and_goal_on_val_only(run_dir, monkeypatch, method):
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    argv = ["--run-dir", str(run_dir), "--preset", "micro", "--method", method, "--queries", "2", "--eval-every", "1"]
-    summary = _bench("bench_action_pathway").main([*argv, "--set", "budget_s=0", "steps=2"])
+    argv = ["--preset", "micro", "--method", method, "--queries", "2", "--eval-every", "1"]
+    summary = _bench("bench_action_pathway", run_dir).main([*argv, "--set", "budget_s=0", "steps=2"])
     final = summary["history"][-1]
     assert final["step"] == 2 and np.isfinite(final["val_ate"]) and final["goal_replaced"] >= 0
     assert len(summary["history"]) == (1 if method == "encoder" else 2) and summary["mean_path_ate"] > 0
@@ -163,7 +161,7 @@ def test_the_action_pathway_bench_regresses_from_start_and_goal_on_val_only(run_
 
 def test_the_action_pathway_bench_scores_a_runs_own_models_on_val_and_training_segments(run_dir, monkeypatch, capsys):
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    summary = _bench("bench_action_pathway").main(["--run-dir", str(run_dir), "--method", "run", "--queries", "2"])
+    summary = _bench("bench_action_pathway", run_dir).main(["--method", "run", "--queries", "2"])
     scored = summary["history"][0]
     # The micro run has SWAM's checkpoint and no ablations: those are named as skipped, not scored.
     assert set(scored) == {"swam", "swam: its encoder's own head"}
@@ -174,8 +172,8 @@ def test_the_action_pathway_bench_scores_a_runs_own_models_on_val_and_training_s
 @pytest.mark.parametrize("method", ["gnm", "nomad"])
 def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_dir, monkeypatch, tmp_path, method):
     monkeypatch.setenv(HELD_OUT_ENV, "test")
-    argv = ["--run-dir", str(run_dir), "--method", method, "--preset", "micro", "--steps", "2", "--goal-steps", "6,10"]
-    rows = _bench("bench_goal_reading").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+    argv = ["--method", method, "--preset", "micro", "--steps", "2", "--goal-steps", "6,10"]
+    rows = _bench("bench_goal_reading", run_dir).main([*argv, "--out", str(tmp_path / "rows.jsonl")])
     assert [row["variant"] for row in rows] == ["plain", "rescaled", "mirror", "rescaled+mirror"]
     assert {row["method"] for row in rows} == {method}
     plain, rescaled, mirror, both = rows
@@ -185,6 +183,29 @@ def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_d
         assert all(np.isfinite(row[key]) for key in ("val_ate", "val_ate_goal_replaced", "training_ate"))
         assert row["mean_path_val_ate"] > 0 and row["probe_r2_distance"] <= 1
     assert len((tmp_path / "rows.jsonl").read_text().splitlines()) == 4
+
+
+@pytest.mark.parametrize("fusion", ["early", "correlation"])
+def test_the_goal_reading_bench_trains_other_fusions_and_reads_the_estimated_depth(
+    run_dir, monkeypatch, tmp_path, fusion
+):
+    from swam_pipeline.baselines import GNMPolicy, load_planning_set
+    from swam_pipeline.mcap_io import ChannelReader
+
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    argv = ["--preset", "micro", "--steps", "2", "--variants", "plain", "--depth", "--model", f"fusion={fusion}"]
+    (row,) = _bench("bench_goal_reading", run_dir).main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+    assert row["model"] == {"fusion": fusion} and row["depth"] and np.isfinite(row["val_ate"])
+    decoded, depth = ChannelReader(run_dir / "01_decoded.mcap"), ChannelReader(run_dir / "02_depth.mcap")
+    rgb, rgbd = (load_planning_set(decoded, "val", (32, 32), depth=d) for d in (None, depth))
+    np.testing.assert_array_equal(rgbd.frames[..., :3], rgb.frames)
+    assert rgbd.frames.shape[-1] == 4 and rgbd.frames[..., 3].std() > 0  # the estimated depth, not a constant
+    model = GNMPolicy(
+        in_channels=4, widths=(8, 16, 16, 16), head_width=16, hidden=32, image_size=(32, 32), fusion=fusion
+    )
+    assert model.plan(rgbd.frames[rgbd.start_rows], rgbd.frames[rgbd.goal_rows]).shape == (len(rgbd), 8, 2)
+    model.save_pretrained(tmp_path / "gnm")
+    assert GNMPolicy.from_pretrained(tmp_path / "gnm").config.fusion == fusion
 
 
 def test_the_goal_reading_bench_trains_on_fewer_trajectories_of_another_run_never_on_val(
@@ -203,13 +224,13 @@ def test_the_goal_reading_bench_trains_on_fewer_trajectories_of_another_run_neve
     held_out = frozenset(episodes[:1])
     kept = load_planning_set(decoded, "train", (32, 32), exclude_episodes=held_out)
     assert {s.episode for s in kept.segments} == set(episodes) - held_out
-    argv = ["--run-dir", str(run_dir), "--train-run", str(run_dir), "--preset", "micro", "--steps", "2"]
+    argv = ["--train-run", str(run_dir), "--preset", "micro", "--steps", "2"]
     argv += ["--variants", "plain", "--train-trajectories", "1,all", "--out", str(tmp_path / "r.jsonl")]
-    fewer, every = _bench("bench_goal_reading").main(argv)
+    fewer, every = _bench("bench_goal_reading", run_dir).main(argv)
     assert (fewer["training_trajectories"], every["training_trajectories"]) == (1, len(episodes))
     assert fewer["segments"] < every["segments"] == len(training)
     with pytest.raises(SystemExit):
-        _bench("bench_goal_reading").main([*argv[:-4], "--train-trajectories", str(len(episodes) + 1)])
+        _bench("bench_goal_reading", run_dir).main([*argv[:-4], "--train-trajectories", str(len(episodes) + 1)])
 
 
 def test_training_segments_with_goals_further_ahead_and_mirrored(run_dir):
@@ -292,6 +313,16 @@ def test_the_live_bench_starts_on_the_default_run_and_passes_a_mix_checkpoint_it
     assert live.spacing == 0.25 and live.no_record
 
 
+def test_the_budget_bench_trains_every_method_from_scratch_and_chooses_what_the_pipeline_chooses_on_val(run_dir):
+    assert _bench("bench_budget", run_dir).main(["--preset", "micro", "--minutes", "0.003", "--queries", "2"]) == 0
+    document = json.loads((run_dir / "budget.json").read_text())
+    assert set(document["methods"]) == {"swam", "gnm", "nomad", "nwm_nomad_x16"}
+    points = {method: points for method, (points,) in document["methods"].items()}
+    assert all(np.isfinite(p["val_ate"]) and np.isfinite(p["test_ate"]) and p["steps"] > 0 for p in points.values())
+    assert points["swam"]["action_source"] in ("diffusion", "vgar")
+    assert points["nwm_nomad_x16"]["candidate_temperature"] in (0.25, 0.5, 1.0)
+
+
 def test_the_stamp_bench_hashes_a_real_file_and_prints_its_rate(capsys):
     _bench("bench_stamp").main(["--gb", "0.01"])
     printed = capsys.readouterr().out
@@ -299,18 +330,22 @@ def test_the_stamp_bench_hashes_a_real_file_and_prints_its_rate(capsys):
 
 
 def test_the_swam_routes_bench_trains_on_a_subset_of_the_routes_and_scores_val(run_dir, tmp_path):
-    argv = ["--world-dir", str(run_dir.parent / "synthetic"), "--per-style", "1", "--run-dir", str(run_dir)]
-    argv += ["--preset", "micro", "--steps", "2", "--queries", "2", "--work", str(tmp_path / "work")]
-    rows = _bench("bench_swam_routes").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+    argv = [
+        arg for style in ("outdoor", "indoor") for arg in ("--world-dir", str(run_dir.parent / f"synthetic_{style}"))
+    ]
+    argv += ["--per-style", "1", "--preset", "micro", "--steps", "2", "--queries", "2"]
+    argv += ["--work", str(tmp_path / "work")]
+    rows = _bench("bench_swam_routes", run_dir).main([*argv, "--out", str(tmp_path / "rows.jsonl")])
     (row,) = rows
-    assert row["training_trajectories"] == 1 and row["steps"] == 2 and row["queries"] >= 2
+    assert row["training_trajectories"] == 2 and row["steps"] == 2 and row["queries"] >= 2  # one a style
     for key in ("val_ate_diffusion", "val_ate_vgar", "val_ate_diffusion_goal_replaced", "val_ate_vgar_goal_replaced"):
         assert np.isfinite(row[key]) and row[key] > 0, key
     assert json.loads((tmp_path / "rows.jsonl").read_text()) == row
-    trained = tmp_path / "work" / "per_style_1" / "worlds" / "synthetic" / "data_splits/synthetic/train"
-    assert len((trained / "traj_names.txt").read_text().split()) == 1
+    for style in ("outdoor", "indoor"):
+        trained = tmp_path / "work" / "per_style_1" / "worlds" / f"synthetic_{style}" / "data_splits/synthetic/train"
+        assert len((trained / "traj_names.txt").read_text().split()) == 1
     with pytest.raises(SystemExit, match="exists"):  # nothing of an earlier run is replaced
-        _bench("bench_swam_routes").main([*argv, "--out", str(tmp_path / "rows.jsonl")])
+        _bench("bench_swam_routes", run_dir).main([*argv, "--out", str(tmp_path / "rows.jsonl")])
 
 
 def test_goals_replaced_gives_each_query_the_next_ones_goal():

@@ -20,6 +20,23 @@ from swam_pipeline.sampling import query_seed
 
 SMALL = small_world(test_trajectories=2, queries=3)
 NWM_METHODS = {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16", "nwm_cem"}
+
+
+def nwm_rows(run) -> set[str]:
+    """The world-model planners' rows of a run, with the previous rule's beside them where its candidate temperature
+    (chosen on val) is not the previous rule's."""
+    from swam_pipeline.baselines.nwm import PREVIOUS_CANDIDATE_TEMPERATURE, PREVIOUS_RULE_METHOD
+
+    report = json.loads((run / "baselines" / "nomad" / "train_report.json").read_text())
+    changed = report["candidate_temperature"] != PREVIOUS_CANDIDATE_TEMPERATURE
+    return NWM_METHODS | ({PREVIOUS_RULE_METHOD} if changed else set())
+
+
+def plans_of(run) -> int:
+    """PLANS, and the previous rule's row of one sampling seed on 3 queries where the run has it."""
+    return PLANS + 3 * len(nwm_rows(run) - NWM_METHODS)
+
+
 METHOD_KEYS = {
     "ate",
     "rpe",
@@ -60,7 +77,7 @@ def scored(tmp_path_factory):
 
 def test_scores_json_keeps_its_contract(scored):
     document = json.loads((scored / "scores.json").read_text())
-    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS, *ORACLES}
+    assert set(document["methods"]) == {"swam", "mean_path", "gnm", "nomad", *nwm_rows(scored), *ORACLES}
     for name, method in document["methods"].items():
         assert METHOD_KEYS <= set(method), name
         assert method["queries"] == 3 and method["lpips"] is None  # no AlexNet weights here: null, never 0
@@ -86,7 +103,7 @@ def test_scores_json_keeps_its_contract(scored):
     assert paired_interval(ate_table(expand_per_query(compact), "swam"), ate_table(expand_per_query(compact), "gnm"))[
         "difference"
     ] == pytest.approx(interval["difference"], abs=1e-3)
-    assert len(rows) == PLANS + len(ORACLES) * 3
+    assert len(rows) == plans_of(scored) + len(ORACLES) * 3
     for row in rows:
         assert {"id", "method", "run", "seed", "pred_xy", "gt_xy", "ate", "rpe", "final_distance", "time_s"} <= set(
             row
@@ -118,7 +135,7 @@ def test_scores_json_keeps_its_contract(scored):
     assert methods["nwm_cem"]["time_breakdown"]["rollouts"] == pytest.approx(32 * per_rollout)
     # beside the sequential time charged, each world-model planner's time with its rollouts batched
     batched = document["run"]["world_model_batched_seconds"]
-    assert set(batched) == {"nwm_nomad_x2", "nwm_nomad_x4", "nwm_nomad_x8", "nwm_nomad_x16", "nwm_cem"}
+    assert set(batched) == nwm_rows(scored)
     assert all(0 < seconds for seconds in batched.values())
     assert f"nwm_nomad_x16 {batched['nwm_nomad_x16']:.3f} s" in (scored / "report.md").read_text()
     # Frames 1-7 are scored; the goal slot apart. The world model's frames for the chosen path have their rows; the
@@ -219,7 +236,7 @@ def test_report_and_mcap_files(scored, mcapcheck):
         assert (scored / "report" / name).stat().st_size > 1000
         assert f"report/{name}" in report
     counts = ChannelReader(scored / "06_scores.mcap").topics()
-    assert counts["/scores/query"] == PLANS + len(ORACLES) * 3
+    assert counts["/scores/query"] == plans_of(scored) + len(ORACLES) * 3
     assert "SWAM against the best baseline, oracle" not in report  # the oracles are no baselines
     for name in ("05_baselines.mcap", "06_scores.mcap"):
         mcapcheck(scored / name)
@@ -359,7 +376,7 @@ def test_zero_shot_row_scores_the_trained_models_on_an_unseen_style(scored, tmp_
     assert not (unseen / "baselines").exists()  # nothing was trained on the unseen style
     zero_shot = json.loads((run / "scores.json").read_text())["zero_shot"]
     assert (
-        set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS, *ORACLES}
+        set(zero_shot["methods"]) == {"swam", "mean_path", "gnm", "nomad", *nwm_rows(run), *ORACLES}
         and zero_shot["queries"] == 3
     )
     assert zero_shot["methods"]["oracle_goal_pose"]["headroom_share"] == 1
@@ -461,7 +478,7 @@ def test_val_scores_every_method_on_the_val_queries_without_reading_test(scored,
     assert val_scores["run"]["query_split"] == "val" and val_scores["run"]["queries"] == len(val_queries)
     assert main(["score", "--run-dir", str(run), "--no-frames"]) == 0
     document = json.loads((run / "scores.json").read_text())
-    assert set(document["val"]["methods"]) == {"swam", "mean_path", "gnm", "nomad", *NWM_METHODS, *ORACLES}
+    assert set(document["val"]["methods"]) == {"swam", "mean_path", "gnm", "nomad", *nwm_rows(run), *ORACLES}
     assert document["val"]["methods"]["gnm"]["ate"] == val_scores["methods"]["gnm"]["ate"]
     section = (run / "report.md").read_text().split("## Val: in distribution, where choices are made")[1]
     gnm_row = next(line for line in section.splitlines() if line.startswith("| gnm |"))
@@ -725,6 +742,41 @@ def test_condition_encoder_ablations(scored, tmp_path):
     assert regressor["training_runs"] == ["0", "1"] and regressor["spread"] == "training runs"
     assert regressor["ate_runs"][0] == pytest.approx(alone_ate)
     assert regressor["ate_std"] == pytest.approx(abs(regressor["ate_runs"][1] - alone_ate) / 2**0.5)
+
+
+def test_a_changed_rule_keeps_the_previous_rules_row_beside_the_new_one(scored, tmp_path):
+    from swam_pipeline.baselines.nwm import PREVIOUS_RULE_METHOD
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "01_decoded.mcap").symlink_to(scored / "01_decoded.mcap")
+    argv = ["baselines", "--run-dir", str(run), "--models-from", str(scored), "--methods", "nomad,nwm_nomad"]
+    argv += ["--preset", "micro", "--seeds", "2", "--sequential-timing", "0", "--threads", "1", "--force"]
+
+    def plans(temperature: str) -> dict:
+        assert main([*argv, "--candidate-temperature", temperature]) == 0
+        return {
+            (p.method, p.id, p.seed): [(w.x, w.y) for w in p.waypoints_units]
+            for p in (r.message for r in ChannelReader(run / "05_baselines.mcap").messages(["/plan"]))
+        }
+
+    earlier = plans("1")  # the previous rule's temperature: no row beside
+    assert not any(method == PREVIOUS_RULE_METHOD for method, _, _ in earlier)
+    changed = plans("0.5")
+    previous = {(i, seed): xy for (method, i, seed), xy in changed.items() if method == PREVIOUS_RULE_METHOD}
+    assert {seed for _, seed in previous} == {0} and len(previous) == 3  # one sampling seed, every query
+    # the row is the previous rule's plans themselves: x16 at temperature 1.0, query for query
+    assert previous == {
+        (i, 0): xy for (method, i, seed), xy in earlier.items() if method == "nwm_nomad_x16" and seed == 0
+    }
+    assert all(changed["nwm_nomad_x16", i, 0] != xy for (i, _), xy in previous.items())
+    assert main(["score", "--run-dir", str(run), "--no-frames", "--no-diagnostics"]) == 0
+    document = json.loads((run / "scores.json").read_text())
+    assert document["methods"][PREVIOUS_RULE_METHOD]["seeds"] == [0]
+    table = (run / "report.md").read_text().split("## Planning")[1].split("\n\n")[1].splitlines()
+    rows = [line.split(" | ")[0].lstrip("| ") for line in table[2:]]
+    assert rows[rows.index("nwm_nomad_x16") + 1].startswith(f"{PREVIOUS_RULE_METHOD} (previous rule: candidates at")
+    assert "keep the previous rule's row beside the new one's" in (run / "report.md").read_text()
 
 
 def test_every_choice_made_on_val_is_listed_with_the_val_figures_it_chose_by(scored):

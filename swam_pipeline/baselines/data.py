@@ -9,6 +9,7 @@ import numpy as np
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON, deltas_to_waypoints, rescaled_waypoints, unnormalize_deltas
 from swam_pipeline.datasets.splits import check_readable, selects
+from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.latents import segment_actions
@@ -66,12 +67,14 @@ def load_planning_set(
     max_episodes: int | None = None,
     goal_steps: tuple[int, ...] = (),
     exclude_episodes: frozenset[str] = frozenset(),
+    depth: ChannelReader | None = None,
 ) -> PlanningSet:
     """Every segment of `split` ("train": training segments; "val", "test": queries) with its start and goal frames
     resized to `size`. `goal_steps`: besides each segment, one from its start to a goal that many frames ahead, its
     path at the segment's 8 steps (rescaled_waypoints: the same ground at another speed), so that the goal, not the
     start, tells how far the robot goes; their ids end in @<steps>. `exclude_episodes`: episodes left out (before
-    `max_episodes` spreads its pick), e.g. another run's held-out trajectories."""
+    `max_episodes` spreads its pick), e.g. another run's held-out trajectories. `depth`: a depth file of the run
+    (02_depth.mcap, estimated from RGB): each frame gets a 4th channel, its normalised inverse depth as 0-255."""
     check_readable(split)
     by_episode: dict[str, list] = {}
     for record in decoded.messages([channels.SEGMENT.topic]):
@@ -92,9 +95,9 @@ def load_planning_set(
         [],
     )
     offset = 0
-    for episode_frames in read_episode_frames(decoded, None, episodes):
+    for episode_frames in read_episode_frames(decoded, depth, episodes):
         episode = episode_frames.episode
-        frames.append(fit_to_size(episode_frames.rgb, size))
+        frames.append(fit_to_size(_with_depth(episode_frames), size))
         spacing_m = episode.metric_waypoint_spacing
 
         def add(segment, name: str, rows: list[int], path: np.ndarray) -> None:
@@ -125,7 +128,7 @@ def load_planning_set(
                 path = rescaled_waypoints(episode_frames.position[rows], episode_frames.yaw[rows], spacing_m, HORIZON)
                 add(segment, f"{segment.id}@{steps}", rows, path)
         offset += len(episode_frames.rgb)
-    empty = np.zeros((0, *size, 3), np.uint8)
+    empty = np.zeros((0, *size, 3 if depth is None else 4), np.uint8)
     return PlanningSet(
         ids,
         np.array(start_ns, np.int64),
@@ -137,6 +140,14 @@ def load_planning_set(
         segments,
         stamps,
     )
+
+
+def _with_depth(episode_frames) -> np.ndarray:
+    """[T, H, W, 3] RGB, or [T, H, W, 4] with the normalised inverse depth [-1, 1] as a 0-255 channel."""
+    if episode_frames.depth is None:
+        return episode_frames.rgb
+    unit = (normalize_inverse_depth(inverse_depth(episode_frames.depth)) + 1.0) * 127.5
+    return np.concatenate([episode_frames.rgb, np.round(unit).astype(np.uint8)[..., None]], axis=-1)
 
 
 def mirrored(data: PlanningSet) -> PlanningSet:

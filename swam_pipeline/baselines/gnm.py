@@ -2,7 +2,12 @@
 
 A siamese CNN: the start and goal frames go through one encoder that keeps a coarse spatial map,
 and a head compares the two maps (both, their difference, their product) and regresses the
-waypoints in waypoint units. It is the model of bench/bench_learnability.py.
+waypoints in waypoint units. It is the model of bench/bench_learnability.py. With fusion="early" the
+two frames enter the encoder stacked as one image of twice the channels, as GNM's goal encoder takes
+them, so they are compared from the first convolution on, at full resolution; with
+fusion="correlation" the siamese maps are compared as well by a cost volume (each start feature's
+dot product with the goal's at every displacement up to CORRELATION_RADIUS cells, as FlowNet's
+correlation layer), which tells the head where each part of the start view went.
 """
 
 from __future__ import annotations
@@ -21,6 +26,26 @@ from swam_pipeline.budget import preset_steps
 from swam_pipeline.datasets.actions import GOAL_STEPS
 
 
+FUSIONS = ("late", "early", "correlation")
+CORRELATION_RADIUS = 3
+_DISPLACEMENTS = (2 * CORRELATION_RADIUS + 1) ** 2
+
+
+def correlation(start: torch.Tensor, goal: torch.Tensor, radius: int = CORRELATION_RADIUS) -> torch.Tensor:
+    """[B, C, H, W] maps -> [B, (2r + 1)^2, H, W]: the mean over channels of start(x) * goal(x + d) for every
+    displacement d in [-r, r]^2 (zero beyond the map's edge)."""
+    height, width = start.shape[-2:]
+    padded = nn.functional.pad(goal, (radius, radius, radius, radius))
+    return torch.stack(
+        [
+            (start * padded[..., dy : dy + height, dx : dx + width]).mean(dim=1)
+            for dy in range(2 * radius + 1)
+            for dx in range(2 * radius + 1)
+        ],
+        dim=1,
+    )
+
+
 def _block(cin: int, cout: int, kernel: int, stride: int) -> nn.Sequential:
     return nn.Sequential(
         nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
@@ -37,7 +62,9 @@ class GNMPolicy(ModelMixin, ConfigMixin):
         convolution blocks (all but the last halve the resolution). head_width (`int`, defaults to 96): channels of the
         comparison head. hidden (`int`, defaults to 256): width of the head's last hidden layer (NoMaD's context
         vector). horizon (`int`, defaults to 8): waypoints per plan. image_size (`tuple[int, int]`): (height, width)
-        the frames are fitted to.
+        the frames are fitted to. fusion (`str`, defaults to "late"): "late" encodes each frame alone and compares
+        the maps; "early" encodes the two frames stacked channel-wise; "correlation" compares the late maps by a cost
+        volume too.
     """
 
     @register_to_config
@@ -49,15 +76,18 @@ class GNMPolicy(ModelMixin, ConfigMixin):
         hidden: int = 256,
         horizon: int = 8,
         image_size: tuple[int, int] = (64, 64),
+        fusion: str = "late",
     ):
         super().__init__()
-        layers, cin = [], in_channels
+        if fusion not in FUSIONS:
+            raise ValueError(f"fusion {fusion!r}: expected one of {', '.join(FUSIONS)}")
+        layers, cin = [], in_channels * (2 if fusion == "early" else 1)
         for i, width in enumerate(widths):
             layers.append(_block(cin, width, 5 if i == 0 else 3, 2 if i < len(widths) - 1 else 1))
             cin = width
         self.encoder = nn.Sequential(*layers)
         self.head = nn.Sequential(
-            _block(4 * cin, head_width, 1, 1),
+            _block({"early": cin, "late": 4 * cin}.get(fusion, 4 * cin + _DISPLACEMENTS), head_width, 1, 1),
             _block(head_width, head_width, 3, 2),
             nn.AdaptiveAvgPool2d(4),
             nn.Flatten(),
@@ -69,9 +99,12 @@ class GNMPolicy(ModelMixin, ConfigMixin):
     def forward(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """Images [B, 3, H, W] in [-1, 1] -> waypoints [B, horizon, 2] in waypoint units."""
         batch = start.shape[0]
+        if self.config.fusion == "early":
+            return self.head(self.encoder(torch.cat([start, goal], dim=1))).view(batch, self.config.horizon, 2)
         features = self.encoder(torch.cat([start, goal]))
         s, g = features[:batch], features[batch:]
-        return self.head(torch.cat([s, g, g - s, s * g], dim=1)).view(batch, self.config.horizon, 2)
+        compared = [s, g, g - s, s * g] + ([correlation(s, g)] if self.config.fusion == "correlation" else [])
+        return self.head(torch.cat(compared, dim=1)).view(batch, self.config.horizon, 2)
 
     @staticmethod
     def to_input(rgb: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:

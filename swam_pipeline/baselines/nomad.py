@@ -69,7 +69,7 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
     over the waypoint deltas is FiLM-conditioned on the context and the timestep.
 
     Parameters:
-        in_channels, widths, head_width, horizon, image_size: the GNM trunk's (`GNMPolicy`).
+        in_channels, widths, head_width, horizon, image_size, fusion: the GNM trunk's (`GNMPolicy`).
         context_dim (`int`, defaults to 256): width of the context vector (the trunk's last hidden layer).
         hidden (`int`, defaults to 128): channels of the denoiser's residual blocks.
         num_blocks (`int`, defaults to 4): FiLM residual blocks.
@@ -94,9 +94,10 @@ class NoMaDPolicy(ModelMixin, ConfigMixin):
         action_std: tuple[float, ...] = (1.0, 1.0),
         temperature: float = 1.0,
         prediction_type: str = "v_prediction",
+        fusion: str = "late",
     ):
         super().__init__()
-        self.observation = GNMPolicy(in_channels, widths, head_width, context_dim, horizon, image_size)
+        self.observation = GNMPolicy(in_channels, widths, head_width, context_dim, horizon, image_size, fusion)
         self.observation.head[-1] = nn.Identity()  # the GNM trunk's last hidden layer is the context
         self.time_proj = Timesteps(64, flip_sin_to_cos=True, downscale_freq_shift=0)
         self.time_embedding = TimestepEmbedding(64, 64)

@@ -43,6 +43,19 @@ CANDIDATE_TEMPERATURES = (0.25, 0.5, 1.0)
 CANDIDATE_CHOICE_QUERIES = 30
 METHOD_PREFIX = "nwm_nomad_x"
 CEM_METHOD = "nwm_cem"
+# A choice rule that changed keeps the previous rule's row beside the new one, so the tables show what the change
+# moved: until 2026-12-23 the candidates were sampled at temperature 1.0, not chosen on val. Planned with one sampling
+# seed (it is a record, not a method) whenever the temperature used is another.
+PREVIOUS_CANDIDATE_TEMPERATURE = 1.0
+PREVIOUS_RULE_METHOD = f"{METHOD_PREFIX}16_previous_rule"
+# Previous-rule row -> (the row it stands beside, the rule it was planned by).
+PREVIOUS_RULES = {
+    PREVIOUS_RULE_METHOD: (
+        f"{METHOD_PREFIX}16",
+        f"candidates at temperature {PREVIOUS_CANDIDATE_TEMPERATURE:.1f}, the rule before it was chosen on val "
+        "(2026-12-23); one sampling seed",
+    )
+}
 
 
 @dataclass(frozen=True)

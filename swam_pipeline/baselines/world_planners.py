@@ -17,6 +17,8 @@ from swam_pipeline.baselines.nwm import (
     CEM_METHOD,
     CEM_SETTINGS,
     METHOD_PREFIX,
+    PREVIOUS_CANDIDATE_TEMPERATURE,
+    PREVIOUS_RULE_METHOD,
     CEMPlanner,
     NWMPlanner,
     ssim_distance,
@@ -156,6 +158,27 @@ def world_model_planners(
         planners |= {
             f"{METHOD_PREFIX}{n}": (seeds, lambda row, seed, n=n: plan_nwm(row, seed, n)) for n in CANDIDATE_COUNTS
         }
+        if nwm.temperature != PREVIOUS_CANDIDATE_TEMPERATURE:
+            previous = NWMPlanner(nomad, world, distance, counts=(16,), temperature=PREVIOUS_CANDIDATE_TEMPERATURE)
+
+            def plan_previous_rule(row, seed):
+                result = previous.plan(
+                    *queries.images(row),
+                    world_frame(queries.start_rows[row]),
+                    world_frame(queries.goal_rows[row]),
+                    query_seed(seed, queries.ids[row]),
+                )
+                breakdown = dict(result.time_breakdown[16])
+                charge(PREVIOUS_RULE_METHOD, breakdown)
+                if per_rollout is not None:
+                    breakdown["rollouts"] = 16 * per_rollout
+                return result.waypoints[16], breakdown
+
+            planners[PREVIOUS_RULE_METHOD] = ([0], plan_previous_rule)
+            note["nwm_nomad_previous_rule"] = (
+                f"{PREVIOUS_RULE_METHOD}: x16 with candidates at temperature {PREVIOUS_CANDIDATE_TEMPERATURE:.1f}, "
+                "the rule before the candidate temperature was chosen on val; one sampling seed"
+            )
     if cem is not None:
 
         def plan_cem(row, seed):

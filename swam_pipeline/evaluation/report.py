@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import numpy as np
+from swam_pipeline.baselines.nwm import PREVIOUS_RULES
 from swam_pipeline.baselines.oracle import HEADROOM_ORACLE, ORACLES
 from swam_pipeline.comparison import interval_text
 from swam_pipeline.evaluation.scores import ABLATION_ROWS, EXTRA_ABLATIONS, PAPER_TABLE2, SWAM_VARIANTS, first_run_ate
@@ -27,7 +28,20 @@ def _share_cell(m: dict) -> str:
 
 
 def _name_cell(name: str) -> str:
+    if name in PREVIOUS_RULES:
+        return f"{name} (previous rule: {PREVIOUS_RULES[name][1]})"
     return f"{name} (oracle)" if name in ORACLES else name
+
+
+def _by_ate(methods: dict) -> list[tuple[str, dict]]:
+    """The rows by ATE, each previous-rule row right after the row of the rule that replaced it."""
+
+    def key(item):
+        name, m = item
+        beside = PREVIOUS_RULES.get(name, (None,))[0]
+        return (methods[beside]["ate"], 1) if beside in methods else (m["ate"], 0)
+
+    return sorted(methods.items(), key=key)
 
 
 def _batched_text(batched: dict | None) -> str:
@@ -120,7 +134,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         "| training | SWAM is | paper ATE / RPE (RECON) | paper time (s, GPU) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
+    for name, m in _by_ate(methods):
         paper = PAPER_TABLE2.get(name)
         paper_cells = f"{paper['ate']:.2f} / {paper['rpe']:.2f} | {paper['time_s']:.2f}" if paper else "— | —"
         lines.append(
@@ -200,7 +214,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += zero_shot_lines(document.get("zero_shot"), methods)
     lines += horizon_lines(document.get("horizons"))
     lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
-    lines += choices_lines(run.get("choices"))
+    lines += choices_lines(run.get("choices"), methods)
     lines += ["", "## Targets", ""] + targets_lines(methods)
     lines += ["", "## What was run", ""]
     for key, value in run.items():
@@ -216,15 +230,23 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def choices_lines(choices: list[dict] | None) -> list[str]:
+def choices_lines(choices: list[dict] | None, methods: dict | None = None) -> list[str]:
     if not choices:
         return []
+    kept = [name for name in PREVIOUS_RULES if name in (methods or {})]
     lines = [
         "",
         "## Choices made on val",
         "",
         "Every setting below was chosen by a rule that reads the val queries only, before test was scored; the "
-        "figures are the val ones it chose by (`run.choices`).",
+        "figures are the val ones it chose by (`run.choices`)."
+        + (
+            " Where a rule changed, the tables keep the previous rule's row beside the new one's: "
+            + "; ".join(f"{name} beside {PREVIOUS_RULES[name][0]} ({PREVIOUS_RULES[name][1]})" for name in kept)
+            + "."
+            if kept
+            else ""
+        ),
         "",
         "| what | training run | rule | chosen | val |",
         "|---|---|---|---|---|",
@@ -341,7 +363,7 @@ def _beside_test_lines(
         several = len((m or {}).get("training_runs", [])) > 1 and (m or {}).get("ate_std") is not None
         return _fmt(ate) + (f" ± {m['ate_std']:.2f}" if several else "")
 
-    for name, m in sorted(other.items(), key=lambda item: item[1]["ate"]):
+    for name, m in _by_ate(other):
         gap = "—" if name == "mean_path" or floor is None else f"{m['ate'] - floor:+.2f}"
         if m.get("vs_mean_path_interval"):
             gap += " [{:+.2f}, {:+.2f}]".format(*m["vs_mean_path_interval"]["interval"])
@@ -356,7 +378,10 @@ def _beside_test_lines(
         intervals = {
             name: m["vs_mean_path_interval"]
             for name, m in other.items()
-            if name != "mean_path" and name not in ORACLES and m.get("vs_mean_path_interval")
+            if name != "mean_path"
+            and name not in ORACLES
+            and name not in PREVIOUS_RULES
+            and m.get("vs_mean_path_interval")
         }
         below = sorted(name for name, v in intervals.items() if v["interval"][1] < 0)
         above = sorted(name for name, v in intervals.items() if v["interval"][0] > 0)
@@ -519,7 +544,11 @@ def targets_lines(methods: dict) -> list[str]:
     if swam is None:
         return ["- SWAM was not scored."]
     lines = []
-    others = {name: m for name, m in methods.items() if name not in SWAM_VARIANTS and name not in ORACLES}
+    others = {
+        name: m
+        for name, m in methods.items()
+        if name not in SWAM_VARIANTS and name not in ORACLES and name not in PREVIOUS_RULES
+    }
     if others:
         best_name, best = min(others.items(), key=lambda item: item[1]["ate"])
         lines.append(
