@@ -85,9 +85,11 @@ def _probe_targets(waypoints: np.ndarray) -> np.ndarray:
 
 def ridge_r2(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> list[float]:
     """R² on (test_x, test_y) of a ridge regression fitted on (train_x, train_y), per target column."""
-    # features constant on the training segments (dead units) carry nothing: scaled to zero, not blown up
+    # features (nearly) constant on the training segments (dead ReLU units, alive on a few rows) carry nothing the fit
+    # can use: scaled to zero, not blown up on the held-out rows where they wake
     mean_x, spread = train_x.mean(0), train_x.std(0)
-    scale_x = np.where(spread > 1e-6, spread, np.inf)
+    typical = np.median(spread[spread > 0]) if (spread > 0).any() else 1.0
+    scale_x = np.where(spread > 1e-2 * typical, spread, np.inf)
     a, b = (train_x - mean_x) / scale_x, (test_x - mean_x) / scale_x
     a, b = np.hstack([a, np.ones((len(a), 1))]), np.hstack([b, np.ones((len(b), 1))])
     weights = np.linalg.solve(a.T @ a + alpha * np.eye(a.shape[1]), a.T @ train_y)

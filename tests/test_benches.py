@@ -265,6 +265,9 @@ def test_the_goal_reading_probe_finds_a_linear_target_and_nothing_in_noise():
     rng = np.random.default_rng(0)
     features, held_out = rng.normal(size=(500, 20)), rng.normal(size=(200, 20))
     features[:, 3] = 0.0  # a dead unit, live on the held-out rows
+    features[:, 4] = 0.0
+    features[:3, 4] = 1e-3  # a unit nearly dead on the training rows, fully alive on the held-out ones
+    held_out[:, 4] *= 10.0
     targets = np.stack([2 * features[:, 0] + 0.1 * rng.normal(size=500), rng.normal(size=500)], 1)
     held_out_targets = np.stack([2 * held_out[:, 0], rng.normal(size=200)], 1)
     linear, noise = ridge_r2(features, targets, held_out, held_out_targets)
