@@ -152,17 +152,21 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     presets, model_class, train_function = METHODS[args.method]
     kwargs, config = presets[args.preset]
-    kwargs = {**kwargs, **({"in_channels": 4} if args.depth else {}), **key_value_overrides(args.model)}
-    config = dataclasses.replace(config, **key_value_overrides(args.set))
+    model_overrides, train_overrides = key_value_overrides(args.model), key_value_overrides(args.set)
+    kwargs = {**kwargs, **({"in_channels": 4} if args.depth else {}), **model_overrides}
+    config = dataclasses.replace(config, **train_overrides)
     if args.steps is not None:
         config = dataclasses.replace(config, steps=args.steps, budget_s=0.0)
     elif args.minutes is not None:
         config = dataclasses.replace(config, budget_s=60.0 * args.minutes)
     config = dataclasses.replace(config, seed=args.seed)
     size = tuple(kwargs.get("image_size", model_class().config.image_size))
-    depth_of = lambda run: ChannelReader(run / "02_depth.mcap") if args.depth else None  # noqa: E731
-    val = load_planning_set(ChannelReader(args.run_dir / "01_decoded.mcap"), "val", size, depth=depth_of(args.run_dir))
     training_run = args.train_run or args.run_dir
+
+    def depth_of(run: pathlib.Path) -> ChannelReader | None:
+        return ChannelReader(run / "02_depth.mcap") if args.depth else None
+
+    val = load_planning_set(ChannelReader(args.run_dir / "01_decoded.mcap"), "val", size, depth=depth_of(args.run_dir))
     decoded = ChannelReader(training_run / "01_decoded.mcap")
     # another rendering of the world repeats the val trajectories under their names: never trained on
     held_out = frozenset(segment.episode for segment in val.segments)
@@ -202,12 +206,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 "variant": variant,
                 "goal_steps": list(goal_steps) if variant.startswith("rescaled") else [8],
                 "seed": config.seed,
-                "model": key_value_overrides(args.model),
-                "set": key_value_overrides(args.set),
+                "model": model_overrides,
+                "set": train_overrides,
                 "depth": args.depth,
                 "segments": len(data),
                 "training_trajectories": count,
-                "training_run": str(args.train_run or args.run_dir),
+                "training_run": str(training_run),
                 "steps": result["steps"],
                 "kept_step": result["kept_step"],
                 "seconds": round(time.perf_counter() - began, 1),

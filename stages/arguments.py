@@ -4,6 +4,7 @@ devices, splits, horizons, the sampler's settings, budgets."""
 from __future__ import annotations
 
 import argparse
+import ast
 import math
 import pathlib
 
@@ -230,8 +231,6 @@ goal_steps_argument.__name__ = "frames ahead"
 
 def key_value_overrides(pairs: list[str] | None) -> dict:
     """A config's overrides from `key=value` words (--set, --model): each value a Python literal, else the text."""
-    import ast
-
     values = {}
     for pair in pairs or []:
         key, _, text = pair.partition("=")

@@ -163,7 +163,6 @@ def micro_mix_run(tmp: pathlib.Path, through: str, styles=("outdoor", "indoor"),
     one run, as `make pipeline` decodes the mix, and the micro stages after decode through `through`."""
     import dataclasses
 
-    from stages.cli import main
     from swam_pipeline.world.layout import write_world
     from swam_pipeline.world.style import load_style
 
@@ -176,15 +175,9 @@ def micro_mix_run(tmp: pathlib.Path, through: str, styles=("outdoor", "indoor"),
         )
         sources += ["--data-dir", str(write_world(tmp / f"synthetic_{style}", world, workers=1))]
     run = tmp / "run"
-    assert main(["decode", "--data", "synthetic", *sources, "--queries", "3", "--run-dir", str(run)]) == 0
-    if through == "decode":
-        return run
-    for name, argv in list(MICRO_STAGES.items())[1:]:
-        command = argv(run, None) + (extra or {}).get(name, [])
-        assert main(command) == 0, command
-        if name == through:
-            return run
-    raise ValueError(f"no stage {through!r}")
+    return _micro_stages(
+        run, ["decode", "--data", "synthetic", *sources, "--queries", "3", "--run-dir", str(run)], through, extra
+    )
 
 
 def small_world(test_trajectories: int = 1, queries: int = 2, height: int = 32):
@@ -225,13 +218,19 @@ def random_latent_segments(lengths=(9,) * 6):
 
 def micro_run(tmp: pathlib.Path, world, through: str, extra: dict | None = None) -> pathlib.Path:
     """A small synthetic world and the micro pipeline's stages through `through`; returns the run folder."""
-    from stages.cli import main
     from swam_pipeline.world.layout import write_world
 
     root = write_world(tmp / "synthetic", world, workers=1)
     run = tmp / "run"
+    return _micro_stages(run, MICRO_STAGES["decode"](run, root), through, extra)
+
+
+def _micro_stages(run: pathlib.Path, decode: list[str], through: str, extra: dict | None) -> pathlib.Path:
+    """`decode`, then the micro pipeline's stages on `run` through `through` (each with its `extra` arguments)."""
+    from stages.cli import main
+
     for name, argv in MICRO_STAGES.items():
-        command = argv(run, root) + (extra or {}).get(name, [])
+        command = (decode if name == "decode" else argv(run, None)) + (extra or {}).get(name, [])
         assert main(command) == 0, command
         if name == through:
             return run

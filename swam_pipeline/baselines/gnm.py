@@ -86,8 +86,10 @@ class GNMPolicy(ModelMixin, ConfigMixin):
             layers.append(_block(cin, width, 5 if i == 0 else 3, 2 if i < len(widths) - 1 else 1))
             cin = width
         self.encoder = nn.Sequential(*layers)
+        # early: the one map; late: [s, g, g - s, s * g]; correlation: those and the cost volume
+        compared = cin if fusion == "early" else 4 * cin + (_DISPLACEMENTS if fusion == "correlation" else 0)
         self.head = nn.Sequential(
-            _block({"early": cin, "late": 4 * cin}.get(fusion, 4 * cin + _DISPLACEMENTS), head_width, 1, 1),
+            _block(compared, head_width, 1, 1),
             _block(head_width, head_width, 3, 2),
             nn.AdaptiveAvgPool2d(4),
             nn.Flatten(),

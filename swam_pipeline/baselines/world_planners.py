@@ -87,16 +87,20 @@ def world_model_planners(
         note["nwm_nomad"] = f"candidates from nomad at temperature {nwm.temperature:g}{choice_note}"
     cache = {}
 
+    def nwm_plan(planner: NWMPlanner, row: int, seed: int):
+        """NWMPlanner.plan on query `row` with its own noise for `seed`."""
+        return planner.plan(
+            *queries.images(row),
+            world_frame(queries.start_rows[row]),
+            world_frame(queries.goal_rows[row]),
+            query_seed(seed, queries.ids[row]),
+        )
+
     def nwm_result(row, seed):
         """One set of 16 rollouts per query and seed serves x2..x16 (planned one method after another: kept for
         all)."""
         if (row, seed) not in cache:
-            cache[row, seed] = nwm.plan(
-                *queries.images(row),
-                world_frame(queries.start_rows[row]),
-                world_frame(queries.goal_rows[row]),
-                query_seed(seed, queries.ids[row]),
-            )
+            cache[row, seed] = nwm_plan(nwm, row, seed)
         return cache[row, seed]
 
     per_rollout = None
@@ -137,20 +141,19 @@ def world_model_planners(
 
     batched: dict[str, tuple[float, int]] = {}  # method -> (seconds, plans) with the rollouts batched
 
-    def charge(method: str, breakdown: dict) -> None:
-        """Keeps each plan's batched time beside the sequential one it is charged (note["batched_seconds"])."""
+    def charged(method: str, breakdown: dict, count: int) -> dict:
+        """A plan's time in parts as charged: its `count` rollouts at the sequential rate where one was timed. Keeps
+        its batched time beside it (note["batched_seconds"])."""
         seconds, plans = batched.get(method, (0.0, 0))
         batched[method] = seconds + sum(breakdown.values()), plans + 1
         note["batched_seconds"] = json.dumps({m: round(t / n, 4) for m, (t, n) in batched.items()})
+        return breakdown | ({"rollouts": count * per_rollout} if per_rollout is not None else {})
 
     if nwm is not None:
 
         def plan_nwm(row, seed, n):
             result = nwm_result(row, seed)
-            breakdown = dict(result.time_breakdown[n])
-            charge(f"{METHOD_PREFIX}{n}", breakdown)
-            if per_rollout is not None:
-                breakdown["rollouts"] = n * per_rollout
+            breakdown = charged(f"{METHOD_PREFIX}{n}", result.time_breakdown[n], n)
             if f"{METHOD_PREFIX}{n}" in ROLLOUT_METHODS:
                 rollouts[f"{METHOD_PREFIX}{n}", row, seed] = result.latents[n]
             return result.waypoints[n], breakdown
@@ -162,17 +165,8 @@ def world_model_planners(
             previous = NWMPlanner(nomad, world, distance, counts=(16,), temperature=PREVIOUS_CANDIDATE_TEMPERATURE)
 
             def plan_previous_rule(row, seed):
-                result = previous.plan(
-                    *queries.images(row),
-                    world_frame(queries.start_rows[row]),
-                    world_frame(queries.goal_rows[row]),
-                    query_seed(seed, queries.ids[row]),
-                )
-                breakdown = dict(result.time_breakdown[16])
-                charge(PREVIOUS_RULE_METHOD, breakdown)
-                if per_rollout is not None:
-                    breakdown["rollouts"] = 16 * per_rollout
-                return result.waypoints[16], breakdown
+                result = nwm_plan(previous, row, seed)
+                return result.waypoints[16], charged(PREVIOUS_RULE_METHOD, result.time_breakdown[16], 16)
 
             planners[PREVIOUS_RULE_METHOD] = ([0], plan_previous_rule)
             note["nwm_nomad_previous_rule"] = (
@@ -187,12 +181,8 @@ def world_model_planners(
                 world_frame(queries.goal_rows[row]),
                 query_seed(seed, queries.ids[row]),
             )
-            breakdown = dict(result.time_breakdown)
-            charge(CEM_METHOD, breakdown)
-            if per_rollout is not None:
-                breakdown["rollouts"] = result.rollouts * per_rollout
             rollouts[CEM_METHOD, row, seed] = result.latents
-            return result.waypoints, breakdown
+            return result.waypoints, charged(CEM_METHOD, result.time_breakdown, result.rollouts)
 
         planners[CEM_METHOD] = (list(range(cem_seeds)), plan_cem)
     log(f"world-model planners: {note['planner']}")
