@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Iterator
 
@@ -27,10 +28,15 @@ class EpisodeFrames:
     yaw: np.ndarray  # [T']
 
     def index_of(self, frame: int) -> int:
-        found = np.flatnonzero(self.indices == frame)
-        if not len(found):
-            raise KeyError(frame)
-        return int(found[0])
+        """The row of frame index `frame`; KeyError when that frame was skipped or is past the episode's end."""
+        return self._rows[frame]
+
+    @functools.cached_property
+    def _rows(self) -> dict[int, int]:
+        rows: dict[int, int] = {}
+        for row, index in enumerate(self.indices.tolist()):
+            rows.setdefault(index, row)
+        return rows
 
 
 def frame_index(episode, time_ns: int) -> int:

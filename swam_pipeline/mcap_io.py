@@ -265,14 +265,41 @@ class ChannelReader:
     def iter_episodes(
         self, topics: Iterable[str], episodes: Iterable | None = None
     ) -> Iterator[tuple[object, dict[str, list[Record]]]]:
-        """(episode, {topic: records}) for every episode (or those given), streaming one episode at a time."""
+        """(episode, {topic: records}) for every episode (or those given), streaming one episode at a time.
+
+        Episodes that follow one another closely in time are read in one pass: the MCAP reader parses every record
+        of each chunk a query touches, and one query per episode parsed a chunk of small frames once for each of the
+        many episodes it holds."""
         topic_list = list(topics)
-        for episode in self.episodes() if episodes is None else episodes:
-            grouped: dict[str, list[Record]] = {topic: [] for topic in topic_list}
-            start, end = from_timestamp(episode.start), from_timestamp(episode.end)
-            for record in self.messages(topic_list, start, end):
-                grouped[record.channel.topic].append(record)
-            yield episode, grouped
+        for run in _time_runs(self.episodes() if episodes is None else list(episodes)):
+            bounds = [(from_timestamp(e.start), from_timestamp(e.end)) for e in run]
+            position, grouped = 0, {topic: [] for topic in topic_list}
+            for record in self.messages(topic_list, bounds[0][0], bounds[-1][1]):
+                while record.log_time_ns > bounds[position][1]:
+                    yield run[position], grouped
+                    position, grouped = position + 1, {topic: [] for topic in topic_list}
+                if record.log_time_ns >= bounds[position][0]:
+                    grouped[record.channel.topic].append(record)
+            for episode in run[position:]:
+                yield episode, grouped
+                grouped = {topic: [] for topic in topic_list}
+
+
+def _time_runs(episodes: list) -> list[list]:
+    """`episodes` in their order, cut into runs each read in one query: within a run every episode starts after the
+    one before it ends, and the gap is at most the longer of the two (a run never spans much that was not asked
+    for)."""
+    runs: list[list] = []
+    for episode in episodes:
+        start, end = from_timestamp(episode.start), from_timestamp(episode.end)
+        if runs:
+            last = runs[-1][-1]
+            last_start, last_end = from_timestamp(last.start), from_timestamp(last.end)
+            if last_end < start and start - last_end <= max(last_end - last_start, end - start):
+                runs[-1].append(episode)
+                continue
+        runs.append([episode])
+    return runs
 
 
 def _message_counts(summary) -> dict[str, int]:

@@ -46,6 +46,32 @@ def test_round_trip_by_topic_time_and_episode(tmp_path):
         assert [float(depth_array(r.message)[1, 2]) for r in records["/camera/depth"]] == [0, 1, 2]
 
 
+def test_episodes_read_in_one_pass_equal_one_query_each(tmp_path):
+    path = tmp_path / "many.mcap"
+    starts = [1000, 1400, 1800, 5000, 5300, 20000, 20400]
+    with ChannelWriter(path, chunk_size=256) as writer:
+        for k, start in enumerate(starts):
+            writer.write(channels.EPISODE, _episode(f"e{k}", start, start + 200), start)
+            for i in range(3):
+                writer.write(channels.ROBOT_POSE, pose_in_frame(start + 100 * i, "world", k, i, 0), start + 100 * i)
+            # between episodes: belongs to none
+            writer.write(channels.ROBOT_POSE, pose_in_frame(start + 250, "world", -1, 0, 0), start + 250)
+    reader = ChannelReader(path)
+    episodes = reader.episodes()
+
+    def times(episode):
+        span = from_timestamp(episode.start), from_timestamp(episode.end)
+        return [r.log_time_ns for r in reader.messages([channels.ROBOT_POSE.topic], *span)]
+
+    for chosen in (episodes, episodes[::2], episodes[1:4], episodes[::-1], episodes[5:]):
+        streamed = [
+            (e.name, [r.log_time_ns for r in records[channels.ROBOT_POSE.topic]])
+            for e, records in reader.iter_episodes([channels.ROBOT_POSE.topic], chosen)
+        ]
+        assert streamed == [(e.name, times(e)) for e in chosen]
+        assert all(len(times) == 3 for _, times in streamed)
+
+
 def test_writer_refuses_a_wrong_message_type(tmp_path):
     with pytest.raises(TypeError, match="/robot/pose carries foxglove.PoseInFrame"):
         with ChannelWriter(tmp_path / "x.mcap") as writer:
