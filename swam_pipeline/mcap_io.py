@@ -271,34 +271,36 @@ class ChannelReader:
         of each chunk a query touches, and one query per episode parsed a chunk of small frames once for each of the
         many episodes it holds."""
         topic_list = list(topics)
-        for run in _time_runs(self.episodes() if episodes is None else list(episodes)):
-            bounds = [(from_timestamp(e.start), from_timestamp(e.end)) for e in run]
+        spans = [
+            (episode, from_timestamp(episode.start), from_timestamp(episode.end))
+            for episode in (self.episodes() if episodes is None else episodes)
+        ]
+        for run in _time_runs(spans):
             position, grouped = 0, {topic: [] for topic in topic_list}
-            for record in self.messages(topic_list, bounds[0][0], bounds[-1][1]):
-                while record.log_time_ns > bounds[position][1]:
-                    yield run[position], grouped
+            for record in self.messages(topic_list, run[0][1], run[-1][2]):
+                while record.log_time_ns > run[position][2]:
+                    yield run[position][0], grouped
                     position, grouped = position + 1, {topic: [] for topic in topic_list}
-                if record.log_time_ns >= bounds[position][0]:
+                if record.log_time_ns >= run[position][1]:
                     grouped[record.channel.topic].append(record)
-            for episode in run[position:]:
+            for episode, _, _ in run[position:]:
                 yield episode, grouped
                 grouped = {topic: [] for topic in topic_list}
 
 
-def _time_runs(episodes: list) -> list[list]:
-    """`episodes` in their order, cut into runs each read in one query: within a run every episode starts after the
-    one before it ends, and the gap is at most the longer of the two (a run never spans much that was not asked
-    for)."""
-    runs: list[list] = []
-    for episode in episodes:
-        start, end = from_timestamp(episode.start), from_timestamp(episode.end)
+def _time_runs(spans: list[tuple]) -> list[list[tuple]]:
+    """(episode, start_ns, end_ns) in their order, cut into runs each read in one query: within a run every episode
+    starts after the one before it ends, and the gap is at most the longer of the two (a run never spans much that was
+    not asked for)."""
+    runs: list[list[tuple]] = []
+    for span in spans:
+        _, start, end = span
         if runs:
-            last = runs[-1][-1]
-            last_start, last_end = from_timestamp(last.start), from_timestamp(last.end)
+            _, last_start, last_end = runs[-1][-1]
             if last_end < start and start - last_end <= max(last_end - last_start, end - start):
-                runs[-1].append(episode)
+                runs[-1].append(span)
                 continue
-        runs.append([episode])
+        runs.append([span])
     return runs
 
 

@@ -69,7 +69,7 @@ def test_episodes_read_in_one_pass_equal_one_query_each(tmp_path):
             for e, records in reader.iter_episodes([channels.ROBOT_POSE.topic], chosen)
         ]
         assert streamed == [(e.name, times(e)) for e in chosen]
-        assert all(len(times) == 3 for _, times in streamed)
+        assert all(len(poses) == 3 for _, poses in streamed)
 
 
 def test_writer_refuses_a_wrong_message_type(tmp_path):
