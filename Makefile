@@ -37,6 +37,9 @@ comma := ,
 MIX ?= $(if $(and $(filter synthetic,$(DATA)),$(if $(LEROBOT),,yes)),outdoor$(comma)sidewalk$(comma)offroad$(comma)indoor)
 MIX_STYLES := $(subst $(comma), ,$(MIX))
 MIX_TRAIN ?= $(if $(filter micro,$(PRESET)),4,150)
+# Frames a trajectory of each MIX style (4 Hz; the style's own when empty: 40). Shorter trajectories give more
+# distinct routes for as many frames, and as much depth-labelling and latent-caching time (docs/results.md).
+MIX_FRAMES ?=
 MIX_TEST ?= $(if $(filter micro,$(PRESET)),1,15)
 MIX_QUERIES ?= $(if $(filter micro,$(PRESET)),2,25)
 RUN_DIR := $(RUNS)/$(DATA)$(if $(LEROBOT),_lerobot,$(if $(MIX),_mix))
@@ -79,7 +82,7 @@ ifeq ($(DATA)$(MIX)$(LEROBOT),synthetic)
 PIPELINE_STEPS += 'world --preset $(PRESET) --out "$(DATA_DIR)"'
 endif
 ifneq ($(and $(filter synthetic,$(DATA)),$(MIX)),)
-PIPELINE_STEPS += $(foreach style,$(MIX_STYLES),'world --preset $(PRESET) --style $(style) --train $(MIX_TRAIN) --test $(MIX_TEST) --queries $(MIX_QUERIES) --out "$(DATA_DIR)_$(style)"')
+PIPELINE_STEPS += $(foreach style,$(MIX_STYLES),'world --preset $(PRESET) --style $(style) --train $(MIX_TRAIN) --test $(MIX_TEST) --queries $(MIX_QUERIES) $(if $(MIX_FRAMES),--frames $(MIX_FRAMES)) --out "$(DATA_DIR)_$(style)"')
 SOURCES := $(foreach style,$(MIX_STYLES),--data-dir "$(DATA_DIR)_$(style)") --queries $(MIX_QUERIES)
 else
 SOURCES := $(if $(LEROBOT),--lerobot "$(LEROBOT)",$(if $(LOGS),--logs "$(LOGS)",--data-dir "$(DATA_DIR)"))

@@ -46,7 +46,7 @@ from swam_pipeline.baselines import GNM_PRESETS, TRAINED_BASELINES, NoMaDPolicy,
 from swam_pipeline.baselines.data import PlanningSet, mirrored
 from swam_pipeline.baselines.oracle import path_length
 from swam_pipeline.evaluation.diagnostics import goal_replaced_sensitivity
-from swam_pipeline.evaluation import mean_ate
+from swam_pipeline.evaluation import mean_ate, query_ates
 from swam_pipeline.mcap_io import ChannelReader
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from stages.arguments import key_value_overrides  # noqa: E402
@@ -115,6 +115,8 @@ def measure(model, training: PlanningSet, val: PlanningSet, floor: np.ndarray) -
         "mean_path_training_ate": mean_ate(floor, measured.waypoints),
         "probe_r2_distance": r2[0],
         "probe_r2_bearing": r2[1],
+        # Each query's ATE by segment id, so that methods and training runs can be compared pairwise.
+        "val_query_ates": dict(zip(val.ids, query_ates(planned, val.waypoints).round(6).tolist())),
     }
 
 

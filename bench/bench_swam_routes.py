@@ -40,6 +40,7 @@ from swam_pipeline.evaluation.cached import (
     mean_ate,
     plan_cached_sources,
     planning_rows,
+    query_ates,
     true_waypoints,
 )
 from swam_pipeline.mcap_io import ChannelReader
@@ -84,10 +85,16 @@ def score_on_val(checkpoint: pathlib.Path, run_dir: pathlib.Path) -> dict:
     planner = Planner.from_pretrained(checkpoint)
     own = plan_cached_sources(planner, val, rows)
     replaced = plan_cached_sources(planner, goals_replaced(val, rows), rows)
+    ids = [val.ids[r] for r in rows]
     return {
         "queries": len(rows),
         **{f"val_ate_{source}": mean_ate(waypoints, truth) for source, waypoints in own.items()},
         **{f"val_ate_{source}_goal_replaced": mean_ate(waypoints, truth) for source, waypoints in replaced.items()},
+        # Each query's ATE by segment id, so that methods and training runs can be compared pairwise.
+        **{
+            f"val_query_ates_{source}": dict(zip(ids, query_ates(waypoints, truth).round(6).tolist()))
+            for source, waypoints in own.items()
+        },
     }
 
 

@@ -182,6 +182,9 @@ def test_the_goal_reading_bench_trains_each_lever_and_controls_on_val_only(run_d
     for row in rows:
         assert all(np.isfinite(row[key]) for key in ("val_ate", "val_ate_goal_replaced", "training_ate"))
         assert row["mean_path_val_ate"] > 0 and row["probe_r2_distance"] <= 1
+        # each val query's ATE, by id, for paired comparisons: they average to the row's val ATE
+        assert all("/" in query for query in row["val_query_ates"])
+        assert np.mean(list(row["val_query_ates"].values())) == pytest.approx(row["val_ate"], abs=1e-5)
     assert len((tmp_path / "rows.jsonl").read_text().splitlines()) == 4
 
 
@@ -343,6 +346,10 @@ def test_the_swam_routes_bench_trains_on_a_subset_of_the_routes_and_scores_val(r
     assert row["training_trajectories"] == 2 and row["steps"] == 2 and row["queries"] >= 2  # one a style
     for key in ("val_ate_diffusion", "val_ate_vgar", "val_ate_diffusion_goal_replaced", "val_ate_vgar_goal_replaced"):
         assert np.isfinite(row[key]) and row[key] > 0, key
+    for source in ("diffusion", "vgar"):
+        ates = row[f"val_query_ates_{source}"]
+        assert len(ates) == row["queries"] and all("/" in query for query in ates)
+        assert np.mean(list(ates.values())) == pytest.approx(row[f"val_ate_{source}"], abs=1e-5)
     assert json.loads((tmp_path / "rows.jsonl").read_text()) == row
     for style in ("outdoor", "indoor"):
         trained = tmp_path / "work" / "per_style_1" / "worlds" / f"synthetic_{style}" / "data_splits/synthetic/train"

@@ -75,9 +75,15 @@ def plan_cached_sources(
     return {source: np.stack(waypoints) for source, waypoints in planned.items()}
 
 
+def query_ates(planned: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """[R] ATE of each plan [R, N, 2] against truth [R, N, 2]; one path [N, 2] stands for every query (the mean
+    path)."""
+    return np.array([ate(p, t) for p, t in zip(np.broadcast_to(planned, np.shape(truth)), truth)])
+
+
 def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:
-    """Mean ATE of plans [R, N, 2] against truth [R, N, 2]; one path [N, 2] stands for every query (the mean path)."""
-    return float(np.mean([ate(p, t) for p, t in zip(np.broadcast_to(planned, np.shape(truth)), truth)]))
+    """Mean of query_ates."""
+    return float(np.mean(query_ates(planned, truth)))
 
 
 def choose_action_source(planner: Planner, val: LatentSegments, limit: int = CHOICE_QUERIES, seed: int = 0) -> dict:
