@@ -251,6 +251,30 @@ def test_integrated_velocity_drives_a_circle():
     assert math.isclose(heading_agreement(position, yaw + np.pi)[0], -agreement, rel_tol=1e-9)
 
 
+def test_velocity_is_integrated_over_the_time_between_rows_across_a_gap(tmp_path):
+    _foreign_v21(tmp_path / "ports", fps=12, episodes=1)
+    path = tmp_path / "ports" / "data" / "chunk-000" / "episode_000000.parquet"
+    table = pq.read_table(path)
+    speed, rate = 0.6, 0.4
+    state = np.array(table.column("observation.state").to_pylist())
+    state[:, 0], state[:, 1] = speed, rate
+    table = table.set_column(
+        0, "observation.state", pa.array(state.astype(np.float32).tolist(), pa.list_(pa.float32()))
+    )
+    kept = np.setdiff1d(np.arange(len(state)), np.arange(7, 12))  # rows 7-11 lost, sampled frame 9 among them
+    pq.write_table(table.take(kept), path)
+    options = LeRobotOptions(velocity="observation.state:0,1")
+    ((_, _, source),) = LeRobotFolder(tmp_path / "ports", dataset_spec("recon"), options).sources
+    trajectory = source.load("episode_000000")
+    numbers = np.flatnonzero(np.isfinite(trajectory.yaw))
+    assert 3 not in numbers and {2, 4} <= set(numbers)  # frame 9 (sampled row 3) is missing, its neighbours are not
+    t = numbers * 3 / 12  # the sampled rows' times: the robot kept driving through the gap
+    radius = speed / rate
+    np.testing.assert_allclose(trajectory.yaw[numbers], rate * t, atol=1e-5)
+    expected = np.stack([radius * np.sin(rate * t), radius * (1 - np.cos(rate * t))], axis=1)
+    np.testing.assert_allclose(trajectory.position[numbers], expected, atol=1e-5)
+
+
 def test_lerobot_itself_loads_the_export(decoded_run, tmp_path):
     """LeRobot's own loader, where it imports (docs/datasets.md: lerobot 0.3.2 installs beside torch 2.13 but the
     registry's torchvision build does not load against it; 0.4, which reads v3.0, needs torch < 2.11)."""

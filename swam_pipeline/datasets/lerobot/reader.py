@@ -100,9 +100,12 @@ def heading_agreement(position: np.ndarray, yaw: np.ndarray) -> tuple[float, int
     return float(np.mean(np.cos(yaw[:-1][moving] - direction))), int(moving.sum())
 
 
-def integrate_velocity(speed: np.ndarray, yaw_rate: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unicycle poses from (forward speed, yaw rate) held over each period, from the origin facing +x: each step the
-    exact arc's chord (length v dt sinc(w dt / 2), along the heading at the period's middle)."""
+def integrate_velocity(
+    speed: np.ndarray, yaw_rate: np.ndarray, period_s: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unicycle poses from (forward speed, yaw rate) held over each period (one for all steps, or [T - 1], each row's
+    own), from the origin facing +x: each step the exact arc's chord (length v dt sinc(w dt / 2), along the heading
+    at the period's middle)."""
     turn = yaw_rate[:-1] * period_s
     yaw = np.concatenate([[0.0], np.cumsum(turn)])
     chord = speed[:-1] * period_s * np.sinc(turn / (2 * np.pi))
@@ -313,13 +316,16 @@ class LeRobotFolder:
         table, frame_index = table.take(order), frame_index[order]
         if len(np.unique(frame_index)) != len(frame_index):
             raise InputError(entry.data_file, f"episode {entry.index} repeats a frame_index")
+        pose = _column_matrix(table, self._pose_feature, entry.data_file)
+        if self.options.velocity:
+            pose = self._integrated(pose, frame_index, entry.data_file)
         keep = np.flatnonzero(frame_index % self.stride == 0)
         table = table.take(keep)
         self.tally.rows += len(frame_index)
         rows = {
             "number": frame_index[keep] // self.stride,
             "timestamp": table.column("timestamp").to_numpy().astype(np.float64),
-            "pose": _column_matrix(table, self._pose_feature, entry.data_file),
+            "pose": pose[keep],
         }
         for key in images:
             rows[key] = [None if v is None else v.get("bytes") for v in table.column(key).to_pylist()]
@@ -378,13 +384,25 @@ class LeRobotFolder:
         )
         return "observation.state", best
 
+    def _integrated(self, values: np.ndarray, frame_index: np.ndarray, where) -> np.ndarray:
+        """[T, 3] x, y, yaw integrated from the speed and yaw rate of every row at the dataset's own rate, each held
+        until the next row (over a gap in frame_index too: the time between rows, not a fixed period, is what moves
+        the robot), before the rows are sampled to the pipeline's rate."""
+        _, columns = _feature_columns(self.options.velocity, "--velocity")
+        if max(columns) >= values.shape[1]:
+            raise InputError(where, f"the velocity feature has {values.shape[1]} columns, not {max(columns) + 1}")
+        position, yaw = integrate_velocity(
+            values[:, columns[0]], values[:, columns[1]], np.diff(frame_index) / self.info.fps
+        )
+        return np.column_stack([position, yaw])
+
     def _poses(self, rows: dict) -> tuple[np.ndarray, np.ndarray]:
         kind, columns = self._pose_columns
         values = rows["pose"]
+        if kind == "velocity":
+            return values[:, :2], values[:, 2]
         if max(columns) >= values.shape[1]:
             raise InputError(self.root, f"the pose feature has {values.shape[1]} columns, not {max(columns) + 1}")
-        if kind == "velocity":
-            return integrate_velocity(values[:, columns[0]], values[:, columns[1]], 1.0 / self.rate_hz)
         return values[:, columns[:2]], values[:, columns[2]]
 
     def _camera_frames(self, entry: EpisodeEntry, rows: dict) -> list[bytes | None]:
