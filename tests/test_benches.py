@@ -380,3 +380,26 @@ def test_goals_replaced_gives_each_query_the_next_ones_goal():
     replaced = goals_replaced(segments, [0, 2])
     assert [f.tolist() for f in replaced.frames] == [[0, 1, 8], [3, 4, 5], [6, 7, 2]]
     assert [f.tolist() for f in segments.frames] == [[0, 1, 2], [3, 4, 5], [6, 7, 8]]  # the original untouched
+
+
+def test_the_val_rows_comparison_pairs_queries_over_training_runs(tmp_path):
+    rng = np.random.default_rng(0)
+    queries = [f"outdoor_{t:05d}/{s}" for t in range(30) for s in (0, 4)]
+    difficulty = rng.uniform(0.5, 2.0, len(queries))
+    rows = []
+    for seed in range(3):
+        for world, offset in (("540x40", 0.0), ("1080x20", -0.2), ("copy", 0.0)):
+            ates = difficulty + offset + rng.normal(0, 0.02, len(queries))
+            row = {"method": "gnm", "training_world": world, "seed": seed}
+            rows.append(row | {"val_query_ates": dict(zip(queries, ates.round(6).tolist()))})
+    path = tmp_path / "rows.jsonl"
+    path.write_text("\n".join(json.dumps(row) for row in rows) + "\n")
+    lines = _bench("compare_val_rows").main([str(path), "--against", "540x40"])
+    assert lines[0].startswith("gnm, 540x40: ") and "(3 runs: " in lines[0]
+    (lower,) = [line for line in lines if line.startswith("gnm, 1080x20 - 540x40: -0.2")]
+    assert lower.endswith(": lower") and "runs [3, 3]" in lower
+    (tie,) = [line for line in lines if line.startswith("gnm, copy - 540x40:")]
+    assert tie.endswith(": tie")
+    path.write_text(json.dumps({"method": "gnm", "training_world": "540x40", "seed": 0}) + "\n")
+    with pytest.raises(SystemExit, match="rows.jsonl:1: no val_query_ates"):
+        _bench("compare_val_rows").main([str(path)])
