@@ -18,7 +18,11 @@ import pathlib
 
 import numpy as np
 
-from swam_pipeline.comparison import paired_interval
+from swam_pipeline.comparison import interval_text, paired_interval, verdict
+
+
+# What verdict()'s word for the reference says of the other group's val ATE.
+ABOUT_THE_OTHER = {"better": "higher", "worse": "lower"}
 
 
 def read_rows(paths: list[pathlib.Path]) -> list[dict]:
@@ -65,11 +69,11 @@ def summary(rows: list[dict], by: str, against: str | None = None) -> list[str]:
             result = paired_interval(groups[reference], groups[other])
             if result is None:
                 continue
-            low, high = result["interval"]
-            verdict = "lower" if high < 0 else "higher" if low > 0 else "tie"
+            # verdict() judges the reference: better where the other's ATE is higher
+            judged = verdict(result, ranked=min(result["training_runs"]) > 1)
             lines.append(
-                f"{method}, {other} - {reference}: {result['difference']:+.3f} [{low:+.3f}, {high:+.3f}] "
-                f"over {result['queries']} queries, runs {result['training_runs']}: {verdict}"
+                f"{method}, {other} - {reference}: {interval_text(result, 3)} over {result['queries']} queries, "
+                f"runs {result['training_runs']}: {ABOUT_THE_OTHER.get(judged, judged)}"
             )
     return lines
 

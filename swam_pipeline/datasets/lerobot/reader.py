@@ -115,6 +115,11 @@ def integrate_velocity(
     return np.stack([x, y], axis=1), yaw
 
 
+def _check_columns(values: np.ndarray, columns: list[int], where, feature: str) -> None:
+    if max(columns) >= values.shape[1]:
+        raise InputError(where, f"the {feature} feature has {values.shape[1]} columns, not {max(columns) + 1}")
+
+
 def _column_matrix(table, name: str, where) -> np.ndarray:
     import pyarrow as pa
 
@@ -389,8 +394,7 @@ class LeRobotFolder:
         until the next row (over a gap in frame_index too: the time between rows, not a fixed period, is what moves
         the robot), before the rows are sampled to the pipeline's rate."""
         _, columns = _feature_columns(self.options.velocity, "--velocity")
-        if max(columns) >= values.shape[1]:
-            raise InputError(where, f"the velocity feature has {values.shape[1]} columns, not {max(columns) + 1}")
+        _check_columns(values, columns, where, "velocity")
         position, yaw = integrate_velocity(
             values[:, columns[0]], values[:, columns[1]], np.diff(frame_index) / self.info.fps
         )
@@ -401,8 +405,7 @@ class LeRobotFolder:
         values = rows["pose"]
         if kind == "velocity":
             return values[:, :2], values[:, 2]
-        if max(columns) >= values.shape[1]:
-            raise InputError(self.root, f"the pose feature has {values.shape[1]} columns, not {max(columns) + 1}")
+        _check_columns(values, columns, self.root, "pose")
         return values[:, columns[:2]], values[:, columns[2]]
 
     def _camera_frames(self, entry: EpisodeEntry, rows: dict) -> list[bytes | None]:
