@@ -3,6 +3,7 @@ writes them (v2.1 and v3.0, AV1 and H.264), bad ones answered with one-line erro
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -341,6 +342,32 @@ def test_a_trajectory_with_a_missing_frame_is_written_in_pieces_and_read_back_wh
     difference = compare_decoded(ChannelReader(run / "01_decoded.mcap"), ChannelReader(copy)).summary()
     assert difference["queries_equal"] and difference["frames"] == 58 and difference["pose_error_m"] < 1e-9
     assert difference["description_changes"] == difference["missing_frames"] == difference["resized_frames"] == 0
+
+
+def test_an_export_in_pieces_read_at_half_its_rate_keeps_each_frame_in_its_place(tmp_path):
+    config = small_world(test_trajectories=2, queries=3)
+    config = dataclasses.replace(config, world=dataclasses.replace(config.world, frames_per_trajectory=20))
+    root = write_world(tmp_path / "synthetic", config, workers=1)
+    name = sorted(p.parent.name for p in root.glob("*/traj_data.pkl"))[0]
+    for index in (5, 19):  # two pieces, frames 0-4 and 6-18, the second with swam/first_frame 6
+        image = root / name / f"{index}.jpg"
+        image.write_bytes(image.read_bytes()[:200])
+    run = tmp_path / "run"
+    assert main(["decode", "--data", "synthetic", "--data-dir", str(root), "--run-dir", str(run)]) == 0
+    dataset = _export(run, tmp_path / "export")
+    spec = dataset_spec("synthetic")
+    ((_, _, whole),) = LeRobotFolder(dataset, spec).sources
+    half = LeRobotFolder(dataset, dataclasses.replace(spec, rate_hz=spec.rate_hz / 2))
+    assert half.stride == 2
+    ((_, _, source),) = half.sources
+    full, sampled = whole.load(name), source.load(name)
+    assert sampled.num_frames == 10  # of the trajectory's 20; frames 5 and 19 fall between the sampled ones
+    np.testing.assert_array_equal(sampled.position, full.position[::2])
+    np.testing.assert_array_equal(sampled.yaw, full.yaw[::2])
+    assert sampled.jpeg_frames == full.jpeg_frames[::2] and None not in sampled.jpeg_frames
+    names = [n for split in ("train", "val", "test") for n in source.trajectory_names(split)]
+    queries, origin = source.eval_queries({n: source.load(n).num_frames for n in names}, 3, "test")
+    assert "drawn with seed" in origin  # the exported queries are 8 of the export's frames apart, not 8 of these
 
 
 def test_the_round_trip_bench_scores_the_copy_with_the_runs_own_models(tmp_path):

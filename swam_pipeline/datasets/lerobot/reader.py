@@ -324,11 +324,14 @@ class LeRobotFolder:
         pose = _column_matrix(table, self._pose_feature, entry.data_file)
         if self.options.velocity:
             pose = self._integrated(pose, frame_index, entry.data_file)
-        keep = np.flatnonzero(frame_index % self.stride == 0)
+        # an export's piece numbers its frames from 0; swam/first_frame places it in its trajectory, so the sampling
+        # grid is the trajectory's, not the piece's
+        frame_number = frame_index + int(entry.extra.get("swam/first_frame") or 0)
+        keep = np.flatnonzero(frame_number % self.stride == 0)
         table = table.take(keep)
         self.tally.rows += len(frame_index)
         rows = {
-            "number": frame_index[keep] // self.stride,
+            "number": frame_number[keep] // self.stride,
             "timestamp": table.column("timestamp").to_numpy().astype(np.float64),
             "pose": pose[keep],
         }
@@ -473,11 +476,10 @@ class LeRobotFolder:
         return maps
 
     def _trajectory(self, name: str, entries: list[EpisodeEntry], pieces: list[dict]) -> Trajectory:
-        numbers = [
-            rows["number"] + int(entry.extra.get("swam/first_frame") or 0) for entry, rows in zip(entries, pieces)
-        ]
+        numbers = [rows["number"] for rows in pieces]
         # an export's first piece gives the trajectory's own length (skipped frames at its end included)
-        length = max(int(max(n.max() for n in numbers)) + 1, int(entries[0].extra.get("swam/num_frames") or 0))
+        exported_length = -(-int(entries[0].extra.get("swam/num_frames") or 0) // self.stride)
+        length = max(int(max(n.max() for n in numbers)) + 1, exported_length)
         position, yaw = np.full((length, 2), np.nan), np.full(length, np.nan)
         frames: list[bytes | None] = [None] * length
         depth = [None] * length if self.depth is not None else None
@@ -529,11 +531,16 @@ class LeRobotFolder:
                 split: sorted(n for n, e in zip(names, extras) if e["swam/split"] == split)
                 for split in ("train", "val", "test")
             }
-            queries = [
-                EvalQuery(f"{n}/{s}" + ("" if g - s == HORIZON else f"+{g - s}"), n, int(s), int(g))
-                for n, e in zip(names, extras)
-                for s, g in zip(e.get("swam/query_starts") or [], e.get("swam/query_goals") or [])
-            ]
+            # the exported queries are HORIZON of the export's own frames apart: at another rate they are drawn anew
+            queries = (
+                [
+                    EvalQuery(f"{n}/{s}" + ("" if g - s == HORIZON else f"+{g - s}"), n, int(s), int(g))
+                    for n, e in zip(names, extras)
+                    for s, g in zip(e.get("swam/query_starts") or [], e.get("swam/query_goals") or [])
+                ]
+                if self.stride == 1
+                else None
+            )
             intrinsics = CameraIntrinsics(**json.loads(camera)) if camera else None
             sources.append(
                 (
