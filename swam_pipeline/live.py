@@ -33,6 +33,7 @@ from swam_pipeline.depth.base import METRIC_DEPTH, DepthBackend, to_model_depth
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, from_timestamp
 from swam_pipeline.messages import (
     MAX_IMAGE_PIXELS,
+    PLAN_STEP_PERIOD_NS,
     ImageError,
     compressed_image,
     depth_array,
@@ -48,7 +49,6 @@ if TYPE_CHECKING:
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_PAYLOAD_BYTES = 16 * 2**20
-PREDICTED_FRAME_PERIOD_NS = 250_000_000  # the plan's frames are 4 Hz steps after the source frame
 OTHER_SUBSCRIBERS_GRACE_S = 2.0
 INPUTS = (channels.CAMERA_IMAGE, channels.CAMERA_DEPTH, channels.GOAL_IMAGE, channels.GOAL_DEPTH, channels.ROBOT_POSE)
 # Samples waiting per input key while the bridge handles one.
@@ -419,7 +419,7 @@ class LiveBridge:
         self._record(channels.PLAN, message)
         if self.publish_frames and plan.rgb is not None:
             for i, frame in enumerate(plan.rgb):
-                stamp = observation.stamp_ns + (i + 1) * PREDICTED_FRAME_PERIOD_NS
+                stamp = observation.stamp_ns + (i + 1) * PLAN_STEP_PERIOD_NS
                 image = compressed_image(stamp, channels.CAMERA_FRAME, encode_jpeg(frame), "jpeg")
                 self._rgb_publisher.put(image.SerializeToString())
                 self._record(channels.PLAN_RGB, image)

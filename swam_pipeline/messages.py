@@ -314,6 +314,10 @@ def require_finite(where: str, **arrays) -> None:
             raise InputError(where, f"non-finite {name} (NaN or inf): not written")
 
 
+# A plan's waypoints and predicted frames are 4 Hz steps after its source frame.
+PLAN_STEP_PERIOD_NS = 250_000_000
+
+
 def plan_message(
     time_ns: int,
     plan_id: str,

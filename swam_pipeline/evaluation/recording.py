@@ -9,8 +9,8 @@ from swam_pipeline.errors import InputError
 from swam_pipeline.evaluation.queries import plan_scores
 from swam_pipeline.evaluation.scores import machine_description, scores_document
 from swam_pipeline.frames import true_path
-from swam_pipeline.live import PREDICTED_FRAME_PERIOD_NS
 from swam_pipeline.mcap_io import ChannelReader, from_timestamp
+from swam_pipeline.messages import PLAN_STEP_PERIOD_NS
 
 
 def score_recording(recording: pathlib.Path) -> dict:
@@ -27,7 +27,7 @@ def score_recording(recording: pathlib.Path) -> dict:
     truth, scored = {}, []
     for plan in plans:
         source = from_timestamp(plan.source_stamp)
-        stamps = [source + k * PREDICTED_FRAME_PERIOD_NS for k in range(len(plan.waypoints_units) + 1)]
+        stamps = [source + k * PLAN_STEP_PERIOD_NS for k in range(len(plan.waypoints_units) + 1)]
         if all(stamp in poses for stamp in stamps):
             truth[plan.id] = true_path([poses[stamp] for stamp in stamps], plan.actions.metric_waypoint_spacing)[2]
             scored.append(plan)
