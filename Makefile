@@ -24,6 +24,12 @@ DEPTH_BACKEND ?= $(if $(filter synthetic,$(DATA)),learned,depth-anything-3)
 # Wall-clock training minutes of every learned method (SWAM, its world-model baseline, GNM, NoMaD, each ablation)
 # instead of the preset's step counts (swam_pipeline.budget.PRESET_STEPS: what 4 minutes bought each on 2 cores).
 BUDGET_MINUTES ?=
+# torch's CPU threads for every stage (empty: torch's default, one a core). The models depend on it, as on a seed:
+# with another thread count torch sums in another order (docs/pipeline.md). Each train_report.json records it.
+THREADS ?=
+ifneq ($(THREADS),)
+export OMP_NUM_THREADS := $(THREADS)
+endif
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
 SEEDS ?= 3
 DEPTH_WEIGHTS ?=

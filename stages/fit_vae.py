@@ -20,6 +20,7 @@ from stages.arguments import non_negative_int, positive_int
 from stages.progress import report, step_progress
 from stages.run_folder import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, stamp_folder, read_run_file
 from swam_pipeline.atomic import atomic_folder
+from swam_pipeline.budget import training_cost
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader
 from swam_pipeline.frames import read_episode_frames
@@ -87,8 +88,7 @@ def run(args: argparse.Namespace) -> int:
         vae.save_pretrained(staging)
         fit_summary = {
             "preset": args.preset,
-            "steps": fit.steps,
-            "seconds": round(fit.seconds, 1),
+            **training_cost(fit.steps, config.batch_size, fit.seconds),
             "rgb_psnr_db": round(fit.rgb_psnr_db, 2),
             "depth_psnr_db": round(fit.depth_psnr_db, 2),
             "scaling_factor": fit.scaling_factor,

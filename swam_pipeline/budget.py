@@ -19,6 +19,22 @@ from __future__ import annotations
 import math
 import statistics
 
+
+def training_cost(steps: int, batch_size: int, seconds: float, budget_s: float = 0.0) -> dict:
+    """What a training run cost, in the terms every learned model's report uses. The thread count is part of it: torch
+    sums in another order with another count, so one seed trains other weights (`make pipeline THREADS=`)."""
+    import torch
+
+    return {
+        "steps": steps,
+        "batch_size": batch_size,
+        "samples_seen": steps * batch_size,
+        "seconds": round(seconds, 1),
+        "budget_s": budget_s,
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
 # The wall-clock budget the step counts were calibrated under (per learned method), chosen so that `make pipeline` at
 # the tiny preset keeps within its 45 minutes on 2 cores; the distillation ablation still trains by it.
 PRESET_BUDGET_S = {"micro": 0.0, "tiny": 240.0}

@@ -18,7 +18,7 @@ from typing import Callable
 
 import torch
 
-from swam_pipeline.budget import BudgetedSchedule
+from swam_pipeline.budget import BudgetedSchedule, training_cost
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.training import step_generator
 from swam_pipeline.model.transformer import SWAMTransformer
@@ -150,11 +150,7 @@ def distill(
         step += 1
     student.eval().requires_grad_(False)
     return student, {
-        "steps": step,
-        "batch_size": config.batch_size,
-        "samples_seen": step * config.batch_size,
-        "seconds": round(time.perf_counter() - began, 1),
-        "budget_s": config.budget_s,
+        **training_cost(step, config.batch_size, time.perf_counter() - began, config.budget_s),
         "final_loss": loss_value,
         "student_steps": config.student_steps,
         "teacher_steps": config.teacher_steps,

@@ -949,3 +949,15 @@ def test_making_torch_deterministic_sets_its_switches(monkeypatch):
     finally:
         torch.use_deterministic_algorithms(was[0])
         torch.backends.cudnn.deterministic = was[1]
+
+
+def test_make_threads_sets_every_stages_torch_threads_and_the_report_records_them(run_dir, tmp_path):
+    environment = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    probe = [sys.executable, "-c", "import torch; print(torch.get_num_threads())"]
+    if int(subprocess.run(probe, env=environment, capture_output=True, text=True, check=True).stdout) < 2:
+        pytest.skip("torch's default is one thread here: THREADS=1 would not be told apart from it")
+    checkpoint = tmp_path / "ckpt"
+    line = f'$(SWAM) train --run-dir "{run_dir}" --preset micro --ckpt "{checkpoint}"'
+    make = ["make", "-s", "-f", str(ROOT / "Makefile"), "--eval", f"threads-check:\n\t{line}", "threads-check"]
+    subprocess.run([*make, "THREADS=1"], cwd=ROOT, env=environment, capture_output=True, check=True)
+    assert json.loads((checkpoint / "train_report.json").read_text())["torch_threads"] == 1

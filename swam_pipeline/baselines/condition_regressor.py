@@ -19,7 +19,7 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from swam_pipeline.budget import BudgetedSchedule
+from swam_pipeline.budget import BudgetedSchedule, training_cost
 from swam_pipeline.datasets.actions import (
     HORIZON,
     normalized_to_waypoints,
@@ -148,12 +148,8 @@ def train_condition_regressor(
     model.load_state_dict(best_state)
     model.eval()
     return model, {
+        **training_cost(step, per_step, time.perf_counter() - began, config.budget_s),
         "final_loss": loss_value,
-        "seconds": time.perf_counter() - began,
-        "steps": step,
-        "batch_size": per_step,
-        "samples_seen": step * per_step,
-        "budget_s": config.budget_s,
         "stopped_early": False,
         "kept_step": best_step,
         "best_val_loss": best,

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from swam_pipeline.baselines.data import PlanningSet
-from swam_pipeline.budget import BudgetedSchedule
+from swam_pipeline.budget import BudgetedSchedule, training_cost
 from swam_pipeline.optim import take_step
 
 
@@ -108,12 +108,8 @@ def fit(
     model.eval()
     best_step = min(history, key=lambda item: item[1])[0] if history else step
     return {
+        **training_cost(step, config.batch_size, time.perf_counter() - began, config.budget_s),
         "final_loss": loss_value,
-        "seconds": time.perf_counter() - began,
-        "steps": step,
-        "batch_size": config.batch_size,
-        "samples_seen": step * config.batch_size,
-        "budget_s": config.budget_s,
         "planned_steps": schedule.total,
         "stopped_early": stopped_early,
         "kept_step": best_step,

@@ -22,7 +22,7 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from swam_pipeline.budget import BudgetedSchedule, preset_steps
+from swam_pipeline.budget import BudgetedSchedule, preset_steps, training_cost
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
 from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
@@ -205,10 +205,7 @@ def fit_depth(
     model.eval()
     best = depth_accuracy(model.predict_inverse_depth(val_small_rgb), val_small_depth)
     return model, {
-        "steps": step,
-        "batch_size": config.batch_size,
-        "seconds": round(time.perf_counter() - began, 1),
-        "budget_s": config.budget_s,
+        **training_cost(step, config.batch_size, time.perf_counter() - began, config.budget_s),
         "final_loss": loss_value,
         "val": best.as_dict(),
         "parameters": sum(p.numel() for p in model.parameters()),

@@ -29,7 +29,7 @@ from diffusers import DDPMScheduler
 from safetensors.torch import load_file, save_file
 
 from swam_pipeline.atomic import atomic_folder, recover_folder
-from swam_pipeline.budget import StepBudget, warmup_cosine
+from swam_pipeline.budget import StepBudget, training_cost, warmup_cosine
 from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
 from swam_pipeline.model.config import PREDICTION_TYPES, TrainConfig
@@ -429,12 +429,8 @@ def build_model(
 def training_report(config: TrainConfig, steps: int, seconds: float) -> dict:
     """What a training run cost, in the terms every learned method's report uses."""
     return {
-        "steps": steps,
-        "batch_size": config.batch_size,
-        "samples_seen": steps * config.batch_size,
+        **training_cost(steps, config.batch_size, seconds, config.budget_s),
         "condition_samples_seen": steps * config.condition_batch_size if config.condition_loss_weight else 0,
-        "seconds": round(seconds, 1),
-        "budget_s": config.budget_s,
         "stopped_early": False,
     }
 
