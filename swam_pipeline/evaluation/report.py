@@ -74,12 +74,16 @@ def _training_cell(training: dict | None) -> str:
         return "—"
     runs = [training, *training.get("other_runs", [])]
     minutes, steps = (
-        [r["seconds"] / 60 for r in runs if r.get("seconds")],
-        [r["steps"] for r in runs if r.get("steps")],
+        [r["seconds"] / 60 for r in runs if r.get("seconds") is not None],
+        [r["steps"] for r in runs if r.get("steps") is not None],
     )
-    span = lambda values, fmt: (
-        fmt(min(values)) if min(values) == max(values) else f"{fmt(min(values))}-{fmt(max(values))}"
-    )
+
+    def span(values, fmt):
+        if not values:
+            return "?"
+        low, high = min(values), max(values)
+        return fmt(low) if low == high else f"{fmt(low)}-{fmt(high)}"
+
     cell = f"{span(minutes, lambda v: f'{v:.1f}')} min, {span(steps, str)} steps of {training['batch_size']}"
     return (
         cell
