@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 import pathlib
 from dataclasses import dataclass
 from typing import Callable, Iterable
@@ -478,7 +479,7 @@ class LeRobotFolder:
     def _trajectory(self, name: str, entries: list[EpisodeEntry], pieces: list[dict]) -> Trajectory:
         numbers = [rows["number"] for rows in pieces]
         # an export's first piece gives the trajectory's own length (skipped frames at its end included)
-        exported_length = -(-int(entries[0].extra.get("swam/num_frames") or 0) // self.stride)
+        exported_length = math.ceil(int(entries[0].extra.get("swam/num_frames") or 0) / self.stride)
         length = max(int(max(n.max() for n in numbers)) + 1, exported_length)
         position, yaw = np.full((length, 2), np.nan), np.full(length, np.nan)
         frames: list[bytes | None] = [None] * length
