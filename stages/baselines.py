@@ -39,11 +39,10 @@ from stages.run_folder import (
     LATENTS,
     NWM_METADATA,
     WORLD_MODEL,
-    fingerprint,
     record_provenance,
-    up_to_date,
     read_run_file,
 )
+from stages.shards import Shard, ShardedOutput, owned_queries
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.baselines import (
     GNM_PRESETS,
@@ -101,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
     world_model = args.world_model or (args.models_from or args.run_dir) / WORLD_MODEL
     presets = {name: TRAINED[name][0][args.preset] for name in methods if name in TRAINED}
     presets = {name: (kwargs, training_config(train, args)) for name, (kwargs, train) in presets.items()}
-    nomad_temperature = temperature_option(args.nomad_temperature)
-    given_candidate_temperature = temperature_option(args.candidate_temperature, "--candidate-temperature")
+    temperature_option(args.nomad_temperature)
+    temperature_option(args.candidate_temperature, "--candidate-temperature")
     config = {
         "methods": methods,
         "preset": args.preset,
@@ -134,19 +133,45 @@ def run(args: argparse.Namespace) -> int:
             "cem_seeds": args.cem_seeds,
         }
         inputs += [world_model / "model"]
-    digest = fingerprint(NAME, config, inputs)
-    if not args.force and up_to_date(output, digest):
+    shard = Shard.parse(args.shard)
+    out = ShardedOutput(shard, output, NAME, config, inputs, whole={})
+    if not args.force and out.whole_up_to_date():
         report(NAME, f"{output} is up to date")
         return 0
     if args.threads:
         torch.set_num_threads(args.threads)
+    # under torchrun rank 0 trains every model (and makes every choice on val) before any rank plans its share
+    trains_first = shard.merges and not args.models_from
+    part_done = not args.force and out.part_up_to_date()
+    if trains_first and not shard.is_main:
+        shard.barrier()
+    if not part_done:
+        models_from = args.run_dir if trains_first and not shard.is_main else args.models_from
+        ready = shard.barrier if trains_first and shard.is_main else lambda: None
+        _plan(args, shard, out, methods, presets, world_model, models_from, ready)
+    elif trains_first and shard.is_main:
+        shard.barrier()
+    out.finish(None)
+    return 0
+
+
+def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -> None:
+    """Train (or load, from `models_from`) the methods, then plan this shard's queries into its output; `ready()` once
+    every model is in the run folder."""
+    decoded_path, output, config, digest = args.run_dir / DECODED, out.path, out.config, out.digest
+    device = shard.device(args.device)
+    uses_world = NWM in methods or CEM in methods
+    nomad_temperature = temperature_option(args.nomad_temperature)
+    given_candidate_temperature = temperature_option(args.candidate_temperature, "--candidate-temperature")
+    trained_models = models_from / BASELINE_MODELS if models_from else None
     world = (
-        load_world_model(world_model, args.device) if uses_world else None
+        load_world_model(world_model, device) if uses_world else None
     )  # a missing or wrong one is refused before anything is trained
 
     decoded = read_run_file(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
     queries = load_planning_set(decoded, args.split, size)
+    queries = queries.subset(owned_queries(shard, decoded, queries.segments, list(range(len(queries)))))
     goal_steps = tuple(sorted({steps for _, train in presets.values() for steps in train.goal_steps}))
     training_goals = (
         None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes, goal_steps)
@@ -170,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     models = {}
     for name, (_, train_config) in presets.items():
         models[name] = model = (
-            load_baseline(name, trained_models / name, args.device)
+            load_baseline(name, trained_models / name, device)
             if trained_models
             else train_into_run(args, name, train_config, training_goals.with_goal_steps(train_config.goal_steps), val)
         )
@@ -197,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
             lambda text: report(NAME, text),
         )
         planners.update(world_planners)
+    ready()
 
     with ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
@@ -206,6 +232,5 @@ def run(args: argparse.Namespace) -> int:
                 writer.write(*rollout_record(queries, row, seed, method, rollouts[method, row, seed], world))
         if world_note:  # after planning: it holds the batched times the plans took
             writer.add_metadata(NWM_METADATA, world_note)
-    trained_on = f"the models of {args.models_from}" if trained_models else f"trained on {len(training)} segments"
+    trained_on = f"the models of {models_from}" if trained_models else f"trained on {len(training)} segments"
     report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} {args.split} queries ({trained_on})")
-    return 0

@@ -6,7 +6,6 @@ import argparse
 import dataclasses
 import pathlib
 
-
 from stages.arguments import (
     add_device_argument,
     add_split_argument,
@@ -16,6 +15,7 @@ from stages.arguments import (
     non_negative_int,
     positive_int,
 )
+from stages.shards import add_shard_argument
 from swam_pipeline.baselines import (
     GNM_PRESETS,
     TRAINED_BASELINES,
@@ -105,6 +105,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_device_argument(parser)
     add_split_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
+    add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 

@@ -66,6 +66,7 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
             model.save_pretrained(folder)
             (folder / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
+        model = load_baseline(ConditionRegressor, args.run_dir / BASELINE_MODELS / REGRESSOR, args.device)
         report(
             NAME,
             f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of "
@@ -92,6 +93,9 @@ def train_into_run(args, name: str, train_config, training, val):
         )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
         save_baseline(folder, model, result)
+    # the queries are planned with the weights as saved: what a run planning with --models-from (or a torchrun rank)
+    # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
+    model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)
     stop = (
         f", stopped early on the val loss (weights of step {result['kept_step']})"
         if result["stopped_early"]

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import shlex
 import sys
 import time
 
+from stages.progress import peak_rss_mb, reset_peak_rss
 from swam_pipeline.errors import InputError, MissingResourceError, TrainingDiverged, is_utf8
 
 # Subcommand -> (its module in stages/, its one-line help), in pipeline order. The help lives here so that `swam
@@ -163,6 +165,33 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 2
     args = build_parser(chosen).parse_args(argv)
+    reset_peak_rss()
+    started = time.perf_counter()
+    code = _run(args)
+    seconds, peak = time.perf_counter() - started, peak_rss_mb()
+    run_dir = getattr(args, "run_dir", None)
+    if code or run_dir is None:
+        return code  # a stage that fails leaves nothing behind, a line in the log neither
+    print(f"swam {args.command}: {seconds:.0f} s, peak RSS {peak:.0f} MB", file=sys.stderr)
+    if run_dir is not None:
+        from stages.run_folder import log_stage
+
+        log_stage(
+            run_dir,
+            {
+                "stage": args.command,
+                "argv": argv,
+                "seconds": round(seconds, 2),
+                "peak_rss_mb": round(peak, 1),
+                "rank": int(os.environ.get("RANK", 0)),
+                "world_size": int(os.environ.get("WORLD_SIZE", 1)),
+                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            },
+        )
+    return 0
+
+
+def _run(args) -> int:
     try:
         return args.run(args) or 0
     except (InputError, MissingResourceError, TrainingDiverged) as error:

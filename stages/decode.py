@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
             options,
             warn=warnings.warn,
             progress=lambda logs: tqdm(logs, desc="decode: logs", unit="log"),
+            scratch_dir=run_dir,
         )
         report(NAME, f"{args.logs}: {dataset.tally.describe()}")
         sources = [(spec, args.logs, dataset)]
@@ -123,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
             lerobot_options,
             warn=warnings.warn,
             progress=lambda episodes: tqdm(episodes, desc="decode: episodes", unit="episode"),
+            scratch_dir=run_dir,
         )
         report(
             NAME,
@@ -148,13 +150,12 @@ def run(args: argparse.Namespace) -> int:
                 gathered.queries_by_trajectory.get(name, []),
                 timeline,
                 totals["episodes"],
+                writer.write,
                 warnings.warn,
                 lambda: progress.update(1),
             )
             if decoded is None:
                 continue
-            for channel, message, time_ns in decoded.messages:
-                writer.write(channel, message, time_ns)
             totals["episodes"] += 1
             totals["frames"] += decoded.frames
             totals["segments"] += decoded.segments

@@ -41,11 +41,10 @@ from stages.run_folder import (
     DENOISED,
     DEPTH,
     LATENTS,
-    fingerprint,
     record_provenance,
-    up_to_date,
     read_run_file,
 )
+from stages.shards import Shard, ShardedOutput, add_shard_argument, owned_queries
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.errors import InputError
@@ -80,6 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limit", type=positive_int, help="only the first N queries")
     add_device_argument(parser)
     add_precision_argument(parser)
+    add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
@@ -109,14 +109,23 @@ def run(args: argparse.Namespace) -> int:
     if args.split != "test":
         config["split"] = args.split
     precision = precision_setting(args, config)
-    digest = fingerprint(
-        NAME, config, [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
-    )
-    if not args.force and up_to_date(output, digest):
+    shard = Shard.parse(args.shard)
+    inputs = [latents_path, decoded_path, depth_path, checkpoint / "model", checkpoint / "planner.json"]
+    out = ShardedOutput(shard, output, NAME, config, inputs, whole={})
+    if not args.force and out.whole_up_to_date():
         report(NAME, f"{output} is up to date")
         return 0
+    if args.force or not out.part_up_to_date():
+        _denoise(args, shard, out, checkpoint, sampling, precision, seeds)
+    out.finish(read_run_file(decoded_path).episodes() if shard.merges else None)
+    return 0
+
+
+def _denoise(args, shard: Shard, out: ShardedOutput, checkpoint, sampling: dict, precision: str, seeds) -> None:
+    latents_path, decoded_path, depth_path = args.run_dir / LATENTS, args.run_dir / DECODED, args.run_dir / DEPTH
+    output, config, digest = out.path, out.config, out.digest
     planner = Planner.from_pretrained(
-        checkpoint, device=args.device, horizon=args.horizon, precision=precision, **sampling
+        checkpoint, device=shard.device(args.device), horizon=args.horizon, precision=precision, **sampling
     )
     queries = load_segments(read_run_file(latents_path), args.split, args.horizon)
     decoded = read_run_file(decoded_path)
@@ -125,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     oracle_depth = (
         read_run_file(depth_path) if planner.model.config.use_depth and planner.depth_backend is None else None
     )
-    rows = list(range(len(queries)))[: args.limit]
+    rows = owned_queries(shard, decoded, queries.segments, list(range(len(queries)))[: args.limit])
     totals: dict[str, float] = {}
     with (
         tqdm(total=len(rows) * len(seeds), desc=f"denoise ({planner.sampler})", unit="sample") as bar,
@@ -191,4 +200,3 @@ def run(args: argparse.Namespace) -> int:
         f"steps, {planner.timestep_spacing} spacing), {depth_source}; per sample "
         + ", ".join(f"{k} {v / count:.3f} s" for k, v in totals.items()),
     )
-    return 0

@@ -14,8 +14,8 @@ from tqdm import tqdm
 
 from stages.arguments import add_device_argument, positive_int
 from stages.progress import Warnings, report
-from stages.run_folder import DECODED, DEPTH, DEPTH_MODEL, fingerprint, record_provenance, up_to_date, read_run_file
-from stages.shards import Shard, add_shard_argument
+from stages.run_folder import DECODED, DEPTH, DEPTH_MODEL, read_run_file, record_provenance
+from stages.shards import Shard, ShardedOutput, add_shard_argument
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, NORMALIZATION, colorize, load_backend
 from swam_pipeline.depth.dataset import NO_SHIPPED_DEPTH
@@ -56,18 +56,24 @@ def run(args: argparse.Namespace) -> int:
         pathlib.Path(default_weights[backend_name]) if backend_name in default_weights else None
     )
     shard = Shard.parse(args.shard)
-    output = shard.output(args.run_dir / DEPTH)
     config = {
         "backend": backend_name,
         "weights": str(weights.resolve()) if weights else None,
         "normalization": NORMALIZATION,
-        **shard.config(),
     }
-    digest = fingerprint(NAME, config, [source] + ([weights] if weights else []))
-    if not args.force and up_to_date(output, digest):
-        report(NAME, f"{output} is up to date")
+    out = ShardedOutput(shard, args.run_dir / DEPTH, NAME, config, [source] + ([weights] if weights else []))
+    if not args.force and out.whole_up_to_date():
+        report(NAME, f"{out.final} is up to date")
         return 0
-    backend = load_backend(backend_name, weights, args.device)
+    if args.force or not out.part_up_to_date():
+        _label(args, reader, episodes, shard, out, backend_name, weights, source)
+    out.finish(episodes)
+    return 0
+
+
+def _label(args, reader, episodes, shard, out, backend_name: str, weights, source) -> None:
+    output, config, digest = out.path, out.config, out.digest
+    backend = load_backend(backend_name, weights, shard.device(args.device))
 
     topics = [channels.CAMERA_IMAGE.topic] + ([channels.CAMERA_DEPTH.topic] if backend.uses_shipped_depth else [])
     owned = [e for e in episodes if shard.owns(e.index)]
@@ -133,9 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 if len(batch) >= args.batch_size:
                     flush()
         flush()
-    shard.remove_superseded(args.run_dir / DEPTH)
     report(
         NAME,
         f"wrote {output}: {written} depth frames from {len(owned)} episodes with {backend_name}; {warnings.summary()}",
     )
-    return 0

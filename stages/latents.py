@@ -14,14 +14,15 @@ from tqdm import tqdm
 
 from stages.arguments import add_device_argument, goal_steps_argument, positive_int
 from stages.progress import Warnings, report
-from stages.run_folder import DECODED, DEPTH, LATENTS, VAE, fingerprint, record_provenance, up_to_date, read_run_file
-from stages.shards import Shard, add_shard_argument
+from stages.run_folder import DECODED, DEPTH, LATENTS, VAE, read_run_file, record_provenance
+from stages.shards import Shard, ShardedOutput, add_shard_argument
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import GOAL_STEPS, HORIZON
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.latents import encode_frames, rescaled_goal_actions, segment_actions
 from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
+from swam_pipeline.model.latent_store import open_latent_store
 from swam_pipeline.messages import vectors
 from swam_pipeline.proto.swam.action_pb2 import ActionSequence, Vector2
 from swam_pipeline.errors import InputError
@@ -73,29 +74,36 @@ def run(args: argparse.Namespace) -> int:
     decoded_path, depth_path = args.run_dir / DECODED, args.run_dir / DEPTH
     vae_dir = args.vae or args.run_dir / VAE
     shard = Shard.parse(args.shard)
-    output = shard.output(args.run_dir / LATENTS)
     lengths = _segment_lengths(args.segment_lengths)
     config = {
         "vae": str(vae_dir.resolve()),
         "dtype": args.dtype,
         "segment_lengths": lengths,
         "goal_steps": list(args.goal_steps),
-        **shard.config(),
     }
-    digest = fingerprint(NAME, config, [decoded_path, depth_path, vae_dir])
-    if not args.force and up_to_date(output, digest):
-        report(NAME, f"{output} is up to date")
-        return 0
-    vae = load_vae(vae_dir).to(args.device)
+    out = ShardedOutput(shard, args.run_dir / LATENTS, NAME, config, [decoded_path, depth_path, vae_dir])
+    if not args.force and out.whole_up_to_date():
+        report(NAME, f"{out.final} is up to date")
+    else:
+        if args.force or not out.part_up_to_date():
+            _encode(args, shard, out, vae_dir, lengths)
+        out.finish(read_run_file(decoded_path).episodes() if shard.merges else None)
+    if shard.is_main and (shard.count == 1 or shard.merges):
+        # the store training and planning read it through: built once, here, rather than by the first reader
+        open_latent_store(read_run_file(out.final), lambda text: report(NAME, text), check=False)
+    return 0
+
+
+def _encode(args, shard: Shard, out: ShardedOutput, vae_dir, lengths: list[int]) -> None:
+    decoded_path, depth_path = args.run_dir / DECODED, args.run_dir / DEPTH
+    output, config, digest = out.path, out.config, out.digest
+    vae = load_vae(vae_dir).to(shard.device(args.device))
     size = (int(vae.config.sample_height), int(vae.config.sample_width))
     ratio = temporal_compression(vae)
 
     decoded, depth = read_run_file(decoded_path), read_run_file(depth_path)
     depth_info = depth.metadata("swam.depth") or {}
     owned = [e for e in decoded.episodes() if shard.owns(e.index)]
-    segments: dict[str, list] = {}
-    for record in decoded.messages([channels.SEGMENT.topic]):
-        segments.setdefault(record.message.episode, []).append(record.message)
     warnings = Warnings(NAME)
     counts = {"frames": 0, "segments": 0}
     latent_shape = None
@@ -117,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
                 "depth_weights": depth_info.get("weights", ""),
             },
         )
-        for frames in read_episode_frames(decoded, depth, owned):
+        for frames, episode_segments in read_episode_frames(decoded, depth, owned, with_segments=True):
             episode = frames.episode
             rgb, depth_maps = fit_to_size(frames.rgb, size), fit_to_size(frames.depth, size)
             rgb_latents = encode_frames(vae, rgb, args.batch_size)
@@ -136,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
                 )
             counts["frames"] += len(frames.times_ns)
             latent_shape = tuple(rgb_latents.shape[1:])
-            for segment in segments.get(episode.name, []) + _longer_segments(episode, frames, lengths):
+            for segment in episode_segments + _longer_segments(episode, frames, lengths):
                 horizon = segment.goal_index - segment.start_index
                 try:
                     rows = [frames.index_of(segment.start_index + i) for i in range(horizon + 1)]
@@ -172,13 +180,11 @@ def run(args: argparse.Namespace) -> int:
                 writer.write(channels.LATENT_SEGMENT, message, time_ns)
                 counts["segments"] += 1
             bar.update(len(frames.times_ns))
-    shard.remove_superseded(args.run_dir / LATENTS)
     report(
         NAME,
         f"wrote {output}: {counts['frames']} frame latents, {counts['segments']} segments and queries "
         f"(latents {'x'.join(map(str, latent_shape or ()))} per frame, {ratio}x temporal VAE); {warnings.summary()}",
     )
-    return 0
 
 
 def _rescaled_goals(frames, segment, goal_steps: tuple[int, ...], horizon: int) -> list[RescaledGoal]:

@@ -54,3 +54,27 @@ def budget_progress(bar, stage: str | None = None, budget_s: float = 0.0):
 
 def report(stage: str, text: str) -> None:
     print(f"swam {stage}: {text}", file=sys.stderr)
+
+
+def reset_peak_rss() -> None:
+    """Start measuring this process's peak resident memory afresh (Linux: /proc/self/clear_refs), so that each stage
+    of a `swam chain` reports its own peak, not the chain's."""
+    try:
+        with open("/proc/self/clear_refs", "w") as handle:
+            handle.write("5")
+    except OSError:
+        pass
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory since reset_peak_rss (since it started where that cannot be reset)."""
+    try:
+        with open("/proc/self/status") as handle:
+            for line in handle:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -32,11 +32,10 @@ from stages.run_folder import (
     DENOISED,
     LATENTS,
     PLAN,
-    fingerprint,
     record_provenance,
-    up_to_date,
     read_run_file,
 )
+from stages.shards import Shard, ShardedOutput, add_shard_argument
 from swam_pipeline import channels
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.depth import colorize
@@ -75,12 +74,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_split_argument(parser)
     add_device_argument(parser)
     add_precision_argument(parser)
+    add_shard_argument(parser)
     parser.add_argument("--force", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:
     denoised_path = args.run_dir / horizon_file(DENOISED, args.horizon)
-    decoded_path, latents_path = args.run_dir / DECODED, args.run_dir / LATENTS
+    decoded_path = args.run_dir / DECODED
     checkpoint = args.ckpt or args.run_dir / CHECKPOINT
     output = args.run_dir / horizon_file(PLAN, args.horizon)
     config = {
@@ -94,23 +94,43 @@ def run(args: argparse.Namespace) -> int:
     if args.split != "test":
         config["split"] = args.split
     precision = precision_setting(args, config)
-    digest = fingerprint(NAME, config, [denoised_path, decoded_path, checkpoint / "model"])
-    if not args.force and up_to_date(output, digest):
+    shard = Shard.parse(args.shard)
+    out = ShardedOutput(shard, output, NAME, config, [denoised_path, decoded_path, checkpoint / "model"], whole={})
+    if not args.force and out.whole_up_to_date():
         report(NAME, f"{output} is up to date")
         return 0
-    samples = [r.message for r in read_run_file(denoised_path).messages([channels.DENOISED.topic])]
-    queries = load_segments(read_run_file(latents_path), args.split, args.horizon)
-    query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
     decoded = read_run_file(decoded_path)
+    if args.force or not out.part_up_to_date():
+        _refine(args, shard, out, decoded, checkpoint, precision)
+    out.finish(decoded.episodes() if shard.merges else None)
+    return 0
+
+
+def _refine(args, shard: Shard, out: ShardedOutput, decoded, checkpoint, precision: str) -> None:
+    denoised_path = args.run_dir / horizon_file(DENOISED, args.horizon)
+    output, config, digest = out.path, out.config, out.digest
+    denoised = read_run_file(denoised_path)
     episodes = {episode.name: episode for episode in decoded.episodes()}
+    # streamed twice (its samples hold every token of every query): once for what the seeds and shares are
+    owns = lambda sample: shard.owns(episodes[sample.segment.episode].index)  # noqa: E731
+    seeds, total = set(), 0
+    for record in denoised.messages([channels.DENOISED.topic]):
+        seeds.add(record.message.seed)
+        total += owns(record.message)
+    first_seed = min(seeds, default=0)
+    samples = (r.message for r in denoised.messages([channels.DENOISED.topic]) if owns(r.message))
+    queries = load_segments(read_run_file(args.run_dir / LATENTS), args.split, args.horizon)
+    query_row = {segment_id: row for row, segment_id in enumerate(queries.ids)}
+    device = shard.device(args.device)
     planner = Planner.from_pretrained(
-        checkpoint, device=args.device, action_source=config["actions"], horizon=args.horizon, precision=precision
+        checkpoint, device=device, action_source=config["actions"], horizon=args.horizon, precision=precision
     )
-    to_model = functools.partial(_to_model, device=args.device)
-    first_seed = min((s.seed for s in samples), default=0)
-    with tqdm(samples, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:
+    to_model = functools.partial(_to_model, device=device)
+    written = 0
+    with tqdm(samples, total=total, desc="refine", unit="sample") as bar, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
         for sample in bar:
+            written += 1
             segment, time_ns = sample.segment, from_timestamp(sample.timestamp)
             began = time.perf_counter()
             actions = planner.refine(
@@ -169,8 +189,7 @@ def run(args: argparse.Namespace) -> int:
                 not args.no_frames and sample.seed == first_seed
             ):  # one set of frames per query to look at; score decodes every seed
                 _write_frames(writer, planner, sample, queries, query_row[segment.id], to_model)
-    report(NAME, f"wrote {output}: {len(samples)} plans{'' if args.no_frames else ' with decoded RGB-D frames'}")
-    return 0
+    report(NAME, f"wrote {output}: {written} plans{'' if args.no_frames else ' with decoded RGB-D frames'}")
 
 
 def _to_model(tensor, device: str) -> torch.Tensor:

@@ -53,6 +53,9 @@ SCORES_JSON = "scores.json"
 SCORE_MEMO = "06_score_memo.json"
 REPORT = "report.md"
 NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
+# One line per stage that ran to its end on the folder (`swam <stage> --run-dir`): its command, wall time and peak
+# resident memory; the report's "Stage time and memory" table reads the latest of each.
+STAGE_LOG = "stage_log.jsonl"
 SIM, SIM_JSON = "07_sim.mcap", "sim.json"
 
 
@@ -191,16 +194,18 @@ def up_to_date(output: pathlib.Path, digest: str) -> bool:
     return stored_fingerprint(output) == digest
 
 
+def provenance(stage: str, config: dict, digest: str) -> dict[str, str]:
+    """The STAGE_METADATA record of a stage's output: which stage wrote it, with what configuration and fingerprint."""
+    return {
+        "stage": stage,
+        "fingerprint": digest,
+        "version": __version__,
+        "config": json.dumps(config, sort_keys=True, default=str),
+    }
+
+
 def record_provenance(writer: ChannelWriter, stage: str, config: dict, digest: str) -> None:
-    writer.add_metadata(
-        STAGE_METADATA,
-        {
-            "stage": stage,
-            "fingerprint": digest,
-            "version": __version__,
-            "config": json.dumps(config, sort_keys=True, default=str),
-        },
-    )
+    writer.add_metadata(STAGE_METADATA, provenance(stage, config, digest))
 
 
 FOLDER_STAMP = "swam_stage.json"
@@ -252,3 +257,38 @@ def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
             )
             return False
     return True
+
+
+def log_stage(run_dir: pathlib.Path, row: dict) -> None:
+    """Appends `row` to the folder's STAGE_LOG in one write (several processes may append at once: torchrun's
+    ranks); a folder that is not there or not writable is left alone."""
+    if not pathlib.Path(run_dir).is_dir():
+        return
+    line = (json.dumps(row, sort_keys=True) + "\n").encode()
+    try:
+        descriptor = os.open(pathlib.Path(run_dir) / STAGE_LOG, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    except OSError:
+        return
+    try:
+        os.write(descriptor, line)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
+
+
+def stage_log(run_dir: pathlib.Path) -> dict[str, dict]:
+    """The latest run of each stage in the folder's STAGE_LOG (rank 0's under torchrun), by stage."""
+    latest: dict[str, dict] = {}
+    try:
+        lines = (pathlib.Path(run_dir) / STAGE_LOG).read_text().splitlines()
+    except OSError:
+        return latest
+    for line in lines:
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue  # a line cut short by a full disk: the others stand
+        if isinstance(row, dict) and row.get("rank", 0) == 0 and "stage" in row:
+            latest[row["stage"]] = row
+    return latest

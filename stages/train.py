@@ -206,6 +206,7 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
             on_step=on_step,
             write_extras=write_extras,
             on_budget=budget_progress(bar, NAME, config.budget_s),
+            data_workers=args.data_workers,
         )
     if rank == 0:
         trained = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())

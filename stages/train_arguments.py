@@ -183,6 +183,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_device_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument(
+        "--data-workers",
+        type=non_negative_int,
+        default=0,
+        help="processes reading the next steps' batches from the latent store while a step trains (0: none, the "
+        "default on a CPU, whose cores train; 2-4 a GPU; the batches are the same either way)",
+    )
+    parser.add_argument(
         "--episodes",
         type=episode_patterns,
         help="train only on the episodes whose names match one of these comma-separated shell patterns "

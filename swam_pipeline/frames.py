@@ -73,9 +73,14 @@ def recorded_frames(episode, records: dict) -> tuple[list, np.ndarray, np.ndarra
     return images, position, yaw, depth
 
 
-def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, episodes) -> Iterator[EpisodeFrames]:
-    """EpisodeFrames for each of `episodes`, streaming one episode at a time."""
-    topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic]
+def read_episode_frames(
+    decoded: ChannelReader, depth: ChannelReader | None, episodes, with_segments: bool = False
+) -> Iterator[EpisodeFrames]:
+    """EpisodeFrames for each of `episodes`, streaming one episode at a time; with `with_segments`, (EpisodeFrames,
+    the episode's swam.Segment messages) read in the same pass."""
+    topics = [channels.CAMERA_IMAGE.topic, channels.ROBOT_POSE.topic] + (
+        [channels.SEGMENT.topic] if with_segments else []
+    )
     depth_episodes = depth.iter_episodes([channels.DEPTH_IMAGE.topic], episodes) if depth is not None else None
     for episode, records in decoded.iter_episodes(topics, episodes):
         check_readable(episode.split or "train")
@@ -101,7 +106,7 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
         if not kept:
             raise InputError(f"episode {episode.name}", "no frame has an image, a pose and a depth map")
         position, yaw = planar_position_yaw([poses[t] for t in kept])
-        yield EpisodeFrames(
+        frames = EpisodeFrames(
             episode,
             np.array([frame_index(episode, t) for t in kept]),
             np.array(kept),
@@ -110,6 +115,7 @@ def read_episode_frames(decoded: ChannelReader, depth: ChannelReader | None, epi
             position,
             yaw,
         )
+        yield (frames, [r.message for r in records[channels.SEGMENT.topic]]) if with_segments else frames
 
 
 def segment_poses(decoded: ChannelReader, episode, segment) -> list:

@@ -93,15 +93,17 @@ class ChannelWriter:
     def write(self, channel: Channel, message: Message, log_time_ns: int) -> None:
         if not isinstance(message, channel.message_type):
             raise TypeError(f"{channel.topic} carries {channel.schema_name}, not {type(message).DESCRIPTOR.full_name}")
+        self.write_raw(channel, message.SerializeToString(), log_time_ns)
+
+    def write_raw(self, channel: Channel, data: bytes, log_time_ns: int) -> None:
+        """A registered channel's message as it was serialized (a part file's, merged): no decoding, no re-encoding."""
         channel_id = self._channel_ids.get(channel.topic)
         if channel_id is None:
             schema_id = register_schema(self._writer, channel.message_type)
             channel_id = self._channel_ids[channel.topic] = self._writer.register_channel(
                 channel.topic, MessageEncoding.Protobuf, schema_id
             )
-        self._writer.add_message(
-            channel_id, log_time=log_time_ns, data=message.SerializeToString(), publish_time=log_time_ns
-        )
+        self._writer.add_message(channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns)
         self.counts[channel.topic] = self.counts.get(channel.topic, 0) + 1
 
     def write_foreign(
@@ -186,10 +188,17 @@ class ChannelReader:
 
     def __init__(self, path: str | os.PathLike | Iterable[str | os.PathLike]):
         if isinstance(path, (str, os.PathLike)):
+            self.source = pathlib.Path(path)
             self.paths = part_files(path)
         else:
             self.paths = [pathlib.Path(p) for p in path]
+            self.source = self.paths[0]
         self._verified = {p: verify_file(p) for p in self.paths}
+
+    def identity(self) -> list[dict]:
+        """What tells these files from any other version of them: each one's name, size and data-section CRC (what a
+        store derived from them records, to know when it is stale)."""
+        return [{"name": p.name, "size": v.size, "data_crc": v.data_crc} for p, v in self._verified.items()]
 
     def files_without_crcs(self) -> list[pathlib.Path]:
         """The files whose writer stored no data-section or summary CRC (valid MCAP, but never this project's own:
@@ -213,13 +222,29 @@ class ChannelReader:
                         return dict(record.metadata)
         return None
 
-    def _iter_file(self, path: pathlib.Path, topics, start_ns, end_ns) -> Iterator[Record]:
+    def metadata_records(self) -> list[tuple[str, dict[str, str], bool]]:
+        """Every metadata record of the first file, in order: (name, data, whether it comes before the first chunk of
+        messages: a stage writes such records before its messages, the others after them)."""
+        path = self.paths[0]
+        verified = self._verified[path]
+        first_chunk = min((c.chunk_start_offset for c in verified.summary.chunk_indexes), default=None)
+        offsets = [index.offset for index in verified.summary.metadata_indexes]
+        with _as_input_error(path, "corrupt metadata"), open(path, "rb") as f:
+            records = list(_seeking_reader(f, verified).iter_metadata())
+        return [
+            (record.name, dict(record.metadata), first_chunk is None or offset < first_chunk)
+            for record, offset in zip(records, offsets)
+        ]
+
+    def _iter_file(
+        self, path: pathlib.Path, topics, start_ns, end_ns, raw: bool = False, file_order: bool = False
+    ) -> Iterator[Record]:
         verified = self._verified[path]
         whole = start_ns is None and end_ns is None
         counts: dict[str, int] = {}
         with _as_input_error(path, "corrupt MCAP data"), open(path, "rb") as f:
             for schema, mcap_channel, message in _seeking_reader(f, verified).iter_messages(
-                topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=True
+                topics=topics, starting_at=start_ns, ending_at=end_ns, log_time_order=not file_order
             ):
                 channel = channels.REGISTRY.get(mcap_channel.topic)
                 where = f"{path} {mcap_channel.topic} at {message.log_time} ns"
@@ -233,10 +258,13 @@ class ChannelReader:
                     raise InputError(
                         where, f"schema {schema.name if schema else None!r}, expected {channel.schema_name}"
                     )
-                try:
-                    decoded = channel.message_type.FromString(message.data)
-                except DecodeError as error:
-                    raise InputError(where, f"cannot decode {channel.schema_name}: {error}") from None
+                if raw:
+                    decoded = message.data
+                else:
+                    try:
+                        decoded = channel.message_type.FromString(message.data)
+                    except DecodeError as error:
+                        raise InputError(where, f"cannot decode {channel.schema_name}: {error}") from None
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
                 yield Record(channel, decoded, message.log_time)
         if whole:
@@ -250,11 +278,17 @@ class ChannelReader:
                     )
 
     def messages(
-        self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None
+        self,
+        topics: Iterable[str] | None = None,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+        raw: bool = False,
     ) -> Iterator[Record]:
-        """Messages of `topics` (all when None) with start_ns <= log time <= end_ns, in log-time order."""
+        """Messages of `topics` (all when None) with start_ns <= log time <= end_ns, in log-time order (messages of
+        one time in file order, and the files' in the order given); with `raw`, each Record's message is its
+        serialized bytes."""
         topic_list = None if topics is None else list(topics)
-        streams = [self._iter_file(p, topic_list, start_ns, end_ns) for p in self.paths]
+        streams = [self._iter_file(p, topic_list, start_ns, end_ns, raw) for p in self.paths]
         if len(streams) == 1:
             return streams[0]
         return heapq.merge(*streams, key=lambda record: record.log_time_ns)
@@ -286,6 +320,46 @@ class ChannelReader:
             for episode, _, _ in run[position:]:
                 yield episode, grouped
                 grouped = {topic: [] for topic in topic_list}
+
+
+def merge_files(
+    sources: list[str | os.PathLike],
+    path: str | os.PathLike,
+    metadata: list[tuple[str, dict, bool]] = (),
+    blocks: list[tuple[int, int, int]] | None = None,
+) -> dict[str, int]:
+    """The registered channels' messages of `sources` as one file at `path`, each as it was serialized; `metadata`:
+    (name, data, before the messages) records. The counts written, by topic.
+
+    Without `blocks` the messages go in log-time order (the sources' order at equal times). With `blocks`, (source,
+    start_ns, end_ns) in the order to write them: each block is its source's next messages in file order whose log
+    times lie in [start_ns, end_ns] (an episode of a part written episode by episode), so that parts written by shards
+    merge into the file one writer would have written; a message left over is an InputError."""
+    reader = ChannelReader(sources)
+    with ChannelWriter(path) as writer:
+        for name, data, at_start in metadata:
+            if at_start:
+                writer.add_metadata(name, data)
+        for record in reader.messages(raw=True) if blocks is None else _in_blocks(reader, blocks):
+            writer.write_raw(record.channel, record.message, record.log_time_ns)
+        for name, data, at_start in metadata:
+            if not at_start:
+                writer.add_metadata(name, data)
+    return dict(writer.counts)
+
+
+def _in_blocks(reader: ChannelReader, blocks: list[tuple[int, int, int]]) -> Iterator[Record]:
+    streams = [reader._iter_file(p, None, None, None, raw=True, file_order=True) for p in reader.paths]
+    pending: list[Record | None] = [next(stream, None) for stream in streams]
+    for source, start_ns, end_ns in blocks:
+        while pending[source] is not None and start_ns <= pending[source].log_time_ns <= end_ns:
+            yield pending[source]
+            pending[source] = next(streams[source], None)
+    for source, record in enumerate(pending):
+        if record is not None:
+            raise InputError(
+                reader.paths[source], f"a message at {record.log_time_ns} ns lies outside the blocks it is merged by"
+            )
 
 
 def _time_runs(spans: list[tuple]) -> list[list[tuple]]:
@@ -335,6 +409,8 @@ class VerifiedFile:
     summary: object
     data_crc_checked: bool
     summary_crc_checked: bool = False
+    size: int = 0
+    data_crc: int = 0  # the data section's CRC-32 as its writer stored it (0: none)
 
 
 def _seeking_reader(stream, verified: VerifiedFile) -> SeekingReader:
@@ -402,6 +478,6 @@ def verify_file(path: str | os.PathLike) -> VerifiedFile:
             if crc != data_crc:
                 raise InputError(path, "corrupt MCAP data section (CRC mismatch)")
         f.seek(0)
-        verified = VerifiedFile(SeekingReader(f).get_summary(), bool(data_crc), bool(summary_crc))
+        verified = VerifiedFile(SeekingReader(f).get_summary(), bool(data_crc), bool(summary_crc), size, data_crc)
     _verified[key] = verified
     return verified

@@ -961,3 +961,17 @@ def test_make_threads_sets_every_stages_torch_threads_and_the_report_records_the
     make = ["make", "-s", "-f", str(ROOT / "Makefile"), "--eval", f"threads-check:\n\t{line}", "threads-check"]
     subprocess.run([*make, "THREADS=1"], cwd=ROOT, env=environment, capture_output=True, check=True)
     assert json.loads((checkpoint / "train_report.json").read_text())["torch_threads"] == 1
+
+
+def test_data_workers_read_the_same_batches_from_the_latent_store(run_dir, tmp_path):
+    """Two DataLoader workers read each step's batch from the store on disk (the frame latents are never loaded
+    whole): the weights are those of training without them, to the last bit."""
+    from swam_pipeline.model.data import TensorRows, load_segments
+
+    assert isinstance(load_segments(ChannelReader(run_dir / "03_latents.mcap")).frame_rgb, TensorRows)
+    for name, workers in (("inline", "0"), ("workers", "2")):
+        command = _train_command(run_dir, tmp_path / name, 12) + ["--data-workers", workers]
+        subprocess.run(command, check=True, cwd=ROOT, capture_output=True)
+    inline, workers = _weights(tmp_path / "inline"), _weights(tmp_path / "workers")
+    for name in inline:
+        torch.testing.assert_close(workers[name], inline[name], rtol=0, atol=0, msg=name)

@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+import array
 from dataclasses import dataclass
 
 import numpy as np
 
 from swam_pipeline import channels
+from swam_pipeline.arrays import (
+    Protos,
+    Ragged,
+    RaggedBuilder,
+    RowReader,
+    RowWriter,
+    Strings,
+    StringsBuilder,
+    scratch_file,
+)
 from swam_pipeline.datasets.actions import HORIZON, deltas_to_waypoints, rescaled_waypoints, unnormalize_deltas
 from swam_pipeline.datasets.splits import check_readable, selects
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
@@ -14,21 +25,31 @@ from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.latents import segment_actions
 from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.proto.swam.episode_pb2 import Segment
 
 
 @dataclass
 class PlanningSet:
-    """Segments of one kind (training segments or queries): frames are stored once, segments index them."""
+    """Segments of one kind (training segments or queries): frames are stored once (a training set's on disk, read by
+    rows), segments index them; per-segment fields are arrays and sequences, never a Python object each."""
 
-    ids: list[str]
+    ids: Strings
     start_ns: np.ndarray  # [S] log time of each start frame
-    frames: np.ndarray  # [F, H, W, 3] uint8
+    frames: np.ndarray | RowReader  # [F, H, W, 3] uint8
     start_rows: np.ndarray  # [S] rows of `frames`
     goal_rows: np.ndarray  # [S]
     waypoints: np.ndarray  # [S, 8, 2] true waypoints, waypoint units, start frame
     spacing: np.ndarray  # [S] metres per waypoint unit
-    segments: list = None  # swam.Segment of each
-    frame_stamps: list[list[int]] = None  # log times of each segment's frames, start to goal
+    segments: Protos | None = None  # swam.Segment of each
+    frame_stamps: Ragged | None = None  # log times of each segment's frames, start to goal
+
+    def __post_init__(self):
+        if isinstance(self.ids, list):
+            self.ids = Strings.from_list(self.ids)
+        if isinstance(self.segments, list):
+            self.segments = Protos.from_messages(self.segments, Segment)
+        if isinstance(self.frame_stamps, list):
+            self.frame_stamps = Ragged.from_list(self.frame_stamps, item="list", dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -40,17 +61,17 @@ class PlanningSet:
     def subset(self, rows) -> PlanningSet:
         """The segments at `rows`, sharing this set's frames."""
         rows = np.asarray(rows, dtype=np.int64)
-        pick = lambda items: None if items is None else [items[r] for r in rows]  # noqa: E731
+        take = lambda items: None if items is None else items.take(rows)  # noqa: E731
         return PlanningSet(
-            [self.ids[r] for r in rows],
+            self.ids.take(rows),
             self.start_ns[rows],
             self.frames,
             self.start_rows[rows],
             self.goal_rows[rows],
             self.waypoints[rows],
             self.spacing[rows],
-            pick(self.segments),
-            pick(self.frame_stamps),
+            take(self.segments),
+            take(self.frame_stamps),
         )
 
     def with_goal_steps(self, goal_steps: tuple[int, ...] = ()) -> PlanningSet:
@@ -74,43 +95,49 @@ def load_planning_set(
     path at the segment's 8 steps (rescaled_waypoints: the same ground at another speed), so that the goal, not the
     start, tells how far the robot goes; their ids end in @<steps>. `exclude_episodes`: episodes left out (before
     `max_episodes` spreads its pick), e.g. another run's held-out trajectories. `depth`: a depth file of the run
-    (02_depth.mcap, estimated from RGB): each frame gets a 4th channel, its normalised inverse depth as 0-255."""
+    (02_depth.mcap, estimated from RGB): each frame gets a 4th channel, its normalised inverse depth as 0-255.
+
+    The training split's frames go to an unlinked scratch file beside the decoded file and are read from it by rows:
+    memory does not grow with the dataset."""
     check_readable(split)
-    by_episode: dict[str, list] = {}
-    for record in decoded.messages([channels.SEGMENT.topic]):
-        if selects(record.message, split) and record.message.episode not in exclude_episodes:
-            by_episode.setdefault(record.message.episode, []).append(record.message)
-    episodes = [e for e in decoded.episodes() if e.name in by_episode]
+    episodes = [e for e in decoded.episodes() if e.name not in exclude_episodes and e.split == split]
     if max_episodes is not None and len(episodes) > max_episodes:
-        episodes = [episodes[i] for i in np.linspace(0, len(episodes) - 1, max_episodes).round().astype(int)]
-    ids, start_ns, frames, start_rows, goal_rows, waypoints, spacing, segments, stamps = (
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-    )
-    offset = 0
-    for episode_frames in read_episode_frames(decoded, depth, episodes):
+        # spread over the episodes that have a segment of the split (one pass over the segments, only to know which)
+        having = {r.message.episode for r in decoded.messages([channels.SEGMENT.topic]) if selects(r.message, split)}
+        episodes = [e for e in episodes if e.name in having]
+        if len(episodes) > max_episodes:
+            episodes = [episodes[i] for i in np.linspace(0, len(episodes) - 1, max_episodes).round().astype(int)]
+    ids, segments, stamps = StringsBuilder(), StringsBuilder(), RaggedBuilder()
+    start_ns, start_rows, goal_rows = array.array("q"), array.array("q"), array.array("q")
+    waypoints, spacing = array.array("d"), array.array("d")
+    scratch = scratch_file(decoded.paths[0].parent) if split == "train" else None
+    frames = RowWriter(scratch) if scratch is not None else None
+    in_memory: list[np.ndarray] = []
+    offset, kept_episodes = 0, 0
+    for episode_frames, episode_segments in read_episode_frames(decoded, depth, episodes, with_segments=True):
+        chosen = [segment for segment in episode_segments if selects(segment, split)]
+        if not chosen:
+            continue  # an episode of the split without a segment of it (too short): as before, not read
         episode = episode_frames.episode
-        frames.append(fit_to_size(_with_depth(episode_frames), size))
+        resized = fit_to_size(_with_depth(episode_frames), size)
+        if frames is not None:
+            frames.append(resized)
+        else:
+            in_memory.append(resized)
+        kept_episodes += 1
         spacing_m = episode.metric_waypoint_spacing
 
         def add(segment, name: str, rows: list[int], path: np.ndarray) -> None:
-            ids.append(name)
-            segments.append(segment)
-            stamps.append([int(episode_frames.times_ns[row]) for row in rows])
+            ids.add(name)
+            segments.add(segment.SerializeToString())
+            stamps.add([int(episode_frames.times_ns[row]) for row in rows])
             start_ns.append(int(episode_frames.times_ns[rows[0]]))
             start_rows.append(offset + rows[0])
             goal_rows.append(offset + rows[-1])
-            waypoints.append(path)
+            waypoints.extend(np.asarray(path, np.float64).reshape(-1).tolist())
             spacing.append(spacing_m)
 
-        for segment in by_episode[episode.name]:
+        for segment in chosen:
             horizon = segment.goal_index - segment.start_index
             try:
                 actions, _ = segment_actions(episode_frames, segment.start_index, spacing_m, horizon)
@@ -129,16 +156,24 @@ def load_planning_set(
                 add(segment, f"{segment.id}@{steps}", rows, path)
         offset += len(episode_frames.rgb)
     empty = np.zeros((0, *size, 3 if depth is None else 4), np.uint8)
+    if frames is not None and frames.rows:
+        frames.close()
+        stored = RowReader(scratch.fileno())
+        scratch.close()  # the reader holds the file open: it lives as long as the set
+    else:
+        stored = np.concatenate(in_memory) if in_memory else empty
+        if scratch is not None:
+            scratch.close()
     return PlanningSet(
-        ids,
-        np.array(start_ns, np.int64),
-        np.concatenate(frames) if frames else empty,
-        np.array(start_rows, np.int64),
-        np.array(goal_rows, np.int64),
-        np.array(waypoints, np.float64).reshape(-1, 8, 2),
-        np.array(spacing, np.float64),
-        segments,
-        stamps,
+        ids.strings(),
+        np.asarray(start_ns, np.int64),
+        stored,
+        np.asarray(start_rows, np.int64),
+        np.asarray(goal_rows, np.int64),
+        np.asarray(waypoints, np.float64).reshape(-1, 8, 2),
+        np.asarray(spacing, np.float64),
+        segments.protos(Segment),
+        stamps.ragged("list"),
     )
 
 
@@ -152,16 +187,17 @@ def _with_depth(episode_frames) -> np.ndarray:
 
 def mirrored(data: PlanningSet) -> PlanningSet:
     """`data` and its mirror image: every frame flipped left to right and every path's y negated (a left turn seen as
-    a right one), the mirrored segments after the originals with ids ending in ~mirror."""
-    count = len(data.frames)
+    a right one), the mirrored segments after the originals with ids ending in ~mirror (in memory: twice the
+    frames)."""
+    count, frames = len(data.frames), np.asarray(data.frames)
     return PlanningSet(
-        data.ids + [f"{i}~mirror" for i in data.ids],
+        list(data.ids) + [f"{i}~mirror" for i in data.ids],
         np.concatenate([data.start_ns, data.start_ns]),
-        np.concatenate([data.frames, data.frames[:, :, ::-1]]),
+        np.concatenate([frames, frames[:, :, ::-1]]),
         np.concatenate([data.start_rows, data.start_rows + count]),
         np.concatenate([data.goal_rows, data.goal_rows + count]),
         np.concatenate([data.waypoints, data.waypoints * np.array([1.0, -1.0])]),
         np.concatenate([data.spacing, data.spacing]),
-        (data.segments or []) * 2,
-        (data.frame_stamps or []) * 2,
+        list(data.segments or []) * 2,
+        list(data.frame_stamps or []) * 2,
     )

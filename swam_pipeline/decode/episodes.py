@@ -26,9 +26,8 @@ CAMERA_HEIGHT_M = 0.5  # where the camera frame is drawn in the 3D panel; the la
 
 @dataclass
 class DecodedEpisode:
-    """A trajectory's messages (channel, message, log time) and what they count."""
+    """What a trajectory's messages count."""
 
-    messages: list = field(default_factory=list)
     frames: int = 0
     segments: int = 0
     queries: dict = field(default_factory=dict)  # split -> queries written
@@ -43,31 +42,35 @@ def decode_trajectory(
     queries: list,
     timeline: Timeline,
     index: int,
+    write: Callable[[object, object, int], None],
     warn: Callable[[str], None] = print,
     on_frame: Callable[[], None] = lambda: None,
 ) -> DecodedEpisode | None:
-    """The trajectory's messages placed next on `timeline`; None (with a warning) when none of its frames is
+    """Writes the trajectory's messages, placed next on `timeline`, with write(channel, message, log time): each
+    frame's as it is read (an episode of any length is never held in memory), then its episode, camera mount,
+    calibration, training segments and queries. None (with a warning, nothing written) when none of its frames is
     usable. A frame that cannot be read, or whose size differs from the episode's first, is skipped with a warning,
     and so is a query that spans a skipped frame."""
     start_ns, end_ns = timeline.place(trajectory.num_frames)
-    frames: list[Frame] = []
+    first, kept = None, set()
     for item in read_frames(trajectory, start_ns, timeline):
-        if isinstance(item, Frame) and frames and (item.width, item.height) != (frames[0].width, frames[0].height):
+        if isinstance(item, Frame) and first is not None and (item.width, item.height) != (first.width, first.height):
             warn(
                 f"skipped frame {item.index} of {trajectory.folder}: {item.width}x{item.height}, the episode's "
-                f"frames are {frames[0].width}x{frames[0].height}"
+                f"frames are {first.width}x{first.height}"
             )
         elif isinstance(item, Frame):
-            frames.append(item)
+            first = first or item
+            kept.add(item.index)
+            _write_frame(item, trajectory, write)
         else:
             warn(f"skipped frame: {item}")
         on_frame()
-    if not frames:
+    if first is None:
         warn(f"skipped trajectory {trajectory.folder}: no usable frame")
         return None
-    decoded = DecodedEpisode(frames=len(frames))
-    out = decoded.messages
-    skipped = sorted(set(range(trajectory.num_frames)) - {f.index for f in frames})
+    decoded = DecodedEpisode(frames=len(kept))
+    skipped = sorted(set(range(trajectory.num_frames)) - kept)
     episode = Episode(
         timestamp=to_timestamp(start_ns),
         dataset=spec.name,
@@ -78,17 +81,17 @@ def decode_trajectory(
         metric_waypoint_spacing=spec.metric_waypoint_spacing,
         start=to_timestamp(start_ns),
         end=to_timestamp(end_ns),
-        image_width=frames[0].width,
-        image_height=frames[0].height,
+        image_width=first.width,
+        image_height=first.height,
         has_depth=trajectory.depth_paths is not None or trajectory.depth_frames is not None,
         skipped_frames=skipped,
         index=index,
     )
-    out.append((channels.EPISODE, episode, start_ns))
+    write(channels.EPISODE, episode, start_ns)
     mount = frame_transform(
         start_ns, channels.BASE_FRAME, channels.CAMERA_FRAME, (0.0, 0.0, CAMERA_HEIGHT_M), OPTICAL_ROTATION
     )
-    out.append((channels.TF, mount, start_ns))
+    write(channels.TF, mount, start_ns)
     if intrinsics is not None:
         calibration = camera_calibration(
             start_ns,
@@ -100,24 +103,26 @@ def decode_trajectory(
             intrinsics.cx,
             intrinsics.cy,
         )
-        out.append((channels.CAMERA_CALIBRATION, calibration, start_ns))
+        write(channels.CAMERA_CALIBRATION, calibration, start_ns)
     for item in _segments(episode, trajectory, set(skipped), queries, timeline, start_ns, warn):
-        out.append(item)
+        write(*item)
         if item[1].kind == Segment.TRAIN:
             decoded.segments += 1
         else:
             decoded.queries[episode.split] = decoded.queries.get(episode.split, 0) + 1
-    for frame in frames:
-        x, y = trajectory.position[frame.index]
-        yaw = float(trajectory.yaw[frame.index])
-        t = frame.time_ns
-        out.append((channels.CAMERA_IMAGE, compressed_image(t, channels.CAMERA_FRAME, frame.image, frame.format), t))
-        if frame.depth is not None:
-            out.append((channels.CAMERA_DEPTH, depth_image(t, channels.CAMERA_FRAME, frame.depth), t))
-        out.append((channels.ROBOT_POSE, pose_in_frame(t, channels.WORLD_FRAME, x, y, yaw), t))
-        placed = frame_transform(t, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw))
-        out.append((channels.TF, placed, t))
     return decoded
+
+
+def _write_frame(frame: Frame, trajectory, write) -> None:
+    x, y = trajectory.position[frame.index]
+    yaw = float(trajectory.yaw[frame.index])
+    t = frame.time_ns
+    write(channels.CAMERA_IMAGE, compressed_image(t, channels.CAMERA_FRAME, frame.image, frame.format), t)
+    if frame.depth is not None:
+        write(channels.CAMERA_DEPTH, depth_image(t, channels.CAMERA_FRAME, frame.depth), t)
+    write(channels.ROBOT_POSE, pose_in_frame(t, channels.WORLD_FRAME, x, y, yaw), t)
+    placed = frame_transform(t, channels.WORLD_FRAME, channels.BASE_FRAME, (x, y, 0.0), yaw_quaternion(yaw))
+    write(channels.TF, placed, t)
 
 
 def _segments(episode, trajectory, skipped: set[int], queries, timeline, start_ns, warn) -> Iterator[tuple]:

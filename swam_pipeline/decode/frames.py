@@ -102,17 +102,18 @@ def read_frames(trajectory: Trajectory, start_ns: int, timeline: Timeline) -> It
         for index, data in enumerate(trajectory.jpeg_frames):
             where = f"{trajectory.folder} sample {index} of {trajectory.name}"
             size = trajectory.frame_size or (None if data is None else image_dimensions(data))
+            depth = None if depth_frames is None or index in bad_poses else depth_frames[index]
             if index in bad_poses:
                 yield FrameFault(index, where, "non-finite position or yaw")
             elif data is None or size is None:
                 yield FrameFault(index, where, "undecodable image")
-            elif depth_frames is not None and depth_frames[index] is None:
+            elif depth_frames is not None and depth is None:
                 yield FrameFault(index, where, "missing or unreadable depth map")
-            elif depth_frames is not None and depth_frames[index].shape != (size[1], size[0]):
-                shape = depth_frames[index].shape
-                yield FrameFault(index, where, f"depth is {shape[1]}x{shape[0]}, image is {size[0]}x{size[1]}")
+            elif depth is not None and depth.shape != (size[1], size[0]):
+                yield FrameFault(
+                    index, where, f"depth is {depth.shape[1]}x{depth.shape[0]}, image is {size[0]}x{size[1]}"
+                )
             else:
-                depth = None if depth_frames is None else depth_frames[index]
                 yield Frame(index, timeline.frame_time(start_ns, index), data, image_format(data), *size, depth)
         return
     pkl = trajectory.folder / "traj_data.pkl"

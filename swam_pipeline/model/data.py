@@ -1,4 +1,8 @@
-"""The latent cache as a training set: targets, conditions and actions of every segment."""
+"""The latent cache as a training set: targets, conditions and actions of every segment.
+
+The cache is read through its store (latent_store: columns on disk beside it): frame latents stay on disk and are read
+by rows as batches ask for them; the segments of the split asked for are held as arrays, never as a Python object
+each."""
 
 from __future__ import annotations
 
@@ -9,30 +13,59 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from swam_pipeline import channels
+from swam_pipeline.arrays import Protos, Ragged, RowReader, Strings
 from swam_pipeline.datasets.actions import HORIZON
-from swam_pipeline.datasets.splits import check_readable, selects
+from swam_pipeline.datasets.splits import check_readable
 from swam_pipeline.errors import InputError
-from swam_pipeline.mcap_io import ChannelReader, from_timestamp
-from swam_pipeline.tensors import from_tensor
+from swam_pipeline.mcap_io import ChannelReader
+from swam_pipeline.model.latent_store import open_latent_store
+from swam_pipeline.proto.swam.episode_pb2 import Segment
+
+
+class TensorRows:
+    """Frame latents on disk, indexed as a tensor is: `rows[index]` (an int or an index tensor of any shape) reads
+    those rows."""
+
+    def __init__(self, rows: RowReader):
+        self.rows = rows
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def shape(self) -> torch.Size:
+        return torch.Size(self.rows.shape)
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return torch.from_numpy(np.zeros(0, self.rows.dtype)).dtype
+
+    def __getitem__(self, index) -> torch.Tensor:
+        if isinstance(index, torch.Tensor):
+            index = int(index) if index.ndim == 0 else index.numpy()
+        return torch.from_numpy(np.asarray(self.rows[index]))
 
 
 @dataclass
 class LatentSegments:
-    """Segments of one kind, with frame latents shared between overlapping segments."""
+    """Segments of one kind, with frame latents shared between overlapping segments.
 
-    ids: list[str]
-    frame_rgb: torch.Tensor  # [N, C, h, w] every frame's latent (float16 or float32)
-    frame_depth: torch.Tensor
-    frames: list[torch.Tensor]  # per segment: rows of its frames in frame_rgb, start to goal
-    actions: list[torch.Tensor]  # per segment: [L - 1, 2] normalised deltas
+    Built from lists (a test's cache in memory) or from a store's columns (load_segments); per-segment fields are
+    sequences indexed by row either way: `frames[r]` (its rows of frame_rgb, start to goal), `actions[r]` ([L - 1, 2]
+    normalised deltas), `ids[r]`, `segments[r]` (its swam.Segment), `frame_stamps[r]`, `start_stamps[r]`."""
+
+    ids: Strings
+    frame_rgb: torch.Tensor | TensorRows  # [N, C, h, w] every frame's latent (float16 or float32)
+    frame_depth: torch.Tensor | TensorRows
+    frames: Ragged
+    actions: Ragged
     goal_position: torch.Tensor  # [S, 2] waypoint units
     spacing: torch.Tensor  # [S] metres per waypoint unit
-    rgb_clips: list[torch.Tensor] | None  # per segment [F', C, h, w] with a 4x temporal VAE, else None
-    depth_clips: list[torch.Tensor] | None
-    start_stamps: list[int]
-    segments: list = None  # swam.Segment of each
-    frame_stamps: list[list[int]] = None  # stamps of each segment's frames, start to goal
+    rgb_clips: Ragged | None  # per segment [F', C, h, w] with a 4x temporal VAE, else None
+    depth_clips: Ragged | None
+    start_stamps: np.ndarray
+    segments: Protos | None = None
+    frame_stamps: Ragged | None = None  # stamps of each segment's frames, start to goal
     # The training segments' rescaled goals (LatentSegment.rescaled_goals): rows in frame_rgb of each one's start and
     # goal [P], its steps [P] and its normalised deltas [P, HORIZON, 2].
     rescaled_start: torch.Tensor | None = None
@@ -40,13 +73,27 @@ class LatentSegments:
     rescaled_steps: torch.Tensor | None = None
     rescaled_actions: torch.Tensor | None = None
 
+    def __post_init__(self):
+        if isinstance(self.ids, list):
+            self.ids = Strings.from_list(self.ids)
+        if isinstance(self.frames, list):
+            self.frames = Ragged.from_list(self.frames, dtype=np.int64)
+        if isinstance(self.actions, list):
+            self.actions = Ragged.from_list(self.actions, dtype=np.float32, row_shape=(2,))
+        for name in ("rgb_clips", "depth_clips"):
+            if isinstance(getattr(self, name), list):
+                setattr(self, name, Ragged.from_list(getattr(self, name)))
+        if isinstance(self.segments, list):
+            self.segments = Protos.from_messages(self.segments, Segment)
+        if isinstance(self.frame_stamps, list):
+            self.frame_stamps = Ragged.from_list(self.frame_stamps, item="list", dtype=np.int64)
+        self.start_stamps = np.asarray(self.start_stamps, np.int64)
+
     @property
     def lengths(self) -> dict[int, torch.Tensor]:
         """Segment length (frames) -> the rows of the segments of that length."""
-        by_length: dict[int, list[int]] = {}
-        for row, frames in enumerate(self.frames):
-            by_length.setdefault(len(frames), []).append(row)
-        return {length: torch.tensor(rows) for length, rows in sorted(by_length.items())}
+        lengths = self.frames.lengths
+        return {int(n): torch.from_numpy(np.flatnonzero(lengths == n)) for n in np.unique(lengths)}
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -54,28 +101,30 @@ class LatentSegments:
     def subset(self, rows: torch.Tensor) -> LatentSegments:
         """The segments at `rows` (the fixed-length part of a variable-length cache, some episodes), sharing the frame
         latents and the rescaled goals."""
-        keep = rows.tolist()
-        pick = lambda items: [items[r] for r in keep] if items is not None else None  # noqa: E731
+        keep = np.asarray(rows.numpy() if isinstance(rows, torch.Tensor) else rows, np.int64)
+        take = lambda items: None if items is None else items.take(keep)  # noqa: E731
         return dataclasses.replace(
             self,
-            ids=pick(self.ids),
-            frames=pick(self.frames),
-            actions=pick(self.actions),
-            goal_position=self.goal_position[rows],
-            spacing=self.spacing[rows],
-            rgb_clips=pick(self.rgb_clips),
-            depth_clips=pick(self.depth_clips),
-            start_stamps=pick(self.start_stamps),
-            segments=pick(self.segments),
-            frame_stamps=pick(self.frame_stamps),
+            ids=take(self.ids),
+            frames=take(self.frames),
+            actions=take(self.actions),
+            goal_position=self.goal_position[torch.from_numpy(keep)],
+            spacing=self.spacing[torch.from_numpy(keep)],
+            rgb_clips=take(self.rgb_clips),
+            depth_clips=take(self.depth_clips),
+            start_stamps=self.start_stamps[keep],
+            segments=take(self.segments),
+            frame_stamps=take(self.frame_stamps),
         )
 
     def only_episodes(self, patterns: list[str]) -> LatentSegments:
         """The segments of the episodes whose names match one of the shell-style `patterns`; ValueError when none
         match."""
-        rows = [i for i, s in enumerate(self.segments) if any(fnmatch.fnmatchcase(s.episode, p) for p in patterns)]
+        episodes = [segment.episode for segment in self.segments]
+        chosen = {name for name in set(episodes) if any(fnmatch.fnmatchcase(name, p) for p in patterns)}
+        rows = [i for i, name in enumerate(episodes) if name in chosen]
         if not rows:
-            names = sorted({segment.episode for segment in self.segments})
+            names = sorted(set(episodes))
             raise ValueError(
                 f"no training episode matches --episodes {','.join(patterns)} (its episodes: {', '.join(names[:3])}"
                 f"{', ...' if len(names) > 3 else ''})"
@@ -89,24 +138,25 @@ class LatentSegments:
     def batch(self, rows: torch.Tensor, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
         """Float32 tensors on `device` for the segments at `rows` (all of one length): targets are the frames after
         the start."""
-        rows = rows.tolist()
-        frames = torch.stack([self.frames[r] for r in rows])
-        start, goal = frames[:, 0], frames[:, -1]
+        keep = rows.numpy() if isinstance(rows, torch.Tensor) else np.asarray(rows, np.int64)
+        frames = torch.from_numpy(self.frames.stacked(keep))
+        # every frame of the batch in one read: start, targets and goal are rows of it
+        rgb, depth = self.frame_rgb[frames], self.frame_depth[frames]
         if self.rgb_clips is None:
-            target_rgb, target_depth = self.frame_rgb[frames[:, 1:]], self.frame_depth[frames[:, 1:]]
+            target_rgb, target_depth = rgb[:, 1:], depth[:, 1:]
         else:
-            target_rgb = torch.stack([self.rgb_clips[r][1:] for r in rows])
-            target_depth = torch.stack([self.depth_clips[r][1:] for r in rows])
+            target_rgb = torch.stack([self.rgb_clips[r][1:] for r in keep])
+            target_depth = torch.stack([self.depth_clips[r][1:] for r in keep])
         batch = {
             "target_rgb": target_rgb,
             "target_depth": target_depth,
-            "start_rgb": self.frame_rgb[start],
-            "goal_rgb": self.frame_rgb[goal],
-            "start_depth": self.frame_depth[start],
-            "goal_depth": self.frame_depth[goal],
-            "actions": torch.stack([self.actions[r] for r in rows]),
-            "goal_position": self.goal_position[rows],
-            "spacing": self.spacing[rows],
+            "start_rgb": rgb[:, 0],
+            "goal_rgb": rgb[:, -1],
+            "start_depth": depth[:, 0],
+            "goal_depth": depth[:, -1],
+            "actions": torch.from_numpy(self.actions.stacked(keep)),
+            "goal_position": self.goal_position[torch.from_numpy(keep)],
+            "spacing": self.spacing[torch.from_numpy(keep)],
         }
         return {name: tensor.to(device, torch.float32) for name, tensor in batch.items()}
 
@@ -132,12 +182,12 @@ class LatentSegments:
         self, rows: torch.Tensor, device: torch.device | str = "cpu", horizon: int = HORIZON
     ) -> dict[str, torch.Tensor]:
         """The latents and actions of the condition pairs at `rows` (condition_rows), as `ends` gives them."""
-        count = len(self)
+        count, frames = len(self), self.frames
         start, goal, actions = [], [], []
         for r in rows.tolist():
             if r < count:
-                start.append(int(self.frames[r][0]))
-                goal.append(int(self.frames[r][horizon]))
+                start.append(int(frames.values[frames.starts[r]]))
+                goal.append(int(frames.values[frames.starts[r] + horizon]))
                 actions.append(self.actions[r][:horizon])
             else:
                 start.append(int(self.rescaled_start[r - count]))
@@ -165,12 +215,14 @@ class LatentSegments:
         actions reach, the frame `steps` after the start, on `device`: for the condition loss, which pairs a
         horizon's actions with that horizon's goal whatever the segments' lengths."""
         rows = rows.tolist()
-        steps = min(len(self.actions[r]) for r in rows) if steps is None else steps
-        if any(len(self.actions[r]) < steps for r in rows):
+        lengths = self.actions.lengths[rows]
+        steps = int(lengths.min()) if steps is None else steps
+        if (lengths < steps).any():
             raise ValueError(f"ends: a segment has fewer than {steps} actions")
+        frames = self.frames
         return self._pair(
-            [int(self.frames[r][0]) for r in rows],
-            [int(self.frames[r][steps]) for r in rows],
+            [int(frames.values[frames.starts[r]]) for r in rows],
+            [int(frames.values[frames.starts[r] + steps]) for r in rows],
             [self.actions[r][:steps] for r in rows],
             device,
         )
@@ -178,98 +230,51 @@ class LatentSegments:
 
 def load_segments(reader: ChannelReader, split: str = "train", horizon: int = HORIZON) -> LatentSegments:
     """The segments of `split` from a latent cache: "train" (training segments), "val" or "test" (planning queries,
-    those with the goal `horizon` steps ahead)."""
+    those with the goal `horizon` steps ahead). The frame latents stay on disk (the cache's store)."""
     check_readable(split)
-    # Every frame's latents go straight into arrays sized from the file's summary: a list of per-frame arrays stacked
-    # at the end held the cache twice over (17 GB resident for a 5.7 GB cache of 8,844 trajectories).
-    count = reader.topics().get(channels.LATENT_FRAME.topic, 0)
-    if not count:
-        raise InputError(reader.paths[0], "no /latents/frame records")
-    stamps = np.empty(count, np.int64)
-    rgb = depth = None
-    for row, record in enumerate(reader.messages([channels.LATENT_FRAME.topic])):
-        frame_rgb, frame_depth = from_tensor(record.message.rgb), from_tensor(record.message.depth)
-        where = f"{reader.paths[0]} /latents/frame at {record.log_time_ns} ns"
-        if rgb is None:
-            rgb = np.empty((count, *frame_rgb.shape), frame_rgb.dtype)
-            depth = np.empty((count, *frame_depth.shape), frame_depth.dtype)
-        if frame_rgb.shape != rgb.shape[1:] or frame_depth.shape != depth.shape[1:]:
-            raise InputError(where, f"latents of shape {frame_rgb.shape}, the cache's first are {rgb.shape[1:]}")
-        if not (np.isfinite(frame_rgb).all() and np.isfinite(frame_depth).all()):
-            raise InputError(where, "non-finite latents")
-        stamps[row], rgb[row], depth[row] = record.log_time_ns, frame_rgb, frame_depth
-    stamps = stamps.tolist()
-    row_of = {stamp: row for row, stamp in enumerate(stamps)}
-    rescaled = {"start": [], "goal": [], "steps": [], "actions": []}
-    ids, frames, actions, goals, spacing, rgb_clips, depth_clips, starts, segments, stamps_of = (
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-        [],
-    )
-    for record in reader.messages([channels.LATENT_SEGMENT.topic]):
-        message = record.message
-        if not selects(message.segment, split, horizon):
-            continue
-        try:
-            frames.append([row_of[from_timestamp(s)] for s in message.frame_stamps])
-        except KeyError as missing:
-            raise InputError(
-                f"{reader.paths[0]} segment {message.segment.id}", f"frame at {missing} ns has no latent record"
-            ) from None
-        ids.append(message.segment.id)
-        segments.append(message.segment)
-        stamps_of.append([from_timestamp(s) for s in message.frame_stamps])
-        actions.append(np.array([[d.x, d.y] for d in message.actions.deltas], np.float32).reshape(-1, 2))
-        if not np.isfinite(actions[-1]).all():
-            raise InputError(f"{reader.paths[0]} segment {message.segment.id}", "non-finite actions")
-        goals.append([message.goal_position.x, message.goal_position.y])
-        spacing.append(message.actions.metric_waypoint_spacing)
-        starts.append(record.log_time_ns)
-        for extra in message.rescaled_goals:
-            goal_stamp = from_timestamp(extra.goal_stamp)
-            deltas = np.array([[d.x, d.y] for d in extra.actions.deltas], np.float32).reshape(-1, 2)
-            if goal_stamp not in row_of or len(deltas) != HORIZON or not np.isfinite(deltas).all():
-                raise InputError(
-                    f"{reader.paths[0]} segment {message.segment.id}",
-                    f"its goal {extra.steps} frames ahead has no latent record or not {HORIZON} finite actions",
-                )
-            rescaled["start"].append(frames[-1][0])
-            rescaled["goal"].append(row_of[goal_stamp])
-            rescaled["steps"].append(extra.steps)
-            rescaled["actions"].append(deltas)
-        if message.rgb_clip.data:
-            rgb_clips.append(from_tensor(message.rgb_clip))
-            depth_clips.append(from_tensor(message.depth_clip))
-    if not ids:
+    store = open_latent_store(reader)
+    rows = store.rows_of(split, horizon)
+    if not len(rows):
         what = (
             f"{split} segments" if split == "train" or horizon == HORIZON else f"{split} queries of horizon {horizon}"
         )
-        raise InputError(reader.paths[0], f"no {what} in the latent cache")
-    clips = lambda arrays: [torch.from_numpy(np.array(a)) for a in arrays] if arrays else None
+        raise InputError(reader.source, f"no {what} in the latent cache")
+    frame_counts = store.column("segment_frame_count")
+    frames = Ragged.from_lengths(store.reader("segment_frame_rows"), frame_counts).take(rows).materialize()
+    actions = Ragged.from_lengths(store.reader("segment_actions"), frame_counts - 1).take(rows).materialize()
+    ids = Strings.from_lengths(store.reader("segment_id_blob"), store.column("segment_id_length")).take(rows)
+    segments = Protos.from_lengths(
+        store.reader("segment_proto_blob"), store.column("segment_proto_length"), Segment
+    ).take(rows)
+    frame_stamps = store.column("frame_stamps")
+    clips = None
+    if store.has_clips:
+        clip_lengths = store.column("clip_length")
+        clips = [
+            Ragged.from_lengths(store.reader(name), clip_lengths).take(rows) for name in ("clip_rgb", "clip_depth")
+        ]
+    # the rescaled goals of these segments only (a training cache's), their rows of frame_rgb as the segments' are
+    rescaled_rows = np.flatnonzero(np.isin(store.column("rescaled_segment"), rows))
+    rescaled_start = frames.values[
+        frames.starts[np.searchsorted(rows, store.column("rescaled_segment", rescaled_rows))]
+    ]
     return LatentSegments(
         ids,
-        torch.from_numpy(rgb),
-        torch.from_numpy(depth),
-        [torch.tensor(f) for f in frames],
-        [torch.from_numpy(a) for a in actions],
-        torch.tensor(goals, dtype=torch.float32),
-        torch.tensor(spacing, dtype=torch.float32),
-        clips(rgb_clips),
-        clips(depth_clips),
-        starts,
-        segments,
-        stamps_of,
-        torch.tensor(rescaled["start"], dtype=torch.long),
-        torch.tensor(rescaled["goal"], dtype=torch.long),
-        torch.tensor(rescaled["steps"], dtype=torch.long),
+        TensorRows(store.frame_rgb),
+        TensorRows(store.frame_depth),
+        frames,
+        actions,
         torch.from_numpy(
-            np.stack(rescaled["actions"]) if rescaled["actions"] else np.zeros((0, HORIZON, 2), np.float32)
+            np.stack([store.column("goal_x", rows), store.column("goal_y", rows)], axis=1).astype(np.float32)
         ),
+        torch.from_numpy(store.column("spacing", rows).astype(np.float32)),
+        clips[0] if clips else None,
+        clips[1] if clips else None,
+        store.column("segment_time", rows),
+        segments,
+        Ragged.from_offsets(frame_stamps[frames.values], np.concatenate([frames.starts, frames.stops[-1:]]), "list"),
+        torch.from_numpy(rescaled_start.astype(np.int64)),
+        torch.from_numpy(store.column("rescaled_goal_row", rescaled_rows)),
+        torch.from_numpy(store.column("rescaled_steps", rescaled_rows)),
+        torch.from_numpy(store.column("rescaled_actions", rescaled_rows)),
     )

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import functools
 import json
 import pathlib
@@ -570,9 +571,12 @@ def train(
     on_step: Callable[[StepRecord], None] | None = None,
     write_extras: Callable[[pathlib.Path, int], None] | None = None,
     on_budget: Callable[[int], None] | None = None,
+    data_workers: int = 0,
 ) -> SWAMTransformer:
     """Train `model` for config.steps (or config.budget_s seconds: on_budget(steps) is told the count once measured),
-    checkpointing to `checkpoint`; continues a matching checkpoint there."""
+    checkpointing to `checkpoint`; continues a matching checkpoint there. `data_workers`: processes that read the
+    next steps' batches from the cache while this one trains (the same batches as none: each step's rows and noise
+    come from its own seed)."""
     distributed = dist.is_available() and dist.is_initialized()
     rank, world = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
     if config.batch_size % world:
@@ -643,23 +647,16 @@ def train(
         if (config.condition_loss_weight or config.action_regression_weight) and config.condition_batch_size
         else None
     )
+    steps = StepBatches(data, config, lengths, batch_sizes, rank, world, condition_pool, model.config.horizon)
+    batches = steps.loader(start, data_workers, pin_memory=device.type == "cuda")
     loop_began = time.perf_counter()
     step = start
     while step < config.steps:
         began = time.perf_counter()
         for group in optimizer.param_groups:
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
-        rows = batch_rows(lengths, config, step, rank, world, batch_sizes)
-        batch = data.batch(rows, device)
-        if condition_pool is not None:
-            extra_rows = condition_pool[
-                torch.randint(
-                    len(condition_pool),
-                    (config.condition_batch_size // world,),
-                    generator=step_generator(config.seed + 1, step, rank),
-                )
-            ]
-            batch["condition_batch"] = data.condition_ends(extra_rows, device, model.config.horizon)
+        batch = to_device(next(batches), device)
+        rows = batch.pop("rows")
         losses = wrapped(batch, config, step_generator(config.seed, step, rank))
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -707,6 +704,55 @@ def train(
         step = done
     model.eval()
     return model
+
+
+class StepBatches(torch.utils.data.Dataset):
+    """Step k's batch, read on the CPU: its segments (batch_rows) and condition pairs (drawn by step k's own
+    generator), so that DataLoader workers can read the next steps' while a step trains, and give what one process
+    reading them in turn gives."""
+
+    def __init__(self, data, config, lengths, batch_sizes, rank, world, condition_pool, horizon):
+        self.data, self.config, self.lengths, self.batch_sizes = data, config, lengths, batch_sizes
+        self.rank, self.world, self.condition_pool, self.horizon = rank, world, condition_pool, horizon
+
+    def __getitem__(self, step: int) -> dict:
+        config = self.config
+        rows = batch_rows(self.lengths, config, step, self.rank, self.world, self.batch_sizes)
+        batch = self.data.batch(rows)
+        if self.condition_pool is not None:
+            extra_rows = self.condition_pool[
+                torch.randint(
+                    len(self.condition_pool),
+                    (config.condition_batch_size // self.world,),
+                    generator=step_generator(config.seed + 1, step, self.rank),
+                )
+            ]
+            batch["condition_batch"] = self.data.condition_ends(extra_rows, "cpu", self.horizon)
+        batch["rows"] = rows
+        return batch
+
+    def loader(self, start: int, workers: int = 0, pin_memory: bool = False):
+        """The batches of steps start, start + 1, ... (as many as are asked for)."""
+        if not workers:
+            return (self[step] for step in itertools.count(start))
+        return iter(
+            torch.utils.data.DataLoader(
+                self,
+                batch_size=None,
+                sampler=itertools.count(start),
+                num_workers=workers,
+                pin_memory=pin_memory,
+                prefetch_factor=2,
+            )
+        )
+
+
+def to_device(batch: dict, device) -> dict:
+    """A batch's tensors (and its condition batch's) on `device`."""
+    return {
+        name: to_device(value, device) if isinstance(value, dict) else value.to(device)
+        for name, value in batch.items()
+    }
 
 
 class _Losses(torch.nn.Module):

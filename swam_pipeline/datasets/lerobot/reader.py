@@ -25,6 +25,7 @@ from swam_pipeline.datasets.gnm import CameraIntrinsics, EvalQuery, SplitDataset
 from swam_pipeline.datasets.lerobot.layout import EpisodeEntry, LeRobotInfo, read_episodes, read_info, read_parquet
 from swam_pipeline.datasets.lerobot.video import decode_video, require_av
 from swam_pipeline.datasets.specs import DatasetSpec, dataset_spec
+from swam_pipeline.datasets.spool import FrameSpool, Spool
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.messages import ImageError, encode_jpeg, read_image
 
@@ -178,6 +179,18 @@ class LeRobotSource(SplitDataset):
         return chosen, f"{len(chosen)} as exported (swam/query_* of meta/episodes)"
 
 
+def _metric_depth(data: bytes) -> np.ndarray | None:
+    """A depth feature's 16-bit PNG as metres (inf where 0: no return); None where it is not such a PNG."""
+    import cv2
+
+    raw = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
+        return None
+    depth = raw.astype(np.float32) * np.float32(DEPTH_SCALE_M)
+    depth[raw == 0] = np.inf
+    return depth
+
+
 class LeRobotFolder:
     """Reads every episode of the folder; `sources` are what `gather_sources` takes."""
 
@@ -188,7 +201,9 @@ class LeRobotFolder:
         options: LeRobotOptions = LeRobotOptions(),
         warn: Callable[[str], None] = lambda text: None,
         progress: Callable[[Iterable], Iterable] = lambda items: items,
+        scratch_dir: pathlib.Path | None = None,
     ):
+        """`scratch_dir`: where the frames wait on disk until they are written (the run folder; default $TMPDIR)."""
         require_av()
         self.root, self.options = pathlib.Path(root), options
         try:
@@ -204,6 +219,8 @@ class LeRobotFolder:
         self._pose_feature = self._pose_feature_name()
         entries = read_episodes(self.info)
         self._tables: dict[pathlib.Path, object] = {}
+        # every frame read goes to disk until decode writes it: memory holds no frame of the dataset's
+        self._spool = Spool(scratch_dir)
         rows = {}
         first_error = None
         for entry in entries:
@@ -337,7 +354,9 @@ class LeRobotFolder:
             "pose": pose[keep],
         }
         for key in images:
-            rows[key] = [None if v is None else v.get("bytes") for v in table.column(key).to_pylist()]
+            rows[key] = FrameSpool(self._spool)
+            for value in table.column(key).to_pylist():
+                rows[key].append(None if value is None else value.get("bytes"))
         return rows
 
     def _choose_pose(self, rows: dict) -> tuple[str, list[int]]:
@@ -412,14 +431,16 @@ class LeRobotFolder:
         _check_columns(values, columns, self.root, "pose")
         return values[:, columns[:2]], values[:, columns[2]]
 
-    def _camera_frames(self, entry: EpisodeEntry, rows: dict) -> list[bytes | None]:
+    def _camera_frames(self, entry: EpisodeEntry, rows: dict, put: Callable[[int, bytes | None], None]) -> None:
+        """put(row, image bytes or None) for every row of the piece, as each is read."""
         if self.camera not in entry.videos:
-            return [self._image_bytes(data, entry, self.camera) for data in rows[self.camera]]
+            for row, data in enumerate(rows[self.camera]):
+                put(row, self._image_bytes(data, entry, self.camera))
+            return
         path, start_s, end_s = entry.videos[self.camera]
         wanted = start_s + rows["timestamp"]
         order = np.argsort(wanted, kind="stable")
         tolerance = 0.25 / self.info.fps
-        chosen: list[bytes | None] = [None] * len(wanted)
         # Streamed: only the frame nearest each row's time is kept (as JPEG), never the whole decoded episode.
         pending, previous = 0, None
         for time_s, rgb in decode_video(path, start_s, start_s + float(wanted.max()) if end_s is None else end_s):
@@ -428,7 +449,7 @@ class LeRobotFolder:
                 near = previous if previous is not None and wanted[row] - previous[0] <= time_s - wanted[row] else None
                 time_near, frame = near if near is not None else (time_s, rgb)
                 self._check_skew(path, entry, rows, row, abs(time_near - wanted[row]), tolerance)
-                chosen[row] = encode_jpeg(frame)
+                put(int(row), encode_jpeg(frame))
                 pending += 1
             previous = (time_s, rgb)
             if pending == len(order):
@@ -437,9 +458,8 @@ class LeRobotFolder:
             raise InputError(path, f"no frame of episode {entry.index} in the video")
         for row in order[pending:]:  # rows after the last frame: the last one is the nearest
             self._check_skew(path, entry, rows, row, abs(previous[0] - wanted[row]), tolerance)
-            chosen[row] = encode_jpeg(previous[1])
-        self.tally.frames += len(chosen)
-        return chosen
+            put(int(row), encode_jpeg(previous[1]))
+        self.tally.frames += len(wanted)
 
     def _check_skew(self, path, entry: EpisodeEntry, rows: dict, row: int, skew: float, tolerance: float) -> None:
         if skew > tolerance:
@@ -460,36 +480,20 @@ class LeRobotFolder:
         self.tally.frames += 1
         return data
 
-    def _depth_maps(self, entry: EpisodeEntry, rows: dict) -> list[np.ndarray | None] | None:
-        if self.depth is None:
-            return None
-        import cv2
-
-        maps = []
-        for data in rows[self.depth]:
-            raw = None if data is None else cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-            if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
-                maps.append(None)
-                continue
-            depth = raw.astype(np.float32) * np.float32(DEPTH_SCALE_M)
-            depth[raw == 0] = np.inf
-            maps.append(depth)
-        return maps
-
     def _trajectory(self, name: str, entries: list[EpisodeEntry], pieces: list[dict]) -> Trajectory:
         numbers = [rows["number"] for rows in pieces]
         # an export's first piece gives the trajectory's own length (skipped frames at its end included)
         exported_length = math.ceil(int(entries[0].extra.get("swam/num_frames") or 0) / self.stride)
         length = max(int(max(n.max() for n in numbers)) + 1, exported_length)
         position, yaw = np.full((length, 2), np.nan), np.full(length, np.nan)
-        frames: list[bytes | None] = [None] * length
-        depth = [None] * length if self.depth is not None else None
+        frames = FrameSpool(self._spool, length)
+        # a depth PNG waits as it came, read into its metric map when decode asks for it
+        depth = FrameSpool(self._spool, length, decode=_metric_depth) if self.depth is not None else None
         for entry, rows, at in zip(entries, pieces, numbers):
             position[at], yaw[at] = self._poses(rows)
-            for number, frame in zip(at, self._camera_frames(entry, rows)):
-                frames[number] = frame
-            for number, depth_map in zip(at, self._depth_maps(entry, rows) or ()):
-                depth[number] = depth_map
+            self._camera_frames(entry, rows, lambda row, data: frames.__setitem__(int(at[row]), data))
+            for number, data in zip(at, rows[self.depth] if depth is not None else ()):
+                depth[int(number)] = data
         bad = np.flatnonzero(~(np.isfinite(position).all(axis=1) & np.isfinite(yaw))).tolist()
         return Trajectory(
             name,

@@ -21,6 +21,7 @@ from swam_pipeline.datasets.logs.recon import read_recon_hdf5
 from swam_pipeline.datasets.logs.ros import read_ros_log
 from swam_pipeline.datasets.logs.sampling import SampledLog, forward_runs
 from swam_pipeline.datasets.specs import DatasetSpec
+from swam_pipeline.datasets.spool import Spool
 from swam_pipeline.errors import InputError, MissingResourceError
 
 LOG_HELP = (
@@ -97,8 +98,11 @@ class LogDataset(SplitDataset):
         options: LogOptions = LogOptions(),
         warn: Callable[[str], None] = lambda text: None,
         progress: Callable[[Iterable], Iterable] = lambda items: items,
+        scratch_dir: pathlib.Path | None = None,
     ):
+        """`scratch_dir`: where the frames wait on disk until they are written (the run folder; default $TMPDIR)."""
         self.spec, self.options, self.root = spec, options, pathlib.Path(path)
+        self._spool = Spool(scratch_dir)
         self.logs = find_logs(self.root)
         self.tally = LogTally()
         self._trajectories: dict[str, Trajectory] = {}
@@ -125,7 +129,7 @@ class LogDataset(SplitDataset):
     def _read(self, log: pathlib.Path) -> SampledLog:
         options = self.options
         if log.suffix.lower() in HDF5_SUFFIXES:
-            return read_recon_hdf5(log, options.image_size)
+            return read_recon_hdf5(log, options.image_size, self._spool)
         preset = self.spec.log_topics
         image_topics = options.image_topics or (preset.images if preset else ())
         pose_topics = options.odometry_topics or (preset.odometry if preset else ())
@@ -135,7 +139,14 @@ class LogDataset(SplitDataset):
             )
         yaw_offset = options.yaw_offset if options.yaw_offset is not None else (preset.yaw_offset if preset else 0.0)
         return read_ros_log(
-            log, image_topics, pose_topics, yaw_offset, options.rate_hz, options.max_skew_s, options.image_size
+            log,
+            image_topics,
+            pose_topics,
+            yaw_offset,
+            options.rate_hz,
+            options.max_skew_s,
+            options.image_size,
+            self._spool,
         )
 
     def _add(self, log: pathlib.Path, sampled: SampledLog) -> None:

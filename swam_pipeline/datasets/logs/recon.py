@@ -12,6 +12,7 @@ import pathlib
 import numpy as np
 
 from swam_pipeline.datasets.logs.sampling import SampledLog, prepare_frame
+from swam_pipeline.datasets.spool import Spool
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.messages import decode_image
 
@@ -25,7 +26,7 @@ def _row_rgb(row) -> np.ndarray | None:
     return decode_image(data)
 
 
-def read_recon_hdf5(path: pathlib.Path, image_size: tuple[int, int]) -> SampledLog:
+def read_recon_hdf5(path: pathlib.Path, image_size: tuple[int, int], spool: Spool | None = None) -> SampledLog:
     try:
         import h5py
     except ImportError:
@@ -49,7 +50,7 @@ def read_recon_hdf5(path: pathlib.Path, image_size: tuple[int, int]) -> SampledL
                 )
             if not len(images):
                 raise InputError(path, "empty file: no images")
-            log = SampledLog()
+            log = SampledLog(spool)
             for i in range(len(images)):
                 rgb = _row_rgb(images[i])
                 log.append(

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from swam_pipeline.datasets.logs.sampling import RateSampler, SampledLog, prepare_frame, quaternion_yaw
+from swam_pipeline.datasets.spool import Spool
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.messages import MAX_IMAGE_PIXELS, MIN_IMAGE_SIDE, decode_image
 
@@ -82,8 +83,10 @@ def read_ros_log(
     rate_hz: float,
     max_skew_s: float,
     image_size: tuple[int, int],
+    spool: Spool | None = None,
 ) -> SampledLog:
-    """The log's (image, pose) pairs sampled at `rate_hz` on the bag's receive times, frames prepared."""
+    """The log's (image, pose) pairs sampled at `rate_hz` on the bag's receive times, frames prepared (into `spool`,
+    on disk)."""
     any_reader, typestore = _rosbags()
     from rosbags.highlevel import AnyReaderError
 
@@ -101,7 +104,7 @@ def read_ros_log(
         image_ids = {id(c) for c in image_connections}
         period_ns = int(round(1e9 / rate_hz))
         sampler = RateSampler(period_ns, int(max_skew_s * 1e9), reader.start_time)
-        log = SampledLog()
+        log = SampledLog(spool)
         try:
             for connection, time_ns, raw in reader.messages(connections=image_connections + pose_connections):
                 pair = sampler.offer(time_ns, id(connection) in image_ids, raw)

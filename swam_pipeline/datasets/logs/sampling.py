@@ -6,10 +6,11 @@ cuts the sampled sequence into trajectories of forward motion.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import array
 
 import numpy as np
 
+from swam_pipeline.datasets.spool import FrameSpool, Spool
 from swam_pipeline.imaging import centre_crop, fit_to_size
 from swam_pipeline.messages import encode_jpeg
 
@@ -17,21 +18,28 @@ FORWARD_EPSILON = 1e-5  # metres: a step must advance at least this far along th
 GAP_FACTOR = 1.5  # consecutive samples further apart than this many periods start a new trajectory
 
 
-@dataclass
 class SampledLog:
-    """One raw log's frames at the sampling rate, before it is cut into trajectories."""
+    """One raw log's frames at the sampling rate, before it is cut into trajectories: the frames wait in `spool` (on
+    disk), their stamps and poses in compact arrays."""
 
-    times_ns: list[int] = field(default_factory=list)
-    jpeg_frames: list[bytes | None] = field(default_factory=list)  # None where the image could not be decoded
-    position: list[tuple[float, float]] = field(default_factory=list)  # metres
-    yaw: list[float] = field(default_factory=list)  # radians
-    unsynchronised: int = 0  # sampling slots dropped because image and pose were too far apart in time
+    def __init__(self, spool: Spool | None = None):
+        self.times_ns = array.array("q")
+        self.jpeg_frames = FrameSpool(spool or Spool())  # None where the image could not be decoded
+        self.x, self.y = array.array("d"), array.array("d")  # metres
+        self.yaw = array.array("d")  # radians
+        self.unsynchronised = 0  # sampling slots dropped because image and pose were too far apart in time
 
     def append(self, time_ns: int, jpeg: bytes | None, x: float, y: float, yaw: float) -> None:
         self.times_ns.append(time_ns)
         self.jpeg_frames.append(jpeg)
-        self.position.append((x, y))
+        self.x.append(x)
+        self.y.append(y)
         self.yaw.append(yaw)
+
+    @property
+    def position(self) -> np.ndarray:
+        """[T, 2] metres."""
+        return np.column_stack([np.asarray(self.x, np.float64), np.asarray(self.y, np.float64)]).reshape(-1, 2)
 
     def __len__(self) -> int:
         return len(self.times_ns)
