@@ -239,3 +239,24 @@ def key_value_overrides(pairs: list[str] | None) -> dict:
         except (ValueError, SyntaxError):
             values[key] = text
     return values
+
+
+# Val episodes a fit reads (spread over the split): its choices and report read that many, however large the dataset.
+MAX_VAL_EPISODES = 200
+
+
+def add_max_val_episodes_argument(parser) -> None:
+    parser.add_argument(
+        "--max-val-episodes",
+        type=positive_int,
+        default=MAX_VAL_EPISODES,
+        help=f"val episodes held in memory for the fit's choices and report, spread over the split (default "
+        f"{MAX_VAL_EPISODES}: memory that does not grow with the dataset)",
+    )
+
+
+def max_val_setting(args, settings: dict) -> None:
+    """--max-val-episodes in the stage's `settings` (its fingerprint) unless it is the default, so that the outputs of
+    runs from before the option stay up to date."""
+    if args.max_val_episodes != MAX_VAL_EPISODES:
+        settings["max_val_episodes"] = args.max_val_episodes

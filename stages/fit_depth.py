@@ -18,7 +18,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages.arguments import add_budget_argument, budget_seconds, non_negative_int, positive_int
+from stages.arguments import (
+    add_budget_argument,
+    add_max_val_episodes_argument,
+    budget_seconds,
+    max_val_setting,
+    non_negative_int,
+    positive_int,
+)
+from swam_pipeline.datasets.splits import spread
 from stages.progress import report, step_progress
 from stages.run_folder import DECODED, DEPTH_MODEL, fingerprint, folder_up_to_date, stamp_folder, read_run_file
 from swam_pipeline.atomic import atomic_folder
@@ -42,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(DEPTH_FIT_PRESETS), default="tiny")
     add_budget_argument(parser, "none: the preset's step count, swam_pipeline.budget.PRESET_STEPS")
     parser.add_argument("--max-episodes", type=positive_int, default=300, help="training episodes held in memory")
+    add_max_val_episodes_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -52,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, budget_s=budget)
     decoded_path, output = args.run_dir / DECODED, args.run_dir / DEPTH_MODEL
     settings = {"preset": args.preset, "config": dataclasses.asdict(config), "max_episodes": args.max_episodes}
+    max_val_setting(args, settings)
     digest = fingerprint(NAME, settings, [decoded_path])
     if not args.force and folder_up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -72,9 +82,9 @@ def run(args: argparse.Namespace) -> int:
             decoded_path,
             f"fit-depth needs episodes in the train and the val split ({len(train)} and {len(val)} found)",
         )
-    chosen = [train[i] for i in np.linspace(0, len(train) - 1, min(len(train), args.max_episodes)).round().astype(int)]
+    chosen = spread(train, args.max_episodes)
     rgb, depth = _load(decoded, chosen, "training")
-    val_rgb, val_depth = _load(decoded, val, "val")
+    val_rgb, val_depth = _load(decoded, spread(val, args.max_val_episodes), "val")
     with tqdm(desc="fit-depth", unit="step") as bar:
         model, summary = fit_depth(config, rgb, depth, val_rgb, val_depth, step_progress(bar, 20))
     with atomic_folder(output) as staging:

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages.arguments import non_negative_int, positive_int
+from stages.arguments import add_max_val_episodes_argument, max_val_setting, non_negative_int, positive_int
+from swam_pipeline.datasets.splits import spread
 from stages.progress import report, step_progress
 from stages.run_folder import DECODED, DEPTH, VAE, fingerprint, folder_up_to_date, stamp_folder, read_run_file
 from swam_pipeline.atomic import atomic_folder
@@ -41,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-episodes", type=positive_int, default=400, help="training episodes held in memory for fitting"
     )
+    add_max_val_episodes_argument(parser)
     parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     parser.add_argument("--force", action="store_true")
 
@@ -53,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, clip_frames=9)
     decoded_path, depth_path, output = args.run_dir / DECODED, args.run_dir / DEPTH, args.run_dir / VAE
     settings = {"preset": args.preset, "config": dataclasses.asdict(config), "max_episodes": args.max_episodes}
+    max_val_setting(args, settings)
     digest = fingerprint(NAME, settings, [decoded_path, depth_path])
     if not args.force and folder_up_to_date(output, digest):
         report(NAME, f"{output} is up to date")
@@ -69,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             decoded_path,
             f"fitting needs episodes in both the train and the val split ({len(train)} and {len(val)} found)",
         )
-    chosen = [train[i] for i in np.linspace(0, len(train) - 1, min(len(train), args.max_episodes)).round().astype(int)]
+    chosen = spread(train, args.max_episodes)
     rgb, depth_maps = [], []
     for frames in tqdm(
         read_episode_frames(decoded, depth, chosen),
@@ -80,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     ):
         rgb.append(frames.rgb)
         depth_maps.append(frames.depth)
-    held_rgb, held_depth = _held_out(decoded, depth, val, config.held_out_frames)
+    held_rgb, held_depth = _held_out(decoded, depth, spread(val, args.max_val_episodes), config.held_out_frames)
 
     with tqdm(total=config.steps, desc="fit-vae", unit="step") as bar:
         vae, fit = fit_vae(config, rgb, depth_maps, held_rgb, held_depth, step_progress(bar, 10))

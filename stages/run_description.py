@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import pathlib
 
-import numpy as np
 
 from stages.run_folder import (
     BASELINE_MODELS,
@@ -211,12 +210,10 @@ def depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list, sp
     test = [e for e in episodes if e.split == "test" and e.has_depth]
     if test and split == "test":
         from swam_pipeline.depth.learned import LearnedDepth
-        from swam_pipeline.depth.mono import depth_accuracy
+        from swam_pipeline.depth.mono import DepthAccuracySum
 
-        model = LearnedDepth(weights)
-        predicted, true = [], []
+        model, accuracy = LearnedDepth(weights), DepthAccuracySum()
         for rgb, metric in read_true_depth_frames(decoded, test):
-            predicted.append(model.predict(rgb))
-            true.append(metric)
-        info["test"] = depth_accuracy(np.concatenate(predicted), np.concatenate(true)).as_dict()
+            accuracy.add(model.predict(rgb), metric)
+        info["test"] = accuracy.result().as_dict()
     return info

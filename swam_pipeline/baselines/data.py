@@ -19,7 +19,7 @@ from swam_pipeline.arrays import (
     scratch_file,
 )
 from swam_pipeline.datasets.actions import HORIZON, deltas_to_waypoints, rescaled_waypoints, unnormalize_deltas
-from swam_pipeline.datasets.splits import check_readable, selects
+from swam_pipeline.datasets.splits import check_readable, selects, spread
 from swam_pipeline.depth.base import inverse_depth, normalize_inverse_depth
 from swam_pipeline.frames import read_episode_frames
 from swam_pipeline.imaging import fit_to_size
@@ -105,8 +105,7 @@ def load_planning_set(
         # spread over the episodes that have a segment of the split (one pass over the segments, only to know which)
         having = {r.message.episode for r in decoded.messages([channels.SEGMENT.topic]) if selects(r.message, split)}
         episodes = [e for e in episodes if e.name in having]
-        if len(episodes) > max_episodes:
-            episodes = [episodes[i] for i in np.linspace(0, len(episodes) - 1, max_episodes).round().astype(int)]
+        episodes = spread(episodes, max_episodes)
     ids, segments, stamps = StringsBuilder(), StringsBuilder(), RaggedBuilder()
     start_ns, start_rows, goal_rows = array.array("q"), array.array("q"), array.array("q")
     waypoints, spacing = array.array("d"), array.array("d")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from swam_pipeline.datasets.actions import HORIZON
 from swam_pipeline.proto.swam.episode_pb2 import Segment
 
@@ -42,3 +44,10 @@ def selects(segment: Segment, split: str, horizon: int = HORIZON) -> bool:
         and (segment.split or "test") == split
         and segment.goal_index - segment.start_index == horizon
     )
+
+
+def spread(items: list, count: int | None) -> list:
+    """At most `count` of `items`, evenly spread over them (all of them when there are no more; None: all)."""
+    if count is None or len(items) <= count:
+        return list(items)
+    return [items[i] for i in np.linspace(0, len(items) - 1, count).round().astype(int)]

@@ -131,23 +131,53 @@ class DepthAccuracy:
         }
 
 
-def depth_accuracy(predicted_inverse: np.ndarray, true_depth: np.ndarray) -> DepthAccuracy:
-    """Accuracy of predicted metric inverse depth [N, H, W] against true metric depth [N, H, W] (inf: no return)."""
+def _accuracy_terms(predicted_inverse: np.ndarray, true_depth: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per pixel: |d_hat - d| / d and whether max(d_hat / d, d / d_hat) < 1.25 (pixels with a finite true depth),
+    and |n_hat - n| (every pixel)."""
     valid = np.isfinite(true_depth) & (true_depth > 0)
-    if not valid.any():
-        raise ValueError("no pixel has a finite true depth")
     truth = true_depth[valid]
     estimate = 1.0 / np.maximum(predicted_inverse[valid], 1.0 / 1000.0)
     ratio = np.maximum(estimate / truth, truth / estimate)
     normalized_error = np.abs(
         normalize_inverse_depth(predicted_inverse) - normalize_inverse_depth(inverse_depth(true_depth))
     )
+    return np.abs(estimate - truth) / truth, ratio < 1.25, normalized_error
+
+
+def depth_accuracy(predicted_inverse: np.ndarray, true_depth: np.ndarray) -> DepthAccuracy:
+    """Accuracy of predicted metric inverse depth [N, H, W] against true metric depth [N, H, W] (inf: no return)."""
+    relative, within, normalized_error = _accuracy_terms(predicted_inverse, true_depth)
+    if not len(relative):
+        raise ValueError("no pixel has a finite true depth")
     return DepthAccuracy(
-        float(np.mean(np.abs(estimate - truth) / truth)),
-        float(np.mean(ratio < 1.25)),
-        float(normalized_error.mean()),
-        len(true_depth),
+        float(np.mean(relative)), float(np.mean(within)), float(normalized_error.mean()), len(true_depth)
     )
+
+
+class DepthAccuracySum:
+    """depth_accuracy over frames given a few at a time (an episode's): sums, not the frames, are kept."""
+
+    def __init__(self):
+        self.relative = self.within = self.normalized_error = 0.0
+        self.valid = self.pixels = self.frames = 0
+
+    def add(self, predicted_inverse: np.ndarray, true_depth: np.ndarray) -> None:
+        relative, within, normalized_error = _accuracy_terms(predicted_inverse, true_depth)
+        self.relative += float(relative.sum(dtype=np.float64))
+        self.within += float(within.sum(dtype=np.float64))
+        self.normalized_error += float(normalized_error.sum(dtype=np.float64))
+        self.valid, self.pixels, self.frames = (
+            self.valid + len(relative),
+            self.pixels + normalized_error.size,
+            self.frames + len(true_depth),
+        )
+
+    def result(self) -> DepthAccuracy:
+        if not self.valid:
+            raise ValueError("no pixel has a finite true depth")
+        return DepthAccuracy(
+            self.relative / self.valid, self.within / self.valid, self.normalized_error / self.pixels, self.frames
+        )
 
 
 def fit_depth(
