@@ -98,26 +98,26 @@ def run_stage(argv: list[str], env: dict | None = None) -> float:
     return time.perf_counter() - began
 
 
-def render(size: int, data: pathlib.Path) -> float:
+def render(size: int, data: pathlib.Path, force: bool) -> float:
     train = size - TEST_TRAJECTORIES
     argv = ["world", "--preset", "tiny", "--style", "outdoor", "--train", str(train), "--test", str(TEST_TRAJECTORIES)]
-    return run_stage([*argv, "--queries", str(QUERIES), "--out", str(data)])
+    return run_stage([*argv, "--queries", str(QUERIES), "--out", str(data)] + (["--force"] if force else []))
 
 
 def measure_size(size: int, root: pathlib.Path, rows_path: pathlib.Path, done: set, base: dict) -> None:
     data, run = root / str(size) / "data", root / str(size) / "run"
     run.mkdir(parents=True, exist_ok=True)
     if (size, "world") not in done:
-        seconds = render(size, data)
+        seconds = render(size, data, force=True)
         append_row(rows_path, {**base, "size": size, "stage": "world", "seconds": round(seconds, 1)})
     else:
-        render(size, data)  # up to date unless the folder went with a machine
+        render(size, data, force=False)  # up to date unless the folder went with a machine
     for name, argv in stages(data, run):
         if (size, name) in done:
             run_stage(argv)  # rebuilt when it went with a machine, else up to date at once
             continue
         run_stage([*argv, "--fresh" if argv[0] == "train" else "--force"])
-        logged = last_log_row(run, argv[0])
+        logged = last_log_row(run, name)
         append_row(
             rows_path,
             {

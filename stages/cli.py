@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         log_stage(
             run_dir,
             {
-                "stage": args.command,
+                "stage": _logged_name(args),
                 "argv": argv,
                 "seconds": round(seconds, 2),
                 "peak_rss_mb": round(peak, 1),
@@ -189,6 +189,19 @@ def main(argv: list[str] | None = None) -> int:
             },
         )
     return 0
+
+
+def _logged_name(args) -> str:
+    """The stage as the log and the report name it: its command, and what makes it another output of that command
+    (the world model's training, a longer horizon, the val split)."""
+    name = args.command
+    if getattr(args, "world_model", False) is True:
+        name += " --world-model"
+    if getattr(args, "horizon", None) not in (None, 8):
+        name += f" --horizon {args.horizon}"
+    if getattr(args, "split", None) not in (None, "test"):
+        name += f" --split {args.split}"
+    return name
 
 
 def _run(args) -> int:

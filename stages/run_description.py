@@ -18,6 +18,7 @@ from stages.run_folder import (
     VAE,
     WORLD_MODEL,
     read_run_file,
+    stage_log,
 )
 from swam_pipeline import channels
 from swam_pipeline.datasets.splits import selects
@@ -182,6 +183,12 @@ def run_info(
             f"{sample.sampler}, {sample.steps} steps, {sample.timestep_spacing or 'leading'} spacing"
             + (f", noise scale {noise_scale}" if noise_scale is not None else "")
         )
+    stages = stage_log(run_dir)
+    if stages:
+        info["stages"] = {
+            name: {"seconds": row["seconds"], "peak_rss_mb": row["peak_rss_mb"], "processes": row.get("world_size", 1)}
+            for name, row in stages.items()
+        }
     return info
 
 

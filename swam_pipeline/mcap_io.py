@@ -294,7 +294,12 @@ class ChannelReader:
         return heapq.merge(*streams, key=lambda record: record.log_time_ns)
 
     def episodes(self) -> list:
-        return [record.message for record in self.messages([channels.EPISODE.topic])]
+        """The /episode messages, read once per version of the files in a process (every chunk that holds one is
+        read: an episode of small frames shares its chunk with the next episodes')."""
+        key = tuple(_file_key(path) for path in self.paths)
+        if key not in _episodes:
+            _episodes[key] = [record.message.SerializeToString() for record in self.messages([channels.EPISODE.topic])]
+        return [channels.EPISODE.message_type.FromString(data) for data in _episodes[key]]
 
     def iter_episodes(
         self, topics: Iterable[str], episodes: Iterable | None = None
@@ -425,6 +430,13 @@ _MAGIC = b"\x89MCAP0\r\n"
 _DATA_END_SIZE = 1 + 8 + 4
 _DATA_END_OPCODE = 0x0F
 _verified: dict[tuple, VerifiedFile] = {}
+_episodes: dict[tuple, list[bytes]] = {}
+
+
+def _file_key(path: pathlib.Path) -> tuple:
+    """What tells one version of a file from another in this process: its path, size, modification time and inode."""
+    stat = path.stat()
+    return (str(path.resolve()), stat.st_size, stat.st_mtime_ns, stat.st_ino)
 
 
 def verify_file(path: str | os.PathLike) -> VerifiedFile:
@@ -438,7 +450,7 @@ def verify_file(path: str | os.PathLike) -> VerifiedFile:
         stat = path.stat()
     except OSError as error:
         raise InputError(path, f"cannot read ({error.strerror})") from None
-    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns, stat.st_ino)
+    key = _file_key(path)
     if key in _verified:
         return _verified[key]
     with _as_input_error(path, "not a readable MCAP file"), open(path, "rb") as f:

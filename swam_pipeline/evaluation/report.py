@@ -220,9 +220,10 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += closed_loop_lines(document.get("closed_loop"), figures.get(CLOSED_LOOP_FIGURE))
     lines += choices_lines(run.get("choices"), methods)
     lines += ["", "## Targets", ""] + targets_lines(methods)
+    lines += stage_lines(run.get("stages"))
     lines += ["", "## What was run", ""]
     for key, value in run.items():
-        if key not in ("lpips_note", "splits", "depth", "choices"):
+        if key not in ("lpips_note", "splits", "depth", "choices", "stages"):
             lines.append(f"- {key}: {json.dumps(value) if isinstance(value, dict) else value}")
     others = {
         caption: path
@@ -232,6 +233,25 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     if others:
         lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in others.items()]
     return "\n".join(lines) + "\n"
+
+
+def stage_lines(stages: dict | None) -> list[str]:
+    """The latest run of each stage on the folder: its wall time and peak resident memory (its stage_log.jsonl)."""
+    if not stages:
+        return []
+    lines = [
+        "",
+        "## Stage time and memory",
+        "",
+        "The latest run of each stage on this folder (`stage_log.jsonl`): wall time, and the peak resident memory "
+        "of its process (of rank 0's, where torchrun ran several).",
+        "",
+        "| stage | time (s) | peak RSS (MB) | processes |",
+        "|---|---|---|---|",
+    ]
+    for name, row in stages.items():
+        lines.append(f"| {name} | {row['seconds']:.0f} | {row['peak_rss_mb']:,.0f} | {row.get('processes', 1)} |")
+    return lines
 
 
 def choices_lines(choices: list[dict] | None, methods: dict | None = None) -> list[str]:
