@@ -28,6 +28,9 @@ BUDGET_MINUTES ?=
 # with another thread count torch sums in another order (docs/pipeline.md). Each train_report.json records it.
 THREADS ?=
 ifneq ($(THREADS),)
+ifeq ($(shell echo '$(THREADS)' | grep -Ex '[1-9][0-9]*'),)
+$(error THREADS=$(THREADS): expected a positive integer, torch's CPU threads in every stage)
+endif
 export OMP_NUM_THREADS := $(THREADS)
 endif
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).

@@ -34,6 +34,7 @@ from stages.arguments import (
 from stages.progress import report
 from stages.run_folder import (
     BASELINES,
+    BASELINE_KIND,
     BASELINE_MODELS,
     DECODED,
     LATENTS,
@@ -189,7 +190,7 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
     if "mean_path" in methods:
         path = load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
-            with atomic_folder(args.run_dir / BASELINE_MODELS / "mean_path") as folder:
+            with atomic_folder(args.run_dir / BASELINE_MODELS / "mean_path", BASELINE_KIND) as folder:
                 save_mean_path(folder, path, len(training))
         planners["mean_path"] = mean_path_planner(path)
     models = {}

@@ -13,8 +13,10 @@ from tqdm import tqdm
 
 from stages.progress import budget_progress, report, step_progress
 from stages.run_folder import (
+    BASELINE_KIND,
     BASELINE_MODELS,
     DECODED,
+    stamp_folder,
     LATENTS,
     read_run_file,
 )
@@ -63,9 +65,10 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
                 on_step=step_progress(bar, 1),
                 device=args.device,
             )
-        with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR) as folder:
+        with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR, BASELINE_KIND) as folder:
             model.save_pretrained(folder)
             (folder / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
+            stamp_folder(folder, NAME, {"method": REGRESSOR}, "")
         model = load_baseline(ConditionRegressor, args.run_dir / BASELINE_MODELS / REGRESSOR, args.device)
         report(
             NAME,
@@ -91,8 +94,9 @@ def train_into_run(args, name: str, train_config, training, val):
             on_step=step_progress(bar, 1),
             on_budget=budget_progress(bar),
         )
-    with atomic_folder(args.run_dir / BASELINE_MODELS / name) as folder:
+    with atomic_folder(args.run_dir / BASELINE_MODELS / name, BASELINE_KIND) as folder:
         save_baseline(folder, model, result)
+        stamp_folder(folder, NAME, {"method": name}, "")
     # the queries are planned with the weights as saved: what a run planning with --models-from (or a torchrun rank)
     # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
     model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)
@@ -135,8 +139,9 @@ def save_nomad_choice(args, nomad: NoMaDPolicy, chosen: dict) -> None:
     """nomad's folder written again with its training report extended by what was chosen on val."""
     folder = args.run_dir / BASELINE_MODELS / "nomad"
     trained = read_train_report(folder)
-    with atomic_folder(folder) as staging:
+    with atomic_folder(folder, BASELINE_KIND) as staging:
         save_baseline(staging, nomad, {**trained, **chosen})
+        stamp_folder(staging, NAME, {"method": "nomad"}, "")
 
 
 def candidate_temperature(
@@ -192,6 +197,6 @@ def cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
     if trained_models is not None:
         return load_cem_prior(trained_models)
     prior = straight_line_prior(training.waypoints)
-    with atomic_folder(args.run_dir / BASELINE_MODELS / CEM) as folder:
+    with atomic_folder(args.run_dir / BASELINE_MODELS / CEM, BASELINE_KIND) as folder:
         save_cem_prior(folder, prior, CEM_SETTINGS)
     return prior

@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     info = json.loads((teacher_folder / PLANNER_FILE).read_text())
     info["sampling"] = {**sampling, "steps": config.student_steps}
     info["distilled_from"] = str(teacher_folder.resolve())
-    with atomic_folder(output) as staging:
+    with atomic_folder(output, "distilled checkpoint") as staging:
         student.save_pretrained(staging / MODEL_DIR)
         shutil.copytree(teacher_folder / SCHEDULER_DIR, staging / SCHEDULER_DIR)
         shutil.copy(teacher_folder / CONFIG_FILE, staging / CONFIG_FILE)

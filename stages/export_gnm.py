@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     ]
     calibration = next((r.message for r in decoded.messages([channels.CAMERA_CALIBRATION.topic])), None)
     frames = 0
-    with atomic_folder(args.out) as staging:
+    with atomic_folder(args.out, "gnm dataset") as staging:
         for episode, records in tqdm(
             decoded.iter_episodes(RECORDED_TOPICS, episodes), total=len(episodes), desc="export-gnm", unit="traj"
         ):

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             )
     warnings = Warnings(NAME)
     topics = [*RECORDED_TOPICS, channels.CAMERA_CALIBRATION.topic]
-    with atomic_folder(args.out) as staging:
+    with atomic_folder(args.out, "lerobot dataset") as staging:
         writer = LeRobotWriter(staging, episodes[0].rate_hz, args.codebase_version, args.codec)
         for episode, records in tqdm(
             decoded.iter_episodes(topics, episodes), total=len(episodes), desc=NAME, unit="traj"

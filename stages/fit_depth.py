@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     val_rgb, val_depth = _load(decoded, spread(val, args.max_val_episodes), "val")
     with tqdm(desc="fit-depth", unit="step") as bar:
         model, summary = fit_depth(config, rgb, depth, val_rgb, val_depth, step_progress(bar, 20))
-    with atomic_folder(output) as staging:
+    with atomic_folder(output, "depth model") as staging:
         model.save_pretrained(staging)
         (staging / FIT_REPORT).write_text(
             json.dumps(

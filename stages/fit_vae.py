@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
     with tqdm(total=config.steps, desc="fit-vae", unit="step") as bar:
         vae, fit = fit_vae(config, rgb, depth_maps, held_rgb, held_depth, step_progress(bar, 10))
-    with atomic_folder(output) as staging:
+    with atomic_folder(output, "vae") as staging:
         vae.save_pretrained(staging)
         fit_summary = {
             "preset": args.preset,

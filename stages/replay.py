@@ -14,7 +14,7 @@ import threading
 import time
 
 from stages.arguments import non_negative_float, positive_float, positive_int
-from stages.progress import report
+from stages.progress import Warnings, report
 from stages._zenoh import add_zenoh_arguments, open_session
 from swam_pipeline.errors import InputError
 from swam_pipeline.live import PayloadError, ReplayOptions, replay
@@ -66,13 +66,15 @@ def run(args: argparse.Namespace) -> int:
         loops=args.loop,
     )
     reader = ChannelReader(args.file)
+    reader.require_crcs()  # what no stage reads is not streamed to a bridge either
+    warnings = Warnings(NAME)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     session = open_session(args, "connect to")
     began = time.perf_counter()
     try:
         report(NAME, f"publishing {args.file}" + (f" {args.loop} times" if args.loop > 1 else ""))
-        sent = replay(session, reader, options, stop, wait_for_subscriber_s=args.wait)
+        sent = replay(session, reader, options, stop, wait_for_subscriber_s=args.wait, warn=warnings.warn)
     except PayloadError as error:
         raise InputError(args.file, str(error)) from None
     finally:
@@ -84,5 +86,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             args.file, f"no camera frame to replay (episodes no longer than --goal-ahead {args.goal_ahead}?)"
         )
-    report(NAME, f"sent {sent} camera frames in {elapsed:.1f} s ({sent / max(elapsed, 1e-9):.1f} frames/s)")
+    report(
+        NAME,
+        f"sent {sent} camera frames in {elapsed:.1f} s ({sent / max(elapsed, 1e-9):.1f} frames/s); "
+        f"{warnings.summary()}",
+    )
     return 0

@@ -14,6 +14,7 @@ from swam_pipeline import __version__, channels
 from swam_pipeline.datasets.actions import HORIZON, HORIZONS
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader, ChannelWriter, part_files
+from swam_pipeline.stamps import FOLDER_STAMP, changed_files, file_digests, read_stamp
 from stages.progress import report
 
 # The default run, `make pipeline`'s RUN_DIR (the synthetic mix), from the project root: what the benches run on unless
@@ -32,6 +33,8 @@ DENOISED = "04_denoised.mcap"
 PLAN = "05_plan.mcap"
 BASELINES = "05_baselines.mcap"
 BASELINE_MODELS = "baselines"
+# The kind of output folder each baseline's model is (swam_pipeline.atomic: a stage replaces only its own kind).
+BASELINE_KIND = "baseline model"
 # `make ablation`: each Table 5 variant is a run folder <run>/ablation/<method> sharing the run's 01-03 files.
 ABLATION = "ablation"
 # `make seeds`: the run's learned methods trained again with training seed k, in <run>/seeds/<k> (sharing 01-03); the
@@ -112,13 +115,7 @@ def read_run_file(path: str | os.PathLike) -> ChannelReader:
     if kind is None:
         return reader
     stage, needed = kind
-    unchecked = reader.files_without_crcs()
-    if unchecked:
-        raise InputError(
-            unchecked[0],
-            "has no CRCs, so damage to it cannot be told from data: every run file swam writes has them (write it "
-            "again with its stage)",
-        )
+    reader.require_crcs()
     written_by = (reader.metadata(STAGE_METADATA) or {}).get("stage")
     if written_by != stage:
         raise InputError(
@@ -208,30 +205,11 @@ def record_provenance(writer: ChannelWriter, stage: str, config: dict, digest: s
     writer.add_metadata(STAGE_METADATA, provenance(stage, config, digest))
 
 
-FOLDER_STAMP = "swam_stage.json"
-# The files a stamp vouches for by size and hash: weights and training state, which a cut or a flipped byte makes
-# unreadable or wrong. The JSON beside them is rewritten in place by later steps (the action-source choice) and is
-# checked where it is read.
-STAMPED_SUFFIXES = (".safetensors", ".pt", ".pth", ".bin")
-
-
-def _file_digests(folder: pathlib.Path) -> dict[str, dict]:
-    digests = {}
-    for path in sorted(folder.rglob("*")):
-        if path.is_file() and path.suffix in STAMPED_SUFFIXES:
-            digest = hashlib.sha256()
-            with path.open("rb") as handle:
-                for block in iter(lambda: handle.read(1 << 20), b""):
-                    digest.update(block)
-            digests[path.relative_to(folder).as_posix()] = {"size": path.stat().st_size, "sha256": digest.hexdigest()}
-    return digests
-
-
 def stamp_folder(folder: pathlib.Path, stage: str, config: dict, digest: str) -> None:
     """The stage's stamp in the output folder `folder` (complete but for it): fingerprint, config, and the size and
     hash of each weight file."""
     stamp = {"stage": stage, "fingerprint": digest, "version": __version__, "config": config}
-    stamp["files"] = _file_digests(folder)
+    stamp["files"] = file_digests(folder)
     (folder / FOLDER_STAMP).write_text(json.dumps(stamp, indent=2, default=str))
 
 
@@ -239,23 +217,17 @@ def folder_up_to_date(folder: pathlib.Path, digest: str) -> bool:
     """Whether `folder` holds the output of `digest`, whole: every weight file as its stamp recorded it (a damaged
     one is named, and the folder is then written again)."""
     try:
-        stamp = json.loads((folder / FOLDER_STAMP).read_text())
-    except (OSError, ValueError):
+        stamp = read_stamp(folder)
+    except InputError:
         return False
-    if not isinstance(stamp, dict) or stamp.get("fingerprint") != digest:
+    if stamp is None or stamp.get("fingerprint") != digest:
         return False
-    recorded = stamp.get("files")
-    if recorded is None:
-        return True  # stamped before files were recorded
-    found = _file_digests(folder)
-    for name in sorted(set(recorded) | set(found)):
-        if recorded.get(name) != found.get(name):
-            what = "is missing" if name not in found else "was not stamped" if name not in recorded else "has changed"
-            report(
-                str(stamp.get("stage", "swam")),
-                f"{folder / name} {what} since {folder} was written (size or hash): writing it again",
-            )
-            return False
+    for name, what in changed_files(folder, stamp):
+        report(
+            str(stamp.get("stage", "swam")),
+            f"{folder / name} {what} since {folder} was written (size or hash): writing it again",
+        )
+        return False
     return True
 
 

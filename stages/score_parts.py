@@ -244,7 +244,7 @@ def write_query_metrics(writer: ChannelWriter, scores, truth: dict[str, QueryTru
 
 def write_report(folder: pathlib.Path, document: dict, strip: dict | None) -> None:
     """scores.json, report.md and the report's figures in folder/report/."""
-    with atomic_folder(folder / "report") as figures_folder:
+    with atomic_folder(folder / "report", "report figures") as figures_folder:
         figures = {
             caption: f"report/{name}" for caption, name in plot_figures(document, strip, figures_folder).items()
         }

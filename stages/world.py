@@ -55,12 +55,18 @@ def config_from_args(args: argparse.Namespace):
         match = re.fullmatch(r"(\d+)x(\d+)", args.size)
         if not match:
             raise InputError(f"--size {args.size}", "expected WIDTHxHEIGHT, e.g. 64x64")
-        camera = dataclasses.replace(camera, width=int(match.group(1)), height=int(match.group(2)))
-    world = dataclasses.replace(
-        world,
-        camera=camera,
-        **{k: v for k, v in {"frames_per_trajectory": args.frames}.items() if v is not None},
-    )
+        try:
+            camera = dataclasses.replace(camera, width=int(match.group(1)), height=int(match.group(2)))
+        except ValueError as error:  # the camera's own range check
+            raise InputError(f"--size {args.size}", str(error)) from None
+    try:
+        world = dataclasses.replace(
+            world,
+            camera=camera,
+            **{k: v for k, v in {"frames_per_trajectory": args.frames}.items() if v is not None},
+        )
+    except ValueError as error:
+        raise InputError(f"--frames {args.frames}", str(error)) from None
     overrides = {
         "seed": args.seed,
         "train_trajectories": args.train,

@@ -6,8 +6,10 @@ leaves a complete folder that `recover_folder` (run before every write and by re
 puts back where it belongs: `<name>` itself, or the complete `.new-` folder when `<name>` is gone or
 older. Folders left by dead processes are removed.
 
-Only a folder this project wrote is ever replaced: every folder written here carries OUTPUT_MARK (older ones a stage's
-stamp or report), and a file, or a folder without a mark, in the way is refused, never deleted.
+Only a folder this project wrote, of the kind being written, is ever replaced: every folder written here carries
+OUTPUT_MARK, which names its kind (a checkpoint, a VAE, a LeRobot export, ...) and every file written into it. A file,
+a folder without a mark, a folder of another kind, or one holding a file its writer did not write is refused, never
+deleted.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import glob
+import json
 import os
 import pathlib
 import shutil
@@ -23,20 +26,27 @@ import time
 from swam_pipeline.errors import InputError
 
 STAGING, COMPLETE, RETIRED = ".tmp-", ".new-", ".old-"
-# Written into every folder atomic_folder makes: the folder is an output of this project, which a later write may
-# replace.
+# Written into every folder atomic_folder makes (JSON: its kind and the files written into it): the folder is an output
+# of this project, which a later write of the same kind may replace.
 OUTPUT_MARK = ".swam_output"
-# What marks the outputs written before OUTPUT_MARK: a stage's stamp, a training or fit report, a world's manifest, a
-# baseline's fitted file, the report's figures.
-LEGACY_MARKS = (
-    "swam_stage.json",
-    "train_report.json",
-    "fit_report.json",
-    "world.json",
-    "mean_path.json",
-    "prior.json",
-    "success_curves.png",
-)
+# What tells the kind of a folder an older swam marked with an empty OUTPUT_MARK: a file only that kind holds.
+LEGACY_KINDS = {
+    "world.json": "world dataset",
+    "train_report.json": "checkpoint",
+    "distill_report.json": "distilled checkpoint",
+    "mean_path.json": "baseline model",
+    "prior.json": "baseline model",
+    "success_curves.png": "report figures",
+    "meta": "lerobot dataset",
+    "data_splits": "gnm dataset",
+}
+# The kinds a stage's stamp (swam_stage.json "stage") gives its folder.
+STAGE_KINDS = {
+    "fit-vae": {"vae"},
+    "fit-depth": {"depth model"},
+    "train": {"checkpoint", "world model"},
+    "distill": {"distilled checkpoint"},
+}
 # OS errors that mean the output cannot be written where it was asked for (full, read-only, not allowed).
 OUTPUT_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG}
 
@@ -96,40 +106,103 @@ def _swap(complete: pathlib.Path, path: pathlib.Path) -> None:
     _remove(retired)
 
 
-def check_replaceable(path: str | os.PathLike) -> None:
-    """InputError unless `path` is absent, an empty folder or a folder this project wrote (OUTPUT_MARK or a legacy
-    mark): a user's file or folder in the way of an output is never replaced."""
+def read_mark(folder: pathlib.Path) -> dict | None:
+    """A folder's OUTPUT_MARK: {"kind", "files"}, {} for an older swam's empty mark, None where there is none."""
+    try:
+        text = (pathlib.Path(folder) / OUTPUT_MARK).read_text()
+    except OSError:
+        return None
+    if not text.strip():
+        return {}
+    try:
+        mark = json.loads(text)
+    except ValueError:
+        return {}
+    return mark if isinstance(mark, dict) else {}
+
+
+def _legacy_kinds(folder: pathlib.Path) -> set[str] | None:
+    """What an older swam's output (an empty mark) can be, from its stamp or a file only that kind holds."""
+    try:
+        stage = json.loads((folder / "swam_stage.json").read_text()).get("stage")
+    except (OSError, ValueError, AttributeError):
+        stage = None
+    if stage in STAGE_KINDS:
+        return STAGE_KINDS[stage]
+    return next(({kind} for name, kind in LEGACY_KINDS.items() if (folder / name).exists()), None)
+
+
+def _files(folder: pathlib.Path) -> list[str]:
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file() or p.is_symlink())
+
+
+def check_replaceable(path: str | os.PathLike, kind: str = "output") -> None:
+    """InputError unless `path` is absent, an empty folder or a folder this project wrote as a `kind`, holding no
+    file it did not write: a user's file or folder, or another stage's output, in the way is never replaced."""
     path = pathlib.Path(path)
     if not (path.exists() or path.is_symlink()):
         return
     if not path.is_dir() or path.is_symlink():
         raise InputError(path, "is a file, not an output folder of swam: refusing to replace it (choose another path)")
-    if next(path.iterdir(), None) is None or any((path / mark).exists() for mark in (OUTPUT_MARK, *LEGACY_MARKS)):
+    if next(path.iterdir(), None) is None:
         return
-    raise InputError(
-        path,
-        "exists and was not written by swam (no .swam_output mark): refusing to replace it (move it or choose "
-        "another folder)",
-    )
+    mark = read_mark(path)
+    if mark is None:
+        raise InputError(
+            path,
+            "exists and was not written by swam (no .swam_output mark): refusing to replace it (move it or choose "
+            "another folder)",
+        )
+    found = {mark.get("kind")} if mark else _legacy_kinds(path)
+    if found is not None and kind not in found:
+        raise InputError(
+            path,
+            f"holds a {' or '.join(sorted(map(str, found)))} swam wrote, not a {kind}: refusing to replace it "
+            "(choose another path)",
+        )
+    if not mark:
+        return  # an older swam's output of this kind: which files it wrote it did not say
+    written = set(mark.get("files") or ())
+    foreign = [
+        name
+        for name in _files(path)
+        if name != OUTPUT_MARK and name not in written and STAGING not in pathlib.PurePath(name).name
+    ]
+    if foreign:
+        raise InputError(
+            path / foreign[0],
+            f"was not written by swam into this {kind}: refusing to replace {path} with it inside (move it out)",
+        )
+
+
+def mark_written(folder: pathlib.Path, *names: str) -> None:
+    """Files written into a finished output `folder` in place (a choice recorded beside its weights): named in its
+    mark, so that replacing the folder does not take them for a user's."""
+    mark = read_mark(folder)
+    if not mark:
+        return
+    files = sorted(set(mark.get("files") or ()) | set(names))
+    atomic_write_text(pathlib.Path(folder) / OUTPUT_MARK, json.dumps({**mark, "files": files}))
 
 
 @contextlib.contextmanager
-def atomic_folder(path: pathlib.Path):
+def atomic_folder(path: pathlib.Path, kind: str = "output"):
     """Yields a temporary folder that replaces `path` only if the block completes; `path`, when it exists, must be
-    a folder this project wrote (check_replaceable)."""
+    a folder this project wrote as a `kind` (check_replaceable). The new folder's mark names `kind` and the files
+    the block wrote."""
     path = pathlib.Path(path)
     with output_lock(path):
-        yield from _atomic_folder(path)
+        yield from _atomic_folder(path, kind)
 
 
-def _atomic_folder(path: pathlib.Path):
+def _atomic_folder(path: pathlib.Path, kind: str):
     try:
         recover_folder(path)
-        check_replaceable(path)
+        check_replaceable(path, kind)
         staging = path.with_name(f".{path.name}{STAGING}{os.getpid()}")
         _remove(staging)
         staging.mkdir(parents=True)
-        (staging / OUTPUT_MARK).write_text("")
+        (staging / OUTPUT_MARK).write_text(json.dumps({"kind": kind, "files": []}))
     except OSError as error:
         raise InputError(path.parent, f"cannot write here ({error.strerror})") from None
     try:
@@ -151,6 +224,8 @@ def _atomic_folder(path: pathlib.Path):
         raise
     complete = path.with_name(f".{path.name}{COMPLETE}{os.getpid()}")
     try:
+        written = [name for name in _files(staging) if name != OUTPUT_MARK]
+        (staging / OUTPUT_MARK).write_text(json.dumps({"kind": kind, "files": written}))
         os.replace(staging, complete)
         if path.exists():
             _swap(complete, path)

@@ -465,12 +465,25 @@ class ReplayOptions:
     loops: int = 1
 
 
-def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[tuple[channels.Channel, Message, int]]:
+def replay_messages(
+    reader: ChannelReader, options: ReplayOptions, warn: Callable[[str], None] = lambda text: None
+) -> Iterator[tuple[channels.Channel, Message, int]]:
     """(channel, message, log time) in publishing order, streamed: each frame's goal and depth go out before its image.
 
     A recording with a goal channel (a `swam live` recording) replays as it arrived; a decoded
-    dataset gets the goal of frame k from frame k + goal_ahead of its episode, or the fixed goal image.
+    dataset gets the goal of frame k from frame k + goal_ahead of its episode, or the fixed goal image. An image the
+    stages would refuse (messages.read_image: damaged, or a header claiming 60000x60000) is not published: its frame
+    is skipped, with warn(why).
     """
+
+    def acceptable(record) -> bool:
+        try:
+            read_image(record.message.data)
+            return True
+        except ImageError as error:
+            warn(f"{reader.source} {record.channel.topic} at {record.log_time_ns} ns: {error}; frame skipped")
+            return False
+
     topics = reader.topics()
     wanted = [
         c
@@ -487,6 +500,8 @@ def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[t
             wanted = [c for c in wanted if c not in (channels.GOAL_IMAGE, channels.GOAL_DEPTH)]
         first = True
         for record in reader.messages([c.topic for c in wanted]):
+            if record.channel in (channels.CAMERA_IMAGE, channels.GOAL_IMAGE) and not acceptable(record):
+                continue
             if first and options.goal_image is not None:
                 goal = compressed_image(
                     from_timestamp(record.message.timestamp),
@@ -508,8 +523,11 @@ def replay_messages(reader: ChannelReader, options: ReplayOptions) -> Iterator[t
         images = by_topic[channels.CAMERA_IMAGE.topic]
         depth = {r.log_time_ns: r.message for r in by_topic.get(channels.CAMERA_DEPTH.topic, [])}
         poses = {r.log_time_ns: r.message for r in by_topic.get(channels.ROBOT_POSE.topic, [])}
+        usable = [acceptable(record) for record in images]
         for k in range(len(images) - options.goal_ahead):
             image, goal = images[k], images[k + options.goal_ahead]
+            if not (usable[k] and usable[k + options.goal_ahead]):
+                continue
             if goal.log_time_ns in depth:
                 goal_depth = channels.GOAL_DEPTH.message_type()
                 goal_depth.CopyFrom(depth[goal.log_time_ns])
@@ -535,8 +553,10 @@ def replay(
     stop: threading.Event | None = None,
     on_frame: Callable[[int, float], None] | None = None,
     wait_for_subscriber_s: float = 10.0,
+    warn: Callable[[str], None] = lambda text: None,
 ) -> int:
     """Publish the file's replay_messages at the recorded pace (or `hz`, or flat out); returns the camera frames sent.
+    A frame the stages would refuse is skipped with warn(why).
 
     Waits up to `wait_for_subscriber_s` for a subscriber to the camera key, so the first frames
     are not published into the void. `on_frame(stamp_ns, perf_counter)` is called as each camera frame goes out.
@@ -568,7 +588,7 @@ def replay(
     try:
         for _ in range(options.loops):
             began, first_ns, frame_number = None, None, 0
-            for channel, message, log_time_ns in replay_messages(reader, options):
+            for channel, message, log_time_ns in replay_messages(reader, options, warn):
                 if began is None:  # the clock starts with the first message, not while the file is opened
                     began, first_ns = time.perf_counter(), log_time_ns
                 # a frame's goal and depth go out with it, at the frame's due time

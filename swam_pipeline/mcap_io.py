@@ -200,6 +200,17 @@ class ChannelReader:
         store derived from them records, to know when it is stale)."""
         return [{"name": p.name, "size": v.size, "data_crc": v.data_crc} for p, v in self._verified.items()]
 
+    def require_crcs(self) -> None:
+        """InputError naming the first file whose writer stored no CRCs: damage to it cannot be told from data, so
+        no stage (nor a replay) reads it."""
+        unchecked = self.files_without_crcs()
+        if unchecked:
+            raise InputError(
+                unchecked[0],
+                "has no CRCs, so damage to it cannot be told from data: every file swam writes has them (write it "
+                "again with the stage that wrote it)",
+            )
+
     def files_without_crcs(self) -> list[pathlib.Path]:
         """The files whose writer stored no data-section or summary CRC (valid MCAP, but never this project's own:
         damage to them cannot be told from data)."""

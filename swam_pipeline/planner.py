@@ -39,6 +39,7 @@ from swam_pipeline.sampling import (
     sample_scores,
 )
 from swam_pipeline.vae import decode, encode, load_vae, tensor_to_depth, tensor_to_rgb, temporal_compression
+from swam_pipeline.stamps import check_stamped
 
 PLANNER_FILE = "planner.json"
 # Sampler, steps, timestep spacing and temperature (the initial noise's scale; 1 samples the model, as the paper does),
@@ -333,6 +334,7 @@ class Planner:
                 f"no SWAM checkpoint at {checkpoint}: expected model/, scheduler/ and {PLANNER_FILE} as `swam train` "
                 f"writes them"
             )
+        check_stamped(checkpoint)
         try:
             trained_as_world_model = (
                 bool(json.loads((checkpoint / TRAIN_CONFIG_FILE).read_text()).get("world_model", False))

@@ -26,6 +26,7 @@ from diffusers.models.autoencoders.autoencoder_kl_cogvideox import CogVideoXCaus
 
 from swam_pipeline.errors import InputError, MissingResourceError
 from swam_pipeline.optim import take_step
+from swam_pipeline.stamps import check_stamped
 
 
 @dataclass(frozen=True)
@@ -132,6 +133,7 @@ def load_vae(folder: str | pathlib.Path) -> AutoencoderKLCogVideoX:
             f"diffusion_pytorch_model.safetensors), "
             "e.g. the vae/ folder of THUDM/CogVideoX-2b, or fit one with `swam fit-vae`"
         )
+    check_stamped(folder)
     try:
         return AutoencoderKLCogVideoX.from_pretrained(folder).eval().apply(single_frame_fast_path)
     except (OSError, ValueError, RuntimeError) as error:

@@ -90,19 +90,14 @@ def mcapcheck():
             )
         pytest.skip("mcapcheck not installed (run `make mcapcheck`; needs node and npm)")
 
-    def check(path: pathlib.Path, undecoded: str | None = None) -> dict:
-        """Strict: no error and no warning; with `undecoded` (a message encoding mcapcheck does not decode, e.g.
-        a ROS 2 recording's cdr), the one warning allowed is `not-decoded` on that encoding's channels."""
-        strict = [] if undecoded else ["--strict"]
+    def check(path: pathlib.Path) -> dict:
+        """Strict: no error and no warning (a ROS 2 session's cdr channels decoded by their ros2msg schemas too)."""
         result = subprocess.run(
-            ["node", str(checker), str(path), "--json", *strict], capture_output=True, text=True, timeout=120
+            ["node", str(checker), str(path), "--json", "--strict"], capture_output=True, text=True, timeout=120
         )
         assert result.returncode == 0, f"mcapcheck failed on {path}:\n{result.stdout[-4000:]}\n{result.stderr[-2000:]}"
         report = json.loads(result.stdout)
-        assert report["ok"] and report["totals"]["errors"] == 0
-        foreign = {c["topic"] for c in report["channels"] if c["messageEncoding"] == undecoded}
-        unexpected = [w for w in report["warnings"] if not (w["code"] == "not-decoded" and w["topic"] in foreign)]
-        assert not unexpected, unexpected
+        assert report["ok"] and report["totals"]["errors"] == 0 and not report["warnings"], report["warnings"]
         return report
 
     return check

@@ -762,3 +762,55 @@ def test_world_settings_are_accepted_exactly_in_their_range(field, value):
         assert not valid and "\n" not in str(error)
     else:
         assert valid
+
+
+def _damaged_copy(folder, tmp_path):
+    """A copy of `folder` with 4 KB zeroed inside its weights (the file's size unchanged, its SHA-256 not)."""
+    import shutil
+
+    copy = tmp_path / folder.name
+    shutil.copytree(folder, copy)
+    weights = next(copy.rglob("*.safetensors"))
+    data = bytearray(weights.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 4096] = bytes(min(4096, len(data) - middle))
+    weights.write_bytes(bytes(data))
+    return copy, weights
+
+
+def test_a_damaged_checkpoint_is_never_planned_with(micro, trained, tmp_path, capsys):
+    """denoise (--force too), refine, distill and the Planner every other reader (live, navigate, sim, score) goes
+    through check the stamp's hashes before loading a weight."""
+    from stages.cli import main
+    from swam_pipeline.errors import InputError
+    from swam_pipeline.planner import Planner
+
+    checkpoint, weights = _damaged_copy(trained, tmp_path)
+    with pytest.raises(InputError, match="has changed since `swam train` wrote"):
+        Planner.from_pretrained(checkpoint)
+    run = tmp_path / "run"  # the micro run's files, and queries denoised with the checkpoint while it was whole
+    run.mkdir()
+    for name in ("01_decoded.mcap", "02_depth.mcap", "03_latents.mcap", "vae", "depth_model"):
+        (run / name).symlink_to(micro / name)
+    assert main(["denoise", "--run-dir", str(run), "--ckpt", str(trained), "--steps", "2"]) == 0
+    for argv in (
+        ["denoise", "--run-dir", str(run), "--ckpt", str(checkpoint), "--force"],
+        ["refine", "--run-dir", str(run), "--ckpt", str(checkpoint), "--force"],
+        ["distill", "--run-dir", str(run), "--ckpt", str(checkpoint), "--out", str(tmp_path / "student")],
+    ):
+        assert main(argv) == 2, argv
+        _one_line_error(capsys, weights.name, "SHA-256")
+    assert not (tmp_path / "student").exists()
+
+
+def test_a_damaged_vae_or_depth_model_is_refused_by_name(micro, tmp_path):
+    from swam_pipeline.depth.learned import LearnedDepth
+    from swam_pipeline.errors import InputError
+    from swam_pipeline.vae import load_vae
+
+    vae, _ = _damaged_copy(micro / "vae", tmp_path)
+    with pytest.raises(InputError, match="since `swam fit-vae` wrote"):
+        load_vae(vae)
+    depth, _ = _damaged_copy(micro / "depth_model", tmp_path)
+    with pytest.raises(InputError, match="since `swam fit-depth` wrote"):
+        LearnedDepth(depth)

@@ -237,3 +237,63 @@ def test_depth_maps_whose_image_never_comes_are_forgotten_after_their_wait():
     assert complete is None and list(pairing.depth_by_stamp) == [1, 2]  # 2.5 s old: its image will not come
     pairing.add_depth(9, depth, now=20.0)
     assert list(pairing.depth_by_stamp) == [9] and pairing.bytes == depth.nbytes
+
+
+def _rewritten(source, target, crcs: bool, edit=lambda topic, data: data):
+    """`source` written again message for message (metadata too), with or without CRCs, each message's data through
+    edit(topic, data)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(source, "rb") as f, open(target, "wb") as out:
+        reader = make_reader(f)
+        writer = Writer(out, enable_crcs=crcs, enable_data_crcs=crcs)
+        writer.start()
+        schemas, channels_out = {}, {}
+        for metadata in reader.iter_metadata():
+            writer.add_metadata(metadata.name, metadata.metadata)
+        for schema, channel, message in reader.iter_messages():
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels_out:
+                channels_out[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id]
+                )
+            data = edit(channel.topic, message.data)
+            writer.add_message(channels_out[channel.id], message.log_time, data, message.publish_time)
+        writer.finish()
+    return target
+
+
+def test_replay_refuses_a_file_without_crcs_as_every_stage_does(run_dir, tmp_path, capsys):
+    unchecked = _rewritten(run_dir / "01_decoded.mcap", tmp_path / "no_crcs.mcap", crcs=False)
+    assert main(["replay", str(unchecked), "--connect", free_endpoint()]) == 2
+    assert "no_crcs.mcap: has no CRCs" in capsys.readouterr().err
+
+
+def test_replay_skips_a_frame_whose_header_claims_60000_by_60000(run_dir, tmp_path):
+    from swam_pipeline.messages import image_dimensions
+
+    first = []
+
+    def claim_60000(topic, data):
+        if topic != channels.CAMERA_IMAGE.topic or first:
+            return data
+        message = channels.CAMERA_IMAGE.message_type.FromString(data)
+        jpeg = bytearray(message.data)
+        marker = next(i for i in range(len(jpeg) - 1) if jpeg[i] == 0xFF and jpeg[i + 1] in (0xC0, 0xC2))
+        jpeg[marker + 5 : marker + 9] = (60000).to_bytes(2, "big") * 2  # height, width of the frame header
+        assert image_dimensions(bytes(jpeg)) == (60000, 60000)
+        message.data = bytes(jpeg)
+        first.append(message.timestamp)
+        return message.SerializeToString()
+
+    hostile = _rewritten(run_dir / "01_decoded.mcap", tmp_path / "hostile.mcap", crcs=True, edit=claim_60000)
+    warnings = []
+    sent = [
+        from_timestamp(m.timestamp)
+        for c, m, _ in replay_messages(ChannelReader(hostile), ReplayOptions(), warnings.append)
+        if c is channels.CAMERA_IMAGE
+    ]
+    assert len(warnings) == 1 and "60000x60000" in warnings[0] and "frame skipped" in warnings[0]
+    assert from_timestamp(first[0]) not in sent and len(sent) == len(camera_stamps(run_dir)) - 1

@@ -214,7 +214,7 @@ def test_cdr_camera_frames_in_cdr_paths_out(run_dir, tmp_path, codec, mcapcheck,
     # the ROS 2 messages as they came and went, CDR with their ros2msg schemas
     assert counts["/ros2/front/image"] == 2 and counts["/ros2/goal/image/compressed"] == 1
     assert counts["/ros2/swam/plan"] == counts["/ros2/swam/next_waypoint"] == 2
-    report = mcapcheck(record, undecoded="cdr")
+    report = mcapcheck(record)
     kinds = {
         (c["topic"], c["schemaName"], c["schemaEncoding"])
         for c in report["channels"]

@@ -131,7 +131,7 @@ def test_swam_sim_drives_through_swam_live_over_the_ros2_bridge_layout(run_dir, 
     assert document["complete"] and document["config"]["ros2"] == "bridge"
     assert document["methods"]["live"]["all"]["episodes"] == 2
     assert document["loop"]["plans"] > 0 and document["loop"]["rejected"] == 0
-    mcapcheck(tmp_path / "live.mcap", undecoded="cdr")  # the ROS 2 messages themselves, on /ros2/*
+    mcapcheck(tmp_path / "live.mcap")  # the ROS 2 messages themselves too (/ros2/*: ros2msg schemas, cdr)
 
 
 def test_swam_sim_stops_cleanly_on_sigint_and_keeps_the_finished_episodes(run_dir, tmp_path):

@@ -961,6 +961,11 @@ def test_make_threads_sets_every_stages_torch_threads_and_the_report_records_the
     make = ["make", "-s", "-f", str(ROOT / "Makefile"), "--eval", f"threads-check:\n\t{line}", "threads-check"]
     subprocess.run([*make, "THREADS=1"], cwd=ROOT, env=environment, capture_output=True, check=True)
     assert json.loads((checkpoint / "train_report.json").read_text())["torch_threads"] == 1
+    for wrong in ("abc", "0", "-2"):
+        refused = subprocess.run(
+            [*make, f"THREADS={wrong}"], cwd=ROOT, env=environment, capture_output=True, text=True
+        )
+        assert refused.returncode != 0 and f"THREADS={wrong}: expected a positive integer" in refused.stderr
 
 
 def test_data_workers_read_the_same_batches_from_the_latent_store(run_dir, tmp_path):

@@ -31,6 +31,7 @@ from swam_pipeline.baselines.training import BaselineTrainConfig
 from swam_pipeline.errors import InputError
 from swam_pipeline.metrics import ate
 from swam_pipeline.model.training import TRAIN_REPORT_FILE
+from swam_pipeline.stamps import check_stamped
 
 # The trained direct baselines: name -> (presets, model class, training function).
 TRAINED_BASELINES = {"gnm": (GNM_PRESETS, GNMPolicy, train_gnm), "nomad": (NOMAD_PRESETS, NoMaDPolicy, train_nomad)}
@@ -73,6 +74,7 @@ def load_baseline(name_or_class, folder: str | pathlib.Path, device: str = "cpu"
     model_class = TRAINED_BASELINES[name_or_class][1] if isinstance(name_or_class, str) else name_or_class
     if not (folder / "config.json").is_file():
         raise InputError(folder, f"no trained {folder.name} model here; run `swam baselines` on that run first")
+    check_stamped(folder)
     return model_class.from_pretrained(folder).to(device)
 
 

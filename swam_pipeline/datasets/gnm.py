@@ -46,6 +46,23 @@ LAYOUT_HELP = (
 _IMAGE_NAME = re.compile(r"^(\d+)\.(jpg|jpeg|png)$", re.IGNORECASE)
 
 
+# How far (in waypoint steps of the dataset's spacing, per frame) a pose may lie from the trajectory's median one: a
+# robot covers about a step a frame, so a pose much further off is a corrupt value (1e300 m), not motion.
+POSE_REACH_STEPS_PER_FRAME = 10.0
+
+
+def unusable_poses(position: np.ndarray, yaw: np.ndarray, spacing: float) -> list[int]:
+    """The frames whose pose cannot be the robot's: not finite, or further from the trajectory's median position than
+    POSE_REACH_STEPS_PER_FRAME steps a frame of the whole trajectory (at least 100 m)."""
+    finite = np.isfinite(position).all(axis=1) & np.isfinite(yaw)
+    if finite.any() and spacing > 0:
+        reach = max(100.0, POSE_REACH_STEPS_PER_FRAME * spacing * len(position))
+        centre = np.median(position[finite], axis=0)
+        with np.errstate(invalid="ignore", over="ignore"):
+            finite &= np.linalg.norm(np.where(finite[:, None], position - centre, 0.0), axis=1) <= reach
+    return np.flatnonzero(~finite).tolist()
+
+
 @dataclass
 class Trajectory:
     name: str
@@ -54,12 +71,13 @@ class Trajectory:
     yaw: np.ndarray  # [T] float64, radians
     image_paths: list[pathlib.Path | None] | None  # None where the image file is missing; None for in-memory frames
     depth_paths: list[pathlib.Path | None] | None  # None when the dataset ships no depth
-    bad_poses: list[int] = field(default_factory=list)  # frames whose pose is not finite
+    bad_poses: list[int] = field(default_factory=list)  # frames whose pose is unusable (unusable_poses)
     # Frames held in memory (decoded from a raw log or a video and re-encoded as JPEG, or a table's PNG or JPEG
     # bytes), None where a frame could not be read; all of frame_size (width, height) when it is given.
     jpeg_frames: list[bytes | None] | None = None
     frame_size: tuple[int, int] | None = None
     depth_frames: list[np.ndarray | None] | None = None  # in-memory metric depth maps beside jpeg_frames
+    pose_source: str = "pose"  # where the poses were read (a LeRobot feature, a log's odometry), for warnings
 
     @property
     def num_frames(self) -> int:
@@ -282,7 +300,7 @@ class GnmDataset(SplitDataset):
         position = position[:, :2]
         if len(position) != len(yaw):
             raise InputError(pkl, f"{len(position)} positions but {len(yaw)} yaw values")
-        bad_poses = np.flatnonzero(~(np.isfinite(position).all(axis=1) & np.isfinite(yaw))).tolist()
+        bad_poses = unusable_poses(position, yaw, self.spec.metric_waypoint_spacing)
 
         images = self._indexed_files(folder)
         if not images:

@@ -22,6 +22,7 @@ from swam_pipeline.messages import ImageError, image_dimensions, image_format, r
 TIMELINE_START_NS = NS_PER_S  # not 0: Foxglove and mcapcheck treat a zero stamp as unset
 EPISODE_GAP_NS = NS_PER_S
 DEPTH_PNG_SCALE = 1000.0  # uint16 millimetres
+UNUSABLE_POSE = "position or yaw not finite, or too far from the trajectory's others to be the robot's"
 
 
 @dataclass
@@ -104,7 +105,7 @@ def read_frames(trajectory: Trajectory, start_ns: int, timeline: Timeline) -> It
             size = trajectory.frame_size or (None if data is None else image_dimensions(data))
             depth = None if depth_frames is None or index in bad_poses else depth_frames[index]
             if index in bad_poses:
-                yield FrameFault(index, where, "non-finite position or yaw")
+                yield FrameFault(index, where, f"{trajectory.pose_source}: {UNUSABLE_POSE}")
             elif data is None or size is None:
                 yield FrameFault(index, where, "undecodable image")
             elif depth_frames is not None and depth is None:
@@ -119,7 +120,7 @@ def read_frames(trajectory: Trajectory, start_ns: int, timeline: Timeline) -> It
     pkl = trajectory.folder / "traj_data.pkl"
     for index, image_path in enumerate(trajectory.image_paths):
         if index in bad_poses:
-            yield FrameFault(index, f"{pkl} frame {index}", "non-finite position or yaw")
+            yield FrameFault(index, f"{pkl} frame {index}", UNUSABLE_POSE)
             continue
         if image_path is None:
             yield FrameFault(index, str(trajectory.folder / f"{index}.jpg"), "missing image")

@@ -8,6 +8,7 @@ import numpy as np
 
 from swam_pipeline.depth.base import RELATIVE_INVERSE_DEPTH, DepthBackend, register_backend
 from swam_pipeline.errors import InputError, MissingResourceError
+from swam_pipeline.stamps import check_stamped
 
 
 @register_backend
@@ -28,6 +29,7 @@ class LearnedDepth(DepthBackend):
         from swam_pipeline.depth.mono import MonoDepthNet  # here: listing the backends must not load torch
 
         try:
+            check_stamped(folder)
             self.model = MonoDepthNet.from_pretrained(folder).to(device).eval()
         except (OSError, ValueError, RuntimeError) as error:
             raise InputError(

@@ -142,7 +142,7 @@ def build_latent_store(reader: ChannelReader, folder: pathlib.Path) -> None:
     count = reader.topics().get(channels.LATENT_FRAME.topic, 0)
     if not count:
         raise InputError(where, "no /latents/frame records")
-    with atomic_folder(folder) as staging:
+    with atomic_folder(folder, "latent store") as staging:
         column = lambda name, shape=None, dtype=None: RowWriter(staging / f"{name}.npy", shape, dtype)  # noqa: E731
         writers = {
             "frame_stamps": column("frame_stamps", (), np.int64),

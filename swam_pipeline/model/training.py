@@ -454,7 +454,7 @@ def save_checkpoint(
             raise TrainingDiverged(
                 f"step {step}: parameter {name} is not finite; the checkpoint at {folder} was left as it was"
             )
-    with atomic_folder(folder) as staging:
+    with atomic_folder(folder, "world model" if config.world_model else "checkpoint") as staging:
         if has_lora(model):  # the plain model for every stage, and what training resumes from
             save_merged(model, staging / MODEL_DIR)
             save_file(trainable_state(model), staging / LORA_STATE_FILE)

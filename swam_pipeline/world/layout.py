@@ -157,7 +157,7 @@ def write_world(
 ) -> pathlib.Path:
     """Render and write the world to `root`, replacing what is there. Returns `root`."""
     root = pathlib.Path(root)
-    with atomic_folder(root) as staging:
+    with atomic_folder(root, "world dataset") as staging:
         total = config.train_trajectories + config.test_trajectories
         names = [trajectory_name(config, i) for i in range(total)]
         jobs = [

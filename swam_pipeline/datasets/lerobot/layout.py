@@ -16,6 +16,7 @@ v3.0: data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet       several e
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 from dataclasses import dataclass, field
 
@@ -123,10 +124,33 @@ def read_parquet(path: pathlib.Path, columns: list[str] | None = None, schema_on
         raise InputError(path, f"cannot read the parquet file ({str(error).splitlines()[0]})") from None
 
 
+class DatasetError(InputError):
+    """Something wrong with the whole dataset (its info.json, its episode table): never skipped as one episode."""
+
+
 def _template(info: LeRobotInfo, key: str, default: str) -> str:
     value = info.raw.get(key) or default
     if not isinstance(value, str):
-        raise InputError(info.where(), f"{key} is {value!r}; expected a path template")
+        raise DatasetError(info.where(), f"{key} is {value!r}; expected a path template")
+    return value
+
+
+def _formatted(info: LeRobotInfo, key: str, template: str, **fields) -> pathlib.Path:
+    """info.root / the path template `key` filled with `fields`; a template naming another field is a DatasetError."""
+    try:
+        return info.root / template.format(**fields)
+    except (KeyError, IndexError) as error:
+        raise DatasetError(
+            info.where(), f"{key} {template!r} names a field {error} it is not given (it has {', '.join(fields)})"
+        ) from None
+    except ValueError as error:
+        raise DatasetError(info.where(), f"{key} {template!r} is not a path template ({error})") from None
+
+
+def _chunk_size(info: LeRobotInfo) -> int:
+    value = info.raw.get("chunks_size") or CHUNK_SIZE
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise DatasetError(info.where(), f"chunks_size is {value!r}; expected a positive integer")
     return value
 
 
@@ -136,7 +160,7 @@ def _read_v21_episodes(info: LeRobotInfo) -> list[EpisodeEntry]:
         raise InputError(path, f"missing: a v2.1 dataset lists its episodes there ({LAYOUT_HELP})")
     data_path = _template(info, "data_path", V21_DATA_PATH)
     video_path = _template(info, "video_path", V21_VIDEO_PATH)
-    chunk_size = int(info.raw.get("chunks_size") or CHUNK_SIZE)
+    chunk_size = _chunk_size(info)
     entries = []
     for number, line in enumerate(path.read_text().splitlines(), 1):
         if not line.strip():
@@ -148,10 +172,14 @@ def _read_v21_episodes(info: LeRobotInfo) -> list[EpisodeEntry]:
             raise InputError(f"{path} line {number}", f"expected {{episode_index, length, ...}} ({error})") from None
         chunk = index // chunk_size
         videos = {
-            key: (info.root / video_path.format(episode_chunk=chunk, video_key=key, episode_index=index), 0.0, None)
+            key: (
+                _formatted(info, "video_path", video_path, episode_chunk=chunk, video_key=key, episode_index=index),
+                0.0,
+                None,
+            )
             for key in info.video_keys
         }
-        data_file = info.root / data_path.format(episode_chunk=chunk, episode_index=index)
+        data_file = _formatted(info, "data_path", data_path, episode_chunk=chunk, episode_index=index)
         extra = {name: value for name, value in row.items() if name.startswith("swam/")}
         entries.append(EpisodeEntry(index, length, data_file, None, videos, extra))
     return entries
@@ -160,8 +188,10 @@ def _read_v21_episodes(info: LeRobotInfo) -> list[EpisodeEntry]:
 def _v30_entry(info: LeRobotInfo, row: dict, video_path: str, data_path: str) -> EpisodeEntry:
     videos = {
         key: (
-            info.root
-            / video_path.format(
+            _formatted(
+                info,
+                "video_path",
+                video_path,
                 video_key=key,
                 chunk_index=int(row[f"videos/{key}/chunk_index"]),
                 file_index=int(row[f"videos/{key}/file_index"]),
@@ -171,8 +201,12 @@ def _v30_entry(info: LeRobotInfo, row: dict, video_path: str, data_path: str) ->
         )
         for key in info.video_keys
     }
-    data_file = info.root / data_path.format(
-        chunk_index=int(row["data/chunk_index"]), file_index=int(row["data/file_index"])
+    data_file = _formatted(
+        info,
+        "data_path",
+        data_path,
+        chunk_index=int(row["data/chunk_index"]),
+        file_index=int(row["data/file_index"]),
     )
     extra = {name: value for name, value in row.items() if name.startswith("swam/")}
     rows = (int(row["dataset_from_index"]), int(row["dataset_to_index"]))
@@ -222,4 +256,73 @@ def read_episodes(info: LeRobotInfo) -> list[EpisodeEntry]:
         seen.add(entry.index)
     if not entries:
         raise InputError(info.root / "meta", "the dataset lists no episode")
+    _check_video_spans(info, entries)
     return entries
+
+
+def _check_video_spans(info: LeRobotInfo, entries: list[EpisodeEntry]) -> None:
+    """Episodes that share a video file (v3.0) hold spans of it one after another: two on one span would each read
+    the other's frames."""
+    spans: dict[pathlib.Path, list[tuple[float, float, int]]] = {}
+    for entry in entries:
+        for path, start, end in entry.videos.values():
+            if end is not None and math.isfinite(start) and math.isfinite(end):
+                spans.setdefault(path, []).append((start, end, entry.index))
+    for path, found in spans.items():
+        found.sort()
+        for (start, end, index), (next_start, next_end, next_index) in zip(found, found[1:]):
+            if next_start < end - 1e-6:
+                raise DatasetError(
+                    info.root / V30_EPISODES_DIR,
+                    f"episodes {index} and {next_index} overlap in {path.name} (from_timestamp/to_timestamp "
+                    f"[{start:g}, {end:g}) and [{next_start:g}, {next_end:g})): the episode table is wrong",
+                )
+
+
+SPLIT_VALUES = ("train", "val", "test")
+CAMERA_FIELDS = ("width", "height", "fx", "fy", "cx", "cy")
+
+
+def check_exported_fields(entry: EpisodeEntry, info: LeRobotInfo) -> None:
+    """An episode's video spans and the swam/* fields an export gives it hold values that can be true; InputError
+    naming the episode and the field otherwise (the episode is skipped and counted, or the one episode refused)."""
+    where = f"{info.root / 'meta'} episode {entry.index}"
+    for key, (path, start, end) in entry.videos.items():
+        field = f"videos/{key}/from_timestamp"
+        if not (math.isfinite(start) and start >= 0):
+            raise InputError(where, f"{field} is {start}")
+        if end is None:
+            continue
+        if not (math.isfinite(end) and end > start):
+            raise InputError(where, f"videos/{key}/to_timestamp is {end} (from_timestamp {start})")
+        if abs((end - start) - entry.length / info.fps) > 1.0 / info.fps + 1e-3:
+            raise InputError(
+                where,
+                f"{field} and to_timestamp span {end - start:g} s of {path.name}, its {entry.length} rows "
+                f"{entry.length / info.fps:g} s at {info.fps:g} fps",
+            )
+    extra = entry.extra
+    split = extra.get("swam/split")
+    if split is not None and split not in SPLIT_VALUES:
+        raise InputError(where, f"swam/split is {split!r}; expected one of {', '.join(SPLIT_VALUES)}")
+    spacing = extra.get("swam/spacing")
+    if spacing is not None and not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):
+        raise InputError(where, f"swam/spacing is {spacing!r}; expected metres per waypoint step, above 0")
+    for name in ("swam/first_frame", "swam/num_frames"):
+        value = extra.get(name)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 0):
+            raise InputError(where, f"{name} is {value!r}; expected a frame count, 0 or more")
+    camera = extra.get("swam/camera")
+    if camera:
+        try:
+            values = json.loads(camera)
+            numbers = [float(values[name]) for name in CAMERA_FIELDS]
+        except (ValueError, TypeError, KeyError):
+            raise InputError(where, f"swam/camera is {camera!r}; expected {{{', '.join(CAMERA_FIELDS)}}}") from None
+        if not all(math.isfinite(v) for v in numbers) or min(numbers[:4]) <= 0:
+            raise InputError(where, f"swam/camera is {camera}: a size or focal length not finite and above 0")
+    starts, goals = extra.get("swam/query_starts") or [], extra.get("swam/query_goals") or []
+    if len(starts) != len(goals) or not all(
+        isinstance(v, int) and not isinstance(v, bool) for v in list(starts) + list(goals)
+    ):
+        raise InputError(where, f"swam/query_starts {starts} and swam/query_goals {goals}: expected frame pairs")

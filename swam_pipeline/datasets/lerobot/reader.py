@@ -21,8 +21,23 @@ from typing import Callable, Iterable
 import numpy as np
 
 from swam_pipeline.datasets.actions import HORIZON
-from swam_pipeline.datasets.gnm import CameraIntrinsics, EvalQuery, SplitDataset, Trajectory, deterministic_split
-from swam_pipeline.datasets.lerobot.layout import EpisodeEntry, LeRobotInfo, read_episodes, read_info, read_parquet
+from swam_pipeline.datasets.gnm import (
+    CameraIntrinsics,
+    EvalQuery,
+    SplitDataset,
+    Trajectory,
+    deterministic_split,
+    unusable_poses,
+)
+from swam_pipeline.datasets.lerobot.layout import (
+    DatasetError,
+    EpisodeEntry,
+    LeRobotInfo,
+    check_exported_fields,
+    read_episodes,
+    read_info,
+    read_parquet,
+)
 from swam_pipeline.datasets.lerobot.video import decode_video, require_av
 from swam_pipeline.datasets.specs import DatasetSpec, dataset_spec
 from swam_pipeline.datasets.spool import FrameSpool, Spool
@@ -223,8 +238,10 @@ class LeRobotFolder:
         self._spool = Spool(scratch_dir)
         rows = {}
         first_error = None
+        self._warn = warn
         for entry in entries:
             try:
+                check_exported_fields(entry, self.info)
                 rows[entry.index] = self._rows(entry)
             except InputError as error:
                 first_error = self._skip(error, len(entries), first_error, warn)
@@ -259,7 +276,7 @@ class LeRobotFolder:
         self.sources = self._sources(trajectories, exported)
 
     def _skip(self, error: InputError, total: int, first_error, warn) -> InputError:
-        if total == 1:
+        if total == 1 or isinstance(error, DatasetError):
             raise error
         self.tally.skipped_episodes += 1
         warn(f"skipped episode: {error}")
@@ -297,9 +314,12 @@ class LeRobotFolder:
 
     def _table(self, path: pathlib.Path, columns: list[str]):
         if path not in self._tables:
-            absent = [c for c in columns if c not in read_parquet(path, schema_only=True).names]
+            # every feature info.json lists is a column of every table, but the videos (files of their own)
+            listed = [key for key, spec in self.info.features.items() if spec.get("dtype") != "video"]
+            names = read_parquet(path, schema_only=True).names
+            absent = [c for c in dict.fromkeys(columns + listed) if c not in names]
             if absent:
-                raise InputError(path, f"no column {absent[0]}, which meta/info.json lists as a feature")
+                raise DatasetError(path, f"no column {absent[0]}, which meta/info.json lists as a feature")
             self._tables = {path: read_parquet(path, columns)}  # one file at a time in memory
         return self._tables[path]
 
@@ -339,6 +359,7 @@ class LeRobotFolder:
         table, frame_index = table.take(order), frame_index[order]
         if len(np.unique(frame_index)) != len(frame_index):
             raise InputError(entry.data_file, f"episode {entry.index} repeats a frame_index")
+        self._check_timestamps(entry, table.column("timestamp").to_numpy().astype(np.float64), frame_index)
         pose = _column_matrix(table, self._pose_feature, entry.data_file)
         if self.options.velocity:
             pose = self._integrated(pose, frame_index, entry.data_file)
@@ -358,6 +379,33 @@ class LeRobotFolder:
             for value in table.column(key).to_pylist():
                 rows[key].append(None if value is None else value.get("bytes"))
         return rows
+
+    def _check_timestamps(self, entry: EpisodeEntry, timestamps: np.ndarray, frame_index: np.ndarray) -> None:
+        """The rows' timestamps are finite, and each is its frame_index's time at the declared fps (a quarter of a
+        frame apart at most): rows out of order, or a table of another rate than info.json says, pair frames with
+        the wrong poses."""
+        where = f"{entry.data_file} episode {entry.index}"
+        bad = np.flatnonzero(~np.isfinite(timestamps))
+        if len(bad):
+            raise InputError(where, f"timestamp of frame_index {frame_index[bad[0]]} is {timestamps[bad[0]]}")
+        if len(timestamps) > 1:
+            # the rate the rows keep, whatever the table says: the declared fps is wrong for the whole dataset
+            per_frame = np.median(np.diff(timestamps) / np.maximum(np.diff(frame_index), 1))
+            if per_frame > 0 and abs(per_frame * self.info.fps - 1.0) > 0.1:
+                raise DatasetError(
+                    self.info.where(),
+                    f"fps is {self.info.fps:g}, but the timestamps of episode {entry.index} ({entry.data_file.name}) "
+                    f"advance {per_frame:.4f} s a frame ({1 / per_frame:.3g} fps)",
+                )
+        expected = timestamps[0] + (frame_index - frame_index[0]) / self.info.fps
+        off = np.flatnonzero(np.abs(timestamps - expected) > 0.25 / self.info.fps)
+        if len(off):
+            row = off[0]
+            raise InputError(
+                where,
+                f"timestamp {timestamps[row]:.4f} s at frame_index {frame_index[row]}, where {self.info.fps:g} fps "
+                f"puts it at {expected[row]:.4f} s: rows out of order, or timestamps of another rate",
+            )
 
     def _choose_pose(self, rows: dict) -> tuple[str, list[int]]:
         if self.options.velocity:
@@ -494,7 +542,7 @@ class LeRobotFolder:
             self._camera_frames(entry, rows, lambda row, data: frames.__setitem__(int(at[row]), data))
             for number, data in zip(at, rows[self.depth] if depth is not None else ()):
                 depth[int(number)] = data
-        bad = np.flatnonzero(~(np.isfinite(position).all(axis=1) & np.isfinite(yaw))).tolist()
+        spacing = float(entries[0].extra.get("swam/spacing") or self.spec.metric_waypoint_spacing)
         return Trajectory(
             name,
             entries[0].data_file,
@@ -502,11 +550,22 @@ class LeRobotFolder:
             yaw,
             None,
             None,
-            bad,
+            unusable_poses(position, yaw, spacing),
             jpeg_frames=frames,
             frame_size=None,
             depth_frames=depth,
+            pose_source=self._pose_feature,
         )
+
+    def _query_within(self, name: str, frames: int, start: int, goal: int) -> bool:
+        """Whether an exported query's frames lie in its trajectory; one that does not is skipped with a warning."""
+        if 0 <= start < goal < frames:
+            return True
+        self._warn(
+            f"{self.root / 'meta'} trajectory {name}: swam/query_starts and swam/query_goals: the query {start} -> "
+            f"{goal} lies outside its {frames} frames; query skipped"
+        )
+        return False
 
     def _sources(self, trajectories: dict[str, Trajectory], exported: dict[str, dict]) -> list[tuple]:
         # an export's sources as decoded: one per dataset, spacing and camera (a mix's styles share a dataset name)
@@ -542,6 +601,7 @@ class LeRobotFolder:
                     EvalQuery(f"{n}/{s}" + ("" if g - s == HORIZON else f"+{g - s}"), n, int(s), int(g))
                     for n, e in zip(names, extras)
                     for s, g in zip(e.get("swam/query_starts") or [], e.get("swam/query_goals") or [])
+                    if self._query_within(n, trajectories[n].num_frames, s, g)
                 ]
                 if self.stride == 1
                 else None

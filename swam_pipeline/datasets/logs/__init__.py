@@ -16,7 +16,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from swam_pipeline.datasets.actions import HORIZON
-from swam_pipeline.datasets.gnm import SplitDataset, Trajectory, deterministic_split
+from swam_pipeline.datasets.gnm import SplitDataset, Trajectory, deterministic_split, unusable_poses
 from swam_pipeline.datasets.logs.recon import read_recon_hdf5
 from swam_pipeline.datasets.logs.ros import read_ros_log
 from swam_pipeline.datasets.logs.sampling import SampledLog, forward_runs
@@ -166,7 +166,7 @@ class LogDataset(SplitDataset):
                 continue
             name = base if is_recon else f"{base}_{i}"
             piece_position, piece_yaw = position[start:stop], yaw[start:stop]
-            bad = np.flatnonzero(~(np.isfinite(piece_position).all(axis=1) & np.isfinite(piece_yaw))).tolist()
+            bad = unusable_poses(piece_position, piece_yaw, self.spec.metric_waypoint_spacing)
             self._trajectories[name] = Trajectory(
                 name,
                 log,
@@ -177,6 +177,7 @@ class LogDataset(SplitDataset):
                 bad,
                 jpeg_frames=sampled.jpeg_frames[start:stop],
                 frame_size=self.options.image_size,
+                pose_source="odometry",
             )
 
     def load(self, name: str) -> Trajectory:
