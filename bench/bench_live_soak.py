@@ -22,6 +22,8 @@ from __future__ import annotations
 import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
 
 import argparse
+import itertools
+import json
 import os
 import pathlib
 import subprocess
@@ -124,6 +126,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--oversized", type=int, default=5, help="payloads over the size limit (17 MiB each) among them"
     )
+    parser.add_argument(
+        "--ros2",
+        choices=["bridge", "rmw_zenoh"],
+        help="flood the ROS 2 path instead (`swam live --ros2 LAYOUT`): hostile CDR, then valid CDR frames",
+    )
+    parser.add_argument("--ros2-messages", type=int, default=10_000, help="hostile samples, then valid frames")
     return parser.parse_args(argv)
 
 
@@ -136,35 +144,11 @@ def main(argv: list[str] | None = None) -> None:
     decoded = args.decoded if args.decoded.is_file() else micro_world_decoded(folder)
     record = folder / "live.mcap"
     endpoint = free_endpoint()
-    bridge = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import sys; from stages.cli import main; sys.exit(main())",
-            "live",
-            "--ckpt",
-            str(ckpt),
-            "--listen",
-            endpoint,
-            "--record",
-            str(record),
-            *spacing_arguments(args.spacing, ckpt),
-        ],
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    log: list[str] = []
-    for line in iter(bridge.stderr.readline, ""):
-        log.append(line)
-        if "ready:" in line:
-            break
-    else:
-        raise SystemExit("swam live did not start:\n" + "".join(log))
-    threading.Thread(
-        target=lambda: [log.append(line) for line in iter(bridge.stderr.readline, "")], daemon=True
-    ).start()
+    if args.ros2:
+        ros2_soak(args, ckpt, decoded, record, endpoint)
+        scratch.cleanup()
+        return
+    bridge, log = start_bridge(ckpt, endpoint, record, spacing_arguments(args.spacing, ckpt))
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
@@ -247,6 +231,45 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"afterwards: {after_plans} plans from real frames; resident memory {final:.0f} MB ({final - warm:+.0f} MB)")
     print(f"bridge: {stopped}")
+    check_recording(record)
+    scratch.cleanup()
+
+
+def start_bridge(ckpt: pathlib.Path, endpoint: str, record: pathlib.Path, extra: list[str]):
+    """`swam live` recording to `record`, once it says it is ready; (process, its stderr lines as they come)."""
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from stages.cli import main; sys.exit(main())",
+            "live",
+            "--ckpt",
+            str(ckpt),
+            "--listen",
+            endpoint,
+            "--record",
+            str(record),
+            *extra,
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    log: list[str] = []
+    for line in iter(bridge.stderr.readline, ""):
+        log.append(line)
+        if "ready:" in line:
+            break
+    else:
+        raise SystemExit("swam live did not start:\n" + "".join(log))
+    threading.Thread(
+        target=lambda: [log.append(line) for line in iter(bridge.stderr.readline, "")], daemon=True
+    ).start()
+    return bridge, log
+
+
+def check_recording(record: pathlib.Path) -> None:
     counted = ChannelReader(record).metadata("swam.live") or {}
     print(
         f"recording {record.stat().st_size / 1e6:.1f} MB; payloads rejected (recording metadata): "
@@ -259,7 +282,166 @@ def main(argv: list[str] | None = None) -> None:
             f"mcapcheck --strict on the recording: exit {result.returncode}; "
             f"{result.stdout.strip().splitlines()[-1] if result.stdout.strip() else ''}"
         )
-    scratch.cleanup()
+
+
+def hostile_cdr(codec, rng: np.random.Generator, jpeg: bytes):
+    """(ROS type, CDR payload) forever, cycling through what a broken or hostile ROS 2 publisher sends."""
+    from swam_pipeline.ros2 import COMPRESSED_IMAGE, IMAGE, POSE_STAMPED
+
+    sof = jpeg.index(b"\xff\xc0")
+    huge = jpeg[: sof + 5] + (60000).to_bytes(2, "big") * 2 + jpeg[sof + 9 :]
+    header = codec.header(1_000_000_000, "camera")
+
+    def compressed(data: bytes, fmt: str = "jpeg") -> bytes:
+        image = codec.types[COMPRESSED_IMAGE](header=header, format=fmt, data=np.frombuffer(data, np.uint8))
+        return bytes(codec.store.serialize_cdr(image, COMPRESSED_IMAGE))
+
+    def raw(width: int, height: int, encoding: str, size: int) -> bytes:
+        image = codec.types[IMAGE](
+            header=header,
+            height=height,
+            width=width,
+            encoding=encoding,
+            is_bigendian=0,
+            step=width * 3,
+            data=np.zeros(size, np.uint8),
+        )
+        return bytes(codec.store.serialize_cdr(image, IMAGE))
+
+    valid = compressed(jpeg)
+    kinds = [
+        lambda: (COMPRESSED_IMAGE, rng.bytes(int(rng.integers(1, 4096)))),
+        lambda: (COMPRESSED_IMAGE, valid[: int(rng.integers(4, len(valid) - 1))]),
+        lambda: (COMPRESSED_IMAGE, compressed(huge)),
+        lambda: (COMPRESSED_IMAGE, compressed(rng.bytes(2048), "png")),
+        lambda: (COMPRESSED_IMAGE, compressed(jpeg[: len(jpeg) // 2])),
+        lambda: (IMAGE, raw(64, 64, "rgb8", 100)),
+        lambda: (IMAGE, raw(60000, 60000, "rgb8", 64)),
+        lambda: (IMAGE, raw(64, 64, "yuv422", 64 * 64 * 3)),
+        lambda: (
+            POSE_STAMPED,
+            bytes(codec.store.serialize_cdr(codec.pose_stamped(header, 1.0, 2.0, 0.5), POSE_STAMPED)),
+        ),
+    ]
+    for i in itertools.count():
+        yield kinds[i % len(kinds)]()
+
+
+def ros2_soak(args, ckpt: pathlib.Path, decoded: pathlib.Path, record: pathlib.Path, endpoint: str) -> None:
+    """The ROS 2 path (`swam live --ros2 LAYOUT`) flooded: --ros2-messages hostile CDR samples on the camera and goal
+    keys, then as many valid camera frames; the bridge's resident memory after each, against the warmed-up one."""
+    from swam_pipeline.messages import read_image
+    from swam_pipeline.ros2 import COMPRESSED_IMAGE, IMAGE, AttachmentWriter, Ros2Layout, Ros2Topics
+
+    layout = Ros2Layout(args.ros2)
+    topics = Ros2Topics(layout)
+    extra = ["--ros2", args.ros2, *spacing_arguments(args.spacing, ckpt)]
+    if not json.loads((ckpt / "planner.json").read_text()).get("depth_backend"):
+        # ROS 2 streams no depth: an untrained checkpoint plans with an untrained depth network of the tiny preset
+        from swam_pipeline.depth.mono import MonoDepthNet
+
+        depth = ckpt.parent / "depth_model"
+        MonoDepthNet().save_pretrained(depth)
+        extra += ["--depth-backend", "learned", "--depth-weights", str(depth)]
+    bridge, log = start_bridge(ckpt, endpoint, record, extra)
+    zenoh.init_log_from_env_or("error")
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    plans: list[float] = []
+    plan_key, _ = topics.output_keys()
+    subscriber = session.declare_subscriber(plan_key, lambda sample: plans.append(time.perf_counter()))
+    attachment = AttachmentWriter()
+    publishers = {}
+
+    def put(topic: str, typename: str, payload: bytes) -> None:
+        key = layout.key(topic, typename, topics.codec.store)
+        if key not in publishers:
+            publishers[key] = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        kwargs = {"attachment": attachment.next()} if layout.layout == "rmw_zenoh" else {}
+        publishers[key].put(payload, **kwargs)
+
+    frames = [r.message for r in ChannelReader(decoded).messages([channels.CAMERA_IMAGE.topic])]
+
+    def compressed_cdr(message) -> bytes:
+        image = topics.codec.types[COMPRESSED_IMAGE](
+            header=topics.codec.header(int(time.time_ns()), message.frame_id),
+            format=message.format,
+            data=np.frombuffer(message.data, np.uint8),
+        )
+        return bytes(topics.codec.store.serialize_cdr(image, COMPRESSED_IMAGE))
+
+    rgb = read_image(bytes(frames[0].data))
+
+    def raw_cdr() -> bytes:
+        """The first frame as a camera driver's raw sensor_msgs/Image (bgr8): the bridge records it as a PNG."""
+        height, width, _ = rgb.shape
+        image = topics.codec.types[IMAGE](
+            header=topics.codec.header(int(time.time_ns()), "camera"),
+            height=height,
+            width=width,
+            encoding="bgr8",
+            is_bigendian=0,
+            step=width * 3,
+            data=np.ascontiguousarray(rgb[..., ::-1]).reshape(-1),
+        )
+        return bytes(topics.codec.store.serialize_cdr(image, IMAGE))
+
+    def valid_frames(count: int, hz: float | None) -> int:
+        """`count` camera frames (every other one a raw Image) towards the last frame as the goal."""
+        before = len(plans)
+        put(topics.goal, COMPRESSED_IMAGE, compressed_cdr(frames[-1]))
+        for i in range(count):
+            if i % 2:
+                put(topics.camera, IMAGE, raw_cdr())
+            else:
+                put(topics.camera, COMPRESSED_IMAGE, compressed_cdr(frames[i % len(frames)]))
+            if hz:
+                time.sleep(1.0 / hz)
+        time.sleep(2.0)
+        return len(plans) - before
+
+    time.sleep(1.0)
+    try:
+        warm_plans = valid_frames(32, 4.0)
+        time.sleep(1.0)
+        warm = rss_mb(bridge.pid)
+        rng = np.random.default_rng(0)
+        hostile = hostile_cdr(topics.codec, rng, bytes(frames[0].data))
+        began = time.perf_counter()
+        for i in range(args.ros2_messages):
+            typename, payload = next(hostile)
+            put(topics.camera if i % 2 else topics.goal, typename, payload)
+        hostile_s = time.perf_counter() - began
+        time.sleep(3.0)
+        after_hostile = rss_mb(bridge.pid)
+        began = time.perf_counter()
+        flood_plans = valid_frames(args.ros2_messages, None)
+        valid_s = time.perf_counter() - began
+        time.sleep(3.0)
+        after_valid = rss_mb(bridge.pid)
+        final_plans = valid_frames(32, 4.0)
+        final = rss_mb(bridge.pid)
+    finally:
+        subscriber.undeclare()
+        session.close()
+        bridge.terminate()
+        bridge.wait(60)
+    stopped = next((line for line in reversed(log) if "stopped:" in line), "").strip()
+    print(f"ROS 2 layout {args.ros2}; checkpoint {ckpt}")
+    print(f"warm-up: {warm_plans} plans from 32 frames at 4 Hz; resident memory {warm:.0f} MB")
+    print(
+        f"{args.ros2_messages} hostile CDR samples in {hostile_s:.1f} s: resident memory {after_hostile:.0f} MB "
+        f"({after_hostile - warm:+.0f} MB)"
+    )
+    print(
+        f"{args.ros2_messages} valid camera frames as fast as they go ({valid_s:.1f} s, {flood_plans} plans): "
+        f"resident memory {after_valid:.0f} MB ({after_valid - warm:+.0f} MB)"
+    )
+    print(
+        f"afterwards: {final_plans} plans from 32 frames at 4 Hz; resident memory {final:.0f} MB "
+        f"({final - warm:+.0f} MB)"
+    )
+    print(f"bridge: {stopped}")
+    check_recording(record)
 
 
 if __name__ == "__main__":
