@@ -12,6 +12,7 @@ from tqdm import tqdm
 from stages.arguments import non_negative_int, positive_int
 from stages.progress import report
 from swam_pipeline.errors import InputError
+from swam_pipeline.world.config import CAMERA_RANGES
 from swam_pipeline.world.layout import WORLD_PRESETS, is_current, write_world
 from swam_pipeline.world.style import load_style, named_styles
 
@@ -37,11 +38,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"a named style ({', '.join(named_styles())}), random:SEED (drawn from documented ranges) or a style "
         "file (docs/datasets.md)",
     )
-    parser.add_argument("--size", help="camera image size WxH, e.g. 64x64 or 160x120")
+    parser.add_argument("--size", type=image_size, help="camera image size WxH, e.g. 64x64 or 160x120")
     parser.add_argument("--workers", type=positive_int, help="rendering processes (default: one per core)")
     parser.add_argument(
         "--force", action="store_true", help="re-render even when the folder matches the configuration"
     )
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """--size WxH: (width, height), each side in the camera's range (CAMERA_RANGES)."""
+    (low, high, _), (low_h, high_h, _) = CAMERA_RANGES["width"], CAMERA_RANGES["height"]
+    match = re.fullmatch(r"(\d+)x(\d+)", text)
+    width, height = (int(match.group(1)), int(match.group(2))) if match else (0, 0)
+    if not (match and low <= width <= high and low_h <= height <= high_h):
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT, each side {low} to {high} pixels (e.g. 64x64), not {text!r}"
+        )
+    return width, height
 
 
 def config_from_args(args: argparse.Namespace):
@@ -52,13 +65,7 @@ def config_from_args(args: argparse.Namespace):
     config = dataclasses.replace(config, jpeg_quality=style.jpeg_quality)
     camera = world.camera
     if args.size:
-        match = re.fullmatch(r"(\d+)x(\d+)", args.size)
-        if not match:
-            raise InputError(f"--size {args.size}", "expected WIDTHxHEIGHT, e.g. 64x64")
-        try:
-            camera = dataclasses.replace(camera, width=int(match.group(1)), height=int(match.group(2)))
-        except ValueError as error:  # the camera's own range check
-            raise InputError(f"--size {args.size}", str(error)) from None
+        camera = dataclasses.replace(camera, width=args.size[0], height=args.size[1])
     try:
         world = dataclasses.replace(
             world,

@@ -298,6 +298,9 @@ def test_a_diverging_run_stops_at_the_first_non_finite_step_and_keeps_the_good_c
         (["baselines", "--run-dir", "r", "--goal-steps", "9,x"], "--goal-steps"),
         (["depth", "--run-dir", "r", "--batch-size", "-3"], "--batch-size"),
         (["replay", "f.mcap", "--hz", "0"], "--hz"),
+        (["world", "--preset", "micro", "--size", "0x0", "--out", "w"], "--size"),
+        (["world", "--preset", "micro", "--size", "1x1", "--out", "w"], "--size"),
+        (["world", "--preset", "micro", "--size", "64", "--out", "w"], "--size"),
     ],
 )
 def test_bad_arguments_are_refused_in_one_line_before_any_work(argv, argument, capsys):

@@ -94,8 +94,10 @@ def test_world_stage_skips_when_current(tmp_path, capsys):
     assert main(args) == 0
     assert "up to date" in capsys.readouterr().err
     assert (tmp_path / "w" / "world.json").stat().st_mtime_ns == stamp
-    assert main(args[:-1] + ["wide"]) == 2
-    assert "--size wide: expected WIDTHxHEIGHT" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:
+        main(args[:-1] + ["wide"])
+    assert refused.value.code == 2
+    assert "argument --size: expected WIDTHxHEIGHT" in capsys.readouterr().err
 
 
 def test_decoded_world_passes_mcapcheck(tmp_path, mcapcheck):
