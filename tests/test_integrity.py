@@ -804,6 +804,10 @@ def test_a_damaged_checkpoint_is_never_planned_with(micro, trained, tmp_path, ca
         assert main(argv) == 2, argv
         _one_line_error(capsys, weights.name, "SHA-256")
     assert not (tmp_path / "student").exists()
+    from conftest import free_endpoint
+
+    assert main(["live", "--ckpt", str(checkpoint), "--listen", free_endpoint(), "--no-record"]) == 2
+    _one_line_error(capsys, weights.name, "SHA-256")
 
 
 def test_a_damaged_vae_or_depth_model_is_refused_by_name(micro, tmp_path):

@@ -127,8 +127,13 @@ def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, 
     broken = tmp_path / "ckpt"
     shutil.copytree(run_dir / "ckpt", broken)
     (broken / "model" / "diffusion_pytorch_model.safetensors").write_bytes(b"not safetensors")
-    with pytest.raises(InputError, match="corrupt or incomplete checkpoint"):
+    with pytest.raises(InputError, match="has changed since `swam train` wrote"):  # its stamp tells first
         Planner.from_pretrained(broken)
+    unstamped = tmp_path / "unstamped"
+    shutil.copytree(broken, unstamped)
+    (unstamped / "swam_stage.json").unlink()
+    with pytest.raises(InputError, match="corrupt or incomplete checkpoint"):
+        Planner.from_pretrained(unstamped)
     with pytest.raises(MissingResourceError, match="no SWAM checkpoint at"):
         Planner.from_pretrained(tmp_path / "nothing")
     # A VAE whose latents do not fit the model.
@@ -140,7 +145,7 @@ def test_corrupt_or_mismatched_checkpoints_give_clear_errors(run_dir, tmp_path, 
     with pytest.raises(InputError, match="expects 4-channel latents but the VAE makes 8-channel"):
         Planner.from_pretrained(run_dir / "ckpt", vae=tmp_path / "vae8")
     assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(broken), "--force"]) == 2
-    assert "corrupt or incomplete checkpoint" in capsys.readouterr().err
+    assert "its size or SHA-256 differs" in capsys.readouterr().err
 
 
 def test_long_horizons_need_a_model_trained_on_several_lengths(run_dir, capsys):

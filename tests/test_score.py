@@ -833,3 +833,23 @@ def test_the_python_api_trains_saves_loads_and_plans_with_a_baseline(scored, tmp
     assert planned.shape == (1, 8, 2) and np.isfinite(planned).all()
     assert report["steps"] == 20 and report["segments"] == len(training)
     np.testing.assert_allclose(planned, gnm.plan(*test.images(0)), atol=1e-6)  # the saved model is the trained one
+
+
+def test_a_damaged_baseline_model_is_refused_before_it_plans(scored, tmp_path):
+    """Every baseline's folder is stamped: its weights' size and SHA-256 checked by every reader (--models-from, a
+    torchrun rank, navigate)."""
+    import shutil
+
+    from swam_pipeline.baselines import load_baseline
+    from swam_pipeline.errors import InputError
+
+    for name in ("gnm", "nomad"):
+        copy = tmp_path / name
+        shutil.copytree(scored / "baselines" / name, copy)
+        weights = next(copy.rglob("*.safetensors"))
+        data = bytearray(weights.read_bytes())
+        data[len(data) // 2] ^= 0x40
+        weights.write_bytes(bytes(data))
+        with pytest.raises(InputError, match=f"{weights.name}: has changed since `swam baselines` wrote"):
+            load_baseline(name, copy)
+        load_baseline(name, scored / "baselines" / name)  # the whole one loads
