@@ -89,8 +89,12 @@ def measure(session, reader, hz: float, seconds: float, received: list, sent_at:
     time.sleep(1.0)  # the last plan in flight
     timer.cancel()
     plans = list(received)
-    latencies = [arrived - sent_at[stamp] for stamp, arrived, _, _ in plans if stamp in sent_at]
+    latencies = [arrived - sent_at[stamp] for stamp, arrived, _, _, _ in plans if stamp in sent_at]
     dropped = plans[-1][3] - plans[0][3] if len(plans) > 1 else 0
+    parts: dict[str, list[float]] = {}
+    for _, _, _, _, breakdown in plans:
+        for name, value in breakdown.items():
+            parts.setdefault(name, []).append(value)
     return {
         "hz": hz,
         "sent": sent,
@@ -100,8 +104,12 @@ def measure(session, reader, hz: float, seconds: float, received: list, sent_at:
         "dropped": dropped,
         "latency": latencies,
         "bridge_latency": [p[2] for p in plans],
+        "parts": {name: statistics.median(values) for name, values in parts.items()},
     }
 
+
+# The parts of a plan's time in the bridge (swam_pipeline.live), in the order they come.
+PART_ORDER = ["receive", "queue", "depth", "encode", "denoise", "vgar", "decode"]
 
 # The default run of `make pipeline` (DATA=synthetic, its mix of styles).
 DEFAULT_RUN = DEFAULT_RUN_DIR
@@ -181,7 +189,13 @@ def main(argv: list[str] | None = None) -> None:
     def on_plan(sample) -> None:
         plan = Plan.FromString(sample.payload.to_bytes())
         received.append(
-            (from_timestamp(plan.source_stamp), time.perf_counter(), plan.planning_latency_s, plan.frames_dropped)
+            (
+                from_timestamp(plan.source_stamp),
+                time.perf_counter(),
+                plan.planning_latency_s,
+                plan.frames_dropped,
+                {part.name: part.seconds for part in plan.time_breakdown},
+            )
         )
 
     subscriber = session.declare_subscriber(channels.zenoh_key(channels.PLAN), on_plan)
@@ -189,6 +203,7 @@ def main(argv: list[str] | None = None) -> None:
     reader = ChannelReader(decoded)
     try:
         measure(session, reader, 4.0, 3.0, received, sent_at)  # warm-up: first plans load kernels
+        rows = []
         print(
             f"{'input':>8} {'frames':>7} {'plans':>6} {'plans/s':>8} {'dropped':>8} {'e2e median':>11} {'e2e p90':>8} "
             f"{'bridge median':>14}"
@@ -202,6 +217,12 @@ def main(argv: list[str] | None = None) -> None:
                 f"{statistics.median(latency) if latency else float('nan'):>10.3f}s {p90:>7.3f}s "
                 f"{statistics.median(r['bridge_latency']):>13.3f}s"
             )
+            rows.append((hz, r))
+        # where a plan's time went inside the bridge (the plans' time_breakdown), median of each part
+        names = sorted({name for _, r in rows for name in r["parts"]}, key=PART_ORDER.index)
+        print(f"{'input':>8} " + " ".join(f"{name:>9}" for name in names))
+        for hz, r in rows:
+            print(f"{hz:>6.0f}Hz " + " ".join(f"{r['parts'].get(name, float('nan')):>8.3f}s" for name in names))
     finally:
         subscriber.undeclare()
         session.close()

@@ -142,9 +142,10 @@ def depth_of(message) -> np.ndarray:
 @dataclass
 class Observation:
     stamp_ns: int
-    arrived: float  # perf_counter when the image arrived
+    arrived: float  # perf_counter when the image was accepted (parsed and decoded)
     rgb: np.ndarray
     depth: np.ndarray | None = None  # normalised inverse depth, once known
+    received: float = 0.0  # perf_counter when its sample came off zenoh's queue (before parsing)
 
 
 @dataclass
@@ -155,6 +156,7 @@ class BridgeStats:
     without_goal: int = 0  # replaced by a newer frame while no goal was set yet
     failed: int = 0  # planning raised
     rejected: collections.Counter = field(default_factory=collections.Counter)  # (key, reason) -> unusable payloads
+    publish_s: float = 0.0  # sending and recording the plans, in all
 
     def describe(self) -> str:
         rejected = sum(self.rejected.values())
@@ -168,6 +170,7 @@ class BridgeStats:
             f"first), "
             f"{self.without_goal} replaced before any goal was set, {rejected} payloads rejected{detail}"
             + (f", {self.failed} plans failed" if self.failed else "")
+            + (f", {1e3 * self.publish_s / self.planned:.1f} ms a plan to publish and record" if self.planned else "")
         )
 
 
@@ -289,20 +292,23 @@ class LiveBridge:
 
     def _read(self, channel: channels.Channel, subscriber) -> None:
         for sample in subscriber:  # ends when the subscriber is undeclared
+            received = time.perf_counter()
             payload = sample.payload.to_bytes()
             size = len(payload)
-            self._handle(channel, payload, str(sample.encoding), str(sample.key_expr))
+            self._handle(channel, payload, str(sample.encoding), str(sample.key_expr), received)
             del payload, sample
             if size >= RELEASE_AFTER_BYTES:
                 release_freed_memory()
 
-    def _handle(self, channel: channels.Channel, payload: bytes, encoding: str, key: str = "") -> None:
+    def _handle(
+        self, channel: channels.Channel, payload: bytes, encoding: str, key: str = "", received: float = 0.0
+    ) -> None:
         try:
             if self.ros2 is not None:
                 message, typename = self.ros2.parse(payload, key, channel)
             else:
                 message = parse_payload(payload, encoding, channel)
-            self._accept(channel, message)
+            self._accept(channel, message, received)
             # Only what was accepted is recorded: the recording's typed channels hold valid messages only.
             self._record(channel, message)
             if self.ros2 is not None:
@@ -320,7 +326,7 @@ class LiveBridge:
         if count <= 10 or count % 100 == 0:
             self.log(f"skipped a message on {key}: {text} ({count} so far)")
 
-    def _accept(self, channel: channels.Channel, message) -> None:
+    def _accept(self, channel: channels.Channel, message, received: float = 0.0) -> None:
         if channel is channels.ROBOT_POSE:
             return
         stamp = from_timestamp(message.timestamp)
@@ -335,7 +341,8 @@ class LiveBridge:
             if complete is not None:
                 self._complete(channel is channels.CAMERA_DEPTH, complete)
             return
-        observation = Observation(stamp, time.perf_counter(), image_of(message))
+        rgb = image_of(message)
+        observation = Observation(stamp, time.perf_counter(), rgb, received=received or time.perf_counter())
         is_camera = channel is channels.CAMERA_IMAGE
         if not self.streamed_depth:
             self._complete(is_camera, observation)
@@ -378,7 +385,14 @@ class LiveBridge:
                 # zenoh does not order messages across keys, so a frame is steered by the goal set when planning starts
                 observation, goal, self._latest = self._latest, self._goal, None
             try:
-                self._plan_and_publish(self._estimated(observation), self._estimated(goal))
+                picked = time.perf_counter()
+                observation, goal = self._estimated(observation), self._estimated(goal)
+                parts = {
+                    "receive": observation.arrived - observation.received,
+                    "queue": picked - observation.arrived,
+                    "depth": time.perf_counter() - picked,
+                }
+                self._plan_and_publish(observation, goal, parts)
             except Exception as error:  # keep serving: the next frame may plan fine
                 with self._lock:
                     self.stats.failed += 1
@@ -389,10 +403,19 @@ class LiveBridge:
                         f"{type(error).__name__}: {error}"
                     )
 
-    def _plan_and_publish(self, observation: Observation, goal: Observation) -> None:
+    def _plan_and_publish(self, observation: Observation, goal: Observation, parts: dict | None = None) -> None:
+        """Plans, publishes and records; the plan's time_breakdown is where the frame's time went in the bridge
+        (receive: parsing and decoding it, queue: waiting for the planner, depth, the planner's own parts, publish:
+        sending and recording the plan), its planning_latency_s from its arrival to the plan going out."""
         plan = self.planner.plan(
             observation.rgb, goal.rgb, observation.depth, goal.depth, seed=self.seed, decode_frames=self.publish_frames
         )
+        parts = dict(parts or {})
+        parts["depth"] = parts.get("depth", 0.0) + plan.timings.get("depth", 0.0)
+        for name in ("encode", "denoise", "vgar", "decode"):
+            if plan.timings.get(name):
+                parts[name] = plan.timings[name]
+        publishing = time.perf_counter()
         with self._lock:
             self.stats.planned += 1
             number, dropped = self.stats.planned, self.stats.dropped
@@ -408,6 +431,7 @@ class LiveBridge:
             0.0,
             frames_dropped=dropped,
             goal_stamp_ns=goal.stamp_ns,
+            time_breakdown=parts,
         )
         message.planning_latency_s = time.perf_counter() - observation.arrived
         if self._ros2_publishers is None:
@@ -423,6 +447,8 @@ class LiveBridge:
                 image = compressed_image(stamp, channels.CAMERA_FRAME, encode_jpeg(frame), "jpeg")
                 self._rgb_publisher.put(image.SerializeToString())
                 self._record(channels.PLAN_RGB, image)
+        with self._lock:
+            self.stats.publish_s += time.perf_counter() - publishing
 
     def _record(self, channel: channels.Channel, message) -> None:
         if self.recorder is not None:
