@@ -242,7 +242,7 @@ def key_value_overrides(pairs: list[str] | None) -> dict:
 
 
 # Val episodes a fit reads (spread over the split): its choices and report read that many, however large the dataset.
-MAX_VAL_EPISODES = 200
+MAX_VAL_EPISODES = 100
 
 
 def add_max_val_episodes_argument(parser) -> None:

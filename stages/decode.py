@@ -136,14 +136,14 @@ def run(args: argparse.Namespace) -> int:
     gathered = gather_sources(sources, args.queries, args.horizons, warnings.warn, lambda text: report(NAME, text))
     timeline = Timeline(sources[0][0].rate_hz)
     totals = {"episodes": 0, "frames": 0, "segments": 0, **{f"{split} queries": 0 for split in QUERY_SPLITS}}
-    total_frames = sum(t.num_frames for t in gathered.trajectories.values())
+    total_frames = sum(gathered.lengths.values())
     with tqdm(total=total_frames, desc="decode", unit="frame") as progress, ChannelWriter(output) as writer:
         record_provenance(writer, NAME, config, digest)
-        for name, trajectory in gathered.trajectories.items():
+        for name in gathered.lengths:
             spec, _, intrinsics = gathered.source_of[name]
             decoded = decode_trajectory(
                 name,
-                trajectory,
+                gathered.load(name),
                 spec,
                 intrinsics,
                 gathered.split_of[name],

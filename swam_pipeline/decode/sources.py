@@ -14,14 +14,20 @@ from swam_pipeline.errors import InputError
 
 @dataclass
 class DecodeSources:
-    """The trajectories of every source, in decoding order, with what each needs to be written."""
+    """The trajectories of every source, in decoding order, with what each needs to be written. A trajectory is loaded
+    again when it is written (`load`): the frames' paths of a whole dataset are not held at once."""
 
-    trajectories: dict = field(default_factory=dict)  # name -> Trajectory
+    lengths: dict = field(default_factory=dict)  # name -> its frame count
+    dataset_of: dict = field(default_factory=dict)  # name -> the dataset that loads it
     split_of: dict = field(default_factory=dict)  # name -> split
     source_of: dict = field(default_factory=dict)  # name -> (dataset spec, its folder, camera intrinsics or None)
     queries_by_trajectory: dict = field(default_factory=dict)  # name -> its evaluation queries
     query_sources: list = field(default_factory=list)  # how each split's queries were drawn, for the summary
     split_counts: dict = field(default_factory=lambda: {split: 0 for split in SPLITS})
+
+    def load(self, name: str):
+        """The trajectory `name`, as its dataset reads it."""
+        return self.dataset_of[name].load(name)
 
 
 def gather_sources(
@@ -44,7 +50,7 @@ def gather_sources(
         names = [name for split in SPLITS for name in dataset.trajectory_names(split)]
         for split in SPLITS:
             gathered.split_counts[split] += len(dataset.trajectory_names(split))
-        clash = sorted(set(names) & set(gathered.trajectories))
+        clash = sorted(set(names) & set(gathered.lengths))
         if clash:
             raise InputError(
                 data_dir,
@@ -53,11 +59,11 @@ def gather_sources(
             )
         gathered.split_of |= dataset.split_of()
         with tqdm(names, desc="decode: poses", unit="traj", leave=False) as bar:
-            loaded = {name: dataset.load(name) for name in bar}
-        gathered.trajectories |= loaded
+            lengths = {name: dataset.load(name).num_frames for name in bar}
+        gathered.lengths |= lengths
+        gathered.dataset_of |= {name: dataset for name in lengths}
         intrinsics = dataset.camera_intrinsics()
-        gathered.source_of |= {name: (spec, data_dir, intrinsics) for name in loaded}
-        lengths = {name: t.num_frames for name, t in loaded.items()}
+        gathered.source_of |= {name: (spec, data_dir, intrinsics) for name in lengths}
         for split in QUERY_SPLITS:
             queries, source = dataset.eval_queries(lengths, queries_per_split, split)
             gathered.query_sources.append(
