@@ -224,13 +224,21 @@ def _read_header(fd: int, path) -> tuple[tuple, np.dtype, int]:
     return shape, dtype, start + length
 
 
-def ragged_index(starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(the flat positions of the items [starts[i], stops[i]) one after another; the offsets that cut them again)."""
+def gather_ranges(values, starts: np.ndarray, stops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the items values[starts[i]:stops[i]] one after another, the offsets that cut them again), read a slice per run
+    of items that follow one another in `values` (a split's segments mostly do): no index array of a position per
+    value, which for a blob of bytes took 8 times the blob."""
     starts, stops = np.asarray(starts, np.int64).reshape(-1), np.asarray(stops, np.int64).reshape(-1)
-    lengths = stops - starts
-    cut = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    index = np.repeat(starts - cut[:-1], lengths) + np.arange(cut[-1], dtype=np.int64)
-    return index, cut
+    cut = np.concatenate([[0], np.cumsum(stops - starts)]).astype(np.int64)
+    if not len(starts):
+        return values[0:0], cut
+    breaks = np.flatnonzero(starts[1:] != stops[:-1]) + 1
+    firsts, lasts = np.concatenate([[0], breaks]), np.concatenate([breaks, [len(starts)]]) - 1
+    pieces = [values[int(starts[a]) : int(stops[b])] for a, b in zip(firsts, lasts)]
+    if len(pieces) > 1:
+        return np.concatenate(pieces), cut
+    # a slice of an array in memory is a view of all of it: a copy, so that the rows taken do not keep it alive
+    return (pieces[0] if isinstance(values, RowReader) else np.array(pieces[0])), cut
 
 
 class Ragged(Sequence):
@@ -288,12 +296,12 @@ class Ragged(Sequence):
 
     def materialize(self) -> "Ragged":
         """The same rows with their values read into an array of their own, one after another."""
-        index, offsets = ragged_index(self.starts, self.stops)
-        return Ragged.from_offsets(self.values[index], offsets, self.item)
+        values, offsets = gather_ranges(self.values, self.starts, self.stops)
+        return Ragged.from_offsets(values, offsets, self.item)
 
     def concatenated(self) -> np.ndarray:
         """Every row's values, one after another."""
-        return self.values[ragged_index(self.starts, self.stops)[0]]
+        return np.asarray(gather_ranges(self.values, self.starts, self.stops)[0])
 
     def stacked(self, rows) -> np.ndarray:
         """[len(rows), L, ...] the rows at `rows`, all of one length L."""
@@ -352,8 +360,8 @@ class Strings(Sequence):
 
     def _taken(self, rows):
         rows = np.asarray(rows, np.int64)
-        index, offsets = ragged_index(self.starts[rows], self.stops[rows])
-        return self.blob[index], offsets[:-1], offsets[1:]
+        blob, offsets = gather_ranges(self.blob, self.starts[rows], self.stops[rows])
+        return blob, offsets[:-1], offsets[1:]
 
     def take(self, rows) -> "Strings":
         """The items at `rows`, their bytes read into a blob of their own."""
