@@ -135,6 +135,47 @@ def spacing_arguments(spacing: float | None, ckpt: pathlib.Path) -> list[str]:
     return ["--spacing", f"{spacing:g}"] if spacing is not None else []
 
 
+def start_bridge(ckpt: pathlib.Path, endpoint: str, extra: list[str]):
+    """`swam live --ckpt ckpt --listen endpoint` with `extra`, once it says it is ready: (the process, its stderr
+    lines as they come)."""
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from stages.cli import main; sys.exit(main())",
+            "live",
+            "--ckpt",
+            str(ckpt),
+            "--listen",
+            endpoint,
+            *extra,
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    log: list[str] = []
+    for line in iter(bridge.stderr.readline, ""):
+        log.append(line)
+        if "ready:" in line:
+            break
+    else:
+        raise SystemExit("swam live did not start:\n" + "".join(log))
+    threading.Thread(
+        target=lambda: [log.append(line) for line in iter(bridge.stderr.readline, "")], daemon=True
+    ).start()
+    return bridge, log
+
+
+def close_bridge(session, subscriber, bridge) -> None:
+    """The bench's zenoh session closed and the bridge stopped (its summary line is then in its log)."""
+    subscriber.undeclare()
+    session.close()
+    bridge.terminate()
+    bridge.wait(60)
+
+
 def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
     """`swam live`'s options beyond --ckpt and --listen."""
     return [
@@ -157,29 +198,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"checkpoint {ckpt}{untrained}; frames from {decoded}; swam live {' '.join(live_arguments(args, ckpt))}")
 
     endpoint = free_endpoint()
-    bridge = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import sys; from stages.cli import main; sys.exit(main())",
-            "live",
-            "--ckpt",
-            str(ckpt),
-            "--listen",
-            endpoint,
-            *live_arguments(args, ckpt),
-        ],
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    for line in iter(bridge.stderr.readline, ""):
-        if "ready:" in line:
-            break
-    else:
-        raise SystemExit("swam live did not start")
-    threading.Thread(target=lambda: [None for _ in iter(bridge.stderr.readline, "")], daemon=True).start()
+    bridge, _ = start_bridge(ckpt, endpoint, live_arguments(args, ckpt))
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
@@ -224,10 +243,7 @@ def main(argv: list[str] | None = None) -> None:
         for hz, r in rows:
             print(f"{hz:>6.0f}Hz " + " ".join(f"{r['parts'].get(name, float('nan')):>8.3f}s" for name in names))
     finally:
-        subscriber.undeclare()
-        session.close()
-        bridge.terminate()
-        bridge.wait(30)
+        close_bridge(session, subscriber, bridge)
         scratch.cleanup()
 
 

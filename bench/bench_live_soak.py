@@ -40,7 +40,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_live import free_endpoint, micro_world_decoded, spacing_arguments, untrained_checkpoint  # noqa: E402
+from bench_live import (  # noqa: E402
+    close_bridge,
+    free_endpoint,
+    micro_world_decoded,
+    spacing_arguments,
+    start_bridge,
+    untrained_checkpoint,
+)
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live import ReplayOptions, replay, zenoh_config  # noqa: E402
@@ -148,7 +155,7 @@ def main(argv: list[str] | None = None) -> None:
         ros2_soak(args, ckpt, decoded, record, endpoint)
         scratch.cleanup()
         return
-    bridge, log = start_bridge(ckpt, endpoint, record, spacing_arguments(args.spacing, ckpt))
+    bridge, log = start_bridge(ckpt, endpoint, ["--record", str(record), *spacing_arguments(args.spacing, ckpt)])
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
@@ -209,10 +216,7 @@ def main(argv: list[str] | None = None) -> None:
         time.sleep(1.0)
         final = rss_mb(bridge.pid)
     finally:
-        subscriber.undeclare()
-        session.close()
-        bridge.terminate()
-        bridge.wait(60)
+        close_bridge(session, subscriber, bridge)
     time.sleep(0.5)
     stopped = next((line for line in reversed(log) if "stopped:" in line), "").strip()
     print(f"checkpoint: {ckpt if use_given else 'untrained tiny, streamed depth (no estimator)'}")
@@ -233,40 +237,6 @@ def main(argv: list[str] | None = None) -> None:
     print(f"bridge: {stopped}")
     check_recording(record)
     scratch.cleanup()
-
-
-def start_bridge(ckpt: pathlib.Path, endpoint: str, record: pathlib.Path, extra: list[str]):
-    """`swam live` recording to `record`, once it says it is ready; (process, its stderr lines as they come)."""
-    bridge = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import sys; from stages.cli import main; sys.exit(main())",
-            "live",
-            "--ckpt",
-            str(ckpt),
-            "--listen",
-            endpoint,
-            "--record",
-            str(record),
-            *extra,
-        ],
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    log: list[str] = []
-    for line in iter(bridge.stderr.readline, ""):
-        log.append(line)
-        if "ready:" in line:
-            break
-    else:
-        raise SystemExit("swam live did not start:\n" + "".join(log))
-    threading.Thread(
-        target=lambda: [log.append(line) for line in iter(bridge.stderr.readline, "")], daemon=True
-    ).start()
-    return bridge, log
 
 
 def check_recording(record: pathlib.Path) -> None:
@@ -343,7 +313,7 @@ def ros2_soak(args, ckpt: pathlib.Path, decoded: pathlib.Path, record: pathlib.P
         depth = ckpt.parent / "depth_model"
         MonoDepthNet().save_pretrained(depth)
         extra += ["--depth-backend", "learned", "--depth-weights", str(depth)]
-    bridge, log = start_bridge(ckpt, endpoint, record, extra)
+    bridge, log = start_bridge(ckpt, endpoint, ["--record", str(record), *extra])
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
     plans: list[float] = []
@@ -421,10 +391,7 @@ def ros2_soak(args, ckpt: pathlib.Path, decoded: pathlib.Path, record: pathlib.P
         final_plans = valid_frames(32, 4.0)
         final = rss_mb(bridge.pid)
     finally:
-        subscriber.undeclare()
-        session.close()
-        bridge.terminate()
-        bridge.wait(60)
+        close_bridge(session, subscriber, bridge)
     stopped = next((line for line in reversed(log) if "stopped:" in line), "").strip()
     print(f"ROS 2 layout {args.ros2}; checkpoint {ckpt}")
     print(f"warm-up: {warm_plans} plans from 32 frames at 4 Hz; resident memory {warm:.0f} MB")
