@@ -182,6 +182,10 @@ def table(rows: list[dict], sizes: list[int]) -> str:
         "|---|" + "---|" * (len(sizes) + 2),
     ]
     for name in names:
+        if name == "world":  # rendering: its processes' memory is not the pipeline's; its time is
+            pace = ", ".join(f"{by[(s, name)]['seconds'] * 1000 / s:.1f}" for s in sizes if (s, name) in by)
+            lines.append("| world (rendering) | " + " | ".join("—" for _ in sizes) + f" | | {pace} |")
+            continue
         cells = [by.get((s, name), {}).get("peak_rss_mb") for s in sizes]
         known = [c for c in cells if c is not None]
         growth = f"{known[-1] - known[0]:+.0f} MB" if len(known) > 1 else ""
