@@ -31,14 +31,14 @@ STAGING, COMPLETE, RETIRED = ".tmp-", ".new-", ".old-"
 OUTPUT_MARK = ".swam_output"
 # What tells the kind of a folder an older swam marked with an empty OUTPUT_MARK: a file only that kind holds.
 LEGACY_KINDS = {
-    "world.json": "world dataset",
-    "train_report.json": "checkpoint",
-    "distill_report.json": "distilled checkpoint",
-    "mean_path.json": "baseline model",
-    "prior.json": "baseline model",
-    "success_curves.png": "report figures",
-    "meta": "lerobot dataset",
-    "data_splits": "gnm dataset",
+    "world.json": {"world dataset"},
+    "distill_report.json": {"distilled checkpoint"},
+    "train_report.json": {"checkpoint", "world model", "baseline model"},
+    "mean_path.json": {"baseline model"},
+    "prior.json": {"baseline model"},
+    "success_curves.png": {"report figures"},
+    "meta": {"lerobot dataset"},
+    "data_splits": {"gnm dataset", "world dataset"},
 }
 # The kinds a stage's stamp (swam_stage.json "stage") gives its folder.
 STAGE_KINDS = {
@@ -129,7 +129,7 @@ def _legacy_kinds(folder: pathlib.Path) -> set[str] | None:
         stage = None
     if stage in STAGE_KINDS:
         return STAGE_KINDS[stage]
-    return next(({kind} for name, kind in LEGACY_KINDS.items() if (folder / name).exists()), None)
+    return next((kinds for name, kinds in LEGACY_KINDS.items() if (folder / name).exists()), None)
 
 
 def _files(folder: pathlib.Path) -> list[str]:

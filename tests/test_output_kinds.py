@@ -29,7 +29,7 @@ def test_a_folder_is_replaced_only_by_a_writer_of_its_kind(tmp_path, written, as
             check_replaceable(folder, asked)
 
 
-def test_an_older_swams_mark_is_read_from_the_folders_stamp(tmp_path):
+def test_an_older_swams_mark_is_read_from_the_folders_stamp_or_report(tmp_path):
     folder = tmp_path / "vae"
     folder.mkdir()
     (folder / OUTPUT_MARK).write_text("")
@@ -37,6 +37,14 @@ def test_an_older_swams_mark_is_read_from_the_folders_stamp(tmp_path):
     check_replaceable(folder, "vae")
     with pytest.raises(InputError, match="holds a vae swam wrote, not a checkpoint"):
         check_replaceable(folder, "checkpoint")
+    # a baseline's folder an older swam wrote holds a training report, as a checkpoint does: either may be it
+    baseline = tmp_path / "gnm"
+    baseline.mkdir()
+    (baseline / OUTPUT_MARK).write_text("")
+    (baseline / "train_report.json").write_text("{}")
+    check_replaceable(baseline, "baseline model")
+    with pytest.raises(InputError, match="not a lerobot dataset"):
+        check_replaceable(baseline, "lerobot dataset")
 
 
 @pytest.fixture(scope="module")
