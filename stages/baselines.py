@@ -56,7 +56,14 @@ from swam_pipeline.baselines.query_planners import (
     plan_queries,
     plan_record,
     policy_planner,
+    released_planner,
     rollout_record,
+)
+from swam_pipeline.baselines.official.planners import (
+    RELEASED_POLICIES,
+    ReleasedPolicy,
+    load_released_model,
+    released_file,
 )
 from swam_pipeline.baselines.world_planners import world_model_planners
 from swam_pipeline.lpips import load_lpips
@@ -74,6 +81,7 @@ from stages.baselines_arguments import (
     NAME,
     NWM,
     REGRESSOR,
+    RELEASED_SUFFIX,
     TRAINED,
     add_arguments,
     temperature_option,
@@ -122,6 +130,12 @@ def run(args: argparse.Namespace) -> int:
     )
     if REGRESSOR in methods:
         inputs.append(args.run_dir / LATENTS)
+    if args.official_weights:
+        released = method_list(args.official, tuple(RELEASED_POLICIES))
+        # a missing file is named before anything is trained
+        files = [released_file(n, args.official_weights, RELEASED_POLICIES[n]) for n in released]
+        config["official"] = {"weights": str(args.official_weights.resolve()), "models": released}
+        inputs += files
     if uses_world:
         from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
 
@@ -172,7 +186,8 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
     decoded = read_run_file(decoded_path)
     size = tuple(GNM_PRESETS[args.preset][0].get("image_size", GNMPolicy().config.image_size))
     queries = load_planning_set(decoded, args.split, size)
-    queries = queries.subset(owned_queries(shard, decoded, queries.segments, list(range(len(queries)))))
+    owned = owned_queries(shard, decoded, queries.segments, list(range(len(queries))))
+    queries = queries.subset(owned)
     goal_steps = tuple(sorted({steps for _, train in presets.values() for steps in train.goal_steps}))
     training_goals = (
         None if trained_models else load_planning_set(decoded, "train", size, args.max_episodes, goal_steps)
@@ -205,6 +220,11 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
         planners[name] = policy_planner(model, queries, args.seeds, stochastic=name == "nomad")
     if REGRESSOR in methods:
         planners[REGRESSOR] = condition_regressor(args, trained_models, queries, presets_name=args.preset)
+    for name in config.get("official", {}).get("models", []):
+        policy = ReleasedPolicy(name, load_released_model(name, args.official_weights), device)
+        # the same queries in the same order, at the released model's input size and with their context frames
+        released_queries = load_planning_set(decoded, args.split, policy.image_size).subset(owned)
+        planners[name + RELEASED_SUFFIX] = released_planner(policy, released_queries, args.seeds)
     if uses_world:
         lpips, _ = load_lpips(args.lpips_weights)
         world_planners, rollouts, world_note = world_model_planners(

@@ -21,6 +21,7 @@ from swam_pipeline.baselines import (
     TRAINED_BASELINES,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
+from swam_pipeline.baselines.official.planners import RELEASED_POLICIES
 from swam_pipeline.errors import InputError
 
 NAME = "baselines"
@@ -32,6 +33,8 @@ NWM, CEM = "nwm_nomad", "nwm_cem"
 REGRESSOR = "condition_encoder_only"
 DEFAULT_METHODS = ("mean_path", *TRAINED, NWM, CEM)
 METHODS = (*DEFAULT_METHODS, REGRESSOR)
+# The released models of --official-weights, each planning as a row of its own: <name>_released.
+RELEASED_SUFFIX = "_released"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -101,6 +104,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--models-from",
         type=pathlib.Path,
         help="plan with the models another run trained (zero-shot: its mean path too); train nothing",
+    )
+    parser.add_argument(
+        "--official-weights",
+        type=pathlib.Path,
+        metavar="DIR",
+        help="also plan with the released models in DIR, as their authors published them (gnm_large.pth, vint.pth, "
+        "nomad.pth from visualnav-transformer): rows gnm_released, vint_released, nomad_released (docs/evaluation.md)",
+    )
+    parser.add_argument(
+        "--official",
+        default=",".join(RELEASED_POLICIES),
+        help=f"the released models --official-weights plans with, comma-separated from {', '.join(RELEASED_POLICIES)}",
     )
     add_device_argument(parser)
     add_split_argument(parser)

@@ -42,6 +42,7 @@ class PlanningSet:
     spacing: np.ndarray  # [S] metres per waypoint unit
     segments: Protos | None = None  # swam.Segment of each
     frame_stamps: Ragged | None = None  # log times of each segment's frames, start to goal
+    first_rows: np.ndarray | None = None  # [S] row of the first frame of each segment's episode (its context)
 
     def __post_init__(self):
         if isinstance(self.ids, list):
@@ -72,6 +73,7 @@ class PlanningSet:
             self.spacing[rows],
             take(self.segments),
             take(self.frame_stamps),
+            None if self.first_rows is None else self.first_rows[rows],
         )
 
     def with_goal_steps(self, goal_steps: tuple[int, ...] = ()) -> PlanningSet:
@@ -107,7 +109,7 @@ def load_planning_set(
         episodes = [e for e in episodes if e.name in having]
         episodes = spread(episodes, max_episodes)
     ids, segments, stamps = StringsBuilder(), StringsBuilder(), RaggedBuilder()
-    start_ns, start_rows, goal_rows = array.array("q"), array.array("q"), array.array("q")
+    start_ns, start_rows, goal_rows, first_rows = (array.array("q") for _ in range(4))
     waypoints, spacing = array.array("d"), array.array("d")
     scratch = scratch_file(decoded.paths[0].parent) if split == "train" else None
     frames = RowWriter(scratch) if scratch is not None else None
@@ -133,6 +135,7 @@ def load_planning_set(
             start_ns.append(int(episode_frames.times_ns[rows[0]]))
             start_rows.append(offset + rows[0])
             goal_rows.append(offset + rows[-1])
+            first_rows.append(offset)
             waypoints.extend(np.asarray(path, np.float64).reshape(-1).tolist())
             spacing.append(spacing_m)
 
@@ -173,6 +176,7 @@ def load_planning_set(
         np.asarray(spacing, np.float64),
         segments.protos(Segment),
         stamps.ragged("list"),
+        np.asarray(first_rows, np.int64),
     )
 
 
@@ -199,4 +203,5 @@ def mirrored(data: PlanningSet) -> PlanningSet:
         np.concatenate([data.spacing, data.spacing]),
         list(data.segments or []) * 2,
         list(data.frame_stamps or []) * 2,
+        None if data.first_rows is None else np.concatenate([data.first_rows, data.first_rows + count]),
     )

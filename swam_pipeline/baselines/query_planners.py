@@ -36,6 +36,13 @@ def policy_planner(policy, queries: PlanningSet, seeds: int = 1, stochastic: boo
     return [0], lambda row, seed: timed(lambda: policy.plan(*queries.images(row))[0])
 
 
+def released_planner(policy, queries: PlanningSet, seeds: int = 1) -> QueryPlanner:
+    """A released model's plan of each query from its context frames and goal (official.planners.ReleasedPolicy);
+    NoMaD's noise from query_seed(seed, query id), one sampling run per seed."""
+    runs = list(range(seeds)) if policy.stochastic else [0]
+    return runs, lambda row, seed: timed(lambda: policy.plan(queries, row, seed=query_seed(seed, queries.ids[row])))
+
+
 def plan_queries(planners: dict[str, QueryPlanner], queries: PlanningSet) -> Iterator[tuple]:
     """(method, row, seed, waypoints, time breakdown) of every method on every query and seed, one method after
     another."""
