@@ -31,9 +31,9 @@ from stages.run_folder import CHECKPOINT, LATENTS, fingerprint, folder_up_to_dat
 from swam_pipeline.precision import resolve_precision
 from swam_pipeline.atomic import atomic_folder
 from swam_pipeline.budget import PRESET_BUDGET_S
-from swam_pipeline.distill import DistillConfig, distance_to_teacher, distill
+from swam_pipeline.distill import DistillConfig, distance_to_teacher, distill, live_choice
 from swam_pipeline.errors import InputError
-from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, true_waypoints
+from swam_pipeline.evaluation import mean_ate, plan_cached, planning_rows, query_ates, true_waypoints
 from swam_pipeline.model.data import load_segments
 from swam_pipeline.model.training import CONFIG_FILE, MODEL_DIR, SCHEDULER_DIR
 from swam_pipeline.planner import PLANNER_FILE, Planner
@@ -111,11 +111,14 @@ def run(args: argparse.Namespace) -> int:
         model, teacher.vae, teacher.training_scheduler, teacher.spacing, device=args.device, steps=steps, **sampling
     )
     steps = f"{config.student_steps} step{'s' if config.student_steps > 1 else ''}"
+    teacher_ates = query_ates(plan_cached(teacher, val, rows), truth)
+    student_ates = query_ates(plan_cached(with_steps(student, config.student_steps), val, rows), truth)
     val_ate = {
-        f"teacher, {config.teacher_steps} steps": mean_ate(plan_cached(teacher, val, rows), truth),
+        f"teacher, {config.teacher_steps} steps": float(teacher_ates.mean()),
         f"teacher, {steps}": mean_ate(plan_cached(with_steps(teacher.model, config.student_steps), val, rows), truth),
-        f"student, {steps}": mean_ate(plan_cached(with_steps(student, config.student_steps), val, rows), truth),
+        f"student, {steps}": float(student_ates.mean()),
     }
+    live = live_choice([val.ids[r] for r in rows], teacher_ates.tolist(), student_ates.tolist())
     # The whole result (frames, depth and actions), against the teacher's own from the same noise.
     distance = distance_to_teacher(
         teacher.model, student, teacher.training_scheduler, val.batch(torch.tensor(rows), args.device), config, 0
@@ -135,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
                     "config": dataclasses.asdict(config),
                     "val_queries": len(rows),
                     "val_ate": val_ate,
+                    "live_model": live,
                     f"val_distance_to_teacher_{config.teacher_steps}_steps": distance,
                 },
                 indent=2,
@@ -147,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         f"{len(rows)} queries: "
         + ", ".join(f"{name} {value:.3f}" for name, value in val_ate.items())
         + f"; distance to the teacher's {config.teacher_steps}-step result in {steps}: teacher "
-        f"{distance['teacher']:.4f}, student {distance['student']:.4f}",
+        f"{distance['teacher']:.4f}, student {distance['student']:.4f}; live model: the {live['model']} "
+        f"({live['reason']})",
     )
     return 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
+import json
 import pathlib
 import signal
 import threading
@@ -31,7 +32,9 @@ from stages.arguments import (
     non_negative_int,
     positive_float,
 )
+from stages.distill import DISTILL_REPORT, DISTILLED
 from stages.progress import report
+from stages.run_folder import CHECKPOINT
 from stages._zenoh import add_ros2_arguments, add_zenoh_arguments, open_session, ros2_topics
 from swam_pipeline import channels
 from swam_pipeline.depth import BACKENDS, load_backend
@@ -48,8 +51,15 @@ STATUS_EVERY_S = 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--ckpt", type=pathlib.Path, required=True, help="a `swam train` checkpoint folder (e.g. runs/synthetic/ckpt)"
+    model = parser.add_mutually_exclusive_group(required=True)
+    model.add_argument(
+        "--ckpt", type=pathlib.Path, help="a `swam train` or `swam distill` checkpoint, e.g. runs/synthetic/ckpt"
+    )
+    model.add_argument(
+        "--run-dir",
+        type=pathlib.Path,
+        help="plan with the run's live model: its distilled student when val shows it plans as well as its teacher "
+        "(ckpt_distilled/distill_report.json), else its ckpt",
     )
     parser.add_argument("--vae", type=pathlib.Path, help="VAE folder (default: the one the checkpoint names)")
     add_zenoh_arguments(parser, "listen on")
@@ -90,9 +100,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_ros2_arguments(parser, "talk to a ROS 2 robot through zenoh-bridge-ros2dds or rmw_zenoh")
 
 
+def live_checkpoint(run_dir: pathlib.Path) -> tuple[pathlib.Path, str]:
+    """(the checkpoint a run plans with live, why): its distilled student where `swam distill` found it planning as
+    well as its teacher on val, else its own checkpoint."""
+    teacher, student = run_dir / CHECKPOINT, run_dir / DISTILLED
+    if not (student / DISTILL_REPORT).is_file():
+        return teacher, "the run's checkpoint (no distilled student)"
+    choice = json.loads((student / DISTILL_REPORT).read_text()).get("live_model")
+    if choice is None:
+        return teacher, "the run's checkpoint (its student was distilled before students were compared on val)"
+    if choice["model"] == "student":
+        return student, f"the distilled student ({choice['reason']})"
+    return teacher, f"the run's checkpoint, not its student ({choice['reason']})"
+
+
 def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.ckpt is None:
+        args.ckpt, why = live_checkpoint(args.run_dir)
+        report(NAME, f"planning with {args.ckpt}: {why}")
     spacings = trained_spacings(args.ckpt)
     if len(spacings) > 1 and args.spacing is None:
         raise InputError(

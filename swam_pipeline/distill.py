@@ -155,3 +155,20 @@ def distill(
         "student_steps": config.student_steps,
         "teacher_steps": config.teacher_steps,
     }
+
+
+def live_choice(ids: list[str], teacher_ates: list[float], student_ates: list[float]) -> dict:
+    """Which model a robot should plan with live: the student unless val shows it plans worse than its teacher,
+    i.e. unless the paired 95 % interval of (student - teacher) ATE over the val queries lies above zero. A tie keeps
+    the student: it plans as well, several times faster. Returns {"model", "reason", "interval"}."""
+    from swam_pipeline.comparison import interval_text, paired_interval
+
+    teacher = {"0": dict(zip(ids, map(float, teacher_ates)))}
+    student = {"0": dict(zip(ids, map(float, student_ates)))}
+    interval = paired_interval(teacher, student)
+    if interval is None:
+        return {"model": "teacher", "reason": "no val query to compare them on", "interval": None}
+    text = f"val ATE student - teacher {interval_text(interval, 3)} on {interval['queries']} queries"
+    if interval["interval"][0] > 0:
+        return {"model": "teacher", "reason": f"{text}: the student plans worse", "interval": interval}
+    return {"model": "student", "reason": f"{text}: not worse than its teacher", "interval": interval}

@@ -52,6 +52,18 @@ def test_swam_distill_writes_a_checkpoint_every_planner_loads(run_dir, capsys):
     summary = json.loads((student / "distill_report.json").read_text())
     assert len(summary["val_ate"]) == 3 and all(np.isfinite(v) for v in summary["val_ate"].values())
     assert set(summary["val_distance_to_teacher_5_steps"]) == {"teacher", "student"}
+    live = summary["live_model"]
+    assert live["model"] in ("student", "teacher") and "val ATE student - teacher" in live["reason"]
+    from stages.live import live_checkpoint
+
+    chosen, why = live_checkpoint(run_dir)
+    assert chosen == (student if live["model"] == "student" else run_dir / "ckpt") and live["reason"] in why
+    from conftest import free_endpoint
+
+    capsys.readouterr()
+    argv = ["live", "--run-dir", str(run_dir), "--listen", free_endpoint(), "--no-record", "--duration", "0.3"]
+    assert main([*argv, "--threads", "1"]) == 0
+    assert f"planning with {chosen}: {why}" in capsys.readouterr().err
 
     planner = Planner.from_pretrained(student)
     assert planner.num_steps == 1
@@ -70,6 +82,28 @@ def test_swam_distill_writes_a_checkpoint_every_planner_loads(run_dir, capsys):
     assert main(["denoise", "--run-dir", str(run_dir), "--ckpt", str(student), "--steps", "2", "--force"]) == 0
     samples = [r.message for r in ChannelReader(run_dir / "04_denoised.mcap").messages([channels.DENOISED.topic])]
     assert all(s.steps == 2 for s in samples)
+
+
+def test_the_live_model_is_the_student_unless_val_shows_it_worse():
+    from swam_pipeline.distill import live_choice
+
+    ids = [f"traj{i}/seg0" for i in range(30)]
+    teacher = np.linspace(1.0, 2.0, 30)
+    noise = np.sin(np.arange(30)) * 0.05
+    tie = live_choice(ids, teacher.tolist(), (teacher + noise).tolist())
+    assert tie["model"] == "student" and "not worse" in tie["reason"]
+    worse = live_choice(ids, teacher.tolist(), (teacher + 0.3 + noise).tolist())
+    assert worse["model"] == "teacher" and worse["interval"]["interval"][0] > 0 and "plans worse" in worse["reason"]
+    better = live_choice(ids, teacher.tolist(), (teacher - 0.3 + noise).tolist())
+    assert better["model"] == "student"
+    assert live_choice([], [], [])["model"] == "teacher"
+
+
+def test_live_on_a_run_without_a_student_plans_with_its_checkpoint(tmp_path):
+    from stages.live import live_checkpoint
+
+    chosen, why = live_checkpoint(tmp_path)
+    assert chosen == tmp_path / "ckpt" and "no distilled student" in why
 
 
 def test_a_student_never_overwrites_its_teacher(run_dir, capsys):
