@@ -40,14 +40,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_live import (  # noqa: E402
-    close_bridge,
-    free_endpoint,
-    micro_world_decoded,
-    spacing_arguments,
-    start_bridge,
-    untrained_checkpoint,
-)
+from bench_live import close_bridge, micro_world_decoded, untrained_checkpoint  # noqa: E402
+from stages.live_bench import free_endpoint, spacing_arguments, start_bridge  # noqa: E402
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live import ReplayOptions, replay, zenoh_config  # noqa: E402
@@ -155,7 +149,7 @@ def main(argv: list[str] | None = None) -> None:
         ros2_soak(args, ckpt, decoded, record, endpoint)
         scratch.cleanup()
         return
-    bridge, log = start_bridge(ckpt, endpoint, ["--record", str(record), *spacing_arguments(args.spacing, ckpt)])
+    bridge, log = start_bridge(ckpt, endpoint, ["--record", str(record), *spacing_arguments(ckpt, args.spacing)])
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
@@ -305,7 +299,7 @@ def ros2_soak(args, ckpt: pathlib.Path, decoded: pathlib.Path, record: pathlib.P
 
     layout = Ros2Layout(args.ros2)
     topics = Ros2Topics(layout)
-    extra = ["--ros2", args.ros2, *spacing_arguments(args.spacing, ckpt)]
+    extra = ["--ros2", args.ros2, *spacing_arguments(ckpt, args.spacing)]
     if not json.loads((ckpt / "planner.json").read_text()).get("depth_backend"):
         # ROS 2 streams no depth: an untrained checkpoint plans with an untrained depth network of the tiny preset
         from swam_pipeline.depth.mono import MonoDepthNet

@@ -84,6 +84,10 @@ STAGES = {
         "live",
         "plan live on camera frames streamed over zenoh (swam/camera/image + swam/goal/image -> swam/plan)",
     ),
+    "live-bench": (
+        "live_bench",
+        "time the run's live model over zenoh at a camera's rates (plans/s, latency): <run>/live_bench.json",
+    ),
     "replay": ("replay", "publish a recorded camera channel and goal over zenoh (swam/camera/image, swam/goal/image)"),
     "check-init": (
         "check_init",

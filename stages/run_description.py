@@ -183,6 +183,9 @@ def run_info(
             f"{sample.sampler}, {sample.steps} steps, {sample.timestep_spacing or 'leading'} spacing"
             + (f", noise scale {noise_scale}" if noise_scale is not None else "")
         )
+    live = live_bench_info(run_dir)
+    if live:
+        info["live"] = live
     stages = stage_log(run_dir)
     if stages:
         info["stages"] = {
@@ -190,6 +193,18 @@ def run_info(
             for name, row in stages.items()
         }
     return info
+
+
+def live_bench_info(run_dir: pathlib.Path) -> dict | None:
+    """What `swam live-bench` measured of the run's live model (live_bench.json), for the report's time table."""
+    path = run_dir / "live_bench.json"
+    if not path.is_file():
+        return None
+    try:
+        document = json.loads(path.read_text())
+        return {key: document[key] for key in ("checkpoint", "why", "cores", "rates")}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def depth_info(run_dir: pathlib.Path, decoded: ChannelReader, episodes: list, split: str = "test") -> dict | None:

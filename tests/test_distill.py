@@ -114,3 +114,23 @@ def test_a_student_never_overwrites_its_teacher(run_dir, capsys):
         assert main(argv) == 2
         assert "a student never overwrites its teacher" in capsys.readouterr().err
     assert sorted(p.name for p in teacher.iterdir()) == before
+
+
+def test_live_bench_times_the_runs_live_model_for_the_report(run_dir, capsys):
+    from swam_pipeline.evaluation.report import live_lines
+
+    argv = ["live-bench", "--run-dir", str(run_dir), "--rates", "4", "--seconds", "2", "--threads", "1"]
+    assert main(argv) == 0
+    document = json.loads((run_dir / "live_bench.json").read_text())
+    (rate,) = document["rates"]
+    assert rate["input_hz"] == 4 and rate["frames"] >= 6 and rate["plans"] >= 1
+    assert rate["latency_p90_s"] >= rate["latency_median_s"] > 0
+    assert {"receive", "queue", "encode", "denoise"} <= set(rate["bridge_parts_median_s"])
+    capsys.readouterr()
+    assert main(argv) == 0 and "live_bench.json is up to date" in capsys.readouterr().err
+    lines = "\n".join(live_lines(document))
+    assert "| 4 Hz |" in lines and document["checkpoint"] in lines
+    theirs = run_dir / "live_bench.json"
+    theirs.write_text('{"a user": "file"}')
+    assert main(argv) == 2 and "not written by swam live-bench" in capsys.readouterr().err
+    assert theirs.read_text() == '{"a user": "file"}'

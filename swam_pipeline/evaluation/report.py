@@ -165,6 +165,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         for name, m in sorted(timed.items(), key=lambda item: item[1]["time_s"] or 0):
             parts = ", ".join(f"{part} {seconds:.4f}" for part, seconds in m["time_breakdown"].items())
             lines.append(f"| {name} | {_fmt(m['time_s'], 3)} | {parts} |")
+    lines += live_lines(run.get("live"))
     lines += [
         "",
         "## Predicted frames (Table 1 analogue)",
@@ -223,7 +224,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += stage_lines(run.get("stages"))
     lines += ["", "## What was run", ""]
     for key, value in run.items():
-        if key not in ("lpips_note", "splits", "depth", "choices", "stages"):
+        if key not in ("lpips_note", "splits", "depth", "choices", "stages", "live"):
             lines.append(f"- {key}: {json.dumps(value) if isinstance(value, dict) else value}")
     others = {
         caption: path
@@ -233,6 +234,30 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     if others:
         lines += ["", "## Figures", ""] + [f"![{caption}]({path})" for caption, path in others.items()]
     return "\n".join(lines) + "\n"
+
+
+def live_lines(live: dict | None) -> list[str]:
+    """The run's live model over zenoh at a camera's rates (`swam live-bench`, live_bench.json)."""
+    if not live:
+        return []
+    lines = [
+        "",
+        "### Live, at the camera's rate",
+        "",
+        f"`swam live` on loopback zenoh with {live['checkpoint']} ({live['why']}), {live.get('cores', '?')} cores: "
+        "the run's frames replayed at each rate, each plan timed from its frame's publication to its arrival "
+        "back (`swam live-bench`).",
+        "",
+        "| input | plans/s | frames dropped | latency median (s) | latency p90 (s) | in the bridge (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for rate in live["rates"]:
+        parts = ", ".join(f"{k} {v:.3f}" for k, v in rate.get("bridge_parts_median_s", {}).items())
+        lines.append(
+            f"| {rate['input_hz']:g} Hz | {rate['plans_per_s']:.2f} | {rate['dropped']} of {rate['frames']} | "
+            f"{_fmt(rate['latency_median_s'], 3)} | {_fmt(rate['latency_p90_s'], 3)} | {parts} |"
+        )
+    return lines
 
 
 def stage_lines(stages: dict | None) -> list[str]:
