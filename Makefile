@@ -35,6 +35,9 @@ export OMP_NUM_THREADS := $(THREADS)
 endif
 # Sampling seeds per evaluation query (the report averages over them, as the paper does over 3 runs).
 SEEDS ?= 3
+# Minutes of distilling the tiny preset's checkpoint into a one-step student (`swam distill`), the live model when val
+# finds it planning as well as its teacher (`swam live --run-dir`); 0: no student, the checkpoint plans live.
+DISTILL_MINUTES ?= 2
 DEPTH_WEIGHTS ?=
 # A folder with alexnet-owt-7be5be79.pth and alex.pth (LPIPS AlexNet v0.1); without it LPIPS is reported as null.
 LPIPS_WEIGHTS ?=
@@ -108,6 +111,10 @@ PIPELINE_STEPS += 'latents --run-dir "$(RUN_DIR)" $(if $(VAE),--vae "$(VAE)")'
 PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" $(if $(INIT_FROM),--init-from "$(INIT_FROM)",--preset $(PRESET)) $(BUDGET)'
 PIPELINE_STEPS += 'denoise --run-dir "$(RUN_DIR)" --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir "$(RUN_DIR)"'
+ifneq ($(DISTILL_MINUTES),0)
+PIPELINE_STEPS += 'distill --run-dir "$(RUN_DIR)" --preset $(PRESET) $(if $(filter tiny,$(PRESET)),--budget-minutes $(DISTILL_MINUTES))'
+endif
+PIPELINE_STEPS += 'live-bench --run-dir "$(RUN_DIR)"'
 PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --world-model'
 PIPELINE_STEPS += 'baselines --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --seeds $(SEEDS) $(LPIPS)'
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
