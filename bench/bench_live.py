@@ -73,6 +73,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seconds", type=float, default=20.0, help="seconds of input at each rate")
     parser.add_argument("--rates", type=float, nargs="+", default=[4.0, 10.0, 30.0])
     parser.add_argument("--steps", type=int, help="sampling steps of swam live (default: the checkpoint's)")
+    parser.add_argument("--threads", type=int, help="torch threads of swam live (default: its own)")
+    parser.add_argument("--spin", type=float, help="swam live --spin S: poll for the next frame S seconds")
     return parser.parse_args(argv)
 
 
@@ -90,6 +92,8 @@ def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
         "--no-record",
         *spacing_arguments(ckpt, args.spacing),
         *(["--steps", str(args.steps)] if args.steps else []),
+        *(["--threads", str(args.threads)] if args.threads else []),
+        *(["--spin", str(args.spin)] if args.spin else []),
     ]
 
 

@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import datetime
 import json
+import os
 import pathlib
 import signal
 import threading
@@ -29,6 +30,7 @@ from stages.arguments import (
     add_precision_argument,
     add_sampling_arguments,
     sampling_settings,
+    non_negative_float,
     non_negative_int,
     positive_float,
 )
@@ -94,10 +96,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--duration", type=positive_float, help="stop after this many seconds (default: until SIGINT/SIGTERM)"
     )
-    parser.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
+    parser.add_argument(
+        "--threads",
+        type=non_negative_int,
+        default=0,
+        help="torch CPU threads (0: one a core but one, which the bridge keeps for receiving and publishing)",
+    )
+    parser.add_argument(
+        "--spin",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="after each plan, poll for the next frame for S seconds before sleeping (a busy core; 0: sleep at once)",
+    )
     add_action_source_argument(parser)
     add_device_argument(parser)
     add_ros2_arguments(parser, "talk to a ROS 2 robot through zenoh-bridge-ros2dds or rmw_zenoh")
+
+
+def live_threads() -> int:
+    """torch's threads for the bridge: every core but one, which its reader threads and zenoh's keep."""
+    return max(1, (os.cpu_count() or 1) - 1)
 
 
 def live_checkpoint(run_dir: pathlib.Path) -> tuple[pathlib.Path, str]:
@@ -115,8 +134,7 @@ def live_checkpoint(run_dir: pathlib.Path) -> tuple[pathlib.Path, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads or live_threads())
     if args.ckpt is None:
         args.ckpt, why = live_checkpoint(args.run_dir)
         report(NAME, f"planning with {args.ckpt}: {why}")
@@ -161,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
                     seed=args.seed,
                     log=lambda text: report(NAME, text),
                     ros2=ros2,
+                    spin_s=args.spin,
                 )
             except ValueError as error:  # a model this wire cannot feed
                 raise InputError(args.ckpt, str(error)) from None

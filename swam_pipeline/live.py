@@ -241,12 +241,16 @@ class LiveBridge:
         seed: int = 0,
         log: Callable[[str], None] = print,
         ros2: "Ros2Topics | None" = None,
+        spin_s: float = 0.0,
     ):
         self.session, self.planner, self.recorder = session, planner, recorder
         # Without a backend given, the checkpoint's own estimator (planner.json); a model trained on a dataset's own
         # depth has none.
         self.depth_backend = depth_backend if depth_backend is not None else planner.depth_backend
         self.publish_frames, self.seed, self.log = publish_frames, seed, log
+        # After a plan, the planner thread polls for the next frame this long before it sleeps: a core that idled
+        # between frames plans the next one up to 1.5x slower (measured, docs/results.md "Live at the camera's rate").
+        self.spin_s = spin_s
         self.streamed_depth = planner.model.config.use_depth and self.depth_backend is None
         self.ros2 = ros2
         if ros2 is not None and self.streamed_depth:
@@ -375,8 +379,17 @@ class LiveBridge:
             observation.depth = self.depth_backend.estimate(observation.rgb[None])[0]
         return observation
 
+    def _spin_for_frame(self) -> None:
+        """Poll, holding no lock, until a frame and a goal are there or spin_s has passed (a running core stays at
+        speed); the interpreter hands the GIL to the reader threads every switch interval meanwhile."""
+        until = time.perf_counter() + self.spin_s
+        while (self._latest is None or self._goal is None) and not self._stopping and time.perf_counter() < until:
+            pass
+
     def _plan_loop(self) -> None:
         while True:
+            if self.spin_s > 0:
+                self._spin_for_frame()
             with self._lock:
                 while (self._latest is None or self._goal is None) and not self._stopping:
                     self._lock.wait()

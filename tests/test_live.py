@@ -192,9 +192,11 @@ def test_malformed_payloads_are_skipped_and_the_bridge_keeps_serving(run_dir, tm
     mcapcheck(tmp_path / "live.mcap")  # the rejected payloads were not recorded on typed channels
 
 
-def test_a_publisher_that_comes_back_is_served_again(run_dir, tmp_path):
+@pytest.mark.parametrize("spin", [[], ["--spin", "0.5"]], ids=["sleeping", "polling"])
+def test_a_publisher_that_comes_back_is_served_again(run_dir, tmp_path, spin):
+    """Whether the planner thread sleeps between frames or polls for the next one (--spin)."""
     endpoint = free_endpoint()
-    bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap")
+    bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap", *spin)
     listener = PlanListener(endpoint)
     try:
         assert replay(run_dir, endpoint, "--hz", "8").returncode == 0
