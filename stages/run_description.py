@@ -185,7 +185,7 @@ def run_info(
         )
     live = live_bench_info(run_dir)
     if live:
-        info["live"] = live
+        info["live_bench"] = live
     stages = stage_log(run_dir)
     if stages:
         info["stages"] = {

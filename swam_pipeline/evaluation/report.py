@@ -165,7 +165,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
         for name, m in sorted(timed.items(), key=lambda item: item[1]["time_s"] or 0):
             parts = ", ".join(f"{part} {seconds:.4f}" for part, seconds in m["time_breakdown"].items())
             lines.append(f"| {name} | {_fmt(m['time_s'], 3)} | {parts} |")
-    lines += live_lines(run.get("live"))
+    lines += live_lines(run.get("live_bench"))
     lines += [
         "",
         "## Predicted frames (Table 1 analogue)",
@@ -224,7 +224,7 @@ def report_markdown(document: dict, figures: dict[str, str]) -> str:
     lines += stage_lines(run.get("stages"))
     lines += ["", "## What was run", ""]
     for key, value in run.items():
-        if key not in ("lpips_note", "splits", "depth", "choices", "stages", "live"):
+        if key not in ("lpips_note", "splits", "depth", "choices", "stages", "live_bench"):
             lines.append(f"- {key}: {json.dumps(value) if isinstance(value, dict) else value}")
     others = {
         caption: path
