@@ -128,7 +128,9 @@ def test_live_bench_times_the_runs_live_model_for_the_report(run_dir, capsys):
     assert {"receive", "queue", "encode", "denoise"} <= set(rate["bridge_parts_median_s"])
     capsys.readouterr()
     assert main(argv) == 0 and "live_bench.json is up to date" in capsys.readouterr().err
-    lines = "\n".join(live_lines(document))
+    from stages.run_description import live_bench_info
+
+    lines = "\n".join(live_lines(live_bench_info(run_dir)))  # what `swam score` puts in the report
     assert "| 4 Hz |" in lines and document["checkpoint"] in lines
     theirs = run_dir / "live_bench.json"
     theirs.write_text('{"a user": "file"}')
