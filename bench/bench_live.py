@@ -3,6 +3,7 @@
     python bench/bench_live.py [--ckpt runs/synthetic_mix/ckpt] [--decoded runs/synthetic_mix/01_decoded.mcap]
         [--spacing M] [--seconds 20]
     python bench/bench_live.py --ckpt runs/synthetic_mix/ckpt_distilled      # a `swam distill` student
+    python bench/bench_live.py --ros2 bridge      # the ROS 2 path: CompressedImage CDR in, nav_msgs/Path out
 
 Starts `swam live` in its own process on loopback, replays camera frames (with their goal and
 depth) at 4, 10 and 30 Hz from this process, and times each plan from the moment its camera
@@ -10,7 +11,9 @@ frame was published to the moment the plan arrived back. Without a trained check
 the tiny preset untrained (planning time does not depend on the weights) and renders the micro
 world. A checkpoint trained on a mix of waypoint spacings (the default run's) plans at `--spacing`, by
 default the first it was trained on (the outdoor style's, whose frames the replay starts with); `--steps N` samples
-in N steps (what a distilled student costs). Targets (tiny, 2 cores): at
+in N steps (what a distilled student costs); `--threads`, `--spin` pass on to `swam live`. On the ROS 2 path a frame's
+plan is found by the Path's stamp, and frames without a plan count as dropped (a Path carries no breakdown of the
+bridge's time). Targets (tiny, 2 cores): at
 least 2 plans/s sustained; a student: at least 10 plans/s with p90 latency under 0.15 s at 10 Hz.
 """
 
@@ -19,6 +22,7 @@ from __future__ import annotations
 import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting before torch loads)
 
 import argparse
+import itertools
 import json
 import pathlib
 import sys
@@ -33,7 +37,14 @@ sys.path.insert(0, str(ROOT))
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from stages.live_bench import WARM_UP_S, free_endpoint, spacing_arguments, start_bridge  # noqa: E402
 from swam_pipeline.live import zenoh_config  # noqa: E402
-from swam_pipeline.live_rate import PART_ORDER, PlanListener, measure_rate  # noqa: E402
+from swam_pipeline import channels  # noqa: E402
+from swam_pipeline.live_rate import (  # noqa: E402
+    PART_ORDER,
+    PlanListener,
+    Ros2PlanListener,
+    measure_rate,
+    measure_ros2_rate,
+)
 from swam_pipeline.mcap_io import ChannelReader  # noqa: E402
 
 
@@ -75,6 +86,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--steps", type=int, help="sampling steps of swam live (default: the checkpoint's)")
     parser.add_argument("--threads", type=int, help="torch threads of swam live (default: its own)")
     parser.add_argument("--spin", type=float, help="swam live --spin S: poll for the next frame S seconds")
+    parser.add_argument(
+        "--ros2",
+        choices=["bridge", "rmw_zenoh"],
+        help="the ROS 2 path: frames in as sensor_msgs/CompressedImage, plans out as nav_msgs/Path, on this layout",
+    )
     return parser.parse_args(argv)
 
 
@@ -94,6 +110,7 @@ def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
         *(["--steps", str(args.steps)] if args.steps else []),
         *(["--threads", str(args.threads)] if args.threads else []),
         *(["--spin", str(args.spin)] if args.spin else []),
+        *(["--ros2", args.ros2] if args.ros2 else []),
     ]
 
 
@@ -114,12 +131,21 @@ def main(argv: list[str] | None = None) -> None:
 
     zenoh.init_log_from_env_or("error")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
-    listener = PlanListener(session)
-    time.sleep(1.0)
     reader = ChannelReader(decoded)
+    if args.ros2:
+        from swam_pipeline.ros2 import Ros2Layout, Ros2Topics
+
+        topics = Ros2Topics(Ros2Layout(args.ros2))
+        listener = Ros2PlanListener(session, topics)
+        frames = [r.message for r in itertools.islice(reader.messages([channels.CAMERA_IMAGE.topic]), 200)]
+        measure = lambda hz, seconds: measure_ros2_rate(session, topics, frames, hz, seconds, listener)  # noqa: E731
+    else:
+        listener = PlanListener(session)
+        measure = lambda hz, seconds: measure_rate(session, reader, hz, seconds, listener)  # noqa: E731
+    time.sleep(1.0)
     try:
-        measure_rate(session, reader, 4.0, WARM_UP_S, listener)  # warm-up: first plans load kernels
-        rows = [measure_rate(session, reader, hz, args.seconds, listener) for hz in args.rates]
+        measure(4.0, WARM_UP_S)  # warm-up: first plans load kernels
+        rows = [measure(hz, args.seconds) for hz in args.rates]
         print(
             f"{'input':>8} {'frames':>7} {'plans':>6} {'plans/s':>8} {'dropped':>8} {'e2e median':>11} {'e2e p90':>8} "
             f"{'bridge median':>14}"
@@ -133,9 +159,11 @@ def main(argv: list[str] | None = None) -> None:
             )
         # where a plan's time went inside the bridge (the plans' time_breakdown), median of each part
         names = [name for name in PART_ORDER if any(name in r.part_medians for r in rows)]
-        print(f"{'input':>8} " + " ".join(f"{name:>9}" for name in names))
-        for r in rows:
-            print(f"{r.hz:>6.0f}Hz " + " ".join(f"{r.part_medians.get(name, float('nan')):>8.3f}s" for name in names))
+        if names:
+            print(f"{'input':>8} " + " ".join(f"{name:>9}" for name in names))
+            for r in rows:
+                parts = (f"{r.part_medians.get(name, float('nan')):>8.3f}s" for name in names)
+                print(f"{r.hz:>6.0f}Hz " + " ".join(parts))
     finally:
         listener.close()
         session.close()

@@ -78,6 +78,9 @@ class RateMeasurement:
     dropped: int
     part_medians: dict[str, float] = field(default_factory=dict)
 
+    def bridge_latencies(self) -> list[float]:
+        return [p.bridge_latency_s for p in self.plans if p.bridge_latency_s == p.bridge_latency_s]  # not NaN
+
     def summary(self) -> dict:
         return {
             "input_hz": self.hz,
@@ -87,9 +90,7 @@ class RateMeasurement:
             "dropped": self.dropped,
             "latency_median_s": round(statistics.median(self.latencies), 4) if self.latencies else None,
             "latency_p90_s": round(percentile(self.latencies, 0.9), 4) if self.latencies else None,
-            "bridge_median_s": round(statistics.median(p.bridge_latency_s for p in self.plans), 4)
-            if self.plans
-            else None,
+            "bridge_median_s": round(statistics.median(bridge), 4) if (bridge := self.bridge_latencies()) else None,
             "bridge_parts_median_s": {k: round(v, 4) for k, v in self.part_medians.items()},
         }
 
@@ -123,3 +124,51 @@ def measure_rate(session, reader: ChannelReader, hz: float, seconds: float, list
     order = {name: i for i, name in enumerate(PART_ORDER)}
     medians = {name: statistics.median(parts[name]) for name in sorted(parts, key=lambda n: order.get(n, len(order)))}
     return RateMeasurement(hz, sent, elapsed, plans, latencies, dropped, medians)
+
+
+class Ros2PlanListener(PlanListener):
+    """Collects the nav_msgs/Path plans a `swam live --ros2` bridge publishes (stamped like the image each answers;
+    a Path carries neither the bridge's own latency nor its parts)."""
+
+    def __init__(self, session, topics):
+        self.plans, self.topics = [], topics
+        self._lock = threading.Lock()
+        plan_key, _ = topics.output_keys()
+        self._subscriber = session.declare_subscriber(plan_key, self._on_path)
+
+    def _on_path(self, sample) -> None:
+        stamp, _, _ = self.topics.codec.read_path(sample.payload.to_bytes())
+        with self._lock:
+            self.plans.append(ReceivedPlan(stamp, time.perf_counter(), float("nan"), 0, {}))
+
+
+def measure_ros2_rate(session, topics, frames: list, hz: float, seconds: float, listener: Ros2PlanListener):
+    """Camera frames (foxglove.CompressedImage messages) sent at `hz` for `seconds` as a ROS 2 camera driver sends
+    them, each with the frame 8 later as the goal, and every plan timed as `measure_rate` times it; the frames the
+    bridge dropped are those without a plan."""
+    from swam_pipeline.mcap_io import to_timestamp
+
+    listener.take()
+    camera = session.declare_publisher(topics.image_key(channels.CAMERA_IMAGE))
+    goal = session.declare_publisher(topics.image_key(channels.GOAL_IMAGE))
+    sent_at: dict[int, float] = {}
+    began = time.perf_counter()
+    sent = 0
+    try:
+        while time.perf_counter() - began < seconds:
+            frame = frames[sent % len(frames)]
+            stamp = time.time_ns()  # unique a frame, so that each plan finds its frame
+            frame.timestamp.CopyFrom(to_timestamp(stamp))
+            topics.put_image(goal, frames[(sent + 8) % len(frames)], 1)
+            sent_at[stamp] = time.perf_counter()
+            topics.put_image(camera, frame, 0)
+            sent += 1
+            time.sleep(max(0.0, began + sent / hz - time.perf_counter()))
+        elapsed = time.perf_counter() - began
+        time.sleep(LAST_PLAN_WAIT_S)
+    finally:
+        camera.undeclare()
+        goal.undeclare()
+    plans = [p for p in listener.take() if p.source_stamp_ns in sent_at]
+    latencies = [p.arrived - sent_at[p.source_stamp_ns] for p in plans]
+    return RateMeasurement(hz, sent, elapsed, plans, latencies, sent - len(plans))
