@@ -234,3 +234,31 @@ def test_cdr_camera_frames_in_cdr_paths_out(run_dir, tmp_path, codec, mcapcheck,
         assert entities["/ros2/goal/image/compressed", "EncodedImage"] == 1
         assert entities["/ros2/swam/next_waypoint", "InstancePoses3D"] == 2
         assert entities["/ros2/swam/plan", "nav_msgs.msg.Path"] == 2  # decoded by reflection on its schema
+
+
+def test_the_ros2_path_is_timed_frame_by_frame(run_dir, tmp_path):
+    """bench_live --ros2's measurement: frames sent as a camera driver sends them, each plan (a nav_msgs/Path)
+    matched to its frame by stamp; a frame without a plan counts as dropped."""
+    from swam_pipeline import channels
+    from swam_pipeline.live_rate import Ros2PlanListener, measure_ros2_rate
+    from swam_pipeline.ros2 import Ros2Topics
+
+    endpoint = free_endpoint()
+    bridge = Bridge(run_dir, endpoint, tmp_path / "live.mcap", "--ros2", "bridge")
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    topics = Ros2Topics(Ros2Layout("bridge"))
+    listener = Ros2PlanListener(session, topics)
+    reader = ChannelReader(run_dir / "01_decoded.mcap")
+    frames = [r.message for r in reader.messages([channels.CAMERA_IMAGE.topic])][:20]
+    try:
+        time.sleep(1.0)
+        measured = measure_ros2_rate(session, topics, frames, 4.0, 2.0, listener)
+    finally:
+        listener.close()
+        session.close()
+        assert bridge.stop(signal.SIGINT) == 0
+    summary = measured.summary()
+    assert summary["frames"] in (8, 9) and summary["plans"] >= 1  # 2 s at 4 Hz
+    assert summary["plans"] + summary["dropped"] == summary["frames"]
+    assert all(latency > 0 for latency in measured.latencies) and len(measured.latencies) == summary["plans"]
+    assert summary["bridge_median_s"] is None  # a Path carries no latency of the bridge's own
