@@ -35,7 +35,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
-from stages.live_bench import WARM_UP_S, free_endpoint, spacing_arguments, start_bridge  # noqa: E402
+from stages.live_bench import WARM_UP_S, close_bridge, free_endpoint, spacing_arguments, start_bridge  # noqa: E402
 from swam_pipeline.live import zenoh_config  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live_rate import (  # noqa: E402
@@ -92,14 +92,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="the ROS 2 path: frames in as sensor_msgs/CompressedImage, plans out as nav_msgs/Path, on this layout",
     )
     return parser.parse_args(argv)
-
-
-def close_bridge(session, subscriber, bridge) -> None:
-    """The bench's zenoh session closed and the bridge stopped (its summary line is then in its log)."""
-    subscriber.undeclare()
-    session.close()
-    bridge.terminate()
-    bridge.wait(60)
 
 
 def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
@@ -165,10 +157,7 @@ def main(argv: list[str] | None = None) -> None:
                 parts = (f"{r.part_medians.get(name, float('nan')):>8.3f}s" for name in names)
                 print(f"{r.hz:>6.0f}Hz " + " ".join(parts))
     finally:
-        listener.close()
-        session.close()
-        bridge.terminate()
-        bridge.wait(60)
+        close_bridge(session, listener, bridge)
         scratch.cleanup()
 
 

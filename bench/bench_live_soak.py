@@ -40,8 +40,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_live import close_bridge, micro_world_decoded, untrained_checkpoint  # noqa: E402
-from stages.live_bench import free_endpoint, spacing_arguments, start_bridge  # noqa: E402
+from bench_live import micro_world_decoded, untrained_checkpoint  # noqa: E402
+from stages.live_bench import close_bridge, free_endpoint, spacing_arguments, start_bridge  # noqa: E402
 from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 from swam_pipeline import channels  # noqa: E402
 from swam_pipeline.live import ReplayOptions, replay, zenoh_config  # noqa: E402

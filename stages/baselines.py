@@ -220,11 +220,12 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
         planners[name] = policy_planner(model, queries, args.seeds, stochastic=name == "nomad")
     if REGRESSOR in methods:
         planners[REGRESSOR] = condition_regressor(args, trained_models, queries, presets_name=args.preset)
+    at_size = {}  # the same queries in the same order at a released model's input size (GNM's and ViNT's is one)
     for name in config.get("official", {}).get("models", []):
         policy = ReleasedPolicy(name, load_released_model(name, args.official_weights), device)
-        # the same queries in the same order, at the released model's input size and with their context frames
-        released_queries = load_planning_set(decoded, args.split, policy.image_size).subset(owned)
-        planners[name + RELEASED_SUFFIX] = released_planner(policy, released_queries, args.seeds)
+        if policy.image_size not in at_size:
+            at_size[policy.image_size] = load_planning_set(decoded, args.split, policy.image_size).subset(owned)
+        planners[name + RELEASED_SUFFIX] = released_planner(policy, at_size[policy.image_size], args.seeds)
     if uses_world:
         lpips, _ = load_lpips(args.lpips_weights)
         world_planners, rollouts, world_note = world_model_planners(

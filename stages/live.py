@@ -125,12 +125,17 @@ def live_checkpoint(run_dir: pathlib.Path) -> tuple[pathlib.Path, str]:
     teacher, student = run_dir / CHECKPOINT, run_dir / DISTILLED
     if not (student / DISTILL_REPORT).is_file():
         return teacher, "the run's checkpoint (no distilled student)"
-    choice = json.loads((student / DISTILL_REPORT).read_text()).get("live_model")
+    try:
+        choice = json.loads((student / DISTILL_REPORT).read_text()).get("live_model")
+    except (OSError, ValueError, AttributeError) as error:
+        raise InputError(student / DISTILL_REPORT, f"unreadable ({type(error).__name__}: {error})") from None
     if choice is None:
         return teacher, "the run's checkpoint (its student was distilled before students were compared on val)"
+    if not isinstance(choice, dict) or choice.get("model") not in ("student", "teacher"):
+        raise InputError(student / DISTILL_REPORT, f"live_model is {choice!r}, not a choice of student or teacher")
     if choice["model"] == "student":
-        return student, f"the distilled student ({choice['reason']})"
-    return teacher, f"the run's checkpoint, not its student ({choice['reason']})"
+        return student, f"the distilled student ({choice.get('reason', 'distill_report.json')})"
+    return teacher, f"the run's checkpoint, not its student ({choice.get('reason', 'distill_report.json')})"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -22,7 +22,7 @@ import time
 from stages.arguments import non_negative_int, positive_float
 from stages.live import live_checkpoint
 from stages.progress import report
-from stages.run_folder import DECODED, fingerprint, read_run_file
+from stages.run_folder import DECODED, LIVE_BENCH, fingerprint, read_run_file
 from swam_pipeline.atomic import atomic_write_text
 from swam_pipeline.errors import InputError
 from swam_pipeline.live import zenoh_config
@@ -30,7 +30,6 @@ from swam_pipeline.live_rate import PlanListener, measure_rate
 from swam_pipeline.planner import trained_spacings
 
 NAME = "live-bench"
-LIVE_BENCH = "live_bench.json"
 WARM_UP_S = 3.0  # the first plans load kernels and fill caches
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SWAM = [sys.executable, "-c", "import sys; from stages.cli import main; sys.exit(main())"]
@@ -82,6 +81,15 @@ def start_bridge(ckpt: pathlib.Path, endpoint: str, extra: list[str]) -> tuple[s
     return bridge, log
 
 
+def close_bridge(session, listener, bridge: subprocess.Popen) -> None:
+    """The bench's plan subscription (a zenoh subscriber or a live_rate.PlanListener) and session closed, then the
+    bridge stopped (its summary line is then in its log)."""
+    listener.undeclare()
+    session.close()
+    bridge.terminate()
+    bridge.wait(60)
+
+
 def bench_bridge(
     ckpt: pathlib.Path, decoded: pathlib.Path, rates: list[float], seconds: float, extra: list[str]
 ) -> list[dict]:
@@ -99,10 +107,7 @@ def bench_bridge(
         measure_rate(session, reader, 4.0, WARM_UP_S, listener)
         return [measure_rate(session, reader, hz, seconds, listener).summary() for hz in rates]
     finally:
-        listener.close()
-        session.close()
-        bridge.terminate()
-        bridge.wait(60)
+        close_bridge(session, listener, bridge)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ from stages.run_folder import (
     VAE,
     WORLD_MODEL,
     read_run_file,
+    LIVE_BENCH,
     stage_log,
 )
 from swam_pipeline import channels
@@ -197,7 +198,7 @@ def run_info(
 
 def live_bench_info(run_dir: pathlib.Path) -> dict | None:
     """What `swam live-bench` measured of the run's live model (live_bench.json), for the report's time table."""
-    path = run_dir / "live_bench.json"
+    path = run_dir / LIVE_BENCH
     if not path.is_file():
         return None
     try:

@@ -59,6 +59,7 @@ NAVIGATE, NAVIGATE_JSON = "07_navigate.mcap", "navigate.json"
 # One line per stage that ran to its end on the folder (`swam <stage> --run-dir`): its command, wall time and peak
 # resident memory; the report's "Stage time and memory" table reads the latest of each.
 STAGE_LOG = "stage_log.jsonl"
+LIVE_BENCH = "live_bench.json"  # swam live-bench: the run's live model timed over zenoh
 SIM, SIM_JSON = "07_sim.mcap", "sim.json"
 
 

@@ -40,22 +40,25 @@ class ReceivedPlan:
 
 
 class PlanListener:
-    """Collects the plans a bridge publishes on swam/plan."""
+    """Collects the plans a bridge publishes on swam/plan (or on `key`, each read by `_received`)."""
 
-    def __init__(self, session):
+    def __init__(self, session, key: str | None = None):
         self.plans: list[ReceivedPlan] = []
         self._lock = threading.Lock()
-        self._subscriber = session.declare_subscriber(channels.zenoh_key(channels.PLAN), self._on_plan)
+        self._subscriber = session.declare_subscriber(key or channels.zenoh_key(channels.PLAN), self._on_plan)
 
-    def _on_plan(self, sample) -> None:
-        plan = Plan.FromString(sample.payload.to_bytes())
-        received = ReceivedPlan(
+    def _received(self, payload: bytes) -> ReceivedPlan:
+        plan = Plan.FromString(payload)
+        return ReceivedPlan(
             from_timestamp(plan.source_stamp),
             time.perf_counter(),
             plan.planning_latency_s,
             plan.frames_dropped,
             {part.name: part.seconds for part in plan.time_breakdown},
         )
+
+    def _on_plan(self, sample) -> None:
+        received = self._received(sample.payload.to_bytes())
         with self._lock:
             self.plans.append(received)
 
@@ -64,7 +67,7 @@ class PlanListener:
             plans, self.plans = self.plans, []
         return plans
 
-    def close(self) -> None:
+    def undeclare(self) -> None:
         self._subscriber.undeclare()
 
 
@@ -131,15 +134,12 @@ class Ros2PlanListener(PlanListener):
     a Path carries neither the bridge's own latency nor its parts)."""
 
     def __init__(self, session, topics):
-        self.plans, self.topics = [], topics
-        self._lock = threading.Lock()
-        plan_key, _ = topics.output_keys()
-        self._subscriber = session.declare_subscriber(plan_key, self._on_path)
+        self.topics = topics
+        super().__init__(session, topics.output_keys()[0])
 
-    def _on_path(self, sample) -> None:
-        stamp, _, _ = self.topics.codec.read_path(sample.payload.to_bytes())
-        with self._lock:
-            self.plans.append(ReceivedPlan(stamp, time.perf_counter(), float("nan"), 0, {}))
+    def _received(self, payload: bytes) -> ReceivedPlan:
+        stamp, _, _ = self.topics.codec.read_path(payload)
+        return ReceivedPlan(stamp, time.perf_counter(), float("nan"), 0, {})
 
 
 def measure_ros2_rate(session, topics, frames: list, hz: float, seconds: float, listener: Ros2PlanListener):

@@ -254,7 +254,7 @@ def test_the_ros2_path_is_timed_frame_by_frame(run_dir, tmp_path):
         time.sleep(1.0)
         measured = measure_ros2_rate(session, topics, frames, 4.0, 2.0, listener)
     finally:
-        listener.close()
+        listener.undeclare()
         session.close()
         assert bridge.stop(signal.SIGINT) == 0
     summary = measured.summary()
