@@ -69,7 +69,7 @@ ZERO_SHOT_DATA := $(DATA_DIR)_unseen_$(ZERO_SHOT)
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline ablation seeds val horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
+.PHONY: setup pipeline pipeline-data study study-data study-report viewer-setup screenshots ablation seeds val horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -87,27 +87,37 @@ DEPTH_MODEL := $(if $(filter learned,$(DEPTH_BACKEND)),$(if $(DEPTH_WEIGHTS),$(D
 DEPTH_ARGS := --backend $(DEPTH_BACKEND) $(if $(DEPTH_MODEL),--weights "$(DEPTH_MODEL)")
 LPIPS := $(if $(LPIPS_WEIGHTS),--lpips-weights "$(LPIPS_WEIGHTS)")
 
-# The pipeline's stage command lines; `swam chain` runs them in one process, so torch and diffusers are imported once
-# (about 8 s a stage on 2 cores), and ends with each stage's wall time.
-PIPELINE_STEPS :=
+# The data stages (worlds, decode, depth, the VAE, latents, and the zero-shot row's), then the models and the scores.
+DATA_STEPS :=
 ifeq ($(DATA)$(MIX)$(LEROBOT),synthetic)
-PIPELINE_STEPS += 'world --preset $(PRESET) --out "$(DATA_DIR)"'
+DATA_STEPS += 'world --preset $(PRESET) --out "$(DATA_DIR)"'
 endif
 ifneq ($(and $(filter synthetic,$(DATA)),$(MIX)),)
-PIPELINE_STEPS += $(foreach style,$(MIX_STYLES),'world --preset $(PRESET) --style $(style) --train $(MIX_TRAIN) --test $(MIX_TEST) --queries $(MIX_QUERIES) $(if $(MIX_FRAMES),--frames $(MIX_FRAMES)) --out "$(DATA_DIR)_$(style)"')
+DATA_STEPS += $(foreach style,$(MIX_STYLES),'world --preset $(PRESET) --style $(style) --train $(MIX_TRAIN) --test $(MIX_TEST) --queries $(MIX_QUERIES) $(if $(MIX_FRAMES),--frames $(MIX_FRAMES)) --out "$(DATA_DIR)_$(style)"')
 SOURCES := $(foreach style,$(MIX_STYLES),--data-dir "$(DATA_DIR)_$(style)") --queries $(MIX_QUERIES)
 else
 SOURCES := $(if $(LEROBOT),--lerobot "$(LEROBOT)",$(if $(LOGS),--logs "$(LOGS)",--data-dir "$(DATA_DIR)"))
 endif
-PIPELINE_STEPS += 'decode --data $(DATA) $(SOURCES) --run-dir "$(RUN_DIR)" $(if $(SPACING),--spacing $(SPACING))'
+DATA_STEPS += 'decode --data $(DATA) $(SOURCES) --run-dir "$(RUN_DIR)" $(if $(SPACING),--spacing $(SPACING))'
 ifeq ($(DEPTH_BACKEND)$(DEPTH_WEIGHTS),learned)
-PIPELINE_STEPS += 'fit-depth --run-dir "$(RUN_DIR)" --preset $(PRESET)'
+DATA_STEPS += 'fit-depth --run-dir "$(RUN_DIR)" --preset $(PRESET)'
 endif
-PIPELINE_STEPS += 'depth --run-dir "$(RUN_DIR)" $(DEPTH_ARGS)'
+DATA_STEPS += 'depth --run-dir "$(RUN_DIR)" $(DEPTH_ARGS)'
 ifeq ($(VAE),)
-PIPELINE_STEPS += 'fit-vae --run-dir "$(RUN_DIR)" --preset $(PRESET)'
+DATA_STEPS += 'fit-vae --run-dir "$(RUN_DIR)" --preset $(PRESET)'
 endif
-PIPELINE_STEPS += 'latents --run-dir "$(RUN_DIR)" $(if $(VAE),--vae "$(VAE)")'
+DATA_STEPS += 'latents --run-dir "$(RUN_DIR)" $(if $(VAE),--vae "$(VAE)")'
+ZERO_SHOT_DATA_STEPS :=
+ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
+ZERO_SHOT_DATA_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out "$(ZERO_SHOT_DATA)"'
+ZERO_SHOT_DATA_STEPS += 'decode --data $(DATA) --data-dir "$(ZERO_SHOT_DATA)" --run-dir "$(ZERO_SHOT_DIR)" --queries $(ZERO_SHOT_QUERIES)'
+ZERO_SHOT_DATA_STEPS += 'depth --run-dir "$(ZERO_SHOT_DIR)" $(DEPTH_ARGS)'
+ZERO_SHOT_DATA_STEPS += 'latents --run-dir "$(ZERO_SHOT_DIR)" --vae "$(if $(VAE),$(VAE),$(RUN_DIR)/vae)"'
+endif
+
+# The pipeline's stage command lines; `swam chain` runs them in one process, so torch and diffusers are imported once
+# (about 8 s a stage on 2 cores), and ends with each stage's wall time.
+PIPELINE_STEPS := $(DATA_STEPS)
 PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" $(if $(INIT_FROM),--init-from "$(INIT_FROM)",--preset $(PRESET)) $(BUDGET)'
 PIPELINE_STEPS += 'denoise --run-dir "$(RUN_DIR)" --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir "$(RUN_DIR)"'
@@ -118,10 +128,7 @@ PIPELINE_STEPS += 'live-bench --run-dir "$(RUN_DIR)"'
 PIPELINE_STEPS += 'train --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --world-model'
 PIPELINE_STEPS += 'baselines --run-dir "$(RUN_DIR)" --preset $(PRESET) $(BUDGET) --seeds $(SEEDS) $(LPIPS)'
 ifneq ($(and $(filter synthetic,$(DATA)),$(ZERO_SHOT)),)
-PIPELINE_STEPS += 'world --preset $(PRESET) --style $(ZERO_SHOT) --train 1 --test $(ZERO_SHOT_TRAJECTORIES) --queries $(ZERO_SHOT_QUERIES) --out "$(ZERO_SHOT_DATA)"'
-PIPELINE_STEPS += 'decode --data $(DATA) --data-dir "$(ZERO_SHOT_DATA)" --run-dir "$(ZERO_SHOT_DIR)" --queries $(ZERO_SHOT_QUERIES)'
-PIPELINE_STEPS += 'depth --run-dir "$(ZERO_SHOT_DIR)" $(DEPTH_ARGS)'
-PIPELINE_STEPS += 'latents --run-dir "$(ZERO_SHOT_DIR)" --vae "$(if $(VAE),$(VAE),$(RUN_DIR)/vae)"'
+PIPELINE_STEPS += $(ZERO_SHOT_DATA_STEPS)
 PIPELINE_STEPS += 'denoise --run-dir "$(ZERO_SHOT_DIR)" --ckpt "$(RUN_DIR)/ckpt" --seeds $(SEEDS)'
 PIPELINE_STEPS += 'refine --run-dir "$(ZERO_SHOT_DIR)" --ckpt "$(RUN_DIR)/ckpt" --no-frames'
 PIPELINE_STEPS += 'baselines --run-dir "$(ZERO_SHOT_DIR)" --preset $(PRESET) --seeds $(SEEDS) --models-from "$(RUN_DIR)" --sequential-timing 0 $(LPIPS)'
@@ -132,6 +139,78 @@ PIPELINE_STEPS += 'score --run-dir "$(RUN_DIR)" $(LPIPS)'
 pipeline: setup
 	$(SWAM) chain $(PIPELINE_STEPS)
 	@echo "pipeline done: $(RUN_DIR)/report.md, scores.json; open the .mcap files in Foxglove"
+
+# The data stages alone (for a run whose models train apart, as the study's).
+pipeline-data: setup
+	$(SWAM) chain $(DATA_STEPS) $(ZERO_SHOT_DATA_STEPS)
+
+# The study (docs/study.md): the paper's comparison on a world of many distinct routes, every learned method trained
+# by one budget rule (swam_pipeline.budget.StudyBudget) over TRAINING_RUNS training runs. STUDY_TRAIN trajectories a
+# style (a tenth held out as val: 8,100 training routes), STUDY_QUERIES test and val queries a style (300 of each),
+# STUDY_ZERO_SHOT_QUERIES on the unseen corridors.
+STUDY_RUNS ?= runs/study
+STUDY_DATA_DIR ?= data/study
+STUDY_TRAIN ?= 2250
+STUDY_TEST ?= 75
+STUDY_QUERIES ?= 75
+STUDY_ZERO_SHOT_QUERIES ?= 100
+STUDY_MAKE = $(MAKE) --no-print-directory RUNS=$(STUDY_RUNS) DATA_DIR=$(STUDY_DATA_DIR) PRESET=tiny MIX_TRAIN=$(STUDY_TRAIN) \
+	MIX_TEST=$(STUDY_TEST) MIX_QUERIES=$(STUDY_QUERIES) ZERO_SHOT_QUERIES=$(STUDY_ZERO_SHOT_QUERIES) \
+	ZERO_SHOT_TRAJECTORIES=$(STUDY_ZERO_SHOT_QUERIES) SEEDS=$(STUDY_SAMPLING_SEEDS)
+
+study-data: setup
+	$(STUDY_MAKE) pipeline-data
+
+# The budget rule (swam_pipeline.budget.StopRule): every learned method trains to STUDY_MAX_EXAMPLES examples seen, or
+# until its val score has not improved for STUDY_PATIENCE checks (one every STUDY_CHECK_EVERY examples), and keeps its
+# best check's weights. The world model sees SWAM's clips: a fifth of the examples (16 clips of SWAM's 80 a step).
+STUDY_MAX_EXAMPLES ?= 1280000
+STUDY_CHECK_EVERY ?= 64000
+STUDY_PATIENCE ?= 4
+study_rule = --max-examples $(1) --check-every $(2) --patience $(STUDY_PATIENCE)
+STUDY_RULE = $(call study_rule,$(STUDY_MAX_EXAMPLES),$(STUDY_CHECK_EVERY))
+STUDY_WORLD_RULE = $(call study_rule,$(shell echo $$(($(STUDY_MAX_EXAMPLES) / 5))),$(shell echo $$(($(STUDY_CHECK_EVERY) / 5))))
+# SWAM's training options, as val chose them (docs/study.md).
+STUDY_SWAM_FLAGS ?=
+STUDY_METHODS := mean_path,gnm,nomad,nwm_nomad,nwm_cem,condition_encoder_only
+# Training runs: SEED=k one of them (0: the run folder itself, k > 0: its seeds/k), else all TRAINING_RUNS of them,
+# STUDY_JOBS side by side (one torch thread each); sampling seeds per query STUDY_SAMPLING_SEEDS (300 queries a run).
+SEED ?=
+STUDY_SEEDS := $(if $(SEED),$(SEED),$(shell seq 0 $$(( $(TRAINING_RUNS) - 1 ))))
+STUDY_JOBS ?= 2
+STUDY_SAMPLING_SEEDS ?= 1
+STUDY_RESULTS ?= docs/results/study
+study_folder = $(if $(filter 0,$(1)),$(RUN_DIR),$(RUN_DIR)/seeds/$(1))
+
+study: study-data
+	$(STUDY_MAKE) -j$(STUDY_JOBS) $(addprefix study-run-,$(STUDY_SEEDS))
+	$(STUDY_MAKE) study-report
+
+# One training run k: every method trained by the rule, planned and scored on test and zero-shot, its closed-loop
+# episodes driven, and its per-query rows and training reports copied to $(STUDY_RESULTS)/run<k>/ (to be committed).
+study-run-%: export OMP_NUM_THREADS := 1
+study-run-%: setup
+	$(if $(filter-out 0,$*),mkdir -p "$(call study_folder,$*)" && for shared in 01_decoded.mcap 02_depth.mcap \
+		03_latents.mcap vae; do ln -sfn ../../$$shared "$(call study_folder,$*)/$$shared"; done)
+	$(SWAM) chain \
+		'train --run-dir "$(call study_folder,$*)" --preset tiny $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1' \
+		'denoise --run-dir "$(call study_folder,$*)" --seeds $(SEEDS)' \
+		'refine --run-dir "$(call study_folder,$*)" --no-frames' \
+		'train --run-dir "$(call study_folder,$*)" --preset tiny --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1' \
+		'baselines --run-dir "$(call study_folder,$*)" --preset tiny $(STUDY_RULE) --seed $* --threads 1 \
+			--seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0'
+	$(if $(filter 0,$*),$(SWAM) chain $(call zero_shot_swam,$(RUN_DIR)) \
+		$(call zero_shot_baselines,$(RUN_DIR),--methods $(STUDY_METHODS)) $(call scored_with,$(RUN_DIR),zero_shot),\
+		$(call zero_shot_of,$(call study_folder,$*),$(call zero_shot_swam,$(call study_folder,$*)) \
+		$(call zero_shot_baselines,$(call study_folder,$*),--methods $(STUDY_METHODS))))
+	$(SWAM) score --run-dir "$(call study_folder,$*)" --no-frames $(LPIPS)
+	$(SWAM) navigate --run-dir "$(call study_folder,$*)" $(NAV_DATA) --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
+	$(PY) scripts/study_rows.py --run-dir "$(call study_folder,$*)" --training-run $* --out "$(STUDY_RESULTS)"
+
+# The study's table from the committed rows of every finished training run: $(STUDY_RESULTS)/README.md and the
+# README's headline.
+study-report: setup
+	$(PY) scripts/study_rows.py --report "$(STUDY_RESULTS)"
 
 # The paper's Table 5: each variant is trained with the full model's budget in <run>/ablation/<name>, a run folder that
 # shares the run's decoded frames, depth, latents and VAE; score then adds the Table 5 analogue to report.md.
@@ -319,7 +398,7 @@ val: setup
 	$(SWAM) score --run-dir "$(RUN_DIR)" $(LPIPS)
 	@echo "val done: $(RUN_DIR)/report.md compares every method with the mean path on val"
 
-test: setup mcapcheck lint docs-check
+test: setup mcapcheck viewer-setup lint docs-check
 	MCAPCHECK=$(abspath $(MCAPCHECK_DIR))/check.mjs $(PY) -m pytest -q
 
 # Every make and swam command in README.md and docs/ names what exists, every link resolves, and the README's
@@ -335,6 +414,20 @@ lint: setup
 format: setup
 	$(PY) -m ruff format --quiet .
 	$(PY) -m ruff check --fix --quiet .
+
+# Rerun's web viewer in headless Chromium (tools/viewer: @sparticuz/chromium and puppeteer-core, pinned), for
+# `make screenshots` and the viewer test; skipped without npm.
+VIEWER_TOOLS := tools/viewer
+viewer-setup:
+	@if [ -f $(VIEWER_TOOLS)/node_modules/.package-lock.json ]; then :; \
+	elif command -v npm >/dev/null; then (cd $(VIEWER_TOOLS) && npm ci --silent --no-audit --no-fund); \
+	else echo "viewer-setup: npm not found; the screenshot test will be skipped"; fi
+
+# A screenshot of every file kind of RUN_DIR in Rerun's web viewer, each judged (not blank, no error, every panel):
+# docs/images/viewer/<file>.png and checks.json (docs/foxglove.md shows them).
+SCREENSHOT_FILES ?=
+screenshots: setup viewer-setup
+	$(PY) scripts/screenshots.py --run-dir "$(RUN_DIR)" $(SCREENSHOT_FILES)
 
 mcapcheck:
 	@if [ -f $(MCAPCHECK_DIR)/node_modules/.package-lock.json ]; then :; \

@@ -8,6 +8,7 @@ import ast
 import math
 import pathlib
 
+from swam_pipeline.budget import StopRule
 from swam_pipeline.datasets.actions import HORIZON, HORIZONS
 from swam_pipeline.datasets.splits import QUERY_SPLITS
 from swam_pipeline.errors import InputError
@@ -189,6 +190,39 @@ def add_budget_argument(parser, default: str) -> None:
 def budget_seconds(args) -> float | None:
     """--budget-minutes in seconds (None when not given; its type refuses anything but a finite positive number)."""
     return None if args.budget_minutes is None else 60.0 * args.budget_minutes
+
+
+def add_stop_rule_arguments(parser) -> None:
+    """The study's budget rule (swam_pipeline.budget.StopRule), the same options for every learned method."""
+    rule = StopRule()
+    group = parser.add_argument_group("the study's budget rule (docs/study.md)")
+    group.add_argument(
+        "--max-examples",
+        type=positive_int,
+        help="train to this many examples seen ((start, goal, path) triples in a loss) or until the val score stops "
+        "improving, keeping the best check's weights (instead of the step count or --budget-minutes)",
+    )
+    group.add_argument(
+        "--check-every", type=positive_int, default=rule.check_every, help="examples between val checks"
+    )
+    group.add_argument(
+        "--patience",
+        type=non_negative_int,
+        default=rule.patience,
+        help="val checks without a new best before training stops (0: to --max-examples)",
+    )
+    group.add_argument(
+        "--check-queries", type=positive_int, default=rule.check_queries, help="val queries a check plans"
+    )
+
+
+def stop_rule_from_args(args) -> StopRule:
+    """The rule of --max-examples (off without it); refused beside --steps or --budget-minutes."""
+    if not args.max_examples:
+        return StopRule()
+    if args.steps is not None or args.budget_minutes is not None:
+        raise InputError("--max-examples", "sets the step count itself: leave out --steps and --budget-minutes")
+    return StopRule(args.max_examples, args.check_every, args.patience, args.check_queries)
 
 
 def _number(kind, test, requirement: str):

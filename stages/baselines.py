@@ -75,6 +75,7 @@ from swam_pipeline.baselines.pretrained import (
 )
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelWriter
+from stages.arguments import stop_rule_from_args
 from stages.baselines_arguments import (
     CEM,
     METHODS,
@@ -98,6 +99,15 @@ from stages.baselines_parts import (
 __all__ = ["NAME", "add_arguments", "run"]
 
 
+def _settings(train) -> dict:
+    """A baseline's training settings as its fingerprint holds them: without the study's rule when it is off, as
+    before the rule existed."""
+    settings = dataclasses.asdict(train)
+    if not train.stop_rule.active:
+        del settings["stop_rule"]
+    return settings
+
+
 def run(args: argparse.Namespace) -> int:
     methods = method_list(args.methods, METHODS)
     decoded_path, output = args.run_dir / DECODED, args.run_dir / BASELINES
@@ -119,8 +129,9 @@ def run(args: argparse.Namespace) -> int:
         "noise": "per query",
         "nomad_temperature": args.nomad_temperature,
         "queries": args.split,
-        "early_stop": "val loss",
-        **{name: {"model": kwargs, "train": dataclasses.asdict(train)} for name, (kwargs, train) in presets.items()},
+        # the study's rule reaches the condition regressor too, whose settings are not listed here
+        "early_stop": dataclasses.asdict(rule) if (rule := stop_rule_from_args(args)).active else "val loss",
+        **{name: {"model": kwargs, "train": _settings(train)} for name, (kwargs, train) in presets.items()},
     }
     trained_models = args.models_from / BASELINE_MODELS if args.models_from else None
     if trained_models is not None:

@@ -11,6 +11,8 @@ from stages.arguments import (
     add_split_argument,
     goal_steps_argument,
     add_budget_argument,
+    add_stop_rule_arguments,
+    stop_rule_from_args,
     budget_seconds,
     non_negative_int,
     positive_int,
@@ -51,6 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="training steps of each trained baseline (default: the preset's, one count per method)",
     )
     add_budget_argument(parser, "none: the preset's step counts, swam_pipeline.budget.PRESET_STEPS")
+    add_stop_rule_arguments(parser)
     parser.add_argument(
         "--seed",
         type=non_negative_int,
@@ -125,7 +128,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def training_config(train, args):
-    if (budget := budget_seconds(args)) is not None:
+    """A learned baseline's training: its preset's, with the command line's budget (a step count, minutes or the
+    study's rule) and seed."""
+    if (rule := stop_rule_from_args(args)).active:
+        train = dataclasses.replace(train, stop_rule=rule, budget_s=0.0)
+    elif (budget := budget_seconds(args)) is not None:
         train = dataclasses.replace(train, budget_s=budget)
     elif args.steps is not None:
         train = dataclasses.replace(train, steps=args.steps, budget_s=0.0)

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from stages.progress import budget_progress, report, step_progress
+from stages.progress import budget_progress, kept_weights, report, step_progress
 from stages.run_folder import (
     BASELINE_KIND,
     BASELINE_MODELS,
@@ -72,8 +72,8 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
         model = load_baseline(ConditionRegressor, args.run_dir / BASELINE_MODELS / REGRESSOR, args.device)
         report(
             NAME,
-            f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s, weights of "
-            f"step {result['kept_step']}",
+            f"{REGRESSOR}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s"
+            + kept_weights(result),
         )
     latents = load_segments(reader, args.split)
     row_of = {segment_id: row for row, segment_id in enumerate(latents.ids)}
@@ -83,7 +83,9 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
 
 
 def train_into_run(args, name: str, train_config, training, val):
-    with tqdm(total=train_config.steps, desc=f"baselines: {name}", unit="step") as bar:
+    rule = train_config.stop_rule
+    steps = rule.steps(train_config.batch_size) if rule.active else train_config.steps
+    with tqdm(total=steps, desc=f"baselines: {name}", unit="step") as bar:
         model, result = train_baseline(
             name,
             args.preset,
@@ -100,11 +102,7 @@ def train_into_run(args, name: str, train_config, training, val):
     # the queries are planned with the weights as saved: what a run planning with --models-from (or a torchrun rank)
     # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
     model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)
-    stop = (
-        f", stopped early on the val loss (weights of step {result['kept_step']})"
-        if result["stopped_early"]
-        else f", weights of step {result['kept_step']} (best val loss)"
-    )
+    stop = kept_weights(result)
     report(
         NAME,
         f"{name}: {result['steps']} steps of {train_config.batch_size} in {result['seconds']:.0f} s{stop}; final loss "

@@ -88,6 +88,7 @@ STAGES = {
         "live_bench",
         "time the run's live model over zenoh at a camera's rates (plans/s, latency): <run>/live_bench.json",
     ),
+    "view": ("view", "open a run's MCAP file in Rerun with a layout for its channels (the viewer extra)"),
     "replay": ("replay", "publish a recorded camera channel and goal over zenoh (swam/camera/image, swam/goal/image)"),
     "check-init": (
         "check_init",

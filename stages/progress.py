@@ -78,3 +78,11 @@ def peak_rss_mb() -> float:
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def kept_weights(result: dict) -> str:
+    """Which weights a training run kept and why it ended, from its report."""
+    metric = result.get("val_metric", "val loss")
+    if result["stopped_early"]:
+        return f", stopped early on the {metric} (weights of step {result['kept_step']})"
+    return f", weights of step {result['kept_step']} (best {metric})"

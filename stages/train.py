@@ -20,7 +20,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from stages.progress import budget_progress, report
+from stages.progress import budget_progress, kept_weights, report
 from stages.run_folder import (
     CHECKPOINT,
     WORLD_MODEL,
@@ -48,11 +48,14 @@ from swam_pipeline.model.training import (
     action_statistics,
     StepRecord,
     build_model,
+    make_scheduler,
     train,
+    val_loss_check,
 )
 
 from stages.train_arguments import add_arguments, config_from_args, preset_name
-from swam_pipeline.evaluation.cached import record_action_source
+from swam_pipeline.evaluation.cached import record_action_source, val_ate_check
+from swam_pipeline.vae import load_vae
 from swam_pipeline.model.training import checkpoint_finished
 from swam_pipeline.model.training_log import TrainingLog, TrainingPreviews
 
@@ -118,6 +121,8 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
     ):
         if settings[switch] == getattr(TrainConfig, switch):
             del settings[switch]  # at its default a switch leaves the fingerprint as it was before it existed
+    if not config.stop_rule.active:
+        del settings["stop_rule"]
     digest = fingerprint(NAME, settings, [latents_path] + ([args.init_from] if args.init_from else []))
     current = not args.fresh and folder_up_to_date(checkpoint, digest)
     if current and checkpoint_finished(checkpoint, config.steps):
@@ -207,20 +212,40 @@ def _run(args: argparse.Namespace, checkpoint: pathlib.Path) -> int:
             write_extras=write_extras,
             on_budget=budget_progress(bar, NAME, config.budget_s),
             data_workers=args.data_workers,
+            val_score=_val_score(args, config, latents_path, device, planner_info["vae"])
+            if config.stop_rule.active
+            else None,
         )
     if rank == 0:
         trained = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())
         report(
             NAME,
             f"wrote {checkpoint}: {trained['steps']} steps of {config.batch_size} on {len(data)} training segments in "
-            f"{trained['seconds']:.0f} s; "
-            f"final loss {log.final_loss():.4f}",
+            f"{trained['seconds']:.0f} s"
+            + (kept_weights(trained) if "val_curve" in trained else "")
+            + f"; final loss {log.final_loss():.4f}",
         )
         if config.use_vgar:
             _record_action_source(checkpoint, latents_path, args.episodes, device)
     if distributed:
         dist.destroy_process_group()
     return 0
+
+
+def _val_score(args, config: TrainConfig, latents_path: pathlib.Path, device: torch.device, vae_folder: str):
+    """The study rule's val check: SWAM's val ATE (planned from the cache), the world model's val loss."""
+    try:
+        val = load_segments(read_run_file(latents_path), "val")
+    except HeldOutSplitError:
+        val = None
+    if args.episodes and val is not None:
+        val = _only_episodes(val, args.episodes, latents_path)
+    if val is None or not len(val):
+        raise InputError(latents_path, "the study's budget rule (--max-examples) checks val queries, and it has none")
+    queries = config.stop_rule.check_queries
+    if config.world_model:
+        return val_loss_check(val, config, queries, device)
+    return val_ate_check(val, load_vae(vae_folder), make_scheduler(config), queries, str(device))
 
 
 def _record_action_source(

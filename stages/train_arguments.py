@@ -11,6 +11,8 @@ import pathlib
 from stages.arguments import (
     add_device_argument,
     add_budget_argument,
+    add_stop_rule_arguments,
+    stop_rule_from_args,
     goal_steps_argument,
     budget_seconds,
     non_negative_int,
@@ -47,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ckpt", type=pathlib.Path, help="checkpoint folder (default: <run-dir>/ckpt)")
     parser.add_argument("--steps", type=positive_int, help="training steps (default: the preset's)")
     add_budget_argument(parser, "none: the preset's step count, swam_pipeline.budget.PRESET_STEPS")
+    add_stop_rule_arguments(parser)
     parser.add_argument(
         "--goal-steps",
         type=goal_steps_argument,
@@ -60,6 +63,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--batch-size", type=positive_int, help="global batch size (split over torchrun's processes)")
     parser.add_argument("--learning-rate", type=positive_float)
+    parser.add_argument(
+        "--condition-batch-size",
+        type=non_negative_int,
+        help="extra (start, goal, path) pairs a step for the condition loss alone (default: the preset's)",
+    )
+    parser.add_argument(
+        "--action-loss-weight", type=positive_float, help="weight of the actions' diffusion loss (default: 1)"
+    )
     parser.add_argument(
         "--init-from", type=pathlib.Path, help="a pretrained CogVideoX transformer folder (diffusers layout)"
     )
@@ -216,6 +227,8 @@ def config_from_args(args: argparse.Namespace):
     overrides = {
         "steps": args.steps,
         "batch_size": args.batch_size or (world if name in PRETRAINED_PRESETS else None),
+        "condition_batch_size": args.condition_batch_size,
+        "action_loss_weight": args.action_loss_weight,
         "token_budget": args.token_budget,
         "learning_rate": args.learning_rate,
         "checkpoint_every": args.checkpoint_every,
@@ -267,4 +280,7 @@ def config_from_args(args: argparse.Namespace):
             num_train_timesteps=schedule.get("num_train_timesteps", 1000),
         )
         overrides["prediction_type"] = None
-    return dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
+    config = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None}, **flags)
+    if (rule := stop_rule_from_args(args)).active:
+        config = dataclasses.replace(config, stop_rule=rule, steps=rule.steps(config.examples_per_step), budget_s=0.0)
+    return config

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 import statistics
+from dataclasses import dataclass
+from typing import Callable
 
 
 def training_cost(steps: int, batch_size: int, seconds: float, budget_s: float = 0.0) -> dict:
@@ -158,3 +160,91 @@ class BudgetedSchedule:
         if steps is not None:
             self.total = steps
         return steps
+
+
+@dataclass(frozen=True)
+class StopRule:
+    r"""
+    The study's budget rule (docs/study.md), the same for every learned method: train to a cap of examples seen, and
+    stop earlier once the val score has not improved for `patience` checks in a row; the weights of the best check
+    are kept. An example is one (start, goal, path) triple that enters a loss: a SWAM step of 16 clips and 64
+    condition pairs sees 80, a GNM step of 64 segments 64.
+
+    Parameters:
+        max_examples (`int`, defaults to 0): the cap; 0 leaves the rule off (the step count or wall-clock budget).
+        check_every (`int`, defaults to 64000): examples between val checks.
+        patience (`int`, defaults to 4): checks without a new best before training stops (0: never, to the cap).
+        check_queries (`int`, defaults to 100): val queries a check plans, evenly spread over the val split (the
+            choices made after training read all of them).
+    """
+
+    max_examples: int = 0
+    check_every: int = 64_000
+    patience: int = 4
+    check_queries: int = 100
+
+    @property
+    def active(self) -> bool:
+        return self.max_examples > 0
+
+    def steps(self, examples_per_step: int) -> int:
+        """The step count the cap allows a method seeing `examples_per_step` a step."""
+        return max(1, math.ceil(self.max_examples / examples_per_step))
+
+    def check_due(self, done: int, examples_per_step: int, total: int) -> bool:
+        """Whether the val score is measured after `done` steps: each time the examples seen pass a multiple of
+        check_every, and at the last step."""
+        if done >= total:
+            return True
+        return done * examples_per_step // self.check_every > (done - 1) * examples_per_step // self.check_every
+
+
+class ValCurve:
+    """A training run's val checks, (step, examples seen, score; lower is better), the best of them and whether the
+    patience has run out."""
+
+    def __init__(self, patience: int, examples_per_step: int, checks: list | tuple = ()):
+        self.patience, self.examples_per_step = patience, examples_per_step
+        self.checks = [tuple(check) for check in checks]
+
+    def add(self, step: int, score: float) -> bool:
+        """Record a check; True when it is the best so far (its weights are the ones to keep)."""
+        improved = not self.checks or score < self.best[2]
+        self.checks.append((step, step * self.examples_per_step, float(score)))
+        return improved
+
+    @property
+    def best(self) -> tuple:
+        return min(self.checks, key=lambda check: check[2])
+
+    @property
+    def since_best(self) -> int:
+        return len(self.checks) - 1 - self.checks.index(self.best)
+
+    def exhausted(self) -> bool:
+        return bool(self.patience) and bool(self.checks) and self.since_best >= self.patience
+
+    def summary(self, metric: str) -> dict:
+        """What the training report records: the curve, the kept step and why training ended ("patience": the val
+        score stopped improving; "cap, improving": the cap came while it was, the table marks it)."""
+        if not self.checks:
+            return {}
+        step, examples, score = self.best
+        return {
+            "val_metric": metric,
+            "val_curve": [list(check) for check in self.checks],
+            "kept_step": step,
+            "kept_examples": examples,
+            "best_val": score,
+            "stopped_by": "patience" if self.exhausted() else "cap, improving" if self.patience else "cap",
+        }
+
+
+def step_flops(run_step: Callable[[], object]) -> int:
+    """The floating-point operations torch's FLOP counter counts in one call of `run_step` (a training step: forward
+    and backward; matrix products, convolutions and attention, which are nearly all of it)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        run_step()
+    return int(counter.get_total_flops())

@@ -19,6 +19,17 @@ def ate(predicted: np.ndarray, true: np.ndarray) -> float:
     return float(np.sqrt(np.mean(errors**2)))
 
 
+def query_ates(planned: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """[R] ATE of each plan [R, N, 2] against truth [R, N, 2]; one path [N, 2] stands for every query (the mean
+    path)."""
+    return np.array([ate(p, t) for p, t in zip(np.broadcast_to(planned, np.shape(truth)), truth)])
+
+
+def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:
+    """Mean of query_ates."""
+    return float(np.mean(query_ates(planned, truth)))
+
+
 def rpe(predicted: np.ndarray, true: np.ndarray) -> float:
     """evo RPE, translation part, delta 1 frame, RMSE.
 

@@ -403,3 +403,24 @@ def test_the_val_rows_comparison_pairs_queries_over_training_runs(tmp_path):
     path.write_text(json.dumps({"method": "gnm", "training_world": "540x40", "seed": 0}) + "\n")
     with pytest.raises(SystemExit, match="rows.jsonl:1: no val_query_ates"):
         _bench("compare_val_rows").main([str(path)])
+
+
+def test_the_study_levers_bench_trains_each_setting_by_the_rule_on_val_only(run_dir, monkeypatch, tmp_path):
+    bench = _bench("bench_study_levers", run_dir)
+    monkeypatch.setenv(HELD_OUT_ENV, "test")
+    settings = ["--setting", "preset", "--setting", "pairs4=--condition-batch-size 4"]
+    rule = ["--max-examples", "120", "--check-every", "40", "--out", str(tmp_path / "levers.jsonl")]
+    rows = bench.main(["--run-dir", str(run_dir), "--preset", "micro", *settings, *rule])
+    assert [row["setting"] for row in rows] == ["preset", "pairs4"]
+    assert [row["training"]["steps"] for row in rows] == [10, 15]  # 120 examples of 4 clips and 8 or 4 pairs a step
+    assert all(len(row["val_query_ates"]) == row["queries"] and len(row["val_curve"]) == 3 for row in rows)
+    assert len((tmp_path / "levers.jsonl").read_text().splitlines()) == 2
+
+
+def test_the_train_step_bench_splits_a_step_and_counts_its_flops(run_dir):
+    swam, gnm = _bench("bench_train_step", run_dir).main(
+        ["--run-dir", str(run_dir), "--preset", "micro", "--steps", "2"]
+    )
+    assert swam["examples_per_step"] == 80 and swam["flops_per_step"] > 0 and gnm["flops_per_step"] > 0
+    assert swam["phases_s"]["step"] >= swam["phases_s"]["backward"] > 0
+    assert {"condition encoder", "block 0: attention", "block 0: MLP"} <= set(swam["forward_parts_s"])

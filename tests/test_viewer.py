@@ -64,3 +64,58 @@ def test_every_kind_of_run_file_arrives_in_rerun_as_the_right_entities(run_files
         assert dict(converted) == expected, path.name
         drawn.update(archetype for (_, archetype) in converted if archetype in RERUN_ARCHETYPES.values())
     assert set(drawn) == set(RERUN_ARCHETYPES.values())  # frames, depth, poses, plans, transforms and the camera
+
+
+SCREENSHOT_TOOLS = ROOT / "tools" / "viewer" / "node_modules" / "puppeteer-core"
+
+
+@pytest.fixture
+def screenshots():
+    """scripts/screenshots.py, where Rerun, node and the headless browser (make viewer-setup) are installed."""
+    import shutil
+    import sys
+
+    if rerun_cli() is None or shutil.which("node") is None or not SCREENSHOT_TOOLS.is_dir():
+        pytest.skip("the headless browser is not installed (make viewer-setup) or Rerun is missing")
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import screenshots as module
+
+    return module
+
+
+def test_the_plan_and_a_live_session_show_in_rerun_s_web_viewer(run_files, screenshots, tmp_path):
+    import json
+
+    chosen = [path for path in run_files if path.name in ("05_plan.mcap", "live.mcap")]
+    assert screenshots.main([*map(str, chosen), "--out", str(tmp_path)]) == 0
+    checks = json.loads((tmp_path / "checks.json").read_text())
+    assert [check["file"] for check in checks] == [path.name for path in chosen]
+    assert all(check["passed"] and check["timelines"] for check in checks), checks
+    plan = checks[0]
+    assert {"/plan/rgb", "/plan/depth", "3D"} <= set(plan["panels"]) and plan["depth_ranges"]["/plan/depth"] == [-1, 1]
+    assert all((tmp_path / f"{path.stem}.png").stat().st_size > 10_000 for path in chosen)
+
+
+def test_a_file_whose_images_do_not_decode_fails_its_screenshot(screenshots, tmp_path):
+    import json
+
+    import numpy as np
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    from swam_pipeline.mcap_io import ChannelWriter, to_timestamp
+    from swam_pipeline.messages import depth_image
+
+    bad = tmp_path / "bad_images.mcap"
+    with ChannelWriter(bad) as writer:
+        for i in range(4):
+            stamp = 10**9 * (i + 1)
+            image = CompressedImage(
+                timestamp=to_timestamp(stamp), frame_id="camera", data=b"not a jpeg" * 20, format="jpeg"
+            )
+            writer.write(channels.CAMERA_IMAGE, image, stamp)
+            writer.write(
+                channels.CAMERA_DEPTH, depth_image(stamp, "camera", np.full((8, 8), 2.0 + i, np.float32)), stamp
+            )
+    assert screenshots.main([str(bad), "--out", str(tmp_path / "shots")]) == 1
+    (check,) = json.loads((tmp_path / "shots" / "checks.json").read_text())
+    assert not check["passed"] and any("/camera/image" in problem for problem in check["problems"])

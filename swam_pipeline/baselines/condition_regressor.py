@@ -19,13 +19,15 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from swam_pipeline.budget import BudgetedSchedule, training_cost
+from swam_pipeline.budget import BudgetedSchedule, ValCurve, step_flops, training_cost
 from swam_pipeline.datasets.actions import (
     HORIZON,
     normalized_to_waypoints,
     standardize_actions,
     unstandardize_actions,
 )
+from swam_pipeline.datasets.splits import spread
+from swam_pipeline.metrics import mean_ate
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.model.training import TRAIN_PRESETS, TrainConfig, action_statistics, condition_rows
 from swam_pipeline.model.transformer import ConditionEncoder, SWAMTransformer
@@ -112,45 +114,80 @@ def train_condition_regressor(
     torch.manual_seed(config.seed)
     model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data)).to(device)
     rows = condition_rows(data, config.condition_goal_steps, HORIZON)
+    rule = config.stop_rule
     val_rows = val.lengths[min(val.lengths)]
+    if rule.active:
+        val_rows = torch.tensor(spread(val_rows.tolist(), rule.check_queries))
     val_batch = val.batch(val_rows, device)
     optimizer = torch.optim.Adam(
         model.parameters(), lr=config.learning_rate * config.condition_lr_scale, eps=config.adam_eps
     )
+    per_step = config.batch_size + config.condition_batch_size
     schedule = BudgetedSchedule(
-        config.steps, config.budget_s, config.warmup_steps, config.learning_rate * config.condition_lr_scale, 0.1
+        rule.steps(per_step) if rule.active else config.steps,
+        config.budget_s,
+        config.warmup_steps,
+        config.learning_rate * config.condition_lr_scale,
+        0.1,
     )
     generator = torch.Generator().manual_seed(config.seed)
-    per_step = config.batch_size + config.condition_batch_size
-    best, best_state, step, began, loss_value = float("inf"), None, 0, time.perf_counter(), float("nan")
+    curve = ValCurve(rule.patience if rule.active else 0, per_step)
+    best_state, step, began, loss_value, flops = None, 0, time.perf_counter(), float("nan"), 0
 
     def loss_of(batch: dict) -> torch.Tensor:
         predicted = model(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"], batch["goal_depth"])
         return nn.functional.mse_loss(predicted, model.standardize(batch["actions"]))
 
+    def val_score() -> float:
+        """The val ATE under the study's rule, else the val loss."""
+        if not rule.active:
+            return float(loss_of(val_batch))
+        truth = normalized_to_waypoints(val_batch["actions"])
+        return mean_ate(model.plan(val_batch), truth)
+
     model.train()
     while step < schedule.total:
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
-        loss = loss_of(data.condition_ends(rows[torch.randint(len(rows), (per_step,), generator=generator)], device))
-        loss_value = take_step(optimizer, loss, step, "regression", model.parameters(), config.grad_clip)
+        batch = data.condition_ends(rows[torch.randint(len(rows), (per_step,), generator=generator)], device)
+
+        def run_step():
+            return take_step(optimizer, loss_of(batch), step, "regression", model.parameters(), config.grad_clip)
+
+        if step == 0:  # counted on the first step, which the budget's timing leaves out
+            first: list[float] = []
+            flops = step_flops(lambda: first.append(run_step()))
+            loss_value = first[0]
+        else:
+            loss_value = run_step()
         if on_step is not None:
             on_step(step, loss_value)
         schedule.record(step, time.perf_counter() - step_began)
         step += 1
-        if step % 100 == 0 or step == schedule.total:
+        due = (
+            rule.check_due(step, per_step, schedule.total)
+            if rule.active
+            else step % 100 == 0 or step == schedule.total
+        )
+        if due:
             model.eval()
             with torch.no_grad():
-                current = float(loss_of(val_batch))
+                current = val_score()
             model.train()
-            if current < best:
-                best, best_state, best_step = current, copy.deepcopy(model.state_dict()), step
+            if curve.add(step, current):
+                best_state = copy.deepcopy(model.state_dict())
+            if curve.exhausted():
+                break
     model.load_state_dict(best_state)
     model.eval()
+    summary = curve.summary("val ATE" if rule.active else "val loss")
     return model, {
         **training_cost(step, per_step, time.perf_counter() - began, config.budget_s),
+        "examples_seen": step * per_step,
+        "flops_per_step": flops,
+        "train_flops": flops * step,
         "final_loss": loss_value,
-        "stopped_early": False,
-        "kept_step": best_step,
-        "best_val_loss": best,
+        "stopped_early": curve.exhausted(),
+        **summary,
+        "best_val_loss": None if rule.active else summary["best_val"],
     }

@@ -23,6 +23,7 @@ from diffusers.models.modeling_utils import ModelMixin
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 from swam_pipeline.budget import preset_steps
+from swam_pipeline.metrics import mean_ate
 from swam_pipeline.datasets.actions import GOAL_STEPS
 
 
@@ -149,6 +150,11 @@ def train_gnm(
         )
         return float(nn.functional.mse_loss(predicted, torch.from_numpy(queries.waypoints).float().to(device)))
 
+    def val_ate(queries: PlanningSet) -> float:
+        return mean_ate(
+            model.plan(queries.frames[queries.start_rows], queries.frames[queries.goal_rows]), queries.waypoints
+        )
+
     return fit(
         model,
         data,
@@ -159,4 +165,5 @@ def train_gnm(
         val,
         val_loss,
         on_budget,
+        val_ate,
     )

@@ -34,6 +34,7 @@ from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.gnm import GNMPolicy
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 from swam_pipeline.budget import preset_steps
+from swam_pipeline.metrics import mean_ate
 from swam_pipeline.datasets.actions import (
     deltas_to_waypoints,
     normalize_deltas,
@@ -225,4 +226,9 @@ def train_nomad(
             torch.stack([loss(clean, noise[t], steps[t], context) for t in range(NOMAD_DIFFUSION_STEPS)]).mean()
         )
 
-    return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget)
+    def val_ate(queries: PlanningSet) -> float:
+        """At sampling seed 0 and the configured temperature (the one chosen on val comes after training)."""
+        planned = model.plan(queries.frames[queries.start_rows], queries.frames[queries.goal_rows], seed=0)
+        return mean_ate(planned, queries.waypoints)
+
+    return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget, val_ate)

@@ -1,5 +1,5 @@
 """The training loop the trained baselines share: seeded batches of segments, AdamW, warm-up and cosine decay,
-a step count or a wall-clock budget (swam_pipeline.budget) and early stopping on the val loss."""
+a step count, a wall-clock budget or the study's rule (swam_pipeline.budget) and early stopping on the val score."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import numpy as np
 import torch
 
 from swam_pipeline.baselines.data import PlanningSet
-from swam_pipeline.budget import BudgetedSchedule, training_cost
+from swam_pipeline.datasets.splits import spread
+from swam_pipeline.budget import BudgetedSchedule, StopRule, ValCurve, step_flops, training_cost
 from swam_pipeline.optim import take_step
 
 
@@ -48,6 +49,7 @@ class BaselineTrainConfig:
     val_every: int = 50
     patience: int = 0
     goal_steps: tuple[int, ...] = ()
+    stop_rule: StopRule = StopRule()
 
 
 def fit(
@@ -60,21 +62,32 @@ def fit(
     val: PlanningSet | None = None,
     val_loss: Callable[[PlanningSet], float] | None = None,
     on_budget: Callable[[int], None] | None = None,
+    val_ate: Callable[[PlanningSet], float] | None = None,
 ) -> dict:
     """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
-    device); with `val` and `val_loss`,
-    keep the weights of the best val loss (and stop early after `patience` evaluations without improvement, when it
-    is set). Returns what the training cost (steps, samples, seconds, the step whose weights were kept, whether it
-    stopped early)."""
+    device); with `val` and `val_loss`, keep the weights of the best val loss (and stop early after `patience`
+    evaluations without improvement, when it is set). Under the study's rule (config.stop_rule) the step count is its
+    cap and the val score is `val_ate`, checked every rule.check_every examples. Returns what the training cost
+    (steps, samples, FLOPs, seconds, the step whose weights were kept, the val curve, why it stopped)."""
     if not len(data):
         raise ValueError("no training segments")
+    rule = config.stop_rule
+    if rule.active and val_ate is None:
+        raise ValueError("the study's rule checks the val ATE: give val_ate")
     generator = torch.Generator().manual_seed(config.seed)  # on the CPU: the same batches and noise on every device
     device = next(model.parameters()).device
     torch.manual_seed(config.seed)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
-    schedule = BudgetedSchedule(config.steps, config.budget_s, config.warmup_steps, config.learning_rate, 0.01)
-    checking = val is not None and val_loss is not None and config.val_every > 0 and len(val) > 0
-    best, best_state, since_best, history = float("inf"), None, 0, []
+    steps = rule.steps(config.batch_size) if rule.active else config.steps
+    schedule = BudgetedSchedule(
+        steps, 0.0 if rule.active else config.budget_s, config.warmup_steps, config.learning_rate, 0.01
+    )
+    score = val_ate if rule.active else val_loss
+    checking = val is not None and score is not None and len(val) > 0 and (rule.active or config.val_every > 0)
+    if checking and rule.active:
+        val = val.subset(spread(list(range(len(val))), rule.check_queries))
+    curve = ValCurve(rule.patience if rule.active else config.patience, config.batch_size)
+    best_state, flops = None, 0
     model.train()
     began, loss_value, step = time.perf_counter(), float("nan"), 0
     while step < schedule.total:
@@ -83,35 +96,48 @@ def fit(
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
         start = to_input(data.frames[data.start_rows[rows]]).to(device)
         goal = to_input(data.frames[data.goal_rows[rows]]).to(device)
-        loss = batch_loss(start, goal, rows, generator)
-        loss_value = take_step(optimizer, loss, step)
+
+        def run_step():
+            return take_step(optimizer, batch_loss(start, goal, rows, generator), step)
+
+        if step == 0:  # counted on the first step, which the budget's timing leaves out
+            first: list[float] = []
+            flops = step_flops(lambda: first.append(run_step()))
+            loss_value = first[0]
+        else:
+            loss_value = run_step()
         if on_step is not None:
             on_step(step, loss_value)
-        if (steps := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:
-            on_budget(steps)
+        if (planned := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:
+            on_budget(planned)
         step += 1
-        if checking and (step % config.val_every == 0 or step == schedule.total):
+        due = (
+            rule.check_due(step, config.batch_size, schedule.total)
+            if rule.active
+            else step % config.val_every == 0 or step == schedule.total
+        )
+        if checking and due:
             model.eval()
             with torch.no_grad():
-                current = float(val_loss(val))
+                current = float(score(val))
             model.train()
-            history.append((step, current))
-            if current < best:
-                best, best_state, since_best = current, copy.deepcopy(model.state_dict()), 0
-            else:
-                since_best += 1
-                if config.patience and since_best >= config.patience:
-                    break
+            if curve.add(step, current):
+                best_state = copy.deepcopy(model.state_dict())
+            if curve.exhausted():
+                break
     stopped_early = step < schedule.total
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
-    best_step = min(history, key=lambda item: item[1])[0] if history else step
+    summary = curve.summary("val ATE" if rule.active else "val loss")
     return {
         **training_cost(step, config.batch_size, time.perf_counter() - began, config.budget_s),
+        "flops_per_step": flops,
+        "train_flops": flops * step,
         "final_loss": loss_value,
         "planned_steps": schedule.total,
         "stopped_early": stopped_early,
-        "kept_step": best_step,
-        "best_val_loss": best if history else None,
+        **summary,
+        "kept_step": summary.get("kept_step", step),
+        "best_val_loss": None if rule.active or not summary else summary["best_val"],
     }

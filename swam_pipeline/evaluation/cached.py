@@ -18,7 +18,7 @@ import torch
 from swam_pipeline.atomic import atomic_write_text
 
 from swam_pipeline.datasets.actions import deltas_to_waypoints, unnormalize_deltas
-from swam_pipeline.metrics import ate
+from swam_pipeline.metrics import mean_ate, query_ates  # noqa: F401  (re-exported for the benches)
 from swam_pipeline.model.data import LatentSegments
 from swam_pipeline.planner import ACTION_SOURCES, PLANNER_FILE, Planner, actions_to_plan_arrays
 from swam_pipeline.sampling import query_seed
@@ -75,15 +75,21 @@ def plan_cached_sources(
     return {source: np.stack(waypoints) for source, waypoints in planned.items()}
 
 
-def query_ates(planned: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """[R] ATE of each plan [R, N, 2] against truth [R, N, 2]; one path [N, 2] stands for every query (the mean
-    path)."""
-    return np.array([ate(p, t) for p, t in zip(np.broadcast_to(planned, np.shape(truth)), truth)])
+def val_ate_check(val: LatentSegments, vae, scheduler, queries: int, device: str = "cpu") -> Callable:
+    """The study rule's val score of a SWAM model in training: the mean ATE of its plans (sampling seed 0) on `queries`
+    val queries, evenly spread, with the better of its action sources (the one it plans with is chosen on val after
+    training)."""
+    rows = planning_rows(val, queries)
+    truth = true_waypoints(val, rows)
 
+    def score(model) -> float:
+        planner = Planner(model, vae, scheduler, float(val.spacing[0]), device=str(device))
+        sources = ACTION_SOURCES if model.config.use_vgar else ("diffusion",)
+        return min(
+            mean_ate(waypoints, truth) for waypoints in plan_cached_sources(planner, val, rows, 0, sources).values()
+        )
 
-def mean_ate(planned: np.ndarray, truth: np.ndarray) -> float:
-    """Mean of query_ates."""
-    return float(np.mean(query_ates(planned, truth)))
+    return score
 
 
 def choose_action_source(planner: Planner, val: LatentSegments, limit: int = CHOICE_QUERIES, seed: int = 0) -> dict:

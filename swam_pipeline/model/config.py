@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from swam_pipeline.budget import StopRule
 from swam_pipeline.errors import InputError
 
 PREDICTION_TYPES = ("epsilon", "v_prediction")
@@ -87,6 +88,9 @@ class TrainConfig:
             transformer's own action pathway at t = T from start and goal alone (`training.regress_from_conditions`),
             on the `condition_batch_size` extra segments: the regression loss that teaches the ConditionEncoder, sent
             through the transformer's action tokens instead (docs/results.md, "the backbone as a plain regressor").
+        stop_rule (`StopRule`, defaults to the rule off): the study's budget rule (`swam_pipeline.budget.StopRule`):
+            when active, `steps` is its cap over `examples_per_step` and training keeps the weights of its best val
+            check (SWAM: the val ATE; the world model: its val loss) and stops when they stop improving.
     """
 
     preset: str = "tiny"
@@ -134,6 +138,13 @@ class TrainConfig:
     action_loss_weight: float = 1.0
     action_regression_weight: float = 0.0
     noise_schedule: dict | None = None
+    stop_rule: StopRule = field(default_factory=StopRule)
+
+    @property
+    def examples_per_step(self) -> int:
+        """(start, goal, path) triples a step's losses see: the clips and the condition loss's extra pairs."""
+        extra = self.condition_batch_size if (self.condition_loss_weight or self.action_regression_weight) else 0
+        return self.batch_size + extra
 
     def __post_init__(self):
         if self.world_model and (self.use_tsr or self.use_vgar):

@@ -18,6 +18,7 @@ import dataclasses
 import itertools
 import functools
 import json
+import math
 import pathlib
 import time
 from dataclasses import asdict, dataclass
@@ -30,7 +31,7 @@ from diffusers import DDPMScheduler
 from safetensors.torch import load_file, save_file
 
 from swam_pipeline.atomic import atomic_folder, recover_folder
-from swam_pipeline.budget import StepBudget, training_cost, warmup_cosine
+from swam_pipeline.budget import StepBudget, ValCurve, step_flops, training_cost, warmup_cosine
 from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
 from swam_pipeline.model.config import PREDICTION_TYPES, TrainConfig
@@ -48,6 +49,8 @@ from swam_pipeline.model.presets import PRETRAINED_PRESETS, TRAIN_PRESETS, WORLD
 from swam_pipeline.model.transformer import SWAMTransformer
 
 MODEL_DIR, SCHEDULER_DIR, STATE_FILE, CONFIG_FILE = "model", "scheduler", "training_state.pt", "train_config.json"
+# A step's FLOPs and the study rule's val checks (TrainingProgress), and the best check's weights until training ends.
+PROGRESS_FILE, BEST_WEIGHTS_FILE = "train_progress.json", "best_weights.safetensors"
 # What the training cost: steps, samples seen, wall seconds, the budget (the report's run.training.<method>).
 TRAIN_REPORT_FILE = "train_report.json"
 # Part of every checkpoint's fingerprint: raise it when training changes what a checkpoint means,
@@ -427,12 +430,21 @@ def build_model(
     return SWAMTransformer(**{**shape, **config.model_kwargs(), **(action_stats or {})})
 
 
-def training_report(config: TrainConfig, steps: int, seconds: float) -> dict:
-    """What a training run cost, in the terms every learned method's report uses."""
+def training_report(config: TrainConfig, steps: int, seconds: float, progress: dict | None = None) -> dict:
+    """What a training run cost, in the terms every learned method's report uses; `progress`: the FLOPs of a step
+    and the study rule's val curve (TrainingProgress.state)."""
+    progress = progress or {}
+    flops = int(progress.get("flops_per_step", 0))
+    curve = ValCurve(config.stop_rule.patience, config.examples_per_step, progress.get("val_curve", ()))
     return {
         **training_cost(steps, config.batch_size, seconds, config.budget_s),
         "condition_samples_seen": steps * config.condition_batch_size if config.condition_loss_weight else 0,
-        "stopped_early": False,
+        "examples_seen": steps * config.examples_per_step,
+        "flops_per_step": flops,
+        "train_flops": flops * steps,
+        "planned_steps": int(progress.get("planned_steps", steps)),
+        "stopped_early": curve.exhausted(),
+        **curve.summary("val loss" if config.world_model else "val ATE"),
     }
 
 
@@ -446,9 +458,11 @@ def save_checkpoint(
     write_extras: Callable[[pathlib.Path, int], None] | None = None,
     seconds: float = 0.0,
     optimizer_state: dict | None = None,
+    progress: "TrainingProgress | None" = None,
 ) -> None:
     """Write the checkpoint atomically: the folder is replaced only once it is complete (and never by non-finite
-    weights). `optimizer_state`: the optimizer's whole state, when `optimizer` holds a shard of it (FSDP)."""
+    weights). `optimizer_state`: the optimizer's whole state, when `optimizer` holds a shard of it (FSDP);
+    `progress`: the FLOPs of a step, the val curve and the best weights so far, which a resumed run goes on from."""
     for name, parameter in model.named_parameters():
         if not torch.isfinite(parameter).all():
             raise TrainingDiverged(
@@ -471,14 +485,18 @@ def save_checkpoint(
             staging / STATE_FILE,
         )
         (staging / CONFIG_FILE).write_text(json.dumps(asdict(config), indent=2))
-        (staging / TRAIN_REPORT_FILE).write_text(json.dumps(training_report(config, step, seconds), indent=2))
+        state = progress.state if progress is not None else None
+        (staging / TRAIN_REPORT_FILE).write_text(json.dumps(training_report(config, step, seconds, state), indent=2))
+        if progress is not None:
+            progress.save(staging)
         if write_extras:
             write_extras(staging, step)
 
 
 def _comparable(config: dict) -> dict:
-    """A configuration as saved, without the step count a budget sets."""
-    return {k: v for k, v in config.items() if not (k == "steps" and config.get("budget_s"))}
+    """A configuration as saved, without the step count a budget sets (or the study rule's early stop)."""
+    ruled = (config.get("stop_rule") or {}).get("max_examples")
+    return {k: v for k, v in config.items() if not (k == "steps" and (config.get("budget_s") or ruled))}
 
 
 def load_training_state(folder: pathlib.Path, config: TrainConfig) -> dict | None:
@@ -553,6 +571,72 @@ def gathered(model: SWAMTransformer, optimizer) -> tuple[SWAMTransformer | None,
     return copy, optimizer_state
 
 
+def val_loss_check(
+    val: LatentSegments, config: TrainConfig, queries: int, device
+) -> Callable[[SWAMTransformer], float]:
+    """The study rule's val score of a model with no plans of its own (the world model): its training loss on
+    `queries` val segments (evenly spread), with the same noise and timesteps at every check."""
+    from swam_pipeline.datasets.splits import spread
+
+    batch = to_device(val.batch(torch.tensor(spread(val.lengths[min(val.lengths)].tolist(), queries))), device)
+    scheduler = make_scheduler(config)
+
+    def score(model: SWAMTransformer) -> float:
+        return float(_Losses(model, scheduler)(dict(batch), config, torch.Generator().manual_seed(0))["total"])
+
+    return score
+
+
+class TrainingProgress:
+    """What a run measures of itself beyond its weights and optimizer state: a step's FLOPs and, under the study's
+    rule (config.stop_rule), its val checks and the weights of the best one; saved with each checkpoint, so a resumed
+    run goes on from them."""
+
+    def __init__(self, config: TrainConfig, flops_per_step: int = 0, checks=(), planned_steps: int | None = None):
+        self.flops_per_step, self.planned_steps = int(flops_per_step), int(planned_steps or config.steps)
+        self.curve = ValCurve(config.stop_rule.patience, config.examples_per_step, checks)
+        self.best_weights: dict[str, torch.Tensor] | None = None
+
+    @property
+    def state(self) -> dict:
+        return {
+            "flops_per_step": self.flops_per_step,
+            "planned_steps": self.planned_steps,
+            "val_curve": [list(check) for check in self.curve.checks],
+        }
+
+    def save(self, folder: pathlib.Path) -> None:
+        (folder / PROGRESS_FILE).write_text(json.dumps(self.state, indent=2))
+        if self.best_weights is not None:
+            save_file(self.best_weights, folder / BEST_WEIGHTS_FILE)
+
+    @classmethod
+    def load(cls, folder: pathlib.Path, config: TrainConfig) -> "TrainingProgress":
+        try:
+            saved = json.loads((folder / PROGRESS_FILE).read_text())
+        except FileNotFoundError:
+            return cls(config)  # a checkpoint from before the file existed
+        except (OSError, ValueError) as error:
+            raise InputError(
+                folder / PROGRESS_FILE, f"unreadable ({type(error).__name__}): train with --fresh"
+            ) from None
+        progress = cls(config, saved.get("flops_per_step", 0), saved.get("val_curve", ()), saved.get("planned_steps"))
+        if (folder / BEST_WEIGHTS_FILE).is_file():
+            progress.best_weights = load_file(folder / BEST_WEIGHTS_FILE)
+        return progress
+
+    def check(self, step: int, score: float, model: torch.nn.Module) -> bool:
+        """Record a val check after `step` steps, keeping the weights when it is the best; True once the rule's
+        patience has run out."""
+        if not math.isfinite(score):
+            raise TrainingDiverged(f"step {step}: the val check gave {score}")
+        if self.curve.add(step, score):
+            self.best_weights = {
+                name: value.detach().cpu().contiguous().clone() for name, value in model.state_dict().items()
+            }
+        return self.curve.exhausted()
+
+
 @dataclass
 class StepRecord:
     step: int
@@ -572,16 +656,24 @@ def train(
     write_extras: Callable[[pathlib.Path, int], None] | None = None,
     on_budget: Callable[[int], None] | None = None,
     data_workers: int = 0,
+    val_score: Callable[[SWAMTransformer], float] | None = None,
 ) -> SWAMTransformer:
     """Train `model` for config.steps (or config.budget_s seconds: on_budget(steps) is told the count once measured),
     checkpointing to `checkpoint`; continues a matching checkpoint there. `data_workers`: processes that read the
     next steps' batches from the cache while this one trains (the same batches as none: each step's rows and noise
-    come from its own seed)."""
+    come from its own seed). Under the study's rule (config.stop_rule) `val_score(model)` (lower is better) is
+    checked every rule.check_every examples; training stops when its patience runs out and ends on the best
+    check's weights."""
     distributed = dist.is_available() and dist.is_initialized()
     rank, world = (dist.get_rank(), dist.get_world_size()) if distributed else (0, 1)
     if config.batch_size % world:
         raise InputError(f"--batch-size {config.batch_size}", f"must be a multiple of the {world} processes")
     sharded = check_fsdp(config, model, distributed, world)
+    rule = config.stop_rule
+    if rule.active and (distributed or val_score is None):
+        raise InputError(
+            "the study's budget rule", "checks the val score in one process: train without torchrun, with val queries"
+        )
     scheduler = make_scheduler(config)
     if config.gradient_checkpointing:
         model.enable_gradient_checkpointing()
@@ -606,6 +698,7 @@ def train(
     if state is not None and state["step"] >= config.steps:
         load_weights(model, checkpoint)
         return model.eval()
+    progress = TrainingProgress.load(checkpoint, config) if state is not None else TrainingProgress(config)
     if state is not None:
         load_weights(model, checkpoint)
         start = int(state["step"])
@@ -657,9 +750,19 @@ def train(
             group["lr"] = learning_rate(config, step) * group.get("lr_scale", 1.0)
         batch = to_device(next(batches), device)
         rows = batch.pop("rows")
-        losses = wrapped(batch, config, step_generator(config.seed, step, rank))
-        optimizer.zero_grad(set_to_none=True)
-        losses["total"].backward()
+
+        def forward_backward():
+            losses = wrapped(batch, config, step_generator(config.seed, step, rank))
+            optimizer.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            return losses
+
+        if step == 0 and not distributed:  # the budget's timing leaves the first steps out
+            counted: list[dict] = []
+            progress.flops_per_step = step_flops(lambda: counted.append(forward_backward()))
+            losses = counted[0]
+        else:
+            losses = forward_backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         grad_norm = float(grad_norm.full_tensor() if hasattr(grad_norm, "full_tensor") else grad_norm)  # a DTensor
         check_finite_step(step, losses, grad_norm)
@@ -684,6 +787,13 @@ def train(
             if on_budget is not None and rank == 0:
                 on_budget(total)
         done = step + 1
+        if rule.active and rule.check_due(done, config.examples_per_step, config.steps):
+            model.eval()
+            with torch.no_grad():
+                score = float(val_score(model))
+            model.train()
+            if progress.check(done, score, model):
+                config = dataclasses.replace(config, steps=done)
         if done % config.checkpoint_every == 0 or done == config.steps:
             # sharded: every rank takes part in gathering the whole model and optimizer state, rank 0 writes them
             saved, optimizer_state = gathered(model, optimizer) if sharded else (model, None)
@@ -698,10 +808,19 @@ def train(
                     write_extras,
                     seconds_before + time.perf_counter() - loop_began,
                     optimizer_state,
+                    progress,
                 )
         if distributed:
             dist.barrier()
         step = done
+    if rule.active and progress.best_weights is not None and start < config.steps:
+        # the run ends on its best check's weights: what planning loads, and what a finished run resumes to
+        model.load_state_dict(progress.best_weights)
+        progress.best_weights = None
+        seconds = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())["seconds"]
+        save_checkpoint(
+            checkpoint, model, scheduler, optimizer, config.steps, config, write_extras, seconds, None, progress
+        )
     model.eval()
     return model
 

@@ -1,0 +1,235 @@
+"""The study's committed rows (docs/study.md): each finished training run's plans, training reports and closed-loop
+episodes copied out of its run folder, and the study's table made from them alone.
+
+    python scripts/study_rows.py --run-dir runs/study/synthetic_mix[/seeds/K] --training-run K --out docs/results/study
+    python scripts/study_rows.py --report docs/results/study
+
+A training run's file, run<K>.json, holds every plan of its test and zero-shot queries (waypoints to 4 decimals, each
+query's truth once), so the table is scored again from it (the ATE within 1e-4 of the run's own), its methods'
+training reports (examples seen, seconds, FLOPs, the val curve, why training stopped) and navigate.json's summary.
+The report pairs the methods over queries and training runs (swam_pipeline.comparison) and writes README.md beside
+the rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from swam_pipeline.atomic import atomic_write_text  # noqa: E402
+from swam_pipeline.errors import InputError  # noqa: E402
+from swam_pipeline.evaluation.scores import DETERMINISTIC, QueryScore, aggregate  # noqa: E402
+
+ROWS_FORMAT = 1
+SPLITS = {"test": "scores.json", "zero_shot": "zero_shot/scores.json"}
+
+
+def _json(path: pathlib.Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, "not found: run the training run's stages first (make study SEED=K)") from None
+    except ValueError as error:
+        raise InputError(path, f"not valid JSON ({error})") from None
+
+
+def _own_plans(document: dict, path: pathlib.Path) -> dict:
+    """The plans of the folder's own models (training run "0" of its scores.json) with each query's truth once."""
+    truth, plans = {}, []
+    for row in document["per_query"]:
+        if str(row["run"]) != "0":
+            continue  # another training run's, merged into this folder's table
+        truth.setdefault(row["id"], np.round(row["gt_xy"], 4).tolist())
+        plans.append(
+            {
+                "id": row["id"],
+                "method": row["method"],
+                "seed": row["seed"],
+                "xy": np.round(row["pred_xy"], 4).tolist(),
+                "time_s": None if row.get("time_s") is None else round(float(row["time_s"]), 5),
+            }
+        )
+    if not plans:
+        raise InputError(path, "holds no plans of its own training run")
+    return {"truth": truth, "plans": plans}
+
+
+def export(run_dir: pathlib.Path, training_run: int, out: pathlib.Path) -> pathlib.Path:
+    scores = _json(run_dir / SPLITS["test"])
+    rows = {
+        "format": ROWS_FORMAT,
+        "training_run": training_run,
+        "commit": subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
+        ).stdout.strip(),
+        "machine": scores["run"].get("machine"),
+        "splits": scores["run"].get("splits"),
+        "training": scores["run"].get("training", {}),
+        "choices": scores["run"].get("choices"),
+    }
+    for split, name in SPLITS.items():
+        if (run_dir / name).is_file():
+            rows[split] = _own_plans(_json(run_dir / name), run_dir / name)
+    if (run_dir / "navigate.json").is_file():
+        navigate = _json(run_dir / "navigate.json")
+        rows["navigate"] = {
+            method: {
+                "episodes": m["all"]["episodes"],
+                "success": m["all"]["success"]["mean"],
+                "spl": m["all"]["spl"]["mean"],
+            }
+            for method, m in navigate["methods"].items()
+        }
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"run{training_run}.json"
+    atomic_write_text(path, json.dumps(rows, separators=(",", ":")))
+    print(f"study_rows: wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return path
+
+
+def load_runs(folder: pathlib.Path) -> list[dict]:
+    runs = []
+    for path in sorted(folder.glob("run*.json")):
+        rows = _json(path)
+        if rows.get("format") != ROWS_FORMAT:
+            raise InputError(path, f"rows of format {rows.get('format')}, this script reads {ROWS_FORMAT}")
+        runs.append(rows)
+    if not runs:
+        raise InputError(folder, "no run<K>.json rows: finish a training run first (make study SEED=0)")
+    return runs
+
+
+def scored(runs: list[dict], split: str) -> dict:
+    """The split's methods over every training run (scores.aggregate: means, spread, headroom, paired intervals)."""
+    scores = []
+    for rows in runs:
+        if split not in rows:
+            continue
+        truth = rows[split]["truth"]
+        for plan in rows[split]["plans"]:
+            run = "0" if plan["method"] in DETERMINISTIC else str(rows["training_run"])
+            if run == "0" and plan["method"] in DETERMINISTIC and rows["training_run"] != runs[0]["training_run"]:
+                continue  # the same plans in every run's file
+            scores.append(
+                QueryScore(
+                    plan["id"],
+                    plan["method"],
+                    plan["seed"],
+                    np.array(plan["xy"]),
+                    np.array(truth[plan["id"]]),
+                    plan["time_s"] or 0.0,
+                    run=run,
+                )
+            )
+    return aggregate(scores) if scores else {}
+
+
+def _training_of(runs: list[dict], method: str) -> dict | None:
+    reports = [rows["training"].get("world_model" if method.startswith("nwm") else method) for rows in runs]
+    reports = [r for r in reports if r]
+    if not reports:
+        return None
+    mean = lambda key: float(np.mean([r.get(key) or 0 for r in reports]))  # noqa: E731
+    return {
+        "examples": mean("examples_seen") or mean("samples_seen"),
+        "minutes": mean("seconds") / 60,
+        "flops": mean("train_flops"),
+        "stopped_by": sorted({r.get("stopped_by", "steps") for r in reports}),
+    }
+
+
+def table(methods: dict, runs: list[dict], title: str) -> list[str]:
+    lines = [
+        f"| {title} | ATE (± over runs) | each run | share of the headroom | its ATE - SWAM's [paired 95 %] | SWAM is "
+        "| examples seen | training minutes | training PFLOPs | stopped by | time / episode (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
+        interval = m.get("vs_swam_interval")
+        low_high = (
+            f"{interval['difference']:+.2f} [{interval['interval'][0]:+.2f}, {interval['interval'][1]:+.2f}]"
+            if interval
+            else "—"
+        )
+        share = "—" if m.get("headroom_share") is None else f"{100 * m['headroom_share']:.0f} %"
+        trained = _training_of(runs, name)
+        cells = (
+            [
+                f"{trained['examples']:,.0f}",
+                f"{trained['minutes']:.0f}",
+                f"{trained['flops'] / 1e15:.2f}",
+                ", ".join(trained["stopped_by"]),
+            ]
+            if trained
+            else ["—"] * 4
+        )
+        each = " / ".join(f"{value:.2f}" for value in m["ate_runs"]) if len(m["ate_runs"]) > 1 else "—"
+        spread = f" ± {m['ate_std']:.2f}" if m.get("spread") == "training runs" else ""
+        lines.append(
+            f"| {name} | {m['ate']:.2f}{spread} | {each} | {share} | {low_high} | {m.get('vs_swam') or '—'} | "
+            + " | ".join(cells)
+            + f" | {m.get('time_s') or 0:.3f} |"
+        )
+    return lines
+
+
+def report(folder: pathlib.Path) -> str:
+    runs = load_runs(folder)
+    labels = ", ".join(str(rows["training_run"]) for rows in runs)
+    lines = [
+        "# The study's table (generated by `make study-report` from the rows beside it)",
+        "",
+        f"Training runs: {labels} (commits {', '.join(sorted({rows['commit'] for rows in runs}))}; "
+        f"{runs[0].get('machine')}). Each method trained by the study's rule (docs/study.md); "
+        '"SWAM is": the paired 95 % interval over queries and training runs.',
+        "",
+    ]
+    for split, title in (("test", "test"), ("zero_shot", "zero-shot, corridors")):
+        methods = scored(runs, split)
+        if methods:
+            queries = next(iter(methods.values()))["queries"]
+            lines += table(methods, runs, f"{title}, {queries} queries") + [""]
+    navigated = [rows["navigate"] for rows in runs if "navigate" in rows]
+    if navigated:
+        lines += ["| closed loop | success (each run) | SPL |", "|---|---|---|"]
+        for method in navigated[0]:
+            success = [n[method]["success"] for n in navigated if method in n]
+            spl = [n[method]["spl"] for n in navigated if method in n]
+            each = " / ".join(f"{s:.2f}" for s in success)
+            lines.append(f"| {method} | {np.mean(success):.2f} ({each}) | {np.mean(spl):.2f} |")
+        lines.append("")
+    text = "\n".join(lines)
+    atomic_write_text(folder / "README.md", text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run-dir", type=pathlib.Path, help="a finished training run's folder")
+    parser.add_argument("--training-run", type=int, help="its training seed")
+    parser.add_argument("--out", type=pathlib.Path, default=ROOT / "docs/results/study")
+    parser.add_argument("--report", type=pathlib.Path, help="make the table from the rows in this folder")
+    args = parser.parse_args(argv)
+    try:
+        if args.report:
+            print(report(args.report))
+        elif args.run_dir is not None and args.training_run is not None:
+            export(args.run_dir, args.training_run, args.out)
+        else:
+            parser.error("give --run-dir and --training-run, or --report")
+    except InputError as error:
+        print(f"study_rows: {error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

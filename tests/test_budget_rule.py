@@ -1,0 +1,146 @@
+"""The study's budget rule: a cap of examples seen, val checks every so many examples, patience, the best check's
+weights kept, and every learned method's FLOPs, on micro runs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import ROOT, micro_mix_run
+from stages.cli import main
+from swam_pipeline.budget import StopRule, ValCurve, step_flops
+
+RULE = ["--max-examples", "800", "--check-every", "160", "--patience", "2", "--threads", "1"]
+
+
+def test_rule_counts_steps_and_checks_in_examples():
+    rule = StopRule(max_examples=1000, check_every=250, patience=2)
+    assert rule.steps(80) == 13 and rule.steps(64) == 16
+    due = [done for done in range(1, rule.steps(80) + 1) if rule.check_due(done, 80, rule.steps(80))]
+    assert due == [4, 7, 10, 13]  # 320, 560, 800 examples passed multiples of 250; the last step
+    assert not StopRule().active
+
+
+def test_curve_keeps_the_best_and_runs_out_of_patience():
+    curve = ValCurve(patience=2, examples_per_step=10)
+    assert curve.add(5, 1.0) and not curve.add(10, 1.2) and not curve.exhausted()
+    assert not curve.add(15, 1.1) and curve.exhausted()
+    summary = curve.summary("val ATE")
+    assert (summary["kept_step"], summary["kept_examples"], summary["best_val"]) == (5, 50, 1.0)
+    assert summary["stopped_by"] == "patience"
+    improving = ValCurve(patience=2, examples_per_step=10, checks=[(5, 50, 1.0), (10, 100, 0.9)])
+    assert improving.summary("val ATE")["stopped_by"] == "cap, improving"
+
+
+def test_step_flops_counts_forward_and_backward():
+    layer = torch.nn.Linear(16, 8, bias=False)
+    inputs = torch.randn(4, 16)
+    flops = step_flops(lambda: layer(inputs).sum().backward())
+    assert flops == 2 * (2 * 4 * 16 * 8)  # the forward product and the weight's gradient (the input needs none)
+
+
+@pytest.fixture(scope="module")
+def ruled_run(tmp_path_factory):
+    run = micro_mix_run(tmp_path_factory.mktemp("rule"), "latents")
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", *RULE]) == 0
+    assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", *RULE]) == 0
+    methods = "mean_path,gnm,nomad,condition_encoder_only"
+    assert (
+        main(["baselines", "--run-dir", str(run), "--preset", "micro", "--methods", methods, "--seeds", "1", *RULE])
+        == 0
+    )
+    assert main(["denoise", "--run-dir", str(run), "--steps", "4", "--seeds", "1"]) == 0
+    assert main(["refine", "--run-dir", str(run), "--no-frames"]) == 0
+    assert main(["score", "--run-dir", str(run), "--no-frames", "--no-diagnostics"]) == 0
+    return run
+
+
+def _report(folder):
+    return json.loads((folder / "train_report.json").read_text())
+
+
+def test_swam_ends_on_its_best_val_check(ruled_run):
+    from swam_pipeline.evaluation.cached import val_ate_check
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.planner import Planner
+
+    report = _report(ruled_run / "ckpt")
+    assert report["val_metric"] == "val ATE" and report["examples_seen"] == report["steps"] * 12
+    assert report["steps"] <= report["planned_steps"] == 67  # 800 examples of 4 clips and 8 condition pairs a step
+    assert [check[1] for check in report["val_curve"]] == [check[0] * 12 for check in report["val_curve"]]
+    assert report["flops_per_step"] > 0 and report["train_flops"] == report["flops_per_step"] * report["steps"]
+    assert report["stopped_by"] in ("patience", "cap, improving")
+    assert not (ruled_run / "ckpt" / "best_weights.safetensors").exists()
+    planner = Planner.from_pretrained(ruled_run / "ckpt")
+    val = load_segments(ChannelReader(ruled_run / "03_latents.mcap"), "val")
+    score = val_ate_check(val, planner.vae, planner.training_scheduler, 100)
+    assert report["kept_step"] < report["steps"]  # so the weights kept are not the last ones
+    assert score(planner.model) == pytest.approx(report["best_val"], abs=1e-6)
+    assert min(abs(score(planner.model) - check[2]) for check in report["val_curve"][1:]) > 1e-5
+    assert main(["train", "--run-dir", str(ruled_run), "--preset", "micro", *RULE]) == 0  # up to date: not retrained
+    assert _report(ruled_run / "ckpt") == report
+
+
+def test_world_model_checks_its_val_loss(ruled_run):
+    report = _report(ruled_run / "world_model")
+    assert report["val_metric"] == "val loss" and report["planned_steps"] == 200  # 800 examples of 4 clips
+    assert len(report["val_curve"]) >= 2 and report["best_val"] == min(c[2] for c in report["val_curve"])
+
+
+@pytest.mark.parametrize("method,per_step", [("gnm", 8), ("nomad", 8), ("condition_encoder_only", 12)])
+def test_baselines_check_their_val_ate(ruled_run, method, per_step):
+    report = _report(ruled_run / "baselines" / method)
+    assert report["val_metric"] == "val ATE" and report["flops_per_step"] > 0
+    assert report["steps"] <= -(-800 // per_step) and report["kept_examples"] == report["kept_step"] * per_step
+    assert np.isfinite(report["best_val"]) and report["best_val"] == min(c[2] for c in report["val_curve"])
+
+
+def test_gnm_kept_the_weights_of_its_best_check(ruled_run):
+    from swam_pipeline.baselines import load_planning_set
+    from swam_pipeline.baselines.pretrained import load_baseline
+    from swam_pipeline.datasets.splits import spread
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.metrics import mean_ate
+
+    gnm = load_baseline("gnm", ruled_run / "baselines" / "gnm")
+    val = load_planning_set(ChannelReader(ruled_run / "01_decoded.mcap"), "val", gnm.config.image_size)
+    val = val.subset(spread(list(range(len(val))), 100))
+    planned = gnm.plan(val.frames[val.start_rows], val.frames[val.goal_rows])
+    assert mean_ate(planned, val.waypoints) == pytest.approx(
+        _report(ruled_run / "baselines" / "gnm")["best_val"], abs=1e-6
+    )
+
+
+def test_rule_refuses_a_step_count_beside_it(ruled_run, capsys):
+    assert main(["train", "--run-dir", str(ruled_run), "--preset", "micro", "--steps", "5", *RULE]) != 0
+    assert "--max-examples" in capsys.readouterr().err
+
+
+def test_study_rows_score_the_runs_again(ruled_run, tmp_path):
+    """A run's committed rows give its scores back, and two runs' rows pair into the study's table."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import study_rows
+
+    path = study_rows.export(ruled_run, 0, tmp_path)
+    rows = json.loads(path.read_text())
+    assert rows["training"]["swam"]["val_metric"] == "val ATE"
+    again = study_rows.scored([rows], "test")
+    recorded = json.loads((ruled_run / "scores.json").read_text())["methods"]
+    for method in ("swam", "gnm", "nomad", "mean_path", "condition_encoder_only"):
+        assert again[method]["ate"] == pytest.approx(recorded[method]["ate"], abs=1e-3)
+    second = json.loads(path.read_text()) | {"training_run": 1}
+    for plan in second["test"]["plans"]:
+        if plan["method"] == "gnm":
+            plan["xy"] = [[x + 0.5, y] for x, y in plan["xy"]]
+    (tmp_path / "run1.json").write_text(json.dumps(second))
+    methods = study_rows.scored(study_rows.load_runs(tmp_path), "test")
+    assert methods["gnm"]["training_runs"] == ["0", "1"] and methods["mean_path"]["training_runs"] == ["0"]
+    assert methods["gnm"]["ate_std"] > 0 and methods["swam"]["ate_std"] == pytest.approx(0, abs=1e-12)
+    text = study_rows.report(tmp_path)
+    assert "| gnm |" in text and (tmp_path / "README.md").read_text() == text
