@@ -35,6 +35,8 @@ WIDTH, HEIGHT = 1600, 1000
 # The viewer's chrome around the panels: its top bar and the collapsed time panel (pixels at 1600 x 1000).
 TOP, BOTTOM = 40, 40
 BLANK_STD = 2.0
+# Files larger than this are shown from their first SLICE_SECONDS of log time (a browser tab holds a few hundred MB).
+LARGE_FILE, SLICE_SECONDS = 40_000_000, 120.0
 # Messages the page logs that are not the viewer's errors: a font or analytics host it cannot reach offline.
 HARMLESS = ("ERR_NAME_NOT_RESOLVED", "ERR_INTERNET_DISCONNECTED", "favicon")
 # The files a run writes that the docs show, in pipeline order (each where it exists).
@@ -99,7 +101,37 @@ def blank_panels(png: pathlib.Path, regions: dict) -> dict[str, float]:
     return spread
 
 
+def first_seconds(path: pathlib.Path, work: pathlib.Path, seconds: float) -> pathlib.Path:
+    """A copy of the file's first `seconds` of log time (every channel and schema as they are), for files too large
+    for a browser tab: the picture is of the file's start."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    work.mkdir(parents=True, exist_ok=True)
+    sliced = work / path.name
+    with path.open("rb") as source, (work / f".{path.name}.partial").open("wb") as target:
+        reader = make_reader(source)
+        start = reader.get_summary().statistics.message_start_time
+        writer = Writer(target, enable_data_crcs=True)  # as every file swam writes, so its readers take it
+        writer.start()
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(ending_before=start + int(seconds * 1e9)):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas.get(channel.schema_id, 0), channel.metadata
+                )
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    (work / f".{path.name}.partial").replace(sliced)
+    return sliced
+
+
 def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: int = 240) -> dict:
+    source = path
+    if path.stat().st_size > LARGE_FILE:
+        path = first_seconds(path, work / "sliced", SLICE_SECONDS)
     rrd, rbl, plan = prepare(path, work)
     web, data = _free_port(), _free_port()
     server = subprocess.Popen(
@@ -108,7 +140,7 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
         stderr=subprocess.DEVNULL,
         start_new_session=True,  # the CLI starts the viewer server as a child: the whole group is stopped
     )
-    png = out / f"{path.stem}.png"
+    png = (out / f"{path.stem}.png").resolve()  # node runs in tools/viewer
     try:
         url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{data}%2Frelay&renderer=webgl&hide_welcome_screen=true"
         deadline = time.monotonic() + 30
@@ -139,8 +171,9 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(30)
     if shot.returncode != 0:
-        last = (shot.stderr.strip().splitlines() or ["no message"])[-1]
-        return {"file": path.name, "passed": False, "problems": [f"the viewer did not come up: {last}"]}
+        lines = shot.stderr.strip().splitlines()
+        cause = next((line for line in lines if "Error" in line), lines[-1] if lines else "no message")
+        return {"file": path.name, "passed": False, "problems": [f"the viewer did not come up: {cause.strip()}"]}
     seen = json.loads(shot.stdout.strip().splitlines()[-1])
     right = [name for name in ("3D", "messages") if name in plan.panels]
     spread = blank_panels(png, panel_regions(plan.panels, bool(plan.images), right))
@@ -160,6 +193,7 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
     problems += [f"{name} is blank (grey std {value:.1f})" for name, value in spread.items() if value < BLANK_STD]
     return {
         "file": path.name,
+        "sliced_to_s": SLICE_SECONDS if source != path else None,
         "png": str(png),
         "passed": not problems,
         "problems": problems,
@@ -192,13 +226,17 @@ def main(argv: list[str] | None = None) -> int:
     checks = []
     for path in files:
         try:
-            check = shoot(path, args.out, args.out / ".work" / path.parent.name, args.timeout)
+            check = shoot(path, args.out, ROOT / ".cache" / "screenshots" / path.parent.name, args.timeout)
         except InputError as error:
             check = {"file": path.name, "passed": False, "problems": [str(error)]}
         checks.append(check)
         verdict = "ok" if check["passed"] else "FAILED: " + "; ".join(check["problems"])
         print(f"screenshots: {path.name}: {verdict}", flush=True)
-    (args.out / "checks.json").write_text(json.dumps(checks, indent=2) + "\n")
+    # the other files' checks of an earlier call stay, each file's latest replacing its own
+    record = args.out / "checks.json"
+    earlier = json.loads(record.read_text()) if record.is_file() else []
+    shot = {check["file"] for check in checks}
+    record.write_text(json.dumps([c for c in earlier if c["file"] not in shot] + checks, indent=2) + "\n")
     return 0 if all(check["passed"] for check in checks) else 1
 
 
