@@ -128,6 +128,55 @@ def first_seconds(path: pathlib.Path, work: pathlib.Path, seconds: float) -> pat
     return sliced
 
 
+def record_live(run_dir: pathlib.Path, work: pathlib.Path, seconds: float = 40.0) -> pathlib.Path | None:
+    """A `swam live` session's recording: the run's checkpoint planning the first `seconds` of its decoded frames,
+    streamed by `swam replay` at 4 Hz over zenoh on loopback. None without a checkpoint."""
+    planner = run_dir / "ckpt" / "planner.json"
+    if not planner.is_file() or not (run_dir / "01_decoded.mcap").is_file():
+        return None
+    info = json.loads(planner.read_text())
+    spacing = (info.get("metric_waypoint_spacings") or [info["metric_waypoint_spacing"]])[0]
+    frames = first_seconds(run_dir / "01_decoded.mcap", work / "live", seconds)
+    record = work / "live" / "live.mcap"
+    record.unlink(missing_ok=True)
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    swam = [sys.executable, "-m", "stages.cli"]
+    live = subprocess.Popen(
+        [
+            *swam,
+            "live",
+            "--ckpt",
+            str(run_dir / "ckpt"),
+            "--spacing",
+            str(spacing),
+            "--listen",
+            endpoint,
+            "--record",
+            str(record),
+            "--threads",
+            "1",
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        for line in live.stderr:  # planning starts once the model is loaded
+            if "ready:" in line:
+                break
+        subprocess.run(
+            [*swam, "replay", str(frames), "--connect", endpoint, "--hz", "4"],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+            timeout=seconds * 3 + 60,
+        )
+    finally:
+        live.send_signal(signal.SIGINT)
+        live.communicate(timeout=60)
+    return record if record.is_file() else None
+
+
 def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: int = 240) -> dict:
     source = path
     if path.stat().st_size > LARGE_FILE:
@@ -194,7 +243,7 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
     return {
         "file": path.name,
         "sliced_to_s": SLICE_SECONDS if source != path else None,
-        "png": str(png),
+        "png": str(png.relative_to(ROOT)) if png.is_relative_to(ROOT) else str(png),
         "passed": not problems,
         "problems": problems,
         "panels": plan.panels,
@@ -211,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", type=pathlib.Path, default=ROOT / "runs" / "synthetic_mix")
     parser.add_argument("--out", type=pathlib.Path, default=ROOT / "docs" / "images" / "viewer")
     parser.add_argument("--timeout", type=int, default=240, help="seconds a file may take to show")
+    parser.add_argument("--no-live", action="store_true", help="without a live session's recording")
     args = parser.parse_args(argv)
     if not (TOOLS / "node_modules" / "puppeteer-core").is_dir():
         print(
@@ -219,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     files = args.files or [args.run_dir / name for name in RUN_FILES if (args.run_dir / name).is_file()]
+    if not args.files and not args.no_live and (live := record_live(args.run_dir, ROOT / ".cache" / "screenshots")):
+        files.append(live)
     if not files:
         print(f"screenshots: no run files in {args.run_dir}: make pipeline first, or name the files", file=sys.stderr)
         return 2
