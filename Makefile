@@ -149,12 +149,14 @@ pipeline-data: setup
 # style (a tenth held out as val: 8,100 training routes), STUDY_QUERIES test and val queries a style (300 of each),
 # STUDY_ZERO_SHOT_QUERIES on the unseen corridors.
 STUDY_RUNS ?= runs/study
+# micro: the whole study in minutes, to try its chain.
+STUDY_PRESET ?= tiny
 STUDY_DATA_DIR ?= data/study
 STUDY_TRAIN ?= 2250
 STUDY_TEST ?= 75
 STUDY_QUERIES ?= 75
 STUDY_ZERO_SHOT_QUERIES ?= 100
-STUDY_MAKE = $(MAKE) --no-print-directory RUNS=$(STUDY_RUNS) DATA_DIR=$(STUDY_DATA_DIR) PRESET=tiny MIX_TRAIN=$(STUDY_TRAIN) \
+STUDY_MAKE = $(MAKE) --no-print-directory RUNS=$(STUDY_RUNS) DATA_DIR=$(STUDY_DATA_DIR) PRESET=$(STUDY_PRESET) MIX_TRAIN=$(STUDY_TRAIN) \
 	MIX_TEST=$(STUDY_TEST) MIX_QUERIES=$(STUDY_QUERIES) ZERO_SHOT_QUERIES=$(STUDY_ZERO_SHOT_QUERIES) \
 	ZERO_SHOT_TRAJECTORIES=$(STUDY_ZERO_SHOT_QUERIES) SEEDS=$(STUDY_SAMPLING_SEEDS)
 
@@ -193,11 +195,11 @@ study-run-%: setup
 	$(if $(filter-out 0,$*),mkdir -p "$(call study_folder,$*)" && for shared in 01_decoded.mcap 02_depth.mcap \
 		03_latents.mcap vae; do ln -sfn ../../$$shared "$(call study_folder,$*)/$$shared"; done)
 	$(SWAM) chain \
-		'train --run-dir "$(call study_folder,$*)" --preset tiny $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1' \
+		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1' \
 		'denoise --run-dir "$(call study_folder,$*)" --seeds $(SEEDS)' \
 		'refine --run-dir "$(call study_folder,$*)" --no-frames' \
-		'train --run-dir "$(call study_folder,$*)" --preset tiny --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1' \
-		'baselines --run-dir "$(call study_folder,$*)" --preset tiny $(STUDY_RULE) --seed $* --threads 1 \
+		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1' \
+		'baselines --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) --seed $* --threads 1 \
 			--seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0'
 	$(if $(filter 0,$*),$(SWAM) chain $(call zero_shot_swam,$(RUN_DIR)) \
 		$(call zero_shot_baselines,$(RUN_DIR),--methods $(STUDY_METHODS)) $(call scored_with,$(RUN_DIR),zero_shot),\

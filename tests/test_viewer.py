@@ -119,3 +119,36 @@ def test_a_file_whose_images_do_not_decode_fails_its_screenshot(screenshots, tmp
     assert screenshots.main([str(bad), "--out", str(tmp_path / "shots")]) == 1
     (check,) = json.loads((tmp_path / "shots" / "checks.json").read_text())
     assert not check["passed"] and any("/camera/image" in problem for problem in check["problems"])
+
+
+def test_swam_view_lays_out_each_file_by_its_channels(run_files, tmp_path):
+    if rerun_cli() is None:
+        pytest.skip("Rerun is not installed (pip install 'swam-pipeline[viewer]')")
+    from stages.view import prepare
+
+    by_name = {path.name: path for path in run_files}
+    rrd, rbl, plan = prepare(by_name["01_decoded.mcap"], tmp_path)
+    assert rrd.stat().st_size > 0 and rbl.stat().st_size > 0
+    assert plan.images == ("/camera/image", "/camera/depth") and plan.poses == ("/robot/pose",)
+    low, high = plan.depth["/camera/depth"]
+    assert low == 0 and 0 < high < 100  # metres: the far tail and +inf (no return) left out of the range
+    assert "/tf" not in plan.table and "/episode" in plan.table
+    _, _, plan = prepare(by_name["05_plan.mcap"], tmp_path)
+    assert plan.depth == {"/plan/depth": (-1.0, 1.0)} and "/plan/depth_preview" not in plan.images
+    assert set(plan.poses) == {"/plan/poses", "/plan/true_poses"}
+
+
+def test_a_large_file_is_shown_from_its_first_seconds_with_its_crcs(run_files, tmp_path):
+    import sys
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import screenshots
+
+    decoded = next(path for path in run_files if path.name == "01_decoded.mcap")
+    sliced = screenshots.first_seconds(decoded, tmp_path, 2.0)
+    reader = ChannelReader(sliced)  # refuses a file without CRCs
+    kept = list(reader.messages([channels.CAMERA_IMAGE.topic]))
+    everything = list(ChannelReader(decoded).messages([channels.CAMERA_IMAGE.topic]))
+    assert 0 < len(kept) < len(everything)
+    assert [r.message.data for r in kept] == [r.message.data for r in everything[: len(kept)]]
+    assert max(r.log_time_ns for r in kept) < everything[0].log_time_ns + 2_000_000_000
