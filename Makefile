@@ -175,14 +175,15 @@ STUDY_WORLD_RULE = $(call study_rule,$(shell echo $$(($(STUDY_MAX_EXAMPLES) / 5)
 # SWAM's training options, as val chose them (docs/study.md).
 STUDY_SWAM_FLAGS ?=
 STUDY_METHODS := mean_path,gnm,nomad,nwm_nomad,nwm_cem,condition_encoder_only
-# Training runs: SEED=k one of them (0: the run folder itself, k > 0: its seeds/k), else all TRAINING_RUNS of them,
+STUDY_BASELINES = --threads 1 --seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0
+# Training runs: SEED=k one of them (in <run>/seeds/k, sharing the run's data), else all TRAINING_RUNS of them,
 # STUDY_JOBS side by side (one torch thread each); sampling seeds per query STUDY_SAMPLING_SEEDS (300 queries a run).
 SEED ?=
 STUDY_SEEDS := $(if $(SEED),$(SEED),$(shell seq 0 $$(( $(TRAINING_RUNS) - 1 ))))
 STUDY_JOBS ?= 2
 STUDY_SAMPLING_SEEDS ?= 1
 STUDY_RESULTS ?= docs/results/study
-study_folder = $(if $(filter 0,$(1)),$(RUN_DIR),$(RUN_DIR)/seeds/$(1))
+study_folder = $(RUN_DIR)/seeds/$(1)
 
 study: study-data
 	$(STUDY_MAKE) -j$(STUDY_JOBS) $(addprefix study-run-,$(STUDY_SEEDS))
@@ -192,19 +193,16 @@ study: study-data
 # episodes driven, and its per-query rows and training reports copied to $(STUDY_RESULTS)/run<k>/ (to be committed).
 study-run-%: export OMP_NUM_THREADS := 1
 study-run-%: setup
-	$(if $(filter-out 0,$*),mkdir -p "$(call study_folder,$*)" && for shared in 01_decoded.mcap 02_depth.mcap \
-		03_latents.mcap vae; do ln -sfn ../../$$shared "$(call study_folder,$*)/$$shared"; done)
+	mkdir -p "$(call study_folder,$*)" && for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
+		ln -sfn ../../$$shared "$(call study_folder,$*)/$$shared"; done
 	$(SWAM) chain \
 		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1' \
 		'denoise --run-dir "$(call study_folder,$*)" --seeds $(SEEDS)' \
 		'refine --run-dir "$(call study_folder,$*)" --no-frames' \
 		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1' \
-		'baselines --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) --seed $* --threads 1 \
-			--seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0'
-	$(if $(filter 0,$*),$(SWAM) chain $(call zero_shot_swam,$(RUN_DIR)) \
-		$(call zero_shot_baselines,$(RUN_DIR),--methods $(STUDY_METHODS)) $(call scored_with,$(RUN_DIR),zero_shot),\
-		$(call zero_shot_of,$(call study_folder,$*),$(call zero_shot_swam,$(call study_folder,$*)) \
-		$(call zero_shot_baselines,$(call study_folder,$*),--methods $(STUDY_METHODS))))
+		'baselines --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) --seed $* $(STUDY_BASELINES)'
+	$(call zero_shot_of,$(call study_folder,$*),$(call zero_shot_swam,$(call study_folder,$*)) \
+		$(call zero_shot_baselines,$(call study_folder,$*),--methods $(STUDY_METHODS)))
 	$(SWAM) score --run-dir "$(call study_folder,$*)" --no-frames $(LPIPS)
 	$(SWAM) navigate --run-dir "$(call study_folder,$*)" $(NAV_DATA) --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
 	$(PY) scripts/study_rows.py --run-dir "$(call study_folder,$*)" --training-run $* --out "$(STUDY_RESULTS)"

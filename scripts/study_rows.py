@@ -29,6 +29,8 @@ from swam_pipeline.errors import InputError  # noqa: E402
 from swam_pipeline.evaluation.scores import DETERMINISTIC, QueryScore, aggregate  # noqa: E402
 
 ROWS_FORMAT = 1
+# A row the baselines stage keeps for the pipeline's history (the candidate temperature before val chose it).
+LEGACY_SUFFIX = "_previous_rule"
 SPLITS = {"test": "scores.json", "zero_shot": "zero_shot/scores.json"}
 
 
@@ -133,6 +135,7 @@ def scored(runs: list[dict], split: str) -> dict:
 
 
 def _training_of(runs: list[dict], method: str) -> dict | None:
+    # NWM+NoMaD's and NWM's CEM's cost is their world model's (NWM+NoMaD samples its candidates from nomad besides)
     reports = [rows["training"].get("world_model" if method.startswith("nwm") else method) for rows in runs]
     reports = [r for r in reports if r]
     if not reports:
@@ -149,10 +152,12 @@ def _training_of(runs: list[dict], method: str) -> dict | None:
 def table(methods: dict, runs: list[dict], title: str) -> list[str]:
     lines = [
         f"| {title} | ATE (± over runs) | each run | share of the headroom | its ATE - SWAM's [paired 95 %] | SWAM is "
-        "| examples seen | training minutes | training PFLOPs | stopped by | time / episode (s) |",
+        "| examples seen | training minutes | training FLOPs | stopped by | time / episode (s) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
+        if name.endswith(LEGACY_SUFFIX):
+            continue
         interval = m.get("vs_swam_interval")
         low_high = (
             f"{interval['difference']:+.2f} [{interval['interval'][0]:+.2f}, {interval['interval'][1]:+.2f}]"
