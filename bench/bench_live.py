@@ -86,6 +86,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--steps", type=int, help="sampling steps of swam live (default: the checkpoint's)")
     parser.add_argument("--threads", type=int, help="torch threads of swam live (default: its own)")
     parser.add_argument("--spin", type=float, help="swam live --spin S: poll for the next frame S seconds")
+    parser.add_argument("--record", type=pathlib.Path, help="swam live records the session here (default: nothing)")
     parser.add_argument(
         "--ros2",
         choices=["bridge", "rmw_zenoh"],
@@ -97,7 +98,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def live_arguments(args: argparse.Namespace, ckpt: pathlib.Path) -> list[str]:
     """`swam live`'s options beyond --ckpt and --listen."""
     return [
-        "--no-record",
+        *(["--record", str(args.record)] if args.record else ["--no-record"]),
         *spacing_arguments(ckpt, args.spacing),
         *(["--steps", str(args.steps)] if args.steps else []),
         *(["--threads", str(args.threads)] if args.threads else []),

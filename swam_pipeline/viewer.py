@@ -27,7 +27,14 @@ POSE_COLOURS = {
     channels.ROBOT_POSE.topic: (255, 170, 40),
     channels.NAVIGATION_PLAN.topic: (70, 130, 255),
 }
-IMAGE_SCHEMAS = {"foxglove.CompressedImage", "foxglove.RawImage"}
+# Images and poses as Foxglove's schemas carry them, and as ROS 2's (a session of `swam live --ros2` records both).
+IMAGE_SCHEMAS = {
+    "foxglove.CompressedImage",
+    "foxglove.RawImage",
+    "sensor_msgs/msg/CompressedImage",
+    "sensor_msgs/msg/Image",
+}
+ROS2_POSES = {"geometry_msgs/msg/PoseStamped": (230, 80, 200)}
 # Rerun's MCAP loader names the log time's timeline so (a timestamp, or a duration for stamps from zero).
 TIMELINE = "message_log_time"
 # Channels Rerun's loader cannot draw (foxglove.SceneUpdate) or that only place others (transforms, calibration).
@@ -73,7 +80,7 @@ def layout(topics: dict[str, str], depth_samples: dict[str, np.ndarray] | None =
             depth[topic] = INVERSE_DEPTH_RANGE
         elif topic in METRIC_DEPTH:
             depth[topic] = metric_depth_range(depth_samples.get(topic, np.array([])))
-    poses = tuple(t for t in sorted(topics) if t in POSE_COLOURS)
+    poses = tuple(t for t in sorted(topics) if t in POSE_COLOURS or topics[t] in ROS2_POSES)
     table = tuple(
         t
         for t, schema in sorted(topics.items())
@@ -109,9 +116,9 @@ def blueprint(plan: Layout):
     right = []
     if plan.poses:
         overrides = {
-            topic: rr.Points3D.from_fields(colors=[POSE_COLOURS[topic]], radii=[-4.0]).visualizer(
-                mappings=mapped("Points3D", {"positions": "InstancePoses3D:translations"})
-            )
+            topic: rr.Points3D.from_fields(
+                colors=[POSE_COLOURS.get(topic, ROS2_POSES["geometry_msgs/msg/PoseStamped"])], radii=[-4.0]
+            ).visualizer(mappings=mapped("Points3D", {"positions": "InstancePoses3D:translations"}))
             for topic in plan.poses
         }
         # the robot's whole path so far, where it has one; a plan is its query's alone
