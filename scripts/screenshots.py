@@ -27,7 +27,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from stages.view import prepare, rerun_command  # noqa: E402
+from stages.view import copy_messages, prepare, rerun_command  # noqa: E402
 from swam_pipeline.errors import InputError  # noqa: E402
 
 TOOLS = ROOT / "tools" / "viewer"
@@ -51,6 +51,10 @@ RUN_FILES = (
     "ckpt/train_log.mcap",
     "07_navigate.mcap",
 )
+
+
+# Files shown with another's messages at their stamps: the plan's predicted frames beside the true ones.
+BESIDE = {"05_plan.mcap": ("01_decoded.mcap",)}
 
 
 def _free_port() -> int:
@@ -102,30 +106,13 @@ def blank_panels(png: pathlib.Path, regions: dict) -> dict[str, float]:
 
 
 def first_seconds(path: pathlib.Path, work: pathlib.Path, seconds: float) -> pathlib.Path:
-    """A copy of the file's first `seconds` of log time (every channel and schema as they are), for files too large
-    for a browser tab: the picture is of the file's start."""
+    """A copy of the file's first `seconds` of log time, for files too large for a browser tab: the picture is of the
+    file's start."""
     from mcap.reader import make_reader
-    from mcap.writer import Writer
 
-    work.mkdir(parents=True, exist_ok=True)
-    sliced = work / path.name
-    with path.open("rb") as source, (work / f".{path.name}.partial").open("wb") as target:
-        reader = make_reader(source)
-        start = reader.get_summary().statistics.message_start_time
-        writer = Writer(target, enable_data_crcs=True)  # as every file swam writes, so its readers take it
-        writer.start()
-        schemas, channels = {}, {}
-        for schema, channel, message in reader.iter_messages(ending_before=start + int(seconds * 1e9)):
-            if schema is not None and schema.id not in schemas:
-                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
-            if channel.id not in channels:
-                channels[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schemas.get(channel.schema_id, 0), channel.metadata
-                )
-            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
-        writer.finish()
-    (work / f".{path.name}.partial").replace(sliced)
-    return sliced
+    with path.open("rb") as source:
+        start = make_reader(source).get_summary().statistics.message_start_time
+    return copy_messages(path, work / path.name, lambda _, log_time: log_time < start + int(seconds * 1e9))
 
 
 def record_live(run_dir: pathlib.Path, work: pathlib.Path, seconds: float = 40.0) -> pathlib.Path | None:
@@ -177,14 +164,23 @@ def record_live(run_dir: pathlib.Path, work: pathlib.Path, seconds: float = 40.0
     return record if record.is_file() else None
 
 
-def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: int = 240) -> dict:
+def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: int = 240, beside=()) -> dict:
     source = path
     if path.stat().st_size > LARGE_FILE:
         path = first_seconds(path, work / "sliced", SLICE_SECONDS)
-    rrd, rbl, plan = prepare(path, work)
+    rrds, rbl, plan = prepare(path, work, [p for p in beside if p.is_file()])
     web, data = _free_port(), _free_port()
     server = subprocess.Popen(
-        [rerun_command(), "--serve-web", "--web-viewer-port", str(web), "--port", str(data), str(rrd), str(rbl)],
+        [
+            rerun_command(),
+            "--serve-web",
+            "--web-viewer-port",
+            str(web),
+            "--port",
+            str(data),
+            *map(str, rrds),
+            str(rbl),
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,  # the CLI starts the viewer server as a child: the whole group is stopped
@@ -278,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
     checks = []
     for path in files:
         try:
-            check = shoot(path, args.out, ROOT / ".cache" / "screenshots" / path.parent.name, args.timeout)
+            beside = [path.parent / name for name in BESIDE.get(path.name, ())]
+            check = shoot(path, args.out, ROOT / ".cache" / "screenshots" / path.parent.name, args.timeout, beside)
         except InputError as error:
             check = {"file": path.name, "passed": False, "problems": [str(error)]}
         checks.append(check)

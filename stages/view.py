@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+from typing import Callable
 import shutil
 import subprocess
 import sys
@@ -35,6 +36,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--web-viewer-port", type=int, default=9090)
     parser.add_argument("--port", type=int, default=9876, help="the web viewer's data port")
+    parser.add_argument(
+        "--beside",
+        type=pathlib.Path,
+        action="append",
+        default=[],
+        help="another file whose messages at FILE's stamps join it (05_plan.mcap --beside 01_decoded.mcap: the true "
+        "frames beside the predicted ones)",
+    )
     parser.add_argument("--prepare-only", action="store_true", help="write FILE.rrd and FILE.rbl, open nothing")
 
 
@@ -86,16 +95,44 @@ def depth_samples(path: pathlib.Path, topics: dict[str, str]) -> dict[str, np.nd
     return samples
 
 
-def prepare(path: pathlib.Path, out: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path, object]:
-    """FILE.rrd (Rerun's conversion) and FILE.rbl (its blueprint) in `out`, and the layout they hold."""
-    from swam_pipeline.viewer import blueprint, layout
+def copy_messages(path: pathlib.Path, target: pathlib.Path, keep: Callable[[str, int], bool]) -> pathlib.Path:
+    """A copy of the file with the messages `keep(topic, log time in ns)` accepts, their channels and schemas as they
+    are, with CRCs (as every file swam writes, so its readers take it)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
 
-    topics, start = file_channels(path)
-    plan = layout(topics, depth_samples(path, topics))
-    out.mkdir(parents=True, exist_ok=True)
-    rrd, rbl = out / f"{path.stem}.rrd", out / f"{path.stem}.rbl"
-    command = [rerun_command(), "mcap", "convert", str(path), "-o", f"{rrd}.partial", "--application-id", path.stem]
-    if start is not None and start < EPOCH_STAMPS_FROM_NS:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = target.with_name(f".{target.name}.partial")
+    with path.open("rb") as source, staging.open("wb") as stream:
+        writer = Writer(stream, enable_data_crcs=True)
+        writer.start()
+        schemas, channels = {}, {}
+        for schema, channel, message in make_reader(source).iter_messages():
+            if not keep(channel.topic, message.log_time):
+                continue
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas.get(channel.schema_id, 0), channel.metadata
+                )
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        writer.finish()
+    staging.replace(target)
+    return target
+
+
+def _log_times(path: pathlib.Path, topics: set[str]) -> set[int]:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as source:
+        return {message.log_time for _, _, message in make_reader(source).iter_messages(topics=sorted(topics))}
+
+
+def _convert(path: pathlib.Path, rrd: pathlib.Path, recording: str, durations: bool) -> None:
+    command = [rerun_command(), "mcap", "convert", str(path), "-o", f"{rrd}.partial"]
+    command += ["--application-id", recording, "--recording-id", recording]
+    if durations:
         command += ["--timeline-type", "duration"]
     converted = subprocess.run(command, capture_output=True, text=True)
     if converted.returncode != 0:
@@ -103,21 +140,55 @@ def prepare(path: pathlib.Path, out: pathlib.Path) -> tuple[pathlib.Path, pathli
         last = (converted.stderr.strip().splitlines() or ["no message"])[-1]
         raise InputError(path, f"Rerun's MCAP loader refused it: {last}")
     pathlib.Path(f"{rrd}.partial").replace(rrd)
+
+
+def prepare(
+    path: pathlib.Path, out: pathlib.Path, beside: list[pathlib.Path] = ()
+) -> tuple[list[pathlib.Path], pathlib.Path, object]:
+    """FILE.rrd (Rerun's conversion; with `beside`, their messages at FILE's stamps in one recording with it, e.g. the
+    true frames beside the predicted ones) and FILE.rbl (the blueprint) in `out`, and the layout they hold."""
+    from swam_pipeline.viewer import blueprint, layout
+
+    topics, start = file_channels(path)
+    durations = start is not None and start < EPOCH_STAMPS_FROM_NS
+    out.mkdir(parents=True, exist_ok=True)
+    rrds = [out / f"{path.stem}.rrd"]
+    _convert(path, rrds[0], path.stem, durations)
+    samples = depth_samples(path, topics)
+    if beside:
+        from swam_pipeline.viewer import IMAGE_SCHEMAS
+
+        # the other files' images at the stamps of this file's images (a predicted frame's is the true frame's)
+        stamps = _log_times(path, {t for t, schema in topics.items() if schema in IMAGE_SCHEMAS})
+        for other in beside:
+            images = {t for t, schema in file_channels(other)[0].items() if schema in IMAGE_SCHEMAS}
+            keep = lambda topic, stamp: topic in images and stamp in stamps  # noqa: E731
+            picked = copy_messages(other, out / "beside" / other.name, keep)
+            other_topics, _ = file_channels(picked)
+            topics = {**other_topics, **topics}
+            samples |= depth_samples(picked, other_topics)
+            rrds.append(out / f"{path.stem}+{other.stem}.rrd")
+            _convert(picked, rrds[-1], path.stem, durations)
+    plan = layout(topics, samples)
+    rbl = out / f"{path.stem}.rbl"
     staging = out / f".{path.stem}.partial.rbl"
     blueprint(plan).save(path.stem, str(staging))
     staging.replace(rbl)
-    return rrd, rbl, plan
+    return rrds, rbl, plan
 
 
 def run(args: argparse.Namespace) -> int:
     if not args.file.is_file():
         raise InputError(args.file, "not found")
     out = args.out or args.file.parent / "viewer"
-    rrd, rbl, plan = prepare(args.file, out)
-    report(NAME, f"wrote {rrd} and {rbl}: panels {', '.join(plan.panels) or 'none'}")
+    for other in args.beside:
+        if not other.is_file():
+            raise InputError(other, "not found")
+    rrds, rbl, plan = prepare(args.file, out, args.beside)
+    report(NAME, f"wrote {', '.join(map(str, rrds))} and {rbl}: panels {', '.join(plan.panels) or 'none'}")
     if args.prepare_only:
         return 0
-    command = [rerun_command(), str(rrd), str(rbl)]
+    command = [rerun_command(), *map(str, rrds), str(rbl)]
     if args.web:
         command[1:1] = ["--serve-web", "--web-viewer-port", str(args.web_viewer_port), "--port", str(args.port)]
         report(NAME, f"open http://127.0.0.1:{args.web_viewer_port} (Ctrl-C stops the viewer)")

@@ -127,7 +127,7 @@ def test_swam_view_lays_out_each_file_by_its_channels(run_files, tmp_path):
     from stages.view import prepare
 
     by_name = {path.name: path for path in run_files}
-    rrd, rbl, plan = prepare(by_name["01_decoded.mcap"], tmp_path)
+    (rrd,), rbl, plan = prepare(by_name["01_decoded.mcap"], tmp_path)
     assert rrd.stat().st_size > 0 and rbl.stat().st_size > 0
     assert plan.images == ("/camera/image", "/camera/depth") and plan.poses == ("/robot/pose",)
     low, high = plan.depth["/camera/depth"]
@@ -136,6 +136,13 @@ def test_swam_view_lays_out_each_file_by_its_channels(run_files, tmp_path):
     _, _, plan = prepare(by_name["05_plan.mcap"], tmp_path)
     assert plan.depth == {"/plan/depth": (-1.0, 1.0)} and "/plan/depth_preview" not in plan.images
     assert set(plan.poses) == {"/plan/poses", "/plan/true_poses"}
+    # the true frames beside the predicted ones: the decoded file's messages at the plan's stamps, one recording
+    rrds, _, plan = prepare(by_name["05_plan.mcap"], tmp_path, [by_name["01_decoded.mcap"]])
+    assert len(rrds) == 2 and {"/camera/image", "/plan/rgb", "/camera/depth", "/plan/depth"} <= set(plan.images)
+    picked = ChannelReader(tmp_path / "beside" / "01_decoded.mcap")
+    predicted = {r.log_time_ns for r in ChannelReader(by_name["05_plan.mcap"]).messages([channels.PLAN_RGB.topic])}
+    true_frames = {r.log_time_ns for r in picked.messages([channels.CAMERA_IMAGE.topic])}
+    assert true_frames and true_frames <= predicted and set(picked.topics()) == {"/camera/image", "/camera/depth"}
 
 
 def test_a_large_file_is_shown_from_its_first_seconds_with_its_crcs(run_files, tmp_path):
