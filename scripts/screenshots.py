@@ -220,7 +220,7 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
         cause = next((line for line in lines if "Error" in line), lines[-1] if lines else "no message")
         return {"file": path.name, "passed": False, "problems": [f"the viewer did not come up: {cause.strip()}"]}
     seen = json.loads(shot.stdout.strip().splitlines()[-1])
-    right = [name for name in ("3D", "messages") if name in plan.panels]
+    right = [name for name in plan.panels if name == "3D" or name.startswith("plots:") or name == "messages"]
     spread = blank_panels(png, panel_regions(plan.panels, bool(plan.images), right))
     views = {view["name"] for view in seen["views"]}
     problems = [

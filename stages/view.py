@@ -142,6 +142,32 @@ def _convert(path: pathlib.Path, rrd: pathlib.Path, recording: str, durations: b
     pathlib.Path(f"{rrd}.partial").replace(rrd)
 
 
+def write_plots(path: pathlib.Path, rrd: pathlib.Path, recording: str, durations: bool) -> pathlib.Path:
+    """The PLOTTED messages' numbers as Rerun scalars under /plots, in the file's recording and timeline."""
+    import rerun as rr
+
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.viewer import PLOTTED, TIMELINE, plotted_series
+
+    reader = ChannelReader(path)
+    topics = [topic for topic in reader.topics() if topic in PLOTTED]
+    stream = rr.RecordingStream(application_id=recording, recording_id=recording)
+    partial = rrd.with_name(f".{rrd.name}.partial")
+    stream.save(str(partial))
+    for record in reader.messages(topics):
+        if durations:
+            stream.set_time(TIMELINE, duration=record.log_time_ns * 1e-9)
+        else:
+            stream.set_time(TIMELINE, timestamp=np.datetime64(record.log_time_ns, "ns"))
+        topic = record.channel.topic
+        for name, value in plotted_series(topic, record.message).items():
+            stream.log(f"/plots/{PLOTTED[topic]}/{name}", rr.Scalars(value))
+    stream.flush()
+    stream.disconnect()
+    partial.replace(rrd)
+    return rrd
+
+
 def prepare(
     path: pathlib.Path, out: pathlib.Path, beside: list[pathlib.Path] = ()
 ) -> tuple[list[pathlib.Path], pathlib.Path, object]:
@@ -170,6 +196,8 @@ def prepare(
             rrds.append(out / f"{path.stem}+{other.stem}.rrd")
             _convert(picked, rrds[-1], path.stem, durations)
     plan = layout(topics, samples)
+    if plan.plots:
+        rrds.append(write_plots(path, out / f"{path.stem}+plots.rrd", path.stem, durations))
     rbl = out / f"{path.stem}.rbl"
     staging = out / f".{path.stem}.partial.rbl"
     blueprint(plan).save(path.stem, str(staging))

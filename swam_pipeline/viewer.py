@@ -46,6 +46,24 @@ PREVIEW_OF = {
 }
 
 
+# Messages whose numbers are plotted (Rerun's loader keeps a protobuf message as one struct, which its plots do not
+# read): each query's scores per method, each training step's losses; under /plots/<group>/<series>.
+PLOTTED = {channels.QUERY_METRICS.topic: "scores", channels.TRAINING_STEP.topic: "training"}
+PLOTTED_METRICS = ("ate",)
+TRAINING_SERIES = ("loss", "loss_rgb", "loss_depth", "loss_actions", "loss_vgar", "loss_tsr", "loss_condition")
+
+
+def plotted_series(topic: str, message) -> dict[str, float]:
+    """{series: value} of a PLOTTED message: a query's ATE by method, a step's losses."""
+    if topic == channels.QUERY_METRICS.topic:
+        return {
+            f"{metric.name}/{message.method}": metric.value
+            for metric in message.metrics
+            if metric.name in PLOTTED_METRICS and metric.available
+        }
+    return {name: getattr(message, name) for name in TRAINING_SERIES if getattr(message, name)}
+
+
 @dataclasses.dataclass(frozen=True)
 class Layout:
     """The panels a file's blueprint holds: 2D images (depth ones with their range), the 3D poses and the table."""
@@ -54,11 +72,13 @@ class Layout:
     depth: dict[str, tuple[float, float]]
     poses: tuple[str, ...]
     table: tuple[str, ...]
+    plots: tuple[str, ...] = ()
 
     @property
     def panels(self) -> list[str]:
         """Every panel's name, in the order the blueprint lays them out."""
-        return [*self.images, *(["3D"] if self.poses else []), *(["messages"] if self.table else [])]
+        plots = [f"plots: {group}" for group in self.plots]
+        return [*self.images, *(["3D"] if self.poses else []), *plots, *(["messages"] if self.table else [])]
 
 
 def metric_depth_range(values: np.ndarray) -> tuple[float, float]:
@@ -86,7 +106,8 @@ def layout(topics: dict[str, str], depth_samples: dict[str, np.ndarray] | None =
         for t, schema in sorted(topics.items())
         if schema not in IMAGE_SCHEMAS | NOT_IN_THE_TABLE and t not in poses and t not in PREVIEW_OF
     )
-    return Layout(images, depth, poses, table)
+    plots = tuple(PLOTTED[t] for t in sorted(topics) if t in PLOTTED)
+    return Layout(images, depth, poses, table, plots)
 
 
 def blueprint(plan: Layout):
@@ -134,6 +155,11 @@ def blueprint(plan: Layout):
                 time_ranges=[whole] if channels.ROBOT_POSE.topic in plan.poses else None,
             )
         )
+    everything = rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+    for group in plan.plots:  # over the whole file: every query, every step
+        right.append(rrb.TimeSeriesView(name=f"plots: {group}", origin=f"/plots/{group}", time_ranges=[everything]))
     if plan.table:
         query = rrb.archetypes.DataframeQuery(timeline=TIMELINE)
         right.append(rrb.DataframeView(name="messages", origin="/", contents=list(plan.table), query=query))

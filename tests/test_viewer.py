@@ -143,6 +143,9 @@ def test_swam_view_lays_out_each_file_by_its_channels(run_files, tmp_path):
     predicted = {r.log_time_ns for r in ChannelReader(by_name["05_plan.mcap"]).messages([channels.PLAN_RGB.topic])}
     true_frames = {r.log_time_ns for r in picked.messages([channels.CAMERA_IMAGE.topic])}
     assert true_frames and true_frames <= predicted and set(picked.topics()) == {"/camera/image", "/camera/depth"}
+    # the scores' numbers as Rerun scalars: Rerun's loader keeps a protobuf message as one struct
+    rrds, _, plan = prepare(by_name["06_scores.mcap"], tmp_path)
+    assert plan.plots == ("scores",) and rrds[-1].name == "06_scores+plots.rrd" and rrds[-1].stat().st_size > 0
 
 
 def test_a_large_file_is_shown_from_its_first_seconds_with_its_crcs(run_files, tmp_path):
