@@ -248,3 +248,12 @@ def step_flops(run_step: Callable[[], object]) -> int:
     with FlopCounterMode(display=False) as counter:
         run_step()
     return int(counter.get_total_flops())
+
+
+def counted_step(step: int, run_step: Callable[[], object]) -> tuple[object, int | None]:
+    """run_step()'s value, and on the first step (which a budget's timing leaves out) the FLOPs it took."""
+    if step:
+        return run_step(), None
+    values: list = []
+    flops = step_flops(lambda: values.append(run_step()))
+    return values[0], flops

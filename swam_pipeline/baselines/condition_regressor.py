@@ -19,7 +19,7 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
-from swam_pipeline.budget import BudgetedSchedule, ValCurve, step_flops, training_cost
+from swam_pipeline.budget import BudgetedSchedule, ValCurve, counted_step, training_cost
 from swam_pipeline.datasets.actions import (
     HORIZON,
     normalized_to_waypoints,
@@ -154,12 +154,8 @@ def train_condition_regressor(
         def run_step():
             return take_step(optimizer, loss_of(batch), step, "regression", model.parameters(), config.grad_clip)
 
-        if step == 0:  # counted on the first step, which the budget's timing leaves out
-            first: list[float] = []
-            flops = step_flops(lambda: first.append(run_step()))
-            loss_value = first[0]
-        else:
-            loss_value = run_step()
+        loss_value, counted = counted_step(step, run_step)
+        flops = counted if counted is not None else flops
         if on_step is not None:
             on_step(step, loss_value)
         schedule.record(step, time.perf_counter() - step_began)

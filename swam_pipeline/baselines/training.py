@@ -13,7 +13,7 @@ import torch
 
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.datasets.splits import spread
-from swam_pipeline.budget import BudgetedSchedule, StopRule, ValCurve, step_flops, training_cost
+from swam_pipeline.budget import BudgetedSchedule, StopRule, ValCurve, counted_step, training_cost
 from swam_pipeline.optim import take_step
 
 
@@ -100,12 +100,8 @@ def fit(
         def run_step():
             return take_step(optimizer, batch_loss(start, goal, rows, generator), step)
 
-        if step == 0:  # counted on the first step, which the budget's timing leaves out
-            first: list[float] = []
-            flops = step_flops(lambda: first.append(run_step()))
-            loss_value = first[0]
-        else:
-            loss_value = run_step()
+        loss_value, counted = counted_step(step, run_step)
+        flops = counted if counted is not None else flops
         if on_step is not None:
             on_step(step, loss_value)
         if (planned := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:

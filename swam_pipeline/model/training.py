@@ -31,7 +31,7 @@ from diffusers import DDPMScheduler
 from safetensors.torch import load_file, save_file
 
 from swam_pipeline.atomic import atomic_folder, recover_folder
-from swam_pipeline.budget import StepBudget, ValCurve, step_flops, training_cost, warmup_cosine
+from swam_pipeline.budget import StepBudget, ValCurve, counted_step, training_cost, warmup_cosine
 from swam_pipeline.datasets.actions import ACTION_MAX, ACTION_MIN
 from swam_pipeline.errors import InputError, TrainingDiverged, check_finite_step
 from swam_pipeline.model.config import PREDICTION_TYPES, TrainConfig
@@ -757,12 +757,9 @@ def train(
             losses["total"].backward()
             return losses
 
-        if step == 0 and not distributed:  # the budget's timing leaves the first steps out
-            counted: list[dict] = []
-            progress.flops_per_step = step_flops(lambda: counted.append(forward_backward()))
-            losses = counted[0]
-        else:
-            losses = forward_backward()
+        # FLOPs counted on the first step (torch's counter does not follow collectives)
+        losses, flops = counted_step(step if not distributed else 1, forward_backward)
+        progress.flops_per_step = flops if flops is not None else progress.flops_per_step
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         grad_norm = float(grad_norm.full_tensor() if hasattr(grad_norm, "full_tensor") else grad_norm)  # a DTensor
         check_finite_step(step, losses, grad_norm)
