@@ -164,6 +164,20 @@ def record_live(run_dir: pathlib.Path, work: pathlib.Path, seconds: float = 40.0
     return record if record.is_file() else None
 
 
+def record_ros2(run_dir: pathlib.Path, work: pathlib.Path, seconds: float = 10.0) -> pathlib.Path | None:
+    """A `swam live --ros2 bridge` session's recording: bench_live's ROS 2 robot sends the run's frames as
+    sensor_msgs/CompressedImage CDR at 4 Hz and reads the nav_msgs/Path plans. None without a checkpoint."""
+    if not (run_dir / "ckpt" / "planner.json").is_file() or not (run_dir / "01_decoded.mcap").is_file():
+        return None
+    record = work / "ros2" / "ros2_session.mcap"
+    record.parent.mkdir(parents=True, exist_ok=True)
+    record.unlink(missing_ok=True)
+    bench = [sys.executable, str(ROOT / "bench" / "bench_live.py"), "--ckpt", str(run_dir / "ckpt"), "--decoded"]
+    bench += [str(run_dir / "01_decoded.mcap"), "--ros2", "bridge", "--rates", "4", "--seconds", str(seconds)]
+    subprocess.run([*bench, "--record", str(record)], cwd=ROOT, check=True, capture_output=True, timeout=600)
+    return record if record.is_file() else None
+
+
 def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: int = 240, beside=()) -> dict:
     source = path
     if path.stat().st_size > LARGE_FILE:
@@ -256,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", type=pathlib.Path, default=ROOT / "runs" / "synthetic_mix")
     parser.add_argument("--out", type=pathlib.Path, default=ROOT / "docs" / "images" / "viewer")
     parser.add_argument("--timeout", type=int, default=240, help="seconds a file may take to show")
-    parser.add_argument("--no-live", action="store_true", help="without a live session's recording")
+    parser.add_argument("--no-live", action="store_true", help="without the live and ROS 2 sessions' recordings")
     args = parser.parse_args(argv)
     if not (TOOLS / "node_modules" / "puppeteer-core").is_dir():
         print(
@@ -265,8 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     files = args.files or [args.run_dir / name for name in RUN_FILES if (args.run_dir / name).is_file()]
-    if not args.files and not args.no_live and (live := record_live(args.run_dir, ROOT / ".cache" / "screenshots")):
-        files.append(live)
+    if not args.files and not args.no_live:
+        for record in (record_live, record_ros2):
+            if (recorded := record(args.run_dir, ROOT / ".cache" / "screenshots")) is not None:
+                files.append(recorded)
     if not files:
         print(f"screenshots: no run files in {args.run_dir}: make pipeline first, or name the files", file=sys.stderr)
         return 2
