@@ -25,6 +25,7 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from bench_swam_routes import score_on_val  # noqa: E402
+from stages.run_folder import DEFAULT_RUN_DIR  # noqa: E402
 
 
 def _commit() -> str:
@@ -33,7 +34,7 @@ def _commit() -> str:
 
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--setting", action="append", required=True, help="NAME or NAME='swam train options'")
     parser.add_argument("--max-examples", type=int, default=320_000)
     parser.add_argument("--check-every", type=int, default=32_000)

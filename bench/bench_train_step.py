@@ -25,6 +25,8 @@ import time
 
 import torch
 
+from stages.run_folder import DEFAULT_RUN_DIR
+
 from swam_pipeline.budget import step_flops
 
 
@@ -195,7 +197,7 @@ def measure_gnm(run_dir: pathlib.Path, steps: int, preset: str = "tiny") -> dict
 
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    parser.add_argument("--run-dir", type=pathlib.Path, default=DEFAULT_RUN_DIR)
     parser.add_argument("--steps", type=int, default=12)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch", type=int, default=16)
