@@ -2,6 +2,7 @@ import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting befor
 import collections
 import json
 import os
+import warnings
 import pathlib
 import pickle
 import re
@@ -105,7 +106,19 @@ def mcapcheck():
 
 # --- Rerun, a second viewer (test_viewer, test_ros2) ---
 
+
 # Foxglove schema -> the Rerun archetype its MCAP loader makes of it (what the viewer then draws)
+@pytest.fixture(autouse=True)
+def _ordinary_scheduling(request):
+    """Puts this process back under the ordinary scheduler if a test left it under a real-time one (seen once in a
+    full run: SCHED_FIFO 99, from a native library), and says which: every later child (Rerun's viewer, Chromium)
+    would inherit it and spin above the rest of the machine."""
+    yield
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        warnings.warn(f"{request.node.nodeid} left the test process under a real-time scheduling policy")
+
+
 RERUN_ARCHETYPES = {
     "foxglove.CompressedImage": "EncodedImage",
     "foxglove.RawImage": "Image",

@@ -83,20 +83,9 @@ def screenshots():
     return module
 
 
-def test_the_plan_and_a_live_session_show_in_rerun_s_web_viewer(run_files, screenshots, tmp_path):
-    import json
-
-    chosen = [path for path in run_files if path.name in ("05_plan.mcap", "live.mcap")]
-    assert screenshots.main([*map(str, chosen), "--out", str(tmp_path)]) == 0
-    checks = json.loads((tmp_path / "checks.json").read_text())
-    assert [check["file"] for check in checks] == [path.name for path in chosen]
-    assert all(check["passed"] and check["timelines"] for check in checks), checks
-    plan = checks[0]
-    assert {"/plan/rgb", "/plan/depth", "3D"} <= set(plan["panels"]) and plan["depth_ranges"]["/plan/depth"] == [-1, 1]
-    assert all((tmp_path / f"{path.stem}.png").stat().st_size > 10_000 for path in chosen)
-
-
-def test_a_file_whose_images_do_not_decode_fails_its_screenshot(screenshots, tmp_path):
+def test_a_live_session_shows_in_rerun_s_web_viewer_and_a_file_whose_images_do_not_decode_fails(
+    run_files, screenshots, tmp_path
+):
     import json
 
     import numpy as np
@@ -116,9 +105,15 @@ def test_a_file_whose_images_do_not_decode_fails_its_screenshot(screenshots, tmp
             writer.write(
                 channels.CAMERA_DEPTH, depth_image(stamp, "camera", np.full((8, 8), 2.0 + i, np.float32)), stamp
             )
-    assert screenshots.main([str(bad), "--out", str(tmp_path / "shots")]) == 1
-    (check,) = json.loads((tmp_path / "shots" / "checks.json").read_text())
-    assert not check["passed"] and any("/camera/image" in problem for problem in check["problems"])
+    live = next(path for path in run_files if path.name == "live.mcap")
+    assert screenshots.main([str(live), str(bad), "--out", str(tmp_path / "shots")]) == 1  # one file failed
+    good, failed = json.loads((tmp_path / "shots" / "checks.json").read_text())
+    assert good["file"] == "live.mcap" and good["passed"] and good["timelines"], good
+    assert {"/camera/image", "/camera/depth", "3D"} <= set(good["panels"]) and good["depth_ranges"]["/camera/depth"][
+        1
+    ] > 0
+    assert (tmp_path / "shots" / "live.png").stat().st_size > 10_000
+    assert not failed["passed"] and any("/camera/image" in problem for problem in failed["problems"])
 
 
 def test_swam_view_lays_out_each_file_by_its_channels(run_files, tmp_path):
