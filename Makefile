@@ -179,7 +179,7 @@ STUDY_BASELINES = --threads 1 --seeds $(SEEDS) --methods $(STUDY_METHODS) --max-
 # Training runs: SEED=k one of them (in <run>/seeds/k, sharing the run's data), else all TRAINING_RUNS of them,
 # STUDY_JOBS side by side (one torch thread each); sampling seeds per query STUDY_SAMPLING_SEEDS (300 queries a run).
 SEED ?=
-STUDY_SEEDS := $(if $(SEED),$(SEED),$(shell seq 0 $$(( $(TRAINING_RUNS) - 1 ))))
+STUDY_SEEDS = $(if $(SEED),$(SEED),$(shell seq 0 $$(( $(TRAINING_RUNS) - 1 ))))
 STUDY_JOBS ?= 2
 STUDY_SAMPLING_SEEDS ?= 1
 STUDY_RESULTS ?= docs/results/study
