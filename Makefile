@@ -424,9 +424,13 @@ viewer-setup:
 	else echo "viewer-setup: npm not found; the screenshot test will be skipped"; fi
 
 # A screenshot of every file kind of RUN_DIR in Rerun's web viewer, each judged (not blank, no error, every panel):
-# docs/images/viewer/<file>.png and checks.json (docs/foxglove.md shows them).
+# docs/images/viewer/<file>.png and checks.json (docs/foxglove.md shows them). Runs the pipeline first where RUN_DIR
+# has no scores, and a few closed-loop episodes where it has no 07_navigate.mcap.
 SCREENSHOT_FILES ?=
 screenshots: setup viewer-setup
+	test -n "$(SCREENSHOT_FILES)" || test -f "$(RUN_DIR)/06_scores.mcap" || $(MAKE) pipeline
+	test -n "$(SCREENSHOT_FILES)" || test -f "$(RUN_DIR)/07_navigate.mcap" || $(SWAM) navigate --run-dir "$(RUN_DIR)" \
+		$(NAV_DATA) --methods oracle,mean_path,gnm,swam --episodes-per-band 1 --bands 8,16
 	$(PY) scripts/screenshots.py --run-dir "$(RUN_DIR)" $(SCREENSHOT_FILES)
 
 mcapcheck:
