@@ -453,3 +453,21 @@ def test_a_v30_episode_entry_with_a_null_is_a_one_line_error(decoded_run, tmp_pa
     with pytest.raises(InputError, match="row 2: not an episode's entry") as error:
         LeRobotFolder(dataset, dataset_spec("synthetic"))
     assert "\n" not in str(error.value)
+
+
+def test_encoding_a_video_leaves_this_process_under_its_own_scheduling(tmp_path):
+    """SVT-AV1 moves the thread that starts it to SCHED_FIFO 99 where it may: every later stage of the same process
+    and every child it starts would run real-time and starve the machine."""
+    import os
+
+    import numpy as np
+
+    from swam_pipeline.datasets.lerobot.video import VideoWriter
+
+    before = os.sched_getscheduler(0)
+    writer = VideoWriter(tmp_path / "v.mp4", 10)
+    for number in range(4):
+        writer.add(number, np.zeros((32, 32, 3), np.uint8))
+        assert os.sched_getscheduler(0) == before
+    writer.close()
+    assert os.sched_getscheduler(0) == before

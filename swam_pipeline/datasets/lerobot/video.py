@@ -42,6 +42,7 @@ class VideoWriter:
         self.path, self.codec, self.rate = path, codec, Fraction(fps).limit_denominator(1001)
         self.container = self.av.open(str(path), "w")
         self.stream = None
+        self._scheduling = _scheduling()
 
     def add(self, number: int, rgb: np.ndarray) -> None:
         if self.stream is None:
@@ -58,12 +59,26 @@ class VideoWriter:
         frame.pts = int(number)
         for packet in self.stream.encode(frame):
             self.container.mux(packet)
+        _restore(self._scheduling)
 
     def close(self) -> None:
         if self.stream is not None:
             for packet in self.stream.encode():
                 self.container.mux(packet)
         self.container.close()
+        _restore(self._scheduling)
+
+
+def _scheduling():
+    """This thread's scheduling policy and priority (None where the platform has none)."""
+    return (os.sched_getscheduler(0), os.sched_getparam(0)) if hasattr(os, "sched_getscheduler") else None
+
+
+def _restore(scheduling) -> None:
+    """Put this thread back under `scheduling`: SVT-AV1 (libsvtav1) moves the thread that starts it to SCHED_FIFO 99
+    when it may (as root), and every later stage and child process of the same `swam` would then starve the machine."""
+    if scheduling is not None and _scheduling()[0] != scheduling[0]:
+        os.sched_setscheduler(0, *scheduling)
 
 
 def decode_video(
