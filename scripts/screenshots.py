@@ -57,13 +57,6 @@ RUN_FILES = (
 BESIDE = {"05_plan.mcap": ("01_decoded.mcap",)}
 
 
-def _ordinary_scheduling() -> None:
-    """The viewer and the browser under the ordinary scheduler, whatever policy this process was started under: a
-    real-time one inherited from a native library (seen under pytest) would let them starve the machine."""
-    if hasattr(os, "sched_setscheduler"):
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -205,7 +198,6 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,  # the CLI starts the viewer server as a child: the whole group is stopped
-        preexec_fn=_ordinary_scheduling,
     )
     png = (out / f"{path.stem}.png").resolve()  # node runs in tools/viewer
     try:
@@ -234,7 +226,6 @@ def shoot(path: pathlib.Path, out: pathlib.Path, work: pathlib.Path, timeout: in
                 text=True,
                 timeout=timeout + 60,
                 cwd=TOOLS,
-                preexec_fn=_ordinary_scheduling,
             )
         except subprocess.TimeoutExpired:
             return {

@@ -117,9 +117,10 @@ def scored(runs: list[dict], split: str) -> dict:
             continue
         truth = rows[split]["truth"]
         for plan in rows[split]["plans"]:
-            run = "0" if plan["method"] in DETERMINISTIC else str(rows["training_run"])
-            if run == "0" and plan["method"] in DETERMINISTIC and rows["training_run"] != runs[0]["training_run"]:
+            deterministic = plan["method"] in DETERMINISTIC
+            if deterministic and rows is not runs[0]:
                 continue  # the same plans in every run's file
+            run = "0" if deterministic else str(rows["training_run"])
             scores.append(
                 QueryScore(
                     plan["id"],

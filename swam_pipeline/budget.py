@@ -250,10 +250,11 @@ def step_flops(run_step: Callable[[], object]) -> int:
     return int(counter.get_total_flops())
 
 
-def counted_step(step: int, run_step: Callable[[], object]) -> tuple[object, int | None]:
-    """run_step()'s value, and on the first step (which a budget's timing leaves out) the FLOPs it took."""
-    if step:
-        return run_step(), None
+def counted_step(step: int, run_step: Callable[[], object], flops: int, count: bool = True) -> tuple[object, int]:
+    """run_step()'s value and the FLOPs of a step: counted on the first (which a budget's timing leaves out) when
+    `count`, else `flops` as it was."""
+    if step or not count:
+        return run_step(), flops
     values: list = []
     flops = step_flops(lambda: values.append(run_step()))
     return values[0], flops

@@ -110,9 +110,9 @@ def mcapcheck():
 # Foxglove schema -> the Rerun archetype its MCAP loader makes of it (what the viewer then draws)
 @pytest.fixture(autouse=True)
 def _ordinary_scheduling(request):
-    """Puts this process back under the ordinary scheduler if a test left it under a real-time one (seen once in a
-    full run: SCHED_FIFO 99, from a native library), and says which: every later child (Rerun's viewer, Chromium)
-    would inherit it and spin above the rest of the machine."""
+    """Puts this process back under the ordinary scheduler if a test left it under a real-time one (SVT-AV1 did, before
+    VideoWriter put it back), and says which: every later child (Rerun's viewer, Chromium) would inherit it and spin
+    above the rest of the machine."""
     yield
     if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -132,8 +132,13 @@ CHUNK_LINE = re.compile(r"^Chunk\(\S+\) with (\d+) rows \([^)]*\) - (\S+) - data
 
 def rerun_cli() -> str | None:
     """Rerun's command line (the viewer extra), or None."""
-    beside = pathlib.Path(sys.executable).with_name("rerun")
-    return str(beside) if beside.is_file() else shutil.which("rerun")
+    from stages.view import rerun_command
+    from swam_pipeline.errors import MissingResourceError
+
+    try:
+        return rerun_command()
+    except MissingResourceError:
+        return None
 
 
 def rerun_entities(rerun: str, path: pathlib.Path, tmp: pathlib.Path) -> dict[tuple[str, str], int]:

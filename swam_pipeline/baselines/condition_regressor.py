@@ -154,8 +154,7 @@ def train_condition_regressor(
         def run_step():
             return take_step(optimizer, loss_of(batch), step, "regression", model.parameters(), config.grad_clip)
 
-        loss_value, counted = counted_step(step, run_step)
-        flops = counted if counted is not None else flops
+        loss_value, flops = counted_step(step, run_step, flops)
         if on_step is not None:
             on_step(step, loss_value)
         schedule.record(step, time.perf_counter() - step_began)

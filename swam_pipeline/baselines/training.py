@@ -100,8 +100,7 @@ def fit(
         def run_step():
             return take_step(optimizer, batch_loss(start, goal, rows, generator), step)
 
-        loss_value, counted = counted_step(step, run_step)
-        flops = counted if counted is not None else flops
+        loss_value, flops = counted_step(step, run_step, flops)
         if on_step is not None:
             on_step(step, loss_value)
         if (planned := schedule.record(step, time.perf_counter() - step_began)) is not None and on_budget is not None:

@@ -757,9 +757,10 @@ def train(
             losses["total"].backward()
             return losses
 
-        # FLOPs counted on the first step (torch's counter does not follow collectives)
-        losses, flops = counted_step(step if not distributed else 1, forward_backward)
-        progress.flops_per_step = flops if flops is not None else progress.flops_per_step
+        # torch's FLOP counter does not follow collectives: counted in one process only
+        losses, progress.flops_per_step = counted_step(
+            step, forward_backward, progress.flops_per_step, count=not distributed
+        )
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         grad_norm = float(grad_norm.full_tensor() if hasattr(grad_norm, "full_tensor") else grad_norm)  # a DTensor
         check_finite_step(step, losses, grad_norm)
@@ -814,7 +815,7 @@ def train(
         # the run ends on its best check's weights: what planning loads, and what a finished run resumes to
         model.load_state_dict(progress.best_weights)
         progress.best_weights = None
-        seconds = json.loads((checkpoint / TRAIN_REPORT_FILE).read_text())["seconds"]
+        seconds = seconds_before + time.perf_counter() - loop_began
         save_checkpoint(
             checkpoint, model, scheduler, optimizer, config.steps, config, write_extras, seconds, None, progress
         )
