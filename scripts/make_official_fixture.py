@@ -4,8 +4,11 @@ weights and inputs, and the state-dict layouts of those models.
 Writes (by default into tests/fixtures/ of this project):
 
 * official_reference.safetensors: float32 outputs, keys gnm.dist, gnm.action, vint.dist, vint.action,
-  nomad.encoding, nomad.noise, nomad.dist, cdit_s.out; its metadata names the upstream commits and the versions
-  of torch, efficientnet-pytorch, timm, torchvision and einops that made it.
+  nomad.encoding, nomad.noise, nomad.dist, cdit_s.out, and NWM's sampling with CDiT-S/2 on 64-pixel frames:
+  nwm.timesteps_250 (the respaced steps), nwm.frame (model_forward_wrapper), nwm.rollout (autoregressive_rollout),
+  nwm.cem_waypoints and nwm.cem_yaw (generate_actions, with a mean-squared distance for LPIPS); its metadata
+  names the upstream commits and the versions of torch, efficientnet-pytorch, timm, torchvision and einops that
+  made it.
 * official_layouts.json: {model: {state-dict key: shape}} for gnm, vint, nomad, cdit_s, cdit_b, cdit_l, cdit_xl
   (B/L/XL are built on the meta device and never run).
 
@@ -26,7 +29,7 @@ torchvision would pull in another torch):
         #  -- . ':(exclude)diffusion_policy/env/kitchen/relay_policy_learning/adept_models/kitchen/textures')
     git -C <nwm git dir> archive HEAD | tar -x -C /work/ref55/nwm
     .venv/bin/pip install --no-deps --target /work/ref55/site \\
-        efficientnet-pytorch==0.7.1 einops==0.8.2 timm==1.0.31 torchvision==0.28.0
+        efficientnet-pytorch==0.7.1 einops==0.8.2 timm==1.0.31 torchvision==0.28.0 lpips==0.1.4 torcheval==0.0.7
 
 The torchvision 0.28.0 wheel on PyPI is a CUDA build whose compiled `_C` cannot load next to torch 2.13.0+cpu,
 and its torchvision/_meta_registrations.py then fails at import (`register_fake("torchvision::nms")` on an
@@ -60,8 +63,11 @@ import argparse
 import importlib.metadata
 import importlib.util
 import json
+import os
 import subprocess
+import tempfile
 import sys
+import types
 import warnings
 from pathlib import Path
 
@@ -119,6 +125,18 @@ def _import_upstream(args):
         from vint_train.models.nomad.nomad_vint import NoMaD_ViNT, replace_bn_with_gn
         from diffusion_policy.model.diffusion.conditional_unet1d import ConditionalUnet1D
         import models as nwm_models
+        from diffusion import create_diffusion
+
+        # planning_eval reads NWM's config/*.yaml relative to the working directory when imported, and imports
+        # isolated_nwm_eval, which imports dreamsim for a metric this fixture does not compute.
+        sys.modules.setdefault("dreamsim", types.SimpleNamespace(dreamsim=None))
+        working_directory = os.getcwd()
+        os.chdir(roots["nwm"])
+        try:
+            import isolated_nwm_infer
+            import planning_eval
+        finally:
+            os.chdir(working_directory)
     for module, root in (
         (sys.modules[GNM.__module__], roots["visualnav"]),
         (sys.modules[ConditionalUnet1D.__module__], roots["diffusion_policy"]),
@@ -135,6 +153,9 @@ def _import_upstream(args):
         replace_bn_with_gn=replace_bn_with_gn,
         ConditionalUnet1D=ConditionalUnet1D,
         CDiT_models=nwm_models.CDiT_models,
+        create_diffusion=create_diffusion,
+        model_forward_wrapper=isolated_nwm_infer.model_forward_wrapper,
+        WM_Planning_Evaluator=planning_eval.WM_Planning_Evaluator,
     )
 
 
@@ -268,6 +289,36 @@ def main() -> None:
             f"cdit_s: timm Attention fused_attn={fused[0]} (stored) vs {not fused[0]}, max |diff| "
             f"{(other - out).abs().max().item():.3g}"
         )
+
+        # 5. NWM's sampler, rollout and CEM with CDiT-S/2 on 64-pixel frames and a small AutoencoderKL of
+        # sd-vae-ft-ema's layout (deterministic.small_sd_vae; diffusers' own class on both sides)
+        keep("nwm.timesteps_250", torch.tensor(up["create_diffusion"]("250").timestep_map, dtype=torch.float32))
+        world_cdit = det.quiet_output(fill(up["CDiT_models"]["CDiT-S/2"](context_size=4, input_size=8, in_channels=4)))
+        vae = det.small_sd_vae()
+        models = (world_cdit, up["create_diffusion"]("4"), vae)
+        context = inp((B, 4, 3, 64, 64), 9) * 2 - 1
+        torch.manual_seed(11)
+        frame = up["model_forward_wrapper"](
+            models, context, inp((B, 1, 3), 10) * 2 - 1, 1, 8, device="cpu", num_cond=4
+        )
+        keep("nwm.frame", frame)
+        evaluator = up["WM_Planning_Evaluator"].__new__(up["WM_Planning_Evaluator"])
+        evaluator.model, evaluator.diffusion, evaluator.vae = models
+        evaluator.latent_size, evaluator.num_cond, evaluator.device, evaluator.action_dim = 8, 4, "cpu", 3
+        evaluator.num_samples, evaluator.topk, evaluator.opt_steps, evaluator.num_repeat_eval = 6, 3, 2, 2
+        evaluator.args = argparse.Namespace(
+            rollout_stride=1, num_samples=6, plot=False, save_preds=False, datasets="recon"
+        )
+        evaluator.loss_fn = lambda first, second: ((first - second) ** 2).mean(dim=(1, 2, 3))
+        torch.manual_seed(12)
+        keep("nwm.rollout", evaluator.autoregressive_rollout(context, inp((B, 8, 3), 12) * 2 - 1, 1))
+        torch.manual_seed(13)
+        with tempfile.TemporaryDirectory() as plots:  # it makes a plots/ folder, left empty without --plot
+            cem_waypoints, cem_yaw = evaluator.generate_actions(
+                plots, "recon", torch.tensor([[0]]), context[:1], inp((1, 1, 3, 64, 64), 14) * 2 - 1, None, 8
+            )
+        keep("nwm.cem_waypoints", cem_waypoints)
+        keep("nwm.cem_yaw", cem_yaw)
 
     for name, config in (("cdit_b", "CDiT-B/2"), ("cdit_l", "CDiT-L/2"), ("cdit_xl", "CDiT-XL/2")):
         with torch.device("meta"):

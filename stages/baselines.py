@@ -51,6 +51,7 @@ from swam_pipeline.baselines import (
     load_planning_set,
     mean_path,
 )
+from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.query_planners import (
     mean_path_planner,
     plan_queries,
@@ -61,10 +62,11 @@ from swam_pipeline.baselines.query_planners import (
 )
 from swam_pipeline.baselines.official.planners import (
     RELEASED_POLICIES,
+    RELEASED_SUFFIX,
     ReleasedPolicy,
     load_released_model,
-    released_file,
 )
+from swam_pipeline.baselines.official.world import OFFICIAL_MODELS, RELEASED_WORLD_PLANNERS, official_files
 from swam_pipeline.baselines.world_planners import world_model_planners
 from swam_pipeline.lpips import load_lpips
 from swam_pipeline.baselines.pretrained import (
@@ -82,7 +84,6 @@ from stages.baselines_arguments import (
     NAME,
     NWM,
     REGRESSOR,
-    RELEASED_SUFFIX,
     TRAINED,
     add_arguments,
     temperature_option,
@@ -93,6 +94,7 @@ from stages.baselines_parts import (
     cem_prior,
     choose_temperature,
     condition_regressor,
+    released_world_planners,
     train_into_run,
 )
 
@@ -142,11 +144,16 @@ def run(args: argparse.Namespace) -> int:
     if REGRESSOR in methods:
         inputs.append(args.run_dir / LATENTS)
     if args.official_weights:
-        released = method_list(args.official, tuple(RELEASED_POLICIES))
+        released = method_list(args.official, OFFICIAL_MODELS)
         # a missing file is named before anything is trained
-        files = [released_file(n, args.official_weights, RELEASED_POLICIES[n]) for n in released]
+        inputs += official_files(released, args.official_weights)
         config["official"] = {"weights": str(args.official_weights.resolve()), "models": released}
-        inputs += files
+        if set(released) & set(RELEASED_WORLD_PLANNERS):
+            config["official"] |= {
+                "diffusion_steps": args.official_diffusion_steps,
+                "cem_samples": args.official_cem_samples,
+                "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
+            }
     if uses_world:
         from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
 
@@ -212,7 +219,7 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
         )
     # method -> (seeds, plan(row, seed) -> (waypoints [8, 2], time breakdown)); rollouts: (method, row, seed) ->
     # latents
-    planners, rollouts, world_note = {}, {}, {}
+    planners, rollouts, world_note, released_note = {}, {}, {}, {}
     if "mean_path" in methods:
         path = load_mean_path(trained_models) if trained_models else mean_path(training.waypoints)
         if trained_models is None:
@@ -224,19 +231,32 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
         models[name] = model = (
             load_baseline(name, trained_models / name, device)
             if trained_models
-            else train_into_run(args, name, train_config, training_goals.with_goal_steps(train_config.goal_steps), val)
+            else train_into_run(
+                args, name, train_config, training_goals.with_goal_steps(train_config.goal_steps), val, digest
+            )
         )
         if name == "nomad" and trained_models is None:
-            choose_temperature(args, model, val, nomad_temperature)
+            choose_temperature(args, model, val, nomad_temperature, digest)
         planners[name] = policy_planner(model, queries, args.seeds, stochastic=name == "nomad")
     if REGRESSOR in methods:
-        planners[REGRESSOR] = condition_regressor(args, trained_models, queries, presets_name=args.preset)
+        planners[REGRESSOR] = condition_regressor(args, trained_models, queries, args.preset, digest)
     at_size = {}  # the same queries in the same order at a released model's input size (GNM's and ViNT's is one)
-    for name in config.get("official", {}).get("models", []):
+
+    def queries_at(size: tuple[int, int]) -> PlanningSet:
+        if size not in at_size:
+            at_size[size] = load_planning_set(decoded, args.split, size).subset(owned)
+        return at_size[size]
+
+    released = config.get("official", {}).get("models", [])
+    for name in [n for n in released if n in RELEASED_POLICIES]:
         policy = ReleasedPolicy(name, load_released_model(name, args.official_weights), device)
-        if policy.image_size not in at_size:
-            at_size[policy.image_size] = load_planning_set(decoded, args.split, policy.image_size).subset(owned)
-        planners[name + RELEASED_SUFFIX] = released_planner(policy, at_size[policy.image_size], args.seeds)
+        planners[name + RELEASED_SUFFIX] = released_planner(policy, queries_at(policy.image_size), args.seeds)
+    if world_names := [n for n in released if n in RELEASED_WORLD_PLANNERS]:
+        lpips, _ = load_lpips(args.lpips_weights)
+        released_planners, released_note = released_world_planners(
+            args, decoded, world_names, queries_at, training, trained_models, lpips, device
+        )
+        planners.update(released_planners)
     if uses_world:
         lpips, _ = load_lpips(args.lpips_weights)
         world_planners, rollouts, world_note = world_model_planners(
@@ -246,7 +266,7 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
             models.get("nomad") if NWM in methods else None,
             cem_prior(args, training, trained_models) if CEM in methods else None,
             lambda nwm: candidate_temperature(
-                args, nwm, val, trained_models, given_candidate_temperature, world.image_size
+                args, nwm, val, trained_models, given_candidate_temperature, world.image_size, digest
             ),
             args.seeds,
             args.cem_seeds,
@@ -263,7 +283,7 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
             writer.write(*plan_record(queries, row, seed, method, waypoints, breakdown))
             if (method, row, seed) in rollouts:
                 writer.write(*rollout_record(queries, row, seed, method, rollouts[method, row, seed], world))
-        if world_note:  # after planning: it holds the batched times the plans took
-            writer.add_metadata(NWM_METADATA, world_note)
+        if world_note or released_note:  # after planning: world_note holds the batched times the plans took
+            writer.add_metadata(NWM_METADATA, world_note | released_note)
     trained_on = f"the models of {models_from}" if trained_models else f"trained on {len(training)} segments"
     report(NAME, f"wrote {output}: {', '.join(planners)} on {len(queries)} {args.split} queries ({trained_on})")

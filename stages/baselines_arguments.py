@@ -23,7 +23,7 @@ from swam_pipeline.baselines import (
     TRAINED_BASELINES,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
-from swam_pipeline.baselines.official.planners import RELEASED_POLICIES
+from swam_pipeline.baselines.official.world import NWM_DIFFUSION_STEPS, OFFICIAL_MODELS, NWMCEMSettings
 from swam_pipeline.errors import InputError
 
 NAME = "baselines"
@@ -35,8 +35,6 @@ NWM, CEM = "nwm_nomad", "nwm_cem"
 REGRESSOR = "condition_encoder_only"
 DEFAULT_METHODS = ("mean_path", *TRAINED, NWM, CEM)
 METHODS = (*DEFAULT_METHODS, REGRESSOR)
-# The released models of --official-weights, each planning as a row of its own: <name>_released.
-RELEASED_SUFFIX = "_released"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -113,12 +111,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=pathlib.Path,
         metavar="DIR",
         help="also plan with the released models in DIR, as their authors published them (gnm_large.pth, vint.pth, "
-        "nomad.pth from visualnav-transformer): rows gnm_released, vint_released, nomad_released (docs/evaluation.md)",
+        "nomad.pth from visualnav-transformer; NWM's cdit_xl_100000.pth.tar and sd-vae-ft-ema/): rows gnm_released, "
+        "vint_released, nomad_released, nwm_nomad_x2..x16_released, nwm_cem_released (docs/evaluation.md)",
     )
     parser.add_argument(
         "--official",
-        default=",".join(RELEASED_POLICIES),
-        help=f"the released models --official-weights plans with, comma-separated from {', '.join(RELEASED_POLICIES)}",
+        default=",".join(OFFICIAL_MODELS),
+        help=f"the released models --official-weights plans with, comma-separated from {', '.join(OFFICIAL_MODELS)}",
+    )
+    parser.add_argument(
+        "--official-diffusion-steps",
+        type=positive_int,
+        default=NWM_DIFFUSION_STEPS,
+        metavar="N",
+        help=f"the released CDiT's denoising steps a frame (NWM: {NWM_DIFFUSION_STEPS})",
+    )
+    parser.add_argument(
+        "--official-cem-samples",
+        type=positive_int,
+        default=NWMCEMSettings.samples,
+        metavar="N",
+        help=f"nwm_cem_released's samples (NWM: {NWMCEMSettings.samples}; top {NWMCEMSettings.top_k}, "
+        f"{NWMCEMSettings.iterations} iteration, each rolled out {NWMCEMSettings.repeats} times)",
     )
     add_device_argument(parser)
     add_split_argument(parser)

@@ -5,7 +5,9 @@ trained run's read back (--models-from)."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import pathlib
 
 import numpy as np
 import torch
@@ -16,6 +18,7 @@ from stages.run_folder import (
     BASELINE_KIND,
     BASELINE_MODELS,
     DECODED,
+    folder_up_to_date,
     stamp_folder,
     LATENTS,
     read_run_file,
@@ -40,7 +43,23 @@ from swam_pipeline.errors import InputError
 from stages.baselines_arguments import CEM, NAME, REGRESSOR, training_config
 
 
-def condition_regressor(args, trained_models, queries, presets_name: str):
+def model_fingerprint(digest: str, name: str) -> str:
+    """The fingerprint of a model the stage trained: the stage's with the method's name, so that the stage run again
+    with the same inputs and settings (after a lost machine) reuses every model it had finished."""
+    return hashlib.sha256(f"{digest}:{name}".encode()).hexdigest()
+
+
+def finished_model(args, name: str, digest: str) -> pathlib.Path | None:
+    """The run's trained folder of `name` when this stage's settings wrote it whole (and --force is not given), else
+    None."""
+    folder = args.run_dir / BASELINE_MODELS / name
+    if digest and not args.force and folder_up_to_date(folder, model_fingerprint(digest, name)):
+        report(NAME, f"{name}: trained earlier with these inputs and settings: {folder} reused")
+        return folder
+    return None
+
+
+def condition_regressor(args, trained_models, queries, presets_name: str, digest: str = ""):
     """condition_encoder_only: trained (or loaded) on the run's latent cache; plans each test query from its cached
     latents."""
     from swam_pipeline.baselines.condition_regressor import ConditionRegressor, train_condition_regressor
@@ -49,8 +68,9 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
     from swam_pipeline.model.training import TRAIN_PRESETS
 
     reader = read_run_file(args.run_dir / LATENTS)
-    if trained_models:
-        model = load_baseline(ConditionRegressor, trained_models / REGRESSOR, args.device)
+    finished = None if trained_models else finished_model(args, REGRESSOR, digest)
+    if trained_models or finished:
+        model = load_baseline(ConditionRegressor, finished or trained_models / REGRESSOR, args.device)
     else:
         preset = TRAIN_PRESETS[presets_name]
         config = training_config(
@@ -68,7 +88,7 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR, BASELINE_KIND) as folder:
             model.save_pretrained(folder)
             (folder / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
-            stamp_folder(folder, NAME, {"method": REGRESSOR}, "")
+            stamp_folder(folder, NAME, {"method": REGRESSOR}, model_fingerprint(digest, REGRESSOR))
         model = load_baseline(ConditionRegressor, args.run_dir / BASELINE_MODELS / REGRESSOR, args.device)
         report(
             NAME,
@@ -82,7 +102,10 @@ def condition_regressor(args, trained_models, queries, presets_name: str):
     )
 
 
-def train_into_run(args, name: str, train_config, training, val):
+def train_into_run(args, name: str, train_config, training, val, digest: str = ""):
+    """`name` trained into the run folder (or the one this stage's settings trained there before), loaded back."""
+    if (finished := finished_model(args, name, digest)) is not None:
+        return load_baseline(name, finished, args.device)
     rule = train_config.stop_rule
     steps = rule.steps(train_config.batch_size) if rule.active else train_config.steps
     with tqdm(total=steps, desc=f"baselines: {name}", unit="step") as bar:
@@ -98,7 +121,7 @@ def train_into_run(args, name: str, train_config, training, val):
         )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name, BASELINE_KIND) as folder:
         save_baseline(folder, model, result)
-        stamp_folder(folder, NAME, {"method": name}, "")
+        stamp_folder(folder, NAME, {"method": name}, model_fingerprint(digest, name))
     # the queries are planned with the weights as saved: what a run planning with --models-from (or a torchrun rank)
     # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
     model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)
@@ -111,9 +134,11 @@ def train_into_run(args, name: str, train_config, training, val):
     return model
 
 
-def choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> None:
+def choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None, digest: str = "") -> None:
     """nomad's sampling temperature: the given one, or the best on the val queries (one sampling run); saved with
-    the model."""
+    the model (a reused model keeps the one chosen with it)."""
+    if fixed is None and "temperature_val_ate" in read_train_report(args.run_dir / BASELINE_MODELS / "nomad"):
+        return
     if fixed is None:
         if val is None or not len(val):
             raise InputError(
@@ -130,23 +155,24 @@ def choose_temperature(args, nomad: NoMaDPolicy, val, fixed: float | None) -> No
     else:
         choice = {}
     nomad.register_to_config(temperature=float(fixed))
-    save_nomad_choice(args, nomad, {"temperature": float(fixed), **choice})
+    save_nomad_choice(args, nomad, {"temperature": float(fixed), **choice}, digest)
 
 
-def save_nomad_choice(args, nomad: NoMaDPolicy, chosen: dict) -> None:
+def save_nomad_choice(args, nomad: NoMaDPolicy, chosen: dict, digest: str = "") -> None:
     """nomad's folder written again with its training report extended by what was chosen on val."""
     folder = args.run_dir / BASELINE_MODELS / "nomad"
     trained = read_train_report(folder)
     with atomic_folder(folder, BASELINE_KIND) as staging:
         save_baseline(staging, nomad, {**trained, **chosen})
-        stamp_folder(staging, NAME, {"method": "nomad"}, "")
+        stamp_folder(staging, NAME, {"method": "nomad"}, model_fingerprint(digest, "nomad"))
 
 
 def candidate_temperature(
-    args, nwm, val, trained_models, fixed: float | None, world_size: tuple[int, int]
+    args, nwm, val, trained_models, fixed: float | None, world_size: tuple[int, int], digest: str = ""
 ) -> tuple[float, str]:
     """nwm_nomad's candidate temperature and how it was set: given, chosen now on the val queries (and saved with
-    nomad's training report), or the trained run's (--models-from)."""
+    nomad's training report), chosen before with the nomad this stage reused, or the trained run's
+    (--models-from)."""
     from swam_pipeline.baselines.nwm import CANDIDATE_CHOICE_QUERIES, choose_candidate_temperature
     from swam_pipeline.imaging import fit_to_size
 
@@ -161,6 +187,9 @@ def candidate_temperature(
                 "--candidate-temperature",
             )
         return trained["candidate_temperature"], f" (chosen on the val queries of {trained_models.parent})"
+    earlier = read_train_report(args.run_dir / BASELINE_MODELS / "nomad")
+    if "candidate_temperature" in earlier:  # only a reused nomad's report has it
+        return earlier["candidate_temperature"], " (chosen on the val queries with this nomad before)"
     if val is None or not len(val):
         raise InputError(
             args.run_dir / DECODED, "choosing nwm_nomad's candidate temperature needs val queries: give one"
@@ -184,6 +213,7 @@ def candidate_temperature(
             "candidate_temperature_val_ate": {f"{t:g}": round(v, 4) for t, v in scores.items()},
             "candidate_temperature_val_queries": queries,
         },
+        digest,
     )
     return chosen, f" (chosen on {queries} val queries: x16 ATE {text})"
 
@@ -198,3 +228,54 @@ def cem_prior(args, training, trained_models) -> tuple[np.ndarray, np.ndarray]:
     with atomic_folder(args.run_dir / BASELINE_MODELS / CEM, BASELINE_KIND) as folder:
         save_cem_prior(folder, prior, CEM_SETTINGS)
     return prior
+
+
+def released_world_planners(args, decoded, names, queries_at, training, trained_models, lpips, device) -> tuple:
+    """The rows of NWM's planners with the released CDiT (`names` of nwm_nomad, nwm_cem): NoMaD's candidates ranked
+    by it and NWM's CEM, each with NWM's settings (swam_pipeline.baselines.official.world); queries_at(size): the run's
+    queries at that size. Returns (planners, a note of how they plan)."""
+    from swam_pipeline.baselines.nwm import straight_line_prior
+    from swam_pipeline.baselines.official.planners import ReleasedPolicy, load_released_model
+    from swam_pipeline.baselines.official.world import (
+        NWMCEMSettings,
+        ReleasedCEMPlanner,
+        frame_distance,
+        load_released_world,
+        released_world_planners as planners_of,
+    )
+    from swam_pipeline.baselines.official.world import cem_prior as nwm_cem_prior
+
+    world = load_released_world(args.official_weights, args.official_diffusion_steps, device)
+    distance = frame_distance(lpips)
+    ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
+    note = {
+        "released_world_model": f"NWM's CDiT ({world.cdit.config.depth} blocks of {world.cdit.config.hidden_size}, "
+        f"{world.image_size[0]} px, context {world.context_size}) with sd-vae-ft-ema, {world.diffusion_steps} "
+        f"denoising steps a frame, autoregressive one frame a step, last frame ranked by {ranking}"
+    }
+    nomad = None
+    if "nwm_nomad" in names:
+        nomad = ReleasedPolicy("nomad", load_released_model("nomad", args.official_weights), device)
+    cem = None
+    if "nwm_cem" in names:
+        episodes = decoded.episodes()
+        fitted = straight_line_prior(training.waypoints) if training is not None else load_cem_prior(trained_models)
+        mu, scale, which = nwm_cem_prior(episodes[0].dataset if episodes else "", *fitted)
+        settings = NWMCEMSettings(samples=args.official_cem_samples)
+        cem = ReleasedCEMPlanner(world, mu, scale, distance, settings)
+        note["nwm_cem_released"] = (
+            f"NWM's CEM: {settings.samples} samples, top {settings.top_k}, {settings.iterations} iteration, each "
+            f"rolled out {settings.repeats} times; {which}: mu {np.round(mu, 3).tolist()}, "
+            f"var_scale {np.round(scale, 3).tolist()}"
+        )
+    planners = planners_of(
+        world,
+        queries_at(world.image_size),
+        nomad,
+        queries_at(nomad.image_size) if nomad is not None else None,
+        cem,
+        distance,
+        args.seeds,
+        args.cem_seeds,
+    )
+    return planners, note

@@ -164,6 +164,8 @@ def run_info(
         info["world_model_timing"] = nwm.get("timing", "")
         if "batched_seconds" in nwm:
             info["world_model_batched_seconds"] = json.loads(nwm["batched_seconds"])
+    # how the released CDiT planned (--official-weights)
+    info |= {key: nwm[key] for key in ("released_world_model", "nwm_cem_released") if key in nwm}
     nomad = training.get("nomad") or {}
     if "temperature" in nomad:
         info["nomad_temperature"] = f"{nomad['temperature']}" + (

@@ -14,6 +14,12 @@ from stages.cli import main
 from swam_pipeline.budget import StopRule, ValCurve, step_flops
 
 RULE = ["--max-examples", "800", "--check-every", "160", "--patience", "2", "--threads", "1"]
+RULED_BASELINES = "mean_path,gnm,nomad,condition_encoder_only"
+
+
+def ruled_baselines(run) -> list[str]:
+    """The ruled run's baselines command."""
+    return [*f"baselines --run-dir {run} --preset micro --methods {RULED_BASELINES} --seeds 1".split(), *RULE]
 
 
 def test_rule_counts_steps_and_checks_in_examples():
@@ -47,11 +53,7 @@ def ruled_run(tmp_path_factory):
     run = micro_mix_run(tmp_path_factory.mktemp("rule"), "latents")
     assert main(["train", "--run-dir", str(run), "--preset", "micro", *RULE]) == 0
     assert main(["train", "--run-dir", str(run), "--preset", "micro", "--world-model", *RULE]) == 0
-    methods = "mean_path,gnm,nomad,condition_encoder_only"
-    assert (
-        main(["baselines", "--run-dir", str(run), "--preset", "micro", "--methods", methods, "--seeds", "1", *RULE])
-        == 0
-    )
+    assert main(ruled_baselines(run)) == 0
     assert main(["denoise", "--run-dir", str(run), "--steps", "4", "--seeds", "1"]) == 0
     assert main(["refine", "--run-dir", str(run), "--no-frames"]) == 0
     assert main(["score", "--run-dir", str(run), "--no-frames", "--no-diagnostics"]) == 0
@@ -144,3 +146,22 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path):
     assert methods["gnm"]["ate_std"] > 0 and methods["swam"]["ate_std"] == pytest.approx(0, abs=1e-12)
     text = study_rows.report(tmp_path)
     assert "| gnm |" in text and (tmp_path / "README.md").read_text() == text
+
+
+def test_baselines_run_again_reuse_the_models_they_finished(ruled_run, capsys):
+    """A baselines stage cut short after training (its output never written, as on a lost machine) reuses, when run
+    again with the same settings, every model it had trained, and their choices on val; --force trains again.
+    (Last in this file: it rewrites the run's baselines.)"""
+    models = ruled_run / "baselines"
+    weights = {p: p.read_bytes() for p in models.rglob("*.safetensors")}
+    (ruled_run / "05_baselines.mcap").unlink()
+    capsys.readouterr()
+    assert main(ruled_baselines(ruled_run)) == 0
+    output = capsys.readouterr()
+    for method in ("gnm", "nomad", "condition_encoder_only"):
+        assert f"{method}: trained earlier with these inputs and settings: {models / method} reused" in output.err
+    assert "nomad: temperature" not in output.err  # the one chosen with it is kept
+    assert {p: p.read_bytes() for p in models.rglob("*.safetensors")} == weights
+    assert (ruled_run / "05_baselines.mcap").is_file()
+    assert main([*ruled_baselines(ruled_run), "--force"]) == 0
+    assert "reused" not in capsys.readouterr().err

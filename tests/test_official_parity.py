@@ -3,7 +3,9 @@
 tests/fixtures/official_reference.safetensors holds what visualnav-transformer's GNM, ViNT and NoMaD, and NWM's
 CDiT-S/2, computed on weights filled from each key's name and shape (deterministic.py) and on seeded inputs; it was
 made by scripts/make_official_fixture.py from the upstream repositories, which this test does not need.
-tests/fixtures/official_layouts.json holds every released size's state-dict keys and shapes.
+tests/fixtures/official_layouts.json holds every released size's state-dict keys and shapes. NWM's sampling (one
+frame, a rollout of 8 and its CEM) is compared on CDiT-S/2 with 64-pixel frames and a small VAE of sd-vae-ft-ema's
+layout, so that it runs in seconds.
 """
 
 from __future__ import annotations
@@ -17,7 +19,19 @@ from safetensors.torch import load_file
 
 from swam_pipeline.baselines.official.cdit import CDiT
 from swam_pipeline.baselines.official.checkpoints import load_strictly, released_state_dict
-from swam_pipeline.baselines.official.deterministic import deterministic_input, fill_deterministic
+from swam_pipeline.baselines.official.deterministic import (
+    deterministic_input,
+    fill_deterministic,
+    quiet_output,
+    small_sd_vae,
+)
+from swam_pipeline.baselines.official.world import (
+    NWM_CEM_PRIORS,
+    NWMCEMSettings,
+    ReleasedCEMPlanner,
+    ReleasedWorldModel,
+    nwm_scheduler,
+)
 from swam_pipeline.baselines.official.visualnav import GNM, NoMaD, ViNT
 from swam_pipeline.errors import InputError
 
@@ -97,9 +111,45 @@ def test_cdit_equals_the_reference(reference):
     assert_matches(out, reference["cdit_s.out"])
 
 
+def released_world() -> ReleasedWorldModel:
+    """The fixture's world model: CDiT-S/2 on 64-pixel frames with the small VAE, NWM's sampler at 4 steps."""
+    cdit = quiet_output(fill_deterministic(CDiT.from_size("CDiT-S/2", context_size=4, input_size=8)))
+    return ReleasedWorldModel(cdit, small_sd_vae(), diffusion_steps=4)
+
+
+def test_nwm_sampler_takes_the_reference_steps(reference):
+    """diffusers' DDPMScheduler as NWM's sampler is built denoises at the steps of IDDPM's respacing to 250."""
+    steps = nwm_scheduler(250).timesteps.flip(0).float()
+    torch.testing.assert_close(steps, reference["nwm.timesteps_250"], rtol=0, atol=0)
+
+
+def test_nwm_prediction_rollout_and_cem_equal_the_reference(reference):
+    """NWM's model_forward_wrapper, autoregressive_rollout and CEM (generate_actions, a mean-squared distance in
+    LPIPS's place), run after torch.manual_seed, against ours with a generator of the same seed: the same noise in the
+    same order, so the same frames and the same plan."""
+    world = released_world()
+    context = deterministic_input((2, 4, 3, 64, 64), 9) * 2 - 1
+    action = (deterministic_input((2, 1, 3), 10) * 2 - 1)[:, 0]
+    frame, _ = world.predict(context, action, 1, torch.Generator().manual_seed(11))
+    assert_matches(frame, reference["nwm.frame"])
+    actions = deterministic_input((2, 8, 3), 12) * 2 - 1
+    frames, _ = world.rollout(context, actions, torch.Generator().manual_seed(12))
+    assert_matches(frames, reference["nwm.rollout"])
+    mu, var_scale = NWM_CEM_PRIORS["recon"]
+    settings = NWMCEMSettings(samples=6, top_k=3, iterations=2, repeats=2)
+    squared = lambda first, second: ((first - second) ** 2).mean(dim=(1, 2, 3))  # noqa: E731
+    planner = ReleasedCEMPlanner(world, mu, var_scale, squared, settings)
+    goal = (deterministic_input((1, 1, 3, 64, 64), 14) * 2 - 1)[:, 0]
+    plan = planner.plan(context[:1], goal, 13)
+    assert_matches(torch.from_numpy(plan.waypoints).float(), reference["nwm.cem_waypoints"][0])
+
+
 def test_the_reference_depends_on_its_inputs(reference):
     """A reference computed from constants would make the comparisons above vacuous."""
-    for key in ("gnm.action", "vint.action", "nomad.noise", "cdit_s.out"):
+    rollout = reference["nwm.rollout"]
+    assert (rollout.abs() < 0.999).float().mean() > 0.5  # the frames are not the clipped bounds
+    assert (rollout[:, 1:] - rollout[:, :-1]).abs().mean() > 0.1  # each step predicts another frame
+    for key in ("gnm.action", "vint.action", "nomad.noise", "cdit_s.out", "nwm.frame", "nwm.rollout"):
         assert reference[key].std() > 0.1, key
         assert not torch.allclose(reference[key][0], reference[key][1], atol=1e-2), key
 

@@ -1,12 +1,16 @@
-"""The released GNM, ViNT and NoMaD planning a micro run's queries through `swam baselines --official-weights`.
+"""The released GNM, ViNT, NoMaD and NWM's CDiT planning a micro run's queries through `swam baselines
+--official-weights`.
 
 No released file is at hand here, so the folder holds our classes' deterministic weights saved as the reference code
-saves them (GNM and ViNT pickled modules under "model", NoMaD a plain state dict): what is tested is the path a real
-file takes, from reading it without running it to the rows of the report.
+saves them (GNM and ViNT pickled modules under "model", NoMaD a plain state dict, the CDiT a training checkpoint with
+its weights under "ema", the VAE in diffusers layout): what is tested is the path a real file takes, from reading it
+without running it to the rows of the report. The CDiT is CDiT-S/2 on 64-pixel frames (the file's shapes say so) and
+the VAE a narrow one of sd-vae-ft-ema's layout, at 2 denoising steps a frame, so that NWM's planners run in seconds.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 
 import numpy as np
@@ -17,8 +21,8 @@ from conftest import micro_run, small_world
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.baselines import load_planning_set
-from swam_pipeline.baselines.official import GNM, NoMaD, ViNT
-from swam_pipeline.baselines.official.deterministic import fill_deterministic
+from swam_pipeline.baselines.official import CDiT, GNM, NoMaD, ViNT
+from swam_pipeline.baselines.official.deterministic import fill_deterministic, quiet_output, small_sd_vae
 from swam_pipeline.baselines.official.planners import (
     ReleasedPolicy,
     context_rows,
@@ -28,7 +32,8 @@ from swam_pipeline.baselines.official.planners import (
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader
 
-RELEASED_ROWS = {"gnm_released", "vint_released", "nomad_released"}
+NWM_ROWS = {f"nwm_nomad_x{n}_released" for n in (2, 4, 8, 16)} | {"nwm_cem_released"}
+RELEASED_ROWS = {"gnm_released", "vint_released", "nomad_released"} | NWM_ROWS
 
 
 def write_released_folder(folder):
@@ -36,6 +41,10 @@ def write_released_folder(folder):
     torch.save({"model": fill_deterministic(GNM()), "epoch": 29}, folder / "gnm_large.pth")
     torch.save({"model": torch.nn.DataParallel(fill_deterministic(ViNT())), "epoch": 99}, folder / "vint.pth")
     torch.save(fill_deterministic(NoMaD()).state_dict(), folder / "nomad.pth")
+    cdit = quiet_output(fill_deterministic(CDiT.from_size("CDiT-S/2", context_size=4, input_size=8)))
+    checkpoint = {"model": {}, "ema": cdit.state_dict(), "opt": {}, "args": argparse.Namespace(lr=8e-5), "epoch": 3}
+    torch.save(checkpoint, folder / "cdit_xl_100000.pth.tar")
+    small_sd_vae().save_pretrained(folder / "sd-vae-ft-ema")
     return folder
 
 
@@ -45,7 +54,8 @@ def released(tmp_path_factory):
     run = micro_run(root, small_world(test_trajectories=2, queries=3), "refine")
     weights = write_released_folder(root / "weights")
     command = ["baselines", "--run-dir", str(run), "--methods", "mean_path", "--official-weights", str(weights)]
-    assert main([*command, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
+    nwm = ["--official-diffusion-steps", "2", "--official-cem-samples", "6"]
+    assert main([*command, *nwm, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
     assert main(["score", "--run-dir", str(run), "--no-diagnostics"]) == 0
     return run, weights
 
@@ -58,13 +68,19 @@ def test_every_released_model_plans_every_query_and_is_scored(released):
         by_method.setdefault(plan.method, []).append(plan)
     assert set(by_method) == {"mean_path", *RELEASED_ROWS}
     assert len(by_method["gnm_released"]) == len(by_method["vint_released"]) == 3  # deterministic: one run
-    assert len(by_method["nomad_released"]) == 3 * 2  # one per query and sampling seed
+    assert len(by_method["nomad_released"]) == len(by_method["nwm_nomad_x16_released"]) == 3 * 2  # a query a seed
+    assert len(by_method["nwm_cem_released"]) == 3
     for plan in plans:
         waypoints = np.array([[p.x, p.y] for p in plan.waypoints_units])
         assert waypoints.shape == (8, 2) and np.isfinite(waypoints).all()
     scores = json.loads((run / "scores.json").read_text())["methods"]
     assert RELEASED_ROWS <= set(scores)
     assert scores["nomad_released"]["seeds"] == [0, 1]
+    run_info = json.loads((run / "scores.json").read_text())["run"]
+    assert "CDiT (12 blocks of 384, 64 px, context 4)" in run_info["released_world_model"]
+    assert "2 denoising steps" in run_info["released_world_model"]
+    assert "6 samples, top 5" in run_info["nwm_cem_released"]  # no NWM prior for this world: said so
+    assert "the training paths' straight-line prior" in run_info["nwm_cem_released"]
     report = (run / "report.md").read_text()
     for row in RELEASED_ROWS:
         assert f"| {row} |" in report
@@ -103,3 +119,29 @@ def test_a_missing_released_file_says_which_and_where(released, tmp_path, capsys
     assert main([*command, "--official", "nomad", "--force"]) != 0
     assert f"{tmp_path}: no released nomad checkpoint: put nomad.pth here" in capsys.readouterr().err
     assert (run / "05_baselines.mcap").read_bytes() == before  # refused before anything was replaced
+
+
+def test_a_missing_world_model_file_says_which_and_where(tmp_path):
+    from swam_pipeline.baselines.official.world import official_files
+
+    with pytest.raises(InputError, match=r"sd-vae-ft-ema: no VAE: put stabilityai/sd-vae-ft-ema here in diffusers"):
+        official_files(["nwm_cem"], tmp_path)
+    small_sd_vae().save_pretrained(tmp_path / "sd-vae-ft-ema")
+    with pytest.raises(InputError, match=r"put cdit_xl_100000.pth.tar here \(https://huggingface.co/facebook/nwm"):
+        official_files(["nwm_cem"], tmp_path)
+    torch.save({"ema": {}}, tmp_path / "cdit_xl_100000.pth.tar")
+    with pytest.raises(InputError, match=r"no released nomad checkpoint: put nomad.pth here"):
+        official_files(["nwm_nomad"], tmp_path)  # NoMaD's candidates need NoMaD
+
+
+def test_a_cdit_is_sized_from_its_file_and_one_of_no_released_size_is_refused(tmp_path):
+    from swam_pipeline.baselines.official.world import cdit_for_weights
+
+    with torch.device("meta"):  # the shapes are what is read
+        small = CDiT.from_size("CDiT-B/2", context_size=4, input_size=8)
+        other = CDiT(input_size=8, hidden_size=96, depth=2, num_heads=2)
+    sized = cdit_for_weights(small.state_dict(), tmp_path / "b.pth.tar")
+    assert (sized.config.depth, sized.config.hidden_size, sized.config.num_heads) == (12, 768, 12)
+    assert (sized.config.input_size, sized.config.context_size) == (8, 4)
+    with pytest.raises(InputError, match=r"odd.pth.tar: a CDiT of 2 blocks of width 96 is none of NWM's sizes"):
+        cdit_for_weights(other.state_dict(), tmp_path / "odd.pth.tar")

@@ -76,7 +76,7 @@ def ssim_distance(frames: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Rollouts:
-    last_frames: np.ndarray  # [K, H, W, 3] uint8, what ranking compares with the goal
+    last_frames: np.ndarray | torch.Tensor  # [K, H, W, 3] uint8 (the released CDiT: [K, 3, H, W] in [-1, 1])
     latents: torch.Tensor  # [K, F, C, h, w] the predicted frames' latents
     seconds: float  # denoising and decoding the last frames of all K
 
@@ -146,11 +146,13 @@ class NWMPlanner:
         counts: tuple[int, ...] = CANDIDATE_COUNTS,
         rollout_batch: int | None = None,
         temperature: float = 1.0,
+        rollouts=None,
     ):
         """world_model: a Planner holding a `swam train --world-model` checkpoint. rollout_batch: candidates rolled
         out together; None: all at once, 1: one after another, as the paper times them. temperature: nomad's, for
-        the candidates."""
-        self.rollouts = WorldModelRollouts(world_model, rollout_batch)
+        the candidates. rollouts: another world model's (encode(start_image), (start, deltas, seed) -> Rollouts) in
+        place of world_model's, as the released CDiT's (official.world.ReleasedRollouts)."""
+        self.rollouts = rollouts if rollouts is not None else WorldModelRollouts(world_model, rollout_batch)
         self.policy, self.distance, self.counts, self.temperature = (
             policy,
             distance,

@@ -316,8 +316,9 @@ def choices_lines(choices: list[dict] | None, methods: dict | None = None) -> li
 
 
 def _trained_as(method: str) -> str:
-    """The training report a method's row shows: the world-model planners show their world model's."""
-    return "world_model" if method.startswith("nwm_") else method
+    """The training report a method's row shows: the world-model planners show their world model's (a released
+    model's rows, none: it was not trained here)."""
+    return "world_model" if method.startswith("nwm_") and not method.endswith("_released") else method
 
 
 def diagnostics_lines(diagnostics: dict | None) -> list[str]:

@@ -48,3 +48,35 @@ def fill_deterministic(module: torch.nn.Module) -> torch.nn.Module:
 def deterministic_input(shape: tuple[int, ...], seed: int) -> torch.Tensor:
     """Uniform values in [0, 1) of `shape` from a generator seeded by `seed`."""
     return torch.rand(tuple(shape), generator=torch.Generator().manual_seed(seed))
+
+
+# sd-vae-ft-ema's layout (4 blocks: 1/8 of the frame, 4 latent channels) at a width the parity tests run in seconds.
+SMALL_SD_VAE = dict(
+    in_channels=3,
+    out_channels=3,
+    down_block_types=["DownEncoderBlock2D"] * 4,
+    up_block_types=["UpDecoderBlock2D"] * 4,
+    block_out_channels=[32] * 4,
+    layers_per_block=1,
+    latent_channels=4,
+    sample_size=64,
+    scaling_factor=0.18215,
+)
+
+
+def small_sd_vae():
+    """A diffusers AutoencoderKL of SMALL_SD_VAE, filled by `fill_deterministic`."""
+    from diffusers import AutoencoderKL
+
+    return fill_deterministic(AutoencoderKL(**SMALL_SD_VAE))
+
+
+def quiet_output(cdit: torch.nn.Module, factor: float = 0.05) -> torch.nn.Module:
+    """A filled CDiT whose output layer is scaled by `factor`: the noise it predicts of order one and its variance
+    within the learned range, as a trained model's are, so that a sampler's steps stay well-conditioned (filled
+    weights predict a noise of order 10 and a variance far outside the range, which the sampler's float32 rounding then
+    amplifies)."""
+    with torch.no_grad():
+        cdit.final_layer.linear.weight.mul_(factor)
+        cdit.final_layer.linear.bias.mul_(factor)
+    return cdit

@@ -33,6 +33,8 @@ from swam_pipeline.errors import InputError
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+# A released model's rows: <method>_released.
+RELEASED_SUFFIX = "_released"
 VISUALNAV_WEIGHTS = "https://drive.google.com/drive/folders/1a9yWR2iooXFAqjQHetz263--4_2FFggg (visualnav-transformer)"
 
 
@@ -116,24 +118,34 @@ class ReleasedPolicy:
     def stochastic(self) -> bool:
         return self.name == "nomad"
 
-    def inputs(self, queries: PlanningSet, row: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def frames(self, queries: PlanningSet, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """(the context frames [context_size + 1, H, W, 3], oldest first; the goal frame [1, H, W, 3]) of `row`."""
         frames = np.asarray(queries.frames[context_rows(queries, row, self.context_size)])
         goal = np.asarray(queries.frames[queries.goal_rows[row : row + 1]])
         if frames.shape[1:3] != self.image_size:
             raise ValueError(f"{self.name}: frames of {frames.shape[1:3]}, the released model takes {self.image_size}")
-        return to_model_input(frames, self.device), to_model_input(goal, self.device)
+        return frames, goal
 
     @torch.no_grad()
     def plan(self, queries: PlanningSet, row: int, seed: int = 0) -> np.ndarray:
-        context, goal = self.inputs(queries, row)
+        context, goal = self.frames(queries, row)
         if not self.stochastic:
-            _, actions = self.model(context, goal)
+            _, actions = self.model(to_model_input(context, self.device), to_model_input(goal, self.device))
             return extended_to_horizon(actions[0, :, :2].double().cpu().numpy())
+        return self.samples(context, goal, 1, seed)[0]
+
+    @torch.no_grad()
+    def samples(self, context: np.ndarray, goal: np.ndarray, count: int, seed: int) -> np.ndarray:
+        """NoMaD's `count` paths [count, 8, 2] (waypoint units) from its context frames and goal (uint8, oldest
+        first), the noise of all of them from one generator seeded by `seed`."""
+        config = self.model.config
+        context, goal = to_model_input(context, self.device), to_model_input(goal, self.device)
         encoding = self.model.vision_encoder(context, goal, torch.zeros(1, dtype=torch.long, device=self.device))
+        encoding = encoding.expand(count, -1)
         generator = torch.Generator().manual_seed(int(seed))  # on the CPU: the same samples on every device
-        actions = torch.randn((1, self.model.config.len_traj_pred, 2), generator=generator).to(self.device)
-        self.scheduler.set_timesteps(self.model.config.num_diffusion_iters)
+        actions = torch.randn((count, config.len_traj_pred, 2), generator=generator).to(self.device)
+        self.scheduler.set_timesteps(config.num_diffusion_iters)
         for t in self.scheduler.timesteps:
             noise = self.model.noise_pred_net(actions, t.to(self.device), global_cond=encoding)
             actions = self.scheduler.step(noise, t, actions, generator=generator).prev_sample
-        return deltas_to_waypoints(unnormalize_deltas(actions[0].double().cpu().numpy()))
+        return deltas_to_waypoints(unnormalize_deltas(actions.double().cpu().numpy()))
