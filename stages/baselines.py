@@ -66,6 +66,7 @@ from swam_pipeline.baselines.official.planners import (
     ReleasedPolicy,
     load_released_model,
 )
+from swam_pipeline.baselines.official.recipes import RECIPE_SUFFIX, TRAINABLE_RECIPES
 from swam_pipeline.baselines.official.world import OFFICIAL_MODELS, RELEASED_WORLD_PLANNERS, official_files
 from swam_pipeline.baselines.world_planners import world_model_planners
 from swam_pipeline.lpips import load_lpips
@@ -94,6 +95,7 @@ from stages.baselines_parts import (
     cem_prior,
     choose_temperature,
     condition_regressor,
+    recipe_model,
     released_world_planners,
     train_into_run,
 )
@@ -154,6 +156,13 @@ def run(args: argparse.Namespace) -> int:
                 "cem_samples": args.official_cem_samples,
                 "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
             }
+    if args.official_train:
+        config["official_train"] = {
+            "models": method_list(args.official_train, TRAINABLE_RECIPES),
+            "steps": args.official_train_steps,
+            "batch": args.official_train_batch,
+            "seed": args.seed,
+        }
     if uses_world:
         from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
 
@@ -251,6 +260,10 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
     for name in [n for n in released if n in RELEASED_POLICIES]:
         policy = ReleasedPolicy(name, load_released_model(name, args.official_weights), device)
         planners[name + RELEASED_SUFFIX] = released_planner(policy, queries_at(policy.image_size), args.seeds)
+    for name in config.get("official_train", {}).get("models", []):
+        model = recipe_model(args, name, decoded, trained_models, digest, device)
+        policy = ReleasedPolicy(name, model, device)
+        planners[name + RECIPE_SUFFIX] = released_planner(policy, queries_at(policy.image_size), args.seeds)
     if world_names := [n for n in released if n in RELEASED_WORLD_PLANNERS]:
         lpips, _ = load_lpips(args.lpips_weights)
         released_planners, released_note = released_world_planners(

@@ -23,6 +23,7 @@ from swam_pipeline.baselines import (
     TRAINED_BASELINES,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
+from swam_pipeline.baselines.official.recipes import TRAINABLE_RECIPES
 from swam_pipeline.baselines.official.world import NWM_DIFFUSION_STEPS, OFFICIAL_MODELS, NWMCEMSettings
 from swam_pipeline.errors import InputError
 
@@ -133,6 +134,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"nwm_cem_released's samples (NWM: {NWMCEMSettings.samples}; top {NWMCEMSettings.top_k}, "
         f"{NWMCEMSettings.iterations} iteration, each rolled out {NWMCEMSettings.repeats} times)",
+    )
+    parser.add_argument(
+        "--official-train",
+        metavar="MODELS",
+        help="also train these released architectures on the run by their released recipes "
+        f"({', '.join(TRAINABLE_RECIPES)}): rows <model>_recipe (docs/evaluation.md)",
+    )
+    parser.add_argument(
+        "--official-train-steps",
+        type=positive_int,
+        metavar="N",
+        help="their steps (default: the recipe's epochs over the run's training segments)",
+    )
+    parser.add_argument(
+        "--official-train-batch", type=positive_int, metavar="B", help="their batch (default: the recipe's)"
     )
     add_device_argument(parser)
     add_split_argument(parser)

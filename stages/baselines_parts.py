@@ -279,3 +279,37 @@ def released_world_planners(args, decoded, names, queries_at, training, trained_
         args.cem_seeds,
     )
     return planners, note
+
+
+def recipe_model(args, name: str, decoded, trained_models, digest: str, device) -> torch.nn.Module:
+    """The released architecture `name` trained on the run's training segments by its released recipe
+    (swam_pipeline.baselines.official.recipes), saved as the released file is (<run>/baselines/<name>_recipe/
+    <name>.pth); reused when this stage's settings trained it before, or another run's (--models-from)."""
+    from swam_pipeline.baselines import load_planning_set
+    from swam_pipeline.baselines.official.checkpoints import load_strictly, released_state_dict
+    from swam_pipeline.baselines.official.planners import RELEASED_POLICIES
+    from swam_pipeline.baselines.official.recipes import RECIPE_SUFFIX, RELEASED_RECIPES, train_released_nomad
+    from swam_pipeline.datasets.actions import GOAL_STEPS
+
+    folder_name = name + RECIPE_SUFFIX
+    released = RELEASED_POLICIES[name]
+    folder = trained_models / folder_name if trained_models else finished_model(args, folder_name, digest)
+    if folder is None:
+        settings = args.official_train_steps, args.official_train_batch
+        training = load_planning_set(decoded, "train", released.image_size, args.max_episodes, GOAL_STEPS)
+        with tqdm(desc=f"baselines: {folder_name}", unit="step") as bar:
+            model, result = train_released_nomad(
+                training, RELEASED_RECIPES[name], *settings, args.seed, device, step_progress(bar, 1)
+            )
+        with atomic_folder(args.run_dir / BASELINE_MODELS / folder_name, BASELINE_KIND) as staging:
+            torch.save(model.state_dict(), staging / released.files[-1])
+            (staging / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": args.seed}, indent=2))
+            stamp_folder(staging, NAME, {"method": folder_name}, model_fingerprint(digest, folder_name))
+        report(
+            NAME,
+            f"{folder_name}: {result['steps']} steps of {result['batch_size']} in {result['seconds']:.0f} s by "
+            f"{result['released_recipe']['recipe']}; final loss {result['final_loss']:.4f}",
+        )
+        folder = args.run_dir / BASELINE_MODELS / folder_name
+    path = folder / released.files[-1]
+    return load_strictly(released.build(), released_state_dict(path, released.form), path)

@@ -55,7 +55,8 @@ def released(tmp_path_factory):
     weights = write_released_folder(root / "weights")
     command = ["baselines", "--run-dir", str(run), "--methods", "mean_path", "--official-weights", str(weights)]
     nwm = ["--official-diffusion-steps", "2", "--official-cem-samples", "6"]
-    assert main([*command, *nwm, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
+    recipe = ["--official-train", "nomad", "--official-train-steps", "3", "--official-train-batch", "4"]
+    assert main([*command, *nwm, *recipe, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
     assert main(["score", "--run-dir", str(run), "--no-diagnostics"]) == 0
     return run, weights
 
@@ -66,10 +67,11 @@ def test_every_released_model_plans_every_query_and_is_scored(released):
     by_method = {}
     for plan in plans:
         by_method.setdefault(plan.method, []).append(plan)
-    assert set(by_method) == {"mean_path", *RELEASED_ROWS}
+    assert set(by_method) == {"mean_path", "nomad_recipe", *RELEASED_ROWS}
     assert len(by_method["gnm_released"]) == len(by_method["vint_released"]) == 3  # deterministic: one run
     assert len(by_method["nomad_released"]) == len(by_method["nwm_nomad_x16_released"]) == 3 * 2  # a query a seed
     assert len(by_method["nwm_cem_released"]) == 3
+    assert len(by_method["nomad_recipe"]) == 3 * 2
     for plan in plans:
         waypoints = np.array([[p.x, p.y] for p in plan.waypoints_units])
         assert waypoints.shape == (8, 2) and np.isfinite(waypoints).all()
@@ -145,3 +147,55 @@ def test_a_cdit_is_sized_from_its_file_and_one_of_no_released_size_is_refused(tm
     assert (sized.config.input_size, sized.config.context_size) == (8, 4)
     with pytest.raises(InputError, match=r"odd.pth.tar: a CDiT of 2 blocks of width 96 is none of NWM's sizes"):
         cdit_for_weights(other.state_dict(), tmp_path / "odd.pth.tar")
+
+
+def test_nomad_trained_by_its_recipe_is_saved_as_the_released_file(released):
+    """nomad_recipe: NoMaD's released architecture trained on the run by nomad.yaml's recipe (a trial's 3 steps of 4),
+    saved as nomad.pth is published, so --official-weights reads it back strictly; its report names the recipe."""
+    run, _ = released
+    folder = run / "baselines" / "nomad_recipe"
+    report = json.loads((folder / "train_report.json").read_text())
+    assert report["steps"] == 3 and report["batch_size"] == 4 and np.isfinite(report["final_loss"])
+    recipe = report["released_recipe"]
+    assert recipe["recipe"] == "visualnav-transformer train/config/nomad.yaml"
+    assert (recipe["goal_mask_prob"], recipe["learning_rate"], recipe["batch_size"], recipe["epochs"]) == (
+        0.5,
+        1e-4,
+        256,
+        100,
+    )
+    trained = load_released_model("nomad", folder).state_dict()
+    torch.manual_seed(0)  # the recipe's seed: the weights it started from
+    initial = NoMaD().state_dict()
+    assert any(not torch.equal(trained[key], initial[key]) for key in initial)
+
+
+def test_nomad_loss_masks_the_goal_at_its_rate():
+    """The recipe's loss: with goal_mask_prob 1 the distance head gets no gradient (every goal masked), with 0 it
+    does."""
+    import dataclasses
+
+    from swam_pipeline.baselines.data import PlanningSet
+    from swam_pipeline.baselines.official.recipes import RELEASED_RECIPES, nomad_loss, nomad_noise_scheduler
+
+    rng = np.random.default_rng(0)
+    data = PlanningSet(
+        ids=["a", "b"],
+        start_ns=np.zeros(2, np.int64),
+        frames=rng.integers(0, 256, (12, 96, 96, 3), dtype=np.uint8),
+        start_rows=np.array([4, 9]),
+        goal_rows=np.array([6, 11]),
+        waypoints=np.cumsum(np.ones((2, 8, 2)), axis=1),
+        spacing=np.ones(2),
+        first_rows=np.array([0, 7]),
+    )
+    model = NoMaD()
+    for probability, expect_gradient in ((1.0, False), (0.0, True)):
+        model.zero_grad()
+        recipe = dataclasses.replace(RELEASED_RECIPES["nomad"], goal_mask_prob=probability, alpha=0.5)
+        loss = nomad_loss(model, nomad_noise_scheduler(model), recipe, data)(
+            None, None, np.array([0, 1]), torch.Generator()
+        )
+        loss.backward()
+        gradient = model.dist_pred_net.network[0].weight.grad
+        assert torch.isfinite(loss) and (gradient is not None and gradient.abs().sum() > 0) == expect_gradient

@@ -63,6 +63,7 @@ def fit(
     val_loss: Callable[[PlanningSet], float] | None = None,
     on_budget: Callable[[int], None] | None = None,
     val_ate: Callable[[PlanningSet], float] | None = None,
+    weight_decay: float = 1e-4,
 ) -> dict:
     """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
     device); with `val` and `val_loss`, keep the weights of the best val loss (and stop early after `patience`
@@ -77,7 +78,7 @@ def fit(
     generator = torch.Generator().manual_seed(config.seed)  # on the CPU: the same batches and noise on every device
     device = next(model.parameters()).device
     torch.manual_seed(config.seed)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=1e-4)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=weight_decay)
     steps = rule.steps(config.batch_size) if rule.active else config.steps
     schedule = BudgetedSchedule(
         steps, 0.0 if rule.active else config.budget_s, config.warmup_steps, config.learning_rate, 0.01
@@ -109,7 +110,7 @@ def fit(
         due = (
             rule.check_due(step, config.batch_size, schedule.total)
             if rule.active
-            else step % config.val_every == 0 or step == schedule.total
+            else config.val_every > 0 and (step % config.val_every == 0 or step == schedule.total)
         )
         if checking and due:
             model.eval()
