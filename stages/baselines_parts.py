@@ -284,11 +284,12 @@ def released_world_planners(args, decoded, names, queries_at, training, trained_
 def recipe_model(args, name: str, decoded, trained_models, digest: str, device) -> torch.nn.Module:
     """The released architecture `name` trained on the run's training segments by its released recipe
     (swam_pipeline.baselines.official.recipes), saved as the released file is (<run>/baselines/<name>_recipe/
-    <name>.pth); reused when this stage's settings trained it before, or another run's (--models-from)."""
+    <name>.pth, gnm.pth for GNM); reused when this stage's settings trained it before, or another run's
+    (--models-from)."""
     from swam_pipeline.baselines import load_planning_set
     from swam_pipeline.baselines.official.checkpoints import load_strictly, released_state_dict
     from swam_pipeline.baselines.official.planners import RELEASED_POLICIES
-    from swam_pipeline.baselines.official.recipes import RECIPE_SUFFIX, RELEASED_RECIPES, train_released_nomad
+    from swam_pipeline.baselines.official.recipes import RECIPE_SUFFIX, train_released
     from swam_pipeline.datasets.actions import GOAL_STEPS
 
     folder_name = name + RECIPE_SUFFIX
@@ -298,11 +299,11 @@ def recipe_model(args, name: str, decoded, trained_models, digest: str, device) 
         settings = args.official_train_steps, args.official_train_batch
         training = load_planning_set(decoded, "train", released.image_size, args.max_episodes, GOAL_STEPS)
         with tqdm(desc=f"baselines: {folder_name}", unit="step") as bar:
-            model, result = train_released_nomad(
-                training, RELEASED_RECIPES[name], *settings, args.seed, device, step_progress(bar, 1)
-            )
+            model, result = train_released(name, training, None, *settings, args.seed, device, step_progress(bar, 1))
         with atomic_folder(args.run_dir / BASELINE_MODELS / folder_name, BASELINE_KIND) as staging:
-            torch.save(model.state_dict(), staging / released.files[-1])
+            # as the reference saves it: NoMaD a state dict, GNM and ViNT the module under "model"
+            saved = model.state_dict() if released.form == "state_dict" else {"model": model.cpu()}
+            torch.save(saved, staging / released.files[-1])
             (staging / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": args.seed}, indent=2))
             stamp_folder(staging, NAME, {"method": folder_name}, model_fingerprint(digest, folder_name))
         report(

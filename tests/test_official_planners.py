@@ -34,6 +34,7 @@ from swam_pipeline.mcap_io import ChannelReader
 
 NWM_ROWS = {f"nwm_nomad_x{n}_released" for n in (2, 4, 8, 16)} | {"nwm_cem_released"}
 RELEASED_ROWS = {"gnm_released", "vint_released", "nomad_released"} | NWM_ROWS
+RECIPE_ROWS = {"gnm_recipe", "vint_recipe", "nomad_recipe"}
 
 
 def write_released_folder(folder):
@@ -55,7 +56,7 @@ def released(tmp_path_factory):
     weights = write_released_folder(root / "weights")
     command = ["baselines", "--run-dir", str(run), "--methods", "mean_path", "--official-weights", str(weights)]
     nwm = ["--official-diffusion-steps", "2", "--official-cem-samples", "6"]
-    recipe = ["--official-train", "nomad", "--official-train-steps", "3", "--official-train-batch", "4"]
+    recipe = ["--official-train", "gnm,vint,nomad", "--official-train-steps", "3", "--official-train-batch", "4"]
     assert main([*command, *nwm, *recipe, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
     assert main(["score", "--run-dir", str(run), "--no-diagnostics"]) == 0
     return run, weights
@@ -67,11 +68,11 @@ def test_every_released_model_plans_every_query_and_is_scored(released):
     by_method = {}
     for plan in plans:
         by_method.setdefault(plan.method, []).append(plan)
-    assert set(by_method) == {"mean_path", "nomad_recipe", *RELEASED_ROWS}
+    assert set(by_method) == {"mean_path", *RECIPE_ROWS, *RELEASED_ROWS}
     assert len(by_method["gnm_released"]) == len(by_method["vint_released"]) == 3  # deterministic: one run
     assert len(by_method["nomad_released"]) == len(by_method["nwm_nomad_x16_released"]) == 3 * 2  # a query a seed
     assert len(by_method["nwm_cem_released"]) == 3
-    assert len(by_method["nomad_recipe"]) == 3 * 2
+    assert len(by_method["nomad_recipe"]) == 3 * 2 and len(by_method["gnm_recipe"]) == 3
     for plan in plans:
         waypoints = np.array([[p.x, p.y] for p in plan.waypoints_units])
         assert waypoints.shape == (8, 2) and np.isfinite(waypoints).all()
@@ -149,24 +150,28 @@ def test_a_cdit_is_sized_from_its_file_and_one_of_no_released_size_is_refused(tm
         cdit_for_weights(other.state_dict(), tmp_path / "odd.pth.tar")
 
 
-def test_nomad_trained_by_its_recipe_is_saved_as_the_released_file(released):
-    """nomad_recipe: NoMaD's released architecture trained on the run by nomad.yaml's recipe (a trial's 3 steps of 4),
-    saved as nomad.pth is published, so --official-weights reads it back strictly; its report names the recipe."""
+@pytest.mark.parametrize(
+    "name, build, recipe",
+    [
+        ("gnm", GNM, (0.0, 7e-4, 400, 30, None)),
+        ("vint", ViNT, (0.0, 5e-4, 256, 100, None)),
+        ("nomad", NoMaD, (0.5, 1e-4, 256, 100, 0.75)),
+    ],
+)
+def test_a_released_architecture_trained_by_its_recipe_is_saved_as_the_released_file(released, name, build, recipe):
+    """<name>_recipe: the released architecture trained on the run by its config file's recipe (a trial's 3 steps of
+    4), saved as the released file is, so --official-weights reads it back strictly; its report names the recipe."""
     run, _ = released
-    folder = run / "baselines" / "nomad_recipe"
+    folder = run / "baselines" / f"{name}_recipe"
     report = json.loads((folder / "train_report.json").read_text())
     assert report["steps"] == 3 and report["batch_size"] == 4 and np.isfinite(report["final_loss"])
-    recipe = report["released_recipe"]
-    assert recipe["recipe"] == "visualnav-transformer train/config/nomad.yaml"
-    assert (recipe["goal_mask_prob"], recipe["learning_rate"], recipe["batch_size"], recipe["epochs"]) == (
-        0.5,
-        1e-4,
-        256,
-        100,
-    )
-    trained = load_released_model("nomad", folder).state_dict()
+    stated = report["released_recipe"]
+    assert stated["recipe"] == f"visualnav-transformer train/config/{name}.yaml"
+    keys = ("goal_mask_prob", "learning_rate", "batch_size", "epochs", "ema_power")
+    assert tuple(stated[k] for k in keys) == recipe
+    trained = load_released_model(name, folder).state_dict()
     torch.manual_seed(0)  # the recipe's seed: the weights it started from
-    initial = NoMaD().state_dict()
+    initial = build().state_dict()
     assert any(not torch.equal(trained[key], initial[key]) for key in initial)
 
 
@@ -199,3 +204,28 @@ def test_nomad_loss_masks_the_goal_at_its_rate():
         loss.backward()
         gradient = model.dist_pred_net.network[0].weight.grad
         assert torch.isfinite(loss) and (gradient is not None and gradient.abs().sum() > 0) == expect_gradient
+
+
+def test_training_segments_carry_each_waypoints_heading(released):
+    """GNM's and ViNT's labels: a segment's headings are the recorded yaw at its waypoints less the start's; a
+    rescaled goal's are the yaw between frames at its 8 equal steps of time."""
+    from swam_pipeline.frames import read_episode_frames
+
+    run, _ = released
+    decoded = ChannelReader(run / "01_decoded.mcap")
+    data = load_planning_set(decoded, "train", (64, 85), goal_steps=(5,))
+    episodes = [e for e in decoded.episodes() if e.split == "train"]
+    yaw = {f.episode.name: (f, np.unwrap(f.yaw)) for f in read_episode_frames(decoded, None, episodes)}
+    checked = {"plain": 0, "rescaled": 0}
+    for row, segment in enumerate(data.segments):
+        frames, unwrapped = yaw[segment.episode]
+        start = frames.index_of(segment.start_index)
+        if "@" in data.ids[row]:
+            times = np.arange(1, 9) * 5 / 8
+            expected = np.interp(times, np.arange(6), unwrapped[start : start + 6]) - unwrapped[start]
+            checked["rescaled"] += 1
+        else:
+            expected = unwrapped[start + 1 : start + 9] - unwrapped[start]
+            checked["plain"] += 1
+        np.testing.assert_allclose(data.headings[row], expected, atol=1e-9)
+    assert checked["plain"] > 0 and checked["rescaled"] > 0

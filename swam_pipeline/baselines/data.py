@@ -43,6 +43,7 @@ class PlanningSet:
     segments: Protos | None = None  # swam.Segment of each
     frame_stamps: Ragged | None = None  # log times of each segment's frames, start to goal
     first_rows: np.ndarray | None = None  # [S] row of the first frame of each segment's episode (its context)
+    headings: np.ndarray | None = None  # [S, 8] each waypoint's heading in the start frame (radians), as recorded
 
     def __post_init__(self):
         if isinstance(self.ids, list):
@@ -74,6 +75,7 @@ class PlanningSet:
             take(self.segments),
             take(self.frame_stamps),
             None if self.first_rows is None else self.first_rows[rows],
+            None if self.headings is None else self.headings[rows],
         )
 
     def with_goal_steps(self, goal_steps: tuple[int, ...] = ()) -> PlanningSet:
@@ -110,7 +112,7 @@ def load_planning_set(
         episodes = spread(episodes, max_episodes)
     ids, segments, stamps = StringsBuilder(), StringsBuilder(), RaggedBuilder()
     start_ns, start_rows, goal_rows, first_rows = (array.array("q") for _ in range(4))
-    waypoints, spacing = array.array("d"), array.array("d")
+    waypoints, spacing, headings = array.array("d"), array.array("d"), array.array("d")
     scratch = scratch_file(decoded.paths[0].parent) if split == "train" else None
     frames = RowWriter(scratch) if scratch is not None else None
     in_memory: list[np.ndarray] = []
@@ -129,6 +131,10 @@ def load_planning_set(
         spacing_m = episode.metric_waypoint_spacing
 
         def add(segment, name: str, rows: list[int], path: np.ndarray) -> None:
+            # each waypoint's heading: the recorded yaw at its time (between frames, linear in the unwrapped yaw)
+            yaw = np.unwrap(episode_frames.yaw[rows])
+            times = (len(rows) - 1) * np.arange(1, HORIZON + 1) / HORIZON
+            headings.extend((np.interp(times, np.arange(len(rows)), yaw) - yaw[0]).tolist())
             ids.add(name)
             segments.add(segment.SerializeToString())
             stamps.add([int(episode_frames.times_ns[row]) for row in rows])
@@ -177,6 +183,7 @@ def load_planning_set(
         segments.protos(Segment),
         stamps.ragged("list"),
         np.asarray(first_rows, np.int64),
+        np.asarray(headings, np.float64).reshape(-1, HORIZON),
     )
 
 
@@ -204,4 +211,5 @@ def mirrored(data: PlanningSet) -> PlanningSet:
         list(data.segments or []) * 2,
         list(data.frame_stamps or []) * 2,
         None if data.first_rows is None else np.concatenate([data.first_rows, data.first_rows + count]),
+        None if data.headings is None else np.concatenate([data.headings, -data.headings]),
     )

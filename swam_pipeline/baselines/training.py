@@ -64,6 +64,7 @@ def fit(
     on_budget: Callable[[int], None] | None = None,
     val_ate: Callable[[PlanningSet], float] | None = None,
     weight_decay: float = 1e-4,
+    final_lr_fraction: float = 0.01,
 ) -> dict:
     """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
     device); with `val` and `val_loss`, keep the weights of the best val loss (and stop early after `patience`
@@ -81,7 +82,7 @@ def fit(
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=weight_decay)
     steps = rule.steps(config.batch_size) if rule.active else config.steps
     schedule = BudgetedSchedule(
-        steps, 0.0 if rule.active else config.budget_s, config.warmup_steps, config.learning_rate, 0.01
+        steps, 0.0 if rule.active else config.budget_s, config.warmup_steps, config.learning_rate, final_lr_fraction
     )
     score = val_ate if rule.active else val_loss
     checking = val is not None and score is not None and len(val) > 0 and (rule.active or config.val_every > 0)

@@ -1,18 +1,17 @@
 """The released models' training recipes, as visualnav-transformer's train/config/{gnm,vint,nomad}.yaml state them,
-and NoMaD's trained by its recipe on a run's data with the baselines' loop (`train_released_nomad`).
+and their architectures trained by them on a run's data with the baselines' loop (`train_released`).
 
-    model, report = train_released_nomad(training, RELEASED_RECIPES["nomad"], steps=None)   # the recipe's epochs
-    torch.save(model.state_dict(), "nomad.pth")      # the released layout: --official-weights reads it back
+    model, report = train_released("nomad", training)     # the recipe's epochs and batch over the segments
+    torch.save(model.state_dict(), "nomad.pth")          # the released layout: --official-weights reads it back
 
-NoMaD's loss is its train_utils.train_nomad's: the goal masked with probability goal_mask_prob, the distance head's
-squared error (its formula: the batch's mean error times the share of unmasked goals over that share plus 1e-2) and
-the noise's squared error of 10-step DDPM over the normalised deltas, weighted alpha and 1 - alpha. Where it differs:
-the optimiser is the loop's AdamW (NoMaD's AdamW at the recipe's learning rate, with torch's default weight decay,
-0.01), the warm-up linear over the recipe's warm-up epochs and the cosine decay to 1 % (NoMaD's GradualWarmupScheduler
-then CosineAnnealingLR to 0), no EMA of the weights (NoMaD evaluates an EMA of power 0.75), no negative mining, and the
-goals are the run's training segments' (8 frames ahead and the --goal-steps rescaled ones), every one within the
-action range. GNM's and ViNT's recipes are listed, not trained: their labels hold each waypoint's heading, which the
-planning sets do not carry.
+The losses are the reference's (train_utils.train and train_nomad). GNM and ViNT: the distance head's squared error
+times alpha x 1e-2 and the squared error of the 5 waypoints with each one's heading as (cos, sin) times 1 - alpha.
+NoMaD: the goal masked with probability goal_mask_prob, the distance head's squared error (its formula: the batch's
+mean error times the share of unmasked goals over that share plus 1e-2) times alpha and the noise's squared error of
+its 10-step DDPM over the normalised deltas times 1 - alpha, with an EMA of the weights (power 0.75) as the model
+kept. Where this differs: the warm-up is linear and the cosine decays per step, not per epoch; no negative mining; the
+goals are the run's training segments' (8 frames ahead and the rescaled --goal-steps ones), every one within the
+action range, with the distance in frames between start and goal.
 """
 
 from __future__ import annotations
@@ -25,8 +24,10 @@ import torch
 import torch.nn.functional as F
 from diffusers import DDPMScheduler
 
+from diffusers.training_utils import EMAModel
+
 from swam_pipeline.baselines.data import PlanningSet
-from swam_pipeline.baselines.official.planners import context_rows, to_model_input
+from swam_pipeline.baselines.official.planners import RELEASED_POLICIES, context_rows, to_model_input
 from swam_pipeline.baselines.official.visualnav import NoMaD
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
@@ -47,14 +48,19 @@ class ReleasedRecipe:
     alpha: float  # the weight of the distance loss (GNM, ViNT: times 1e-2)
     goal_mask_prob: float = 0.0
     weight_decay: float = 0.01  # torch's AdamW default, which the reference does not change
+    ema_power: float | None = None  # the weights kept: an EMA of this power (diffusers' EMAModel), else the last
+
+    @property
+    def final_lr_fraction(self) -> float:
+        return 0.0 if self.scheduler == "cosine" else 1.0
 
 
 RELEASED_RECIPES = {
     "gnm": ReleasedRecipe(400, 30, 7e-4, "adam", None, 0, 0.5, weight_decay=0.0),
     "vint": ReleasedRecipe(256, 100, 5e-4, "adamw", "cosine", 4, 0.5),
-    "nomad": ReleasedRecipe(256, 100, 1e-4, "adamw", "cosine", 4, 1e-4, goal_mask_prob=0.5),
+    "nomad": ReleasedRecipe(256, 100, 1e-4, "adamw", "cosine", 4, 1e-4, goal_mask_prob=0.5, ema_power=0.75),
 }
-TRAINABLE_RECIPES = ("nomad",)
+TRAINABLE_RECIPES = tuple(RELEASED_RECIPES)
 # The rows of a released architecture trained here by its recipe: <model>_recipe; its folder holds <model>.pth, saved
 # as the released file is.
 RECIPE_SUFFIX = "_recipe"
@@ -75,19 +81,51 @@ def context_input(data: PlanningSet, rows: np.ndarray, context_size: int) -> tor
     return torch.cat([to_model_input(np.asarray(data.frames[context_rows(data, int(r), context_size)])) for r in rows])
 
 
-def nomad_loss(model: NoMaD, scheduler: DDPMScheduler, recipe: ReleasedRecipe, data: PlanningSet):
-    """batch_loss(start, goal, rows, generator) for `fit`: NoMaD's training loss on the segments at `rows`."""
-    context_size = model.config.context_size
+def model_inputs(model, data: PlanningSet, rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(contexts [B, 3 (C + 1), H, W], goals [B, 3, H, W], distances in frames [B]) of the segments at `rows`, on the
+    model's device."""
+    device = next(model.parameters()).device
+    context = context_input(data, rows, model.config.context_size)
+    goal = to_model_input(np.asarray(data.frames[data.goal_rows[rows]])).view(len(rows), 3, *context.shape[2:])
+    distance = torch.from_numpy((data.goal_rows[rows] - data.start_rows[rows]).astype(np.float32))
+    return context.to(device), goal.to(device), distance.to(device)
+
+
+def masked_mean(unreduced: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """The reference's action_reduce: per-example means, weighted by the mask, over the mask's mean plus 1e-2."""
+    return (unreduced.flatten(1).mean(dim=1) * mask).mean() / (mask.mean() + 1e-2)
+
+
+def visualnav_loss(model, recipe: ReleasedRecipe, data: PlanningSet):
+    """batch_loss(start, goal, rows, generator) for `fit`: GNM's and ViNT's training loss on the segments at `rows`."""
+    if data.headings is None:
+        raise ValueError("GNM and ViNT learn each waypoint's heading: the planning set has none (load_planning_set)")
+    horizon = model.config.len_traj_pred
 
     def batch_loss(_start, _goal, rows: np.ndarray, generator: torch.Generator) -> torch.Tensor:
-        device = next(model.parameters()).device
-        context = context_input(data, rows, context_size).to(device)
-        count = len(rows)
-        goal = to_model_input(np.asarray(data.frames[data.goal_rows[rows]])).view(count, 3, *context.shape[2:])
-        goal = goal.to(device)
+        context, goal, distance = model_inputs(model, data, rows)
+        heading = data.headings[rows, :horizon]
+        label = np.concatenate(
+            [data.waypoints[rows, :horizon], np.cos(heading)[..., None], np.sin(heading)[..., None]], -1
+        )
+        label = torch.from_numpy(label.astype(np.float32)).to(context.device)
+        dist_pred, action_pred = model(context, goal)
+        dist_loss = F.mse_loss(dist_pred.squeeze(-1), distance)
+        action_mask = torch.ones(len(rows), device=context.device)  # every goal is within the action range
+        action_loss = masked_mean(F.mse_loss(action_pred, label, reduction="none"), action_mask)
+        return recipe.alpha * 1e-2 * dist_loss + (1 - recipe.alpha) * action_loss
+
+    return batch_loss
+
+
+def nomad_loss(model: NoMaD, scheduler: DDPMScheduler, recipe: ReleasedRecipe, data: PlanningSet):
+    """batch_loss(start, goal, rows, generator) for `fit`: NoMaD's training loss on the segments at `rows`."""
+
+    def batch_loss(_start, _goal, rows: np.ndarray, generator: torch.Generator) -> torch.Tensor:
+        context, goal, distance = model_inputs(model, data, rows)
+        device, count = context.device, len(rows)
         goal_mask = (torch.rand((count,), generator=generator) < recipe.goal_mask_prob).long().to(device)
         encoding = model.vision_encoder(context, goal, goal_mask)
-        distance = torch.from_numpy((data.goal_rows[rows] - data.start_rows[rows]).astype(np.float32)).to(device)
         dist_loss = F.mse_loss(model.dist_pred_net(encoding).squeeze(-1), distance)
         unmasked = 1 - goal_mask.float()
         dist_loss = (dist_loss * unmasked).mean() / (1e-2 + unmasked.mean())
@@ -97,8 +135,7 @@ def nomad_loss(model: NoMaD, scheduler: DDPMScheduler, recipe: ReleasedRecipe, d
         steps = torch.randint(0, scheduler.config.num_train_timesteps, (count,), generator=generator).to(device)
         predicted = model.noise_pred_net(scheduler.add_noise(actions, noise, steps), steps, global_cond=encoding)
         action_mask = torch.ones(count, device=device)  # every goal is within NoMaD's action range
-        diffusion_loss = (F.mse_loss(predicted, noise, reduction="none").mean(dim=(1, 2)) * action_mask).mean()
-        diffusion_loss = diffusion_loss / (action_mask.mean() + 1e-2)
+        diffusion_loss = masked_mean(F.mse_loss(predicted, noise, reduction="none"), action_mask)
         return recipe.alpha * dist_loss + (1 - recipe.alpha) * diffusion_loss
 
     return batch_loss
@@ -109,20 +146,22 @@ def recipe_steps(recipe: ReleasedRecipe, segments: int) -> int:
     return max(1, recipe.epochs * math.ceil(segments / recipe.batch_size))
 
 
-def train_released_nomad(
+def train_released(
+    name: str,
     data: PlanningSet,
-    recipe: ReleasedRecipe = RELEASED_RECIPES["nomad"],
+    recipe: ReleasedRecipe | None = None,
     steps: int | None = None,
     batch_size: int | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
     on_step=None,
-) -> tuple[NoMaD, dict]:
-    """NoMaD at its released architecture trained by its recipe on `data` (segments at 96x96 with their episodes'
-    first rows, load_planning_set); `steps` and `batch_size` in place of the recipe's epochs and batch for a trial.
-    Returns the model in eval mode and what the training cost."""
+) -> tuple[torch.nn.Module, dict]:
+    """The released architecture `name` ("gnm", "vint", "nomad") trained by its recipe on `data` (segments at the
+    model's input size with their episodes' first rows and headings, load_planning_set); `steps` and `batch_size` in
+    place of the recipe's epochs and batch for a trial. Returns the model in eval mode and what the training cost."""
+    recipe = recipe or RELEASED_RECIPES[name]
     torch.manual_seed(seed)
-    model = NoMaD().to(device)
+    model = RELEASED_POLICIES[name].build().to(device)
     batch = batch_size or recipe.batch_size
     total = steps or recipe_steps(recipe, len(data))
     per_epoch = max(1, math.ceil(len(data) / batch))
@@ -134,16 +173,30 @@ def train_released_nomad(
         warmup_steps=min(recipe.warmup_epochs * per_epoch, total // 2),
         val_every=0,
     )
-    scheduler = nomad_noise_scheduler(model)
+    if name == "nomad":
+        loss = nomad_loss(model, nomad_noise_scheduler(model), recipe, data)
+    else:
+        loss = visualnav_loss(model, recipe, data)
+    ema = EMAModel(model.parameters(), use_ema_warmup=True, power=recipe.ema_power) if recipe.ema_power else None
+
+    def stepped(step: int, value: float) -> None:
+        if ema is not None:
+            ema.step(model.parameters())
+        if on_step is not None:
+            on_step(step, value)
+
     identity = lambda frames: torch.zeros(len(frames))  # noqa: E731  (the loss reads each segment's context itself)
     result = fit(
         model,
         data,
         config,
         identity,
-        nomad_loss(model, scheduler, recipe, data),
-        on_step=on_step,
+        loss,
+        on_step=stepped,
         weight_decay=recipe.weight_decay,
+        final_lr_fraction=recipe.final_lr_fraction,
     )
-    recipe_note = {"recipe": RECIPE_SOURCE.format("nomad"), **dataclasses.asdict(recipe)}
+    if ema is not None:
+        ema.copy_to(model.parameters())
+    recipe_note = {"recipe": RECIPE_SOURCE.format(name), **dataclasses.asdict(recipe)}
     return model.eval(), {**result, "batch_size": batch, "released_recipe": recipe_note}
