@@ -1,7 +1,7 @@
 """What the released models cost a query on this machine, at their published sizes (deterministic weights of the
 released shapes: the arithmetic is the released models', the outputs are not).
 
-    python bench/bench_released.py [--threads 2] [--repeats 3] [--out docs/results/released_cost.jsonl]
+    python bench/bench_released.py [--threads 2] [--repeats 3] [--out docs/results/released_cost.jsonl] [--load TEXT]
 
 Times one plan of GNM, ViNT and NoMaD (10 U-Net steps) as `swam baselines --official-weights` makes it, one forward
 pass of NWM's CDiT-XL/2 on 224-pixel frames with 4 context frames, and one encoding (4 frames) and decoding (1 frame)
@@ -15,6 +15,7 @@ import swam_pipeline  # noqa: F401  (first: it sets OpenMP passive waiting befor
 
 import argparse
 import json
+import os
 import pathlib
 import time
 
@@ -66,9 +67,16 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=pathlib.Path, help="append the figures as one JSON row")
+    parser.add_argument("--load", default="none", help="what else ran on the machine, for the row")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    row = {"threads": args.threads, "torch": torch.__version__}
+    row = {
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": f"{os.cpu_count()} cores, {'a GPU' if torch.cuda.is_available() else 'no GPU'} (CPU timings)",
+        "load": args.load,
+        "threads": args.threads,
+        "torch": torch.__version__,
+    }
     with torch.no_grad():
         for name, build in (("gnm", GNM), ("vint", ViNT), ("nomad", NoMaD)):
             policy = ReleasedPolicy(name, fill_deterministic(build()))

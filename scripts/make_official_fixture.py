@@ -9,6 +9,7 @@ Writes (by default into tests/fixtures/ of this project):
   nwm.cem_waypoints and nwm.cem_yaw (generate_actions, with a mean-squared distance for LPIPS); its metadata
   names the upstream commits and the versions of torch, efficientnet-pytorch, timm, torchvision and einops that
   made it.
+* official_recipes.json: the training settings train/config/{gnm,vint,nomad}.yaml state.
 * official_layouts.json: {model: {state-dict key: shape}} for gnm, vint, nomad, cdit_s, cdit_b, cdit_l, cdit_xl
   (B/L/XL are built on the meta device and never run).
 
@@ -72,6 +73,7 @@ import warnings
 from pathlib import Path
 
 import torch
+import yaml
 
 PROJECT = Path(__file__).resolve().parents[1]
 DETERMINISTIC = PROJECT / "swam_pipeline" / "baselines" / "official" / "deterministic.py"
@@ -352,6 +354,22 @@ def main() -> None:
         "parameter_counts": json.dumps(params),
     }
     args.out_dir.mkdir(parents=True, exist_ok=True)
+    # the recipes as the config files state them, for tests/test_official_planners.py to hold RELEASED_RECIPES to
+    recipes = {}
+    for name in ("gnm", "vint", "nomad"):
+        config = yaml.safe_load((args.visualnav / "train" / "config" / f"{name}.yaml").read_text())
+        recipes[name] = {
+            "batch_size": config["batch_size"],
+            "epochs": config["epochs"],
+            "learning_rate": float(config["lr"]),
+            "optimizer": config["optimizer"],
+            "scheduler": config.get("scheduler"),
+            "warmup_epochs": config.get("warmup_epochs", 0) if config.get("warmup") else 0,
+            "alpha": float(config["alpha"]),
+            "action_range": [config["action"]["min_dist_cat"], config["action"]["max_dist_cat"]],
+            "goal_mask_prob": float(config.get("goal_mask_prob", 0.0)),
+        }
+    (args.out_dir / "official_recipes.json").write_text(json.dumps(recipes, indent=2) + "\n")
     tensors_path = args.out_dir / "official_reference.safetensors"
     layouts_path = args.out_dir / "official_layouts.json"
     save_file(outputs, str(tensors_path), metadata=metadata)

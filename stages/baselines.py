@@ -154,15 +154,21 @@ def run(args: argparse.Namespace) -> int:
             config["official"] |= {
                 "diffusion_steps": args.official_diffusion_steps,
                 "cem_samples": args.official_cem_samples,
+                "cem_seeds": args.cem_seeds,
+                "seeds": args.seeds,
                 "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
             }
     if args.official_train:
-        config["official_train"] = {
-            "models": method_list(args.official_train, TRAINABLE_RECIPES),
-            "steps": args.official_train_steps,
-            "batch": args.official_train_batch,
-            "seed": args.seed,
-        }
+        recipes = method_list(args.official_train, TRAINABLE_RECIPES)
+        config["official_train"] = {"models": recipes}
+        if trained_models:  # trained there: its folders are the inputs, not these settings
+            inputs += [trained_models / (name + RECIPE_SUFFIX) for name in recipes]
+        else:
+            config["official_train"] |= {
+                "steps": args.official_train_steps,
+                "batch": args.official_train_batch,
+                "seed": args.seed,
+            }
     if uses_world:
         from swam_pipeline.planner import DEFAULT_SAMPLER, DEFAULT_STEPS, DEFAULT_TIMESTEP_SPACING
 

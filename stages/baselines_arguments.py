@@ -23,6 +23,7 @@ from swam_pipeline.baselines import (
     TRAINED_BASELINES,
 )
 from swam_pipeline.baselines.nomad import TEMPERATURES
+from swam_pipeline.baselines.official.planners import RELEASED_POLICIES
 from swam_pipeline.baselines.official.recipes import TRAINABLE_RECIPES
 from swam_pipeline.baselines.official.world import NWM_DIFFUSION_STEPS, OFFICIAL_MODELS, NWMCEMSettings
 from swam_pipeline.errors import InputError
@@ -117,8 +118,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--official",
-        default=",".join(OFFICIAL_MODELS),
-        help=f"the released models --official-weights plans with, comma-separated from {', '.join(OFFICIAL_MODELS)}",
+        default=",".join(RELEASED_POLICIES),
+        help="the released models --official-weights plans with, comma-separated from "
+        f"{', '.join(OFFICIAL_MODELS)} (default: the policies; NWM's planners take hours a query without a GPU)",
     )
     parser.add_argument(
         "--official-diffusion-steps",

@@ -259,8 +259,11 @@ def released_world_planners(args, decoded, names, queries_at, training, trained_
     cem = None
     if "nwm_cem" in names:
         episodes = decoded.episodes()
-        fitted = straight_line_prior(training.waypoints) if training is not None else load_cem_prior(trained_models)
-        mu, scale, which = nwm_cem_prior(episodes[0].dataset if episodes else "", *fitted)
+
+        def fitted():  # only where NWM has no prior for the dataset
+            return straight_line_prior(training.waypoints) if training is not None else load_cem_prior(trained_models)
+
+        mu, scale, which = nwm_cem_prior(episodes[0].dataset if episodes else "", fitted)
         settings = NWMCEMSettings(samples=args.official_cem_samples)
         cem = ReleasedCEMPlanner(world, mu, scale, distance, settings)
         note["nwm_cem_released"] = (

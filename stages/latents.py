@@ -188,29 +188,23 @@ def _encode(args, shard: Shard, out: ShardedOutput, vae_dir, lengths: list[int])
 
 
 def _rescaled_goals(frames, segment, goal_steps: tuple[int, ...], horizon: int) -> list[RescaledGoal]:
-    goals, spacing = [], frames.episode.metric_waypoint_spacing
-    for steps in goal_steps:
-        if steps == horizon:
-            continue
-        try:
-            actions = rescaled_goal_actions(frames, segment.start_index, spacing, steps)
-        except KeyError:
-            continue  # past the episode's end or across a skipped frame
-        stamp = to_timestamp(int(frames.times_ns[frames.index_of(segment.start_index + steps)]))
-        goals.append(
-            RescaledGoal(
-                steps=steps,
-                goal_stamp=stamp,
-                actions=ActionSequence(
-                    timestamp=to_timestamp(int(frames.times_ns[frames.index_of(segment.start_index)])),
-                    id=f"{segment.id}@{steps}",
-                    units=ActionSequence.NORMALIZED,
-                    deltas=vectors(actions),
-                    metric_waypoint_spacing=spacing,
-                ),
-            )
+    spacing = frames.episode.metric_waypoint_spacing
+    start = to_timestamp(int(frames.times_ns[frames.index_of(segment.start_index)]))
+    goals = rescaled_goal_actions(frames, segment.start_index, spacing, tuple(s for s in goal_steps if s != horizon))
+    return [
+        RescaledGoal(
+            steps=steps,
+            goal_stamp=to_timestamp(int(frames.times_ns[frames.index_of(segment.start_index + steps)])),
+            actions=ActionSequence(
+                timestamp=start,
+                id=f"{segment.id}@{steps}",
+                units=ActionSequence.NORMALIZED,
+                deltas=vectors(actions),
+                metric_waypoint_spacing=spacing,
+            ),
         )
-    return goals
+        for steps, actions in goals.items()
+    ]
 
 
 def _segment_lengths(text: str) -> list[int]:

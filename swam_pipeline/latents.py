@@ -8,8 +8,8 @@ import torch
 from swam_pipeline.datasets.actions import (
     HORIZON,
     normalize_deltas,
-    rescaled_waypoints,
     segment_waypoints,
+    to_local,
     waypoints_to_deltas,
 )
 from swam_pipeline.frames import EpisodeFrames
@@ -31,9 +31,27 @@ def segment_actions(
     return normalize_deltas(waypoints_to_deltas(waypoints)), waypoints[-1]
 
 
-def rescaled_goal_actions(frames: EpisodeFrames, start_index: int, spacing: float, steps: int) -> np.ndarray:
-    """The normalised deltas [HORIZON, 2] of the path from frame `start_index` to the frame `steps` later at HORIZON
-    equal steps of time (rescaled_waypoints); KeyError when a frame between is missing or past the episode's end."""
-    rows = [frames.index_of(start_index + i) for i in range(steps + 1)]
-    waypoints = rescaled_waypoints(frames.position[rows], frames.yaw[rows], spacing, HORIZON)
-    return normalize_deltas(waypoints_to_deltas(waypoints))
+def rescaled_goal_actions(
+    frames: EpisodeFrames, start_index: int, spacing: float, goal_steps: tuple[int, ...]
+) -> dict[int, np.ndarray]:
+    """{steps: the normalised deltas [HORIZON, 2] of the path from frame `start_index` to the frame `steps` later at
+    HORIZON equal steps of time (rescaled_waypoints)} for each of `goal_steps` whose frames are all there (none
+    missing between, none past the episode's end). One pass for all of them: the path is linear between frames in
+    the start frame's coordinates as in the world's, so the start frame's path is interpolated once per goal."""
+    rows = []
+    for offset in range(max(goal_steps, default=0) + 1):
+        try:
+            rows.append(frames.index_of(start_index + offset))
+        except KeyError:
+            break
+    reach = len(rows) - 1
+    usable = [steps for steps in goal_steps if 0 < steps <= reach]
+    if not usable:
+        return {}
+    position = frames.position[rows]
+    local = to_local(position, position[0], float(frames.yaw[rows[0]])) / spacing
+    times = np.array(usable)[:, None] * np.arange(1, HORIZON + 1) / HORIZON  # [goals, HORIZON]
+    lower = np.floor(times).astype(np.int64)
+    upper, fraction = np.minimum(lower + 1, reach), (times - lower)[..., None]
+    paths = local[lower] * (1.0 - fraction) + local[upper] * fraction
+    return {steps: normalize_deltas(waypoints_to_deltas(path)) for steps, path in zip(usable, paths)}

@@ -83,11 +83,9 @@ def _single_frame_forward(self: CogVideoXCausalConv3d, inputs: torch.Tensor, con
         padding=conv.padding[1:],
         dilation=conv.dilation[1:],
     )
-    cache = (
-        inputs.expand(-1, -1, self.time_kernel_size - 1, -1, -1).clone()
-        if self.time_kernel_size > 1
-        else inputs.clone()
-    )
+    # The cache (the clip's last frames for a next chunk: copies of this one) as a view, not a copy: nothing writes
+    # into a layer's input in place, and a copy took an eighth of encoding's time
+    cache = inputs.expand(-1, -1, self.time_kernel_size - 1, -1, -1) if self.time_kernel_size > 1 else inputs
     return output[:, :, None], cache
 
 

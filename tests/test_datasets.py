@@ -209,3 +209,23 @@ def test_a_rescaled_path_covers_the_same_ground_in_eight_steps():
     np.testing.assert_allclose(half[:, 0], np.arange(1, 9) * 0.15 / 0.25)
     turned = actions.rescaled_waypoints(position[:9], np.full(9, np.pi / 2), 0.3)  # in the start's frame
     np.testing.assert_allclose(turned, np.stack([np.zeros(8), -np.arange(1, 9)], 1), atol=1e-12)
+
+
+def test_rescaled_goal_actions_of_all_goals_at_once_equal_each_goals_own():
+    """One pass for every goal of a segment gives each goal's rescaled path, and leaves out the goals whose frames are
+    not all there (a skipped frame, the episode's end)."""
+    from types import SimpleNamespace
+
+    from swam_pipeline.latents import rescaled_goal_actions
+
+    rng = np.random.default_rng(3)
+    position, yaw = np.cumsum(rng.normal(0.2, 0.1, (30, 2)), axis=0), np.cumsum(rng.normal(0, 0.2, 30))
+    skipped = 22
+    rows = {index: index for index in range(30) if index != skipped}
+    frames = SimpleNamespace(index_of=rows.__getitem__, position=position, yaw=yaw)
+    start, steps = 3, (5, 6, 7, 9, 12, 18, 19, 25)
+    goals = rescaled_goal_actions(frames, start, 0.25, steps)
+    assert list(goals) == [5, 6, 7, 9, 12, 18]  # 19 and 25 reach past the skipped frame 22
+    for k, deltas in goals.items():
+        path = actions.rescaled_waypoints(position[start : start + k + 1], yaw[start : start + k + 1], 0.25)
+        np.testing.assert_allclose(deltas, actions.normalize_deltas(actions.waypoints_to_deltas(path)), atol=1e-12)

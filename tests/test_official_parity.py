@@ -112,9 +112,10 @@ def test_cdit_equals_the_reference(reference):
 
 
 def released_world() -> ReleasedWorldModel:
-    """The fixture's world model: CDiT-S/2 on 64-pixel frames with the small VAE, NWM's sampler at 4 steps."""
+    """The fixture's world model: CDiT-S/2 on 64-pixel frames with the small VAE, NWM's sampler at 4 steps; the VAE
+    runs in chunks of 3 frames (the reference in one batch): the same draws, the same frames."""
     cdit = quiet_output(fill_deterministic(CDiT.from_size("CDiT-S/2", context_size=4, input_size=8)))
-    return ReleasedWorldModel(cdit, small_sd_vae(), diffusion_steps=4)
+    return ReleasedWorldModel(cdit, small_sd_vae(), diffusion_steps=4, vae_batch=3)
 
 
 def test_nwm_sampler_takes_the_reference_steps(reference):
@@ -142,6 +143,7 @@ def test_nwm_prediction_rollout_and_cem_equal_the_reference(reference):
     goal = (deterministic_input((1, 1, 3, 64, 64), 14) * 2 - 1)[:, 0]
     plan = planner.plan(context[:1], goal, 13)
     assert_matches(torch.from_numpy(plan.waypoints).float(), reference["nwm.cem_waypoints"][0])
+    assert_matches(torch.tensor([plan.heading]), reference["nwm.cem_yaw"])  # the heading it ends at: NWM's pred_yaw
 
 
 def test_the_reference_depends_on_its_inputs(reference):
@@ -149,6 +151,7 @@ def test_the_reference_depends_on_its_inputs(reference):
     rollout = reference["nwm.rollout"]
     assert (rollout.abs() < 0.999).float().mean() > 0.5  # the frames are not the clipped bounds
     assert (rollout[:, 1:] - rollout[:, :-1]).abs().mean() > 0.1  # each step predicts another frame
+    assert reference["nwm.cem_waypoints"].std() > 0.1  # the CEM's plan is not the prior's mean line at rest
     for key in ("gnm.action", "vint.action", "nomad.noise", "cdit_s.out", "nwm.frame", "nwm.rollout"):
         assert reference[key].std() > 0.1, key
         assert not torch.allclose(reference[key][0], reference[key][1], atol=1e-2), key

@@ -11,7 +11,9 @@ the VAE a narrow one of sd-vae-ft-ema's layout, at 2 denoising steps a frame, so
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -21,6 +23,7 @@ from conftest import micro_run, small_world
 from stages.cli import main
 from swam_pipeline import channels
 from swam_pipeline.baselines import load_planning_set
+from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.official import CDiT, GNM, NoMaD, ViNT
 from swam_pipeline.baselines.official.deterministic import fill_deterministic, quiet_output, small_sd_vae
 from swam_pipeline.baselines.official.planners import (
@@ -32,6 +35,7 @@ from swam_pipeline.baselines.official.planners import (
 from swam_pipeline.errors import InputError
 from swam_pipeline.mcap_io import ChannelReader
 
+FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 NWM_ROWS = {f"nwm_nomad_x{n}_released" for n in (2, 4, 8, 16)} | {"nwm_cem_released"}
 RELEASED_ROWS = {"gnm_released", "vint_released", "nomad_released"} | NWM_ROWS
 RECIPE_ROWS = {"gnm_recipe", "vint_recipe", "nomad_recipe"}
@@ -55,7 +59,8 @@ def released(tmp_path_factory):
     run = micro_run(root, small_world(test_trajectories=2, queries=3), "refine")
     weights = write_released_folder(root / "weights")
     command = ["baselines", "--run-dir", str(run), "--methods", "mean_path", "--official-weights", str(weights)]
-    nwm = ["--official-diffusion-steps", "2", "--official-cem-samples", "6"]
+    every = ["--official", "gnm,vint,nomad,nwm_nomad,nwm_cem"]  # NWM's planners are asked for by name
+    nwm = [*every, "--official-diffusion-steps", "2", "--official-cem-samples", "6"]
     recipe = ["--official-train", "gnm,vint,nomad", "--official-train-steps", "3", "--official-train-batch", "4"]
     assert main([*command, *nwm, *recipe, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
     assert main(["score", "--run-dir", str(run), "--no-diagnostics"]) == 0
@@ -150,29 +155,72 @@ def test_a_cdit_is_sized_from_its_file_and_one_of_no_released_size_is_refused(tm
         cdit_for_weights(other.state_dict(), tmp_path / "odd.pth.tar")
 
 
-@pytest.mark.parametrize(
-    "name, build, recipe",
-    [
-        ("gnm", GNM, (0.0, 7e-4, 400, 30, None)),
-        ("vint", ViNT, (0.0, 5e-4, 256, 100, None)),
-        ("nomad", NoMaD, (0.5, 1e-4, 256, 100, 0.75)),
-    ],
-)
-def test_a_released_architecture_trained_by_its_recipe_is_saved_as_the_released_file(released, name, build, recipe):
+@pytest.mark.parametrize("name, build", [("gnm", GNM), ("vint", ViNT), ("nomad", NoMaD)])
+def test_a_released_architecture_trained_by_its_recipe_is_saved_in_the_released_layout(released, name, build):
     """<name>_recipe: the released architecture trained on the run by its config file's recipe (a trial's 3 steps of
-    4), saved as the released file is, so --official-weights reads it back strictly; its report names the recipe."""
+    4), saved in its released file's layout, so --official-weights reads it back strictly; the recipe is the one the
+    config file states (tests/fixtures/official_recipes.json, made from visualnav-transformer's train/config)."""
+    from swam_pipeline.baselines.official.recipes import RELEASED_RECIPES
+
     run, _ = released
     folder = run / "baselines" / f"{name}_recipe"
     report = json.loads((folder / "train_report.json").read_text())
     assert report["steps"] == 3 and report["batch_size"] == 4 and np.isfinite(report["final_loss"])
-    stated = report["released_recipe"]
-    assert stated["recipe"] == f"visualnav-transformer train/config/{name}.yaml"
-    keys = ("goal_mask_prob", "learning_rate", "batch_size", "epochs", "ema_power")
-    assert tuple(stated[k] for k in keys) == recipe
+    assert report["released_recipe"]["recipe"] == f"visualnav-transformer train/config/{name}.yaml"
+    stated = json.loads((FIXTURES / "official_recipes.json").read_text())[name]
+    ours = dataclasses.asdict(RELEASED_RECIPES[name])
+    assert {key: ours[key] for key in stated} == {**stated, "action_range": tuple(stated["action_range"])}
     trained = load_released_model(name, folder).state_dict()
     torch.manual_seed(0)  # the recipe's seed: the weights it started from
     initial = build().state_dict()
     assert any(not torch.equal(trained[key], initial[key]) for key in initial)
+
+
+def tiny_training_set(start_rows=(4, 9), goal_rows=(6, 11), ids=("e/4", "f/9")) -> PlanningSet:
+    """Segments of noise frames at 96x96 with random paths and headings."""
+    rng = np.random.default_rng(0)
+    count = len(ids)
+    return PlanningSet(
+        ids=list(ids),
+        start_ns=np.zeros(count, np.int64),
+        frames=rng.integers(0, 256, (17, 96, 96, 3), dtype=np.uint8),
+        start_rows=np.array(start_rows),
+        goal_rows=np.array(goal_rows),
+        waypoints=rng.normal(size=(count, 8, 2)),
+        spacing=np.ones(count),
+        first_rows=np.zeros(count, np.int64),
+        headings=rng.normal(size=(count, 8)),
+    )
+
+
+def test_gnm_and_vint_learn_the_next_waypoints_with_their_headings_whatever_the_goal():
+    """The label of every goal from one start is the plain segment's first 5 waypoints with (cos, sin) of their
+    headings; a prediction equal to it leaves the distance loss alone, and goals outside the action range (2, 10)
+    are not in the action loss."""
+    from swam_pipeline.baselines.official.recipes import RELEASED_RECIPES, visualnav_loss
+
+    data = tiny_training_set((4, 4, 4), (12, 9, 16), ("e/4", "e/4@5", "e/4@12"))
+    heading, waypoints = data.headings[0, :5], data.waypoints[0, :5]
+    label = torch.tensor(np.concatenate([waypoints, np.cos(heading)[:, None], np.sin(heading)[:, None]], -1)).float()
+
+    class Echo(torch.nn.Module):
+        config = GNM().config
+
+        def __init__(self, offset: float):
+            super().__init__()
+            self.weight, self.offset = torch.nn.Parameter(torch.zeros(1)), offset
+
+        def forward(self, context, goal):
+            return torch.zeros(len(context), 1), (label + self.offset).expand(len(context), -1, -1) + self.weight
+
+    recipe = RELEASED_RECIPES["gnm"]
+    rows = np.array([0, 1, 2])
+    exact = visualnav_loss(Echo(0.0), recipe, data)(None, None, rows, torch.Generator())
+    distances = torch.tensor([8.0, 5.0, 12.0])
+    assert exact.item() == pytest.approx(recipe.alpha * 1e-2 * float((distances**2).mean()), rel=1e-6)
+    off = visualnav_loss(Echo(1.0), recipe, data)(None, None, rows, torch.Generator())
+    # the action loss: 1 for the two goals inside (2, 10), none for the goal 12 frames ahead, over 2/3 + 1e-2
+    assert (off - exact).item() == pytest.approx((1 - recipe.alpha) * (2 / 3) / (2 / 3 + 1e-2), rel=1e-5)
 
 
 def test_nomad_loss_masks_the_goal_at_its_rate():
@@ -180,20 +228,9 @@ def test_nomad_loss_masks_the_goal_at_its_rate():
     does."""
     import dataclasses
 
-    from swam_pipeline.baselines.data import PlanningSet
     from swam_pipeline.baselines.official.recipes import RELEASED_RECIPES, nomad_loss, nomad_noise_scheduler
 
-    rng = np.random.default_rng(0)
-    data = PlanningSet(
-        ids=["a", "b"],
-        start_ns=np.zeros(2, np.int64),
-        frames=rng.integers(0, 256, (12, 96, 96, 3), dtype=np.uint8),
-        start_rows=np.array([4, 9]),
-        goal_rows=np.array([6, 11]),
-        waypoints=np.cumsum(np.ones((2, 8, 2)), axis=1),
-        spacing=np.ones(2),
-        first_rows=np.array([0, 7]),
-    )
+    data = tiny_training_set()
     model = NoMaD()
     for probability, expect_gradient in ((1.0, False), (0.0, True)):
         model.zero_grad()

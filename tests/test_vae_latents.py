@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from diffusers import AutoencoderKLCogVideoX
+from diffusers.models.autoencoders.autoencoder_kl_cogvideox import CogVideoXCausalConv3d
 
 from conftest import micro_run
 from stages.cli import main
@@ -159,6 +160,11 @@ def test_one_frame_fast_path_equals_diffusers_own_forward():
             )
             latents = plain.encode(clip).latent_dist.mean
             torch.testing.assert_close(fast.decode(latents).sample, plain.decode(latents).sample, atol=1e-5, rtol=1e-5)
+    # The cache a one-frame clip leaves for a next chunk is diffusers' own.
+    conv = fast.encoder.conv_in
+    clip = torch.randn(2, 3, 1, 32, 32)
+    with torch.no_grad():
+        torch.testing.assert_close(conv(clip)[1], CogVideoXCausalConv3d.forward(conv, clip)[1], atol=0, rtol=0)
     # Gradients agree too (fit-vae trains through the fast path).
     clip = torch.randn(2, 3, 1, 32, 32)
     for model in (fast, plain):

@@ -65,6 +65,7 @@ def fit(
     val_ate: Callable[[PlanningSet], float] | None = None,
     weight_decay: float = 1e-4,
     final_lr_fraction: float = 0.01,
+    betas: tuple[float, float] = (0.9, 0.999),
 ) -> dict:
     """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
     device); with `val` and `val_loss`, keep the weights of the best val loss (and stop early after `patience`
@@ -79,7 +80,7 @@ def fit(
     generator = torch.Generator().manual_seed(config.seed)  # on the CPU: the same batches and noise on every device
     device = next(model.parameters()).device
     torch.manual_seed(config.seed)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=weight_decay)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=weight_decay, betas=betas)
     steps = rule.steps(config.batch_size) if rule.active else config.steps
     schedule = BudgetedSchedule(
         steps, 0.0 if rule.active else config.budget_s, config.warmup_steps, config.learning_rate, final_lr_fraction

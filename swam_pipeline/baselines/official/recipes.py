@@ -9,9 +9,11 @@ times alpha x 1e-2 and the squared error of the 5 waypoints with each one's head
 NoMaD: the goal masked with probability goal_mask_prob, the distance head's squared error (its formula: the batch's
 mean error times the share of unmasked goals over that share plus 1e-2) times alpha and the noise's squared error of
 its 10-step DDPM over the normalised deltas times 1 - alpha, with an EMA of the weights (power 0.75) as the model
-kept. Where this differs: the warm-up is linear and the cosine decays per step, not per epoch; no negative mining; the
-goals are the run's training segments' (8 frames ahead and the rescaled --goal-steps ones), every one within the
-action range, with the distance in frames between start and goal.
+kept. As the reference's, the labels are the next waypoints at the dataset's spacing whatever the goal's distance
+(the plain segment's from the same start), the distance is in frames, the action loss counts only goals strictly
+inside the recipe's action range, and an epoch is one goal for each start frame. Where this differs: the goals are
+the run's training segments' (8 frames ahead and GOAL_STEPS frames ahead), not drawn anew each epoch; the warm-up
+and the cosine run per step, not per epoch; no negative mining.
 """
 
 from __future__ import annotations
@@ -46,7 +48,9 @@ class ReleasedRecipe:
     scheduler: str | None
     warmup_epochs: int
     alpha: float  # the weight of the distance loss (GNM, ViNT: times 1e-2)
+    action_range: tuple[int, int]  # goals strictly between these distances (frames) enter the action loss
     goal_mask_prob: float = 0.0
+    betas: tuple[float, float] = (0.9, 0.999)
     weight_decay: float = 0.01  # torch's AdamW default, which the reference does not change
     ema_power: float | None = None  # the weights kept: an EMA of this power (diffusers' EMAModel), else the last
 
@@ -56,9 +60,10 @@ class ReleasedRecipe:
 
 
 RELEASED_RECIPES = {
-    "gnm": ReleasedRecipe(400, 30, 7e-4, "adam", None, 0, 0.5, weight_decay=0.0),
-    "vint": ReleasedRecipe(256, 100, 5e-4, "adamw", "cosine", 4, 0.5),
-    "nomad": ReleasedRecipe(256, 100, 1e-4, "adamw", "cosine", 4, 1e-4, goal_mask_prob=0.5, ema_power=0.75),
+    # train.py builds Adam with betas (0.9, 0.98) and AdamW with torch's defaults
+    "gnm": ReleasedRecipe(400, 30, 7e-4, "adam", None, 0, 0.5, (2, 10), weight_decay=0.0, betas=(0.9, 0.98)),
+    "vint": ReleasedRecipe(256, 100, 5e-4, "adamw", "cosine", 4, 0.5, (0, 10)),
+    "nomad": ReleasedRecipe(256, 100, 1e-4, "adamw", "cosine", 4, 1e-4, (3, 20), goal_mask_prob=0.5, ema_power=0.75),
 }
 TRAINABLE_RECIPES = tuple(RELEASED_RECIPES)
 # The rows of a released architecture trained here by its recipe: <model>_recipe; its folder holds <model>.pth, saved
@@ -81,14 +86,24 @@ def context_input(data: PlanningSet, rows: np.ndarray, context_size: int) -> tor
     return torch.cat([to_model_input(np.asarray(data.frames[context_rows(data, int(r), context_size)])) for r in rows])
 
 
-def model_inputs(model, data: PlanningSet, rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(contexts [B, 3 (C + 1), H, W], goals [B, 3, H, W], distances in frames [B]) of the segments at `rows`, on the
-    model's device."""
+def plain_rows(data: PlanningSet) -> np.ndarray:
+    """Each segment's row of the plain segment from the same start (its own where it is one, or where that one is
+    not in the set): the reference's labels are the next waypoints whatever the goal."""
+    plain = {segment_id: row for row, segment_id in enumerate(data.ids) if "@" not in segment_id}
+    return np.array([plain.get(i.split("@", 1)[0], row) for row, i in enumerate(data.ids)], np.int64)
+
+
+def model_inputs(model, data: PlanningSet, rows: np.ndarray, recipe: ReleasedRecipe):
+    """(contexts [B, 3 (C + 1), H, W], goals [B, 3, H, W], distances in frames [B], the action mask [B]) of the
+    segments at `rows`, on the model's device."""
     device = next(model.parameters()).device
     context = context_input(data, rows, model.config.context_size)
     goal = to_model_input(np.asarray(data.frames[data.goal_rows[rows]])).view(len(rows), 3, *context.shape[2:])
-    distance = torch.from_numpy((data.goal_rows[rows] - data.start_rows[rows]).astype(np.float32))
-    return context.to(device), goal.to(device), distance.to(device)
+    frames_apart = data.goal_rows[rows] - data.start_rows[rows]
+    low, high = recipe.action_range
+    mask = torch.from_numpy(((frames_apart > low) & (frames_apart < high)).astype(np.float32))
+    distance = torch.from_numpy(frames_apart.astype(np.float32))
+    return context.to(device), goal.to(device), distance.to(device), mask.to(device)
 
 
 def masked_mean(unreduced: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -100,18 +115,15 @@ def visualnav_loss(model, recipe: ReleasedRecipe, data: PlanningSet):
     """batch_loss(start, goal, rows, generator) for `fit`: GNM's and ViNT's training loss on the segments at `rows`."""
     if data.headings is None:
         raise ValueError("GNM and ViNT learn each waypoint's heading: the planning set has none (load_planning_set)")
-    horizon = model.config.len_traj_pred
+    horizon, labels = model.config.len_traj_pred, plain_rows(data)
 
     def batch_loss(_start, _goal, rows: np.ndarray, generator: torch.Generator) -> torch.Tensor:
-        context, goal, distance = model_inputs(model, data, rows)
-        heading = data.headings[rows, :horizon]
-        label = np.concatenate(
-            [data.waypoints[rows, :horizon], np.cos(heading)[..., None], np.sin(heading)[..., None]], -1
-        )
+        context, goal, distance, action_mask = model_inputs(model, data, rows, recipe)
+        heading, waypoints = data.headings[labels[rows], :horizon], data.waypoints[labels[rows], :horizon]
+        label = np.concatenate([waypoints, np.cos(heading)[..., None], np.sin(heading)[..., None]], -1)
         label = torch.from_numpy(label.astype(np.float32)).to(context.device)
         dist_pred, action_pred = model(context, goal)
         dist_loss = F.mse_loss(dist_pred.squeeze(-1), distance)
-        action_mask = torch.ones(len(rows), device=context.device)  # every goal is within the action range
         action_loss = masked_mean(F.mse_loss(action_pred, label, reduction="none"), action_mask)
         return recipe.alpha * 1e-2 * dist_loss + (1 - recipe.alpha) * action_loss
 
@@ -120,30 +132,30 @@ def visualnav_loss(model, recipe: ReleasedRecipe, data: PlanningSet):
 
 def nomad_loss(model: NoMaD, scheduler: DDPMScheduler, recipe: ReleasedRecipe, data: PlanningSet):
     """batch_loss(start, goal, rows, generator) for `fit`: NoMaD's training loss on the segments at `rows`."""
+    labels = plain_rows(data)
 
     def batch_loss(_start, _goal, rows: np.ndarray, generator: torch.Generator) -> torch.Tensor:
-        context, goal, distance = model_inputs(model, data, rows)
+        context, goal, distance, action_mask = model_inputs(model, data, rows, recipe)
         device, count = context.device, len(rows)
         goal_mask = (torch.rand((count,), generator=generator) < recipe.goal_mask_prob).long().to(device)
         encoding = model.vision_encoder(context, goal, goal_mask)
         dist_loss = F.mse_loss(model.dist_pred_net(encoding).squeeze(-1), distance)
         unmasked = 1 - goal_mask.float()
         dist_loss = (dist_loss * unmasked).mean() / (1e-2 + unmasked.mean())
-        actions = normalize_deltas(waypoints_to_deltas(np.asarray(data.waypoints[rows], np.float64)))
+        actions = normalize_deltas(waypoints_to_deltas(np.asarray(data.waypoints[labels[rows]], np.float64)))
         actions = torch.from_numpy(actions.astype(np.float32)).to(device)
         noise = torch.randn(actions.shape, generator=generator).to(device)
         steps = torch.randint(0, scheduler.config.num_train_timesteps, (count,), generator=generator).to(device)
         predicted = model.noise_pred_net(scheduler.add_noise(actions, noise, steps), steps, global_cond=encoding)
-        action_mask = torch.ones(count, device=device)  # every goal is within NoMaD's action range
         diffusion_loss = masked_mean(F.mse_loss(predicted, noise, reduction="none"), action_mask)
         return recipe.alpha * dist_loss + (1 - recipe.alpha) * diffusion_loss
 
     return batch_loss
 
 
-def recipe_steps(recipe: ReleasedRecipe, segments: int) -> int:
-    """The recipe's epochs over `segments` training segments, in steps of its batch."""
-    return max(1, recipe.epochs * math.ceil(segments / recipe.batch_size))
+def recipe_steps(recipe: ReleasedRecipe, starts: int, batch_size: int | None = None) -> int:
+    """The recipe's epochs of one goal for each of `starts` start frames, in steps of its batch."""
+    return max(1, recipe.epochs * math.ceil(starts / (batch_size or recipe.batch_size)))
 
 
 def train_released(
@@ -163,8 +175,9 @@ def train_released(
     torch.manual_seed(seed)
     model = RELEASED_POLICIES[name].build().to(device)
     batch = batch_size or recipe.batch_size
-    total = steps or recipe_steps(recipe, len(data))
-    per_epoch = max(1, math.ceil(len(data) / batch))
+    starts = len(np.unique(plain_rows(data)))
+    total = steps or recipe_steps(recipe, starts, batch)
+    per_epoch = max(1, math.ceil(starts / batch))
     config = BaselineTrainConfig(
         steps=total,
         batch_size=batch,
@@ -195,6 +208,7 @@ def train_released(
         on_step=stepped,
         weight_decay=recipe.weight_decay,
         final_lr_fraction=recipe.final_lr_fraction,
+        betas=recipe.betas,
     )
     if ema is not None:
         ema.copy_to(model.parameters())

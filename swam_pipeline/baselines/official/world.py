@@ -12,11 +12,11 @@
   the predicted frame appended to the context and the oldest dropped.
 - NWM's actions are the normalised (dx, dy) of each step and the change of its direction's heading (radians, not
   normalised) as a third component (`nwm_actions`).
-- nwm_cem_released is NWM's CEM (`generate_actions`): straight lines of one (dx, dy, yaw) drawn per sample around
+- nwm_cem_released: NWM's CEM (`generate_actions`): straight lines of one (dx, dy, yaw) drawn per sample around
   the dataset's mu with std var_scale (data_hyperparams_plan.yaml), the yaw times pi added to the last step, each
   sample's rollout scored `repeats` times by the distance of its last frame to the goal (LPIPS), the top k refit;
   the plan is the final mean. NWM's README plans with 120 samples, top 5, one iteration, 3 repeats, 250 steps.
-- nwm_nomad_released_xN: N of the released NoMaD's samples, each rolled out, the one whose last frame is nearest the
+- nwm_nomad_xN_released: N of the released NoMaD's samples, each rolled out, the one whose last frame is nearest the
   goal (the NWM paper's NoMaD + NWM ranking).
 
 One generator, drawn in the reference's order (the posterior sample, the initial noise, then one noise a step with
@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 import torch
 from diffusers import AutoencoderKL, DDPMScheduler
+from diffusers.models.autoencoders.vae import DiagonalGaussianDistribution
 
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.baselines.nwm import (
@@ -78,6 +79,8 @@ NWM_CEM_PRIORS = {
     "scand": ((-0.25, 0.0, 0.0), (0.04, 0.1, 0.1)),
     "sacson": ((-0.33, 0.0, 0.0), (0.03, 0.1, 0.1)),
 }
+# The GNM mix's names of NWM's datasets (swam_pipeline.datasets.specs).
+NWM_PRIOR_OF = {"berkeley_gnm_recon": "recon", "berkeley_gnm_sac_son": "sacson"}
 # Where a run's dataset has no NWM prior: the training paths' (dx, dy) with NWM's yaw mu and scale.
 YAW_PRIOR = (0.0, 0.1)
 
@@ -234,9 +237,11 @@ class ReleasedWorldModel:
         vae: AutoencoderKL,
         diffusion_steps: int = NWM_DIFFUSION_STEPS,
         device: torch.device | str = "cpu",
+        vae_batch: int = 32,
     ):
+        """vae_batch: frames the VAE encodes or decodes at once (NWM's CEM encodes 480 context frames a step)."""
         self.cdit, self.vae, self.device = cdit.to(device).eval(), vae.to(device).eval(), device
-        self.diffusion_steps = diffusion_steps
+        self.diffusion_steps, self.vae_batch = diffusion_steps, vae_batch
         self.scheduler = nwm_scheduler(diffusion_steps)
         side = cdit.config.input_size * 8
         self.image_size, self.context_size = (side, side), cdit.config.context_size
@@ -250,7 +255,11 @@ class ReleasedWorldModel:
         batch, count = context.shape[:2]
         device = self.device
         rel_t = (torch.ones(batch) * (1.0 / FRAMES_PER_UNIT_TIME) * frames_ahead).to(device)
-        posterior = self.vae.encode(context.flatten(0, 1).to(device)).latent_dist
+        # encoded (and decoded) in chunks, the posterior sampled once for all: the same draws as one batch
+        chunks = context.flatten(0, 1).to(device).split(self.vae_batch)
+        posterior = DiagonalGaussianDistribution(
+            torch.cat([self.vae.encode(c).latent_dist.parameters for c in chunks])
+        )
         latents = posterior.sample(generator).mul_(SD_VAE_SCALING).unflatten(0, (batch, count))
         x_cond = latents[:, : self.context_size]
         x = torch.randn((batch, *latents.shape[2:]), generator=generator).to(device)
@@ -259,7 +268,7 @@ class ReleasedWorldModel:
             out = self.cdit(x, t.expand(batch).to(device), action, x_cond, rel_t)
             x = self.scheduler.step(out, t, x, generator=generator).prev_sample
         torch.randn(x.shape, generator=generator)  # IDDPM's last step draws a noise it does not use
-        frames = self.vae.decode(x / SD_VAE_SCALING).sample
+        frames = torch.cat([self.vae.decode(c / SD_VAE_SCALING).sample for c in x.split(self.vae_batch)])
         return torch.clip(frames, -1.0, 1.0), x
 
     def rollout(
@@ -319,15 +328,22 @@ class ReleasedNoMaDCandidates:
         return self.policy.samples(contexts[0], goals[:1], len(contexts), seed)
 
 
-def cem_prior(dataset: str, training_deltas_mean: np.ndarray, training_deltas_std: np.ndarray):
-    """NWM's (mu, var_scale) of `dataset`, else the training paths' mean normalised delta and its std with NWM's yaw
-    terms; and which it is."""
-    if dataset in NWM_CEM_PRIORS:
-        mu, scale = NWM_CEM_PRIORS[dataset]
-        return np.array(mu), np.array(scale), f"NWM's {dataset} prior"
-    mu = np.append(np.asarray(training_deltas_mean, np.float64), YAW_PRIOR[0])
-    scale = np.append(np.asarray(training_deltas_std, np.float64), YAW_PRIOR[1])
+def cem_prior(dataset: str, fitted: Callable[[], tuple[np.ndarray, np.ndarray]]):
+    """NWM's (mu, var_scale) of `dataset` (its name or the GNM mix's name of it), else the training paths' mean
+    normalised delta and its std (`fitted()`) with NWM's yaw terms; and which it is."""
+    name = NWM_PRIOR_OF.get(dataset, dataset)
+    if name in NWM_CEM_PRIORS:
+        mu, scale = NWM_CEM_PRIORS[name]
+        return np.array(mu), np.array(scale), f"NWM's {name} prior"
+    mean, std = fitted()
+    mu = np.append(np.asarray(mean, np.float64), YAW_PRIOR[0])
+    scale = np.append(np.asarray(std, np.float64), YAW_PRIOR[1])
     return mu, scale, "the training paths' straight-line prior (NWM has none for this dataset) with NWM's yaw terms"
+
+
+@dataclasses.dataclass
+class NWMCEMResult(CEMResult):
+    heading: float = 0.0  # the plan's final heading, radians (NWM's pred_yaw)
 
 
 class ReleasedCEMPlanner:
@@ -391,7 +407,9 @@ class ReleasedCEMPlanner:
         final = self.lines(mu[None])
         waypoints = torch.cumsum(unnormalize_torch(final[:, :, :2]), dim=1)[0]
         rollouts = settings.samples * settings.repeats * settings.iterations
-        return CEMResult(waypoints.double().numpy(), torch.empty(0), parts, rollouts)
+        result = NWMCEMResult(waypoints.double().numpy(), torch.empty(0), parts, rollouts)
+        result.heading = float(final[0, :, -1].sum())
+        return result
 
 
 def frame_distance(lpips=None) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
@@ -431,20 +449,21 @@ def released_world_planners(
             lambda frames, goal: distance(frames, goal).numpy(),
             rollouts=ReleasedRollouts(world),
         )
-        results = {}
+        results = {}  # (row, seed) -> (waypoints, time breakdown) of each count: one set of rollouts serves all
 
         def ranked(row: int, seed: int, count: int):
             if (row, seed) not in results:
                 context, goal = nomad.frames(nomad_queries, row)
-                results[row, seed] = ranking.plan(
+                result = ranking.plan(
                     context[None],
                     goal,
                     np.asarray(context_of(row)),
                     goal_of(row),
                     query_seed(seed, world_queries.ids[row]),
                 )
-            result = results[row, seed]
-            return result.waypoints[count], result.time_breakdown[count]
+                results[row, seed] = result.waypoints, result.time_breakdown
+            waypoints, breakdown = results[row, seed]
+            return waypoints[count], breakdown[count]
 
         planners |= {
             f"{METHOD_PREFIX}{n}{RELEASED_SUFFIX}": (list(range(seeds)), lambda row, seed, n=n: ranked(row, seed, n))
