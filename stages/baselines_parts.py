@@ -248,10 +248,11 @@ def released_world_planners(args, decoded, names, queries_at, training, trained_
     world = load_released_world(args.official_weights, args.official_diffusion_steps, device)
     distance = frame_distance(lpips)
     ranking = "LPIPS" if lpips is not None else "1 - SSIM (no LPIPS weights)"
+    steps = f"{world.diffusion_steps} denoising step{'s' if world.diffusion_steps != 1 else ''} a frame"
     note = {
         "released_world_model": f"NWM's CDiT ({world.cdit.config.depth} blocks of {world.cdit.config.hidden_size}, "
-        f"{world.image_size[0]} px, context {world.context_size}) with sd-vae-ft-ema, {world.diffusion_steps} "
-        f"denoising steps a frame, autoregressive one frame a step, last frame ranked by {ranking}"
+        f"{world.image_size[0]} px, context {world.context_size}) with sd-vae-ft-ema, {steps}, autoregressive one "
+        f"frame a step, last frame ranked by {ranking}"
     }
     nomad = None
     if "nwm_nomad" in names:

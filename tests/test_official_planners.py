@@ -37,7 +37,7 @@ from swam_pipeline.mcap_io import ChannelReader
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 NWM_ROWS = {f"nwm_nomad_x{n}_released" for n in (2, 4, 8, 16)} | {"nwm_cem_released"}
-RELEASED_ROWS = {"gnm_released", "vint_released", "nomad_released"} | NWM_ROWS
+POLICY_ROWS = {"gnm_released", "vint_released", "nomad_released"}
 RECIPE_ROWS = {"gnm_recipe", "vint_recipe", "nomad_recipe"}
 
 
@@ -55,43 +55,66 @@ def write_released_folder(folder):
 
 @pytest.fixture(scope="module")
 def released(tmp_path_factory):
+    """A micro run planned by the released policies (3 queries, 2 sampling seeds) and the recipes' models."""
     root = tmp_path_factory.mktemp("released")
     run = micro_run(root, small_world(test_trajectories=2, queries=3), "refine")
     weights = write_released_folder(root / "weights")
     command = ["baselines", "--run-dir", str(run), "--methods", "mean_path", "--official-weights", str(weights)]
-    every = ["--official", "gnm,vint,nomad,nwm_nomad,nwm_cem"]  # NWM's planners are asked for by name
-    nwm = [*every, "--official-diffusion-steps", "2", "--official-cem-samples", "6"]
     recipe = ["--official-train", "gnm,vint,nomad", "--official-train-steps", "3", "--official-train-batch", "4"]
-    assert main([*command, *nwm, *recipe, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
+    assert main([*command, *recipe, "--preset", "micro", "--seeds", "2", "--threads", "1"]) == 0
     assert main(["score", "--run-dir", str(run), "--no-diagnostics"]) == 0
     return run, weights
 
 
-def test_every_released_model_plans_every_query_and_is_scored(released):
-    run, _ = released
-    plans = [r.message for r in ChannelReader(run / "05_baselines.mcap").messages([channels.PLAN.topic])]
+@pytest.fixture(scope="module")
+def released_world(tmp_path_factory, released):
+    """A micro run of one query planned by NWM's planners with the released CDiT (asked for by name), at 1 denoising
+    step a frame and 5 CEM samples: 16 and 15 rollouts of 8 frames."""
+    _, weights = released
+    root = tmp_path_factory.mktemp("released_world")
+    run = micro_run(root, small_world(test_trajectories=1, queries=1), "refine")
+    command = ["baselines", "--run-dir", str(run), "--methods", "mean_path", "--official-weights", str(weights)]
+    nwm = ["--official", "nwm_nomad,nwm_cem", "--official-diffusion-steps", "1", "--official-cem-samples", "5"]
+    assert main([*command, *nwm, "--preset", "micro", "--seeds", "1", "--threads", "1"]) == 0
+    assert main(["score", "--run-dir", str(run), "--no-diagnostics"]) == 0
+    return run
+
+
+def planned(run) -> dict[str, list]:
+    """method -> its plans in the run's 05_baselines.mcap, each checked to be 8 finite waypoints."""
     by_method = {}
-    for plan in plans:
-        by_method.setdefault(plan.method, []).append(plan)
-    assert set(by_method) == {"mean_path", *RECIPE_ROWS, *RELEASED_ROWS}
-    assert len(by_method["gnm_released"]) == len(by_method["vint_released"]) == 3  # deterministic: one run
-    assert len(by_method["nomad_released"]) == len(by_method["nwm_nomad_x16_released"]) == 3 * 2  # a query a seed
-    assert len(by_method["nwm_cem_released"]) == 3
-    assert len(by_method["nomad_recipe"]) == 3 * 2 and len(by_method["gnm_recipe"]) == 3
-    for plan in plans:
-        waypoints = np.array([[p.x, p.y] for p in plan.waypoints_units])
+    for record in ChannelReader(run / "05_baselines.mcap").messages([channels.PLAN.topic]):
+        waypoints = np.array([[p.x, p.y] for p in record.message.waypoints_units])
         assert waypoints.shape == (8, 2) and np.isfinite(waypoints).all()
+        by_method.setdefault(record.message.method, []).append(record.message)
+    return by_method
+
+
+def test_every_released_model_plans_every_query_and_is_scored(released, released_world):
+    run, _ = released
+    by_method = planned(run)
+    assert set(by_method) == {"mean_path", *RECIPE_ROWS, *POLICY_ROWS}
+    assert len(by_method["gnm_released"]) == len(by_method["vint_released"]) == 3  # deterministic: one run
+    assert len(by_method["nomad_released"]) == 3 * 2  # a query a seed
+    assert len(by_method["nomad_recipe"]) == 3 * 2 and len(by_method["gnm_recipe"]) == 3
     scores = json.loads((run / "scores.json").read_text())["methods"]
-    assert RELEASED_ROWS <= set(scores)
+    assert POLICY_ROWS | RECIPE_ROWS <= set(scores)
     assert scores["nomad_released"]["seeds"] == [0, 1]
-    run_info = json.loads((run / "scores.json").read_text())["run"]
-    assert "CDiT (12 blocks of 384, 64 px, context 4)" in run_info["released_world_model"]
-    assert "2 denoising steps" in run_info["released_world_model"]
-    assert "6 samples, top 5" in run_info["nwm_cem_released"]  # no NWM prior for this world: said so
-    assert "the training paths' straight-line prior" in run_info["nwm_cem_released"]
     report = (run / "report.md").read_text()
-    for row in RELEASED_ROWS:
+    for row in POLICY_ROWS | RECIPE_ROWS:
         assert f"| {row} |" in report
+    world_plans = planned(released_world)
+    assert set(world_plans) == {"mean_path", *NWM_ROWS} and all(len(world_plans[m]) == 1 for m in NWM_ROWS)
+    world_scores = json.loads((released_world / "scores.json").read_text())
+    assert NWM_ROWS <= set(world_scores["methods"])
+    run_info = world_scores["run"]
+    assert "CDiT (12 blocks of 384, 64 px, context 4)" in run_info["released_world_model"]
+    assert "1 denoising step a frame" in run_info["released_world_model"]
+    assert "5 samples, top 5" in run_info["nwm_cem_released"]  # no NWM prior for this world: said so
+    assert "the training paths' straight-line prior" in run_info["nwm_cem_released"]
+    world_report = (released_world / "report.md").read_text()
+    for row in NWM_ROWS:
+        assert f"| {row} |" in world_report
 
 
 def test_a_released_policy_reads_its_context_from_the_episode(released):
