@@ -177,3 +177,14 @@ def test_learned_depth_sees_rgb_only(tmp_path):
         np.testing.assert_array_equal(first, second)
     # fit-depth needs the dataset's own depth, and says so.
     assert main(["fit-depth", "--run-dir", str(no_depth), "--preset", "micro"]) == 2
+
+
+def test_the_depth_preview_is_opencvs_inferno_colour_map():
+    import cv2
+
+    from swam_pipeline.depth import colorize
+
+    depth = np.random.default_rng(0).uniform(-1.2, 1.2, (24, 32)).astype(np.float32)
+    grey = np.clip((depth + 1.0) * 127.5, 0, 255).astype(np.uint8)
+    expected = cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(colorize(depth), expected)

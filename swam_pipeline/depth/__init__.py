@@ -23,10 +23,16 @@ def load_backend(name: str, weights=None, device: str = "cpu") -> DepthBackend:
     return BACKENDS[name](weights, device=device)
 
 
+# OpenCV's inferno colour map as an RGB table [256, 3]: indexing it is what applyColorMap and the BGR-to-RGB
+# conversion compute, in a fifth of their time (a tenth of the depth stage's went to them).
+INFERNO_RGB = np.ascontiguousarray(
+    cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_INFERNO)[:, 0, ::-1]
+)
+
+
 def colorize(normalized: np.ndarray) -> np.ndarray:
     """Normalised inverse depth [H, W] in [-1, 1] -> an RGB preview (near: bright)."""
-    grey = np.clip((normalized + 1.0) * 127.5, 0, 255).astype(np.uint8)
-    return cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2RGB)
+    return INFERNO_RGB[np.clip((normalized + 1.0) * 127.5, 0, 255).astype(np.uint8)]
 
 
 __all__ = [
