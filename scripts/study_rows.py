@@ -135,18 +135,33 @@ def scored(runs: list[dict], split: str) -> dict:
     return aggregate(scores) if scores else {}
 
 
+def _trained_parts(method: str) -> list[str]:
+    """The training reports whose cost a method's row carries: NWM+NoMaD's world model and the nomad it samples its
+    candidates from, NWM's CEM's world model, a released model's none (not trained here), else its own."""
+    if method.endswith("_released"):
+        return []
+    if method.startswith("nwm_nomad"):
+        return ["world_model", "nomad"]
+    return ["world_model"] if method.startswith("nwm") else [method]
+
+
 def _training_of(runs: list[dict], method: str) -> dict | None:
-    # NWM+NoMaD's and NWM's CEM's cost is their world model's (NWM+NoMaD samples its candidates from nomad besides)
-    reports = [rows["training"].get("world_model" if method.startswith("nwm") else method) for rows in runs]
-    reports = [r for r in reports if r]
-    if not reports:
+    parts = _trained_parts(method)
+    per_run = [[rows["training"].get(part) for part in parts] for rows in runs]
+    per_run = [reports for reports in per_run if reports and all(reports)]
+    if not per_run:
         return None
-    mean = lambda key: float(np.mean([r.get(key) or 0 for r in reports]))  # noqa: E731
+
+    def mean(*keys: str) -> float:
+        """The mean over runs of the sum over the parts of the first of `keys` a report has."""
+        total = lambda r: next((r[k] for k in keys if r.get(k)), 0)  # noqa: E731
+        return float(np.mean([sum(total(r) for r in reports) for reports in per_run]))
+
     return {
-        "examples": mean("examples_seen") or mean("samples_seen"),
+        "examples": mean("examples_seen", "samples_seen"),
         "minutes": mean("seconds") / 60,
         "flops": mean("train_flops"),
-        "stopped_by": sorted({r.get("stopped_by", "steps") for r in reports}),
+        "stopped_by": sorted({r.get("stopped_by", "steps") for reports in per_run for r in reports}),
     }
 
 
@@ -195,7 +210,8 @@ def report(folder: pathlib.Path) -> str:
         "",
         f"Training runs: {labels} (commits {', '.join(sorted({rows['commit'] for rows in runs}))}; "
         f"{runs[0].get('machine')}). Each method trained by the study's rule (docs/study.md); "
-        '"SWAM is": the paired 95 % interval over queries and training runs.',
+        '"SWAM is": the paired 95 % interval over queries and training runs. A row\'s training cost is what it '
+        "was trained on: NWM+NoMaD's its world model's and nomad's together, NWM's CEM's its world model's.",
         "",
     ]
     for split, title in (("test", "test"), ("zero_shot", "zero-shot, corridors")):

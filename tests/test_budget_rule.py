@@ -146,6 +146,11 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path):
     assert methods["gnm"]["ate_std"] > 0 and methods["swam"]["ate_std"] == pytest.approx(0, abs=1e-12)
     text = study_rows.report(tmp_path)
     assert "| gnm |" in text and (tmp_path / "README.md").read_text() == text
+    both = study_rows._training_of([rows], "nwm_nomad_x16")  # the world model's cost and nomad's, together
+    world, nomad = rows["training"]["world_model"], rows["training"]["nomad"]
+    assert both["flops"] == pytest.approx(world["train_flops"] + nomad["train_flops"])
+    assert study_rows._training_of([rows], "nwm_cem")["flops"] == pytest.approx(world["train_flops"])
+    assert study_rows._training_of([rows], "nwm_nomad_x16_released") is None  # not trained here
 
 
 def test_baselines_run_again_reuse_the_models_they_finished(ruled_run, capsys):
