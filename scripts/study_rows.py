@@ -202,6 +202,31 @@ def table(methods: dict, runs: list[dict], title: str) -> list[str]:
     return lines
 
 
+def val_curves(runs: list[dict]) -> list[str]:
+    """Every trained model's checks of the rule: its val score by examples seen, the kept one starred."""
+    lines = [
+        "## Val curves",
+        "",
+        "Each check of the study's rule, by examples seen (thousands); * the check whose weights were kept.",
+        "",
+        "| trained | run | val score | checks | stopped by |",
+        "|---|---|---|---|---|",
+    ]
+    for name in sorted({name for rows in runs for name in rows["training"]}):
+        for rows in runs:
+            trained = rows["training"].get(name) or {}
+            if not trained.get("val_curve"):
+                continue
+            kept = trained.get("kept_examples")
+            checks = ", ".join(
+                f"{examples / 1000:,.0f}: {score:.3f}{'*' if examples == kept else ''}"
+                for _, examples, score in trained["val_curve"]
+            )
+            metric, stopped = trained.get("val_metric", ""), trained.get("stopped_by", "")
+            lines.append(f"| {name} | {rows['training_run']} | {metric} | {checks} | {stopped} |")
+    return lines + [""]
+
+
 def report(folder: pathlib.Path) -> str:
     runs = load_runs(folder)
     labels = ", ".join(str(rows["training_run"]) for rows in runs)
@@ -228,6 +253,7 @@ def report(folder: pathlib.Path) -> str:
             each = " / ".join(f"{s:.2f}" for s in success)
             lines.append(f"| {method} | {np.mean(success):.2f} ({each}) | {np.mean(spl):.2f} |")
         lines.append("")
+    lines += val_curves(runs)
     text = "\n".join(lines)
     atomic_write_text(folder / "README.md", text)
     return text

@@ -146,6 +146,10 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path):
     assert methods["gnm"]["ate_std"] > 0 and methods["swam"]["ate_std"] == pytest.approx(0, abs=1e-12)
     text = study_rows.report(tmp_path)
     assert "| gnm |" in text and (tmp_path / "README.md").read_text() == text
+    curve = rows["training"]["gnm"]["val_curve"]
+    kept = rows["training"]["gnm"]["kept_examples"]
+    assert "| gnm | 0 | val ATE | " in text and f"{kept / 1000:,.0f}: " in text and "*" in text
+    assert len(curve) >= 2
     both = study_rows._training_of([rows], "nwm_nomad_x16")  # the world model's cost and nomad's, together
     world, nomad = rows["training"]["world_model"], rows["training"]["nomad"]
     assert both["flops"] == pytest.approx(world["train_flops"] + nomad["train_flops"])
