@@ -37,6 +37,7 @@ from swam_pipeline.baselines.pretrained import (
     timed,
     train_baseline,
 )
+from swam_pipeline.baselines.training import FitProgress
 from swam_pipeline.model.training import TRAIN_REPORT_FILE
 from swam_pipeline.errors import InputError
 
@@ -108,6 +109,10 @@ def train_into_run(args, name: str, train_config, training, val, digest: str = "
         return load_baseline(name, finished, args.device)
     rule = train_config.stop_rule
     steps = rule.steps(train_config.batch_size) if rule.active else train_config.steps
+    # its state at each check, beside the run's models: a stage cut short goes on from the last check
+    progress = FitProgress(args.run_dir / BASELINE_MODELS / f".{name}.progress.pt", model_fingerprint(digest, name))
+    if args.force:
+        progress.clear()
     with tqdm(total=steps, desc=f"baselines: {name}", unit="step") as bar:
         model, result = train_baseline(
             name,
@@ -118,10 +123,12 @@ def train_into_run(args, name: str, train_config, training, val, digest: str = "
             args.device,
             on_step=step_progress(bar, 1),
             on_budget=budget_progress(bar),
+            progress=progress if digest else None,
         )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name, BASELINE_KIND) as folder:
         save_baseline(folder, model, result)
         stamp_folder(folder, NAME, {"method": name}, model_fingerprint(digest, name))
+    progress.clear()
     # the queries are planned with the weights as saved: what a run planning with --models-from (or a torchrun rank)
     # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
     model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)

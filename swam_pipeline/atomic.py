@@ -238,10 +238,15 @@ def _atomic_folder(path: pathlib.Path, kind: str):
 
 def atomic_write_text(path: pathlib.Path, text: str) -> None:
     """Write `text` to `path` through a temporary file and a rename."""
+    atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_bytes(path: pathlib.Path, data: bytes) -> None:
+    """Write `data` to `path` through a temporary file and a rename."""
     path = pathlib.Path(path)
     staging = path.with_name(f".{path.name}{STAGING}{os.getpid()}")
     try:
-        staging.write_text(text)
+        staging.write_bytes(data)
         os.replace(staging, path)
     except OSError as error:
         raise InputError(path, f"cannot write ({error.strerror})") from None

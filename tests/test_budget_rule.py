@@ -174,3 +174,46 @@ def test_baselines_run_again_reuse_the_models_they_finished(ruled_run, capsys):
     assert (ruled_run / "05_baselines.mcap").is_file()
     assert main([*ruled_baselines(ruled_run), "--force"]) == 0
     assert "reused" not in capsys.readouterr().err
+
+
+def test_a_baseline_cut_short_goes_on_from_its_last_check(ruled_run, tmp_path):
+    """A training stopped after a check (the machine lost) and run again with its progress file ends with the weights
+    and the val curve of one that was never stopped."""
+    import dataclasses
+
+    from swam_pipeline.baselines import GNM_PRESETS, load_planning_set
+    from swam_pipeline.baselines.pretrained import train_baseline
+    from swam_pipeline.baselines.training import FitProgress
+    from swam_pipeline.mcap_io import ChannelReader
+
+    kwargs, preset = GNM_PRESETS["micro"]
+    rule = StopRule(max_examples=800, check_every=160, patience=0)
+    config = dataclasses.replace(preset, stop_rule=rule)
+    decoded = ChannelReader(ruled_run / "01_decoded.mcap")
+    size = tuple(kwargs.get("image_size", (64, 64)))
+    training, val = load_planning_set(decoded, "train", size), load_planning_set(decoded, "val", size)
+    whole, whole_report = train_baseline("gnm", "micro", training, val, config)
+
+    class Lost(Exception):
+        pass
+
+    first_check = -(-rule.check_every // config.batch_size)
+
+    def lost_after_the_first_check(step, loss):
+        if step == first_check + 1:
+            raise Lost
+
+    progress = FitProgress(tmp_path / "gnm.progress.pt", "settings")
+    with pytest.raises(Lost):
+        train_baseline("gnm", "micro", training, val, config, on_step=lost_after_the_first_check, progress=progress)
+    assert progress.path.is_file()
+    ran = []
+    resumed, report = train_baseline(
+        "gnm", "micro", training, val, config, on_step=lambda step, loss: ran.append(step), progress=progress
+    )
+    assert ran[0] == first_check and len(ran) == whole_report["steps"] - first_check  # from the check, not from 0
+    assert report["val_curve"] == whole_report["val_curve"] and report["steps"] == whole_report["steps"]
+    for key, tensor in whole.state_dict().items():
+        assert torch.equal(resumed.state_dict()[key], tensor), key
+    other = FitProgress(progress.path, "other settings")
+    assert other.load() is None  # another training's state is not read

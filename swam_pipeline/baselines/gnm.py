@@ -138,6 +138,7 @@ def train_gnm(
     on_step: Callable[[int, float], None] | None = None,
     val: PlanningSet | None = None,
     on_budget: Callable[[int], None] | None = None,
+    progress=None,
 ) -> dict:
     """AdamW on the mean squared waypoint error; early stop on the val error. Returns what the training cost."""
     device = model.device
@@ -166,4 +167,5 @@ def train_gnm(
         val_loss,
         on_budget,
         val_ate,
+        progress=progress,
     )

@@ -185,6 +185,7 @@ def train_nomad(
     on_step: Callable[[int, float], None] | None = None,
     val: PlanningSet | None = None,
     on_budget: Callable[[int], None] | None = None,
+    progress=None,
 ) -> dict:
     """AdamW on the epsilon objective over NoMaD's 10-step schedule, on standardised deltas (the training set's
     statistics go into the model's config); early stop on the val loss at every step of the schedule."""
@@ -231,4 +232,16 @@ def train_nomad(
         planned = model.plan(queries.frames[queries.start_rows], queries.frames[queries.goal_rows], seed=0)
         return mean_ate(planned, queries.waypoints)
 
-    return fit(model, data, config, GNMPolicy.to_input, batch_loss, on_step, val, val_loss, on_budget, val_ate)
+    return fit(
+        model,
+        data,
+        config,
+        GNMPolicy.to_input,
+        batch_loss,
+        on_step,
+        val,
+        val_loss,
+        on_budget,
+        val_ate,
+        progress=progress,
+    )

@@ -48,9 +48,11 @@ def train_baseline(
     device: str = "cpu",
     on_step: Callable | None = None,
     on_budget: Callable | None = None,
+    progress=None,
 ) -> tuple[torch.nn.Module, dict]:
     """(model, training report): `name` ("gnm" or "nomad") of `preset` trained on `training` (its goals as loaded),
-    keeping the weights of the best val loss; `config` defaults to the preset's."""
+    keeping the weights of the best val loss; `config` defaults to the preset's; `progress` (training.FitProgress):
+    where its state is kept at each check, to go on from."""
     presets, model_class, train_function = TRAINED_BASELINES[name]
     kwargs, preset_config = presets[preset]
     config = preset_config if config is None else config
@@ -58,7 +60,7 @@ def train_baseline(
     # torch's generator before (the earlier stages, under `swam chain`).
     torch.manual_seed(config.seed)
     model = model_class(**kwargs).to(device)
-    result = train_function(model, training, config, on_step=on_step, val=val, on_budget=on_budget)
+    result = train_function(model, training, config, on_step=on_step, val=val, on_budget=on_budget, progress=progress)
     return model, {**result, "segments": len(training), "goal_steps": list(config.goal_steps), "seed": config.seed}
 
 

@@ -4,6 +4,8 @@ a step count, a wall-clock budget or the study's rule (swam_pipeline.budget) and
 from __future__ import annotations
 
 import copy
+import io
+import pathlib
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -14,7 +16,34 @@ import torch
 from swam_pipeline.baselines.data import PlanningSet
 from swam_pipeline.datasets.splits import spread
 from swam_pipeline.budget import BudgetedSchedule, StopRule, ValCurve, counted_step, training_cost
+from swam_pipeline.atomic import atomic_write_bytes
 from swam_pipeline.optim import take_step
+
+
+@dataclass(frozen=True)
+class FitProgress:
+    """Where `fit` keeps its state at each val check, so that a training cut short (a lost machine) goes on from its
+    last check to the weights an uncut one ends with: `path`, a file of its own; `fingerprint`, what the state belongs
+    to (the state of other settings, or a damaged file, is left unread and replaced)."""
+
+    path: pathlib.Path
+    fingerprint: str
+
+    def load(self) -> dict | None:
+        try:
+            state = torch.load(self.path, map_location="cpu", weights_only=True)
+        except (OSError, RuntimeError, EOFError, ValueError):
+            return None
+        return state if isinstance(state, dict) and state.get("fingerprint") == self.fingerprint else None
+
+    def save(self, state: dict) -> None:
+        buffer = io.BytesIO()
+        torch.save({**state, "fingerprint": self.fingerprint}, buffer)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(self.path, buffer.getvalue())
+
+    def clear(self) -> None:
+        self.path.unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -66,12 +95,14 @@ def fit(
     weight_decay: float = 1e-4,
     final_lr_fraction: float = 0.01,
     betas: tuple[float, float] = (0.9, 0.999),
+    progress: FitProgress | None = None,
 ) -> dict:
     """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
     device); with `val` and `val_loss`, keep the weights of the best val loss (and stop early after `patience`
     evaluations without improvement, when it is set). Under the study's rule (config.stop_rule) the step count is its
-    cap and the val score is `val_ate`, checked every rule.check_every examples. Returns what the training cost
-    (steps, samples, FLOPs, seconds, the step whose weights were kept, the val curve, why it stopped)."""
+    cap and the val score is `val_ate`, checked every rule.check_every examples. With `progress` (and no wall-clock
+    budget) the state is kept at each check and a training cut short goes on from there. Returns what the training
+    cost (steps, samples, FLOPs, seconds, the step whose weights were kept, the val curve, why it stopped)."""
     if not len(data):
         raise ValueError("no training segments")
     rule = config.stop_rule
@@ -91,8 +122,18 @@ def fit(
         val = val.subset(spread(list(range(len(val))), rule.check_queries))
     curve = ValCurve(rule.patience if rule.active else config.patience, config.batch_size)
     best_state, flops = None, 0
-    model.train()
     began, loss_value, step = time.perf_counter(), float("nan"), 0
+    progress = progress if progress is not None and not config.budget_s else None
+    if progress is not None and (resumed := progress.load()) is not None:
+        model.load_state_dict(resumed["model"])
+        optimizer.load_state_dict(resumed["optimizer"])
+        generator.set_state(resumed["generator"])
+        torch.set_rng_state(resumed["torch_rng"])
+        step, flops, loss_value = int(resumed["step"]), int(resumed["flops"]), float(resumed["loss"])
+        curve.checks = [tuple(check) for check in resumed["checks"]]
+        best_state = resumed.get("best_state")
+        began -= float(resumed["seconds"])
+    model.train()
     while step < schedule.total:
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
@@ -123,6 +164,21 @@ def fit(
                 best_state = copy.deepcopy(model.state_dict())
             if curve.exhausted():
                 break
+            if progress is not None:
+                progress.save(
+                    {
+                        "model": model.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "generator": generator.get_state(),
+                        "torch_rng": torch.get_rng_state(),
+                        "step": step,
+                        "flops": flops,
+                        "loss": loss_value,
+                        "checks": [list(check) for check in curve.checks],
+                        "best_state": best_state,
+                        "seconds": time.perf_counter() - began,
+                    }
+                )
     stopped_early = step < schedule.total
     if best_state is not None:
         model.load_state_dict(best_state)
