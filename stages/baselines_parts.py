@@ -133,6 +133,8 @@ def train_into_run(args, name: str, train_config, training, val, digest: str = "
     # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
     model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)
     stop = kept_weights(result)
+    if "resumed_from_step" in result:
+        stop += f"; went on from step {result['resumed_from_step']}, its last check before the stage was cut short"
     report(
         NAME,
         f"{name}: {result['steps']} steps of {train_config.batch_size} in {result['seconds']:.0f} s{stop}; final loss "

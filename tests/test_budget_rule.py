@@ -213,6 +213,7 @@ def test_a_baseline_cut_short_goes_on_from_its_last_check(ruled_run, tmp_path):
     )
     assert ran[0] == first_check and len(ran) == whole_report["steps"] - first_check  # from the check, not from 0
     assert report["val_curve"] == whole_report["val_curve"] and report["steps"] == whole_report["steps"]
+    assert report["resumed_from_step"] == first_check and "resumed_from_step" not in whole_report
     for key, tensor in whole.state_dict().items():
         assert torch.equal(resumed.state_dict()[key], tensor), key
     other = FitProgress(progress.path, "other settings")

@@ -122,7 +122,7 @@ def fit(
         val = val.subset(spread(list(range(len(val))), rule.check_queries))
     curve = ValCurve(rule.patience if rule.active else config.patience, config.batch_size)
     best_state, flops = None, 0
-    began, loss_value, step = time.perf_counter(), float("nan"), 0
+    began, loss_value, step, resumed_from = time.perf_counter(), float("nan"), 0, None
     progress = progress if progress is not None and not config.budget_s else None
     if progress is not None and (resumed := progress.load()) is not None:
         model.load_state_dict(resumed["model"])
@@ -133,6 +133,7 @@ def fit(
         curve.checks = [tuple(check) for check in resumed["checks"]]
         best_state = resumed.get("best_state")
         began -= float(resumed["seconds"])
+        resumed_from = step
     model.train()
     while step < schedule.total:
         step_began = time.perf_counter()
@@ -194,4 +195,5 @@ def fit(
         **summary,
         "kept_step": summary.get("kept_step", step),
         "best_val_loss": None if rule.active or not summary else summary["best_val"],
+        **({"resumed_from_step": resumed_from} if resumed_from is not None else {}),
     }
