@@ -232,16 +232,5 @@ def train_nomad(
         planned = model.plan(queries.frames[queries.start_rows], queries.frames[queries.goal_rows], seed=0)
         return mean_ate(planned, queries.waypoints)
 
-    return fit(
-        model,
-        data,
-        config,
-        GNMPolicy.to_input,
-        batch_loss,
-        on_step,
-        val,
-        val_loss,
-        on_budget,
-        val_ate,
-        progress=progress,
-    )
+    hooks = dict(on_step=on_step, val=val, val_loss=val_loss, on_budget=on_budget, val_ate=val_ate, progress=progress)
+    return fit(model, data, config, GNMPolicy.to_input, batch_loss, **hooks)
