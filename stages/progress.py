@@ -28,7 +28,7 @@ def step_progress(bar, every: int = 10):
     """on_step(step, loss) for a training loop: advances the progress bar and shows the loss every `every` steps."""
 
     def on_step(step: int, loss: float) -> None:
-        bar.update(1)
+        bar.update(step + 1 - bar.n)  # to the step itself: a training that went on from a check starts there
         if step % every == 0:
             bar.set_postfix(loss=f"{loss:.4f}")
 
