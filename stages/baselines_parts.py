@@ -60,6 +60,17 @@ def finished_model(args, name: str, digest: str) -> pathlib.Path | None:
     return None
 
 
+def model_progress(args, name: str, digest: str) -> FitProgress | None:
+    """Where the training of `name` keeps its state at each check, beside the run's models (a stage cut short goes
+    on from there); none without the stage's fingerprint; --force starts it afresh."""
+    if not digest:
+        return None
+    progress = FitProgress(args.run_dir / BASELINE_MODELS / f".{name}.progress.pt", model_fingerprint(digest, name))
+    if args.force:
+        progress.clear()
+    return progress
+
+
 def condition_regressor(args, trained_models, queries, presets_name: str, digest: str = ""):
     """condition_encoder_only: trained (or loaded) on the run's latent cache; plans each test query from its cached
     latents."""
@@ -77,6 +88,7 @@ def condition_regressor(args, trained_models, queries, presets_name: str, digest
         config = training_config(
             dataclasses.replace(preset, steps=preset_steps(presets_name, REGRESSOR, preset.steps)), args
         )
+        progress = model_progress(args, REGRESSOR, digest)
         with tqdm(desc=f"baselines: {REGRESSOR}", unit="step") as bar:
             model, result = train_condition_regressor(
                 load_segments(reader),
@@ -85,11 +97,14 @@ def condition_regressor(args, trained_models, queries, presets_name: str, digest
                 config,
                 on_step=step_progress(bar, 1),
                 device=args.device,
+                progress=progress,
             )
         with atomic_folder(args.run_dir / BASELINE_MODELS / REGRESSOR, BASELINE_KIND) as folder:
             model.save_pretrained(folder)
             (folder / TRAIN_REPORT_FILE).write_text(json.dumps({**result, "seed": config.seed}, indent=2))
             stamp_folder(folder, NAME, {"method": REGRESSOR}, model_fingerprint(digest, REGRESSOR))
+        if progress is not None:
+            progress.clear()
         model = load_baseline(ConditionRegressor, args.run_dir / BASELINE_MODELS / REGRESSOR, args.device)
         report(
             NAME,
@@ -109,10 +124,7 @@ def train_into_run(args, name: str, train_config, training, val, digest: str = "
         return load_baseline(name, finished, args.device)
     rule = train_config.stop_rule
     steps = rule.steps(train_config.batch_size) if rule.active else train_config.steps
-    # its state at each check, beside the run's models: a stage cut short goes on from the last check
-    progress = FitProgress(args.run_dir / BASELINE_MODELS / f".{name}.progress.pt", model_fingerprint(digest, name))
-    if args.force:
-        progress.clear()
+    progress = model_progress(args, name, digest)
     with tqdm(total=steps, desc=f"baselines: {name}", unit="step") as bar:
         model, result = train_baseline(
             name,
@@ -123,12 +135,13 @@ def train_into_run(args, name: str, train_config, training, val, digest: str = "
             args.device,
             on_step=step_progress(bar, 1),
             on_budget=budget_progress(bar),
-            progress=progress if digest else None,
+            progress=progress,
         )
     with atomic_folder(args.run_dir / BASELINE_MODELS / name, BASELINE_KIND) as folder:
         save_baseline(folder, model, result)
         stamp_folder(folder, NAME, {"method": name}, model_fingerprint(digest, name))
-    progress.clear()
+    if progress is not None:
+        progress.clear()
     # the queries are planned with the weights as saved: what a run planning with --models-from (or a torchrun rank)
     # loads, to the last bit (the trained copy in memory sums in another order: 1e-8 apart)
     model = load_baseline(name, args.run_dir / BASELINE_MODELS / name, args.device)

@@ -218,3 +218,41 @@ def test_a_baseline_cut_short_goes_on_from_its_last_check(ruled_run, tmp_path):
         assert torch.equal(resumed.state_dict()[key], tensor), key
     other = FitProgress(progress.path, "other settings")
     assert other.load() is None  # another training's state is not read
+
+
+def test_the_condition_regressor_cut_short_goes_on_from_its_last_check(ruled_run, tmp_path):
+    """The condition encoder alone, under the rule, stopped after its first check and run again with its progress
+    file: the same weights and val curve as an uncut training, the steps after the check alone run again."""
+    import dataclasses
+
+    from swam_pipeline.baselines.condition_regressor import train_condition_regressor
+    from swam_pipeline.baselines.training import FitProgress
+    from swam_pipeline.mcap_io import ChannelReader
+    from swam_pipeline.model.data import load_segments
+    from swam_pipeline.model.training import TRAIN_PRESETS
+
+    rule = StopRule(max_examples=800, check_every=160, patience=0)
+    config = dataclasses.replace(TRAIN_PRESETS["micro"], stop_rule=rule)
+    reader = ChannelReader(ruled_run / "03_latents.mcap")
+    training, val = load_segments(reader), load_segments(reader, "val")
+    whole, whole_report = train_condition_regressor(training, val, "micro", config)
+    per_step = config.batch_size + config.condition_batch_size
+    first_check = -(-rule.check_every // per_step)
+
+    class Lost(Exception):
+        pass
+
+    def lost(step, loss):
+        if step == first_check + 1:
+            raise Lost
+
+    progress = FitProgress(tmp_path / "regressor.progress.pt", "settings")
+    with pytest.raises(Lost):
+        train_condition_regressor(training, val, "micro", config, on_step=lost, progress=progress)
+    ran = []
+    resumed, report = train_condition_regressor(
+        training, val, "micro", config, on_step=lambda step, loss: ran.append(step), progress=progress
+    )
+    assert ran[0] == first_check and report["val_curve"] == whole_report["val_curve"]
+    for key, tensor in whole.state_dict().items():
+        assert torch.equal(resumed.state_dict()[key], tensor), key

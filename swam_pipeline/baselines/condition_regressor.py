@@ -19,6 +19,7 @@ import torch.nn as nn
 from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_utils import ModelMixin
 
+from swam_pipeline.baselines.training import FitProgress
 from swam_pipeline.budget import BudgetedSchedule, ValCurve, counted_step, training_cost
 from swam_pipeline.datasets.actions import (
     HORIZON,
@@ -106,10 +107,12 @@ def train_condition_regressor(
     config: TrainConfig | None = None,
     on_step: Callable[[int, float], None] | None = None,
     device: torch.device | str = "cpu",
+    progress: FitProgress | None = None,
 ) -> tuple[ConditionRegressor, dict]:
     """Train the regressor as SWAM trains its encoder: the condition loss alone on batch_size + condition_batch_size
     segments a step, at condition_lr_scale times SWAM's learning rate, SWAM's warm-up and decay, for SWAM's budget;
-    the weights of the best val loss are kept."""
+    the weights of the best val loss are kept. With `progress` (and no wall-clock budget) a training cut short goes
+    on from its last check."""
     config = config or TRAIN_PRESETS[preset]
     torch.manual_seed(config.seed)
     model = ConditionRegressor.from_preset(preset, data.latent_shape[0], action_statistics(data)).to(device)
@@ -133,6 +136,10 @@ def train_condition_regressor(
     generator = torch.Generator().manual_seed(config.seed)
     curve = ValCurve(rule.patience if rule.active else 0, per_step)
     best_state, step, began, loss_value, flops = None, 0, time.perf_counter(), float("nan"), 0
+    progress = progress if progress is not None and not config.budget_s else None
+    if progress is not None and (resumed := progress.restore(model, optimizer, generator, curve)) is not None:
+        step, flops, loss_value, best_state, seconds = resumed
+        began -= seconds
 
     def loss_of(batch: dict) -> torch.Tensor:
         predicted = model(batch["start_rgb"], batch["goal_rgb"], batch["start_depth"], batch["goal_depth"])
@@ -173,6 +180,9 @@ def train_condition_regressor(
                 best_state = copy.deepcopy(model.state_dict())
             if curve.exhausted():
                 break
+            if progress is not None:
+                elapsed = time.perf_counter() - began
+                progress.keep(model, optimizer, generator, curve, step, flops, loss_value, best_state, elapsed)
     model.load_state_dict(best_state)
     model.eval()
     summary = curve.summary("val ATE" if rule.active else "val loss")

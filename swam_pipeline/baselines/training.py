@@ -22,9 +22,10 @@ from swam_pipeline.optim import take_step
 
 @dataclass(frozen=True)
 class FitProgress:
-    """Where `fit` keeps its state at each val check, so that a training cut short (a lost machine) goes on from its
-    last check to the weights an uncut one ends with: `path`, a file of its own; `fingerprint`, what the state belongs
-    to (the state of other settings, or a damaged file, is left unread and replaced)."""
+    """Where a baseline's training loop keeps its state at each val check, so that a training cut short (a lost
+    machine) goes on from its last check to the weights an uncut one ends with: `path`, a file of its own;
+    `fingerprint`, what the state belongs to (the state of other settings, or a damaged file, is left unread and
+    replaced)."""
 
     path: pathlib.Path
     fingerprint: str
@@ -36,11 +37,38 @@ class FitProgress:
             return None
         return state if isinstance(state, dict) and state.get("fingerprint") == self.fingerprint else None
 
-    def save(self, state: dict) -> None:
+    def keep(self, model, optimizer, generator, curve: ValCurve, step: int, flops: int, loss: float, best, seconds):
+        """The loop's state after the check at `step` (`best`: the kept weights, or None)."""
+        state = {
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "generator": generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "step": step,
+            "flops": flops,
+            "loss": loss,
+            "checks": [list(check) for check in curve.checks],
+            "best_state": best,
+            "seconds": seconds,
+            "fingerprint": self.fingerprint,
+        }
         buffer = io.BytesIO()
-        torch.save({**state, "fingerprint": self.fingerprint}, buffer)
+        torch.save(state, buffer)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(self.path, buffer.getvalue())
+
+    def restore(self, model, optimizer, generator, curve: ValCurve) -> tuple | None:
+        """The kept state put back into the loop's parts; (step, flops, loss, best weights, seconds), or None when
+        there is none to go on from."""
+        state = self.load()
+        if state is None:
+            return None
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+        curve.checks = [tuple(check) for check in state["checks"]]
+        return int(state["step"]), int(state["flops"]), float(state["loss"]), state["best_state"], state["seconds"]
 
     def clear(self) -> None:
         self.path.unlink(missing_ok=True)
@@ -124,16 +152,9 @@ def fit(
     best_state, flops = None, 0
     began, loss_value, step, resumed_from = time.perf_counter(), float("nan"), 0, None
     progress = progress if progress is not None and not config.budget_s else None
-    if progress is not None and (resumed := progress.load()) is not None:
-        model.load_state_dict(resumed["model"])
-        optimizer.load_state_dict(resumed["optimizer"])
-        generator.set_state(resumed["generator"])
-        torch.set_rng_state(resumed["torch_rng"])
-        step, flops, loss_value = int(resumed["step"]), int(resumed["flops"]), float(resumed["loss"])
-        curve.checks = [tuple(check) for check in resumed["checks"]]
-        best_state = resumed.get("best_state")
-        began -= float(resumed["seconds"])
-        resumed_from = step
+    if progress is not None and (resumed := progress.restore(model, optimizer, generator, curve)) is not None:
+        step, flops, loss_value, best_state, seconds = resumed
+        began, resumed_from = began - seconds, step
     model.train()
     while step < schedule.total:
         step_began = time.perf_counter()
@@ -166,20 +187,8 @@ def fit(
             if curve.exhausted():
                 break
             if progress is not None:
-                progress.save(
-                    {
-                        "model": model.state_dict(),
-                        "optimizer": optimizer.state_dict(),
-                        "generator": generator.get_state(),
-                        "torch_rng": torch.get_rng_state(),
-                        "step": step,
-                        "flops": flops,
-                        "loss": loss_value,
-                        "checks": [list(check) for check in curve.checks],
-                        "best_state": best_state,
-                        "seconds": time.perf_counter() - began,
-                    }
-                )
+                elapsed = time.perf_counter() - began
+                progress.keep(model, optimizer, generator, curve, step, flops, loss_value, best_state, elapsed)
     stopped_early = step < schedule.total
     if best_state is not None:
         model.load_state_dict(best_state)
