@@ -155,7 +155,6 @@ def run(args: argparse.Namespace) -> int:
                 "diffusion_steps": args.official_diffusion_steps,
                 "cem_samples": args.official_cem_samples,
                 "cem_seeds": args.cem_seeds,
-                "seeds": args.seeds,
                 "lpips": str(args.lpips_weights.resolve()) if args.lpips_weights else None,
             }
     if args.official_train:
@@ -270,14 +269,14 @@ def _plan(args, shard, out, methods, presets, world_model, models_from, ready) -
         model = recipe_model(args, name, decoded, trained_models, digest, device)
         policy = ReleasedPolicy(name, model, device)
         planners[name + RECIPE_SUFFIX] = released_planner(policy, queries_at(policy.image_size), args.seeds)
-    if world_names := [n for n in released if n in RELEASED_WORLD_PLANNERS]:
-        lpips, _ = load_lpips(args.lpips_weights)
+    world_names = [n for n in released if n in RELEASED_WORLD_PLANNERS]
+    lpips = load_lpips(args.lpips_weights)[0] if world_names or uses_world else None
+    if world_names:
         released_planners, released_note = released_world_planners(
             args, decoded, world_names, queries_at, training, trained_models, lpips, device
         )
         planners.update(released_planners)
     if uses_world:
-        lpips, _ = load_lpips(args.lpips_weights)
         world_planners, rollouts, world_note = world_model_planners(
             world,
             queries,

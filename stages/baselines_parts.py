@@ -323,7 +323,9 @@ def recipe_model(args, name: str, decoded, trained_models, digest: str, device) 
     folder = trained_models / folder_name if trained_models else finished_model(args, folder_name, digest)
     if folder is None:
         settings = args.official_train_steps, args.official_train_batch
-        training = load_planning_set(decoded, "train", released.image_size, args.max_episodes, GOAL_STEPS)
+        training = load_planning_set(
+            decoded, "train", released.image_size, args.max_episodes, GOAL_STEPS, with_headings=True
+        )
         with tqdm(desc=f"baselines: {folder_name}", unit="step") as bar:
             model, result = train_released(name, training, None, *settings, args.seed, device, step_progress(bar, 1))
         with atomic_folder(args.run_dir / BASELINE_MODELS / folder_name, BASELINE_KIND) as staging:

@@ -273,7 +273,7 @@ def test_training_segments_carry_each_waypoints_heading(released):
 
     run, _ = released
     decoded = ChannelReader(run / "01_decoded.mcap")
-    data = load_planning_set(decoded, "train", (64, 85), goal_steps=(5,))
+    data = load_planning_set(decoded, "train", (64, 85), goal_steps=(5,), with_headings=True)
     episodes = [e for e in decoded.episodes() if e.split == "train"]
     yaw = {f.episode.name: (f, np.unwrap(f.yaw)) for f in read_episode_frames(decoded, None, episodes)}
     checked = {"plain": 0, "rescaled": 0}

@@ -93,6 +93,7 @@ def load_planning_set(
     goal_steps: tuple[int, ...] = (),
     exclude_episodes: frozenset[str] = frozenset(),
     depth: ChannelReader | None = None,
+    with_headings: bool = False,
 ) -> PlanningSet:
     """Every segment of `split` ("train": training segments; "val", "test": queries) with its start and goal frames
     resized to `size`. `goal_steps`: besides each segment, one from its start to a goal that many frames ahead, its
@@ -100,6 +101,8 @@ def load_planning_set(
     start, tells how far the robot goes; their ids end in @<steps>. `exclude_episodes`: episodes left out (before
     `max_episodes` spreads its pick), e.g. another run's held-out trajectories. `depth`: a depth file of the run
     (02_depth.mcap, estimated from RGB): each frame gets a 4th channel, its normalised inverse depth as 0-255.
+    `with_headings`: each waypoint's recorded heading too (GNM's and ViNT's labels; left out elsewhere, where
+    nothing reads it).
 
     The training split's frames go to an unlinked scratch file beside the decoded file and are read from it by rows:
     memory does not grow with the dataset."""
@@ -131,10 +134,10 @@ def load_planning_set(
         spacing_m = episode.metric_waypoint_spacing
 
         def add(segment, name: str, rows: list[int], path: np.ndarray) -> None:
-            # each waypoint's heading: the recorded yaw at its time (between frames, linear in the unwrapped yaw)
-            yaw = np.unwrap(episode_frames.yaw[rows])
-            times = (len(rows) - 1) * np.arange(1, HORIZON + 1) / HORIZON
-            headings.extend((np.interp(times, np.arange(len(rows)), yaw) - yaw[0]).tolist())
+            if with_headings:  # the recorded yaw at each waypoint's time (between frames, linear in the unwrapped yaw)
+                yaw = np.unwrap(episode_frames.yaw[rows])
+                times = (len(rows) - 1) * np.arange(1, HORIZON + 1) / HORIZON
+                headings.extend((np.interp(times, np.arange(len(rows)), yaw) - yaw[0]).tolist())
             ids.add(name)
             segments.add(segment.SerializeToString())
             stamps.add([int(episode_frames.times_ns[row]) for row in rows])
@@ -183,7 +186,7 @@ def load_planning_set(
         segments.protos(Segment),
         stamps.ragged("list"),
         np.asarray(first_rows, np.int64),
-        np.asarray(headings, np.float64).reshape(-1, HORIZON),
+        np.asarray(headings, np.float64).reshape(-1, HORIZON) if with_headings else None,
     )
 
 

@@ -113,7 +113,7 @@ def fit(
     model: torch.nn.Module,
     data: PlanningSet,
     config: BaselineTrainConfig,
-    to_input: Callable[[np.ndarray], torch.Tensor],
+    to_input: Callable[[np.ndarray], torch.Tensor] | None,
     batch_loss: Callable[[torch.Tensor, torch.Tensor, np.ndarray, torch.Generator], torch.Tensor],
     on_step: Callable[[int, float], None] | None = None,
     val: PlanningSet | None = None,
@@ -125,9 +125,10 @@ def fit(
     betas: tuple[float, float] = (0.9, 0.999),
     progress: FitProgress | None = None,
 ) -> dict:
-    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal on the model's
-    device); with `val` and `val_loss`, keep the weights of the best val loss (and stop early after `patience`
-    evaluations without improvement, when it is set). Under the study's rule (config.stop_rule) the step count is its
+    """Minimise batch_loss(start, goal, rows, generator) over random batches of `data` (start and goal through
+    `to_input` on the model's device; None without it, for a loss that reads its rows' frames itself); with `val`
+    and `val_loss`, keep the weights of the best val loss (and stop early after `patience` evaluations without
+    improvement, when it is set). Under the study's rule (config.stop_rule) the step count is its
     cap and the val score is `val_ate`, checked every rule.check_every examples. With `progress` (and no wall-clock
     budget) the state is kept at each check and a training cut short goes on from there. Returns what the training
     cost (steps, samples, FLOPs, seconds, the step whose weights were kept, the val curve, why it stopped)."""
@@ -160,8 +161,10 @@ def fit(
         step_began = time.perf_counter()
         schedule.set_learning_rate(optimizer, step)
         rows = torch.randint(len(data), (config.batch_size,), generator=generator).numpy()
-        start = to_input(data.frames[data.start_rows[rows]]).to(device)
-        goal = to_input(data.frames[data.goal_rows[rows]]).to(device)
+        start = goal = None  # without to_input, the loss reads its rows' frames itself
+        if to_input is not None:
+            start = to_input(data.frames[data.start_rows[rows]]).to(device)
+            goal = to_input(data.frames[data.goal_rows[rows]]).to(device)
 
         def run_step():
             return take_step(optimizer, batch_loss(start, goal, rows, generator), step)

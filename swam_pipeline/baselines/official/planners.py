@@ -73,6 +73,16 @@ def load_released_model(name: str, folder: str | os.PathLike) -> torch.nn.Module
     return load_strictly(released.build(), released_state_dict(path, released.form), path)
 
 
+def nomad_noise_scheduler(model: torch.nn.Module) -> DDPMScheduler:
+    """NoMaD's training and sampling schedule (nomad.yaml: 10 steps, squaredcos_cap_v2, clipped samples)."""
+    return DDPMScheduler(
+        num_train_timesteps=model.config.num_diffusion_iters,
+        beta_schedule="squaredcos_cap_v2",
+        clip_sample=True,
+        prediction_type="epsilon",
+    )
+
+
 def to_model_input(frames: np.ndarray, device: torch.device | str = "cpu") -> torch.Tensor:
     """uint8 frames [N, H, W, 3] at the model's size -> [1, 3 * N, H, W], ImageNet-normalised, oldest first."""
     unit = (frames[..., :3].astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
@@ -106,13 +116,7 @@ class ReleasedPolicy:
         self.image_size = RELEASED_POLICIES[name].image_size
         self.context_size = model.config.context_size
         if name == "nomad":
-            config = model.config
-            self.scheduler = DDPMScheduler(
-                num_train_timesteps=config.num_diffusion_iters,
-                beta_schedule="squaredcos_cap_v2",
-                clip_sample=True,
-                prediction_type="epsilon",
-            )
+            self.scheduler = nomad_noise_scheduler(model)
 
     @property
     def stochastic(self) -> bool:

@@ -29,7 +29,12 @@ from diffusers import DDPMScheduler
 from diffusers.training_utils import EMAModel
 
 from swam_pipeline.baselines.data import PlanningSet
-from swam_pipeline.baselines.official.planners import RELEASED_POLICIES, context_rows, to_model_input
+from swam_pipeline.baselines.official.planners import (
+    RELEASED_POLICIES,
+    context_rows,
+    nomad_noise_scheduler,
+    to_model_input,
+)
 from swam_pipeline.baselines.official.visualnav import NoMaD
 from swam_pipeline.baselines.training import BaselineTrainConfig, fit
 from swam_pipeline.datasets.actions import normalize_deltas, waypoints_to_deltas
@@ -69,16 +74,6 @@ TRAINABLE_RECIPES = tuple(RELEASED_RECIPES)
 # The rows of a released architecture trained here by its recipe: <model>_recipe; its folder holds <model>.pth, saved
 # as the released file is.
 RECIPE_SUFFIX = "_recipe"
-
-
-def nomad_noise_scheduler(model: NoMaD) -> DDPMScheduler:
-    """NoMaD's training and sampling schedule (nomad.yaml: 10 steps, squaredcos_cap_v2, clipped samples)."""
-    return DDPMScheduler(
-        num_train_timesteps=model.config.num_diffusion_iters,
-        beta_schedule="squaredcos_cap_v2",
-        clip_sample=True,
-        prediction_type="epsilon",
-    )
 
 
 def context_input(data: PlanningSet, rows: np.ndarray, context_size: int) -> torch.Tensor:
@@ -198,12 +193,11 @@ def train_released(
         if on_step is not None:
             on_step(step, value)
 
-    identity = lambda frames: torch.zeros(len(frames))  # noqa: E731  (the loss reads each segment's context itself)
     result = fit(
         model,
         data,
         config,
-        identity,
+        None,  # the loss reads each segment's context frames itself
         loss,
         on_step=stepped,
         weight_decay=recipe.weight_decay,

@@ -407,9 +407,7 @@ class ReleasedCEMPlanner:
         final = self.lines(mu[None])
         waypoints = torch.cumsum(unnormalize_torch(final[:, :, :2]), dim=1)[0]
         rollouts = settings.samples * settings.repeats * settings.iterations
-        result = NWMCEMResult(waypoints.double().numpy(), torch.empty(0), parts, rollouts)
-        result.heading = float(final[0, :, -1].sum())
-        return result
+        return NWMCEMResult(waypoints.double().numpy(), torch.empty(0), parts, rollouts, float(final[0, :, -1].sum()))
 
 
 def frame_distance(lpips=None) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
