@@ -183,6 +183,8 @@ STUDY_SEEDS = $(if $(SEED),$(SEED),$(shell seq 0 $$(( $(TRAINING_RUNS) - 1 ))))
 STUDY_JOBS ?= 2
 STUDY_SAMPLING_SEEDS ?= 1
 STUDY_RESULTS ?= docs/results/study
+# The README's study table is written from the committed rows only (a trial's rows elsewhere leave it alone).
+STUDY_README = $(if $(filter docs/results/study,$(STUDY_RESULTS)),--readme README.md)
 study_folder = $(RUN_DIR)/seeds/$(1)
 
 study: study-data
@@ -210,7 +212,7 @@ study-run-%: setup
 # The study's table from the committed rows of every finished training run: $(STUDY_RESULTS)/README.md and the
 # README's headline.
 study-report: setup
-	$(PY) scripts/study_rows.py --report "$(STUDY_RESULTS)"
+	$(PY) scripts/study_rows.py --report "$(STUDY_RESULTS)" $(STUDY_README)
 
 # The paper's Table 5: each variant is trained with the full model's budget in <run>/ablation/<name>, a run folder that
 # shares the run's decoded frames, depth, latents and VAE; score then adds the Table 5 analogue to report.md.

@@ -9,7 +9,8 @@ Checks:
   (RUN, DIR, <run>, ...) is one the flag accepts; every VAR= of a make line is a Makefile variable;
 - every relative link resolves;
 - the README's headline table equals docs/results/scores.json (the committed summary of the run
-  it quotes) to the digits it prints, and its closed-loop sentence equals docs/results/navigate.json.
+  it quotes) to the digits it prints, and its closed-loop sentence equals docs/results/navigate.json;
+- the study's table in the README is the one docs/results/study's committed rows make (scripts/study_rows.py).
 Exits 1 with one line per problem.
 """
 
@@ -255,6 +256,22 @@ def check_closed_loop(readme: str, navigate: dict) -> list[str]:
     return problems
 
 
+def check_study_headline(readme: str) -> list[str]:
+    """The lines between the README's study markers against the table the committed study rows make (none while no
+    training run has finished)."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import study_rows
+
+    if study_rows.STUDY_BEGIN not in readme:
+        return []
+    written = readme.split(study_rows.STUDY_BEGIN, 1)[1].partition(study_rows.STUDY_END)[0].strip("\n")
+    folder = RESULTS / "study"
+    expected = "\n".join(study_rows.headline(study_rows.load_runs(folder))) if any(folder.glob("run*.json")) else ""
+    if written != expected:
+        return ["README: the study's table is not the one docs/results/study's rows make (make study-report)"]
+    return []
+
+
 def snapshot(run_dir: pathlib.Path) -> None:
     """The run's summaries as docs/results/{scores,navigate}.json: the per-query results compact (every method,
     training run and sampling seed: ATE, RPE, final distance; swam_pipeline.comparison.compact_per_query), without
@@ -294,6 +311,7 @@ def check() -> list[str]:
         problems.append("docs/results/scores.json is missing (python scripts/docs_check.py --snapshot RUN_DIR)")
     if (RESULTS / "navigate.json").is_file():
         problems += check_closed_loop(readme, json.loads((RESULTS / "navigate.json").read_text()))
+    problems += check_study_headline(readme)
     return problems
 
 

@@ -2,13 +2,14 @@
 episodes copied out of its run folder, and the study's table made from them alone.
 
     python scripts/study_rows.py --run-dir runs/study/synthetic_mix[/seeds/K] --training-run K --out docs/results/study
-    python scripts/study_rows.py --report docs/results/study
+    python scripts/study_rows.py --report docs/results/study [--readme README.md]
 
 A training run's file, run<K>.json, holds every plan of its test and zero-shot queries (waypoints to 4 decimals, each
 query's truth once), so the table is scored again from it (the ATE within 1e-4 of the run's own), its methods'
 training reports (examples seen, seconds, FLOPs, the val curve, why training stopped) and navigate.json's summary.
 The report pairs the methods over queries and training runs (swam_pipeline.comparison) and writes README.md beside
-the rows.
+the rows; with --readme it also writes the headline table between the page's STUDY_BEGIN and STUDY_END lines
+(scripts/docs_check.py holds the README to the rows the same way).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from stages.run_folder import STAGE_LOG  # noqa: E402
 from swam_pipeline.atomic import atomic_write_text  # noqa: E402
 from swam_pipeline.errors import InputError  # noqa: E402
 from swam_pipeline.evaluation.scores import DETERMINISTIC, QueryScore, aggregate  # noqa: E402
@@ -32,6 +34,20 @@ ROWS_FORMAT = 1
 # A row the baselines stage keeps for the pipeline's history (the candidate temperature before val chose it).
 LEGACY_SUFFIX = "_previous_rule"
 SPLITS = {"test": "scores.json", "zero_shot": "zero_shot/scores.json"}
+# The headline's display names, in the README's words.
+DISPLAY_NAMES = {
+    "oracle_goal_pose": "oracle: true goal pose",
+    "oracle_distance": "oracle: true distance",
+    "swam": "SWAM",
+    "gnm": "GNM",
+    "nomad": "NoMaD",
+    "nwm_nomad_x16": "NWM+NoMaD x16",
+    "nwm_cem": "NWM's CEM planner",
+    "condition_encoder_only": "the condition encoder alone",
+    "mean_path": "mean path",
+}
+STUDY_BEGIN = "<!-- the study's headline: scripts/study_rows.py --report docs/results/study --readme README.md -->"
+STUDY_END = "<!-- end of the study's headline -->"
 
 
 def _json(path: pathlib.Path) -> dict:
@@ -64,6 +80,24 @@ def _own_plans(document: dict, path: pathlib.Path) -> dict:
     return {"truth": truth, "plans": plans}
 
 
+def stage_costs(folder: pathlib.Path, leave_out: set[str] = frozenset()) -> dict[str, dict]:
+    """Each stage's longest run in the folder's stage log: the one that did the work (run again, a stage finds its
+    output and takes seconds); of a stage resumed after a lost session, its last process."""
+    costs: dict[str, dict] = {}
+    log = folder / STAGE_LOG
+    lines = log.read_text().splitlines() if log.is_file() else []
+    for line in lines:
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        if not isinstance(row, dict) or row.get("rank", 0) != 0 or row.get("stage") in leave_out:
+            continue
+        if row.get("stage") and row.get("seconds", 0) >= costs.get(row["stage"], {}).get("seconds", -1):
+            costs[row["stage"]] = {"seconds": row["seconds"], "peak_rss_mb": row["peak_rss_mb"]}
+    return costs
+
+
 def export(run_dir: pathlib.Path, training_run: int, out: pathlib.Path) -> pathlib.Path:
     scores = _json(run_dir / SPLITS["test"])
     rows = {
@@ -90,6 +124,10 @@ def export(run_dir: pathlib.Path, training_run: int, out: pathlib.Path) -> pathl
             }
             for method, m in navigate["methods"].items()
         }
+    rows["stages"] = stage_costs(run_dir)
+    data_dir = (run_dir / "01_decoded.mcap").resolve().parent  # a study run's data is its parent run's
+    if data_dir != run_dir.resolve():
+        rows["data_stages"] = stage_costs(data_dir, leave_out=set(rows["stages"]))
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"run{training_run}.json"
     atomic_write_text(path, json.dumps(rows, separators=(",", ":")))
@@ -202,6 +240,29 @@ def table(methods: dict, runs: list[dict], title: str) -> list[str]:
     return lines
 
 
+def stage_table(runs: list[dict]) -> list[str]:
+    """Each stage's wall time and peak resident memory: the data's once, each training run's own."""
+    lines = [
+        "## Stages: time and memory",
+        "",
+        "Each stage's longest run (the one that did the work; of a stage resumed after a lost session, its last "
+        "process: a training's whole time is its row's training minutes above).",
+        "",
+        "| stage | runs | minutes | peak RSS (MB) |",
+        "|---|---|---|---|",
+    ]
+    data = next((rows["data_stages"] for rows in runs if rows.get("data_stages")), {})
+    for name, cost in data.items():
+        lines.append(f"| {name} | the data, shared | {cost['seconds'] / 60:.1f} | {cost['peak_rss_mb']:,.0f} |")
+    for name in dict.fromkeys(name for rows in runs for name in rows.get("stages", {})):
+        costs = [(rows["training_run"], rows["stages"][name]) for rows in runs if name in rows.get("stages", {})]
+        training_runs = " / ".join(str(run) for run, _ in costs)
+        minutes = " / ".join(f"{cost['seconds'] / 60:.1f}" for _, cost in costs)
+        peaks = " / ".join(f"{cost['peak_rss_mb']:,.0f}" for _, cost in costs)
+        lines.append(f"| {name} | {training_runs} | {minutes} | {peaks} |")
+    return lines + [""] if len(lines) > 7 else []
+
+
 def val_curves(runs: list[dict]) -> list[str]:
     """Every trained model's checks of the rule: its val score by examples seen, the kept one starred."""
     lines = [
@@ -225,6 +286,80 @@ def val_curves(runs: list[dict]) -> list[str]:
             metric, stopped = trained.get("val_metric", ""), trained.get("stopped_by", "")
             lines.append(f"| {name} | {rows['training_run']} | {metric} | {checks} | {stopped} |")
     return lines + [""]
+
+
+def _plus_minus(m: dict | None) -> str:
+    if not m:
+        return "—"
+    spread = f" ± {m['ate_std']:.2f}" if m.get("spread") == "training runs" else ""
+    return f"{m['ate']:.2f}{spread}"
+
+
+def headline(runs: list[dict]) -> list[str]:
+    """The README's table: the headline methods' test ATE with its spread over training runs, their share of the
+    headroom, the paired interval against SWAM, zero-shot ATE, closed-loop success and what each cost to train."""
+    test, zero_shot = scored(runs, "test"), scored(runs, "zero_shot")
+    if not test:
+        raise InputError("the study's rows", "hold no test plans")
+    navigated = [rows["navigate"] for rows in runs if "navigate" in rows]
+    first = next(iter(test.values()))
+    zero_shot_queries = next(iter(zero_shot.values()))["queries"] if zero_shot else 0
+    lines = [
+        f"{len(runs)} training run{'s' if len(runs) > 1 else ''} "
+        f"({', '.join(str(rows['training_run']) for rows in runs)}); {first['queries']} "
+        f"test queries, {zero_shot_queries} zero-shot; ATE in waypoint units, ± over training runs; rows: "
+        "[docs/results/study](docs/results/study/README.md).",
+        "",
+        "| method | ATE | share of the headroom | SWAM is [its ATE - SWAM's, paired 95 %] | zero-shot ATE "
+        "| closed-loop success | examples seen | training minutes | training PFLOP | time / episode |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, m in sorted(test.items(), key=lambda item: item[1]["ate"]):
+        if name not in DISPLAY_NAMES:
+            continue
+        display = DISPLAY_NAMES[name]
+        interval = m.get("vs_swam_interval")
+        verdict = (
+            f"{m['vs_swam']} [{interval['difference']:+.2f}: {interval['interval'][0]:+.2f}, "
+            f"{interval['interval'][1]:+.2f}]"
+            if interval
+            else "—"
+        )
+        share = "—" if m.get("headroom_share") is None else f"{100 * m['headroom_share']:.0f} %"
+        success = [n[name]["success"] for n in navigated if name in n]
+        trained = _training_of(runs, name)
+        cost = (
+            [
+                f"{trained['examples']:,.0f}",
+                f"{trained['minutes']:.0f}",
+                f"{trained['flops'] / 1e15:.1f}",
+            ]
+            if trained
+            else ["—"] * 3
+        )
+        time = f"{m['time_s']:.3f} s" if m.get("time_s") else "—"
+        cells = [
+            f"**{display}**" if name == "swam" else display,
+            f"**{_plus_minus(m)}**" if name == "swam" else _plus_minus(m),
+            share,
+            verdict,
+            _plus_minus(zero_shot.get(name)),
+            f"{np.mean(success):.2f}" if success else "—",
+            *cost,
+            time,
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_headline(readme: pathlib.Path, runs: list[dict]) -> None:
+    """Replaces the lines between the README's STUDY_BEGIN and STUDY_END with the headline of `runs`."""
+    text = readme.read_text()
+    if STUDY_BEGIN not in text or STUDY_END not in text:
+        raise InputError(readme, f"has no {STUDY_BEGIN!r} ... {STUDY_END!r} lines to write the study's table between")
+    before, rest = text.split(STUDY_BEGIN, 1)
+    _, after = rest.split(STUDY_END, 1)
+    atomic_write_text(readme, before + STUDY_BEGIN + "\n" + "\n".join(headline(runs)) + "\n" + STUDY_END + after)
 
 
 def report(folder: pathlib.Path) -> str:
@@ -253,7 +388,7 @@ def report(folder: pathlib.Path) -> str:
             each = " / ".join(f"{s:.2f}" for s in success)
             lines.append(f"| {method} | {np.mean(success):.2f} ({each}) | {np.mean(spl):.2f} |")
         lines.append("")
-    lines += val_curves(runs)
+    lines += stage_table(runs) + val_curves(runs)
     text = "\n".join(lines)
     atomic_write_text(folder / "README.md", text)
     return text
@@ -265,10 +400,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--training-run", type=int, help="its training seed")
     parser.add_argument("--out", type=pathlib.Path, default=ROOT / "docs/results/study")
     parser.add_argument("--report", type=pathlib.Path, help="make the table from the rows in this folder")
+    parser.add_argument("--readme", type=pathlib.Path, help="with --report: write the headline into this page too")
     args = parser.parse_args(argv)
     try:
         if args.report:
             print(report(args.report))
+            if args.readme:
+                write_headline(args.readme, load_runs(args.report))
         elif args.run_dir is not None and args.training_run is not None:
             export(args.run_dir, args.training_run, args.out)
         else:

@@ -12,6 +12,7 @@ import torch
 from conftest import ROOT, micro_mix_run
 from stages.cli import main
 from swam_pipeline.budget import StopRule, ValCurve, step_flops
+from swam_pipeline.errors import InputError
 
 RULE = ["--max-examples", "800", "--check-every", "160", "--patience", "2", "--threads", "1"]
 RULED_BASELINES = "mean_path,gnm,nomad,condition_encoder_only"
@@ -122,7 +123,7 @@ def test_rule_refuses_a_step_count_beside_it(ruled_run, capsys):
     assert "--max-examples" in capsys.readouterr().err
 
 
-def test_study_rows_score_the_runs_again(ruled_run, tmp_path):
+def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
     """A run's committed rows give its scores back, and two runs' rows pair into the study's table."""
     import sys
 
@@ -150,11 +151,43 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path):
     kept = rows["training"]["gnm"]["kept_examples"]
     assert "| gnm | 0 | val ATE | " in text and f"{kept / 1000:,.0f}: " in text and "*" in text
     assert len(curve) >= 2
+    assert rows["stages"]["baselines"]["peak_rss_mb"] > 0 and "| baselines | 0 / 1 | " in text
+    log = tmp_path / "data" / "stage_log.jsonl"
+    log.parent.mkdir()
+    entry = lambda stage, seconds, rank=0: json.dumps(  # noqa: E731
+        {"stage": stage, "seconds": seconds, "peak_rss_mb": seconds * 10, "rank": rank}
+    )
+    log.write_text(
+        "\n".join([entry("latents", 2400), entry("latents", 3), entry("depth", 9, 1), "{cut", entry("train", 1)])
+    )
+    assert study_rows.stage_costs(log.parent, leave_out={"train"}) == {
+        "latents": {"seconds": 2400, "peak_rss_mb": 24000}
+    }
     both = study_rows._training_of([rows], "nwm_nomad_x16")  # the world model's cost and nomad's, together
     world, nomad = rows["training"]["world_model"], rows["training"]["nomad"]
     assert both["flops"] == pytest.approx(world["train_flops"] + nomad["train_flops"])
     assert study_rows._training_of([rows], "nwm_cem")["flops"] == pytest.approx(world["train_flops"])
     assert study_rows._training_of([rows], "nwm_nomad_x16_released") is None  # not trained here
+    readme = tmp_path / "page.md"
+    readme.write_text(f"# a page\n{study_rows.STUDY_BEGIN}\nstale\n{study_rows.STUDY_END}\nafter\n")
+    study_rows.write_headline(readme, study_rows.load_runs(tmp_path))
+    page = readme.read_text()
+    assert "stale" not in page and page.startswith("# a page\n") and page.endswith(f"{study_rows.STUDY_END}\nafter\n")
+    swam_line = next(line for line in page.splitlines() if line.startswith("| **SWAM** |"))
+    assert f"**{again['swam']['ate']:.2f} ± 0.00**" in swam_line
+    gnm_line = next(line for line in page.splitlines() if line.startswith("| GNM |"))
+    gnm = methods["gnm"]
+    assert f"| {gnm['ate']:.2f} ± {gnm['ate_std']:.2f} |" in gnm_line and f"{gnm['vs_swam']} [" in gnm_line
+    import docs_check
+
+    monkeypatch.setattr(docs_check, "RESULTS", tmp_path / "results")
+    (tmp_path / "results" / "study").mkdir(parents=True)
+    for run in tmp_path.glob("run*.json"):
+        (tmp_path / "results" / "study" / run.name).write_bytes(run.read_bytes())
+    assert docs_check.check_study_headline(page) == []
+    assert docs_check.check_study_headline(page.replace(swam_line, swam_line.replace("SWAM", "SWAM?"))) != []
+    with pytest.raises(InputError, match="no .* lines to write"):
+        study_rows.write_headline(tmp_path / "README.md", study_rows.load_runs(tmp_path))
 
 
 def test_baselines_run_again_reuse_the_models_they_finished(ruled_run, capsys):
