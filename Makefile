@@ -175,6 +175,8 @@ STUDY_WORLD_RULE = $(call study_rule,$(shell echo $$(($(STUDY_MAX_EXAMPLES) / 5)
 # SWAM's training options, as val chose them (docs/study.md).
 STUDY_SWAM_FLAGS ?=
 STUDY_METHODS := mean_path,gnm,nomad,nwm_nomad,nwm_cem,condition_encoder_only
+# Closed loop: every method drives the same episodes.
+STUDY_NAV_METHODS := oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16,nwm_cem,condition_encoder_only
 STUDY_BASELINES = --threads 1 --seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0
 # Training runs: SEED=k one of them (in <run>/seeds/k, sharing the run's data), else all TRAINING_RUNS of them,
 # STUDY_JOBS side by side (one torch thread each); sampling seeds per query STUDY_SAMPLING_SEEDS (300 queries a run).
@@ -206,7 +208,7 @@ study-run-%: setup
 	$(call zero_shot_of,$(call study_folder,$*),$(call zero_shot_swam,$(call study_folder,$*)) \
 		$(call zero_shot_baselines,$(call study_folder,$*),--methods $(STUDY_METHODS)))
 	$(SWAM) score --run-dir "$(call study_folder,$*)" --no-frames $(LPIPS)
-	$(SWAM) navigate --run-dir "$(call study_folder,$*)" $(NAV_DATA) --methods $(NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
+	$(SWAM) navigate --run-dir "$(call study_folder,$*)" $(NAV_DATA) --methods $(STUDY_NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
 	$(PY) scripts/study_rows.py --run-dir "$(call study_folder,$*)" --training-run $* --out "$(STUDY_RESULTS)"
 
 # The study's table from the committed rows of every finished training run: $(STUDY_RESULTS)/README.md and the

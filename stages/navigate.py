@@ -67,8 +67,8 @@ from swam_pipeline.navigation import (
 )
 
 NAME = "navigate"
-METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16", "nwm_cem")
-DEFAULT_METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")  # nwm_nomad_x16: 16 rollouts a step, an hour
+METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16", "nwm_cem", "condition_encoder_only")
+DEFAULT_METHODS = ("oracle", "mean_path", "gnm", "nomad", "swam")  # the world model's: a second a step
 
 
 # The farthest goal a band may set, in frames of the drive: beyond it an episode's world is too long to render.
@@ -163,8 +163,12 @@ def run(args: argparse.Namespace) -> int:
     mixed = len(args.data_dir) > 1
     episode_sets = [load_episode_set(args.run_dir / DECODED, d, args.split, config, mixed) for d in args.data_dir]
     inputs = list(dict.fromkeys(path for episode_set in episode_sets for path in episode_set.inputs))
-    inputs += [args.run_dir / CHECKPOINT / "model"] if "swam" in methods else []
-    inputs += [args.run_dir / BASELINE_MODELS / m for m in methods if m in ("gnm", "nomad", "mean_path")]
+    inputs += [args.run_dir / CHECKPOINT / "model"] if {"swam", "condition_encoder_only"} & set(methods) else []
+    inputs += [
+        args.run_dir / BASELINE_MODELS / m
+        for m in methods
+        if m in ("gnm", "nomad", "mean_path", "condition_encoder_only")
+    ]
     inputs += (
         [args.run_dir / BASELINE_MODELS / "nomad", args.run_dir / WORLD_MODEL / "model"]
         if "nwm_nomad_x16" in methods

@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import torch
 import pytest
 
 from swam_pipeline.navigation import (
@@ -115,7 +116,7 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
                 "--preset",
                 "micro",
                 "--methods",
-                "mean_path,gnm,nomad,nwm_cem",
+                "mean_path,gnm,nomad,nwm_nomad,nwm_cem,condition_encoder_only",
                 "--threads",
                 "1",
             ]
@@ -129,7 +130,7 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
         "--data-dir",
         str(tmp_path / "synthetic"),
         "--methods",
-        "oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16,nwm_cem",
+        "oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16,nwm_cem,condition_encoder_only",
         "--bands",
         "4,8",
         "--episodes-per-band",
@@ -139,18 +140,20 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     ]
     assert main(argv) == 0
     document = json.loads((run / "navigate.json").read_text())
-    assert set(document["methods"]) == {"oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16", "nwm_cem"}
+    assert set(document["methods"]) == {
+        *("oracle", "mean_path", "gnm", "nomad", "swam", "nwm_nomad_x16", "nwm_cem", "condition_encoder_only")
+    }
     for summary in document["methods"].values():
         assert summary["all"]["episodes"] == 4 and set(summary["bands"]) == {"4", "8"}
         assert {"success", "spl", "final_distance_m", "collisions", "steps", "planning_s_per_step"} <= set(
             summary["all"]
         )
     assert document["methods"]["oracle"]["all"]["success"]["mean"] >= 0.75
-    assert len(document["episodes"]) == 7 * 4
+    assert len(document["episodes"]) == 8 * 4
     reader = ChannelReader(run / "07_navigate.mcap")
     topics = reader.topics()
-    assert topics["/navigate/outcome"] == 28 and topics["/navigate/goal"] == 28 and topics["/navigate/scene"] == 28
-    assert 28 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
+    assert topics["/navigate/outcome"] == 32 and topics["/navigate/goal"] == 32 and topics["/navigate/scene"] == 32
+    assert 32 < topics["/camera/image"] < topics["/robot/pose"]  # a frame per plan, a pose per step and the last
     mcapcheck(run / "07_navigate.mcap")
     # the report's closed-loop table and driven-path figure, from navigate.json alone
     from swam_pipeline.evaluation.figures import plot_closed_loop
@@ -185,6 +188,37 @@ def test_navigate_stage_drives_every_method_and_writes_a_checked_recording(tmp_p
     first = next(e for e in document["episodes"] if e["method"] == "swam")
     assert (episode.id, outcome.success, outcome.steps) == (first["episode"], first["success"], first["steps"])
     assert outcome.final_distance_m == pytest.approx(first["final_distance_m"])
+
+    # the condition encoder alone drives from frames as it plans test from the latent cache
+    from swam_pipeline import channels
+    from swam_pipeline.baselines.condition_regressor import ConditionRegressor
+    from swam_pipeline.baselines.pretrained import load_baseline
+    from swam_pipeline.frames import frames_at
+    from swam_pipeline.model.data import load_segments
+
+    queries = load_segments(ChannelReader(run / "03_latents.mcap"), "test")
+    regressor = load_baseline(ConditionRegressor, run / "baselines" / "condition_encoder_only")
+    cached = regressor.plan(queries.batch(torch.tensor([0]), regressor.device))[0]
+    start, goal = frames_at(
+        ChannelReader(run / "01_decoded.mcap"),
+        channels.CAMERA_IMAGE,
+        [queries.frame_stamps[0][0], queries.frame_stamps[0][-1]],
+    )
+    driven = trained_policies(["condition_encoder_only"], folders, episodes.spacing)["condition_encoder_only"]
+    assert np.abs(driven(start, goal) - cached).max() < 1e-4
+
+    # NWM+NoMaD drives with the candidate temperature chosen on val, and is refused without one
+    import shutil
+
+    from swam_pipeline.errors import InputError
+
+    copied = shutil.copytree(run / "baselines", tmp_path / "baselines_copy")
+    report_file = copied / "nomad" / "train_report.json"
+    trained = json.loads(report_file.read_text())
+    assert "candidate_temperature" in trained
+    report_file.write_text(json.dumps({k: v for k, v in trained.items() if k != "candidate_temperature"}))
+    with pytest.raises(InputError, match="no candidate temperature chosen on val"):
+        trained_policies(["nwm_nomad_x16"], dataclasses.replace(folders, baselines=copied), episodes.spacing)
 
 
 def test_a_world_without_its_manifest_is_refused_by_name(tmp_path):

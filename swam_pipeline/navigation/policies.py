@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swam_pipeline.errors import InputError
 from swam_pipeline.imaging import fit_to_size
 from swam_pipeline.navigation.loop import ConstantPolicy, RouteOracle
 
@@ -46,6 +47,8 @@ def trained_policies(
             policies[method] = _nwm_policy(folders, device)
         elif method == "nwm_cem":
             policies[method] = _cem_policy(folders, device)
+        elif method == "condition_encoder_only":
+            policies[method] = _condition_encoder_policy(folders, device, precision)
     return policies
 
 
@@ -77,15 +80,21 @@ def _baseline_policy(method: str, models: pathlib.Path, device: str = "cpu"):
 
 
 def _nwm_policy(folders: TrainedFolders, device: str = "cpu"):
-    """nomad's 16 candidates (NoMaD's own temperature, as `swam baselines` ranks them) ranked by the run's world
+    """nomad's 16 candidates at the candidate temperature `swam baselines` chose on val, ranked by the run's world
     model: each candidate rolled out from the frame, the one whose last frame is nearest the goal (1 - SSIM)."""
-    from swam_pipeline.baselines.pretrained import load_baseline, load_world_model
+    from swam_pipeline.baselines.pretrained import load_baseline, load_world_model, read_train_report
     from swam_pipeline.baselines import NoMaDPolicy
     from swam_pipeline.baselines.nwm import NWMPlanner, ssim_distance
 
     nomad = load_baseline(NoMaDPolicy, folders.baselines / "nomad", device)
+    temperature = read_train_report(folders.baselines / "nomad").get("candidate_temperature")
+    if temperature is None:
+        raise InputError(
+            folders.baselines / "nomad",
+            "no candidate temperature chosen on val for nwm_nomad: run `swam baselines` with nwm_nomad on this run",
+        )
     world = load_world_model(folders.world_model, device)
-    planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=1.0)
+    planner = NWMPlanner(nomad, world, ssim_distance, counts=(16,), temperature=temperature)
     size = tuple(nomad.observation.config.image_size)
     counter = _Counter()
 
@@ -123,3 +132,26 @@ def _swam_policy(checkpoint: pathlib.Path, device: str = "cpu", precision: str =
     planner = Planner.from_pretrained(checkpoint, device=device, precision=precision)
     counter = _Counter()
     return lambda frame, goal: planner.plan(frame, goal, seed=counter.next(), decode_frames=False).waypoints_units
+
+
+def _condition_encoder_policy(folders: TrainedFolders, device: str = "cpu", precision: str = "auto"):
+    """SWAM's condition encoder trained alone (the run's condition_encoder_only): start and goal encoded as SWAM's
+    planner encodes them (its depth estimator and VAE, the ones the latent cache was made with), then regressed."""
+    from swam_pipeline.baselines.condition_regressor import ConditionRegressor
+    from swam_pipeline.baselines.pretrained import load_baseline
+    from swam_pipeline.planner import Planner
+
+    planner = Planner.from_pretrained(folders.checkpoint, device=device, precision=precision)
+    regressor = load_baseline(ConditionRegressor, folders.baselines / "condition_encoder_only", device)
+
+    def plan(frame: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        conditions, _ = planner.conditions(frame, goal)
+        batch = {
+            "start_rgb": conditions.start_rgb,
+            "goal_rgb": conditions.goal_rgb,
+            "start_depth": conditions.start_depth,
+            "goal_depth": conditions.goal_depth,
+        }
+        return regressor.plan(batch)[0]
+
+    return plan
