@@ -6,7 +6,8 @@ episodes copied out of its run folder, and the study's table made from them alon
 
 A training run's file, run<K>.json, holds every plan of its test and zero-shot queries (waypoints to 4 decimals, each
 query's truth once), so the table is scored again from it (the ATE within 1e-4 of the run's own), its methods'
-training reports (examples seen, seconds, FLOPs, the val curve, why training stopped) and navigate.json's summary.
+training reports (examples seen, seconds, FLOPs, the val curve, why training stopped), navigate.json's summary and
+each closed-loop episode's success and SPL.
 The report pairs the methods over queries and training runs (swam_pipeline.comparison) and writes README.md beside
 the rows; with --readme it also writes the headline table between the page's STUDY_BEGIN and STUDY_END lines
 (scripts/docs_check.py holds the README to the rows the same way).
@@ -27,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from stages.run_folder import STAGE_LOG  # noqa: E402
 from swam_pipeline.atomic import atomic_write_text  # noqa: E402
+from swam_pipeline.comparison import interval_text, paired_interval, verdict  # noqa: E402
 from swam_pipeline.errors import InputError  # noqa: E402
 from swam_pipeline.evaluation.scores import DETERMINISTIC, QueryScore, aggregate  # noqa: E402
 
@@ -124,6 +126,10 @@ def export(run_dir: pathlib.Path, training_run: int, out: pathlib.Path) -> pathl
             }
             for method, m in navigate["methods"].items()
         }
+        rows["navigate_episodes"] = {}
+        for episode in navigate["episodes"]:
+            by_id = rows["navigate_episodes"].setdefault(episode["method"], {})
+            by_id[episode["episode"]] = [int(episode["success"]), round(float(episode["spl"]), 4)]
     rows["stages"] = stage_costs(run_dir)
     data_dir = (run_dir / "01_decoded.mcap").resolve().parent  # a study run's data is its parent run's
     if data_dir != run_dir.resolve():
@@ -288,6 +294,28 @@ def val_curves(runs: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def closed_loop(runs: list[dict]) -> dict[str, dict]:
+    """Each driven method's closed-loop success over the training runs, and SWAM's against it: the paired 95 %
+    interval of SWAM's success minus its over the episodes and training runs (comparison.paired_interval), with the
+    verdict (better: above zero)."""
+    tables: dict[str, dict[str, dict[str, float]]] = {}
+    for rows in runs:
+        for method, by_id in rows.get("navigate_episodes", {}).items():
+            run = "0" if method in DETERMINISTIC or method == "oracle" else str(rows["training_run"])
+            tables.setdefault(method, {})[run] = {episode: float(outcome[0]) for episode, outcome in by_id.items()}
+    methods = {}
+    for method, table in tables.items():
+        per_run = [float(np.mean(list(by_id.values()))) for by_id in table.values()]
+        m = {"success": float(np.mean(per_run)), "success_runs": per_run, "episodes": len(next(iter(table.values())))}
+        if "swam" in tables and method != "swam" and method != "oracle":
+            m["interval"] = paired_interval(table, tables["swam"])
+            m["vs_swam"] = verdict(
+                m["interval"], len(tables["swam"]) > 1 and len(table) > 1 or method in DETERMINISTIC
+            )
+        methods[method] = m
+    return methods
+
+
 def _plus_minus(m: dict | None) -> str:
     if not m:
         return "—"
@@ -301,7 +329,7 @@ def headline(runs: list[dict]) -> list[str]:
     test, zero_shot = scored(runs, "test"), scored(runs, "zero_shot")
     if not test:
         raise InputError("the study's rows", "hold no test plans")
-    navigated = [rows["navigate"] for rows in runs if "navigate" in rows]
+    driven = closed_loop(runs)
     first = next(iter(test.values()))
     zero_shot_queries = next(iter(zero_shot.values()))["queries"] if zero_shot else 0
     lines = [
@@ -326,7 +354,7 @@ def headline(runs: list[dict]) -> list[str]:
             else "—"
         )
         share = "—" if m.get("headroom_share") is None else f"{100 * m['headroom_share']:.0f} %"
-        success = [n[name]["success"] for n in navigated if name in n]
+        loop = driven.get(name)
         trained = _training_of(runs, name)
         cost = (
             [
@@ -344,7 +372,7 @@ def headline(runs: list[dict]) -> list[str]:
             share,
             verdict,
             _plus_minus(zero_shot.get(name)),
-            f"{np.mean(success):.2f}" if success else "—",
+            "—" if loop is None else f"{loop['success']:.2f}" + (f" ({loop['vs_swam']})" if "vs_swam" in loop else ""),
             *cost,
             time,
         ]
@@ -380,13 +408,22 @@ def report(folder: pathlib.Path) -> str:
             queries = next(iter(methods.values()))["queries"]
             lines += table(methods, runs, f"{title}, {queries} queries") + [""]
     navigated = [rows["navigate"] for rows in runs if "navigate" in rows]
+    driven = closed_loop(runs)
     if navigated:
-        lines += ["| closed loop | success (each run) | SPL |", "|---|---|---|"]
-        for method in navigated[0]:
+        lines += [
+            "| closed loop | episodes | success (each run) | SPL | SWAM's success - its [paired 95 %] | SWAM is |",
+            "|---|---|---|---|---|---|",
+        ]
+        for method in sorted(navigated[0], key=lambda name: -driven.get(name, {}).get("success", 0)):
             success = [n[method]["success"] for n in navigated if method in n]
             spl = [n[method]["spl"] for n in navigated if method in n]
             each = " / ".join(f"{s:.2f}" for s in success)
-            lines.append(f"| {method} | {np.mean(success):.2f} ({each}) | {np.mean(spl):.2f} |")
+            loop = driven.get(method, {})
+            interval = interval_text(loop["interval"]) if loop.get("interval") else "—"
+            lines.append(
+                f"| {method} | {navigated[0][method]['episodes']} | {np.mean(success):.2f} ({each}) | "
+                f"{np.mean(spl):.2f} | {interval} | {loop.get('vs_swam') or '—'} |"
+            )
         lines.append("")
     lines += stage_table(runs) + val_curves(runs)
     text = "\n".join(lines)

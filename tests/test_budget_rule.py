@@ -152,6 +152,26 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
     assert "| gnm | 0 | val ATE | " in text and f"{kept / 1000:,.0f}: " in text and "*" in text
     assert len(curve) >= 2
     assert rows["stages"]["baselines"]["peak_rss_mb"] > 0 and "| baselines | 0 / 1 | " in text
+    episodes = [f"outdoor-test-b8-{k:03d}" for k in range(40)]
+    driven = [
+        {
+            "training_run": run,
+            "navigate_episodes": {
+                "swam": {e: [int(k % 4 != 0), 0.5] for k, e in enumerate(episodes)},  # 0.75
+                "gnm": {e: [int(k % 2 == run), 0.5] for k, e in enumerate(episodes)},  # 0.50
+                "mean_path": {e: [int(k % 5 == 0), 0.5] for k, e in enumerate(episodes)},  # 0.20
+                "oracle": {e: [1, 1.0] for e in episodes},
+            },
+        }
+        for run in (0, 1)
+    ]
+    loop = study_rows.closed_loop(driven)
+    assert loop["swam"]["success"] == 0.75 and loop["gnm"]["success_runs"] == [0.5, 0.5]
+    assert (
+        loop["mean_path"]["interval"]["difference"] == pytest.approx(0.55) and loop["mean_path"]["vs_swam"] == "better"
+    )
+    assert loop["gnm"]["interval"]["interval"][0] < 0.25 < loop["gnm"]["interval"]["interval"][1]
+    assert "vs_swam" not in loop["oracle"] and "vs_swam" not in loop["swam"]
     log = tmp_path / "data" / "stage_log.jsonl"
     log.parent.mkdir()
     entry = lambda stage, seconds, rank=0: json.dumps(  # noqa: E731
