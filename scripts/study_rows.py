@@ -359,7 +359,8 @@ def headline(runs: list[dict]) -> list[str]:
         trained = _training_of(runs, name)
         cost = (
             [
-                f"{trained['examples']:,.0f}",
+                f"{trained['examples']:,.0f}"
+                + (" (cap, improving)" if "cap, improving" in trained["stopped_by"] else ""),
                 f"{trained['minutes']:.0f}",
                 f"{trained['flops'] / 1e15:.1f}",
             ]
