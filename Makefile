@@ -69,7 +69,7 @@ ZERO_SHOT_DATA := $(DATA_DIR)_unseen_$(ZERO_SHOT)
 MCAPCHECK_SRC ?= $(abspath ../shared/tools/mcapcheck)
 MCAPCHECK_DIR ?= .cache/mcapcheck
 
-.PHONY: setup pipeline pipeline-data study study-data study-report viewer-setup screenshots ablation seeds val horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
+.PHONY: setup pipeline pipeline-data study study-data study-report study-status viewer-setup screenshots ablation seeds val horizons navigate sim world decode test docs-check lint format proto bench mcapcheck clean
 
 setup: $(VENV)/.installed
 
@@ -213,6 +213,10 @@ study-run-%: setup
 
 # The study's table from the committed rows of every finished training run: $(STUDY_RESULTS)/README.md and the
 # README's headline.
+# Where each training run of the study stands: the steps of its chain done, the one under way, its rows.
+study-status: setup
+	$(PY) scripts/study_rows.py --status "$(STUDY_RUNS)/synthetic_mix" --out "$(STUDY_RESULTS)"
+
 study-report: setup
 	$(PY) scripts/study_rows.py --report "$(STUDY_RESULTS)" $(STUDY_README)
 

@@ -3,6 +3,7 @@ episodes copied out of its run folder, and the study's table made from them alon
 
     python scripts/study_rows.py --run-dir runs/study/synthetic_mix[/seeds/K] --training-run K --out docs/results/study
     python scripts/study_rows.py --report docs/results/study [--readme README.md]
+    python scripts/study_rows.py --status runs/study/synthetic_mix     # where each training run stands
 
 A training run's file, run<K>.json, holds every plan of its test and zero-shot queries (waypoints to 4 decimals, each
 query's truth once), so the table is scored again from it (the ATE within 1e-4 of the run's own), its methods'
@@ -26,7 +27,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from stages.run_folder import STAGE_LOG  # noqa: E402
+from stages.run_folder import BASELINE_MODELS, CHECKPOINT, STAGE_LOG, WORLD_MODEL  # noqa: E402
 from swam_pipeline.atomic import atomic_write_text  # noqa: E402
 from swam_pipeline.comparison import interval_text, paired_interval, verdict  # noqa: E402
 from swam_pipeline.errors import InputError  # noqa: E402
@@ -433,6 +434,58 @@ def report(folder: pathlib.Path) -> str:
     return text
 
 
+# A training run's chain (the Makefile's study-run-K), each step by the stage log's name in the folder it runs in.
+RUN_STEPS = (
+    ("SWAM", "", "train"),
+    ("denoise", "", "denoise"),
+    ("refine", "", "refine"),
+    ("world model", "", "train --world-model"),
+    ("baselines", "", "baselines"),
+    ("zero-shot", "zero_shot", "score"),
+    ("score", "", "score"),
+    ("closed loop", "", "navigate"),
+)
+PROGRESS = {"SWAM": CHECKPOINT, "world model": WORLD_MODEL}
+
+
+def _last_check(folder: pathlib.Path) -> str:
+    """A training's progress file: its last val check and its planned steps."""
+    try:
+        progress = json.loads((folder / "train_progress.json").read_text())
+    except (OSError, ValueError):
+        return "started, no check yet"
+    curve = progress.get("val_curve") or []
+    best = min(curve, key=lambda check: check[2]) if curve else None
+    last = f"checked at step {curve[-1][0]:,} of {progress['planned_steps']:,}: {curve[-1][2]:.3f}" if curve else ""
+    return last + (f" (best {best[2]:.3f} at {best[0]:,})" if best else "")
+
+
+def status(run_dir: pathlib.Path, results: pathlib.Path) -> list[str]:
+    """Where each training run of the study in `run_dir` stands: the steps of its chain done (its stage logs), the
+    one under way with its last check, the baselines' models finished, its rows committed or not."""
+    lines = []
+    seeds = sorted((run_dir / "seeds").glob("*"), key=lambda path: (len(path.name), path.name))
+    if not seeds:
+        return [f"{run_dir}: no training run started (make study)"]
+    for folder in seeds:
+        done = [step for step, where, stage in RUN_STEPS if stage in stage_costs(folder / where if where else folder)]
+        pending = [step for step, _, _ in RUN_STEPS if step not in done]
+        line = f"training run {folder.name}: " + (", ".join(done) + " done" if done else "nothing done")
+        if pending:
+            line += f"; next: {pending[0]}"
+            if pending[0] in PROGRESS and (folder / PROGRESS[pending[0]]).is_dir():
+                line += f" ({_last_check(folder / PROGRESS[pending[0]])})"
+            if pending[0] == "baselines" and (folder / BASELINE_MODELS).is_dir():
+                models = folder / BASELINE_MODELS
+                finished = sorted(path.name for path in models.iterdir() if (path / "config.json").is_file())
+                going = sorted(path.name[1:].split(".")[0] for path in models.glob(".*.progress.pt"))
+                line += f" (models finished: {', '.join(finished) or 'none'}; under way: {', '.join(going) or 'none'})"
+        rows = results / f"run{folder.name}.json"
+        line += f"; rows {'committed' if rows.is_file() else 'not written'} ({rows})"
+        lines.append(line)
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", type=pathlib.Path, help="a finished training run's folder")
@@ -440,9 +493,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=ROOT / "docs/results/study")
     parser.add_argument("--report", type=pathlib.Path, help="make the table from the rows in this folder")
     parser.add_argument("--readme", type=pathlib.Path, help="with --report: write the headline into this page too")
+    parser.add_argument("--status", type=pathlib.Path, help="say where each training run of this study run stands")
     args = parser.parse_args(argv)
     try:
-        if args.report:
+        if args.status:
+            print("\n".join(status(args.status, args.out)))
+        elif args.report:
             print(report(args.report))
             if args.readme:
                 write_headline(args.readme, load_runs(args.report))

@@ -172,11 +172,29 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
     )
     assert loop["gnm"]["interval"]["interval"][0] < 0.25 < loop["gnm"]["interval"]["interval"][1]
     assert "vs_swam" not in loop["oracle"] and "vs_swam" not in loop["swam"]
-    log = tmp_path / "data" / "stage_log.jsonl"
-    log.parent.mkdir()
     entry = lambda stage, seconds, rank=0: json.dumps(  # noqa: E731
         {"stage": stage, "seconds": seconds, "peak_rss_mb": seconds * 10, "rank": rank}
     )
+    study = tmp_path / "study"
+    (study / "seeds" / "0" / "world_model").mkdir(parents=True)
+    (study / "seeds" / "1").mkdir()
+    (study / "seeds" / "0" / "stage_log.jsonl").write_text(entry("train", 5) + "\n" + entry("denoise", 2) + "\n")
+    (study / "seeds" / "0" / "world_model" / "train_progress.json").write_text(
+        json.dumps({"planned_steps": 16000, "val_curve": [[800, 12800, 0.5], [1600, 25600, 0.6]]})
+    )
+    assert study_rows.status(study, tmp_path) == [
+        "training run 0: SWAM, denoise done; next: refine; rows committed (" + str(tmp_path / "run0.json") + ")",
+        "training run 1: nothing done; next: SWAM; rows committed (" + str(tmp_path / "run1.json") + ")",
+    ]
+    (study / "seeds" / "0" / "stage_log.jsonl").write_text(
+        "\n".join(entry(stage, 1) for stage in ("train", "denoise", "refine"))
+    )
+    assert (
+        "refine done; next: world model (checked at step 1,600 of 16,000: 0.600 (best 0.500 at 800)); rows not "
+        in (study_rows.status(study, tmp_path / "nowhere")[0])
+    )
+    log = tmp_path / "data" / "stage_log.jsonl"
+    log.parent.mkdir()
     log.write_text(
         "\n".join([entry("latents", 2400), entry("latents", 3), entry("depth", 9, 1), "{cut", entry("train", 1)])
     )
