@@ -188,6 +188,8 @@ STUDY_RESULTS ?= docs/results/study
 # The README's study table is written from the committed rows only (a trial's rows elsewhere leave it alone).
 STUDY_README = $(if $(filter docs/results/study,$(STUDY_RESULTS)),--readme README.md)
 study_folder = $(RUN_DIR)/seeds/$(1)
+# Each training's report on record (to be committed) the moment it ends: $(STUDY_RESULTS)/training_run<k>.json.
+study_training = $(PY) scripts/study_rows.py --run-dir "$(call study_folder,$(1))" --training-run $(1) --out "$(STUDY_RESULTS)" --save-training
 
 study: study-data
 	$(STUDY_MAKE) -j$(STUDY_JOBS) $(addprefix study-run-,$(STUDY_SEEDS))
@@ -199,12 +201,15 @@ study-run-%: export OMP_NUM_THREADS := 1
 study-run-%: setup
 	mkdir -p "$(call study_folder,$*)" && for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
 		ln -sfn ../../$$shared "$(call study_folder,$*)/$$shared"; done
+	$(SWAM) train --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1
+	$(call study_training,$*)
 	$(SWAM) chain \
-		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1' \
 		'denoise --run-dir "$(call study_folder,$*)" --seeds $(SEEDS)' \
 		'refine --run-dir "$(call study_folder,$*)" --no-frames' \
-		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1' \
-		'baselines --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) --seed $* $(STUDY_BASELINES)'
+		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1'
+	$(call study_training,$*)
+	$(SWAM) baselines --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) --seed $* $(STUDY_BASELINES)
+	$(call study_training,$*)
 	$(call zero_shot_of,$(call study_folder,$*),$(call zero_shot_swam,$(call study_folder,$*)) \
 		$(call zero_shot_baselines,$(call study_folder,$*),--methods $(STUDY_METHODS)))
 	$(SWAM) score --run-dir "$(call study_folder,$*)" --no-frames $(LPIPS)

@@ -4,6 +4,7 @@ episodes copied out of its run folder, and the study's table made from them alon
     python scripts/study_rows.py --run-dir runs/study/synthetic_mix[/seeds/K] --training-run K --out docs/results/study
     python scripts/study_rows.py --report docs/results/study [--readme README.md]
     python scripts/study_rows.py --status runs/study/synthetic_mix     # where each training run stands
+    python scripts/study_rows.py --run-dir runs/study/synthetic_mix/seeds/K --training-run K --save-training
 
 A training run's file, run<K>.json, holds every plan of its test and zero-shot queries (waypoints to 4 decimals, each
 query's truth once), so the table is scored again from it (the ATE within 1e-4 of the run's own), its methods'
@@ -37,6 +38,7 @@ ROWS_FORMAT = 1
 # A row the baselines stage keeps for the pipeline's history (the candidate temperature before val chose it).
 LEGACY_SUFFIX = "_previous_rule"
 SPLITS = {"test": "scores.json", "zero_shot": "zero_shot/scores.json"}
+TRAIN_REPORT = "train_report.json"
 # The headline's display names, in the README's words.
 DISPLAY_NAMES = {
     "oracle_goal_pose": "oracle: true goal pose",
@@ -81,6 +83,26 @@ def _own_plans(document: dict, path: pathlib.Path) -> dict:
     if not plans:
         raise InputError(path, "holds no plans of its own training run")
     return {"truth": truth, "plans": plans}
+
+
+def save_training(run_dir: pathlib.Path, training_run: int, out: pathlib.Path) -> pathlib.Path:
+    """The training reports a training run has so far (SWAM's, its world model's, each baseline's: cost, val curve,
+    the check kept), written to training_run<K>.json as each training ends, so that hours of training are on record
+    before the run's rows exist."""
+    reports = {}
+    for name, path in [
+        ("swam", run_dir / CHECKPOINT / TRAIN_REPORT),
+        ("world_model", run_dir / WORLD_MODEL / TRAIN_REPORT),
+        *((path.parent.name, path) for path in sorted((run_dir / BASELINE_MODELS).glob(f"*/{TRAIN_REPORT}"))),
+    ]:
+        report = _json(path) if path.is_file() else {}
+        if "stopped_by" in report or report.get("steps", 0) >= report.get("planned_steps", float("inf")):
+            reports[name] = report  # a training under way has a report too, at its last checkpoint
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"training_run{training_run}.json"
+    atomic_write_text(path, json.dumps({"format": ROWS_FORMAT, "training_run": training_run, "training": reports}))
+    print(f"study_rows: wrote {path} ({', '.join(reports) or 'no training finished yet'})")
+    return path
 
 
 def stage_costs(folder: pathlib.Path, leave_out: set[str] = frozenset()) -> dict[str, dict]:
@@ -494,6 +516,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report", type=pathlib.Path, help="make the table from the rows in this folder")
     parser.add_argument("--readme", type=pathlib.Path, help="with --report: write the headline into this page too")
     parser.add_argument("--status", type=pathlib.Path, help="say where each training run of this study run stands")
+    parser.add_argument(
+        "--save-training", action="store_true", help="with --run-dir and --training-run: its training reports so far"
+    )
     args = parser.parse_args(argv)
     try:
         if args.status:
@@ -503,7 +528,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.readme:
                 write_headline(args.readme, load_runs(args.report))
         elif args.run_dir is not None and args.training_run is not None:
-            export(args.run_dir, args.training_run, args.out)
+            (save_training if args.save_training else export)(args.run_dir, args.training_run, args.out)
         else:
             parser.error("give --run-dir and --training-run, or --report")
     except InputError as error:

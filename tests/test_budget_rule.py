@@ -130,6 +130,8 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
     sys.path.insert(0, str(ROOT / "scripts"))
     import study_rows
 
+    saved = json.loads(study_rows.save_training(ruled_run, 0, tmp_path / "training").read_text())
+    assert {"swam", "world_model", "gnm", "nomad", "condition_encoder_only"} <= set(saved["training"])
     path = study_rows.export(ruled_run, 0, tmp_path)
     rows = json.loads(path.read_text())
     assert rows["training"]["swam"]["val_metric"] == "val ATE"
