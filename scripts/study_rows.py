@@ -503,7 +503,7 @@ def status(run_dir: pathlib.Path, results: pathlib.Path) -> list[str]:
                 going = sorted(path.name[1:].split(".")[0] for path in models.glob(".*.progress.pt"))
                 line += f" (models finished: {', '.join(finished) or 'none'}; under way: {', '.join(going) or 'none'})"
         rows = results / f"run{folder.name}.json"
-        line += f"; rows {'committed' if rows.is_file() else 'not written'} ({rows})"
+        line += f"; rows {'written' if rows.is_file() else 'not written'} ({rows})"
         lines.append(line)
     return lines
 

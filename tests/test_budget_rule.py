@@ -185,8 +185,8 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
         json.dumps({"planned_steps": 16000, "val_curve": [[800, 12800, 0.5], [1600, 25600, 0.6]]})
     )
     assert study_rows.status(study, tmp_path) == [
-        "training run 0: SWAM, denoise done; next: refine; rows committed (" + str(tmp_path / "run0.json") + ")",
-        "training run 1: nothing done; next: SWAM; rows committed (" + str(tmp_path / "run1.json") + ")",
+        "training run 0: SWAM, denoise done; next: refine; rows written (" + str(tmp_path / "run0.json") + ")",
+        "training run 1: nothing done; next: SWAM; rows written (" + str(tmp_path / "run1.json") + ")",
     ]
     (study / "seeds" / "0" / "stage_log.jsonl").write_text(
         "\n".join(entry(stage, 1) for stage in ("train", "denoise", "refine"))
