@@ -359,7 +359,7 @@ def headline(runs: list[dict]) -> list[str]:
         f"{len(runs)} training run{'s' if len(runs) > 1 else ''} "
         f"({', '.join(str(rows['training_run']) for rows in runs)}); {first['queries']} "
         f"test queries, {zero_shot_queries} zero-shot; ATE in waypoint units, ± over training runs; time: training "
-        "run 0's plans, one thread each; rows: "
+        "run 0's plans, one thread each, the world model's rollouts batched; rows: "
         "[docs/results/study](docs/results/study/README.md).",
         "",
         "| method | ATE | share of the headroom | SWAM is [its ATE - SWAM's, paired 95 %] | zero-shot ATE "
