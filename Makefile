@@ -216,12 +216,12 @@ study-run-%: setup
 	$(SWAM) navigate --run-dir "$(call study_folder,$*)" $(NAV_DATA) --methods $(STUDY_NAV_METHODS) --episodes-per-band $(NAV_EPISODES)
 	$(PY) scripts/study_rows.py --run-dir "$(call study_folder,$*)" --training-run $* --out "$(STUDY_RESULTS)"
 
-# The study's table from the committed rows of every finished training run: $(STUDY_RESULTS)/README.md and the
-# README's headline.
 # Where each training run of the study stands: the steps of its chain done, the one under way, its rows.
 study-status: setup
 	$(PY) scripts/study_rows.py --status "$(STUDY_RUNS)/synthetic_mix" --out "$(STUDY_RESULTS)"
 
+# The study's table from the committed rows of every finished training run: $(STUDY_RESULTS)/README.md and the
+# README's headline.
 study-report: setup
 	$(PY) scripts/study_rows.py --report "$(STUDY_RESULTS)" $(STUDY_README)
 

@@ -169,11 +169,9 @@ def run(args: argparse.Namespace) -> int:
         for m in methods
         if m in ("gnm", "nomad", "mean_path", "condition_encoder_only")
     ]
-    inputs += (
-        [args.run_dir / BASELINE_MODELS / "nomad", args.run_dir / WORLD_MODEL / "model"]
-        if "nwm_nomad_x16" in methods
-        else []
-    )
+    inputs += [args.run_dir / BASELINE_MODELS / "nomad"] if "nwm_nomad_x16" in methods else []
+    inputs += [args.run_dir / BASELINE_MODELS / "nwm_cem"] if "nwm_cem" in methods else []
+    inputs += [args.run_dir / WORLD_MODEL / "model"] if {"nwm_nomad_x16", "nwm_cem"} & set(methods) else []
     settings = {
         "methods": methods,
         "split": args.split,
