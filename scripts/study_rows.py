@@ -363,7 +363,7 @@ def headline(runs: list[dict]) -> list[str]:
         "[docs/results/study](docs/results/study/README.md).",
         "",
         "| method | ATE | share of the headroom | SWAM is [its ATE - SWAM's, paired 95 %] | zero-shot ATE "
-        "| closed-loop success | examples seen | training minutes | training PFLOP | time / episode |",
+        "| closed-loop success (SWAM is) | examples seen | training minutes | training PFLOP | time / episode |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in sorted(test.items(), key=lambda item: item[1]["ate"]):
@@ -371,7 +371,7 @@ def headline(runs: list[dict]) -> list[str]:
             continue
         display = DISPLAY_NAMES[name]
         interval = m.get("vs_swam_interval")
-        verdict = (
+        versus = (
             f"{m['vs_swam']} [{interval['difference']:+.2f}: {interval['interval'][0]:+.2f}, "
             f"{interval['interval'][1]:+.2f}]"
             if interval
@@ -395,7 +395,7 @@ def headline(runs: list[dict]) -> list[str]:
             f"**{display}**" if name == "swam" else display,
             f"**{_plus_minus(m)}**" if name == "swam" else _plus_minus(m),
             share,
-            verdict,
+            versus,
             _plus_minus(zero_shot.get(name)),
             "—" if loop is None else f"{loop['success']:.2f}" + (f" ({loop['vs_swam']})" if "vs_swam" in loop else ""),
             *cost,
