@@ -177,12 +177,15 @@ STUDY_SWAM_FLAGS ?=
 STUDY_METHODS := mean_path,gnm,nomad,nwm_nomad,nwm_cem,condition_encoder_only
 # Closed loop: every method drives the same episodes.
 STUDY_NAV_METHODS := oracle,mean_path,gnm,nomad,swam,nwm_nomad_x16,nwm_cem,condition_encoder_only
-STUDY_BASELINES = --threads 1 --seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0
+STUDY_BASELINES = --threads $(STUDY_THREADS) --seeds $(SEEDS) --methods $(STUDY_METHODS) --max-episodes 1000000 --sequential-timing 0
 # Training runs: SEED=k one of them (in <run>/seeds/k, sharing the run's data), else all TRAINING_RUNS of them,
 # STUDY_JOBS side by side (one torch thread each); sampling seeds per query STUDY_SAMPLING_SEEDS (300 queries a run).
 SEED ?=
 STUDY_SEEDS = $(if $(SEED),$(SEED),$(shell seq 0 $$(( $(TRAINING_RUNS) - 1 ))))
 STUDY_JOBS ?= 2
+# Torch threads a training run takes: one while two run side by side; a run left alone may take both cores
+# (STUDY_THREADS=2: a training goes on from its last check with them). The table's minutes and times are run 0's.
+STUDY_THREADS ?= 1
 STUDY_SAMPLING_SEEDS ?= 1
 STUDY_RESULTS ?= docs/results/study
 # The README's study table is written from the committed rows only (a trial's rows elsewhere leave it alone).
@@ -197,16 +200,16 @@ study: study-data
 
 # One training run k: every method trained by the rule, planned and scored on test and zero-shot, its closed-loop
 # episodes driven, and its per-query rows and training reports copied to $(STUDY_RESULTS)/run<k>/ (to be committed).
-study-run-%: export OMP_NUM_THREADS := 1
+study-run-%: export OMP_NUM_THREADS := $(STUDY_THREADS)
 study-run-%: setup
 	mkdir -p "$(call study_folder,$*)" && for shared in 01_decoded.mcap 02_depth.mcap 03_latents.mcap vae; do \
 		ln -sfn ../../$$shared "$(call study_folder,$*)/$$shared"; done
-	$(SWAM) train --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads 1
+	$(SWAM) train --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) $(STUDY_SWAM_FLAGS) --seed $* --threads $(STUDY_THREADS)
 	$(call study_training,$*)
 	$(SWAM) chain \
 		'denoise --run-dir "$(call study_folder,$*)" --seeds $(SEEDS)' \
 		'refine --run-dir "$(call study_folder,$*)" --no-frames' \
-		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) --world-model $(STUDY_WORLD_RULE) --seed $* --threads 1'
+		'train --run-dir "$(call study_folder,$*)" --preset $(PRESET) --world-model $(STUDY_WORLD_RULE) --seed $* --threads $(STUDY_THREADS)'
 	$(call study_training,$*)
 	$(SWAM) baselines --run-dir "$(call study_folder,$*)" --preset $(PRESET) $(STUDY_RULE) --seed $* $(STUDY_BASELINES)
 	$(call study_training,$*)

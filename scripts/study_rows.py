@@ -214,7 +214,8 @@ def _trained_parts(method: str) -> list[str]:
 
 def _training_of(runs: list[dict], method: str) -> dict | None:
     parts = _trained_parts(method)
-    per_run = [[rows["training"].get(part) for part in parts] for rows in runs]
+    ordered = sorted(runs, key=lambda rows: rows["training_run"])
+    per_run = [[rows["training"].get(part) for part in parts] for rows in ordered]
     per_run = [reports for reports in per_run if reports and all(reports)]
     if not per_run:
         return None
@@ -224,9 +225,11 @@ def _training_of(runs: list[dict], method: str) -> dict | None:
         total = lambda r: next((r[k] for k in keys if r.get(k)), 0)  # noqa: E731
         return float(np.mean([sum(total(r) for r in reports) for reports in per_run]))
 
+    # Minutes are the first training run's (run 0's, as the plans' times): a run trained alone may take more threads.
+    first = per_run[0]
     return {
         "examples": mean("examples_seen", "samples_seen"),
-        "minutes": mean("seconds") / 60,
+        "minutes": sum(r.get("seconds") or 0 for r in first) / 60,
         "flops": mean("train_flops"),
         "stopped_by": sorted({r.get("stopped_by", "steps") for reports in per_run for r in reports}),
     }
@@ -235,7 +238,7 @@ def _training_of(runs: list[dict], method: str) -> dict | None:
 def table(methods: dict, runs: list[dict], title: str) -> list[str]:
     lines = [
         f"| {title} | ATE (± over runs) | each run | share of the headroom | its ATE - SWAM's [paired 95 %] | SWAM is "
-        "| examples seen | training minutes | training FLOPs | stopped by | time / episode (s) |",
+        "| examples seen | training minutes (run 0's) | training FLOPs | stopped by | time / episode (s) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in sorted(methods.items(), key=lambda item: item[1]["ate"]):
@@ -359,7 +362,8 @@ def headline(runs: list[dict]) -> list[str]:
         f"{len(runs)} training run{'s' if len(runs) > 1 else ''} "
         f"({', '.join(str(rows['training_run']) for rows in runs)}); {first['queries']} "
         f"test queries, {zero_shot_queries} zero-shot; ATE in waypoint units, ± over training runs; time: training "
-        "run 0's plans, one thread each, the world model's rollouts batched; rows: "
+        "run 0's plans, one thread each, the world model's rollouts batched; training minutes: run 0's, on one "
+        "thread beside another run; rows: "
         "[docs/results/study](docs/results/study/README.md).",
         "",
         "| method | ATE | share of the headroom | SWAM is [its ATE - SWAM's, paired 95 %] | zero-shot ATE "

@@ -140,6 +140,7 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
     for method in ("swam", "gnm", "nomad", "mean_path", "condition_encoder_only"):
         assert again[method]["ate"] == pytest.approx(recorded[method]["ate"], abs=1e-3)
     second = json.loads(path.read_text()) | {"training_run": 1}
+    second["training"]["gnm"]["seconds"] *= 2  # trained alone on more threads: the table's minutes stay run 0's
     for plan in second["test"]["plans"]:
         if plan["method"] == "gnm":
             plan["xy"] = [[x + 0.5, y] for x, y in plan["xy"]]
@@ -203,6 +204,7 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
     assert study_rows.stage_costs(log.parent, leave_out={"train"}) == {
         "latents": {"seconds": 2400, "peak_rss_mb": 24000}
     }
+    assert study_rows._training_of([second, rows], "gnm")["minutes"] == rows["training"]["gnm"]["seconds"] / 60
     both = study_rows._training_of([rows], "nwm_nomad_x16")  # the world model's cost and nomad's, together
     world, nomad = rows["training"]["world_model"], rows["training"]["nomad"]
     assert both["flops"] == pytest.approx(world["train_flops"] + nomad["train_flops"])
