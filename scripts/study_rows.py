@@ -139,6 +139,9 @@ def export(run_dir: pathlib.Path, training_run: int, out: pathlib.Path) -> pathl
     for split, name in SPLITS.items():
         if (run_dir / name).is_file():
             rows[split] = _own_plans(_json(run_dir / name), run_dir / name)
+    missing = [name for name in (*SPLITS.values(), "navigate.json") if not (run_dir / name).is_file()]
+    if missing:
+        print(f"study_rows: warning: {run_dir} has no {', '.join(missing)}: its rows go without them", file=sys.stderr)
     if (run_dir / "navigate.json").is_file():
         navigate = _json(run_dir / "navigate.json")
         rows["navigate"] = {
