@@ -29,7 +29,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from stages.run_folder import BASELINE_MODELS, CHECKPOINT, STAGE_LOG, WORLD_MODEL  # noqa: E402
-from swam_pipeline.atomic import atomic_write_text  # noqa: E402
+from swam_pipeline.atomic import OUTPUT_MARK, atomic_write_text  # noqa: E402
 from swam_pipeline.comparison import interval_text, paired_interval, verdict  # noqa: E402
 from swam_pipeline.errors import InputError  # noqa: E402
 from swam_pipeline.evaluation.scores import DETERMINISTIC, QueryScore, aggregate  # noqa: E402
@@ -506,7 +506,7 @@ def status(run_dir: pathlib.Path, results: pathlib.Path) -> list[str]:
                 line += f" ({_last_check(folder / PROGRESS[pending[0]])})"
             if pending[0] == "baselines" and (folder / BASELINE_MODELS).is_dir():
                 models = folder / BASELINE_MODELS
-                finished = sorted(path.name for path in models.iterdir() if (path / "config.json").is_file())
+                finished = sorted(path.name for path in models.iterdir() if (path / OUTPUT_MARK).is_file())
                 going = sorted(path.name[1:].split(".")[0] for path in models.glob(".*.progress.pt"))
                 line += f" (models finished: {', '.join(finished) or 'none'}; under way: {', '.join(going) or 'none'})"
         rows = results / f"run{folder.name}.json"

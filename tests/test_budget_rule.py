@@ -196,6 +196,13 @@ def test_study_rows_score_the_runs_again(ruled_run, tmp_path, monkeypatch):
         "refine done; next: world model (checked at step 1,600 of 16,000: 0.600 (best 0.500 at 800)); rows not "
         in (study_rows.status(study, tmp_path / "nowhere")[0])
     )
+    (study / "seeds" / "1" / "stage_log.jsonl").write_text(
+        "\n".join(entry(stage, 1) for stage in ("train", "denoise", "refine", "train --world-model"))
+    )
+    (study / "seeds" / "1" / "baselines" / "gnm").mkdir(parents=True)
+    (study / "seeds" / "1" / "baselines" / "gnm" / ".swam_output").write_text("{}")
+    (study / "seeds" / "1" / "baselines" / ".nomad.progress.pt").write_bytes(b"")
+    assert "next: baselines (models finished: gnm; under way: nomad)" in study_rows.status(study, tmp_path)[1]
     log = tmp_path / "data" / "stage_log.jsonl"
     log.parent.mkdir()
     log.write_text(
