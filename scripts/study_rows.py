@@ -28,7 +28,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from stages.run_folder import BASELINE_MODELS, CHECKPOINT, STAGE_LOG, WORLD_MODEL  # noqa: E402
+from stages.run_folder import BASELINE_MODELS, CHECKPOINT, WORLD_MODEL, stage_log_rows  # noqa: E402
 from swam_pipeline.atomic import OUTPUT_MARK, atomic_write_text  # noqa: E402
 from swam_pipeline.comparison import interval_text, paired_interval, verdict  # noqa: E402
 from swam_pipeline.errors import InputError  # noqa: E402
@@ -109,16 +109,8 @@ def stage_costs(folder: pathlib.Path, leave_out: set[str] = frozenset()) -> dict
     """Each stage's longest run in the folder's stage log: the one that did the work (run again, a stage finds its
     output and takes seconds); of a stage resumed after a lost session, its last process."""
     costs: dict[str, dict] = {}
-    log = folder / STAGE_LOG
-    lines = log.read_text().splitlines() if log.is_file() else []
-    for line in lines:
-        try:
-            row = json.loads(line)
-        except ValueError:
-            continue
-        if not isinstance(row, dict) or row.get("rank", 0) != 0 or row.get("stage") in leave_out:
-            continue
-        if row.get("stage") and row.get("seconds", 0) >= costs.get(row["stage"], {}).get("seconds", -1):
+    for row in stage_log_rows(folder):
+        if row["stage"] not in leave_out and row.get("seconds", 0) >= costs.get(row["stage"], {}).get("seconds", -1):
             costs[row["stage"]] = {"seconds": row["seconds"], "peak_rss_mb": row["peak_rss_mb"]}
     return costs
 

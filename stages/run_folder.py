@@ -250,18 +250,23 @@ def log_stage(run_dir: pathlib.Path, row: dict) -> None:
         os.close(descriptor)
 
 
-def stage_log(run_dir: pathlib.Path) -> dict[str, dict]:
-    """The latest run of each stage in the folder's STAGE_LOG (rank 0's under torchrun), by stage."""
-    latest: dict[str, dict] = {}
+def stage_log_rows(run_dir: pathlib.Path) -> list[dict]:
+    """Every run of a stage in the folder's STAGE_LOG (rank 0's under torchrun), oldest first."""
     try:
         lines = (pathlib.Path(run_dir) / STAGE_LOG).read_text().splitlines()
     except OSError:
-        return latest
+        return []
+    rows = []
     for line in lines:
         try:
             row = json.loads(line)
         except ValueError:
             continue  # a line cut short by a full disk: the others stand
         if isinstance(row, dict) and row.get("rank", 0) == 0 and "stage" in row:
-            latest[row["stage"]] = row
-    return latest
+            rows.append(row)
+    return rows
+
+
+def stage_log(run_dir: pathlib.Path) -> dict[str, dict]:
+    """The latest run of each stage in the folder's STAGE_LOG (rank 0's under torchrun), by stage."""
+    return {row["stage"]: row for row in stage_log_rows(run_dir)}
