@@ -240,12 +240,7 @@ def table(methods: dict, runs: list[dict], title: str) -> list[str]:
         if name.endswith(LEGACY_SUFFIX):
             continue
         interval = m.get("vs_swam_interval")
-        low_high = (
-            f"{interval['difference']:+.2f} [{interval['interval'][0]:+.2f}, {interval['interval'][1]:+.2f}]"
-            if interval
-            else "—"
-        )
-        share = "—" if m.get("headroom_share") is None else f"{100 * m['headroom_share']:.0f} %"
+        low_high = interval_text(interval) if interval else "—"
         trained = _training_of(runs, name)
         cells = (
             [
@@ -258,9 +253,8 @@ def table(methods: dict, runs: list[dict], title: str) -> list[str]:
             else ["—"] * 4
         )
         each = " / ".join(f"{value:.2f}" for value in m["ate_runs"]) if len(m["ate_runs"]) > 1 else "—"
-        spread = f" ± {m['ate_std']:.2f}" if m.get("spread") == "training runs" else ""
         lines.append(
-            f"| {name} | {m['ate']:.2f}{spread} | {each} | {share} | {low_high} | {m.get('vs_swam') or '—'} | "
+            f"| {name} | {_plus_minus(m)} | {each} | {_share(m)} | {low_high} | {m.get('vs_swam') or '—'} | "
             + " | ".join(cells)
             + f" | {m.get('time_s') or 0:.3f} |"
         )
@@ -337,6 +331,10 @@ def closed_loop(runs: list[dict]) -> dict[str, dict]:
     return methods
 
 
+def _share(m: dict) -> str:
+    return "—" if m.get("headroom_share") is None else f"{100 * m['headroom_share']:.0f} %"
+
+
 def _plus_minus(m: dict | None) -> str:
     if not m:
         return "—"
@@ -376,7 +374,6 @@ def headline(runs: list[dict]) -> list[str]:
             if interval
             else "—"
         )
-        share = "—" if m.get("headroom_share") is None else f"{100 * m['headroom_share']:.0f} %"
         loop = driven.get(name)
         trained = _training_of(runs, name)
         cost = (
@@ -393,7 +390,7 @@ def headline(runs: list[dict]) -> list[str]:
         cells = [
             f"**{display}**" if name == "swam" else display,
             f"**{_plus_minus(m)}**" if name == "swam" else _plus_minus(m),
-            share,
+            _share(m),
             versus,
             _plus_minus(zero_shot.get(name)),
             "—" if loop is None else f"{loop['success']:.2f}" + (f" ({loop['vs_swam']})" if "vs_swam" in loop else ""),
